@@ -13,6 +13,7 @@ import logging
 import os
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,10 @@ def _torch_dtype(dtype: Any) -> Any:
 class HFChatModel(BaseChatModel):
     """A local image-text-to-text model (``AutoModelForImageTextToText`` + ``AutoProcessor``).
 
+    Built through the registry, its ``chat()`` calls from all episodes in flight go through one dynamic-batching
+    scheduler (``dynamic_batching``; see ``tea.vlm.scheduler``): prepared in each caller's thread, generated in
+    left-padded batches of up to ``batch_size``. Greedy replies are the same batched or one by one (tested).
+
     Args:
         model: hub id (``Qwen/Qwen2.5-VL-7B-Instruct``, ``Qwen/Qwen2.5-VL-32B-Instruct``, ...) or a local folder.
         checkpoints_dir: folder searched for ``<name>/`` first. A relative path is tried against the current
@@ -70,7 +75,8 @@ class HFChatModel(BaseChatModel):
         dtype: ``auto`` (the checkpoint's), ``bfloat16``, ``float16``, ``float32``.
         device_map: accelerate placement (``auto``, ``cpu``, ``cuda:0``, a dict) or ``None``.
         attn_implementation: ``sdpa``, ``flash_attention_2``, ``eager``, or ``None`` for the library default.
-        batch_size: most requests per ``generate`` call in ``chat_batch``.
+        batch_size: most requests per ``generate`` call (``chat_batch`` chunks, the scheduler gathers up to it).
+        max_wait_ms: longest a request waits in the dynamic-batching scheduler for others to join its batch.
         min_pixels, max_pixels: image resolution bounds for the processor (``None`` keeps the checkpoint's).
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         trust_remote_code: passed to ``from_pretrained`` (off by default).
@@ -85,6 +91,7 @@ class HFChatModel(BaseChatModel):
         device_map: Any = "auto",
         attn_implementation: str | None = "sdpa",
         batch_size: int = 8,
+        max_wait_ms: float = 10.0,
         min_pixels: int | None = None,
         max_pixels: int | None = None,
         temperature: float = 1e-4,
@@ -108,7 +115,12 @@ class HFChatModel(BaseChatModel):
         self.source: str | None = None
         self.processor: Any = None
         self.hf_model: Any = None
-        self._lock = threading.RLock()
+        self.max_wait_ms = float(max_wait_ms)
+        self._lock = threading.RLock()  # loading
+        self._generate_lock = threading.Lock()  # generate(): one at a time on the model
+        self._stats_lock = threading.Lock()
+
+    dynamic_batching = True  # the registry puts a BatchScheduler in front (vlm.batching=false: off)
 
     def __repr__(self) -> str:
         return (
@@ -164,6 +176,8 @@ class HFChatModel(BaseChatModel):
 
     def load(self) -> "HFChatModel":
         """Load processor and model (idempotent, thread-safe)."""
+        if self.hf_model is not None:  # the common case: no lock taken per request
+            return self
         with self._lock:
             if self.hf_model is not None:
                 return self
@@ -193,6 +207,7 @@ class HFChatModel(BaseChatModel):
             tok.padding_side = "left"  # decoder-only batching: prompts end where generation starts
             if tok.pad_token_id is None:
                 tok.pad_token = tok.eos_token
+            tok("warm up")  # settle the fast tokenizer's padding state before threads share it
             self.processor, self.hf_model, self.source = processor, model, source
             log.info("%s: loaded in %.1fs", self.name, time.perf_counter() - t0)
         return self
@@ -261,27 +276,46 @@ class HFChatModel(BaseChatModel):
             ids.add(self.processor.tokenizer.eos_token_id)
         return {int(i) for i in ids}
 
-    def _generate(self, requests: list[ChatRequest], gen: GenerationConfig) -> list[ChatReply]:
-        """One ``generate`` call for requests sharing one generation config."""
+    # The work of one request is split in two so that many episodes can overlap it: ``prepare`` (chat template,
+    # tokenising, image preprocessing: CPU) runs in the caller's thread with no lock held; ``run_prepared`` pads
+    # a group of prepared requests into one batch and runs ``generate`` under the generate lock. The dynamic
+    # batching scheduler (tea.vlm.scheduler) calls them in that order; ``chat_batch`` does the same in one call.
+
+    def prepare(self, request: ChatRequest) -> "PreparedRequest":
+        """Processor inputs (batch of one, on the CPU) for one request. Thread-safe; holds no lock."""
+        self.load()
+        conv, images = self._conversation(request.messages)
+        text = self.processor.apply_chat_template(conv, tokenize=False, add_generation_prompt=True)
+        inputs = self.processor(text=[text], images=images or None, return_tensors="pt", **self._image_kwargs())
+        return PreparedRequest(request.gen or self.default_gen, dict(inputs))
+
+    def collate(self, items: list["PreparedRequest"]) -> dict[str, Any]:
+        """One left-padded batch from prepared requests: what the processor gives for the same texts and images
+        with ``padding=True`` (tested), without preprocessing anything again."""
+        return collate_left_padded([it.inputs for it in items], self.processor.tokenizer.pad_token_id)
+
+    def run_prepared(self, items: list["PreparedRequest"]) -> list[ChatReply]:
+        """One ``generate`` call for prepared requests sharing one generation config."""
         import torch
 
-        texts, images = [], []
-        for r in requests:
-            conv, imgs = self._conversation(r.messages)
-            texts.append(self.processor.apply_chat_template(conv, tokenize=False, add_generation_prompt=True))
-            images.extend(imgs)
+        if not items:
+            return []
+        gen = items[0].gen
+        if any(it.gen != gen for it in items):
+            raise ValueError("run_prepared: one batch must share one GenerationConfig")
         gc = self._generation_config(gen)
-        t0 = time.perf_counter()
-        inputs = self.processor(
-            text=texts, images=images or None, padding=True, return_tensors="pt", **self._image_kwargs()
-        ).to(self.hf_model.device)
-        if gen.seed is not None and gc.do_sample:
-            torch.manual_seed(int(gen.seed))
-        with torch.inference_mode():
-            out = self.hf_model.generate(**inputs, generation_config=gc)
-        latency = time.perf_counter() - t0
-        prompt_len = inputs["input_ids"].shape[1]
-        prompt_counts = inputs["attention_mask"].sum(dim=1).tolist()
+        batch = self.collate(items)
+        with self._generate_lock:  # one model, one generate at a time; preprocessing stays outside
+            t0 = time.perf_counter()
+            inputs = {k: v.to(self.hf_model.device) for k, v in batch.items()}
+            if gen.seed is not None and gc.do_sample:
+                torch.manual_seed(int(gen.seed))
+            with torch.inference_mode():
+                out = self.hf_model.generate(**inputs, generation_config=gc)
+            out = out.cpu()
+            latency = time.perf_counter() - t0
+        prompt_len = batch["input_ids"].shape[1]
+        prompt_counts = batch["attention_mask"].sum(dim=1).tolist()
         eos_ids = self._eos_ids(gc)
         replies = []
         for row, n_prompt in zip(out[:, prompt_len:].tolist(), prompt_counts):
@@ -300,7 +334,8 @@ class HFChatModel(BaseChatModel):
                     model=self.model_id,
                 )
             )
-        with self._lock:
+        with self._stats_lock:
+            self.stats["calls"] += len(items)
             self.stats["generate_calls"] += 1
             self.stats["prompt_tokens"] += sum(r.prompt_tokens for r in replies)
             self.stats["completion_tokens"] += sum(r.completion_tokens for r in replies)
@@ -318,11 +353,52 @@ class HFChatModel(BaseChatModel):
         groups: dict[GenerationConfig, list[int]] = {}
         for i, r in enumerate(requests):
             groups.setdefault(r.gen or self.default_gen, []).append(i)
-        with self._lock:  # one model, one generate at a time
-            self.stats["calls"] += len(requests)
-            for gen, idx in groups.items():
-                for s in range(0, len(idx), self.batch_size):
-                    chunk = idx[s : s + self.batch_size]
-                    for i, rep in zip(chunk, self._generate([requests[i] for i in chunk], gen)):
-                        out[i] = rep
+        for gen, idx in groups.items():
+            for s in range(0, len(idx), self.batch_size):
+                chunk = idx[s : s + self.batch_size]
+                prepared = [self.prepare(ChatRequest(requests[i].messages, gen)) for i in chunk]
+                for i, rep in zip(chunk, self.run_prepared(prepared)):
+                    out[i] = rep
         return out  # type: ignore[return-value]
+
+
+@dataclass
+class PreparedRequest:
+    """One request after the processor: its generation settings and tensors with a batch dimension of 1."""
+
+    gen: GenerationConfig
+    inputs: dict[str, Any]
+
+
+def collate_left_padded(inputs: list[dict[str, Any]], pad_token_id: int | None) -> dict[str, Any]:
+    """Stack per-request processor outputs into one batch, left-padded (decoder-only generation continues at the
+    right edge). Token-aligned tensors (``input_ids``, ``attention_mask`` and any other ``(1, seq)`` tensor) are
+    padded on the left (``input_ids`` with the pad token, the rest with 0); every other tensor (pixel values,
+    image grids) is concatenated along its first dimension, in request order, as the processor does for a batch."""
+    import torch
+
+    if not inputs:
+        raise ValueError("nothing to collate")
+    lengths = [int(x["input_ids"].shape[1]) for x in inputs]
+    width = max(lengths)
+    keys = list(dict.fromkeys(k for x in inputs for k in x))
+    out: dict[str, Any] = {}
+    for k in keys:
+        present = [x[k] for x in inputs if k in x and x[k] is not None]
+        if not present or not all(isinstance(v, torch.Tensor) for v in present):
+            continue
+        token_aligned = all(x.get(k) is not None and x[k].dim() >= 2 and x[k].shape[0] == 1
+                            and x[k].shape[1] == n for x, n in zip(inputs, lengths))
+        if token_aligned:
+            fill = (pad_token_id if pad_token_id is not None else 0) if k == "input_ids" else 0
+            rows = []
+            for x, n in zip(inputs, lengths):
+                v = x[k]
+                if n < width:
+                    pad = torch.full((1, width - n, *v.shape[2:]), fill, dtype=v.dtype)
+                    v = torch.cat([pad, v], dim=1)
+                rows.append(v)
+            out[k] = torch.cat(rows, dim=0)
+        else:
+            out[k] = torch.cat(present, dim=0)
+    return out

@@ -6,7 +6,10 @@ Each config is a ``_target_`` node (``conf/vlm/*.yaml``); two optional keys are 
 instantiation and configure the reply cache for that role:
 
 - ``cache_dir``: cache root for this role (``None``/absent: the ``cache_dir`` argument of ``build_models``);
-- ``cache``: ``false`` turns the cache off for this role (default ``true`` when a cache folder is known).
+- ``cache``: ``false`` turns the cache off for this role (default ``true`` when a cache folder is known);
+- ``batching``: dynamic batching across episodes (``tea.vlm.scheduler``): absent/``null`` = on for backends that
+  declare ``dynamic_batching`` (the local ``hf`` backend), ``false`` = off, ``true`` = on for any backend.
+  One scheduler per backend instance, so every role sharing the instance shares its batches.
 
 A role may also be given as a string naming another role (``{"classifier": "vlm"}``) or as a ready ``ChatModel``.
 """
@@ -52,6 +55,7 @@ def build_models(
     cfgs: Mapping[str, Any],
     cache_dir: str | os.PathLike | None = None,
     cache: bool = True,
+    expected: Any = None,
 ) -> dict[str, ChatModel]:
     """Instantiate each role's model; equal configs share one instance.
 
@@ -61,15 +65,20 @@ def build_models(
         cache_dir: default cache root for every role (a role's own ``cache_dir`` wins); replies go to
             ``<root>/replies/``. ``None``: no reply cache.
         cache: default on/off for the cache (a role's own ``cache`` wins).
+        expected: -> callers that could submit now, for the schedulers' early flush (default: the episodes in
+            flight in this process, ``tea.batching.EPISODES``).
     Returns:
         role -> model (a ``CachedChatModel`` around the backend where a cache is configured).
     """
     from hydra.utils import instantiate
 
+    from tea.batching import EPISODES
     from tea.vlm.cache import CachedChatModel
+    from tea.vlm.scheduler import ScheduledChatModel, wants_batching
 
     inner_by_cfg: dict[str, Any] = {}  # backend config -> backend instance
     outer_by_cfg: dict[str, Any] = {}  # backend config + cache settings -> what the role gets
+    scheduled: dict[str, Any] = {}  # backend config -> its batching scheduler
     out: dict[str, ChatModel] = {}
     aliases: dict[str, str] = {}
     for role, cfg in cfgs.items():
@@ -86,11 +95,19 @@ def build_models(
             raise ValueError(f"model config for role {role!r} has no _target_: {sorted(d)}")
         role_dir = d.pop("cache_dir", None)
         role_on = d.pop("cache", None)
+        batching = d.pop("batching", None)
         key = _canonical(d)
         if key not in inner_by_cfg:
             inner_by_cfg[key] = instantiate(d, _convert_="all")
             log.info("built model %s for role %s", getattr(inner_by_cfg[key], "name", "?"), role)
         inner = inner_by_cfg[key]
+        if batching is None:
+            batching = wants_batching(inner)
+        if batching:
+            if key not in scheduled:  # one scheduler per backend instance
+                scheduled[key] = ScheduledChatModel(inner, expected=EPISODES if expected is None else expected)
+            inner = scheduled[key]
+        key = key + ("\x00batched" if batching else "")
         folder = role_dir if role_dir is not None else cache_dir
         enabled = bool(cache if role_on is None else role_on)
         if folder is None or not enabled:

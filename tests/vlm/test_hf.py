@@ -7,67 +7,13 @@ import pytest
 
 from tea.vlm.base import ChatRequest, GenerationConfig, Message
 from tea.vlm.hf import HFChatModel, MissingWeightsError, checkpoint_name
+from tea.vlm.tiny import LARGE, MODEL_ID, NAME, SMALL, save_tiny_random_qwen
 
 pytestmark = pytest.mark.slow
 
-NAME = "Qwen2.5-VL-tiny-test"
-MODEL_ID = f"tea-test/{NAME}"
-SPECIAL = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>",
-           "<|image_pad|>", "<|video_pad|>"]
-# A Qwen-style template of our own: ChatML turns; an image part becomes the vision placeholder the processor expands.
-TEMPLATE = (
-    "{% for m in messages %}<|im_start|>{{ m['role'] }}\n"
-    "{% if m['content'] is string %}{{ m['content'] }}{% else %}{% for p in m['content'] %}"
-    "{% if p['type'] == 'image' %}<|vision_start|><|image_pad|><|vision_end|>"
-    "{% elif p['type'] == 'text' %}{{ p['text'] }}{% endif %}{% endfor %}{% endif %}<|im_end|>\n{% endfor %}"
-    "{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
-)
-SMALL = 28 * 28 * 4  # pixel bounds: a 640x360 frame becomes a handful of patches
-LARGE = 28 * 28 * 16
-
 
 def _build_tiny(folder):
-    import torch
-    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
-    from transformers import (PreTrainedTokenizerFast, Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration,
-                              Qwen2_5_VLProcessor, Qwen2VLImageProcessor)
-    from transformers.models.qwen2_vl.video_processing_qwen2_vl import Qwen2VLVideoProcessor
-
-    tok = Tokenizer(models.BPE())
-    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
-    tok.decoder = decoders.ByteLevel()
-    corpus = ["You are an agricultural robot. Subtask NO.1 changes from pending to doing. [FORWARD] [STOP]",
-              "<thought> the path is clear </thought> <action>[LEFT ROTATE]</action> traversable segments 1, 2"]
-    trainer = trainers.BpeTrainer(vocab_size=300, special_tokens=SPECIAL,
-                                  initial_alphabet=pre_tokenizers.ByteLevel.alphabet())
-    tok.train_from_iterator(corpus * 10, trainer)
-    ids = {s: tok.token_to_id(s) for s in SPECIAL}
-    fast = PreTrainedTokenizerFast(tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>",
-                                   additional_special_tokens=SPECIAL[1:])
-    processor = Qwen2_5_VLProcessor(
-        image_processor=Qwen2VLImageProcessor(min_pixels=SMALL, max_pixels=LARGE),
-        tokenizer=fast,
-        video_processor=Qwen2VLVideoProcessor(),
-        chat_template=TEMPLATE,
-    )
-    config = Qwen2_5_VLConfig(
-        text_config=dict(
-            vocab_size=tok.get_vocab_size(), hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-            num_attention_heads=2, num_key_value_heads=1, max_position_embeddings=2048,
-            rope_parameters={"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [2, 3, 3]},
-            bos_token_id=ids["<|endoftext|>"], eos_token_id=ids["<|im_end|>"], pad_token_id=ids["<|endoftext|>"],
-        ),
-        vision_config=dict(depth=2, hidden_size=32, intermediate_size=64, num_heads=2, out_hidden_size=32,
-                           fullatt_block_indexes=[1], window_size=56),
-        image_token_id=ids["<|image_pad|>"], video_token_id=ids["<|video_pad|>"],
-        vision_start_token_id=ids["<|vision_start|>"], vision_end_token_id=ids["<|vision_end|>"],
-    )
-    torch.manual_seed(0)
-    model = Qwen2_5_VLForConditionalGeneration(config)
-    model.generation_config.eos_token_id = ids["<|im_end|>"]
-    model.generation_config.pad_token_id = ids["<|endoftext|>"]
-    model.save_pretrained(folder)
-    processor.save_pretrained(folder)
+    save_tiny_random_qwen(folder)
 
 
 @pytest.fixture(scope="module")
@@ -184,3 +130,74 @@ def test_bgr_arrays_become_rgb_images():
     conv, images = HFChatModel._conversation([Message("user", ["look", bgr])])
     assert conv == [{"role": "user", "content": [{"type": "text", "text": "look"}, {"type": "image"}]}]
     assert images[0].mode == "RGB" and images[0].size == (3, 2) and images[0].getpixel((0, 0)) == (0, 0, 255)
+
+
+# --------------------------------------------------------------------------- dynamic batching
+
+
+def _mixed_requests(max_tokens=10):
+    g = GenerationConfig(max_tokens=max_tokens)
+    return [
+        ChatRequest(_msgs("short"), g),
+        ChatRequest([Message.text("user", "a longer question without any image at all, several words")], g),
+        ChatRequest(_msgs("two frames", n_images=2), g),
+        ChatRequest(_msgs("Subtask NO.1 changes from pending to doing. [FORWARD] or [STOP]?"), g),
+    ]
+
+
+def test_collate_equals_the_processor_batch(model):
+    """Preprocessing per request (in the callers' threads) then padding gives the processor's own batch."""
+    import torch
+
+    reqs = _mixed_requests()
+    batch = model.collate([model.prepare(r) for r in reqs])
+    texts, images = [], []
+    for r in reqs:
+        conv, imgs = model._conversation(r.messages)
+        texts.append(model.processor.apply_chat_template(conv, tokenize=False, add_generation_prompt=True))
+        images += imgs
+    ref = model.processor(text=texts, images=images, padding=True, return_tensors="pt", **model._image_kwargs())
+    assert sorted(batch) == sorted(ref.keys())
+    for k in ref:
+        assert torch.equal(batch[k], ref[k]), k
+    assert (batch["attention_mask"][:, 0] == 0).any()  # some rows are padded, on the left
+
+
+def test_greedy_batched_equals_one_by_one_through_the_scheduler(ckpt_root):
+    """The must-show: the same requests, one by one vs from 4 threads through the scheduler in batches."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tea.vlm.scheduler import ScheduledChatModel
+
+    m = HFChatModel(MODEL_ID, checkpoints_dir=ckpt_root, dtype="float32", device_map="cpu", batch_size=4,
+                    min_pixels=SMALL, max_pixels=LARGE)
+    reqs = _mixed_requests(max_tokens=12)
+    alone = [m.chat(r.messages, r.gen) for r in reqs]
+    assert m.stats["generate_calls"] == len(reqs)
+    sched = ScheduledChatModel(m, max_wait_ms=2000, expected=lambda: len(reqs))
+    with ThreadPoolExecutor(len(reqs)) as pool:
+        batched = list(pool.map(lambda r: sched.chat(r.messages, r.gen), reqs))
+    assert sched.scheduler.stats.batches == 1 and sched.scheduler.stats.sizes == {4: 1}
+    assert m.stats["generate_calls"] == len(reqs) + 1
+    assert [r.text for r in batched] == [r.text for r in alone]
+    assert [r.completion_tokens for r in batched] == [r.completion_tokens for r in alone]
+    assert [r.prompt_tokens for r in batched] == [r.prompt_tokens for r in alone]
+    assert len({r.text for r in alone}) > 1  # the requests really differ, so a mix-up would show
+    sched.close()
+
+
+def test_registry_puts_one_scheduler_in_front_of_hf(ckpt_root, tmp_path):
+    from tea.vlm.registry import build_models
+    from tea.vlm.scheduler import ScheduledChatModel
+
+    cfg = {"_target_": "tea.vlm.hf.HFChatModel", "model": MODEL_ID, "checkpoints_dir": str(ckpt_root),
+           "dtype": "float32", "device_map": "cpu", "min_pixels": SMALL, "max_pixels": LARGE}
+    models = build_models({"decider": cfg, "classifier": dict(cfg), "planner": {**cfg, "batching": False}},
+                          cache_dir=tmp_path)
+    d = models["decider"]
+    assert models["classifier"] is d and isinstance(d.inner, ScheduledChatModel)
+    assert isinstance(d.inner.inner, HFChatModel) and not d.loaded  # attributes reach the backend
+    assert models["planner"].inner is d.inner.inner  # one backend instance; the planner's calls skip the queue
+    r = d.chat(_msgs(), GenerationConfig(max_tokens=3))
+    assert d.chat(_msgs(), GenerationConfig(max_tokens=3)).cached  # cached replies never reach the scheduler
+    assert d.inner.scheduler.stats.items == 1 and r.completion_tokens >= 1

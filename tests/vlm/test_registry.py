@@ -19,7 +19,8 @@ def test_equal_configs_share_one_instance():
         "planner": {**QWEN, "batch_size": 2},  # differs: its own instance
     }
     models = build_models(cfgs)
-    assert isinstance(models["decider"], HFChatModel)
+    # a local model gets one dynamic-batching scheduler in front, shared by the roles that share the instance
+    assert isinstance(models["decider"].inner, HFChatModel)
     assert models["decider"] is models["classifier"]
     assert models["planner"] is not models["decider"]
     assert not models["decider"].loaded  # building a config loads no weights
@@ -84,4 +85,4 @@ def test_every_shipped_backend_config_instantiates(monkeypatch):
     assert models["vlm/ollama_qwen"].model == "qwen2.5vl:32b"
     assert models["llm/ollama_deepseek"].base_url == "http://127.0.0.1:11434/v1"
     q = models["vlm/qwen"]
-    assert isinstance(q, HFChatModel) and q.model_id == "Qwen/Qwen2.5-VL-7B-Instruct" and not q.loaded
+    assert isinstance(q.inner, HFChatModel) and q.model_id == "Qwen/Qwen2.5-VL-7B-Instruct" and not q.loaded

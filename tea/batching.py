@@ -1,0 +1,222 @@
+"""Dynamic batching: many threads submit single items, one worker thread runs them in batches.
+
+Used for local model calls (``tea.vlm.scheduler``: a VLM's ``generate``) and the SAM 2 image encoder
+(``tea.segment.sam2``). Episodes run in threads (``workers``); each calls the model for one item and blocks on a
+future. The scheduler gathers items up to ``batch_size`` or until the oldest has waited ``max_wait_ms``, takes only
+items of one group (``key``: e.g. generation settings, since one ``generate`` call takes one config), runs the batch
+function once, and hands each result back to its caller. An exception of a batch goes to every caller of that batch
+and to no one else.
+
+Flush rules, in order: the oldest item's group is full; the oldest item has waited ``max_wait_ms``; every caller
+that could submit is already waiting (``expected()``: e.g. the number of episodes in flight; 0 = unknown), so
+waiting longer cannot grow the batch; the scheduler is closing.
+
+The worker is a daemon thread started on the first submit, so an unclosed scheduler never holds up interpreter
+exit; ``close()`` flushes what is queued and joins it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from concurrent.futures import Future
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Callable, Generic, Hashable, Iterator, Sequence, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class InFlight:
+    """A thread-safe count of callers that may submit (e.g. episodes running in this process)."""
+
+    def __init__(self) -> None:
+        self._n = 0
+        self._lock = threading.Lock()
+
+    def __call__(self) -> int:
+        return self._n
+
+    @contextmanager
+    def track(self) -> Iterator[None]:
+        with self._lock:
+            self._n += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._n -= 1
+
+
+# Episodes running in this process: the runner enters ``EPISODES.track()`` around each episode, and the
+# schedulers built by the registry / the SAM 2 segmenter flush early when that many callers are waiting.
+EPISODES = InFlight()
+
+
+@dataclass
+class _Pending:
+    item: Any
+    key: Hashable
+    future: Future
+    t: float  # time.monotonic() at submit
+
+
+@dataclass
+class BatchStats:
+    batches: int = 0
+    items: int = 0
+    errors: int = 0  # batches whose function raised
+    sizes: Counter = field(default_factory=Counter)  # batch size -> how many batches
+    flush: Counter = field(default_factory=Counter)  # why batches were sent: full | wait | all_waiting | close
+    wait_s: float = 0.0  # summed queueing time of all items (submit -> batch start)
+
+    @property
+    def mean_batch(self) -> float:
+        return self.items / self.batches if self.batches else 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"batches": self.batches, "items": self.items, "errors": self.errors,
+                "mean_batch": round(self.mean_batch, 3), "sizes": dict(sorted(self.sizes.items())),
+                "flush": dict(self.flush), "mean_wait_ms": round(1000 * self.wait_s / self.items, 3) if self.items else 0.0}
+
+
+class BatchScheduler(Generic[T, R]):
+    """Gather items submitted from many threads into batches for ``fn``.
+
+    Args:
+        fn: list of items (one group, at most ``batch_size``) -> list of results, same length and order.
+        batch_size: most items per call of ``fn``.
+        max_wait_ms: longest an item waits for companions before its batch is sent (0: send what is queued now).
+        key: item -> group key; only items with equal keys share a batch (default: all one group).
+        expected: -> how many callers could submit right now (0 or None: unknown); when that many items are
+            queued nobody else can join, so the batch goes at once.
+        name: for the worker thread's name and messages.
+    """
+
+    def __init__(
+        self,
+        fn: Callable[[list[T]], Sequence[R]],
+        batch_size: int = 8,
+        max_wait_ms: float = 10.0,
+        key: Callable[[T], Hashable] | None = None,
+        expected: Callable[[], int] | None = None,
+        name: str = "batch",
+    ) -> None:
+        if int(batch_size) < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+        if float(max_wait_ms) < 0:
+            raise ValueError(f"max_wait_ms must be >= 0, got {max_wait_ms!r}")
+        self.fn = fn
+        self.batch_size = int(batch_size)
+        self.max_wait_s = float(max_wait_ms) / 1000.0
+        self.key = key
+        self.expected = expected
+        self.name = name
+        self.stats = BatchStats()
+        self._pending: list[_Pending] = []
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    def __repr__(self) -> str:
+        return (f"BatchScheduler({self.name!r}, batch_size={self.batch_size}, "
+                f"max_wait_ms={self.max_wait_s * 1000:g}, queued={len(self._pending)})")
+
+    # ------------------------------------------------------------------ callers
+
+    def submit(self, item: T) -> "Future[R]":
+        """Queue one item; the future holds its result (or the exception of its batch)."""
+        k = self.key(item) if self.key is not None else None  # a bad item fails here, in its caller's thread
+        fut: Future = Future()
+        with self._cond:
+            if self._closed:
+                raise RuntimeError(f"{self.name}: scheduler is closed")
+            self._pending.append(_Pending(item, k, fut, time.monotonic()))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name=f"{self.name}-scheduler", daemon=True)
+                self._thread.start()
+            self._cond.notify()
+        return fut
+
+    def __call__(self, item: T) -> R:
+        """Submit and wait: the result for this item."""
+        return self.submit(item).result()
+
+    def close(self, timeout: float | None = 10.0) -> None:
+        """Send what is queued, stop the worker and wait for it (at most ``timeout`` seconds)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+            t = self._thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout)
+
+    @property
+    def queued(self) -> int:
+        return len(self._pending)
+
+    # ------------------------------------------------------------------ worker
+
+    def _take(self) -> tuple[list[_Pending], str] | None:
+        """Block until a batch is due; remove and return it (None: closed and drained). Holds the condition."""
+        with self._cond:
+            while True:
+                if not self._pending:
+                    if self._closed:
+                        return None
+                    self._cond.wait()
+                    continue
+                oldest = self._pending[0]
+                group = [p for p in self._pending if p.key == oldest.key]
+                now = time.monotonic()
+                due = oldest.t + self.max_wait_s
+                why = None
+                if len(group) >= self.batch_size:
+                    why = "full"
+                elif self._closed:
+                    why = "close"
+                elif now >= due:
+                    why = "wait"
+                elif self.expected is not None and 0 < self.expected() <= len(self._pending):
+                    why = "all_waiting"
+                if why is not None:
+                    batch = group[: self.batch_size]
+                    taken = {id(p) for p in batch}
+                    self._pending = [p for p in self._pending if id(p) not in taken]
+                    return batch, why
+                self._cond.wait(due - now)
+
+    def _loop(self) -> None:
+        while True:
+            got = self._take()
+            if got is None:
+                return
+            batch, why = got
+            t0 = time.monotonic()
+            live = [p for p in batch if p.future.set_running_or_notify_cancel()]
+            if not live:
+                continue
+            try:
+                results = list(self.fn([p.item for p in live]))
+                if len(results) != len(live):
+                    raise RuntimeError(f"{self.name}: batch function returned {len(results)} results "
+                                       f"for {len(live)} items")
+            except BaseException as exc:  # never let the worker die: every caller of this batch gets the error
+                self._record(live, why, t0, error=True)
+                for p in live:
+                    p.future.set_exception(exc)
+                continue
+            self._record(live, why, t0, error=False)
+            for p, r in zip(live, results):
+                p.future.set_result(r)
+
+    def _record(self, batch: list[_Pending], why: str, t0: float, error: bool) -> None:
+        s = self.stats
+        s.batches += 1
+        s.items += len(batch)
+        s.errors += int(error)
+        s.sizes[len(batch)] += 1
+        s.flush[why] += 1
+        s.wait_s += sum(t0 - p.t for p in batch)
