@@ -18,7 +18,8 @@ sweep_name: sweep     # folder of a multirun under results/sweeps/
 seed: 0
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
 protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.evaluate.PROTOCOLS)
-workers: 1            # episodes in flight at once (threads; for API/vLLM backends)
+workers: 1            # episodes in flight at once (threads; local models batch their calls across them)
+shard: null           # "i/n": run only shard i of n of the selected episodes, into <out_dir>/shard-i-of-n/ (tea-merge joins them)
 resume: true          # skip episodes whose evaluate.json exists; refuse a run folder made by another config
 progress: true
 
@@ -72,4 +73,4 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [workers, progress, resume, sweep_name]
+        exclude_keys: [workers, progress, resume, sweep_name, shard]

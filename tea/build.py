@@ -103,10 +103,24 @@ def dataset_root(cfg: DictConfig):
     return root
 
 
-def load_dataset(cfg: DictConfig):
-    from tea.data.a2a import load_dataset as _load
+def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
+    """The run's ``shard`` as (i, n), or None. A malformed value stops the run with one line."""
+    from tea.shard import parse_shard
 
+    try:
+        return parse_shard(cfg.get("shard"))
+    except ValueError as e:
+        raise SystemExit(f"config error: {e}") from None
+
+
+def load_dataset(cfg: DictConfig):
+    """The selected episodes (``dataset.scenes``, ``ids``, ``limit``), then this run's shard of them (``shard``)."""
+    from tea.data.a2a import load_dataset as _load
+    from tea.shard import select_shard
+
+    spec = shard_spec(cfg)
     d = cfg.dataset
     root = dataset_root(cfg)
-    return _load(root, scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
-                 ground_file=d.get("ground_file"), on_error="skip")
+    ds = _load(root, scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
+               ground_file=d.get("ground_file"), on_error="skip")
+    return select_shard(ds, None if spec is None else f"{spec[0]}/{spec[1]}")

@@ -238,6 +238,77 @@ def summarise(
     return summary
 
 
+def subtask_count(episode: Episode, ep_dir: Path | str) -> int | None:
+    """The STL length (the paper's complexity split); agents without a planner fall back to the synthetic
+    ground-truth subtask count when there is one, else None (the episode then counts in "all" only)."""
+    ep_dir = Path(ep_dir)
+    if (ep_dir / STL_FILE).exists():
+        n = len(read_stl(ep_dir / STL_FILE))
+        if n:
+            return n
+    if episode.path is not None and (episode.path / "gt" / "gt.json").exists():
+        from tea.data.synth import load_gt_episode
+
+        return load_gt_episode(episode.path).get("subtask_count")
+    return None
+
+
+def run_summary(
+    run_dir: Path | str,
+    episodes: Sequence[Episode],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]] = (),
+    context: Mapping[str, Any] | None = None,
+    interrupted: bool = False,
+) -> tuple[dict[str, Any], list[EpisodeResult]]:
+    """A run folder's summary.json object, from its episode folders alone (evaluate.json, episode.json,
+    tea_metrics.json), so a run and the merge of its shards (``tea.merge``) write the same summary.
+
+    Args:
+        run_dir: the run folder; episodes without ``{id}/evaluate.json`` count as missing.
+        episodes: the run's selected episodes, in dataset order.
+        errors: skipped episodes (``kind``: data | run | infra); the infra ones are counted apart.
+        context: name, agent, models, stand_in, mode (first keys of the summary).
+    Returns:
+        (summary, the scored episode results in dataset order).
+    """
+    import json
+
+    from tea import tea_metrics as tm
+
+    run_dir = Path(run_dir)
+    scored: list[EpisodeResult] = []
+    plan_failed: list[str] = []
+    calls = steps = 0
+    tcounts = tm.empty_counts()
+    have_t = False
+    missing: list[str] = []
+    for ep in episodes:
+        d = run_dir / ep.episode_id
+        if not (d / EVALUATE_FILE).is_file():
+            missing.append(ep.episode_id)
+            continue
+        ev = read_evaluate(d / EVALUATE_FILE)
+        scored.append(EpisodeResult.from_json(ev, scene=ep.scene, ground=ep.ground, n_subtasks=subtask_count(ep, d)))
+        if (d / "episode.json").exists():
+            info = json.loads((d / "episode.json").read_text())
+            calls += info.get("calls", 0)
+            steps += info.get("steps", 0)
+            if info.get("error"):
+                plan_failed.append(ep.episode_id)
+        if (d / "tea_metrics.json").exists():
+            tcounts = tm.merge(tcounts, json.loads((d / "tea_metrics.json").read_text()))
+            have_t = True
+    summary = summarise(
+        scored, protocol, missing_ids=missing, errors=errors, **dict(context or {}),
+        model_calls=calls, agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infra"),
+        plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
+    )
+    if have_t:
+        summary["traversability"] = tm.report(tcounts)
+    return summary, scored
+
+
 def rescore_run(
     data_root: Path | str,
     run_dir: Path | str,
@@ -302,7 +373,9 @@ __all__ = [
     "read_predict",
     "read_stl",
     "rescore_run",
+    "run_summary",
     "score_episode_dir",
+    "subtask_count",
     "summarise",
     "write_evaluate",
     "write_log",

@@ -34,7 +34,7 @@ log = logging.getLogger("tea")
 
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
-    "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
+    "workers", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
 )
@@ -124,11 +124,14 @@ class Runner:
     def __init__(self, cfg: DictConfig):
         from hydra.utils import instantiate
 
-        from tea.build import Components, build_agent, tea_config
+        from tea.build import Components, build_agent, shard_spec, tea_config
         from tea.evaluate import get_protocol
 
         self.cfg = cfg
+        self.shard = shard_spec(cfg)  # a shard writes its own folder under out_dir; tea-merge joins them
         self.out = Path(cfg.out_dir)
+        if self.shard is not None:
+            self.out = self.out / f"shard-{self.shard[0]}-of-{self.shard[1]}"
         self.protocol = get_protocol(cfg.protocol)
         self.components = Components(cfg)
         self.agent = build_agent(cfg, self.components)
@@ -168,6 +171,7 @@ class Runner:
             "prompt_hashes": prompt_hashes(), "protocol": self.protocol.name, "mode": self.cfg.mode,
             "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "argv": sys.argv[1:], "tea_version": _version(),
             "choices": _hydra_choices(),
+            "shard": None if self.shard is None else f"{self.shard[0]}/{self.shard[1]}",
         })
 
     def model_names(self) -> dict[str, str]:
@@ -186,6 +190,7 @@ class Runner:
     def run_one(self, episode) -> dict[str, Any] | None:
         """Run and write one episode. Evidence and GT metrics are taken step by step, then the step's masks and
         images are dropped, so memory stays flat however long the episode or many the masks."""
+        from tea.batching import EPISODES
         from tea.loop import run_episode
 
         tmp = self.out / f".{episode.episode_id}.tmp-{os.getpid()}-{threading.get_ident()}"
@@ -209,7 +214,8 @@ class Runner:
             rec.tea_result = None
 
         try:
-            run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step)
+            with EPISODES.track():  # local models' batching schedulers count the episodes in flight
+                run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step)
             return self.write_episode(episode, run, tmp, counts)
         finally:
             if tmp.exists():  # anything that stopped the episode before its rename: leave no half folder
@@ -298,7 +304,7 @@ class Runner:
                 return None
             except InfrastructureError as e:
                 with self.lock:
-                    self.infra_errors.append({"episode": ep.episode_id, "reason": str(e)})
+                    self.infra_errors.append({"episode": ep.episode_id, "reason": str(e), "kind": "infra"})
                 log.error("%s: model service failed, episode left for a rerun: %s", ep.episode_id, e)
                 return None
             except Exception as e:  # a broken episode is reported and skipped, never the end of the run
@@ -339,72 +345,46 @@ class Runner:
 
     def summarise(self, dataset, interrupted: bool) -> dict[str, Any]:
         from tea import results
-        from tea import tea_metrics as tm
         from tea.data.writer import atomic_write_json
-        from tea.evaluate import EpisodeResult, format_summary, format_table
 
-        scored = []
-        plan_failed: list[str] = []
-        calls = steps = 0
-        tcounts = tm.empty_counts()
-        have_t = False
-        for ep in dataset.episodes:
-            d = self.out / ep.episode_id
-            if not (d / "evaluate.json").is_file():
-                continue
-            ev = results.read_evaluate(d / "evaluate.json")
-            scored.append(EpisodeResult.from_json(ev, scene=ep.scene, ground=ep.ground, n_subtasks=subtask_count(ep, d)))
-            if (d / "episode.json").exists():
-                info = json.loads((d / "episode.json").read_text())
-                calls += info.get("calls", 0)
-                steps += info.get("steps", 0)
-                if info.get("error"):
-                    plan_failed.append(ep.episode_id)
-            if (d / "tea_metrics.json").exists():
-                tcounts = tm.merge(tcounts, json.loads((d / "tea_metrics.json").read_text()))
-                have_t = True
-        missing = [ep.episode_id for ep in dataset.episodes if not (self.out / ep.episode_id / "evaluate.json").is_file()]
-        summary = results.summarise(
-            scored, self.protocol, missing_ids=missing, errors=self.errors + self.infra_errors,
-            name=self.cfg.name, agent=self.agent.name, models=self.model_names(), stand_in=self.is_stand_in(),
-            mode=self.cfg.mode, model_calls=calls, agent_steps=steps, infra_errors=len(self.infra_errors),
-            plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=interrupted,
+        summary, scored = results.run_summary(
+            self.out, dataset.episodes, self.protocol, self.errors + self.infra_errors,
+            context={"name": self.cfg.name, "agent": self.agent.name, "models": self.model_names(),
+                     "stand_in": self.is_stand_in(), "mode": self.cfg.mode},
+            interrupted=interrupted,
         )
-        if have_t:
-            summary["traversability"] = tm.report(tcounts)
         results.write_summary(self.out, summary)
         atomic_write_json(self.out / "errors.json", self.errors + self.infra_errors)
-        title = f"{self.cfg.name}  [agent: {self.agent.name}]"
-        if summary["stand_in"]:
-            title += "  (heuristic stand-in models: not a paper result)"
-        print(title)
-        print(format_summary(summary))
-        if scored:
-            for by in ("subtasks", "scene", "ground"):
-                print(format_table(scored, by, method=self.agent.name))
-        if have_t:
-            print(format_traversability(summary["traversability"]))
-        if plan_failed:
-            print(f"plan failed (no usable subtask list; scored as no prediction): {len(plan_failed)}: "
-                  + ", ".join(plan_failed[:8]))
-        print(f"model calls: {calls} over {steps} agent steps; results in {self.out}")
+        print_summary(summary, scored, self.out)
         return summary
 
 
+def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
+    """The paper-style tables of a run summary (``tea.results.run_summary``) on stdout."""
+    from tea.evaluate import format_summary, format_table
+
+    title = f"{summary.get('name')}  [agent: {summary.get('agent')}]"
+    if summary.get("stand_in"):
+        title += "  (heuristic stand-in models: not a paper result)"
+    print(title)
+    print(format_summary(summary))
+    if scored:
+        for by in ("subtasks", "scene", "ground"):
+            print(format_table(scored, by, method=summary.get("agent")))
+    if "traversability" in summary:
+        print(format_traversability(summary["traversability"]))
+    plan_failed = summary.get("plan_failed_ids") or []
+    if plan_failed:
+        print(f"plan failed (no usable subtask list; scored as no prediction): {len(plan_failed)}: "
+              + ", ".join(plan_failed[:8]))
+    print(f"model calls: {summary.get('model_calls', 0)} over {summary.get('agent_steps', 0)} agent steps; "
+          f"results in {out}")
+
+
 def subtask_count(episode, ep_dir: Path) -> int | None:
-    """The STL length (the paper's complexity split); agents without a planner fall back to the synthetic
-    ground-truth subtask count when there is one, else None (the episode then counts in "all" only)."""
-    from tea import results
+    from tea.results import subtask_count as _count
 
-    if (ep_dir / "STL.json").exists():
-        n = len(results.read_stl(ep_dir / "STL.json"))
-        if n:
-            return n
-    if episode.path is not None and (episode.path / "gt" / "gt.json").exists():
-        from tea.data.synth import load_gt_episode
-
-        return load_gt_episode(episode.path).get("subtask_count")
-    return None
+    return _count(episode, ep_dir)
 
 
 def format_traversability(r: dict[str, Any]) -> str:

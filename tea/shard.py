@@ -1,0 +1,63 @@
+"""``shard=i/n``: a deterministic split of the selected episodes, so n machines (or SLURM array tasks) each run
+one part of a run and ``tea-merge`` joins the parts.
+
+Rule: sort the ids of the selected episodes (broken ones included, so each is reported by exactly one shard) and
+give shard ``i`` every n-th, starting at the i-th: ``sorted(ids)[i::n]``. Shards are disjoint, cover the
+selection, and differ in size by at most one. The selection itself (``dataset.scenes``, ``ids``, ``limit``)
+happens first and must be the same in every shard. Each shard writes ``<out_dir>/shard-<i>-of-<n>/``; ``shard`` is
+result-neutral (left out of the config hash), so every shard's run.json carries the same hash.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+from typing import Any, Sequence
+
+_SPEC = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
+
+
+def parse_shard(spec: Any) -> tuple[int, int] | None:
+    """``None``/``""`` -> None (no sharding); ``"i/n"`` (0 <= i < n) -> (i, n); else ValueError naming the value."""
+    if spec is None or (isinstance(spec, str) and spec.strip() in ("", "null", "none", "None")):
+        return None
+    m = _SPEC.match(str(spec))
+    if not m:
+        raise ValueError(f"shard={spec!r}: expected 'i/n' with 0 <= i < n (e.g. shard=0/4), or null")
+    i, n = int(m.group(1)), int(m.group(2))
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(f"shard={spec!r}: needs n >= 1 and 0 <= i < n (the shards of n=4 are 0/4 .. 3/4)")
+    return i, n
+
+
+def shard_ids(ids: Sequence[str], index: int, count: int) -> list[str]:
+    """The ids of shard ``index`` of ``count``: every ``count``-th of the sorted ids, from the ``index``-th."""
+    return sorted(set(ids))[index::count]
+
+
+def shard_folder(spec: Any) -> str | None:
+    """``"1/4"`` -> ``"shard-1-of-4"`` (the shard's run folder under ``out_dir``); None when not sharded."""
+    p = parse_shard(spec)
+    return None if p is None else f"shard-{p[0]}-of-{p[1]}"
+
+
+def select_shard(dataset, spec: Any):
+    """The ``Dataset`` restricted to one shard (episodes and broken-episode errors); unchanged for no shard."""
+    p = parse_shard(spec)
+    if p is None:
+        return dataset
+    ids = [ep.episode_id for ep in dataset.episodes] + [error_episode(e, dataset.root) for e in dataset.errors]
+    keep = set(shard_ids(ids, *p))
+    return replace(dataset, episodes=[ep for ep in dataset.episodes if ep.episode_id in keep],
+                   errors=[e for e in dataset.errors if error_episode(e, dataset.root) in keep])
+
+
+def error_episode(error, root) -> str:
+    """The episode folder a dataset error is about (its path may be a file inside the folder)."""
+    from pathlib import Path
+
+    path = Path(error.path)
+    try:
+        return path.relative_to(root).parts[0]
+    except (ValueError, IndexError):
+        return path.name
