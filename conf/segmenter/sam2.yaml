@@ -21,3 +21,5 @@ crop_n_points_downscale_factor: 1
 min_mask_region_area: 0
 multimask_output: true
 max_masks: null
+encoder_batch_size: 8     # image-encoder calls of episodes segmenting at once share one batch (1: off)
+encoder_max_wait_ms: 5.0  # longest a frame waits for others to join its encoder batch

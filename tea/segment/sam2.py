@@ -203,6 +203,12 @@ class Sam2Segmenter(SegmenterBase):
         min_mask_region_area: fill holes and remove islands smaller than this many pixels (0 disables).
         multimask_output: three masks per point (SAM's default for automatic generation) or one.
         max_masks: keep at most this many masks after sorting (None: all).
+        encoder_batch_size: image-encoder calls of concurrently segmenting episodes are batched up to this many
+            crops (a ``tea.batching.BatchScheduler``; 1: no batching, each image encoded alone).
+        encoder_max_wait_ms: longest a crop waits for others to join its encoder batch.
+
+    Episodes in threads share one segmenter: the encoder goes through the batching scheduler, the prompt decoder
+    runs one image at a time under a device lock, and preprocessing runs in each caller's thread.
     """
 
     name = "sam2"
@@ -229,6 +235,8 @@ class Sam2Segmenter(SegmenterBase):
         min_mask_region_area: int = 0,
         multimask_output: bool = True,
         max_masks: int | None = None,
+        encoder_batch_size: int = 8,
+        encoder_max_wait_ms: float = 5.0,
     ) -> None:
         if int(points_per_side) < 1 or int(points_per_batch) < 1:
             raise ValueError("points_per_side and points_per_batch must be >= 1")
@@ -251,9 +259,14 @@ class Sam2Segmenter(SegmenterBase):
         self.min_mask_region_area = int(min_mask_region_area)
         self.multimask_output = bool(multimask_output)
         self.max_masks = None if max_masks is None else int(max_masks)
+        if int(encoder_batch_size) < 1 or float(encoder_max_wait_ms) < 0:
+            raise ValueError("encoder_batch_size must be >= 1 and encoder_max_wait_ms >= 0")
+        self.encoder_batch_size = int(encoder_batch_size)
+        self.encoder_max_wait_ms = float(encoder_max_wait_ms)
         self._loaded: LoadedSam2 | None = None
-        # episodes run in threads share one segmenter: load once, and run one image at a time on the device
-        self._lock = threading.RLock()
+        self._lock = threading.RLock()  # loading, once
+        self._device_lock = threading.Lock()  # the prompt decoder (and the unbatched encoder): one image at a time
+        self._encoder: Any = None  # BatchScheduler of image-encoder calls, made on first use
 
     # ------------------------------------------------------------------ loading
 
@@ -295,8 +308,38 @@ class Sam2Segmenter(SegmenterBase):
 
     def _segment(self, image: np.ndarray) -> list[Segment]:
         self.load()
-        with self._lock:
-            return self._generate(image)
+        return self._generate(image)
+
+    # ------------------------------------------------------------------ the image encoder, batched
+
+    def encoder_scheduler(self):
+        """The scheduler that batches image-encoder calls across threads (one per segmenter)."""
+        if self._encoder is None:
+            with self._lock:
+                if self._encoder is None:
+                    from tea.batching import EPISODES, BatchScheduler
+
+                    self._encoder = BatchScheduler(self._encode_batch, batch_size=self.encoder_batch_size,
+                                                   max_wait_ms=self.encoder_max_wait_ms,
+                                                   key=lambda pv: tuple(pv.shape), expected=EPISODES,
+                                                   name=f"sam2-encoder:{checkpoint_name(self.model)}")
+        return self._encoder
+
+    def _encode_batch(self, items: list) -> list[list]:
+        """Pixel values (1, 3, S, S) of several crops -> each crop's multi-level embeddings, one encoder call."""
+        import torch
+
+        lm = self.loaded
+        with torch.inference_mode():
+            pv = torch.cat(items).to(lm.device, getattr(torch, lm.dtype))
+            levels = lm.model.get_image_embeddings(pv)
+        return [[lvl[i : i + 1] for lvl in levels] for i in range(len(items))]
+
+    def _encode(self, pixel_values) -> list:
+        if self.encoder_batch_size <= 1:
+            with self._device_lock:
+                return self._encode_batch([pixel_values])[0]
+        return self.encoder_scheduler()(pixel_values)
 
     def _generate(self, image: np.ndarray) -> list[Segment]:
         import torch
@@ -338,18 +381,25 @@ class Sam2Segmenter(SegmenterBase):
     def _process_crop(self, rgb: np.ndarray, box: tuple[int, int, int, int], side: int, full_hw: tuple[int, int]):
         """Masks (full-image size, bool), predicted IoUs and boxes (x0, y0, x1, y1, full-image coords) of one crop,
         after the IoU / stability filters and the per-crop box NMS."""
-        import torch
-        import torch.nn.functional as F
-
         lm = self.loaded
-        net, dev = lm.model, lm.device
-        torch_dtype = getattr(torch, lm.dtype)
         x0, y0, x1, y1 = box
         crop = rgb[y0:y1, x0:x1]
         ch, cw = crop.shape[:2]
 
         pixel_values = lm.processor.image_processor(images=crop, return_tensors="pt")["pixel_values"]
-        embeddings = net.get_image_embeddings(pixel_values.to(dev, torch_dtype))  # once per crop
+        embeddings = self._encode(pixel_values)  # once per crop, batched with other episodes' crops
+        with self._device_lock:
+            return self._decode_crop(embeddings, box, side, full_hw, (ch, cw))
+
+    def _decode_crop(self, embeddings, box, side, full_hw, crop_hw):
+        """The prompt-grid part of ``_process_crop`` on a crop's embeddings (under the device lock)."""
+        import torch
+        import torch.nn.functional as F
+
+        lm = self.loaded
+        net, dev = lm.model, lm.device
+        x0, y0, x1, y1 = box
+        ch, cw = crop_hw
         # prompts live in the model's square input frame; the processor resizes without keeping the aspect ratio
         size = net.config.prompt_encoder_config.image_size
         grid = point_grid(side) * np.array([cw, ch], dtype=np.float64)  # crop pixel coords (x, y)

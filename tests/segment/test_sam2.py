@@ -229,3 +229,33 @@ def test_loads_video_format_checkpoint(ckpt_dir, tmp_path, frame):
     seg = Sam2Segmenter(model="test-org/sam2-tiny-video", checkpoints_dir=str(tmp_path), **PERMISSIVE, points_per_side=2)
     segs = seg.segment(frame)
     assert len(segs) >= 1 and segs[0].mask.shape == (360, 640)
+
+
+@pytest.mark.slow
+def test_encoder_batched_across_threads_gives_the_same_masks(ckpt_dir):
+    """Three episodes segmenting at once share one image-encoder call; masks equal encoding one by one."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tea.batching import EPISODES
+
+    frames = [field_frame(360, 640, seed=s) for s in range(3)]
+    alone = _seg(ckpt_dir, points_per_side=3, encoder_batch_size=1)
+    ref = [alone.segment(f) for f in frames]
+    seg = _seg(ckpt_dir, points_per_side=3, encoder_batch_size=8, encoder_max_wait_ms=30_000).load()
+    barrier = threading.Barrier(3)
+
+    def episode(f):
+        with EPISODES.track():
+            barrier.wait()  # all three in flight: the encoder batch goes as soon as all three crops are queued
+            return seg.segment(f)
+
+    with ThreadPoolExecutor(3) as pool:
+        got = list(pool.map(episode, frames))
+    stats = seg.encoder_scheduler().stats
+    assert stats.batches == 1 and stats.sizes == {3: 1}
+    for a, b in zip(ref, got):
+        assert len(a) == len(b) > 0
+        for sa, sb in zip(a, b):
+            assert (sa.mask != sb.mask).mean() < 1e-3 and abs(sa.score - sb.score) < 1e-3
+    assert seg._key_params() == alone._key_params()  # batching is not part of the segment cache key
