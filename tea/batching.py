@@ -7,9 +7,13 @@ items of one group (``key``: e.g. generation settings, since one ``generate`` ca
 function once, and hands each result back to its caller. An exception of a batch goes to every caller of that batch
 and to no one else.
 
-Flush rules, in order: the oldest item's group is full; the oldest item has waited ``max_wait_ms``; every caller
-that could submit is already waiting (``expected()``: e.g. the number of episodes in flight; 0 = unknown), so
-waiting longer cannot grow the batch; the scheduler is closing.
+Flush rules, in order: the oldest item's group is full; the scheduler is closing; the oldest item has waited
+``max_wait_ms`` counted from its submit or from the end of the previous batch, whichever is later (callers are
+closed loops: the callers of the batch that just finished submit their next item a moment later, so a partial
+batch that queued up while the worker was busy gets ``max_wait_ms`` of idle worker time to fill, instead of
+being sent at once and locking the callers into alternating half batches); every caller that could submit is
+already waiting (``expected()``: e.g. the number of episodes in flight; 0 = unknown), so waiting longer cannot
+grow the batch. An item thus waits at most the running batch's time plus ``max_wait_ms``.
 
 The worker is a daemon thread started on the first submit, so an unclosed scheduler never holds up interpreter
 exit; ``close()`` flushes what is queued and joins it.
@@ -119,6 +123,7 @@ class BatchScheduler(Generic[T, R]):
         self._cond = threading.Condition()
         self._closed = False
         self._thread: threading.Thread | None = None
+        self._free_since = 0.0  # time.monotonic() when the last batch finished
 
     def __repr__(self) -> str:
         return (f"BatchScheduler({self.name!r}, batch_size={self.batch_size}, "
@@ -171,7 +176,7 @@ class BatchScheduler(Generic[T, R]):
                 oldest = self._pending[0]
                 group = [p for p in self._pending if p.key == oldest.key]
                 now = time.monotonic()
-                due = oldest.t + self.max_wait_s
+                due = max(oldest.t, self._free_since) + self.max_wait_s
                 why = None
                 if len(group) >= self.batch_size:
                     why = "full"
@@ -207,10 +212,14 @@ class BatchScheduler(Generic[T, R]):
                 self._record(live, why, t0, error=True)
                 for p in live:
                     p.future.set_exception(exc)
+                with self._cond:
+                    self._free_since = time.monotonic()
                 continue
             self._record(live, why, t0, error=False)
             for p, r in zip(live, results):
                 p.future.set_result(r)
+            with self._cond:
+                self._free_since = time.monotonic()
 
     def _record(self, batch: list[_Pending], why: str, t0: float, error: bool) -> None:
         s = self.stats

@@ -76,7 +76,8 @@ class HFChatModel(BaseChatModel):
         device_map: accelerate placement (``auto``, ``cpu``, ``cuda:0``, a dict) or ``None``.
         attn_implementation: ``sdpa``, ``flash_attention_2``, ``eager``, or ``None`` for the library default.
         batch_size: most requests per ``generate`` call (``chat_batch`` chunks, the scheduler gathers up to it).
-        max_wait_ms: longest a request waits in the dynamic-batching scheduler for others to join its batch.
+        max_wait_ms: longest the dynamic-batching scheduler holds a partial batch back for others to join it
+            (small next to a generate call of a real model; see tea.batching).
         min_pixels, max_pixels: image resolution bounds for the processor (``None`` keeps the checkpoint's).
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         trust_remote_code: passed to ``from_pretrained`` (off by default).
@@ -91,7 +92,7 @@ class HFChatModel(BaseChatModel):
         device_map: Any = "auto",
         attn_implementation: str | None = "sdpa",
         batch_size: int = 8,
-        max_wait_ms: float = 10.0,
+        max_wait_ms: float = 50.0,
         min_pixels: int | None = None,
         max_pixels: int | None = None,
         temperature: float = 1e-4,
