@@ -7,7 +7,9 @@ checkpoints_dir: ${oc.env:TEA_CHECKPOINTS,checkpoints}
 dtype: auto                # the checkpoint's (bfloat16 for Qwen2.5-VL); or bfloat16 | float16 | float32
 device_map: auto           # accelerate placement over the visible GPUs (CPU if none)
 attn_implementation: sdpa  # or flash_attention_2 when installed
-batch_size: 8              # requests per generate() call in chat_batch
+batch_size: 8              # most requests per generate() call: the scheduler batches all episodes' calls up to it
+max_wait_ms: 50            # longest a partial batch is held back for more episodes' requests (docs/scaling.md)
+batching: null             # null: on for this local backend; false: off (each call generates alone)
 min_pixels: null           # null keeps the processor's
 max_pixels: 401408         # 512 * 28 * 28: a 640x360 frame keeps its resolution (~300 visual tokens)
 trust_remote_code: false
