@@ -16,7 +16,9 @@ already waiting (``expected()``: e.g. the number of episodes in flight; 0 = unkn
 grow the batch. An item thus waits at most the running batch's time plus ``max_wait_ms``.
 
 The worker is a daemon thread started on the first submit, so an unclosed scheduler never holds up interpreter
-exit; ``close()`` flushes what is queued and joins it.
+exit; ``close()`` flushes what is queued and joins it. An idle worker (nothing queued for ``idle_exit_s``) ends
+and the next submit starts a new one, so a finished run's scheduler holds no thread, and its thread no
+reference to the model (a multirun sweep builds a new model per job; the old one must be freeable).
 """
 
 from __future__ import annotations
@@ -97,6 +99,7 @@ class BatchScheduler(Generic[T, R]):
         expected: -> how many callers could submit right now (0 or None: unknown); when that many items are
             queued nobody else can join, so the batch goes at once.
         name: for the worker thread's name and messages.
+        idle_exit_s: an idle worker thread ends after this long (the next submit starts another).
     """
 
     def __init__(
@@ -107,6 +110,7 @@ class BatchScheduler(Generic[T, R]):
         key: Callable[[T], Hashable] | None = None,
         expected: Callable[[], int] | None = None,
         name: str = "batch",
+        idle_exit_s: float = 2.0,
     ) -> None:
         if int(batch_size) < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
@@ -118,6 +122,7 @@ class BatchScheduler(Generic[T, R]):
         self.key = key
         self.expected = expected
         self.name = name
+        self.idle_exit_s = float(idle_exit_s)
         self.stats = BatchStats()
         self._pending: list[_Pending] = []
         self._cond = threading.Condition()
@@ -171,7 +176,9 @@ class BatchScheduler(Generic[T, R]):
                 if not self._pending:
                     if self._closed:
                         return None
-                    self._cond.wait()
+                    if not self._cond.wait(self.idle_exit_s) and not self._pending:
+                        self._thread = None  # idle: end; submit() starts a new worker
+                        return None
                     continue
                 oldest = self._pending[0]
                 group = [p for p in self._pending if p.key == oldest.key]

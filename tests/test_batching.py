@@ -153,3 +153,26 @@ def test_episodes_counter_is_shared():
     with EPISODES.track(), EPISODES.track():
         assert EPISODES() == before + 2
     assert EPISODES() == before
+
+
+def test_idle_worker_ends_and_frees_the_model():
+    import gc
+    import weakref
+
+    class Model:
+        def run(self, items):
+            return items
+
+    model = Model()
+    ref = weakref.ref(model)
+    sched = BatchScheduler(model.run, batch_size=2, max_wait_ms=0, idle_exit_s=0.05)
+    assert sched(1) == 1
+    deadline = time.monotonic() + 5
+    while sched._thread is not None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert sched._thread is None  # no thread left behind by an idle scheduler
+    assert sched(2) == 2  # the next submit starts a new worker
+    time.sleep(0.3)
+    del sched, model
+    gc.collect()
+    assert ref() is None  # nothing keeps the model alive once its scheduler is gone
