@@ -21,6 +21,12 @@ class NullTracker:
     def log_summary(self, summary: dict[str, Any]) -> None:
         pass
 
+    def log_metrics(self, metrics: dict[str, Any], step: int | None = None) -> None:
+        """Generic numeric metrics (e.g. training losses, learning rate, eval scores) at an optional step."""
+
+    def log_images(self, images: dict[str, Any], step: int | None = None) -> None:
+        """Named BGR uint8 images (h, w, 3), e.g. predicted vs GT masks."""
+
     def finish(self) -> None:
         pass
 
@@ -55,6 +61,19 @@ class WandbTracker(NullTracker):
                     if agg.get(m) is not None:
                         flat[f"{by}/{g}/{m}"] = agg[m]
         self.run.summary.update(flat)
+
+    def log_metrics(self, metrics: dict[str, Any], step: int | None = None) -> None:
+        if self.run is not None:
+            row = {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+            self.run.log(row, step=step) if step is not None else self.run.log(row)
+
+    def log_images(self, images: dict[str, Any], step: int | None = None) -> None:
+        if self.run is None or not images:
+            return
+        import wandb
+
+        row = {k: wandb.Image(v[..., ::-1].copy()) for k, v in images.items()}  # wandb wants RGB
+        self.run.log(row, step=step) if step is not None else self.run.log(row)
 
     def finish(self) -> None:
         if self.run is not None:

@@ -116,6 +116,16 @@ def _hf_cache_snapshot(model: str) -> Path | None:
     return snap if _has_weights(snap) else None
 
 
+def local_weights_fingerprint(model: str) -> str | None:
+    """Size and mtime of the weight files when ``model`` is a local folder (None for hub ids): part of the segment
+    cache key, so masks cached for an earlier checkpoint written to the same folder are not served for a new one."""
+    p = Path(str(model)).expanduser()
+    if not p.is_dir():
+        return None
+    parts = [f"{f}:{(p / f).stat().st_size}:{(p / f).stat().st_mtime_ns}" for f in _WEIGHT_FILES if (p / f).is_file()]
+    return ";".join(parts) or None
+
+
 def resolve_device(device: str = "auto") -> str:
     import torch
 
@@ -273,7 +283,7 @@ class Sam2Segmenter(SegmenterBase):
     def _key_params(self) -> dict[str, Any]:
         # device is left out (same masks up to float noise); the resolved dtype is in, bf16 masks differ from fp32
         dtype = self._loaded.dtype if self._loaded else resolve_dtype(self.dtype, resolve_device(self.device))
-        return {
+        key = {
             "model": self.model,
             "dtype": dtype,
             "points_per_side": self.points_per_side,
@@ -290,6 +300,10 @@ class Sam2Segmenter(SegmenterBase):
             "multimask_output": self.multimask_output,
             "max_masks": self.max_masks,
         }
+        weights = local_weights_fingerprint(self.model)
+        if weights is not None:  # a local folder (e.g. a fine-tuned checkpoint) retrained under the same path
+            key["weights"] = weights
+        return key
 
     # ------------------------------------------------------------------ generation
 

@@ -1,0 +1,370 @@
+"""``scripts/finetune_segmenter.py``: fine-tune SAM 2 (``model=sam2``) or fit the superpixel segmenter
+(``model=superpixel``) on GT instance masks, evaluate before / after on held-out episodes, write the checkpoint.
+
+Output folder ``${checkpoints_dir}/${name}`` (multirun: one subfolder per override set):
+
+    config.json model.safetensors processor_config.json   the transformers checkpoint (sam2)
+    finetune_config.yaml     the resolved config (secrets redacted)
+    metrics.json             {"before": {...}, "after": {...}, "loss": {"first", "last"}, "split": {...}, ...}
+    train_log.jsonl          one row per logged step (loss parts, lr, images/s)
+    examples/*.png           held-out frames: GT | predicted masks, before and after
+    segmenter.yaml           (superpixel) the fitted segmenter config, also written to model.segmenter_config
+
+A config mistake stops the run before any training with one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("tea.finetune")
+
+METRIC_ROWS = ("miou", "recall", "zone_accuracy", "overall_accuracy", "gt_instances", "frames", "masks_per_frame",
+               "seconds_per_frame")
+
+
+class ConfigError(ValueError):
+    """A user's configuration mistake: reported in one line, exit code 2."""
+
+
+# --------------------------------------------------------------------------- data
+
+
+def load_split(cfg) -> dict[str, Any]:
+    """{"train": [Sample], "heldout": [Sample], "train_ids", "heldout_ids", "source"} for ``cfg.data``."""
+    from hydra.utils import instantiate
+
+    from tea.finetune.data import (DatasetError, check_samples, coco_samples, split_by_episode,
+                                   synthetic_episodes, synthetic_samples)
+
+    d = cfg.data
+    source = str(d.source)
+    if source == "synthetic":
+        root = Path(str(d.root_dir)) if d.get("root_dir") else Path(str(instantiate(d.root)))
+        eps = synthetic_episodes(root, None if d.ground in (None, "all") else d.ground)
+        train_ids, held_ids = split_by_episode([p.name for p in eps], d.heldout_fraction, d.split_seed,
+                                               None if d.heldout_ids is None else list(d.heldout_ids))
+        by_id = {p.name: p for p in eps}
+        kw = dict(classes=None if d.classes is None else list(d.classes), exclude_classes=list(d.exclude_classes or []),
+                  frame_stride=d.frame_stride, max_frames_per_episode=d.max_frames_per_episode,
+                  min_area_px=d.min_area_px, robot=d.robot)
+        train = synthetic_samples([by_id[i] for i in train_ids], **kw)
+        held = synthetic_samples([by_id[i] for i in held_ids], **kw)
+        where = str(root)
+    elif source == "coco":
+        if not d.train.annotations or not d.train.images:
+            raise ConfigError("data=coco needs data.train.annotations=FILE.json and data.train.images=FOLDER")
+        cats = None if d.categories is None else list(d.categories)
+        samples = coco_samples(d.train.annotations, d.train.images, cats, d.min_area_px)
+        if d.heldout.annotations:
+            held = coco_samples(d.heldout.annotations, d.heldout.images or d.train.images, cats, d.min_area_px)
+            train = samples
+            train_ids = sorted({s.episode_id for s in train})
+            held_ids = sorted({s.episode_id for s in held})
+        else:
+            train_ids, held_ids = split_by_episode([s.episode_id for s in samples], d.heldout_fraction, d.split_seed,
+                                                   None if d.heldout_ids is None else list(d.heldout_ids))
+            train = [s for s in samples if s.episode_id in set(train_ids)]
+            held = [s for s in samples if s.episode_id in set(held_ids)]
+        where = str(d.train.annotations)
+    else:
+        raise ConfigError(f"data.source must be synthetic or coco, got {source!r}")
+    if set(train_ids) & set(held_ids):
+        raise DatasetError(f"{where}: episodes {sorted(set(train_ids) & set(held_ids))} are in both splits")
+    check_samples(train, "training", where)
+    check_samples(held, "held-out", where)
+    if cfg.eval.max_frames is not None:
+        held = held[: int(cfg.eval.max_frames)]
+    return {"train": train, "heldout": held, "train_ids": train_ids, "heldout_ids": held_ids, "source": where}
+
+
+# --------------------------------------------------------------------------- reporting
+
+
+def metrics_table(cols: dict[str, dict[str, Any]]) -> str:
+    names = list(cols)
+    lines = [f"{'metric':<20}" + "".join(f"{n:>12}" for n in names)]
+    for k in METRIC_ROWS:
+        cells = []
+        for n in names:
+            v = cols[n].get(k)
+            cells.append(f"{'-':>12}" if v is None else (f"{v:>12d}" if isinstance(v, int) else f"{v:>12.4f}"))
+        lines.append(f"{k:<20}" + "".join(cells))
+    return "\n".join(lines)
+
+
+def example_image(sample, pred: np.ndarray, max_masks: int = 64) -> np.ndarray:
+    """GT instances | predicted masks, each in random colours over the dimmed frame (BGR)."""
+    rng = np.random.default_rng(0)
+
+    def paint(masks):
+        out = (sample.image.astype(np.float32) * 0.4)
+        for m in masks[:max_masks]:
+            out[m] = out[m] * 0.3 + rng.integers(60, 255, 3) * 0.7
+        return out.astype(np.uint8)
+
+    return np.concatenate([paint(sample.masks), np.full((sample.shape[0], 4, 3), 255, np.uint8), paint(pred)], 1)
+
+
+def save_examples(folder: Path, tag: str, kept: list, tracker: Any, step: int | None = None) -> None:
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    images = {}
+    for s, pred in kept:
+        img = example_image(s, pred)
+        name = f"{tag}_{s.episode_id}_{Path(s.frame).stem}".replace("'", "_")
+        cv2.imwrite(str(folder / f"{name}.png"), img)
+        images[f"examples/{name}"] = img
+    if images and tracker is not None and hasattr(tracker, "log_images"):
+        tracker.log_images(images, step=step)
+
+
+def redacted(cfg) -> dict:
+    from omegaconf import OmegaConf
+
+    from tea.secrets import redact
+
+    return redact(OmegaConf.to_container(cfg, resolve=True))
+
+
+# --------------------------------------------------------------------------- sam2
+
+
+def _sam2_segmenter(cfg, model_path: str, loaded=None):
+    from tea.segment.sam2 import Sam2Segmenter
+
+    params = dict(cfg.eval.segmenter or {})
+    seg = Sam2Segmenter(model=model_path, checkpoints_dir=cfg.model.checkpoints_dir,
+                        device=cfg.trainer.device, dtype=cfg.eval.dtype, **params)
+    if loaded is not None:
+        seg._loaded = loaded  # evaluate the in-memory model (per-epoch evaluation)
+    return seg
+
+
+def _evaluate(cfg, seg, samples, examples: int = 0):
+    from tea.finetune.metrics import evaluate_segmenter
+
+    zone = {k: float(v) for k, v in cfg.eval.zone.items()}
+    return evaluate_segmenter(seg, samples, cfg.eval.tau_a, cfg.eval.iou_thresh, zone, keep_masks=examples)
+
+
+def _initial_model(cfg, tmp: Path) -> str:
+    """The model to start from: a hub id / folder, or (``model.init=tiny_random``) a tiny random SAM 2 in ``tmp``."""
+    from tea.segment.sam2 import save_tiny_random_sam2
+
+    init = str(cfg.model.init)
+    if init == "tiny_random":
+        return str(save_tiny_random_sam2(tmp / "tiny-random-sam2", int(cfg.model.tiny_image_size), int(cfg.seed)))
+    if init != "pretrained":
+        raise ConfigError(f"model.init must be pretrained or tiny_random, got {init!r}")
+    if not cfg.model.path:
+        raise ConfigError("model.path is empty: name a SAM 2.1 model (facebook/sam2.1-hiera-large) or a folder")
+    return str(cfg.model.path)
+
+
+def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
+    import torch
+
+    from tea.finetune.module import Sam2FinetuneModule
+    from tea.finetune.trainer import Trainer
+    from tea.segment.sam2 import LoadedSam2, load_sam2, resolve_device, resolve_dtype
+
+    with tempfile.TemporaryDirectory(prefix="tea-ft-") as tmpd:
+        start_model = _initial_model(cfg, Path(tmpd))
+        if cfg.eval_only:
+            # fail on a missing model before reading any data
+            from tea.segment.sam2 import resolve_sam2_weights
+
+            resolve_sam2_weights(start_model, cfg.model.checkpoints_dir)
+        split = load_split(cfg)
+        print(f"data: {split['source']}: train episodes {split['train_ids']} ({len(split['train'])} frames), "
+              f"held-out {split['heldout_ids']} ({len(split['heldout'])} frames)")
+        n_ex = int(cfg.eval.examples)
+        seg_before = _sam2_segmenter(cfg, start_model)
+        before, kept = _evaluate(cfg, seg_before, split["heldout"], n_ex)
+        save_examples(out / "examples", "before" if not cfg.eval_only else "eval", kept, tracker)
+        result: dict[str, Any] = {"model": str(cfg.model.path) if cfg.model.init == "pretrained" else "tiny_random",
+                                  "split": {"train": split["train_ids"], "heldout": split["heldout_ids"],
+                                            "train_frames": len(split["train"]),
+                                            "heldout_frames": len(split["heldout"])}}
+        if cfg.eval_only:
+            result["eval"] = before
+            print(metrics_table({"eval": before}))
+            return result
+        del seg_before
+
+        device = resolve_device(cfg.trainer.device)
+        loaded = load_sam2(start_model, cfg.model.checkpoints_dir, device, cfg.model.dtype,
+                           bool(cfg.model.allow_download))
+        m = cfg.model
+        aug = dict(cfg.data.augment) if cfg.data.augment else None
+        if aug and "scale" in aug:
+            aug["scale"] = tuple(aug["scale"])
+        module = Sam2FinetuneModule(loaded, freeze_encoder=m.freeze_encoder, train_modules=list(m.train_modules),
+                                    lora=dict(m.lora), prompts=dict(m.prompts), loss=dict(m.loss),
+                                    multimask_output=m.multimask_output,
+                                    cache_dtype=resolve_dtype(m.cache_dtype, device), views_per_frame=cfg.data.views_per_frame,
+                                    augment=aug)
+        tcfg = {k: v for k, v in dict(cfg.trainer).items()}
+        trainer = Trainer(**tcfg)
+        trainer.setup(module)
+        t0 = time.perf_counter()
+        items = module.build_items(split["train"], seed=int(cfg.seed), autocast=trainer.accelerator.autocast,
+                                   progress=bool(cfg.progress))
+        cache_s = time.perf_counter() - t0
+        counts = module.parameter_counts()
+        print(f"model: {counts['trainable']:,} of {counts['total']:,} parameters trained; "
+              f"{len(items)} training views ({'cached embeddings' if module.uses_cache else 'encoder in the loop'}, "
+              f"{cache_s:.1f}s to cache); {trainer.total_steps(len(items))} steps on {trainer.device} "
+              f"(precision {trainer.precision})")
+
+        def on_epoch_end(epoch: int, step: int) -> dict:
+            lm = LoadedSam2(module.merged_model(), module.processor, Path(start_model), device, str(loaded.dtype))
+            rep, _ = _evaluate(cfg, _sam2_segmenter(cfg, start_model, lm), split["heldout"], 0)
+            print(f"epoch {epoch} step {step}: held-out miou {rep['miou']}, recall {rep['recall']}")
+            return {k: v for k, v in rep.items() if isinstance(v, (int, float))} | {"epoch": epoch}
+
+        t1 = time.perf_counter()
+        history = trainer.fit(module, items, tracker, out / "train_log.jsonl", on_epoch_end)
+        train_s = time.perf_counter() - t1
+        module.save(out)
+        del module
+        if device.startswith("cuda"):
+            torch.cuda.empty_cache()
+        after, kept = _evaluate(cfg, _sam2_segmenter(cfg, str(out.resolve())), split["heldout"], n_ex)
+        save_examples(out / "examples", "after", kept, tracker, step=history[-1]["step"] if history else None)
+        result.update({
+            "before": before, "after": after,
+            "loss": {"first": history[0]["loss"], "last": history[-1]["loss"], "first_step": history[0]["step"],
+                     "last_step": history[-1]["step"]},
+            "train": {"steps": history[-1]["step"], "views": len(items), "seconds": train_s, "cache_seconds": cache_s,
+                      "images_per_s": history[-1]["images"] / max(train_s, 1e-9), "device": trainer.device,
+                      "precision": trainer.precision, "cached_encoder": items[0].embeddings is not None,
+                      "parameters": counts},
+        })
+        print(metrics_table({"before": before, "after": after}))
+        print(f"loss: first {result['loss']['first']:.4f} -> last {result['loss']['last']:.4f} "
+              f"({result['train']['steps']} steps, {train_s:.1f}s)")
+        return result
+
+
+# --------------------------------------------------------------------------- superpixel
+
+
+def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
+    from omegaconf import OmegaConf
+
+    from tea.finetune.superpixel_fit import fit_superpixel, write_segmenter_config
+    from tea.segment.superpixel import SuperpixelSegmenter
+
+    m = cfg.model
+    base_path = Path(str(m.base_config))
+    if not base_path.is_file():
+        raise ConfigError(f"model.base_config: {base_path} not found (the superpixel segmenter config to start from)")
+    base = OmegaConf.to_container(OmegaConf.load(base_path), resolve=True)
+    base.pop("_target_", None)
+    if m.segmenter_config and Path(str(m.segmenter_config)).stem in ("sam2", "superpixel", "zone"):
+        raise ConfigError(f"model.segmenter_config={m.segmenter_config} would overwrite a built-in segmenter config")
+    split = load_split(cfg)
+    print(f"data: {split['source']}: fit on {split['train_ids']} ({len(split['train'])} frames), "
+          f"score on {split['heldout_ids']} ({len(split['heldout'])} frames)")
+    n_ex = int(cfg.eval.examples)
+    before, kept = _evaluate(cfg, SuperpixelSegmenter(**base), split["heldout"], n_ex)
+    save_examples(out / "examples", "before", kept, tracker)
+    if cfg.eval_only:
+        print(metrics_table({"eval": before}))
+        return {"model": str(base_path), "eval": before}
+    zone = {k: float(v) for k, v in cfg.eval.zone.items()}
+    t0 = time.perf_counter()
+    best, study = fit_superpixel(split["train"], base, OmegaConf.to_container(m.space, resolve=True), m.n_trials,
+                                 m.objective, int(cfg.seed), cfg.eval.tau_a, cfg.eval.iou_thresh, zone, m.timeout_s)
+    fit_s = time.perf_counter() - t0
+    for t in study.trials:
+        if tracker is not None and hasattr(tracker, "log_metrics") and t.value is not None:
+            tracker.log_metrics({"fit/objective": t.value, **{f"fit/{k}": v for k, v in t.params.items()}}, step=t.number)
+    after, kept = _evaluate(cfg, SuperpixelSegmenter(**best), split["heldout"], n_ex)
+    save_examples(out / "examples", "after", kept, tracker)
+    header = (f"Superpixel segmenter fitted by scripts/finetune_segmenter.py model=superpixel name={cfg.name}\n"
+              f"objective {m.objective} on {split['train_ids']}: {study.best_value:.4f} ({len(study.trials)} trials); "
+              f"held-out {m.objective}: {before.get(m.objective)} -> {after.get(m.objective)}")
+    write_segmenter_config(out / "segmenter.yaml", best, header)
+    written = None
+    if m.segmenter_config:
+        written = str(write_segmenter_config(Path(str(m.segmenter_config)), best, header))
+        print(f"fitted segmenter config: {written} (python run.py segmenter={Path(written).stem})")
+    print(metrics_table({"before": before, "after": after}))
+    return {"model": "superpixel", "before": before, "after": after,
+            "fit": {"objective": str(m.objective), "best_train": study.best_value, "trials": len(study.trials),
+                    "seconds": fit_s, "params": {k: best[k] for k in m.space}, "segmenter_config": written},
+            "split": {"train": split["train_ids"], "heldout": split["heldout_ids"],
+                      "train_frames": len(split["train"]), "heldout_frames": len(split["heldout"])}}
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def output_dir(cfg) -> Path:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except ValueError:  # called without Hydra (tests)
+        return Path(str(cfg.out_dir))
+
+
+def main(cfg) -> dict[str, Any]:
+    """Run the configured job; returns the metrics dict (also written to metrics.json / eval.json)."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from tea.jsonio import atomic_write_json
+
+    out = output_dir(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    kind = str(cfg.model.kind)
+    if kind not in ("sam2", "superpixel"):
+        raise ConfigError(f"model.kind must be sam2 or superpixel, got {kind!r}")
+    (out / "finetune_config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(redacted(cfg))), encoding="utf-8")
+    tracker = instantiate(cfg.tracker)
+    tracker.start(str(cfg.name), redacted(cfg))
+    try:
+        result = (run_sam2 if kind == "sam2" else run_superpixel)(cfg, out, tracker)
+        flat = {}
+        for part in ("before", "after", "eval"):
+            for k, v in (result.get(part) or {}).items():
+                if isinstance(v, (int, float)) and v is not None:
+                    flat[f"{part}/{k}"] = v
+        if hasattr(tracker, "log_metrics"):
+            tracker.log_metrics(flat)
+    finally:
+        tracker.finish()
+    result["name"] = str(cfg.name)
+    atomic_write_json(out / ("eval.json" if cfg.eval_only else "metrics.json"), result)
+    print(f"wrote {out / ('eval.json' if cfg.eval_only else 'metrics.json')}")
+    if kind == "sam2" and not cfg.eval_only:
+        held = result["split"]["heldout"]
+        print(f"use it: python run.py segmenter=sam2 segmenter.model={out} dataset.ids='[{','.join(held)}]'")
+    return result
+
+
+def hydra_main(cfg) -> float | None:
+    """Hydra wrapper: config and data mistakes exit 2 with one line; returns the after-miou (for sweepers)."""
+    from tea.finetune.data import DatasetError
+    from tea.segment.sam2 import Sam2WeightsNotFound
+
+    try:
+        res = main(cfg)
+    except (ConfigError, DatasetError, Sam2WeightsNotFound) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    part = res.get("after") or res.get("eval") or {}
+    return part.get("miou")
