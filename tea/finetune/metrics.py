@@ -26,10 +26,10 @@ TRAVERSABLE, BLOCKED, UNKNOWN = 1, 0, 255
 
 def iou_matrix(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """(P, G) IoU between bool masks pred (P, h, w) and gt (G, h, w); 0 where both are empty."""
-    pred = np.asarray(pred, bool).reshape(len(pred), -1)
-    gt = np.asarray(gt, bool).reshape(len(gt), -1)
     if len(pred) == 0 or len(gt) == 0:
         return np.zeros((len(pred), len(gt)), np.float64)
+    pred = np.asarray(pred, bool).reshape(len(pred), -1)
+    gt = np.asarray(gt, bool).reshape(len(gt), -1)
     inter = pred.astype(np.float32) @ gt.T.astype(np.float32)
     union = pred.sum(1)[:, None] + gt.sum(1)[None, :] - inter
     return np.where(union > 0, inter / np.maximum(union, 1), 0.0).astype(np.float64)
