@@ -16,7 +16,7 @@ if str(ROOT) not in sys.path:
 import hydra  # noqa: E402
 
 # the app's own groups (data, model, trainer, preset) live in conf/finetune/, out of run.py's composition
-sys.argv.append(f"hydra.searchpath=[file://{ROOT / 'conf' / 'finetune'}]")
+sys.argv[1:1] = ["--config-dir", str(ROOT / "conf" / "finetune")]
 
 
 @hydra.main(version_base=None, config_path="../conf", config_name="finetune")

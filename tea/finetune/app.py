@@ -161,13 +161,8 @@ def _initial_model(cfg, tmp: Path) -> str:
     """The model to start from: a hub id / folder, or (``model.init=tiny_random``) a tiny random SAM 2 in ``tmp``."""
     from tea.segment.sam2 import save_tiny_random_sam2
 
-    init = str(cfg.model.init)
-    if init == "tiny_random":
+    if str(cfg.model.init) == "tiny_random":
         return str(save_tiny_random_sam2(tmp / "tiny-random-sam2", int(cfg.model.tiny_image_size), int(cfg.seed)))
-    if init != "pretrained":
-        raise ConfigError(f"model.init must be pretrained or tiny_random, got {init!r}")
-    if not cfg.model.path:
-        raise ConfigError("model.path is empty: name a SAM 2.1 model (facebook/sam2.1-hiera-large) or a folder")
     return str(cfg.model.path)
 
 
@@ -178,14 +173,18 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
     from tea.finetune.trainer import Trainer
     from tea.segment.sam2 import LoadedSam2, load_sam2, resolve_device, resolve_dtype
 
+    init = str(cfg.model.init)
+    if init not in ("pretrained", "tiny_random"):
+        raise ConfigError(f"model.init must be pretrained or tiny_random, got {init!r}")
+    if init == "pretrained":
+        if not cfg.model.path:
+            raise ConfigError("model.path is empty: name a SAM 2.1 model (facebook/sam2.1-hiera-large) or a folder")
+        from tea.segment.sam2 import resolve_sam2_weights
+
+        resolve_sam2_weights(str(cfg.model.path), cfg.model.checkpoints_dir)  # missing weights stop the run here
+    split = load_split(cfg)
     with tempfile.TemporaryDirectory(prefix="tea-ft-") as tmpd:
         start_model = _initial_model(cfg, Path(tmpd))
-        if cfg.eval_only:
-            # fail on a missing model before reading any data
-            from tea.segment.sam2 import resolve_sam2_weights
-
-            resolve_sam2_weights(start_model, cfg.model.checkpoints_dir)
-        split = load_split(cfg)
         print(f"data: {split['source']}: train episodes {split['train_ids']} ({len(split['train'])} frames), "
               f"held-out {split['heldout_ids']} ({len(split['heldout'])} frames)")
         n_ex = int(cfg.eval.examples)
@@ -328,6 +327,12 @@ def main(cfg) -> dict[str, Any]:
 
     from tea.jsonio import atomic_write_json
 
+    try:  # transformers' per-shard progress bars would bury the report
+        from transformers.utils import logging as hf_logging
+
+        hf_logging.disable_progress_bar()
+    except ImportError:  # pragma: no cover - transformers is a core dependency
+        pass
     out = output_dir(cfg)
     out.mkdir(parents=True, exist_ok=True)
     kind = str(cfg.model.kind)

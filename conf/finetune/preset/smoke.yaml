@@ -11,7 +11,7 @@ data:
 trainer:
   max_steps: 30
   batch_size: 2
-  lr: 1.0e-3
+  lr: 3.0e-3
   device: cpu
   log_every: 5
 eval:
