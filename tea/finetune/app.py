@@ -357,7 +357,10 @@ def main(cfg) -> dict[str, Any]:
     print(f"wrote {out / ('eval.json' if cfg.eval_only else 'metrics.json')}")
     if kind == "sam2" and not cfg.eval_only:
         held = result["split"]["heldout"]
-        print(f"use it: python run.py segmenter=sam2 segmenter.model={out} dataset.ids='[{','.join(held)}]'")
+        import os
+
+        shown = os.path.relpath(out) if not os.path.relpath(out).startswith("..") else str(out)
+        print(f"use it: python run.py segmenter=sam2 segmenter.model={shown} dataset.ids='[{','.join(held)}]'")
     return result
 
 

@@ -8,6 +8,7 @@ segmenter's current defaults, and written as a segmenter config (a full ``conf/s
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +65,9 @@ def fit_superpixel(train_samples: list, base_params: dict[str, Any], space: dict
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=int(seed)))
     # the current defaults are the first trial: the fit can only match or beat them on the training frames
-    study.enqueue_trial({k: base_params[k] for k in space})
+    with warnings.catch_warnings():  # enqueue_trial is stable in practice but still flagged experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.enqueue_trial({k: base_params[k] for k in space})
     study.optimize(run, n_trials=int(n_trials), timeout=timeout_s)
     return {**base_params, **study.best_params}, study
 

@@ -26,6 +26,16 @@ def one_object_sample(h=360, w=640) -> Sample:
     return Sample(img, m, ["bench"], "garden_1", "frame_0'0.jpg")
 
 
+class Recorder:
+    """A tracker that keeps what it is sent (the public NullTracker methods)."""
+
+    def __init__(self):
+        self.rows = []
+
+    def log_metrics(self, metrics, step=None):
+        self.rows.append((step, dict(metrics)))
+
+
 def fixed_batch_loss(module, item) -> float:
     module.net.eval()
     with torch.no_grad():
@@ -60,13 +70,16 @@ def test_overfit_save_and_load_through_run_config(tiny_sam2, tmp_path):
     calls = {"n": 0}
     orig = module.net.get_image_embeddings
     module.net.get_image_embeddings = lambda *a, **k: calls.__setitem__("n", calls["n"] + 1) or orig(*a, **k)
-    hist = trainer.fit(module, items, log_path=tmp_path / "log.jsonl")
+    rec = Recorder()
+    hist = trainer.fit(module, items, tracker=rec, log_path=tmp_path / "log.jsonl")
     del module.net.get_image_embeddings
     assert calls["n"] == 0  # no encoder call while training: the cache serves every step
     after = fixed_batch_loss(module, items[0])
     assert after < 0.8 * before, (before, after)
     assert [r["step"] for r in hist] == [1, 5, 10, 15, 20, 25] and (tmp_path / "log.jsonl").read_text().count("\n") == 6
     assert all(torch.equal(v, module.net.vision_encoder.state_dict()[k]) for k, v in enc_before.items())
+    assert [step for step, _ in rec.rows] == [1, 5, 10, 15, 20, 25]
+    assert {"train/loss", "train/lr", "train/dice", "train/images_per_s"} <= set(rec.rows[-1][1])
 
     out = module.save(tmp_path / "checkpoints" / "ft")
     assert (out / "config.json").is_file() and (out / "model.safetensors").is_file()
