@@ -163,7 +163,38 @@ def _initial_model(cfg, tmp: Path) -> str:
 
     if str(cfg.model.init) == "tiny_random":
         return str(save_tiny_random_sam2(tmp / "tiny-random-sam2", int(cfg.model.tiny_image_size), int(cfg.seed)))
+    if str(cfg.model.init) == "random_arch":
+        return str(save_random_arch_sam2(tmp / f"random-{cfg.model.arch}", str(cfg.model.arch), int(cfg.seed)))
     return str(cfg.model.path)
+
+
+# SAM 2.1 image-encoder architectures (Hiera), for speed measurements with random weights (nothing downloaded)
+ARCHS = {
+    "tiny": dict(hidden_size=96, num_attention_heads=1, blocks_per_stage=[1, 2, 7, 2],
+                 embed_dim_per_stage=[96, 192, 384, 768], num_attention_heads_per_stage=[1, 2, 4, 8],
+                 window_size_per_stage=[8, 4, 14, 7], global_attention_blocks=[5, 7, 9]),
+    "large": dict(hidden_size=144, num_attention_heads=2, blocks_per_stage=[2, 6, 36, 4],
+                  embed_dim_per_stage=[144, 288, 576, 1152], num_attention_heads_per_stage=[2, 4, 8, 16],
+                  window_size_per_stage=[8, 4, 16, 8], global_attention_blocks=[23, 33, 43]),
+}
+
+
+def save_random_arch_sam2(folder: Path, arch: str, seed: int = 0) -> Path:
+    """A randomly initialised SAM 2.1 with the real hiera-``arch`` architecture (1024 px), saved in transformers
+    layout: the speed of training / evaluation without weights. Its masks are meaningless."""
+    import torch
+    from transformers import Sam2Config, Sam2ImageProcessor, Sam2Model, Sam2Processor
+
+    if arch not in ARCHS:
+        raise ConfigError(f"model.arch must be one of {sorted(ARCHS)}, got {arch!r}")
+    bb = ARCHS[arch]
+    cfg = Sam2Config(vision_config=dict(model_type="sam2_vision_model",
+                                        backbone_config=dict(model_type="sam2_hiera_det_model", **bb),
+                                        backbone_channel_list=list(reversed(bb["embed_dim_per_stage"]))))
+    torch.manual_seed(seed)
+    Sam2Model(cfg).eval().save_pretrained(folder)
+    Sam2Processor(image_processor=Sam2ImageProcessor()).save_pretrained(folder)
+    return folder
 
 
 def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
@@ -174,8 +205,10 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
     from tea.segment.sam2 import LoadedSam2, load_sam2, resolve_device, resolve_dtype
 
     init = str(cfg.model.init)
-    if init not in ("pretrained", "tiny_random"):
-        raise ConfigError(f"model.init must be pretrained or tiny_random, got {init!r}")
+    if init not in ("pretrained", "tiny_random", "random_arch"):
+        raise ConfigError(f"model.init must be pretrained, tiny_random or random_arch, got {init!r}")
+    if init == "random_arch" and str(cfg.model.arch) not in ARCHS:
+        raise ConfigError(f"model.arch must be one of {sorted(ARCHS)}, got {cfg.model.arch!r}")
     if init == "pretrained":
         if not cfg.model.path:
             raise ConfigError("model.path is empty: name a SAM 2.1 model (facebook/sam2.1-hiera-large) or a folder")
@@ -191,7 +224,8 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
         seg_before = _sam2_segmenter(cfg, start_model)
         before, kept = _evaluate(cfg, seg_before, split["heldout"], n_ex)
         save_examples(out / "examples", "before" if not cfg.eval_only else "eval", kept, tracker)
-        result: dict[str, Any] = {"model": str(cfg.model.path) if cfg.model.init == "pretrained" else "tiny_random",
+        result: dict[str, Any] = {"model": str(cfg.model.path) if cfg.model.init == "pretrained" else
+                                  ("tiny_random" if cfg.model.init == "tiny_random" else f"random {cfg.model.arch}"),
                                   "split": {"train": split["train_ids"], "heldout": split["heldout_ids"],
                                             "train_frames": len(split["train"]),
                                             "heldout_frames": len(split["heldout"])}}
@@ -212,7 +246,7 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                                     lora=dict(m.lora), prompts=dict(m.prompts), loss=dict(m.loss),
                                     multimask_output=m.multimask_output,
                                     cache_dtype=resolve_dtype(m.cache_dtype, device), views_per_frame=cfg.data.views_per_frame,
-                                    augment=aug)
+                                    augment=aug, cache_embeddings=m.cache_embeddings)
         tcfg = {k: v for k, v in dict(cfg.trainer).items()}
         trainer = Trainer(**tcfg)
         trainer.setup(module)

@@ -63,7 +63,8 @@ class Sam2FinetuneModule:
     def __init__(self, loaded: Any, freeze_encoder: bool = True, train_modules: list[str] | None = None,
                  lora: LoraSettings | dict | None = None, prompts: PromptSettings | dict | None = None,
                  loss: LossWeights | dict | None = None, multimask_output: bool = True, cache_dtype: str = "float32",
-                 views_per_frame: int = 1, augment: Augment | dict | None = None) -> None:
+                 views_per_frame: int = 1, augment: Augment | dict | None = None,
+                 cache_embeddings: bool = True) -> None:
         self.loaded = loaded
         self.net = loaded.model
         self.processor = loaded.processor
@@ -76,6 +77,7 @@ class Sam2FinetuneModule:
         self.augment = augment if isinstance(augment, Augment) or augment is None else Augment(**augment)
         self.train_modules = list(train_modules if train_modules is not None else ["mask_decoder", "prompt_encoder"])
         self.freeze_encoder = bool(freeze_encoder)
+        self.cache_embeddings = bool(cache_embeddings)
         self._setup_trainable()
 
     # ------------------------------------------------------------------ what is trained
@@ -86,7 +88,8 @@ class Sam2FinetuneModule:
 
     @property
     def uses_cache(self) -> bool:
-        return not self.encoder_trainable
+        """Frozen encoder and ``cache_embeddings`` (off: the frozen encoder runs every step, for speed comparisons)."""
+        return not self.encoder_trainable and self.cache_embeddings
 
     def _setup_trainable(self) -> None:
         net = self.net
@@ -110,7 +113,7 @@ class Sam2FinetuneModule:
                 net.vision_encoder = get_peft_model(net.vision_encoder, cfg)
             except ValueError as e:
                 raise ValueError(f"model.lora.target_modules {list(self.lora.target_modules)}: {e}") from None
-        if self.uses_cache:
+        if not self.encoder_trainable:
             # applied inside get_image_embeddings, i.e. cached with the encoder output: frozen with it
             for p in list(net.mask_decoder.conv_s0.parameters()) + list(net.mask_decoder.conv_s1.parameters()):
                 p.requires_grad_(False)

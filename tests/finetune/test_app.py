@@ -44,7 +44,7 @@ def test_smoke_finetune_then_eval_only(fake_split, tmp_path, capsys):
     from tea.finetune.app import main
 
     out = tmp_path / "checkpoints" / "smoke-test"
-    res = main(_smoke(fake_split, out))
+    res = main(_smoke(fake_split, out, "trainer.eval_every_epochs=1"))
     m = json.loads((out / "metrics.json").read_text())
     assert set(m) >= {"before", "after", "loss", "split", "train"}
     for part in ("before", "after"):
@@ -59,6 +59,7 @@ def test_smoke_finetune_then_eval_only(fake_split, tmp_path, capsys):
     assert len(list((out / "examples").glob("*.png"))) == 2
     table = capsys.readouterr().out
     assert "before" in table and "after" in table and "miou" in table and "segmenter.model=" in table
+    assert "epoch 1 step 2: held-out miou" in table  # 4 views / batch 2: the per-epoch evaluation ran once
 
     ev = main(_smoke(fake_split, tmp_path / "ev", "eval_only=true", "model.init=pretrained", f"model.path={out}"))
     e = json.loads((tmp_path / "ev" / "eval.json").read_text())

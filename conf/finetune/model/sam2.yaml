@@ -2,12 +2,14 @@
 kind: sam2
 path: facebook/sam2.1-hiera-large   # hub id (looked up in ${checkpoints_dir}/<last part>) or a folder
 checkpoints_dir: ${checkpoints_dir}
-init: pretrained            # pretrained | tiny_random (a tiny randomly initialised SAM 2, for the smoke run)
+init: pretrained            # pretrained | tiny_random (tiny random SAM 2: smoke run) | random_arch (speed checks)
 tiny_image_size: 256
+arch: tiny                  # random_arch: the real hiera-tiny | large architecture with random weights
 allow_download: false
 dtype: float32              # weights while training (bf16 autocast on GPU via trainer.precision)
 freeze_encoder: true        # frozen image encoder: embeddings computed once per view, cached for every epoch
 train_modules: [mask_decoder, prompt_encoder]
+cache_embeddings: true      # false: the frozen encoder runs every step (only to measure what the cache saves)
 cache_dtype: auto           # auto: bfloat16 on cuda, float32 on cpu
 lora:                       # r > 0: peft LoRA adapters on the image encoder (merged into the weights on save)
   r: 0
