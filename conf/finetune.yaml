@@ -30,7 +30,7 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [name, progress, eval_only]
+        exclude_keys: [name, progress, eval_only, checkpoints_dir, out_dir, data.root_dir, eval.examples]
   run:
     dir: ${out_dir}
   sweep:
