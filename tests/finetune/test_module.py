@@ -132,3 +132,20 @@ def test_trainer_settings():
 def test_bad_train_module_is_clear(tiny_sam2):
     with pytest.raises(ValueError, match="not a part of Sam2Model"):
         Sam2FinetuneModule(load_sam2(str(tiny_sam2), None, "cpu", "float32"), train_modules=["decoder"])
+
+
+def test_segment_cache_key_follows_retrained_weights(tmp_path):
+    import os
+
+    from tea.segment.sam2 import Sam2Segmenter
+
+    d = tmp_path / "ft"
+    d.mkdir()
+    (d / "config.json").write_text("{}")
+    (d / "model.safetensors").write_bytes(b"old")
+    k1 = Sam2Segmenter(model=str(d), device="cpu").config_key()
+    (d / "model.safetensors").write_bytes(b"newer")  # retrained into the same folder
+    os.utime(d / "model.safetensors", ns=(1, 2))
+    assert Sam2Segmenter(model=str(d), device="cpu").config_key() != k1
+    # hub ids keep their key (existing caches stay valid)
+    assert "weights" not in Sam2Segmenter(model="facebook/sam2.1-hiera-large", device="cpu").config_key()
