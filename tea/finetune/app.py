@@ -15,7 +15,6 @@ A config mistake stops the run before any training with one line and exit code 2
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import tempfile
@@ -261,7 +260,8 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
               f"(precision {trainer.precision})")
 
         def on_epoch_end(epoch: int, step: int) -> dict:
-            lm = LoadedSam2(module.merged_model(), module.processor, Path(start_model), device, str(loaded.dtype))
+            lm = LoadedSam2(module.merged_model(), module.processor, Path(start_model), device,
+                            resolve_dtype(cfg.model.dtype, device))
             rep, _ = _evaluate(cfg, _sam2_segmenter(cfg, start_model, lm), split["heldout"], 0)
             print(f"epoch {epoch} step {step}: held-out miou {rep['miou']}, recall {rep['recall']}")
             return {k: v for k, v in rep.items() if isinstance(v, (int, float))} | {"epoch": epoch}
@@ -270,7 +270,7 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
         history = trainer.fit(module, items, tracker, out / "train_log.jsonl", on_epoch_end)
         train_s = time.perf_counter() - t1
         module.save(out)
-        del module
+        module.net = module.loaded = loaded = None  # free the training copy before the checkpoint is loaded back
         if device.startswith("cuda"):
             torch.cuda.empty_cache()
         after, kept = _evaluate(cfg, _sam2_segmenter(cfg, str(out.resolve())), split["heldout"], n_ex)

@@ -200,7 +200,7 @@ class Sam2FinetuneModule:
         import torch
         import torch.nn.functional as F
 
-        net, dev = self.net, self.device
+        dev = self.device
         sample = item.sample
         if item.embeddings is not None:
             emb = [e.to(dev, self._model_dtype()) for e in item.embeddings]
