@@ -3,6 +3,10 @@
 import hydra
 from omegaconf import DictConfig
 
+from tea.secrets import install
+
+install()  # before Hydra parses the command line: keys in overrides never reach a log, the console or a folder name
+
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> float:

@@ -10,6 +10,7 @@ defaults:
   - agent: agrivln
   - tracker: none
   - experiment: tea_agrivln
+  - override hydra/job_logging: tea   # console only: run.log is opened by tea.run once the run folder is locked
 
 # The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
 name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}
@@ -54,6 +55,11 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   draw_zone_in_map: false
   max_attempts: 2
 
+preflight:              # checked and loaded before the first episode (docs/fail_fast.md)
+  enabled: true
+  check_server: true    # GET <base_url>/models: the server is up, takes the key, serves the model
+  timeout_s: 5.0
+
 metrics:
   gt_robot: dog         # synthetic GT robot for traversability / alarm accuracy (dog | human | wheeled)
 
@@ -67,7 +73,11 @@ hydra:
     dir: results/${name}
   sweep:               # -m runs: results/sweeps/<sweep_name>/<overrides>/, stable, so a rerun resumes
     dir: results/sweeps/${sweep_name}
-    subdir: ${hydra:job.override_dirname}
+    # Hydra's override_dirname without secret-looking keys (tea.secrets.override_dirname)
+    subdir: ${tea_dirname:${hydra:overrides.task},${hydra:job.config.override_dirname.exclude_keys}}
+  callbacks:
+    redact:             # scrubs keys from the multirun.yaml Hydra saves with the raw overrides
+      _target_: tea.secrets.RedactHydraFiles
   job:
     chdir: false
     config:

@@ -8,14 +8,27 @@ import threading
 from pathlib import Path
 from typing import Any, Callable
 
+from tea.secrets import scrub
+
+
+def temp_name(path: Path) -> Path:
+    """``.NAME.PID.TID.tmp`` beside ``path``: unique per writer thread, and the owner's PID is in the name, so a
+    start-up cleanup can tell a dead writer's leftover from a live one's file (``tea.runlock.owner_pid``)."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write via a temp file + rename so a crash never leaves half a file."""
+    """Write via a temp file + rename so a crash never leaves half a file. Every text that goes to disk this way
+    passes the one redaction path (``tea.secrets.scrub``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # unique per writer thread
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    tmp = temp_name(path)
+    try:
+        tmp.write_text(scrub(text), encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def atomic_write_json(path: Path, obj: Any, indent: int | None = 2) -> None:

@@ -8,6 +8,10 @@ Run folder ``results/<name>/`` (the local source of truth; trackers only mirror 
   ``summary.json``       the aggregate and the paper's breakdowns; ``errors.json`` what was skipped and why
 Each episode folder is written to a temporary name and renamed when complete, so a crash or Ctrl-C leaves every
 finished episode on disk and nothing half-written; rerunning the same name skips finished episodes.
+
+Start-up order (docs/fail_fast.md): validate the config (``tea.config_schema``) -> pre-flight every component
+(``tea.preflight``) -> lock the run folder (``tea.runlock``) -> write the run folder. A ``FatalError`` on the way
+writes nothing, prints one line and exits non-zero (a multirun job is marked failed; the sweeper never sees 0.0).
 """
 
 from __future__ import annotations
@@ -28,16 +32,26 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from tea import prompts
+from tea import secrets
+from tea.errors import FatalError, PreflightError, RunFailed
 from tea.secrets import redact
 
 log = logging.getLogger("tea")
 
+# transport-only settings of a model backend: how requests travel, never what they say or what comes back
+_TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
+              "batch_concurrency", "device_map")
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
+    "preflight",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
+    *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
+    "segmenter.device", "segmenter.points_per_batch",  # placement and batching of the same computation
 )
+RUN_LOG = "run.log"
+_LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
 
 
@@ -125,15 +139,28 @@ class Runner:
         from hydra.utils import instantiate
 
         from tea.build import Components, build_agent, tea_config
+        from tea.config_schema import validate
         from tea.evaluate import get_protocol
+        from tea.preflight import one_line
+        from tea.runlock import RunLock
 
+        validate(cfg)  # first: a wrong type or range stops here, before anything is built
+        secrets.install_logging()
+        secrets.register_environment()
+        secrets.register_config(OmegaConf.to_container(cfg, resolve=True))
         self.cfg = cfg
         self.out = Path(cfg.out_dir)
         self.protocol = get_protocol(cfg.protocol)
         self.components = Components(cfg)
-        self.agent = build_agent(cfg, self.components)
-        self.tea_cfg = tea_config(cfg) if getattr(self.agent, "uses_tea", False) else None
-        self.tracker = instantiate(cfg.tracker)
+        try:
+            self.agent = build_agent(cfg, self.components)
+            self.tea_cfg = tea_config(cfg) if getattr(self.agent, "uses_tea", False) else None
+            self.tracker = _RedactingTracker(instantiate(cfg.tracker))
+        except FatalError:
+            raise
+        except Exception as e:  # a _target_ that does not import or a constructor that rejects its settings
+            raise PreflightError(one_line(f"could not build the run's components: {type(e).__name__}: {e}")) from None
+        self.run_lock = RunLock(self.out)
         self.lock = threading.Lock()
         self.stop = threading.Event()  # set on Ctrl-C: workers give up their episode at the next step
         self.infra_errors: list[dict[str, Any]] = []
@@ -141,14 +168,18 @@ class Runner:
 
     # ------------------------------------------------------------------ run folder
     def prepare(self) -> None:
+        """Lock the run folder, then write it: stale temps of dead processes out, resume check, config and run.json."""
+        from tea.runlock import remove_stale_temps
+
         cfg_dict = plain_config(self.cfg)
         h = config_hash(cfg_dict)
-        self.out.mkdir(parents=True, exist_ok=True)
+        self.run_lock.acquire()  # RunFolderBusy (naming the holder's PID) when another process runs this folder
+        remove_stale_temps(self.out, depth=1)  # episode folders and atomic-write temps of processes that died
         run_json = self.out / "run.json"
         if run_json.exists() and self.cfg.resume:
             old = json.loads(run_json.read_text())
             if old.get("config_hash") != h:
-                raise SystemExit(
+                raise FatalError(
                     f"{self.out} holds a run of a different config (hash {old.get('config_hash')} != {h}): "
                     "give this run another name (name=...). resume=false starts that folder over and DELETES its "
                     "finished episodes."
@@ -159,14 +190,13 @@ class Runner:
                     shutil.rmtree(p)
         from tea.data.writer import atomic_write_json, atomic_write_text
 
-        for stale in self.out.glob(".*.tmp-*"):  # episode folders of a process that died mid-write
-            shutil.rmtree(stale, ignore_errors=True)
         atomic_write_text(self.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(cfg_dict)))
         atomic_write_json(run_json, {
             "name": self.cfg.name, "config_hash": h, "agent": self.agent.name,
             "models": self.model_names(), "stand_in": self.is_stand_in(),
             "prompt_hashes": prompt_hashes(), "protocol": self.protocol.name, "mode": self.cfg.mode,
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "argv": sys.argv[1:], "tea_version": _version(),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "argv": secrets.redact_argv(sys.argv[1:]),
+            "tea_version": _version(),
             "choices": _hydra_choices(),
         })
 
@@ -235,7 +265,7 @@ class Runner:
         })
         with open(tmp / "steps.jsonl", "w", encoding="utf-8") as f:
             for r in run.records:
-                f.write(json.dumps(step_json(r), ensure_ascii=False) + "\n")
+                f.write(secrets.scrub(json.dumps(step_json(r), ensure_ascii=False)) + "\n")
         if counts is not None:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
@@ -276,15 +306,54 @@ class Runner:
                     c.tau_minus, c.rule)
 
     # ------------------------------------------------------------------ the run
+    def preflight(self):
+        """The loaded dataset, after every component was checked and loaded (``tea.preflight``)."""
+        from tea.preflight import load_dataset_checked, run_preflight
+
+        pf = self.cfg.get("preflight")
+        if pf is not None and pf.get("enabled") is False:
+            return load_dataset_checked(self.cfg)
+        return run_preflight(self.cfg, self)
+
     def run(self) -> dict[str, Any]:
-        from tea.build import load_dataset
+        dataset = self.preflight()  # FatalError: nothing written yet
+        try:
+            self.prepare()
+            handler = self._open_log()
+            try:
+                return self._run(dataset)
+            finally:
+                logging.getLogger().removeHandler(handler)
+                handler.close()
+        finally:
+            self.run_lock.release()
+
+    def _open_log(self) -> logging.Handler:
+        h = logging.FileHandler(self.out / RUN_LOG, encoding="utf-8")
+        h.setFormatter(logging.Formatter(_LOG_FORMAT))
+        h.setLevel(logging.INFO)
+        logging.getLogger().addHandler(h)
+        return h
+
+    def _record_error(self, episode: str, exc: BaseException) -> None:
+        from tea.data.a2a import EpisodeError
+        from tea.loop import FrameMissing
+
+        if isinstance(exc, EpisodeError):  # bad data found while running (a truncated frame): named by its file
+            row = {"episode": episode, "path": str(exc.path), "reason": secrets.scrub(exc.reason), "kind": "data"}
+        else:
+            kind = "data" if isinstance(exc, FrameMissing) else "run"
+            row = {"episode": episode, "reason": secrets.scrub_exception(exc), "kind": kind}
+        with self.lock:
+            self.errors.append(row)
+        log.error("%s: skipped (%s error): %s", episode, row["kind"], row["reason"])
+
+    def _run(self, dataset) -> dict[str, Any]:
         from tea.vlm.base import InfrastructureError
 
-        dataset = load_dataset(self.cfg)
         for e in dataset.errors:
             log.warning("skipped broken episode: %s", e)
             self.errors.append({"episode": Path(e.path).name, "path": str(e.path), "reason": e.reason, "kind": "data"})
-        self.prepare()
         self.tracker.start(str(self.cfg.name), plain_config(self.cfg))
         todo = [ep for ep in dataset.episodes if not self.finished(ep.episode_id)]
         done_before = len(dataset.episodes) - len(todo)
@@ -297,14 +366,13 @@ class Runner:
             except Cancelled:
                 return None
             except InfrastructureError as e:
+                reason = secrets.scrub(str(e))
                 with self.lock:
-                    self.infra_errors.append({"episode": ep.episode_id, "reason": str(e)})
-                log.error("%s: model service failed, episode left for a rerun: %s", ep.episode_id, e)
+                    self.infra_errors.append({"episode": ep.episode_id, "reason": reason, "kind": "infrastructure"})
+                log.error("%s: model service failed, episode left for a rerun: %s", ep.episode_id, reason)
                 return None
             except Exception as e:  # a broken episode is reported and skipped, never the end of the run
-                with self.lock:
-                    self.errors.append({"episode": ep.episode_id, "reason": f"{type(e).__name__}: {e}", "kind": "run"})
-                log.error("%s: skipped: %s: %s", ep.episode_id, type(e).__name__, e)
+                self._record_error(ep.episode_id, e)
                 return None
             finally:
                 bar.update(1)
@@ -461,20 +529,82 @@ def _version() -> str:
     return __version__
 
 
+class _RedactingTracker:
+    """Every payload a tracker is sent passes the one redaction path first (config, rows, summary, run name)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = getattr(inner, "name", type(inner).__name__)
+
+    def start(self, run_name: str, config: dict[str, Any]) -> None:
+        self.inner.start(secrets.scrub(run_name), secrets.redact(config))
+
+    def log_episode(self, row: dict[str, Any]) -> None:
+        self.inner.log_episode(secrets.scrub_obj(row))
+
+    def log_summary(self, summary: dict[str, Any]) -> None:
+        self.inner.log_summary(secrets.scrub_obj(summary))
+
+    def finish(self) -> None:
+        self.inner.finish()
+
+    def __getattr__(self, item: str) -> Any:
+        if item == "inner" or item.startswith("__"):
+            raise AttributeError(item)
+        return getattr(self.inner, item)
+
+
+class JobFailed(RuntimeError):
+    """A multirun job that could not run (its one-line reason); Hydra records the job as failed."""
+
+
 def run(cfg: DictConfig) -> float:
-    """Run the configured experiment; returns SR (the objective Hydra sweepers maximise)."""
+    """Run the configured experiment; returns SR (the objective Hydra sweepers maximise). A run that scored no
+    episode raises ``RunFailed``: there is no objective, and 0.0 would be recorded as a real trial."""
     summary = Runner(cfg).run()
-    return float(summary.get("SR") or 0.0)
+    if not summary.get("count") or summary.get("SR") is None:
+        n = len(summary.get("errors") or [])
+        raise RunFailed(f"no episode was scored ({n} error(s), {summary.get('missing', 0)} missing): see "
+                        f"{Path(cfg.out_dir) / 'errors.json'}")
+    return float(summary["SR"])
+
+
+def _is_multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def _drop_empty_folder(path: Path) -> None:
+    """Hydra makes the job's folder before the task runs: a run stopped before its first write leaves none."""
+    try:
+        path.rmdir()  # only succeeds when empty
+    except OSError:
+        pass
 
 
 def main(cfg: DictConfig) -> float:
+    secrets.install()  # idempotent (run.py did it before Hydra parsed the command line)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    return run(cfg)
+    out = Path(str(cfg.get("out_dir"))) if OmegaConf.select(cfg, "out_dir", throw_on_resolution_failure=False) else None
+    try:
+        return run(cfg)
+    except FatalError as e:
+        if out is not None:
+            _drop_empty_folder(out)
+        msg = secrets.scrub(f"tea: {e}")
+        if _is_multirun():
+            log.error("job failed: %s", msg)
+            raise JobFailed(msg) from None  # the job is marked failed; the other jobs still run
+        print(msg, file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def cli() -> None:
     """Console script ``tea-run``: the same Hydra app as ``python run.py``."""
     import hydra
 
+    secrets.install()
     conf = str(Path(__file__).resolve().parent.parent / "conf")
     hydra.main(version_base="1.3", config_path=conf, config_name="config")(main)()

@@ -232,6 +232,12 @@ class TEAResult:
     classifier_calls: int = 0
 
 
+def _model_identity(model) -> str:
+    from tea.vlm.cache import model_identity
+
+    return model_identity(model) if hasattr(model, "name") else type(model).__name__
+
+
 class TEAModule:
     def __init__(
         self,
@@ -258,7 +264,7 @@ class TEAModule:
         c = self.cfg
         return json.dumps(
             {
-                "model": getattr(self.classifier, "name", type(self.classifier).__name__),
+                "model": _model_identity(self.classifier),
                 "gen": asdict(self.gen),
                 "prompts": prompts.digests(PROMPT_NAMES),
                 "R": c.robot_identity,

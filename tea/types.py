@@ -156,14 +156,11 @@ class Episode:
             raise KeyError(f"{self.episode_id}: no frame for t={format_time(k)} ({frame_name(k)})") from None
 
     def load_frame(self, k: int) -> np.ndarray:
-        """The frame at tick k as a BGR uint8 array (h, w, 3)."""
-        import cv2  # lazy: keeps `import tea` fast
+        """The frame at tick k as a BGR uint8 array (h, w, 3), decoded strictly: a truncated or unreadable file
+        raises ``tea.data.a2a.EpisodeError`` naming it (``tea.data.a2a.decode_frame``)."""
+        from tea.data.a2a import decode_frame  # lazy: the data layer imports this module
 
-        p = self.frame_path(k)
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if img is None:
-            raise OSError(f"{p}: unreadable image")
-        return img
+        return decode_frame(self.frame_path(k))
 
 
 # --------------------------------------------------------------------------- plans and decisions

@@ -87,7 +87,9 @@ def test_resume_skips_finished_and_refuses_other_config(split, tmp_path, monkeyp
     monkeypatch.setattr(Runner, "run_one", spy)
     s = Runner(make_cfg(split, out, "experiment=random")).run()
     assert ran == ["village_1"] and s["count"] == 2
-    with pytest.raises(SystemExit, match="different config"):
+    from tea.errors import FatalError
+
+    with pytest.raises(FatalError, match="different config"):
         Runner(make_cfg(split, out, "experiment=random", "seed=5")).run()
 
 
@@ -141,7 +143,7 @@ def test_api_key_never_reaches_the_run_folder(split, tmp_path, monkeypatch):
     monkeypatch.setenv("OPENAI_API_KEY", secret)
     out = tmp_path / "secret"
     # a user who (wrongly) puts a key into the config: it is redacted from everything saved
-    Runner(make_cfg(split, out, "experiment=oracle", "vlm=gpt41mini", f"+vlm.api_key={secret}")).run()
+    Runner(make_cfg(split, out, "experiment=oracle", "vlm=gpt41mini", f"+vlm.extra_body.api_key={secret}")).run()
     for p in out.rglob("*"):
         if p.is_file() and p.suffix in (".json", ".yaml", ".jsonl", ".log"):
             assert secret not in p.read_text(errors="ignore"), p
@@ -174,7 +176,7 @@ def test_tracker_mirrors_the_run_without_secrets(split, tmp_path, monkeypatch):
     secret = "sk-test-TRACKER-LEAK-0987654321"
     monkeypatch.setenv("OPENAI_API_KEY", secret)
     out = tmp_path / "tracked"
-    s = Runner(make_cfg(split, out, "experiment=oracle", "vlm=gpt41mini", f"+vlm.api_key={secret}",
+    s = Runner(make_cfg(split, out, "experiment=oracle", "vlm=gpt41mini", f"+vlm.extra_body.api_key={secret}",
                         "tracker._target_=tests.test_run.CaptureTracker")).run()
     t = CaptureTracker.last
     assert t.finished and len(t.rows) == 2 and t.summary["SR"] == s["SR"] == 1.0

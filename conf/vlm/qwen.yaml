@@ -1,6 +1,6 @@
 # A local Hugging Face model through transformers. Default Qwen2.5-VL-7B-Instruct; any size by vlm.model=...
 # Weights: checkpoints/<last part of model>/ first (e.g. checkpoints/Qwen2.5-VL-7B-Instruct), then the HF cache,
-# then the hub (not with HF_HUB_OFFLINE=1). Loaded on first call, once for all roles that use this config.
+# then the hub only with allow_download: true (never with HF_HUB_OFFLINE=1). Loaded in pre-flight, once for all roles.
 _target_: tea.vlm.hf.HFChatModel
 model: Qwen/Qwen2.5-VL-7B-Instruct
 checkpoints_dir: ${oc.env:TEA_CHECKPOINTS,checkpoints}
@@ -11,3 +11,5 @@ batch_size: 8              # requests per generate() call in chat_batch
 min_pixels: null           # null keeps the processor's
 max_pixels: 401408         # 512 * 28 * 28: a 640x360 frame keeps its resolution (~300 visual tokens)
 trust_remote_code: false
+allow_download: false      # true: fetch from the hub when no local weights (never silently)
+revision: null             # hub branch / tag / commit (part of the reply-cache key)

@@ -260,6 +260,38 @@ def frames_problem(episode: Episode) -> str | None:
     )
 
 
+def jpeg_problem(data: bytes) -> str | None:
+    """Why these bytes are not a whole JPEG, or None. libjpeg "decodes" a truncated file into a grey-padded image
+    (with only a warning on stderr), so the end-of-image marker is checked before decoding."""
+    if not data:
+        return "empty file"
+    if data[:2] != b"\xff\xd8":
+        return "not JPEG data (no start-of-image marker)"
+    if b"\xff\xd9" not in data[-64:]:
+        return "truncated JPEG (no end-of-image marker)"
+    return None
+
+
+def decode_frame(path: Path | str):
+    """A frame as a BGR uint8 array, decoded strictly: an unreadable, empty, truncated or undecodable file raises
+    ``EpisodeError`` naming it (a data error for that episode, never a silently padded image)."""
+    import cv2  # lazy: keeps `import tea.data.a2a` fast
+    import numpy as np
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise EpisodeError(path, f"unreadable frame: {e.strerror or e}") from None
+    problem = jpeg_problem(data)
+    if problem:
+        raise EpisodeError(path, problem)
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise EpisodeError(path, "unreadable JPEG (cv2 could not decode it)")
+    return img
+
+
 # --------------------------------------------------------------------------- ground categories
 
 
@@ -496,6 +528,8 @@ __all__ = [
     "find_ground_file",
     "info_problems",
     "label_problems",
+    "decode_frame",
+    "jpeg_problem",
     "list_frames",
     "load_dataset",
     "load_episode",

@@ -1,7 +1,9 @@
 """A disk cache of replies, shared across runs and safe for concurrent processes.
 
-Key: ``messages_digest(messages, extra=<model name> + <generation settings as JSON>)``, so it covers the backend,
-the model, every role/text/image byte, and the sampling settings. Only deterministic settings are cached by
+Key: ``messages_digest(messages, extra=<model name> + <its cache_identity()> + <generation settings as JSON>)``, so
+it covers the backend, the model and every setting of it that changes what it sees or answers (pixel limits,
+dtype, attention implementation, image encoding and detail, ...), every role/text/image byte, and the sampling
+settings; transport settings (timeouts, retries, base_url) are not in it. Only deterministic settings are cached by
 default (sampling at temperature > 1e-3 without a seed should give fresh answers).
 
 Layout: ``<cache_dir>/<key[:2]>/<key>.json``. Writes go to a temp file in the same folder and are moved in place
@@ -26,6 +28,13 @@ from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, Gener
 log = logging.getLogger(__name__)
 
 CACHE_FORMAT = 1
+
+
+def model_identity(model: ChatModel) -> str:
+    """The model's name plus its ``cache_identity()`` (every setting that changes its input or output: pixel limits,
+    dtype, image encoding, ...) when the backend has one."""
+    ident = getattr(model, "cache_identity", None)
+    return model.name + ("\x00" + ident() if callable(ident) else "")
 
 
 def gen_settings_json(gen: GenerationConfig) -> str:
@@ -73,7 +82,7 @@ class CachedChatModel(BaseChatModel):
     # ------------------------------------------------------------------ keys and files
 
     def key(self, messages: list[Message], gen: GenerationConfig) -> str:
-        return messages_digest(messages, extra=self.inner.name + "\x00" + gen_settings_json(gen))
+        return messages_digest(messages, extra=model_identity(self.inner) + "\x00" + gen_settings_json(gen))
 
     def path(self, key: str) -> Path:
         return self.cache_dir / key[:2] / f"{key}.json"

@@ -256,6 +256,16 @@ class HeuristicVLM(BaseChatModel):
         self.known_nouns = _known_nouns()
         self._colour_re = re.compile(r"\b(" + "|".join(map(re.escape, self.colour_words)) + r")\b", re.I)
 
+    def cache_identity(self) -> str:
+        """Every rule setting (they all change the answers) and the palette, for the reply-cache key."""
+        import json
+
+        plain = {k: v for k, v in vars(self).items()
+                 if not k.startswith("_") and isinstance(v, (bool, int, float, str, tuple))}
+        plain.update(colour_dist=self.palette.max_dist, lightness_weight=self.palette.l_weight,
+                     palette=dict(zip(self.palette.names, self.palette.bgr.reshape(-1, 3).tolist())))
+        return json.dumps(plain, sort_keys=True, default=str)
+
     # ------------------------------------------------------------------ protocol
 
     def chat(self, messages: list[Message], gen: GenerationConfig | None = None) -> ChatReply:

@@ -2,7 +2,8 @@
 
 Transport only: our messages -> the processor's chat template -> ``generate`` -> text. Weights are found in this
 order: ``model`` itself if it is a local folder; ``<checkpoints_dir>/<name>`` (name = last component of the model
-id); the Hugging Face cache; the hub (skipped when ``HF_HUB_OFFLINE=1``). Nothing heavy happens until the first
+id); the Hugging Face cache; the hub only when ``allow_download=True`` (never with ``HF_HUB_OFFLINE=1``), the same
+rule as SAM 2. Nothing heavy happens until the first
 call or ``load()``, so building a config is cheap.
 """
 
@@ -74,6 +75,9 @@ class HFChatModel(BaseChatModel):
         min_pixels, max_pixels: image resolution bounds for the processor (``None`` keeps the checkpoint's).
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         trust_remote_code: passed to ``from_pretrained`` (off by default).
+        allow_download: fetch from the hub when no local weights exist (off: missing weights are an error at once,
+            instead of minutes of hub retries).
+        revision: hub revision (branch, tag or commit) to load; part of the reply-cache identity.
         name: result label; default ``hf:<model>``.
     """
 
@@ -91,6 +95,8 @@ class HFChatModel(BaseChatModel):
         max_tokens: int = 1024,
         trust_remote_code: bool = False,
         name: str | None = None,
+        allow_download: bool = False,
+        revision: str | None = None,
     ) -> None:
         self.model_id = str(model)
         self.checkpoints_dir = None if checkpoints_dir is None else Path(checkpoints_dir)
@@ -102,6 +108,8 @@ class HFChatModel(BaseChatModel):
         self.max_pixels = max_pixels
         self.default_gen = GenerationConfig(temperature=temperature, max_tokens=max_tokens)
         self.trust_remote_code = bool(trust_remote_code)
+        self.allow_download = bool(allow_download)
+        self.revision = revision
         self.name = name or f"hf:{self.model_id}"
         self.stats: dict[str, int] = {"calls": 0, "generate_calls": 0, "prompt_tokens": 0, "completion_tokens": 0}
         # Where the weights came from, once loaded: "path" | "checkpoints" | "cache" | "hub".
@@ -150,6 +158,9 @@ class HFChatModel(BaseChatModel):
             return "cache", self.model_id
         if hub_offline():
             raise MissingWeightsError(self._missing_message(candidates, "HF_HUB_OFFLINE=1, so the hub was not tried"))
+        if not self.allow_download:
+            raise MissingWeightsError(self._missing_message(
+                candidates, "the hub was not tried (allow_download=false; set vlm.allow_download=true to fetch)"))
         return "hub", self.model_id
 
     def _missing_message(self, candidates: list[Path], why: str) -> str:
@@ -172,6 +183,8 @@ class HFChatModel(BaseChatModel):
 
             local_only = source != "hub"
             common = {"local_files_only": local_only, "trust_remote_code": self.trust_remote_code}
+            if self.revision is not None:
+                common["revision"] = self.revision
             t0 = time.perf_counter()
             log.info("%s: loading from %s (%s)", self.name, src, source)
             try:
@@ -196,6 +209,17 @@ class HFChatModel(BaseChatModel):
             self.processor, self.hf_model, self.source = processor, model, source
             log.info("%s: loaded in %.1fs", self.name, time.perf_counter() - t0)
         return self
+
+    def cache_identity(self) -> str:
+        """Every setting that changes what the model sees or answers (for the reply-cache key); batch size and
+        device placement are left out."""
+        import json
+
+        return json.dumps({
+            "model": self.model_id, "revision": self.revision, "dtype": str(self.dtype),
+            "attn_implementation": self.attn_implementation, "min_pixels": self.min_pixels,
+            "max_pixels": self.max_pixels, "trust_remote_code": self.trust_remote_code,
+        }, sort_keys=True)
 
     # ------------------------------------------------------------------ generation
 

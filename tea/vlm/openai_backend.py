@@ -40,6 +40,14 @@ class MissingAPIKeyError(RuntimeError):
     """The environment variable that should hold the API key is unset or empty (a configuration error)."""
 
 
+class RequestRejected(RuntimeError):
+    """The server refused the request (HTTP 4xx other than 408/409/429); the message is redacted and names the URL."""
+
+    def __init__(self, message: str, status: int | None = None):
+        super().__init__(message)
+        self.status = status
+
+
 class _GarbageReply(Exception):
     """The server answered 2xx but the body is not a chat completion (treated like a transient fault)."""
 
@@ -165,10 +173,30 @@ class OpenAIChatModel(BaseChatModel):
 
     def _redact(self, text: str) -> str:
         """Scrub the key from text we log or raise (a misbehaving server may echo credentials back)."""
+        from tea.secrets import scrub
+
         key = getattr(self._client, "api_key", None)
         if isinstance(key, str) and key and key != DUMMY_API_KEY:
             text = text.replace(key, "***")
-        return text
+        return scrub(text)
+
+    @property
+    def url(self) -> str:
+        """The API root requests go to (for messages)."""
+        return (self.base_url or "https://api.openai.com/v1").rstrip("/")
+
+    def cache_identity(self) -> str:
+        """Every setting that changes what the server sees or answers (for the reply-cache key): the model id,
+        the image encoding and detail, the token-limit field and the extra body without secret-looking keys.
+        Transport settings (base_url, timeouts, retries, backoff, concurrency) are left out."""
+        from tea.secrets import is_secret_key
+
+        body = {k: v for k, v in (self.extra_body or {}).items() if not is_secret_key(k)}
+        return json.dumps({
+            "model": self.model, "image_format": self.image_format,
+            "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
+            "image_detail": self.image_detail, "max_tokens_field": self.max_tokens_field, "extra_body": body,
+        }, sort_keys=True, default=str)
 
     # ------------------------------------------------------------------ request building
 
@@ -289,7 +317,15 @@ class OpenAIChatModel(BaseChatModel):
             except Exception as exc:  # classified below; non-transient errors re-raise unchanged
                 retry, retry_after = self._retryable(exc)
                 if not retry:
-                    raise
+                    import openai
+
+                    if not isinstance(exc, openai.APIStatusError):
+                        raise
+                    # not retried, but still redacted: a 400/401 body may echo the Authorization header
+                    status = getattr(exc, "status_code", None)
+                    raise RequestRejected(
+                        self._redact(f"{self.name} at {self.url}: {type(exc).__name__}: {exc}")[:500], status
+                    ) from None
                 last = exc
                 reason = self._redact(f"{type(exc).__name__}: {exc}")[:300]
                 if attempt == attempts:
@@ -316,7 +352,7 @@ class OpenAIChatModel(BaseChatModel):
         # Chain the SDK error for debugging, unless its text carries the key.
         cause = last if self._redact(str(last)) == str(last) else None
         raise InfrastructureError(
-            f"{self.name}: service failed after {attempts} attempts; last error: {reason}"
+            f"{self.name} at {self.url}: service failed after {attempts} attempts; last error: {reason}"
         ) from cause
 
     def chat_batch(self, requests: list[ChatRequest]) -> list[ChatReply]:

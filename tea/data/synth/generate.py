@@ -141,8 +141,27 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     return {"episode_id": eid, "ground": ground, "subtask_count": n_sub, "frames": last_tick + 1}
 
 
+def _die_with_parent(parent: int) -> None:
+    """Pool worker initializer: a worker must not outlive (and write into the temp folder of) a killed parent.
+    Linux: the kernel sends SIGKILL when the parent dies (PR_SET_PDEATHSIG); the parent check covers the race
+    where the parent died before this line ran."""
+    import signal
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover - no libc prctl: the per-job check below remains
+            pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def _gen_one(args) -> dict:
-    root, scene, n, params = args
+    root, scene, n, params, parent = args if len(args) == 5 else (*args, None)
+    if parent is not None and os.getppid() != parent:  # the parent died: write nothing more into its temp folder
+        os._exit(1)
     return generate_episode(Path(root), scene, n, params)
 
 
@@ -156,13 +175,15 @@ def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progr
     for s in params.scenes:
         if s not in SCENES:
             raise ValueError(f"unknown scene {s!r}; known: {SCENES}")
-    jobs = [(str(out), s, n, params) for s in params.scenes for n in range(1, params.episodes_per_scene + 1)]
+    pooled = workers > 1
+    parent = os.getpid() if pooled else None  # pool workers check that their parent is still this process
+    jobs = [(str(out), s, n, params, parent) for s in params.scenes for n in range(1, params.episodes_per_scene + 1)]
     summaries: list[dict] = []
     t0 = time.time()
     if workers > 1 and len(jobs) > 1:
         import multiprocessing as mp
 
-        with mp.get_context("fork").Pool(workers) as pool:
+        with mp.get_context("fork").Pool(workers, initializer=_die_with_parent, initargs=(parent,)) as pool:
             for i, s in enumerate(pool.imap(_gen_one, jobs)):
                 summaries.append(s)
                 if progress:
@@ -188,8 +209,8 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
     """The split for these parameters under ``cache_dir``; generated on first use.
 
     Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``workers``. The split is built in
-    a hidden temp folder and renamed into place when complete, so an interrupted run never leaves a folder
-    that looks finished.
+    a hidden temp folder (``.NAME.tmp-PID``) and renamed into place when complete, so an interrupted run never
+    leaves a folder that looks finished; temp folders of dead generators are removed on the next call.
     """
     workers = int(kw.pop("workers", 1))
     for key in ("scenes", "robots"):
@@ -205,6 +226,9 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
     if (final / MANIFEST).exists():
         return final
     cache_dir.mkdir(parents=True, exist_ok=True)
+    from tea.runlock import remove_stale_temps
+
+    remove_stale_temps(cache_dir, depth=0)  # splits of killed generators; a live generator's temp is kept
     tmp = cache_dir / f".{final.name}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)

@@ -1,0 +1,37 @@
+"""Errors that stop a run before (or instead of) its episodes: a user's mistake, not one episode's problem.
+
+``tea.run.main`` turns a ``FatalError`` into one line on stderr and a non-zero exit (a single run), or a failed
+job (a multirun: the sweeper must never record 0.0 for it). Per-episode problems (bad data, an unusable reply, a
+transient service fault) are reported and skipped instead; they never raise one of these.
+"""
+
+from __future__ import annotations
+
+
+class FatalError(RuntimeError):
+    """The run cannot go on; the message is one line that says what is wrong and what to do."""
+
+
+class ConfigError(FatalError, ValueError):
+    """A config value of the wrong type or out of range: names the key, the value and what is allowed."""
+
+    def __init__(self, key: str, value: object, allowed: str, more: int = 0):
+        from tea.secrets import REDACTED, is_secret_key
+
+        if is_secret_key(key) and value not in (None, ""):
+            value = REDACTED  # the message is printed: never the key itself
+        self.key, self.value, self.allowed = key, value, allowed
+        extra = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+        super().__init__(f"config error: {key}={value!r} is not allowed: {allowed}{extra}")
+
+
+class PreflightError(FatalError):
+    """A component the run needs cannot be built or reached (weights, key, server, dataset, tracker)."""
+
+
+class RunFolderBusy(FatalError):
+    """Another live process holds the run folder's lock."""
+
+
+class RunFailed(FatalError):
+    """The run finished without scoring a single episode: there is no objective to report."""

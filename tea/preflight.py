@@ -1,0 +1,229 @@
+"""Pre-flight: build, find and load everything the agent needs before the first episode, so a missing weight file,
+API key, server, dataset or tracker login stops the run at once with one line, instead of failing every episode.
+
+Order (cheapest first, so the common mistakes are reported in seconds):
+  1. each model the agent uses: the API key is set; the server answers ``GET <base_url>/models`` within
+     ``preflight.timeout_s`` and serves the configured model; local weights are on disk (the hub only with
+     ``allow_download``); the segmenter's weights likewise;
+  2. the tracker: wandb importable and logged in (or ``WANDB_MODE`` offline/disabled);
+  3. the dataset root: exists, holds episodes (a synthetic split is generated here on first use);
+  4. the loads: local models and the segmenter are loaded now, not on the first step.
+Baselines that need no model (random, fixed, oracle) check only the dataset and the tracker.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import netrc
+import os
+import time
+from typing import Any
+
+from tea.errors import FatalError, PreflightError
+from tea.secrets import scrub
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TIMEOUT_S = 5.0
+
+
+def one_line(text: str) -> str:
+    """Multi-line library messages (SAM 2's "Looked at:" list) as one line."""
+    lines = [ln.strip().lstrip("- ").strip() for ln in str(text).splitlines()]
+    return scrub("; ".join(ln for ln in lines if ln).replace(":;", ":"))
+
+
+def _fail(what: str, exc: BaseException | str) -> PreflightError:
+    if isinstance(exc, BaseException):
+        msg = str(exc) or type(exc).__name__
+        if not isinstance(exc, (FileNotFoundError, PreflightError)) and type(exc).__name__ not in msg:
+            msg = f"{type(exc).__name__}: {msg}"
+    else:
+        msg = exc
+    return PreflightError(one_line(f"{what}: {msg}"))
+
+
+# --------------------------------------------------------------------------- models
+
+
+def _inner(model: Any) -> Any:
+    return getattr(model, "inner", model)
+
+
+def used_models(runner: Any) -> dict[str, Any]:
+    """"planner/decider/..." -> backend (unwrapped from the reply cache): the roles the agent really uses, one entry
+    per model instance."""
+    from tea.agent import AgriVLNAgent
+
+    agent = runner.agent
+    if not isinstance(agent, AgriVLNAgent):
+        return {}
+    roles = ["planner", "decider"] + (["classifier"] if agent.uses_tea else [])
+    by_id: dict[int, tuple[list[str], Any]] = {}
+    for r in roles:
+        m = _inner(runner.components.models[r])
+        by_id.setdefault(id(m), ([], m))[0].append(r)
+    return {"/".join(rs): m for rs, m in by_id.values()}
+
+
+def probe_server(model: Any, timeout_s: float) -> None:
+    """``GET <base_url>/models``: the server is up, takes our key and serves ``model.model``."""
+    import httpx
+
+    url = model.url + "/models"
+    key = model._read_key()
+    headers = {} if key in (None, "", "EMPTY") else {"Authorization": f"Bearer {key}"}
+    what = f"{model.name}: server {model.url}"
+    try:
+        resp = httpx.get(url, headers=headers, timeout=timeout_s)
+    except httpx.TimeoutException:
+        raise PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
+                             "(preflight.timeout_s=, vlm.base_url=)") from None
+    except httpx.HTTPError as e:
+        raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {type(e).__name__}: {e}); is it running "
+                                      "and is the URL right? (vlm.base_url=)")) from None
+    if resp.status_code in (401, 403):
+        env = model.api_key_env or "(none: api_key_env is null)"
+        raise PreflightError(f"{what} refused the API key from {env} (HTTP {resp.status_code} on GET {url})")
+    if resp.status_code >= 400:
+        # reachable: a server without /models (404) or a transient fault is left to the run's retries
+        log.warning("%s: GET %s answered HTTP %d; going on", model.name, url, resp.status_code)
+        return
+    try:
+        ids = [str(m.get("id")) for m in resp.json().get("data", []) if isinstance(m, dict)]
+    except Exception:
+        ids = []
+    if ids and model.model not in ids:
+        shown = ", ".join(ids[:6]) + (", ..." if len(ids) > 6 else "")
+        raise PreflightError(f"{what} does not serve {model.model!r} (it serves: {shown}); set vlm.model= "
+                             "(or VLLM_MODEL) to one of those")
+
+
+def check_model(role: str, model: Any, cfg: Any) -> None:
+    """Cheap checks of one backend (no weights loaded yet)."""
+    from tea.vlm.hf import HFChatModel, MissingWeightsError
+    from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel
+
+    if isinstance(model, OpenAIChatModel):
+        try:
+            model._read_key()
+        except MissingAPIKeyError as e:
+            raise _fail(f"{role} model {model.name}", e) from None
+        if _pf(cfg, "check_server", True):
+            probe_server(model, float(_pf(cfg, "timeout_s", DEFAULT_TIMEOUT_S)))
+    elif isinstance(model, HFChatModel):
+        try:
+            model.resolve_weights()
+        except MissingWeightsError as e:
+            raise _fail(f"{role} model {model.name}", e) from None
+
+
+def check_segmenter(seg: Any) -> None:
+    from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
+
+    if isinstance(seg, Sam2Segmenter) and not seg.allow_download:
+        try:
+            resolve_sam2_weights(seg.model, seg.checkpoints_dir)
+        except Sam2WeightsNotFound as e:
+            raise _fail("segmenter sam2", e) from None
+
+
+# --------------------------------------------------------------------------- tracker
+
+
+def _wandb_logged_in() -> bool:
+    if os.environ.get("WANDB_API_KEY", "").strip():
+        return True
+    try:
+        rc = netrc.netrc(os.environ.get("NETRC") or None)
+    except (OSError, netrc.NetrcParseError):
+        return False
+    host = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai").split("://")[-1].split("/")[0]
+    return rc.authenticators(host) is not None
+
+
+def check_tracker(tracker: Any) -> None:
+    from tea.track import WandbTracker
+
+    if not isinstance(tracker, WandbTracker):
+        return
+    if importlib.util.find_spec("wandb") is None:
+        raise PreflightError("tracker=wandb: the wandb package is not installed (pip install wandb), or use tracker=none")
+    mode = tracker.kw.get("mode") or "online"
+    if mode == "online" and not _wandb_logged_in():
+        raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb login`), "
+                             "or WANDB_MODE=offline / tracker.mode=offline, or tracker=none")
+
+
+# --------------------------------------------------------------------------- dataset
+
+
+def load_dataset_checked(cfg: Any):
+    """The run's dataset; a missing or empty root, or one without a single usable episode, is a PreflightError."""
+    from tea.build import load_dataset
+    from tea.data.a2a import EpisodeError
+
+    try:
+        ds = load_dataset(cfg)
+    except EpisodeError as e:
+        hint = " (set dataset.root= or A2A_ROOT)" if "does not exist" in e.reason or "not a folder" in e.reason else ""
+        raise PreflightError(one_line(f"dataset: {e}{hint}")) from None
+    except (ValueError, OSError) as e:  # a bad selection (unknown scene), an unwritable cache for the generator
+        raise _fail("dataset", e) from None
+    if not ds.episodes:
+        if ds.errors:
+            raise PreflightError(one_line(f"dataset {ds.root}: none of its {len(ds.errors)} episode(s) is usable; "
+                                          f"first: {ds.errors[0]}"))
+        sel = any(cfg.dataset.get(k) is not None for k in ("scenes", "ids", "limit"))
+        raise PreflightError(f"dataset {ds.root}: no episode folders ({{scene}}_{{n}}/)"
+                             + (" match the selection (dataset.scenes / ids / limit)" if sel else " in it"))
+    return ds
+
+
+# --------------------------------------------------------------------------- the whole check
+
+
+def _pf(cfg: Any, key: str, default: Any) -> Any:
+    node = cfg.get("preflight") if hasattr(cfg, "get") else None
+    return default if node is None or node.get(key) is None else node.get(key)
+
+
+def run_preflight(cfg: Any, runner: Any):
+    """Check and load every component of ``runner`` (a ``tea.run.Runner``); returns the loaded dataset.
+    Raises ``PreflightError`` (one line) on the first problem; writes nothing under the run folder."""
+    t0 = time.perf_counter()
+    models = used_models(runner)
+    uses_tea = bool(getattr(runner.agent, "uses_tea", False))
+    try:
+        for role, m in models.items():
+            check_model(role, m, cfg)
+        if uses_tea:
+            check_segmenter(runner.components.segmenter)
+        check_tracker(runner.tracker)
+    except FatalError:
+        raise
+    except Exception as e:  # a component that cannot even be checked is a start-up failure too
+        raise _fail("pre-flight", e) from None
+    dataset = load_dataset_checked(cfg)
+    for role, m in models.items():
+        load = getattr(m, "load", None)
+        if callable(load):
+            try:
+                load()
+            except Exception as e:
+                raise _fail(f"{role} model {getattr(m, 'name', '?')}: could not load", e) from None
+    if uses_tea:
+        seg = runner.components.segmenter
+        if callable(getattr(seg, "load", None)):
+            try:
+                seg.load()
+            except Exception as e:
+                raise _fail(f"segmenter {getattr(seg, 'name', '?')}: could not load", e) from None
+    log.info("pre-flight passed in %.1f s (%d episodes, models: %s)", time.perf_counter() - t0, len(dataset.episodes),
+             ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none")
+    return dataset
+
+
+__all__ = ["run_preflight", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
+           "used_models", "one_line"]
