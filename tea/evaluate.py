@@ -615,8 +615,14 @@ def format_summary(summary: Mapping[str, Any]) -> str:
             lines.append(f"{label}: {len(ids)}: {shown}")
     errors = summary.get("errors") or []
     if errors:
-        lines.append(f"unreadable: {len(errors)}")
-        lines += [f"  {e.get('episode_id') or e.get('path')}: {e.get('reason')}" for e in errors[:8]]
+        # rescoring records unreadable run files ("source"); a run records data / run / infrastructure errors
+        kinds: dict[str, int] = {}
+        for e in errors:
+            k = e.get("kind") or ("unreadable" if e.get("source") else "error")
+            kinds[k] = kinds.get(k, 0) + 1
+        lines.append(f"errors: {len(errors)} (" + ", ".join(f"{k} {n}" for k, n in kinds.items()) + ")")
+        lines += [f"  {e.get('episode_id') or e.get('episode') or e.get('path') or '?'}: {e.get('reason')}"
+                  for e in errors[:8]]
     return "\n".join(lines)
 
 

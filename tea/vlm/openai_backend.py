@@ -310,6 +310,7 @@ class OpenAIChatModel(BaseChatModel):
         attempts = self.max_retries + 1
         t0 = time.perf_counter()
         last: BaseException | None = None
+        rejected: RequestRejected | None = None
         for attempt in range(1, attempts + 1):
             try:
                 resp = self._client.chat.completions.create(**kwargs)
@@ -321,11 +322,13 @@ class OpenAIChatModel(BaseChatModel):
 
                     if not isinstance(exc, openai.APIStatusError):
                         raise
-                    # not retried, but still redacted: a 400/401 body may echo the Authorization header
-                    status = getattr(exc, "status_code", None)
-                    raise RequestRejected(
-                        self._redact(f"{self.name} at {self.url}: {type(exc).__name__}: {exc}")[:500], status
-                    ) from None
+                    # not retried, but still redacted: a 400/401 body may echo the Authorization header; raised
+                    # after this block so the SDK error is not even kept as __context__
+                    rejected = RequestRejected(
+                        self._redact(f"{self.name} at {self.url}: {type(exc).__name__}: {exc}")[:500],
+                        getattr(exc, "status_code", None),
+                    )
+                    break
                 last = exc
                 reason = self._redact(f"{type(exc).__name__}: {exc}")[:300]
                 if attempt == attempts:
@@ -346,6 +349,8 @@ class OpenAIChatModel(BaseChatModel):
                 latency_s=time.perf_counter() - t0,
                 model=model or self.model,
             )
+        if rejected is not None:
+            raise rejected
         self._bump("infra_errors")
         reason = self._redact(f"{type(last).__name__}: {last}")[:300]
         log.error("%s: giving up after %d attempts (%s)", self.name, attempts, reason)

@@ -327,3 +327,21 @@ def test_bad_action_does_not_hide_time_problems():
     obj = [{"time_range": [0, 1.2], "action": "[FORWARD]"}, {"time_range": [1.4, 999], "action": "[BACK]"}]
     ps = label_problems(obj)
     assert any("unknown action '[BACK]'" in p for p in ps) and any("gap" in p for p in ps)
+
+
+# --------------------------------------------------------------------------- issue 9, case 6: strict frames
+
+
+def test_truncated_frame_is_a_data_error_naming_the_file(worked_episode):
+    from tea.data.a2a import EpisodeError
+
+    p = worked_episode.frame_path(3)
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])  # libjpeg would pad this with grey and only warn
+    assert worked_episode.load_frame(2).shape == (360, 640, 3)
+    with pytest.raises(EpisodeError) as info:
+        worked_episode.load_frame(3)
+    assert info.value.path == p and "truncated JPEG" in info.value.reason
+    p.write_bytes(b"")
+    with pytest.raises(EpisodeError, match="empty file"):
+        worked_episode.load_frame(3)

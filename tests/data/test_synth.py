@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -264,3 +265,59 @@ def test_every_scene_builds_and_renders():
         img, ids = Renderer(cam, world).render(traj.pose_at(0.0))
         assert img.shape == (360, 640, 3) and ids.shape == (360, 640)
         assert (ids >= FIRST_OBJECT_ID).any(), scene
+
+
+# --------------------------------------------------------------------------- issue 9, case 5: no litter, no orphans
+
+
+def test_temp_folders_of_killed_generators_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    from tea.data.synth import ensure_synthetic
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    stale = tmp_path / f".synth_v2_e1_s0_deadbeef00.tmp-{p.pid}"  # what a kill -9 mid-generation leaves
+    (stale / "farm_1" / "frames").mkdir(parents=True)
+    live = tmp_path / f".synth_v2_e1_s0_cafe000000.tmp-{os.getpid()}"  # a live generator's folder stays
+    live.mkdir()
+    root = ensure_synthetic(tmp_path, episodes_per_scene=1, seed=5, scenes=["farm"], write_gt=False)
+    assert (root / "farm_1").is_dir()
+    assert not stale.exists() and live.exists()
+
+
+def test_generator_pool_dies_with_its_parent(tmp_path):
+    """The pool's workers get SIGKILL when the parent is killed (they used to write on for ~10 s)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import os, sys, time, multiprocessing as mp\n"
+        "from tea.data.synth.generate import _die_with_parent\n"
+        "pool = mp.get_context('fork').Pool(2, initializer=_die_with_parent, initargs=(os.getpid(),))\n"
+        "print(' '.join(str(p.pid) for p in pool._pool), flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONPATH": os.getcwd()})
+    workers = [int(x) for x in parent.stdout.readline().split()]
+    assert len(workers) == 2
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 5
+    alive = workers
+    while alive and time.time() < deadline:
+        alive = [w for w in alive if _alive(w)]
+        time.sleep(0.05)
+    assert not alive, f"pool workers {alive} outlived their killed parent"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False

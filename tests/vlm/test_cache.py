@@ -133,3 +133,46 @@ def test_delegates_attributes(tmp_path):
     m.chat(_msgs())
     assert m.calls is inner.calls  # attributes the wrapper lacks come from the inner model
     assert os.fspath(m.cache_dir) == os.fspath(tmp_path)
+
+
+# --------------------------------------------------------------------------- issue 9, case 8: no stale answers
+
+
+def _key(model, tmp_path):
+    from tea.vlm.base import GenerationConfig, Message
+    from tea.vlm.cache import CachedChatModel
+
+    img = np.zeros((4, 4, 3), dtype=np.uint8)
+    return CachedChatModel(model, tmp_path).key([Message("user", ["hi", img])], GenerationConfig())
+
+
+def test_key_covers_what_changes_model_input_or_output(tmp_path):
+    from tea.vlm.hf import HFChatModel
+    from tea.vlm.openai_backend import OpenAIChatModel
+
+    hf = dict(model="Qwen/Qwen2.5-VL-7B-Instruct", checkpoints_dir=None, max_pixels=401408)
+    base = _key(HFChatModel(**hf), tmp_path)
+    for change in ({"max_pixels": 200704}, {"min_pixels": 3136}, {"dtype": "float32"},
+                   {"attn_implementation": "eager"}, {"revision": "abc123"}, {"model": "Qwen/Qwen2.5-VL-3B-Instruct",
+                                                                             "name": "hf:Qwen/Qwen2.5-VL-7B-Instruct"}):
+        assert _key(HFChatModel(**{**hf, **change}), tmp_path) != base, change
+    assert _key(HFChatModel(**hf, batch_size=1, device_map="cpu"), tmp_path) == base  # batching and placement
+
+    api = dict(model="gpt-4.1-mini", api_key_env="OPENAI_API_KEY")
+    base = _key(OpenAIChatModel(**api), tmp_path)
+    for change in ({"image_format": "jpeg"}, {"image_detail": "low"}, {"extra_body": {"top_k": 5}},
+                   {"model": "gpt-4.1", "name": "openai:gpt-4.1-mini"}):
+        assert _key(OpenAIChatModel(**{**api, **change}), tmp_path) != base, change
+    jpeg = _key(OpenAIChatModel(**api, image_format="jpeg"), tmp_path)
+    assert _key(OpenAIChatModel(**api, image_format="jpeg", jpeg_quality=70), tmp_path) != jpeg
+    # transport only, and secrets: the same answers
+    for same in ({"timeout_s": 5}, {"max_retries": 0}, {"backoff_s": 9.0}, {"base_url": "http://other:8000/v1"},
+                 {"batch_concurrency": 1}, {"jpeg_quality": 70}, {"extra_body": {"api_key": "sk-rotated-123456"}}):
+        assert _key(OpenAIChatModel(**{**api, **same}), tmp_path) == base, same
+
+
+def test_heuristic_settings_are_in_the_key(tmp_path):
+    from tea.vlm.heuristic import HeuristicVLM
+
+    assert _key(HeuristicVLM(), tmp_path) == _key(HeuristicVLM(), tmp_path)
+    assert _key(HeuristicVLM(centre_tol=0.2), tmp_path) != _key(HeuristicVLM(), tmp_path)

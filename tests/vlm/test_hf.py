@@ -165,7 +165,10 @@ def test_weight_resolution_order(ckpt_root, tmp_path, monkeypatch):
     monkeypatch.setattr(huggingface_hub, "try_to_load_from_cache", lambda repo, fn, **kw: None)
     monkeypatch.setenv("HF_HUB_OFFLINE", "0")
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", False)
-    assert HFChatModel(MODEL_ID, checkpoints_dir=tmp_path / "empty").resolve_weights() == ("hub", MODEL_ID)
+    # the hub only when downloads are allowed (the same rule as SAM 2): no silent minutes of hub retries
+    assert HFChatModel(MODEL_ID, checkpoints_dir=tmp_path / "empty", allow_download=True).resolve_weights() == ("hub", MODEL_ID)
+    with pytest.raises(MissingWeightsError, match="allow_download"):
+        HFChatModel(MODEL_ID, checkpoints_dir=tmp_path / "empty").resolve_weights()
 
 
 def test_missing_weights_say_where_to_put_them(tmp_path):

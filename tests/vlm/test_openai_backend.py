@@ -192,11 +192,12 @@ def test_infrastructure_error_after_last_retry(client, server, fault):
 
 
 def test_client_errors_are_not_retried(client, server):
-    import openai
+    from tea.vlm.openai_backend import RequestRejected
 
     server.script.append("400")
-    with pytest.raises(openai.BadRequestError):
+    with pytest.raises(RequestRejected, match=r"127\.0\.0\.1.*BadRequestError") as info:
         client.chat(_msgs())
+    assert info.value.status == 400 and info.value.__cause__ is None
     assert len(server.requests) == 1 and client.stats["retries"] == 0 and client.stats["infra_errors"] == 0
 
 
