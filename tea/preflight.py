@@ -108,8 +108,8 @@ def check_model(role: str, model: Any, cfg: Any) -> None:
     if isinstance(model, OpenAIChatModel):
         try:
             model._read_key()
-        except MissingAPIKeyError as e:
-            raise _fail(f"{role} model {model.name}", e) from None
+        except MissingAPIKeyError as e:  # its message starts with the model's name
+            raise PreflightError(one_line(f"{role} model: {e}")) from None
         if _pf(cfg, "check_server", True):
             probe_server(model, float(_pf(cfg, "timeout_s", DEFAULT_TIMEOUT_S)))
     elif isinstance(model, HFChatModel):
@@ -146,6 +146,7 @@ def _wandb_logged_in() -> bool:
 def check_tracker(tracker: Any) -> None:
     from tea.track import WandbTracker
 
+    tracker = getattr(tracker, "inner", tracker)  # tea.run wraps trackers in its redaction
     if not isinstance(tracker, WandbTracker):
         return
     if importlib.util.find_spec("wandb") is None:

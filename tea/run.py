@@ -577,11 +577,22 @@ def _is_multirun() -> bool:
 
 
 def _drop_empty_folder(path: Path) -> None:
-    """Hydra makes the job's folder before the task runs: a run stopped before its first write leaves none."""
-    try:
-        path.rmdir()  # only succeeds when empty
-    except OSError:
-        pass
+    """Hydra makes the job's folder before the task runs: a run stopped before its first write leaves none (in a
+    multirun also the empty folders between it and the sweep folder: an override value with "/" nests them)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    stop = None
+    if _is_multirun():
+        stop = Path(str(HydraConfig.get().sweep.dir)).resolve()
+    p = path.resolve()
+    while True:
+        try:
+            p.rmdir()  # only succeeds when empty
+        except OSError:
+            return
+        p = p.parent
+        if stop is None or p == stop or stop not in p.parents:
+            return
 
 
 def main(cfg: DictConfig) -> float:

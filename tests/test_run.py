@@ -197,3 +197,81 @@ def test_threads_give_the_same_results_as_one_worker(split, tmp_path):
     one = Runner(make_cfg(split, tmp_path / "w1", "experiment=random")).run()
     two = Runner(make_cfg(split, tmp_path / "w2", "experiment=random", "workers=2")).run()
     assert (one["SR"], one["NE"], one["types"]) == (two["SR"], two["NE"], two["types"])
+
+
+# --------------------------------------------------------------------------- issue 9: fail fast, fail safe
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    """Two blank-frame episodes (fast: the oracle and scripted agents need no rendering)."""
+    from tests.conftest import make_episode
+
+    for eid in ("farm_1", "farm_2"):
+        make_episode(tmp_path / "tiny", eid)
+    return tmp_path / "tiny"
+
+
+def always_down(messages):
+    from tea.vlm.base import InfrastructureError
+
+    raise InfrastructureError("HTTP 503 after 5 retries")
+
+
+def test_a_run_that_scores_nothing_fails_instead_of_returning_zero(tiny, tmp_path):
+    from tea.errors import RunFailed
+    from tea.run import run
+
+    cfg = make_cfg(tiny, tmp_path / "down", "vlm=scripted", "vlm.replies=null", "vlm.fn=tests.test_run.always_down",
+                   "experiment=agrivln", "cache.enabled=false")
+    with pytest.raises(RunFailed, match="no episode was scored"):
+        run(cfg)  # used to return SR 0.0, which a sweeper records as a real trial
+    errors = json.loads((tmp_path / "down" / "errors.json").read_text())
+    assert [e["kind"] for e in errors] == ["infrastructure", "infrastructure"]
+
+
+def test_truncated_frame_is_reported_for_its_episode_only(tiny, tmp_path):
+    frame = tiny / "farm_2" / "frames" / "frame_1'0.jpg"
+    frame.write_bytes(frame.read_bytes()[:300])
+    out = tmp_path / "trunc"
+    s = Runner(make_cfg(tiny, out, "experiment=oracle")).run()
+    assert s["count"] == 1 and s["SR"] == 1.0 and s["missing_ids"] == ["farm_2"]
+    (err,) = json.loads((out / "errors.json").read_text())
+    assert err["kind"] == "data" and err["episode"] == "farm_2" and err["path"] == str(frame)
+    assert "truncated JPEG" in err["reason"]
+    from tea.evaluate import format_summary
+
+    text = format_summary(s)
+    assert "farm_2: truncated JPEG" in text and "None:" not in text and "errors: 1 (data 1)" in text
+
+
+def test_resume_ignores_transport_only_settings(tmp_path):
+    from tea.run import config_hash, plain_config
+
+    def h(*o):
+        return config_hash(plain_config(make_cfg(tmp_path, tmp_path / "o", "vlm=vllm", *o)))
+
+    base = h()
+    for same in ("vlm.timeout_s=5", "vlm.max_retries=0", "vlm.backoff_s=3", "vlm.backoff_max_s=9",
+                 "vlm.base_url=http://elsewhere:8000/v1", "vlm.batch_concurrency=2", "preflight.timeout_s=1"):
+        assert h(same) == base, same
+    for other in ("vlm.model=other", "vlm.image_format=jpeg", "alarm.tau_plus=0.4"):
+        assert h(other) != base, other
+
+
+def test_multirun_job_with_a_bad_value_fails_and_the_other_completes(tiny, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(repo), "TEA_CACHE": str(tmp_path / "cache")}
+    p = subprocess.run([sys.executable, str(repo / "run.py"), "-m", "experiment=oracle", "dataset=a2a",
+                        f"dataset.root={tiny}", "progress=false", "sweep_name=bad", "alarm.tau_plus=0.5,abc"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    sweep = tmp_path / "results" / "sweeps" / "bad"
+    done = [json.loads(f.read_text()) for f in sweep.rglob("summary.json")]
+    assert len(done) == 1 and done[0]["count"] == 2 and done[0]["SR"] == 1.0  # the good job ran to the end
+    assert p.returncode != 0  # the sweep reports the failed job
+    assert "alarm.tau_plus='abc' is not allowed" in p.stdout + p.stderr
+    assert not any("abc" in str(d) for d in sweep.rglob("*") if d.is_dir())  # no empty folder for the failed job
