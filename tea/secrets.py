@@ -14,6 +14,7 @@ leaves the process.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -136,6 +137,17 @@ def redact_argv(argv: Iterable[str]) -> list[str]:
         key, sep, _ = str(arg).partition("=")
         out.append(f"{key}={REDACTED}" if sep and is_secret_key(key) else scrub(str(arg)))
     return out
+
+
+@contextlib.contextmanager
+def redacted_argv():
+    """``sys.argv`` with secret overrides redacted while the block runs (wandb records the command line)."""
+    saved = list(sys.argv)
+    sys.argv[1:] = redact_argv(saved[1:])
+    try:
+        yield
+    finally:
+        sys.argv[:] = saved
 
 
 def scrub_text(text: str, secrets: list[str]) -> str:

@@ -36,7 +36,11 @@ class WandbTracker(NullTracker):
     def start(self, run_name: str, config: dict[str, Any]) -> None:
         import wandb  # lazy: heavy
 
-        self.run = wandb.init(name=run_name, config=config, reinit=True, **{k: v for k, v in self.kw.items() if v is not None})
+        from tea.secrets import redacted_argv
+
+        with redacted_argv():  # wandb records sys.argv: an override carrying a key must not reach it
+            self.run = wandb.init(name=run_name, config=config, reinit=True,
+                                  **{k: v for k, v in self.kw.items() if v is not None})
 
     def log_episode(self, row: dict[str, Any]) -> None:
         if self.run is not None:

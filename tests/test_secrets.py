@@ -189,3 +189,17 @@ def test_multirun_leaks_no_key_into_folders_or_hydra_files(tmp_path, echo):
     assert "extra_body.api_key=" + secrets.REDACTED in (sweep / "multirun.yaml").read_text()
     assert proc.returncode != 0  # both jobs scored nothing: failed, not 0.0
     _assert_no_canary(tmp_path, proc)
+
+
+def test_wandb_sees_a_redacted_command_line(monkeypatch):
+    import types
+
+    from tea.track import WandbTracker
+
+    seen = {}
+    fake = types.SimpleNamespace(init=lambda **kw: seen.update(argv=list(sys.argv), config=kw["config"]) or object())
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    monkeypatch.setattr(sys, "argv", ["run.py", "+vlm.extra_body.api_key=wandb-canary-123456", "seed=1"])
+    WandbTracker(mode="disabled").start("r", {"a": 1})
+    assert seen["argv"] == ["run.py", "+vlm.extra_body.api_key=" + secrets.REDACTED, "seed=1"]
+    assert sys.argv[1] == "+vlm.extra_body.api_key=wandb-canary-123456"  # restored afterwards
