@@ -39,10 +39,10 @@ def refused(tmp_path, *overrides, match):
 
 
 def test_missing_local_weights_never_try_the_hub(tmp_path, data, monkeypatch):
-    import huggingface_hub
+    from huggingface_hub import constants
 
     monkeypatch.setenv("HF_HUB_OFFLINE", "0")  # even online, no hub retries unless downloads are allowed
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", False)  # read once at its import
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)  # read once at its import
     msg = refused(tmp_path, "dataset=a2a", f"dataset.root={data}", "vlm=qwen",
                   f"vlm.checkpoints_dir={tmp_path / 'ckpt'}", match="allow_download")
     assert str(tmp_path / "ckpt" / "Qwen2.5-VL-7B-Instruct") in msg
