@@ -56,9 +56,14 @@ def test_known_keys_of_target_leaves_are_checked(overrides, key):
 
 
 def test_every_shipped_option_passes():
-    for group in ("vlm", "llm", "classifier", "segmenter", "alarm", "dataset", "tracker", "experiment"):  # agents: via experiment
-        for p in sorted((CONF / group).glob("*.yaml")):
-            assert problems(compose_cfg(f"{group}={p.stem}")) == [], f"{group}={p.stem}"
+    # every option of every group, several groups per composition (composing is the cost: ~1 s each here)
+    groups = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml"))
+              for g in ("experiment", "vlm", "llm", "classifier", "segmenter", "alarm", "dataset", "tracker")}
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        for i in range(max(len(v) for v in groups.values())):
+            choice = [f"{g}={opts[i % len(opts)]}" for g, opts in groups.items()]
+            cfg = compose(config_name="config", overrides=["name=t", "out_dir=/tmp/unused", *choice])
+            assert problems(cfg) == [], choice
 
 
 def test_a_secret_value_is_never_shown():

@@ -248,15 +248,17 @@ def test_truncated_frame_is_reported_for_its_episode_only(tiny, tmp_path):
 def test_resume_ignores_transport_only_settings(tmp_path):
     from tea.run import config_hash, plain_config
 
-    def h(*o):
-        return config_hash(plain_config(make_cfg(tmp_path, tmp_path / "o", "vlm=vllm", *o)))
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        def h(*o):
+            return config_hash(plain_config(compose(config_name="config", overrides=[
+                "name=t", f"out_dir={tmp_path}", "vlm=vllm", *o])))
 
-    base = h()
-    for same in ("vlm.timeout_s=5", "vlm.max_retries=0", "vlm.backoff_s=3", "vlm.backoff_max_s=9",
-                 "vlm.base_url=http://elsewhere:8000/v1", "vlm.batch_concurrency=2", "preflight.timeout_s=1"):
-        assert h(same) == base, same
-    for other in ("vlm.model=other", "vlm.image_format=jpeg", "alarm.tau_plus=0.4"):
-        assert h(other) != base, other
+        base = h()
+        for same in ("vlm.timeout_s=5", "vlm.max_retries=0", "vlm.backoff_s=3", "vlm.backoff_max_s=9",
+                     "vlm.base_url=http://elsewhere:8000/v1", "vlm.batch_concurrency=2", "preflight.timeout_s=1"):
+            assert h(same) == base, same
+        for other in ("vlm.model=other", "vlm.image_format=jpeg", "alarm.tau_plus=0.4"):
+            assert h(other) != base, other
 
 
 def test_multirun_job_with_a_bad_value_fails_and_the_other_completes(tiny, tmp_path):

@@ -282,8 +282,12 @@ def test_temp_folders_of_killed_generators_are_removed(tmp_path):
     (stale / "farm_1" / "frames").mkdir(parents=True)
     live = tmp_path / f".synth_v2_e1_s0_cafe000000.tmp-{os.getpid()}"  # a live generator's folder stays
     live.mkdir()
-    root = ensure_synthetic(tmp_path, episodes_per_scene=1, seed=5, scenes=["farm"], write_gt=False)
-    assert (root / "farm_1").is_dir()
+    from tea.data.synth.generate import MANIFEST, SynthParams, split_name
+
+    done = tmp_path / split_name(SynthParams(1, 5, scenes=("farm",), write_gt=False))
+    done.mkdir()
+    (done / MANIFEST).write_text("{}")  # already generated: the cleanup runs on every call, not only on misses
+    assert ensure_synthetic(tmp_path, episodes_per_scene=1, seed=5, scenes=["farm"], write_gt=False) == done
     assert not stale.exists() and live.exists()
 
 

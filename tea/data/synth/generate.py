@@ -221,14 +221,14 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
     if unknown:
         raise TypeError(f"ensure_synthetic: unknown option(s) {sorted(unknown)}")
     params = SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), **kw)
+    from tea.runlock import remove_stale_temps
+
     cache_dir = Path(cache_dir)
     final = cache_dir / split_name(params)
+    remove_stale_temps(cache_dir, depth=0)  # splits of killed generators (12-30 MB each); a live one's is kept
     if (final / MANIFEST).exists():
         return final
     cache_dir.mkdir(parents=True, exist_ok=True)
-    from tea.runlock import remove_stale_temps
-
-    remove_stale_temps(cache_dir, depth=0)  # splits of killed generators; a live generator's temp is kept
     tmp = cache_dir / f".{final.name}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
