@@ -301,7 +301,7 @@ def run_summary(
             have_t = True
     summary = summarise(
         scored, protocol, missing_ids=missing, errors=errors, **dict(context or {}),
-        model_calls=calls, agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infra"),
+        model_calls=calls, agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
         plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
     )
     if have_t:
