@@ -254,7 +254,7 @@ LEAF_SPECS: dict[str, dict[str, Spec]] = {
     "tea.track.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared")},
 }
 # keys the model registry takes out of a role's config before instantiation (tea.vlm.registry)
-_REGISTRY_KEYS = ("cache_dir", "cache")
+_REGISTRY_KEYS = ("cache_dir", "cache", "batching")  # taken out by tea.vlm.registry before instantiation
 LEAF_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker")
 
 

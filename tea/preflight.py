@@ -173,6 +173,8 @@ def load_dataset_checked(cfg: Any):
     except (ValueError, OSError) as e:  # a bad selection (unknown scene), an unwritable cache for the generator
         raise _fail("dataset", e) from None
     if not ds.episodes:
+        if ds.errors and cfg.get("shard"):
+            return ds  # this shard's slice holds only broken episodes: they are reported, the other shards run
         if ds.errors:
             raise PreflightError(one_line(f"dataset {ds.root}: none of its {len(ds.errors)} episode(s) is usable; "
                                           f"first: {ds.errors[0]}"))
