@@ -10,11 +10,13 @@ defaults:
   - agent: agrivln
   - tracker: none
   - experiment: tea_agrivln
+  - override hydra/help: tea
 
 # The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
 name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}
 out_dir: ${hydra:runtime.output_dir}
 sweep_name: sweep     # folder of a multirun under results/sweeps/
+objective: SR         # what a run returns to a sweeper, larger is better: SR | NE (returns -NE) | ISR | SR_low | NE_high | ... (tea.sweep)
 seed: 0
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
 protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.evaluate.PROTOCOLS)
@@ -72,4 +74,8 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [workers, progress, resume, sweep_name]
+        # result-neutral keys and paths (a "/" would nest the folder) stay out of the job folder's name
+        exclude_keys: [workers, progress, resume, sweep_name, sweep, objective, tracker, cache.dir, dataset.root]
+  callbacks:
+    sweep_summary:     # multirun: job.json per job; results/sweeps/<sweep_name>/sweep.{md,csv} + best.json
+      _target_: tea.sweep.SweepSummary

@@ -35,6 +35,7 @@ log = logging.getLogger("tea")
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
+    "objective",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
 )
@@ -240,7 +241,8 @@ class Runner:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
         res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
-        extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error}
+        extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error,
+                 "scene": episode.scene, "ground": episode.ground, "n_subtasks": subtask_count(episode, tmp)}
         atomic_write_json(tmp / "episode.json", extra)
         results.write_evaluate(tmp, res)  # last: its presence marks the episode finished
         if final.exists():
@@ -277,6 +279,13 @@ class Runner:
 
     # ------------------------------------------------------------------ the run
     def run(self) -> dict[str, Any]:
+        try:
+            return self._run()
+        except BaseException:  # close the tracker's run as failed (wandb: exit code 1), then fail
+            getattr(self.tracker, "fail", self.tracker.finish)()
+            raise
+
+    def _run(self) -> dict[str, Any]:
         from tea.build import load_dataset
         from tea.vlm.base import InfrastructureError
 
@@ -462,9 +471,30 @@ def _version() -> str:
 
 
 def run(cfg: DictConfig) -> float:
-    """Run the configured experiment; returns SR (the objective Hydra sweepers maximise)."""
+    """Run the configured experiment; returns ``objective=`` (SR by default; larger is better, see tea.sweep).
+    A multirun job without an objective raises, so the sweeper records a failed trial (never 0.0)."""
+    from tea.sweep import NoObjective, check_objective, objective_value
+
+    name = str(cfg.get("objective", "SR"))
+    try:
+        check_objective(name)
+    except ValueError as e:  # a config mistake: one line, before the first episode
+        raise SystemExit(str(e)) from None
     summary = Runner(cfg).run()
-    return float(summary.get("SR") or 0.0)
+    try:
+        return objective_value(summary, name)
+    except NoObjective as e:
+        if _multirun():
+            raise
+        log.warning("objective %s: %s", name, e)
+        return float("nan")
+
+
+def _multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 def main(cfg: DictConfig) -> float:
@@ -476,5 +506,11 @@ def cli() -> None:
     """Console script ``tea-run``: the same Hydra app as ``python run.py``."""
     import hydra
 
-    conf = str(Path(__file__).resolve().parent.parent / "conf")
-    hydra.main(version_base="1.3", config_path=conf, config_name="config")(main)()
+    hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main)()
+
+
+def config_path() -> str:
+    """The source tree's conf/ when running from a checkout (an editable install), else the copy shipped in the
+    wheel as the package tea.conf."""
+    src = Path(__file__).resolve().parent.parent / "conf"
+    return str(src) if (src / "config.yaml").is_file() else "pkg://tea.conf"
