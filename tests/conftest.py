@@ -34,3 +34,37 @@ def make_episode(root, episode_id="farm_1", labels=WORKED_LABELS, length=15.0, i
 @pytest.fixture
 def worked_episode(tmp_path):
     return make_episode(tmp_path)
+
+
+# --------------------------------------------------------------------------- a tiny synthetic split and one TEA run
+# (shared by the sweep, tracker and report tests; session-scoped so each is made once)
+
+CONF_DIR = __import__("pathlib").Path(__file__).resolve().parent.parent / "conf"
+
+
+@pytest.fixture(scope="session")
+def synth_split(tmp_path_factory):
+    """Two synthetic A2A episodes (farm_1, village_1) with ground truth."""
+    from tea.data.synth import ensure_synthetic
+
+    return ensure_synthetic(tmp_path_factory.mktemp("split"), episodes_per_scene=1, seed=3, scenes=["farm", "village"])
+
+
+def compose_run_cfg(split, out, *overrides):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="config", overrides=[
+            "dataset=a2a", f"dataset.root={split}", f"out_dir={out}", f"name={out.name}",
+            f"cache.dir={out.parent / 'cache'}", "progress=false", *overrides])
+
+
+@pytest.fixture(scope="session")
+def tea_run_dir(synth_split, tmp_path_factory):
+    """A finished TEA-AgriVLN run folder (heuristic stand-in; the zone segmenter keeps it fast), evidence on
+    every TEA step (at most 3 per episode)."""
+    from tea.run import Runner
+
+    out = tmp_path_factory.mktemp("runs") / "tea_agrivln-a2a-heuristic-zone"
+    Runner(compose_run_cfg(synth_split, out, "segmenter=zone", "evidence.save=tea", "evidence.max_per_episode=3")).run()
+    return out

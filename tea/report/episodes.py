@@ -1,0 +1,92 @@
+"""Read a run folder's episodes back: one plain row per finished episode, and its steps. The tracker, the HTML
+browser and the figures all read the run folder through here (the folder is the source of truth)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterator
+
+from tea.types import GROUND_CATEGORIES, SCENES  # noqa: F401  (GROUND_CATEGORIES: for the report modules)
+
+
+def _json(path: Path, default: Any = None) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return default
+
+
+def episode_dirs(run_dir: Path | str) -> list[Path]:
+    """Finished episodes (those with evaluate.json), in scene order (SPEC) then by number."""
+    run_dir = Path(run_dir)
+    dirs = [p.parent for p in run_dir.glob("*/evaluate.json") if not p.parent.name.startswith(".")]
+
+    def key(p: Path):
+        scene, _, n = p.name.rpartition("_")
+        return (SCENES.index(scene) if scene in SCENES else len(SCENES), scene, int(n) if n.isdigit() else 0, p.name)
+
+    return sorted(dirs, key=key)
+
+
+def read_steps(ep_dir: Path) -> list[dict[str, Any]]:
+    path = Path(ep_dir) / "steps.jsonl"
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        line = line.strip()
+        if line:
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                continue  # a torn last line of a killed run: the rest is still worth showing
+    return out
+
+
+def episode_row(ep_dir: Path) -> dict[str, Any]:
+    """id, scene, ground, subtasks, type, SR, NE, ISR (done/total and fraction), calls, steps, alarms, rethinks."""
+    ev = _json(ep_dir / "evaluate.json", {}) or {}
+    info = _json(ep_dir / "episode.json", {}) or {}
+    stl = _json(ep_dir / "STL.json", None)
+    steps = read_steps(ep_dir)
+    isr = ev.get("ISR") or [0, 0]
+    n_sub = info.get("n_subtasks") or (len(stl) if isinstance(stl, list) and stl else None)
+    eid = ev.get("episode_id") or ep_dir.name
+    return {
+        "id": eid,
+        "scene": info.get("scene") or eid.rpartition("_")[0],
+        "ground": info.get("ground"),
+        "subtasks": n_sub,
+        "type": ev.get("type"),
+        "SR": ev.get("SR"),
+        "NE": ev.get("NE"),
+        "ISR_done": isr[0] if len(isr) > 1 else None,
+        "ISR_total": isr[1] if len(isr) > 1 else None,
+        "ISR": (isr[0] / isr[1]) if len(isr) > 1 and isr[1] else None,
+        "calls": info.get("calls"),
+        "steps": info.get("steps", len(steps)),
+        "alarms": sum(1 for s in steps if s.get("alarm")),
+        "tea_steps": sum(1 for s in steps if s.get("s_minus") is not None),
+        "rethinks": sum(1 for s in steps if s.get("rethink")),
+        "flips": sum(1 for s in steps if s.get("rethink") and s.get("decision")
+                     and (s["decision"] or {}).get("action") != s.get("action")),
+        "error": info.get("error"),
+    }
+
+
+def episode_rows(run_dir: Path | str) -> list[dict[str, Any]]:
+    return [episode_row(d) for d in episode_dirs(run_dir)]
+
+
+def run_info(run_dir: Path | str) -> dict[str, Any]:
+    """summary.json and run.json of a run folder (empty dicts when absent)."""
+    run_dir = Path(run_dir)
+    return {"summary": _json(run_dir / "summary.json", {}) or {}, "run": _json(run_dir / "run.json", {}) or {}}
+
+
+def iter_evidence(ep_dir: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
+    for p in sorted(Path(ep_dir).glob("evidence/*/evidence.json")):
+        d = _json(p)
+        if isinstance(d, dict):
+            yield p.parent, d
