@@ -27,6 +27,38 @@ PAPER_ABLATIONS: dict[str, tuple[float, float]] = {
 EXPERIMENT_ROW = {"random": "Random", "fixed": "Fixed", "agrivln": "AgriVLN", "tea_agrivln": "TEA-AgriVLN"}
 
 
+# paper table 3 (task complexity): subtask group -> experiment -> (SR, NE). Its w/o-TEA low row (0.57) differs from
+# table 1 (0.58) in the paper itself; each table keeps its own numbers.
+PAPER_SUBTASKS: dict[str, dict[str, tuple[float, float]]] = {
+    "low": {"tea_agrivln": (0.65, 2.09), "agrivln": (0.57, 2.32)},
+    "high": {"tea_agrivln": (0.43, 3.36), "agrivln": (0.35, 3.54)},
+}
+# paper table 4 (ground categories) and table 5 (scene classes): group -> experiment -> (SR, NE)
+PAPER_GROUND: dict[str, dict[str, tuple[float, float]]] = {
+    "paved_road": {"tea_agrivln": (0.56, 3.13), "agrivln": (0.43, 3.34)},
+    "dirt": {"tea_agrivln": (0.60, 2.27), "agrivln": (0.57, 2.33)},
+    "meadow": {"tea_agrivln": (0.47, 2.33), "agrivln": (0.40, 2.76)},
+    "sparse_plant": {"tea_agrivln": (0.55, 2.65), "agrivln": (0.55, 2.74)},
+}
+PAPER_SCENE: dict[str, dict[str, tuple[float, float]]] = {
+    "farm": {"tea_agrivln": (0.71, 1.74), "agrivln": (0.66, 1.79)},
+    "greenhouse": {"tea_agrivln": (0.49, 2.35), "agrivln": (0.35, 2.56)},
+    "forest": {"tea_agrivln": (0.38, 3.31), "agrivln": (0.33, 3.68)},
+    "mountain": {"tea_agrivln": (0.50, 2.85), "agrivln": (0.50, 2.84)},
+    "garden": {"tea_agrivln": (0.56, 3.67), "agrivln": (0.49, 3.77)},
+    "village": {"tea_agrivln": (0.80, 1.99), "agrivln": (0.47, 2.92)},
+}
+# the paper's method names in tables 3-5
+PAPER_METHOD = {"tea_agrivln": "Ours", "agrivln": "w/o TEA"}
+# table 2: which TEA stages each experiment keeps (segmentation, classification, alarm)
+ABLATION_STAGES = {
+    "tea_agrivln": (True, True, True),
+    "tea_no_seg": (False, True, True),
+    "tea_no_cls": (True, False, True),
+    "agrivln": (False, False, False),
+}
+
+
 def _fmt(x: Any) -> str:
     return "-" if x is None else f"{x:.2f}"
 
@@ -39,19 +71,7 @@ def run_row(summary: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
 
 
 def comparison_table(run_dirs: list[Path]) -> str:
-    """Markdown: each run (and its paper row, if it reproduces one) as SR / NE for low, high, all."""
-    lines = ["| run | low SR | low NE | high SR | high NE | all SR | all NE | paper all SR / NE |",
-             "|---|---|---|---|---|---|---|---|"]
-    for d in run_dirs:
-        s = json.loads((Path(d) / "summary.json").read_text())
-        r = run_row(s)
-        run_json = Path(d) / "run.json"
-        choices = json.loads(run_json.read_text()).get("choices", {}) if run_json.exists() else {}
-        exp = choices.get("experiment") or str(s.get("name", Path(d).name)).split("-")[0]
-        paper = PAPER_ABLATIONS.get(exp) or (PAPER_TABLE1.get(EXPERIMENT_ROW.get(exp, ""), {}).get("all"))
-        label = s.get("name", Path(d).name) + (" (stand-in)" if s.get("stand_in") else "")
-        lines.append(
-            f"| {label} | {_fmt(r['low'][0])} | {_fmt(r['low'][1])} | {_fmt(r['high'][0])} | {_fmt(r['high'][1])} "
-            f"| {_fmt(r['all'][0])} | {_fmt(r['all'][1])} | {'-' if not paper else f'{paper[0]:.2f} / {paper[1]:.2f}'} |"
-        )
-    return "\n".join(lines)
+    """Markdown: the runs as paper table 1 (low / high / all; SR, NE, ISR), each beside its paper row."""
+    from tea.report.tables import comparison, load_runs, render
+
+    return render(comparison(load_runs(run_dirs), paper=True), "md")

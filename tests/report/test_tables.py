@@ -1,0 +1,100 @@
+"""Paper tables from run folders: row order, paper rows, stand-in marks, sweep folders, md / latex / csv."""
+
+import json
+
+import pytest
+
+from tea.report import tables as T
+
+
+def fake_run(root, name, experiment, sr, ne, stand_in=False, sub=None):
+    d = root / name
+    d.mkdir(parents=True)
+    agg = lambda s, n, c=2: {"SR": s, "NE": n, "ISR": 0.5, "count": c}  # noqa: E731
+    summary = {"name": name, "SR": sr, "NE": ne, "ISR": 0.5, "count": 4, "stand_in": stand_in, "breakdown": {
+        "subtasks": {"low": agg(sr, ne), "high": agg(sr / 2, ne * 2), "all": agg(sr, ne, 4)},
+        "scene": {"farm": agg(sr, ne), "village": agg(sr, ne), "greenhouse": agg(None, None, 0), "all": agg(sr, ne, 4)},
+        "ground": {"dirt": agg(sr, ne, 4), "paved_road": agg(None, None, 0), "all": agg(sr, ne, 4)}}}
+    (d / "summary.json").write_text(json.dumps(summary))
+    (d / "run.json").write_text(json.dumps({"name": name, "choices": {"experiment": experiment}}))
+    if sub is not None:
+        (d / "job.json").write_text(json.dumps({"num": sub[0], "overrides": sub[1], "status": "completed"}))
+    return d
+
+
+@pytest.fixture
+def runs(tmp_path):
+    # given in alphabetical order (as a shell glob gives them); tables want the paper's order
+    return [fake_run(tmp_path, "agrivln-x", "agrivln", 0.4, 3.0), fake_run(tmp_path, "oracle-x", "oracle", 1.0, 0.1),
+            fake_run(tmp_path, "random-x", "random", 0.1, 7.0), fake_run(tmp_path, "tea_agrivln-x", "tea_agrivln", 0.5, 2.5, True),
+            fake_run(tmp_path, "tea_no_seg-x", "tea_no_seg", 0.45, 2.8)]
+
+
+def test_comparison_in_paper_order_with_paper_rows_and_isr(runs):
+    t = T.comparison(T.load_runs(runs), paper=True)
+    methods = [r[0] for r in t.rows]
+    assert methods == ["random-x", "paper: Random", "agrivln-x", "paper: AgriVLN", "tea_no_seg-x",
+                       "tea_agrivln-x (stand-in)", "paper: TEA-AgriVLN", "oracle-x"]
+    assert t.header[1:4] == ["low SR", "low NE", "low ISR"] and t.header[-3:] == ["all SR", "all NE", "all ISR"]
+    tea = t.rows[5]
+    assert tea[1:4] == [0.5, 2.5, 0.5] and tea[4:7] == [0.25, 5.0, 0.5]
+    assert t.rows[6][1:] == [0.65, 2.09, None, 0.43, 3.36, None, 0.54, 2.70, None]
+    assert [r[0] for r in T.comparison(T.load_runs(runs)).rows][:2] == ["random-x", "agrivln-x"]  # no paper rows
+
+
+def test_ablation_subtasks_ground_scene_layouts(runs):
+    loaded = T.load_runs(runs)
+    ab = T.ablation(loaded, paper=True)
+    assert [r[0] for r in ab.rows] == ["tea_agrivln-x (stand-in)", "paper: TEA-AgriVLN", "tea_no_seg-x",
+                                       "paper: w/o segmentation", "agrivln-x", "paper: w/o TEA"]
+    assert ab.rows[2][1:4] == ["no", "yes", "yes"] and ab.rows[5][4:6] == [0.47, 2.91]
+    st = T.subtasks(loaded, paper=True)
+    low = [r for r in st.rows if r[0] == "2"]
+    assert low[0][1] == "tea_agrivln-x (stand-in)" and low[1][1:4] == ["paper: Ours", 0.65, 2.09]
+    delta = [r for r in low if r[1].startswith("delta")][0]
+    assert delta[2] == pytest.approx(0.4 - 0.5) and delta[3] == pytest.approx(3.0 - 2.5)
+    sc = T.scene(loaded, paper=True)
+    assert [r[0] for r in sc.rows][::8][:3] == ["Farm", "Greenhouse", "Forest"]  # SPEC order, every scene listed
+    assert [r for r in sc.rows if r[0] == "Village" and r[1] == "paper: Ours"][0][2:4] == [0.80, 1.99]
+    gr = T.ground(loaded)
+    assert [r[0] for r in gr.rows][0] == "Paved Road" and [r for r in gr.rows if r[0] == "Dirt"][0][5] == 4
+    assert [r for r in gr.rows if r[0] == "Paved Road"][0][2] is None  # empty group: "-", not 0
+
+
+def test_sweep_folders_give_swept_columns(tmp_path):
+    sweep = tmp_path / "sweeps" / "alarm"
+    for i, tp in enumerate(("0.3", "0.7")):
+        fake_run(sweep, f"alarm.tau_plus={tp},seed=0", "tea_agrivln", 0.2 + i / 10, 3.0,
+                 sub=(i, [f"alarm.tau_plus={tp}", "seed=0"]))
+    t = T.comparison(T.load_runs([sweep]))
+    assert t.header[:2] == ["method", "alarm.tau_plus"]
+    assert [r[1] for r in t.rows] == ["0.3", "0.7"] and t.rows[0][0].startswith("alarm/")
+
+
+def test_formats_and_cli(runs, tmp_path, capsys):
+    assert T.main([str(p) for p in runs] + ["--paper", "--format", "latex", "--table", "ablation", "--out", str(tmp_path / "t")]) == 0
+    tex = capsys.readouterr().out
+    assert r"\begin{tabular}" in tex and r"\ding{55}" in tex and r"tea\_agrivln-x (stand-in)$^\dagger$" in tex
+    assert (tmp_path / "t" / "ablation.tex").is_file()
+    T.main([str(runs[0]), "--format", "csv", "--table", "comparison"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("table,method,low SR") and lines[1].startswith("comparison,agrivln-x,0.4,3.0,0.5")
+    T.main([str(runs[0]), "--table", "scene"])
+    md = capsys.readouterr().out
+    assert md.startswith("### Scene classes") and "| Farm " in md and "| -    |" in md
+
+
+def test_a_folder_without_summary_is_named(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(T.RunFolderError, match="empty: no summary.json"):
+        T.load_runs([tmp_path / "empty"])
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "summary.json").write_text("{torn")
+    assert T.main([str(tmp_path / "bad")]) == 2
+    assert "bad/summary.json: not valid JSON" in capsys.readouterr().err
+
+
+def test_real_run_folder(tea_run_dir):
+    md = T.render(T.build(T.load_runs([tea_run_dir]), paper=True))
+    assert "tea_agrivln-a2a-heuristic-zone (stand-in)" in md and "paper: TEA-AgriVLN" in md
+    assert "### Ground categories" in md and "### Scene classes" in md
