@@ -1,24 +1,10 @@
-"""Render a case-study figure (like the paper's) from the evidence of a run folder.
+"""Render a case-study figure (like the paper's) from the evidence of a run folder (tea.report.case_study).
 
+    python scripts/case_study.py results/tea_agrivln-synthetic-heuristic-superpixel          # -> <run>/case_study.png
     python scripts/case_study.py results/tea_agrivln-synthetic-heuristic-superpixel --out docs/case_study.png
 """
 
-import argparse
-from pathlib import Path
-
-from tea.report.case_study import find_cases, render
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run_dir", type=Path)
-    ap.add_argument("--out", type=Path, default=Path("docs/case_study.png"))
-    ap.add_argument("--cases", type=int, default=4)
-    ap.add_argument("--title", default="")
-    a = ap.parse_args()
-    cases = find_cases(a.run_dir, a.cases)
-    print(render(cases, a.out, a.title or f"TEA case study: {a.run_dir.name}"))
-
+from tea.report.case_study import main
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -87,3 +87,50 @@ def render(cases: list[Path], out: Path, title: str = "") -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def _has_tea(run_dir: Path) -> bool | None:
+    """Whether the run used TEA (from its config.yaml); None when unknown."""
+    cfg = Path(run_dir) / "config.yaml"
+    if not cfg.is_file():
+        return None
+    from omegaconf import OmegaConf
+
+    try:
+        agent = OmegaConf.load(cfg).get("agent") or {}
+    except Exception:
+        return None
+    return bool(agent.get("tea")) if "tea" in agent else False
+
+
+def main(argv=None) -> int:
+    """``python scripts/case_study.py RUN_DIR [--out PNG]``: writes RUN_DIR/case_study.png by default."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="case_study.py", description="Render a case-study figure (like the paper's) "
+                                 "from the evidence of a run folder.")
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--out", type=Path, help="default: RUN_DIR/case_study.png (the committed docs/ figure is "
+                    "only rewritten when you name it)")
+    ap.add_argument("--cases", type=int, default=4)
+    ap.add_argument("--title", default="")
+    ap.add_argument("--all-steps", action="store_true", help="also steps without an alarm (evidence.save=tea)")
+    a = ap.parse_args(argv)
+    if not (a.run_dir / "summary.json").is_file() and not (a.run_dir / "run.json").is_file():
+        print(f"{a.run_dir}: not a run folder (no run.json / summary.json)")
+        return 2
+    cases = find_cases(a.run_dir, a.cases, alarm_only=not a.all_steps)
+    if not cases and not a.all_steps:
+        cases = find_cases(a.run_dir, a.cases, alarm_only=False)
+    if not cases:
+        if _has_tea(a.run_dir) is False:
+            print(f"{a.run_dir}: this run did not use TEA (agent.tea is false, e.g. experiment=agrivln / random / "
+                  "fixed / oracle), so it has no traversability evidence to show. Run a TEA experiment, e.g. "
+                  "python run.py experiment=tea_agrivln.")
+        else:
+            print(f"{a.run_dir}: no evidence folders ({{episode}}/evidence/). Evidence is kept for alarm steps by "
+                  "default (evidence.save=alarm); rerun with evidence.save=tea to keep every TEA step.")
+        return 1
+    out = a.out or a.run_dir / "case_study.png"
+    print(render(cases, out, a.title or f"TEA case study: {a.run_dir.name}"))
+    return 0

@@ -1,0 +1,185 @@
+"""Figures from run folders, as PNG and PDF:
+
+  by_scene / by_ground   SR and NE per scene class / ground category, one bar per run (paper tables 4, 5)
+  alarm_rates            how often the alarm fires on decided [FORWARD] / [STOP] (TEA steps), and how often a
+                         rethink flips the action
+  sweep_<key>            SR (and the objective) against each numeric swept parameter of a sweep folder
+
+    python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]     (default: <first dir>/figures)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any, Sequence
+
+from tea.types import GROUND_CATEGORIES, SCENES
+
+ACTIONS = ("[FORWARD]", "[STOP]")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, out: Path, name: str) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{name}.png", out / f"{name}.pdf"]
+    fig.tight_layout()
+    for p in paths:
+        fig.savefig(p, dpi=110)
+    _plt().close(fig)
+    return paths
+
+
+def alarm_stats(run_dir: Path) -> dict[str, Any]:
+    """Per decided action: TEA steps, alarms, firing rate; flips (a rethink changed the action) over alarms."""
+    from tea.report.episodes import episode_dirs, read_steps
+
+    st = {a: {"steps": 0, "alarms": 0, "flips": 0} for a in ACTIONS}
+    for d in episode_dirs(run_dir):
+        for s in read_steps(d):
+            decided = (s.get("decision") or {}).get("action")
+            if s.get("s_minus") is None or decided not in st:
+                continue  # TEA did not run at this step
+            st[decided]["steps"] += 1
+            if s.get("alarm"):
+                st[decided]["alarms"] += 1
+                if s.get("action") != decided:
+                    st[decided]["flips"] += 1
+    for a in ACTIONS:
+        x = st[a]
+        x["rate"] = x["alarms"] / x["steps"] if x["steps"] else None
+        x["flip_rate"] = x["flips"] / x["alarms"] if x["alarms"] else None
+    tot = {k: sum(st[a][k] for a in ACTIONS) for k in ("steps", "alarms", "flips")}
+    tot["rate"] = tot["alarms"] / tot["steps"] if tot["steps"] else None
+    tot["flip_rate"] = tot["flips"] / tot["alarms"] if tot["alarms"] else None
+    st["all"] = tot
+    return st
+
+
+def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
+    import numpy as np
+
+    plt = _plt()
+    groups = list(SCENES if by == "scene" else GROUND_CATEGORIES)
+    labels = [g.replace("_", " ").capitalize() for g in groups]
+    fig, axes = plt.subplots(1, 2, figsize=(max(7, 1.4 * len(groups) * max(1, len(runs)) / 1.5), 3.6))
+    width = 0.8 / max(1, len(runs))
+    x = np.arange(len(groups))
+    for i, r in enumerate(runs):
+        for ax, m in zip(axes, ("SR", "NE")):
+            vals = [r.metric(by, g, m) if r.count(by, g) else np.nan for g in groups]
+            ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
+                   label=r.title)
+    for ax, m in zip(axes, ("SR (higher is better)", "NE in m (lower is better)")):
+        ax.set_xticks(x, labels, rotation=20)
+        ax.set_title(m, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylim(0, 1)
+    axes[1].legend(fontsize=7, loc="best")
+    fig.suptitle(f"by {'scene class' if by == 'scene' else 'ground category'}", fontsize=11)
+    return _save(fig, out, f"by_{by}")
+
+
+def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
+    import numpy as np
+
+    plt = _plt()
+    stats = [alarm_stats(r.dir) for r in runs]
+    if not any(s["all"]["steps"] for s in stats):
+        return []
+    cats = [*ACTIONS, "all"]
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    width = 0.8 / len(runs)
+    x = np.arange(len(cats))
+    for i, (r, s) in enumerate(zip(runs, stats)):
+        for ax, k in zip(axes, ("rate", "flip_rate")):
+            vals = [s[c][k] for c in cats]
+            ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width, label=r.title)
+    axes[0].set_title("alarm firing rate (alarms / TEA steps)", fontsize=9)
+    axes[1].set_title("flip rate (rethink changed the action / alarms)", fontsize=9)
+    for ax in axes:
+        ax.set_xticks(x, ["decided " + c for c in ACTIONS] + ["all"], fontsize=8)
+        ax.set_ylim(0, 1)
+        ax.grid(axis="y", alpha=0.3)
+    axes[1].legend(fontsize=7)
+    return _save(fig, out, "alarm_rates")
+
+
+def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
+    """One figure per numeric swept key: SR of every completed job against the key (objective beside it)."""
+    from tea.sweep import job_dirs, job_record, swept_keys
+
+    recs = [job_record(d) for d in job_dirs(sweep_dir)]
+    recs = [r for r in recs if r["status"] == "completed" and r["SR_all"] is not None]
+    paths: list[Path] = []
+    if len(recs) < 2:
+        return paths
+    plt = _plt()
+    for key in swept_keys(recs):
+        try:
+            xs = [float(r["overrides"][key]) for r in recs]
+        except (KeyError, TypeError, ValueError):
+            continue  # categorical: the table shows it
+        order = sorted(range(len(xs)), key=lambda i: xs[i])
+        fig, ax = plt.subplots(figsize=(5, 3.4))
+        ax.plot([xs[i] for i in order], [recs[i]["SR_all"] for i in order], "o-", label="SR")
+        obj = [recs[i]["objective"] for i in order]
+        name = recs[0].get("objective_name") or "objective"
+        if name != "SR" and all(v is not None for v in obj):
+            ax2 = ax.twinx()
+            ax2.plot([xs[i] for i in order], obj, "s--", color="tab:orange", label=name)
+            ax2.set_ylabel(f"objective ({name})", fontsize=8)
+        ax.set_xlabel(key)
+        ax.set_ylabel("SR")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"sweep {Path(sweep_dir).name}: SR vs {key}", fontsize=10)
+        paths += _save(fig, out, "sweep_" + key.replace("/", "_").replace(".", "_"))
+    return paths
+
+
+def make_figures(paths: Sequence[Path | str], out: Path | str | None = None) -> list[Path]:
+    from tea.report.tables import load_runs
+    from tea.sweep import job_dirs
+
+    paths = [Path(p) for p in paths]
+    out = Path(out) if out else paths[0] / "figures"
+    runs = load_runs(paths)
+    written: list[Path] = []
+    if runs:
+        written += group_figure(runs, "scene", out)
+        written += group_figure(runs, "ground", out)
+        written += alarm_figure(runs, out)
+    for p in paths:
+        if not (p / "summary.json").is_file() and p.is_dir() and job_dirs(p):
+            written += sweep_figures(p, out)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tea.report.figures", description=__doc__.split("\n\n")[0])
+    ap.add_argument("dirs", nargs="+", type=Path, help="run folders or sweep folders")
+    ap.add_argument("--out", type=Path, help="default: <first dir>/figures")
+    a = ap.parse_args(argv)
+    from tea.report.tables import RunFolderError
+
+    try:
+        written = make_figures(a.dirs, a.out)
+    except RunFolderError as e:
+        print(e)
+        return 2
+    for p in written:
+        print(p)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

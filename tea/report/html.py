@@ -1,0 +1,424 @@
+"""A static episode browser for one run folder: ``python -m tea.report.html RUN_DIR`` -> ``RUN_DIR/report/index.html``.
+
+Open it from disk or serve the run folder (``python -m http.server -d RUN_DIR``). Vanilla HTML / CSS / JS, no CDN,
+nothing fetched: the page holds the summary, the paper-layout tables, the figures and the episode list; each
+episode's steps live in ``report/episodes/<id>.js`` (a script tag, so it also works from ``file://``) and are
+loaded when the episode is clicked. Per step: action vs label and the judge, the alarm, S+ / S-, the rethink, the
+frame (a thumbnail copied from the dataset when it can be found), the decision and classifier thoughts, and the
+evidence images (overlays O_i and the map with the zone) referenced in place from ``RUN_DIR/{episode}/evidence``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import json
+import shutil
+from pathlib import Path
+from typing import Any, Sequence
+
+REPORT_DIR = "report"
+THUMB_W = 320
+
+
+def _js_json(obj: Any) -> str:
+    """JSON safe inside a <script> element."""
+    return json.dumps(obj, ensure_ascii=False).replace("</", "<\\/").replace("<!--", "<\\!--")
+
+
+def dataset_root(run_dir: Path) -> Path | None:
+    """The dataset a run read, from its config.yaml, without generating anything."""
+    from omegaconf import OmegaConf
+
+    cfg_path = run_dir / "config.yaml"
+    if not cfg_path.is_file():
+        return None
+    try:
+        root = OmegaConf.to_container(OmegaConf.load(cfg_path)).get("dataset", {}).get("root")
+    except Exception:
+        return None
+    if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
+        from tea.data.synth.generate import SynthParams, split_name
+
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
+              if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
+        params = SynthParams(episodes_per_scene=int(root["episodes_per_scene"]), seed=int(root["seed"]), **kw)
+        p = Path(root["cache_dir"]) / split_name(params)
+        return p if p.is_dir() else None
+    if isinstance(root, str) and Path(root).is_dir():
+        return Path(root)
+    return None
+
+
+def _evidence_by_time(ep_dir: Path) -> dict[str, tuple[Path, dict]]:
+    from tea.report.episodes import iter_evidence
+
+    return {d.get("time"): (folder, d) for folder, d in iter_evidence(ep_dir)}
+
+
+def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | None, frames: bool) -> list[dict]:
+    """Every step of one episode as plain data for the page (paths relative to report/)."""
+    from tea.report.episodes import read_steps
+
+    episode = None
+    if data_root is not None and (data_root / ep_dir.name / "label.json").is_file():
+        from tea.data.a2a import load_episode
+
+        try:
+            episode = load_episode(data_root / ep_dir.name)
+        except Exception:
+            episode = None
+    from tea.evaluate import judge, label_action_at
+
+    evidence = _evidence_by_time(ep_dir)
+    thumbs = report / "frames" / ep_dir.name
+    out = []
+    for s in read_steps(ep_dir):
+        tick = s.get("tick")
+        dec = s.get("decision") or {}
+        re = s.get("rethink") or {}
+        row: dict[str, Any] = {
+            "tick": tick, "time": s.get("time"), "action": s.get("action"), "decided": dec.get("action"),
+            "alarm": s.get("alarm"), "s_plus": s.get("s_plus"), "s_minus": s.get("s_minus"),
+            "rethink": bool(s.get("rethink")), "decision_thought": dec.get("thought"),
+            "rethink_thought": re.get("thought"), "tea_thought": s.get("tea_thought"),
+            "positive": s.get("positive"), "negative": s.get("negative"), "states": s.get("states"),
+            "n_segments": s.get("n_segments"),
+        }
+        if episode is not None and isinstance(tick, int):
+            row["label"] = label_action_at(episode.labels, tick)
+            row["right"] = judge(episode.labels, tick, s.get("action"))
+            if frames:
+                row["frame"] = _thumb(episode, tick, thumbs)
+        ev = evidence.get(s.get("time"))
+        if ev is not None:
+            folder, d = ev
+            rel = Path("..") / folder.relative_to(run_dir)
+            row["evidence"] = {
+                "image": str(rel / "image.jpg"), "map": str(rel / "map.png"),
+                "overlays": [str(rel / p.name) for p in sorted(folder.glob("segment_*.jpg"))],
+            }
+            row["tea_thought"] = row["tea_thought"] or d.get("tea_thought")
+        out.append(row)
+    return out
+
+
+def _thumb(episode, tick: int, folder: Path) -> str | None:
+    import cv2
+
+    dst = folder / f"{tick:05d}.jpg"
+    if not dst.exists():
+        try:
+            src = episode.frame_path(tick)
+        except KeyError:
+            return None
+        img = cv2.imread(str(src)) if src.is_file() else None
+        if img is None:
+            return None
+        folder.mkdir(parents=True, exist_ok=True)
+        h = int(round(img.shape[0] * THUMB_W / img.shape[1]))
+        cv2.imwrite(str(dst), cv2.resize(img, (THUMB_W, h), interpolation=cv2.INTER_AREA), [cv2.IMWRITE_JPEG_QUALITY, 80])
+    return f"frames/{folder.name}/{dst.name}"
+
+
+def _tables_html(run_dir: Path) -> str:
+    from tea.report.tables import build, load_runs
+
+    parts = []
+    for t in build(load_runs([run_dir]), paper=True):
+        head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>" for r in t.rows)
+        parts.append(f'<details class="tbl"><summary>{html.escape(t.title)}</summary>'
+                     f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></details>")
+    return "\n".join(parts)
+
+
+def _cell(c: Any) -> str:
+    from tea.report.tables import _cell as cell
+
+    return cell(c)
+
+
+def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True, data_root: Path | None = None) -> Path:
+    """Write RUN_DIR/report/ (index.html, episodes/*.js, frames/, figures/); returns index.html."""
+    from tea.report.episodes import episode_dirs, episode_row, run_info
+
+    run_dir = Path(run_dir).resolve()
+    info = run_info(run_dir)
+    if not info["summary"] and not episode_dirs(run_dir):
+        raise FileNotFoundError(f"{run_dir}: not a run folder (no summary.json and no finished episode)")
+    report = run_dir / REPORT_DIR
+    if (report / "episodes").exists():
+        shutil.rmtree(report / "episodes")
+    (report / "episodes").mkdir(parents=True, exist_ok=True)
+    root = data_root or dataset_root(run_dir)
+    rows = []
+    for d in episode_dirs(run_dir):
+        row = episode_row(d)
+        steps = episode_steps(run_dir, d, report, root, frames)
+        row["n_steps"] = len(steps)
+        rows.append(row)
+        (report / "episodes" / f"{d.name}.js").write_text(
+            f"window.teaEpisodeLoaded({_js_json(d.name)}, {_js_json(steps)});\n", encoding="utf-8")
+    figs: list[str] = []
+    if figures and info["summary"]:
+        from tea.report.figures import make_figures
+
+        try:
+            figs = [str(p.relative_to(report)) for p in make_figures([run_dir], report / "figures") if p.suffix == ".png"]
+        except Exception as e:  # figures are a nicety: the browser still works without them
+            figs = []
+            print(f"figures skipped: {type(e).__name__}: {e}")
+    case = run_dir / "case_study.png"
+    if case.is_file():
+        figs.append("../case_study.png")
+    s = info["summary"]
+    meta = {
+        "name": s.get("name") or run_dir.name, "agent": s.get("agent"), "models": s.get("models"),
+        "stand_in": s.get("stand_in"), "SR": s.get("SR"), "NE": s.get("NE"), "ISR": s.get("ISR"),
+        "count": s.get("count"), "types": s.get("types"), "model_calls": s.get("model_calls"),
+        "protocol": (s.get("protocol") or {}).get("name"), "data_root": str(root) if root else None,
+        "traversability": s.get("traversability"),
+    }
+    page = (_PAGE.replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
+            .replace("__TABLES__", _tables_html(run_dir) if info["summary"] else "")
+            .replace("__FIGURES__", "".join(f'<img class="fig" src="{html.escape(f)}" alt="{html.escape(Path(f).stem)}">'
+                                            for f in figs))
+            .replace("__META__", _js_json(meta)).replace("__ROWS__", _js_json(rows)))
+    index = report / "index.html"
+    index.write_text(page, encoding="utf-8")
+    return index
+
+
+def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium") -> dict[str, Any]:
+    """Open the page in headless Chromium (Playwright driving the system browser), click the first episode, save a
+    screenshot; returns the console errors and what was on the page."""
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(Path(index).resolve().as_uri())
+        page.wait_for_selector("tr[data-episode]")
+        rows = page.locator("tr[data-episode]").count()
+        first = page.locator("tr[data-episode]").first.get_attribute("data-episode")
+        steps = 0
+        if click_first:
+            page.locator("tr[data-episode]").first.click()
+            page.wait_for_selector(f'#episode[data-loaded="{first}"]')
+            steps = page.locator("#steps .step[data-tick]").count()
+            if steps:
+                alarm = page.locator("#timeline .tl.alarm")
+                (alarm.first if alarm.count() else page.locator("#steps .step[data-tick]").nth(min(3, steps - 1))).click()
+                page.wait_for_selector("#detail .detail-step")
+        Path(png).parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(png), full_page=False)
+        browser.close()
+    return {"errors": errors, "rows": rows, "first": first, "steps": steps}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tea.report.html", description="Write RUN_DIR/report/index.html, "
+                                 "a static episode browser (open it from disk).")
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--data", type=Path, help="the dataset root, for frames and labels (default: from config.yaml)")
+    ap.add_argument("--no-frames", action="store_true", help="do not copy frame thumbnails")
+    ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--screenshot", type=Path, help="also open it in headless Chromium and save a PNG (needs playwright)")
+    a = ap.parse_args(argv)
+    try:
+        index = build_report(a.run_dir, frames=not a.no_frames, figures=not a.no_figures, data_root=a.data)
+    except FileNotFoundError as e:
+        print(e)
+        return 2
+    print(index)
+    if a.screenshot:
+        res = screenshot(index, a.screenshot)
+        print(f"{a.screenshot}: {res['rows']} episodes, {res['steps']} steps of {res['first']}, "
+              f"{len(res['errors'])} console errors")
+    return 0
+
+
+_PAGE = r"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>__TITLE__</title>
+<link rel="icon" href="data:,">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<style>
+body{font:14px/1.4 system-ui,-apple-system,Segoe UI,sans-serif;margin:0;color:#222;background:#fafaf7}
+header{padding:10px 18px;background:#2f4f3a;color:#fff} header h1{font-size:18px;margin:0 0 4px}
+header .kpi{display:inline-block;margin-right:18px} .standin{background:#c0392b;padding:1px 6px;border-radius:3px}
+main{display:grid;grid-template-columns:minmax(420px,36%) 1fr;gap:12px;padding:12px}
+section{background:#fff;border:1px solid #ddd;border-radius:6px;padding:8px 10px;overflow:auto}
+#summary{grid-column:1/3} .fig{max-height:240px;margin:4px;border:1px solid #eee}
+#steps{max-height:46vh;overflow:auto}
+table{border-collapse:collapse;font-size:12.5px} th,td{padding:2px 6px;border-bottom:1px solid #eee;text-align:left}
+th{cursor:pointer;background:#f3f3ee;position:sticky;top:0} tr[data-episode]{cursor:pointer}
+tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
+.filters{display:flex;gap:6px;flex-wrap:wrap;margin-bottom:6px} .filters *{font-size:12.5px}
+#episodes-wrap{max-height:70vh;overflow:auto}
+.timeline{display:flex;flex-wrap:wrap;gap:2px;margin:6px 0}
+.tl{width:12px;height:22px;border-radius:2px;background:#bbb;position:relative;cursor:pointer}
+.tl.right{background:#5aa55a}.tl.wrong{background:#d9534f}.tl.alarm::after{content:"";position:absolute;left:3px;top:-6px;width:6px;height:6px;border-radius:3px;background:#f0ad4e}
+.tl.rethink{outline:2px solid #333}
+.step{display:grid;grid-template-columns:58px 120px 120px 60px 120px 1fr;gap:4px;padding:2px 4px;border-bottom:1px solid #f0f0f0;cursor:pointer;font-size:12.5px}
+.step:hover{background:#f5f5ef}.step.on{background:#e4efe4}.bad{color:#c0392b}.ok{color:#2e7d32}
+#detail img{max-width:300px;max-height:170px;margin:2px;border:1px solid #ddd}.thought{white-space:pre-wrap;background:#f7f7f2;padding:6px;border-radius:4px;margin:4px 0}
+.muted{color:#888} details.tbl{margin:4px 0}
+</style></head>
+<body>
+<header><h1 id="title"></h1><div id="kpis"></div></header>
+<main>
+<section id="list">
+ <div class="filters">
+  <input id="q" placeholder="filter id..." size="10">
+  <select id="f-scene"><option value="">all scenes</option></select>
+  <select id="f-ground"><option value="">all grounds</option></select>
+  <select id="f-type"><option value="">all verdicts</option></select>
+  <select id="f-sr"><option value="">SR any</option><option value="1">SR 1</option><option value="0">SR 0</option></select>
+  <span id="count" class="muted"></span>
+ </div>
+ <div id="episodes-wrap"><table id="episodes"><thead><tr></tr></thead><tbody></tbody></table></div>
+</section>
+<section id="episode" data-loaded="">
+ <div id="ep-head" class="muted">Click an episode to see its steps.</div>
+ <div id="timeline" class="timeline"></div>
+ <div id="detail"></div>
+ <div id="steps"></div>
+</section>
+<section id="summary"><details open><summary><b>figures</b></summary><div id="figs">__FIGURES__</div></details>__TABLES__</section>
+</main>
+<script id="meta" type="application/json">__META__</script>
+<script id="rows" type="application/json">__ROWS__</script>
+<script>
+"use strict";
+const META = JSON.parse(document.getElementById("meta").textContent);
+const ROWS = JSON.parse(document.getElementById("rows").textContent);
+const COLS = [["id","episode"],["scene","scene"],["ground","ground"],["subtasks","subtasks"],["type","verdict"],
+              ["SR","SR"],["NE","NE"],["ISR","ISR"],["calls","calls"],["alarms","alarms"]];
+const $ = (s) => document.querySelector(s);
+const el = (tag, attrs, text) => { const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, v);
+  if (text !== undefined && text !== null) e.textContent = text; return e; };
+const fmt = (v) => v === null || v === undefined ? "-" : (typeof v === "number" && !Number.isInteger(v) ? v.toFixed(2) : String(v));
+let sortKey = null, sortDir = 1, current = null, STEPS = [];
+
+function header() {
+  $("#title").textContent = META.name + (META.agent ? "  [" + META.agent + "]" : "");
+  const k = $("#kpis");
+  for (const [n, v] of [["SR", META.SR], ["NE", META.NE], ["ISR", META.ISR], ["episodes", META.count],
+                        ["model calls", META.model_calls], ["protocol", META.protocol]]) {
+    k.appendChild(el("span", {class: "kpi"}, n + " " + fmt(v)));
+  }
+  if (META.stand_in) k.appendChild(el("span", {class: "standin"}, "heuristic stand-in: not a paper result"));
+  document.title = "tea report: " + META.name;
+}
+
+function filters() {
+  const opts = (key, sel) => [...new Set(ROWS.map((r) => r[key]).filter((v) => v !== null && v !== undefined))]
+    .forEach((v) => $(sel).appendChild(el("option", {value: v}, v)));
+  opts("scene", "#f-scene"); opts("ground", "#f-ground"); opts("type", "#f-type");
+  for (const s of ["#q", "#f-scene", "#f-ground", "#f-type", "#f-sr"]) $(s).addEventListener("input", renderList);
+  const tr = $("#episodes thead tr");
+  for (const [key, title] of COLS) {
+    const th = el("th", {"data-key": key}, title);
+    th.addEventListener("click", () => { sortDir = sortKey === key ? -sortDir : 1; sortKey = key; renderList(); });
+    tr.appendChild(th);
+  }
+}
+
+function renderList() {
+  const q = $("#q").value.trim().toLowerCase(), sc = $("#f-scene").value, gr = $("#f-ground").value,
+        ty = $("#f-type").value, sr = $("#f-sr").value;
+  let rows = ROWS.filter((r) => (!q || r.id.toLowerCase().includes(q)) && (!sc || r.scene === sc) &&
+    (!gr || r.ground === gr) && (!ty || r.type === ty) && (sr === "" || String(r.SR) === sr));
+  if (sortKey) rows = rows.slice().sort((a, b) => {
+    const x = a[sortKey], y = b[sortKey];
+    if (x === y) return 0; if (x === null || x === undefined) return 1; if (y === null || y === undefined) return -1;
+    return (x < y ? -1 : 1) * sortDir; });
+  const tb = $("#episodes tbody"); tb.textContent = "";
+  for (const r of rows) {
+    const tr = el("tr", {"data-episode": r.id});
+    if (r.id === current) tr.classList.add("sel");
+    for (const [key] of COLS) tr.appendChild(el("td", {}, fmt(r[key])));
+    tr.addEventListener("click", () => openEpisode(r.id));
+    tb.appendChild(tr);
+  }
+  $("#count").textContent = rows.length + " / " + ROWS.length + " episodes";
+}
+
+function openEpisode(id) {
+  current = id;
+  document.querySelectorAll("tr[data-episode]").forEach((tr) => tr.classList.toggle("sel", tr.dataset.episode === id));
+  $("#ep-head").textContent = "loading " + id + " ...";
+  const old = document.getElementById("episode-script"); if (old) old.remove();
+  const s = el("script", {id: "episode-script", src: "episodes/" + encodeURIComponent(id) + ".js"});
+  s.onerror = () => { $("#ep-head").textContent = id + ": its step file is missing (rebuild the report)"; };
+  document.body.appendChild(s);
+}
+
+window.teaEpisodeLoaded = function (id, steps) {
+  if (id !== current) return;
+  STEPS = steps;
+  const r = ROWS.find((x) => x.id === id) || {};
+  $("#ep-head").textContent = id + ": " + (r.scene || "") + " / " + (r.ground || "-") + ", " + fmt(r.subtasks) +
+    " subtasks, verdict " + fmt(r.type) + ", SR " + fmt(r.SR) + ", NE " + fmt(r.NE) + " m, " + steps.length + " steps";
+  const tl = $("#timeline"); tl.textContent = "";
+  const list = $("#steps"); list.textContent = "";
+  const head = el("div", {class: "step muted"}); ["time", "action", "label", "judge", "alarm S+/S-", "rethink"]
+    .forEach((h) => head.appendChild(el("span", {}, h))); list.appendChild(head);
+  steps.forEach((st, i) => {
+    const cls = ["tl", st.right === true ? "right" : st.right === false ? "wrong" : "", st.alarm ? "alarm" : "",
+                 st.rethink ? "rethink" : ""].filter(Boolean).join(" ");
+    const t = el("div", {class: cls, title: st.time + " " + (st.action || "null")}); t.addEventListener("click", () => showStep(i));
+    tl.appendChild(t);
+    const row = el("div", {class: "step", "data-tick": st.tick});
+    row.appendChild(el("span", {}, st.time));
+    row.appendChild(el("span", {}, st.action || "null"));
+    row.appendChild(el("span", {}, st.label || "-"));
+    row.appendChild(el("span", {class: st.right === false ? "bad" : "ok"}, st.right === undefined ? "-" : st.right ? "right" : "wrong"));
+    row.appendChild(el("span", {}, st.s_minus === null || st.s_minus === undefined ? "-" :
+      (st.alarm ? "ON " : "off ") + fmt(st.s_plus) + " / " + fmt(st.s_minus)));
+    row.appendChild(el("span", {}, st.rethink ? (st.decided + " -> " + st.action) : ""));
+    row.addEventListener("click", () => showStep(i));
+    list.appendChild(row);
+  });
+  $("#detail").textContent = "";
+  $("#episode").setAttribute("data-loaded", id);
+};
+
+function showStep(i) {
+  const st = STEPS[i]; if (!st) return;
+  document.querySelectorAll("#steps .step[data-tick]").forEach((r, j) => r.classList.toggle("on", j === i));
+  const d = $("#detail"); d.textContent = "";
+  const box = el("div", {class: "detail-step"});
+  box.appendChild(el("h3", {}, "t = " + st.time + ": " + (st.decided || "null") + (st.rethink ? " -> " + st.action : "") +
+    (st.label ? "  (label " + st.label + ")" : "")));
+  const imgs = el("div", {});
+  const add = (src, alt) => { if (src) { const im = el("img", {src: src, alt: alt, title: alt}); imgs.appendChild(im); } };
+  add(st.frame || (st.evidence && st.evidence.image), "frame");
+  if (st.evidence) { add(st.evidence.map, "traversability map with the alarming zone");
+                     st.evidence.overlays.forEach((o, j) => add(o, "O_" + (j + 1))); }
+  box.appendChild(imgs);
+  if (!st.evidence && st.s_minus !== null && st.s_minus !== undefined)
+    box.appendChild(el("div", {class: "muted"}, "no evidence kept for this step (evidence.save=tea keeps every TEA step)"));
+  const th = (title, text) => { if (text) { box.appendChild(el("b", {}, title)); box.appendChild(el("div", {class: "thought"}, text)); } };
+  th("decision thought", st.decision_thought);
+  if (st.s_minus !== null && st.s_minus !== undefined)
+    th("classifier thought (G+ " + JSON.stringify(st.positive) + ", G- " + JSON.stringify(st.negative) + ", S+ " +
+       fmt(st.s_plus) + ", S- " + fmt(st.s_minus) + ", alarm " + (st.alarm ? "on" : "off") + ")", st.tea_thought || "(none)");
+  th("rethinking thought", st.rethink_thought);
+  if (st.states) box.appendChild(el("div", {class: "muted"}, "subtask states: " + st.states.join(", ")));
+  d.appendChild(box);
+}
+
+header(); filters(); renderList();
+</script>
+</body></html>
+"""
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
