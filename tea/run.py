@@ -37,7 +37,7 @@ _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
     "objective",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
-    "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
+    "dataset.root.episodes_per_scene", "dataset.root.progress",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
 )
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
 

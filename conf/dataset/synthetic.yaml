@@ -5,6 +5,7 @@ root:
   episodes_per_scene: 2
   seed: 0
   workers: 2            # generator processes (first use only)
+  progress: ${progress} # a progress bar while the split is generated
 scenes: null
 ids: null
 limit: null

@@ -264,3 +264,16 @@ def test_every_scene_builds_and_renders():
         img, ids = Renderer(cam, world).render(traj.pose_at(0.0))
         assert img.shape == (360, 640, 3) and ids.shape == (360, 640)
         assert (ids >= FIRST_OBJECT_ID).any(), scene
+
+
+def test_first_use_generation_shows_a_progress_bar(tmp_path, monkeypatch, capsys):
+    from tea.data.synth import generate
+
+    monkeypatch.setattr(generate, "_gen_one", lambda job: {"episode_id": f"{job[1]}_{job[2]}", "ground": "dirt",
+                                                          "subtask_count": 2, "frames": 1})
+    root = generate.ensure_synthetic(tmp_path, episodes_per_scene=2, seed=0, scenes=["farm"], workers=1)
+    err = capsys.readouterr().err
+    assert "first use only" in err and "synthetic split (first use)" in err and "2/2" in err
+    assert (root / generate.MANIFEST).is_file()
+    generate.ensure_synthetic(tmp_path, episodes_per_scene=2, seed=0, scenes=["farm"])
+    assert capsys.readouterr().err == ""  # cached: nothing to show

@@ -158,20 +158,30 @@ def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progr
             raise ValueError(f"unknown scene {s!r}; known: {SCENES}")
     jobs = [(str(out), s, n, params) for s in params.scenes for n in range(1, params.episodes_per_scene + 1)]
     summaries: list[dict] = []
-    t0 = time.time()
-    if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
+    bar = None
+    if progress:  # first use takes minutes: show it
+        from tqdm import tqdm
 
-        with mp.get_context("fork").Pool(workers) as pool:
-            for i, s in enumerate(pool.imap(_gen_one, jobs)):
-                summaries.append(s)
-                if progress:
-                    print(f"[{i + 1}/{len(jobs)}] {s['episode_id']} ({time.time() - t0:.1f}s)", file=sys.stderr)
-    else:
-        for i, job in enumerate(jobs):
-            summaries.append(_gen_one(job))
-            if progress:
-                print(f"[{i + 1}/{len(jobs)}] {summaries[-1]['episode_id']} ({time.time() - t0:.1f}s)", file=sys.stderr)
+        bar = tqdm(total=len(jobs), desc="synthetic split (first use)", unit="ep", file=sys.stderr, dynamic_ncols=True)
+    try:
+        if workers > 1 and len(jobs) > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("fork").Pool(workers) as pool:
+                for s in pool.imap(_gen_one, jobs):
+                    summaries.append(s)
+                    if bar is not None:
+                        bar.set_postfix_str(s["episode_id"], refresh=False)
+                        bar.update(1)
+        else:
+            for job in jobs:
+                summaries.append(_gen_one(job))
+                if bar is not None:
+                    bar.set_postfix_str(summaries[-1]["episode_id"], refresh=False)
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     atomic_write_json(out / GROUND_FILE, {s["episode_id"]: s["ground"] for s in summaries})
     atomic_write_json(out / MANIFEST, {**params.to_dict(), "episodes": summaries})
     return summaries
@@ -187,11 +197,13 @@ def split_name(params: SynthParams) -> str:
 def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, **kw) -> Path:
     """The split for these parameters under ``cache_dir``; generated on first use.
 
-    Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``workers``. The split is built in
+    Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``workers``, ``progress`` (a bar on
+    stderr, default on). The split is built in
     a hidden temp folder and renamed into place when complete, so an interrupted run never leaves a folder
     that looks finished.
     """
     workers = int(kw.pop("workers", 1))
+    progress = bool(kw.pop("progress", True))
     for key in ("scenes", "robots"):
         if key in kw and kw[key] is not None:
             kw[key] = tuple(kw[key])
@@ -209,7 +221,8 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
     if tmp.exists():
         shutil.rmtree(tmp)
     try:
-        generate_split(tmp, params, workers=workers)
+        print(f"generating the synthetic split into {final} (first use only) ...", file=sys.stderr)
+        generate_split(tmp, params, workers=workers, progress=progress)
         try:
             os.rename(tmp, final)
         except OSError:
