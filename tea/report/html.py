@@ -191,8 +191,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
 
 
 def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium") -> dict[str, Any]:
-    """Open the page in headless Chromium (Playwright driving the system browser), click the first episode, save a
-    screenshot; returns the console errors and what was on the page."""
+    """Open the page in headless Chromium (Playwright driving the system browser), click an episode (the first with
+    an alarm) and its first alarm step, save a screenshot; returns the console errors and what was on the page."""
     from playwright.sync_api import sync_playwright
 
     errors: list[str] = []
@@ -205,10 +205,13 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
         page.goto(Path(index).resolve().as_uri())
         page.wait_for_selector("tr[data-episode]")
         rows = page.locator("tr[data-episode]").count()
-        first = page.locator("tr[data-episode]").first.get_attribute("data-episode")
+        # the first episode with an alarm (the interesting view), else the first one
+        data = json.loads(page.locator("#rows").text_content() or "[]")
+        first = next((r["id"] for r in data if r.get("alarms")), None) or \
+            page.locator("tr[data-episode]").first.get_attribute("data-episode")
         steps = 0
         if click_first:
-            page.locator("tr[data-episode]").first.click()
+            page.locator(f'tr[data-episode="{first}"]').click()
             page.wait_for_selector(f'#episode[data-loaded="{first}"]')
             steps = page.locator("#steps .step[data-tick]").count()
             if steps:
@@ -251,7 +254,7 @@ _PAGE = r"""<!doctype html>
 body{font:14px/1.4 system-ui,-apple-system,Segoe UI,sans-serif;margin:0;color:#222;background:#fafaf7}
 header{padding:10px 18px;background:#2f4f3a;color:#fff} header h1{font-size:18px;margin:0 0 4px}
 header .kpi{display:inline-block;margin-right:18px} .standin{background:#c0392b;padding:1px 6px;border-radius:3px}
-main{display:grid;grid-template-columns:minmax(420px,36%) 1fr;gap:12px;padding:12px}
+main{display:grid;grid-template-columns:minmax(560px,42%) 1fr;gap:12px;padding:12px}
 section{background:#fff;border:1px solid #ddd;border-radius:6px;padding:8px 10px;overflow:auto}
 #summary{grid-column:1/3} .fig{max-height:240px;margin:4px;border:1px solid #eee}
 #steps{max-height:46vh;overflow:auto}

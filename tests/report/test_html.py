@@ -47,8 +47,8 @@ def test_browser_in_headless_chromium(tea_run_dir, tmp_path):
     png = tmp_path / "report_browser.png"
     res = screenshot(index, png, chromium=CHROMIUM)
     assert res["errors"] == []
-    assert res["rows"] == 2 and res["first"] == "farm_1"
-    assert res["steps"] == len((tea_run_dir / "farm_1" / "steps.jsonl").read_text().splitlines())
+    assert res["rows"] == 2 and res["first"] in ("farm_1", "village_1")
+    assert res["steps"] == len((tea_run_dir / res["first"] / "steps.jsonl").read_text().splitlines()) > 0
     assert png.stat().st_size > 20_000
     if os.environ.get("TEA_UPDATE_DOCS"):  # TEA_UPDATE_DOCS=1 refreshes the committed screenshot
         shutil.copy(png, Path(__file__).resolve().parents[2] / "docs" / "report_browser.png")
