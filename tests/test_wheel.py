@@ -37,9 +37,10 @@ def test_wheel_install_runs_tea_run_outside_the_repo(tmp_path):
     assert "tea/conf/config.yaml" in names and "tea/conf/hydra/help/tea.yaml" in names
     assert "tea/conf/sweep/alarm_thresholds.yaml" in names and "tea/prompts/classify_system.txt" in names
     # --system-site-packages: torch & co. come from the machine; the wheel itself goes into the venv
-    sh(sys.executable, "-m", "venv", "--system-site-packages", tmp_path / "venv")
+    # (--without-pip and the outer pip's --python: the venv needs no pip of its own, which saves most of its cost)
+    sh(sys.executable, "-m", "venv", "--without-pip", "--system-site-packages", tmp_path / "venv")
     venv_bin = tmp_path / "venv" / "bin"
-    sh(venv_bin / "python", "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", wheel)
+    sh(sys.executable, "-m", "pip", "--python", venv_bin / "python", "install", "-q", "--no-deps", "--force-reinstall", wheel)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     where = sh(venv_bin / "python", "-c", "import tea; print(tea.__file__)", cwd=elsewhere)
