@@ -52,3 +52,30 @@ def test_browser_in_headless_chromium(tea_run_dir, tmp_path):
     assert png.stat().st_size > 20_000
     if os.environ.get("TEA_UPDATE_DOCS"):  # TEA_UPDATE_DOCS=1 refreshes the committed screenshot
         shutil.copy(png, Path(__file__).resolve().parents[2] / "docs" / "report_browser.png")
+
+
+@pytest.mark.slow
+def test_browser_filters_and_sorts(tea_run_dir):
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[dev]')")
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"no Chromium at {CHROMIUM} (CI installs Debian's chromium; apt-get install -y chromium)")
+    from playwright.sync_api import sync_playwright
+
+    index = build_report(tea_run_dir, figures=False, frames=False)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        page = browser.new_page()
+        page.goto(index.as_uri())
+        ids = lambda: page.eval_on_selector_all("tr[data-episode]", "rs => rs.map(r => r.dataset.episode)")  # noqa: E731
+        assert ids() == ["farm_1", "village_1"]
+        page.select_option("#f-scene", "village")
+        assert ids() == ["village_1"]
+        page.select_option("#f-scene", "")
+        page.click('th[data-key="NE"]')
+        ne = page.eval_on_selector_all("tr[data-episode] td:nth-child(7)", "ts => ts.map(t => parseFloat(t.textContent))")
+        assert ne == sorted(ne)
+        page.click('th[data-key="NE"]')  # again: descending
+        ne2 = page.eval_on_selector_all("tr[data-episode] td:nth-child(7)", "ts => ts.map(t => parseFloat(t.textContent))")
+        assert ne2 == sorted(ne, reverse=True)
+        browser.close()
