@@ -44,9 +44,10 @@ _TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
-    "preflight",
+    "preflight", "objective",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
+    "dataset.root.progress",
     *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
     "segmenter.device", "segmenter.points_per_batch",  # placement and batching of the same computation
 )
@@ -276,7 +277,8 @@ class Runner:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
         res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
-        extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error}
+        extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error,
+                 "scene": episode.scene, "ground": episode.ground, "n_subtasks": subtask_count(episode, tmp)}
         atomic_write_json(tmp / "episode.json", extra)
         results.write_evaluate(tmp, res)  # last: its presence marks the episode finished
         if final.exists():
@@ -328,6 +330,9 @@ class Runner:
             handler = self._open_log()
             try:
                 return self._run(dataset)
+            except BaseException:  # close the tracker's run as failed (wandb: exit code 1), then fail
+                getattr(self.tracker, "fail", self.tracker.finish)()
+                raise
             finally:
                 logging.getLogger().removeHandler(handler)
                 handler.close()
@@ -539,14 +544,28 @@ class JobFailed(RuntimeError):
 
 
 def run(cfg: DictConfig) -> float:
-    """Run the configured experiment; returns SR (the objective Hydra sweepers maximise). A run that scored no
-    episode raises ``RunFailed``: there is no objective, and 0.0 would be recorded as a real trial."""
+    """Run the configured experiment; returns ``objective=`` (SR by default; larger is better, see tea.sweep).
+    A run that scored no episode raises ``RunFailed``, and a multirun job without an objective raises
+    ``NoObjective``: the sweeper records a failed trial, never 0.0."""
+    from tea.sweep import NoObjective, check_objective, objective_value
+
+    name = str(cfg.get("objective", "SR"))
+    try:
+        check_objective(name)
+    except ValueError as e:  # a config mistake: one line, before the first episode
+        raise FatalError(f"config error: {e}") from None
     summary = Runner(cfg).run()
-    if not summary.get("count") or summary.get("SR") is None:
+    if not summary.get("count"):
         n = len(summary.get("errors") or [])
         raise RunFailed(f"no episode was scored ({n} error(s), {summary.get('missing', 0)} missing): see "
                         f"{Path(cfg.out_dir) / 'errors.json'}")
-    return float(summary["SR"])
+    try:
+        return objective_value(summary, name)
+    except NoObjective as e:
+        if _is_multirun():
+            raise
+        log.warning("objective %s: %s", name, e)
+        return float("nan")
 
 
 def _is_multirun() -> bool:
@@ -597,5 +616,11 @@ def cli() -> None:
     import hydra
 
     secrets.install()
-    conf = str(Path(__file__).resolve().parent.parent / "conf")
-    hydra.main(version_base="1.3", config_path=conf, config_name="config")(main)()
+    hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main)()
+
+
+def config_path() -> str:
+    """The source tree's conf/ when running from a checkout (an editable install), else the copy shipped in the
+    wheel as the package tea.conf."""
+    src = Path(__file__).resolve().parent.parent / "conf"
+    return str(src) if (src / "config.yaml").is_file() else "pkg://tea.conf"

@@ -325,3 +325,16 @@ def _alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has exited
     except FileNotFoundError:
         return False
+
+
+def test_first_use_generation_shows_a_progress_bar(tmp_path, monkeypatch, capsys):
+    from tea.data.synth import generate
+
+    monkeypatch.setattr(generate, "_gen_one", lambda job: {"episode_id": f"{job[1]}_{job[2]}", "ground": "dirt",
+                                                          "subtask_count": 2, "frames": 1})
+    root = generate.ensure_synthetic(tmp_path, episodes_per_scene=2, seed=0, scenes=["farm"], workers=1)
+    err = capsys.readouterr().err
+    assert "first use only" in err and "synthetic split (first use)" in err and "2/2" in err
+    assert (root / generate.MANIFEST).is_file()
+    generate.ensure_synthetic(tmp_path, episodes_per_scene=2, seed=0, scenes=["farm"])
+    assert capsys.readouterr().err == ""  # cached: nothing to show
