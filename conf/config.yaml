@@ -78,9 +78,6 @@ hydra:
     dir: results/sweeps/${sweep_name}
     # Hydra's override_dirname without secret-looking keys (tea.secrets.override_dirname)
     subdir: ${tea_dirname:${hydra:overrides.task},${hydra:job.config.override_dirname.exclude_keys}}
-  callbacks:
-    redact:             # scrubs keys from the multirun.yaml Hydra saves with the raw overrides
-      _target_: tea.secrets.RedactHydraFiles
   job:
     chdir: false
     config:
@@ -88,5 +85,7 @@ hydra:
         # result-neutral keys and paths (a "/" would nest the folder) stay out of the job folder's name
         exclude_keys: [workers, progress, resume, sweep_name, shard, sweep, objective, tracker, cache.dir, dataset.root]
   callbacks:
-    sweep_summary:     # multirun: job.json per job; results/sweeps/<sweep_name>/sweep.{md,csv} + best.json
+    redact:             # scrubs keys from the multirun.yaml Hydra saves with the raw overrides
+      _target_: tea.secrets.RedactHydraFiles
+    sweep_summary:      # multirun: job.json per job; results/sweeps/<sweep_name>/sweep.{md,csv} + best.json
       _target_: tea.sweep.SweepSummary

@@ -197,7 +197,8 @@ def test_wandb_sees_a_redacted_command_line(monkeypatch):
     from tea.track import WandbTracker
 
     seen = {}
-    fake = types.SimpleNamespace(init=lambda **kw: seen.update(argv=list(sys.argv), config=kw["config"]) or object())
+    fake = types.SimpleNamespace(init=lambda **kw: seen.update(argv=list(sys.argv), config=kw["config"]) or object(),
+                                 Settings=lambda **kw: kw)
     monkeypatch.setitem(sys.modules, "wandb", fake)
     monkeypatch.setattr(sys, "argv", ["run.py", "+vlm.extra_body.api_key=wandb-canary-123456", "seed=1"])
     WandbTracker(mode="disabled").start("r", {"a": 1})

@@ -48,7 +48,9 @@ def test_run_returns_nan_outside_a_multirun_and_rejects_unknown_objective(synth_
 
     cfg = compose_run_cfg(synth_split, tmp_path / "one", "experiment=oracle", "objective=NE")
     assert run(cfg) == pytest.approx(-json.loads((tmp_path / "one" / "summary.json").read_text())["NE"])
-    with pytest.raises(SystemExit, match="objective='nope' is not known"):
+    from tea.errors import FatalError
+
+    with pytest.raises(FatalError, match="objective='nope' is not known"):
         run(compose_run_cfg(synth_split, tmp_path / "two", "experiment=oracle", "objective=nope"))
     assert not (tmp_path / "two").exists()  # stopped before anything ran
     cfg = compose_run_cfg(synth_split, tmp_path / "none", "experiment=oracle", "dataset.ids=[farm_1]", "objective=SR_low")

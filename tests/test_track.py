@@ -63,22 +63,26 @@ def test_offline_run_writes_under_the_run_folder(tea_run_dir, tmp_path, monkeypa
     assert list(files.glob("media/images/evidence/frame_*")) and list(files.glob("media/images/evidence/map_with_zone_*"))
 
 
-def test_missing_key_gives_one_line_and_the_run_goes_on(synth_split, tmp_path, monkeypatch, caplog):
+def test_unreachable_wandb_gives_one_line_and_the_run_goes_on(synth_split, tmp_path, monkeypatch, caplog):
+    """A key but no reachable server (a network failure): one line, the run goes on locally. (A missing key with
+    mode online is a user's mistake and stops the run in pre-flight: tests/test_preflight.py.)"""
     from tea.run import Runner
 
     from tests.conftest import compose_run_cfg
 
-    monkeypatch.delenv("WANDB_API_KEY", raising=False)
-    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc: no stored key
+    monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
+    monkeypatch.setenv("WANDB_BASE_URL", "http://127.0.0.1:9")  # nothing listens on the discard port
+    monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("WANDB_CONFIG_DIR", str(tmp_path / "wandbcfg"))
+    monkeypatch.delenv("WANDB_MODE", raising=False)
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "online"
     with caplog.at_level(logging.WARNING, logger="tea.track"):
         s = Runner(compose_run_cfg(synth_split, out, "experiment=oracle", "tracker=wandb", "tracker.mode=online",
-                                   "tracker.init_timeout=10")).run()
+                                   "tracker.init_timeout=5")).run()
     assert s["SR"] == 1.0 and (out / "summary.json").exists()
     lines = [r.getMessage() for r in caplog.records if r.name == "tea.track"]
-    assert len(lines) == 1 and "goes on locally" in lines[0] and "WANDB_API_KEY" in lines[0]
+    assert len(lines) == 1 and "goes on locally" in lines[0]
 
 
 def test_a_failing_run_closes_the_wandb_run_as_failed(synth_split, tmp_path, monkeypatch):
