@@ -12,11 +12,12 @@ defaults:
   - experiment: tea_agrivln
 
 # The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
-name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}
+name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}${oc.select:sim.run_suffix.${mode},""}
 out_dir: ${hydra:runtime.output_dir}
 sweep_name: sweep     # folder of a multirun under results/sweeps/
 seed: 0
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
+                      # | closed_loop: the agent drives in the synthetic world (tea.sim, `sim:` below)
 protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.evaluate.PROTOCOLS)
 workers: 1            # episodes in flight at once (threads; for API/vLLM backends)
 resume: true          # skip episodes whose evaluate.json exists; refuse a run folder made by another config
@@ -56,6 +57,23 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
 
 metrics:
   gt_robot: dog         # synthetic GT robot for traversability / alarm accuracy (dog | human | wheeled)
+
+sim:                  # mode=closed_loop only (docs/closed_loop.md); ignored by the config hash of open-loop runs
+  robot: dog            # traversability rules (tea.data.synth.gt) deciding what the robot collides with
+  footprint:            # a dog-sized box around the camera: front / back of it, width (m)
+    front: 0.15
+    back: 0.55
+    width: 0.35
+  clearance_height: 0.6 # parts entirely above this height (canopies, roofs) do not block
+  collision: block      # block: the move is refused, counted | end: the episode ends at the first collision
+  time_limit_factor: 2.0   # the agent gets this x the label stop time
+  success_distance: 2.0    # m: SR, oracle SR, early stops
+  early_stop_lookahead: 0.5  # m of open ground ahead that makes a far-from-goal [STOP] an early stop
+  spl_reference: gt_path   # gt_path: the labelled path length | euclidean: start-goal distance
+  agent_jpeg: true      # frames JPEG round-tripped at the split's quality, as the agent sees A2A frames
+  figure: true          # top-down map per episode (topdown.png)
+  run_suffix:           # appended to the default run name per mode (closed-loop runs get their own folder)
+    closed_loop: -closed_loop
 
 evidence:
   save: alarm           # alarm | tea | none: which steps keep overlays, map, thoughts, S+ / S-

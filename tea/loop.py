@@ -1,25 +1,65 @@
-"""Run one episode against its recorded frames (the open-loop A2A protocol), evaluating online.
+"""Run one episode against a frame source, evaluating online.
 
-``online`` stops calling the agent as soon as the A2A verdict can no longer change; ``reference`` keeps the
-published loop horizon (label stop + 0.4 s, or the agent's 3rd [STOP]). Both give identical SR / NE / ISR: the
-online verdict is fixed only when no later prediction could change it.
+A frame source yields the frame for a tick and is told the chosen action. Open loop (``RecordedFrames``): the
+episode's recorded frames; ``online`` stops calling the agent as soon as the A2A verdict can no longer change;
+``reference`` keeps the published loop horizon (label stop + 0.4 s, or the agent's 3rd [STOP]). Both give
+identical SR / NE / ISR: the online verdict is fixed only when no later prediction could change it.
+``closed_loop``: the simulator (``tea.sim.SimulatorFrames``) renders each frame from the robot's pose and moves it
+by the chosen action; the episode runs until [STOP], a collision end or the time limit (no A2A verdict).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 from tea.agent import Agent, EpisodeState, PlanFailed
 from tea.types import Action, Episode, StepRecord, Subtask, format_time, ticks_until
 
-MODES = ("online", "reference")
+MODES = ("online", "reference", "closed_loop")
 REFERENCE_TAIL_S = 0.4
 REFERENCE_MAX_STOPS = 3
 
 
 class FrameMissing(RuntimeError):
     pass
+
+
+class FrameSource(Protocol):
+    last_tick: int  # the loop runs ticks 0..last_tick at most
+
+    def frame(self, tick: int) -> Any: ...  # what the agent sees at ``tick``
+
+    def image(self, tick: int) -> Any: ...  # that frame again (evidence images)
+
+    def advance(self, tick: int, rec: StepRecord) -> bool: ...  # the step's final action; True: episode over
+
+
+class RecordedFrames:
+    """Open loop: the recorded frames of an episode; actions change nothing."""
+
+    closed_loop = False
+
+    def __init__(self, episode: Episode):
+        self.episode = episode
+        self.last_tick = min(reference_horizon(episode), episode.last_frame_tick)
+
+    def frame(self, tick: int):
+        if tick not in self.episode.frames:
+            raise FrameMissing(f"{self.episode.episode_id}: frame {format_time(tick)} is missing")
+        return self.episode.load_frame(tick)
+
+    def image(self, tick: int):
+        return self.episode.load_frame(tick)
+
+    def gt_traversability(self, tick: int, robot: str = "dog"):
+        from tea.data.synth import load_gt_traversability
+
+        return load_gt_traversability(self.episode.path, tick, robot=robot)
+
+    def advance(self, tick: int, rec: StepRecord) -> bool:
+        return False
 
 
 @dataclass
@@ -46,12 +86,18 @@ def reference_horizon(episode: Episode) -> int:
     return ticks_until(episode.label_stop_time + REFERENCE_TAIL_S)
 
 
-def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "online", on_step=None) -> EpisodeRun:
-    """Query ``agent`` tick by tick. ``on_step(run, record)`` is called after every step (progress, evidence)."""
+def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "online", on_step=None,
+                frames: FrameSource | None = None) -> EpisodeRun:
+    """Query ``agent`` tick by tick. ``on_step(run, record)`` is called after every step, before the frame source
+    is told the action (progress, evidence). ``frames`` defaults to the recorded frames (open loop)."""
     from tea.evaluate import A2A, OnlineVerdict
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    closed = mode == "closed_loop"
+    if closed and not getattr(frames, "closed_loop", False):
+        raise ValueError("mode closed_loop needs a simulator frame source (tea.sim.SimulatorFrames)")
+    frames = frames if frames is not None else RecordedFrames(episode)
     protocol = protocol or A2A
     run = EpisodeRun(episode, mode)
     t0 = time.perf_counter()
@@ -65,16 +111,17 @@ def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "onli
         return run
     run.state = state
     run.subtasks = list(state.subtasks)
-    verdict = OnlineVerdict(episode, protocol, max_stops=REFERENCE_MAX_STOPS)
-    last = min(reference_horizon(episode), episode.last_frame_tick)
+    verdict = None if closed else OnlineVerdict(episode, protocol, max_stops=REFERENCE_MAX_STOPS)
     stops = 0
-    for k in range(0, last + 1):
-        if k not in episode.frames:
-            raise FrameMissing(f"{episode.episode_id}: frame {format_time(k)} is missing")
-        rec = agent.act(state, k, episode.load_frame(k))
+    for k in range(0, frames.last_tick + 1):
+        rec = agent.act(state, k, frames.frame(k))
         run.records.append(rec)
         if on_step is not None:
             on_step(run, rec)
+        if frames.advance(k, rec):
+            break
+        if closed:
+            continue
         fixed = verdict.observe(k, rec.action)
         stops += rec.action == Action.STOP.value
         if mode == "online" and fixed:

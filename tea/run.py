@@ -6,6 +6,9 @@ Run folder ``results/<name>/`` (the local source of truth; trackers only mirror 
                          ``tea-eval`` rescores it), ``steps.jsonl`` (every thought, raw reply, timing, token count),
                          ``plan.json``, ``tea_metrics.json`` (synthetic GT only), ``evidence/`` (alarm steps)
   ``summary.json``       the aggregate and the paper's breakdowns; ``errors.json`` what was skipped and why
+``mode=closed_loop`` (``tea.sim``): the same layout, scored by the simulator: each episode folder adds
+``trajectory.json`` (poses, blocked steps, TEA counterfactuals), ``closed_loop.json`` (its metrics) and
+``topdown.png``; ``evaluate.json`` holds the closed-loop SR / NE; summary.json adds SPL, collisions, ...
 Each episode folder is written to a temporary name and renamed when complete, so a crash or Ctrl-C leaves every
 finished episode on disk and nothing half-written; rerunning the same name skips finished episodes.
 """
@@ -37,6 +40,7 @@ _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
+    "sim.figure",
 )
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
 
@@ -49,6 +53,8 @@ def config_hash(cfg_dict: dict[str, Any]) -> str:
     import copy
 
     stable = copy.deepcopy(cfg_dict)
+    if stable.get("mode") != "closed_loop":  # the simulator's settings change no open-loop result
+        stable.pop("sim", None)
     for path in _VOLATILE:
         parent = stable
         for part in path.split(".")[:-1]:
@@ -89,7 +95,7 @@ def step_json(rec) -> dict[str, Any]:
     }
 
 
-def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
+def save_evidence(ep_dir: Path, episode, rec, tea_cfg, image=None) -> None:
     """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step."""
     import cv2
 
@@ -99,7 +105,7 @@ def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
     res = rec.tea_result
     out = ep_dir / "evidence" / rec.time.replace("'", "_")
     out.mkdir(parents=True, exist_ok=True)
-    image = episode.load_frame(rec.tick)
+    image = episode.load_frame(rec.tick) if image is None else image
     cv2.imwrite(str(out / "image.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 92])
     overlays = res.overlays if res.overlays is not None else segment_overlays(image, res.tmap.segments, tea_cfg.c_u, tea_cfg.alpha)
     for i, o in enumerate(overlays, start=1):
@@ -133,6 +139,17 @@ class Runner:
         self.components = Components(cfg)
         self.agent = build_agent(cfg, self.components)
         self.tea_cfg = tea_config(cfg) if getattr(self.agent, "uses_tea", False) else None
+        self.closed_loop = cfg.mode == "closed_loop"
+        self.sim_cfg = None
+        if self.closed_loop:
+            from tea.sim.oracle import closed_loop_agent
+            from tea.sim.simulator import SimConfig
+
+            try:
+                self.sim_cfg = SimConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None)
+            except ValueError as e:
+                raise SystemExit(f"config error: {e}") from None
+            self.agent = closed_loop_agent(self.agent)
         self.tracker = instantiate(cfg.tracker)
         self.lock = threading.Lock()
         self.stop = threading.Event()  # set on Ctrl-C: workers give up their episode at the next step
@@ -194,6 +211,7 @@ class Runner:
         tmp.mkdir(parents=True)
         counts = self.new_tea_counts(episode)
         n_evidence = 0
+        frames = self.frame_source(episode)
 
         def on_step(run, rec):
             nonlocal n_evidence
@@ -202,20 +220,30 @@ class Runner:
             if rec.tea_result is None:
                 return
             if self.keep_evidence(rec) and n_evidence < self.cfg.evidence.max_per_episode:
-                save_evidence(tmp, episode, rec, self.tea_cfg)
+                save_evidence(tmp, episode, rec, self.tea_cfg, frames.image(rec.tick))
                 n_evidence += 1
             if counts is not None:
-                self.add_tea_counts(counts, episode, rec)
+                self.add_tea_counts(counts, frames, rec)
             rec.tea_result = None
 
         try:
-            run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step)
-            return self.write_episode(episode, run, tmp, counts)
+            run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step, frames=frames)
+            return self.write_episode(episode, run, tmp, counts, frames)
         finally:
             if tmp.exists():  # anything that stopped the episode before its rename: leave no half folder
                 shutil.rmtree(tmp, ignore_errors=True)
 
-    def write_episode(self, episode, run, tmp: Path, counts: dict[str, Any] | None) -> dict[str, Any]:
+    def frame_source(self, episode):
+        """The recorded frames (open loop) or the simulator of this episode's world (closed loop)."""
+        from tea.loop import RecordedFrames
+
+        if not self.closed_loop:
+            return RecordedFrames(episode)
+        from tea.sim.simulator import Simulator, SimulatorFrames
+
+        return SimulatorFrames(Simulator.from_episode(episode, self.sim_cfg))
+
+    def write_episode(self, episode, run, tmp: Path, counts: dict[str, Any] | None, frames=None) -> dict[str, Any]:
         from tea import results
         from tea.data.writer import atomic_write_json
         from tea.evaluate import evaluate_episode
@@ -239,7 +267,12 @@ class Runner:
         if counts is not None:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
-        res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
+        if self.closed_loop:
+            from tea.sim.run_files import write_closed_loop
+
+            res = write_closed_loop(tmp, episode, run, frames.sim, n_sub, figure=self.sim_cfg.figure)
+        else:
+            res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
         extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error}
         atomic_write_json(tmp / "episode.json", extra)
         results.write_evaluate(tmp, res)  # last: its presence marks the episode finished
@@ -261,14 +294,13 @@ class Runner:
 
         return tm.empty_counts()
 
-    def add_tea_counts(self, counts: dict[str, Any], episode, rec) -> None:
+    def add_tea_counts(self, counts: dict[str, Any], frames, rec) -> None:
         from tea import tea_metrics as tm
-        from tea.data.synth import load_gt_traversability
         from tea.geometry import zone_mask
 
         c = self.tea_cfg
         try:
-            gt = load_gt_traversability(episode.path, rec.tick, robot=self.cfg.metrics.gt_robot)
+            gt = frames.gt_traversability(rec.tick, robot=self.cfg.metrics.gt_robot)
         except (OSError, KeyError):
             return
         zone = zone_mask(gt.shape[0], gt.shape[1], c.t_z, c.b_z, c.h_z)
@@ -284,6 +316,8 @@ class Runner:
         for e in dataset.errors:
             log.warning("skipped broken episode: %s", e)
             self.errors.append({"episode": Path(e.path).name, "path": str(e.path), "reason": e.reason, "kind": "data"})
+        if self.closed_loop:
+            self.check_closed_loop_data(dataset)
         self.prepare()
         self.tracker.start(str(self.cfg.name), plain_config(self.cfg))
         todo = [ep for ep in dataset.episodes if not self.finished(ep.episode_id)]
@@ -337,6 +371,18 @@ class Runner:
         self.tracker.finish()
         return summary
 
+    def check_closed_loop_data(self, dataset) -> None:
+        """A config mistake, before the first episode: closed loop needs synthetic episodes (their worlds)."""
+        from tea.sim.scene import has_synthetic_gt
+
+        if not dataset.episodes:
+            return
+        bad = [ep.episode_id for ep in dataset.episodes if not has_synthetic_gt(ep)]
+        if len(bad) == len(dataset.episodes):
+            raise SystemExit(f"config error: mode=closed_loop needs a synthetic split (tea-synth, with gt/); "
+                             f"{dataset.root} has no gt/gt.json "
+                             f"(e.g. {bad[0]})")
+
     def summarise(self, dataset, interrupted: bool) -> dict[str, Any]:
         from tea import results
         from tea import tea_metrics as tm
@@ -372,6 +418,10 @@ class Runner:
         )
         if have_t:
             summary["traversability"] = tm.report(tcounts)
+        if self.closed_loop:
+            from tea.sim.run_files import closed_loop_summary
+
+            summary.update(closed_loop_summary(self.out, [ep.episode_id for ep in dataset.episodes], self.sim_cfg))
         results.write_summary(self.out, summary)
         atomic_write_json(self.out / "errors.json", self.errors + self.infra_errors)
         title = f"{self.cfg.name}  [agent: {self.agent.name}]"
@@ -384,6 +434,10 @@ class Runner:
                 print(format_table(scored, by, method=self.agent.name))
         if have_t:
             print(format_traversability(summary["traversability"]))
+        if self.closed_loop:
+            from tea.sim.report import format_closed_loop
+
+            print(format_closed_loop(summary["closed_loop"]))
         if plan_failed:
             print(f"plan failed (no usable subtask list; scored as no prediction): {len(plan_failed)}: "
                   + ", ".join(plan_failed[:8]))

@@ -65,6 +65,19 @@ def episode_rng(seed: int, scene: str, n: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), SCENES.index(scene), int(n)]))
 
 
+def episode_world(seed: int, scene: str, n: int):
+    """The episode's random draws, in generation order: (subtask count, ground, trajectory, world, instruction,
+    subtasks). Also used by the closed-loop simulator (``tea.sim``) to rebuild the world of a written episode."""
+    rng = episode_rng(seed, scene, n)
+    counts = list(SUBTASK_COUNT_PROBS)
+    n_sub = int(rng.choice(counts, p=list(SUBTASK_COUNT_PROBS.values())))
+    ground = str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
+    traj = plan_trajectory(rng, n_sub)
+    world = build_world(rng, scene, ground, traj)
+    instruction, subtasks = make_instruction(rng, world.landmarks, traj.turns, ground)
+    return n_sub, ground, traj, world, instruction, subtasks
+
+
 def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera: Camera | None = None) -> dict:
     """Write ``{root}/{scene}_{n}``; returns a small summary (id, ground, subtask count, frames)."""
     import cv2
@@ -72,13 +85,7 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     from .render import Renderer
 
     camera = camera or Camera()
-    rng = episode_rng(params.seed, scene, n)
-    counts = list(SUBTASK_COUNT_PROBS)
-    n_sub = int(rng.choice(counts, p=list(SUBTASK_COUNT_PROBS.values())))
-    ground = str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
-    traj = plan_trajectory(rng, n_sub)
-    world = build_world(rng, scene, ground, traj)
-    instruction, subtasks = make_instruction(rng, world.landmarks, traj.turns, ground)
+    n_sub, ground, traj, world, instruction, subtasks = episode_world(params.seed, scene, n)
     eid = f"{scene}_{n}"
     length = round(traj.length, 3)
     ep = write_episode(root, eid, instruction, length, traj.labels, frames=None, jpeg_quality=params.jpeg_quality)

@@ -1,0 +1,286 @@
+"""The closed-loop simulator: a synthetic episode's world, start pose and goal; ``step(action)`` advances 0.2 s.
+
+``[FORWARD]`` moves ``speed * 0.2`` m along the heading, the rotations turn ``omega * 0.2`` rad in place (about
+the camera, as in the generator), ``[STOP]`` ends the episode, a null action (an unusable reply) stands still.
+A move whose swept footprint would overlap a non-traversable object, non-walkable ground or the world's edge is
+a collision: blocked (the pose stays) or, with ``collision: end``, the end of the episode. The time limit is
+``time_limit_factor`` x the label stop time. Everything is deterministic: no random draws after the world.
+
+``SimulatorFrames`` is the loop's closed-loop frame source: it renders the frame for the current tick and is
+told the chosen action. For TEA steps whose rethink changed the action it also asks the simulator what the
+decided action would have done (collision? early stop?), so the TEA counts are against ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tea.types import STEP_MS, STEP_S, Action, to_ms
+
+from .footprint import CollisionMap, Footprint, Hit
+from .scene import SyntheticScene
+
+COLLISION_POLICIES = ("block", "end")
+SPL_REFERENCES = ("gt_path", "euclidean")
+FORWARD, LEFT, RIGHT, STOP = (a.value for a in Action)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    robot: str = "dog"  # traversability rules (tea.data.synth.gt) that decide what blocks
+    footprint: Footprint = field(default_factory=Footprint)
+    clearance_height: float = 0.6  # parts entirely above this (canopies, roofs) do not block
+    collision: str = "block"  # block | end
+    time_limit_factor: float = 2.0  # x label stop time
+    success_distance: float = 2.0  # m: SR, oracle SR, early stops
+    early_stop_lookahead: float = 0.5  # m of free ground ahead that makes a far-from-goal STOP "early"
+    spl_reference: str = "gt_path"  # gt_path (the labelled path length) | euclidean (start -> goal)
+    agent_jpeg: bool = True  # the agent sees the frame JPEG round-tripped at the split's quality, as in A2A
+    figure: bool = True  # top-down map per episode
+
+    def __post_init__(self):
+        from tea.data.synth.gt import ROBOTS
+
+        if self.collision not in COLLISION_POLICIES:
+            raise ValueError(f"sim.collision must be one of {COLLISION_POLICIES}, got {self.collision!r}")
+        if self.spl_reference not in SPL_REFERENCES:
+            raise ValueError(f"sim.spl_reference must be one of {SPL_REFERENCES}, got {self.spl_reference!r}")
+        if self.robot not in ROBOTS:
+            raise ValueError(f"sim.robot must be one of {ROBOTS}, got {self.robot!r}")
+        if not self.time_limit_factor > 0:
+            raise ValueError(f"sim.time_limit_factor must be > 0, got {self.time_limit_factor!r}")
+        if not self.success_distance > 0 or self.early_stop_lookahead < 0 or self.clearance_height <= 0:
+            raise ValueError("sim.success_distance and sim.clearance_height must be > 0, "
+                             "sim.early_stop_lookahead >= 0")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> "SimConfig":
+        d = dict(d or {})
+        fp = d.pop("footprint", None) or {}
+        d.pop("run_suffix", None)  # naming only (conf/config.yaml)
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"sim: unknown key(s) {sorted(unknown)}")
+        try:
+            return cls(footprint=Footprint(**fp), **d)
+        except TypeError as e:
+            raise ValueError(f"sim.footprint: {e}") from None
+
+    def to_json(self) -> dict[str, Any]:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+def time_limit_ticks(label_stop_time: float, factor: float) -> int:
+    """Steps the agent gets: ceil(factor x label stop time / 0.2 s), at least one."""
+    return max(1, -(-int(round(factor * to_ms(label_stop_time))) // STEP_MS))
+
+
+@dataclass
+class SimStep:
+    tick: int
+    action: str | None
+    pose: tuple[float, float, float]  # after the step
+    moved: float  # metres travelled this step
+    blocked: bool = False
+    hit: Hit | None = None
+    early_stop: bool | None = None  # STOP steps: far from the goal with open ground ahead
+    tea: dict[str, Any] | None = None  # TEA step: alarm, decided/final action, GT counterfactuals
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "tick": self.tick, "action": self.action, "pose": [round(v, 5) for v in self.pose],
+            "moved": round(self.moved, 5), "blocked": self.blocked,
+            "hit": self.hit.to_json() if self.hit else None, "early_stop": self.early_stop, "tea": self.tea,
+        }
+
+
+class Simulator:
+    def __init__(self, scene: SyntheticScene, cfg: SimConfig | None = None):
+        from tea.data.synth.render import Renderer
+
+        self.scene = scene
+        self.cfg = cfg or SimConfig()
+        self.fp = self.cfg.footprint
+        self.renderer = Renderer(scene.camera, scene.world, texture_seed=scene.texture_seed)
+        self.cmap = CollisionMap(scene.world, self.cfg.robot, self.cfg.clearance_height)
+        self.max_ticks = time_limit_ticks(scene.traj.stop_time, self.cfg.time_limit_factor)
+        self.goal = scene.goal
+        self.reset()
+
+    @classmethod
+    def from_episode(cls, episode, cfg: SimConfig | None = None) -> "Simulator":
+        from .scene import load_scene
+
+        return cls(load_scene(episode), cfg)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, pose: tuple[float, float, float] | None = None) -> None:
+        self.pose = tuple(float(v) for v in (pose or self.scene.start))
+        self.start = self.pose
+        self.tick = 0
+        self.done = False
+        self.end: str | None = None  # stop | time_limit | collision
+        self.steps: list[SimStep] = []
+
+    def distance_to_goal(self, pose=None) -> float:
+        p = pose or self.pose
+        return math.hypot(p[0] - self.goal[0], p[1] - self.goal[1])
+
+    # ------------------------------------------------------------------ rendering
+    def render_at(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        """The generator's frame (BGR uint8) and instance ids at ``pose``: the same renderer, bit for bit."""
+        return self.renderer.render(tuple(float(v) for v in pose))
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """(image the agent sees, instance ids) at the current pose."""
+        img, ids = self.render_at(self.pose)
+        if self.cfg.agent_jpeg:
+            img = jpeg_round_trip(img, self.scene.jpeg_quality)
+        return img, ids
+
+    # ------------------------------------------------------------------ motion
+    def _target(self, action: str | None, pose) -> tuple[float, float, float]:
+        x, y, h = pose
+        if action == FORWARD:
+            d = self.scene.speed * STEP_S
+            return (x + d * math.cos(h), y + d * math.sin(h), h)
+        if action == LEFT:
+            return (x, y, h + self.scene.omega * STEP_S)
+        if action == RIGHT:
+            return (x, y, h - self.scene.omega * STEP_S)
+        return pose
+
+    def probe(self, action: str | None, pose=None) -> Hit | None:
+        """What ``action`` from ``pose`` (default: now) would run into; None when the move is free."""
+        pose = pose or self.pose
+        if action == FORWARD:
+            return self.cmap.forward_hit(self.fp, pose, self.scene.speed * STEP_S)
+        if action in (LEFT, RIGHT):
+            return self.cmap.rotation_hit(self.fp, pose, (1 if action == LEFT else -1) * self.scene.omega * STEP_S)
+        return None
+
+    def is_early_stop(self, pose=None) -> bool:
+        """A STOP here is early: the goal is not within the success distance and the ground ahead is open."""
+        pose = pose or self.pose
+        if self.distance_to_goal(pose) < self.cfg.success_distance:
+            return False
+        return self.cmap.forward_hit(self.fp, pose, self.cfg.early_stop_lookahead) is None
+
+    def step(self, action: str | None, tea: dict[str, Any] | None = None) -> SimStep:
+        if self.done:
+            raise RuntimeError(f"{self.scene.episode_id}: step after the episode ended ({self.end})")
+        before = self.pose
+        rec = SimStep(self.tick, action, before, 0.0, tea=tea)
+        if action == STOP:
+            rec.early_stop = self.is_early_stop()
+            self.done, self.end = True, "stop"
+        else:
+            hit = self.probe(action)
+            if hit is not None:
+                rec.blocked, rec.hit = True, hit
+                if self.cfg.collision == "end":
+                    self.done, self.end = True, "collision"
+            else:
+                self.pose = self._target(action, before)
+                rec.pose = self.pose
+                rec.moved = math.hypot(self.pose[0] - before[0], self.pose[1] - before[1])
+        self.steps.append(rec)
+        self.tick += 1
+        if not self.done and self.tick >= self.max_ticks:
+            self.done, self.end = True, "time_limit"
+        return rec
+
+    # ------------------------------------------------------------------ record
+    def trajectory_json(self) -> dict[str, Any]:
+        """The run as plain data: everything ``tea.sim.metrics`` needs (the ``trajectory.json`` file)."""
+        traj = self.scene.traj
+        return {
+            "episode_id": self.scene.episode_id,
+            "start": [round(v, 5) for v in self.start],
+            "goal": [round(v, 5) for v in self.goal],
+            "gt_path": [[round(float(a), 4), round(float(b), 4)] for a, b in self.scene.gt_path],
+            "gt_length": round(float(traj.length), 4),
+            "label_stop_time": float(traj.stop_time),
+            "time_limit_ticks": self.max_ticks,
+            "speed_mps": round(self.scene.speed, 5),
+            "rotation_dps": round(math.degrees(self.scene.omega), 4),
+            "end": self.end,
+            "config": self.cfg.to_json(),
+            "poses": [[round(v, 5) for v in self.start]] + [[round(v, 5) for v in s.pose] for s in self.steps],
+            "steps": [s.to_json() for s in self.steps],
+        }
+
+
+def jpeg_round_trip(img: np.ndarray, quality: int) -> np.ndarray:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+class SimulatorFrames:
+    """Closed-loop frame source for ``tea.loop.run_episode``: frame(tick) renders, advance(tick, record) moves."""
+
+    closed_loop = True
+
+    def __init__(self, sim: Simulator):
+        self.sim = sim
+        self.last_tick = sim.max_ticks - 1
+        self._tick: int | None = None
+        self._img: np.ndarray | None = None
+        self._ids: np.ndarray | None = None
+        self._luts: dict[str, np.ndarray] = {}
+
+    def frame(self, tick: int):
+        if tick != self.sim.tick:
+            raise RuntimeError(f"closed loop: frame for tick {tick} asked at simulator tick {self.sim.tick}")
+        self._img, self._ids = self.sim.observe()
+        self._tick = tick
+        return self._img
+
+    def image(self, tick: int) -> np.ndarray:
+        """The frame the agent saw at ``tick`` (evidence); only the current one is kept."""
+        if tick != self._tick or self._img is None:
+            raise KeyError(f"closed loop keeps only the current frame (tick {self._tick}), asked {tick}")
+        return self._img
+
+    def gt_traversability(self, tick: int, robot: str = "dog") -> np.ndarray:
+        """Exact traversability mask of the current frame (1 / 0 / 255), rendered with it."""
+        if tick != self._tick or self._ids is None:
+            raise KeyError(f"closed loop keeps only the current frame (tick {self._tick}), asked {tick}")
+        if robot not in self._luts:
+            from tea.data.synth.gt import traversability_lut
+            from tea.data.synth.world import STUFF_IDS
+
+            inst = {i: {"class": c, "height": 0.0} for c, i in STUFF_IDS.items()}
+            inst.update({i: v.to_dict() for i, v in self.sim.scene.world.instances.items()})
+            self._luts[robot] = traversability_lut(robot, inst)
+        lut = self._luts[robot]
+        return lut[np.minimum(self._ids, len(lut) - 1)]
+
+    def advance(self, tick: int, rec) -> bool:
+        """Apply the step's final action; True when the episode is over (STOP, collision end, time limit)."""
+        self.sim.step(rec.action, tea=self._tea_event(rec))
+        return self.sim.done
+
+    def _tea_event(self, rec) -> dict[str, Any] | None:
+        if rec.alarm is None:  # TEA did not run on this step
+            return None
+        decided = rec.decision.action if rec.decision is not None else None
+        ev: dict[str, Any] = {"alarm": bool(rec.alarm), "decided": decided, "final": rec.action,
+                              "rethink": rec.rethink is not None}
+        if rec.rethink is not None and decided != rec.action:
+            sim = self.sim
+            ev["decided_collides"] = sim.probe(decided) is not None
+            ev["final_collides"] = sim.probe(rec.action) is not None
+            ev["decided_early_stop"] = decided == STOP and sim.is_early_stop()
+            ev["decided_good_stop"] = decided == STOP and sim.distance_to_goal() < sim.cfg.success_distance
+        return ev
