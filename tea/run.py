@@ -427,6 +427,8 @@ class Runner:
         title = f"{self.cfg.name}  [agent: {self.agent.name}]"
         if summary["stand_in"]:
             title += "  (heuristic stand-in models: not a paper result)"
+        if self.closed_loop:
+            title += "\nclosed loop: SR / NE below are the simulator's (final position vs goal), not the A2A protocol's"
         print(title)
         print(format_summary(summary))
         if scored:

@@ -102,12 +102,10 @@ class SimStep:
 
 class Simulator:
     def __init__(self, scene: SyntheticScene, cfg: SimConfig | None = None):
-        from tea.data.synth.render import Renderer
-
         self.scene = scene
         self.cfg = cfg or SimConfig()
         self.fp = self.cfg.footprint
-        self.renderer = Renderer(scene.camera, scene.world, texture_seed=scene.texture_seed)
+        self._renderer = None
         self.cmap = CollisionMap(scene.world, self.cfg.robot, self.cfg.clearance_height)
         self.max_ticks = time_limit_ticks(scene.traj.stop_time, self.cfg.time_limit_factor)
         self.goal = scene.goal
@@ -133,6 +131,15 @@ class Simulator:
         return math.hypot(p[0] - self.goal[0], p[1] - self.goal[1])
 
     # ------------------------------------------------------------------ rendering
+    @property
+    def renderer(self):
+        """The generator's renderer for this world, built on first use (its textures take a moment)."""
+        if self._renderer is None:
+            from tea.data.synth.render import Renderer
+
+            self._renderer = Renderer(self.scene.camera, self.scene.world, texture_seed=self.scene.texture_seed)
+        return self._renderer
+
     def render_at(self, pose) -> tuple[np.ndarray, np.ndarray]:
         """The generator's frame (BGR uint8) and instance ids at ``pose``: the same renderer, bit for bit."""
         return self.renderer.render(tuple(float(v) for v in pose))
