@@ -17,8 +17,9 @@ Per episode (``closed_loop.json``):
   tea          TEA steps only: alarms fired, rethinks, rethinks that changed the action, and against the
                simulator's ground truth: prevented collisions (decided action would have collided, the final one
                does not), corrected early stops (decided [STOP] was early, final action moves on), and the
-               harm: caused collisions (final collides, decided would not) and undone successes (decided [STOP]
-               within 2 m, rethink moved on).
+               side effects: caused collisions (final collides, decided would not) and overridden good stops
+               (decided [STOP] already within 2 m of the goal, the rethink moved on; the episode may still end in
+               success, only later).
 Aggregate: means over episodes (SR, NE, oracle_SR, SPL, collisions_per_episode, contact_s_per_episode,
 early_stop_rate), collisions_per_m = total collisions / total metres, and totals of the counts.
 """
@@ -30,7 +31,7 @@ from typing import Any, Mapping, Sequence
 
 STEP_S = 0.2
 TEA_KEYS = ("tea_steps", "alarms", "rethinks", "rethinks_changed", "prevented_collisions", "corrected_early_stops",
-            "caused_collisions", "undid_successes")
+            "caused_collisions", "overrode_good_stops")
 
 
 def distance(p: Sequence[float], q: Sequence[float]) -> float:
@@ -78,7 +79,7 @@ def tea_counts(steps: Sequence[Mapping[str, Any]]) -> dict[str, int]:
             c["prevented_collisions"] += dc and not fc
             c["caused_collisions"] += fc and not dc
             c["corrected_early_stops"] += bool(ev.get("decided_early_stop")) and ev.get("final") != "[STOP]"
-            c["undid_successes"] += bool(ev.get("decided_good_stop")) and ev.get("final") != "[STOP]"
+            c["overrode_good_stops"] += bool(ev.get("decided_good_stop")) and ev.get("final") != "[STOP]"
     return c
 
 

@@ -40,7 +40,7 @@ def closed_loop_row(run_dir: Path | str) -> dict[str, Any]:
         "alarms": tea.get("alarms", 0), "rethinks_changed": tea.get("rethinks_changed", 0),
         "prevented_collisions": tea.get("prevented_collisions", 0),
         "corrected_early_stops": tea.get("corrected_early_stops", 0),
-        "caused_collisions": tea.get("caused_collisions", 0), "undid_successes": tea.get("undid_successes", 0),
+        "caused_collisions": tea.get("caused_collisions", 0), "overrode_good_stops": tea.get("overrode_good_stops", 0),
     }
 
 
@@ -95,5 +95,5 @@ def format_closed_loop(agg: Mapping[str, Any]) -> str:
         lines.append(
             f"  TEA: {t['alarms']} alarms over {t['tea_steps']} steps, {t['rethinks_changed']} rethinks changed the "
             f"action: {t['prevented_collisions']} prevented a collision, {t['corrected_early_stops']} corrected an "
-            f"early stop; {t['caused_collisions']} caused a collision, {t['undid_successes']} undid a success")
+            f"early stop; {t['caused_collisions']} caused a collision, {t['overrode_good_stops']} overrode a [STOP] already within 2 m")
     return "\n".join(lines)

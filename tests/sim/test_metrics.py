@@ -74,7 +74,7 @@ def test_tea_counts_against_ground_truth():
     t = traj(line(5), ["[FORWARD]"] * 5, tea=tea)
     c = m.episode_metrics(t)["tea"]
     assert c == {"tea_steps": 5, "alarms": 4, "rethinks": 4, "rethinks_changed": 3, "prevented_collisions": 1,
-                 "corrected_early_stops": 1, "caused_collisions": 1, "undid_successes": 1}
+                 "corrected_early_stops": 1, "caused_collisions": 1, "overrode_good_stops": 1}
 
 
 def test_aggregate():

@@ -1,0 +1,93 @@
+"""mode=closed_loop end to end: run folder files, summary keys, resume, TEA counts, config mistakes."""
+
+import json
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from tea.run import Runner
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def make_cfg(split, out, *overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="config", overrides=[
+            "dataset=a2a", f"dataset.root={split}", f"out_dir={out}", "name=test", f"cache.dir={out.parent / 'cache'}",
+            "progress=false", "mode=closed_loop", *overrides])
+
+
+def test_oracle_reaches_every_goal_and_writes_the_run_folder(sim_split, tmp_path):
+    out = tmp_path / "oracle"
+    s = Runner(make_cfg(sim_split, out, "experiment=oracle")).run()
+    assert s["count"] == 2 and s["SR"] == 1.0 and s["SPL"] > 0.95 and s["collisions_per_episode"] == 0
+    assert s["NE"] < 1.0 and s["oracle_SR"] == 1.0 and s["mode"] == "closed_loop" and s["closed_loop"]["count"] == 2
+    assert s["agent"] == "oracle(motion replay)"
+    d = out / "farm_1"
+    for f in ("predict.json", "evaluate.json", "trajectory.json", "closed_loop.json", "topdown.png", "log.json"):
+        assert (d / f).exists(), f
+    traj = json.loads((d / "trajectory.json").read_text())
+    pred = json.loads((d / "predict.json").read_text())
+    assert len(traj["poses"]) == len(pred) + 1 and pred[-1]["action"] == "[STOP]"
+    ev = json.loads((d / "evaluate.json").read_text())
+    cl = json.loads((d / "closed_loop.json").read_text())
+    assert ev["SR"] == cl["SR"] == 1 and ev["NE"] == cl["NE"] and ev["type"] == "stop"
+    # resume: nothing left to run, same summary
+    s2 = Runner(make_cfg(sim_split, out, "experiment=oracle")).run()
+    assert s2["SR"] == 1.0 and s2["closed_loop"] == s["closed_loop"]
+    from tea.sim.report import closed_loop_row, comparison_table
+
+    row = closed_loop_row(out)
+    assert row["SR"] == 1.0 and row["count"] == 2
+    assert "oracle(motion replay)" in comparison_table([out])
+
+
+def test_fixed_forward_collides_and_runs_to_the_time_limit(sim_split, tmp_path):
+    out = tmp_path / "fixed"
+    # village_1: FORWARD from the start meets a bush at step 42; 0.6 x the 22.23 s label stop time gives 67 steps
+    s = Runner(make_cfg(sim_split, out, "experiment=fixed", "dataset.ids=[village_1]", "sim.time_limit_factor=0.6",
+                        "sim.figure=false")).run()
+    cl = s["closed_loop"]
+    assert s["SR"] == 0.0 and cl["ends"] == {"time_limit": 1} and s["early_stops"] == 0
+    assert s["collisions_per_episode"] == 1 and cl["blocked_steps"] == 67 - 42 + 1
+    out = tmp_path / "fixed_end"
+    s = Runner(make_cfg(sim_split, out, "experiment=fixed", "dataset.ids=[village_1]", "sim.collision=end",
+                        "sim.figure=false")).run()
+    assert s["closed_loop"]["ends"] == {"collision": 1} and s["closed_loop"]["blocked_steps"] == 1
+
+
+def test_tea_closed_loop_counts_alarms_against_the_simulator(sim_split, tmp_path):
+    out = tmp_path / "tea"
+    s = Runner(make_cfg(sim_split, out, "dataset.ids=[village_1]", "sim.time_limit_factor=0.3",
+                        "evidence.save=tea", "evidence.max_per_episode=1", "sim.figure=false")).run()
+    t = s["closed_loop"]["tea"]
+    assert s["count"] == 1 and t["tea_steps"] > 0 and t["rethinks_changed"] <= t["alarms"] <= t["tea_steps"]
+    assert s["traversability"]["steps"] == t["tea_steps"]  # GT masks rendered with each closed-loop frame
+    d = out / "village_1"
+    assert list((d / "evidence").glob("*/map.png")) and not (d / "topdown.png").exists()
+    steps = json.loads((d / "trajectory.json").read_text())["steps"]
+    assert sum(1 for x in steps if x["tea"]) == t["tea_steps"]
+
+
+def test_closed_loop_needs_a_synthetic_split(tmp_path):
+    from tests.conftest import make_episode
+
+    make_episode(tmp_path / "data")
+    with pytest.raises(SystemExit, match="closed_loop needs a synthetic split"):
+        Runner(make_cfg(tmp_path / "data", tmp_path / "out", "experiment=fixed")).run()
+
+
+def test_bad_sim_setting_stops_before_the_first_episode(sim_split, tmp_path):
+    with pytest.raises(SystemExit, match="sim.collision"):
+        Runner(make_cfg(sim_split, tmp_path / "out", "experiment=fixed", "sim.collision=bounce"))
+
+
+def test_open_loop_hash_ignores_the_sim_node():
+    from tea.run import config_hash
+
+    base = {"mode": "online", "seed": 0, "sim": {"collision": "block"}}
+    assert config_hash(base) == config_hash({**base, "sim": {"collision": "end"}}) == config_hash(
+        {"mode": "online", "seed": 0})
+    closed = {**base, "mode": "closed_loop"}
+    assert config_hash(closed) != config_hash({**closed, "sim": {"collision": "end"}})
