@@ -19,7 +19,6 @@ import numpy as np
 Pose = tuple[float, float, float]
 _DISC_SIDES = 16
 _ROT_STEP = math.radians(2.0)  # sweep sampling of rotations
-_GROUND_SAMPLE_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -45,27 +44,16 @@ class Footprint:
         return np.column_stack([x + body[:, 0] * c - body[:, 1] * s, y + body[:, 0] * s + body[:, 1] * c])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """z of the 2-D cross product (numpy 2 deprecates np.cross on 2-vectors)."""
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
 def convex_hull(pts: np.ndarray) -> np.ndarray:
-    """Counter-clockwise hull (monotone chain) of (n, 2) points."""
-    p = np.unique(np.round(np.asarray(pts, float), 9), axis=0)
+    """Counter-clockwise (y up) convex hull of (n, 2) points."""
+    import cv2
+
+    p = np.asarray(pts, np.float64)
     if len(p) <= 2:
         return p
-
-    def half(points):
-        out: list[np.ndarray] = []
-        for q in points:
-            while len(out) >= 2 and _cross(out[-1] - out[-2], q - out[-2]) <= 0:
-                out.pop()
-            out.append(q)
-        return out
-
-    lower, upper = half(p), half(p[::-1])
-    return np.array(lower[:-1] + upper[:-1])
+    # float32 for OpenCV: ~4 um at 30 m from the origin, far below the 0.1 m world grid
+    idx = cv2.convexHull(p.astype(np.float32), clockwise=False, returnPoints=False).ravel()
+    return p[idx]
 
 
 def _axes(poly: np.ndarray) -> np.ndarray:
@@ -159,27 +147,26 @@ class CollisionMap:
         return None
 
     def _ground_hit(self, poly: np.ndarray) -> Hit | None:
+        """Rasterise the polygon on the ground-class grid (cells whose centre it covers) and look for a class the
+        robot cannot walk on; a polygon reaching past the grid has left the world."""
+        import cv2
+
         from tea.data.synth.vocab import GROUND_CLASSES
 
         w = self.world
-        lo, hi = poly.min(0), poly.max(0)
-        xs = np.arange(lo[0], hi[0] + 1e-9, _GROUND_SAMPLE_M)
-        ys = np.arange(lo[1], hi[1] + 1e-9, _GROUND_SAMPLE_M)
-        P = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
-        P = np.vstack([P, poly])
-        inside = np.ones(len(P), bool)
-        for a, b in zip(poly, np.roll(poly, -1, 0)):  # counter-clockwise: inside is left of every edge
-            inside &= _cross(b - a, P - a) >= -1e-9
-        P = P[inside]
-        j = np.floor((P[:, 0] - w.origin[0]) / w.cell).astype(int)
-        i = np.floor((P[:, 1] - w.origin[1]) / w.cell).astype(int)
+        g = (poly - np.array(w.origin)) / w.cell  # continuous cell coordinates (x = column, y = row)
+        j0, i0 = np.floor(g.min(0)).astype(int)
+        j1, i1 = np.floor(g.max(0)).astype(int)
         gh, gw = w.labels.shape
-        if np.any((i < 0) | (j < 0) | (i >= gh) | (j >= gw)):
+        if i0 < 0 or j0 < 0 or i1 >= gh or j1 >= gw:
             return Hit("out_of_world", "out_of_world")
-        lab = w.labels[i, j]
-        bad = self.blocked_ground[lab]
+        sub = w.labels[i0 : i1 + 1, j0 : j1 + 1]
+        mask = np.zeros(sub.shape, np.uint8)
+        q = np.round((g - [j0 + 0.5, i0 + 0.5]) * 16).astype(np.int32)  # cell centres at integer coordinates
+        cv2.fillConvexPoly(mask, q, 1, cv2.LINE_8, 4)
+        bad = self.blocked_ground[sub] & mask.astype(bool)
         if bad.any():
-            return Hit("ground", GROUND_CLASSES[int(lab[np.argmax(bad)])])
+            return Hit("ground", GROUND_CLASSES[int(sub[bad][0])])
         return None
 
     def footprint_hit(self, fp: Footprint, pose: Pose) -> Hit | None:
@@ -190,14 +177,9 @@ class CollisionMap:
         return self.hit(fp.corners(pose, extra_front=max(0.0, distance)))
 
     def rotation_hit(self, fp: Footprint, pose: Pose, dheading: float) -> Hit | None:
-        """Sweep the footprint through a rotation about the pose (hulls of consecutive sampled headings)."""
+        """Sweep the footprint through a rotation about the pose: the convex hull of the footprints sampled every
+        2 degrees (for one 0.2 s step of at most ~10 degrees, the hull exceeds the swept area by a sliver)."""
         n = max(1, int(math.ceil(abs(dheading) / _ROT_STEP)))
         x, y, h = pose
-        prev = fp.corners(pose)
-        for k in range(1, n + 1):
-            cur = fp.corners((x, y, h + dheading * k / n))
-            hit = self.hit(convex_hull(np.vstack([prev, cur])))
-            if hit is not None:
-                return hit
-            prev = cur
-        return None
+        pts = np.vstack([fp.corners((x, y, h + dheading * k / n)) for k in range(n + 1)])
+        return self.hit(convex_hull(pts))

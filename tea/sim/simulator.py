@@ -106,6 +106,7 @@ class Simulator:
         self.cfg = cfg or SimConfig()
         self.fp = self.cfg.footprint
         self._renderer = None
+        self._last: tuple | None = None  # (pose, image, ids) of the last observation
         self.cmap = CollisionMap(scene.world, self.cfg.robot, self.cfg.clearance_height)
         self.max_ticks = time_limit_ticks(scene.traj.stop_time, self.cfg.time_limit_factor)
         self.goal = scene.goal
@@ -145,10 +146,14 @@ class Simulator:
         return self.renderer.render(tuple(float(v) for v in pose))
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """(image the agent sees, instance ids) at the current pose."""
+        """(image the agent sees, instance ids) at the current pose. A pose that did not change (blocked move,
+        null action) reuses the last frame: the renderer is deterministic, so it would draw the same pixels."""
+        if self._last is not None and self._last[0] == self.pose:
+            return self._last[1].copy(), self._last[2]  # a copy: the agent may draw on what it gets
         img, ids = self.render_at(self.pose)
         if self.cfg.agent_jpeg:
             img = jpeg_round_trip(img, self.scene.jpeg_quality)
+        self._last = (self.pose, img.copy(), ids)
         return img, ids
 
     # ------------------------------------------------------------------ motion
