@@ -257,6 +257,12 @@ def rescore_run(
 
     protocol = get_protocol(protocol)
     run_dir = Path(run_dir)
+    run_json = run_dir / "run.json"
+    if run_json.is_file():
+        info = _read_json(run_json)
+        if isinstance(info, dict) and info.get("mode") == "closed_loop":  # evaluate.json holds the simulator's scores
+            raise RunFileError(run_json, "a closed-loop run (mode=closed_loop): scored by the simulator "
+                                         "(closed_loop.json), not by the A2A protocol; see docs/closed_loop.md")
     dataset = load_dataset(data_root, scenes=scenes, ids=ids, ground_file=ground_file, on_error="skip")
     errors: list[dict[str, Any]] = [
         {"episode_id": e.path.name, "path": str(e.path), "reason": e.reason, "source": "dataset"}

@@ -91,3 +91,12 @@ def test_open_loop_hash_ignores_the_sim_node():
         {"mode": "online", "seed": 0})
     closed = {**base, "mode": "closed_loop"}
     assert config_hash(closed) != config_hash({**closed, "sim": {"collision": "end"}})
+
+
+def test_a2a_rescoring_refuses_a_closed_loop_folder(tmp_path):
+    from tea.results import RunFileError, rescore_run
+
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "run.json").write_text('{"mode": "closed_loop"}')
+    with pytest.raises(RunFileError, match="closed-loop run"):
+        rescore_run(tmp_path / "data", tmp_path / "run")
