@@ -42,11 +42,12 @@ def main() -> None:
     sim.renderer  # noqa: B018 (build it now: set-up, not per step)
     setup = time.perf_counter() - t0
     sched = motion_schedule(ep.labels)
-    render, jpeg, step, total = [], [], [], []
+    render, jpeg, step, total, total_cpu = [], [], [], [], []
     for k in range(a.steps):
         if sim.done:
             sim.reset()
         act = sched[sim.tick] if sim.tick < len(sched) else "[LEFT ROTATE]"
+        c1 = time.process_time()
         t1 = time.perf_counter()
         img, _ = sim.render_at(sim.pose)
         t2 = time.perf_counter()
@@ -54,14 +55,17 @@ def main() -> None:
         t3 = time.perf_counter()
         sim.step(act)
         t4 = time.perf_counter()
+        total_cpu.append(time.process_time() - c1)
         render.append(t2 - t1), jpeg.append(t3 - t2), step.append(t4 - t3), total.append(t4 - t1)
     blobs = [np.frombuffer(p.read_bytes(), np.uint8) for _, p in sorted(ep.frames.items())]
-    dec, rd = [], []
+    dec, dec_cpu, rd = [], [], []
     for k in range(a.steps):
         b = blobs[k % len(blobs)]
+        c1 = time.process_time()
         t1 = time.perf_counter()
         cv2.imdecode(b, cv2.IMREAD_COLOR)
         t2 = time.perf_counter()
+        dec_cpu.append(time.process_time() - c1)
         ep.load_frame(sorted(ep.frames)[k % len(blobs)])
         t3 = time.perf_counter()
         dec.append(t2 - t1), rd.append(t3 - t2)
@@ -70,7 +74,8 @@ def main() -> None:
     print(f"closed-loop step  {ms(total):6.2f} ms  (render {ms(render):.2f}, jpeg round trip {ms(jpeg):.2f}, "
           f"collision + move {ms(step):.2f})")
     print(f"open-loop frame   {ms(dec):6.2f} ms cv2.imdecode  /  {ms(rd):.2f} ms Episode.load_frame (cv2.imread)")
-    print(f"ratio step / imdecode: {ms(total) / ms(dec):.2f}")
+    print(f"ratio step / imdecode: {ms(total) / ms(dec):.2f} wall; CPU time (all threads) "
+          f"{ms(total_cpu):.2f} ms vs {ms(dec_cpu):.2f} ms = {ms(total_cpu) / ms(dec_cpu):.2f}")
 
 
 if __name__ == "__main__":
