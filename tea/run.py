@@ -205,13 +205,13 @@ class Runner:
         images are dropped, so memory stays flat however long the episode or many the masks."""
         from tea.loop import run_episode
 
+        frames = self.frame_source(episode)  # closed loop: a broken world fails here, before any folder exists
         tmp = self.out / f".{episode.episode_id}.tmp-{os.getpid()}-{threading.get_ident()}"
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
         counts = self.new_tea_counts(episode)
         n_evidence = 0
-        frames = self.frame_source(episode)
 
         def on_step(run, rec):
             nonlocal n_evidence

@@ -100,3 +100,17 @@ def test_a2a_rescoring_refuses_a_closed_loop_folder(tmp_path):
     (tmp_path / "run" / "run.json").write_text('{"mode": "closed_loop"}')
     with pytest.raises(RunFileError, match="closed-loop run"):
         rescore_run(tmp_path / "data", tmp_path / "run")
+
+
+def test_a_broken_world_is_reported_and_skipped(sim_split, tmp_path):
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(sim_split, data)
+    (data / "farm_1" / "gt" / "gt.json").write_text("{ not json")
+    out = tmp_path / "out"
+    s = Runner(make_cfg(data, out, "experiment=fixed", "sim.time_limit_factor=0.1", "sim.figure=false")).run()
+    assert s["count"] == 1 and s["missing_ids"] == ["farm_1"]
+    errs = json.loads((out / "errors.json").read_text())
+    assert errs[0]["episode"] == "farm_1" and "gt.json" in errs[0]["reason"] and "invalid JSON" in errs[0]["reason"]
+    assert not list(out.glob(".farm_1.tmp-*"))
