@@ -64,7 +64,7 @@ def comparison_table(closed_dirs: Iterable[Path | str], open_dirs: Iterable[Path
         r = open_loop_row(d)
         opened[r["name"]] = r
     head = ("| run | agent | A2A SR / NE | CL SR | CL NE (m) | SPL | oracle SR | collisions / ep | collisions / m "
-            "| early stops | alarms | rethinks changed | prevented coll. | corrected stops | caused coll. |")
+            "| contact s / ep | early stops | alarms | rethinks changed | prevented coll. | corrected stops | caused coll. |")
     lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]
     for d in closed_dirs:
         r = closed_loop_row(d)
@@ -74,7 +74,8 @@ def comparison_table(closed_dirs: Iterable[Path | str], open_dirs: Iterable[Path
         name = r["name"] + (" (stand-in)" if r["stand_in"] else "")
         lines.append(
             f"| {name} | {r['agent']} | {a2a} | {_f(r['SR'])} | {_f(r['NE'])} | {_f(r['SPL'])} | {_f(r['oracle_SR'])} "
-            f"| {_f(r['collisions_per_episode'])} | {_f(r['collisions_per_m'], 3)} | {r['early_stops']} "
+            f"| {_f(r['collisions_per_episode'])} | {_f(r['collisions_per_m'], 3)} | {_f(r['contact_s_per_episode'], 1)} "
+            f"| {r['early_stops']} "
             f"| {r['alarms']} | {r['rethinks_changed']} | {r['prevented_collisions']} | {r['corrected_early_stops']} "
             f"| {r['caused_collisions']} |"
         )
