@@ -114,3 +114,16 @@ def test_a_broken_world_is_reported_and_skipped(sim_split, tmp_path):
     errs = json.loads((out / "errors.json").read_text())
     assert errs[0]["episode"] == "farm_1" and "gt.json" in errs[0]["reason"] and "invalid JSON" in errs[0]["reason"]
     assert not list(out.glob(".farm_1.tmp-*"))
+
+
+def test_rescore_recomputes_the_metrics_from_the_trajectories(sim_split, tmp_path):
+    from tea.sim.run_files import rescore_closed_loop
+
+    out = tmp_path / "fixed"
+    s = Runner(make_cfg(sim_split, out, "experiment=fixed", "dataset.ids=[village_1]", "sim.time_limit_factor=0.6",
+                        "sim.figure=false")).run()
+    cl = json.loads((out / "village_1" / "closed_loop.json").read_text())
+    (out / "village_1" / "closed_loop.json").write_text("{}")
+    agg = rescore_closed_loop(out)
+    assert json.loads((out / "village_1" / "closed_loop.json").read_text()) == cl
+    assert agg == s["closed_loop"] == json.loads((out / "summary.json").read_text())["closed_loop"]
