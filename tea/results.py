@@ -306,7 +306,24 @@ def run_summary(
     )
     if have_t:
         summary["traversability"] = tm.report(tcounts)
+    if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
+        from tea.sim.run_files import closed_loop_summary
+
+        summary.update(closed_loop_summary(run_dir, [ep.episode_id for ep in episodes], _sim_config(run_dir)))
     return summary, scored
+
+
+def _sim_config(run_dir: Path):
+    """The run's simulator settings, from the config.yaml in its folder (written before any episode)."""
+    from omegaconf import OmegaConf
+
+    from tea.sim.simulator import SimConfig
+
+    try:
+        node = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")).get("sim")
+    except OSError:
+        node = None
+    return SimConfig.from_dict(node)
 
 
 def rescore_run(
@@ -328,6 +345,12 @@ def rescore_run(
 
     protocol = get_protocol(protocol)
     run_dir = Path(run_dir)
+    run_json = run_dir / "run.json"
+    if run_json.is_file():
+        info = _read_json(run_json)
+        if isinstance(info, dict) and info.get("mode") == "closed_loop":  # evaluate.json holds the simulator's scores
+            raise RunFileError(run_json, "a closed-loop run (mode=closed_loop): scored by the simulator "
+                                         "(closed_loop.json), not by the A2A protocol; see docs/closed_loop.md")
     dataset = load_dataset(data_root, scenes=scenes, ids=ids, ground_file=ground_file, on_error="skip")
     errors: list[dict[str, Any]] = [
         {"episode_id": e.path.name, "path": str(e.path), "reason": e.reason, "source": "dataset"}

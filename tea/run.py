@@ -6,6 +6,9 @@ Run folder ``results/<name>/`` (the local source of truth; trackers only mirror 
                          ``tea-eval`` rescores it), ``steps.jsonl`` (every thought, raw reply, timing, token count),
                          ``plan.json``, ``tea_metrics.json`` (synthetic GT only), ``evidence/`` (alarm steps)
   ``summary.json``       the aggregate and the paper's breakdowns; ``errors.json`` what was skipped and why
+``mode=closed_loop`` (``tea.sim``): the same layout, scored by the simulator: each episode folder adds
+``trajectory.json`` (poses, blocked steps, TEA counterfactuals), ``closed_loop.json`` (its metrics) and
+``topdown.png``; ``evaluate.json`` holds the closed-loop SR / NE; summary.json adds SPL, collisions, ...
 Each episode folder is written to a temporary name and renamed when complete, so a crash or Ctrl-C leaves every
 finished episode on disk and nothing half-written; rerunning the same name skips finished episodes.
 
@@ -47,7 +50,7 @@ _VOLATILE = (
     "preflight", "objective",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
-    "dataset.root.progress",
+    "dataset.root.progress", "sim.figure",
     *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
     "segmenter.device", "segmenter.points_per_batch",  # placement and batching of the same computation
 )
@@ -64,6 +67,8 @@ def config_hash(cfg_dict: dict[str, Any]) -> str:
     import copy
 
     stable = copy.deepcopy(cfg_dict)
+    if stable.get("mode") != "closed_loop":  # the simulator's settings change no open-loop result
+        stable.pop("sim", None)
     for path in _VOLATILE:
         parent = stable
         for part in path.split(".")[:-1]:
@@ -104,7 +109,7 @@ def step_json(rec) -> dict[str, Any]:
     }
 
 
-def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
+def save_evidence(ep_dir: Path, episode, rec, tea_cfg, image=None) -> None:
     """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step."""
     import cv2
 
@@ -114,7 +119,7 @@ def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
     res = rec.tea_result
     out = ep_dir / "evidence" / rec.time.replace("'", "_")
     out.mkdir(parents=True, exist_ok=True)
-    image = episode.load_frame(rec.tick)
+    image = episode.load_frame(rec.tick) if image is None else image
     cv2.imwrite(str(out / "image.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 92])
     overlays = res.overlays if res.overlays is not None else segment_overlays(image, res.tmap.segments, tea_cfg.c_u, tea_cfg.alpha)
     for i, o in enumerate(overlays, start=1):
@@ -156,9 +161,20 @@ class Runner:
             self.out = self.out / f"shard-{self.shard[0]}-of-{self.shard[1]}"
         self.protocol = get_protocol(cfg.protocol)
         self.components = Components(cfg)
+        self.closed_loop = cfg.mode == "closed_loop"
+        self.sim_cfg = None
         try:
             self.agent = build_agent(cfg, self.components)
             self.tea_cfg = tea_config(cfg) if getattr(self.agent, "uses_tea", False) else None
+            if self.closed_loop:
+                from tea.sim.oracle import closed_loop_agent
+                from tea.sim.simulator import SimConfig
+
+                try:
+                    self.sim_cfg = SimConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None)
+                except ValueError as e:
+                    raise FatalError(f"config error: sim: {e}") from None
+                self.agent = closed_loop_agent(self.agent)
             self.tracker = _RedactingTracker(instantiate(cfg.tracker))
         except FatalError:
             raise
@@ -224,6 +240,7 @@ class Runner:
         from tea.batching import EPISODES
         from tea.loop import run_episode
 
+        frames = self.frame_source(episode)  # closed loop: a broken world fails here, before any folder exists
         tmp = self.out / f".{episode.episode_id}.tmp-{os.getpid()}-{threading.get_ident()}"
         if tmp.exists():
             shutil.rmtree(tmp)
@@ -238,21 +255,31 @@ class Runner:
             if rec.tea_result is None:
                 return
             if self.keep_evidence(rec) and n_evidence < self.cfg.evidence.max_per_episode:
-                save_evidence(tmp, episode, rec, self.tea_cfg)
+                save_evidence(tmp, episode, rec, self.tea_cfg, frames.image(rec.tick))
                 n_evidence += 1
             if counts is not None:
-                self.add_tea_counts(counts, episode, rec)
+                self.add_tea_counts(counts, frames, rec)
             rec.tea_result = None
 
         try:
             with EPISODES.track():  # local models' batching schedulers count the episodes in flight
-                run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step)
-            return self.write_episode(episode, run, tmp, counts)
+                run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step, frames=frames)
+            return self.write_episode(episode, run, tmp, counts, frames)
         finally:
             if tmp.exists():  # anything that stopped the episode before its rename: leave no half folder
                 shutil.rmtree(tmp, ignore_errors=True)
 
-    def write_episode(self, episode, run, tmp: Path, counts: dict[str, Any] | None) -> dict[str, Any]:
+    def frame_source(self, episode):
+        """The recorded frames (open loop) or the simulator of this episode's world (closed loop)."""
+        from tea.loop import RecordedFrames
+
+        if not self.closed_loop:
+            return RecordedFrames(episode)
+        from tea.sim.simulator import Simulator, SimulatorFrames
+
+        return SimulatorFrames(Simulator.from_episode(episode, self.sim_cfg))
+
+    def write_episode(self, episode, run, tmp: Path, counts: dict[str, Any] | None, frames=None) -> dict[str, Any]:
         from tea import results
         from tea.data.writer import atomic_write_json
         from tea.evaluate import evaluate_episode
@@ -276,7 +303,12 @@ class Runner:
         if counts is not None:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
-        res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
+        if self.closed_loop:
+            from tea.sim.run_files import write_closed_loop
+
+            res = write_closed_loop(tmp, episode, run, frames.sim, n_sub, figure=self.sim_cfg.figure)
+        else:
+            res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
         extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error,
                  "scene": episode.scene, "ground": episode.ground, "n_subtasks": subtask_count(episode, tmp)}
         atomic_write_json(tmp / "episode.json", extra)
@@ -299,14 +331,13 @@ class Runner:
 
         return tm.empty_counts()
 
-    def add_tea_counts(self, counts: dict[str, Any], episode, rec) -> None:
+    def add_tea_counts(self, counts: dict[str, Any], frames, rec) -> None:
         from tea import tea_metrics as tm
-        from tea.data.synth import load_gt_traversability
         from tea.geometry import zone_mask
 
         c = self.tea_cfg
         try:
-            gt = load_gt_traversability(episode.path, rec.tick, robot=self.cfg.metrics.gt_robot)
+            gt = frames.gt_traversability(rec.tick, robot=self.cfg.metrics.gt_robot)
         except (OSError, KeyError):
             return
         zone = zone_mask(gt.shape[0], gt.shape[1], c.t_z, c.b_z, c.h_z)
@@ -320,8 +351,12 @@ class Runner:
 
         pf = self.cfg.get("preflight")
         if pf is not None and pf.get("enabled") is False:
-            return load_dataset_checked(self.cfg)
-        return run_preflight(self.cfg, self)
+            dataset = load_dataset_checked(self.cfg)
+        else:
+            dataset = run_preflight(self.cfg, self)
+        if self.closed_loop:
+            self.check_closed_loop_data(dataset)
+        return dataset
 
     def run(self) -> dict[str, Any]:
         dataset = self.preflight()  # FatalError: nothing written yet
@@ -416,6 +451,18 @@ class Runner:
         self.tracker.finish()
         return summary
 
+    def check_closed_loop_data(self, dataset) -> None:
+        """A config mistake, before the first episode: closed loop needs synthetic episodes (their worlds)."""
+        from tea.sim.scene import has_synthetic_gt
+
+        if not dataset.episodes:
+            return
+        bad = [ep.episode_id for ep in dataset.episodes if not has_synthetic_gt(ep)]
+        if len(bad) == len(dataset.episodes):
+            raise PreflightError(f"config error: mode=closed_loop needs a synthetic split (tea-synth, with gt/); "
+                             f"{dataset.root} has no gt/gt.json "
+                             f"(e.g. {bad[0]})")
+
     def summarise(self, dataset, interrupted: bool) -> dict[str, Any]:
         from tea import results
         from tea.data.writer import atomic_write_json
@@ -439,6 +486,8 @@ def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
     title = f"{summary.get('name')}  [agent: {summary.get('agent')}]"
     if summary.get("stand_in"):
         title += "  (heuristic stand-in models: not a paper result)"
+    if summary.get("mode") == "closed_loop":
+        title += "\nclosed loop: SR / NE below are the simulator's (final position vs goal), not the A2A protocol's"
     print(title)
     print(format_summary(summary))
     if scored:
@@ -446,6 +495,10 @@ def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
             print(format_table(scored, by, method=summary.get("agent")))
     if "traversability" in summary:
         print(format_traversability(summary["traversability"]))
+    if "closed_loop" in summary:
+        from tea.sim.report import format_closed_loop
+
+        print(format_closed_loop(summary["closed_loop"]))
     plan_failed = summary.get("plan_failed_ids") or []
     if plan_failed:
         print(f"plan failed (no usable subtask list; scored as no prediction): {len(plan_failed)}: "
