@@ -74,12 +74,16 @@ def test_closed_loop_needs_a_synthetic_split(tmp_path):
     from tests.conftest import make_episode
 
     make_episode(tmp_path / "data")
-    with pytest.raises(SystemExit, match="closed_loop needs a synthetic split"):
+    from tea.errors import FatalError
+
+    with pytest.raises(FatalError, match="closed_loop needs a synthetic split"):
         Runner(make_cfg(tmp_path / "data", tmp_path / "out", "experiment=fixed")).run()
 
 
 def test_bad_sim_setting_stops_before_the_first_episode(sim_split, tmp_path):
-    with pytest.raises(SystemExit, match="sim.collision"):
+    from tea.errors import FatalError
+
+    with pytest.raises(FatalError, match="sim.collision"):
         Runner(make_cfg(sim_split, tmp_path / "out", "experiment=fixed", "sim.collision=bounce"))
 
 
