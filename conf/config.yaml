@@ -19,6 +19,7 @@ seed: 0
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
 protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.evaluate.PROTOCOLS)
 workers: 1            # episodes in flight at once (threads; for API/vLLM backends)
+writer_threads: 2     # evidence images and GT metrics are written by these threads, off the step (0: inline)
 resume: true          # skip episodes whose evaluate.json exists; refuse a run folder made by another config
 progress: true
 
@@ -53,6 +54,7 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   in_both: non_traversable
   draw_zone_in_map: false
   max_attempts: 2
+  speculative: true     # classify while the decision is made (discarded on a rotation); results are identical
 
 metrics:
   gt_robot: dog         # synthetic GT robot for traversability / alarm accuracy (dog | human | wheeled)

@@ -7,7 +7,9 @@ against one server or one batched local model. Random, fixed and oracle agents a
 from __future__ import annotations
 
 import random
+import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -15,7 +17,7 @@ import numpy as np
 
 from tea.decide import DecisionMaker, apply_statement, initial_states
 from tea.plan import Planner, PlanResult
-from tea.types import AGENT_ACTIONS, WAIT, Action, Decision, Episode, StepRecord, Subtask, tick_ms
+from tea.types import AGENT_ACTIONS, WAIT, Action, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
 
 
 class PlanFailed(RuntimeError):
@@ -35,6 +37,7 @@ class EpisodeState:
     rng: random.Random | None = None
     stops: int = 0
     calls: int = 0  # model calls this episode asked for (repairs, classifier and rethinks included; cache hits too)
+    speculative_discarded: int = 0  # speculative classifications whose decision was a rotation (not in ``calls``)
 
 
 class Agent(Protocol):
@@ -43,7 +46,7 @@ class Agent(Protocol):
 
     def reset(self, episode: Episode) -> EpisodeState: ...
 
-    def act(self, state: EpisodeState, tick: int, image: np.ndarray) -> StepRecord: ...
+    def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord: ...
 
 
 def _plain_step(tick: int, action: str, thought: str, state: EpisodeState) -> StepRecord:
@@ -126,14 +129,30 @@ class AgriVLNAgent:
     TEA runs only when the decided action is [FORWARD] or [STOP]; if it alarms, the same decision-maker is asked
     again with the traversability map, and the new decision replaces the old one. The subtask state statement of
     the final decision is the one applied.
+
+    With ``tea.speculative`` (default) TEA's stages one and two (segment, classify: they depend on the frame only)
+    start when the frame arrives, in a thread, concurrently with the decision, so an alarm step costs
+    max(decide, classify) + rethink instead of the sum. A rotation discards it (cancelled if it has not started,
+    counted in ``EpisodeState.speculative_discarded``). Every decision and result is the same as in the
+    sequential order: the classification never sees the decision, and the alarm is judged after both.
     """
 
-    def __init__(self, components: Any, tea: bool = True, name: str | None = None):
+    def __init__(self, components: Any, tea: bool = True, name: str | None = None, speculative_threads: int = 64):
         self.planner: Planner = components.planner
         self.decider: DecisionMaker = components.decider
         self.tea = components.tea if tea else None
         self.uses_tea = self.tea is not None
         self.name = name or ("tea-agrivln" if self.uses_tea else "agrivln")
+        self.speculative = bool(self.tea is not None and getattr(self.tea.cfg, "speculative", False))
+        self.speculative_threads = max(1, int(speculative_threads))
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
+
+    def _executor(self) -> ThreadPoolExecutor:
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=self.speculative_threads, thread_name_prefix="tea-spec")
+            return self._pool
 
     def reset(self, episode: Episode) -> EpisodeState:
         plan = self.planner.plan(episode.instruction)
@@ -144,17 +163,31 @@ class AgriVLNAgent:
         st.states = initial_states(len(st.subtasks))
         return st
 
-    def act(self, state: EpisodeState, tick: int, image: np.ndarray) -> StepRecord:
+    def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord:
+        frame = Frame.of(image, tick=tick)  # one frame for every role and retry of this step
+        spec: Future | None = None
+        if self.speculative:
+            spec = self._executor().submit(self._timed_estimate, frame)
         t0 = time.perf_counter()
-        d = self.decider.decide(state.subtasks, state.states, image)
+        try:
+            d = self.decider.decide(state.subtasks, state.states, frame)
+        except BaseException:
+            if spec is not None:
+                spec.cancel()
+            raise
         state.calls += d.attempts
         rec = StepRecord(tick=tick, action=d.action, decision=d)
         rec.timings["decide_s"] = time.perf_counter() - t0
         final = d
         if self.tea is not None and d.action in (Action.FORWARD.value, Action.STOP.value):
             t1 = time.perf_counter()
-            res = self.tea.check(image, d.action)
-            rec.timings["tea_s"] = time.perf_counter() - t1
+            if spec is not None:
+                est, est_s = spec.result()  # raises what the classification raised, as the sequential order would
+                rec.timings["tea_wait_s"] = time.perf_counter() - t1  # what the step waited beyond the decision
+            else:
+                est, est_s = self._timed_estimate(frame)
+            res = self.tea.judge(est, d.action)
+            rec.timings["tea_s"] = est_s
             rec.timings.update(res.timings)
             rec.alarm, rec.s_plus, rec.s_minus = res.alarm, res.s_plus, res.s_minus
             rec.tea_thought = res.tmap.thought
@@ -163,12 +196,20 @@ class AgriVLNAgent:
             state.calls += res.classifier_calls  # logical calls: the same with or without a warm cache
             if res.alarm:
                 t2 = time.perf_counter()
-                r = self.decider.decide(state.subtasks, state.states, image, res.map_image)
+                r = self.decider.decide(state.subtasks, state.states, frame, res.map_image)
                 state.calls += r.attempts
                 rec.rethink, final = r, r
                 rec.action = r.action
                 rec.timings["rethink_s"] = time.perf_counter() - t2
+        elif spec is not None:
+            spec.cancel()  # not started yet: no request is made; else it finishes unseen (its errors are not ours)
+            state.speculative_discarded += 1
         if not final.fallback:  # a reply that was rejected carries no usable statement
             state.states, _ = apply_statement(state.states, final.state_statement)
         rec.states = list(state.states)
         return rec
+
+    def _timed_estimate(self, frame: Frame):
+        t0 = time.perf_counter()
+        est = self.tea.estimate(frame)
+        return est, time.perf_counter() - t0

@@ -16,7 +16,7 @@ import numpy as np
 
 from tea import prompts
 from tea.parsing import normalize_action, tag_contents
-from tea.types import Action, Decision, Subtask
+from tea.types import Action, Decision, Frame, Subtask
 from tea.vlm.base import ChatModel, GenerationConfig, Message
 
 PROMPT_NAMES = ["decide_system", "decide_user", "decide_reminder", "decide_map_sentence", "decide_map_input"]
@@ -88,8 +88,9 @@ def subtask_list_json(subtasks: list[Subtask], states: list[str]) -> str:
 
 
 def decision_messages(
-    subtasks: list[Subtask], states: list[str], image: np.ndarray, tmap: np.ndarray | None = None
+    subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray", tmap: "Frame | np.ndarray | None" = None
 ) -> list[Message]:
+    """The image parts are passed through as given: a ``Frame`` is encoded once for every call and retry."""
     rethink = tmap is not None
     system = prompts.render(
         "decide_system",
@@ -155,7 +156,8 @@ class DecisionMaker:
         self.premature_stop = premature_stop
 
     def decide(
-        self, subtasks: list[Subtask], states: list[str], image: np.ndarray, tmap: np.ndarray | None = None
+        self, subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray",
+        tmap: "Frame | np.ndarray | None" = None,
     ) -> Decision:
         messages = decision_messages(subtasks, states, image, tmap)
         d = Decision(action=None, attempts=0)

@@ -71,7 +71,7 @@ def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "onli
     for k in range(0, last + 1):
         if k not in episode.frames:
             raise FrameMissing(f"{episode.episode_id}: frame {format_time(k)} is missing")
-        rec = agent.act(state, k, episode.load_frame(k))
+        rec = agent.act(state, k, episode.frame(k))  # a Frame: decoded at most once, only if someone needs pixels
         run.records.append(rec)
         if on_step is not None:
             on_step(run, rec)

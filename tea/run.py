@@ -12,6 +12,7 @@ finished episode on disk and nothing half-written; rerunning the same name skips
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -20,7 +21,7 @@ import shutil
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,8 @@ _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
+    "tea.speculative", "writer_threads",  # execution order only: decisions and results are identical
+    "vlm.max_concurrency", "llm.max_concurrency", "classifier.max_concurrency",
 )
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
 
@@ -90,21 +93,24 @@ def step_json(rec) -> dict[str, Any]:
 
 
 def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
-    """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step."""
+    """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step.
+
+    Bytes that exist already are written as they are: the A2A frame's own JPEG, and an overlay's JPEG when the
+    classifier request encoded one; everything else is encoded here (this runs on the writer thread)."""
     import cv2
 
     from tea.data.writer import atomic_write_json
-    from tea.tea_module import draw_zone, segment_overlays
+    from tea.tea_module import draw_zone
 
     res = rec.tea_result
     out = ep_dir / "evidence" / rec.time.replace("'", "_")
     out.mkdir(parents=True, exist_ok=True)
-    image = episode.load_frame(rec.tick)
-    cv2.imwrite(str(out / "image.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 92])
-    overlays = res.overlays if res.overlays is not None else segment_overlays(image, res.tmap.segments, tea_cfg.c_u, tea_cfg.alpha)
-    for i, o in enumerate(overlays, start=1):
-        cv2.imwrite(str(out / f"segment_{i:02d}.jpg"), o, [cv2.IMWRITE_JPEG_QUALITY, 85])
-    cv2.imwrite(str(out / "map.png"), draw_zone(res.map_image, tea_cfg.t_z, tea_cfg.b_z, tea_cfg.h_z))
+    (out / "image.jpg").write_bytes(episode.frame(rec.tick).encoded("jpeg", 92)[0])  # an A2A JPEG: its own bytes
+    for i, o in enumerate(res.overlays or [], start=1):
+        (out / f"segment_{i:02d}.jpg").write_bytes(o.encoded("jpeg", 85)[0] if isinstance(o, Frame) else
+                                                   cv2.imencode(".jpg", o, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes())
+    cv2.imwrite(str(out / "map.png"), draw_zone(res.map_image, tea_cfg.t_z, tea_cfg.b_z, tea_cfg.h_z),
+                [cv2.IMWRITE_PNG_COMPRESSION, 1])
     atomic_write_json(out / "evidence.json", {
         "episode_id": episode.episode_id, "time": rec.time, "tick": rec.tick,
         "decided": rec.decision.action, "decision_thought": rec.decision.thought,
@@ -112,6 +118,44 @@ def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
         "tea_thought": rec.tea_thought, "positive": res.tmap.positive, "negative": res.tmap.negative,
         "final": rec.action, "rethink_thought": rec.rethink.thought if rec.rethink else None,
     })
+
+
+class Writer:
+    """Evidence images and per-step ground-truth metrics, off the episode's hot path: a few writer threads and a
+    bounded queue (a producer blocks when ``max_pending`` jobs wait, so memory stays flat). ``join(futures)`` waits
+    for an episode's jobs and re-raises the first failure, so an episode folder is renamed into place only once
+    everything it should hold is on disk."""
+
+    def __init__(self, threads: int = 2, max_pending: int = 64):
+        self.threads = max(0, int(threads))
+        self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="tea-writer") if self.threads else None
+        self._slots = threading.BoundedSemaphore(max(1, int(max_pending)))
+
+    def submit(self, fn, *args) -> Future:
+        if self._pool is None:  # writer_threads=0: inline, as before
+            f: Future = Future()
+            try:
+                f.set_result(fn(*args))
+            except BaseException as e:
+                f.set_exception(e)
+            return f
+        self._slots.acquire()
+        try:
+            f = self._pool.submit(fn, *args)
+        except BaseException:
+            self._slots.release()
+            raise
+        f.add_done_callback(lambda _: self._slots.release())
+        return f
+
+    @staticmethod
+    def join(futures: list[Future]) -> None:
+        for f in futures:
+            f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 class Cancelled(Exception):
@@ -138,6 +182,7 @@ class Runner:
         self.stop = threading.Event()  # set on Ctrl-C: workers give up their episode at the next step
         self.infra_errors: list[dict[str, Any]] = []
         self.errors: list[dict[str, Any]] = []
+        self.writer = Writer(int(cfg.get("writer_threads", 2)))
 
     # ------------------------------------------------------------------ run folder
     def prepare(self) -> None:
@@ -193,7 +238,9 @@ class Runner:
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
         counts = self.new_tea_counts(episode)
+        counts_lock = threading.Lock()
         n_evidence = 0
+        jobs: list[Future] = []  # this episode's evidence and metric writes, joined before the folder is renamed
 
         def on_step(run, rec):
             nonlocal n_evidence
@@ -201,17 +248,24 @@ class Runner:
                 raise Cancelled(episode.episode_id)
             if rec.tea_result is None:
                 return
-            if self.keep_evidence(rec) and n_evidence < self.cfg.evidence.max_per_episode:
-                save_evidence(tmp, episode, rec, self.tea_cfg)
+            job_rec = copy.copy(rec)  # the jobs keep the step's masks and images; the run's record drops them now
+            rec.tea_result = None
+            if self.keep_evidence(job_rec) and n_evidence < self.cfg.evidence.max_per_episode:
+                jobs.append(self.writer.submit(save_evidence, tmp, episode, job_rec, self.tea_cfg))
                 n_evidence += 1
             if counts is not None:
-                self.add_tea_counts(counts, episode, rec)
-            rec.tea_result = None
+                jobs.append(self.writer.submit(self.add_tea_counts, counts, episode, job_rec, counts_lock))
 
         try:
             run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step)
+            self.writer.join(jobs)
             return self.write_episode(episode, run, tmp, counts)
         finally:
+            for f in jobs:  # an episode that stopped early: let its jobs finish before its folder goes
+                try:
+                    f.result()
+                except Exception:
+                    pass
             if tmp.exists():  # anything that stopped the episode before its rename: leave no half folder
                 shutil.rmtree(tmp, ignore_errors=True)
 
@@ -240,7 +294,8 @@ class Runner:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
         res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
-        extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error}
+        extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error,
+                 "speculative_discarded": run.state.speculative_discarded if run.state else 0}
         atomic_write_json(tmp / "episode.json", extra)
         results.write_evaluate(tmp, res)  # last: its presence marks the episode finished
         if final.exists():
@@ -261,7 +316,7 @@ class Runner:
 
         return tm.empty_counts()
 
-    def add_tea_counts(self, counts: dict[str, Any], episode, rec) -> None:
+    def add_tea_counts(self, counts: dict[str, Any], episode, rec, lock: threading.Lock | None = None) -> None:
         from tea import tea_metrics as tm
         from tea.data.synth import load_gt_traversability
         from tea.geometry import zone_mask
@@ -272,8 +327,9 @@ class Runner:
         except (OSError, KeyError):
             return
         zone = zone_mask(gt.shape[0], gt.shape[1], c.t_z, c.b_z, c.h_z)
-        tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), c.tau_plus,
-                    c.tau_minus, c.rule)
+        with lock or threading.Lock():
+            tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), c.tau_plus,
+                        c.tau_minus, c.rule)
 
     # ------------------------------------------------------------------ the run
     def run(self) -> dict[str, Any]:
@@ -287,6 +343,8 @@ class Runner:
         self.prepare()
         self.tracker.start(str(self.cfg.name), plain_config(self.cfg))
         todo = [ep for ep in dataset.episodes if not self.finished(ep.episode_id)]
+        if int(self.cfg.workers) > 1:  # longest first: the last episodes to start are short, so the run ends sooner
+            todo.sort(key=lambda ep: -len(ep.frames))
         done_before = len(dataset.episodes) - len(todo)
         log.info("%d episodes: %d finished before, %d to run -> %s", len(dataset.episodes), done_before, len(todo), self.out)
         bar = _progress(len(todo), self.cfg.progress)
@@ -332,6 +390,7 @@ class Runner:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)  # running episodes stop at their next step
             bar.close()
+        self.writer.close()
         summary = self.summarise(dataset, interrupted)
         self.tracker.log_summary(summary)
         self.tracker.finish()
@@ -345,7 +404,7 @@ class Runner:
 
         scored = []
         plan_failed: list[str] = []
-        calls = steps = 0
+        calls = steps = discarded = 0
         tcounts = tm.empty_counts()
         have_t = False
         for ep in dataset.episodes:
@@ -358,6 +417,7 @@ class Runner:
                 info = json.loads((d / "episode.json").read_text())
                 calls += info.get("calls", 0)
                 steps += info.get("steps", 0)
+                discarded += info.get("speculative_discarded", 0)
                 if info.get("error"):
                     plan_failed.append(ep.episode_id)
             if (d / "tea_metrics.json").exists():
@@ -370,6 +430,7 @@ class Runner:
             mode=self.cfg.mode, model_calls=calls, agent_steps=steps, infra_errors=len(self.infra_errors),
             plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=interrupted,
         )
+        summary["speculative_discarded"] = discarded  # classifications started with the frame, dropped on a rotation
         if have_t:
             summary["traversability"] = tm.report(tcounts)
         results.write_summary(self.out, summary)
@@ -387,7 +448,8 @@ class Runner:
         if plan_failed:
             print(f"plan failed (no usable subtask list; scored as no prediction): {len(plan_failed)}: "
                   + ", ".join(plan_failed[:8]))
-        print(f"model calls: {calls} over {steps} agent steps; results in {self.out}")
+        spec = f" (+{discarded} speculative classifications discarded on rotations)" if discarded else ""
+        print(f"model calls: {calls} over {steps} agent steps{spec}; results in {self.out}")
         return summary
 
 

@@ -7,11 +7,18 @@ G+ / G- masks, and a rule decides whether the decision-maker must rethink.
 
 Stages one and two depend only on the frame (not on the agent) in the open-loop benchmark, so their results are
 cached on disk by (frame content, segmenter config) and (frame, masks, classifier config).
+
+Cost: the frame is hashed once (``Frame.digest``) for every key; overlays O_i and the map O are lazy ``Frame``s,
+drawn only when a consumer needs their pixels or bytes (a classifier or reply-cache miss, a rethink, evidence),
+with digests derived from what they are made of (frame digest, mask digest, colours), so no cache key hashes them.
+Blends run through ``cv2.addWeighted`` on the mask's bounding box.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -22,8 +29,12 @@ from tea import prompts
 from tea.cache import DiskCache, key_of
 from tea.geometry import keep_by_area, zone_fraction, zone_mask, zone_polygon
 from tea.parsing import first_tag, parse_number_list
-from tea.types import Action, Segment, TraversabilityMap
-from tea.vlm.base import ChatModel, GenerationConfig, Message, image_digest
+from tea.types import Action, Frame, Segment, TraversabilityMap
+from tea.vlm.base import ChatModel, GenerationConfig, Message
+
+# Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
+# by those digests never serve a reply to differently drawn pixels.
+DRAW_VERSION = 2
 
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 ALARM_RULES = ("bidirectional", "forward_only", "stop_only", "never")
@@ -53,6 +64,9 @@ class TEAConfig:
     in_both: str = "non_traversable"  # a segment in both lists: the cautious reading
     draw_zone_in_map: bool = False  # the paper's map O has no zone outline; evidence images always draw it
     max_attempts: int = 2  # classifier calls when the reply has neither list tag
+    # Execution, not method: classify as soon as the frame arrives, concurrently with the decision (the
+    # classification does not depend on it); a rotation discards it. Results are identical either way.
+    speculative: bool = True
 
     def __post_init__(self):
         if self.rule not in ALARM_RULES:
@@ -72,13 +86,27 @@ def filter_segments(segments: list[Segment], h: int, w: int, tau_a: float = 0.02
     return [segments[i] for i in keep]
 
 
+# addWeighted rounds to nearest; this offset makes it truncate like the float formula it replaced
+# (trunc((1 - alpha) * px + alpha * c)), so overlays, maps and every cached reply stay bit-identical. Exact for
+# alpha = 0.5 (fractions .0/.5); other alphas can differ by 1 where the fraction is >= 0.999.
+_TRUNC = -0.499
+
+
 def tint(image: np.ndarray, mask: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
-    """Blend ``color`` over the masked pixels of a copy of ``image``."""
-    out = image.copy()
-    if mask.any():
-        c = np.asarray(color, dtype=np.float32)
-        px = out[mask].astype(np.float32)
-        out[mask] = np.clip((1.0 - alpha) * px + alpha * c, 0, 255).astype(np.uint8)
+    """Blend ``color`` over the masked pixels of a copy of ``image``: trunc((1 - alpha) * px + alpha * color),
+    by ``cv2.addWeighted`` on the mask's bounding box (no boolean fancy indexing of the whole frame)."""
+    import cv2
+
+    out = np.array(image, copy=True)
+    m8 = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
+    x, y, w, h = cv2.boundingRect(m8)
+    if w == 0 or h == 0:
+        return out
+    roi = out[y : y + h, x : x + w]
+    colour = np.empty_like(roi)
+    colour[:] = np.asarray(color, dtype=np.uint8)
+    blended = cv2.addWeighted(roi, 1.0 - alpha, colour, alpha, _TRUNC)
+    cv2.copyTo(blended, m8[y : y + h, x : x + w], roi)  # writes into the ROI view of ``out``
     return out
 
 
@@ -103,7 +131,7 @@ def segment_overlays(image: np.ndarray, segments: list[Segment], c_u: BGR, alpha
 # ----------------------------------------------------------------------------- stage two
 
 
-def classifier_messages(image: np.ndarray, overlays: list[np.ndarray], robot_identity: str) -> list[Message]:
+def classifier_messages(image: "Frame | np.ndarray", overlays: list, robot_identity: str) -> list[Message]:
     """System prompt P_sys^C (the paper's wording) and user input P_usr^C(R, I, O_1..O_m')."""
     text = prompts.render("classify_user", robot_identity=robot_identity.strip(), n_segments=len(overlays))
     user: list = [text, image]
@@ -179,13 +207,14 @@ def traversability_image(
     return tint(tint(image, pos & ~neg, c_plus, alpha), neg, c_minus, alpha)
 
 
-def draw_zone(image: np.ndarray, t_z: float, b_z: float, h_z: float, color: BGR = (0, 200, 255)) -> np.ndarray:
+def draw_zone(image: "np.ndarray | Frame", t_z: float, b_z: float, h_z: float, color: BGR = (0, 200, 255)) -> np.ndarray:
     import cv2
 
+    image = image.array if isinstance(image, Frame) else image
     h, w = image.shape[:2]
     poly = np.round(zone_polygon(h, w, t_z, b_z, h_z)).astype(np.int32)
     poly[:, 1] = np.minimum(poly[:, 1], h - 1)
-    out = image.copy()
+    out = np.array(image, copy=True)
     cv2.polylines(out, [poly.reshape(-1, 1, 2)], True, color, 2, cv2.LINE_AA)
     return out
 
@@ -220,13 +249,25 @@ def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0
 
 
 @dataclass
+class Estimate:
+    """Stages one and two for one frame (independent of the decision, so it can run while the decision is made)."""
+
+    tmap: TraversabilityMap
+    map_image: Frame  # lazy: drawn only for a rethink or evidence
+    overlays: list[Frame]  # lazy O_i
+    timings: dict[str, float]
+    cached: dict[str, bool]
+    calls: int
+
+
+@dataclass
 class TEAResult:
     alarm: bool
     s_plus: float
     s_minus: float
     tmap: TraversabilityMap
-    map_image: np.ndarray  # what the decision-maker sees on a rethink
-    overlays: list[np.ndarray] | None  # O_i (None when served from cache)
+    map_image: Frame  # what the decision-maker sees on a rethink (lazy: drawn on first use)
+    overlays: list[Frame] | None  # O_i (lazy)
     timings: dict[str, float]
     cached: dict[str, bool]
     classifier_calls: int = 0
@@ -248,6 +289,9 @@ class TEAModule:
         self.gen = gen or GenerationConfig()
         self.seg_cache = DiskCache(cache_dir, "segments", enabled=cache)
         self.cls_cache = DiskCache(cache_dir, "classifications", enabled=cache and self.gen.deterministic)
+        self._cls_key: str | None = None
+        self._lock = threading.Lock()
+        self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
 
     # -- keys
     def _segmenter_key(self) -> str:
@@ -255,56 +299,100 @@ class TEAModule:
         return key() if callable(key) else type(self.segmenter).__name__
 
     def _classifier_key(self) -> str:
-        c = self.cfg
-        return json.dumps(
-            {
-                "model": getattr(self.classifier, "name", type(self.classifier).__name__),
-                "gen": asdict(self.gen),
-                "prompts": prompts.digests(PROMPT_NAMES),
-                "R": c.robot_identity,
-                "c_u": c.c_u,
-                "alpha": c.alpha,
-                "tau_a": c.tau_a,
-                "unlisted": c.unlisted,
-                "in_both": c.in_both,
-            },
-            sort_keys=True,
-        )
+        if self._cls_key is None:  # fixed for the module's life: built once
+            c = self.cfg
+            self._cls_key = json.dumps(
+                {
+                    "model": getattr(self.classifier, "name", type(self.classifier).__name__),
+                    "gen": asdict(self.gen),
+                    "prompts": prompts.digests(PROMPT_NAMES),
+                    "R": c.robot_identity,
+                    "c_u": c.c_u,
+                    "alpha": c.alpha,
+                    "tau_a": c.tau_a,
+                    "unlisted": c.unlisted,
+                    "in_both": c.in_both,
+                },
+                sort_keys=True,
+            )
+        return self._cls_key
 
     # -- stages one and two
-    def segments(self, image: np.ndarray, frame_key: str) -> tuple[list[Segment], bool]:
-        """Stage one. The cache holds the segmenter's raw masks (keyed by frame and segmenter config), and the
-        area filter runs after it, so a tau_a sweep reuses the segmentation but never stale filtered lists."""
+    def segments(self, image: "Frame | np.ndarray", frame_key: str | None = None) -> tuple[list[Segment], bool]:
+        segs, _, hit = self._segments(Frame.of(image))
+        return segs, hit
+
+    def _segments(self, frame: Frame) -> tuple[list[Segment], str, bool]:
+        """Stage one -> (kept segments, their digest, cache hit). The cache holds the segmenter's raw masks (keyed by
+        frame and segmenter config), and the area filter runs after it, so a tau_a sweep reuses the segmentation
+        but never stale filtered lists. The mask digest hashes the packed entry once (not the masks again)."""
         from tea.segment.base import pack_segments, unpack_segments
 
-        key = key_of("seg", frame_key, self._segmenter_key())
+        key = key_of("seg", frame.digest, self._segmenter_key())
         raw = self.seg_cache.get_bytes(key, ".npz")
         segs: list[Segment] | None = None
         if raw is not None:
             try:
                 segs = unpack_segments(raw)
             except Exception:  # a torn or foreign entry: recompute
-                segs = None
+                segs, raw = None, None
         hit = segs is not None
         if segs is None:
-            segs = self.segmenter.segment(image)
-            self.seg_cache.put_bytes(key, pack_segments(segs), ".npz")
-        h, w = image.shape[:2]
-        return filter_segments(segs, h, w, self.cfg.tau_a), hit
+            t0 = time.thread_time()
+            segs = self.segmenter.segment(frame.array)
+            dt = time.thread_time() - t0
+            with self._lock:
+                self.stats["segment_cpu_s"] += dt
+                self.stats["segmentations"] += 1
+            if self.seg_cache.enabled:
+                raw = pack_segments(segs)
+                self.seg_cache.put_bytes(key, raw, ".npz")
+        h, w = segs[0].mask.shape if segs else frame.shape[:2]
+        keep = keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)
+        kept = [segs[i] for i in keep]
+        if raw is not None:
+            masks_key = key_of(hashlib.sha256(raw).digest(), json.dumps(keep))
+        else:  # no cache entry to name them: hash the kept masks themselves
+            masks_key = key_of(*[np.packbits(s.mask).tobytes() for s in kept])
+        return kept, masks_key, hit
 
-    def classify(self, image: np.ndarray, segments: list[Segment], frame_key: str) -> tuple[Classification, str, list[np.ndarray] | None, bool]:
+    def overlays(self, frame: Frame, segments: list[Segment], masks_key: str) -> list[Frame]:
+        """O_1..O_m' as lazy frames (drawn on first use), digests derived from frame, masks and colours."""
         c = self.cfg
+        out = []
+        for i, s in enumerate(segments, start=1):
+            d = key_of("overlay", str(DRAW_VERSION), frame.digest, masks_key, str(i), json.dumps([c.c_u, c.alpha]))
+            out.append(Frame.lazy(lambda m=s.mask, i=i: draw_number(tint(frame.array, m, c.c_u, c.alpha), i), d))
+        return out
+
+    def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
+        c = self.cfg
+        d = key_of("map", str(DRAW_VERSION), frame.digest, masks_key,
+                   json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
+                               c.t_z, c.b_z, c.h_z]))
+
+        def make() -> np.ndarray:
+            img = traversability_image(frame.array, tmap.segments, tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha)
+            return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
+
+        return Frame.lazy(make, d)
+
+    def classify(self, image: "Frame | np.ndarray", segments: list[Segment], masks_key: str | None = None
+                 ) -> tuple[Classification, str, list[Frame], bool]:
+        c = self.cfg
+        frame = Frame.of(image)
         n = len(segments)
         if n == 0:
             return Classification("no segment passed the area filter", [], [], []), "", [], False
-        masks_key = key_of(*[np.packbits(s.mask).tobytes() for s in segments])
-        key = key_of("cls", frame_key, masks_key, self._classifier_key())
+        if masks_key is None:
+            masks_key = key_of(*[np.packbits(s.mask).tobytes() for s in segments])
+        overlays = self.overlays(frame, segments, masks_key)
+        key = key_of("cls", frame.digest, masks_key, self._classifier_key())
         hit = self.cls_cache.get_json(key)
         if hit is not None:
             return (Classification(hit["thought"], hit["positive"], hit["negative"], hit["problems"], hit.get("attempts", 1)),
-                    hit["raw"], None, True)
-        overlays = segment_overlays(image, segments, c.c_u, c.alpha)
-        messages = classifier_messages(image, overlays, c.robot_identity)
+                    hit["raw"], overlays, True)
+        messages = classifier_messages(frame, overlays, c.robot_identity)
         raws = []
         cls = None
         for _ in range(max(1, c.max_attempts)):
@@ -324,28 +412,32 @@ class TEAModule:
                                       "problems": cls.problems, "raw": raw, "attempts": cls.attempts})
         return cls, raw, overlays, False
 
-    def estimate(self, image: np.ndarray) -> tuple[TraversabilityMap, np.ndarray, list[np.ndarray] | None, dict, dict]:
-        c = self.cfg
-        timings: dict[str, float] = {}
-        frame_key = image_digest(image)
+    def estimate(self, image: "Frame | np.ndarray") -> Estimate:
+        """Stages one and two (they depend on the frame only)."""
+        frame = Frame.of(image)
         t0 = time.perf_counter()
-        segs, seg_hit = self.segments(image, frame_key)
+        segs, masks_key, seg_hit = self._segments(frame)
         t1 = time.perf_counter()
-        cls, raw, overlays, cls_hit = self.classify(image, segs, frame_key)
+        cls, raw, overlays, cls_hit = self.classify(frame, segs, masks_key)
         t2 = time.perf_counter()
-        map_img = traversability_image(image, segs, cls.positive, cls.negative, c.c_plus, c.c_minus, c.alpha)
-        if c.draw_zone_in_map:
-            map_img = draw_zone(map_img, c.t_z, c.b_z, c.h_z)
-        timings.update(segment_s=t1 - t0, classify_s=t2 - t1)
-        tmap = TraversabilityMap(segs, cls.positive, cls.negative, thought=cls.thought, raw=raw, image=map_img)
-        return tmap, map_img, overlays, timings, {"segments": seg_hit, "classification": cls_hit, "calls": cls.attempts}
+        tmap = TraversabilityMap(segs, cls.positive, cls.negative, thought=cls.thought, raw=raw)
+        tmap.image = self.map_frame(frame, tmap, masks_key)
+        return Estimate(tmap, tmap.image, overlays, {"segment_s": t1 - t0, "classify_s": t2 - t1},
+                        {"segments": seg_hit, "classification": cls_hit}, cls.attempts)
 
-    def check(self, image: np.ndarray, action: str | None) -> TEAResult:
-        """Run the three stages for a decided action (callers skip rotations)."""
+    def judge(self, est: Estimate, action: str | None) -> TEAResult:
+        """Stage three for a decided action (callers skip rotations)."""
         c = self.cfg
-        tmap, map_img, overlays, timings, cached = self.estimate(image)
-        h, w = image.shape[:2]
-        s_plus, s_minus = zone_scores(tmap, zone_mask(h, w, c.t_z, c.b_z, c.h_z))
+        segs = est.tmap.segments
+        if segs:
+            h, w = segs[0].mask.shape
+            s_plus, s_minus = zone_scores(est.tmap, zone_mask(h, w, c.t_z, c.b_z, c.h_z))
+        else:
+            s_plus = s_minus = 0.0
         on = alarm(action, s_plus, s_minus, c.tau_plus, c.tau_minus, c.rule)
-        calls = cached.pop("calls")
-        return TEAResult(on, s_plus, s_minus, tmap, map_img, overlays, timings, cached, calls)
+        return TEAResult(on, s_plus, s_minus, est.tmap, est.map_image, est.overlays, dict(est.timings),
+                         dict(est.cached), est.calls)
+
+    def check(self, image: "Frame | np.ndarray", action: str | None) -> TEAResult:
+        """Run the three stages for a decided action (callers skip rotations)."""
+        return self.judge(self.estimate(image), action)

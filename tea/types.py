@@ -7,11 +7,13 @@ integer milliseconds (``to_ms``), so 0.6 s or 12.4 s never miss because of float
 
 from __future__ import annotations
 
+import hashlib
 import re
+import threading
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -157,13 +159,193 @@ class Episode:
 
     def load_frame(self, k: int) -> np.ndarray:
         """The frame at tick k as a BGR uint8 array (h, w, 3)."""
-        import cv2  # lazy: keeps `import tea` fast
+        return self.frame(k).array
 
-        p = self.frame_path(k)
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if img is None:
-            raise OSError(f"{p}: unreadable image")
-        return img
+    def frame(self, k: int) -> "Frame":
+        """The frame at tick k: its file's bytes, decoded only when some consumer needs pixels."""
+        return Frame.from_file(self.frame_path(k), tick=k)
+
+
+# --------------------------------------------------------------------------- images of a step
+
+_MIME = {"jpeg": "image/jpeg", "png": "image/png"}
+
+
+def _norm_format(fmt: str) -> str:
+    f = str(fmt).lower().lstrip(".")
+    f = "jpeg" if f == "jpg" else f
+    if f not in _MIME:
+        raise ValueError(f"image format must be png or jpeg, got {fmt!r}")
+    return f
+
+
+class Frame:
+    """One image of a step, shared by every role and retry: decoded at most once, hashed at most once, encoded
+    at most once per (format, quality).
+
+    Three sources: a file's bytes (an A2A frame, ``from_file``: the original JPEG can be sent unchanged), an array
+    (``from_array``), or a maker (``lazy``: derived images such as overlays O_i and the map O, drawn only when some
+    consumer needs pixels or bytes; their ``digest`` is given, computed from what they are made of, so cache keys
+    never need the pixels). Thread-safe: the decision and the speculative classification share one frame.
+    The decoded array is read-only, so no consumer can change what another one sees.
+    """
+
+    __slots__ = ("tick", "path", "source", "source_format", "_array", "_make", "_digest", "_memo", "_lock")
+
+    def __init__(
+        self,
+        array: np.ndarray | None = None,
+        *,
+        source: bytes | None = None,
+        source_format: str | None = None,
+        make: Callable[[], np.ndarray] | None = None,
+        digest: str | None = None,
+        tick: int | None = None,
+        path: Path | None = None,
+    ):
+        if array is None and source is None and make is None:
+            raise ValueError("a Frame needs an array, encoded bytes or a maker")
+        if array is not None:  # a read-only view: consumers cannot change what the others see (the caller's stays)
+            array = array.view()
+            array.flags.writeable = False
+        self._array = array
+        self.source = source
+        self.source_format = _norm_format(source_format) if source_format else None
+        self._make = make
+        self._digest = digest
+        self.tick = tick
+        self.path = path
+        self._memo: dict[Any, Any] = {}
+        self._lock = threading.Lock()
+
+    # -- constructors
+    @classmethod
+    def from_file(cls, path: Path | str, tick: int | None = None) -> "Frame":
+        p = Path(path)
+        try:
+            data = p.read_bytes()
+        except OSError as e:
+            raise OSError(f"{p}: unreadable image ({e.strerror or e})") from None
+        fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
+        return cls(source=data, source_format=fmt, tick=tick, path=p) if fmt else cls(make=lambda: _imread(p), tick=tick, path=p)
+
+    @classmethod
+    def from_array(cls, array: np.ndarray, digest: str | None = None, tick: int | None = None) -> "Frame":
+        return cls(np.asarray(array), digest=digest, tick=tick)
+
+    @classmethod
+    def lazy(cls, make: Callable[[], np.ndarray], digest: str) -> "Frame":
+        return cls(make=make, digest=digest)
+
+    @classmethod
+    def of(cls, image: "Frame | np.ndarray", tick: int | None = None) -> "Frame":
+        """A frame as is; an array wrapped (once: wrap it yourself to share it between calls)."""
+        return image if isinstance(image, Frame) else cls.from_array(image, tick=tick)
+
+    # -- pixels
+    @property
+    def decoded(self) -> bool:
+        return self._array is not None
+
+    @property
+    def array(self) -> np.ndarray:
+        """BGR uint8 (h, w, 3), read-only; decoded (or drawn) on first use, once."""
+        a = self._array
+        if a is not None:
+            return a
+        with self._lock:
+            if self._array is None:
+                if self._make is not None:
+                    a = self._make()
+                else:
+                    a = _imdecode(self.source, self.path)
+                a.flags.writeable = False
+                self._array = a
+                self._make = None  # drop the closure (and what it holds) once drawn
+            return self._array
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.array.shape
+
+    # -- identity
+    @property
+    def digest(self) -> str:
+        """One content hash, reused by every cache key: of the file bytes, else given, else of the pixels."""
+        d = self._digest
+        if d is None:
+            if self.source is not None:
+                d = hashlib.sha256(b"encoded:" + self.source).hexdigest()
+            else:
+                d = array_digest(self.array)
+            self._digest = d
+        return d
+
+    # -- bytes
+    def encoded(self, fmt: str = "png", quality: int = 95, original: bool = True) -> tuple[bytes, str]:
+        """(bytes, format). With ``original`` and a source in ``fmt`` (an unmodified A2A JPEG), the source
+        bytes unchanged; otherwise the pixels encoded once per (format, quality) and kept."""
+        fmt = _norm_format(fmt)
+        if original and self.source is not None and self.source_format == fmt:
+            return self.source, fmt
+        key = ("enc", fmt, int(quality) if fmt == "jpeg" else None)
+        return self.memo(key, lambda: (encode_array(self.array, fmt, quality), fmt))
+
+    def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
+        """A per-frame memo for derived values (encodings, data URLs): computed once, under the frame's lock."""
+        try:
+            return self._memo[key]
+        except KeyError:
+            pass
+        v = fn()
+        with self._lock:
+            return self._memo.setdefault(key, v)
+
+    def __repr__(self) -> str:
+        src = f"{self.source_format}:{len(self.source)}B" if self.source is not None else "array" if self._array is not None else "lazy"
+        return f"Frame(tick={self.tick}, {src}, decoded={self.decoded})"
+
+
+def mime_type(fmt: str) -> str:
+    return _MIME[_norm_format(fmt)]
+
+
+def array_digest(img: np.ndarray) -> str:
+    """Content hash of an image array (shape, dtype and bytes)."""
+    h = hashlib.sha256()
+    h.update(str((img.shape, str(img.dtype))).encode())
+    h.update(np.ascontiguousarray(img).data)
+    return h.hexdigest()
+
+
+def encode_array(img: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
+    """BGR array -> encoded bytes (PNG: lossless, so overlays keep their exact colours)."""
+    import cv2
+
+    fmt = _norm_format(fmt)
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if fmt == "jpeg" else []
+    ok, buf = cv2.imencode(".jpg" if fmt == "jpeg" else ".png", img, params)
+    if not ok:
+        raise ValueError("could not encode image")
+    return buf.tobytes()
+
+
+def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
+    import cv2  # lazy: keeps `import tea` fast
+
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise OSError(f"{path or 'image bytes'}: unreadable image")
+    return img
+
+
+def _imread(p: Path) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise OSError(f"{p}: unreadable image")
+    return img
 
 
 # --------------------------------------------------------------------------- plans and decisions
@@ -226,7 +408,7 @@ class TraversabilityMap:
     negative: list[int]  # G-
     thought: str = ""
     raw: str = ""
-    image: np.ndarray | None = field(default=None, repr=False)  # the overlay O (BGR)
+    image: Any = field(default=None, repr=False)  # the map O: a lazy Frame (drawn on first use) or a BGR array
 
     def union(self, numbers: list[int], shape: tuple[int, int]) -> np.ndarray:
         out = np.zeros(shape, dtype=bool)

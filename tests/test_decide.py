@@ -146,8 +146,7 @@ def test_rejected_reply_statement_is_not_applied():
 
     C.decider = DecisionMaker(ScriptedChatModel(["<subtask_state>Subtask NO.1 changes from pending to doing</subtask_state>"]),
                               max_attempts=1)
-    agent = AgriVLNAgent.__new__(AgriVLNAgent)
-    agent.decider, agent.tea = C.decider, None
+    agent = AgriVLNAgent(C(), tea=False)
     from tea.agent import EpisodeState
 
     st = EpisodeState(episode=None, subtasks=SUBS, states=["pending", "pending"])

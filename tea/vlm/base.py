@@ -14,8 +14,25 @@ from typing import Protocol, Union, runtime_checkable
 
 import numpy as np
 
-# A content part is either text or an image (BGR uint8 array, as OpenCV reads it).
-Part = Union[str, np.ndarray]
+from tea.types import Frame, array_digest, encode_array
+
+# A content part is text or an image: a ``Frame`` (decoded, hashed and encoded at most once, shared by every role
+# and retry of a step) or a plain BGR uint8 array (as OpenCV reads it).
+Part = Union[str, np.ndarray, Frame]
+
+
+def is_image(p: object) -> bool:
+    return isinstance(p, (Frame, np.ndarray))
+
+
+def as_array(p: "np.ndarray | Frame") -> np.ndarray:
+    """The pixels of an image part (a frame decodes or draws once)."""
+    return p.array if isinstance(p, Frame) else p
+
+
+def part_digest(p: "np.ndarray | Frame") -> str:
+    """The content hash of an image part: a frame's own (computed once), else the array's."""
+    return p.digest if isinstance(p, Frame) else array_digest(p)
 
 
 class InfrastructureError(RuntimeError):
@@ -36,8 +53,8 @@ class Message:
         return [p for p in self.content if isinstance(p, str)]
 
     @property
-    def images(self) -> list[np.ndarray]:
-        return [p for p in self.content if isinstance(p, np.ndarray)]
+    def images(self) -> list["np.ndarray | Frame"]:
+        return [p for p in self.content if is_image(p)]
 
     def joined_text(self) -> str:
         return "\n".join(self.texts)
@@ -96,16 +113,14 @@ class BaseChatModel:
         return [self.chat(r.messages, r.gen) for r in requests]
 
 
-def image_digest(img: np.ndarray) -> str:
-    """Content hash of an image array (shape, dtype and bytes)."""
-    h = hashlib.sha256()
-    h.update(str((img.shape, str(img.dtype))).encode())
-    h.update(np.ascontiguousarray(img).tobytes())
-    return h.hexdigest()
+def image_digest(img: "np.ndarray | Frame") -> str:
+    """Content hash of an image part (an array's shape, dtype and bytes; a frame's own digest)."""
+    return part_digest(img)
 
 
 def messages_digest(messages: list[Message], extra: str = "") -> str:
-    """A stable key for a conversation: every role, text and image byte, plus ``extra`` (model, settings)."""
+    """A stable key for a conversation: every role and text, each image's content digest (a frame's is computed
+    once and reused by every role and retry), plus ``extra`` (model, settings, image encoding)."""
     h = hashlib.sha256(extra.encode())
     for m in messages:
         h.update(b"\x00role:" + m.role.encode())
@@ -113,16 +128,12 @@ def messages_digest(messages: list[Message], extra: str = "") -> str:
             if isinstance(p, str):
                 h.update(b"\x00text:" + p.encode())
             else:
-                h.update(b"\x00image:" + image_digest(p).encode())
+                h.update(b"\x00image:" + part_digest(p).encode())
     return h.hexdigest()
 
 
-def encode_image(img: np.ndarray, fmt: str = ".png", quality: int = 95) -> bytes:
-    """BGR array -> encoded bytes (PNG by default: lossless, so overlays keep their exact colours)."""
-    import cv2
-
-    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if fmt in (".jpg", ".jpeg") else []
-    ok, buf = cv2.imencode(fmt, img, params)
-    if not ok:
-        raise ValueError("could not encode image")
-    return buf.tobytes()
+def encode_image(img: "np.ndarray | Frame", fmt: str = ".png", quality: int = 95) -> bytes:
+    """Image part -> encoded bytes (PNG by default: lossless, so overlays keep their exact colours)."""
+    if isinstance(img, Frame):
+        return img.encoded(fmt, quality, original=False)[0]
+    return encode_array(img, fmt, quality)

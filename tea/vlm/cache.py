@@ -1,7 +1,7 @@
 """A disk cache of replies, shared across runs and safe for concurrent processes.
 
-Key: ``messages_digest(messages, extra=<model name> + <generation settings as JSON>)``, so it covers the backend,
-the model, every role/text/image byte, and the sampling settings. Only deterministic settings are cached by
+Key: ``messages_digest(messages, extra=<model name> + <generation settings as JSON> [+ the backend's image encoding])``,
+so it covers the backend, the model, every role/text and image content (by digest), and the sampling settings. Only deterministic settings are cached by
 default (sampling at temperature > 1e-3 without a seed should give fresh answers).
 
 Layout: ``<cache_dir>/<key[:2]>/<key>.json``. Writes go to a temp file in the same folder and are moved in place
@@ -73,7 +73,14 @@ class CachedChatModel(BaseChatModel):
     # ------------------------------------------------------------------ keys and files
 
     def key(self, messages: list[Message], gen: GenerationConfig) -> str:
-        return messages_digest(messages, extra=self.inner.name + "\x00" + gen_settings_json(gen))
+        # Images enter by content digest (each frame hashed once per step, whatever the number of roles and retries);
+        # a backend whose bytes depend on an encoding setting (PNG vs JPEG) names it in ``cache_tag``, so a reply
+        # to lossy bytes is never served for lossless ones.
+        extra = self.inner.name + "\x00" + gen_settings_json(gen)
+        tag = getattr(self.inner, "cache_tag", "")
+        if tag:
+            extra += "\x00" + tag
+        return messages_digest(messages, extra=extra)
 
     def path(self, key: str) -> Path:
         return self.cache_dir / key[:2] / f"{key}.json"

@@ -74,7 +74,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tea.vlm import heuristic_vision as hv
-from tea.vlm.base import BaseChatModel, ChatReply, GenerationConfig, Message, messages_digest
+from tea.vlm.base import BaseChatModel, ChatReply, GenerationConfig, Message, as_array, is_image, messages_digest
 
 FORWARD, LEFT, RIGHT, STOP = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]"
 ACTIONS = (FORWARD, LEFT, RIGHT, STOP)
@@ -263,7 +263,8 @@ class HeuristicVLM(BaseChatModel):
         task = _task_messages(messages)
         system = "\n".join(m.joined_text() for m in task if m.role == "system")
         role = detect_role(system or "\n".join(m.joined_text() for m in task))
-        parts: list = [p for m in task if m.role == "user" for p in m.content]
+        # image parts may be frames (decoded or drawn here, once, on first use) or plain arrays
+        parts: list = [as_array(p) if is_image(p) else p for m in task if m.role == "user" for p in m.content]
         rng = self._rng(messages) if self.noise > 0 else None
         if role == "planner":
             text = self._plan(parts)

@@ -213,6 +213,7 @@ class HFChatModel(BaseChatModel):
                 if isinstance(p, str):
                     parts.append({"type": "text", "text": p})
                 else:
+                    p = getattr(p, "array", p)  # a tea.types.Frame: its pixels, decoded once
                     if p.ndim == 3 and p.shape[2] == 4:
                         rgb = p[..., [2, 1, 0, 3]]  # BGRA -> RGBA
                     elif p.ndim == 3:

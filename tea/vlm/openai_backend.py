@@ -4,6 +4,13 @@ Transport only: messages -> HTTP request -> reply text + usage. The SDK's own re
 so every retry is ours and counted in ``.stats``; after the last one an ``InfrastructureError`` is raised.
 The API key is read from the environment variable named by ``api_key_env`` when the client is first needed; it is
 handed to the SDK client and never stored on this object, logged, or shown by ``repr``.
+
+Many episodes in flight share one server: every backend instance (every role) talking to the same
+``(base_url, model)`` goes through one ``ServerGate``, which bounds the requests in flight (``max_concurrency``)
+and, when the server pushes back (429, 503), pauses the whole pool and halves its window (then widens it by one
+per window of successes: additive increase, multiplicative decrease), instead of letting the other requests keep
+hammering it. Images are encoded once per frame and format (``Frame.encoded``); an unmodified A2A frame is sent as
+its original JPEG bytes when ``original_bytes`` is on and the format is ``jpeg``.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from tea.types import Frame, encode_array, mime_type
 from tea.vlm.base import (
     BaseChatModel,
     ChatReply,
@@ -25,7 +33,7 @@ from tea.vlm.base import (
     GenerationConfig,
     InfrastructureError,
     Message,
-    encode_image,
+    is_image,
 )
 
 log = logging.getLogger(__name__)
@@ -34,6 +42,89 @@ log = logging.getLogger(__name__)
 DUMMY_API_KEY = "EMPTY"
 # Status codes worth retrying: request timeout, lock conflict, rate limit, and any server error.
 RETRY_STATUS = frozenset({408, 409, 429})
+
+
+# Status codes that mean "the server is overloaded": they slow the whole pool down, not only the one request.
+PUSHBACK_STATUS = frozenset({429, 503})
+
+
+class ServerGate:
+    """The requests in flight to one server/model, shared by every role and thread that uses it.
+
+    ``acquire`` blocks while ``window`` requests are in flight or while the pool is paused. ``push_back(delay)``
+    (a 429/503) pauses everyone for ``delay`` and halves the window; every ``window`` successes widen it by one,
+    up to ``limit``. ``max_in_flight`` records the most requests ever in flight at once (for tests and benchmarks).
+    """
+
+    def __init__(self, limit: int):
+        self.limit = max(1, int(limit))
+        self.window = self.limit
+        self.in_flight = 0
+        self.max_in_flight = 0
+        self.pushbacks = 0
+        self.paused_until = 0.0
+        self._ok = 0
+        self._cond = threading.Condition()
+
+    def acquire(self) -> None:
+        with self._cond:
+            while True:
+                wait = self.paused_until - time.monotonic()
+                if wait > 0:
+                    self._cond.wait(wait)
+                    continue
+                if self.in_flight < self.window:
+                    self.in_flight += 1
+                    self.max_in_flight = max(self.max_in_flight, self.in_flight)
+                    return
+                self._cond.wait()
+
+    def release(self, ok: bool = True) -> None:
+        with self._cond:
+            self.in_flight -= 1
+            if ok and self.window < self.limit:
+                self._ok += 1
+                if self._ok >= self.window:
+                    self.window += 1
+                    self._ok = 0
+            self._cond.notify_all()
+
+    def push_back(self, delay: float) -> None:
+        with self._cond:
+            self.pushbacks += 1
+            self.paused_until = max(self.paused_until, time.monotonic() + max(0.0, delay))
+            self.window = max(1, self.window // 2)
+            self._ok = 0
+            self._cond.notify_all()
+
+    def stats(self) -> dict[str, int]:
+        with self._cond:
+            return {"limit": self.limit, "window": self.window, "in_flight": self.in_flight,
+                    "max_in_flight": self.max_in_flight, "pushbacks": self.pushbacks}
+
+
+_GATES: dict[tuple[str, str], ServerGate] = {}
+_GATES_LOCK = threading.Lock()
+
+
+def server_gate(base_url: str | None, model: str, limit: int) -> ServerGate:
+    """The one gate of ``(base_url, model)``; the smallest ``limit`` asked for wins."""
+    key = ((base_url or "https://api.openai.com/v1").rstrip("/"), model)
+    with _GATES_LOCK:
+        g = _GATES.get(key)
+        if g is None:
+            g = _GATES[key] = ServerGate(limit)
+        elif limit < g.limit:
+            with g._cond:
+                g.limit = int(limit)
+                g.window = min(g.window, g.limit)
+        return g
+
+
+def reset_gates() -> None:
+    """Forget every gate (tests, benchmarks that start a fresh server on a reused port)."""
+    with _GATES_LOCK:
+        _GATES.clear()
 
 
 class MissingAPIKeyError(RuntimeError):
@@ -56,8 +147,11 @@ class OpenAIChatModel(BaseChatModel):
         backoff_s, backoff_max_s, backoff_jitter: delay before retry n is
             ``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's
             ``Retry-After`` when that is not longer than ``backoff_max_s``.
-        image_format: ``png`` (lossless, overlay colours stay exact) or ``jpeg``.
+        image_format: ``png`` (lossless, overlay colours stay exact) or ``jpeg`` (overlays and the map as JPEG).
         jpeg_quality: quality for ``jpeg``.
+        original_bytes: send an unmodified frame's file bytes unchanged when they are already in ``image_format``
+            (an A2A JPEG with ``jpeg``): no decode, no re-encode, and the model sees the benchmark's exact bytes.
+        max_concurrency: requests in flight to this server/model, shared by every role and episode using it.
         image_detail: optional OpenAI ``detail`` field (``low``/``high``/``auto``); omitted when ``None``.
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         max_tokens_field: request field for the token limit (``max_completion_tokens`` for models that want it).
@@ -85,6 +179,8 @@ class OpenAIChatModel(BaseChatModel):
         extra_body: dict[str, Any] | None = None,
         batch_concurrency: int = 4,
         name: str | None = None,
+        original_bytes: bool = True,
+        max_concurrency: int = 16,
     ) -> None:
         fmt = image_format.lower().lstrip(".")
         if fmt not in ("png", "jpeg", "jpg"):
@@ -106,6 +202,10 @@ class OpenAIChatModel(BaseChatModel):
         self.max_tokens_field = max_tokens_field
         self.extra_body = dict(extra_body) if extra_body else None
         self.batch_concurrency = max(1, int(batch_concurrency))
+        self.original_bytes = bool(original_bytes)
+        if int(max_concurrency) < 1:
+            raise ValueError("max_concurrency must be >= 1")
+        self.max_concurrency = int(max_concurrency)
         self.name = name or f"openai:{model}"
         self.stats: dict[str, int] = {
             "calls": 0,
@@ -116,6 +216,16 @@ class OpenAIChatModel(BaseChatModel):
         }
         self._client: Any = None  # the SDK client: the only holder of the key
         self._lock = threading.Lock()
+
+    @property
+    def gate(self) -> ServerGate:
+        return server_gate(self.base_url, self.model, self.max_concurrency)
+
+    @property
+    def cache_tag(self) -> str:
+        """The image encoding, part of reply-cache keys (a reply to JPEG bytes is not one to PNG bytes)."""
+        q = f"q{self.jpeg_quality}" if self.image_format == "jpeg" else ""
+        return f"img:{self.image_format}{q}{':orig' if self.original_bytes else ''}"
 
     # ------------------------------------------------------------------ setup
 
@@ -173,11 +283,12 @@ class OpenAIChatModel(BaseChatModel):
     # ------------------------------------------------------------------ request building
 
     def _image_url(self, img) -> str:
-        if self.image_format == "png":
-            data, mime = encode_image(img, ".png"), "image/png"
-        else:
-            data, mime = encode_image(img, ".jpg", self.jpeg_quality), "image/jpeg"
-        return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+        """A data URL; for a ``Frame`` built once per (format, quality, original) and kept on the frame, so the
+        decider, the classifier, a rethink and every retry reuse the same string."""
+        fmt, q, orig = self.image_format, self.jpeg_quality, self.original_bytes
+        if isinstance(img, Frame):
+            return img.memo(("data_url", fmt, q, orig), lambda: _data_url(*img.encoded(fmt, q, orig)))
+        return _data_url(encode_array(img, fmt, q), fmt)
 
     def to_openai_messages(self, messages: list[Message]) -> list[dict[str, Any]]:
         """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else)."""
@@ -190,7 +301,7 @@ class OpenAIChatModel(BaseChatModel):
             for p in m.content:
                 if isinstance(p, str):
                     parts.append({"type": "text", "text": p})
-                else:
+                elif is_image(p):
                     image_url: dict[str, Any] = {"url": self._image_url(p)}
                     if self.image_detail:
                         image_url["detail"] = self.image_detail
@@ -280,16 +391,23 @@ class OpenAIChatModel(BaseChatModel):
         kwargs = self._request_kwargs(messages, gen)
         self._bump("calls")
         attempts = self.max_retries + 1
+        gate = self.gate
         t0 = time.perf_counter()
         last: BaseException | None = None
         for attempt in range(1, attempts + 1):
+            gate.acquire()
+            exc: BaseException | None = None
             try:
                 resp = self._client.chat.completions.create(**kwargs)
                 text, pt, ct, model = self._parse(resp)
-            except Exception as exc:  # classified below; non-transient errors re-raise unchanged
+            except Exception as e:  # classified below; non-transient errors re-raise unchanged
+                exc = e
+            finally:
+                gate.release(ok=exc is None)  # the slot is free before any backoff sleep
+            if exc is not None:
                 retry, retry_after = self._retryable(exc)
                 if not retry:
-                    raise
+                    raise exc
                 last = exc
                 reason = self._redact(f"{type(exc).__name__}: {exc}")[:300]
                 if attempt == attempts:
@@ -299,7 +417,10 @@ class OpenAIChatModel(BaseChatModel):
                 log.warning(
                     "%s: attempt %d/%d failed (%s); retrying in %.2fs", self.name, attempt, attempts, reason, delay
                 )
-                time.sleep(delay)
+                if getattr(exc, "status_code", None) in PUSHBACK_STATUS:
+                    gate.push_back(delay)  # the whole pool waits; this request waits in acquire() with the rest
+                else:
+                    time.sleep(delay)  # a fault of this request (timeout, dropped connection): only it waits
                 continue
             self._bump("prompt_tokens", pt)
             self._bump("completion_tokens", ct)
@@ -320,6 +441,7 @@ class OpenAIChatModel(BaseChatModel):
         ) from cause
 
     def chat_batch(self, requests: list[ChatRequest]) -> list[ChatReply]:
+        # The gate bounds what reaches the server whatever batch_concurrency is.
         if len(requests) <= 1 or self.batch_concurrency == 1:
             return [self.chat(r.messages, r.gen) for r in requests]
         if self._client is None:
@@ -327,3 +449,7 @@ class OpenAIChatModel(BaseChatModel):
         # A server batches concurrent requests itself (vLLM continuous batching); order is preserved.
         with ThreadPoolExecutor(max_workers=min(self.batch_concurrency, len(requests))) as pool:
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
+
+
+def _data_url(data: bytes, fmt: str) -> str:
+    return f"data:{mime_type(fmt)};base64,{base64.b64encode(data).decode('ascii')}"
