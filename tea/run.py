@@ -95,12 +95,13 @@ def step_json(rec) -> dict[str, Any]:
 def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
     """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step.
 
-    Bytes that exist already are written as they are: the A2A frame's own JPEG, and an overlay's JPEG when the
-    classifier request encoded one; everything else is encoded here (this runs on the writer thread)."""
+    Bytes that exist already are written as they are (the A2A frame's own JPEG; an overlay already encoded at the
+    same JPEG quality); everything else is encoded here, on a writer thread."""
     import cv2
 
     from tea.data.writer import atomic_write_json
     from tea.tea_module import draw_zone
+    from tea.types import Frame
 
     res = rec.tea_result
     out = ep_dir / "evidence" / rec.time.replace("'", "_")
