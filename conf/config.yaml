@@ -54,7 +54,8 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   in_both: non_traversable
   draw_zone_in_map: false
   max_attempts: 2
-  speculative: true     # classify while the decision is made (discarded on a rotation); results are identical
+  speculative: adaptive # classify while deciding: adaptive (unless the last decision rotated) | always | off; same results
+  pool_workers: 0       # processes for CPU segmentation + overlay drawing/encoding for a remote classifier (0: in-process)
 
 metrics:
   gt_robot: dog         # synthetic GT robot for traversability / alarm accuracy (dog | human | wheeled)

@@ -38,6 +38,7 @@ class EpisodeState:
     stops: int = 0
     calls: int = 0  # model calls this episode asked for (repairs, classifier and rethinks included; cache hits too)
     speculative_discarded: int = 0  # speculative classifications whose decision was a rotation (not in ``calls``)
+    last_decided: str | None = None  # the previous step's decided action (adaptive speculation predicts from it)
 
 
 class Agent(Protocol):
@@ -130,10 +131,11 @@ class AgriVLNAgent:
     again with the traversability map, and the new decision replaces the old one. The subtask state statement of
     the final decision is the one applied.
 
-    With ``tea.speculative`` (default) TEA's stages one and two (segment, classify: they depend on the frame only)
-    start when the frame arrives, in a thread, concurrently with the decision, so an alarm step costs
-    max(decide, classify) + rethink instead of the sum. A rotation discards it (cancelled if it has not started,
-    counted in ``EpisodeState.speculative_discarded``). Every decision and result is the same as in the
+    With ``tea.speculative`` TEA's stages one and two (segment, classify: they depend on the frame only) start when
+    the frame arrives, in a thread, concurrently with the decision, so an alarm step costs max(decide, classify) +
+    rethink instead of the sum. A rotation discards it (cancelled if it has not started, counted in
+    ``EpisodeState.speculative_discarded``). ``adaptive`` (default) speculates unless the previous decision was a
+    rotation (rotations come in runs, so few classifications are wasted); ``always``; ``off`` (sequential). Every decision and result is the same as in the
     sequential order: the classification never sees the decision, and the alarm is judged after both.
     """
 
@@ -143,7 +145,8 @@ class AgriVLNAgent:
         self.tea = components.tea if tea else None
         self.uses_tea = self.tea is not None
         self.name = name or ("tea-agrivln" if self.uses_tea else "agrivln")
-        self.speculative = bool(self.tea is not None and getattr(self.tea.cfg, "speculative", False))
+        mode = getattr(self.tea.cfg, "speculative", "off") if self.tea is not None else "off"
+        self.speculative = {True: "always", False: "off"}.get(mode, mode)
         self.speculative_threads = max(1, int(speculative_threads))
         self._pool: ThreadPoolExecutor | None = None
         self._pool_lock = threading.Lock()
@@ -166,7 +169,8 @@ class AgriVLNAgent:
     def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord:
         frame = Frame.of(image, tick=tick)  # one frame for every role and retry of this step
         spec: Future | None = None
-        if self.speculative:
+        rotating = state.last_decided in (Action.LEFT.value, Action.RIGHT.value)
+        if self.speculative == "always" or (self.speculative == "adaptive" and not rotating):
             spec = self._executor().submit(self._timed_estimate, frame)
         t0 = time.perf_counter()
         try:
@@ -176,6 +180,7 @@ class AgriVLNAgent:
                 spec.cancel()
             raise
         state.calls += d.attempts
+        state.last_decided = d.action
         rec = StepRecord(tick=tick, action=d.action, decision=d)
         rec.timings["decide_s"] = time.perf_counter() - t0
         final = d

@@ -38,7 +38,7 @@ _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
-    "tea.speculative", "writer_threads",  # execution order only: decisions and results are identical
+    "tea.speculative", "tea.pool_workers", "writer_threads",  # execution order only: decisions and results are identical
     "vlm.max_concurrency", "llm.max_concurrency", "classifier.max_concurrency",
 )
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
@@ -108,8 +108,11 @@ def save_evidence(ep_dir: Path, episode, rec, tea_cfg) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "image.jpg").write_bytes(episode.frame(rec.tick).encoded("jpeg", 92)[0])  # an A2A JPEG: its own bytes
     for i, o in enumerate(res.overlays or [], start=1):
-        (out / f"segment_{i:02d}.jpg").write_bytes(o.encoded("jpeg", 85)[0] if isinstance(o, Frame) else
-                                                   cv2.imencode(".jpg", o, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes())
+        if isinstance(o, Frame):  # the bytes the classifier was sent when they were JPEG, else encoded now
+            data = (o.existing_encoding("jpeg") or o.encoded("jpeg", 85))[0]
+        else:
+            data = cv2.imencode(".jpg", o, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+        (out / f"segment_{i:02d}.jpg").write_bytes(data)
     cv2.imwrite(str(out / "map.png"), draw_zone(res.map_image, tea_cfg.t_z, tea_cfg.b_z, tea_cfg.h_z),
                 [cv2.IMWRITE_PNG_COMPRESSION, 1])
     atomic_write_json(out / "evidence.json", {
@@ -131,18 +134,29 @@ class Writer:
         self.threads = max(0, int(threads))
         self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="tea-writer") if self.threads else None
         self._slots = threading.BoundedSemaphore(max(1, int(max_pending)))
+        self._lock = threading.Lock()
+        self.stats = {"jobs": 0, "cpu_s": 0.0}  # the jobs' own thread CPU (benchmarks report it apart)
+
+    def _timed(self, fn, *args):
+        t0 = time.thread_time()
+        try:
+            return fn(*args)
+        finally:
+            with self._lock:
+                self.stats["jobs"] += 1
+                self.stats["cpu_s"] += time.thread_time() - t0
 
     def submit(self, fn, *args) -> Future:
         if self._pool is None:  # writer_threads=0: inline, as before
             f: Future = Future()
             try:
-                f.set_result(fn(*args))
+                f.set_result(self._timed(fn, *args))
             except BaseException as e:
                 f.set_exception(e)
             return f
         self._slots.acquire()
         try:
-            f = self._pool.submit(fn, *args)
+            f = self._pool.submit(self._timed, fn, *args)
         except BaseException:
             self._slots.release()
             raise
@@ -183,7 +197,7 @@ class Runner:
         self.stop = threading.Event()  # set on Ctrl-C: workers give up their episode at the next step
         self.infra_errors: list[dict[str, Any]] = []
         self.errors: list[dict[str, Any]] = []
-        self.writer = Writer(int(cfg.get("writer_threads", 2)))
+        self.writer = Writer(0)  # replaced by run(): each run has its own writer threads
 
     # ------------------------------------------------------------------ run folder
     def prepare(self) -> None:
@@ -342,6 +356,7 @@ class Runner:
             log.warning("skipped broken episode: %s", e)
             self.errors.append({"episode": Path(e.path).name, "path": str(e.path), "reason": e.reason, "kind": "data"})
         self.prepare()
+        self.writer = Writer(int(self.cfg.get("writer_threads", 2)))
         self.tracker.start(str(self.cfg.name), plain_config(self.cfg))
         todo = [ep for ep in dataset.episodes if not self.finished(ep.episode_id)]
         if int(self.cfg.workers) > 1:  # longest first: the last episodes to start are short, so the run ends sooner

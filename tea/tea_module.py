@@ -40,6 +40,7 @@ PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 ALARM_RULES = ("bidirectional", "forward_only", "stop_only", "never")
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
 BOTH_POLICIES = ("non_traversable", "traversable", "unknown")
+SPECULATIVE = ("adaptive", "always", "off")
 
 BGR = tuple[int, int, int]
 
@@ -66,9 +67,16 @@ class TEAConfig:
     max_attempts: int = 2  # classifier calls when the reply has neither list tag
     # Execution, not method: classify as soon as the frame arrives, concurrently with the decision (the
     # classification does not depend on it); a rotation discards it. Results are identical either way.
-    speculative: bool = True
+    speculative: str = "adaptive"  # adaptive: unless the previous decision was a rotation | always | off
+    # Worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
+    # (tea.draw_pool); 0: everything in-process. Execution only: the bytes are the same.
+    pool_workers: int = 0
 
     def __post_init__(self):
+        if isinstance(self.speculative, bool):  # yaml true/false
+            object.__setattr__(self, "speculative", "always" if self.speculative else "off")
+        if self.speculative not in SPECULATIVE:
+            raise ValueError(f"speculative must be one of {SPECULATIVE} (or true/false), got {self.speculative!r}")
         if self.rule not in ALARM_RULES:
             raise ValueError(f"alarm rule must be one of {ALARM_RULES}, got {self.rule!r}")
         if self.unlisted not in UNLISTED_POLICIES:
@@ -248,6 +256,23 @@ def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0
 # ----------------------------------------------------------------------------- the module
 
 
+def _pool_image(frame: Frame):
+    """What a worker process gets: the file's bytes when there are some (small; it decodes them), else pixels."""
+    return frame.source if frame.source is not None and frame.source_format is not None else np.asarray(frame.array)
+
+
+class _Item:
+    """Element ``i`` of a future's list result, itself future-like (``result()``)."""
+
+    __slots__ = ("future", "i")
+
+    def __init__(self, future, i: int):
+        self.future, self.i = future, i
+
+    def result(self):
+        return self.future.result()[self.i]
+
+
 @dataclass
 class Estimate:
     """Stages one and two for one frame (independent of the decision, so it can run while the decision is made)."""
@@ -292,6 +317,9 @@ class TEAModule:
         self._cls_key: str | None = None
         self._lock = threading.Lock()
         self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
+        from tea.draw_pool import DrawPool
+
+        self.pool = DrawPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
 
     # -- keys
     def _segmenter_key(self) -> str:
@@ -337,7 +365,15 @@ class TEAModule:
             except Exception:  # a torn or foreign entry: recompute
                 segs, raw = None, None
         hit = segs is not None
-        if segs is None:
+        if segs is None and self.pool.enabled and getattr(self.segmenter, "poolable", False):
+            from tea.draw_pool import segment_job
+
+            raw = self.pool.submit(segment_job, self.segmenter, _pool_image(frame)).result()
+            segs = unpack_segments(raw)
+            with self._lock:
+                self.stats["segmentations"] += 1
+            self.seg_cache.put_bytes(key, raw, ".npz")
+        elif segs is None:
             t0 = time.thread_time()
             segs = self.segmenter.segment(frame.array)
             dt = time.thread_time() - t0
@@ -392,6 +428,15 @@ class TEAModule:
         if hit is not None:
             return (Classification(hit["thought"], hit["positive"], hit["negative"], hit["problems"], hit.get("attempts", 1)),
                     hit["raw"], overlays, True)
+        enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
+        if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
+            from tea.draw_pool import overlay_job
+
+            h, w = segments[0].mask.shape
+            packed = np.stack([np.packbits(s.mask.ravel()) for s in segments])
+            job = self.pool.submit(overlay_job, _pool_image(frame), packed, (h, w), c.c_u, c.alpha, enc[0], enc[1])
+            for i, o in enumerate(overlays):
+                o.promise(enc[0], enc[1], _Item(job, i))
         messages = classifier_messages(frame, overlays, c.robot_identity)
         raws = []
         cls = None

@@ -289,7 +289,29 @@ class Frame:
         if original and self.source is not None and self.source_format == fmt:
             return self.source, fmt
         key = ("enc", fmt, int(quality) if fmt == "jpeg" else None)
+        v = self._memo.get(key)
+        if v is not None and hasattr(v, "result"):  # promised by a worker process (tea.draw_pool)
+            v = (v.result(), fmt)
+            with self._lock:
+                self._memo[key] = v
+            return v
         return self.memo(key, lambda: (encode_array(self.array, fmt, quality), fmt))
+
+    def promise(self, fmt: str, quality: int, pending: Any) -> None:
+        """Bytes for (fmt, quality) will come from ``pending.result()`` (made elsewhere, e.g. a worker process)."""
+        fmt = _norm_format(fmt)
+        with self._lock:
+            self._memo.setdefault(("enc", fmt, int(quality) if fmt == "jpeg" else None), pending)
+
+    def existing_encoding(self, fmt: str) -> tuple[bytes, str] | None:
+        """Bytes in ``fmt`` that exist already (the source, a cached or promised encoding), else None."""
+        fmt = _norm_format(fmt)
+        if self.source is not None and self.source_format == fmt:
+            return self.source, fmt
+        for key in list(self._memo):
+            if isinstance(key, tuple) and len(key) == 3 and key[0] == "enc" and key[1] == fmt:
+                return self.encoded(fmt, key[2] or 95, original=False)
+        return None
 
     def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
         """A per-frame memo for derived values (encodings, data URLs): computed once, under the frame's lock."""

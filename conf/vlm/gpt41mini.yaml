@@ -13,3 +13,6 @@ jpeg_quality: 95
 image_detail: null         # low | high | auto; null leaves the API default
 max_tokens_field: max_tokens
 batch_concurrency: 4       # parallel requests inside one chat_batch
+original_bytes: true       # an unmodified A2A frame goes as its own JPEG bytes when image_format is jpeg
+max_concurrency: 16        # requests in flight, shared by every role and episode; 429/503 slow the whole pool
+transport: sdk             # the openai client (proxies etc.); http: plain keep-alive HTTP

@@ -14,3 +14,6 @@ jpeg_quality: 95
 image_detail: null
 max_tokens_field: max_tokens
 batch_concurrency: 1       # Ollama serves one request at a time unless OLLAMA_NUM_PARALLEL is set
+original_bytes: true
+max_concurrency: 1         # requests in flight (raise with OLLAMA_NUM_PARALLEL)
+transport: http

@@ -15,3 +15,6 @@ jpeg_quality: 95
 image_detail: null
 max_tokens_field: max_tokens
 batch_concurrency: 8       # the server batches concurrent requests itself
+original_bytes: true       # an unmodified A2A frame goes as its own JPEG bytes when image_format is jpeg
+max_concurrency: 64        # requests in flight to this server, shared by every role and episode
+transport: http            # http: plain keep-alive HTTP (CPU-light) | sdk: the openai client

@@ -138,7 +138,7 @@ class CachedChatModel(BaseChatModel):
             fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=p.parent)
             try:
                 with os.fdopen(fd, "w", encoding="utf-8") as f:
-                    json.dump(record, f, ensure_ascii=False)
+                    f.write(json.dumps(record, ensure_ascii=False))  # dumps: the C encoder (json.dump is pure Python)
                 os.replace(tmp, p)  # atomic: concurrent readers never see half a file
             except BaseException:
                 try:

@@ -127,6 +127,87 @@ def reset_gates() -> None:
         _GATES.clear()
 
 
+class HTTPStatusFault(Exception):
+    """A non-2xx answer on the plain HTTP transport (mirrors the SDK's ``APIStatusError`` fields we use)."""
+
+    def __init__(self, status_code: int, body: bytes, headers: dict[str, str]):
+        super().__init__(f"HTTP {status_code}: {body[:200].decode('utf-8', 'replace')}")
+        self.status_code = int(status_code)
+        self.headers = headers
+
+
+class ConnectionFault(Exception):
+    """The plain HTTP transport could not send or receive (refused, reset, timed out)."""
+
+
+class _HTTPTransport:
+    """POST /chat/completions with ``http.client``: one keep-alive connection per thread, JSON in and out.
+
+    The CPU-light path for local servers (vLLM, Ollama, the benchmark's): about a tenth of the SDK's per-request
+    CPU (request transform, httpx, response models). No proxy support: use ``transport: sdk`` behind a proxy.
+    """
+
+    def __init__(self, base_url: str, api_key: str, timeout_s: float):
+        import urllib.parse
+
+        u = urllib.parse.urlsplit(base_url)
+        if u.scheme not in ("http", "https") or not u.hostname:
+            raise ValueError(f"base_url must be http(s)://host[:port]/path, got {base_url!r}")
+        self.https = u.scheme == "https"
+        self.host, self.port = u.hostname, u.port
+        self.path = (u.path.rstrip("/") or "") + "/chat/completions"
+        self.api_key = api_key  # read by _redact; never logged
+        self.timeout_s = timeout_s
+        self._headers = {"Content-Type": "application/json", "Accept": "application/json",
+                         "Authorization": f"Bearer {api_key}"}
+        self._local = threading.local()
+
+    def _conn(self):
+        import http.client
+
+        c = getattr(self._local, "conn", None)
+        if c is None:
+            cls = http.client.HTTPSConnection if self.https else http.client.HTTPConnection
+            c = self._local.conn = cls(self.host, self.port, timeout=self.timeout_s)
+        return c
+
+    def _drop(self) -> None:
+        c = getattr(self._local, "conn", None)
+        if c is not None:
+            c.close()
+        self._local.conn = None
+
+    def post(self, body: dict[str, Any]) -> dict[str, Any]:
+        import http.client
+
+        data = json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+        for fresh in (False, True):
+            reused = getattr(self._local, "conn", None) is not None
+            try:
+                c = self._conn()
+                c.request("POST", self.path, body=data, headers=self._headers)
+                resp = c.getresponse()
+                raw = resp.read()
+                break
+            except (http.client.RemoteDisconnected, BrokenPipeError, ConnectionResetError) as e:
+                self._drop()
+                if reused and not fresh:  # the server closed an idle keep-alive connection: reconnect once
+                    continue
+                raise ConnectionFault(f"{type(e).__name__}: {e}") from None
+            except (OSError, http.client.HTTPException) as e:  # refused, timed out, protocol garbage
+                self._drop()
+                raise ConnectionFault(f"{type(e).__name__}: {e}") from None
+        if resp.status >= 300:
+            raise HTTPStatusFault(resp.status, raw, {k.lower(): v for k, v in resp.getheaders()})
+        try:
+            obj = json.loads(raw)
+        except (ValueError, UnicodeDecodeError):
+            raise _GarbageReply(f"reply body is not JSON ({len(raw)} bytes)") from None
+        if not isinstance(obj, dict):
+            raise _GarbageReply(f"reply body is {type(obj).__name__}, not an object")
+        return obj
+
+
 class MissingAPIKeyError(RuntimeError):
     """The environment variable that should hold the API key is unset or empty (a configuration error)."""
 
@@ -152,6 +233,8 @@ class OpenAIChatModel(BaseChatModel):
         original_bytes: send an unmodified frame's file bytes unchanged when they are already in ``image_format``
             (an A2A JPEG with ``jpeg``): no decode, no re-encode, and the model sees the benchmark's exact bytes.
         max_concurrency: requests in flight to this server/model, shared by every role and episode using it.
+        transport: ``sdk`` (the ``openai`` client: proxies, the OpenAI API's extras) or ``http`` (``http.client``
+            keep-alive connections: a fraction of the SDK's CPU per request; for local servers).
         image_detail: optional OpenAI ``detail`` field (``low``/``high``/``auto``); omitted when ``None``.
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         max_tokens_field: request field for the token limit (``max_completion_tokens`` for models that want it).
@@ -181,7 +264,13 @@ class OpenAIChatModel(BaseChatModel):
         name: str | None = None,
         original_bytes: bool = True,
         max_concurrency: int = 16,
+        transport: str = "sdk",
     ) -> None:
+        if transport not in ("sdk", "http"):
+            raise ValueError(f"transport must be sdk or http, got {transport!r}")
+        if transport == "http" and base_url is None:
+            raise ValueError("transport http needs a base_url (use transport sdk for the OpenAI API)")
+        self.transport = transport
         fmt = image_format.lower().lstrip(".")
         if fmt not in ("png", "jpeg", "jpg"):
             raise ValueError(f"image_format must be png or jpeg, got {image_format!r}")
@@ -220,6 +309,11 @@ class OpenAIChatModel(BaseChatModel):
     @property
     def gate(self) -> ServerGate:
         return server_gate(self.base_url, self.model, self.max_concurrency)
+
+    @property
+    def image_encoding(self) -> tuple[str, int]:
+        """(format, quality) of the images this backend sends: TEA may have overlays encoded so elsewhere."""
+        return self.image_format, self.jpeg_quality
 
     @property
     def cache_tag(self) -> str:
@@ -262,6 +356,8 @@ class OpenAIChatModel(BaseChatModel):
     def load(self) -> "OpenAIChatModel":
         """Create the SDK client now (reads the key), so a missing key fails before any episode runs."""
         with self._lock:
+            if self._client is None and self.transport == "http":
+                self._client = _HTTPTransport(self.base_url, self._read_key(), self.timeout_s)
             if self._client is None:
                 import openai  # lazy: keeps `import tea.vlm` fast
 
@@ -332,9 +428,24 @@ class OpenAIChatModel(BaseChatModel):
 
     # ------------------------------------------------------------------ calls
 
+    def _create(self, kwargs: dict[str, Any]) -> Any:
+        """POST /chat/completions through the SDK client (its auth, timeouts, errors and response model) without
+        its request transform: ``chat.completions.create`` walks every message part against the typed schema,
+        ~5 ms of CPU per request with images; our body is already plain JSON of the documented shape. With
+        ``transport: http`` the plain transport sends it."""
+        body = {k: v for k, v in kwargs.items() if k != "extra_body"}
+        body.update(kwargs.get("extra_body") or {})
+        if isinstance(self._client, _HTTPTransport):
+            return self._client.post(body)
+        from openai.types.chat import ChatCompletion
+
+        return self._client.post("/chat/completions", body=body, cast_to=ChatCompletion)
+
     @staticmethod
     def _parse(resp: Any) -> tuple[str, int, int, str]:
-        """SDK result -> (text, prompt_tokens, completion_tokens, model). Anything else is garbage."""
+        """SDK result or JSON body -> (text, prompt_tokens, completion_tokens, model). Anything else is garbage."""
+        if isinstance(resp, dict):
+            resp = _as_obj(resp)
         choices = getattr(resp, "choices", None)
         if not isinstance(choices, list) or not choices:
             raise _GarbageReply(f"no choices in reply body ({type(resp).__name__})")
@@ -353,6 +464,15 @@ class OpenAIChatModel(BaseChatModel):
 
     def _retryable(self, exc: BaseException) -> tuple[bool, float | None]:
         """Is this a transient service fault? Also returns a server-suggested delay (Retry-After) if any."""
+        if isinstance(exc, (_GarbageReply, ConnectionFault)):
+            return True, None
+        if isinstance(exc, HTTPStatusFault):
+            if exc.status_code in RETRY_STATUS or exc.status_code >= 500:
+                try:
+                    return True, float(exc.headers.get("retry-after", ""))
+                except (TypeError, ValueError):
+                    return True, None
+            return False, None
         import openai
 
         if isinstance(exc, _GarbageReply):
@@ -398,7 +518,7 @@ class OpenAIChatModel(BaseChatModel):
             gate.acquire()
             exc: BaseException | None = None
             try:
-                resp = self._client.chat.completions.create(**kwargs)
+                resp = self._create(kwargs)
                 text, pt, ct, model = self._parse(resp)
             except Exception as e:  # classified below; non-transient errors re-raise unchanged
                 exc = e
@@ -453,3 +573,14 @@ class OpenAIChatModel(BaseChatModel):
 
 def _data_url(data: bytes, fmt: str) -> str:
     return f"data:{mime_type(fmt)};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+def _as_obj(d: Any) -> Any:
+    """A JSON body as attribute access (what ``_parse`` reads from SDK objects)."""
+    from types import SimpleNamespace
+
+    if isinstance(d, dict):
+        return SimpleNamespace(**{str(k): _as_obj(v) for k, v in d.items()})
+    if isinstance(d, list):
+        return [_as_obj(v) for v in d]
+    return d
