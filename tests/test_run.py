@@ -195,3 +195,25 @@ def test_threads_give_the_same_results_as_one_worker(split, tmp_path):
     one = Runner(make_cfg(split, tmp_path / "w1", "experiment=random")).run()
     two = Runner(make_cfg(split, tmp_path / "w2", "experiment=random", "workers=2")).run()
     assert (one["SR"], one["NE"], one["types"]) == (two["SR"], two["NE"], two["types"])
+
+
+def test_writer_runs_jobs_off_the_caller_and_reraises_on_join():
+    from tea.run import Writer
+
+    w = Writer(threads=2, max_pending=2)
+    seen = []
+    main = threading.get_ident()
+    fs = [w.submit(lambda i=i: seen.append((i, threading.get_ident() != main))) for i in range(5)]
+    Writer.join(fs)
+    assert sorted(i for i, _ in seen) == list(range(5)) and all(off for _, off in seen)
+    assert w.stats["jobs"] == 5
+
+    def boom():
+        raise OSError("disk full")
+
+    bad = [w.submit(boom), w.submit(lambda: None)]
+    with pytest.raises(OSError, match="disk full"):
+        Writer.join(bad)  # the episode is not renamed into place: its evidence would be missing
+    w.close()
+    inline = Writer(threads=0)
+    assert inline.submit(lambda: 7).result() == 7

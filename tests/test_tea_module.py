@@ -222,3 +222,78 @@ def test_area_threshold_change_is_not_served_stale_from_the_cache(tmp_path):
     b = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(tau_a=0.05), cache_dir=str(tmp_path))
     r = b.check(img, "[FORWARD]")
     assert len(r.tmap.segments) == 1 and r.cached["segments"] is True and seg.calls == 1
+
+
+def test_map_and_overlays_are_lazy(tmp_path):
+    img = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
+    reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
+    model = ScriptedChatModel([reply], cycle=True)
+    r = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
+    assert not r.map_image.decoded  # no rethink, no evidence yet: the map O was never drawn
+    assert not any(o.decoded for o in r.overlays)  # a model that never reads their pixels: never drawn either
+    expected = traversability_image(img, r.tmap.segments, [1], [2], (185, 225, 255), (210, 210, 255), 0.5)
+    assert np.array_equal(r.map_image.array, expected)  # drawn on demand, the same pixels
+    # warm classification cache: the overlays are not drawn at all
+    r2 = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
+    assert r2.cached["classification"] and not any(o.decoded for o in r2.overlays)
+    assert r2.overlays[0].digest == r.overlays[0].digest  # derived digests: stable without pixels
+    assert np.array_equal(r2.overlays[0].array, r.overlays[0].array)
+
+
+def test_overlay_and_map_digests_change_with_what_they_show(tmp_path):
+    img = np.zeros((H, W, 3), np.uint8)
+    seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
+    reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
+    a = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(), cache=False).check(img, "[STOP]")
+    b = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(c_u=(0, 0, 255)), cache=False).check(img, "[STOP]")
+    c = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(), cache=False).check(img + 1, "[STOP]")
+    assert a.overlays[0].digest != b.overlays[0].digest and a.map_image.digest == b.map_image.digest
+    assert a.overlays[0].digest != c.overlays[0].digest and a.map_image.digest != c.map_image.digest
+    assert a.overlays[0].digest != a.overlays[1].digest
+
+
+def test_tint_matches_the_float_formula_it_replaced():
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (60, 80, 3), dtype=np.uint8)
+    m = rng.random((60, 80)) < 0.4
+    for alpha in (0.5, 0.3, 0.7):
+        ref = img.copy()
+        ref[m] = np.clip((1 - alpha) * img[m].astype(np.float32) + alpha * np.float32([210, 210, 255]), 0, 255).astype(np.uint8)
+        assert np.array_equal(tint(img, m, (210, 210, 255), alpha), ref)
+    assert np.array_equal(tint(img, np.zeros((60, 80), bool), (1, 2, 3)), img)
+
+
+def test_draw_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
+    """Segmentation and overlay drawing in worker processes: the same masks and the same encoded bytes."""
+    import cv2
+
+    from tea.segment.superpixel import SuperpixelSegmenter
+    from tea.types import Frame, encode_array
+
+    img = np.random.default_rng(5).integers(0, 255, (90, 160, 3), dtype=np.uint8)
+    img[45:] //= 3
+    p = tmp_path / "f.jpg"
+    cv2.imwrite(str(p), img)
+
+    class Remote(ScriptedChatModel):
+        image_encoding = ("jpeg", 90)  # a backend that sends JPEG bytes: TEA has them made in the pool
+
+    segs = {}
+    for workers in (0, 1):
+        model = Remote(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
+        tea = TEAModule(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001), cache=False)
+        try:
+            r = tea.check(Frame.from_file(p), "[FORWARD]")
+            segs[workers] = ([s.mask for s in r.tmap.segments], [o.encoded("jpeg", 90)[0] for o in r.overlays])
+            if workers:
+                assert tea.pool.stats["jobs"] == 2 and tea.pool.stats["cpu_s"] > 0  # one segmentation, one drawing
+        finally:
+            tea.pool.close()
+    (m0, o0), (m1, o1) = segs[0], segs[1]
+    assert len(m0) == len(m1) >= 2 and all(np.array_equal(a, b) for a, b in zip(m0, m1))
+    assert o0 == o1  # the pool encodes exactly what the main process would
+    from tea.tea_module import draw_number
+
+    ref = encode_array(draw_number(tint(cv2.imread(str(p)), m0[0], (210, 210, 255), 0.5), 1), "jpeg", 90)
+    assert o1[0] == ref

@@ -111,6 +111,8 @@ class MockServer:
         self.stats: dict[str, Any] = {"requests": 0, "request_bytes": 0, "rejected": 0, "in_flight": 0,
                                       "max_in_flight": 0, "memo_hits": 0, "answer_s": 0.0, "image_bytes": 0,
                                       "images": 0}
+        self.admitted_at: list[float] = []  # time.monotonic() of every admission / 429 (tests check the pacing)
+        self.rejected_at: list[float] = []
         self.httpd = ThreadingHTTPServer((host, int(port)), self._handler())
         self.httpd.daemon_threads = True
         self._thread: threading.Thread | None = None
@@ -171,15 +173,14 @@ class MockServer:
         """True: admitted (a slot is held). False: rejected with 429."""
         with self._lock:
             self.stats["requests"] += 1
-            if self._reject_left > 0:
-                self._reject_left -= 1
+            if self._reject_left > 0 or (self.overload == "reject" and self.stats["in_flight"] >= self.max_concurrency):
+                self._reject_left = max(0, self._reject_left - 1)
                 self.stats["rejected"] += 1
-                return False
-            if self.overload == "reject" and self.stats["in_flight"] >= self.max_concurrency:
-                self.stats["rejected"] += 1
+                self.rejected_at.append(time.monotonic())
                 return False
         self._slots.acquire()
         with self._lock:
+            self.admitted_at.append(time.monotonic())
             self.stats["in_flight"] += 1
             self.stats["max_in_flight"] = max(self.stats["max_in_flight"], self.stats["in_flight"])
         return True

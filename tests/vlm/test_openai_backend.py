@@ -116,8 +116,9 @@ def server():
     s.close()
 
 
-@pytest.fixture
-def client(server, monkeypatch):
+@pytest.fixture(params=["sdk", "http"])
+def client(server, monkeypatch, request):
+    """Both transports must behave the same: retries, errors, bodies, secrets."""
     monkeypatch.setenv(KEY_ENV, SECRET)
     monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
     return OpenAIChatModel(
@@ -128,6 +129,7 @@ def client(server, monkeypatch):
         max_retries=3,
         backoff_s=0.01,
         backoff_max_s=0.05,
+        transport=request.param,
     )
 
 
@@ -194,9 +196,12 @@ def test_infrastructure_error_after_last_retry(client, server, fault):
 def test_client_errors_are_not_retried(client, server):
     import openai
 
+    from tea.vlm.openai_backend import HTTPStatusFault
+
     server.script.append("400")
-    with pytest.raises(openai.BadRequestError):
+    with pytest.raises((openai.BadRequestError, HTTPStatusFault)) as e:  # the SDK's error, or the plain transport's
         client.chat(_msgs())
+    assert e.value.status_code == 400
     assert len(server.requests) == 1 and client.stats["retries"] == 0 and client.stats["infra_errors"] == 0
 
 

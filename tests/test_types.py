@@ -1,0 +1,89 @@
+"""Frame: one image per step, decoded once, hashed once, encoded once per (format, quality); original bytes kept."""
+
+import hashlib
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+import tea.types as T
+from tea.types import Frame
+
+
+@pytest.fixture
+def jpeg_file(tmp_path):
+    img = np.random.default_rng(0).integers(0, 255, (36, 64, 3), dtype=np.uint8)
+    p = tmp_path / "frame_0'0.jpg"
+    cv2.imwrite(str(p), img)
+    return p
+
+
+def test_file_frame_keeps_original_bytes_and_decodes_lazily_once(jpeg_file, monkeypatch):
+    f = Frame.from_file(jpeg_file, tick=0)
+    raw = jpeg_file.read_bytes()
+    assert f.source == raw and f.source_format == "jpeg" and not f.decoded
+    assert f.encoded("jpeg", 95) == (raw, "jpeg")  # unmodified A2A frame: its own bytes, unchanged
+    assert not f.decoded  # ... without decoding it
+    assert f.digest == hashlib.sha256(b"encoded:" + raw).hexdigest()  # the bytes' hash, no pixels needed
+    calls = []
+    real = T._imdecode
+    monkeypatch.setattr(T, "_imdecode", lambda d, p: calls.append(1) or real(d, p))
+    a1, a2 = f.array, f.array
+    assert a1 is a2 and len(calls) == 1 and a1.shape == (36, 64, 3)
+    assert np.array_equal(a1, cv2.imread(str(jpeg_file)))
+    with pytest.raises(ValueError):
+        a1[0, 0, 0] = 1  # read-only: no consumer can change what another one sees
+
+
+def test_encodings_are_made_once_per_format_and_quality(jpeg_file, monkeypatch):
+    f = Frame.from_file(jpeg_file)
+    n = []
+    real = T.encode_array
+    monkeypatch.setattr(T, "encode_array", lambda *a, **k: n.append(a[1:]) or real(*a, **k))
+    png1, png2 = f.encoded("png"), f.encoded("png")
+    assert png1 is png2 and png1[1] == "png" and len(n) == 1
+    assert np.array_equal(cv2.imdecode(np.frombuffer(png1[0], np.uint8), cv2.IMREAD_COLOR), f.array)  # lossless
+    f.encoded("jpeg", 80, original=False)
+    f.encoded("jpeg", 80, original=False)
+    f.encoded("jpeg", 60, original=False)
+    assert len(n) == 3  # png, jpeg q80, jpeg q60
+    assert f.existing_encoding("jpeg")[0] == jpeg_file.read_bytes()  # the source first
+
+
+def test_array_and_lazy_frames():
+    img = np.full((8, 8, 3), 7, np.uint8)
+    f = Frame.of(img)
+    assert Frame.of(f) is f and f.digest == T.array_digest(img)
+    img[0, 0] = 0  # the caller's array stays writable; the frame holds a read-only view
+    made = []
+    lazy = Frame.lazy(lambda: made.append(1) or np.zeros((4, 4, 3), np.uint8), digest="d")
+    assert lazy.digest == "d" and not made  # derived digest: no drawing needed for cache keys
+    assert lazy.array.shape == (4, 4, 3) and lazy.array.shape == (4, 4, 3) and made == [1]
+    with pytest.raises(ValueError):
+        Frame()
+    with pytest.raises(ValueError, match="png or jpeg"):
+        f.encoded("gif")
+
+
+def test_concurrent_consumers_decode_once(jpeg_file, monkeypatch):
+    f = Frame.from_file(jpeg_file)
+    calls = []
+    real = T._imdecode
+    monkeypatch.setattr(T, "_imdecode", lambda d, p: calls.append(1) or real(d, p))
+    ts = [threading.Thread(target=lambda: f.array) for _ in range(8)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert len(calls) == 1
+
+
+def test_promised_encoding_is_used(jpeg_file):
+    class P:
+        def result(self):
+            return b"from-the-pool"
+
+    f = Frame.lazy(lambda: np.zeros((2, 2, 3), np.uint8), "x")
+    f.promise("jpeg", 90, P())
+    assert f.encoded("jpeg", 90) == (b"from-the-pool", "jpeg") and not f.decoded
