@@ -47,7 +47,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 CONF = ROOT / "conf"
-LIMIT: int | None = None
+IDS: list[str] | None = None
 POOL = 2
 
 
@@ -77,7 +77,20 @@ def _warm_one(args):
     return n, tea.stats["segment_cpu_s"]
 
 
-def warm_segments(root: Path, cache: Path, procs: int, limit: int | None = None) -> tuple[int, float, float]:
+def select(root: Path, limit: int | None, shortest: int | None) -> list[str] | None:
+    """Episode ids to run (None: all)."""
+    if not limit and not shortest:
+        return None
+    from tea.data.a2a import load_dataset
+    from tea.loop import reference_horizon
+
+    eps = load_dataset(root).episodes
+    if shortest:
+        eps = sorted(eps, key=lambda e: (min(reference_horizon(e), e.last_frame_tick), e.episode_id))[:shortest]
+    return sorted(e.episode_id for e in eps[:limit] if e)
+
+
+def warm_segments(root: Path, cache: Path, procs: int, ids: list[str] | None = None) -> tuple[int, float, float]:
     """Segment every frame up to the reference horizon into the shared cache (processes); (computed, wall, cpu)."""
     from multiprocessing import get_context
 
@@ -86,7 +99,7 @@ def warm_segments(root: Path, cache: Path, procs: int, limit: int | None = None)
 
     ds = load_dataset(root)
     jobs = [(str(cache), [(k, e.frames[k]) for k in range(min(reference_horizon(e), e.last_frame_tick) + 1)])
-            for e in ds.episodes[:limit]]
+            for e in ds.episodes if ids is None or e.episode_id in ids]
     t0 = time.perf_counter()
     with get_context("spawn").Pool(max(1, procs)) as pool:
         res = pool.map(_warm_one, jobs, chunksize=1)
@@ -129,7 +142,7 @@ def make_cfg(root: Path, out: Path, cache_dir: Path, url: str, overrides: list[s
             "dataset=a2a", f"dataset.root={root}", "vlm=vllm", f"vlm.base_url={url}", "vlm.model=mock",
             "vlm.name=heuristic@mock-server", "vlm.max_retries=8", f"out_dir={out}", f"name={out.name}",
             f"cache.dir={cache_dir}", "progress=false", "resume=false",
-            *([f"dataset.limit={LIMIT}"] if LIMIT else []), *overrides])
+            *([f"dataset.ids=[{','.join(IDS)}]"] if IDS else []), *overrides])
 
 
 def fresh_cache(bench: Path, tag: str, shared: Path) -> Path:
@@ -333,6 +346,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=Path(os.environ.get("TEA_CACHE", ROOT / ".cache" / "tea")),
                     help="shared cache root: the synthetic split and the warm segments")
     ap.add_argument("--limit", type=int, default=None, help="only the first N episodes of the split (quick looks)")
+    ap.add_argument("--shortest", type=int, default=None, metavar="N",
+                    help="only the N shortest episodes (by reference horizon): a shorter (a) on a busy machine")
     ap.add_argument("--skip-a", action="store_true", help="only (b) (no speedup, no identity check)")
     ap.add_argument("--skip-hf", action="store_true")
     ap.add_argument("--rss", type=int, default=0, metavar="N", help="also measure RSS over N episodes")
@@ -345,9 +360,10 @@ def main(argv=None) -> int:
     log(f"machine: {os.cpu_count()} CPUs, python {sys.version.split()[0]}; latency {a.latency_ms:.0f} ms, "
         f"server concurrency {a.server_concurrency}, (b) workers {a.workers}")
     root = split_root(a.cache, a.episodes_per_scene, a.seed)
-    n_computed, w_wall, w_cpu = warm_segments(root, a.cache, a.warm_procs, a.limit)
-    global LIMIT, POOL
-    LIMIT, POOL = a.limit, a.pool_workers
+    global IDS, POOL
+    IDS, POOL = select(root, a.limit, a.shortest), a.pool_workers
+    n_computed, w_wall, w_cpu = warm_segments(root, a.cache, a.warm_procs, IDS)
+    log(f"episodes: {'all' if IDS is None else len(IDS)} ({', '.join(IDS or [])})")
     log(f"split {root.name}; segment warm-up: {n_computed} frames segmented ({w_wall:.0f} s wall, {w_cpu:.0f} s CPU; "
         "0 when the cache was warm)")
     png, jpg = raw_frame_bytes(root)
