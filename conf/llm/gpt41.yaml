@@ -12,3 +12,6 @@ jpeg_quality: 95
 image_detail: null
 max_tokens_field: max_tokens
 batch_concurrency: 4
+original_bytes: true
+max_concurrency: 16
+transport: sdk

@@ -15,3 +15,6 @@ jpeg_quality: 95
 image_detail: null
 max_tokens_field: max_tokens
 batch_concurrency: 1
+original_bytes: true
+max_concurrency: 1
+transport: http
