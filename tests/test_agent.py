@@ -1,6 +1,5 @@
 """The concurrent (speculative) step: identical decisions and results to the sequential order."""
 
-import threading
 import time
 
 import numpy as np

@@ -3,7 +3,6 @@ the frame of a step is encoded once for every role; an A2A frame goes as its own
 
 import base64
 import threading
-import time
 
 import cv2
 import numpy as np
@@ -121,7 +120,6 @@ def test_a_step_encodes_its_frame_once_for_every_role_and_sends_original_jpeg(se
     encodes = []
     real = T.encode_array
     monkeypatch.setattr(T, "encode_array", lambda a, fmt="png", q=95: encodes.append(fmt) or real(a, fmt, q))
-    from tea.plan import PlanResult  # noqa: F401  (the decider only needs subtasks)
     from tea.types import Subtask
 
     subs = [Subtask(1, "walk", "always", "at the pots")]
