@@ -24,6 +24,7 @@ mode: online          # online: stop querying once the A2A verdict is fixed | re
 protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.evaluate.PROTOCOLS)
 workers: 1            # episodes in flight at once (threads; local models batch their calls across them)
 shard: null           # "i/n": run only shard i of n of the selected episodes, into <out_dir>/shard-i-of-n/ (tea-merge joins them)
+writer_threads: 2     # evidence images and GT metrics are written by these threads, off the step (0: inline)
 resume: true          # skip episodes whose evaluate.json exists; refuse a run folder made by another config
 progress: true
 
@@ -58,6 +59,8 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   in_both: non_traversable
   draw_zone_in_map: false
   max_attempts: 2
+  speculative: adaptive # classify while deciding: adaptive (unless the last decision rotated) | always | off; same results
+  pool_workers: 0       # processes for CPU segmentation + overlay drawing/encoding for a remote classifier (0: in-process)
 
 preflight:              # checked and loaded before the first episode (docs/fail_fast.md)
   enabled: true

@@ -44,14 +44,20 @@ class RecordedFrames:
     def __init__(self, episode: Episode):
         self.episode = episode
         self.last_tick = min(reference_horizon(episode), episode.last_frame_tick)
+        self._last = None  # (tick, Frame) handed to the agent last: evidence reuses its bytes and pixels
 
     def frame(self, tick: int):
         if tick not in self.episode.frames:
             raise FrameMissing(f"{self.episode.episode_id}: frame {format_time(tick)} is missing")
-        return self.episode.load_frame(tick)
+        f = self.episode.frame(tick)
+        self._last = (tick, f)
+        return f
 
     def image(self, tick: int):
-        return self.episode.load_frame(tick)
+        """The Frame the agent saw at ``tick`` (the recorded one: read again if it is not the last)."""
+        if self._last is not None and self._last[0] == tick:
+            return self._last[1]
+        return self.episode.frame(tick)
 
     def gt_traversability(self, tick: int, robot: str = "dog"):
         from tea.data.synth import load_gt_traversability
@@ -114,7 +120,7 @@ def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "onli
     verdict = None if closed else OnlineVerdict(episode, protocol, max_stops=REFERENCE_MAX_STOPS)
     stops = 0
     for k in range(0, frames.last_tick + 1):
-        rec = agent.act(state, k, frames.frame(k))
+        rec = agent.act(state, k, frames.frame(k))  # a Frame: decoded at most once, only if someone needs pixels
         run.records.append(rec)
         if on_step is not None:
             on_step(run, rec)

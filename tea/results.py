@@ -279,7 +279,7 @@ def run_summary(
     run_dir = Path(run_dir)
     scored: list[EpisodeResult] = []
     plan_failed: list[str] = []
-    calls = steps = 0
+    calls = steps = discarded = 0
     tcounts = tm.empty_counts()
     have_t = False
     missing: list[str] = []
@@ -294,6 +294,7 @@ def run_summary(
             info = json.loads((d / "episode.json").read_text())
             calls += info.get("calls", 0)
             steps += info.get("steps", 0)
+            discarded += info.get("speculative_discarded", 0)
             if info.get("error"):
                 plan_failed.append(ep.episode_id)
         if (d / "tea_metrics.json").exists():
@@ -304,6 +305,7 @@ def run_summary(
         model_calls=calls, agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
         plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
     )
+    summary["speculative_discarded"] = discarded  # classifications started with the frame, dropped on a rotation
     if have_t:
         summary["traversability"] = tm.report(tcounts)
     if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too

@@ -19,6 +19,7 @@ writes nothing, prints one line and exits non-zero (a multirun job is marked fai
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -27,7 +28,7 @@ import shutil
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,8 @@ _VOLATILE = (
     "dataset.root.progress", "sim.figure",
     *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
     "segmenter.device", "segmenter.points_per_batch",  # placement and batching of the same computation
+    "tea.speculative", "tea.pool_workers", "writer_threads",  # execution order only: decisions and results are identical
+    "vlm.max_concurrency", "llm.max_concurrency", "classifier.max_concurrency",
 )
 RUN_LOG = "run.log"
 _LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"
@@ -109,22 +112,31 @@ def step_json(rec) -> dict[str, Any]:
     }
 
 
-def save_evidence(ep_dir: Path, episode, rec, tea_cfg, image=None) -> None:
-    """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step."""
+def save_evidence(ep_dir: Path, episode, rec, tea_cfg, frame=None) -> None:
+    """Overlays O_i, the map with the zone drawn, both thoughts, S+ and S-: one case-study folder per step.
+
+    ``frame`` is the ``tea.types.Frame`` the agent saw (default: the episode's recorded frame). Bytes that exist
+    already are written as they are (the A2A frame's own JPEG; an overlay already encoded at the same JPEG quality);
+    everything else is encoded here, on a writer thread."""
     import cv2
 
     from tea.data.writer import atomic_write_json
-    from tea.tea_module import draw_zone, segment_overlays
+    from tea.tea_module import draw_zone
+    from tea.types import Frame
 
     res = rec.tea_result
     out = ep_dir / "evidence" / rec.time.replace("'", "_")
     out.mkdir(parents=True, exist_ok=True)
-    image = episode.load_frame(rec.tick) if image is None else image
-    cv2.imwrite(str(out / "image.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 92])
-    overlays = res.overlays if res.overlays is not None else segment_overlays(image, res.tmap.segments, tea_cfg.c_u, tea_cfg.alpha)
-    for i, o in enumerate(overlays, start=1):
-        cv2.imwrite(str(out / f"segment_{i:02d}.jpg"), o, [cv2.IMWRITE_JPEG_QUALITY, 85])
-    cv2.imwrite(str(out / "map.png"), draw_zone(res.map_image, tea_cfg.t_z, tea_cfg.b_z, tea_cfg.h_z))
+    frame = episode.frame(rec.tick) if frame is None else frame
+    (out / "image.jpg").write_bytes(frame.encoded("jpeg", 92)[0])  # an A2A JPEG: its own bytes
+    for i, o in enumerate(res.overlays or [], start=1):
+        if isinstance(o, Frame):  # the bytes the classifier was sent when they were JPEG, else encoded now
+            data = (o.existing_encoding("jpeg") or o.encoded("jpeg", 85))[0]
+        else:
+            data = cv2.imencode(".jpg", o, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+        (out / f"segment_{i:02d}.jpg").write_bytes(data)
+    cv2.imwrite(str(out / "map.png"), draw_zone(res.map_image, tea_cfg.t_z, tea_cfg.b_z, tea_cfg.h_z),
+                [cv2.IMWRITE_PNG_COMPRESSION, 1])
     atomic_write_json(out / "evidence.json", {
         "episode_id": episode.episode_id, "time": rec.time, "tick": rec.tick,
         "decided": rec.decision.action, "decision_thought": rec.decision.thought,
@@ -132,6 +144,55 @@ def save_evidence(ep_dir: Path, episode, rec, tea_cfg, image=None) -> None:
         "tea_thought": rec.tea_thought, "positive": res.tmap.positive, "negative": res.tmap.negative,
         "final": rec.action, "rethink_thought": rec.rethink.thought if rec.rethink else None,
     })
+
+
+class Writer:
+    """Evidence images and per-step ground-truth metrics, off the episode's hot path: a few writer threads and a
+    bounded queue (a producer blocks when ``max_pending`` jobs wait, so memory stays flat). ``join(futures)`` waits
+    for an episode's jobs and re-raises the first failure, so an episode folder is renamed into place only once
+    everything it should hold is on disk."""
+
+    def __init__(self, threads: int = 2, max_pending: int = 64):
+        self.threads = max(0, int(threads))
+        self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="tea-writer") if self.threads else None
+        self._slots = threading.BoundedSemaphore(max(1, int(max_pending)))
+        self._lock = threading.Lock()
+        self.stats = {"jobs": 0, "cpu_s": 0.0}  # the jobs' own thread CPU (benchmarks report it apart)
+
+    def _timed(self, fn, *args):
+        t0 = time.thread_time()
+        try:
+            return fn(*args)
+        finally:
+            with self._lock:
+                self.stats["jobs"] += 1
+                self.stats["cpu_s"] += time.thread_time() - t0
+
+    def submit(self, fn, *args) -> Future:
+        if self._pool is None:  # writer_threads=0: inline, as before
+            f: Future = Future()
+            try:
+                f.set_result(self._timed(fn, *args))
+            except BaseException as e:
+                f.set_exception(e)
+            return f
+        self._slots.acquire()
+        try:
+            f = self._pool.submit(self._timed, fn, *args)
+        except BaseException:
+            self._slots.release()
+            raise
+        f.add_done_callback(lambda _: self._slots.release())
+        return f
+
+    @staticmethod
+    def join(futures: list[Future]) -> None:
+        for f in futures:
+            f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 class Cancelled(Exception):
@@ -185,6 +246,7 @@ class Runner:
         self.stop = threading.Event()  # set on Ctrl-C: workers give up their episode at the next step
         self.infra_errors: list[dict[str, Any]] = []
         self.errors: list[dict[str, Any]] = []
+        self.writer = Writer(0)  # replaced by run(): each run has its own writer threads
 
     # ------------------------------------------------------------------ run folder
     def prepare(self) -> None:
@@ -246,7 +308,9 @@ class Runner:
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
         counts = self.new_tea_counts(episode)
+        counts_lock = threading.Lock()
         n_evidence = 0
+        jobs: list[Future] = []  # this episode's evidence and metric writes, joined before the folder is renamed
 
         def on_step(run, rec):
             nonlocal n_evidence
@@ -254,18 +318,28 @@ class Runner:
                 raise Cancelled(episode.episode_id)
             if rec.tea_result is None:
                 return
-            if self.keep_evidence(rec) and n_evidence < self.cfg.evidence.max_per_episode:
-                save_evidence(tmp, episode, rec, self.tea_cfg, frames.image(rec.tick))
+            job_rec = copy.copy(rec)  # the jobs keep the step's masks and images; the run's record drops them now
+            rec.tea_result = None
+            if self.keep_evidence(job_rec) and n_evidence < self.cfg.evidence.max_per_episode:
+                jobs.append(self.writer.submit(save_evidence, tmp, episode, job_rec, self.tea_cfg,
+                                               frames.image(job_rec.tick)))
                 n_evidence += 1
             if counts is not None:
-                self.add_tea_counts(counts, frames, rec)
-            rec.tea_result = None
+                # closed loop: the simulator's GT exists for the current pose only, so it is taken now
+                gt = self.gt_traversability(frames, job_rec.tick) if frames.closed_loop else None
+                jobs.append(self.writer.submit(self.add_tea_counts, counts, frames, job_rec, counts_lock, gt))
 
         try:
             with EPISODES.track():  # local models' batching schedulers count the episodes in flight
                 run = run_episode(self.agent, episode, self.protocol, self.cfg.mode, on_step=on_step, frames=frames)
+            self.writer.join(jobs)
             return self.write_episode(episode, run, tmp, counts, frames)
         finally:
+            for f in jobs:  # an episode that stopped early: let its jobs finish before its folder goes
+                try:
+                    f.result()
+                except Exception:
+                    pass
             if tmp.exists():  # anything that stopped the episode before its rename: leave no half folder
                 shutil.rmtree(tmp, ignore_errors=True)
 
@@ -310,7 +384,8 @@ class Runner:
         else:
             res = evaluate_episode(episode, run.predictions, run.states_log, n_sub, self.protocol)
         extra = {"calls": run.calls, "steps": len(run.records), "wall_s": round(run.wall_s, 3), "error": run.error,
-                 "scene": episode.scene, "ground": episode.ground, "n_subtasks": subtask_count(episode, tmp)}
+                 "scene": episode.scene, "ground": episode.ground, "n_subtasks": subtask_count(episode, tmp),
+                 "speculative_discarded": run.state.speculative_discarded if run.state else 0}
         atomic_write_json(tmp / "episode.json", extra)
         results.write_evaluate(tmp, res)  # last: its presence marks the episode finished
         if final.exists():
@@ -331,18 +406,26 @@ class Runner:
 
         return tm.empty_counts()
 
-    def add_tea_counts(self, counts: dict[str, Any], frames, rec) -> None:
+    def gt_traversability(self, frames, tick: int):
+        try:
+            return frames.gt_traversability(tick, robot=self.cfg.metrics.gt_robot)
+        except (OSError, KeyError):
+            return None
+
+    def add_tea_counts(self, counts: dict[str, Any], frames, rec, lock: threading.Lock | None = None,
+                       gt=None) -> None:
         from tea import tea_metrics as tm
         from tea.geometry import zone_mask
 
         c = self.tea_cfg
-        try:
-            gt = frames.gt_traversability(rec.tick, robot=self.cfg.metrics.gt_robot)
-        except (OSError, KeyError):
+        if gt is None:
+            gt = self.gt_traversability(frames, rec.tick)
+        if gt is None:
             return
         zone = zone_mask(gt.shape[0], gt.shape[1], c.t_z, c.b_z, c.h_z)
-        tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), c.tau_plus,
-                    c.tau_minus, c.rule)
+        with lock or threading.Lock():
+            tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), c.tau_plus,
+                        c.tau_minus, c.rule)
 
     # ------------------------------------------------------------------ the run
     def preflight(self):
@@ -400,8 +483,11 @@ class Runner:
         for e in dataset.errors:
             log.warning("skipped broken episode: %s", e)
             self.errors.append({"episode": Path(e.path).name, "path": str(e.path), "reason": e.reason, "kind": "data"})
+        self.writer = Writer(int(self.cfg.get("writer_threads", 2)))
         self.tracker.start(str(self.cfg.name), plain_config(self.cfg))
         todo = [ep for ep in dataset.episodes if not self.finished(ep.episode_id)]
+        if int(self.cfg.workers) > 1:  # longest first: the last episodes to start are short, so the run ends sooner
+            todo.sort(key=lambda ep: -len(ep.frames))
         done_before = len(dataset.episodes) - len(todo)
         log.info("%d episodes: %d finished before, %d to run -> %s", len(dataset.episodes), done_before, len(todo), self.out)
         bar = _progress(len(todo), self.cfg.progress)
@@ -446,6 +532,7 @@ class Runner:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)  # running episodes stop at their next step
             bar.close()
+        self.writer.close()
         summary = self.summarise(dataset, interrupted)
         self.tracker.log_summary(summary)
         self.tracker.finish()
@@ -503,7 +590,9 @@ def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
     if plan_failed:
         print(f"plan failed (no usable subtask list; scored as no prediction): {len(plan_failed)}: "
               + ", ".join(plan_failed[:8]))
-    print(f"model calls: {summary.get('model_calls', 0)} over {summary.get('agent_steps', 0)} agent steps; "
+    discarded = summary.get("speculative_discarded") or 0
+    spec = f" (+{discarded} speculative classifications discarded on rotations)" if discarded else ""
+    print(f"model calls: {summary.get('model_calls', 0)} over {summary.get('agent_steps', 0)} agent steps{spec}; "
           f"results in {out}")
 
 

@@ -279,3 +279,25 @@ def test_multirun_job_with_a_bad_value_fails_and_the_other_completes(tiny, tmp_p
     failed = [d for d in sweep.rglob("*") if d.is_dir() and "abc" in d.name]
     # no run files for the failed job: at most the sweep's own record of the failure (tea.sweep writes job.json)
     assert all(sorted(f.name for f in d.iterdir()) in ([], ["job.json"]) for d in failed), failed
+
+
+def test_writer_runs_jobs_off_the_caller_and_reraises_on_join():
+    from tea.run import Writer
+
+    w = Writer(threads=2, max_pending=2)
+    seen = []
+    main = threading.get_ident()
+    fs = [w.submit(lambda i=i: seen.append((i, threading.get_ident() != main))) for i in range(5)]
+    Writer.join(fs)
+    assert sorted(i for i, _ in seen) == list(range(5)) and all(off for _, off in seen)
+    assert w.stats["jobs"] == 5
+
+    def boom():
+        raise OSError("disk full")
+
+    bad = [w.submit(boom), w.submit(lambda: None)]
+    with pytest.raises(OSError, match="disk full"):
+        Writer.join(bad)  # the episode is not renamed into place: its evidence would be missing
+    w.close()
+    inline = Writer(threads=0)
+    assert inline.submit(lambda: 7).result() == 7

@@ -275,15 +275,21 @@ def jpeg_problem(data: bytes) -> str | None:
 def decode_frame(path: Path | str):
     """A frame as a BGR uint8 array, decoded strictly: an unreadable, empty, truncated or undecodable file raises
     ``EpisodeError`` naming it (a data error for that episode, never a silently padded image)."""
-    import cv2  # lazy: keeps `import tea.data.a2a` fast
-    import numpy as np
-
     path = Path(path)
     try:
         data = path.read_bytes()
     except OSError as e:
         raise EpisodeError(path, f"unreadable frame: {e.strerror or e}") from None
-    problem = jpeg_problem(data)
+    return decode_frame_bytes(data, path)
+
+
+def decode_frame_bytes(data: bytes, path: Path | str | None = None):
+    """``decode_frame`` for bytes already read (``tea.types.Frame`` reads each file once)."""
+    import cv2
+    import numpy as np
+
+    path = Path(path) if path is not None else Path("<image bytes>")
+    problem = None if data[:8] == b"\x89PNG\r\n\x1a\n" else jpeg_problem(data)  # PNG: cv2 refuses a torn one
     if problem:
         raise EpisodeError(path, problem)
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)

@@ -248,21 +248,26 @@ class SimulatorFrames:
         self.last_tick = sim.max_ticks - 1
         self._tick: int | None = None
         self._img: np.ndarray | None = None
+        self._frame = None  # the tea.types.Frame of _img, handed to the agent
         self._ids: np.ndarray | None = None
         self._luts: dict[str, np.ndarray] = {}
 
     def frame(self, tick: int):
         if tick != self.sim.tick:
             raise RuntimeError(f"closed loop: frame for tick {tick} asked at simulator tick {self.sim.tick}")
-        self._img, self._ids = self.sim.observe()
-        self._tick = tick
-        return self._img
+        img, self._ids = self.sim.observe()
+        if img is not self._img or self._frame is None:  # the same pose gives the same array: keep its Frame (digest)
+            from tea.types import Frame
 
-    def image(self, tick: int) -> np.ndarray:
-        """The frame the agent saw at ``tick`` (evidence); only the current one is kept."""
-        if tick != self._tick or self._img is None:
+            self._frame = Frame.from_array(img, tick=tick)
+        self._img, self._tick = img, tick
+        return self._frame
+
+    def image(self, tick: int):
+        """The Frame the agent saw at ``tick`` (evidence); only the current one is kept."""
+        if tick != self._tick or self._frame is None:
             raise KeyError(f"closed loop keeps only the current frame (tick {self._tick}), asked {tick}")
-        return self._img
+        return self._frame
 
     def gt_traversability(self, tick: int, robot: str = "dog") -> np.ndarray:
         """Exact traversability mask of the current frame (1 / 0 / 255), rendered with it."""

@@ -82,6 +82,9 @@ class CachedChatModel(BaseChatModel):
     # ------------------------------------------------------------------ keys and files
 
     def key(self, messages: list[Message], gen: GenerationConfig) -> str:
+        # Images enter by content digest (each frame hashed once per step, whatever the number of roles and retries);
+        # the backend's cache_identity() names its image encoding, so a reply to lossy bytes is never served for
+        # lossless ones.
         return messages_digest(messages, extra=model_identity(self.inner) + "\x00" + gen_settings_json(gen))
 
     def path(self, key: str) -> Path:
@@ -140,7 +143,7 @@ class CachedChatModel(BaseChatModel):
             fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=p.parent)
             try:
                 with os.fdopen(fd, "w", encoding="utf-8") as f:
-                    json.dump(record, f, ensure_ascii=False)
+                    f.write(json.dumps(record, ensure_ascii=False))  # dumps: the C encoder (json.dump is pure Python)
                 os.replace(tmp, p)  # atomic: concurrent readers never see half a file
             except BaseException:
                 try:

@@ -4,6 +4,13 @@ Transport only: messages -> HTTP request -> reply text + usage. The SDK's own re
 so every retry is ours and counted in ``.stats``; after the last one an ``InfrastructureError`` is raised.
 The API key is read from the environment variable named by ``api_key_env`` when the client is first needed; it is
 handed to the SDK client and never stored on this object, logged, or shown by ``repr``.
+
+Many episodes in flight share one server: every backend instance (every role) talking to the same
+``(base_url, model)`` goes through one ``ServerGate``, which bounds the requests in flight (``max_concurrency``)
+and, when the server pushes back (429, 503), pauses the whole pool and halves its window (then widens it by one
+per window of successes: additive increase, multiplicative decrease), instead of letting the other requests keep
+hammering it. Images are encoded once per frame and format (``Frame.encoded``); an unmodified A2A frame is sent as
+its original JPEG bytes when ``original_bytes`` is on and the format is ``jpeg``.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from tea.types import Frame, encode_array, mime_type
 from tea.vlm.base import (
     BaseChatModel,
     ChatReply,
@@ -25,7 +33,7 @@ from tea.vlm.base import (
     GenerationConfig,
     InfrastructureError,
     Message,
-    encode_image,
+    is_image,
 )
 
 log = logging.getLogger(__name__)
@@ -34,6 +42,170 @@ log = logging.getLogger(__name__)
 DUMMY_API_KEY = "EMPTY"
 # Status codes worth retrying: request timeout, lock conflict, rate limit, and any server error.
 RETRY_STATUS = frozenset({408, 409, 429})
+
+
+# Status codes that mean "the server is overloaded": they slow the whole pool down, not only the one request.
+PUSHBACK_STATUS = frozenset({429, 503})
+
+
+class ServerGate:
+    """The requests in flight to one server/model, shared by every role and thread that uses it.
+
+    ``acquire`` blocks while ``window`` requests are in flight or while the pool is paused. ``push_back(delay)``
+    (a 429/503) pauses everyone for ``delay`` and halves the window; every ``window`` successes widen it by one,
+    up to ``limit``. ``max_in_flight`` records the most requests ever in flight at once (for tests and benchmarks).
+    """
+
+    def __init__(self, limit: int):
+        self.limit = max(1, int(limit))
+        self.window = self.limit
+        self.in_flight = 0
+        self.max_in_flight = 0
+        self.pushbacks = 0
+        self.paused_until = 0.0
+        self._ok = 0
+        self._cond = threading.Condition()
+
+    def acquire(self) -> None:
+        with self._cond:
+            while True:
+                wait = self.paused_until - time.monotonic()
+                if wait > 0:
+                    self._cond.wait(wait)
+                    continue
+                if self.in_flight < self.window:
+                    self.in_flight += 1
+                    self.max_in_flight = max(self.max_in_flight, self.in_flight)
+                    return
+                self._cond.wait()
+
+    def release(self, ok: bool = True) -> None:
+        with self._cond:
+            self.in_flight -= 1
+            if ok and self.window < self.limit:
+                self._ok += 1
+                if self._ok >= self.window:
+                    self.window += 1
+                    self._ok = 0
+            self._cond.notify_all()
+
+    def push_back(self, delay: float) -> None:
+        with self._cond:
+            self.pushbacks += 1
+            self.paused_until = max(self.paused_until, time.monotonic() + max(0.0, delay))
+            self.window = max(1, self.window // 2)
+            self._ok = 0
+            self._cond.notify_all()
+
+    def stats(self) -> dict[str, int]:
+        with self._cond:
+            return {"limit": self.limit, "window": self.window, "in_flight": self.in_flight,
+                    "max_in_flight": self.max_in_flight, "pushbacks": self.pushbacks}
+
+
+_GATES: dict[tuple[str, str], ServerGate] = {}
+_GATES_LOCK = threading.Lock()
+
+
+def server_gate(base_url: str | None, model: str, limit: int) -> ServerGate:
+    """The one gate of ``(base_url, model)``; the smallest ``limit`` asked for wins."""
+    key = ((base_url or "https://api.openai.com/v1").rstrip("/"), model)
+    with _GATES_LOCK:
+        g = _GATES.get(key)
+        if g is None:
+            g = _GATES[key] = ServerGate(limit)
+        elif limit < g.limit:
+            with g._cond:
+                g.limit = int(limit)
+                g.window = min(g.window, g.limit)
+        return g
+
+
+def reset_gates() -> None:
+    """Forget every gate (tests, benchmarks that start a fresh server on a reused port)."""
+    with _GATES_LOCK:
+        _GATES.clear()
+
+
+class HTTPStatusFault(Exception):
+    """A non-2xx answer on the plain HTTP transport (mirrors the SDK's ``APIStatusError`` fields we use)."""
+
+    def __init__(self, status_code: int, body: bytes, headers: dict[str, str]):
+        super().__init__(f"HTTP {status_code}: {body[:200].decode('utf-8', 'replace')}")
+        self.status_code = int(status_code)
+        self.headers = headers
+
+
+class ConnectionFault(Exception):
+    """The plain HTTP transport could not send or receive (refused, reset, timed out)."""
+
+
+class _HTTPTransport:
+    """POST /chat/completions with ``http.client``: one keep-alive connection per thread, JSON in and out.
+
+    The CPU-light path for local servers (vLLM, Ollama, the benchmark's): about a tenth of the SDK's per-request
+    CPU (request transform, httpx, response models). No proxy support: use ``transport: sdk`` behind a proxy.
+    """
+
+    def __init__(self, base_url: str, api_key: str, timeout_s: float):
+        import urllib.parse
+
+        u = urllib.parse.urlsplit(base_url)
+        if u.scheme not in ("http", "https") or not u.hostname:
+            raise ValueError(f"base_url must be http(s)://host[:port]/path, got {base_url!r}")
+        self.https = u.scheme == "https"
+        self.host, self.port = u.hostname, u.port
+        self.path = (u.path.rstrip("/") or "") + "/chat/completions"
+        self.api_key = api_key  # read by _redact; never logged
+        self.timeout_s = timeout_s
+        self._headers = {"Content-Type": "application/json", "Accept": "application/json",
+                         "Authorization": f"Bearer {api_key}"}
+        self._local = threading.local()
+
+    def _conn(self):
+        import http.client
+
+        c = getattr(self._local, "conn", None)
+        if c is None:
+            cls = http.client.HTTPSConnection if self.https else http.client.HTTPConnection
+            c = self._local.conn = cls(self.host, self.port, timeout=self.timeout_s)
+        return c
+
+    def _drop(self) -> None:
+        c = getattr(self._local, "conn", None)
+        if c is not None:
+            c.close()
+        self._local.conn = None
+
+    def post(self, body: dict[str, Any]) -> dict[str, Any]:
+        import http.client
+
+        data = json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+        for fresh in (False, True):
+            reused = getattr(self._local, "conn", None) is not None
+            try:
+                c = self._conn()
+                c.request("POST", self.path, body=data, headers=self._headers)
+                resp = c.getresponse()
+                raw = resp.read()
+                break
+            except (http.client.RemoteDisconnected, BrokenPipeError, ConnectionResetError) as e:
+                self._drop()
+                if reused and not fresh:  # the server closed an idle keep-alive connection: reconnect once
+                    continue
+                raise ConnectionFault(f"{type(e).__name__}: {e}") from None
+            except (OSError, http.client.HTTPException) as e:  # refused, timed out, protocol garbage
+                self._drop()
+                raise ConnectionFault(f"{type(e).__name__}: {e}") from None
+        if resp.status >= 300:
+            raise HTTPStatusFault(resp.status, raw, {k.lower(): v for k, v in resp.getheaders()})
+        try:
+            obj = json.loads(raw)
+        except (ValueError, UnicodeDecodeError):
+            raise _GarbageReply(f"reply body is not JSON ({len(raw)} bytes)") from None
+        if not isinstance(obj, dict):
+            raise _GarbageReply(f"reply body is {type(obj).__name__}, not an object")
+        return obj
 
 
 class MissingAPIKeyError(RuntimeError):
@@ -64,8 +236,13 @@ class OpenAIChatModel(BaseChatModel):
         backoff_s, backoff_max_s, backoff_jitter: delay before retry n is
             ``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's
             ``Retry-After`` when that is not longer than ``backoff_max_s``.
-        image_format: ``png`` (lossless, overlay colours stay exact) or ``jpeg``.
+        image_format: ``png`` (lossless, overlay colours stay exact) or ``jpeg`` (overlays and the map as JPEG).
         jpeg_quality: quality for ``jpeg``.
+        original_bytes: send an unmodified frame's file bytes unchanged when they are already in ``image_format``
+            (an A2A JPEG with ``jpeg``): no decode, no re-encode, and the model sees the benchmark's exact bytes.
+        max_concurrency: requests in flight to this server/model, shared by every role and episode using it.
+        transport: ``sdk`` (the ``openai`` client: proxies, the OpenAI API's extras) or ``http`` (``http.client``
+            keep-alive connections: a fraction of the SDK's CPU per request; for local servers).
         image_detail: optional OpenAI ``detail`` field (``low``/``high``/``auto``); omitted when ``None``.
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         max_tokens_field: request field for the token limit (``max_completion_tokens`` for models that want it).
@@ -93,7 +270,15 @@ class OpenAIChatModel(BaseChatModel):
         extra_body: dict[str, Any] | None = None,
         batch_concurrency: int = 4,
         name: str | None = None,
+        original_bytes: bool = True,
+        max_concurrency: int = 16,
+        transport: str = "sdk",
     ) -> None:
+        if transport not in ("sdk", "http"):
+            raise ValueError(f"transport must be sdk or http, got {transport!r}")
+        if transport == "http" and base_url is None:
+            raise ValueError("transport http needs a base_url (use transport sdk for the OpenAI API)")
+        self.transport = transport
         fmt = image_format.lower().lstrip(".")
         if fmt not in ("png", "jpeg", "jpg"):
             raise ValueError(f"image_format must be png or jpeg, got {image_format!r}")
@@ -114,6 +299,10 @@ class OpenAIChatModel(BaseChatModel):
         self.max_tokens_field = max_tokens_field
         self.extra_body = dict(extra_body) if extra_body else None
         self.batch_concurrency = max(1, int(batch_concurrency))
+        self.original_bytes = bool(original_bytes)
+        if int(max_concurrency) < 1:
+            raise ValueError("max_concurrency must be >= 1")
+        self.max_concurrency = int(max_concurrency)
         self.name = name or f"openai:{model}"
         self.stats: dict[str, int] = {
             "calls": 0,
@@ -124,6 +313,15 @@ class OpenAIChatModel(BaseChatModel):
         }
         self._client: Any = None  # the SDK client: the only holder of the key
         self._lock = threading.Lock()
+
+    @property
+    def gate(self) -> ServerGate:
+        return server_gate(self.base_url, self.model, self.max_concurrency)
+
+    @property
+    def image_encoding(self) -> tuple[str, int]:
+        """(format, quality) of the images this backend sends: TEA may have overlays encoded so elsewhere."""
+        return self.image_format, self.jpeg_quality
 
     # ------------------------------------------------------------------ setup
 
@@ -160,6 +358,8 @@ class OpenAIChatModel(BaseChatModel):
     def load(self) -> "OpenAIChatModel":
         """Create the SDK client now (reads the key), so a missing key fails before any episode runs."""
         with self._lock:
+            if self._client is None and self.transport == "http":
+                self._client = _HTTPTransport(self.base_url, self._read_key(), self.timeout_s)
             if self._client is None:
                 import openai  # lazy: keeps `import tea.vlm` fast
 
@@ -195,17 +395,19 @@ class OpenAIChatModel(BaseChatModel):
         return json.dumps({
             "model": self.model, "image_format": self.image_format,
             "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
+            "original_bytes": self.original_bytes,  # an A2A frame sent as its own JPEG, not re-encoded
             "image_detail": self.image_detail, "max_tokens_field": self.max_tokens_field, "extra_body": body,
         }, sort_keys=True, default=str)
 
     # ------------------------------------------------------------------ request building
 
     def _image_url(self, img) -> str:
-        if self.image_format == "png":
-            data, mime = encode_image(img, ".png"), "image/png"
-        else:
-            data, mime = encode_image(img, ".jpg", self.jpeg_quality), "image/jpeg"
-        return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+        """A data URL; for a ``Frame`` built once per (format, quality, original) and kept on the frame, so the
+        decider, the classifier, a rethink and every retry reuse the same string."""
+        fmt, q, orig = self.image_format, self.jpeg_quality, self.original_bytes
+        if isinstance(img, Frame):
+            return img.memo(("data_url", fmt, q, orig), lambda: _data_url(*img.encoded(fmt, q, orig)))
+        return _data_url(encode_array(img, fmt, q), fmt)
 
     def to_openai_messages(self, messages: list[Message]) -> list[dict[str, Any]]:
         """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else)."""
@@ -218,7 +420,7 @@ class OpenAIChatModel(BaseChatModel):
             for p in m.content:
                 if isinstance(p, str):
                     parts.append({"type": "text", "text": p})
-                else:
+                elif is_image(p):
                     image_url: dict[str, Any] = {"url": self._image_url(p)}
                     if self.image_detail:
                         image_url["detail"] = self.image_detail
@@ -249,9 +451,24 @@ class OpenAIChatModel(BaseChatModel):
 
     # ------------------------------------------------------------------ calls
 
+    def _create(self, kwargs: dict[str, Any]) -> Any:
+        """POST /chat/completions through the SDK client (its auth, timeouts, errors and response model) without
+        its request transform: ``chat.completions.create`` walks every message part against the typed schema,
+        ~5 ms of CPU per request with images; our body is already plain JSON of the documented shape. With
+        ``transport: http`` the plain transport sends it."""
+        body = {k: v for k, v in kwargs.items() if k != "extra_body"}
+        body.update(kwargs.get("extra_body") or {})
+        if isinstance(self._client, _HTTPTransport):
+            return self._client.post(body)
+        from openai.types.chat import ChatCompletion
+
+        return self._client.post("/chat/completions", body=body, cast_to=ChatCompletion)
+
     @staticmethod
     def _parse(resp: Any) -> tuple[str, int, int, str]:
-        """SDK result -> (text, prompt_tokens, completion_tokens, model). Anything else is garbage."""
+        """SDK result or JSON body -> (text, prompt_tokens, completion_tokens, model). Anything else is garbage."""
+        if isinstance(resp, dict):
+            resp = _as_obj(resp)
         choices = getattr(resp, "choices", None)
         if not isinstance(choices, list) or not choices:
             raise _GarbageReply(f"no choices in reply body ({type(resp).__name__})")
@@ -270,6 +487,15 @@ class OpenAIChatModel(BaseChatModel):
 
     def _retryable(self, exc: BaseException) -> tuple[bool, float | None]:
         """Is this a transient service fault? Also returns a server-suggested delay (Retry-After) if any."""
+        if isinstance(exc, (_GarbageReply, ConnectionFault)):
+            return True, None
+        if isinstance(exc, HTTPStatusFault):
+            if exc.status_code in RETRY_STATUS or exc.status_code >= 500:
+                try:
+                    return True, float(exc.headers.get("retry-after", ""))
+                except (TypeError, ValueError):
+                    return True, None
+            return False, None
         import openai
 
         if isinstance(exc, _GarbageReply):
@@ -308,22 +534,29 @@ class OpenAIChatModel(BaseChatModel):
         kwargs = self._request_kwargs(messages, gen)
         self._bump("calls")
         attempts = self.max_retries + 1
+        gate = self.gate
         t0 = time.perf_counter()
         last: BaseException | None = None
         rejected: RequestRejected | None = None
         for attempt in range(1, attempts + 1):
+            gate.acquire()
+            exc: BaseException | None = None
             try:
-                resp = self._client.chat.completions.create(**kwargs)
+                resp = self._create(kwargs)
                 text, pt, ct, model = self._parse(resp)
-            except Exception as exc:  # classified below; non-transient errors re-raise unchanged
+            except Exception as e:  # classified below; non-transient errors re-raise unchanged
+                exc = e
+            finally:
+                gate.release(ok=exc is None)  # the slot is free before any backoff sleep
+            if exc is not None:
                 retry, retry_after = self._retryable(exc)
                 if not retry:
                     import openai
 
-                    if not isinstance(exc, openai.APIStatusError):
-                        raise
+                    if not isinstance(exc, (openai.APIStatusError, HTTPStatusFault)):
+                        raise exc
                     # not retried, but still redacted: a 400/401 body may echo the Authorization header; raised
-                    # after this block so the SDK error is not even kept as __context__
+                    # after this block so the transport's error is not even kept as __context__
                     rejected = RequestRejected(
                         self._redact(f"{self.name} at {self.url}: {type(exc).__name__}: {exc}")[:500],
                         getattr(exc, "status_code", None),
@@ -338,7 +571,10 @@ class OpenAIChatModel(BaseChatModel):
                 log.warning(
                     "%s: attempt %d/%d failed (%s); retrying in %.2fs", self.name, attempt, attempts, reason, delay
                 )
-                time.sleep(delay)
+                if getattr(exc, "status_code", None) in PUSHBACK_STATUS:
+                    gate.push_back(delay)  # the whole pool waits; this request waits in acquire() with the rest
+                else:
+                    time.sleep(delay)  # a fault of this request (timeout, dropped connection): only it waits
                 continue
             self._bump("prompt_tokens", pt)
             self._bump("completion_tokens", ct)
@@ -361,6 +597,7 @@ class OpenAIChatModel(BaseChatModel):
         ) from cause
 
     def chat_batch(self, requests: list[ChatRequest]) -> list[ChatReply]:
+        # The gate bounds what reaches the server whatever batch_concurrency is.
         if len(requests) <= 1 or self.batch_concurrency == 1:
             return [self.chat(r.messages, r.gen) for r in requests]
         if self._client is None:
@@ -368,3 +605,18 @@ class OpenAIChatModel(BaseChatModel):
         # A server batches concurrent requests itself (vLLM continuous batching); order is preserved.
         with ThreadPoolExecutor(max_workers=min(self.batch_concurrency, len(requests))) as pool:
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
+
+
+def _data_url(data: bytes, fmt: str) -> str:
+    return f"data:{mime_type(fmt)};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+def _as_obj(d: Any) -> Any:
+    """A JSON body as attribute access (what ``_parse`` reads from SDK objects)."""
+    from types import SimpleNamespace
+
+    if isinstance(d, dict):
+        return SimpleNamespace(**{str(k): _as_obj(v) for k, v in d.items()})
+    if isinstance(d, list):
+        return [_as_obj(v) for v in d]
+    return d

@@ -116,8 +116,9 @@ def server():
     s.close()
 
 
-@pytest.fixture
-def client(server, monkeypatch):
+@pytest.fixture(params=["sdk", "http"])
+def client(server, monkeypatch, request):
+    """Both transports must behave the same: retries, errors, bodies, secrets."""
     monkeypatch.setenv(KEY_ENV, SECRET)
     monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
     return OpenAIChatModel(
@@ -128,6 +129,7 @@ def client(server, monkeypatch):
         max_retries=3,
         backoff_s=0.01,
         backoff_max_s=0.05,
+        transport=request.param,
     )
 
 
@@ -195,8 +197,8 @@ def test_client_errors_are_not_retried(client, server):
     from tea.vlm.openai_backend import RequestRejected
 
     server.script.append("400")
-    with pytest.raises(RequestRejected, match=r"127\.0\.0\.1.*BadRequestError") as info:
-        client.chat(_msgs())
+    with pytest.raises(RequestRejected, match=r"127\.0\.0\.1.*(BadRequestError|HTTPStatusFault)") as info:
+        client.chat(_msgs())  # the SDK's error or the plain transport's, redacted and not kept as the cause
     assert info.value.status == 400 and info.value.__cause__ is None
     assert len(server.requests) == 1 and client.stats["retries"] == 0 and client.stats["infra_errors"] == 0
 
