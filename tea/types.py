@@ -230,6 +230,14 @@ class Frame:
         except OSError as e:
             raise EpisodeError(p, f"unreadable frame: {e.strerror or e}") from None
         fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
+        if fmt == "jpeg":  # checked on read, not on decode: an agent that never needs pixels still meets a torn file
+            from tea.data.a2a import jpeg_problem
+
+            problem = jpeg_problem(data)
+            if problem:
+                raise EpisodeError(p, problem)
+        elif not data:
+            raise EpisodeError(p, "empty file")
         return cls(source=data, source_format=fmt, tick=tick, path=p) if fmt else cls(make=lambda: _imread(p), tick=tick, path=p)
 
     @classmethod
@@ -364,9 +372,11 @@ def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
 def _imread(p: Path) -> np.ndarray:
     import cv2
 
+    from tea.data.a2a import EpisodeError
+
     img = cv2.imread(str(p), cv2.IMREAD_COLOR)
     if img is None:
-        raise OSError(f"{p}: unreadable image")
+        raise EpisodeError(p, "unreadable image (neither JPEG nor PNG, and cv2 could not decode it)")
     return img
 
 

@@ -112,7 +112,7 @@ def test_frame_at_a_recorded_pose_is_the_generators_frame(sim_episodes, scenes):
             assert np.array_equal(cv2.imread(str(png), cv2.IMREAD_UNCHANGED).astype(np.uint16), ids)
         # what the agent gets at tick 0 is exactly the open-loop frame
         frames = SimulatorFrames(sim)
-        assert np.array_equal(frames.frame(0), ep.load_frame(0))
+        assert np.array_equal(frames.frame(0).array, ep.load_frame(0))  # a tea.types.Frame, as open loop gives
         from tea.data.synth import load_gt_traversability
 
         assert np.array_equal(frames.gt_traversability(0), load_gt_traversability(ep.path, 0))
