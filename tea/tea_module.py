@@ -407,8 +407,12 @@ class TEAModule:
                    json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
                                c.t_z, c.b_z, c.h_z]))
 
+        # the closure holds the masks, not ``tmap``: tmap.image is this frame, and a tmap <-> closure cycle would keep
+        # every step's masks alive until a full garbage collection (RSS grew ~45 MB per 4 episodes)
+        segs, pos, neg = tmap.segments, list(tmap.positive), list(tmap.negative)
+
         def make() -> np.ndarray:
-            img = traversability_image(frame.array, tmap.segments, tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha)
+            img = traversability_image(frame.array, segs, pos, neg, c.c_plus, c.c_minus, c.alpha)
             return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
 
         return Frame.lazy(make, d)
