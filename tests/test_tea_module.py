@@ -297,3 +297,38 @@ def test_draw_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
 
     ref = encode_array(draw_number(tint(cv2.imread(str(p)), m0[0], (210, 210, 255), 0.5), 1), "jpeg", 90)
     assert o1[0] == ref
+
+
+def test_a_result_frees_its_masks_without_the_cycle_collector():
+    """No reference cycle through the lazy map: a step's masks go as soon as its result does (flat memory)."""
+    import gc
+    import weakref
+
+    class Fresh:
+        name = "fresh"
+
+        def segment(self, image):
+            m = np.zeros(image.shape[:2], bool)
+            m[200:] = True
+            return [Segment(m)]
+
+        def config_key(self):
+            return "fresh"
+
+    class Model:  # keeps no record of the messages (a ScriptedChatModel does: it would hold the overlays)
+        name = "m"
+
+        def chat(self, messages, gen=None):
+            from tea.vlm.base import ChatReply
+
+            return ChatReply("<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
+
+    tea = TEAModule(Fresh(), Model(), TEAConfig(), cache=False)
+    gc.disable()
+    try:
+        r = tea.check(np.zeros((H, W, 3), np.uint8), "[STOP]")
+        ref = weakref.ref(r.tmap.segments[0].mask)
+        del r
+        assert ref() is None
+    finally:
+        gc.enable()
