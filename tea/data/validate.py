@@ -26,6 +26,7 @@ from tea.data.a2a import (
     find_ground_file,
     frames_problem,
     info_problems,
+    jpeg_problem,
     label_problems,
     list_frames,
     load_ground_categories,
@@ -100,13 +101,9 @@ def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE) -> str | 
         data = Path(path).read_bytes()
     except OSError as e:
         return f"unreadable file: {e.strerror or e}"
-    if not data:
-        return "empty file"
-    if data[:2] != b"\xff\xd8":
-        return "not JPEG data (no start-of-image marker)"
-    # Check before decoding: libjpeg "decodes" a truncated file into a grey-padded image (and spams stderr).
-    if b"\xff\xd9" not in data[-64:]:
-        return "truncated JPEG (no end-of-image marker)"
+    problem = jpeg_problem(data)  # before decoding: libjpeg "decodes" a truncated file into grey padding
+    if problem:
+        return problem
     # Grayscale output still entropy-decodes the whole file (so corrupt data fails) at about half the cost.
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
     if img is None:
