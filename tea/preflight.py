@@ -151,7 +151,7 @@ def check_tracker(tracker: Any) -> None:
         return
     if importlib.util.find_spec("wandb") is None:
         raise PreflightError("tracker=wandb: the wandb package is not installed (pip install wandb), or use tracker=none")
-    mode = os.environ.get("WANDB_MODE") or getattr(tracker, "mode", None) or "online"
+    mode = getattr(tracker, "mode", None) or "online"  # the config resolves WANDB_MODE (conf/tracker/wandb.yaml)
     if mode == "online" and not _wandb_logged_in():
         raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb login`), "
                              "or WANDB_MODE=offline / tracker.mode=offline, or tracker=none")
