@@ -13,10 +13,9 @@ CONF = Path(__file__).resolve().parent.parent / "conf"
 
 
 @pytest.fixture(scope="session")
-def split(tmp_path_factory):
-    from tea.data.synth import ensure_synthetic
-
-    return ensure_synthetic(tmp_path_factory.mktemp("synth"), episodes_per_scene=1, seed=3, scenes=["farm", "village"])
+def split(synth_split):
+    """The shared two-episode synthetic split (tests/conftest.py): generated once per session."""
+    return synth_split
 
 
 def make_cfg(split, out, *overrides):
