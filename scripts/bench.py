@@ -106,10 +106,11 @@ def warm_segments(root: Path, cache: Path, procs: int, ids: list[str] | None = N
     return sum(r[0] for r in res), time.perf_counter() - t0, sum(r[1] for r in res)
 
 
-def start_server(latency_ms: float, concurrency: int) -> tuple[subprocess.Popen, str]:
+def start_server(latency_ms: float, concurrency: int, memo: Path | None = None) -> tuple[subprocess.Popen, str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     p = subprocess.Popen([sys.executable, "-m", "tea.vlm.mock_server", "--latency-ms", str(latency_ms),
-                          "--max-concurrency", str(concurrency)], stdout=subprocess.PIPE, text=True, env=env)
+                          "--max-concurrency", str(concurrency), *(["--memo", str(memo)] if memo else [])],
+                         stdout=subprocess.PIPE, text=True, env=env)
     line = p.stdout.readline().strip()
     if not line.startswith("listening "):
         p.kill()
@@ -122,6 +123,14 @@ def server_stats(url: str) -> dict:
 
     with urllib.request.urlopen(url + "/stats", timeout=10) as r:
         return json.loads(r.read())
+
+
+def save_server_memo(url: str) -> int:
+    import urllib.request
+
+    req = urllib.request.Request(url + "/memo/save", data=b"", method="POST")
+    with urllib.request.urlopen(req, timeout=60) as r:
+        return int(json.loads(r.read())["saved"])
 
 
 # ----------------------------------------------------------------------------- one run
@@ -330,12 +339,41 @@ def rss_run(n_episodes: int, root: Path, bench: Path, shared: Path, url: str, wo
         f"growth after pass 1 {end - after_first:+.0f} MB, from start {end - start:+.0f} MB")
 
 
+# ----------------------------------------------------------------------------- server warm-up
+
+
+def server_warm(root: Path, a, url: str, memo: Path, b_overrides: list[str]) -> None:
+    """Fill the server's memo with (b)'s requests once (an untimed (b) run, like the segment warm-up): the
+    stand-in's compute is model compute, which a real server does on its own machine, and on a 2-core box it would
+    otherwise take the client's cores. (a) needs none: sequential, its server compute hides in the latency on the
+    idle core. A marker beside the memo file records what was warmed; a warm memo skips this."""
+    marker = memo.with_name(memo.name + ".warm.json")
+    want = {"ids": IDS, "b": b_overrides}
+    if memo.exists() and marker.exists():
+        try:
+            if json.loads(marker.read_text()) == want:
+                log(f"server warm-up: skipped (memo {memo.name} already holds (b)'s replies)")
+                return
+        except ValueError:
+            pass
+    t0 = time.perf_counter()
+    s0 = server_stats(url)
+    r = run_setting("warm", root, a.bench_dir, a.cache, url, b_overrides)
+    s1 = server_stats(url)
+    n = save_server_memo(url)
+    marker.write_text(json.dumps(want))
+    shutil.rmtree(r["out"], ignore_errors=True)
+    log(f"server warm-up: an untimed (b) run answered {s1['requests'] - s0['requests']} requests into the memo "
+        f"({time.perf_counter() - t0:.0f} s wall, server CPU {s1['process_cpu_s'] - s0['process_cpu_s']:.0f} s; "
+        f"{n} memo entries; skipped when warm)")
+
+
 # ----------------------------------------------------------------------------- main
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--episodes-per-scene", type=int, default=5, help="6 scenes: 5 -> 30 episodes")
+    ap.add_argument("--episodes-per-scene", type=int, default=10, help="6 scenes: 10 -> a 60-episode split")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--latency-ms", type=float, default=200.0)
     ap.add_argument("--workers", type=int, default=16, help="(b): episodes in flight = max_concurrency")
@@ -346,8 +384,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=Path(os.environ.get("TEA_CACHE", ROOT / ".cache" / "tea")),
                     help="shared cache root: the synthetic split and the warm segments")
     ap.add_argument("--limit", type=int, default=None, help="only the first N episodes of the split (quick looks)")
-    ap.add_argument("--shortest", type=int, default=None, metavar="N",
-                    help="only the N shortest episodes (by reference horizon): a shorter (a) on a busy machine")
+    ap.add_argument("--shortest", type=int, default=30, metavar="N",
+                    help="only the N shortest episodes (by reference horizon; 0: all), so (a) fits the time budget")
+    ap.add_argument("--no-server-warm", action="store_true",
+                    help="skip the server warm-up: (b) then pays the stand-in's compute on this machine's cores")
     ap.add_argument("--skip-a", action="store_true", help="only (b) (no speedup, no identity check)")
     ap.add_argument("--skip-hf", action="store_true")
     ap.add_argument("--rss", type=int, default=0, metavar="N", help="also measure RSS over N episodes")
@@ -369,14 +409,19 @@ def main(argv=None) -> int:
     png, jpg = raw_frame_bytes(root)
     log(f"raw frame bytes: PNG {png / 1e3:.0f} kB vs original JPEG {jpg / 1e3:.0f} kB ({png / jpg:.1f}x smaller)")
     a.bench_dir.mkdir(parents=True, exist_ok=True)
-    server, url = start_server(a.latency_ms, a.server_concurrency)
+    memo = a.bench_dir / f"server-memo-{root.name}.jsonl"
+    server, url = start_server(a.latency_ms, a.server_concurrency, memo)
     try:
         runs = {}
+        b_overrides = [o.format(workers=a.workers, pool=a.pool_workers) for o in SETTINGS["b"]]
+        if not a.no_server_warm:
+            server_warm(root, a, url, memo, b_overrides)
         for tag in (("b",) if a.skip_a else ("a", "b")):
             overrides = [o.format(workers=a.workers, pool=a.pool_workers) for o in SETTINGS[tag]]
             log(f"({tag}) {' '.join(overrides)}")
             r = runs[tag] = run_setting(tag, root, a.bench_dir, a.cache, url, overrides)
             log(describe(r))
+            save_server_memo(url)
         if a.rss:
             rss_run(a.rss, root, a.bench_dir, a.cache, url, a.workers)
     finally:

@@ -34,6 +34,7 @@ class DiskCache:
         self.dir = Path(root) / namespace if root else None
         self.hits = 0
         self.misses = 0
+        self._dirs: set[Path] = set()  # shard folders known to exist (a put skips their mkdir)
 
     def _path(self, key: str, suffix: str) -> Path:
         assert self.dir is not None
@@ -56,8 +57,15 @@ class DiskCache:
         p = self._path(key, suffix)
         tmp = p.with_name(f".{p.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            tmp.write_bytes(data)
+            if p.parent not in self._dirs:
+                p.parent.mkdir(parents=True, exist_ok=True)
+                self._dirs.add(p.parent)
+            try:
+                tmp.write_bytes(data)
+            except FileNotFoundError:  # the folder went away under us (a cache cleared mid-run)
+                self._dirs.discard(p.parent)
+                p.parent.mkdir(parents=True, exist_ok=True)
+                tmp.write_bytes(data)
             os.replace(tmp, p)
         except OSError as e:  # a full disk or a read-only cache costs speed, never the episode
             log.warning("cache %s: could not write %s: %s", self.dir, p.name, e)

@@ -29,18 +29,26 @@ def _frame_array(frame: Any) -> np.ndarray:
 
 
 def overlay_job(frame: Any, packed: np.ndarray, shape: tuple[int, int], c_u, alpha: float, fmt: str,
-                quality: int) -> tuple[list[bytes], float]:
-    """(frame bytes or array, bit-packed kept masks (m, ceil(h*w/8))) -> (encoded O_1..O_m', CPU seconds)."""
-    from tea.tea_module import draw_number, tint
-    from tea.types import encode_array
+                quality: int, as_data_url: bool = False) -> tuple[list, float]:
+    """(frame bytes or array, kept masks bit-packed (m, ceil(h*w/8)) or as segment-cache streams (a list of bytes,
+    ``tea.segment.base.stream_mask``)) -> (encoded O_1..O_m' as bytes, or as data URL strings with ``as_data_url``,
+    CPU seconds). One blend of the frame serves every overlay (``tint_all``)."""
+    from tea.segment.base import stream_mask
+    from tea.tea_module import draw_number, paste, tint_all
+    from tea.types import encode_array, make_data_url
 
     t0 = time.process_time()
     img = _frame_array(frame)
+    blended = tint_all(img, tuple(c_u), alpha)
     h, w = shape
-    out = []
-    for i in range(packed.shape[0]):
-        mask = np.unpackbits(packed[i], count=h * w).reshape(h, w).astype(bool)
-        out.append(encode_array(draw_number(tint(img, mask, tuple(c_u), alpha), i + 1), fmt, quality))
+    out: list = []
+    for i in range(len(packed)):
+        if isinstance(packed[i], (bytes, bytearray)):
+            mask = stream_mask(packed[i], (h, w))
+        else:
+            mask = np.unpackbits(packed[i], count=h * w).reshape(h, w)  # 0/1 bytes: a mask for cv2 as is
+        data = encode_array(draw_number(paste(img, blended, mask), i + 1), fmt, quality)
+        out.append(str(make_data_url(data, fmt)) if as_data_url else data)
     return out, time.process_time() - t0
 
 

@@ -28,16 +28,40 @@ def predicted_labels(tmap: TraversabilityMap, shape: tuple[int, int]) -> np.ndar
     return out
 
 
+# gt / pred value -> row / column of the 3x3 count table (1 -> 0, 0 -> 1, anything else -> 2); pred values other
+# than 1, 0 and 255 go to a tenth cell that is not reported (as the per-class counts never counted them)
+_ROW = np.full(256, 2, np.uint8)
+_ROW[1], _ROW[0] = 0, 1
+_COL = np.full(256, 3, np.uint8)
+_COL[1], _COL[0], _COL[255] = 0, 1, 2
+_CELLS = [(f"{g}_{p}", 3 * r + c) for r, g in enumerate("tn") for c, p in enumerate(("t", "n", "none"))]
+
+
+def cell_index(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """uint8 per pixel: 3 * row(gt) + column(pred), 10 where pred is no label (OpenCV LUTs: no index arrays)."""
+    import cv2
+
+    g = cv2.LUT(np.ascontiguousarray(gt, np.uint8), _ROW)
+    p = cv2.LUT(np.ascontiguousarray(pred, np.uint8), _COL)
+    idx = g * np.uint8(3)
+    idx += p
+    if cv2.minMaxLoc(p)[1] >= 3:  # an unknown pred value: in no cell
+        idx[p == 3] = 10
+    return idx
+
+
+def confusion_of(idx: np.ndarray, region: np.ndarray | None = None) -> dict[str, int]:
+    """The counts of ``confusion`` from a ``cell_index`` (one histogram)."""
+    import cv2
+
+    mask = None if region is None else np.ascontiguousarray(region, dtype=bool).view(np.uint8)
+    hist = cv2.calcHist([idx], [0], mask, [11], [0, 11]).ravel()  # float32: exact below 2^24 pixels
+    return {name: int(hist[i]) for name, i in _CELLS}
+
+
 def confusion(pred: np.ndarray, gt: np.ndarray, region: np.ndarray | None = None) -> dict[str, int]:
     """Pixel counts: gt{1,0} x pred{1,0,none} inside ``region`` (all pixels when None)."""
-    sel = np.ones(gt.shape, bool) if region is None else region
-    out = {}
-    for g, gname in ((1, "t"), (0, "n")):
-        gm = sel & (gt == g)
-        out[f"{gname}_t"] = int(np.count_nonzero(gm & (pred == 1)))
-        out[f"{gname}_n"] = int(np.count_nonzero(gm & (pred == 0)))
-        out[f"{gname}_none"] = int(np.count_nonzero(gm & (pred == 255)))
-    return out
+    return confusion_of(cell_index(pred, gt), region)
 
 
 def map_scores(c: Mapping[str, int]) -> dict[str, float | None]:
@@ -76,9 +100,9 @@ def empty_counts() -> dict[str, Any]:
 
 def add_step(counts: dict[str, Any], tmap: TraversabilityMap, gt: np.ndarray, zone: np.ndarray, action: str | None,
              predicted_alarm: bool, tau_plus: float, tau_minus: float, rule: str) -> None:
-    pred = predicted_labels(tmap, gt.shape)
+    idx = cell_index(predicted_labels(tmap, gt.shape), gt)
     for region_name, region in (("overall", None), ("zone", zone)):
-        for k, v in confusion(pred, gt, region).items():
+        for k, v in confusion_of(idx, region).items():
             counts[region_name][k] += v
     truth = gt_alarm(action, gt, zone, tau_plus, tau_minus, rule)
     key = ("tp" if truth else "fp") if predicted_alarm else ("fn" if truth else "tn")

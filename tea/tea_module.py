@@ -118,6 +118,26 @@ def tint(image: np.ndarray, mask: np.ndarray, color: BGR, alpha: float = 0.5) ->
     return out
 
 
+def tint_all(image: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
+    """The whole frame blended with ``color`` as ``tint`` blends masked pixels: the m overlays of a frame share one
+    blend and each only pastes its mask (``paste``), bit-identical to ``tint`` per mask."""
+    import cv2
+
+    colour = np.empty_like(image)
+    colour[:] = np.asarray(color, dtype=np.uint8)
+    return cv2.addWeighted(np.ascontiguousarray(image), 1.0 - alpha, colour, alpha, _TRUNC)
+
+
+def paste(image: np.ndarray, blended: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """A copy of ``image`` with ``blended``'s pixels where ``mask`` (bool, or 0/1 uint8) is set."""
+    import cv2
+
+    out = np.array(image, copy=True)
+    m8 = mask.view(np.uint8) if mask.dtype == bool else mask
+    cv2.copyTo(blended, np.ascontiguousarray(m8), out)
+    return out
+
+
 def draw_number(image: np.ndarray, n: int) -> np.ndarray:
     """The segment number in a white box in the top-left corner (in place, returns the image)."""
     import cv2
@@ -233,9 +253,15 @@ def draw_zone(image: "np.ndarray | Frame", t_z: float, b_z: float, h_z: float, c
 def zone_scores(tmap: TraversabilityMap, zone: np.ndarray) -> tuple[float, float]:
     """S+ = |(∪ G+ masks) ∩ Z| / |Z| and S- likewise (a pixel in overlapping masks counts once per union)."""
     shape = zone.shape
+    ys = np.flatnonzero(zone.any(axis=1))
+    if ys.size == 0:
+        return 0.0, 0.0
+    # Z is zero outside its rows, so the fractions over those rows are the fractions over the frame
+    y0, y1 = int(ys[0]), int(ys[-1]) + 1
+    z = zone[y0:y1]
     return (
-        zone_fraction(tmap.union(tmap.positive, shape), zone),
-        zone_fraction(tmap.union(tmap.negative, shape), zone),
+        zone_fraction(tmap.union(tmap.positive, shape, (y0, y1)), z),
+        zone_fraction(tmap.union(tmap.negative, shape, (y0, y1)), z),
     )
 
 
@@ -254,6 +280,12 @@ def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0
 
 
 # ----------------------------------------------------------------------------- the module
+
+
+def segment_shape(seg: Segment) -> tuple[int, int]:
+    """(h, w) of a segment's mask without unpacking a packed one."""
+    shape = getattr(seg, "shape", None)
+    return tuple(shape) if shape is not None else seg.mask.shape  # type: ignore[return-value]
 
 
 def _pool_image(frame: Frame):
@@ -389,7 +421,7 @@ class TEAModule:
             if self.seg_cache.enabled:
                 raw = pack_segments(segs)
                 self.seg_cache.put_bytes(key, raw, ".npz")
-        h, w = segs[0].mask.shape if segs else frame.shape[:2]
+        h, w = segment_shape(segs[0]) if segs else frame.shape[:2]
         keep = keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)
         kept = [segs[i] for i in keep]
         if raw is not None:
@@ -402,9 +434,13 @@ class TEAModule:
         """O_1..O_m' as lazy frames (drawn on first use), digests derived from frame, masks and colours."""
         c = self.cfg
         out = []
+
+        def blended() -> np.ndarray:  # one blend per frame, shared by its overlays (drawn only if one is drawn)
+            return frame.memo(("tint_all", tuple(c.c_u), c.alpha), lambda: tint_all(frame.array, c.c_u, c.alpha))
+
         for i, s in enumerate(segments, start=1):
             d = key_of("overlay", str(DRAW_VERSION), frame.digest, masks_key, str(i), json.dumps([c.c_u, c.alpha]))
-            out.append(Frame.lazy(lambda m=s.mask, i=i: draw_number(tint(frame.array, m, c.c_u, c.alpha), i), d))
+            out.append(Frame.lazy(lambda s=s, i=i: draw_number(paste(frame.array, blended(), s.mask), i), d))
         return out
 
     def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
@@ -442,11 +478,15 @@ class TEAModule:
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
             from tea.draw_pool import overlay_job
 
-            h, w = segments[0].mask.shape
-            packed = np.stack([np.packbits(s.mask.ravel()) for s in segments])
-            job = self.pool.submit(overlay_job, _pool_image(frame), packed, (h, w), c.c_u, c.alpha, enc[0], enc[1])
-            for i, o in enumerate(overlays):
-                o.promise(enc[0], enc[1], _Item(job, i))
+            h, w = segment_shape(segments[0])
+            if all(hasattr(s, "stream") for s in segments):  # cache entries' compressed streams: tiny to send
+                packed: Any = [s.stream for s in segments]
+            else:
+                packed = np.stack([s.packed_bits() for s in segments])
+            job = self.pool.submit(overlay_job, _pool_image(frame), packed, (h, w), c.c_u, c.alpha, enc[0], enc[1],
+                                   True)
+            for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
+                o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
         messages = classifier_messages(frame, overlays, c.robot_identity)
         raws = []
         cls = None
@@ -485,7 +525,7 @@ class TEAModule:
         c = self.cfg
         segs = est.tmap.segments
         if segs:
-            h, w = segs[0].mask.shape
+            h, w = segment_shape(segs[0])
             s_plus, s_minus = zone_scores(est.tmap, zone_mask(h, w, c.t_z, c.b_z, c.h_z))
         else:
             s_plus = s_minus = 0.0

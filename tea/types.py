@@ -7,6 +7,7 @@ integer milliseconds (``to_ms``), so 0.6 s or 12.4 s never miss because of float
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import re
 import threading
@@ -306,13 +307,31 @@ class Frame:
             with self._lock:
                 self._memo[key] = v
             return v
+        if v is None and ("url",) + key[1:] in self._memo:  # a promised data URL holds these bytes in base64
+            url = self.data_url(fmt, quality, original=False)
+            return self.memo(key, lambda: (base64.b64decode(url.split(",", 1)[1]), fmt))
         return self.memo(key, lambda: (encode_array(self.array, fmt, quality), fmt))
 
-    def promise(self, fmt: str, quality: int, pending: Any) -> None:
-        """Bytes for (fmt, quality) will come from ``pending.result()`` (made elsewhere, e.g. a worker process)."""
+    def data_url(self, fmt: str = "png", quality: int = 95, original: bool = True) -> "DataURL":
+        """``encoded(...)`` as a data URL, built once and kept (every role and retry sends the same string)."""
+        fmt = _norm_format(fmt)
+        if original and self.source is not None and self.source_format == fmt:
+            return self.memo(("url-source", fmt), lambda: make_data_url(self.source, fmt))
+        key = ("url", fmt, int(quality) if fmt == "jpeg" else None)
+        v = self._memo.get(key)
+        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there with make_data_url
+            v = DataURL(v.result())
+            with self._lock:
+                self._memo[key] = v
+            return v
+        return self.memo(key, lambda: make_data_url(self.encoded(fmt, quality, original=False)[0], fmt))
+
+    def promise(self, fmt: str, quality: int, pending: Any, as_data_url: bool = False) -> None:
+        """Bytes for (fmt, quality) will come from ``pending.result()`` (made elsewhere, e.g. a worker process);
+        with ``as_data_url`` the result is their data URL (base64 made there too)."""
         fmt = _norm_format(fmt)
         with self._lock:
-            self._memo.setdefault(("enc", fmt, int(quality) if fmt == "jpeg" else None), pending)
+            self._memo.setdefault(("url" if as_data_url else "enc", fmt, int(quality) if fmt == "jpeg" else None), pending)
 
     def existing_encoding(self, fmt: str) -> tuple[bytes, str] | None:
         """Bytes in ``fmt`` that exist already (the source, a cached or promised encoding), else None."""
@@ -320,7 +339,7 @@ class Frame:
         if self.source is not None and self.source_format == fmt:
             return self.source, fmt
         for key in list(self._memo):
-            if isinstance(key, tuple) and len(key) == 3 and key[0] == "enc" and key[1] == fmt:
+            if isinstance(key, tuple) and len(key) == 3 and key[0] in ("enc", "url") and key[1] == fmt:
                 return self.encoded(fmt, key[2] or 95, original=False)
         return None
 
@@ -341,6 +360,17 @@ class Frame:
 
 def mime_type(fmt: str) -> str:
     return _MIME[_norm_format(fmt)]
+
+
+class DataURL(str):
+    """A data URL made by ``make_data_url``: ASCII base64 after a fixed prefix, so JSON-safe by construction; request
+    bodies splice it in as is instead of having the JSON encoder scan it (``tea.vlm.openai_backend.dumps_body``)."""
+
+    __slots__ = ()
+
+
+def make_data_url(data: bytes, fmt: str) -> DataURL:
+    return DataURL(f"data:{mime_type(fmt)};base64,{base64.b64encode(data).decode('ascii')}")
 
 
 def array_digest(img: np.ndarray) -> str:
@@ -430,6 +460,58 @@ class Segment:
     def area(self) -> int:
         return int(np.count_nonzero(self.mask))
 
+    def rows(self, y0: int, y1: int) -> np.ndarray:
+        """Rows ``y0:y1`` of the mask (stage three reads only the alarming zone's rows)."""
+        return self.mask[y0:y1]
+
+    def packed_bits(self) -> np.ndarray:
+        """The mask bit-packed row-major (``np.packbits`` of the flat mask), as the segment cache and the draw
+        pool carry it."""
+        return np.packbits(np.ascontiguousarray(self.mask, dtype=bool).ravel())
+
+
+class PackedSegment(Segment):
+    """A segment as the segment cache holds it: the mask bit-packed and unpacked only on first use, the area from
+    the cache entry when it has one. On the hot path no whole mask is needed: stage one filters by area, the draw
+    pool gets the packed bits, stage three unpacks only the zone's rows."""
+
+    def __init__(self, packed: np.ndarray, shape: tuple[int, int], score: float = 1.0, label: str | None = None,
+                 area: int | None = None):
+        self.packed, self.shape = packed, (int(shape[0]), int(shape[1]))
+        self.score, self.label = score, label
+        self._area, self._mask = area, None
+
+    @property
+    def mask(self) -> np.ndarray:  # type: ignore[override]
+        m = self._mask
+        if m is None:  # two threads may both unpack: the same bytes, so the race is benign
+            h, w = self.shape
+            m = self._mask = np.unpackbits(self.packed, count=h * w).reshape(h, w).view(bool)
+        return m
+
+    @property
+    def area(self) -> int:
+        if self._area is None:
+            self._area = int(np.bitwise_count(self.packed).sum()) if hasattr(np, "bitwise_count") else super().area
+        return self._area
+
+    def rows(self, y0: int, y1: int) -> np.ndarray:
+        if self._mask is not None:
+            return self._mask[y0:y1]
+        h, w = self.shape
+        y0, y1 = max(0, y0), min(h, y1)
+        if y1 <= y0:
+            return np.zeros((0, w), dtype=bool)
+        b0, b1 = y0 * w, y1 * w  # bit range; unpack from the byte that holds b0
+        part = np.unpackbits(self.packed[b0 // 8 : (b1 + 7) // 8])[b0 % 8 : b0 % 8 + (b1 - b0)]
+        return part.reshape(y1 - y0, w).view(bool)
+
+    def packed_bits(self) -> np.ndarray:
+        return self.packed
+
+    def __repr__(self) -> str:
+        return f"PackedSegment(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
+
 
 @dataclass
 class TraversabilityMap:
@@ -442,10 +524,17 @@ class TraversabilityMap:
     raw: str = ""
     image: Any = field(default=None, repr=False)  # the map O: a lazy Frame (drawn on first use) or a BGR array
 
-    def union(self, numbers: list[int], shape: tuple[int, int]) -> np.ndarray:
-        out = np.zeros(shape, dtype=bool)
+    def union(self, numbers: list[int], shape: tuple[int, int], rows: tuple[int, int] | None = None) -> np.ndarray:
+        """The union of segments ``numbers`` (1-based); with ``rows=(y0, y1)`` only those rows of it."""
+        if rows is None:
+            out = np.zeros(shape, dtype=bool)
+            for n in numbers:
+                out |= self.segments[n - 1].mask
+            return out
+        y0, y1 = rows
+        out = np.zeros((max(0, y1 - y0), shape[1]), dtype=bool)
         for n in numbers:
-            out |= self.segments[n - 1].mask
+            out |= self.segments[n - 1].rows(y0, y1)
         return out
 
 

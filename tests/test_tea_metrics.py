@@ -63,3 +63,27 @@ def test_false_alarm_and_miss_counts_and_merge():
     r = tm.report(tm.merge(c, tm.empty_counts()))
     assert (r["alarm"]["fp"], r["alarm"]["fn"], r["alarm"]["tp"]) == (1, 1, 0)
     assert r["alarm"]["precision"] == 0.0 and r["alarm"]["recall"] == 0.0 and r["steps"] == 2
+
+
+def test_confusion_in_one_pass_equals_the_counting_definition():
+    import numpy as np
+
+    from tea.tea_metrics import confusion
+
+    def reference(pred, gt, region=None):
+        sel = np.ones(gt.shape, bool) if region is None else region
+        out = {}
+        for g, gname in ((1, "t"), (0, "n")):
+            gm = sel & (gt == g)
+            out[f"{gname}_t"] = int(np.count_nonzero(gm & (pred == 1)))
+            out[f"{gname}_n"] = int(np.count_nonzero(gm & (pred == 0)))
+            out[f"{gname}_none"] = int(np.count_nonzero(gm & (pred == 255)))
+        return out
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        gt = rng.choice(np.array([0, 1, 255, 7], np.uint8), (31, 47))
+        pred = rng.choice(np.array([0, 1, 255, 3], np.uint8), (31, 47))
+        region = rng.random((31, 47)) < 0.4
+        assert confusion(pred, gt) == reference(pred, gt)
+        assert confusion(pred, gt, region) == reference(pred, gt, region)

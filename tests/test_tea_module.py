@@ -332,3 +332,47 @@ def test_a_result_frees_its_masks_without_the_cycle_collector():
         assert ref() is None
     finally:
         gc.enable()
+
+
+def test_zone_scores_over_the_zone_rows_equal_the_whole_frame_computation():
+    import numpy as np
+
+    from tea.geometry import zone_fraction, zone_mask
+    from tea.tea_module import zone_scores
+    from tea.types import PackedSegment, Segment, TraversabilityMap
+
+    rng = np.random.default_rng(5)
+    h, w = 90, 157
+    segs = [Segment(rng.random((h, w)) < 0.4) for _ in range(4)]
+    packed = [PackedSegment(s.packed_bits(), (h, w)) for s in segs]
+    for t_z, b_z, h_z in ((0.32, 0.4, 0.1), (0.1, 0.9, 0.5), (0.5, 0.5, 1.0)):
+        z = zone_mask(h, w, t_z, b_z, h_z)
+        for ss in (segs, packed):
+            tm = TraversabilityMap(ss, [1, 3], [2, 3, 4])
+            want = (zone_fraction(tm.union([1, 3], (h, w)), z), zone_fraction(tm.union([2, 3, 4], (h, w)), z))
+            assert zone_scores(tm, z) == want
+
+
+def test_one_blend_per_frame_gives_the_overlays_tint_gives_and_the_pool_job_the_same_bytes_or_urls():
+    import base64
+
+    import numpy as np
+
+    from tea.draw_pool import overlay_job
+    from tea.tea_module import draw_number, paste, tint, tint_all
+    from tea.types import encode_array
+
+    rng = np.random.default_rng(6)
+    img = rng.integers(0, 256, (48, 80, 3), dtype=np.uint8)
+    masks = [rng.random((48, 80)) < p for p in (0.05, 0.5, 0.0)]
+    for alpha in (0.5, 0.3):
+        b = tint_all(img, (210, 210, 255), alpha)
+        for m in masks:
+            assert np.array_equal(paste(img, b, m), tint(img, m, (210, 210, 255), alpha))
+    packed = np.stack([np.packbits(m.ravel()) for m in masks])
+    want = [encode_array(draw_number(tint(img, m, (210, 210, 255), 0.5), i + 1), "jpeg", 90) for i, m in enumerate(masks)]
+    got, cpu = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90)
+    assert got == want and cpu >= 0
+    urls, _ = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90, True)
+    assert [base64.b64decode(u.split(",", 1)[1]) for u in urls] == want
+    assert all(u.startswith("data:image/jpeg;base64,") for u in urls)

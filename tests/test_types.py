@@ -87,3 +87,58 @@ def test_promised_encoding_is_used(jpeg_file):
     f = Frame.lazy(lambda: np.zeros((2, 2, 3), np.uint8), "x")
     f.promise("jpeg", 90, P())
     assert f.encoded("jpeg", 90) == (b"from-the-pool", "jpeg") and not f.decoded
+
+    from tea.types import DataURL, make_data_url
+
+    class U:
+        def result(self):
+            return str(make_data_url(b"url-from-the-pool", "jpeg"))
+
+    g = Frame.lazy(lambda: np.zeros((2, 2, 3), np.uint8), "y")
+    g.promise("jpeg", 90, U(), as_data_url=True)
+    url = g.data_url("jpeg", 90)
+    assert type(url) is DataURL and url is g.data_url("jpeg", 90)  # made once, kept
+    assert g.encoded("jpeg", 90) == (b"url-from-the-pool", "jpeg") and not g.decoded
+    assert g.existing_encoding("jpeg") == (b"url-from-the-pool", "jpeg")
+
+
+def test_packed_segment_is_the_segment_it_packs_rows_area_and_mask():
+    import numpy as np
+
+    from tea.types import PackedSegment, Segment
+
+    rng = np.random.default_rng(3)
+    for h, w in ((37, 61), (360, 640), (5, 3)):
+        m = rng.random((h, w)) < 0.3
+        seg = Segment(m, score=0.5, label="x")
+        p = PackedSegment(seg.packed_bits(), (h, w), 0.5, "x")
+        for y0, y1 in ((0, h), (h // 3, h - 1), (h - 2, h), (1, 2), (h, h + 4)):
+            assert np.array_equal(p.rows(y0, y1), m[y0:y1])
+        assert p._mask is None  # rows and area never unpacked the whole mask
+        assert p.area == int(m.sum()) and p._mask is None
+        assert np.array_equal(p.mask, m) and p.mask.flags.writeable and (p.score, p.label) == (seg.score, seg.label)
+
+
+def test_segment_pack_round_trip_keeps_areas_and_reads_old_entries_without_them():
+    import io
+    import json
+
+    import numpy as np
+
+    from tea.segment.base import pack_segments, unpack_segments
+    from tea.types import Segment
+
+    rng = np.random.default_rng(4)
+    segs = [Segment(rng.random((20, 30)) < p, score=p) for p in (0.2, 0.6)]
+    back = unpack_segments(pack_segments(segs))
+    assert [s.area for s in back] == [s.area for s in segs]
+    assert all(np.array_equal(a.mask, b.mask) and a.score == b.score for a, b in zip(back, segs))
+    # an entry written before areas were stored: the areas are counted from the bits
+    bits = np.packbits(np.stack([s.mask for s in segs]).reshape(2, -1), axis=1)
+    meta = {"format": 1, "shape": [20, 30], "scores": [0.2, 0.6], "labels": [None, None]}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, bits=bits, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+    old = unpack_segments(buf.getvalue())
+    assert old[0]._area is None
+    assert [s.area for s in old] == [s.area for s in segs]
+    assert all(np.array_equal(a.mask, b.mask) for a, b in zip(old, segs))

@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from tea.types import Segment
+from tea.types import PackedSegment, Segment
 
 
 @runtime_checkable
@@ -83,33 +83,123 @@ def sort_segments(segs: list[Segment]) -> list[Segment]:
 
 # --------------------------------------------------------------------------- cache serialisation
 
-_FORMAT = 1
+_FORMAT = 1  # a compressed .npz of all masks bit-packed (read, no longer written)
+_FORMAT2 = 2
+_MAGIC2 = b"TEASEG2\0"
 
 
 def pack_segments(segs: list[Segment]) -> bytes:
-    """Segments -> compact bytes (bit-packed masks in a compressed .npz). All masks must share one shape."""
+    """Segments -> compact bytes. All masks must share one shape.
+
+    Format 2: ``TEASEG2\\0``, a u32 length, a JSON header (shape, scores, labels, areas, the length and CRC-32 of
+    each mask's stream), then one zlib stream per mask of its bit-packed rows *bottom-up*. So a reader gets areas
+    without any mask, and stage three inflates only the prefix of each stream that holds the alarming zone's rows
+    (the bottom of the frame): a TEA step no longer inflates every mask of its frame (~1.3 ms per frame here)."""
+    import zlib
+
     if segs:
         shape = segs[0].mask.shape
         for s in segs:
             if s.mask.shape != shape or s.mask.ndim != 2:
                 raise ValueError(f"all masks must be 2-D with one shape; got {s.mask.shape} and {shape}")
-        bits = np.packbits(np.stack([np.asarray(s.mask, dtype=bool) for s in segs]).reshape(len(segs), -1), axis=1)
     else:
         shape = (0, 0)
-        bits = np.zeros((0, 0), dtype=np.uint8)
+    streams = [zlib.compress(np.packbits(np.asarray(s.mask, dtype=bool)[::-1].ravel()).tobytes(), 6) for s in segs]
     meta = {
-        "format": _FORMAT,
+        "format": _FORMAT2,
         "shape": list(shape),
         "scores": [float(s.score) for s in segs],
         "labels": [s.label for s in segs],
+        "areas": [int(s.area) for s in segs],
+        "sizes": [len(b) for b in streams],
+        "crc32": [zlib.crc32(b) for b in streams],
     }
-    buf = io.BytesIO()
-    np.savez_compressed(buf, bits=bits, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
-    return buf.getvalue()
+    head = json.dumps(meta, separators=(",", ":")).encode()
+    return b"".join([_MAGIC2, len(head).to_bytes(4, "little"), head, *streams])
+
+
+def stream_mask(stream: bytes, shape: tuple[int, int]) -> np.ndarray:
+    """A format-2 mask stream -> its (h, w) mask as 0/1 uint8 (top-down rows, C-contiguous, writable)."""
+    import zlib
+
+    h, w = shape
+    bits = np.frombuffer(zlib.decompress(stream), np.uint8)
+    return np.ascontiguousarray(np.unpackbits(bits, count=h * w).reshape(h, w)[::-1])
+
+
+class StoredSegment(Segment):
+    """A segment of a format-2 cache entry: its compressed stream, inflated whole only when the mask is used;
+    ``rows`` inflates just the stream's prefix down to the first row asked for (rows are stored bottom-up)."""
+
+    def __init__(self, stream: bytes, shape: tuple[int, int], score: float = 1.0, label: str | None = None,
+                 area: int = 0):
+        self.stream, self.shape = stream, (int(shape[0]), int(shape[1]))
+        self.score, self.label, self._area = score, label, int(area)
+        self._mask: np.ndarray | None = None
+
+    @property
+    def mask(self) -> np.ndarray:  # type: ignore[override]
+        m = self._mask
+        if m is None:  # two threads may both inflate: the same bytes, so the race is benign
+            m = self._mask = stream_mask(self.stream, self.shape).view(bool)
+        return m
+
+    @property
+    def area(self) -> int:
+        return self._area
+
+    def rows(self, y0: int, y1: int) -> np.ndarray:
+        import zlib
+
+        if self._mask is not None:
+            return self._mask[y0:y1]
+        h, w = self.shape
+        y0, y1 = max(0, y0), min(h, y1)
+        if y1 <= y0:
+            return np.zeros((0, w), dtype=bool)
+        n = (h - y0) * w  # bits from the bottom row up to row y0
+        raw = zlib.decompressobj().decompress(self.stream, (n + 7) // 8)
+        up = np.unpackbits(np.frombuffer(raw, np.uint8), count=n).reshape(h - y0, w)[::-1]
+        return np.ascontiguousarray(up[: y1 - y0]).view(bool)
+
+    def packed_bits(self) -> np.ndarray:
+        return np.packbits(self.mask.ravel())
+
+    def __repr__(self) -> str:
+        return f"StoredSegment(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
+
+
+def _unpack_v2(data: bytes) -> list[Segment]:
+    import zlib
+
+    n_head = int.from_bytes(data[8:12], "little")
+    meta = json.loads(data[12 : 12 + n_head].decode())
+    if meta.get("format") != _FORMAT2:
+        raise ValueError(f"unknown segment pack format {meta.get('format')!r}")
+    h, w = meta["shape"]
+    sizes, crcs = meta["sizes"], meta["crc32"]
+    n = len(meta["scores"])
+    if not (len(sizes) == len(crcs) == len(meta["labels"]) == len(meta["areas"]) == n):
+        raise ValueError("segment pack: header lists of different lengths")
+    if 12 + n_head + sum(sizes) != len(data):
+        raise ValueError(f"segment pack: {len(data)} bytes, the header describes {12 + n_head + sum(sizes)}")
+    out: list[Segment] = []
+    pos = 12 + n_head
+    for i in range(n):
+        stream = data[pos : pos + sizes[i]]
+        pos += sizes[i]
+        if zlib.crc32(stream) != crcs[i]:  # checked here: a mask inflated later must not fail mid-step
+            raise ValueError(f"segment pack: mask {i} fails its CRC")
+        out.append(StoredSegment(stream, (h, w), meta["scores"][i], meta["labels"][i], meta["areas"][i]))
+    return out
 
 
 def unpack_segments(data: bytes) -> list[Segment]:
-    """Inverse of ``pack_segments``; masks come back as writable bool arrays."""
+    """Inverse of ``pack_segments``: segments whose masks are unpacked (as writable bool arrays) only when used.
+    Format 2 gives ``StoredSegment``s; a format-1 entry (.npz) ``PackedSegment``s, areas counted from the bits
+    when the entry has none."""
+    if data[:8] == _MAGIC2:
+        return _unpack_v2(data)
     try:
         meta, bits = _read_pack_fast(data)
     except Exception:  # anything unexpected: numpy's own reader (which raises a clear error on a broken entry)
@@ -122,8 +212,12 @@ def unpack_segments(data: bytes) -> list[Segment]:
     n = len(meta["scores"])
     if n == 0:
         return []
-    masks = np.unpackbits(bits, axis=1, count=h * w).reshape(n, h, w).view(bool)  # 0/1 bytes: a bool view, no copy
-    return [Segment(mask=masks[i], score=meta["scores"][i], label=meta["labels"][i]) for i in range(n)]
+    if bits.shape != (n, (h * w + 7) // 8):
+        raise ValueError(f"segment pack: bits {bits.shape} do not fit {n} masks of {h}x{w}")
+    areas = meta.get("areas")
+    if not isinstance(areas, list) or len(areas) != n:
+        areas = [None] * n
+    return [PackedSegment(bits[i], (h, w), meta["scores"][i], meta["labels"][i], areas[i]) for i in range(n)]
 
 
 _NPY_SHAPE = re.compile(rb"'descr':\s*'\|u1',\s*'fortran_order':\s*False,\s*'shape':\s*\(([0-9, ]*)\)")

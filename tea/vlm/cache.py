@@ -17,7 +17,6 @@ import dataclasses
 import json
 import logging
 import os
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -69,6 +68,7 @@ class CachedChatModel(BaseChatModel):
         self.name = inner.name
         self.stats: dict[str, int] = {"hits": 0, "misses": 0, "writes": 0, "corrupt": 0, "bypassed": 0}
         self._lock = threading.Lock()
+        self._dirs: set[Path] = set()  # shard folders known to exist (a put skips their mkdir)
 
     def __repr__(self) -> str:
         return f"CachedChatModel({self.inner!r}, cache_dir={str(self.cache_dir)!r}, enabled={self.enabled})"
@@ -138,13 +138,19 @@ class CachedChatModel(BaseChatModel):
             "model": reply.model,
             "created": time.time(),
         }
+        # the temp name is unique per process and thread (no mkstemp: its random names cost more than the write)
+        tmp = os.path.join(p.parent, f".{key[:16]}.{os.getpid()}.{threading.get_ident()}.tmp")
         try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=p.parent)
+            if p.parent not in self._dirs:
+                p.parent.mkdir(parents=True, exist_ok=True)
+                self._dirs.add(p.parent)
             try:
-                with os.fdopen(fd, "w", encoding="utf-8") as f:
-                    f.write(json.dumps(record, ensure_ascii=False))  # dumps: the C encoder (json.dump is pure Python)
+                with open(tmp, "wb") as f:
+                    f.write(json.dumps(record, ensure_ascii=False).encode("utf-8"))  # dumps: the C encoder
                 os.replace(tmp, p)  # atomic: concurrent readers never see half a file
+            except FileNotFoundError:  # the folder went away under us (a cache cleared mid-run): once more
+                self._dirs.discard(p.parent)
+                raise
             except BaseException:
                 try:
                     os.unlink(tmp)

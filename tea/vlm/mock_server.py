@@ -3,12 +3,13 @@
 It simulates a model service: every request is admitted under a concurrency limit (``max_concurrency``; beyond it
 a request waits in a queue, or with ``overload="reject"`` is answered 429 with ``Retry-After``), answered after a
 fixed latency counted from admission (default 200 ms), and its reply comes from the rule-based heuristic stand-in
-(``tea.vlm.heuristic``) run on the request's decoded images. Replies are memoised by conversation content (texts and
-decoded pixels, not the bytes on the wire), so a PNG and a JPEG request for the same pixels share one answer and
-the server's own compute stays off the benchmark's critical path. ``reject_first=N`` answers the first N requests
-429, to test shared backoff.
+(``tea.vlm.heuristic``) run on the request's decoded images. Replies are memoised by the request body's bytes
+(sha1): a repeated request costs the server a hash, not a JSON parse, image decodes and the stand-in's compute, so a
+benchmark whose memo was filled beforehand measures the client, as against a model server on another machine. The
+memo can be kept in a JSONL file (``--memo FILE``: loaded at start, written by ``POST /memo/save``).
+``reject_first=N`` answers the first N requests 429, to test shared backoff.
 
-    python -m tea.vlm.mock_server --port 0 --latency-ms 200 --max-concurrency 16
+    python -m tea.vlm.mock_server --port 0 --latency-ms 200 --max-concurrency 16 [--memo FILE]
     # prints "listening http://127.0.0.1:PORT/v1", then serves until killed; GET /stats gives its counters
 
 Only for 127.0.0.1: there is no authentication and no limit on body size beyond what the OS gives.
@@ -46,18 +47,15 @@ def heuristic_model():
     return HeuristicVLM()
 
 
-def decode_messages(body: dict[str, Any]) -> tuple[list, str]:
-    """OpenAI chat messages -> (tea Messages with decoded BGR arrays, content key of texts and pixels)."""
+def decode_messages(body: dict[str, Any]) -> list:
+    """OpenAI chat messages -> tea Messages with decoded BGR arrays."""
     import cv2
 
-    from tea.types import array_digest
     from tea.vlm.base import Message
 
-    h = hashlib.sha256()
     out = []
     for m in body.get("messages", []):
         role = str(m.get("role", "user"))
-        h.update(b"\x00role:" + role.encode())
         content = m.get("content", "")
         parts: list = []
         for p in [content] if isinstance(content, str) else content or []:
@@ -72,14 +70,10 @@ def decode_messages(body: dict[str, Any]) -> tuple[list, str]:
                 if img is None:
                     raise ValueError("an image part does not decode")
                 parts.append(img)
-                h.update(b"\x00image:" + array_digest(img).encode())
-                continue
             else:
                 raise ValueError(f"unknown content part type {p.get('type')!r}")
-            h.update(b"\x00text:" + parts[-1].encode())
         out.append(Message(role, parts))
-    h.update(json.dumps([body.get("model"), body.get("temperature"), body.get("max_tokens")]).encode())
-    return out, h.hexdigest()
+    return out
 
 
 class MockServer:
@@ -95,6 +89,7 @@ class MockServer:
         reject_first: int = 0,
         retry_after_s: float = 0.05,
         answer: Callable[[list], str] | None = None,
+        memo_path: str | Path | None = None,
     ):
         if overload not in OVERLOAD:
             raise ValueError(f"overload must be one of {OVERLOAD}, got {overload!r}")
@@ -105,6 +100,9 @@ class MockServer:
         self._answer = answer
         self._model = None
         self._memo: dict[str, str] = {}
+        self.memo_path = Path(memo_path) if memo_path else None
+        if self.memo_path is not None and self.memo_path.exists():
+            self._memo.update(load_memo(self.memo_path))
         self._lock = threading.Lock()
         self._slots = threading.Semaphore(self.max_concurrency)
         self._reject_left = int(reject_first)
@@ -146,15 +144,33 @@ class MockServer:
 
     # ------------------------------------------------------------------ answering
 
-    def answer(self, body: dict[str, Any]) -> str:
-        messages, key = decode_messages(body)
+    def save_memo(self) -> int:
+        """Write the memo to ``memo_path`` (atomically); the number of entries."""
+        if self.memo_path is None:
+            raise ValueError("this server has no memo file (--memo)")
+        with self._lock:
+            items = list(self._memo.items())
+        self.memo_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.memo_path.with_name(self.memo_path.name + ".tmp")
+        with open(tmp, "w") as f:
+            for k, v in items:
+                f.write(json.dumps({"key": k, "text": v}) + "\n")
+        tmp.replace(self.memo_path)
+        return len(items)
+
+    def answer(self, raw: bytes) -> tuple[str, str]:
+        """(reply text, model name) for a request body; a body seen before costs one hash."""
+        key = hashlib.sha1(raw).hexdigest()
         with self._lock:
             hit = self._memo.get(key)
-            self.stats["images"] += sum(1 for m in messages for p in m.content if not isinstance(p, str))
-        if hit is not None:
-            with self._lock:
+            if hit is not None:
                 self.stats["memo_hits"] += 1
-            return hit
+        if hit is not None:
+            return hit, "mock"
+        body = json.loads(raw)
+        messages = decode_messages(body)
+        with self._lock:
+            self.stats["images"] += sum(1 for m in messages for p in m.content if not isinstance(p, str))
         t0 = time.perf_counter()
         if self._answer is not None:
             text = self._answer(messages)
@@ -167,7 +183,7 @@ class MockServer:
         with self._lock:
             self._memo[key] = text
             self.stats["answer_s"] += time.perf_counter() - t0
-        return text
+        return text, str(body.get("model", "mock"))
 
     def _admit(self) -> bool:
         """True: admitted (a slot is held). False: rejected with 429."""
@@ -195,6 +211,9 @@ class MockServer:
 
         class Handler(BaseHTTPRequestHandler):
             protocol_version = "HTTP/1.1"  # keep-alive, as a real server
+            # TCP_NODELAY, as uvicorn (vLLM) sets it: else the reply's body waits for the ACK of its headers, and the
+            # client's delayed ACK adds ~40 ms to every request
+            disable_nagle_algorithm = True
 
             def log_message(self, fmt, *args):  # quiet
                 pass
@@ -220,6 +239,12 @@ class MockServer:
             def do_POST(self):
                 n = int(self.headers.get("Content-Length") or 0)
                 raw = self.rfile.read(n)
+                if self.path.rstrip("/").endswith("/memo/save"):
+                    try:
+                        self._send(200, {"saved": server.save_memo()})
+                    except (OSError, ValueError) as e:
+                        self._send(400, {"error": {"message": str(e)}})
+                    return
                 with server._lock:
                     server.stats["request_bytes"] += len(raw)
                 if not self.path.rstrip("/").endswith("/chat/completions"):
@@ -231,14 +256,13 @@ class MockServer:
                     return
                 t0 = time.monotonic()
                 try:
-                    body = json.loads(raw)
-                    text = server.answer(body)
+                    text, model = server.answer(raw)
                     left = server.latency_s - (time.monotonic() - t0)
                     if left > 0:
                         time.sleep(left)
                     self._send(200, {
                         "id": "mock-" + hashlib.sha1(raw).hexdigest()[:12], "object": "chat.completion",
-                        "created": int(time.time()), "model": body.get("model", "mock"),
+                        "created": int(time.time()), "model": model,
                         "choices": [{"index": 0, "finish_reason": "stop",
                                      "message": {"role": "assistant", "content": text}}],
                         "usage": {"prompt_tokens": len(raw) // 4, "completion_tokens": len(text.split()),
@@ -252,6 +276,21 @@ class MockServer:
         return Handler
 
 
+def load_memo(path: Path) -> dict[str, str]:
+    """A memo file (JSONL of {key, text}) -> dict; a damaged line stops with the file and line named."""
+    memo = {}
+    with open(path) as f:
+        for i, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                d = json.loads(line)
+                memo[str(d["key"])] = str(d["text"])
+            except (ValueError, KeyError, TypeError) as e:
+                raise ValueError(f"{path}:{i}: not a memo record ({e})") from None
+    return memo
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tea.vlm.mock_server", description=__doc__.split("\n\n")[0])
     ap.add_argument("--host", default="127.0.0.1")
@@ -260,8 +299,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-concurrency", type=int, default=16)
     ap.add_argument("--overload", choices=OVERLOAD, default="queue")
     ap.add_argument("--reject-first", type=int, default=0)
+    ap.add_argument("--memo", type=Path, default=None, help="JSONL memo file: loaded at start, POST /memo/save writes it")
     a = ap.parse_args(argv)
-    s = MockServer(a.host, a.port, a.latency_ms / 1000.0, a.max_concurrency, a.overload, a.reject_first)
+    s = MockServer(a.host, a.port, a.latency_ms / 1000.0, a.max_concurrency, a.overload, a.reject_first,
+                   memo_path=a.memo)
     print(f"listening {s.base_url}", flush=True)
     try:
         s.httpd.serve_forever()

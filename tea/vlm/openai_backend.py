@@ -15,7 +15,6 @@ its original JPEG bytes when ``original_bytes`` is on and the format is ``jpeg``
 
 from __future__ import annotations
 
-import base64
 import json
 import logging
 import os
@@ -25,7 +24,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from tea.types import Frame, encode_array, mime_type
+from tea.types import DataURL, Frame, encode_array, make_data_url
 from tea.vlm.base import (
     BaseChatModel,
     ChatReply,
@@ -180,7 +179,7 @@ class _HTTPTransport:
     def post(self, body: dict[str, Any]) -> dict[str, Any]:
         import http.client
 
-        data = json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+        data = dumps_body(body)
         for fresh in (False, True):
             reused = getattr(self._local, "conn", None) is not None
             try:
@@ -406,7 +405,7 @@ class OpenAIChatModel(BaseChatModel):
         decider, the classifier, a rethink and every retry reuse the same string."""
         fmt, q, orig = self.image_format, self.jpeg_quality, self.original_bytes
         if isinstance(img, Frame):
-            return img.memo(("data_url", fmt, q, orig), lambda: _data_url(*img.encoded(fmt, q, orig)))
+            return img.data_url(fmt, q, orig)
         return _data_url(encode_array(img, fmt, q), fmt)
 
     def to_openai_messages(self, messages: list[Message]) -> list[dict[str, Any]]:
@@ -607,8 +606,38 @@ class OpenAIChatModel(BaseChatModel):
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
 
 
-def _data_url(data: bytes, fmt: str) -> str:
-    return f"data:{mime_type(fmt)};base64,{base64.b64encode(data).decode('ascii')}"
+_data_url = make_data_url
+
+
+def dumps_body(body: dict[str, Any]) -> bytes:
+    """``json.dumps(body)`` as UTF-8 bytes, with every ``DataURL`` spliced in rather than encoded: the encoder
+    scans strings at ~70 MB/s here, and a classifier body is 1+m images (8 ms for 560 kB, now ~0.3 ms)."""
+    import secrets
+
+    blobs: list[str] = []
+    mark = "\u2063" + secrets.token_hex(8)  # invisible separator + nonce: never in a prompt by chance
+
+    def sub(o: Any) -> Any:
+        if type(o) is DataURL:
+            blobs.append(o)
+            return mark
+        if isinstance(o, dict):
+            return {k: sub(v) for k, v in o.items()}
+        if isinstance(o, list):
+            return [sub(v) for v in o]
+        return o
+
+    skeleton = json.dumps(sub(body), ensure_ascii=False, separators=(",", ":"))
+    if not blobs:
+        return skeleton.encode("utf-8")
+    pieces = skeleton.split(mark)
+    if len(pieces) != len(blobs) + 1:  # the mark turned up elsewhere: encode plainly
+        return json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+    out = [pieces[0].encode("utf-8")]
+    for blob, piece in zip(blobs, pieces[1:]):
+        out.append(blob.encode("ascii"))
+        out.append(piece.encode("utf-8"))
+    return b"".join(out)
 
 
 def _as_obj(d: Any) -> Any:

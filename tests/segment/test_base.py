@@ -114,3 +114,37 @@ def test_yaml_instantiates(name, monkeypatch, tmp_path):
 
     params = set(inspect.signature(type(seg).__init__).parameters) - {"self"}
     assert params == set(k for k in cfg if k != "_target_")
+
+
+def test_format_2_reads_areas_and_zone_rows_without_inflating_masks_and_rejects_damage():
+    import zlib
+
+    from tea.draw_pool import overlay_job
+    from tea.segment.base import StoredSegment, stream_mask
+
+    rng = np.random.default_rng(8)
+    segs = [Segment(rng.random((45, 70)) < p, score=p, label=str(p)) for p in (0.1, 0.5, 0.9)]
+    data = pack_segments(segs)
+    assert data[:8] == b"TEASEG2\0"
+    back = unpack_segments(data)
+    assert all(isinstance(s, StoredSegment) for s in back)
+    for a, s in zip(back, segs):
+        assert a.area == s.area and (a.score, a.label) == (s.score, s.label)
+        for y0, y1 in ((40, 45), (0, 45), (10, 11), (44, 50)):
+            assert np.array_equal(a.rows(y0, y1), s.mask[y0:y1])
+        assert a._mask is None  # areas and rows never inflated a whole mask
+        assert np.array_equal(a.mask, s.mask) and a.mask.flags.writeable
+        assert np.array_equal(stream_mask(a.stream, (45, 70)).view(bool), s.mask)
+    # the pool draws the same overlays from the streams as from packed bits
+    img = rng.integers(0, 256, (45, 70, 3), dtype=np.uint8)
+    packed = np.stack([np.packbits(s.mask.ravel()) for s in segs])
+    assert overlay_job(img, [a.stream for a in back], (45, 70), (1, 2, 3), 0.5, "png", 95)[0] == \
+        overlay_job(img, packed, (45, 70), (1, 2, 3), 0.5, "png", 95)[0]
+    # damage: a flipped byte in a stream, a cut entry
+    bad = bytearray(data)
+    bad[-3] ^= 0xFF
+    with pytest.raises(ValueError, match="CRC"):
+        unpack_segments(bytes(bad))
+    with pytest.raises(ValueError, match="bytes"):
+        unpack_segments(data[:-5])
+    assert zlib.crc32(data) == zlib.crc32(pack_segments(segs))  # deterministic bytes

@@ -140,6 +140,26 @@ def test_a_step_encodes_its_frame_once_for_every_role_and_sends_original_jpeg(se
             assert encodes == ["jpeg", "jpeg"]
             url = model.to_openai_messages([Message("user", [frame])])[0]["content"][0]["image_url"]["url"]
             assert url.startswith("data:image/jpeg;base64,") and base64.b64decode(url.split(",", 1)[1]) == raw
-    # 8 requests; the server answered 5 (its memo is by decoded pixels: the retry, and the JPEG round's decision,
-    # whose original JPEG decodes to the very pixels the PNG round sent, were memo hits)
-    assert s.stats["requests"] == 8 and s.stats["memo_hits"] == 3 and seen == [1, 2, 2, 2, 2]
+    # 8 requests; the server answered 6 (its memo is by body bytes: each round's retry was a memo hit)
+    assert s.stats["requests"] == 8 and s.stats["memo_hits"] == 2 and seen == [1, 2, 2, 1, 2, 2]
+
+
+def test_memo_file_round_trip_and_a_damaged_memo_names_its_line(serve, tmp_path):
+    import json
+    import urllib.request
+
+    from tea.vlm.mock_server import load_memo
+
+    calls = []
+    path = tmp_path / "memo.jsonl"
+    s = serve(latency_s=0.0, answer=lambda m: calls.append(1) or f"reply {m[0].content[0]}", memo_path=path)
+    m = _model(s.base_url)
+    assert m.chat([Message.text("user", "a")]).text == "reply a"
+    req = urllib.request.Request(s.base_url + "/memo/save", data=b"", method="POST")
+    assert json.loads(urllib.request.urlopen(req).read()) == {"saved": 1}
+    s2 = serve(latency_s=0.0, answer=lambda m: calls.append(2) or "fresh", memo_path=path)
+    assert _model(s2.base_url).chat([Message.text("user", "a")]).text == "reply a"  # from the file, not recomputed
+    assert calls == [1] and s2.stats["memo_hits"] == 1
+    path.write_text(path.read_text() + "not json\n")
+    with pytest.raises(ValueError, match=r"memo.jsonl:2"):
+        load_memo(path)

@@ -245,3 +245,22 @@ def test_chat_batch_keeps_order(client, server):
     assert client.stats["calls"] == 4 and client.stats["retries"] == 1
     # text-only messages go as plain strings (servers that reject part lists for text still work)
     assert all(isinstance(b["messages"][0]["content"], str) for _, b in server.requests)
+
+
+def test_dumps_body_splices_data_urls_into_exactly_what_json_dumps_gives():
+    import json as _json
+
+    from tea.vlm.openai_backend import DataURL, _data_url, dumps_body
+
+    url = _data_url(bytes(range(256)) * 40, "jpeg")
+    assert type(url) is DataURL and url.startswith("data:image/jpeg;base64,")
+    body = {"model": "m", "temperature": 0.0, "max_tokens": 10, "messages": [
+        {"role": "system", "content": 'quotes " back\\slash \n é \u2063 (the mark character alone)'},
+        {"role": "user", "content": [{"type": "text", "text": "Segment 1"},
+                                     {"type": "image_url", "image_url": {"url": url, "detail": "high"}},
+                                     {"type": "image_url", "image_url": {"url": "data:image/png;base64,QUJD"}},
+                                     {"type": "image_url", "image_url": {"url": url}}]}]}
+    want = _json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+    assert dumps_body(body) == want
+    assert _json.loads(dumps_body(body)) == body
+    assert dumps_body({"model": "m", "messages": []}) == b'{"model":"m","messages":[]}'
