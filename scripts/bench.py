@@ -1,13 +1,14 @@
 """Throughput benchmark: the published way vs our default way, against a local OpenAI-compatible server.
 
-    python scripts/bench.py                 # the target setting (~20 min on a 2-core box the first time)
+    python scripts/bench.py                 # the target setting (~21 min on a 2-core box the first time)
     python scripts/bench.py --rss 1000      # + RSS start / peak / end over 1,000 episodes (the split reused)
-    python scripts/bench.py --episodes-per-scene 1 --skip-a   # a quick look at (b) only
+    python scripts/bench.py --shortest 8 --skip-a   # a quick look at (b) only
 
 One process, one invocation. It starts ``tea.vlm.mock_server`` (a subprocess on 127.0.0.1: fixed latency, default
 200 ms from admission; a concurrency limit; answers from the heuristic stand-in decoding the request's images,
-memoised by decoded content), then runs TEA-AgriVLN on the same synthetic episodes (30 by default, so 16 stay in
-flight) twice:
+memoised by request body, the memo kept in a file beside the run folders), then runs TEA-AgriVLN on the same
+synthetic episodes (the 30 shortest, by reference horizon, of a 60-episode split: 16 stay in flight, and (a) fits
+the time budget) twice:
 
   (a) the published way: workers=1, the sequential step (decide -> classify -> rethink), mode=reference (the
       published horizon), every image PNG-encoded, the openai SDK;
@@ -16,13 +17,17 @@ flight) twice:
       max_concurrency=16 shared by all roles.
 
 Both use the heuristic stand-in behind the server for all three roles, and the same warm segment cache (segments
-are model compute; the warm-up that fills it is timed and printed apart). Reply and classification caches start
-empty for each run, so every model call reaches the server. Printed per run: wall time, requests and request
-bytes (as the server counted them), logical model calls per episode, framework CPU ms per step, cache hits,
-speculative classifications discarded; then whether SR / NE / ISR of every episode, and every decision both runs
-made, are identical. Framework CPU = this process's CPU (getrusage, all threads) during the run, minus the
-segmenter's own thread CPU (zero with the warm cache) and minus the writer threads' CPU (evidence images, GT
-metrics; printed apart); the model's compute is in the server process (its CPU printed apart).
+are model compute; the warm-up that fills it is timed and printed apart). The server's answers are model compute
+too: an untimed (b) run first fills its memo (printed apart; skipped when the memo file already holds them), so in
+the timed (b) the server costs a hash per request, as a model server on another machine costs the client nothing;
+(a) needs no warm-up (sequential: the stand-in's compute hides in the 200 ms on the idle core). Reply and
+classification caches start empty for each run, so every model call reaches the server. Printed per run: wall
+time, requests and request bytes (as the server counted them), logical model calls per episode, framework CPU ms
+per step, cache hits, speculative classifications discarded; then whether SR / NE / ISR of every episode, and every
+decision both runs made, are identical. Framework CPU = this process's CPU (getrusage, all threads) during the run,
+minus the segmenter's own thread CPU (zero with the warm cache) and minus the writer threads' CPU (evidence images,
+GT metrics; printed apart); the model's compute is in the server process (its CPU printed apart), the overlay
+drawing of (b) in the draw pool's processes (printed apart).
 
 (c) ``scripts/bench_hf.py`` (the hf backend, batched vs unbatched) runs when that file exists; its last line
 ``hf_batch_speedup=<x>`` is taken over, else ``nan``. The last line is machine-readable:
