@@ -470,30 +470,41 @@ class Segment:
         return np.packbits(np.ascontiguousarray(self.mask, dtype=bool).ravel())
 
 
-class PackedSegment(Segment):
-    """A segment as the segment cache holds it: the mask bit-packed and unpacked only on first use, the area from
-    the cache entry when it has one. On the hot path no whole mask is needed: stage one filters by area, the draw
-    pool gets the packed bits, stage three unpacks only the zone's rows."""
+class LazySegment(Segment):
+    """A segment as a cache holds it: the mask unpacked only on first use (``_unpack``), ``rows`` read without it
+    (``_rows``), the area from the entry when it has one. On the hot path no whole mask is needed: stage one
+    filters by area, the draw pool gets the stored bits, stage three reads only the zone's rows."""
 
-    def __init__(self, packed: np.ndarray, shape: tuple[int, int], score: float = 1.0, label: str | None = None,
-                 area: int | None = None):
-        self.packed, self.shape = packed, (int(shape[0]), int(shape[1]))
+    def __init__(self, shape: tuple[int, int], score: float = 1.0, label: str | None = None, area: int | None = None):
+        self.shape = (int(shape[0]), int(shape[1]))
         self.score, self.label = score, label
-        self._area, self._mask = area, None
+        self._area: int | None = area
+        self._mask: np.ndarray | None = None
+
+    def _unpack(self) -> np.ndarray:
+        """The whole (h, w) mask as writable bool."""
+        raise NotImplementedError
+
+    def _rows(self, y0: int, y1: int) -> np.ndarray:
+        """Rows y0:y1 (0 <= y0 < y1 <= h) as bool, without unpacking the whole mask."""
+        raise NotImplementedError
 
     @property
     def mask(self) -> np.ndarray:  # type: ignore[override]
         m = self._mask
         if m is None:  # two threads may both unpack: the same bytes, so the race is benign
-            h, w = self.shape
-            m = self._mask = np.unpackbits(self.packed, count=h * w).reshape(h, w).view(bool)
+            m = self._mask = self._unpack()
         return m
 
     @property
     def area(self) -> int:
         if self._area is None:
-            self._area = int(np.bitwise_count(self.packed).sum()) if hasattr(np, "bitwise_count") else super().area
+            self._area = self._count()
         return self._area
+
+    def _count(self) -> int:
+        """The area when the entry has none."""
+        return int(np.count_nonzero(self.mask))
 
     def rows(self, y0: int, y1: int) -> np.ndarray:
         if self._mask is not None:
@@ -502,15 +513,37 @@ class PackedSegment(Segment):
         y0, y1 = max(0, y0), min(h, y1)
         if y1 <= y0:
             return np.zeros((0, w), dtype=bool)
+        return self._rows(y0, y1)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
+
+
+class PackedSegment(LazySegment):
+    """A segment of a format-1 segment-cache entry: its mask bit-packed row-major (one row of the entry's bits)."""
+
+    def __init__(self, packed: np.ndarray, shape: tuple[int, int], score: float = 1.0, label: str | None = None,
+                 area: int | None = None):
+        super().__init__(shape, score, label, area)
+        self.packed = packed
+
+    def _count(self) -> int:
+        if hasattr(np, "bitwise_count"):  # numpy >= 2: a popcount of the bits, no unpacking
+            return int(np.bitwise_count(self.packed).sum())
+        return super()._count()
+
+    def _unpack(self) -> np.ndarray:
+        h, w = self.shape
+        return np.unpackbits(self.packed, count=h * w).reshape(h, w).view(bool)
+
+    def _rows(self, y0: int, y1: int) -> np.ndarray:
+        w = self.shape[1]
         b0, b1 = y0 * w, y1 * w  # bit range; unpack from the byte that holds b0
         part = np.unpackbits(self.packed[b0 // 8 : (b1 + 7) // 8])[b0 % 8 : b0 % 8 + (b1 - b0)]
         return part.reshape(y1 - y0, w).view(bool)
 
     def packed_bits(self) -> np.ndarray:
         return self.packed
-
-    def __repr__(self) -> str:
-        return f"PackedSegment(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
 
 
 @dataclass

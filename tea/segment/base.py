@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from tea.types import PackedSegment, Segment
+from tea.types import LazySegment, PackedSegment, Segment
 
 
 @runtime_checkable
@@ -127,36 +127,22 @@ def stream_mask(stream: bytes, shape: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(np.unpackbits(bits, count=h * w).reshape(h, w)[::-1])
 
 
-class StoredSegment(Segment):
+class StoredSegment(LazySegment):
     """A segment of a format-2 cache entry: its compressed stream, inflated whole only when the mask is used;
     ``rows`` inflates just the stream's prefix down to the first row asked for (rows are stored bottom-up)."""
 
     def __init__(self, stream: bytes, shape: tuple[int, int], score: float = 1.0, label: str | None = None,
-                 area: int = 0):
-        self.stream, self.shape = stream, (int(shape[0]), int(shape[1]))
-        self.score, self.label, self._area = score, label, int(area)
-        self._mask: np.ndarray | None = None
+                 area: int | None = None):
+        super().__init__(shape, score, label, area)
+        self.stream = stream
 
-    @property
-    def mask(self) -> np.ndarray:  # type: ignore[override]
-        m = self._mask
-        if m is None:  # two threads may both inflate: the same bytes, so the race is benign
-            m = self._mask = stream_mask(self.stream, self.shape).view(bool)
-        return m
+    def _unpack(self) -> np.ndarray:
+        return stream_mask(self.stream, self.shape).view(bool)
 
-    @property
-    def area(self) -> int:
-        return self._area
-
-    def rows(self, y0: int, y1: int) -> np.ndarray:
+    def _rows(self, y0: int, y1: int) -> np.ndarray:
         import zlib
 
-        if self._mask is not None:
-            return self._mask[y0:y1]
         h, w = self.shape
-        y0, y1 = max(0, y0), min(h, y1)
-        if y1 <= y0:
-            return np.zeros((0, w), dtype=bool)
         n = (h - y0) * w  # bits from the bottom row up to row y0
         raw = zlib.decompressobj().decompress(self.stream, (n + 7) // 8)
         up = np.unpackbits(np.frombuffer(raw, np.uint8), count=n).reshape(h - y0, w)[::-1]
@@ -164,9 +150,6 @@ class StoredSegment(Segment):
 
     def packed_bits(self) -> np.ndarray:
         return np.packbits(self.mask.ravel())
-
-    def __repr__(self) -> str:
-        return f"StoredSegment(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
 
 
 def _unpack_v2(data: bytes) -> list[Segment]:
