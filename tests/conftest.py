@@ -50,12 +50,13 @@ def synth_split(tmp_path_factory):
     return ensure_synthetic(tmp_path_factory.mktemp("split"), episodes_per_scene=1, seed=3, scenes=["farm", "village"])
 
 
-def compose_run_cfg(split, out, *overrides):
+def compose_run_cfg(split, out, *overrides, name=None):
+    """The main job's config on ``split``, results in ``out`` (run name: ``name`` or the folder's name)."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(config_name="config", overrides=[
-            "dataset=a2a", f"dataset.root={split}", f"out_dir={out}", f"name={out.name}",
+            "dataset=a2a", f"dataset.root={split}", f"out_dir={out}", f"name={name or out.name}",
             f"cache.dir={out.parent / 'cache'}", "progress=false", *overrides])
 
 

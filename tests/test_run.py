@@ -8,6 +8,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from tea.run import Runner
+from tests.conftest import compose_run_cfg
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
 
@@ -19,10 +20,7 @@ def split(synth_split):
 
 
 def make_cfg(split, out, *overrides):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="config", overrides=[
-            "dataset=a2a", f"dataset.root={split}", f"out_dir={out}", "name=test", f"cache.dir={out.parent / 'cache'}",
-            "progress=false", *overrides])
+    return compose_run_cfg(split, out, *overrides, name="test")  # "test" names no paper row
 
 
 def test_oracle_succeeds_everywhere_and_files_are_published_format(split, tmp_path):
