@@ -18,12 +18,13 @@ came from and, for synthetic data, the dog's GT traversability map):
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
+
+from tea.jsonio import read_json
 
 
 class DatasetError(ValueError):
@@ -170,12 +171,9 @@ def coco_samples(annotations: Path | str, images_dir: Path | str, categories: It
 
     ann_path = Path(annotations)
     img_dir = Path(images_dir)
-    try:
-        data = json.loads(ann_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(f"{ann_path}: COCO annotation file not found") from None
-    except json.JSONDecodeError as e:
-        raise DatasetError(f"{ann_path}: invalid JSON (line {e.lineno}, column {e.colno}): {e.msg}") from None
+    data = read_json(ann_path, lambda p, why: DatasetError(f"{p}: {why} (a COCO instance annotation file)"))
+    if not isinstance(data, dict):
+        raise DatasetError(f"{ann_path}: not a COCO instance file (a JSON {type(data).__name__}, not an object)")
     for key in ("images", "annotations", "categories"):
         if not isinstance(data.get(key), list):
             raise DatasetError(f"{ann_path}: not a COCO instance file (no {key!r} list)")

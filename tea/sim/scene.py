@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tea.jsonio import read_json
 from tea.types import Episode
 
 
@@ -62,12 +63,10 @@ def load_scene(episode: Episode) -> SyntheticScene:
     if episode.path is None:
         raise SceneError(f"{episode.episode_id}: episode has no folder; closed loop needs a tea-synth episode")
     gt_file = Path(episode.path) / "gt" / "gt.json"
-    try:
-        gt = json.loads(gt_file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SceneError(f"{gt_file}: missing: closed loop runs only on synthetic episodes (tea-synth)") from None
-    except json.JSONDecodeError as e:
-        raise SceneError(f"{gt_file}: invalid JSON ({e})") from None
+    gt = read_json(gt_file, lambda p, why: SceneError(
+        f"{p}: {why}" + (": closed loop runs only on synthetic episodes (tea-synth)" if why == "missing file" else "")))
+    if not isinstance(gt, dict):
+        raise SceneError(f"{gt_file}: a JSON {type(gt).__name__}, expected an object")
     if gt.get("generator_version") != GENERATOR_VERSION:
         raise SceneError(f"{gt_file}: generator version {gt.get('generator_version')} != {GENERATOR_VERSION}: "
                          "regenerate the split")
