@@ -418,11 +418,11 @@ def main(argv=None) -> int:
     server, url = start_server(a.latency_ms, a.server_concurrency, memo)
     try:
         runs = {}
-        b_overrides = [o.format(workers=a.workers, pool=a.pool_workers) for o in SETTINGS["b"]]
+        settings = {tag: [o.format(workers=a.workers, pool=a.pool_workers) for o in SETTINGS[tag]] for tag in SETTINGS}
         if not a.no_server_warm:
-            server_warm(root, a, url, memo, b_overrides)
+            server_warm(root, a, url, memo, settings["b"])
         for tag in (("b",) if a.skip_a else ("a", "b")):
-            overrides = [o.format(workers=a.workers, pool=a.pool_workers) for o in SETTINGS[tag]]
+            overrides = settings[tag]
             log(f"({tag}) {' '.join(overrides)}")
             r = runs[tag] = run_setting(tag, root, a.bench_dir, a.cache, url, overrides)
             log(describe(r))

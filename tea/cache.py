@@ -12,7 +12,6 @@ import hashlib
 import json
 import logging
 import os
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +25,33 @@ def key_of(*parts: str | bytes) -> str:
         h.update(len(b).to_bytes(8, "little"))
         h.update(b)
     return h.hexdigest()
+
+
+def put_file(path: Path, data: bytes, known_dirs: set[Path]) -> None:
+    """Write ``data`` to ``path`` atomically (a temp file beside it, ``tea.jsonio.temp_name``, then a rename), so a
+    reader sees nothing or the whole entry. ``known_dirs`` holds folders known to exist (their mkdir is skipped);
+    a folder removed under us (a cache cleared mid-run) is made again once. Raises OSError; the temp file is gone."""
+    from tea.jsonio import temp_name
+
+    tmp = temp_name(path)
+    try:
+        if path.parent not in known_dirs:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            known_dirs.add(path.parent)
+        try:
+            tmp.write_bytes(data)
+        except FileNotFoundError:
+            known_dirs.discard(path.parent)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            known_dirs.add(path.parent)
+            tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
 
 
 class DiskCache:
@@ -55,24 +81,10 @@ class DiskCache:
         if not self.enabled:
             return
         p = self._path(key, suffix)
-        tmp = p.with_name(f".{p.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         try:
-            if p.parent not in self._dirs:
-                p.parent.mkdir(parents=True, exist_ok=True)
-                self._dirs.add(p.parent)
-            try:
-                tmp.write_bytes(data)
-            except FileNotFoundError:  # the folder went away under us (a cache cleared mid-run)
-                self._dirs.discard(p.parent)
-                p.parent.mkdir(parents=True, exist_ok=True)
-                tmp.write_bytes(data)
-            os.replace(tmp, p)
+            put_file(p, data, self._dirs)
         except OSError as e:  # a full disk or a read-only cache costs speed, never the episode
             log.warning("cache %s: could not write %s: %s", self.dir, p.name, e)
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
 
     def get_json(self, key: str) -> Any | None:
         raw = self.get_bytes(key, ".json")

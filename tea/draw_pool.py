@@ -34,7 +34,7 @@ def overlay_job(frame: Any, packed: np.ndarray, shape: tuple[int, int], c_u, alp
     ``tea.segment.base.stream_mask``)) -> (encoded O_1..O_m' as bytes, or as data URL strings with ``as_data_url``,
     CPU seconds). One blend of the frame serves every overlay (``tint_all``)."""
     from tea.segment.base import stream_mask
-    from tea.tea_module import draw_number, paste, tint_all
+    from tea.tea_module import draw_overlay, tint_all
     from tea.types import encode_array, make_data_url
 
     t0 = time.process_time()
@@ -47,7 +47,7 @@ def overlay_job(frame: Any, packed: np.ndarray, shape: tuple[int, int], c_u, alp
             mask = stream_mask(packed[i], (h, w))
         else:
             mask = np.unpackbits(packed[i], count=h * w).reshape(h, w)  # 0/1 bytes: a mask for cv2 as is
-        data = encode_array(draw_number(paste(img, blended, mask), i + 1), fmt, quality)
+        data = encode_array(draw_overlay(img, blended, mask, i + 1), fmt, quality)
         out.append(str(make_data_url(data, fmt)) if as_data_url else data)
     return out, time.process_time() - t0
 

@@ -151,9 +151,15 @@ def draw_number(image: np.ndarray, n: int) -> np.ndarray:
     return image
 
 
+def draw_overlay(image: np.ndarray, blended: np.ndarray, mask: np.ndarray, n: int) -> np.ndarray:
+    """O_n: the mask's pixels from ``blended`` (``tint_all`` of the frame in c_u) on I, numbered n."""
+    return draw_number(paste(image, blended, mask), n)
+
+
 def segment_overlays(image: np.ndarray, segments: list[Segment], c_u: BGR, alpha: float = 0.5) -> list[np.ndarray]:
-    """O_1..O_m': each mask tinted in c_u on I, numbered from 1."""
-    return [draw_number(tint(image, s.mask, c_u, alpha), i) for i, s in enumerate(segments, start=1)]
+    """O_1..O_m': each mask tinted in c_u on I, numbered from 1 (one blend of I serves them all)."""
+    blended = tint_all(image, c_u, alpha)
+    return [draw_overlay(image, blended, s.mask, i) for i, s in enumerate(segments, start=1)]
 
 
 # ----------------------------------------------------------------------------- stage two
@@ -440,7 +446,7 @@ class TEAModule:
 
         for i, s in enumerate(segments, start=1):
             d = key_of("overlay", str(DRAW_VERSION), frame.digest, masks_key, str(i), json.dumps([c.c_u, c.alpha]))
-            out.append(Frame.lazy(lambda s=s, i=i: draw_number(paste(frame.array, blended(), s.mask), i), d))
+            out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i), d))
         return out
 
     def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tea.cache import put_file
 from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, Message, messages_digest
 
 log = logging.getLogger(__name__)
@@ -138,25 +139,8 @@ class CachedChatModel(BaseChatModel):
             "model": reply.model,
             "created": time.time(),
         }
-        # the temp name is unique per process and thread (no mkstemp: its random names cost more than the write)
-        tmp = os.path.join(p.parent, f".{key[:16]}.{os.getpid()}.{threading.get_ident()}.tmp")
-        try:
-            if p.parent not in self._dirs:
-                p.parent.mkdir(parents=True, exist_ok=True)
-                self._dirs.add(p.parent)
-            try:
-                with open(tmp, "wb") as f:
-                    f.write(json.dumps(record, ensure_ascii=False).encode("utf-8"))  # dumps: the C encoder
-                os.replace(tmp, p)  # atomic: concurrent readers never see half a file
-            except FileNotFoundError:  # the folder went away under us (a cache cleared mid-run): once more
-                self._dirs.discard(p.parent)
-                raise
-            except BaseException:
-                try:
-                    os.unlink(tmp)
-                except OSError:
-                    pass
-                raise
+        try:  # dumps: the C encoder (json.dump is pure Python)
+            put_file(p, json.dumps(record, ensure_ascii=False).encode("utf-8"), self._dirs)
         except OSError as exc:
             # A cache that cannot be written must not stop a run; the reply is still returned.
             log.warning("reply cache: cannot write %s (%s)", p, exc)

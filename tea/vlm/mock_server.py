@@ -99,7 +99,7 @@ class MockServer:
         self.retry_after_s = float(retry_after_s)
         self._answer = answer
         self._model = None
-        self._memo: dict[str, str] = {}
+        self._memo: dict[str, tuple[str, str]] = {}  # body sha1 -> (reply text, model name)
         self.memo_path = Path(memo_path) if memo_path else None
         if self.memo_path is not None and self.memo_path.exists():
             self._memo.update(load_memo(self.memo_path))
@@ -148,25 +148,23 @@ class MockServer:
         """Write the memo to ``memo_path`` (atomically); the number of entries."""
         if self.memo_path is None:
             raise ValueError("this server has no memo file (--memo)")
+        from tea.jsonio import atomic_write_text
+
         with self._lock:
             items = list(self._memo.items())
-        self.memo_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.memo_path.with_name(self.memo_path.name + ".tmp")
-        with open(tmp, "w") as f:
-            for k, v in items:
-                f.write(json.dumps({"key": k, "text": v}) + "\n")
-        tmp.replace(self.memo_path)
+        atomic_write_text(self.memo_path, "".join(
+            json.dumps({"key": k, "text": text, "model": model}) + "\n" for k, (text, model) in items))
         return len(items)
 
-    def answer(self, raw: bytes) -> tuple[str, str]:
-        """(reply text, model name) for a request body; a body seen before costs one hash."""
-        key = hashlib.sha1(raw).hexdigest()
+    def answer(self, raw: bytes, key: str) -> tuple[str, str]:
+        """(reply text, model name) for a request body whose sha1 is ``key``; a body seen before costs nothing
+        more (no JSON parse, no image decode, no stand-in)."""
         with self._lock:
             hit = self._memo.get(key)
             if hit is not None:
                 self.stats["memo_hits"] += 1
         if hit is not None:
-            return hit, "mock"
+            return hit
         body = json.loads(raw)
         messages = decode_messages(body)
         with self._lock:
@@ -180,10 +178,11 @@ class MockServer:
                     if self._model is None:
                         self._model = heuristic_model()
             text = self._model.chat(messages).text
+        out = (text, str(body.get("model", "mock")))
         with self._lock:
-            self._memo[key] = text
+            self._memo[key] = out
             self.stats["answer_s"] += time.perf_counter() - t0
-        return text, str(body.get("model", "mock"))
+        return out
 
     def _admit(self) -> bool:
         """True: admitted (a slot is held). False: rejected with 429."""
@@ -256,12 +255,13 @@ class MockServer:
                     return
                 t0 = time.monotonic()
                 try:
-                    text, model = server.answer(raw)
+                    key = hashlib.sha1(raw).hexdigest()
+                    text, model = server.answer(raw, key)
                     left = server.latency_s - (time.monotonic() - t0)
                     if left > 0:
                         time.sleep(left)
                     self._send(200, {
-                        "id": "mock-" + hashlib.sha1(raw).hexdigest()[:12], "object": "chat.completion",
+                        "id": "mock-" + key[:12], "object": "chat.completion",
                         "created": int(time.time()), "model": model,
                         "choices": [{"index": 0, "finish_reason": "stop",
                                      "message": {"role": "assistant", "content": text}}],
@@ -276,8 +276,8 @@ class MockServer:
         return Handler
 
 
-def load_memo(path: Path) -> dict[str, str]:
-    """A memo file (JSONL of {key, text}) -> dict; a damaged line stops with the file and line named."""
+def load_memo(path: Path) -> dict[str, tuple[str, str]]:
+    """A memo file (JSONL of {key, text, model}) -> dict; a damaged line stops with the file and line named."""
     memo = {}
     with open(path) as f:
         for i, line in enumerate(f, 1):
@@ -285,7 +285,7 @@ def load_memo(path: Path) -> dict[str, str]:
                 continue
             try:
                 d = json.loads(line)
-                memo[str(d["key"])] = str(d["text"])
+                memo[str(d["key"])] = (str(d["text"]), str(d.get("model", "mock")))
             except (ValueError, KeyError, TypeError) as e:
                 raise ValueError(f"{path}:{i}: not a memo record ({e})") from None
     return memo
