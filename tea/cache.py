@@ -12,6 +12,7 @@ import hashlib
 import json
 import logging
 import os
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -28,27 +29,33 @@ def key_of(*parts: str | bytes) -> str:
 
 
 def put_file(path: Path, data: bytes, known_dirs: set[Path]) -> None:
-    """Write ``data`` to ``path`` atomically (a temp file beside it, ``tea.jsonio.temp_name``, then a rename), so a
-    reader sees nothing or the whole entry. ``known_dirs`` holds folders known to exist (their mkdir is skipped);
-    a folder removed under us (a cache cleared mid-run) is made again once. Raises OSError; the temp file is gone."""
-    from tea.jsonio import temp_name
-
-    tmp = temp_name(path)
+    """Write ``data`` to ``path`` atomically (a temp file beside it, named as ``tea.jsonio.temp_name`` names it,
+    then a rename), so a reader sees nothing or the whole entry. ``known_dirs`` holds folders known to exist (their
+    mkdir is skipped); a folder removed under us (a cache cleared mid-run) is made again once. Raises OSError; the
+    temp file is gone. Plain ``os`` calls (no file objects): one entry per model call, so it is on the hot path."""
+    parent = path.parent
+    tmp = os.path.join(parent, f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
-        if path.parent not in known_dirs:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            known_dirs.add(path.parent)
+        if parent not in known_dirs:
+            os.makedirs(parent, exist_ok=True)
+            known_dirs.add(parent)
         try:
-            tmp.write_bytes(data)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except FileNotFoundError:
-            known_dirs.discard(path.parent)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            known_dirs.add(path.parent)
-            tmp.write_bytes(data)
+            known_dirs.discard(parent)
+            os.makedirs(parent, exist_ok=True)
+            known_dirs.add(parent)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         try:
-            tmp.unlink()
+            os.unlink(tmp)
         except OSError:
             pass
         raise

@@ -7,6 +7,7 @@ done, never skipping doing; a statement changes a state only if its "from" state
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import time
@@ -83,7 +84,14 @@ def all_done(states: list[str]) -> bool:
 
 
 def subtask_list_json(subtasks: list[Subtask], states: list[str]) -> str:
-    items = [dict(s.to_dict(), state=st) for s, st in zip(subtasks, states)]
+    # every step of an episode renders the same list until a state changes: the indented (pure-Python) encoding
+    # is made once per distinct list
+    return _subtask_list_json(tuple(tuple(s.to_dict().items()) for s in subtasks), tuple(states))
+
+
+@functools.lru_cache(maxsize=1024)
+def _subtask_list_json(subtasks: tuple, states: tuple) -> str:
+    items = [dict(s, state=st) for s, st in zip(subtasks, states)]
     return json.dumps(items, ensure_ascii=False, indent=1)
 
 

@@ -20,6 +20,7 @@ writes nothing, prints one line and exits non-zero (a multirun job is marked fai
 from __future__ import annotations
 
 import copy
+import gc
 import hashlib
 import json
 import logging
@@ -29,7 +30,7 @@ import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor, as_completed
-from dataclasses import asdict
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -90,7 +91,8 @@ def prompt_hashes() -> dict[str, str]:
 
 
 def _decision_json(d) -> dict[str, Any] | None:
-    return None if d is None else asdict(d)
+    # a Decision holds plain values only: a shallow copy is asdict()'s result without its recursive deep copy
+    return None if d is None else {f.name: getattr(d, f.name) for f in fields(d)}
 
 
 def step_json(rec) -> dict[str, Any]:
@@ -446,12 +448,16 @@ class Runner:
         try:
             self.prepare()
             handler = self._open_log()
+            # Everything loaded so far (configs, models, libraries: most of the process's objects) lives for the
+            # whole run: frozen, the collector's full passes stop re-scanning it between steps (~2-3 % of CPU).
+            gc.freeze()
             try:
                 return self._run(dataset)
             except BaseException:  # close the tracker's run as failed (wandb: exit code 1), then fail
                 getattr(self.tracker, "fail", self.tracker.finish)()
                 raise
             finally:
+                gc.unfreeze()
                 logging.getLogger().removeHandler(handler)
                 handler.close()
         finally:

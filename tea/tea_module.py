@@ -444,8 +444,9 @@ class TEAModule:
         def blended() -> np.ndarray:  # one blend per frame, shared by its overlays (drawn only if one is drawn)
             return frame.memo(("tint_all", tuple(c.c_u), c.alpha), lambda: tint_all(frame.array, c.c_u, c.alpha))
 
+        colours = json.dumps([c.c_u, c.alpha])
         for i, s in enumerate(segments, start=1):
-            d = key_of("overlay", str(DRAW_VERSION), frame.digest, masks_key, str(i), json.dumps([c.c_u, c.alpha]))
+            d = key_of("overlay", str(DRAW_VERSION), frame.digest, masks_key, str(i), colours)
             out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i), d))
         return out
 

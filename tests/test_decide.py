@@ -9,6 +9,7 @@ from tea.decide import (
     initial_states,
     parse_decision,
     parse_statement,
+    subtask_list_json,
 )
 from tea.types import Subtask
 from tea.vlm.scripted import ScriptedChatModel
@@ -152,3 +153,13 @@ def test_rejected_reply_statement_is_not_applied():
     st = EpisodeState(episode=None, subtasks=SUBS, states=["pending", "pending"])
     rec = agent.act(st, 0, IMG)
     assert rec.action is None and rec.decision.fallback and rec.states == ["pending", "pending"]
+
+
+def test_subtask_list_json_is_the_indented_encoding_of_each_state():
+    import json
+
+    for states in (initial_states(2), ["done", "doing"], ["done", "doing"]):  # the repeat is served memoised
+        want = json.dumps([dict(t.to_dict(), state=st) for t, st in zip(SUBS, states)], ensure_ascii=False, indent=1)
+        assert subtask_list_json(SUBS, states) == want
+    edited = [Subtask(1, "walk to the gate", "always", "at the gate"), SUBS[1]]  # same states, other text
+    assert "gate" in subtask_list_json(edited, ["done", "doing"])

@@ -1,5 +1,6 @@
 """The main job end to end on a tiny synthetic split: files, oracle ceiling, rescoring, resume, failures, secrets."""
 
+import gc
 import json
 import threading
 from pathlib import Path
@@ -33,6 +34,17 @@ def test_oracle_succeeds_everywhere_and_files_are_published_format(split, tmp_pa
         pred = json.loads((d / "predict.json").read_text())
         assert pred[0]["time"] == "0'0" and pred[-1]["action"] == "[STOP]"
     assert (out / "summary.json").exists() and (out / "config.yaml").exists()
+    assert gc.get_freeze_count() == 0  # the run's gc.freeze() is undone when it ends
+
+
+def test_step_json_decisions_are_asdict():
+    from dataclasses import asdict
+
+    from tea.run import _decision_json
+    from tea.types import Decision
+
+    d = Decision("[FORWARD]", thought="t", state_statement="s", raw="r", attempts=2, error=None, latency_s=0.5)
+    assert _decision_json(d) == asdict(d) and _decision_json(None) is None
 
 
 def test_tea_run_writes_everything_and_rescores_identically(split, tmp_path, capsys):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,13 +210,16 @@ class FrameListing:
 def list_frames(frames_dir: Path) -> FrameListing:
     """List ``frames/`` without opening any image. A missing folder gives an empty listing."""
     out = FrameListing()
-    try:
-        entries = sorted(Path(frames_dir).iterdir())
+    frames_dir = Path(frames_dir)
+    try:  # scandir: names and file types from one directory read, no stat per frame; sorted by name (str)
+        with os.scandir(frames_dir) as it:
+            entries = sorted((e.name, e.is_file()) for e in it)
     except (FileNotFoundError, NotADirectoryError):
         return out
-    for p in entries:
-        m = _FRAME_FILE.match(p.name)
-        if not m or not p.is_file():
+    for name, is_file in entries:
+        p = frames_dir / name
+        m = _FRAME_FILE.match(name)
+        if not m or not is_file:
             out.ignored.append(p)
             continue
         try:

@@ -14,6 +14,7 @@ parsed is a miss and gets overwritten by the next write, never an error.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import os
@@ -37,8 +38,15 @@ def model_identity(model: ChatModel) -> str:
     return model.name + ("\x00" + ident() if callable(ident) else "")
 
 
+@functools.lru_cache(maxsize=256)
 def gen_settings_json(gen: GenerationConfig) -> str:
+    # GenerationConfig is frozen (hashable) and a run uses a handful: encoded once each, not per call
     return json.dumps(dataclasses.asdict(gen), sort_keys=True)
+
+
+@functools.lru_cache(maxsize=256)
+def _gen_dict(gen: GenerationConfig) -> dict[str, Any]:
+    return dataclasses.asdict(gen)  # shared: only ever serialised, never changed
 
 
 class CachedChatModel(BaseChatModel):
@@ -131,7 +139,7 @@ class CachedChatModel(BaseChatModel):
             "format": CACHE_FORMAT,
             "key": key,
             "name": self.inner.name,
-            "gen": dataclasses.asdict(gen),
+            "gen": _gen_dict(gen),
             "text": reply.text,
             "prompt_tokens": reply.prompt_tokens,
             "completion_tokens": reply.completion_tokens,

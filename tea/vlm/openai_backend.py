@@ -139,11 +139,126 @@ class ConnectionFault(Exception):
     """The plain HTTP transport could not send or receive (refused, reset, timed out)."""
 
 
-class _HTTPTransport:
-    """POST /chat/completions with ``http.client``: one keep-alive connection per thread, JSON in and out.
+class _NoResponse(Exception):
+    """The connection ended before any byte of a response (a server that closed an idle keep-alive connection)."""
 
-    The CPU-light path for local servers (vLLM, Ollama, the benchmark's): about a tenth of the SDK's per-request
-    CPU (request transform, httpx, response models). No proxy support: use ``transport: sdk`` behind a proxy.
+
+class _ProtocolError(Exception):
+    """The bytes that came back are not an HTTP/1.x response."""
+
+
+MAX_HEADER_BYTES = 65536
+
+
+class _Conn:
+    """One socket and the bytes read from it but not consumed yet."""
+
+    __slots__ = ("sock", "buf")
+
+    def __init__(self, sock):
+        self.sock = sock
+        self.buf = bytearray()
+
+    def more(self, got_any: bool) -> None:
+        chunk = self.sock.recv(262144)
+        if not chunk:
+            if got_any or self.buf:
+                raise _ProtocolError("connection closed in the middle of a response")
+            raise _NoResponse()
+        self.buf += chunk
+
+    def line(self) -> bytes:
+        while True:
+            i = self.buf.find(b"\r\n")
+            if i >= 0:
+                out = bytes(self.buf[:i])
+                del self.buf[: i + 2]
+                return out
+            if len(self.buf) > MAX_HEADER_BYTES:
+                raise _ProtocolError("a line longer than 64 kB")
+            self.more(True)
+
+    def take(self, n: int) -> bytes:
+        while len(self.buf) < n:
+            self.more(True)
+        out = bytes(self.buf[:n])
+        del self.buf[:n]
+        return out
+
+    def rest(self) -> bytes:
+        """Everything until the server closes (a response without length or chunking)."""
+        while True:
+            chunk = self.sock.recv(262144)
+            if not chunk:
+                out = bytes(self.buf)
+                self.buf.clear()
+                return out
+            self.buf += chunk
+
+
+def read_response(conn: _Conn) -> tuple[int, dict[str, str], bytes, bool]:
+    """One HTTP/1.x response from ``conn`` -> (status, lower-cased headers, body, keep the connection). Handles
+    Content-Length, chunked bodies, bodies that end at EOF and interim 1xx responses."""
+    while True:
+        while b"\r\n\r\n" not in conn.buf:
+            if len(conn.buf) > MAX_HEADER_BYTES:
+                raise _ProtocolError("response headers longer than 64 kB")
+            conn.more(False)
+        end = conn.buf.index(b"\r\n\r\n")
+        head = bytes(conn.buf[:end]).decode("latin-1")
+        del conn.buf[: end + 4]
+        lines = head.split("\r\n")
+        parts = lines[0].split(None, 2)
+        if len(parts) < 2 or not parts[0].startswith("HTTP/1.") or not parts[1].isdigit():
+            raise _ProtocolError(f"not an HTTP/1.x status line: {lines[0][:80]!r}")
+        version, status = parts[0], int(parts[1])
+        headers: dict[str, str] = {}
+        for ln in lines[1:]:
+            k, sep, v = ln.partition(":")
+            if not sep:
+                raise _ProtocolError(f"malformed header line: {ln[:80]!r}")
+            k, v = k.strip().lower(), v.strip()
+            headers[k] = f"{headers[k]}, {v}" if k in headers else v
+        if 100 <= status < 200:  # 100 Continue and friends: the real response follows
+            continue
+        break
+    tokens = {t.strip().lower() for t in headers.get("connection", "").split(",")}
+    keep = "close" not in tokens if version == "HTTP/1.1" else "keep-alive" in tokens
+    if status in (204, 304):
+        return status, headers, b"", keep
+    if "chunked" in headers.get("transfer-encoding", "").lower():
+        pieces = []
+        while True:
+            size_line = conn.line().split(b";", 1)[0].strip()
+            try:
+                size = int(size_line, 16)
+            except ValueError:
+                raise _ProtocolError(f"bad chunk size {size_line[:20]!r}") from None
+            if size == 0:
+                while conn.line():  # trailers, up to the empty line
+                    pass
+                return status, headers, b"".join(pieces), keep
+            pieces.append(conn.take(size))
+            if conn.take(2) != b"\r\n":
+                raise _ProtocolError("chunk not followed by CRLF")
+    if "content-length" in headers:
+        try:
+            n = int(headers["content-length"].split(",")[0])
+        except ValueError:
+            raise _ProtocolError(f"bad Content-Length {headers['content-length'][:20]!r}") from None
+        return status, headers, conn.take(n), keep
+    return status, headers, conn.rest(), False
+
+
+class _HTTPTransport:
+    """POST /chat/completions over plain keep-alive HTTP/1.1 sockets, one per thread: the request (a fixed header
+    block made once, the length, the JSON body) goes out in one ``sendall``; the response is parsed here
+    (Content-Length, chunked, EOF-terminated, 1xx), without ``http.client``'s per-request header objects and
+    ``email`` parsing. A reused connection that the server closed while idle is reconnected once.
+
+    The CPU-light path for local servers (vLLM, Ollama, the benchmark's): a fraction of the SDK's per-request CPU
+    (request transform, httpx, response models). https works (``ssl``, the system's CA store); no proxy support:
+    use ``transport: sdk`` behind a proxy.
     """
 
     def __init__(self, base_url: str, api_key: str, timeout_s: float):
@@ -153,51 +268,76 @@ class _HTTPTransport:
         if u.scheme not in ("http", "https") or not u.hostname:
             raise ValueError(f"base_url must be http(s)://host[:port]/path, got {base_url!r}")
         self.https = u.scheme == "https"
-        self.host, self.port = u.hostname, u.port
+        self.host = u.hostname
+        self.port = u.port or (443 if self.https else 80)
         self.path = (u.path.rstrip("/") or "") + "/chat/completions"
         self.api_key = api_key  # read by _redact; never logged
         self.timeout_s = timeout_s
-        self._headers = {"Content-Type": "application/json", "Accept": "application/json",
-                         "Authorization": f"Bearer {api_key}"}
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        if u.port is not None:
+            host += f":{u.port}"
+        try:
+            self._head = (f"POST {self.path} HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
+                          f"Accept: application/json\r\nAuthorization: Bearer {api_key}\r\n"
+                          f"Content-Length: ").encode("latin-1")
+        except UnicodeEncodeError:
+            raise ValueError("the API key or base_url has characters an HTTP header cannot carry") from None
+        self._ssl = None
         self._local = threading.local()
 
-    def _conn(self):
-        import http.client
+    def _connect(self) -> _Conn:
+        import socket
 
-        c = getattr(self._local, "conn", None)
-        if c is None:
-            cls = http.client.HTTPSConnection if self.https else http.client.HTTPConnection
-            c = self._local.conn = cls(self.host, self.port, timeout=self.timeout_s)
-        return c
+        sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+        try:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # one write per request: no Nagle wait
+            if self.https:
+                if self._ssl is None:
+                    import ssl
+
+                    self._ssl = ssl.create_default_context()
+                sock = self._ssl.wrap_socket(sock, server_hostname=self.host)
+        except BaseException:
+            sock.close()
+            raise
+        return _Conn(sock)
 
     def _drop(self) -> None:
         c = getattr(self._local, "conn", None)
-        if c is not None:
-            c.close()
         self._local.conn = None
+        if c is not None:
+            try:
+                c.sock.close()
+            except OSError:
+                pass
 
     def post(self, body: dict[str, Any]) -> dict[str, Any]:
-        import http.client
-
         data = dumps_body(body)
+        msg = b"".join((self._head, str(len(data)).encode("ascii"), b"\r\n\r\n", data))
         for fresh in (False, True):
-            reused = getattr(self._local, "conn", None) is not None
+            c = getattr(self._local, "conn", None)
+            reused = c is not None
             try:
-                c = self._conn()
-                c.request("POST", self.path, body=data, headers=self._headers)
-                resp = c.getresponse()
-                raw = resp.read()
+                if c is None:
+                    c = self._local.conn = self._connect()
+                try:
+                    c.sock.sendall(msg)
+                except (BrokenPipeError, ConnectionResetError):
+                    raise _NoResponse() from None  # closed before it read anything of ours
+                status, headers, raw, keep = read_response(c)
                 break
-            except (http.client.RemoteDisconnected, BrokenPipeError, ConnectionResetError) as e:
+            except _NoResponse:
                 self._drop()
                 if reused and not fresh:  # the server closed an idle keep-alive connection: reconnect once
                     continue
-                raise ConnectionFault(f"{type(e).__name__}: {e}") from None
-            except (OSError, http.client.HTTPException) as e:  # refused, timed out, protocol garbage
+                raise ConnectionFault("the server closed the connection without a response") from None
+            except (OSError, _ProtocolError) as e:  # refused, reset, timed out, protocol garbage
                 self._drop()
                 raise ConnectionFault(f"{type(e).__name__}: {e}") from None
-        if resp.status >= 300:
-            raise HTTPStatusFault(resp.status, raw, {k.lower(): v for k, v in resp.getheaders()})
+        if not keep:
+            self._drop()
+        if status >= 300:
+            raise HTTPStatusFault(status, raw, headers)
         try:
             obj = json.loads(raw)
         except (ValueError, UnicodeDecodeError):
@@ -240,7 +380,7 @@ class OpenAIChatModel(BaseChatModel):
         original_bytes: send an unmodified frame's file bytes unchanged when they are already in ``image_format``
             (an A2A JPEG with ``jpeg``): no decode, no re-encode, and the model sees the benchmark's exact bytes.
         max_concurrency: requests in flight to this server/model, shared by every role and episode using it.
-        transport: ``sdk`` (the ``openai`` client: proxies, the OpenAI API's extras) or ``http`` (``http.client``
+        transport: ``sdk`` (the ``openai`` client: proxies, the OpenAI API's extras) or ``http`` (plain HTTP/1.1
             keep-alive connections: a fraction of the SDK's CPU per request; for local servers).
         image_detail: optional OpenAI ``detail`` field (``low``/``high``/``auto``); omitted when ``None``.
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
