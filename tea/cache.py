@@ -12,7 +12,6 @@ import hashlib
 import json
 import logging
 import os
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +28,14 @@ def key_of(*parts: str | bytes) -> str:
 
 
 def put_file(path: Path, data: bytes, known_dirs: set[Path]) -> None:
-    """Write ``data`` to ``path`` atomically (a temp file beside it, named as ``tea.jsonio.temp_name`` names it,
-    then a rename), so a reader sees nothing or the whole entry. ``known_dirs`` holds folders known to exist (their
+    """Write ``data`` to ``path`` atomically (a temp file beside it, ``tea.jsonio.temp_name``, then a
+    rename), so a reader sees nothing or the whole entry. ``known_dirs`` holds folders known to exist (their
     mkdir is skipped); a folder removed under us (a cache cleared mid-run) is made again once. Raises OSError; the
     temp file is gone. Plain ``os`` calls (no file objects): one entry per model call, so it is on the hot path."""
+    from tea.jsonio import temp_name
+
     parent = path.parent
-    tmp = os.path.join(parent, f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp = temp_name(path)
     try:
         if parent not in known_dirs:
             os.makedirs(parent, exist_ok=True)

@@ -148,6 +148,8 @@ class _ProtocolError(Exception):
 
 
 MAX_HEADER_BYTES = 65536
+# Below malloc's mmap threshold: a larger recv buffer is mapped and unmapped (page faults) on every read.
+RECV_BYTES = 65536
 
 
 class _Conn:
@@ -160,7 +162,12 @@ class _Conn:
         self.buf = bytearray()
 
     def more(self, got_any: bool) -> None:
-        chunk = self.sock.recv(262144)
+        try:
+            chunk = self.sock.recv(RECV_BYTES)
+        except ConnectionResetError:  # a reset before any byte of the response: as good as a close
+            if got_any or self.buf:
+                raise
+            raise _NoResponse() from None
         if not chunk:
             if got_any or self.buf:
                 raise _ProtocolError("connection closed in the middle of a response")
@@ -188,7 +195,7 @@ class _Conn:
     def rest(self) -> bytes:
         """Everything until the server closes (a response without length or chunking)."""
         while True:
-            chunk = self.sock.recv(262144)
+            chunk = self.sock.recv(RECV_BYTES)
             if not chunk:
                 out = bytes(self.buf)
                 self.buf.clear()

@@ -3,7 +3,9 @@ raw sockets that send exactly the bytes a test scripts."""
 
 import json
 import socket
+import struct
 import threading
+import time
 
 import pytest
 
@@ -101,15 +103,20 @@ class RawServer:
                 body, buf = buf[:n], buf[n:]
                 self.requests.append((head, body))
                 action = self.script.pop(0) if self.script else "ok"
-                if action == "ok" or action == "ok_then_close":
+                if action in ("ok", "ok_then_close", "ok_then_reset"):
                     payload = json.dumps({"choices": [{"message": {"content": f"reply {len(self.requests)}"}}]}).encode()
                     s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n%s" % (len(payload), payload))
-                    if action == "ok_then_close":  # an idle keep-alive connection the server drops, unannounced
+                    if action == "ok_then_reset":  # linger 0: the close sends a reset instead of a FIN
+                        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+                    if action != "ok":  # an idle keep-alive connection the server drops, unannounced
                         return
                 elif action == "chunked_429":
                     s.sendall(b"HTTP/1.1 429 Too Many Requests\r\nRetry-After: 3\r\nTransfer-Encoding: chunked\r\n\r\n"
                               b"2\r\nno\r\n0\r\n\r\n")
                 elif action == "drop":
+                    return
+                elif action == "reset":  # read the request, then reset the connection without a byte of reply
+                    s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
                     return
 
     def close(self):
@@ -142,12 +149,22 @@ def test_requests_reuse_one_connection_and_carry_the_body(raw_server):
     assert json.loads(body) == {"model": "m", "i": 1}
 
 
-def test_an_idle_connection_closed_by_the_server_is_reopened_once(raw_server):
-    srv = raw_server("ok_then_close", "ok")
+@pytest.mark.parametrize("drop", ["ok_then_close", "ok_then_reset"])
+def test_an_idle_connection_closed_by_the_server_is_reopened_once(raw_server, drop):
+    srv = raw_server(drop, "ok")
     t = _HTTPTransport(srv.url, "k", 5.0)
     t.post({"a": 1})
+    time.sleep(0.05)  # the close (FIN or RST) reaches the client before its next request
     assert t.post({"a": 2})["choices"][0]["message"]["content"] == "reply 2"  # transparently on a new connection
     assert srv.connections == 2 and len(srv.requests) == 2
+
+
+def test_a_reset_before_any_reply_on_a_reused_connection_is_retried_once(raw_server):
+    srv = raw_server("ok", "reset", "ok")
+    t = _HTTPTransport(srv.url, "k", 5.0)
+    t.post({"a": 1})
+    assert t.post({"a": 2})["choices"][0]["message"]["content"] == "reply 3"  # sent again on a new connection
+    assert srv.connections == 2
 
 
 def test_a_fresh_connection_dropped_without_reply_is_a_fault(raw_server):
