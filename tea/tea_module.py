@@ -288,12 +288,6 @@ def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0
 # ----------------------------------------------------------------------------- the module
 
 
-def segment_shape(seg: Segment) -> tuple[int, int]:
-    """(h, w) of a segment's mask without unpacking a packed one."""
-    shape = getattr(seg, "shape", None)
-    return tuple(shape) if shape is not None else seg.mask.shape  # type: ignore[return-value]
-
-
 def _pool_image(frame: Frame):
     """What a worker process gets: the file's bytes when there are some (small; it decodes them), else pixels."""
     return frame.source if frame.source is not None and frame.source_format is not None else np.asarray(frame.array)
@@ -427,7 +421,7 @@ class TEAModule:
             if self.seg_cache.enabled:
                 raw = pack_segments(segs)
                 self.seg_cache.put_bytes(key, raw, ".npz")
-        h, w = segment_shape(segs[0]) if segs else frame.shape[:2]
+        h, w = segs[0].shape if segs else frame.shape[:2]
         keep = keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)
         kept = [segs[i] for i in keep]
         if raw is not None:
@@ -485,7 +479,7 @@ class TEAModule:
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
             from tea.draw_pool import overlay_job
 
-            h, w = segment_shape(segments[0])
+            h, w = segments[0].shape
             if all(hasattr(s, "stream") for s in segments):  # cache entries' compressed streams: tiny to send
                 packed: Any = [s.stream for s in segments]
             else:
@@ -532,7 +526,7 @@ class TEAModule:
         c = self.cfg
         segs = est.tmap.segments
         if segs:
-            h, w = segment_shape(segs[0])
+            h, w = segs[0].shape
             s_plus, s_minus = zone_scores(est.tmap, zone_mask(h, w, c.t_z, c.b_z, c.h_z))
         else:
             s_plus = s_minus = 0.0

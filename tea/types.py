@@ -460,6 +460,11 @@ class Segment:
     def area(self) -> int:
         return int(np.count_nonzero(self.mask))
 
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(h, w) of the mask (a lazy segment knows it without unpacking)."""
+        return self.mask.shape  # type: ignore[return-value]
+
     def rows(self, y0: int, y1: int) -> np.ndarray:
         """Rows ``y0:y1`` of the mask (stage three reads only the alarming zone's rows)."""
         return self.mask[y0:y1]
@@ -476,10 +481,14 @@ class LazySegment(Segment):
     filters by area, the draw pool gets the stored bits, stage three reads only the zone's rows."""
 
     def __init__(self, shape: tuple[int, int], score: float = 1.0, label: str | None = None, area: int | None = None):
-        self.shape = (int(shape[0]), int(shape[1]))
+        self._shape = (int(shape[0]), int(shape[1]))
         self.score, self.label = score, label
         self._area: int | None = area
         self._mask: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self._shape
 
     def _unpack(self) -> np.ndarray:
         """The whole (h, w) mask as writable bool."""

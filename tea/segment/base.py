@@ -148,9 +148,6 @@ class StoredSegment(LazySegment):
         up = np.unpackbits(np.frombuffer(raw, np.uint8), count=n).reshape(h - y0, w)[::-1]
         return np.ascontiguousarray(up[: y1 - y0]).view(bool)
 
-    def packed_bits(self) -> np.ndarray:
-        return np.packbits(self.mask.ravel())
-
 
 def _unpack_v2(data: bytes) -> list[Segment]:
     import zlib

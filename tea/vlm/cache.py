@@ -39,14 +39,14 @@ def model_identity(model: ChatModel) -> str:
 
 
 @functools.lru_cache(maxsize=256)
-def gen_settings_json(gen: GenerationConfig) -> str:
-    # GenerationConfig is frozen (hashable) and a run uses a handful: encoded once each, not per call
-    return json.dumps(dataclasses.asdict(gen), sort_keys=True)
+def _gen_dict(gen: GenerationConfig) -> dict[str, Any]:
+    # GenerationConfig is frozen (hashable) and a run uses a handful: converted once each, not per call
+    return dataclasses.asdict(gen)  # shared: only ever serialised, never changed
 
 
 @functools.lru_cache(maxsize=256)
-def _gen_dict(gen: GenerationConfig) -> dict[str, Any]:
-    return dataclasses.asdict(gen)  # shared: only ever serialised, never changed
+def gen_settings_json(gen: GenerationConfig) -> str:
+    return json.dumps(_gen_dict(gen), sort_keys=True)
 
 
 class CachedChatModel(BaseChatModel):

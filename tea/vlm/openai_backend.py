@@ -553,7 +553,7 @@ class OpenAIChatModel(BaseChatModel):
         fmt, q, orig = self.image_format, self.jpeg_quality, self.original_bytes
         if isinstance(img, Frame):
             return img.data_url(fmt, q, orig)
-        return _data_url(encode_array(img, fmt, q), fmt)
+        return make_data_url(encode_array(img, fmt, q), fmt)
 
     def to_openai_messages(self, messages: list[Message]) -> list[dict[str, Any]]:
         """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else)."""
@@ -751,9 +751,6 @@ class OpenAIChatModel(BaseChatModel):
         # A server batches concurrent requests itself (vLLM continuous batching); order is preserved.
         with ThreadPoolExecutor(max_workers=min(self.batch_concurrency, len(requests))) as pool:
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
-
-
-_data_url = make_data_url
 
 
 def dumps_body(body: dict[str, Any]) -> bytes:

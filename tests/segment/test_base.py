@@ -130,6 +130,7 @@ def test_format_2_reads_areas_and_zone_rows_without_inflating_masks_and_rejects_
     assert all(isinstance(s, StoredSegment) for s in back)
     for a, s in zip(back, segs):
         assert a.area == s.area and (a.score, a.label) == (s.score, s.label)
+        assert a.shape == s.shape == (45, 70)
         for y0, y1 in ((40, 45), (0, 45), (10, 11), (44, 50)):
             assert np.array_equal(a.rows(y0, y1), s.mask[y0:y1])
         assert a._mask is None  # areas and rows never inflated a whole mask

@@ -250,9 +250,10 @@ def test_chat_batch_keeps_order(client, server):
 def test_dumps_body_splices_data_urls_into_exactly_what_json_dumps_gives():
     import json as _json
 
-    from tea.vlm.openai_backend import DataURL, _data_url, dumps_body
+    from tea.types import make_data_url
+    from tea.vlm.openai_backend import DataURL, dumps_body
 
-    url = _data_url(bytes(range(256)) * 40, "jpeg")
+    url = make_data_url(bytes(range(256)) * 40, "jpeg")
     assert type(url) is DataURL and url.startswith("data:image/jpeg;base64,")
     body = {"model": "m", "temperature": 0.0, "max_tokens": 10, "messages": [
         {"role": "system", "content": 'quotes " back\\slash \n é \u2063 (the mark character alone)'},
