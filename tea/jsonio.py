@@ -35,6 +35,18 @@ def atomic_write_json(path: Path, obj: Any, indent: int | None = 2) -> None:
     atomic_write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n")
 
 
+def records_json(records: list[Any]) -> str:
+    """A JSON array with one compact record per line: as readable as ``indent=2`` for per-tick files, and written by
+    the C encoder (``indent`` switches ``json`` to its pure-Python one: ~40 ms per episode's log and predictions)."""
+    if not records:
+        return "[]\n"
+    return "[\n" + ",\n".join("  " + json.dumps(r, ensure_ascii=False) for r in records) + "\n]\n"
+
+
+def atomic_write_records(path: Path, records: list[Any]) -> None:
+    atomic_write_text(path, records_json(records))
+
+
 def read_json(path: Path | str, error: Callable[[Path, str], Exception] = lambda p, r: ValueError(f"{p}: {r}")) -> Any:
     """Parse a JSON file; a failure raises ``error(path, reason)``."""
     path = Path(path)

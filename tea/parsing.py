@@ -6,6 +6,7 @@ Models wrap tags in code fences, change case, add spaces (``< Action >``), forge
 
 from __future__ import annotations
 
+import functools
 import re
 
 from tea.types import AGENT_ACTIONS
@@ -14,12 +15,15 @@ _FENCE = re.compile(r"```[a-zA-Z0-9_-]*")
 _THINK = re.compile(r"<think>.*?(</think>|$)", re.S | re.I)  # reasoning models (DeepSeek-R1) draft answers here
 
 
+_THINK_CLOSE, _THINK_OPEN = re.compile(r"</think>", re.I), re.compile(r"<think>", re.I)
+
+
 def strip_fences(text: str) -> str:
     """Drop code fences and ``<think>`` blocks, which may hold drafts of the real tags. Templates that open the
     block in the prompt leave only ``</think>`` in the reply: then everything before the last one is reasoning."""
     text = text or ""
-    close = list(re.finditer(r"</think>", text, re.I))
-    if close and not re.search(r"<think>", text[: close[-1].start()], re.I):
+    close = list(_THINK_CLOSE.finditer(text))
+    if close and not _THINK_OPEN.search(text[: close[-1].start()]):
         text = text[close[-1].end() :]
     return _FENCE.sub("", _THINK.sub("", text))
 
@@ -30,12 +34,19 @@ def _tag_pattern(name: str) -> str:
     return r"[-_ ]?".join(re.escape(p) for p in parts)
 
 
+@functools.lru_cache(maxsize=64)
+def _tag_regexes(name: str) -> tuple[re.Pattern, re.Pattern]:
+    pat = _tag_pattern(name)  # compiled once per tag name: every reply is parsed for several tags
+    return re.compile(rf"<\s*{pat}\s*>", re.IGNORECASE), re.compile(rf"<\s*/\s*{pat}\s*>", re.IGNORECASE)
+
+
+_ANY_OPENING = re.compile(r"<\s*[a-zA-Z][-_ a-zA-Z]*\s*>")
+
+
 def tag_contents(text: str, name: str) -> list[str]:
     """All contents of ``<name> ... </name>``; an unclosed last tag runs to the next tag or the end."""
     t = strip_fences(text)
-    pat = _tag_pattern(name)
-    opening = re.compile(rf"<\s*{pat}\s*>", re.IGNORECASE)
-    closing = re.compile(rf"<\s*/\s*{pat}\s*>", re.IGNORECASE)
+    opening, closing = _tag_regexes(name)
     out: list[str] = []
     pos = 0
     while True:
@@ -49,7 +60,7 @@ def tag_contents(text: str, name: str) -> list[str]:
             pos = c.end()
         else:
             # unclosed: up to the next opening tag of any kind, or the end
-            other = re.compile(r"<\s*[a-zA-Z][-_ a-zA-Z]*\s*>").search(t, m.end())
+            other = _ANY_OPENING.search(t, m.end())
             end = other.start() if other else len(t)
             out.append(t[m.end() : end].strip())
             pos = end

@@ -14,6 +14,7 @@ Baselines that need no model (random, fixed, oracle) check only the dataset and 
 from __future__ import annotations
 
 import importlib.util
+import json
 import logging
 import netrc
 import os
@@ -68,30 +69,44 @@ def used_models(runner: Any) -> dict[str, Any]:
 
 
 def probe_server(model: Any, timeout_s: float) -> None:
-    """``GET <base_url>/models``: the server is up, takes our key and serves ``model.model``."""
-    import httpx
+    """``GET <base_url>/models``: the server is up, takes our key and serves ``model.model``. Through ``urllib``
+    (honours the proxy variables like the SDK): ``httpx`` cost ~0.4 s of CPU per run start (its import and an SSL
+    context even for a plain-http server)."""
+    import http.client
+    import socket
+    import urllib.error
+    import urllib.request
 
     url = model.url + "/models"
     key = model._read_key()
     headers = {} if key in (None, "", "EMPTY") else {"Authorization": f"Bearer {key}"}
     what = f"{model.name}: server {model.url}"
+    timed_out = PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
+                               "(preflight.timeout_s=, vlm.base_url=)")
+    status, body = 0, b""
     try:
-        resp = httpx.get(url, headers=headers, timeout=timeout_s)
-    except httpx.TimeoutException:
-        raise PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
-                             "(preflight.timeout_s=, vlm.base_url=)") from None
-    except httpx.HTTPError as e:
-        raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {type(e).__name__}: {e}); is it running "
-                                      "and is the URL right? (vlm.base_url=)")) from None
-    if resp.status_code in (401, 403):
+        with urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=timeout_s) as resp:
+            status, body = resp.status, resp.read()
+    except urllib.error.HTTPError as e:
+        status = e.code
+        e.close()
+    except (TimeoutError, socket.timeout):
+        raise timed_out from None
+    except (urllib.error.URLError, OSError, http.client.HTTPException, ValueError) as e:
+        reason = getattr(e, "reason", e)
+        if isinstance(reason, (TimeoutError, socket.timeout)):
+            raise timed_out from None
+        raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {type(reason).__name__}: {reason}); is it "
+                                      "running and is the URL right? (vlm.base_url=)")) from None
+    if status in (401, 403):
         env = model.api_key_env or "(none: api_key_env is null)"
-        raise PreflightError(f"{what} refused the API key from {env} (HTTP {resp.status_code} on GET {url})")
-    if resp.status_code >= 400:
+        raise PreflightError(f"{what} refused the API key from {env} (HTTP {status} on GET {url})")
+    if status >= 400:
         # reachable: a server without /models (404) or a transient fault is left to the run's retries
-        log.warning("%s: GET %s answered HTTP %d; going on", model.name, url, resp.status_code)
+        log.warning("%s: GET %s answered HTTP %d; going on", model.name, url, status)
         return
     try:
-        ids = [str(m.get("id")) for m in resp.json().get("data", []) if isinstance(m, dict)]
+        ids = [str(m.get("id")) for m in json.loads(body).get("data", []) if isinstance(m, dict)]
     except Exception:
         ids = []
     if ids and model.model not in ids:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from tea.jsonio import atomic_write_json, read_json
+from tea.jsonio import atomic_write_json, atomic_write_records, read_json
 from tea.evaluate import (
     A2A,
     BREAKDOWNS,
@@ -88,7 +88,7 @@ def write_predict(
                 rec[key] = value
         records.append(rec)
     path = Path(ep_dir) / PREDICT_FILE
-    atomic_write_json(path, records)
+    atomic_write_records(path, records)
     return path
 
 
@@ -141,7 +141,7 @@ def write_log(ep_dir: Path | str, log: Iterable[tuple[int, Sequence[str]]]) -> P
         for k, states in log
     ]
     path = Path(ep_dir) / LOG_FILE
-    atomic_write_json(path, records)
+    atomic_write_records(path, records)
     return path
 
 

@@ -20,6 +20,7 @@ writes nothing, prints one line and exits non-zero (a multirun job is marked fai
 from __future__ import annotations
 
 import copy
+import functools
 import gc
 import hashlib
 import json
@@ -322,7 +323,7 @@ class Runner:
                 return
             job_rec = copy.copy(rec)  # the jobs keep the step's masks and images; the run's record drops them now
             rec.tea_result = None
-            if self.keep_evidence(job_rec) and n_evidence < self.cfg.evidence.max_per_episode:
+            if self.keep_evidence(job_rec) and n_evidence < self._evidence_max:
                 jobs.append(self.writer.submit(save_evidence, tmp, episode, job_rec, self.tea_cfg,
                                                frames.image(job_rec.tick)))
                 n_evidence += 1
@@ -398,8 +399,20 @@ class Runner:
         return {**res.to_json(), **extra}
 
     def keep_evidence(self, rec) -> bool:
-        mode = self.cfg.evidence.save
+        mode = self._evidence_mode
         return mode == "tea" or (mode == "alarm" and bool(rec.alarm))
+
+    @functools.cached_property
+    def _evidence_mode(self) -> str:  # read once: a DictConfig lookup costs more than the step's use of it
+        return str(self.cfg.evidence.save)
+
+    @functools.cached_property
+    def _evidence_max(self) -> int:
+        return int(self.cfg.evidence.max_per_episode)
+
+    @functools.cached_property
+    def _gt_robot(self):
+        return self.cfg.metrics.gt_robot
 
     def new_tea_counts(self, episode) -> dict[str, Any] | None:
         if self.tea_cfg is None or episode.path is None or not (episode.path / "gt").is_dir():
@@ -410,7 +423,7 @@ class Runner:
 
     def gt_traversability(self, frames, tick: int):
         try:
-            return frames.gt_traversability(tick, robot=self.cfg.metrics.gt_robot)
+            return frames.gt_traversability(tick, robot=self._gt_robot)
         except (OSError, KeyError):
             return None
 

@@ -319,8 +319,8 @@ class Frame:
             return self.memo(("url-source", fmt), lambda: make_data_url(self.source, fmt))
         key = ("url", fmt, int(quality) if fmt == "jpeg" else None)
         v = self._memo.get(key)
-        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there with make_data_url
-            v = DataURL(v.result())
+        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there (data_url_ascii)
+            v = DataURL.of(v.result())
             with self._lock:
                 self._memo[key] = v
             return v
@@ -364,13 +364,31 @@ def mime_type(fmt: str) -> str:
 
 class DataURL(str):
     """A data URL made by ``make_data_url``: ASCII base64 after a fixed prefix, so JSON-safe by construction; request
-    bodies splice it in as is instead of having the JSON encoder scan it (``tea.vlm.openai_backend.dumps_body``)."""
+    bodies splice it in as is instead of having the JSON encoder scan it (``tea.vlm.openai_backend.dumps_body``).
+    ``ascii`` keeps its bytes (when it was made from them), so every request that sends it skips an encode."""
 
-    __slots__ = ()
+    ascii: bytes | None = None
+
+    @classmethod
+    def of(cls, value: "str | bytes") -> "DataURL":
+        """From a data URL's text or its ASCII bytes (what a worker process sends)."""
+        if isinstance(value, (bytes, bytearray)):
+            d = cls(value.decode("ascii"))
+            d.ascii = bytes(value)
+            return d
+        return cls(value)
+
+    def as_bytes(self) -> bytes:
+        return self.ascii if self.ascii is not None else self.encode("ascii")
+
+
+def data_url_ascii(data: bytes, fmt: str) -> bytes:
+    """The data URL of ``data`` as ASCII bytes (``make_data_url`` without the text)."""
+    return b"".join((b"data:", mime_type(fmt).encode("ascii"), b";base64,", base64.b64encode(data)))
 
 
 def make_data_url(data: bytes, fmt: str) -> DataURL:
-    return DataURL(f"data:{mime_type(fmt)};base64,{base64.b64encode(data).decode('ascii')}")
+    return DataURL.of(data_url_ascii(data, fmt))
 
 
 def array_digest(img: np.ndarray) -> str:

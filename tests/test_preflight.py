@@ -69,6 +69,16 @@ def test_dead_server_is_named_with_its_url(tmp_path, data):
     assert time.perf_counter() - t0 < 60  # not ~35 s per episode of retries
 
 
+def test_a_server_that_never_answers_times_out_with_one_line(tmp_path, data):
+    with socket.socket() as s:  # listens (the connection is made) but never replies
+        s.bind(("127.0.0.1", 0))
+        s.listen(4)
+        url = f"http://127.0.0.1:{s.getsockname()[1]}/v1"
+        msg = refused(tmp_path, "dataset=a2a", f"dataset.root={data}", "vlm=vllm", f"vlm.base_url={url}",
+                      "preflight.timeout_s=0.5", match="did not answer within 0.5 s")
+    assert url in msg
+
+
 @pytest.mark.parametrize("status, models_status, model, match", [
     (200, 200, "other-model", "does not serve 'wanted-model'.*other-model"),
     (200, 401, "wanted-model", "refused the API key"),

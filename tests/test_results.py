@@ -218,3 +218,18 @@ def test_module_entry_point(tiny):
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "SR 0.00" in proc.stdout and "Scene" not in proc.stdout
+
+
+def test_per_tick_files_are_one_record_per_line_and_plain_json(tmp_path):
+    import json
+
+    from tea.jsonio import records_json
+    from tea.results import read_log, read_predict, write_log, write_predict
+
+    write_predict(tmp_path, {0: "[FORWARD]", 1: None}, {0: {"thought": "é \"q\"\nnext"}})
+    write_log(tmp_path, [(0, ["doing", "pending"]), (1, ["done", "doing"])])
+    text = (tmp_path / "predict.json").read_text()
+    assert text.count("\n") == 4 and json.loads(text)[0]["thought"] == 'é "q"\nnext'
+    assert read_predict(tmp_path / "predict.json") == {0: "[FORWARD]", 1: None}
+    assert read_log(tmp_path / "log.json") == [(0, ["doing", "pending"]), (1, ["done", "doing"])]
+    assert records_json([]) == "[]\n" and json.loads(records_json([{"a": [1, {"b": None}]}])) == [{"a": [1, {"b": None}]}]

@@ -56,7 +56,7 @@ def test_disk_cache_roundtrip_and_corruption(tmp_path):
     assert c.get_json(k) is None
     c.put_json(k, {"x": 1})
     assert c.get_json(k) == {"x": 1} and c.stats() == {"hits": 1, "misses": 1}
-    (tmp_path / "ns" / k[:2] / f"{k}.json").write_text("{torn")
+    c.store.put(f"{k}.json", b"{torn")  # a whole record that is not JSON: a miss
     assert c.get_json(k) is None
     off = DiskCache(None, "ns")
     off.put_json(k, 1)

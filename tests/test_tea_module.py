@@ -373,6 +373,6 @@ def test_one_blend_per_frame_gives_the_overlays_tint_gives_and_the_pool_job_the_
     want = [encode_array(draw_number(tint(img, m, (210, 210, 255), 0.5), i + 1), "jpeg", 90) for i, m in enumerate(masks)]
     got, cpu = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90)
     assert got == want and cpu >= 0
-    urls, _ = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90, True)
-    assert [base64.b64decode(u.split(",", 1)[1]) for u in urls] == want
-    assert all(u.startswith("data:image/jpeg;base64,") for u in urls)
+    urls, _ = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90, True)  # their ASCII bytes
+    assert [base64.b64decode(u.split(b",", 1)[1]) for u in urls] == want
+    assert all(u.startswith(b"data:image/jpeg;base64,") for u in urls)

@@ -6,9 +6,10 @@ dtype, attention implementation, image encoding and detail, ...), every role/tex
 settings; transport settings (timeouts, retries, base_url) are not in it. Only deterministic settings are cached by
 default (sampling at temperature > 1e-3 without a seed should give fresh answers).
 
-Layout: ``<cache_dir>/<key[:2]>/<key>.json``. Writes go to a temp file in the same folder and are moved in place
-with ``os.replace`` (atomic), so a reader sees either nothing or a whole file. A file that cannot be read or
-parsed is a miss and gets overwritten by the next write, never an error.
+Layout: a ``tea.cache.LogStore`` in ``<cache_dir>`` (append-only logs shared by concurrent processes; each record
+is a JSON reply record named ``<key>.json``, checked by CRC on read). A record that cannot be read or parsed is a
+miss and is superseded by the next write, never an error. Replies cached in the previous layout (a file per reply,
+``<cache_dir>/<key[:2]>/<key>.json``) are still served.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tea.cache import put_file
+from tea.cache import LogStore, store_for
 from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, Message, messages_digest
 
 log = logging.getLogger(__name__)
@@ -77,7 +78,7 @@ class CachedChatModel(BaseChatModel):
         self.name = inner.name
         self.stats: dict[str, int] = {"hits": 0, "misses": 0, "writes": 0, "corrupt": 0, "bypassed": 0}
         self._lock = threading.Lock()
-        self._dirs: set[Path] = set()  # shard folders known to exist (a put skips their mkdir)
+        self._store: LogStore | None = None
 
     def __repr__(self) -> str:
         return f"CachedChatModel({self.inner!r}, cache_dir={str(self.cache_dir)!r}, enabled={self.enabled})"
@@ -96,8 +97,11 @@ class CachedChatModel(BaseChatModel):
         # lossless ones.
         return messages_digest(messages, extra=model_identity(self.inner) + "\x00" + gen_settings_json(gen))
 
-    def path(self, key: str) -> Path:
-        return self.cache_dir / key[:2] / f"{key}.json"
+    @property
+    def store(self) -> LogStore:
+        if self._store is None:
+            self._store = store_for(self.cache_dir)
+        return self._store
 
     def _usable(self, gen: GenerationConfig) -> bool:
         return self.enabled and (gen.deterministic or not self.deterministic_only)
@@ -107,14 +111,12 @@ class CachedChatModel(BaseChatModel):
             self.stats[what] += 1
 
     def get(self, key: str) -> ChatReply | None:
-        p = self.path(key)
-        try:
-            raw = p.read_bytes()
-        except FileNotFoundError:
-            return None
-        except OSError as exc:
-            log.warning("reply cache: cannot read %s (%s); treating as a miss", p, exc)
-            self._count("corrupt")
+        store = self.store
+        damaged = store.stats["corrupt"]
+        raw = store.get(f"{key}.json")
+        if raw is None:
+            if store.stats["corrupt"] != damaged:
+                self._count("corrupt")
             return None
         try:
             d = json.loads(raw.decode("utf-8"))
@@ -129,12 +131,11 @@ class CachedChatModel(BaseChatModel):
                 cached=True,
             )
         except (ValueError, TypeError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
-            log.warning("reply cache: corrupt entry %s (%s); treating as a miss", p, exc)
+            log.warning("reply cache %s: corrupt entry %s (%s); treating as a miss", self.cache_dir, key, exc)
             self._count("corrupt")
             return None
 
     def put(self, key: str, reply: ChatReply, gen: GenerationConfig) -> None:
-        p = self.path(key)
         record = {
             "format": CACHE_FORMAT,
             "key": key,
@@ -148,10 +149,10 @@ class CachedChatModel(BaseChatModel):
             "created": time.time(),
         }
         try:  # dumps: the C encoder (json.dump is pure Python)
-            put_file(p, json.dumps(record, ensure_ascii=False).encode("utf-8"), self._dirs)
+            self.store.put(f"{key}.json", json.dumps(record, ensure_ascii=False).encode("utf-8"))
         except OSError as exc:
             # A cache that cannot be written must not stop a run; the reply is still returned.
-            log.warning("reply cache: cannot write %s (%s)", p, exc)
+            log.warning("reply cache %s: cannot write %s (%s)", self.cache_dir, key, exc)
             return
         self._count("writes")
 

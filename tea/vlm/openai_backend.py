@@ -319,8 +319,9 @@ class _HTTPTransport:
                 pass
 
     def post(self, body: dict[str, Any]) -> dict[str, Any]:
-        data = dumps_body(body)
-        msg = b"".join((self._head, str(len(data)).encode("ascii"), b"\r\n\r\n", data))
+        parts = dumps_body_parts(body)
+        size = sum(map(len, parts))
+        msg = [b"".join((self._head, str(size).encode("ascii"), b"\r\n\r\n", parts[0])), *parts[1:]]
         for fresh in (False, True):
             c = getattr(self._local, "conn", None)
             reused = c is not None
@@ -328,7 +329,7 @@ class _HTTPTransport:
                 if c is None:
                     c = self._local.conn = self._connect()
                 try:
-                    c.sock.sendall(msg)
+                    send_parts(c.sock, msg)
                 except (BrokenPipeError, ConnectionResetError):
                     raise _NoResponse() from None  # closed before it read anything of ours
                 status, headers, raw, keep = read_response(c)
@@ -352,6 +353,24 @@ class _HTTPTransport:
         if not isinstance(obj, dict):
             raise _GarbageReply(f"reply body is {type(obj).__name__}, not an object")
         return obj
+
+
+def send_parts(sock, parts: list[bytes]) -> None:
+    """``sock.sendall(b"".join(parts))`` without the join: one ``sendmsg`` (gather) per try, resumed after a
+    partial send."""
+    import socket
+
+    if type(sock) is not socket.socket:  # an ssl socket has no sendmsg
+        sock.sendall(b"".join(parts))
+        return
+    views = [memoryview(p) for p in parts if p]
+    while views:
+        n = sock.sendmsg(views)
+        while views and n >= len(views[0]):
+            n -= len(views[0])
+            views.pop(0)
+        if n:
+            views[0] = views[0][n:]
 
 
 class MissingAPIKeyError(RuntimeError):
@@ -534,16 +553,24 @@ class OpenAIChatModel(BaseChatModel):
     def cache_identity(self) -> str:
         """Every setting that changes what the server sees or answers (for the reply-cache key): the model id,
         the image encoding and detail, the token-limit field and the extra body without secret-looking keys.
-        Transport settings (base_url, timeouts, retries, backoff, concurrency) are left out."""
+        Transport settings (base_url, timeouts, retries, backoff, concurrency) are left out. Made once per set of
+        values (it is part of every call's key)."""
         from tea.secrets import is_secret_key
 
+        settings = (self.model, self.image_format, self.jpeg_quality, self.original_bytes, self.image_detail,
+                    self.max_tokens_field, repr(self.extra_body))
+        memo = self.__dict__.get("_identity_memo")
+        if memo is not None and memo[0] == settings:
+            return memo[1]
         body = {k: v for k, v in (self.extra_body or {}).items() if not is_secret_key(k)}
-        return json.dumps({
+        ident = json.dumps({
             "model": self.model, "image_format": self.image_format,
             "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
             "original_bytes": self.original_bytes,  # an A2A frame sent as its own JPEG, not re-encoded
             "image_detail": self.image_detail, "max_tokens_field": self.max_tokens_field, "extra_body": body,
         }, sort_keys=True, default=str)
+        self.__dict__["_identity_memo"] = (settings, ident)
+        return ident
 
     # ------------------------------------------------------------------ request building
 
@@ -753,18 +780,25 @@ class OpenAIChatModel(BaseChatModel):
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
 
 
-def dumps_body(body: dict[str, Any]) -> bytes:
-    """``json.dumps(body)`` as UTF-8 bytes, with every ``DataURL`` spliced in rather than encoded: the encoder
-    scans strings at ~70 MB/s here, and a classifier body is 1+m images (8 ms for 560 kB, now ~0.3 ms)."""
+def dumps_body_parts(body: dict[str, Any]) -> list[bytes]:
+    """``json.dumps(body)`` as UTF-8 byte pieces whose concatenation is the body, with every ``DataURL`` spliced in
+    rather than encoded: the encoder scans strings at ~70 MB/s here, and a classifier body is 1+m images (8 ms for
+    560 kB, now ~0.3 ms). Pieces, not one ``bytes``: the HTTP transport sends them as they are (``sendmsg``), so
+    the images are not copied into a body and then into a message."""
     import secrets
 
-    blobs: list[str] = []
+    blobs: list[DataURL] = []
     mark = "\u2063" + secrets.token_hex(8)  # invisible separator + nonce: never in a prompt by chance
 
     def sub(o: Any) -> Any:
-        if type(o) is DataURL:
+        t = type(o)
+        if t is DataURL:
             blobs.append(o)
             return mark
+        if t is dict:
+            return {k: sub(v) for k, v in o.items()}
+        if t is list:
+            return [sub(v) for v in o]
         if isinstance(o, dict):
             return {k: sub(v) for k, v in o.items()}
         if isinstance(o, list):
@@ -773,15 +807,20 @@ def dumps_body(body: dict[str, Any]) -> bytes:
 
     skeleton = json.dumps(sub(body), ensure_ascii=False, separators=(",", ":"))
     if not blobs:
-        return skeleton.encode("utf-8")
+        return [skeleton.encode("utf-8")]
     pieces = skeleton.split(mark)
     if len(pieces) != len(blobs) + 1:  # the mark turned up elsewhere: encode plainly
-        return json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+        return [json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")]
     out = [pieces[0].encode("utf-8")]
     for blob, piece in zip(blobs, pieces[1:]):
-        out.append(blob.encode("ascii"))
+        out.append(blob.as_bytes())
         out.append(piece.encode("utf-8"))
-    return b"".join(out)
+    return out
+
+
+def dumps_body(body: dict[str, Any]) -> bytes:
+    """``json.dumps(body, ensure_ascii=False, separators=(",", ":"))`` as UTF-8 bytes (``dumps_body_parts`` joined)."""
+    return b"".join(dumps_body_parts(body))
 
 
 def _as_obj(d: Any) -> Any:

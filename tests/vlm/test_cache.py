@@ -5,6 +5,7 @@ import threading
 import numpy as np
 import pytest
 
+from tea.cache import LogStore
 from tea.vlm.base import ChatRequest, GenerationConfig, Message
 from tea.vlm.cache import CachedChatModel
 from tea.vlm.scripted import ScriptedChatModel
@@ -35,12 +36,15 @@ def test_hit_returns_cached_reply(tmp_path):
     assert a.text == b.text and b.prompt_tokens == a.prompt_tokens
     assert len(inner.calls) == 1
     assert m.stats["hits"] == 1 and m.stats["misses"] == 1 and m.stats["writes"] == 1
-    # Sharded by key prefix, one JSON file per reply.
-    files = [p for p in tmp_path.rglob("*.json")]
-    assert len(files) == 1 and files[0].parent.name == files[0].stem[:2]
-    # Shared across runs: a fresh wrapper over the same folder hits.
+    # One append-only log in the folder, the reply a JSON record in it named by its key.
+    assert [p.suffix for p in tmp_path.iterdir()] == [".log"]
+    assert m.store.names() == [m.key(_msgs(), GenerationConfig()) + ".json"]
+    # Shared across runs: a fresh wrapper over the same folder hits, and so does another process's store.
     again = CachedChatModel(_counter(), tmp_path).chat(_msgs())
     assert again.cached and again.text == a.text
+    other = CachedChatModel(_counter(), tmp_path)
+    other._store = LogStore(tmp_path)  # what a second process opens
+    assert other.chat(_msgs()).text == a.text and not other.inner.calls
 
 
 def test_key_covers_images_text_model_and_settings(tmp_path):
@@ -61,7 +65,7 @@ def test_nondeterministic_settings_bypass(tmp_path):
     hot = GenerationConfig(temperature=0.8)
     r1, r2 = m.chat(_msgs(), hot), m.chat(_msgs(), hot)
     assert r1.text != r2.text and not r2.cached and m.stats["bypassed"] == 2
-    assert not list(tmp_path.rglob("*.json"))
+    assert not list(tmp_path.iterdir())
     seeded = GenerationConfig(temperature=0.8, seed=3)  # a seed makes it deterministic
     assert m.chat(_msgs(), seeded).text == m.chat(_msgs(), seeded).text
     off = CachedChatModel(_counter(), tmp_path / "off", enabled=False)
@@ -71,17 +75,45 @@ def test_nondeterministic_settings_bypass(tmp_path):
 
 
 @pytest.mark.parametrize("garbage", [b"", b"{not json", b'{"key": "wrong", "text": "x"}', b"[1, 2]", b"\xff\xfe"])
-def test_corrupt_file_is_a_miss_and_is_overwritten(tmp_path, garbage):
+def test_corrupt_record_is_a_miss_and_is_superseded(tmp_path, garbage):
     inner = _counter()
     m = CachedChatModel(inner, tmp_path)
     key = m.key(_msgs(), GenerationConfig())
-    p = m.path(key)
-    p.parent.mkdir(parents=True)
-    p.write_bytes(garbage)
+    m.store.put(f"{key}.json", garbage)  # a whole record (CRC fine) whose content is not a reply for this key
     r = m.chat(_msgs())
     assert not r.cached and len(inner.calls) == 1 and m.stats["corrupt"] == 1
-    assert json.loads(p.read_text())["key"] == key
+    assert json.loads(m.store.get(f"{key}.json"))["key"] == key
     assert m.chat(_msgs()).cached
+
+
+def test_damaged_bytes_on_disk_are_a_miss(tmp_path):
+    inner = _counter()
+    m = CachedChatModel(inner, tmp_path)
+    m.chat(_msgs())
+    (log_file,) = tmp_path.glob("*.log")
+    raw = bytearray(log_file.read_bytes())
+    raw[-3] ^= 0xFF  # flip a byte of the stored reply: its CRC no longer matches
+    log_file.write_bytes(bytes(raw))
+    fresh = CachedChatModel(inner, tmp_path)
+    fresh._store = LogStore(tmp_path)
+    assert not fresh.chat(_msgs()).cached and fresh.stats["corrupt"] == 1 and len(inner.calls) == 2
+
+
+@pytest.mark.parametrize("garbage", [b"{not json", b'{"key": "wrong", "text": "x"}'])
+def test_previous_layout_is_read_and_a_bad_file_is_a_miss(tmp_path, garbage):
+    inner = _counter()
+    m = CachedChatModel(inner, tmp_path / "a")
+    reply = m.chat(_msgs())
+    key = m.key(_msgs(), GenerationConfig())
+    for folder, data in (("old", m.store.get(f"{key}.json")), ("bad", garbage)):
+        p = tmp_path / folder / key[:2] / f"{key}.json"  # a file per reply, as before format 2
+        p.parent.mkdir(parents=True)
+        p.write_bytes(data)
+    old = CachedChatModel(_counter(), tmp_path / "old").chat(_msgs())
+    assert old.cached and old.text == reply.text
+    bad = CachedChatModel(_counter(), tmp_path / "bad")
+    assert not bad.chat(_msgs()).cached and bad.stats["corrupt"] == 1
+    assert bad.chat(_msgs()).cached  # the fresh reply went to the log, which is read first
 
 
 def test_batch_sends_only_misses_and_dedupes(tmp_path):
@@ -114,9 +146,10 @@ def test_concurrent_writers_leave_valid_files(tmp_path):
     for t in threads:
         t.join()
     assert not errors
-    files = list(tmp_path.rglob("*.json"))
-    assert len(files) == 5 and all(json.loads(f.read_text())["text"] == "same" for f in files)
-    assert not [p for p in tmp_path.rglob("*.tmp")]  # temp files were all moved in place
+    store = LogStore(tmp_path)  # a fresh reader sees five whole records
+    names = store.names()
+    assert len(names) == 5 and all(json.loads(store.get(n))["text"] == "same" for n in names)
+    assert len(list(tmp_path.glob("*.log"))) == 1  # one process: one log
 
 
 def test_unwritable_cache_does_not_break_calls(tmp_path):

@@ -265,3 +265,31 @@ def test_dumps_body_splices_data_urls_into_exactly_what_json_dumps_gives():
     assert dumps_body(body) == want
     assert _json.loads(dumps_body(body)) == body
     assert dumps_body({"model": "m", "messages": []}) == b'{"model":"m","messages":[]}'
+    from tea.vlm.openai_backend import dumps_body_parts
+
+    parts = dumps_body_parts(body)
+    assert b"".join(parts) == want and parts.count(url.ascii) == 2  # the image bytes themselves, not copies made here
+    assert DataURL.of(url.ascii) == url and DataURL.of(str(url)).as_bytes() == url.ascii
+
+
+def test_send_parts_sends_everything_across_partial_sends():
+    import socket
+    import threading
+
+    from tea.vlm.openai_backend import send_parts
+
+    a, b = socket.socketpair()
+    a.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)  # small buffer: sendmsg returns partial counts
+    parts = [b"head", b"", bytes(range(256)) * 700, b"x", bytes(100_000)]
+    got = bytearray()
+
+    def read():
+        while len(got) < sum(map(len, parts)):
+            got.extend(b.recv(65536))
+
+    t = threading.Thread(target=read)
+    t.start()
+    send_parts(a, parts)
+    t.join(10)
+    a.close(), b.close()
+    assert bytes(got) == b"".join(parts)
