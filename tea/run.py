@@ -374,9 +374,9 @@ class Runner:
             r.tick: {"thought": (r.rethink or r.decision).thought, "alarm": r.alarm, "rethink": r.rethink is not None}
             for r in run.records
         })
-        with open(tmp / "steps.jsonl", "w", encoding="utf-8") as f:
-            for r in run.records:
-                f.write(secrets.scrub(json.dumps(step_json(r), ensure_ascii=False)) + "\n")
+        lines = [json.dumps(step_json(r), ensure_ascii=False) for r in run.records]
+        with open(tmp / "steps.jsonl", "w", encoding="utf-8") as f:  # one scrub of the whole file, not one per line
+            f.write(secrets.scrub("\n".join(lines) + "\n") if lines else "")
         if counts is not None:
             atomic_write_json(tmp / "tea_metrics.json", counts)
         n_sub = len(run.subtasks) if run.subtasks else None
