@@ -141,8 +141,9 @@ class _Worker:
                 raise PoolError(f"draw pool worker is gone ({self.dead})")
             jid = self.next_id
             self.next_id += 1
+        data = pickle.dumps((jid, fn, args), protocol=pickle.HIGHEST_PROTOCOL)  # may raise: nothing registered yet
+        with self.cond:
             self.pending[jid] = job
-        data = pickle.dumps((jid, fn, args), protocol=pickle.HIGHEST_PROTOCOL)
         try:
             with self.send_lock:
                 self.conn.send_bytes(data)

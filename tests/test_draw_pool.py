@@ -55,6 +55,13 @@ def test_a_failing_job_raises_its_error_and_the_pool_goes_on(pool):
     assert pool.submit(echo, 1).result()[0] == 1
 
 
+def test_an_unpicklable_job_fails_at_submit_and_leaves_nothing_outstanding(pool):
+    with pytest.raises(Exception):
+        pool.submit(echo, lambda: 0)  # a lambda cannot go to another process
+    assert pool.submit(echo, 1).result()[0] == 1
+    assert all(w.outstanding() == 0 for w in pool._procs)
+
+
 def test_a_dead_worker_fails_its_jobs_and_is_replaced(pool):
     slow = pool.submit(echo, "slow", 0.5)  # on one worker
     j = pool.submit(die)  # on the other
