@@ -16,6 +16,7 @@ Blends run through ``cv2.addWeighted`` on the mask's bounding box.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import threading
@@ -256,14 +257,48 @@ def draw_zone(image: "np.ndarray | Frame", t_z: float, b_z: float, h_z: float, c
 # ----------------------------------------------------------------------------- stage three
 
 
+_ZONE_ROWS: dict[int, tuple[np.ndarray, tuple[int, int, int, np.ndarray]]] = {}
+
+
+def _zone_rows(zone: np.ndarray) -> tuple[int, int, int, np.ndarray]:
+    """(y0, y1, |Z|, Z's rows h-1..y0 bit-packed bottom-up) of a zone mask; made once per zone array
+    (``tea.geometry.zone_mask`` hands out one read-only array per geometry)."""
+    hit = _ZONE_ROWS.get(id(zone))
+    if hit is not None and hit[0] is zone:
+        return hit[1]
+    ys = np.flatnonzero(zone.any(axis=1))
+    if ys.size == 0:
+        out = (0, 0, 0, np.zeros(0, np.uint8))
+    else:
+        y0 = int(ys[0])
+        out = (y0, int(ys[-1]) + 1, int(np.count_nonzero(zone)), np.packbits(zone[y0:][::-1].ravel()))
+    if not zone.flags.writeable:  # only arrays nobody can change are remembered (and kept alive by the memo)
+        if len(_ZONE_ROWS) > 16:
+            _ZONE_ROWS.clear()
+        _ZONE_ROWS[id(zone)] = (zone, out)
+    return out
+
+
+def _packed_union_count(segments: list, numbers: list[int], y0: int, zbits: np.ndarray) -> int:
+    """|(∪ masks) ∩ Z| from the cache entries' bit-packed bottom rows: OR the bytes, AND the packed zone, count."""
+    acc = np.zeros(zbits.size, np.uint8)
+    for n in numbers:
+        acc |= np.frombuffer(segments[n - 1].bottom_bits(y0), np.uint8)
+    return int(np.bitwise_count(acc & zbits).sum())
+
+
 def zone_scores(tmap: TraversabilityMap, zone: np.ndarray) -> tuple[float, float]:
     """S+ = |(∪ G+ masks) ∩ Z| / |Z| and S- likewise (a pixel in overlapping masks counts once per union)."""
     shape = zone.shape
-    ys = np.flatnonzero(zone.any(axis=1))
-    if ys.size == 0:
+    y0, y1, z_count, zbits = _zone_rows(zone)
+    if z_count == 0:
         return 0.0, 0.0
+    segs = tmap.segments
+    if segs and all(hasattr(s, "bottom_bits") and not s.inflated and s.shape == shape for s in segs):
+        # segment-cache entries not inflated yet: count in their packed form (no mask rows unpacked)
+        return (_packed_union_count(segs, tmap.positive, y0, zbits) / z_count,
+                _packed_union_count(segs, tmap.negative, y0, zbits) / z_count)
     # Z is zero outside its rows, so the fractions over those rows are the fractions over the frame
-    y0, y1 = int(ys[0]), int(ys[-1]) + 1
     z = zone[y0:y1]
     return (
         zone_fraction(tmap.union(tmap.positive, shape, (y0, y1)), z),

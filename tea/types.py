@@ -524,6 +524,11 @@ class LazySegment(Segment):
         return m
 
     @property
+    def inflated(self) -> bool:
+        """Whether the whole mask has been unpacked (and is kept)."""
+        return self._mask is not None
+
+    @property
     def area(self) -> int:
         if self._area is None:
             self._area = self._count()

@@ -341,16 +341,24 @@ def test_zone_scores_over_the_zone_rows_equal_the_whole_frame_computation():
     from tea.tea_module import zone_scores
     from tea.types import PackedSegment, Segment, TraversabilityMap
 
+    from tea.segment.base import StoredSegment, pack_segments, unpack_segments
+
     rng = np.random.default_rng(5)
-    h, w = 90, 157
-    segs = [Segment(rng.random((h, w)) < 0.4) for _ in range(4)]
-    packed = [PackedSegment(s.packed_bits(), (h, w)) for s in segs]
-    for t_z, b_z, h_z in ((0.32, 0.4, 0.1), (0.1, 0.9, 0.5), (0.5, 0.5, 1.0)):
-        z = zone_mask(h, w, t_z, b_z, h_z)
-        for ss in (segs, packed):
-            tm = TraversabilityMap(ss, [1, 3], [2, 3, 4])
-            want = (zone_fraction(tm.union([1, 3], (h, w)), z), zone_fraction(tm.union([2, 3, 4], (h, w)), z))
-            assert zone_scores(tm, z) == want
+    for h, w in ((90, 157), (64, 80)):  # a width that is not a whole number of bytes, and one that is
+        segs = [Segment(rng.random((h, w)) < p) for p in (0.4, 0.05, 0.7, 0.4)]
+        packed = [PackedSegment(s.packed_bits(), (h, w)) for s in segs]
+        for t_z, b_z, h_z in ((0.32, 0.4, 0.1), (0.1, 0.9, 0.5), (0.5, 0.5, 1.0), (0.01, 0.02, 0.01)):
+            z = zone_mask(h, w, t_z, b_z, h_z)
+            stored = unpack_segments(pack_segments(segs))  # cache entries: counted in their packed form
+            assert all(isinstance(s, StoredSegment) for s in stored)
+            for ss in (segs, packed, stored):
+                for pos, neg in (([1, 3], [2, 3, 4]), ([], [4]), ([1, 2, 3, 4], [])):
+                    tm = TraversabilityMap(ss, pos, neg)
+                    want = (zone_fraction(np.logical_or.reduce([segs[i - 1].mask for i in pos] or [np.zeros((h, w), bool)]), z),
+                            zone_fraction(np.logical_or.reduce([segs[i - 1].mask for i in neg] or [np.zeros((h, w), bool)]), z))
+                    assert zone_scores(tm, z) == want, (h, w, t_z, b_z, h_z, type(ss[0]).__name__, pos, neg)
+                    assert zone_scores(tm, z.copy()) == want  # a writable zone: not memoised, same answer
+            assert not any(s.inflated for s in stored)  # no whole mask was inflated for the scores
 
 
 def test_one_blend_per_frame_gives_the_overlays_tint_gives_and_the_pool_job_the_same_bytes_or_urls():

@@ -139,6 +139,14 @@ class StoredSegment(LazySegment):
     def _unpack(self) -> np.ndarray:
         return stream_mask(self.stream, self.shape).view(bool)
 
+    def bottom_bits(self, y0: int) -> bytes:
+        """The stream's first ``ceil((h - y0) * w / 8)`` bytes: rows h-1 down to y0, bit-packed in that order (what
+        stage three ANDs with the zone packed the same way)."""
+        import zlib
+
+        h, w = self.shape
+        return zlib.decompressobj().decompress(self.stream, ((h - y0) * w + 7) // 8)
+
     def _rows(self, y0: int, y1: int) -> np.ndarray:
         import zlib
 
