@@ -134,6 +134,10 @@ class LogStore:
     # ------------------------------------------------------------------ reading
     def get(self, name: str) -> bytes | None:
         """The value stored under ``name``, or None (absent, or damaged: counted in ``stats['corrupt']``)."""
+        return self.read(name)[0]
+
+    def read(self, name: str) -> tuple[bytes | None, bool]:
+        """(value or None, whether a stored record was damaged): ``get`` for callers that count damage apart."""
         if not self._scanned:
             self._first_look()
         where = self._index.get(name)
@@ -142,7 +146,7 @@ class LogStore:
                 self._refresh()  # another process may have written it since
                 where = self._index.get(name)
             if where is None:
-                return self._get_legacy(name)
+                return self._get_legacy(name), False
         lg = self._logs[where >> (2 * _OFF_BITS)]
         off, n = (where >> _OFF_BITS) & ((1 << _OFF_BITS) - 1), where & ((1 << _OFF_BITS) - 1)
         nb = name.encode("ascii")
@@ -161,8 +165,8 @@ class LogStore:
                 self.stats["corrupt"] += 1
                 if self._index.get(name) == where:
                     del self._index[name]
-            return None
-        return value
+            return None, True
+        return value, False
 
     def __contains__(self, name: str) -> bool:
         if not self._scanned:

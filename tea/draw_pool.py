@@ -225,18 +225,16 @@ class DrawPool:
         return self.workers > 0
 
     def _pick(self) -> _Worker:
-        with self._lock:
-            if not self._procs:
-                from multiprocessing import get_context
+        from multiprocessing import get_context
 
-                ctx = get_context("spawn")
+        with self._lock:
+            ctx = get_context("spawn")
+            if not self._procs:
                 self._procs = [_Worker(ctx, self) for _ in range(self.workers)]
             for i, w in enumerate(self._procs):
                 if w.dead is not None:  # replace it (its jobs have failed)
-                    from multiprocessing import get_context
-
                     w.close(timeout=0.5)
-                    self._procs[i] = _Worker(get_context("spawn"), self)
+                    self._procs[i] = _Worker(ctx, self)
             return min(self._procs, key=_Worker.outstanding)
 
     def _count(self, cpu: float) -> None:

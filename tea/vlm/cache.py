@@ -111,11 +111,9 @@ class CachedChatModel(BaseChatModel):
             self.stats[what] += 1
 
     def get(self, key: str) -> ChatReply | None:
-        store = self.store
-        damaged = store.stats["corrupt"]
-        raw = store.get(f"{key}.json")
+        raw, damaged = self.store.read(f"{key}.json")
         if raw is None:
-            if store.stats["corrupt"] != damaged:
+            if damaged:
                 self._count("corrupt")
             return None
         try:

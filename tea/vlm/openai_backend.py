@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import random
+import socket
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -293,7 +294,6 @@ class _HTTPTransport:
         self._local = threading.local()
 
     def _connect(self) -> _Conn:
-        import socket
 
         sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
         try:
@@ -358,8 +358,6 @@ class _HTTPTransport:
 def send_parts(sock, parts: list[bytes]) -> None:
     """``sock.sendall(b"".join(parts))`` without the join: one ``sendmsg`` (gather) per try, resumed after a
     partial send."""
-    import socket
-
     if type(sock) is not socket.socket:  # an ssl socket has no sendmsg
         sock.sendall(b"".join(parts))
         return
