@@ -148,6 +148,10 @@ class AgriVLNAgent:
         mode = getattr(self.tea.cfg, "speculative", "off") if self.tea is not None else "off"
         self.speculative = {True: "always", False: "off"}.get(mode, mode)
         self.speculative_threads = max(1, int(speculative_threads))
+        # (format, quality) the decision backend sends images in, when it sends bytes: an alarm's map is then drawn
+        # and encoded in TEA's draw pool for the rethink, not on this thread
+        enc = getattr(getattr(self.decider, "model", None), "image_encoding", None)
+        self.map_encoding = enc if isinstance(enc, tuple) and len(enc) == 2 else None
         self._pool: ThreadPoolExecutor | None = None
         self._pool_lock = threading.Lock()
 
@@ -191,7 +195,7 @@ class AgriVLNAgent:
                 rec.timings["tea_wait_s"] = time.perf_counter() - t1  # what the step waited beyond the decision
             else:
                 est, est_s = self._timed_estimate(frame)
-            res = self.tea.judge(est, d.action)
+            res = self.tea.judge(est, d.action, self.map_encoding)
             rec.timings["tea_s"] = est_s
             rec.timings.update(res.timings)
             rec.alarm, rec.s_plus, rec.s_minus = res.alarm, res.s_plus, res.s_minus

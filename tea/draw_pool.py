@@ -31,28 +31,58 @@ def _frame_array(frame: Any) -> np.ndarray:
     return frame
 
 
+def pool_masks(segments: list) -> Any:
+    """What a job gets for the masks of ``segments``: the segment-cache entries' compressed streams when they all
+    have them (a few hundred bytes each), else the masks bit-packed (m, ceil(h*w/8))."""
+    if all(hasattr(s, "stream") for s in segments):
+        return [s.stream for s in segments]
+    return np.stack([s.packed_bits() for s in segments])
+
+
+def _mask(packed: Any, i: int, shape: tuple[int, int]) -> np.ndarray:
+    from tea.segment.base import stream_mask
+
+    h, w = shape
+    if isinstance(packed[i], (bytes, bytearray)):
+        return stream_mask(packed[i], (h, w))
+    return np.unpackbits(packed[i], count=h * w).reshape(h, w)  # 0/1 bytes: a mask for cv2 as is
+
+
 def overlay_job(frame: Any, packed: np.ndarray, shape: tuple[int, int], c_u, alpha: float, fmt: str,
                 quality: int, as_data_url: bool = False) -> tuple[list, float]:
-    """(frame bytes or array, kept masks bit-packed (m, ceil(h*w/8)) or as segment-cache streams (a list of bytes,
-    ``tea.segment.base.stream_mask``)) -> (encoded O_1..O_m' as bytes, or their data URLs' ASCII bytes with ``as_data_url``,
-    CPU seconds). One blend of the frame serves every overlay (``tint_all``)."""
-    from tea.segment.base import stream_mask
+    """(frame bytes or array, kept masks as ``pool_masks`` gives them) -> (encoded O_1..O_m' as bytes, or their
+    data URLs' ASCII bytes with ``as_data_url``, CPU seconds). One blend of the frame serves every overlay
+    (``tint_all``)."""
     from tea.tea_module import draw_overlay, tint_all
     from tea.types import data_url_ascii, encode_array
 
     t0 = time.process_time()
     img = _frame_array(frame)
     blended = tint_all(img, tuple(c_u), alpha)
-    h, w = shape
     out: list = []
     for i in range(len(packed)):
-        if isinstance(packed[i], (bytes, bytearray)):
-            mask = stream_mask(packed[i], (h, w))
-        else:
-            mask = np.unpackbits(packed[i], count=h * w).reshape(h, w)  # 0/1 bytes: a mask for cv2 as is
-        data = encode_array(draw_overlay(img, blended, mask, i + 1), fmt, quality)
+        data = encode_array(draw_overlay(img, blended, _mask(packed, i, shape), i + 1), fmt, quality)
         out.append(data_url_ascii(data, fmt) if as_data_url else data)
     return out, time.process_time() - t0
+
+
+def map_job(frame: Any, packed: Any, shape: tuple[int, int], positive: list[int], negative: list[int], c_plus,
+            c_minus, alpha: float, zone: tuple[float, float, float] | None, fmt: str, quality: int
+            ) -> tuple[bytes, float]:
+    """The traversability map O of a frame (``tea.tea_module.traversability_image``, the zone drawn when ``zone``
+    is (t_z, b_z, h_z)) -> (its data URL's ASCII bytes, CPU seconds). Only the masks of G+ and G- are inflated."""
+    from tea.tea_module import draw_zone, traversability_image
+    from tea.types import Segment, data_url_ascii, encode_array
+
+    t0 = time.process_time()
+    img = _frame_array(frame)
+    used = set(positive) | set(negative)
+    segs = [Segment(_mask(packed, i, shape).view(bool) if i + 1 in used else np.zeros(shape, bool))
+            for i in range(len(packed))]
+    out = traversability_image(img, segs, positive, negative, tuple(c_plus), tuple(c_minus), alpha)
+    if zone is not None:
+        out = draw_zone(out, *zone)
+    return data_url_ascii(encode_array(out, fmt, quality), fmt), time.process_time() - t0
 
 
 def segment_job(segmenter: Any, frame: Any) -> tuple[bytes, float]:
@@ -69,12 +99,15 @@ class PoolError(RuntimeError):
 
 
 class _Job:
-    """A submitted job; ``result()`` waits for it (reading the worker's replies itself when no other thread is)."""
+    """A submitted job; ``result()`` waits for it (reading the worker's replies itself when no other thread is).
+    ``wake`` is held until the job's owner is to wake: its reply is in, or the reading turn is passed to it."""
 
-    __slots__ = ("worker", "done", "ok", "value")
+    __slots__ = ("worker", "done", "ok", "value", "wake", "waiting")
 
     def __init__(self, worker: "_Worker"):
-        self.worker, self.done, self.ok, self.value = worker, False, False, None
+        self.worker, self.done, self.ok, self.value, self.waiting = worker, False, False, None, False
+        self.wake = threading.Lock()
+        self.wake.acquire()
 
     def result(self) -> Any:
         if not self.done:
@@ -115,9 +148,10 @@ def _worker_main(conn) -> None:
 
 class _Worker:
     """One worker process and its connection. Jobs go out from the submitting thread; replies are read by a thread
-    waiting for one (the first to wait reads, handing each reply to its job; later waiters sleep until theirs is in
-    or the reading turn is free): no manager or feeder threads, so a job costs one write, one read and at most one
-    wake-up of the thread that waits for it."""
+    waiting for one (the first to wait reads, handing each reply to its job and waking only that job's owner; when
+    its own is in, it passes the reading turn to one other waiter): no manager or feeder threads, and each wake-up
+    is of the one thread it concerns, so a job costs one write, one read and at most one wake-up of its waiter.
+    """
 
     def __init__(self, ctx, pool: "DrawPool"):
         parent, child = ctx.Pipe(duplex=True)
@@ -125,7 +159,7 @@ class _Worker:
         self.proc.start()
         child.close()
         self.conn, self.pool = parent, pool
-        self.cond = threading.Condition(threading.Lock())
+        self.lock = threading.Lock()
         self.send_lock = threading.Lock()
         self.pending: dict[int, _Job] = {}
         self.reading = False
@@ -136,13 +170,13 @@ class _Worker:
         import pickle
 
         job = _Job(self)
-        with self.cond:
+        with self.lock:
             if self.dead is not None:
                 raise PoolError(f"draw pool worker is gone ({self.dead})")
             jid = self.next_id
             self.next_id += 1
         data = pickle.dumps((jid, fn, args), protocol=pickle.HIGHEST_PROTOCOL)  # may raise: nothing registered yet
-        with self.cond:
+        with self.lock:
             self.pending[jid] = job
         try:
             with self.send_lock:
@@ -155,23 +189,32 @@ class _Worker:
         return len(self.pending)
 
     def fail(self, exc: BaseException) -> None:
-        with self.cond:
+        with self.lock:
             if self.dead is None:
                 self.dead = exc
             for job in self.pending.values():
                 job.ok, job.value, job.done = False, exc, True
+                if job.waiting:
+                    job.wake.release()
             self.pending.clear()
-            self.cond.notify_all()
 
     def wait(self, job: _Job) -> None:
         import pickle
 
-        with self.cond:
-            while not job.done and self.reading:
-                self.cond.wait()
+        with self.lock:
             if job.done:
                 return
-            self.reading = True  # this thread's turn to read replies
+            lead = not self.reading
+            if lead:
+                self.reading = True  # this thread's turn to read replies
+            else:
+                job.waiting = True
+        if not lead:
+            job.wake.acquire()  # released once: the reply is in, or the reading turn is ours
+            with self.lock:
+                job.waiting = False
+                if job.done:
+                    return
         try:
             while True:
                 try:
@@ -182,17 +225,21 @@ class _Worker:
                 if ok:
                     value, cpu = value
                     self.pool._count(cpu)
-                with self.cond:
+                with self.lock:
                     j = self.pending.pop(jid, None)
                     if j is not None:
                         j.ok, j.value, j.done = ok, value, True
-                    if j is job:
-                        return
-                    self.cond.notify_all()  # someone else's reply
+                        if j is job:
+                            return
+                        if j.waiting:
+                            j.wake.release()  # someone else's reply: wake that thread only
         finally:
-            with self.cond:
-                self.reading = False
-                self.cond.notify_all()  # the next waiter takes the reading turn
+            with self.lock:  # pass the reading turn to one waiter whose reply is not in yet, else free it
+                nxt = next((j for j in self.pending.values() if j.waiting), None)
+                if nxt is not None:
+                    nxt.wake.release()
+                else:
+                    self.reading = False
 
     def close(self, timeout: float = 5.0) -> None:
         import pickle

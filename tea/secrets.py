@@ -38,6 +38,15 @@ _PATTERNS: list[tuple[re.Pattern[str], str]] = [
                 r"""["']?\s*[:=]\s*["']?)(?!\*\*\*)([^\s"',;}\]\)]{6,})"""), r"\1" + REDACTED),
 ]
 
+# What each pattern cannot match without (in the case-folded text for the case-insensitive ones): a text without any of
+# them skips that pattern's scan (a regex scan of an episode's steps file costs ~12 ms; ``in`` checks ~0.1 ms).
+_TRIGGERS: list[tuple[bool, tuple[str, ...]]] = [
+    (True, ("bearer", "basic")),
+    (False, ("sk-",)),
+    (True, ("api", "passw", "secret", "access")),
+]
+assert len(_TRIGGERS) == len(_PATTERNS)
+
 _secrets: set[str] = set()
 _lock = threading.Lock()
 _ordered: list[str] = []  # longest first, so a secret that contains another is replaced whole
@@ -100,8 +109,14 @@ def scrub(text: Any) -> Any:
     for s in _ordered:
         if s in text:
             text = text.replace(s, REDACTED)
-    for pat, repl in _PATTERNS:
-        text = pat.sub(repl, text)
+    low = None
+    for (pat, repl), (fold, words) in zip(_PATTERNS, _TRIGGERS):
+        if fold and low is None:
+            low = text.casefold()  # casefold: what (?i) matches ("ſ" is an s to it)
+        hay = low if fold else text
+        if any(w in hay for w in words):
+            text = pat.sub(repl, text)
+            low = None  # the text changed
     return text
 
 

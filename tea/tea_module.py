@@ -350,6 +350,7 @@ class Estimate:
     timings: dict[str, float]
     cached: dict[str, bool]
     calls: int
+    frame: Frame | None = None  # the frame I (what a draw-pool job for the map needs)
 
 
 @dataclass
@@ -514,13 +515,10 @@ class TEAModule:
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
             from tea.draw_pool import overlay_job
 
-            h, w = segments[0].shape
-            if all(hasattr(s, "stream") for s in segments):  # cache entries' compressed streams: tiny to send
-                packed: Any = [s.stream for s in segments]
-            else:
-                packed = np.stack([s.packed_bits() for s in segments])
-            job = self.pool.submit(overlay_job, _pool_image(frame), packed, (h, w), c.c_u, c.alpha, enc[0], enc[1],
-                                   True)
+            from tea.draw_pool import pool_masks
+
+            job = self.pool.submit(overlay_job, _pool_image(frame), pool_masks(segments), segments[0].shape, c.c_u,
+                                   c.alpha, enc[0], enc[1], True)
             for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
                 o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
         messages = classifier_messages(frame, overlays, c.robot_identity)
@@ -554,10 +552,27 @@ class TEAModule:
         tmap = TraversabilityMap(segs, cls.positive, cls.negative, thought=cls.thought, raw=raw)
         tmap.image = self.map_frame(frame, tmap, masks_key)
         return Estimate(tmap, tmap.image, overlays, {"segment_s": t1 - t0, "classify_s": t2 - t1},
-                        {"segments": seg_hit, "classification": cls_hit}, cls.attempts)
+                        {"segments": seg_hit, "classification": cls_hit}, cls.attempts, frame)
 
-    def judge(self, est: Estimate, action: str | None) -> TEAResult:
-        """Stage three for a decided action (callers skip rotations)."""
+    def promise_map(self, est: Estimate, fmt: str, quality: int) -> bool:
+        """Draw and encode the map O of ``est`` in a draw-pool worker, as the data URL a backend sending
+        (``fmt``, ``quality``) asks for (the same bytes as drawing it here). False (nothing submitted) without a pool,
+        without segments, when the map has been drawn already or its data URL is made or promised."""
+        from tea.draw_pool import map_job, pool_masks
+
+        c, tmap, m = self.cfg, est.tmap, est.map_image
+        if not self.pool.enabled or not tmap.segments or est.frame is None or m.decoded or m.has_data_url(fmt, quality):
+            return False
+        zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
+        job = self.pool.submit(map_job, _pool_image(est.frame), pool_masks(tmap.segments), tmap.segments[0].shape,
+                               list(tmap.positive), list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt,
+                               quality)
+        m.promise(fmt, quality, job, as_data_url=True)
+        return True
+
+    def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None) -> TEAResult:
+        """Stage three for a decided action (callers skip rotations). With ``map_encoding`` (the decision backend's
+        (format, quality)) and a draw pool, an alarm's map is drawn and encoded in a worker for the rethink."""
         c = self.cfg
         segs = est.tmap.segments
         if segs:
@@ -566,6 +581,8 @@ class TEAModule:
         else:
             s_plus = s_minus = 0.0
         on = alarm(action, s_plus, s_minus, c.tau_plus, c.tau_minus, c.rule)
+        if on and map_encoding:
+            self.promise_map(est, *map_encoding)
         return TEAResult(on, s_plus, s_minus, est.tmap, est.map_image, est.overlays, dict(est.timings),
                          dict(est.cached), est.calls)
 

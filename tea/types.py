@@ -333,6 +333,11 @@ class Frame:
         with self._lock:
             self._memo.setdefault(("url" if as_data_url else "enc", fmt, int(quality) if fmt == "jpeg" else None), pending)
 
+    def has_data_url(self, fmt: str, quality: int = 95) -> bool:
+        """Is a data URL for (fmt, quality) made or promised already (not counting the source's own bytes)?"""
+        fmt = _norm_format(fmt)
+        return ("url", fmt, int(quality) if fmt == "jpeg" else None) in self._memo
+
     def existing_encoding(self, fmt: str) -> tuple[bytes, str] | None:
         """Bytes in ``fmt`` that exist already (the source, a cached or promised encoding), else None."""
         fmt = _norm_format(fmt)

@@ -204,3 +204,25 @@ def test_wandb_sees_a_redacted_command_line(monkeypatch):
     WandbTracker(mode="disabled").start("r", {"a": 1})
     assert seen["argv"] == ["run.py", "+vlm.extra_body.api_key=" + secrets.REDACTED, "seed=1"]
     assert sys.argv[1] == "+vlm.extra_body.api_key=wandb-canary-123456"  # restored afterwards
+
+
+def test_scrub_skips_only_the_patterns_a_text_cannot_match():
+    """The keyword pre-check never changes the result: same output as running every pattern."""
+    import random
+
+    from tea import secrets
+
+    def full(text):
+        for s in secrets._ordered:
+            text = text.replace(s, secrets.REDACTED)
+        for pat, repl in secrets._PATTERNS:
+            text = pat.sub(repl, text)
+        return text
+
+    rng = random.Random(3)
+    words = ["Bearer", "BASIC", "baſic", "sk-", "api_key", "X-API-KEY", "Passwd", "password", "secret",
+             "access-token", "=", ": ", '"', " ", "abcdefghijklmnop1234", "the robot", "\n", "ſecret"]
+    for _ in range(3000):
+        text = "".join(rng.choice(words) for _ in range(rng.randint(0, 8)))
+        assert secrets.scrub(text) == full(text), text
+    assert secrets.scrub("a long reply without credentials " * 1000) == "a long reply without credentials " * 1000

@@ -284,15 +284,26 @@ def test_draw_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
         model = Remote(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
         tea = TEAModule(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001), cache=False)
         try:
-            r = tea.check(Frame.from_file(p), "[FORWARD]")
-            segs[workers] = ([s.mask for s in r.tmap.segments], [o.encoded("jpeg", 90)[0] for o in r.overlays])
+            est = tea.estimate(Frame.from_file(p))
+            assert not tea.judge(est, "[FORWARD]", ("jpeg", 90)).alarm  # no alarm: nothing promised
+            assert not est.map_image.has_data_url("jpeg", 90)
+            r = tea.judge(est, "[STOP]", ("jpeg", 90))  # STOP on open ground: an alarm, the map promised for a rethink
+            assert r.alarm and r.map_image.has_data_url("jpeg", 90) == bool(workers)
             if workers:
-                assert tea.pool.stats["jobs"] == 2 and tea.pool.stats["cpu_s"] > 0  # one segmentation, one drawing
+                assert not tea.promise_map(est, "jpeg", 90)  # promised once
+                assert tea.promise_map(est, "png", 95) and not tea.promise_map(est, "png", 95)
+            url = (r.map_image.data_url("jpeg", 90, False), r.map_image.data_url("png", 95, False))
+            segs[workers] = ([s.mask for s in r.tmap.segments], [o.encoded("jpeg", 90)[0] for o in r.overlays], url)
+            if workers:
+                assert not r.map_image.decoded  # the pool drew it: no pixels here
+                # one segmentation, one overlay drawing, two maps
+                assert tea.pool.stats["jobs"] == 4 and tea.pool.stats["cpu_s"] > 0
         finally:
             tea.pool.close()
-    (m0, o0), (m1, o1) = segs[0], segs[1]
+    (m0, o0, u0), (m1, o1, u1) = segs[0], segs[1]
     assert len(m0) == len(m1) >= 2 and all(np.array_equal(a, b) for a, b in zip(m0, m1))
     assert o0 == o1  # the pool encodes exactly what the main process would
+    assert u0 == u1  # the map too (drawn here for workers=0, in the pool for workers=1)
     from tea.tea_module import draw_number
 
     ref = encode_array(draw_number(tint(cv2.imread(str(p)), m0[0], (210, 210, 255), 0.5), 1), "jpeg", 90)

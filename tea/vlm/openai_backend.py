@@ -76,6 +76,8 @@ class ServerGate:
                 if self.in_flight < self.window:
                     self.in_flight += 1
                     self.max_in_flight = max(self.max_in_flight, self.in_flight)
+                    if self.in_flight < self.window:
+                        self._cond.notify()  # a slot is still free: pass the wake-up on (one waiter, not all)
                     return
                 self._cond.wait()
 
@@ -87,7 +89,9 @@ class ServerGate:
                 if self._ok >= self.window:
                     self.window += 1
                     self._ok = 0
-            self._cond.notify_all()
+            # one waiter per freed slot (each that gets one wakes the next while slots stay free): with 32 threads
+            # behind a window of 16, notify_all woke every one of them for each reply
+            self._cond.notify()
 
     def push_back(self, delay: float) -> None:
         with self._cond:
@@ -318,8 +322,9 @@ class _HTTPTransport:
             except OSError:
                 pass
 
-    def post(self, body: dict[str, Any]) -> dict[str, Any]:
-        parts = dumps_body_parts(body)
+    def post(self, body: dict[str, Any], blobs: list | None = None) -> dict[str, Any]:
+        """POST ``body`` (``blobs``: data URLs marked in it by ``BLOB_MARK``, see ``dumps_body_parts``)."""
+        parts = dumps_body_parts(body, blobs)
         size = sum(map(len, parts))
         msg = [b"".join((self._head, str(size).encode("ascii"), b"\r\n\r\n", parts[0])), *parts[1:]]
         for fresh in (False, True):
@@ -580,8 +585,10 @@ class OpenAIChatModel(BaseChatModel):
             return img.data_url(fmt, q, orig)
         return make_data_url(encode_array(img, fmt, q), fmt)
 
-    def to_openai_messages(self, messages: list[Message]) -> list[dict[str, Any]]:
-        """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else)."""
+    def to_openai_messages(self, messages: list[Message], blobs: list | None = None) -> list[dict[str, Any]]:
+        """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else).
+        With ``blobs`` (a list) each image URL is ``BLOB_MARK`` in the result and its data URL is appended to
+        ``blobs``, in order: ``dumps_body_parts(body, blobs)`` then splices them in without walking the body."""
         out: list[dict[str, Any]] = []
         for m in messages:
             if not m.images:
@@ -592,17 +599,22 @@ class OpenAIChatModel(BaseChatModel):
                 if isinstance(p, str):
                     parts.append({"type": "text", "text": p})
                 elif is_image(p):
-                    image_url: dict[str, Any] = {"url": self._image_url(p)}
+                    if blobs is None:
+                        image_url: dict[str, Any] = {"url": self._image_url(p)}
+                    else:
+                        blobs.append(self._image_url(p))
+                        image_url = {"url": BLOB_MARK}
                     if self.image_detail:
                         image_url["detail"] = self.image_detail
                     parts.append({"type": "image_url", "image_url": image_url})
             out.append({"role": m.role, "content": parts})
         return out
 
-    def _request_kwargs(self, messages: list[Message], gen: GenerationConfig) -> dict[str, Any]:
+    def _request_kwargs(self, messages: list[Message], gen: GenerationConfig, blobs: list | None = None
+                        ) -> dict[str, Any]:
         kw: dict[str, Any] = {
             "model": self.model,
-            "messages": self.to_openai_messages(messages),
+            "messages": self.to_openai_messages(messages, blobs),
             "temperature": gen.temperature,
         }
         if gen.top_p is not None:
@@ -622,15 +634,17 @@ class OpenAIChatModel(BaseChatModel):
 
     # ------------------------------------------------------------------ calls
 
-    def _create(self, kwargs: dict[str, Any]) -> Any:
+    def _create(self, kwargs: dict[str, Any], blobs: list | None = None) -> Any:
         """POST /chat/completions through the SDK client (its auth, timeouts, errors and response model) without
         its request transform: ``chat.completions.create`` walks every message part against the typed schema,
         ~5 ms of CPU per request with images; our body is already plain JSON of the documented shape. With
-        ``transport: http`` the plain transport sends it."""
+        ``transport: http`` the plain transport sends it (``blobs``: the images' data URLs, marked in ``kwargs``)."""
         body = {k: v for k, v in kwargs.items() if k != "extra_body"}
         body.update(kwargs.get("extra_body") or {})
         if isinstance(self._client, _HTTPTransport):
-            return self._client.post(body)
+            return self._client.post(body, blobs)
+        if blobs is not None:
+            body = _restore(body, iter(blobs))
         from openai.types.chat import ChatCompletion
 
         return self._client.post("/chat/completions", body=body, cast_to=ChatCompletion)
@@ -702,7 +716,9 @@ class OpenAIChatModel(BaseChatModel):
         gen = gen or self.default_gen
         if self._client is None:
             self.load()
-        kwargs = self._request_kwargs(messages, gen)
+        # the plain transport gets the images apart (their URLs marked in the body): no walk of the body to find them
+        blobs: list | None = [] if isinstance(self._client, _HTTPTransport) else None
+        kwargs = self._request_kwargs(messages, gen, blobs)
         self._bump("calls")
         attempts = self.max_retries + 1
         gate = self.gate
@@ -713,7 +729,7 @@ class OpenAIChatModel(BaseChatModel):
             gate.acquire()
             exc: BaseException | None = None
             try:
-                resp = self._create(kwargs)
+                resp = self._create(kwargs, blobs)
                 text, pt, ct, model = self._parse(resp)
             except Exception as e:  # classified below; non-transient errors re-raise unchanged
                 exc = e
@@ -778,42 +794,61 @@ class OpenAIChatModel(BaseChatModel):
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
 
 
-def dumps_body_parts(body: dict[str, Any]) -> list[bytes]:
+# Stands for an image's data URL in a request body until the body is encoded (``dumps_body_parts``): an invisible
+# separator and a nonce drawn once per process, so never in a prompt by chance (and checked all the same).
+BLOB_MARK = "\u2063" + __import__("secrets").token_hex(8)
+
+
+def dumps_body_parts(body: dict[str, Any], blobs: list | None = None) -> list[bytes]:
     """``json.dumps(body)`` as UTF-8 byte pieces whose concatenation is the body, with every ``DataURL`` spliced in
     rather than encoded: the encoder scans strings at ~70 MB/s here, and a classifier body is 1+m images (8 ms for
     560 kB, now ~0.3 ms). Pieces, not one ``bytes``: the HTTP transport sends them as they are (``sendmsg``), so
-    the images are not copied into a body and then into a message."""
-    import secrets
+    the images are not copied into a body and then into a message.
 
-    blobs: list[DataURL] = []
-    mark = "\u2063" + secrets.token_hex(8)  # invisible separator + nonce: never in a prompt by chance
+    ``blobs``: the body holds ``BLOB_MARK`` where each of these data URLs goes, in order (``to_openai_messages``
+    built it so): no walk of the body to find them. Without it every ``DataURL`` in the body is found and marked."""
+    if blobs is None:
+        blobs = []
 
-    def sub(o: Any) -> Any:
-        t = type(o)
-        if t is DataURL:
-            blobs.append(o)
-            return mark
-        if t is dict:
-            return {k: sub(v) for k, v in o.items()}
-        if t is list:
-            return [sub(v) for v in o]
-        if isinstance(o, dict):
-            return {k: sub(v) for k, v in o.items()}
-        if isinstance(o, list):
-            return [sub(v) for v in o]
-        return o
+        def sub(o: Any) -> Any:
+            t = type(o)
+            if t is DataURL:
+                blobs.append(o)
+                return BLOB_MARK
+            if t is dict:
+                return {k: sub(v) for k, v in o.items()}
+            if t is list:
+                return [sub(v) for v in o]
+            if isinstance(o, dict):
+                return {k: sub(v) for k, v in o.items()}
+            if isinstance(o, list):
+                return [sub(v) for v in o]
+            return o
 
-    skeleton = json.dumps(sub(body), ensure_ascii=False, separators=(",", ":"))
+        skeleton = json.dumps(sub(body), ensure_ascii=False, separators=(",", ":"))
+    else:
+        skeleton = json.dumps(body, ensure_ascii=False, separators=(",", ":"))
     if not blobs:
         return [skeleton.encode("utf-8")]
-    pieces = skeleton.split(mark)
+    pieces = skeleton.split(BLOB_MARK)
     if len(pieces) != len(blobs) + 1:  # the mark turned up elsewhere: encode plainly
-        return [json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")]
+        plain = _restore(body, iter(blobs))  # marks back to their data URLs (a body without marks: unchanged)
+        return [json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode("utf-8")]
     out = [pieces[0].encode("utf-8")]
     for blob, piece in zip(blobs, pieces[1:]):
-        out.append(blob.as_bytes())
+        out.append(blob.as_bytes() if type(blob) is DataURL else str(blob).encode("utf-8"))
         out.append(piece.encode("utf-8"))
     return out
+
+
+def _restore(o: Any, blobs) -> Any:
+    """A copy of a body with each image URL that is ``BLOB_MARK`` replaced by the next of ``blobs`` (in document
+    order; the mark in any other place, a prompt's text say, stays)."""
+    if isinstance(o, dict):
+        return {k: next(blobs) if k == "url" and v == BLOB_MARK else _restore(v, blobs) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_restore(v, blobs) for v in o]
+    return o
 
 
 def dumps_body(body: dict[str, Any]) -> bytes:

@@ -272,6 +272,29 @@ def test_dumps_body_splices_data_urls_into_exactly_what_json_dumps_gives():
     assert DataURL.of(url.ascii) == url and DataURL.of(str(url)).as_bytes() == url.ascii
 
 
+def test_a_body_with_marked_images_encodes_as_the_body_with_the_images():
+    """``to_openai_messages(..., blobs)`` marks each image and collects its data URL; ``dumps_body_parts(body,
+    blobs)`` then gives the same bytes as the body holding the URLs, also when a prompt contains the mark."""
+    import json as _json
+
+    from tea.types import Frame
+    from tea.vlm.base import Message
+    from tea.vlm.openai_backend import BLOB_MARK, OpenAIChatModel, dumps_body, dumps_body_parts
+
+    rng = np.random.default_rng(2)
+    frames = [Frame.from_array(rng.integers(0, 256, (8, 12, 3), dtype=np.uint8)) for _ in range(2)]
+    model = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, image_format="jpeg")
+    for text in ('plain é \\ "', "a prompt with the mark " + BLOB_MARK, BLOB_MARK):
+        msgs = [Message.text("system", text), Message("user", ["one", frames[0], "two", frames[1], frames[0]])]
+        blobs: list = []
+        marked = {"model": "m", "messages": model.to_openai_messages(msgs, blobs), "temperature": 0.5}
+        plain = {"model": "m", "messages": model.to_openai_messages(msgs), "temperature": 0.5}
+        assert len(blobs) == 3 and blobs[0] is blobs[2]  # one data URL per frame, reused
+        assert _json.dumps(marked, ensure_ascii=False).count(BLOB_MARK) == 3 + (BLOB_MARK in text)
+        assert b"".join(dumps_body_parts(marked, blobs)) == dumps_body(plain) == \
+            _json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+
+
 def test_send_parts_sends_everything_across_partial_sends():
     import socket
     import threading
@@ -293,3 +316,36 @@ def test_send_parts_sends_everything_across_partial_sends():
     t.join(10)
     a.close(), b.close()
     assert bytes(got) == b"".join(parts)
+
+
+def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
+    """One waiter woken per freed slot (no notify_all herd): 40 threads behind a window of 4, with a push-back
+    in the middle, all get through, never more than the window at once, none left asleep by a lost wake-up."""
+    from tea.vlm.openai_backend import ServerGate
+
+    gate = ServerGate(4)
+    lock = threading.Lock()
+    now = {"n": 0, "max": 0, "done": 0}
+
+    def one(i):
+        for _ in range(5):
+            gate.acquire()
+            with lock:
+                now["n"] += 1
+                now["max"] = max(now["max"], now["n"])
+            time.sleep(0.001)
+            with lock:
+                now["n"] -= 1
+            if i == 7:
+                gate.push_back(0.02)  # halves the window, pauses everyone
+            gate.release(ok=i != 7)
+        with lock:
+            now["done"] += 1
+
+    threads = [threading.Thread(target=one, args=(i,)) for i in range(40)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    assert now["done"] == 40 and not any(t.is_alive() for t in threads)
+    assert now["max"] <= 4 and gate.stats()["max_in_flight"] <= 4 and gate.stats()["in_flight"] == 0
