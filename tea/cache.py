@@ -46,12 +46,18 @@ _OFF_BITS = 40  # index value: log number << 80 | offset << 40 | length (offsets
 
 
 def key_of(*parts: str | bytes) -> str:
-    h = hashlib.sha256()
+    return key_hasher(*parts).hexdigest()
+
+
+def key_hasher(*parts: str | bytes, base=None):
+    """The sha256 object of ``key_of(*parts)``; with ``base`` (such an object, not changed) it continues from it:
+    ``key_hasher(*b, base=key_hasher(*a)).hexdigest() == key_of(*a, *b)`` (keys sharing a prefix hash it once)."""
+    h = hashlib.sha256() if base is None else base.copy()
     for p in parts:
         b = p.encode("utf-8") if isinstance(p, str) else p
         h.update(len(b).to_bytes(8, "little"))
         h.update(b)
-    return h.hexdigest()
+    return h
 
 
 def encode_record(name: str, value: bytes) -> bytes:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from tea import prompts
-from tea.cache import DiskCache, key_of
+from tea.cache import DiskCache, key_hasher, key_of
 from tea.geometry import keep_by_area, zone_fraction, zone_mask, zone_polygon
 from tea.parsing import first_tag, parse_number_list
 from tea.types import Action, Frame, Segment, TraversabilityMap
@@ -475,8 +475,9 @@ class TEAModule:
             return frame.memo(("tint_all", tuple(c.c_u), c.alpha), lambda: tint_all(frame.array, c.c_u, c.alpha))
 
         colours = json.dumps([c.c_u, c.alpha])
+        head = key_hasher("overlay", str(DRAW_VERSION), frame.digest, masks_key)  # the parts all O_i share, hashed once
         for i, s in enumerate(segments, start=1):
-            d = key_of("overlay", str(DRAW_VERSION), frame.digest, masks_key, str(i), colours)
+            d = key_hasher(str(i), colours, base=head).hexdigest()  # == key_of("overlay", ..., masks_key, str(i), colours)
             out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i), d))
         return out
 

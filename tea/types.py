@@ -225,9 +225,10 @@ class Frame:
     def from_file(cls, path: Path | str, tick: int | None = None) -> "Frame":
         from tea.data.a2a import EpisodeError  # lazy: the data layer imports this module
 
-        p = Path(path)
+        p = path if isinstance(path, Path) else Path(path)
         try:
-            data = p.read_bytes()
+            with open(p, "rb", buffering=0) as f:  # unbuffered: one read, no BufferedReader (half Path.read_bytes' CPU)
+                data = f.readall()
         except OSError as e:
             raise EpisodeError(p, f"unreadable frame: {e.strerror or e}") from None
         fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
@@ -308,23 +309,32 @@ class Frame:
                 self._memo[key] = v
             return v
         if v is None and ("url",) + key[1:] in self._memo:  # a promised data URL holds these bytes in base64
-            url = self.data_url(fmt, quality, original=False)
-            return self.memo(key, lambda: (base64.b64decode(url.split(",", 1)[1]), fmt))
+            url = self.url_ascii(fmt, quality, original=False)
+            return self.memo(key, lambda: (base64.b64decode(url.split(b",", 1)[1]), fmt))
         return self.memo(key, lambda: (encode_array(self.array, fmt, quality), fmt))
+
+    def url_ascii(self, fmt: str = "png", quality: int = 95, original: bool = True) -> bytes:
+        """``data_url(...)``'s ASCII bytes (what a request sends), built once and kept; no text made. The bytes a
+        worker process promised (``promise(..., as_data_url=True)``) are used as they came."""
+        fmt = _norm_format(fmt)
+        if original and self.source is not None and self.source_format == fmt:
+            return self.memo(("url-source", fmt), lambda: data_url_ascii(self.source, fmt))
+        key = ("url", fmt, int(quality) if fmt == "jpeg" else None)
+        v = self._memo.get(key)
+        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there (data_url_ascii)
+            r = v.result()
+            v = r.encode("ascii") if isinstance(r, str) else bytes(r)
+            with self._lock:
+                self._memo[key] = v
+            return v
+        return self.memo(key, lambda: data_url_ascii(self.encoded(fmt, quality, original=False)[0], fmt))
 
     def data_url(self, fmt: str = "png", quality: int = 95, original: bool = True) -> "DataURL":
         """``encoded(...)`` as a data URL, built once and kept (every role and retry sends the same string)."""
         fmt = _norm_format(fmt)
-        if original and self.source is not None and self.source_format == fmt:
-            return self.memo(("url-source", fmt), lambda: make_data_url(self.source, fmt))
-        key = ("url", fmt, int(quality) if fmt == "jpeg" else None)
-        v = self._memo.get(key)
-        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there (data_url_ascii)
-            v = DataURL.of(v.result())
-            with self._lock:
-                self._memo[key] = v
-            return v
-        return self.memo(key, lambda: make_data_url(self.encoded(fmt, quality, original=False)[0], fmt))
+        src = original and self.source is not None and self.source_format == fmt
+        key = ("url-text", fmt, None if src else int(quality) if fmt == "jpeg" else None, src)
+        return self.memo(key, lambda: DataURL.of(self.url_ascii(fmt, quality, original)))
 
     def promise(self, fmt: str, quality: int, pending: Any, as_data_url: bool = False) -> None:
         """Bytes for (fmt, quality) will come from ``pending.result()`` (made elsewhere, e.g. a worker process);
@@ -597,6 +607,14 @@ class TraversabilityMap:
     def union(self, numbers: list[int], shape: tuple[int, int], rows: tuple[int, int] | None = None) -> np.ndarray:
         """The union of segments ``numbers`` (1-based); with ``rows=(y0, y1)`` only those rows of it."""
         if rows is None:
+            segs = [self.segments[n - 1] for n in numbers]
+            if segs and all(hasattr(s, "bottom_bits") and not s.inflated and s.shape == tuple(shape) for s in segs):
+                # segment-cache entries not inflated yet: OR their packed bits, unpack once (no mask inflated)
+                h, w = shape
+                acc = np.zeros((h * w + 7) // 8, np.uint8)
+                for s in segs:
+                    acc |= np.frombuffer(s.bottom_bits(0), np.uint8)
+                return np.ascontiguousarray(np.unpackbits(acc, count=h * w).reshape(h, w)[::-1]).view(bool)
             out = np.zeros(shape, dtype=bool)
             for n in numbers:
                 out |= self.segments[n - 1].mask

@@ -224,3 +224,13 @@ def test_threads_never_see_a_half_built_index(tmp_path, monkeypatch):
     for t in threads:
         t.join()
     assert got == [b"v"] * 8
+
+
+def test_key_hasher_continues_a_shared_prefix_to_the_same_key():
+    from tea.cache import key_hasher, key_of
+
+    head = key_hasher("overlay", "2", b"\x00digest", "masks")
+    for tail in (("1", "[1, 2]"), ("12",), ()):
+        assert key_hasher(*tail, base=head).hexdigest() == key_of("overlay", "2", b"\x00digest", "masks", *tail)
+    assert head.hexdigest() == key_of("overlay", "2", b"\x00digest", "masks")  # the base is not changed
+    assert key_of("ab", "c") != key_of("a", "bc")  # parts are length-prefixed

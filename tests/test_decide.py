@@ -163,3 +163,18 @@ def test_subtask_list_json_is_the_indented_encoding_of_each_state():
         assert subtask_list_json(SUBS, states) == want
     edited = [Subtask(1, "walk to the gate", "always", "at the gate"), SUBS[1]]  # same states, other text
     assert "gate" in subtask_list_json(edited, ["done", "doing"])
+
+
+def test_rendered_prompts_are_memoised_by_template_and_values_and_still_checked():
+    import pytest
+
+    from tea import prompts
+
+    a = prompts.render("decide_reminder", problem="no <action> tag")
+    assert prompts.render("decide_reminder", problem="no <action> tag") is a  # filled once
+    b = prompts.render("decide_reminder", problem="several different actions were given")
+    assert a != b and "several different actions" in b
+    assert prompts.render("decide_reminder", problem=3) == prompts.render("decide_reminder", problem="3")
+    for _ in range(2):  # a missing value is an error every time, not once
+        with pytest.raises(KeyError, match="needs a value"):
+            prompts.render("decide_reminder")

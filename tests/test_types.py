@@ -98,6 +98,7 @@ def test_promised_encoding_is_used(jpeg_file):
     g.promise("jpeg", 90, U(), as_data_url=True)
     url = g.data_url("jpeg", 90)
     assert type(url) is DataURL and url is g.data_url("jpeg", 90)  # made once, kept
+    assert g.url_ascii("jpeg", 90) == url.as_bytes() == url.encode("ascii")  # the bytes a request sends, no text
     assert g.encoded("jpeg", 90) == (b"url-from-the-pool", "jpeg") and not g.decoded
     assert g.existing_encoding("jpeg") == (b"url-from-the-pool", "jpeg")
 
@@ -142,3 +143,28 @@ def test_segment_pack_round_trip_keeps_areas_and_reads_old_entries_without_them(
     assert old[0]._area is None
     assert [s.area for s in old] == [s.area for s in segs]
     assert all(np.array_equal(a.mask, b.mask) for a, b in zip(old, segs))
+
+
+def test_url_ascii_is_the_data_url_of_the_source_or_of_the_encoding(jpeg_file):
+    f = Frame.from_file(jpeg_file)
+    assert f.url_ascii("jpeg", 80) == f.data_url("jpeg", 80).encode("ascii")  # the file's own bytes
+    assert f.url_ascii("jpeg", 80) is f.url_ascii("jpeg", 80)
+    re = f.url_ascii("jpeg", 80, original=False)  # re-encoded at quality 80
+    assert re == f.data_url("jpeg", 80, original=False).encode("ascii") and re != f.url_ascii("jpeg", 80)
+    assert f.url_ascii("png").startswith(b"data:image/png;base64,")
+
+
+def test_union_of_stored_segments_in_packed_form_is_the_union_of_their_masks():
+    from tea.segment.base import pack_segments, unpack_segments
+    from tea.types import Segment, TraversabilityMap
+
+    rng = np.random.default_rng(8)
+    for h, w in ((37, 53), (16, 24)):
+        segs = [Segment(rng.random((h, w)) < p) for p in (0.3, 0.05, 0.6)]
+        stored = unpack_segments(pack_segments(segs))
+        tm = TraversabilityMap(stored, [1, 3], [2])
+        for numbers in ([1, 3], [2], [1, 2, 3], []):
+            want = np.logical_or.reduce([segs[n - 1].mask for n in numbers] or [np.zeros((h, w), bool)])
+            got = tm.union(numbers, (h, w))
+            assert got.dtype == bool and got.flags.c_contiguous and np.array_equal(got, want), (h, w, numbers)
+        assert not any(s.inflated for s in stored)  # counted in packed form: no mask inflated

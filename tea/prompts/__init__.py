@@ -23,8 +23,15 @@ def load(name: str) -> str:
 
 def render(name: str, **values: object) -> str:
     """Fill a template; a missing placeholder is an error (never a silently broken prompt)."""
+    return _render(name, tuple(sorted((k, str(v)) for k, v in values.items())))
+
+
+@lru_cache(maxsize=512)
+def _render(name: str, values: tuple[tuple[str, str], ...]) -> str:
+    # every step renders the same few prompts with the same values (the system prompt, a subtask list until a
+    # state changes): filled once per distinct (template, values), not per call
     try:
-        return Template(load(name)).substitute({k: str(v) for k, v in values.items()})
+        return Template(load(name)).substitute(dict(values))
     except KeyError as e:
         raise KeyError(f"prompt {name!r} needs a value for {e.args[0]!r}") from None
 

@@ -25,7 +25,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from tea.types import DataURL, Frame, encode_array, make_data_url
+from tea.types import DataURL, Frame, data_url_ascii, encode_array, make_data_url
 from tea.vlm.base import (
     BaseChatModel,
     ChatReply,
@@ -577,18 +577,19 @@ class OpenAIChatModel(BaseChatModel):
 
     # ------------------------------------------------------------------ request building
 
-    def _image_url(self, img) -> str:
-        """A data URL; for a ``Frame`` built once per (format, quality, original) and kept on the frame, so the
-        decider, the classifier, a rethink and every retry reuse the same string."""
+    def _image_url(self, img, ascii: bool = False) -> "str | bytes":
+        """A data URL (``ascii``: its ASCII bytes, no text made); for a ``Frame`` built once per (format, quality,
+        original) and kept on the frame, so the decider, the classifier, a rethink and every retry reuse it."""
         fmt, q, orig = self.image_format, self.jpeg_quality, self.original_bytes
         if isinstance(img, Frame):
-            return img.data_url(fmt, q, orig)
-        return make_data_url(encode_array(img, fmt, q), fmt)
+            return img.url_ascii(fmt, q, orig) if ascii else img.data_url(fmt, q, orig)
+        return data_url_ascii(encode_array(img, fmt, q), fmt) if ascii else make_data_url(encode_array(img, fmt, q), fmt)
 
     def to_openai_messages(self, messages: list[Message], blobs: list | None = None) -> list[dict[str, Any]]:
         """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else).
-        With ``blobs`` (a list) each image URL is ``BLOB_MARK`` in the result and its data URL is appended to
-        ``blobs``, in order: ``dumps_body_parts(body, blobs)`` then splices them in without walking the body."""
+        With ``blobs`` (a list) each image URL is ``BLOB_MARK`` in the result and its data URL's ASCII bytes are
+        appended to ``blobs``, in order: ``dumps_body_parts(body, blobs)`` then splices them in without walking the
+        body (and no URL text is made)."""
         out: list[dict[str, Any]] = []
         for m in messages:
             if not m.images:
@@ -602,7 +603,7 @@ class OpenAIChatModel(BaseChatModel):
                     if blobs is None:
                         image_url: dict[str, Any] = {"url": self._image_url(p)}
                     else:
-                        blobs.append(self._image_url(p))
+                        blobs.append(self._image_url(p, ascii=True))
                         image_url = {"url": BLOB_MARK}
                     if self.image_detail:
                         image_url["detail"] = self.image_detail
@@ -653,7 +654,7 @@ class OpenAIChatModel(BaseChatModel):
     def _parse(resp: Any) -> tuple[str, int, int, str]:
         """SDK result or JSON body -> (text, prompt_tokens, completion_tokens, model). Anything else is garbage."""
         if isinstance(resp, dict):
-            resp = _as_obj(resp)
+            return _parse_body(resp)
         choices = getattr(resp, "choices", None)
         if not isinstance(choices, list) or not choices:
             raise _GarbageReply(f"no choices in reply body ({type(resp).__name__})")
@@ -836,16 +837,22 @@ def dumps_body_parts(body: dict[str, Any], blobs: list | None = None) -> list[by
         return [json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode("utf-8")]
     out = [pieces[0].encode("utf-8")]
     for blob, piece in zip(blobs, pieces[1:]):
-        out.append(blob.as_bytes() if type(blob) is DataURL else str(blob).encode("utf-8"))
+        t = type(blob)
+        out.append(blob if t is bytes else blob.as_bytes() if t is DataURL else str(blob).encode("utf-8"))
         out.append(piece.encode("utf-8"))
     return out
+
+
+def _blob_text(blob: Any) -> Any:
+    return DataURL.of(blob) if isinstance(blob, (bytes, bytearray)) else blob
 
 
 def _restore(o: Any, blobs) -> Any:
     """A copy of a body with each image URL that is ``BLOB_MARK`` replaced by the next of ``blobs`` (in document
     order; the mark in any other place, a prompt's text say, stays)."""
     if isinstance(o, dict):
-        return {k: next(blobs) if k == "url" and v == BLOB_MARK else _restore(v, blobs) for k, v in o.items()}
+        return {k: _blob_text(next(blobs)) if k == "url" and v == BLOB_MARK else _restore(v, blobs)
+                for k, v in o.items()}
     if isinstance(o, list):
         return [_restore(v, blobs) for v in o]
     return o
@@ -854,6 +861,24 @@ def _restore(o: Any, blobs) -> Any:
 def dumps_body(body: dict[str, Any]) -> bytes:
     """``json.dumps(body, ensure_ascii=False, separators=(",", ":"))`` as UTF-8 bytes (``dumps_body_parts`` joined)."""
     return b"".join(dumps_body_parts(body))
+
+
+def _parse_body(body: dict[str, Any]) -> tuple[str, int, int, str]:
+    """``_parse`` for a JSON body (the plain transport's): the same checks, read from the dicts directly."""
+    choices = body.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise _GarbageReply("no choices in reply body (dict)")
+    message = choices[0].get("message") if isinstance(choices[0], dict) else None
+    if not isinstance(message, dict):
+        raise _GarbageReply("first choice has no message")
+    text = message.get("content")
+    if text is None:
+        text = ""  # e.g. a refusal or an empty answer: a model outcome, not a transport fault
+    if not isinstance(text, str):
+        raise _GarbageReply(f"message content is {type(text).__name__}, not text")
+    usage = body.get("usage")
+    usage = usage if isinstance(usage, dict) else {}
+    return text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0), str(body.get("model") or "")
 
 
 def _as_obj(d: Any) -> Any:

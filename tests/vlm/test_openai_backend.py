@@ -349,3 +349,19 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
         t.join(20)
     assert now["done"] == 40 and not any(t.is_alive() for t in threads)
     assert now["max"] <= 4 and gate.stats()["max_in_flight"] <= 4 and gate.stats()["in_flight"] == 0
+
+
+def test_a_json_reply_body_is_read_like_the_sdk_object_and_garbage_is_garbage():
+    import pytest
+
+    from tea.vlm.openai_backend import OpenAIChatModel, _as_obj, _GarbageReply
+
+    good = {"model": "m1", "choices": [{"message": {"role": "assistant", "content": "<action>[STOP]</action>"}}],
+            "usage": {"prompt_tokens": 12, "completion_tokens": 3}}
+    assert OpenAIChatModel._parse(good) == ("<action>[STOP]</action>", 12, 3, "m1") == OpenAIChatModel._parse(_as_obj(good))
+    empty = {"choices": [{"message": {"content": None}}]}  # no usage, no model, no text: a model outcome
+    assert OpenAIChatModel._parse(empty) == ("", 0, 0, "") == OpenAIChatModel._parse(_as_obj(empty))
+    for bad in ({}, {"choices": []}, {"choices": "x"}, {"choices": [{}]}, {"choices": [3]},
+                {"choices": [{"message": {"content": 5}}]}):
+        with pytest.raises(_GarbageReply):
+            OpenAIChatModel._parse(bad)
