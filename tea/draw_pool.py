@@ -13,6 +13,8 @@ the reply.
 
 from __future__ import annotations
 
+import os
+import struct
 import threading
 import time
 from typing import Any
@@ -77,8 +79,8 @@ def map_job(frame: Any, packed: Any, shape: tuple[int, int], positive: list[int]
     t0 = time.process_time()
     img = _frame_array(frame)
     used = set(positive) | set(negative)
-    segs = [Segment(_mask(packed, i, shape).view(bool) if i + 1 in used else np.zeros(shape, bool))
-            for i in range(len(packed))]
+    blank = np.zeros(shape, bool)  # segments in neither list are never read: one shared stand-in
+    segs = [Segment(_mask(packed, i, shape).view(bool) if i + 1 in used else blank) for i in range(len(packed))]
     out = traversability_image(img, segs, positive, negative, tuple(c_plus), tuple(c_minus), alpha)
     if zone is not None:
         out = draw_zone(out, *zone)
@@ -92,6 +94,27 @@ def segment_job(segmenter: Any, frame: Any) -> tuple[bytes, float]:
     t0 = time.process_time()
     segs = segmenter.segment(_frame_array(frame))
     return pack_segments(segs), time.process_time() - t0
+
+
+def _read_exact(fd: int, n: int) -> bytearray:
+    buf = bytearray(n)
+    view, pos = memoryview(buf), 0
+    while pos < n:
+        got = os.readv(fd, [view[pos:]])
+        if got == 0:
+            raise EOFError("draw pool connection closed")
+        pos += got
+    return buf
+
+
+def read_message(fd: int) -> bytearray:
+    """One message as ``multiprocessing.Connection.send_bytes`` frames it (a big-endian int32 length, -1 then a
+    uint64 for 2 GiB or more), read straight into one buffer of its size: ``recv_bytes`` reads into fresh buffers,
+    a BytesIO and a copy of that (several copies of a ~300 kB reply of overlay data URLs per classification)."""
+    (n,) = struct.unpack("!i", _read_exact(fd, 4))
+    if n == -1:
+        (n,) = struct.unpack("!Q", _read_exact(fd, 8))
+    return _read_exact(fd, n)
 
 
 class PoolError(RuntimeError):
@@ -218,7 +241,7 @@ class _Worker:
         try:
             while True:
                 try:
-                    jid, ok, value = pickle.loads(self.conn.recv_bytes())
+                    jid, ok, value = pickle.loads(read_message(self.conn.fileno()))
                 except (EOFError, OSError) as e:
                     self.fail(PoolError(f"draw pool worker exited ({type(e).__name__})"))
                     return

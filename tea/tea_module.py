@@ -514,9 +514,7 @@ class TEAModule:
                     hit["raw"], overlays, True)
         enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
-            from tea.draw_pool import overlay_job
-
-            from tea.draw_pool import pool_masks
+            from tea.draw_pool import overlay_job, pool_masks
 
             job = self.pool.submit(overlay_job, _pool_image(frame), pool_masks(segments), segments[0].shape, c.c_u,
                                    c.alpha, enc[0], enc[1], True)

@@ -79,3 +79,22 @@ def test_close_fails_what_is_left_and_a_closed_pool_restarts(pool):
     with pytest.raises(PoolError):
         j.result()
     assert pool.submit(echo, 2).result()[0] == 2
+
+
+def test_read_message_reads_what_send_bytes_sends_whole():
+    """The pool's reader takes ``Connection.send_bytes`` messages straight into one buffer of their size."""
+    import multiprocessing
+    import threading
+
+    from tea.draw_pool import read_message
+
+    a, b = multiprocessing.Pipe(duplex=True)
+    msgs = [b"", b"x", bytes(range(256)) * 300, bytes(1_000_003)]  # empty, tiny, > one socket buffer
+    t = threading.Thread(target=lambda: [a.send_bytes(m) for m in msgs])
+    t.start()
+    got = [read_message(b.fileno()) for _ in msgs]
+    t.join()
+    assert [bytes(g) for g in got] == msgs and all(type(g) is bytearray for g in got)
+    a.close()
+    with pytest.raises(EOFError):
+        read_message(b.fileno())
