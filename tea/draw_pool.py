@@ -117,6 +117,26 @@ def read_message(fd: int) -> bytearray:
     return _read_exact(fd, n)
 
 
+class Deferred:
+    """A pool job submitted on the first ``result()`` (then shared by every caller): nothing is drawn for a result
+    nobody asks for (a reply-cache hit never reads the images), and every job in a worker has a thread waiting for
+    it, so its replies are always read. (Jobs submitted early and never read would fill the connection: the worker
+    blocks sending a reply nobody reads, and the next submitter blocks sending it a job.)"""
+
+    __slots__ = ("pool", "fn", "args", "job", "lock")
+
+    def __init__(self, pool: "DrawPool", fn, *args):
+        self.pool, self.fn, self.args, self.job = pool, fn, args, None
+        self.lock = threading.Lock()
+
+    def result(self) -> Any:
+        with self.lock:
+            if self.job is None:
+                self.job = self.pool.submit(self.fn, *self.args)
+                self.args = ()  # the frame bytes and masks are in the worker now
+        return self.job.result()
+
+
 class PoolError(RuntimeError):
     """A draw-pool job could not run: its worker process exited, or the pool was closed."""
 
@@ -125,11 +145,11 @@ class _Job:
     """A submitted job; ``result()`` waits for it (reading the worker's replies itself when no other thread is).
     ``wake`` is held until the job's owner is to wake: its reply is in, or the reading turn is passed to it."""
 
-    __slots__ = ("worker", "done", "ok", "value", "wake", "waiting")
+    __slots__ = ("worker", "done", "ok", "value", "wake", "waiters")
 
     def __init__(self, worker: "_Worker"):
-        self.worker, self.done, self.ok, self.value, self.waiting = worker, False, False, None, False
-        self.wake = threading.Lock()
+        self.worker, self.done, self.ok, self.value, self.waiters = worker, False, False, None, 0
+        self.wake = threading.Lock()  # released once per wake-up, only while someone waits (see _Worker.wait)
         self.wake.acquire()
 
     def result(self) -> Any:
@@ -217,11 +237,13 @@ class _Worker:
                 self.dead = exc
             for job in self.pending.values():
                 job.ok, job.value, job.done = False, exc, True
-                if job.waiting:
-                    job.wake.release()
+                if job.waiters:
+                    job.wake.release()  # its waiters pass the wake-up on to each other
             self.pending.clear()
 
     def wait(self, job: _Job) -> None:
+        """Until ``job`` is done. Several threads may wait for one job: a woken waiter that finds it done passes the
+        wake-up on to the next (each release of ``wake`` is matched by one waiter's acquire)."""
         import pickle
 
         with self.lock:
@@ -231,12 +253,14 @@ class _Worker:
             if lead:
                 self.reading = True  # this thread's turn to read replies
             else:
-                job.waiting = True
+                job.waiters += 1
         if not lead:
-            job.wake.acquire()  # released once: the reply is in, or the reading turn is ours
+            job.wake.acquire()  # the reply is in, or the reading turn is ours
             with self.lock:
-                job.waiting = False
+                job.waiters -= 1
                 if job.done:
+                    if job.waiters:
+                        job.wake.release()
                     return
         try:
             while True:
@@ -252,13 +276,13 @@ class _Worker:
                     j = self.pending.pop(jid, None)
                     if j is not None:
                         j.ok, j.value, j.done = ok, value, True
+                        if j.waiters:
+                            j.wake.release()  # wake that job's waiters only (this one's too, if others wait for it)
                         if j is job:
                             return
-                        if j.waiting:
-                            j.wake.release()  # someone else's reply: wake that thread only
         finally:
-            with self.lock:  # pass the reading turn to one waiter whose reply is not in yet, else free it
-                nxt = next((j for j in self.pending.values() if j.waiting), None)
+            with self.lock:  # pass the reading turn to a waiter whose reply is not in yet, else free it
+                nxt = next((j for j in self.pending.values() if j.waiters), None)
                 if nxt is not None:
                     nxt.wake.release()
                 else:

@@ -514,10 +514,11 @@ class TEAModule:
                     hit["raw"], overlays, True)
         enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
-            from tea.draw_pool import overlay_job, pool_masks
+            from tea.draw_pool import Deferred, overlay_job, pool_masks
 
-            job = self.pool.submit(overlay_job, _pool_image(frame), pool_masks(segments), segments[0].shape, c.c_u,
-                                   c.alpha, enc[0], enc[1], True)
+            # submitted when the request first needs an overlay (never, on a reply-cache hit)
+            job = Deferred(self.pool, overlay_job, _pool_image(frame), pool_masks(segments), segments[0].shape, c.c_u,
+                           c.alpha, enc[0], enc[1], True)
             for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
                 o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
         messages = classifier_messages(frame, overlays, c.robot_identity)
@@ -554,18 +555,18 @@ class TEAModule:
                         {"segments": seg_hit, "classification": cls_hit}, cls.attempts, frame)
 
     def promise_map(self, est: Estimate, fmt: str, quality: int) -> bool:
-        """Draw and encode the map O of ``est`` in a draw-pool worker, as the data URL a backend sending
-        (``fmt``, ``quality``) asks for (the same bytes as drawing it here). False (nothing submitted) without a pool,
+        """Have the map O of ``est`` drawn and encoded in a draw-pool worker when its data URL for (``fmt``,
+        ``quality``) is first asked for (the same bytes as drawing it here). False (nothing promised) without a pool,
         without segments, when the map has been drawn already or its data URL is made or promised."""
-        from tea.draw_pool import map_job, pool_masks
+        from tea.draw_pool import Deferred, map_job, pool_masks
 
         c, tmap, m = self.cfg, est.tmap, est.map_image
         if not self.pool.enabled or not tmap.segments or est.frame is None or m.decoded or m.has_data_url(fmt, quality):
             return False
         zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
-        job = self.pool.submit(map_job, _pool_image(est.frame), pool_masks(tmap.segments), tmap.segments[0].shape,
-                               list(tmap.positive), list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt,
-                               quality)
+        # submitted when the rethink's request first needs it (never, on a reply-cache hit)
+        job = Deferred(self.pool, map_job, _pool_image(est.frame), pool_masks(tmap.segments), tmap.segments[0].shape,
+                       list(tmap.positive), list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality)
         m.promise(fmt, quality, job, as_data_url=True)
         return True
 

@@ -98,3 +98,49 @@ def test_read_message_reads_what_send_bytes_sends_whole():
     a.close()
     with pytest.raises(EOFError):
         read_message(b.fileno())
+
+
+def test_several_threads_waiting_for_one_job_all_get_it():
+    """Waiters of one job pass the wake-up on; a leader reading for another job wakes them."""
+    p = DrawPool(1)
+    try:
+        first = p.submit(echo, "first", 0.3)  # the leader waits for this one
+        shared = p.submit(echo, "shared", 0.1)  # three threads wait for this one
+        got = []
+        lead = threading.Thread(target=lambda: got.append(first.result()[0]))
+        lead.start()
+        time.sleep(0.05)
+        waiters = [threading.Thread(target=lambda: got.append(shared.result()[0])) for _ in range(3)]
+        for t in waiters:
+            t.start()
+        for t in [lead, *waiters]:
+            t.join(10)
+        assert not any(t.is_alive() for t in [lead, *waiters])
+        assert sorted(got) == ["first"] + ["shared"] * 3
+        assert p.submit(echo, "after", 0.0).result()[0] == "after"  # the reading turn was freed
+    finally:
+        p.close()
+
+
+def test_deferred_jobs_run_only_when_asked_and_never_clog_the_workers():
+    """A result nobody asks for is never submitted (a reply-cache hit reads no image), so no reply is left unread
+    in a worker's connection: before, ~3 unread overlay replies filled it and the next submit blocked for good."""
+    from tea.draw_pool import Deferred
+
+    p = DrawPool(1)
+    try:
+        unread = [Deferred(p, echo, bytes(300_000)) for _ in range(50)]  # 15 MB that would never be read
+        assert p.stats["jobs"] == 0 and not p._procs  # nothing sent: the pool has not even started
+        for i in range(20):  # other jobs go through
+            assert p.submit(echo, i).result()[0] == i
+        d = Deferred(p, echo, "once", 0.2)
+        out = []
+        threads = [threading.Thread(target=lambda: out.append(d.result()[0])) for _ in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        assert out == ["once"] * 3
+        assert p.stats["jobs"] == 21 and len(unread) == 50  # one job for the three callers
+    finally:
+        p.close()
