@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import random
+import secrets as _secrets  # the standard library's (not tea.secrets)
 import socket
 import threading
 import time
@@ -797,7 +798,7 @@ class OpenAIChatModel(BaseChatModel):
 
 # Stands for an image's data URL in a request body until the body is encoded (``dumps_body_parts``): an invisible
 # separator and a nonce drawn once per process, so never in a prompt by chance (and checked all the same).
-BLOB_MARK = "\u2063" + __import__("secrets").token_hex(8)
+BLOB_MARK = "\u2063" + _secrets.token_hex(8)
 
 
 def dumps_body_parts(body: dict[str, Any], blobs: list | None = None) -> list[bytes]:
@@ -879,14 +880,3 @@ def _parse_body(body: dict[str, Any]) -> tuple[str, int, int, str]:
     usage = body.get("usage")
     usage = usage if isinstance(usage, dict) else {}
     return text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0), str(body.get("model") or "")
-
-
-def _as_obj(d: Any) -> Any:
-    """A JSON body as attribute access (what ``_parse`` reads from SDK objects)."""
-    from types import SimpleNamespace
-
-    if isinstance(d, dict):
-        return SimpleNamespace(**{str(k): _as_obj(v) for k, v in d.items()})
-    if isinstance(d, list):
-        return [_as_obj(v) for v in d]
-    return d

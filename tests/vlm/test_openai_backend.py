@@ -354,7 +354,14 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
 def test_a_json_reply_body_is_read_like_the_sdk_object_and_garbage_is_garbage():
     import pytest
 
-    from tea.vlm.openai_backend import OpenAIChatModel, _as_obj, _GarbageReply
+    from types import SimpleNamespace
+
+    from tea.vlm.openai_backend import OpenAIChatModel, _GarbageReply
+
+    def _as_obj(d):  # what the SDK gives: attribute access
+        if isinstance(d, dict):
+            return SimpleNamespace(**{k: _as_obj(v) for k, v in d.items()})
+        return [_as_obj(v) for v in d] if isinstance(d, list) else d
 
     good = {"model": "m1", "choices": [{"message": {"role": "assistant", "content": "<action>[STOP]</action>"}}],
             "usage": {"prompt_tokens": 12, "completion_tokens": 3}}
