@@ -16,7 +16,6 @@ Blends run through ``cv2.addWeighted`` on the mask's bounding box.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import threading
@@ -279,25 +278,16 @@ def _zone_rows(zone: np.ndarray) -> tuple[int, int, int, np.ndarray]:
     return out
 
 
-def _packed_union_count(segments: list, numbers: list[int], y0: int, zbits: np.ndarray) -> int:
-    """|(∪ masks) ∩ Z| from the cache entries' bit-packed bottom rows: OR the bytes, AND the packed zone, count."""
-    acc = np.zeros(zbits.size, np.uint8)
-    for n in numbers:
-        acc |= np.frombuffer(segments[n - 1].bottom_bits(y0), np.uint8)
-    return int(np.bitwise_count(acc & zbits).sum())
-
-
 def zone_scores(tmap: TraversabilityMap, zone: np.ndarray) -> tuple[float, float]:
     """S+ = |(∪ G+ masks) ∩ Z| / |Z| and S- likewise (a pixel in overlapping masks counts once per union)."""
     shape = zone.shape
     y0, y1, z_count, zbits = _zone_rows(zone)
     if z_count == 0:
         return 0.0, 0.0
-    segs = tmap.segments
-    if segs and all(hasattr(s, "bottom_bits") and not s.inflated and s.shape == shape for s in segs):
-        # segment-cache entries not inflated yet: count in their packed form (no mask rows unpacked)
-        return (_packed_union_count(segs, tmap.positive, y0, zbits) / z_count,
-                _packed_union_count(segs, tmap.negative, y0, zbits) / z_count)
+    pos, neg = tmap.packed_union(tmap.positive, shape, y0), tmap.packed_union(tmap.negative, shape, y0)
+    if pos is not None and neg is not None:
+        # segment-cache entries not inflated yet: AND with the zone packed the same way, count (no mask rows unpacked)
+        return int(np.bitwise_count(pos & zbits).sum()) / z_count, int(np.bitwise_count(neg & zbits).sum()) / z_count
     # Z is zero outside its rows, so the fractions over those rows are the fractions over the frame
     z = zone[y0:y1]
     return (

@@ -607,14 +607,10 @@ class TraversabilityMap:
     def union(self, numbers: list[int], shape: tuple[int, int], rows: tuple[int, int] | None = None) -> np.ndarray:
         """The union of segments ``numbers`` (1-based); with ``rows=(y0, y1)`` only those rows of it."""
         if rows is None:
-            segs = [self.segments[n - 1] for n in numbers]
-            if segs and all(hasattr(s, "bottom_bits") and not s.inflated and s.shape == tuple(shape) for s in segs):
-                # segment-cache entries not inflated yet: OR their packed bits, unpack once (no mask inflated)
+            packed = self.packed_union(numbers, shape)
+            if packed is not None:  # unpacked once, no mask inflated
                 h, w = shape
-                acc = np.zeros((h * w + 7) // 8, np.uint8)
-                for s in segs:
-                    acc |= np.frombuffer(s.bottom_bits(0), np.uint8)
-                return np.ascontiguousarray(np.unpackbits(acc, count=h * w).reshape(h, w)[::-1]).view(bool)
+                return np.ascontiguousarray(np.unpackbits(packed, count=h * w).reshape(h, w)[::-1]).view(bool)
             out = np.zeros(shape, dtype=bool)
             for n in numbers:
                 out |= self.segments[n - 1].mask
@@ -624,6 +620,19 @@ class TraversabilityMap:
         for n in numbers:
             out |= self.segments[n - 1].rows(y0, y1)
         return out
+
+    def packed_union(self, numbers: list[int], shape: tuple[int, int], y0: int = 0) -> np.ndarray | None:
+        """The union of segments ``numbers`` over rows h-1 down to ``y0``, bit-packed bottom-up as segment-cache
+        entries store masks (``StoredSegment.bottom_bits``), ORed without inflating any mask; None unless each of
+        them is such an entry of this shape, not inflated yet."""
+        segs = [self.segments[n - 1] for n in numbers]
+        if not all(hasattr(s, "bottom_bits") and not s.inflated and s.shape == tuple(shape) for s in segs):
+            return None
+        h, w = shape
+        acc = np.zeros(((h - y0) * w + 7) // 8, np.uint8)
+        for s in segs:
+            acc |= np.frombuffer(s.bottom_bits(y0), np.uint8)
+        return acc
 
 
 @dataclass
