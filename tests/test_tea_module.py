@@ -264,6 +264,25 @@ def test_tint_matches_the_float_formula_it_replaced():
     assert np.array_equal(tint(img, np.zeros((60, 80), bool), (1, 2, 3)), img)
 
 
+def test_solid_colour_images_are_shared_read_only_and_keyed_by_shape_and_colour():
+    from tea.tea_module import solid, tint_all
+
+    a = solid((4, 5, 3), [10, 20, 30])  # a config list works as a key
+    assert a.shape == (4, 5, 3) and a.dtype == np.uint8 and (a == [10, 20, 30]).all() and not a.flags.writeable
+    assert solid((4, 5, 3), (10, 20, 30)) is a  # made once
+    assert solid((5, 4, 3), (10, 20, 30)).shape == (5, 4, 3) and (solid((4, 5, 3), (1, 2, 3)) == [1, 2, 3]).all()
+    rng = np.random.default_rng(4)
+    for shape in ((60, 80, 3), (33, 17, 3)):  # frames of two sizes and two colours, interleaved: no stale colour
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        m = rng.random(shape[:2]) < 0.5
+        for colour in ((210, 210, 255), (0, 128, 7)):
+            ref = np.clip(0.5 * img.astype(np.float32) + 0.5 * np.float32(colour), 0, 255).astype(np.uint8)
+            assert np.array_equal(tint_all(img, colour, 0.5), ref)
+            expect = img.copy()
+            expect[m] = ref[m]
+            assert np.array_equal(tint(img, m, colour, 0.5), expect)
+
+
 def test_draw_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     """Segmentation and overlay drawing in worker processes: the same masks and the same encoded bytes."""
     import cv2
