@@ -126,7 +126,7 @@ def tint_all(image: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
     return cv2.addWeighted(np.ascontiguousarray(image), 1.0 - alpha, solid(image.shape, color), alpha, _TRUNC)
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=8)  # a run needs one per colour (c_u, c+, c-) and frame size
 def _solid(shape: tuple[int, ...], color: BGR) -> np.ndarray:
     out = np.empty(shape, np.uint8)
     out[:] = np.asarray(color, dtype=np.uint8)

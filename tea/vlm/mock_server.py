@@ -260,18 +260,21 @@ class MockServer:
                     left = server.latency_s - (time.monotonic() - t0)
                     if left > 0:
                         time.sleep(left)
-                    self._send(200, {
+                    code, reply = 200, {
                         "id": "mock-" + key[:12], "object": "chat.completion",
                         "created": int(time.time()), "model": model,
                         "choices": [{"index": 0, "finish_reason": "stop",
                                      "message": {"role": "assistant", "content": text}}],
                         "usage": {"prompt_tokens": len(raw) // 4, "completion_tokens": len(text.split()),
                                   "total_tokens": len(raw) // 4 + len(text.split())},
-                    })
+                    }
                 except Exception as e:  # a request we cannot read is the client's fault: 400, never a hang
-                    self._send(400, {"error": {"message": f"{type(e).__name__}: {e}"}})
+                    code, reply = 400, {"error": {"message": f"{type(e).__name__}: {e}"}}
                 finally:
+                    # the slot is freed before the reply goes out: a client holding its reply may send the next
+                    # request at once, and this one must no longer count (else in_flight reads limit + 1 under load)
                     server._leave()
+                self._send(code, reply)
 
         return Handler
 
