@@ -206,6 +206,7 @@ class _Worker:
         self.send_lock = threading.Lock()
         self.pending: dict[int, _Job] = {}
         self.reading = False
+        self.closing = False  # close() was called while a thread was reading: that thread closes the connection
         self.dead: BaseException | None = None
         self.next_id = 0
 
@@ -287,6 +288,8 @@ class _Worker:
                     nxt.wake.release()
                 else:
                     self.reading = False
+                    if self.closing:
+                        self.conn.close()
 
     def close(self, timeout: float = 5.0) -> None:
         import pickle
@@ -301,7 +304,13 @@ class _Worker:
             self.proc.kill()
             self.proc.join(timeout)
         self.fail(PoolError("the draw pool was closed"))
-        self.conn.close()
+        with self.lock:
+            # a thread reading replies reads on the connection's fd until EOF (the worker is gone): closing it under
+            # that thread could let a file opened meanwhile take the fd number and be read as replies
+            if self.reading:
+                self.closing = True
+            else:
+                self.conn.close()
 
 
 class DrawPool:

@@ -81,6 +81,42 @@ def test_close_fails_what_is_left_and_a_closed_pool_restarts(pool):
     assert pool.submit(echo, 2).result()[0] == 2
 
 
+def test_close_never_closes_the_connection_under_a_reading_thread(monkeypatch):
+    """Ctrl-C closes the pool while an episode thread reads replies: that thread keeps its fd until it has read EOF
+    (closed under it, the fd number could be reused by a file opened meanwhile and read as replies)."""
+    import tea.draw_pool as dp
+
+    real, reading, close_done, closed_seen = dp.read_message, threading.Event(), threading.Event(), []
+
+    def watched(fd):
+        reading.set()
+        assert close_done.wait(10)  # close() has run to its end while this thread was "in" the read
+        closed_seen.append(worker.conn.closed)
+        return real(fd)
+
+    monkeypatch.setattr(dp, "read_message", watched)
+    p = DrawPool(1)
+    job = p.submit(echo, "x", 0.5)
+    worker = p._procs[0]
+    errors = []
+
+    def wait():
+        try:
+            job.result()
+        except PoolError as e:
+            errors.append(e)
+
+    t = threading.Thread(target=wait)
+    t.start()
+    assert reading.wait(5)
+    p.close()
+    close_done.set()
+    t.join(10)
+    assert not t.is_alive() and len(errors) == 1  # the job failed with PoolError, the reader left
+    assert closed_seen and not any(closed_seen)  # never read on a closed connection
+    assert worker.conn.closed and not worker.reading  # and the reader closed it on leaving
+
+
 def test_read_message_reads_what_send_bytes_sends_whole():
     """The pool's reader takes ``Connection.send_bytes`` messages straight into one buffer of their size."""
     import multiprocessing
