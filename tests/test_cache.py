@@ -1,229 +1,335 @@
-"""tea.cache.LogStore: append-only logs shared by processes, torn tails, take-over, the previous layout."""
+"""tea.cache: one SQLite database per cache folder, shared by processes; kill -9 mid-write, damaged and foreign files,
+failed writes (a full disk, a read-only folder) and the maintenance command."""
 
+import logging
 import os
+import pickle
+import random
+import shutil
+import signal
+import sqlite3
 import subprocess
 import sys
 import textwrap
+import threading
+import time
+import zlib
 
 import pytest
 
 from tea import cache as C
-from tea.cache import DiskCache, LogStore, encode_record, scan_records, store_for
+from tea.cache import DB_NAME, DiskCache, Store, store_for
+
+ENV = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
 
 
-def _logs(folder):
-    return sorted(p.name for p in folder.glob("*.log"))
+def _warnings(caplog):
+    return [r for r in caplog.records if r.name == "tea.cache" and r.levelno == logging.WARNING]
 
 
-def _written(folder, **entries):
-    """The one log a finished writer left with ``entries``."""
-    s = LogStore(folder)
-    for k, v in entries.items():
-        s.put(k, v)
-    s.close()
-    (p,) = folder.glob("*.log")
-    return p
+def _value(name: str) -> bytes:
+    """What the writers below store under ``name``: checkable from the name alone."""
+    return (name.encode() * 400)[: 100 + zlib.crc32(name.encode()) % 3000]
 
 
-def test_roundtrip_names_and_last_write_wins(tmp_path):
-    s = LogStore(tmp_path)
-    assert s.get("a.json") is None and "a.json" not in s
-    s.put("a.json", b"1")
-    s.put("b.bin", b"\x00" * 10)
-    s.put("a.json", b"2")
-    assert s.get("a.json") == b"2" and s.get("b.bin") == b"\x00" * 10 and s.names() == ["a.json", "b.bin"]
-    assert LogStore(tmp_path).get("a.json") == b"2"  # a fresh reader replays the log in order
-    assert len(_logs(tmp_path)) == 1
+def test_roundtrip_last_write_wins_and_layout(tmp_path):
+    s = Store(tmp_path / "ns")
+    assert s.get("a.json") is None and not (tmp_path / "ns").exists()  # a lookup makes no folder or file
+    assert s.put("a.json", b"1") and s.put("b.bin", b"\x00" * 10) and s.put("a.json", b"2") and s.put("e", b"")
+    assert (s.get("a.json"), s.get("b.bin"), s.get("e")) == (b"2", b"\x00" * 10, b"")
+    assert s.names() == ["a.json", "b.bin", "e"]
+    other = Store(tmp_path / "ns")  # what another process opens
+    assert other.get("a.json") == b"2"
+    other.close(), s.close()
+    assert sorted(p.name for p in (tmp_path / "ns").iterdir()) == [DB_NAME]  # -wal/-shm go with the last connection
+    conn = sqlite3.connect(tmp_path / "ns" / DB_NAME)
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
 
-def test_scan_stops_at_an_incomplete_record():
-    recs = encode_record("x", b"abc") + encode_record("yy", b"")
-    found = list(scan_records(recs + encode_record("z", b"12345")[:-2], base=7))
-    assert [(n, vlen) for n, _, vlen, _ in found] == [("x", 3), ("yy", 0)]
-    assert found[0][1] == 7 + C._HEAD.size + 1 and found[-1][3] == 7 + len(recs)
-    with pytest.raises(ValueError):
-        encode_record("", b"")
+def test_disk_cache_api(tmp_path):
+    c = DiskCache(tmp_path, "ns")
+    c.put_json("k", {"a": [1, "é"]})
+    c.put_bytes("k", b"raw", ".npz")
+    assert c.get_json("k") == {"a": [1, "é"]} and c.get_bytes("k", ".npz") == b"raw" and c.get_bytes("k") is None
+    c.put_bytes("bad", b"{torn", ".json")
+    assert c.get_json("bad") is None and c.stats() == {"hits": 2, "misses": 2}
+    off = DiskCache(tmp_path, "off", enabled=False)
+    off.put_bytes("k", b"v")
+    assert off.get_bytes("k") is None and not (tmp_path / "off").exists() and DiskCache(None, "x").get_json("k") is None
 
 
-def test_two_writers_get_two_logs_and_see_each_other(tmp_path):
-    a, b = LogStore(tmp_path, refresh_s=0), LogStore(tmp_path, refresh_s=0)  # two processes' stores
-    a.put("k1", b"from a")
-    b.put("k2", b"from b")
-    assert len(_logs(tmp_path)) == 2  # b could not lock a's log
-    assert a.get("k2") == b"from b" and b.get("k1") == b"from a"
-    slow = LogStore(tmp_path, refresh_s=3600)
-    assert slow.get("k1") == b"from a"  # the first lookup always reads the folder
-    a.put("k3", b"late")
-    assert slow.get("k3") is None  # ... later ones at most once per refresh_s
-
-
-def test_a_finished_writers_log_is_taken_over(tmp_path):
-    a = LogStore(tmp_path)
-    a.put("k1", b"1")
-    a.close()  # the process ended: its lock is gone
-    b = LogStore(tmp_path)
-    b.put("k2", b"2")
-    assert len(_logs(tmp_path)) == 1  # no log per run: writers reuse unlocked logs
-    assert LogStore(tmp_path).names() == ["k1", "k2"]
-
-
-def test_a_torn_tail_is_ignored_then_cut_off_by_the_next_owner(tmp_path):
-    p = _written(tmp_path, k1=b"one", k2=b"two")
-    with open(p, "ab") as f:  # a writer killed mid-append
-        f.write(encode_record("k3", b"three")[:-2])
-    r = LogStore(tmp_path)
-    assert r.names() == ["k1", "k2"] and r.get("k3") is None
-    w = LogStore(tmp_path)
-    w.put("k4", b"four")
-    assert len(_logs(tmp_path)) == 1
-    assert {n: LogStore(tmp_path).get(n) for n in ("k1", "k2", "k3", "k4")} == {
-        "k1": b"one", "k2": b"two", "k3": None, "k4": b"four"}
-
-
-def test_a_damaged_record_is_a_miss_and_is_rewritten(tmp_path):
-    p = _written(tmp_path, k1=b"hello world", k2=b"second")
-    raw = bytearray(p.read_bytes())
-    raw[C._HEAD.size + 2 + 3] ^= 0x01  # a bit of k1's value
-    p.write_bytes(bytes(raw))
-    r = LogStore(tmp_path)
-    assert r.get("k1") is None and r.stats["corrupt"] == 1 and r.get("k2") == b"second"
-    r.put("k1", b"hello world")
-    assert r.get("k1") == b"hello world" and LogStore(tmp_path).get("k1") == b"hello world"
-
-
-def test_junk_in_a_log_hides_only_what_follows(tmp_path, caplog):
-    p = _written(tmp_path, k1=b"1")
-    with open(p, "ab") as f:
-        f.write(b"not a record at all" + encode_record("k2", b"2"))
-    r = LogStore(tmp_path)
-    assert r.get("k1") == b"1" and r.get("k2") is None
-    assert "damaged at byte" in caplog.text
-    r.put("k3", b"3")  # a damaged log is never appended to
-    assert len(_logs(tmp_path)) == 2 and LogStore(tmp_path).get("k3") == b"3"
-
-
-def test_values_longer_than_a_read_chunk(tmp_path, monkeypatch):
-    monkeypatch.setattr(C, "_CHUNK", 64)
-    a = LogStore(tmp_path)
-    vals = {f"k{i}": bytes([i]) * n for i, n in enumerate((10, 500, 3, 64, 1000, 0))}
-    for k, v in vals.items():
-        a.put(k, v)
-    r = LogStore(tmp_path)
-    assert {k: r.get(k) for k in vals} == vals
-
-
-def test_a_failed_append_leaves_the_store_whole(tmp_path, monkeypatch):
-    s = LogStore(tmp_path)
-    s.put("k1", b"1")
-    real = os.write
-    monkeypatch.setattr(C.os, "write", lambda fd, b: real(fd, bytes(b)[:3]) and (_ for _ in ()).throw(OSError(28, "full")))
-    with pytest.raises(OSError):
-        s.put("k2", b"2")
-    monkeypatch.setattr(C.os, "write", real)
-    s.put("k3", b"3")  # the half-written log is abandoned; a new one takes the write
-    assert len(_logs(tmp_path)) == 2
-    r = LogStore(tmp_path)
-    assert (r.get("k1"), r.get("k2"), r.get("k3")) == (b"1", None, b"3")
-
-
-def test_processes_writing_at_once(tmp_path):
-    code = textwrap.dedent(f"""
-        from tea.cache import LogStore
-        s = LogStore({str(tmp_path)!r})
-        for i in range(300):
-            s.put(f"child-{{i}}", str(i).encode() * 50)
-    """)
-    child = subprocess.Popen([sys.executable, "-c", code])
-    s = LogStore(tmp_path)
-    for i in range(300):
-        s.put(f"parent-{i}", str(i).encode() * 50)
-    assert child.wait(60) == 0
-    r = LogStore(tmp_path)
-    names = r.names()
-    assert len(names) == 600 and len(_logs(tmp_path)) == 2
-    assert all(r.get(n) == n.split("-")[1].encode() * 50 for n in names)
-
-
-def test_previous_layout_files_are_read(tmp_path):
-    (tmp_path / "ab").mkdir()
-    (tmp_path / "ab" / "abcd.npz").write_bytes(b"old entry")
-    (tmp_path / "ab" / ".abce.npz.1.2.tmp").write_bytes(b"a dead writer's temp file")
-    s = LogStore(tmp_path)
-    assert s.get("abcd.npz") == b"old entry" and "abcd.npz" in s and s.names() == ["abcd.npz"]
-    s.put("abcd.npz", b"new")
-    assert s.get("abcd.npz") == b"new"  # the logs are read first
-
-
-def test_store_for_shares_one_store_per_real_folder(tmp_path):
+def test_store_for_shares_one_store_per_real_folder_and_pickles_to_it(tmp_path):
     (tmp_path / "real").mkdir()
     os.symlink(tmp_path / "real", tmp_path / "link")
     assert store_for(tmp_path / "real") is store_for(tmp_path / "link")
+    assert pickle.loads(pickle.dumps(store_for(tmp_path / "real"))) is store_for(tmp_path / "real")
     a, b = DiskCache(tmp_path, "real"), DiskCache(tmp_path, "link")
     a.put_bytes("k", b"v", ".npz")
     assert b.get_bytes("k", ".npz") == b"v" and b.stats() == {"hits": 1, "misses": 0}
 
 
-@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork")
-def test_a_forked_child_writes_its_own_log(tmp_path):
-    s = store_for(tmp_path)
-    s.put("parent", b"p")
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child
+def test_threads_read_and_write_at_once(tmp_path):
+    s = Store(tmp_path)
+    errors = []
+
+    def work(t):
         try:
-            s.put("child", b"c")
-            os._exit(0 if s._own is not None else 3)
-        except BaseException:
-            os._exit(4)
-    _, status = os.waitpid(pid, 0)
-    assert os.waitstatus_to_exitcode(status) == 0
-    s.put("parent2", b"p2")
-    assert len(_logs(tmp_path)) == 2
-    r = LogStore(tmp_path)
-    assert (r.get("parent"), r.get("child"), r.get("parent2")) == (b"p", b"c", b"p2")
+            for i in range(200):
+                name = f"t{t}-{i % 50}"
+                s.put(name, _value(name))
+                v = s.get(f"t{(t + 1) % 8}-{i % 50}")
+                assert v is None or v == _value(f"t{(t + 1) % 8}-{i % 50}")
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
 
-
-def test_compact_rewrites_a_folder_as_one_log(tmp_path, capsys):
-    (tmp_path / "ab").mkdir()
-    (tmp_path / "ab" / "abcd.npz").write_bytes(b"old")
-    a, b = LogStore(tmp_path), LogStore(tmp_path)
-    a.put("k1", b"1")
-    b.put("k2", b"2")
-    b.put("k1", b"1b")
-    assert C.main(["compact", str(tmp_path)]) == 1  # a and b hold their logs: refused
-    assert "in use by a running process" in capsys.readouterr().err
-    a.close(), b.close()
-    assert C.main(["compact", str(tmp_path)]) == 0
-    assert "3 entries in one log" in capsys.readouterr().out
-    assert len(_logs(tmp_path)) == 1 and not (tmp_path / "ab").exists()
-    r = LogStore(tmp_path)
-    assert {n: r.get(n) for n in r.names()} in ({"abcd.npz": b"old", "k1": b"1b", "k2": b"2"},
-                                                {"abcd.npz": b"old", "k1": b"1", "k2": b"2"})
-    assert C.main(["compact", str(tmp_path / "nope")]) == 2
-
-
-def test_threads_never_see_a_half_built_index(tmp_path, monkeypatch):
-    import threading
-    import time as _time
-
-    w = LogStore(tmp_path)
-    for i in range(50):
-        w.put(f"k{i}", b"v")
-    w.close()
-    r = LogStore(tmp_path, refresh_s=3600)
-    real = r._index_log
-
-    def slow(lg):  # the first look takes a while: others must wait for it, not miss
-        _time.sleep(0.2)
-        real(lg)
-
-    monkeypatch.setattr(r, "_index_log", slow)
-    got = []
-    threads = [threading.Thread(target=lambda i=i: got.append(r.get(f"k{i}"))) for i in range(8)]
+    threads = [threading.Thread(target=work, args=(t,)) for t in range(8)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert got == [b"v"] * 8
+    assert not errors
+    r = Store(tmp_path)
+    assert len(r.names()) == 400 and all(r.get(n) == _value(n) for n in r.names())
+
+
+_WRITER = textwrap.dedent("""
+    import sys
+    from tests.test_cache import _value
+    from tea.cache import Store
+    s = Store(sys.argv[1])
+    i = 0
+    while sys.argv[3] == "forever" or i < int(sys.argv[3]):
+        name = f"{sys.argv[2]}-{i}"
+        assert s.put(name, _value(name)), name
+        i += 1
+""")
+
+
+def test_two_processes_write_one_folder_at_once(tmp_path):
+    kids = [subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), w, "400"], env=ENV) for w in "ab"]
+    s = Store(tmp_path)
+    for i in range(400):
+        s.put(f"parent-{i}", _value(f"parent-{i}"))
+        if i % 50 == 0:
+            for n in s.names():  # the others' entries, as they come
+                assert s.get(n) == _value(n)
+    assert [k.wait(60) for k in kids] == [0, 0]
+    names = Store(tmp_path).names()
+    assert len(names) == 1200 and all(s.get(n) == _value(n) for n in names)
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(DB_NAME)) == []
+
+
+def test_a_writer_killed_mid_write_leaves_only_whole_entries(tmp_path):
+    for round_ in range(3):
+        kid = subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), f"w{round_}", "forever"], env=ENV)
+        s = Store(tmp_path)
+        deadline = time.time() + 60
+        while len(s.names()) < 300 * (round_ + 1) and time.time() < deadline:
+            time.sleep(0.02)
+        time.sleep(random.random() * 0.05)
+        kid.send_signal(signal.SIGKILL)  # mid-put: inside a transaction, a WAL append or a checkpoint
+        kid.wait()
+        r = Store(tmp_path)
+        names = r.names()
+        assert len(names) >= 300 * (round_ + 1)
+        assert all(r.get(n) == _value(n) for n in names) and r.stats["corrupt"] == 0
+        r.close()
+    assert Store(tmp_path).put("after", b"x")  # the next writer carries on
+    conn = sqlite3.connect(tmp_path / DB_NAME)
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def test_a_damaged_value_is_a_miss_and_is_rewritten(tmp_path, caplog):
+    s = Store(tmp_path)
+    s.put("k1", b"hello world, the value of k1")
+    s.put("k2", b"second")
+    s.close()
+    raw = bytearray((tmp_path / DB_NAME).read_bytes())
+    at = raw.index(b"value of k1")
+    raw[at] ^= 0x01  # bit rot inside a stored value: SQLite does not see it, the CRC does
+    (tmp_path / DB_NAME).write_bytes(bytes(raw))
+    r = Store(tmp_path)
+    assert r.read("k1") == (None, True) and r.stats["corrupt"] == 1 and r.get("k2") == b"second"
+    assert "damaged entry k1" in caplog.text
+    assert r.put("k1", b"hello world, the value of k1") and Store(tmp_path).get("k1") == b"hello world, the value of k1"
+
+
+def _filled(folder, n=300):
+    s = Store(folder)
+    for i in range(n):
+        s.put(f"k{i}", _value(f"k{i}"))
+    s.close()
+    return folder / DB_NAME
+
+
+@pytest.mark.parametrize("damage", ["random", "truncated", "foreign", "newer"])
+def test_an_unusable_file_is_a_miss_with_one_warning(tmp_path, caplog, damage):
+    db = tmp_path / DB_NAME
+    if damage == "random":
+        db.write_bytes(random.Random(0).randbytes(50_000))
+    elif damage == "truncated":
+        _filled(tmp_path)
+        db.write_bytes(db.read_bytes()[: db.stat().st_size // 3 + 100])
+    else:
+        conn = sqlite3.connect(db)
+        conn.execute("CREATE TABLE entries (name TEXT PRIMARY KEY, value BLOB, crc INTEGER)" if damage == "newer"
+                     else "CREATE TABLE photos (id INTEGER, path TEXT)")
+        conn.execute(f"PRAGMA application_id = {C.APP_ID if damage == 'newer' else 0}")
+        conn.execute(f"PRAGMA user_version = {C.SCHEMA_VERSION + 1 if damage == 'newer' else 7}")
+        conn.commit()
+        conn.close()
+    before = db.read_bytes()
+    c = DiskCache(tmp_path.parent, tmp_path.name)
+    for i in range(300):
+        v = c.get_bytes(f"k{i}", "")
+        assert v is None or v == _value(f"k{i}")  # a truncated file may still hold some whole entries
+        c.put_bytes(f"new{i}", b"v", "")
+        c.get_json(f"k{i}")
+    assert c.misses > 0 and len(_warnings(caplog)) == 1, caplog.text
+    if damage != "truncated":
+        assert c.hits == 0 and db.read_bytes() == before  # a file we do not understand is never written to
+
+
+def test_an_older_schema_misses_once(tmp_path):
+    conn = sqlite3.connect(tmp_path / DB_NAME)
+    conn.execute("CREATE TABLE entries (name TEXT PRIMARY KEY, value BLOB)")
+    conn.execute("INSERT INTO entries VALUES ('k', x'00')")
+    conn.execute(f"PRAGMA application_id = {C.APP_ID}")
+    conn.execute("PRAGMA user_version = 0")
+    conn.commit()
+    conn.close()
+    s = Store(tmp_path)
+    assert s.get("k") is None and s.put("k", b"new") and Store(tmp_path).get("k") == b"new"
+
+
+def test_old_cache_formats_are_not_read(tmp_path):
+    (tmp_path / "ab").mkdir()
+    (tmp_path / "ab" / "abcd.npz").write_bytes(b"an entry of the file-per-entry layout")
+    (tmp_path / "host-1-2.log").write_bytes(b"TEA2" + b"\x00" * 40)
+    assert Store(tmp_path).get("abcd.npz") is None
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork")
+def test_a_forked_child_opens_its_own_connection(tmp_path):
+    s = store_for(tmp_path)
+    s.put("parent", b"p")
+    held = threading.Event()
+    release = threading.Event()
+
+    def hold():  # another thread holds the store's lock at the fork
+        with s._lock:
+            held.set()
+            release.wait(5)
+
+    t = threading.Thread(target=hold)
+    t.start()
+    held.wait(5)
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        try:
+            ok = s.put("child", b"c") and s.get("parent") == b"p" and s._conn is not None
+            os._exit(0 if ok else 3)
+        except BaseException:
+            os._exit(4)
+    release.set()
+    t.join()
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert s.put("parent2", b"p2")
+    r = Store(tmp_path)
+    assert (r.get("parent"), r.get("child"), r.get("parent2")) == (b"p", b"c", b"p2")
+
+
+# --------------------------------------------------------------------------- failed writes (issue 22, case 5)
+
+
+def _fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    d = tmp_path / "mnt"
+    d.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(d)], capture_output=True).returncode:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        yield d
+    finally:
+        store_for(d / "ns").close()
+        subprocess.run(["umount", "-l", str(d)], check=False)
+
+
+def test_a_full_disk_turns_writing_off_once_and_reads_go_on(tiny_tmpfs, caplog):
+    c = DiskCache(tiny_tmpfs, "ns")
+    c.put_bytes("first", b"kept", "")
+    stored, fds = [], None
+    for i in range(2000):  # the tmpfs is full after a few dozen 2 kB values
+        name = f"k{i}"
+        if c.store.put(name, _value(name)[:2000].ljust(2000, b".")):
+            stored.append(name)
+        if i == 100:
+            fds = _fds()
+    assert stored and len(stored) < 100 and not c.store.writable
+    assert fds == _fds()  # no descriptor per failed write
+    assert len(_warnings(caplog)) == 1 and "cannot write" in caplog.text
+    assert c.get_bytes("first", "") == b"kept" and all(c.get_bytes(n, "") is not None for n in stored)
+    assert len(os.listdir(tiny_tmpfs / "ns")) <= 3  # the database, its -wal and -shm: no file per failure
+
+
+def test_a_read_only_folder_is_read_not_written(tiny_tmpfs, caplog):
+    c = DiskCache(tiny_tmpfs, "ns")
+    c.put_bytes("k", b"v", "")
+    c.store.close()
+    assert subprocess.run(["mount", "-o", "remount,ro", str(tiny_tmpfs)]).returncode == 0
+    ro = DiskCache(tiny_tmpfs, "ns")
+    ro._store = Store(tiny_tmpfs / "ns")  # what the next run opens
+    ro.put_bytes("n", b"x", "")
+    assert ro.get_bytes("k", "") == b"v"
+    fds = _fds()
+    for i in range(500):
+        ro.put_bytes(f"n{i}", b"x", "")
+    assert ro.get_bytes("k", "") == b"v" and ro.get_bytes("n1", "") is None
+    assert _fds() == fds and len(_warnings(caplog)) == 1
+    ro.store.close()
+    missing = Store(tiny_tmpfs / "never-made")
+    assert not missing.put("k", b"v") and missing.get("k") is None
+
+
+def test_an_unwritable_folder_does_not_raise(tmp_path, caplog):
+    (tmp_path / "file").write_text("x")
+    c = DiskCache(tmp_path / "file", "ns")  # below a regular file: the folder cannot be made
+    for i in range(100):
+        c.put_bytes(f"k{i}", b"v")
+    assert c.get_bytes("k1") is None and len(_warnings(caplog)) == 1
+
+
+# --------------------------------------------------------------------------- python -m tea.cache
+
+
+def test_maintenance_command(tmp_path, capsys):
+    root = tmp_path / "cache"
+    for ns, n in (("segments", 30), ("replies", 5)):
+        _filled(root / ns, n)
+    (root / "replies" / "ab").mkdir()
+    (root / "replies" / "ab" / "abcd.json").write_text("{}")
+    (root / "replies" / "host-1-2.log").write_bytes(b"TEA2")
+    assert C.main(["stats", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "segments: 30 entries" in out and "replies: 5 entries" in out and "2 old-format files" in out
+    assert C.main(["vacuum", str(root / "segments")]) == 0 and "MB ->" in capsys.readouterr().out
+    assert C.main(["clear", str(root / "replies")]) == 0
+    assert "5 entries removed, 2 old-format files removed" in capsys.readouterr().out
+    assert sorted(os.listdir(root / "replies")) == [DB_NAME] and Store(root / "replies").names() == []
+    assert Store(root / "segments").get("k3") == _value("k3")
+    (root / "segments" / DB_NAME).write_bytes(b"junk" * 1000)
+    assert C.main(["stats", str(root / "segments")]) == 1 and "not a database" in capsys.readouterr().err
+    assert C.main(["clear", str(root / "segments")]) == 0 and "unusable database removed" in capsys.readouterr().out
+    assert C.main(["stats", str(tmp_path / "nope")]) == 2 and "not a folder" in capsys.readouterr().err
+    r = subprocess.run([sys.executable, "-m", "tea.cache", "stats", str(root)], env=ENV, capture_output=True, text=True)
+    assert r.returncode == 0 and "replies: 0 entries" in r.stdout
+    shutil.rmtree(root)
 
 
 def test_key_hasher_continues_a_shared_prefix_to_the_same_key():

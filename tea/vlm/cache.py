@@ -6,10 +6,9 @@ dtype, attention implementation, image encoding and detail, ...), every role/tex
 settings; transport settings (timeouts, retries, base_url) are not in it. Only deterministic settings are cached by
 default (sampling at temperature > 1e-3 without a seed should give fresh answers).
 
-Layout: a ``tea.cache.LogStore`` in ``<cache_dir>`` (append-only logs shared by concurrent processes; each record
-is a JSON reply record named ``<key>.json``, checked by CRC on read). A record that cannot be read or parsed is a
-miss and is superseded by the next write, never an error. Replies cached in the previous layout (a file per reply,
-``<cache_dir>/<key[:2]>/<key>.json``) are still served.
+Layout: a ``tea.cache.Store`` for ``<cache_dir>`` (one SQLite database, ``<cache_dir>/cache.sqlite3``, shared by
+concurrent processes; each reply a JSON record named ``<key>.json``, checked by CRC on read). A record that cannot
+be read or parsed is a miss and is superseded by the next write, never an error. Older cache formats are not read.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tea.cache import LogStore, store_for
+from tea.cache import Store, store_for
 from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, Message, messages_digest
 
 log = logging.getLogger(__name__)
@@ -78,7 +77,7 @@ class CachedChatModel(BaseChatModel):
         self.name = inner.name
         self.stats: dict[str, int] = {"hits": 0, "misses": 0, "writes": 0, "corrupt": 0, "bypassed": 0}
         self._lock = threading.Lock()
-        self._store: LogStore | None = None
+        self._store: Store | None = None
 
     def __repr__(self) -> str:
         return f"CachedChatModel({self.inner!r}, cache_dir={str(self.cache_dir)!r}, enabled={self.enabled})"
@@ -98,7 +97,7 @@ class CachedChatModel(BaseChatModel):
         return messages_digest(messages, extra=model_identity(self.inner) + "\x00" + gen_settings_json(gen))
 
     @property
-    def store(self) -> LogStore:
+    def store(self) -> Store:
         if self._store is None:
             self._store = store_for(self.cache_dir)
         return self._store
@@ -146,13 +145,10 @@ class CachedChatModel(BaseChatModel):
             "model": reply.model,
             "created": time.time(),
         }
-        try:  # dumps: the C encoder (json.dump is pure Python)
-            self.store.put(f"{key}.json", json.dumps(record, ensure_ascii=False).encode("utf-8"))
-        except OSError as exc:
-            # A cache that cannot be written must not stop a run; the reply is still returned.
-            log.warning("reply cache %s: cannot write %s (%s)", self.cache_dir, key, exc)
-            return
-        self._count("writes")
+        # dumps: the C encoder (json.dump is pure Python). A cache that cannot be written never stops a run (the
+        # store warns once and stops writing); the reply is still returned.
+        if self.store.put(f"{key}.json", json.dumps(record, ensure_ascii=False).encode("utf-8")):
+            self._count("writes")
 
     # ------------------------------------------------------------------ protocol
 
