@@ -66,10 +66,9 @@ def _after_fork() -> None:
     _STORES_LOCK = threading.Lock()
     _STORES.clear()
     for s in list(_ALL):
-        s._lock = threading.Lock()
-        if s._conn is not None:
-            _INHERITED.append(s._conn)
-            s._conn = None
+        s._rlock, s._wlock = threading.Lock(), threading.Lock()
+        _INHERITED.extend(c for c in (s._rconn, s._wconn) if c is not None)
+        s._rconn = s._wconn = None
 
 
 if hasattr(os, "register_at_fork"):
@@ -86,6 +85,24 @@ def store_for(folder: str | os.PathLike) -> "Store":
         return s
 
 
+_NETWORK_FS = ("nfs", "nfs4", "lustre", "cifs", "smb3", "smbfs", "gpfs", "beegfs", "ceph", "glusterfs", "fuse.sshfs")
+
+
+def _on_network_fs(path: str) -> bool:
+    """Whether ``path`` lies on a network file system (from /proc/self/mountinfo; False where there is none)."""
+    best, fstype = "", ""
+    try:
+        with open("/proc/self/mountinfo") as f:
+            for line in f:
+                left, _, right = line.partition(" - ")
+                mnt = left.split()[4].replace("\\040", " ")
+                if (path == mnt or path.startswith(mnt.rstrip("/") + "/")) and len(mnt) > len(best):
+                    best, fstype = mnt, right.split()[0]
+    except (OSError, IndexError):
+        return False
+    return fstype in _NETWORK_FS
+
+
 def _code(exc: BaseException) -> str:
     return getattr(exc, "sqlite_errorname", "") or ""
 
@@ -94,9 +111,14 @@ _BUSY = ("SQLITE_BUSY", "SQLITE_LOCKED")
 _DAMAGED = ("SQLITE_CORRUPT", "SQLITE_NOTADB")
 
 
+def _ids(conn: sqlite3.Connection) -> tuple[int, int]:
+    return conn.execute("PRAGMA application_id").fetchone()[0], conn.execute("PRAGMA user_version").fetchone()[0]
+
+
 class Store:
-    """Name -> bytes in ``<folder>/cache.sqlite3`` (see the module doc). Thread-safe (one connection per process and
-    folder, behind a lock: lookups take microseconds); use ``store_for``. Never raises for I/O or database errors."""
+    """Name -> bytes in ``<folder>/cache.sqlite3`` (see the module doc); use ``store_for``. Thread-safe: a process
+    has two connections per folder, one for lookups and one for writes, each behind a lock (a lookup takes
+    microseconds, and never waits for a write's commit). Never raises for I/O or database errors."""
 
     def __init__(self, folder: str | os.PathLike):
         self.dir = os.fspath(folder)
@@ -104,46 +126,50 @@ class Store:
         self.stats = {"corrupt": 0, "skipped": 0}
         self.readable = True  # False: the file is not a usable tea cache; every lookup a miss
         self.writable = True  # False after a failed write (disk full, read-only): puts are dropped
-        self._lock = threading.Lock()
-        self._conn: sqlite3.Connection | None = None
+        self._rlock, self._wlock = threading.Lock(), threading.Lock()
+        self._rconn: sqlite3.Connection | None = None
+        self._wconn: sqlite3.Connection | None = None
+        self._journal = ""
         _ALL.add(self)
 
-    def __reduce__(self):  # a spawned worker opens its own connection
+    def __reduce__(self):  # a spawned worker opens its own connections
         return store_for, (self.dir,)
 
-    # ------------------------------------------------------------------ the connection
-    def _connection(self, create: bool) -> sqlite3.Connection | None:
-        """The open, checked connection (under ``self._lock``); None when there is no database (yet) or it is not
-        usable. ``create``: make the folder and the database if missing."""
-        if self._conn is not None:
-            return self._conn
-        if not create and not os.path.exists(self.path):
-            return None  # nothing written yet: no folder or file made by a lookup
-        if create:
+    # ------------------------------------------------------------------ connections
+    def _open(self, write: bool) -> sqlite3.Connection | None:
+        """A new checked connection; None when there is no database (yet) or it is not usable. ``write``: make the
+        folder and the database if missing."""
+        if not write:
+            if not os.path.exists(self.path):
+                return None  # nothing written yet: a lookup makes no folder or file
+            if not os.access(self.dir, os.W_OK):
+                return self._open_immutable()
+        else:
             os.makedirs(self.dir, exist_ok=True)
-        elif not os.access(self.dir, os.W_OK):
-            return self._read_only()
         conn = sqlite3.connect(self.path, timeout=BUSY_S, isolation_level=None, check_same_thread=False)
         try:
-            if not self._schema_ok(conn, create):  # first: a file that is not ours is left exactly as it is
+            if not self._schema_ok(conn, write):  # first: a file that is not ours is left exactly as it is
                 conn.close()
                 return None
-            conn.execute("PRAGMA journal_mode=WAL")  # kept in the file: a no-op after the first time
+            if not self._journal:
+                # WAL needs memory shared by every process using the file, so one host: on a network file system
+                # the rollback journal (fcntl locks) is SQLite's way for several hosts.
+                self._journal = "DELETE" if _on_network_fs(os.path.realpath(self.dir)) else "WAL"
+            conn.execute(f"PRAGMA journal_mode={self._journal}")  # kept in the file: a no-op after the first time
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: atomic commits; only power loss can undo the last
         except BaseException:
             conn.close()
             raise
-        self._conn = conn
         return conn
 
-    def _read_only(self) -> sqlite3.Connection | None:
+    def _open_immutable(self) -> sqlite3.Connection | None:
         # A folder nobody can write (a read-only mount): WAL's -shm file cannot be made there, so the database is
         # opened as immutable, which is what it is.
         self.writable = False
         conn = sqlite3.connect(f"{Path(self.path).resolve().as_uri()}?immutable=1", uri=True, isolation_level=None,
                                check_same_thread=False)
         try:
-            app, ver = conn.execute("PRAGMA application_id").fetchone()[0], conn.execute("PRAGMA user_version").fetchone()[0]
+            app, ver = _ids(conn)
             if (app, ver) != (APP_ID, SCHEMA_VERSION):
                 self._unusable(f"not a tea cache of schema {SCHEMA_VERSION} (application_id {app:#x}, version {ver})")
                 conn.close()
@@ -151,11 +177,10 @@ class Store:
         except BaseException:
             conn.close()
             raise
-        self._conn = conn
         return conn
 
-    def _schema_ok(self, conn: sqlite3.Connection, create: bool) -> bool:
-        app, ver = conn.execute("PRAGMA application_id").fetchone()[0], conn.execute("PRAGMA user_version").fetchone()[0]
+    def _schema_ok(self, conn: sqlite3.Connection, write: bool) -> bool:
+        app, ver = _ids(conn)
         if app == APP_ID and ver == SCHEMA_VERSION:
             return True
         tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -164,12 +189,11 @@ class Store:
             self._unusable(f"not a tea cache of schema {SCHEMA_VERSION} (application_id {app:#x}, version {ver}, "
                            f"tables {sorted(tables)})")
             return False
-        if not create:
-            return False  # an empty database another process is setting up: a miss; looked at again next time
+        if not write:
+            return False  # an empty database another process is setting up, or an old one: a miss for now
         conn.execute("BEGIN IMMEDIATE")  # one process sets it up; the others then see its schema
         try:
-            app, ver = conn.execute("PRAGMA application_id").fetchone()[0], conn.execute("PRAGMA user_version").fetchone()[0]
-            if not (app == APP_ID and ver == SCHEMA_VERSION):
+            if _ids(conn) != (APP_ID, SCHEMA_VERSION):
                 conn.execute("DROP TABLE IF EXISTS entries")  # an older schema: a cache, so it misses once
                 conn.execute("CREATE TABLE entries (name TEXT PRIMARY KEY, value BLOB NOT NULL, crc INTEGER NOT NULL)")
                 conn.execute(f"PRAGMA application_id = {APP_ID}")
@@ -181,19 +205,11 @@ class Store:
         return True
 
     def _unusable(self, why: object) -> None:
+        # (connections are closed by close(), not here: another thread may be using one)
         if self.readable:
             log.warning("cache %s: %s cannot be used (%s); its entries are misses and nothing is written to it in this "
                         "process (`python -m tea.cache clear %s` starts it afresh)", self.dir, DB_NAME, why, self.dir)
         self.readable = self.writable = False
-        self._drop()
-
-    def _drop(self) -> None:
-        if self._conn is not None:
-            try:
-                self._conn.close()
-            except sqlite3.Error:
-                pass
-            self._conn = None
 
     # ------------------------------------------------------------------ reading and writing
     def get(self, name: str) -> bytes | None:
@@ -204,26 +220,25 @@ class Store:
         """(value or None, whether a stored entry was damaged): ``get`` for callers that count damage apart."""
         if not self.readable:
             return None, False
-        with self._lock:
+        with self._rlock:
             try:
-                conn = self._connection(create=False)
-                if conn is None:
-                    return None, False
-                rows = conn.execute("SELECT value, crc FROM entries WHERE name = ?", (name,)).fetchall()
+                if self._rconn is None:
+                    self._rconn = self._open(write=False)
+                    if self._rconn is None:
+                        return None, False
+                rows = self._rconn.execute("SELECT value, crc FROM entries WHERE name = ?", (name,)).fetchall()
             except (sqlite3.Error, OSError) as exc:
-                if _code(exc) in _BUSY:
-                    return None, False
-                self._unusable(exc)
+                if _code(exc) not in _BUSY:
+                    self._unusable(exc)
                 return None, False
-        if not rows:
-            return None, False
-        value, crc = rows[0]
-        if not isinstance(value, bytes) or zlib.crc32(value) != crc:
-            log.warning("cache %s: damaged entry %s (CRC mismatch); treating as a miss", self.dir, name)
-            with self._lock:
-                self.stats["corrupt"] += 1
-            return None, True
-        return value, False
+            if not rows:
+                return None, False
+            value, crc = rows[0]
+            if isinstance(value, bytes) and zlib.crc32(value) == crc:
+                return value, False
+            self.stats["corrupt"] += 1
+        log.warning("cache %s: damaged entry %s (CRC mismatch); treating as a miss", self.dir, name)
+        return None, True
 
     def put(self, name: str, value: bytes) -> bool:
         """Store ``value`` under ``name`` (a later put of the same name wins); False when not written (writing is
@@ -231,13 +246,14 @@ class Store:
         if not self.writable:
             return False
         value = bytes(value)
-        with self._lock:
+        with self._wlock:
             try:
-                conn = self._connection(create=True)
-                if conn is None:
-                    return False
-                conn.execute("INSERT OR REPLACE INTO entries (name, value, crc) VALUES (?, ?, ?)",
-                             (name, value, zlib.crc32(value)))
+                if self._wconn is None:
+                    self._wconn = self._open(write=True)
+                    if self._wconn is None:
+                        return False
+                self._wconn.execute("INSERT OR REPLACE INTO entries (name, value, crc) VALUES (?, ?, ?)",
+                                    (name, value, zlib.crc32(value)))
                 return True
             except (sqlite3.Error, OSError) as exc:
                 code = _code(exc)
@@ -245,30 +261,37 @@ class Store:
                     self.stats["skipped"] += 1
                     if self.stats["skipped"] == 1:
                         log.warning("cache %s: database busy for over %.0f s; a write was skipped", self.dir, BUSY_S)
-                    return False
-                if code in _DAMAGED:
+                elif code in _DAMAGED:
                     self._unusable(exc)
-                    return False
-                if self.writable:  # disk full, read-only folder, I/O error: reads go on, writes stop
+                elif self.writable:  # disk full, read-only folder, I/O error: reads go on, writes stop
+                    self.writable = False
                     log.warning("cache %s: cannot write (%s); writing to this cache is off for the rest of this "
                                 "process, its entries are still read", self.dir, exc)
-                self.writable = False
                 return False
 
     def names(self) -> list[str]:
         """Every name stored, sorted."""
-        with self._lock:
+        with self._rlock:
             try:
-                conn = self._connection(create=False)
-                return [] if conn is None else [r[0] for r in conn.execute("SELECT name FROM entries ORDER BY name")]
+                if self._rconn is None:
+                    self._rconn = self._open(write=False)
+                    if self._rconn is None:
+                        return []
+                return [r[0] for r in self._rconn.execute("SELECT name FROM entries ORDER BY name")]
             except (sqlite3.Error, OSError) as exc:
                 self._unusable(exc)
                 return []
 
     def close(self) -> None:
-        """Close the connection; the store still works afterwards (reopens)."""
-        with self._lock:
-            self._drop()
+        """Close the connections; the store still works afterwards (reopens)."""
+        with self._rlock, self._wlock:
+            for c in (self._rconn, self._wconn):
+                if c is not None:
+                    try:
+                        c.close()
+                    except sqlite3.Error:
+                        pass
+            self._rconn = self._wconn = None
 
 
 class DiskCache:

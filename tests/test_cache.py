@@ -218,7 +218,7 @@ def test_a_forked_child_opens_its_own_connection(tmp_path):
     release = threading.Event()
 
     def hold():  # another thread holds the store's lock at the fork
-        with s._lock:
+        with s._wlock:
             held.set()
             release.wait(5)
 
@@ -228,7 +228,7 @@ def test_a_forked_child_opens_its_own_connection(tmp_path):
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child
         try:
-            ok = s.put("child", b"c") and s.get("parent") == b"p" and s._conn is not None
+            ok = s.put("child", b"c") and s.get("parent") == b"p" and None not in (s._rconn, s._wconn)
             os._exit(0 if ok else 3)
         except BaseException:
             os._exit(4)
@@ -340,3 +340,11 @@ def test_key_hasher_continues_a_shared_prefix_to_the_same_key():
         assert key_hasher(*tail, base=head).hexdigest() == key_of("overlay", "2", b"\x00digest", "masks", *tail)
     assert head.hexdigest() == key_of("overlay", "2", b"\x00digest", "masks")  # the base is not changed
     assert key_of("ab", "c") != key_of("a", "bc")  # parts are length-prefixed
+
+
+def test_a_network_file_system_gets_the_rollback_journal(tmp_path, monkeypatch):
+    monkeypatch.setattr(C, "_on_network_fs", lambda path: True)  # WAL's shared memory does not span hosts
+    s = Store(tmp_path)
+    assert s.put("k", b"v") and s.get("k") == b"v"
+    s.close()
+    assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "delete"

@@ -5,7 +5,7 @@ import threading
 import numpy as np
 import pytest
 
-from tea.cache import LogStore
+from tea.cache import DB_NAME, Store
 from tea.vlm.base import ChatRequest, GenerationConfig, Message
 from tea.vlm.cache import CachedChatModel
 from tea.vlm.scripted import ScriptedChatModel
@@ -36,14 +36,14 @@ def test_hit_returns_cached_reply(tmp_path):
     assert a.text == b.text and b.prompt_tokens == a.prompt_tokens
     assert len(inner.calls) == 1
     assert m.stats["hits"] == 1 and m.stats["misses"] == 1 and m.stats["writes"] == 1
-    # One append-only log in the folder, the reply a JSON record in it named by its key.
-    assert [p.suffix for p in tmp_path.iterdir()] == [".log"]
+    # One SQLite database in the folder, the reply a JSON record in it named by its key.
+    assert {p.name for p in tmp_path.iterdir()} <= {DB_NAME, DB_NAME + "-wal", DB_NAME + "-shm"}
     assert m.store.names() == [m.key(_msgs(), GenerationConfig()) + ".json"]
     # Shared across runs: a fresh wrapper over the same folder hits, and so does another process's store.
     again = CachedChatModel(_counter(), tmp_path).chat(_msgs())
     assert again.cached and again.text == a.text
     other = CachedChatModel(_counter(), tmp_path)
-    other._store = LogStore(tmp_path)  # what a second process opens
+    other._store = Store(tmp_path)  # what a second process opens
     assert other.chat(_msgs()).text == a.text and not other.inner.calls
 
 
@@ -90,30 +90,26 @@ def test_damaged_bytes_on_disk_are_a_miss(tmp_path):
     inner = _counter()
     m = CachedChatModel(inner, tmp_path)
     m.chat(_msgs())
-    (log_file,) = tmp_path.glob("*.log")
-    raw = bytearray(log_file.read_bytes())
-    raw[-3] ^= 0xFF  # flip a byte of the stored reply: its CRC no longer matches
-    log_file.write_bytes(bytes(raw))
+    m.store.close()
+    db = tmp_path / DB_NAME
+    raw = bytearray(db.read_bytes())
+    raw[raw.index(b"reply-1:go")] ^= 0xFF  # flip a byte of the stored reply: its CRC no longer matches
+    db.write_bytes(bytes(raw))
     fresh = CachedChatModel(inner, tmp_path)
-    fresh._store = LogStore(tmp_path)
+    fresh._store = Store(tmp_path)
     assert not fresh.chat(_msgs()).cached and fresh.stats["corrupt"] == 1 and len(inner.calls) == 2
 
 
-@pytest.mark.parametrize("garbage", [b"{not json", b'{"key": "wrong", "text": "x"}'])
-def test_previous_layout_is_read_and_a_bad_file_is_a_miss(tmp_path, garbage):
+def test_previous_layouts_are_not_read(tmp_path):
     inner = _counter()
     m = CachedChatModel(inner, tmp_path / "a")
-    reply = m.chat(_msgs())
+    m.chat(_msgs())
     key = m.key(_msgs(), GenerationConfig())
-    for folder, data in (("old", m.store.get(f"{key}.json")), ("bad", garbage)):
-        p = tmp_path / folder / key[:2] / f"{key}.json"  # a file per reply, as before format 2
-        p.parent.mkdir(parents=True)
-        p.write_bytes(data)
-    old = CachedChatModel(_counter(), tmp_path / "old").chat(_msgs())
-    assert old.cached and old.text == reply.text
-    bad = CachedChatModel(_counter(), tmp_path / "bad")
-    assert not bad.chat(_msgs()).cached and bad.stats["corrupt"] == 1
-    assert bad.chat(_msgs()).cached  # the fresh reply went to the log, which is read first
+    p = tmp_path / "old" / key[:2] / f"{key}.json"  # a file per reply, as before format 2
+    p.parent.mkdir(parents=True)
+    p.write_bytes(m.store.get(f"{key}.json"))
+    old = CachedChatModel(_counter(), tmp_path / "old")
+    assert not old.chat(_msgs()).cached and old.chat(_msgs()).cached  # a cache: misses once
 
 
 def test_batch_sends_only_misses_and_dedupes(tmp_path):
@@ -146,10 +142,10 @@ def test_concurrent_writers_leave_valid_files(tmp_path):
     for t in threads:
         t.join()
     assert not errors
-    store = LogStore(tmp_path)  # a fresh reader sees five whole records
+    store = Store(tmp_path)  # a fresh reader sees five whole records
     names = store.names()
     assert len(names) == 5 and all(json.loads(store.get(n))["text"] == "same" for n in names)
-    assert len(list(tmp_path.glob("*.log"))) == 1  # one process: one log
+    store.close()
 
 
 def test_unwritable_cache_does_not_break_calls(tmp_path):
