@@ -347,12 +347,12 @@ class DiskCache:
 
 
 def _cache_folders(arg: str) -> list[Path]:
-    """``arg`` itself when it is a cache folder, else its sub-folders holding a database (a cache root such as
-    ``.cache/tea``)."""
+    """``arg`` itself when it is a cache folder, else its sub-folders holding a database or older cache files (a
+    cache root such as ``.cache/tea``)."""
     p = Path(arg)
     if (p / DB_NAME).exists():
         return [p]
-    subs = sorted(d for d in p.iterdir() if d.is_dir() and (d / DB_NAME).exists())
+    subs = sorted(d for d in p.iterdir() if d.is_dir() and ((d / DB_NAME).exists() or _old_format_files(d)))
     return subs or [p]
 
 
@@ -373,7 +373,7 @@ def _open_checked(folder: Path) -> sqlite3.Connection:
     """A connection to the folder's database, refusing (sqlite3.DatabaseError) a file that is not a tea cache."""
     conn = sqlite3.connect(folder / DB_NAME, timeout=BUSY_S, isolation_level=None)
     try:
-        app, ver = conn.execute("PRAGMA application_id").fetchone()[0], conn.execute("PRAGMA user_version").fetchone()[0]
+        app, ver = _ids(conn)
         if (app, ver) != (APP_ID, SCHEMA_VERSION):
             raise sqlite3.DatabaseError(f"not a tea cache of schema {SCHEMA_VERSION} (application_id {app:#x}, "
                                         f"version {ver})")
@@ -388,9 +388,11 @@ def _stats(folder: Path) -> str:
     tail = f"; {len(old)} old-format files, not read (`clear` removes them)" if old else ""
     if not (folder / DB_NAME).exists():
         return f"{folder}: no cache database{tail}"
-    with _open_checked(folder) as conn:
+    conn = _open_checked(folder)
+    try:
         n, size = conn.execute("SELECT count(*), coalesce(sum(length(value)), 0) FROM entries").fetchone()
-    conn.close()
+    finally:
+        conn.close()
     return f"{folder}: {n} entries, {size / 1e6:.1f} MB of values, {_db_bytes(folder) / 1e6:.1f} MB on disk{tail}"
 
 

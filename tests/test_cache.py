@@ -327,8 +327,11 @@ def test_maintenance_command(tmp_path, capsys):
     assert C.main(["stats", str(root / "segments")]) == 1 and "not a database" in capsys.readouterr().err
     assert C.main(["clear", str(root / "segments")]) == 0 and "unusable database removed" in capsys.readouterr().out
     assert C.main(["stats", str(tmp_path / "nope")]) == 2 and "not a folder" in capsys.readouterr().err
+    (root / "old" / "0f").mkdir(parents=True)  # a folder of an older format only: the root's clear finds it too
+    (root / "old" / "0f" / "0fab.npz").write_bytes(b"x")
     r = subprocess.run([sys.executable, "-m", "tea.cache", "stats", str(root)], env=ENV, capture_output=True, text=True)
-    assert r.returncode == 0 and "replies: 0 entries" in r.stdout
+    assert r.returncode == 0 and "replies: 0 entries" in r.stdout and "old: no cache database; 1 old-format" in r.stdout
+    assert C.main(["clear", str(root)]) == 0 and not (root / "old" / "0f").exists()
     shutil.rmtree(root)
 
 
