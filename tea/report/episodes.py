@@ -4,8 +4,9 @@ browser and the figures all read the run folder through here (the folder is the 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 from tea.types import GROUND_CATEGORIES, SCENES  # noqa: F401  (GROUND_CATEGORIES: for the report modules)
 
@@ -79,6 +80,44 @@ def episode_rows(run_dir: Path | str) -> list[dict[str, Any]]:
     return [episode_row(d) for d in episode_dirs(run_dir)]
 
 
+def dataset_root(run_dir: Path | str) -> Path | None:
+    """The dataset a run read, from its config.yaml, without generating anything."""
+    from omegaconf import OmegaConf
+
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.yaml"
+    if not cfg_path.is_file():
+        return None
+    try:
+        root = OmegaConf.to_container(OmegaConf.load(cfg_path)).get("dataset", {}).get("root")
+    except Exception:
+        return None
+    if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
+        from tea.data.synth.generate import SynthParams, split_name
+
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
+              if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
+        params = SynthParams(episodes_per_scene=int(root["episodes_per_scene"]), seed=int(root["seed"]), **kw)
+        p = Path(root["cache_dir"]) / split_name(params)
+        return p if p.is_dir() else None
+    if isinstance(root, str) and Path(root).is_dir():
+        return Path(root)
+    return None
+
+
+def load_labels(run_dir: Path | str, episode_dir_name: str, root: Path | None = None):
+    """The label spans of one episode of a run (from the dataset it read), or None when it cannot be found."""
+    root = root if root is not None else dataset_root(Path(run_dir))
+    if root is None or not (root / episode_dir_name / "label.json").is_file():
+        return None
+    from tea.data.a2a import load_episode
+
+    try:
+        return load_episode(root / episode_dir_name).labels
+    except Exception:  # a damaged label file: the report shows no labels rather than failing
+        return None
+
+
 def run_info(run_dir: Path | str) -> dict[str, Any]:
     """summary.json and run.json of a run folder (empty dicts when absent)."""
     run_dir = Path(run_dir)
@@ -90,3 +129,29 @@ def iter_evidence(ep_dir: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
         d = _json(p)
         if isinstance(d, dict):
             yield p.parent, d
+
+
+EPISODE_COLUMNS = ("id", "scene", "ground", "subtasks", "type", "SR", "NE", "ISR", "calls", "steps", "alarms", "flips")
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.episodes") -> int:
+    """Print one row per finished episode of a run folder (tab-separated, with a header)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog=prog, description="One row per finished episode of a run folder (TSV).")
+    ap.add_argument("run_dir", type=Path)
+    a = ap.parse_args(argv)
+    rows = episode_rows(a.run_dir)
+    if not rows:
+        print(f"{a.run_dir}: no finished episode (no */evaluate.json): not a run folder, or nothing ran yet",
+              file=sys.stderr)
+        return 2
+    fmt = lambda v: "-" if v is None else f"{v:.2f}" if isinstance(v, float) else str(v)  # noqa: E731
+    print("\t".join(EPISODE_COLUMNS))
+    for r in rows:
+        print("\t".join(fmt(r.get(c)) for c in EPISODE_COLUMNS))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

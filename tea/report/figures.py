@@ -5,12 +5,17 @@
                          rethink flips the action
   sweep_<key>            SR (and the objective) against each numeric swept parameter of a sweep folder
 
-    python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]     (default: <first dir>/figures)
+    tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]     (default: <first dir>/figures)
+    python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]
+
+Runs are named by their experiment and overrides (tea.report.labels), at one page width, with constrained layout
+and one legend below the axes.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -29,13 +34,36 @@ def _plt():
 
 
 def _save(fig, out: Path, name: str) -> list[Path]:
+    """PNG and PDF at the figure's own size (constrained layout: nothing overlaps, nothing is cut)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{name}.png", out / f"{name}.pdf"]
-    fig.tight_layout()
     for p in paths:
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=DPI)
     _plt().close(fig)
     return paths
+
+
+DPI = 110
+WIDTH_IN = 10.0  # one page width at DPI: figures grow downwards, never to 28 inches wide
+
+
+def _legend(fig, handles, labels) -> None:
+    """One legend for the figure, below its axes (never over a bar, never past the edge)."""
+    if not labels:
+        return
+    import textwrap
+
+    wrapped = [textwrap.fill(lab, 38) for lab in labels]
+    ncol = max(1, min(len(labels), int(WIDTH_IN // 3.2)))
+    fig.legend(handles, wrapped, loc="outside lower center", ncols=ncol, fontsize=8, frameon=False)
+
+
+def _tick_labels(ax, labels: Sequence[str], width: int = 12) -> None:
+    """Tick labels wrapped onto two lines where long, rotated when there are many."""
+    import textwrap
+
+    ax.set_xticks(range(len(labels)), [textwrap.fill(lab, width) for lab in labels],
+                  rotation=30 if len(labels) > 5 else 0, ha="right" if len(labels) > 5 else "center", fontsize=8)
 
 
 def alarm_stats(run_dir: Path) -> dict[str, Any]:
@@ -65,26 +93,31 @@ def alarm_stats(run_dir: Path) -> dict[str, Any]:
 
 
 def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
+    """SR and NE per group, one bar per run; the two panels side by side, or stacked when there are many bars."""
     import numpy as np
 
     plt = _plt()
     groups = list(SCENES if by == "scene" else GROUND_CATEGORIES)
     labels = [g.replace("_", " ").capitalize() for g in groups]
-    fig, axes = plt.subplots(1, 2, figsize=(max(7, 1.4 * len(groups) * max(1, len(runs)) / 1.5), 3.6))
+    stacked = len(groups) * len(runs) > 24  # too many bars for half a page width each
+    shape, size = ((2, 1), (WIDTH_IN, 7.2)) if stacked else ((1, 2), (WIDTH_IN, 4.2))
+    fig, axes = plt.subplots(*shape, figsize=size, layout="constrained", squeeze=False)
+    axes = axes.ravel()
     width = 0.8 / max(1, len(runs))
     x = np.arange(len(groups))
     for i, r in enumerate(runs):
         for ax, m in zip(axes, ("SR", "NE")):
-            vals = [r.metric(by, g, m) if r.count(by, g) else np.nan for g in groups]
+            vals = [r.metric(by, g, m) if r.count(by, g) else None for g in groups]
             ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
-                   label=r.title)
+                   label=r.title, color=f"C{i % 10}")
     for ax, m in zip(axes, ("SR (higher is better)", "NE in m (lower is better)")):
-        ax.set_xticks(x, labels, rotation=20)
+        _tick_labels(ax, labels)
         ax.set_title(m, fontsize=10)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylim(0, 1)
-    axes[1].legend(fontsize=7, loc="best")
-    fig.suptitle(f"by {'scene class' if by == 'scene' else 'ground category'}", fontsize=11)
+        ax.set_axisbelow(True)
+    axes[0].set_ylim(0, 1.0)
+    _legend(fig, *axes[0].get_legend_handles_labels())
+    fig.suptitle(f"SR and NE by {'scene class' if by == 'scene' else 'ground category'}", fontsize=11)
     return _save(fig, out, f"by_{by}")
 
 
@@ -96,20 +129,22 @@ def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
     if not any(s["all"]["steps"] for s in stats):
         return []
     cats = [*ACTIONS, "all"]
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    fig, axes = plt.subplots(1, 2, figsize=(WIDTH_IN, 4.2), layout="constrained")
     width = 0.8 / len(runs)
     x = np.arange(len(cats))
     for i, (r, s) in enumerate(zip(runs, stats)):
         for ax, k in zip(axes, ("rate", "flip_rate")):
             vals = [s[c][k] for c in cats]
-            ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width, label=r.title)
-    axes[0].set_title("alarm firing rate (alarms / TEA steps)", fontsize=9)
-    axes[1].set_title("flip rate (rethink changed the action / alarms)", fontsize=9)
+            ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
+                   label=r.title, color=f"C{i % 10}")
+    axes[0].set_title("alarm firing rate\n(alarms / TEA steps)", fontsize=10)
+    axes[1].set_title("flip rate\n(rethink changed the action / alarms)", fontsize=10)
     for ax in axes:
-        ax.set_xticks(x, ["decided " + c for c in ACTIONS] + ["all"], fontsize=8)
+        ax.set_xticks(x, ["decided\n" + c for c in ACTIONS] + ["all\nTEA steps"], fontsize=8)
         ax.set_ylim(0, 1)
         ax.grid(axis="y", alpha=0.3)
-    axes[1].legend(fontsize=7)
+        ax.set_axisbelow(True)
+    _legend(fig, *axes[0].get_legend_handles_labels())
     return _save(fig, out, "alarm_rates")
 
 
@@ -129,7 +164,7 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
         except (KeyError, TypeError, ValueError):
             continue  # categorical: the table shows it
         order = sorted(range(len(xs)), key=lambda i: xs[i])
-        fig, ax = plt.subplots(figsize=(5, 3.4))
+        fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
         ax.plot([xs[i] for i in order], [recs[i]["SR_all"] for i in order], "o-", label="SR")
         obj = [recs[i]["objective"] for i in order]
         name = recs[0].get("objective_name") or "objective"
@@ -137,7 +172,9 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
             ax2 = ax.twinx()
             ax2.plot([xs[i] for i in order], obj, "s--", color="tab:orange", label=name)
             ax2.set_ylabel(f"objective ({name})", fontsize=8)
-        ax.set_xlabel(key)
+        from tea.report.labels import KEY_LABELS
+
+        ax.set_xlabel(KEY_LABELS.get(key, key))
         ax.set_ylabel("SR")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
@@ -164,8 +201,8 @@ def make_figures(paths: Sequence[Path | str], out: Path | str | None = None) -> 
     return written
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tea.report.figures", description=__doc__.split("\n\n")[0])
+def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.figures") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     ap.add_argument("dirs", nargs="+", type=Path, help="run folders or sweep folders")
     ap.add_argument("--out", type=Path, help="default: <first dir>/figures")
     a = ap.parse_args(argv)
@@ -174,7 +211,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         written = make_figures(a.dirs, a.out)
     except RunFolderError as e:
-        print(e)
+        print(e, file=sys.stderr)
+        return 2
+    if not written:
+        print(f"{a.dirs[0]}: no figure to draw (no finished episode with a breakdown)", file=sys.stderr)
         return 2
     for p in written:
         print(p)

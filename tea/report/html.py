@@ -14,8 +14,11 @@ import argparse
 import html
 import json
 import shutil
+import sys
 from pathlib import Path
 from typing import Any, Sequence
+
+from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
 
 REPORT_DIR = "report"
 THUMB_W = 320
@@ -24,30 +27,6 @@ THUMB_W = 320
 def _js_json(obj: Any) -> str:
     """JSON safe inside a <script> element."""
     return json.dumps(obj, ensure_ascii=False).replace("</", "<\\/").replace("<!--", "<\\!--")
-
-
-def dataset_root(run_dir: Path) -> Path | None:
-    """The dataset a run read, from its config.yaml, without generating anything."""
-    from omegaconf import OmegaConf
-
-    cfg_path = run_dir / "config.yaml"
-    if not cfg_path.is_file():
-        return None
-    try:
-        root = OmegaConf.to_container(OmegaConf.load(cfg_path)).get("dataset", {}).get("root")
-    except Exception:
-        return None
-    if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
-        from tea.data.synth.generate import SynthParams, split_name
-
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
-              if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
-        params = SynthParams(episodes_per_scene=int(root["episodes_per_scene"]), seed=int(root["seed"]), **kw)
-        p = Path(root["cache_dir"]) / split_name(params)
-        return p if p.is_dir() else None
-    if isinstance(root, str) and Path(root).is_dir():
-        return Path(root)
-    return None
 
 
 def _evidence_by_time(ep_dir: Path) -> dict[str, tuple[Path, dict]]:
@@ -224,8 +203,8 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
     return {"errors": errors, "rows": rows, "first": first, "steps": steps}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tea.report.html", description="Write RUN_DIR/report/index.html, "
+def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.html") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description="Write RUN_DIR/report/index.html, "
                                  "a static episode browser (open it from disk).")
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--data", type=Path, help="the dataset root, for frames and labels (default: from config.yaml)")
@@ -236,7 +215,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         index = build_report(a.run_dir, frames=not a.no_frames, figures=not a.no_figures, data_root=a.data)
     except FileNotFoundError as e:
-        print(e)
+        print(e, file=sys.stderr)
         return 2
     print(index)
     if a.screenshot:

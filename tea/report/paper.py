@@ -74,3 +74,25 @@ def comparison_table(run_dirs: list[Path]) -> str:
     from tea.report.tables import comparison, load_runs, render
 
     return render(comparison(load_runs(run_dirs), paper=True), "md")
+
+
+def paper_table1_md() -> str:
+    """The paper's table 1 as markdown (what ``--paper`` compares against)."""
+    head = "| method | " + " | ".join(f"{g} SR | {g} NE" for g in ("low", "high", "all")) + " |"
+    lines = ["### Paper table 1 (A2A): low = 2 subtasks, high = >= 3", "", head, "|" + "---|" * 7]
+    for name, row in PAPER_TABLE1.items():
+        lines.append(f"| {name} | " + " | ".join(f"{row[g][0]:.2f} | {row[g][1]:.2f}" for g in ("low", "high", "all")) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None, prog: str = "python -m tea.report.paper") -> int:
+    import argparse
+
+    argparse.ArgumentParser(prog=prog, description="Print the paper's table 1 (our runs beside it: "
+                            "tea-report tables RUN... --paper).").parse_args(argv)
+    print(paper_table1_md())
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -63,6 +63,12 @@ class Run:
     def title(self) -> str:
         return self.label + (" (stand-in)" if self.stand_in else "")
 
+    @property
+    def n(self) -> int | None:
+        """Episodes the run's summary counts."""
+        c = self.summary.get("count")
+        return int(c) if isinstance(c, (int, float)) else None
+
     def metric(self, by: str, group: str, m: str) -> Any:
         if by == "total":
             return self.summary.get(m)
@@ -79,6 +85,16 @@ class Table:
     header: list[str]
     rows: list[list[Any]]
     notes: list[str] = field(default_factory=list)
+    # rows whose episode count differs from the most the table's comparable rows count (marked, with a note)
+    marks: set[int] = field(default_factory=set)
+
+    def display_rows(self, marker: str = "*") -> list[list[Any]]:
+        """The rows with ``marker`` appended to the n cell of every marked row."""
+        if not self.marks or "n" not in self.header:
+            return self.rows
+        j = self.header.index("n")
+        return [[f"{c}{marker}" if k == j and i in self.marks else c for k, c in enumerate(r)]
+                for i, r in enumerate(self.rows)]
 
 
 # --------------------------------------------------------------------------- loading
@@ -93,22 +109,30 @@ def _json(path: Path) -> Any:
         raise RunFolderError(f"{path}: not valid JSON ({e})") from None
 
 
-def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None = None) -> Run:
+def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None = None,
+             vary: Sequence[str] | None = None) -> Run:
+    """One run folder; its label from its experiment and overrides (``vary``: the keys that tell the runs shown
+    together apart, see tea.report.labels)."""
+    from tea.report.labels import label_for, run_meta
+
     d = Path(d)
     summary = _json(d / "summary.json")
     if not isinstance(summary, dict):
         raise RunFolderError(f"{d / 'summary.json'}: expected a JSON object")
     run = _json(d / "run.json") if (d / "run.json").is_file() else {}
+    if not isinstance(run, dict):
+        raise RunFolderError(f"{d / 'run.json'}: expected a JSON object")
+    meta = run_meta(d)
     name = str(summary.get("name") or run.get("name") or d.name)
-    exp = (run.get("choices") or {}).get("experiment") or name.split("-")[0]
-    label = f"{sweep}/{d.name}" if sweep else name
-    return Run(d, label, exp, summary, bool(summary.get("stand_in", run.get("stand_in"))), sweep, dict(overrides or {}))
+    exp = meta["experiment"] or name.split("-")[0]
+    ov = dict(overrides if overrides is not None else meta["overrides"])
+    return Run(d, label_for(exp, ov, vary), exp, summary, bool(summary.get("stand_in", run.get("stand_in"))), sweep, ov)
 
 
 def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
     """Run folders and sweep folders -> runs (a sweep's jobs in job order). A folder that is neither raises
     RunFolderError, or is passed to ``on_error(message)`` and skipped."""
-    from tea.sweep import job_dirs, job_record
+    from tea.sweep import job_dirs, job_record, swept_keys
 
     runs: list[Run] = []
     for p in paths:
@@ -117,16 +141,42 @@ def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
             if (p / "summary.json").is_file():
                 runs.append(load_run(p))
             elif p.is_dir() and job_dirs(p):
-                for jd in job_dirs(p):
-                    if (jd / "summary.json").is_file():
-                        runs.append(load_run(jd, sweep=p.name, overrides=job_record(jd)["overrides"]))
+                jobs = [jd for jd in job_dirs(p) if (jd / "summary.json").is_file()]
+                recs = [job_record(jd) for jd in jobs]
+                vary = swept_keys(recs) if len(recs) > 1 else None
+                for jd, rec in zip(jobs, recs):
+                    runs.append(load_run(jd, sweep=p.name, overrides=rec["overrides"], vary=vary))
+            elif not p.exists():
+                raise RunFolderError(f"{p}: no such folder")
             else:
                 raise RunFolderError(f"{p}: no summary.json (not a finished run folder) and no sweep jobs in it")
         except RunFolderError as e:
             if on_error is None:
                 raise
             on_error(str(e))
+    _disambiguate(runs)
     return runs
+
+
+def _disambiguate(runs: Sequence[Run]) -> None:
+    """Runs that would share a label get what tells them apart: the overrides that differ among them, else the
+    sweep's name, else the folder's name."""
+    from tea.report.labels import override_label
+
+    groups: dict[str, list[Run]] = {}
+    for r in runs:
+        groups.setdefault(r.label, []).append(r)
+    for label, same in groups.items():
+        if len(same) < 2:
+            continue
+        keys = sorted({k for r in same for k in r.overrides if k not in ("name", "out_dir")})
+        diff = [k for k in keys if len({r.overrides.get(k) for r in same}) > 1]
+        for r in same:
+            extra = [override_label(k, r.overrides[k]) for k in diff if k in r.overrides]
+            r.label = f"{label}, {', '.join(extra)}" if extra else label
+        if len({r.label for r in same}) < len(same):
+            for r in same:
+                r.label = f"{r.label} [{r.sweep + '/' if r.sweep else ''}{r.dir.name}]"
 
 
 def paper_order(runs: Sequence[Run]) -> list[Run]:
@@ -147,7 +197,7 @@ def _swept(runs: Sequence[Run]) -> list[str]:
 
 def comparison(runs: Sequence[Run], paper: bool = False) -> Table:
     keys = _swept(runs)
-    header = ["method", *keys] + [f"{g} {m}" for g in ("low", "high", "all") for m in ("SR", "NE", "ISR")]
+    header = ["method", *keys] + [f"{g} {m}" for g in ("low", "high", "all") for m in ("SR", "NE", "ISR")] + ["n"]
     rows = []
     ordered = paper_order(runs)
     for i, r in enumerate(ordered):
@@ -155,28 +205,29 @@ def comparison(runs: Sequence[Run], paper: bool = False) -> Table:
         for g in ("low", "high"):
             cells += [r.metric("subtasks", g, m) if r.count("subtasks", g) else None for m in ("SR", "NE", "ISR")]
         cells += [r.metric("total", "all", m) for m in ("SR", "NE", "ISR")]
-        rows.append(cells)
+        rows.append(cells + [r.n])
         row = EXPERIMENT_ROW.get(r.experiment or "")
         last_of_kind = i + 1 == len(ordered) or ordered[i + 1].experiment != r.experiment
         if paper and row and last_of_kind:  # once per experiment, under its runs
             p = PAPER_TABLE1[row]
             rows.append([f"paper: {row}", *["" for _ in keys]]
-                        + [x for g in ("low", "high", "all") for x in (*p[g], None)])
-    return Table("comparison", "Comparison (paper table 1): low = 2 subtasks, high = >= 3, all", header, rows,
-                 ["ISR is not reported in the paper."] if paper else [])
+                        + [x for g in ("low", "high", "all") for x in (*p[g], None)] + [None])
+    return _mark_counts(Table("comparison", "Comparison (paper table 1): low = 2 subtasks, high = >= 3, all", header,
+                              rows, ["ISR is not reported in the paper."] if paper else []))
 
 
 def ablation(runs: Sequence[Run], paper: bool = False) -> Table:
-    header = ["method", "Segm.", "Clas.", "Alrm.", "SR", "NE", "ISR"]
+    header = ["method", "Segm.", "Clas.", "Alrm.", "SR", "NE", "ISR", "n"]
     rows = []
     mark = {True: "yes", False: "no"}
     for exp in ABLATION_STAGES:
         for r in [r for r in runs if r.experiment == exp]:
             rows.append([r.title, *[mark[x] for x in ABLATION_STAGES[exp]],
-                         r.metric("total", "all", "SR"), r.metric("total", "all", "NE"), r.metric("total", "all", "ISR")])
+                         r.metric("total", "all", "SR"), r.metric("total", "all", "NE"), r.metric("total", "all", "ISR"), r.n])
         if paper and exp in PAPER_ABLATIONS and any(r.experiment == exp for r in runs):
-            rows.append([f"paper: {ABLATION_NAMES[exp]}", *[mark[x] for x in ABLATION_STAGES[exp]], *PAPER_ABLATIONS[exp], None])
-    return Table("ablation", "Ablation of the three TEA stages (paper table 2)", header, rows)
+            rows.append([f"paper: {ABLATION_NAMES[exp]}", *[mark[x] for x in ABLATION_STAGES[exp]], *PAPER_ABLATIONS[exp], None,
+                         None])
+    return _mark_counts(Table("ablation", "Ablation of the three TEA stages (paper table 2)", header, rows))
 
 
 def _grouped(runs: Sequence[Run], by: str, groups: Sequence[str], paper_numbers: dict, paper: bool,
@@ -199,7 +250,25 @@ def _grouped(runs: Sequence[Run], by: str, groups: Sequence[str], paper_numbers:
             o, b = ours[0], base[0]
             rows.append([gt, "delta (w/o TEA - Ours)",
                          *(_sub(b.metric(by, g, m), o.metric(by, g, m)) for m in ("SR", "NE", "ISR")), None])
-    return Table(name, title, header, rows)
+    return _mark_counts(Table(name, title, header, rows), by_first=True)
+
+
+def _mark_counts(t: Table, by_first: bool = False) -> Table:
+    """Mark the rows of our runs that count fewer episodes than the most any comparable row counts (all rows, or
+    those of the same group with ``by_first``), and say so under the table: n=2 beside n=12 is not a comparison."""
+    j = t.header.index("n")
+    groups: dict[Any, list[int]] = {}
+    for i, r in enumerate(t.rows):
+        if isinstance(r[j], int) and r[j] > 0:
+            groups.setdefault(r[0] if by_first else None, []).append(i)
+    for idx in groups.values():
+        top = max(t.rows[i][j] for i in idx)
+        t.marks |= {i for i in idx if t.rows[i][j] < top}
+    if t.marks:
+        counts = sorted({t.rows[i][j] for idx in groups.values() for i in idx})
+        t.notes.append(f"* fewer episodes than the other rows{' of its group' if by_first else ''} "
+                       f"(n = {', '.join(map(str, counts))} in this table): not directly comparable.")
+    return t
 
 
 def _sub(a, b):
@@ -243,7 +312,7 @@ def _cell(x: Any) -> str:
 
 
 def _md(t: Table) -> str:
-    cells = [[_cell(c).replace("|", "\\|") for c in row] for row in t.rows]
+    cells = [[_cell(c).replace("|", "\\|") for c in row] for row in t.display_rows()]
     widths = [max(len(x) for x in col) for col in zip(t.header, *cells)]
     line = lambda cs: "| " + " | ".join(c.ljust(w) for c, w in zip(cs, widths)) + " |"  # noqa: E731
     out = [f"### {t.title}", "", line(t.header), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
@@ -264,15 +333,17 @@ def _latex(t: Table) -> str:
     cols = "".join("c" if _numeric_col(t, h) else "l" for h in t.header)
     out = [r"\begin{table}[t]", r"\centering", rf"\caption{{{_tex_escape(t.title)}}}", rf"\begin{{tabular}}{{{cols}}}",
            r"\toprule", " & ".join(rf"\textbf{{{_tex_escape(h)}}}" for h in t.header) + r" \\", r"\midrule"]
-    for row in t.rows:
+    for row in t.display_rows("\x00"):  # a placeholder: the marker must not be escaped
         cells = []
         for c in row:
-            s = _tex_escape(_cell(c))
+            s = _tex_escape(_cell(c)).replace("\x00", r"$^{*}$")
             cells.append({"yes": r"\ding{51}", "no": r"\ding{55}"}.get(s, s) if t.name == "ablation" else s)
         out.append(" & ".join(cells) + r" \\")
     out += [r"\bottomrule", r"\end{tabular}"]
     if any("(stand-in)" in str(c) for r in t.rows for c in r[:2]):
         out.append(r"\\[2pt]{\footnotesize $^\dagger$ heuristic stand-in models: not a paper result.}")
+    if t.marks:
+        out.append(r"\\[2pt]{\footnotesize $^{*}$ " + _tex_escape(t.notes[-1].lstrip("* ")) + "}")
     out.append(r"\end{table}")
     return "\n".join(out)
 
@@ -305,8 +376,8 @@ def render(tables: Table | Sequence[Table], fmt: str = "md") -> str:
 EXT = {"md": "md", "latex": "tex", "csv": "csv"}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tea.report.tables", description=__doc__.split("\n\n")[0],
+def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.tables") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dirs", nargs="+", type=Path, help="run folders (summary.json) or sweep folders")
     ap.add_argument("--paper", action="store_true", help="the paper's numbers beside ours")
@@ -316,11 +387,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     errors: list[str] = []
     runs = load_runs(a.run_dirs, on_error=errors.append)
+    if not runs:  # one line per argument, each saying what is wrong with it
+        for e in errors or ["no finished run folder among the arguments (each needs summary.json)"]:
+            print(e, file=sys.stderr)
+        return 2
     for e in errors:
         print(f"skipped: {e}", file=sys.stderr)
-    if not runs:
-        print("no finished run folder among the arguments (each needs summary.json)", file=sys.stderr)
-        return 2
     tables = build(runs, a.table or TABLES, a.paper)
     print(render(tables, a.format), end="")
     if a.out:
