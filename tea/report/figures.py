@@ -126,22 +126,26 @@ def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
 
     plt = _plt()
     stats = [alarm_stats(r.dir) for r in runs]
-    if not any(s["all"]["steps"] for s in stats):
+    runs, stats = [r for r, s in zip(runs, stats) if s["all"]["steps"]], [s for s in stats if s["all"]["steps"]]
+    if not runs:  # no run used TEA: no alarm to show (runs without TEA would only add empty bars)
         return []
     cats = [*ACTIONS, "all"]
     fig, axes = plt.subplots(1, 2, figsize=(WIDTH_IN, 4.2), layout="constrained")
     width = 0.8 / len(runs)
     x = np.arange(len(cats))
     for i, (r, s) in enumerate(zip(runs, stats)):
-        for ax, k in zip(axes, ("rate", "flip_rate")):
+        for ax, k, (num, den) in zip(axes, ("rate", "flip_rate"), (("alarms", "steps"), ("flips", "alarms"))):
             vals = [s[c][k] for c in cats]
-            ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
-                   label=r.title, color=f"C{i % 10}")
+            bars = ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
+                          label=r.title, color=f"C{i % 10}")
+            if len(runs) <= 3:  # the counts behind each rate (0 of 700 is not "no data")
+                ax.bar_label(bars, [f"{s[c][num]}/{s[c][den]}" if s[c][den] else "n/a" for c in cats], fontsize=7,
+                             padding=2)
     axes[0].set_title("alarm firing rate\n(alarms / TEA steps)", fontsize=10)
     axes[1].set_title("flip rate\n(rethink changed the action / alarms)", fontsize=10)
     for ax in axes:
         ax.set_xticks(x, ["decided\n" + c for c in ACTIONS] + ["all\nTEA steps"], fontsize=8)
-        ax.set_ylim(0, 1)
+        ax.set_ylim(0, 1.08)
         ax.grid(axis="y", alpha=0.3)
         ax.set_axisbelow(True)
     _legend(fig, *axes[0].get_legend_handles_labels())

@@ -17,6 +17,7 @@ import shutil
 import sys
 from pathlib import Path
 from typing import Any, Sequence
+from urllib.parse import quote
 
 from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
 
@@ -73,9 +74,9 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
         if ev is not None:
             folder, d = ev
             rel = Path("..") / folder.relative_to(run_dir)
-            row["evidence"] = {
-                "image": str(rel / "image.jpg"), "map": str(rel / "map.png"),
-                "overlays": [str(rel / p.name) for p in sorted(folder.glob("segment_*.jpg"))],
+            row["evidence"] = {  # URLs, percent-encoded: a folder named "a #1" or "b%2" still loads
+                "image": _url(rel / "image.jpg"), "map": _url(rel / "map.png"),
+                "overlays": [_url(rel / p.name) for p in sorted(folder.glob("segment_*.jpg"))],
             }
             row["tea_thought"] = row["tea_thought"] or d.get("tea_thought")
         out.append(row)
@@ -97,7 +98,12 @@ def _thumb(episode, tick: int, folder: Path) -> str | None:
         folder.mkdir(parents=True, exist_ok=True)
         h = int(round(img.shape[0] * THUMB_W / img.shape[1]))
         cv2.imwrite(str(dst), cv2.resize(img, (THUMB_W, h), interpolation=cv2.INTER_AREA), [cv2.IMWRITE_JPEG_QUALITY, 80])
-    return f"frames/{folder.name}/{dst.name}"
+    return _url(Path("frames") / folder.name / dst.name)
+
+
+def _url(rel: Path | str) -> str:
+    """A relative path as a URL path: each part percent-encoded ("#", "%", "?", spaces, newlines...)."""
+    return "/".join(quote(part, safe="") if part != ".." else part for part in Path(rel).parts)
 
 
 def _tables_html(run_dir: Path) -> str:
@@ -106,9 +112,11 @@ def _tables_html(run_dir: Path) -> str:
     parts = []
     for t in build(load_runs([run_dir]), paper=True):
         head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
-        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>" for r in t.rows)
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>"
+                       for r in t.display_rows())
+        notes = "".join(f'<div class="muted">{html.escape(n)}</div>' for n in t.notes)
         parts.append(f'<details class="tbl"><summary>{html.escape(t.title)}</summary>'
-                     f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></details>")
+                     f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{notes}</details>")
     return "\n".join(parts)
 
 
@@ -134,6 +142,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     rows = []
     for d in episode_dirs(run_dir):
         row = episode_row(d)
+        row["key"] = d.name  # the folder (and step file) name; the id may differ from it
         steps = episode_steps(run_dir, d, report, root, frames)
         row["n_steps"] = len(steps)
         rows.append(row)
@@ -151,6 +160,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     case = run_dir / "case_study.png"
     if case.is_file():
         figs.append("../case_study.png")
+    figs = [_url(f) for f in figs]
     s = info["summary"]
     meta = {
         "name": s.get("name") or run_dir.name, "agent": s.get("agent"), "models": s.get("models"),
@@ -197,10 +207,27 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
                 alarm = page.locator("#timeline .tl.alarm")
                 (alarm.first if alarm.count() else page.locator("#steps .step[data-tick]").nth(min(3, steps - 1))).click()
                 page.wait_for_selector("#detail .detail-step")
+        # images that did not load (a path not percent-encoded, a file missing)
+        page.wait_for_load_state("load")
+        broken = page.eval_on_selector_all("img", "ims => ims.filter(i => i.complete && i.naturalWidth === 0)"
+                                                  ".map(i => i.getAttribute('src'))")
+        over = overflowing(page)
         Path(png).parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(png), full_page=False)
         browser.close()
-    return {"errors": errors, "rows": rows, "first": first, "steps": steps}
+    return {"errors": errors, "rows": rows, "first": first, "steps": steps, "broken_images": broken, "overflow": over}
+
+
+# every element of the episode list whose content is wider than its box (scrollWidth > clientWidth): cells that
+# clip their text, and the list's container when the table is wider than it (its last column cut off)
+OVERFLOW_JS = """() => [...document.querySelectorAll('#episodes-wrap, #episodes th, #episodes td')]
+  .filter((e) => e.scrollWidth > e.clientWidth + 0.5)
+  .map((e) => ({tag: e.tagName, text: e.textContent.slice(0, 40), scroll: e.scrollWidth, client: e.clientWidth}))"""
+
+
+def overflowing(page) -> list[dict[str, Any]]:
+    """Elements of the episode table that overflow their box, on a Playwright page showing the report."""
+    return page.evaluate(OVERFLOW_JS)
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.html") -> int:
@@ -221,7 +248,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ht
     if a.screenshot:
         res = screenshot(index, a.screenshot)
         print(f"{a.screenshot}: {res['rows']} episodes, {res['steps']} steps of {res['first']}, "
-              f"{len(res['errors'])} console errors")
+              f"{len(res['errors'])} console errors, {len(res['broken_images'])} broken images, "
+              f"{len(res['overflow'])} overflowing cells")
     return 0
 
 
@@ -233,15 +261,17 @@ _PAGE = r"""<!doctype html>
 body{font:14px/1.4 system-ui,-apple-system,Segoe UI,sans-serif;margin:0;color:#222;background:#fafaf7}
 header{padding:10px 18px;background:#2f4f3a;color:#fff} header h1{font-size:18px;margin:0 0 4px}
 header .kpi{display:inline-block;margin-right:18px} .standin{background:#c0392b;padding:1px 6px;border-radius:3px}
-main{display:grid;grid-template-columns:minmax(560px,42%) 1fr;gap:12px;padding:12px}
+main{display:grid;grid-template-columns:minmax(560px,46%) minmax(0,1fr);gap:12px;padding:12px}
 section{background:#fff;border:1px solid #ddd;border-radius:6px;padding:8px 10px;overflow:auto}
-#summary{grid-column:1/3} .fig{max-height:240px;margin:4px;border:1px solid #eee}
+#summary{grid-column:1/3} .fig{width:min(560px,100%);height:auto;margin:4px;border:1px solid #eee;vertical-align:top}
 #steps{max-height:46vh;overflow:auto}
 table{border-collapse:collapse;font-size:12.5px} th,td{padding:2px 6px;border-bottom:1px solid #eee;text-align:left}
 th{cursor:pointer;background:#f3f3ee;position:sticky;top:0} tr[data-episode]{cursor:pointer}
 tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
 .filters{display:flex;gap:6px;flex-wrap:wrap;margin-bottom:6px} .filters *{font-size:12.5px}
-#episodes-wrap{max-height:70vh;overflow:auto}
+#episodes-wrap{max-height:70vh;overflow-y:auto;overflow-x:hidden}
+#episodes{width:100%} #episodes th,#episodes td{padding:2px 4px;overflow-wrap:anywhere}
+#episodes td:nth-child(4),#episodes td:nth-child(n+6),#episodes th:nth-child(4),#episodes th:nth-child(n+6){text-align:right}
 .timeline{display:flex;flex-wrap:wrap;gap:2px;margin:6px 0}
 .tl{width:12px;height:22px;border-radius:2px;background:#bbb;position:relative;cursor:pointer}
 .tl.right{background:#5aa55a}.tl.wrong{background:#d9534f}.tl.alarm::after{content:"";position:absolute;left:3px;top:-6px;width:6px;height:6px;border-radius:3px;background:#f0ad4e}
@@ -337,15 +367,17 @@ function openEpisode(id) {
   document.querySelectorAll("tr[data-episode]").forEach((tr) => tr.classList.toggle("sel", tr.dataset.episode === id));
   $("#ep-head").textContent = "loading " + id + " ...";
   const old = document.getElementById("episode-script"); if (old) old.remove();
-  const s = el("script", {id: "episode-script", src: "episodes/" + encodeURIComponent(id) + ".js"});
+  const key = (ROWS.find((x) => x.id === id) || {}).key || id;
+  const s = el("script", {id: "episode-script", src: "episodes/" + encodeURIComponent(key) + ".js"});
   s.onerror = () => { $("#ep-head").textContent = id + ": its step file is missing (rebuild the report)"; };
   document.body.appendChild(s);
 }
 
-window.teaEpisodeLoaded = function (id, steps) {
+window.teaEpisodeLoaded = function (key, steps) {
+  const r = ROWS.find((x) => (x.key || x.id) === key) || {};
+  const id = r.id || key;
   if (id !== current) return;
   STEPS = steps;
-  const r = ROWS.find((x) => x.id === id) || {};
   $("#ep-head").textContent = id + ": " + (r.scene || "") + " / " + (r.ground || "-") + ", " + fmt(r.subtasks) +
     " subtasks, verdict " + fmt(r.type) + ", SR " + fmt(r.SR) + ", NE " + fmt(r.NE) + " m, " + steps.length + " steps";
   const tl = $("#timeline"); tl.textContent = "";

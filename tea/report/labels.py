@@ -34,7 +34,7 @@ KEY_LABELS = {
 }
 # overrides that choose where / how much / how a run goes, not what method it is: never part of a label
 PLUMBING = ("dataset.limit", "shard", "out_dir", "name", "progress", "tracker", "cache", "evidence", "workers",
-            "hydra", "vlm.base_url", "llm.base_url", "sweep_name", "dataset.root", "mode")
+            "hydra", "vlm.base_url", "llm.base_url", "sweep", "sweep_name", "dataset.root", "mode", "seed")
 
 
 def experiment_label(experiment: str | None) -> str:
@@ -72,8 +72,9 @@ def label_for(experiment: str | None, overrides: Mapping[str, Any] | None = None
     that differ between the runs shown together (None: a run on its own, labelled by its method overrides).
     The experiment's name leads unless the runs share it and something else tells them apart."""
     overrides = {k.lstrip("+~"): v for k, v in (overrides or {}).items()}
+    # a swept key is shown whatever it is (a sweep over seeds is about seeds); alone, only method overrides
     keys = [k for k in (overrides if vary is None else vary) if k in overrides and k != "experiment"
-            and not _plumbing(k)]
+            and (vary is not None or not _plumbing(k))]
     parts = [override_label(k, overrides[k]) for k in keys]
     if vary is None or "experiment" in vary or not parts:
         exp = overrides.get("experiment", experiment)

@@ -159,9 +159,9 @@ def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
 
 
 def _disambiguate(runs: Sequence[Run]) -> None:
-    """Runs that would share a label get what tells them apart: the overrides that differ among them, else the
-    sweep's name, else the folder's name."""
-    from tea.report.labels import override_label
+    """Runs that would share a label get what tells them apart: the method overrides that differ among them, else
+    the sweep they belong to, else the folder's name (their episode counts are the tables' n column)."""
+    from tea.report.labels import PLUMBING, override_label
 
     groups: dict[str, list[Run]] = {}
     for r in runs:
@@ -169,11 +169,15 @@ def _disambiguate(runs: Sequence[Run]) -> None:
     for label, same in groups.items():
         if len(same) < 2:
             continue
-        keys = sorted({k for r in same for k in r.overrides if k not in ("name", "out_dir")})
+        keys = sorted({k for r in same for k in r.overrides if k != "experiment"
+                       and not any(k == p or k.startswith(p + ".") for p in PLUMBING)})
         diff = [k for k in keys if len({r.overrides.get(k) for r in same}) > 1]
         for r in same:
             extra = [override_label(k, r.overrides[k]) for k in diff if k in r.overrides]
             r.label = f"{label}, {', '.join(extra)}" if extra else label
+        if len({r.label for r in same}) < len(same) and len({r.sweep for r in same}) == len(same):
+            for r in same:
+                r.label = f"{r.label} [{r.sweep}]" if r.sweep else r.label
         if len({r.label for r in same}) < len(same):
             for r in same:
                 r.label = f"{r.label} [{r.sweep + '/' if r.sweep else ''}{r.dir.name}]"
@@ -196,7 +200,7 @@ def _swept(runs: Sequence[Run]) -> list[str]:
 
 
 def comparison(runs: Sequence[Run], paper: bool = False) -> Table:
-    keys = _swept(runs)
+    keys = [k for k in _swept(runs) if k != "experiment"]  # the method column names the experiment
     header = ["method", *keys] + [f"{g} {m}" for g in ("low", "high", "all") for m in ("SR", "NE", "ISR")] + ["n"]
     rows = []
     ordered = paper_order(runs)

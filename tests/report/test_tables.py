@@ -33,24 +33,25 @@ def runs(tmp_path):
 def test_comparison_in_paper_order_with_paper_rows_and_isr(runs):
     t = T.comparison(T.load_runs(runs), paper=True)
     methods = [r[0] for r in t.rows]
-    assert methods == ["random-x", "paper: Random", "agrivln-x", "paper: AgriVLN", "tea_no_seg-x",
-                       "tea_agrivln-x (stand-in)", "paper: TEA-AgriVLN", "oracle-x"]
-    assert t.header[1:4] == ["low SR", "low NE", "low ISR"] and t.header[-3:] == ["all SR", "all NE", "all ISR"]
+    assert methods == ["Random", "paper: Random", "AgriVLN", "paper: AgriVLN", "w/o segmentation",
+                       "TEA-AgriVLN (stand-in)", "paper: TEA-AgriVLN", "Oracle"]
+    assert t.header[1:4] == ["low SR", "low NE", "low ISR"] and t.header[-4:] == ["all SR", "all NE", "all ISR", "n"]
     tea = t.rows[5]
-    assert tea[1:4] == [0.5, 2.5, 0.5] and tea[4:7] == [0.25, 5.0, 0.5]
-    assert t.rows[6][1:] == [0.65, 2.09, None, 0.43, 3.36, None, 0.54, 2.70, None]
-    assert [r[0] for r in T.comparison(T.load_runs(runs)).rows][:2] == ["random-x", "agrivln-x"]  # no paper rows
+    assert tea[1:4] == [0.5, 2.5, 0.5] and tea[4:7] == [0.25, 5.0, 0.5] and tea[-1] == 4
+    assert t.rows[6][1:] == [0.65, 2.09, None, 0.43, 3.36, None, 0.54, 2.70, None, None]
+    assert [r[0] for r in T.comparison(T.load_runs(runs)).rows][:2] == ["Random", "AgriVLN"]  # no paper rows
+    assert not t.marks and "fewer episodes" not in T.render(t)  # every run counts 4: nothing to mark
 
 
 def test_ablation_subtasks_ground_scene_layouts(runs):
     loaded = T.load_runs(runs)
     ab = T.ablation(loaded, paper=True)
-    assert [r[0] for r in ab.rows] == ["tea_agrivln-x (stand-in)", "paper: TEA-AgriVLN", "tea_no_seg-x",
-                                       "paper: w/o segmentation", "agrivln-x", "paper: w/o TEA"]
+    assert [r[0] for r in ab.rows] == ["TEA-AgriVLN (stand-in)", "paper: TEA-AgriVLN", "w/o segmentation",
+                                       "paper: w/o segmentation", "AgriVLN", "paper: w/o TEA"]
     assert ab.rows[2][1:4] == ["no", "yes", "yes"] and ab.rows[5][4:6] == [0.47, 2.91]
     st = T.subtasks(loaded, paper=True)
     low = [r for r in st.rows if r[0] == "2"]
-    assert low[0][1] == "tea_agrivln-x (stand-in)" and low[1][1:4] == ["paper: Ours", 0.65, 2.09]
+    assert low[0][1] == "TEA-AgriVLN (stand-in)" and low[1][1:4] == ["paper: Ours", 0.65, 2.09]
     delta = [r for r in low if r[1].startswith("delta")][0]
     assert delta[2] == pytest.approx(0.4 - 0.5) and delta[3] == pytest.approx(3.0 - 2.5)
     sc = T.scene(loaded, paper=True)
@@ -68,17 +69,39 @@ def test_sweep_folders_give_swept_columns(tmp_path):
                  sub=(i, [f"alarm.tau_plus={tp}", "seed=0"]))
     t = T.comparison(T.load_runs([sweep]))
     assert t.header[:2] == ["method", "alarm.tau_plus"]
-    assert [r[1] for r in t.rows] == ["0.3", "0.7"] and t.rows[0][0].startswith("alarm/")
+    assert [r[1] for r in t.rows] == ["0.3", "0.7"]
+    assert [r[0] for r in t.rows] == ["tau+ = 0.3", "tau+ = 0.7"]  # not "alarm/alarm.tau_plus=0.3,seed=0"
+
+
+def test_ablation_sweep_labels_and_marked_counts(tmp_path):
+    sweep = tmp_path / "sweeps" / "ablations"
+    for i, exp in enumerate(("tea_agrivln", "tea_no_seg", "tea_no_cls", "agrivln")):
+        fake_run(sweep, f"dataset.limit=2,experiment={exp}", exp, 0.5, 2.0,
+                 sub=(i, ["dataset.limit=2", f"experiment={exp}"]))
+    full = fake_run(tmp_path, "tea_agrivln-synthetic", "tea_agrivln", 0.6, 1.5)
+    summary = json.loads((full / "summary.json").read_text())
+    (full / "summary.json").write_text(json.dumps({**summary, "count": 12}))
+    runs = T.load_runs([sweep, full])
+    assert [r.label for r in runs] == ["TEA-AgriVLN [ablations]", "w/o segmentation", "w/o classification",
+                                       "AgriVLN", "TEA-AgriVLN"]
+    ab = T.ablation(runs)
+    n = {r[0]: r[-1] for r in ab.rows}
+    assert n["TEA-AgriVLN"] == 12 and n["AgriVLN"] == 4
+    md = T.render(ab)
+    assert "| 4*" in md and "| 12 " in md and "* fewer episodes than the other rows (n = 4, 12" in md
+    assert len(ab.marks) == 4 and r"$^{*}$" in T.render(ab, "latex")
+    assert "ablations/" not in md and "dataset.limit" not in md
 
 
 def test_formats_and_cli(runs, tmp_path, capsys):
     assert T.main([str(p) for p in runs] + ["--paper", "--format", "latex", "--table", "ablation", "--out", str(tmp_path / "t")]) == 0
     tex = capsys.readouterr().out
-    assert r"\begin{tabular}" in tex and r"\ding{55}" in tex and r"tea\_agrivln-x (stand-in)$^\dagger$" in tex
+    assert r"\begin{tabular}" in tex and r"\ding{55}" in tex and r"TEA-AgriVLN (stand-in)$^\dagger$" in tex
     assert (tmp_path / "t" / "ablation.tex").is_file()
     T.main([str(runs[0]), "--format", "csv", "--table", "comparison"])
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("table,method,low SR") and lines[1].startswith("comparison,agrivln-x,0.4,3.0,0.5")
+    assert lines[0].startswith("table,method,low SR") and lines[1].startswith("comparison,AgriVLN,0.4,3.0,0.5")
+    assert lines[0].endswith(",n") and lines[1].endswith(",4")
     T.main([str(runs[0]), "--table", "scene"])
     md = capsys.readouterr().out
     assert md.startswith("### Scene classes") and "| Farm " in md and "| -    |" in md
@@ -91,10 +114,11 @@ def test_a_folder_without_summary_is_named(tmp_path, capsys):
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "summary.json").write_text("{torn")
     assert T.main([str(tmp_path / "bad")]) == 2
-    assert "bad/summary.json: not valid JSON" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "bad/summary.json: not valid JSON" in err and len(err.strip().splitlines()) == 1  # one line
 
 
 def test_real_run_folder(tea_run_dir):
     md = T.render(T.build(T.load_runs([tea_run_dir]), paper=True))
-    assert "tea_agrivln-a2a-heuristic-zone (stand-in)" in md and "paper: TEA-AgriVLN" in md
+    assert "TEA-AgriVLN (stand-in)" in md and "paper: TEA-AgriVLN" in md and "a2a-heuristic-zone" not in md
     assert "### Ground categories" in md and "### Scene classes" in md
