@@ -33,8 +33,45 @@ def _plt():
     return plt
 
 
+def layout_problems(fig) -> list[str]:
+    """What a reader would trip over in a drawn figure: tick labels of one axis that overlap, text or a legend past
+    the figure's edge, a legend over an axes (and so over its bars)."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    edge = fig.bbox
+    out: list[str] = []
+
+    def inside(bb) -> bool:
+        return bb.x0 >= edge.x0 - 1 and bb.y0 >= edge.y0 - 1 and bb.x1 <= edge.x1 + 1 and bb.y1 <= edge.y1 + 1
+
+    for k, ax in enumerate(fig.axes):
+        ticks = [t for t in ax.get_xticklabels() if t.get_visible() and t.get_text()]
+        boxes = [t.get_window_extent(r) for t in ticks]
+        for i in range(len(boxes) - 1):
+            if boxes[i].overlaps(boxes[i + 1]):
+                out.append(f"axes {k}: x tick labels {ticks[i].get_text()!r} and {ticks[i + 1].get_text()!r} overlap")
+        for t in [*ticks, ax.title, ax.xaxis.label]:
+            if t.get_text() and not inside(t.get_window_extent(r)):
+                out.append(f"axes {k}: {t.get_text()!r} is cut off at the figure's edge")
+    titles = [ax.title for ax in fig.axes if ax.title.get_text()]
+    for i in range(len(titles)):
+        for j in range(i + 1, len(titles)):
+            if titles[i].get_window_extent(r).overlaps(titles[j].get_window_extent(r)):
+                out.append(f"titles {titles[i].get_text()!r} and {titles[j].get_text()!r} overlap")
+    for leg in [*fig.legends, *[ax.get_legend() for ax in fig.axes if ax.get_legend()]]:
+        bb = leg.get_window_extent(r)
+        if not inside(bb):
+            out.append("the legend runs past the figure's edge")
+        if any(bb.overlaps(ax.get_window_extent(r)) for ax in fig.axes):
+            out.append("the legend covers an axes")
+    return out
+
+
 def _save(fig, out: Path, name: str) -> list[Path]:
-    """PNG and PDF at the figure's own size (constrained layout: nothing overlaps, nothing is cut)."""
+    """PNG and PDF at the figure's own size (constrained layout: nothing overlaps, nothing is cut); what still
+    would is said on stderr."""
+    for problem in layout_problems(fig):
+        print(f"figure {name}: {problem}", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{name}.png", out / f"{name}.pdf"]
     for p in paths:

@@ -179,7 +179,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     return index
 
 
-def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium") -> dict[str, Any]:
+def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium",
+               episode: str | None = None, full_page: bool = False) -> dict[str, Any]:
     """Open the page in headless Chromium (Playwright driving the system browser), click an episode (the first with
     an alarm) and its first alarm step, save a screenshot; returns the console errors and what was on the page."""
     from playwright.sync_api import sync_playwright
@@ -196,7 +197,7 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
         rows = page.locator("tr[data-episode]").count()
         # the first episode with an alarm (the interesting view), else the first one
         data = json.loads(page.locator("#rows").text_content() or "[]")
-        first = next((r["id"] for r in data if r.get("alarms")), None) or \
+        first = episode or next((r["id"] for r in data if r.get("alarms")), None) or \
             page.locator("tr[data-episode]").first.get_attribute("data-episode")
         steps = 0
         if click_first:
@@ -209,13 +210,16 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
                 page.wait_for_selector("#detail .detail-step")
         # images that did not load (a path not percent-encoded, a file missing)
         page.wait_for_load_state("load")
-        broken = page.eval_on_selector_all("img", "ims => ims.filter(i => i.complete && i.naturalWidth === 0)"
+        page.wait_for_function("() => [...document.images].every((i) => i.complete)")
+        images = page.locator("img").count()
+        broken = page.eval_on_selector_all("img", "ims => ims.filter(i => i.naturalWidth === 0)"
                                                   ".map(i => i.getAttribute('src'))")
         over = overflowing(page)
         Path(png).parent.mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(png), full_page=False)
+        page.screenshot(path=str(png), full_page=full_page)
         browser.close()
-    return {"errors": errors, "rows": rows, "first": first, "steps": steps, "broken_images": broken, "overflow": over}
+    return {"errors": errors, "rows": rows, "first": first, "steps": steps, "images": images,
+            "broken_images": broken, "overflow": over}
 
 
 # every element of the episode list whose content is wider than its box (scrollWidth > clientWidth): cells that

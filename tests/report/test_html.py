@@ -33,7 +33,7 @@ def test_report_files_and_data(tea_run_dir, synth_split):
 
 
 def test_not_a_run_folder(tmp_path, capsys):
-    assert main([str(tmp_path)]) == 2 and "not a run folder" in capsys.readouterr().out
+    assert main([str(tmp_path)]) == 2 and "not a run folder" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -78,4 +78,92 @@ def test_browser_filters_and_sorts(tea_run_dir):
         page.click('th[data-key="NE"]')  # again: descending
         ne2 = page.eval_on_selector_all("tr[data-episode] td:nth-child(7)", "ts => ts.map(t => parseFloat(t.textContent))")
         assert ne2 == sorted(ne, reverse=True)
+        browser.close()
+
+
+def _chromium():
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[dev]')")
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"no Chromium at {CHROMIUM} (CI installs Debian's chromium; apt-get install -y chromium)")
+
+
+ODD = "farm_1 #50%?&x"  # characters a URL path must encode
+
+
+def _odd_copy(tea_run_dir, tmp_path):
+    run = tmp_path / "odd run #1"
+    shutil.copytree(tea_run_dir, run, ignore=shutil.ignore_patterns("report", "figures", "case_study.png"))
+    (run / "farm_1").rename(run / ODD)
+    return run
+
+
+def test_paths_are_percent_encoded(tea_run_dir, tmp_path):
+    from urllib.parse import unquote
+
+    run = _odd_copy(tea_run_dir, tmp_path)
+    index = build_report(run, figures=False)
+    js = (index.parent / "episodes" / f"{ODD}.js").read_text()
+    steps = json.loads(js[js.index(", ") + 2: js.rindex(");")])
+    urls = [u for s in steps if "evidence" in s for u in (s["evidence"]["image"], s["evidence"]["map"])]
+    assert urls and all("#" not in u and " " not in u and "?" not in u for u in urls)
+    assert "%2350%25%3F%26x" in urls[0]
+    assert all((index.parent / unquote(u)).is_file() for u in urls)  # each URL names a file that is there
+
+
+@pytest.mark.slow
+def test_odd_folder_names_still_load_their_images(tea_run_dir, tmp_path):
+    _chromium()
+    from playwright.sync_api import sync_playwright
+
+    run = _odd_copy(tea_run_dir, tmp_path)
+    index = build_report(run, figures=False)
+    rows = json.loads(index.read_text().split('<script id="rows" type="application/json">')[1].split("</script>")[0])
+    assert ODD in {r["key"] for r in rows}
+    js = (index.parent / "episodes" / f"{ODD}.js").read_text()
+    with_ev = [i for i, s in enumerate(json.loads(js[js.index(", ") + 2: js.rindex(");")])) if "evidence" in s]
+    errors = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        page = browser.new_page()
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.goto(index.as_uri())
+        page.locator('tr[data-episode="farm_1"]').click()  # its id; its folder is ODD
+        page.wait_for_selector('#episode[data-loaded="farm_1"]')
+        page.locator("#steps .step[data-tick]").nth(with_ev[0]).click()
+        page.wait_for_function("() => document.querySelectorAll('#detail img').length >= 2 && "
+                               "[...document.querySelectorAll('#detail img')].every((i) => i.complete)")
+        sizes = page.eval_on_selector_all("#detail img", "ims => ims.map((i) => i.naturalWidth)")
+        browser.close()
+    assert errors == [] and len(sizes) >= 2 and all(w > 0 for w in sizes), (errors, sizes)
+
+
+@pytest.mark.slow
+def test_no_element_of_the_episode_table_overflows_its_box(tea_run_dir, tmp_path):
+    _chromium()
+    from playwright.sync_api import sync_playwright
+
+    from tea.report.html import overflowing
+
+    index = build_report(tea_run_dir, figures=False, frames=False)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        for width in (1400, 1000, 800):  # the grid's narrowest list column is 560 px
+            page = browser.new_page(viewport={"width": width, "height": 900})
+            page.goto(index.as_uri())
+            page.wait_for_selector("tr[data-episode]")
+            assert page.locator("#episodes td").count() >= 20
+            assert overflowing(page) == [], width
+            # the last column is inside the list's box, not cut off by it
+            wrap = page.locator("#episodes-wrap").bounding_box()
+            last = page.locator("#episodes th").last.bounding_box()
+            assert last["x"] + last["width"] <= wrap["x"] + wrap["width"] + 0.5, width
+            page.close()
+        # the check can fail: a table wider than its box is reported
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(index.as_uri())
+        page.wait_for_selector("tr[data-episode]")
+        page.add_style_tag(content="#episodes td{white-space:nowrap;padding:0 90px}")
+        assert overflowing(page)
         browser.close()
