@@ -171,7 +171,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     }
     page = (_PAGE.replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
             .replace("__TABLES__", _tables_html(run_dir) if info["summary"] else "")
-            .replace("__FIGURES__", "".join(f'<img class="fig" src="{html.escape(f)}" alt="{html.escape(Path(f).stem)}">'
+            .replace("__FIGURES__", "".join(f'<a href="{html.escape(f)}"><img class="fig" src="{html.escape(f)}" '
+                                            f'alt="{html.escape(Path(f).stem)}" title="full size: click"></a>'
                                             for f in figs))
             .replace("__META__", _js_json(meta)).replace("__ROWS__", _js_json(rows)))
     index = report / "index.html"
