@@ -174,11 +174,13 @@ def render(cases: Sequence[Case | Path], out: Path, title: str = "") -> Path:
         rethink = (f"rethought {d['final']} ({'changed' if c.changed else 'kept'})\n"
                    f"label {label}: {c.verdict}\n\n" + _wrap(d.get("rethink_thought"), lines=6)
                    if d.get("alarm") else "no alarm: no rethinking")
+        judged = {True: "right", False: "wrong", None: "label unknown"}[c.decided_right]
+        zone = f"S+ {d['s_plus']:.2f}  S- {d['s_minus']:.2f}  alarm {'on' if d['alarm'] else 'off'}"
         cells = [
             ("image", img, head, _colour(c.final_right)),
-            ("text", f"decided {d['decided']} ({'right' if c.decided_right else 'wrong' if c.decided_right is False else 'label unknown'})"
-             "\n\n" + _wrap(d.get("decision_thought")), "decision-maker", _colour(c.decided_right)),
-            ("image", tmap, f"S+ {d['s_plus']:.2f}  S- {d['s_minus']:.2f}  alarm {'on' if d['alarm'] else 'off'}", "black"),
+            ("text", f"decided {d['decided']} ({judged})\n\n" + _wrap(d.get("decision_thought")), "decision-maker",
+             _colour(c.decided_right)),
+            ("image", tmap, zone, "black"),
             ("text", f"G+ {d['positive']}  G- {d['negative']}\n\n" + _wrap(d.get("tea_thought")), "TEA classifier",
              "black"),
             ("text", rethink, "rethinking", _colour(c.final_right) if d.get("alarm") else "black"),

@@ -45,7 +45,9 @@ def layout_problems(fig) -> list[str]:
         return bb.x0 >= edge.x0 - 1 and bb.y0 >= edge.y0 - 1 and bb.x1 <= edge.x1 + 1 and bb.y1 <= edge.y1 + 1
 
     for k, ax in enumerate(fig.axes):
-        ticks = [t for t in ax.get_xticklabels() if t.get_visible() and t.get_text()]
+        lo, hi = sorted(ax.get_xlim())
+        ticks = [t for t in ax.get_xticklabels()  # ticks beyond the view limits are not drawn
+                 if t.get_visible() and t.get_text() and lo - 1e-9 <= t.get_position()[0] <= hi + 1e-9]
         boxes = [t.get_window_extent(r) for t in ticks]
         for i in range(len(boxes) - 1):
             if boxes[i].overlaps(boxes[i + 1]):
@@ -219,7 +221,7 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
         ax.set_ylabel("SR")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-        ax.set_title(f"sweep {Path(sweep_dir).name}: SR vs {key}", fontsize=10)
+        ax.set_title(f"sweep {Path(sweep_dir).name}: SR vs {KEY_LABELS.get(key, key)}", fontsize=10)
         paths += _save(fig, out, "sweep_" + key.replace("/", "_").replace(".", "_"))
     return paths
 

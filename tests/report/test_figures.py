@@ -22,13 +22,14 @@ def test_run_figures_png_and_pdf(tea_run_dir, tmp_path, capsys):
     assert st["all"]["alarms"] == sum(1 for s in steps if s["alarm"])
 
 
-def test_sweep_curve(tmp_path):
+def test_sweep_curve(tmp_path, capsys):
     sweep = tmp_path / "sweeps" / "tau"
     for i, tp in enumerate(("0.1", "0.5", "0.9")):
         fake_run(sweep, f"alarm.tau_plus={tp}", "tea_agrivln", [0.2, 0.6, 0.4][i], 3.0,
                  sub=(i, [f"alarm.tau_plus={tp}", "experiment=tea_agrivln"]))
     paths = make_figures([sweep], tmp_path / "out")
     assert {"sweep_alarm_tau_plus.png", "sweep_alarm_tau_plus.pdf"} <= {p.name for p in paths}
+    assert "figure " not in capsys.readouterr().err  # no layout problem
 
 
 def test_case_study_defaults_to_the_run_folder_and_explains_runs_without_tea(tea_run_dir, synth_split, tmp_path, capsys):
