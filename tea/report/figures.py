@@ -5,12 +5,17 @@
                          rethink flips the action
   sweep_<key>            SR (and the objective) against each numeric swept parameter of a sweep folder
 
-    python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]     (default: <first dir>/figures)
+    tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]     (default: <first dir>/figures)
+    python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]
+
+Runs are named by their experiment and overrides (tea.report.labels), at one page width, with constrained layout
+and one legend below the axes.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -28,14 +33,76 @@ def _plt():
     return plt
 
 
+def layout_problems(fig) -> list[str]:
+    """What a reader would trip over in a drawn figure: tick labels of one axis that overlap, text or a legend past
+    the figure's edge, a legend over an axes (and so over its bars)."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    edge = fig.bbox
+    out: list[str] = []
+
+    def inside(bb) -> bool:
+        return bb.x0 >= edge.x0 - 1 and bb.y0 >= edge.y0 - 1 and bb.x1 <= edge.x1 + 1 and bb.y1 <= edge.y1 + 1
+
+    for k, ax in enumerate(fig.axes):
+        lo, hi = sorted(ax.get_xlim())
+        ticks = [t for t in ax.get_xticklabels()  # ticks beyond the view limits are not drawn
+                 if t.get_visible() and t.get_text() and lo - 1e-9 <= t.get_position()[0] <= hi + 1e-9]
+        boxes = [t.get_window_extent(r) for t in ticks]
+        for i in range(len(boxes) - 1):
+            if boxes[i].overlaps(boxes[i + 1]):
+                out.append(f"axes {k}: x tick labels {ticks[i].get_text()!r} and {ticks[i + 1].get_text()!r} overlap")
+        for t in [*ticks, ax.title, ax.xaxis.label]:
+            if t.get_text() and not inside(t.get_window_extent(r)):
+                out.append(f"axes {k}: {t.get_text()!r} is cut off at the figure's edge")
+    titles = [ax.title for ax in fig.axes if ax.title.get_text()]
+    for i in range(len(titles)):
+        for j in range(i + 1, len(titles)):
+            if titles[i].get_window_extent(r).overlaps(titles[j].get_window_extent(r)):
+                out.append(f"titles {titles[i].get_text()!r} and {titles[j].get_text()!r} overlap")
+    for leg in [*fig.legends, *[ax.get_legend() for ax in fig.axes if ax.get_legend()]]:
+        bb = leg.get_window_extent(r)
+        if not inside(bb):
+            out.append("the legend runs past the figure's edge")
+        if any(bb.overlaps(ax.get_window_extent(r)) for ax in fig.axes):
+            out.append("the legend covers an axes")
+    return out
+
+
 def _save(fig, out: Path, name: str) -> list[Path]:
+    """PNG and PDF at the figure's own size (constrained layout: nothing overlaps, nothing is cut); what still
+    would is said on stderr."""
+    for problem in layout_problems(fig):
+        print(f"figure {name}: {problem}", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{name}.png", out / f"{name}.pdf"]
-    fig.tight_layout()
     for p in paths:
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=DPI)
     _plt().close(fig)
     return paths
+
+
+DPI = 110
+WIDTH_IN = 10.0  # one page width at DPI: figures grow downwards, never to 28 inches wide
+
+
+def _legend(fig, handles, labels) -> None:
+    """One legend for the figure, below its axes (never over a bar, never past the edge)."""
+    if not labels:
+        return
+    import textwrap
+
+    wrapped = [textwrap.fill(lab, 38) for lab in labels]
+    ncol = max(1, min(len(labels), int(WIDTH_IN // 3.2)))
+    fig.legend(handles, wrapped, loc="outside lower center", ncols=ncol, fontsize=8, frameon=False)
+
+
+def _tick_labels(ax, labels: Sequence[str], width: int = 12) -> None:
+    """Tick labels wrapped onto two lines where long, rotated when there are many."""
+    import textwrap
+
+    ax.set_xticks(range(len(labels)), [textwrap.fill(lab, width) for lab in labels],
+                  rotation=30 if len(labels) > 5 else 0, ha="right" if len(labels) > 5 else "center", fontsize=8)
 
 
 def alarm_stats(run_dir: Path) -> dict[str, Any]:
@@ -65,26 +132,31 @@ def alarm_stats(run_dir: Path) -> dict[str, Any]:
 
 
 def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
+    """SR and NE per group, one bar per run; the two panels side by side, or stacked when there are many bars."""
     import numpy as np
 
     plt = _plt()
     groups = list(SCENES if by == "scene" else GROUND_CATEGORIES)
     labels = [g.replace("_", " ").capitalize() for g in groups]
-    fig, axes = plt.subplots(1, 2, figsize=(max(7, 1.4 * len(groups) * max(1, len(runs)) / 1.5), 3.6))
+    stacked = len(groups) * len(runs) > 24  # too many bars for half a page width each
+    shape, size = ((2, 1), (WIDTH_IN, 7.2)) if stacked else ((1, 2), (WIDTH_IN, 4.2))
+    fig, axes = plt.subplots(*shape, figsize=size, layout="constrained", squeeze=False)
+    axes = axes.ravel()
     width = 0.8 / max(1, len(runs))
     x = np.arange(len(groups))
     for i, r in enumerate(runs):
         for ax, m in zip(axes, ("SR", "NE")):
-            vals = [r.metric(by, g, m) if r.count(by, g) else np.nan for g in groups]
+            vals = [r.metric(by, g, m) if r.count(by, g) else None for g in groups]
             ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
-                   label=r.title)
+                   label=r.title, color=f"C{i % 10}")
     for ax, m in zip(axes, ("SR (higher is better)", "NE in m (lower is better)")):
-        ax.set_xticks(x, labels, rotation=20)
+        _tick_labels(ax, labels)
         ax.set_title(m, fontsize=10)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylim(0, 1)
-    axes[1].legend(fontsize=7, loc="best")
-    fig.suptitle(f"by {'scene class' if by == 'scene' else 'ground category'}", fontsize=11)
+        ax.set_axisbelow(True)
+    axes[0].set_ylim(0, 1.0)
+    _legend(fig, *axes[0].get_legend_handles_labels())
+    fig.suptitle(f"SR and NE by {'scene class' if by == 'scene' else 'ground category'}", fontsize=11)
     return _save(fig, out, f"by_{by}")
 
 
@@ -93,23 +165,29 @@ def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
 
     plt = _plt()
     stats = [alarm_stats(r.dir) for r in runs]
-    if not any(s["all"]["steps"] for s in stats):
+    runs, stats = [r for r, s in zip(runs, stats) if s["all"]["steps"]], [s for s in stats if s["all"]["steps"]]
+    if not runs:  # no run used TEA: no alarm to show (runs without TEA would only add empty bars)
         return []
     cats = [*ACTIONS, "all"]
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    fig, axes = plt.subplots(1, 2, figsize=(WIDTH_IN, 4.2), layout="constrained")
     width = 0.8 / len(runs)
     x = np.arange(len(cats))
     for i, (r, s) in enumerate(zip(runs, stats)):
-        for ax, k in zip(axes, ("rate", "flip_rate")):
+        for ax, k, (num, den) in zip(axes, ("rate", "flip_rate"), (("alarms", "steps"), ("flips", "alarms"))):
             vals = [s[c][k] for c in cats]
-            ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width, label=r.title)
-    axes[0].set_title("alarm firing rate (alarms / TEA steps)", fontsize=9)
-    axes[1].set_title("flip rate (rethink changed the action / alarms)", fontsize=9)
+            bars = ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
+                          label=r.title, color=f"C{i % 10}")
+            if len(runs) <= 3:  # the counts behind each rate (0 of 700 is not "no data")
+                ax.bar_label(bars, [f"{s[c][num]}/{s[c][den]}" if s[c][den] else "n/a" for c in cats], fontsize=7,
+                             padding=2)
+    axes[0].set_title("alarm firing rate\n(alarms / TEA steps)", fontsize=10)
+    axes[1].set_title("flip rate\n(rethink changed the action / alarms)", fontsize=10)
     for ax in axes:
-        ax.set_xticks(x, ["decided " + c for c in ACTIONS] + ["all"], fontsize=8)
-        ax.set_ylim(0, 1)
+        ax.set_xticks(x, ["decided\n" + c for c in ACTIONS] + ["all\nTEA steps"], fontsize=8)
+        ax.set_ylim(0, 1.08)
         ax.grid(axis="y", alpha=0.3)
-    axes[1].legend(fontsize=7)
+        ax.set_axisbelow(True)
+    _legend(fig, *axes[0].get_legend_handles_labels())
     return _save(fig, out, "alarm_rates")
 
 
@@ -129,7 +207,7 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
         except (KeyError, TypeError, ValueError):
             continue  # categorical: the table shows it
         order = sorted(range(len(xs)), key=lambda i: xs[i])
-        fig, ax = plt.subplots(figsize=(5, 3.4))
+        fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
         ax.plot([xs[i] for i in order], [recs[i]["SR_all"] for i in order], "o-", label="SR")
         obj = [recs[i]["objective"] for i in order]
         name = recs[0].get("objective_name") or "objective"
@@ -137,11 +215,13 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
             ax2 = ax.twinx()
             ax2.plot([xs[i] for i in order], obj, "s--", color="tab:orange", label=name)
             ax2.set_ylabel(f"objective ({name})", fontsize=8)
-        ax.set_xlabel(key)
+        from tea.report.labels import KEY_LABELS
+
+        ax.set_xlabel(KEY_LABELS.get(key, key))
         ax.set_ylabel("SR")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-        ax.set_title(f"sweep {Path(sweep_dir).name}: SR vs {key}", fontsize=10)
+        ax.set_title(f"sweep {Path(sweep_dir).name}: SR vs {KEY_LABELS.get(key, key)}", fontsize=10)
         paths += _save(fig, out, "sweep_" + key.replace("/", "_").replace(".", "_"))
     return paths
 
@@ -164,8 +244,8 @@ def make_figures(paths: Sequence[Path | str], out: Path | str | None = None) -> 
     return written
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tea.report.figures", description=__doc__.split("\n\n")[0])
+def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.figures") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     ap.add_argument("dirs", nargs="+", type=Path, help="run folders or sweep folders")
     ap.add_argument("--out", type=Path, help="default: <first dir>/figures")
     a = ap.parse_args(argv)
@@ -174,7 +254,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         written = make_figures(a.dirs, a.out)
     except RunFolderError as e:
-        print(e)
+        print(e, file=sys.stderr)
+        return 2
+    if not written:
+        print(f"{a.dirs[0]}: no figure to draw (no finished episode with a breakdown)", file=sys.stderr)
         return 2
     for p in written:
         print(p)

@@ -14,8 +14,12 @@ import argparse
 import html
 import json
 import shutil
+import sys
 from pathlib import Path
 from typing import Any, Sequence
+from urllib.parse import quote
+
+from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
 
 REPORT_DIR = "report"
 THUMB_W = 320
@@ -24,30 +28,6 @@ THUMB_W = 320
 def _js_json(obj: Any) -> str:
     """JSON safe inside a <script> element."""
     return json.dumps(obj, ensure_ascii=False).replace("</", "<\\/").replace("<!--", "<\\!--")
-
-
-def dataset_root(run_dir: Path) -> Path | None:
-    """The dataset a run read, from its config.yaml, without generating anything."""
-    from omegaconf import OmegaConf
-
-    cfg_path = run_dir / "config.yaml"
-    if not cfg_path.is_file():
-        return None
-    try:
-        root = OmegaConf.to_container(OmegaConf.load(cfg_path)).get("dataset", {}).get("root")
-    except Exception:
-        return None
-    if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
-        from tea.data.synth.generate import SynthParams, split_name
-
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
-              if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
-        params = SynthParams(episodes_per_scene=int(root["episodes_per_scene"]), seed=int(root["seed"]), **kw)
-        p = Path(root["cache_dir"]) / split_name(params)
-        return p if p.is_dir() else None
-    if isinstance(root, str) and Path(root).is_dir():
-        return Path(root)
-    return None
 
 
 def _evidence_by_time(ep_dir: Path) -> dict[str, tuple[Path, dict]]:
@@ -94,9 +74,9 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
         if ev is not None:
             folder, d = ev
             rel = Path("..") / folder.relative_to(run_dir)
-            row["evidence"] = {
-                "image": str(rel / "image.jpg"), "map": str(rel / "map.png"),
-                "overlays": [str(rel / p.name) for p in sorted(folder.glob("segment_*.jpg"))],
+            row["evidence"] = {  # URLs, percent-encoded: a folder named "a #1" or "b%2" still loads
+                "image": _url(rel / "image.jpg"), "map": _url(rel / "map.png"),
+                "overlays": [_url(rel / p.name) for p in sorted(folder.glob("segment_*.jpg"))],
             }
             row["tea_thought"] = row["tea_thought"] or d.get("tea_thought")
         out.append(row)
@@ -118,7 +98,12 @@ def _thumb(episode, tick: int, folder: Path) -> str | None:
         folder.mkdir(parents=True, exist_ok=True)
         h = int(round(img.shape[0] * THUMB_W / img.shape[1]))
         cv2.imwrite(str(dst), cv2.resize(img, (THUMB_W, h), interpolation=cv2.INTER_AREA), [cv2.IMWRITE_JPEG_QUALITY, 80])
-    return f"frames/{folder.name}/{dst.name}"
+    return _url(Path("frames") / folder.name / dst.name)
+
+
+def _url(rel: Path | str) -> str:
+    """A relative path as a URL path: each part percent-encoded ("#", "%", "?", spaces, newlines...)."""
+    return "/".join(quote(part, safe="") if part != ".." else part for part in Path(rel).parts)
 
 
 def _tables_html(run_dir: Path) -> str:
@@ -127,9 +112,11 @@ def _tables_html(run_dir: Path) -> str:
     parts = []
     for t in build(load_runs([run_dir]), paper=True):
         head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
-        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>" for r in t.rows)
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>"
+                       for r in t.display_rows())
+        notes = "".join(f'<div class="muted">{html.escape(n)}</div>' for n in t.notes)
         parts.append(f'<details class="tbl"><summary>{html.escape(t.title)}</summary>'
-                     f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></details>")
+                     f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{notes}</details>")
     return "\n".join(parts)
 
 
@@ -155,6 +142,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     rows = []
     for d in episode_dirs(run_dir):
         row = episode_row(d)
+        row["key"] = d.name  # the folder (and step file) name; the id may differ from it
         steps = episode_steps(run_dir, d, report, root, frames)
         row["n_steps"] = len(steps)
         rows.append(row)
@@ -172,6 +160,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     case = run_dir / "case_study.png"
     if case.is_file():
         figs.append("../case_study.png")
+    figs = [_url(f) for f in figs]
     s = info["summary"]
     meta = {
         "name": s.get("name") or run_dir.name, "agent": s.get("agent"), "models": s.get("models"),
@@ -182,7 +171,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     }
     page = (_PAGE.replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
             .replace("__TABLES__", _tables_html(run_dir) if info["summary"] else "")
-            .replace("__FIGURES__", "".join(f'<img class="fig" src="{html.escape(f)}" alt="{html.escape(Path(f).stem)}">'
+            .replace("__FIGURES__", "".join(f'<a href="{html.escape(f)}"><img class="fig" src="{html.escape(f)}" '
+                                            f'alt="{html.escape(Path(f).stem)}" title="full size: click"></a>'
                                             for f in figs))
             .replace("__META__", _js_json(meta)).replace("__ROWS__", _js_json(rows)))
     index = report / "index.html"
@@ -190,7 +180,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     return index
 
 
-def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium") -> dict[str, Any]:
+def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium",
+               episode: str | None = None, full_page: bool = False) -> dict[str, Any]:
     """Open the page in headless Chromium (Playwright driving the system browser), click an episode (the first with
     an alarm) and its first alarm step, save a screenshot; returns the console errors and what was on the page."""
     from playwright.sync_api import sync_playwright
@@ -207,7 +198,7 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
         rows = page.locator("tr[data-episode]").count()
         # the first episode with an alarm (the interesting view), else the first one
         data = json.loads(page.locator("#rows").text_content() or "[]")
-        first = next((r["id"] for r in data if r.get("alarms")), None) or \
+        first = episode or next((r["id"] for r in data if r.get("alarms")), None) or \
             page.locator("tr[data-episode]").first.get_attribute("data-episode")
         steps = 0
         if click_first:
@@ -218,14 +209,34 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
                 alarm = page.locator("#timeline .tl.alarm")
                 (alarm.first if alarm.count() else page.locator("#steps .step[data-tick]").nth(min(3, steps - 1))).click()
                 page.wait_for_selector("#detail .detail-step")
+        # images that did not load (a path not percent-encoded, a file missing)
+        page.wait_for_load_state("load")
+        page.wait_for_function("() => [...document.images].every((i) => i.complete)")
+        images = page.locator("img").count()
+        broken = page.eval_on_selector_all("img", "ims => ims.filter(i => i.naturalWidth === 0)"
+                                                  ".map(i => i.getAttribute('src'))")
+        over = overflowing(page)
         Path(png).parent.mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(png), full_page=False)
+        page.screenshot(path=str(png), full_page=full_page)
         browser.close()
-    return {"errors": errors, "rows": rows, "first": first, "steps": steps}
+    return {"errors": errors, "rows": rows, "first": first, "steps": steps, "images": images,
+            "broken_images": broken, "overflow": over}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tea.report.html", description="Write RUN_DIR/report/index.html, "
+# every element of the episode list whose content is wider than its box (scrollWidth > clientWidth): cells that
+# clip their text, and the list's container when the table is wider than it (its last column cut off)
+OVERFLOW_JS = """() => [...document.querySelectorAll('#episodes-wrap, #episodes th, #episodes td')]
+  .filter((e) => e.scrollWidth > e.clientWidth + 0.5)
+  .map((e) => ({tag: e.tagName, text: e.textContent.slice(0, 40), scroll: e.scrollWidth, client: e.clientWidth}))"""
+
+
+def overflowing(page) -> list[dict[str, Any]]:
+    """Elements of the episode table that overflow their box, on a Playwright page showing the report."""
+    return page.evaluate(OVERFLOW_JS)
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.html") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description="Write RUN_DIR/report/index.html, "
                                  "a static episode browser (open it from disk).")
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--data", type=Path, help="the dataset root, for frames and labels (default: from config.yaml)")
@@ -236,13 +247,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         index = build_report(a.run_dir, frames=not a.no_frames, figures=not a.no_figures, data_root=a.data)
     except FileNotFoundError as e:
-        print(e)
+        print(e, file=sys.stderr)
         return 2
     print(index)
     if a.screenshot:
         res = screenshot(index, a.screenshot)
         print(f"{a.screenshot}: {res['rows']} episodes, {res['steps']} steps of {res['first']}, "
-              f"{len(res['errors'])} console errors")
+              f"{len(res['errors'])} console errors, {len(res['broken_images'])} broken images, "
+              f"{len(res['overflow'])} overflowing cells")
     return 0
 
 
@@ -254,15 +266,17 @@ _PAGE = r"""<!doctype html>
 body{font:14px/1.4 system-ui,-apple-system,Segoe UI,sans-serif;margin:0;color:#222;background:#fafaf7}
 header{padding:10px 18px;background:#2f4f3a;color:#fff} header h1{font-size:18px;margin:0 0 4px}
 header .kpi{display:inline-block;margin-right:18px} .standin{background:#c0392b;padding:1px 6px;border-radius:3px}
-main{display:grid;grid-template-columns:minmax(560px,42%) 1fr;gap:12px;padding:12px}
+main{display:grid;grid-template-columns:minmax(560px,46%) minmax(0,1fr);gap:12px;padding:12px}
 section{background:#fff;border:1px solid #ddd;border-radius:6px;padding:8px 10px;overflow:auto}
-#summary{grid-column:1/3} .fig{max-height:240px;margin:4px;border:1px solid #eee}
+#summary{grid-column:1/3} .fig{width:min(560px,100%);height:auto;margin:4px;border:1px solid #eee;vertical-align:top}
 #steps{max-height:46vh;overflow:auto}
 table{border-collapse:collapse;font-size:12.5px} th,td{padding:2px 6px;border-bottom:1px solid #eee;text-align:left}
 th{cursor:pointer;background:#f3f3ee;position:sticky;top:0} tr[data-episode]{cursor:pointer}
 tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
 .filters{display:flex;gap:6px;flex-wrap:wrap;margin-bottom:6px} .filters *{font-size:12.5px}
-#episodes-wrap{max-height:70vh;overflow:auto}
+#episodes-wrap{max-height:70vh;overflow-y:auto;overflow-x:hidden}
+#episodes{width:100%} #episodes th,#episodes td{padding:2px 4px;overflow-wrap:anywhere}
+#episodes td:nth-child(4),#episodes td:nth-child(n+6),#episodes th:nth-child(4),#episodes th:nth-child(n+6){text-align:right}
 .timeline{display:flex;flex-wrap:wrap;gap:2px;margin:6px 0}
 .tl{width:12px;height:22px;border-radius:2px;background:#bbb;position:relative;cursor:pointer}
 .tl.right{background:#5aa55a}.tl.wrong{background:#d9534f}.tl.alarm::after{content:"";position:absolute;left:3px;top:-6px;width:6px;height:6px;border-radius:3px;background:#f0ad4e}
@@ -358,15 +372,17 @@ function openEpisode(id) {
   document.querySelectorAll("tr[data-episode]").forEach((tr) => tr.classList.toggle("sel", tr.dataset.episode === id));
   $("#ep-head").textContent = "loading " + id + " ...";
   const old = document.getElementById("episode-script"); if (old) old.remove();
-  const s = el("script", {id: "episode-script", src: "episodes/" + encodeURIComponent(id) + ".js"});
+  const key = (ROWS.find((x) => x.id === id) || {}).key || id;
+  const s = el("script", {id: "episode-script", src: "episodes/" + encodeURIComponent(key) + ".js"});
   s.onerror = () => { $("#ep-head").textContent = id + ": its step file is missing (rebuild the report)"; };
   document.body.appendChild(s);
 }
 
-window.teaEpisodeLoaded = function (id, steps) {
+window.teaEpisodeLoaded = function (key, steps) {
+  const r = ROWS.find((x) => (x.key || x.id) === key) || {};
+  const id = r.id || key;
   if (id !== current) return;
   STEPS = steps;
-  const r = ROWS.find((x) => x.id === id) || {};
   $("#ep-head").textContent = id + ": " + (r.scene || "") + " / " + (r.ground || "-") + ", " + fmt(r.subtasks) +
     " subtasks, verdict " + fmt(r.type) + ", SR " + fmt(r.SR) + ", NE " + fmt(r.NE) + " m, " + steps.length + " steps";
   const tl = $("#timeline"); tl.textContent = "";
