@@ -16,4 +16,8 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
-    main()
+    from pathlib import Path
+
+    from tea.config_schema import run_hydra
+
+    run_hydra(main, str(Path(__file__).resolve().parent / "conf"))  # Hydra's composition errors: one line, exit 2

@@ -1,361 +1,549 @@
-"""The config's schema: types, choices and ranges of every key, checked right after composition (before anything
-is built), so a mistake stops the run with one line naming the key, the value and what is allowed.
+"""The config's schema, made from the code it configures, checked right after composition (before anything is
+built): a mistake stops the run with one line naming the key, the value and what is allowed.
 
-Why a schema table and not Hydra structured configs: our groups are YAML files with ``_target_`` leaves whose
-keys differ per backend, experiment overlays patch them, and Hydra's own type errors come as multi-line
-tracebacks. A ``Spec`` per key gives one readable line, and the same checks run when a test composes the config
-itself (``validate`` is called by ``tea.run.Runner``).
+Design. Every section is a pydantic model built from the code that consumes it, so a new parameter or field is
+known (and type-checked) the moment it exists in the code:
 
-``_target_`` leaves (vlm, llm, classifier, segmenter, agent, tracker) stay free-form: the keys we know are checked
-(``LEAF_SPECS``), and a key the target's constructor does not take is an error too (a typo such as
-``vlm.max_pixel=`` would otherwise surface only when the model is built).
+- ``_target_`` groups (vlm, llm, classifier, segmenter, agent, tracker, dataset.root): one model per target,
+  made from the target's ``__init__`` parameters (their annotations and defaults), cached per class. A key the
+  constructor does not take is an unknown key (with the closest known key), whichever option is selected;
+- ``tea`` / ``alarm`` from the ``tea.tea_module.TEAConfig`` dataclass, ``sim`` from ``tea.sim.SimConfig`` and
+  its ``Footprint``, ``generation`` from ``tea.vlm.base.GenerationConfig``, ``planner`` / ``decider`` from the
+  ``Planner`` / ``DecisionMaker`` signatures, ``dataset`` from ``tea.data.a2a.load_dataset``;
+- the few leaves no component takes (name, workers, shard, cache, evidence, preflight, ...) are declared below.
+
+Annotations give the types (bool, int, float and str strictly: ``"1"`` is no integer, ``1`` no boolean);
+``REFINE`` adds what an annotation cannot say (ranges, choices), keyed by the parameter it refines: a refinement
+naming a parameter that no longer exists fails when the schema is built, so the two cannot drift apart either.
+
+Why pydantic and not Hydra structured configs in a ConfigStore: OmegaConf's types have no ranges or choices
+(``Literal``), its errors are multi-line tracebacks raised during composition, and per-backend ``_target_``
+nodes would need a schema file per option kept beside the YAML. A pydantic model built from the signature is
+the code's own declaration, with ranges, choices and unknown-key errors, and gives one line per mistake.
+
+Hydra itself refuses an override of a key that is not in the composed config (its advice: add ``+``);
+``run_hydra`` turns that into the same one-line error, with the closest known key.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import functools
 import importlib
 import inspect
-import math
-from dataclasses import dataclass
-from typing import Any, Mapping
+import os
+import re
+import sys
+import types
+import typing
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
 
+import annotated_types as at
 from omegaconf import DictConfig, ListConfig, OmegaConf
+from pydantic import AfterValidator, AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError, create_model
 
 from tea.errors import ConfigError
 
-_MISSING = object()
+_NONE = type(None)
+_HYDRA_KEYS = ("_target_", "_recursive_", "_convert_", "_partial_", "_args_")
 
 
-@dataclass(frozen=True)
-class Spec:
-    """What one key may hold. ``kind``: int | float | str | bool | list | node (a mapping) | any."""
-
-    kind: str
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    choices: tuple[Any, ...] | None = None
-    optional: bool = False  # None allowed
-    item: "Spec | None" = None  # list items
-    length: int | None = None  # exact list length
-    or_node: bool = False  # a mapping (a _target_ generator node) is also fine
-
-    def allowed(self) -> str:
-        if self.choices is not None:
-            s = "one of " + ", ".join(repr(c) for c in self.choices)
-        elif self.kind in ("int", "float"):
-            what = "an integer" if self.kind == "int" else "a number"
-            if self.lo is not None and self.hi is not None:
-                s = f"{what} in {'(' if self.lo_open else '['}{_n(self.lo)}, {_n(self.hi)}{')' if self.hi_open else ']'}"
-            elif self.lo is not None:
-                s = f"{what} {'>' if self.lo_open else '>='} {_n(self.lo)}"
-            elif self.hi is not None:
-                s = f"{what} {'<' if self.hi_open else '<='} {_n(self.hi)}"
-            else:
-                s = what
-        elif self.kind == "list":
-            s = "a list" + (f" of {self.length}" if self.length else "")
-            if self.item is not None:
-                s += f" of {self.item.allowed().removeprefix('a ').removeprefix('an ')}s"
-        elif self.kind == "bool":
-            s = "true or false"
-        elif self.kind == "str":
-            s = "a string"
-        elif self.kind == "node":
-            s = "a mapping"
-        else:
-            s = "any value"
-        if self.or_node:
-            s += " (or a _target_ node)"
-        return s + (" or null" if self.optional else "")
-
-    def problem(self, v: Any) -> bool:
-        """True when ``v`` does not fit."""
-        if v is None:
-            return not self.optional
-        if self.or_node and isinstance(v, (dict, DictConfig)):
-            return False
-        if self.choices is not None:
-            return v not in self.choices
-        k = self.kind
-        if k == "bool":
-            return not isinstance(v, bool)
-        if k == "int":
-            if isinstance(v, bool) or not isinstance(v, int):
-                return True
-            return self._out_of_range(v)
-        if k == "float":
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                return True
-            return self._out_of_range(float(v))
-        if k == "str":
-            return not isinstance(v, str)
-        if k == "list":
-            if not isinstance(v, (list, tuple, ListConfig)):
-                return True
-            if self.length is not None and len(v) != self.length:
-                return True
-            return self.item is not None and any(self.item.problem(x) for x in v)
-        if k == "node":
-            return not isinstance(v, (dict, DictConfig))
-        return False
-
-    def _out_of_range(self, x: float) -> bool:
-        if self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo)):
-            return True
-        if self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi)):
-            return True
-        return False
+class Allowed(str):
+    """``Annotated`` metadata: what the message says is allowed, where the type alone would not say it well."""
 
 
-def _n(x: float) -> str:
-    return str(int(x)) if float(x).is_integer() else str(x)
+class UnknownKeyError(ConfigError):
+    """A key no schema knows: names the closest known key."""
+
+    def __init__(self, key: str, value: object, known: Iterable[str] = (), more: int = 0, hint: str | None = None):
+        if hint is None:
+            close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]}?" if close else "no such setting"
+        super().__init__(key, value, hint, more)
+        extra = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+        self.args = (f"config error: unknown key {key} ({hint}){extra}",)
 
 
-def Int(lo=None, hi=None, **kw) -> Spec:  # noqa: N802 - reads like a type in the tables below
-    return Spec("int", lo=lo, hi=hi, **kw)
+# ----------------------------------------------------------------------------- types
+
+def Choice(*values: Any) -> Any:  # noqa: N802 - reads like a type
+    return Literal.__getitem__(tuple(values))
 
 
-def Float(lo=None, hi=None, **kw) -> Spec:  # noqa: N802
-    return Spec("float", lo=lo, hi=hi, **kw)
-
-
-def Choice(*choices, optional=False) -> Spec:  # noqa: N802
-    return Spec("any", choices=tuple(choices), optional=optional)
-
-
-STR, BOOL, ANY = Spec("str"), Spec("bool"), Spec("any")
-OPT_STR = Spec("str", optional=True)
-UNIT = Float(0, 1)  # thresholds and shares
-RATIO = Float(0, 1, lo_open=True)  # zone ratios: (0, 1]
-BGR = Spec("list", item=Int(0, 255), length=3)
-
-
-def top_schema() -> dict[str, Any]:
-    """The keys of conf/config.yaml and of the non-_target_ groups (dataset, alarm). Nested dicts are sections."""
-    from tea.data.synth.gt import ROBOTS
-    from tea.evaluate import PROTOCOLS
-    from tea.loop import MODES
-    from tea.tea_module import ALARM_RULES, BOTH_POLICIES, UNLISTED_POLICIES
-    from tea.types import AGENT_ACTIONS, SCENES
-
-    return {
-        "name": STR,
-        "out_dir": STR,
-        "sweep_name": STR,
-        "seed": Int(),
-        "mode": Choice(*MODES),
-        "protocol": Choice(*sorted(PROTOCOLS)),
-        "workers": Int(1),
-        "resume": BOOL,
-        "progress": BOOL,
-        "cache": {"enabled": BOOL, "dir": STR},
-        "generation": {
-            "temperature": Float(0),
-            "max_tokens": Int(1),
-            "top_p": Float(0, 1, lo_open=True, optional=True),
-            "seed": Int(optional=True),
-        },
-        "planner": {"max_attempts": Int(1)},
-        "decider": {
-            "max_attempts": Int(1),
-            "fallback_action": Choice(*AGENT_ACTIONS, optional=True),
-            "premature_stop": Choice("reask", "allow"),
-        },
-        "tea": {
-            "tau_a": UNIT,
-            "c_u": BGR,
-            "c_plus": BGR,
-            "c_minus": BGR,
-            "alpha": UNIT,
-            "robot_identity": STR,
-            "t_z": RATIO,
-            "b_z": RATIO,
-            "h_z": RATIO,
-            "unlisted": Choice(*UNLISTED_POLICIES),
-            "in_both": Choice(*BOTH_POLICIES),
-            "draw_zone_in_map": BOOL,
-            "max_attempts": Int(1),
-        },
-        "alarm": {"rule": Choice(*ALARM_RULES), "tau_plus": UNIT, "tau_minus": UNIT},
-        "metrics": {"gt_robot": Choice(*ROBOTS)},
-        "evidence": {"save": Choice("alarm", "tea", "none"), "max_per_episode": Int(0)},
-        "preflight": {"enabled": BOOL, "check_server": BOOL, "timeout_s": Float(0, lo_open=True)},
-        "dataset": {
-            "root": Spec("str", or_node=True),
-            "scenes": Spec("list", item=Choice(*SCENES), optional=True),
-            "ids": Spec("list", item=STR, optional=True),
-            "limit": Int(1, optional=True),
-            "ground_file": OPT_STR,
-        },
-    }
-
-
-_OPENAI = {
-    "model": STR,
-    "base_url": OPT_STR,
-    "api_key_env": OPT_STR,
-    "timeout_s": Float(0, lo_open=True),
-    "max_retries": Int(0),
-    "backoff_s": Float(0),
-    "backoff_max_s": Float(0),
-    "backoff_jitter": Float(0),
-    "image_format": Choice("png", "jpeg", "jpg"),
-    "jpeg_quality": Int(1, 100),
-    "image_detail": Choice("low", "high", "auto", optional=True),
-    "max_tokens_field": STR,
-    "extra_body": Spec("node", optional=True),
-    "batch_concurrency": Int(1),
-    "name": OPT_STR,
-}
+UNIT = (at.Ge(0), at.Le(1))  # thresholds and shares
+RATIO = (at.Gt(0), at.Le(1))  # zone sizes: (0, 1]
+POS = (at.Gt(0),)
+NONNEG = (at.Ge(0),)
+ONE_UP = (at.Ge(1),)
+BYTE = (at.Ge(0), at.Le(255))  # colour channels
 _DTYPES = ("auto", "bfloat16", "float16", "float32", "bf16", "fp16", "fp32")
-LEAF_SPECS: dict[str, dict[str, Spec]] = {
-    "tea.vlm.openai_backend.OpenAIChatModel": _OPENAI,
-    "tea.vlm.hf.HFChatModel": {
-        "model": STR,
-        "revision": OPT_STR,
-        "dtype": Choice(*_DTYPES),
-        "attn_implementation": Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager", optional=True),
-        "batch_size": Int(1),
-        "min_pixels": Int(1, optional=True),
-        "max_pixels": Int(1, optional=True),
-        "trust_remote_code": BOOL,
-        "allow_download": BOOL,
-    },
-    "tea.vlm.heuristic.HeuristicVLM": {"noise": Float(0), "analysis_width": Int(16), "horizon": UNIT},
-    "tea.segment.sam2.Sam2Segmenter": {
-        "dtype": Choice(*_DTYPES),
-        "allow_download": BOOL,
-        "points_per_side": Int(1),
-        "points_per_batch": Int(1),
-        "pred_iou_thresh": UNIT,
-        "stability_score_thresh": UNIT,
-        "box_nms_thresh": UNIT,
-        "crop_n_layers": Int(0),
-        "crop_nms_thresh": UNIT,
-        "crop_overlap_ratio": Float(0, 1, hi_open=True),
-        "crop_n_points_downscale_factor": Int(1),
-        "min_mask_region_area": Int(0),
-        "multimask_output": BOOL,
-        "max_masks": Int(1, optional=True),
-    },
-    "tea.segment.superpixel.SuperpixelSegmenter": {
-        "algorithm": Choice("slic", "slico", "mslic", "seeds"),
-        "region_size": Int(1),
-        "iterations": Int(1),
-        "scale": RATIO,
-        "min_region_frac": UNIT,
-        "max_regions": Int(1, optional=True),
-    },
-    "tea.segment.zone.ZoneSegmenter": {"t_z": RATIO, "b_z": RATIO, "h_z": RATIO},
-    "tea.agent.FixedAgent": {},  # action: checked below against the agent actions
-    "tea.agent.AgriVLNAgent": {"tea": BOOL},
-    "tea.track.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared")},
-}
-# keys the model registry takes out of a role's config before instantiation (tea.vlm.registry)
-_REGISTRY_KEYS = ("cache_dir", "cache", "batching")  # taken out by tea.vlm.registry before instantiation
-LEAF_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker")
 
 
-def _get(cfg: DictConfig, key: str) -> Any:
-    """The resolved value at a dotted key, ``_MISSING`` when absent; an unresolvable value is a config error."""
-    try:
-        if OmegaConf.select(cfg, key, default=_MISSING, throw_on_resolution_failure=False) is _MISSING:
-            return _MISSING
-        return OmegaConf.select(cfg, key, throw_on_resolution_failure=True)
-    except Exception as e:  # e.g. ${oc.env:...} without a default, a typo in an interpolation
-        raise ConfigError(key, OmegaConf.select(cfg, key, throw_on_resolution_failure=False),
-                          f"its value does not resolve ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+def _check_shard(v: str) -> str:
+    from tea.shard import parse_shard
 
-
-def _plain(v: Any) -> Any:
-    if isinstance(v, (DictConfig, ListConfig)):
-        return OmegaConf.to_container(v, resolve=True)
+    parse_shard(v)  # ValueError: reported as a pydantic error on shard
     return v
 
 
-def _check_section(cfg: DictConfig, prefix: str, schema: Mapping[str, Any], out: list[ConfigError]) -> None:
-    for k, spec in schema.items():
-        key = f"{prefix}{k}"
-        v = _get(cfg, key)
-        if v is _MISSING:
-            continue  # defaults come from code; a missing optional section is not an error
-        if isinstance(spec, Mapping):
-            if not isinstance(v, DictConfig):
-                out.append(ConfigError(key, _plain(v), "a section with keys " + ", ".join(spec)))
-                continue
-            _check_section(cfg, key + ".", spec, out)
-        elif spec.problem(v):
-            out.append(ConfigError(key, _plain(v), spec.allowed()))
+def _strict(tp: Any) -> Any:
+    """The annotation as pydantic should check a config value: scalars strict, paths as strings, sequences as
+    lists, callables and exceptions (only code passes those) left out."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is bool:
+        return Annotated[bool, Strict()]
+    if tp is int:
+        return Annotated[int, Strict()]
+    if tp is float:
+        return Annotated[float, Strict(), AllowInfNan(False)]
+    if tp is str or tp in (Path, os.PathLike) or origin is os.PathLike:
+        return Annotated[str, Strict()]
+    if origin is Annotated:
+        return Annotated[(_strict(args[0]), *tp.__metadata__)]
+    if origin in (Union, types.UnionType):
+        kept = [a for a in args if not _code_only(a)]
+        return Union[tuple(dict.fromkeys(_strict(a) for a in kept))]
+    if origin in (list, Sequence, Iterable, tuple) and args:
+        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+            return tuple[tuple(_strict(a) for a in args)]
+        return list[_strict(args[0])]
+    if origin in (dict, Mapping):
+        return dict[str, Any] if not args else dict[_strict(args[0]), args[1] if args[1] is Any else _strict(args[1])]
+    return tp
 
 
-def _target_params(target: str) -> set[str] | None:
-    """Keyword names the target's constructor takes; None when it takes **kwargs or cannot be imported cheaply."""
-    if not target.startswith("tea."):
-        return None
+def _code_only(tp: Any) -> bool:
+    return (isinstance(tp, type) and issubclass(tp, BaseException)) or typing.get_origin(tp) is Callable \
+        or tp is Callable
+
+
+def _constrain(tp: Any, meta: tuple) -> Any:
+    """Apply range metadata to the numbers inside ``tp`` (through Optional, unions, lists and tuples)."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Annotated:
+        base = args[0]
+        if base in (int, float):
+            return Annotated[(base, *tp.__metadata__, *meta)]
+        return Annotated[(_constrain(base, meta), *tp.__metadata__)]
+    if origin in (Union, types.UnionType):
+        return Union[tuple(a if a is _NONE else _constrain(a, meta) for a in args)]
+    if origin is list:
+        return list[_constrain(args[0], meta)]
+    if origin is tuple:
+        return tuple[tuple(a if a is Ellipsis else _constrain(a, meta) for a in args)]
+    if tp in (int, float):
+        return Annotated[(tp, *meta)]
+    raise TypeError(f"cannot apply {meta} to {tp}")
+
+
+def is_checked(tp: Any) -> bool:
+    """False when some value of the leaf would pass unchecked (``Any`` somewhere a config value sits)."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any or tp is object:
+        return False
+    if origin is Annotated:
+        return is_checked(args[0])
+    if origin in (Union, types.UnionType, list, tuple):
+        return all(is_checked(a) for a in args if a is not Ellipsis)
+    return True  # dict[str, Any] (extra_body): a mapping of the server's own settings, checked as a mapping
+
+
+def allowed(tp: Any) -> str:
+    """What ``tp`` allows, in words: 'an integer >= 1', 'one of 'a', 'b'', 'a list of 3 integers in [0, 255]'."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Annotated:
+        meta = tp.__metadata__
+        for m in meta:
+            if isinstance(m, Allowed):
+                return str(m)
+        return allowed(args[0]) + _range(meta)
+    if origin in (Union, types.UnionType):
+        parts = [allowed(a) for a in args if a is not _NONE]
+        return " or ".join(parts) + (" or null" if _NONE in args else "")
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if origin is list:
+        return "a list of " + _plural(allowed(args[0]))
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return "a list of " + _plural(allowed(args[0]))
+        return f"a list of {len(args)} " + _plural(allowed(args[0]))
+    if origin is dict or tp is dict:
+        return "a mapping"
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return "a section with keys " + ", ".join(tp.model_fields)
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string", _NONE: "null"}.get(
+        tp, getattr(tp, "__name__", str(tp)))
+
+
+def _range(meta: tuple) -> str:
+    lo = hi = None
+    for m in meta:
+        if isinstance(m, (at.Ge, at.Gt)):
+            lo = m
+        elif isinstance(m, (at.Le, at.Lt)):
+            hi = m
+    n = lambda m: _num(getattr(m, "ge", getattr(m, "gt", getattr(m, "le", getattr(m, "lt", None)))))  # noqa: E731
+    if lo is not None and hi is not None:
+        return f" in {'[' if isinstance(lo, at.Ge) else '('}{n(lo)}, {n(hi)}{']' if isinstance(hi, at.Le) else ')'}"
+    if lo is not None:
+        return f" {'>=' if isinstance(lo, at.Ge) else '>'} {n(lo)}"
+    if hi is not None:
+        return f" {'<=' if isinstance(hi, at.Le) else '<'} {n(hi)}"
+    return ""
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else str(x)
+
+
+def _plural(s: str) -> str:
+    for one, many in (("an integer", "integers"), ("a number", "numbers"), ("a string", "strings"),
+                      ("true or false", "booleans")):
+        if s.startswith(one):
+            return many + s[len(one):]
+    return "values, each " + s
+
+
+# ----------------------------------------------------------------------------- sections from the code
+
+# What an annotation cannot say. A tuple of annotated_types constraints narrows the annotated numbers; anything
+# else replaces the annotation. Keyed by section (or _target_) and the parameter / field it refines.
+def _refinements() -> dict[str, dict[str, Any]]:
+    from tea.data.synth.gt import ROBOTS
+    from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES
+    from tea.tea_module import ALARM_RULES, BOTH_POLICIES, SPECULATIVE, UNLISTED_POLICIES
+    from tea.types import AGENT_ACTIONS, SCENES
+
+    tea_section = {
+        "tau_a": UNIT, "c_u": BYTE, "c_plus": BYTE, "c_minus": BYTE, "alpha": UNIT, "t_z": RATIO, "b_z": RATIO,
+        "h_z": RATIO, "unlisted": Choice(*UNLISTED_POLICIES), "in_both": Choice(*BOTH_POLICIES), "max_attempts": ONE_UP,
+        "speculative": Union[Choice(*SPECULATIVE), Annotated[bool, Strict()]],  # true / false: always / off
+        "pool_workers": NONNEG,
+    }
+    return {
+        "tea": tea_section,
+        "alarm": {"rule": Choice(*ALARM_RULES), "tau_plus": UNIT, "tau_minus": UNIT},
+        "generation": {"temperature": NONNEG, "max_tokens": ONE_UP, "top_p": RATIO},
+        "planner": {"max_attempts": ONE_UP},
+        "decider": {"max_attempts": ONE_UP, "fallback_action": Union[Choice(*AGENT_ACTIONS), None],
+                    "premature_stop": Choice("reask", "allow")},
+        "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP},
+        "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
+                "time_limit_factor": POS, "success_distance": POS, "early_stop_lookahead": NONNEG,
+                "spl_reference": Choice(*SPL_REFERENCES)},
+        "sim.footprint": {"front": NONNEG, "back": NONNEG, "width": POS},
+        "tea.vlm.openai_backend.OpenAIChatModel": {
+            "timeout_s": POS, "max_retries": NONNEG, "backoff_s": NONNEG, "backoff_max_s": NONNEG,
+            "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": (at.Ge(1), at.Le(100)),
+            "image_detail": Union[Choice("low", "high", "auto"), None], "temperature": NONNEG, "max_tokens": ONE_UP,
+            "batch_concurrency": ONE_UP, "max_concurrency": ONE_UP, "transport": Choice("sdk", "http"),
+        },
+        "tea.vlm.hf.HFChatModel": {
+            "dtype": Choice(*_DTYPES),
+            "device_map": Union[Annotated[str, Strict()], dict[str, Union[Annotated[int, Strict()], Annotated[str, Strict()]]]],
+            "attn_implementation": Union[Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager"), None],
+            "batch_size": ONE_UP, "max_wait_ms": NONNEG, "min_pixels": ONE_UP, "max_pixels": ONE_UP,
+            "temperature": NONNEG, "max_tokens": ONE_UP,
+        },
+        "tea.vlm.heuristic.HeuristicVLM": {
+            **{k: UNIT for k in ("centre_tol", "rotate_tol", "reach_area", "reach_bottom", "see_area", "near_area",
+                                 "near_bottom", "strict_bottom", "open_frac", "block_frac", "clear_frac", "clear_minus",
+                                 "tall_frac", "object_frac", "horizon")},
+            "firm_factor": POS, "colour_dist": NONNEG, "lightness_weight": NONNEG, "diff_thr": NONNEG,
+            "label_box": NONNEG, "c_plus": BYTE, "c_minus": BYTE, "t_z": RATIO, "b_z": RATIO, "h_z": RATIO,
+            "analysis_width": (at.Ge(16),), "noise": NONNEG,
+        },
+        "tea.segment.sam2.Sam2Segmenter": {
+            "dtype": Choice(*_DTYPES), "points_per_side": ONE_UP, "points_per_batch": ONE_UP, "pred_iou_thresh": UNIT,
+            "stability_score_thresh": UNIT, "box_nms_thresh": UNIT, "crop_n_layers": NONNEG, "crop_nms_thresh": UNIT,
+            "crop_overlap_ratio": (at.Ge(0), at.Lt(1)), "crop_n_points_downscale_factor": ONE_UP,
+            "min_mask_region_area": NONNEG, "max_masks": ONE_UP, "encoder_batch_size": ONE_UP,
+            "encoder_max_wait_ms": NONNEG,
+        },
+        "tea.segment.superpixel.SuperpixelSegmenter": {
+            "algorithm": Choice("slic", "slico", "mslic", "seeds"), "region_size": ONE_UP, "ruler": POS,
+            "iterations": ONE_UP, "num_superpixels": ONE_UP, "seeds_levels": ONE_UP, "seeds_prior": NONNEG,
+            "seeds_histogram_bins": ONE_UP, "min_element_size": NONNEG, "scale": RATIO, "blur": NONNEG,
+            "merge_threshold": NONNEG, "texture_weight": NONNEG, "min_region_frac": UNIT, "max_regions": ONE_UP,
+        },
+        "tea.segment.zone.ZoneSegmenter": {"t_z": RATIO, "b_z": RATIO, "h_z": RATIO},
+        "tea.agent.FixedAgent": {"action": Choice(*AGENT_ACTIONS)},
+        "tea.agent.AgriVLNAgent": {"speculative_threads": ONE_UP},
+        "tea.track.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared"), "images": NONNEG,
+                                   "init_timeout": POS},
+        "tea.data.synth.generate.ensure_synthetic": {"episodes_per_scene": ONE_UP, "workers": ONE_UP,
+                                                     "jpeg_quality": (at.Ge(1), at.Le(100)),
+                                                     "scenes": Union[list[Choice(*SCENES)], None],
+                                                     "robots": Union[list[Choice(*ROBOTS)], None]},
+    }
+
+
+@functools.cache
+def _refine() -> dict[str, dict[str, Any]]:
+    return _refinements()
+
+
+# filled in by the code, never by the config: the agent's components (tea.build.build_agent)
+_INJECTED = ("components",)
+
+
+def _fields(where: str, entries: Iterable[tuple[str, Any, Any]], extra: Mapping[str, Any] | None = None) -> dict:
+    """pydantic field definitions from (name, annotation, default) triples, refined by ``REFINE[where]``."""
+    refine = dict(_refine().get(where, {}))
+    out: dict[str, Any] = {}
+    for name, tp, default in entries:
+        tp = _strict(tp)
+        if name in refine:
+            r = refine.pop(name)
+            tp = _constrain(tp, r) if isinstance(r, tuple) else r
+        out[name] = (tp, default)
+    for name, tp in (extra or {}).items():
+        if name in refine:
+            r = refine.pop(name)
+            tp = _constrain(tp, r) if isinstance(r, tuple) else r
+        out[name] = (tp, None)
+    if refine:  # the code renamed or dropped a parameter the schema still refines
+        raise TypeError(f"config schema: {where} has no parameter(s) {sorted(refine)}")
+    return out
+
+
+def dataclass_entries(cls: type, only: Iterable[str] | None = None, skip: Iterable[str] = ()) -> list:
+    hints = typing.get_type_hints(cls)
+    keep = set(only) if only is not None else None
+    return [(f.name, hints[f.name], None) for f in dataclasses.fields(cls)
+            if (keep is None or f.name in keep) and f.name not in set(skip)]
+
+
+def signature_entries(fn: Callable, skip: Iterable[str] = ()) -> tuple[list, bool]:
+    """(name, annotation, default) of ``fn``'s keyword parameters, and whether it takes ``**kwargs``."""
+    skip = {*_INJECTED, *skip}
+    target = fn.__init__ if isinstance(fn, type) else fn
+    hints = typing.get_type_hints(target)
+    out, var_kw = [], False
+    for p in inspect.signature(fn).parameters.values():
+        if p.kind is inspect.Parameter.VAR_KEYWORD:
+            var_kw = True
+        elif p.kind is not inspect.Parameter.VAR_POSITIONAL and p.name not in skip:
+            out.append((p.name, hints.get(p.name, Any), None))
+    return out, var_kw
+
+
+def _model(name: str, fields: dict) -> type[BaseModel]:
+    m = create_model(name, __config__=ConfigDict(extra="forbid", arbitrary_types_allowed=True), **fields)
+    m.__tea_types__ = {k: v[0] for k, v in fields.items()}
+    return m
+
+
+@functools.cache
+def target_model(target: str) -> type[BaseModel] | None:
+    """The model of one ``_target_`` node (its constructor's parameters); None when the target does not import
+    (pre-flight builds it and reports that failure there)."""
     mod, _, name = target.rpartition(".")
     try:
         obj = getattr(importlib.import_module(mod), name)
-        sig = inspect.signature(obj)
     except Exception:
-        return None  # preflight builds it and reports a failure there
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values()):
         return None
-    return {p for p in sig.parameters if p != "self"}
+    where = f"{getattr(obj, '__module__', mod)}.{name}"
+    entries, var_kw = signature_entries(obj)
+    extra: dict[str, Any] = {}
+    if where == "tea.data.synth.generate.ensure_synthetic":  # **kw: the generator's own parameters
+        from tea.data.synth.generate import SynthParams
+
+        extra = {n: _strict(t) for n, t, _ in dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))}
+        extra |= {"workers": Annotated[int, Strict()], "progress": Annotated[bool, Strict()]}
+    elif var_kw:
+        return None  # takes anything: its constructor checks
+    if where.startswith("tea.vlm."):  # taken out by tea.vlm.registry before instantiation
+        from tea.vlm.registry import build_models
+
+        reg = {n: _strict(t) for n, t, _ in signature_entries(build_models)[0] if n in ("cache_dir", "cache")}
+        extra |= {**{n: Union[t, None] for n, t in reg.items()}, "batching": Union[Annotated[bool, Strict()], None]}
+    return _model(name, _fields(where, entries, extra))
 
 
-def _check_leaf(cfg: DictConfig, group: str, out: list[ConfigError]) -> None:
-    node = _get(cfg, group)
-    if node is _MISSING or node is None:
-        return
-    if not isinstance(node, DictConfig):
-        out.append(ConfigError(group, _plain(node), "a config group node"))
-        return
-    if "_target_" not in node:
-        return  # llm/classifier "same": the VLM's config
-    target = node._target_
-    if not isinstance(target, str):
-        out.append(ConfigError(f"{group}._target_", target, "a dotted class path"))
-        return
-    _check_section(cfg, group + ".", LEAF_SPECS.get(target, {}), out)
-    if target == "tea.agent.FixedAgent":
-        from tea.types import AGENT_ACTIONS
+@functools.cache
+def root_model() -> type[BaseModel]:
+    """conf/config.yaml's sections, from the code that takes them (the _target_ groups are checked apart)."""
+    from tea.data.a2a import load_dataset
+    from tea.decide import DecisionMaker
+    from tea.evaluate import PROTOCOLS
+    from tea.loop import MODES
+    from tea.plan import Planner
+    from tea.sim.footprint import Footprint
+    from tea.sim.simulator import SimConfig
+    from tea.sweep import OBJECTIVES, TEA_OBJECTIVES
+    from tea.tea_module import TEAConfig
+    from tea.vlm.base import GenerationConfig
 
-        a = _get(cfg, f"{group}.action")
-        if a is not _MISSING and a not in AGENT_ACTIONS:
-            out.append(ConfigError(f"{group}.action", a, "one of " + ", ".join(map(repr, AGENT_ACTIONS))))
-    params = _target_params(target)
-    if params is not None:
-        extra = set(_REGISTRY_KEYS) if group in ("vlm", "llm", "classifier") else set()
-        extra |= {"components"} if group == "agent" else set()
-        for k in node:
-            if str(k).startswith("_") or k in params or k in extra:
-                continue
-            out.append(ConfigError(f"{group}.{k}", _plain(node.get(k)),
-                                   f"no such setting for {target} (known: {', '.join(sorted(params))})"))
-    if target == "tea.vlm.hf.HFChatModel":
-        lo, hi = _get(cfg, f"{group}.min_pixels"), _get(cfg, f"{group}.max_pixels")
-        if isinstance(lo, int) and isinstance(hi, int) and lo > hi:
-            out.append(ConfigError(f"{group}.min_pixels", lo, f"at most {group}.max_pixels ({hi})"))
+    S, B, I = Annotated[str, Strict()], Annotated[bool, Strict()], Annotated[int, Strict()]  # noqa: N806
+    F = Annotated[float, Strict(), AllowInfNan(False)]  # noqa: N806
+    alarm_keys = ("rule", "tau_plus", "tau_minus")
+    footprint = _model("footprint", _fields("sim.footprint", dataclass_entries(Footprint)))
+    sim = _fields("sim", dataclass_entries(SimConfig, skip=("footprint",)))
+    sim["footprint"] = (footprint, None)
+    sim["run_suffix"] = (dict[Choice(*MODES), S], None)  # naming only: appended to the default run name
+    dataset = _fields("dataset", [e for e in signature_entries(load_dataset, skip=("root", "on_error", "check_frames"))[0]])
+    dataset["root"] = (Annotated[Union[S, dict[str, Any]], Allowed("a path or a _target_ node")], None)
+    sections = {
+        "tea": _fields("tea", dataclass_entries(TEAConfig, skip=alarm_keys)),
+        "alarm": _fields("alarm", dataclass_entries(TEAConfig, only=alarm_keys)),
+        "generation": _fields("generation", dataclass_entries(GenerationConfig)),
+        "planner": _fields("planner", signature_entries(Planner, skip=("model", "gen"))[0]),
+        "decider": _fields("decider", signature_entries(DecisionMaker, skip=("model", "gen"))[0]),
+        "sim": sim,
+        "dataset": dataset,
+        # read by tea.run / tea.build / tea.preflight directly (no component takes them as parameters)
+        "cache": {"enabled": (B, None), "dir": (S, None)},
+        "metrics": {"gt_robot": (_refine()["sim"]["robot"], None)},
+        "evidence": {"save": (Choice("alarm", "tea", "none"), None), "max_per_episode": (_constrain(I, NONNEG), None)},
+        "preflight": {"enabled": (B, None), "check_server": (B, None), "timeout_s": (_constrain(F, POS), None)},
+    }
+    top = {k: (_model(k, v), None) for k, v in sections.items()}
+    top |= {
+        "name": (S, None), "out_dir": (S, None), "sweep_name": (S, None), "seed": (I, None),
+        "objective": (Choice(*OBJECTIVES, *TEA_OBJECTIVES), None),
+        "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
+        "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
+        "shard": (Union[Annotated[S, AfterValidator(_check_shard), Allowed("'i/n' with 0 <= i < n")], None], None),
+        "resume": (B, None), "progress": (B, None),
+    }
+    top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by target_model
+    return _model("config", top)
+
+
+TARGET_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker")
+
+
+# ----------------------------------------------------------------------------- checking
+
+def _resolved(cfg: DictConfig) -> dict[str, Any]:
+    """The config as plain values; an unresolvable value is a config error naming its key."""
+    try:
+        return OmegaConf.to_container(cfg, resolve=True)
+    except Exception:
+        pass
+    for key in leaf_keys(cfg):
+        try:
+            OmegaConf.select(cfg, key, throw_on_resolution_failure=True)
+        except Exception as e:  # e.g. ${oc.env:...} without a default, a typo in an interpolation
+            raw = OmegaConf.select(cfg, key, throw_on_resolution_failure=False)
+            raise ConfigError(key, raw, f"its value does not resolve ({type(e).__name__}: {str(e).splitlines()[0]})") \
+                from None
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def leaf_keys(cfg: Any, prefix: str = "") -> list[str]:
+    """Dotted keys of every leaf (a list is one leaf; an empty mapping has none)."""
+    out: list[str] = []
+    items = cfg.items_ex(resolve=False) if isinstance(cfg, DictConfig) else cfg.items()
+    for k, v in items:
+        key = f"{prefix}{k}"
+        if isinstance(v, (DictConfig, dict)) and not (isinstance(v, DictConfig) and v._is_none()):
+            out += leaf_keys(v, key + ".")
+        else:
+            out.append(key)
+    return out
+
+
+def _at(d: Any, path: Sequence[str]) -> Any:
+    for p in path:
+        d = d.get(p) if isinstance(d, dict) else None
+    return d
+
+
+def _errors(model: type[BaseModel], data: dict, prefix: str, known: list[str]) -> list[ConfigError]:
+    try:
+        model.model_validate(data)
+        return []
+    except ValidationError as e:
+        raw = e.errors()
+    out, seen = [], set()
+    for err in raw:
+        m, path, tp = model, [], None
+        for part in err["loc"]:  # walk the models; the key is the deepest model field (not a list index)
+            if not (isinstance(m, type) and issubclass(m, BaseModel)) or part not in m.__tea_types__:
+                break
+            path.append(str(part))
+            tp = m.__tea_types__[part]
+            m = tp
+        key = prefix + ".".join(path)
+        if err["type"] == "extra_forbidden":
+            key = prefix + ".".join(map(str, err["loc"]))
+            if key not in seen:
+                seen.add(key)
+                out.append(UnknownKeyError(key, _plain_value(err.get("input")), known))
+            continue
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append(ConfigError(key, _at(data, path), allowed(tp) if tp is not None else err["msg"]))
+    return out
+
+
+def _plain_value(v: Any) -> Any:
+    return OmegaConf.to_container(v) if isinstance(v, (DictConfig, ListConfig)) else v
+
+
+def known_keys(plain: Mapping[str, Any]) -> list[str]:
+    """Every key the schema knows for this config (its selected _target_ nodes' parameters included)."""
+    def walk(m: type[BaseModel], prefix: str) -> list[str]:
+        out = []
+        for k, tp in m.__tea_types__.items():
+            if isinstance(tp, type) and issubclass(tp, BaseModel):
+                out += walk(tp, f"{prefix}{k}.")
+            out.append(f"{prefix}{k}")
+        return out
+
+    keys = walk(root_model(), "")
+    for key, node in _target_nodes(plain):
+        tm = target_model(str(node["_target_"])) if isinstance(node.get("_target_"), str) else None
+        if tm is not None:
+            keys += walk(tm, key + ".")
+    return keys
+
+
+def _target_nodes(plain: Mapping[str, Any]) -> list[tuple[str, dict]]:
+    nodes = [(g, plain.get(g)) for g in TARGET_GROUPS]
+    nodes.append(("dataset.root", _at(plain, ["dataset", "root"])))
+    return [(k, n) for k, n in nodes if isinstance(n, dict) and "_target_" in n]
 
 
 def problems(cfg: DictConfig) -> list[ConfigError]:
     """Every schema violation of a composed config (empty: fine)."""
-    out: list[ConfigError] = []
-    _check_section(cfg, "", top_schema(), out)
-    for group in LEAF_GROUPS:
-        _check_leaf(cfg, group, out)
-    root = _get(cfg, "dataset.root")
-    if isinstance(root, DictConfig) and "_target_" in root:
-        params = _target_params(str(root._target_))
-        if params is not None:
-            for k in root:
-                if not str(k).startswith("_") and k not in params:
-                    out.append(ConfigError(f"dataset.root.{k}", _plain(root.get(k)), f"no such setting for {root._target_}"))
-        w = _get(cfg, "dataset.root.workers")
-        if w is not _MISSING and Int(1).problem(w):
-            out.append(ConfigError("dataset.root.workers", _plain(w), Int(1).allowed()))
+    plain = _resolved(cfg)
+    plain.pop("hydra", None)
+    known = known_keys(plain)
+    out = _errors(root_model(), plain, "", known)
+    for key, node in _target_nodes(plain):
+        target = node["_target_"]
+        if not isinstance(target, str):
+            out.append(ConfigError(f"{key}._target_", target, "a dotted class path"))
+            continue
+        tm = target_model(target)
+        if tm is None:
+            continue
+        out += _errors(tm, {k: v for k, v in node.items() if k not in _HYDRA_KEYS}, key + ".", known)
+    out += _cross_checks(plain)
+    return out
+
+
+def _cross_checks(plain: Mapping[str, Any]) -> list[ConfigError]:
+    """Rules between two keys."""
+    out = []
+    fp = _at(plain, ["sim", "footprint"]) or {}
+    front, back = fp.get("front"), fp.get("back")
+    if isinstance(front, (int, float)) and isinstance(back, (int, float)) and front + back <= 0:
+        out.append(ConfigError("sim.footprint.back", back, "front + back > 0 (a footprint with a length)"))
+    for g in ("vlm", "llm", "classifier"):
+        node = plain.get(g)
+        if isinstance(node, dict) and str(node.get("_target_", "")).endswith("HFChatModel"):
+            lo, hi = node.get("min_pixels"), node.get("max_pixels")
+            if isinstance(lo, int) and isinstance(hi, int) and lo > hi:
+                out.append(ConfigError(f"{g}.min_pixels", lo, f"at most {g}.max_pixels ({hi})"))
     return out
 
 
@@ -363,5 +551,71 @@ def validate(cfg: DictConfig) -> None:
     """Raise the first ``ConfigError`` (its message counts the others)."""
     errs = problems(cfg)
     if errs:
-        first = errs[0]
-        raise ConfigError(first.key, first.value, first.allowed, more=len(errs) - 1)
+        first, more = errs[0], len(errs) - 1
+        if isinstance(first, UnknownKeyError):
+            raise UnknownKeyError(first.key, first.value, more=more, hint=first.allowed)
+        raise ConfigError(first.key, first.value, first.allowed, more=more)
+
+
+# ----------------------------------------------------------------------------- Hydra's composition errors
+
+def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "config") -> Any:
+    """Run a ``@hydra.main`` app; a composition error (an unknown key, an unknown group option) is one line and
+    exit 2, as a schema error is. Hydra re-raises instead of printing only while HYDRA_FULL_ERROR is set."""
+    from hydra.errors import ConfigCompositionException
+
+    os.environ.setdefault("HYDRA_FULL_ERROR", "1")
+    try:
+        return app()
+    except ConfigCompositionException as e:
+        from tea.secrets import scrub
+
+        print(scrub(f"tea: {explain_compose_error(e, sys.argv[1:], config_dir, config_name)}"), file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+_OVERRIDE = re.compile(r"Could not override '([^']+)'")
+_NO_OPTION = re.compile(r"Could not find '([^']+)/([^'/]+)'")
+
+
+def explain_compose_error(e: Exception, argv: Sequence[str], config_dir: str, config_name: str = "config") -> str:
+    msg = str(e)
+    m = _OVERRIDE.search(msg)
+    if m:
+        key = m.group(1)
+        overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+        value = next((a.split("=", 1)[1] for a in overrides if a.split("=", 1)[0].lstrip("+~") == key), None)
+        rest = [a for a in overrides if a.split("=", 1)[0].lstrip("+~") != key]
+        return str(UnknownKeyError(key, value, _known_after_compose(rest, config_dir, config_name)))
+    m = _NO_OPTION.search(msg)
+    if m:
+        group, option = m.group(1), m.group(2)
+        options = re.findall(r"^\t(\S+)$", msg, flags=re.M)
+        return str(ConfigError(group, option, "one of " + ", ".join(map(repr, options)) if options else "an option "
+                               f"in conf/{group}/"))
+    return "config error: " + "; ".join(line.strip() for line in msg.splitlines() if line.strip())
+
+
+def _known_after_compose(overrides: list[str], config_dir: str, config_name: str) -> list[str]:
+    """The known keys of the config composed without the refused overrides (every key, on a second failure)."""
+    from hydra import compose, initialize_config_dir, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    def init():
+        GlobalHydra.instance().clear()
+        if config_dir.startswith("pkg://"):
+            return initialize_config_module(config_dir.removeprefix("pkg://"), version_base="1.3")
+        return initialize_config_dir(str(Path(config_dir).resolve()), version_base="1.3")
+
+    for _ in range(10):  # each refused override out, until the rest composes
+        try:
+            with init():
+                cfg = compose(config_name=config_name, overrides=overrides)
+            plain = OmegaConf.to_container(cfg, resolve=False)
+            return sorted(set(known_keys(plain)) | set(leaf_keys(cfg)))
+        except Exception as e:
+            m = _OVERRIDE.search(str(e))
+            if not m:
+                break
+            overrides = [a for a in overrides if a.split("=", 1)[0].lstrip("+~") != m.group(1)]
+    return list(known_keys({}))

@@ -46,7 +46,7 @@ log = logging.getLogger("tea")
 
 # transport-only settings of a model backend: how requests travel, never what they say or what comes back
 _TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
-              "batch_concurrency", "device_map")
+              "batch_concurrency", "device_map", "transport")
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
@@ -776,8 +776,10 @@ def cli() -> None:
     """Console script ``tea-run``: the same Hydra app as ``python run.py``."""
     import hydra
 
+    from tea.config_schema import run_hydra
+
     secrets.install()
-    hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main)()
+    run_hydra(hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main), config_path())
 
 
 def config_path() -> str:

@@ -73,17 +73,9 @@ class TEAConfig:
     # (tea.draw_pool); 0: everything in-process. Execution only: the bytes are the same.
     pool_workers: int = 0
 
-    def __post_init__(self):
+    def __post_init__(self):  # values are checked by tea.config_schema (refinements of these fields)
         if isinstance(self.speculative, bool):  # yaml true/false
             object.__setattr__(self, "speculative", "always" if self.speculative else "off")
-        if self.speculative not in SPECULATIVE:
-            raise ValueError(f"speculative must be one of {SPECULATIVE} (or true/false), got {self.speculative!r}")
-        if self.rule not in ALARM_RULES:
-            raise ValueError(f"alarm rule must be one of {ALARM_RULES}, got {self.rule!r}")
-        if self.unlisted not in UNLISTED_POLICIES:
-            raise ValueError(f"unlisted must be one of {UNLISTED_POLICIES}, got {self.unlisted!r}")
-        if self.in_both not in BOTH_POLICIES:
-            raise ValueError(f"in_both must be one of {BOTH_POLICIES}, got {self.in_both!r}")
 
 
 # ----------------------------------------------------------------------------- stage one

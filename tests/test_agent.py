@@ -119,7 +119,3 @@ def test_speculative_errors_surface_like_sequential_ones(varied_episode):
     with pytest.raises(Boom):
         agent.act(st, 0, varied_episode.frame(0))  # tick 0 decides FORWARD: TEA's error is the step's error
 
-
-def test_bad_speculative_setting_is_refused():
-    with pytest.raises(ValueError, match="speculative"):
-        TEAConfig(speculative="sometimes")

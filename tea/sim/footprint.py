@@ -29,11 +29,7 @@ class Footprint:
 
     front: float = 0.15
     back: float = 0.55
-    width: float = 0.35
-
-    def __post_init__(self):
-        if self.front < 0 or self.back < 0 or self.width <= 0 or self.front + self.back <= 0:
-            raise ValueError(f"sim.footprint: front, back >= 0 and width, length > 0 (m), got {self}")
+    width: float = 0.35  # ranges: tea.config_schema
 
     def corners(self, pose: Pose, extra_front: float = 0.0) -> np.ndarray:
         """(4, 2) world corners, counter-clockwise; ``extra_front`` lengthens the box forward (a swept step)."""

@@ -42,21 +42,6 @@ class SimConfig:
     agent_jpeg: bool = True  # the agent sees the frame JPEG round-tripped at the split's quality, as in A2A
     figure: bool = True  # top-down map per episode
 
-    def __post_init__(self):
-        from tea.data.synth.gt import ROBOTS
-
-        if self.collision not in COLLISION_POLICIES:
-            raise ValueError(f"sim.collision must be one of {COLLISION_POLICIES}, got {self.collision!r}")
-        if self.spl_reference not in SPL_REFERENCES:
-            raise ValueError(f"sim.spl_reference must be one of {SPL_REFERENCES}, got {self.spl_reference!r}")
-        if self.robot not in ROBOTS:
-            raise ValueError(f"sim.robot must be one of {ROBOTS}, got {self.robot!r}")
-        if not self.time_limit_factor > 0:
-            raise ValueError(f"sim.time_limit_factor must be > 0, got {self.time_limit_factor!r}")
-        if not self.success_distance > 0 or self.early_stop_lookahead < 0 or self.clearance_height <= 0:
-            raise ValueError("sim.success_distance and sim.clearance_height must be > 0, "
-                             "sim.early_stop_lookahead >= 0")
-
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> "SimConfig":
         d = dict(d or {})

@@ -196,10 +196,7 @@ def test_tea_counterfactuals_are_against_ground_truth(fresh):
 
 
 def test_config_errors_are_one_clear_line():
-    with pytest.raises(ValueError, match="sim.collision"):
-        SimConfig(collision="bounce")
-    with pytest.raises(ValueError, match="sim.footprint"):
-        SimConfig.from_dict({"footprint": {"width": -1}})
+    # values: tea.config_schema (tests/test_config_schema.py); keys: here
     with pytest.raises(ValueError, match="unknown key"):
         SimConfig.from_dict({"speed": 3})
     assert SimConfig.from_dict({"footprint": {"front": 0.2}, "run_suffix": {"closed_loop": "-x"}}).footprint.front == 0.2
