@@ -13,8 +13,9 @@ known (and type-checked) the moment it exists in the code:
 - the few leaves no component takes (name, workers, shard, cache, evidence, preflight, ...) are declared below.
 
 Annotations give the types (bool, int, float and str strictly: ``"1"`` is no integer, ``1`` no boolean);
-``REFINE`` adds what an annotation cannot say (ranges, choices), keyed by the parameter it refines: a refinement
-naming a parameter that no longer exists fails when the schema is built, so the two cannot drift apart either.
+``_refinements()`` adds what an annotation cannot say (ranges, choices), keyed by the parameter it refines: a
+refinement naming a parameter that no longer exists fails when the schema is built, so the two cannot drift apart
+either (``tests/test_config_schema.py`` builds every shipped option's).
 
 Why pydantic and not Hydra structured configs in a ConfigStore: OmegaConf's types have no ranges or choices
 (``Literal``), its errors are multi-line tracebacks raised during composition, and per-backend ``_target_``
@@ -60,11 +61,22 @@ class UnknownKeyError(ConfigError):
 
     def __init__(self, key: str, value: object, known: Iterable[str] = (), more: int = 0, hint: str | None = None):
         if hint is None:
-            close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
-            hint = f"did you mean {close[0]}?" if close else "no such setting"
+            close = closest_key(key, known)
+            hint = f"did you mean {close}?" if close else "no such setting"
         super().__init__(key, value, hint, more)
         extra = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
         self.args = (f"config error: unknown key {key} ({hint}){extra}",)
+
+
+def closest_key(key: str, known: Iterable[str]) -> str | None:
+    """The known key most like ``key``: the same name in another section first (``tau_plus`` ->
+    ``alarm.tau_plus``), else the closest dotted key."""
+    known = list(known)
+    leaf = key.rsplit(".", 1)[-1]
+    same_leaf = [k for k in known if k.rsplit(".", 1)[-1] == leaf and k != key]
+    close = difflib.get_close_matches(key, same_leaf, n=1, cutoff=0.0) or \
+        difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return close[0] if close else None
 
 
 # ----------------------------------------------------------------------------- types
@@ -229,7 +241,7 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "alarm": {"rule": Choice(*ALARM_RULES), "tau_plus": UNIT, "tau_minus": UNIT},
         "generation": {"temperature": NONNEG, "max_tokens": ONE_UP, "top_p": RATIO},
         "planner": {"max_attempts": ONE_UP},
-        "decider": {"max_attempts": ONE_UP, "fallback_action": Union[Choice(*AGENT_ACTIONS), None],
+        "decider": {"max_attempts": ONE_UP, "fallback_action": Choice(*AGENT_ACTIONS) | None,
                     "premature_stop": Choice("reask", "allow")},
         "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP},
         "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
@@ -239,13 +251,13 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "tea.vlm.openai_backend.OpenAIChatModel": {
             "timeout_s": POS, "max_retries": NONNEG, "backoff_s": NONNEG, "backoff_max_s": NONNEG,
             "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": (at.Ge(1), at.Le(100)),
-            "image_detail": Union[Choice("low", "high", "auto"), None], "temperature": NONNEG, "max_tokens": ONE_UP,
+            "image_detail": Choice("low", "high", "auto") | None, "temperature": NONNEG, "max_tokens": ONE_UP,
             "batch_concurrency": ONE_UP, "max_concurrency": ONE_UP, "transport": Choice("sdk", "http"),
         },
         "tea.vlm.hf.HFChatModel": {
             "dtype": Choice(*_DTYPES),
             "device_map": Union[Annotated[str, Strict()], dict[str, Union[Annotated[int, Strict()], Annotated[str, Strict()]]]],
-            "attn_implementation": Union[Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager"), None],
+            "attn_implementation": Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager") | None,
             "batch_size": ONE_UP, "max_wait_ms": NONNEG, "min_pixels": ONE_UP, "max_pixels": ONE_UP,
             "temperature": NONNEG, "max_tokens": ONE_UP,
         },
@@ -291,17 +303,13 @@ def _refine() -> dict[str, dict[str, Any]]:
 _INJECTED = ("components",)
 
 
-def _fields(where: str, entries: Iterable[tuple[str, Any, Any]], extra: Mapping[str, Any] | None = None) -> dict:
-    """pydantic field definitions from (name, annotation, default) triples, refined by ``REFINE[where]``."""
+def _fields(where: str, entries: Iterable[tuple[str, Any]]) -> dict:
+    """pydantic field definitions from (name, annotation) pairs, refined by ``_refinements()[where]``. Every
+    field defaults to None, unchecked: a key the config leaves out takes the code's default."""
     refine = dict(_refine().get(where, {}))
     out: dict[str, Any] = {}
-    for name, tp, default in entries:
+    for name, tp in entries:
         tp = _strict(tp)
-        if name in refine:
-            r = refine.pop(name)
-            tp = _constrain(tp, r) if isinstance(r, tuple) else r
-        out[name] = (tp, default)
-    for name, tp in (extra or {}).items():
         if name in refine:
             r = refine.pop(name)
             tp = _constrain(tp, r) if isinstance(r, tuple) else r
@@ -314,12 +322,12 @@ def _fields(where: str, entries: Iterable[tuple[str, Any, Any]], extra: Mapping[
 def dataclass_entries(cls: type, only: Iterable[str] | None = None, skip: Iterable[str] = ()) -> list:
     hints = typing.get_type_hints(cls)
     keep = set(only) if only is not None else None
-    return [(f.name, hints[f.name], None) for f in dataclasses.fields(cls)
+    return [(f.name, hints[f.name]) for f in dataclasses.fields(cls)
             if (keep is None or f.name in keep) and f.name not in set(skip)]
 
 
 def signature_entries(fn: Callable, skip: Iterable[str] = ()) -> tuple[list, bool]:
-    """(name, annotation, default) of ``fn``'s keyword parameters, and whether it takes ``**kwargs``."""
+    """(name, annotation) of ``fn``'s keyword parameters, and whether it takes ``**kwargs``."""
     skip = {*_INJECTED, *skip}
     target = fn.__init__ if isinstance(fn, type) else fn
     hints = typing.get_type_hints(target)
@@ -328,7 +336,7 @@ def signature_entries(fn: Callable, skip: Iterable[str] = ()) -> tuple[list, boo
         if p.kind is inspect.Parameter.VAR_KEYWORD:
             var_kw = True
         elif p.kind is not inspect.Parameter.VAR_POSITIONAL and p.name not in skip:
-            out.append((p.name, hints.get(p.name, Any), None))
+            out.append((p.name, hints.get(p.name, Any)))
     return out, var_kw
 
 
@@ -349,20 +357,19 @@ def target_model(target: str) -> type[BaseModel] | None:
         return None
     where = f"{getattr(obj, '__module__', mod)}.{name}"
     entries, var_kw = signature_entries(obj)
-    extra: dict[str, Any] = {}
     if where == "tea.data.synth.generate.ensure_synthetic":  # **kw: the generator's own parameters
         from tea.data.synth.generate import SynthParams
 
-        extra = {n: _strict(t) for n, t, _ in dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))}
-        extra |= {"workers": Annotated[int, Strict()], "progress": Annotated[bool, Strict()]}
+        entries += dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))
+        entries += [("workers", int), ("progress", bool)]  # taken out of **kw by ensure_synthetic itself
     elif var_kw:
         return None  # takes anything: its constructor checks
     if where.startswith("tea.vlm."):  # taken out by tea.vlm.registry before instantiation
         from tea.vlm.registry import build_models
 
-        reg = {n: _strict(t) for n, t, _ in signature_entries(build_models)[0] if n in ("cache_dir", "cache")}
-        extra |= {**{n: Union[t, None] for n, t in reg.items()}, "batching": Union[Annotated[bool, Strict()], None]}
-    return _model(name, _fields(where, entries, extra))
+        entries += [(n, t | None) for n, t in signature_entries(build_models)[0] if n in ("cache_dir", "cache")]
+        entries += [("batching", bool | None)]
+    return _model(name, _fields(where, entries))
 
 
 @functools.cache
@@ -386,7 +393,7 @@ def root_model() -> type[BaseModel]:
     sim = _fields("sim", dataclass_entries(SimConfig, skip=("footprint",)))
     sim["footprint"] = (footprint, None)
     sim["run_suffix"] = (dict[Choice(*MODES), S], None)  # naming only: appended to the default run name
-    dataset = _fields("dataset", [e for e in signature_entries(load_dataset, skip=("root", "on_error", "check_frames"))[0]])
+    dataset = _fields("dataset", signature_entries(load_dataset, skip=("root", "on_error", "check_frames"))[0])
     dataset["root"] = (Annotated[Union[S, dict[str, Any]], Allowed("a path or a _target_ node")], None)
     sections = {
         "tea": _fields("tea", dataclass_entries(TEAConfig, skip=alarm_keys)),
@@ -464,12 +471,17 @@ def _errors(model: type[BaseModel], data: dict, prefix: str, known: list[str]) -
     out, seen = [], set()
     for err in raw:
         m, path, tp = model, [], None
-        for part in err["loc"]:  # walk the models; the key is the deepest model field (not a list index)
-            if not (isinstance(m, type) and issubclass(m, BaseModel)) or part not in m.__tea_types__:
+        loc = list(err["loc"])
+        while loc:  # walk the models; the key is the deepest model field (or mapping key), never a list index
+            part = loc[0]
+            if isinstance(m, type) and issubclass(m, BaseModel) and part in m.__tea_types__:
+                tp = m = m.__tea_types__[part]
+            elif typing.get_origin(m) is dict and isinstance(part, str) and loc[1:2] != ["[key]"]:
+                tp = m = typing.get_args(m)[1]  # a mapping's value (sim.run_suffix.closed_loop)
+            else:
                 break
             path.append(str(part))
-            tp = m.__tea_types__[part]
-            m = tp
+            loc.pop(0)
         key = prefix + ".".join(path)
         if err["type"] == "extra_forbidden":
             key = prefix + ".".join(map(str, err["loc"]))
@@ -512,9 +524,9 @@ def _target_nodes(plain: Mapping[str, Any]) -> list[tuple[str, dict]]:
     return [(k, n) for k, n in nodes if isinstance(n, dict) and "_target_" in n]
 
 
-def problems(cfg: DictConfig) -> list[ConfigError]:
-    """Every schema violation of a composed config (empty: fine)."""
-    plain = _resolved(cfg)
+def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
+    """Every schema violation of a composed config, or of its resolved plain form (empty: fine)."""
+    plain = _resolved(cfg) if isinstance(cfg, DictConfig) else dict(cfg)
     plain.pop("hydra", None)
     known = known_keys(plain)
     out = _errors(root_model(), plain, "", known)
@@ -564,6 +576,8 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
     exit 2, as a schema error is. Hydra re-raises instead of printing only while HYDRA_FULL_ERROR is set."""
     from hydra.errors import ConfigCompositionException
 
+    global _FULL_ERROR_SET
+    _FULL_ERROR_SET = "HYDRA_FULL_ERROR" not in os.environ
     os.environ.setdefault("HYDRA_FULL_ERROR", "1")
     try:
         return app()
@@ -572,6 +586,17 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
 
         print(scrub(f"tea: {explain_compose_error(e, sys.argv[1:], config_dir, config_name)}"), file=sys.stderr)
         raise SystemExit(2) from None
+
+
+_FULL_ERROR_SET = False
+
+
+def composed() -> None:
+    """Called by the task once its config is composed: later errors are reported the way Hydra reports them."""
+    global _FULL_ERROR_SET
+    if _FULL_ERROR_SET:
+        os.environ.pop("HYDRA_FULL_ERROR", None)
+        _FULL_ERROR_SET = False
 
 
 _OVERRIDE = re.compile(r"Could not override '([^']+)'")

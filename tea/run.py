@@ -756,6 +756,9 @@ def _drop_empty_folder(path: Path) -> None:
 
 
 def main(cfg: DictConfig) -> float:
+    from tea.config_schema import composed
+
+    composed()  # composition errors were one line (tea.config_schema.run_hydra); from here Hydra reports as usual
     secrets.install()  # idempotent (run.py did it before Hydra parsed the command line)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     out = Path(str(cfg.get("out_dir"))) if OmegaConf.select(cfg, "out_dir", throw_on_resolution_failure=False) else None
