@@ -91,6 +91,7 @@ POS = (at.Gt(0),)
 NONNEG = (at.Ge(0),)
 ONE_UP = (at.Ge(1),)
 BYTE = (at.Ge(0), at.Le(255))  # colour channels
+PERCENT = (at.Ge(1), at.Le(100))  # JPEG quality
 _DTYPES = ("auto", "bfloat16", "float16", "float32", "bf16", "fp16", "fp32")
 
 
@@ -250,13 +251,13 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "sim.footprint": {"front": NONNEG, "back": NONNEG, "width": POS},
         "tea.vlm.openai_backend.OpenAIChatModel": {
             "timeout_s": POS, "max_retries": NONNEG, "backoff_s": NONNEG, "backoff_max_s": NONNEG,
-            "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": (at.Ge(1), at.Le(100)),
+            "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": PERCENT,
             "image_detail": Choice("low", "high", "auto") | None, "temperature": NONNEG, "max_tokens": ONE_UP,
             "batch_concurrency": ONE_UP, "max_concurrency": ONE_UP, "transport": Choice("sdk", "http"),
         },
         "tea.vlm.hf.HFChatModel": {
             "dtype": Choice(*_DTYPES),
-            "device_map": Union[Annotated[str, Strict()], dict[str, Union[Annotated[int, Strict()], Annotated[str, Strict()]]]],
+            "device_map": _strict(str | dict[str, int | str]),  # accelerate: "auto" or module -> device
             "attn_implementation": Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager") | None,
             "batch_size": ONE_UP, "max_wait_ms": NONNEG, "min_pixels": ONE_UP, "max_pixels": ONE_UP,
             "temperature": NONNEG, "max_tokens": ONE_UP,
@@ -288,7 +289,7 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "tea.track.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared"), "images": NONNEG,
                                    "init_timeout": POS},
         "tea.data.synth.generate.ensure_synthetic": {"episodes_per_scene": ONE_UP, "workers": ONE_UP,
-                                                     "jpeg_quality": (at.Ge(1), at.Le(100)),
+                                                     "jpeg_quality": PERCENT,
                                                      "scenes": Union[list[Choice(*SCENES)], None],
                                                      "robots": Union[list[Choice(*ROBOTS)], None]},
     }

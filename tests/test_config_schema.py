@@ -18,7 +18,8 @@ from tea.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
-GROUPS = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name not in ("hydra", "sweep", "finetune", "__pycache__"))
+GROUPS = sorted(p.name for p in CONF.iterdir()
+                if p.is_dir() and p.name not in ("hydra", "sweep", "finetune", "__pycache__"))
 
 
 def compose_cfg(*overrides):
@@ -270,7 +271,8 @@ def test_resuming_with_only_the_transport_changed_is_accepted(tmp_path):
     a = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "vlm.transport=http")
     b = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "vlm.transport=sdk")
     assert config_hash(plain_config(a)) == config_hash(plain_config(b))
-    assert config_hash(plain_config(a)) != config_hash(plain_config(compose_cfg("vlm=vllm", "vlm.original_bytes=false")))
+    other = compose_cfg("vlm=vllm", "vlm.original_bytes=false")  # what the model receives: not neutral
+    assert config_hash(plain_config(a)) != config_hash(plain_config(other))
     for cfg in (a, b):  # b: FatalError "holds a run of a different config" before (transport was not neutral)
         r = Runner(cfg)
         try:
