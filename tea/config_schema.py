@@ -152,18 +152,6 @@ def _constrain(tp: Any, meta: tuple) -> Any:
     raise TypeError(f"cannot apply {meta} to {tp}")
 
 
-def is_checked(tp: Any) -> bool:
-    """False when some value of the leaf would pass unchecked (``Any`` somewhere a config value sits)."""
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if tp is Any or tp is object:
-        return False
-    if origin is Annotated:
-        return is_checked(args[0])
-    if origin in (Union, types.UnionType, list, tuple):
-        return all(is_checked(a) for a in args if a is not Ellipsis)
-    return True  # dict[str, Any] (extra_body): a mapping of the server's own settings, checked as a mapping
-
-
 def allowed(tp: Any) -> str:
     """What ``tp`` allows, in words: 'an integer >= 1', 'one of 'a', 'b'', 'a list of 3 integers in [0, 255]'."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
@@ -193,20 +181,15 @@ def allowed(tp: Any) -> str:
 
 
 def _range(meta: tuple) -> str:
-    lo = hi = None
-    for m in meta:
-        if isinstance(m, (at.Ge, at.Gt)):
-            lo = m
-        elif isinstance(m, (at.Le, at.Lt)):
-            hi = m
-    n = lambda m: _num(getattr(m, "ge", getattr(m, "gt", getattr(m, "le", getattr(m, "lt", None)))))  # noqa: E731
+    lo = next((m for m in meta if isinstance(m, (at.Ge, at.Gt))), None)
+    hi = next((m for m in meta if isinstance(m, (at.Le, at.Lt))), None)
+    a, b = (None if lo is None else _num(getattr(lo, "ge", getattr(lo, "gt", 0)))), \
+        (None if hi is None else _num(getattr(hi, "le", getattr(hi, "lt", 0))))
     if lo is not None and hi is not None:
-        return f" in {'[' if isinstance(lo, at.Ge) else '('}{n(lo)}, {n(hi)}{']' if isinstance(hi, at.Le) else ')'}"
+        return f" in {'[' if isinstance(lo, at.Ge) else '('}{a}, {b}{']' if isinstance(hi, at.Le) else ')'}"
     if lo is not None:
-        return f" {'>=' if isinstance(lo, at.Ge) else '>'} {n(lo)}"
-    if hi is not None:
-        return f" {'<=' if isinstance(hi, at.Le) else '<'} {n(hi)}"
-    return ""
+        return f" {'>=' if isinstance(lo, at.Ge) else '>'} {a}"
+    return "" if hi is None else f" {'<=' if isinstance(hi, at.Le) else '<'} {b}"
 
 
 def _num(x: float) -> str:
