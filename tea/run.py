@@ -46,7 +46,7 @@ log = logging.getLogger("tea")
 
 # transport-only settings of a model backend: how requests travel, never what they say or what comes back
 _TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
-              "batch_concurrency", "device_map")
+              "batch_concurrency", "device_map", "transport")
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
     "workers", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
@@ -756,6 +756,9 @@ def _drop_empty_folder(path: Path) -> None:
 
 
 def main(cfg: DictConfig) -> float:
+    from tea.config_schema import composed
+
+    composed()  # composition errors were one line (tea.config_schema.run_hydra); from here Hydra reports as usual
     secrets.install()  # idempotent (run.py did it before Hydra parsed the command line)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     out = Path(str(cfg.get("out_dir"))) if OmegaConf.select(cfg, "out_dir", throw_on_resolution_failure=False) else None
@@ -776,8 +779,10 @@ def cli() -> None:
     """Console script ``tea-run``: the same Hydra app as ``python run.py``."""
     import hydra
 
+    from tea.config_schema import run_hydra
+
     secrets.install()
-    hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main)()
+    run_hydra(hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main), config_path())
 
 
 def config_path() -> str:
