@@ -3,32 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
-import threading
 from pathlib import Path
 from typing import Any, Callable
 
+from tea.atomic import temp_name, write_text_atomic  # noqa: F401  (temp_name re-exported)
 from tea.secrets import scrub
-
-
-def temp_name(path: Path) -> Path:
-    """``.NAME.PID.TID.tmp`` beside ``path``: unique per writer thread, and the owner's PID is in the name, so a
-    start-up cleanup can tell a dead writer's leftover from a live one's file (``tea.runlock.owner_pid``)."""
-    return path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
 
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Write via a temp file + rename so a crash never leaves half a file. Every text that goes to disk this way
     passes the one redaction path (``tea.secrets.scrub``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_name(path)
-    try:
-        tmp.write_text(scrub(text), encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, scrub(text))
 
 
 def atomic_write_json(path: Path, obj: Any, indent: int | None = 2) -> None:

@@ -8,7 +8,11 @@ leaves the process.
   the error records, the log record factory, the console streams and the tracker wrapper.
 - ``install()``: registers the command line's secrets and puts ``scrub`` on logging, stdout/stderr and uncaught
   tracebacks (called by ``run.py`` before Hydra parses anything, so Hydra's own messages are covered too).
-- ``override_dirname``: the ``${tea_dirname:...}`` resolver for multirun folders, without secret-looking keys;
+- URLs: the password (or a token-like user name) of a URL's userinfo and the values of credential-like query
+  parameters (``api_key=``, ``key=``, ``token=``, ...) in any string of the command line or the config are secrets
+  (``url_secrets``); ``scrub`` also blanks a URL's password and those parameters wherever a URL appears.
+- ``override_dirname``: the ``${tea_dirname:...}`` resolver for multirun folders, without secret-looking keys or
+  URL credentials, one folder per job (``/`` and ``%`` percent-encoded), floats without representation noise;
   ``RedactHydraFiles``: a Hydra callback that scrubs the ``multirun.yaml`` Hydra saves with the raw overrides.
 """
 
@@ -19,16 +23,27 @@ import logging
 import os
 import re
 import sys
+import hashlib
 import threading
 import traceback
 from pathlib import Path
 from typing import Any, Iterable
+from urllib.parse import unquote, urlsplit, urlunsplit
+
+from tea.atomic import write_text_atomic
 
 _SECRET_KEY = re.compile(r"(api[_-]?key|token|secret|password|passwd|authorization|credentials?)$", re.I)
 _ENV_NAME = re.compile(r"(_env|_env_var|_variable)$", re.I)  # names of variables are fine to keep
 _SECRET_ENV = re.compile(r"(API_?KEY|TOKEN|SECRET|PASSWORD|PASSWD|ACCESS_KEY|CREDENTIALS?)$", re.I)
 REDACTED = "***redacted***"
 MIN_SECRET_LEN = 6  # shorter values ("1", "true", "none") are not secrets worth a global replace
+MIN_USER_TOKEN_LEN = 16  # a URL user name without a password is a secret only when it looks like a token
+
+# Query parameters that carry credentials (``?api_key=...``, ``&token=...``, a signed URL's ``sig=``).
+_QUERY_NAMES = (r"api[_-]?key|apikey|x-api-key|key|token|access[_-]?token|auth|auth[_-]?token|password|passwd|pwd"
+                r"|secret|client[_-]?secret|sig|signature|credentials?|session[_-]?(?:id|token)?")
+_CRED_QUERY = re.compile(rf"(?i)^(?:{_QUERY_NAMES})$")
+_URL = re.compile(r"\b[A-Za-z][A-Za-z0-9+.\-]*://[^\s\"'<>,]+")
 
 # Patterns that look like credentials whatever their origin (a server that echoes a header back, say).
 _PATTERNS: list[tuple[re.Pattern[str], str]] = [
@@ -36,6 +51,10 @@ _PATTERNS: list[tuple[re.Pattern[str], str]] = [
     (re.compile(r"\bsk-[A-Za-z0-9_\-]{12,}"), REDACTED),
     (re.compile(r"""(?i)(?<![A-Za-z0-9])((?:api[_-]?key|x-api-key|password|passwd|secret|access[_-]?token)"""
                 r"""["']?\s*[:=]\s*["']?)(?!\*\*\*)([^\s"',;}\]\)]{6,})"""), r"\1" + REDACTED),
+    # a URL's password, whatever its length: http://user:PASS@host -> http://user:***redacted***@host
+    (re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://[^/\s:@?#]*:)(?!\*\*\*)[^/\s@?#]+@"), r"\1" + REDACTED + "@"),
+    # credential-like query parameters, whatever their length: ?api_key=abc&x=1 -> ?api_key=***redacted***&x=1
+    (re.compile(rf"(?i)([?&;](?:{_QUERY_NAMES})=)(?!\*\*\*)[^&#\s\"'<>]+"), r"\1" + REDACTED),
 ]
 
 # What each pattern cannot match without (in the case-folded text for the case-insensitive ones): a text without any of
@@ -44,6 +63,8 @@ _TRIGGERS: list[tuple[bool, tuple[str, ...]]] = [
     (True, ("bearer", "basic")),
     (False, ("sk-",)),
     (True, ("api", "passw", "secret", "access")),
+    (False, ("://",)),
+    (False, ("=",)),
 ]
 assert len(_TRIGGERS) == len(_PATTERNS)
 
@@ -72,6 +93,29 @@ def register(*values: Any) -> None:
             _ordered = sorted(_secrets, key=len, reverse=True)
 
 
+def url_secrets(text: Any) -> list[str]:
+    """The credentials in a URL string: its userinfo password (as written and percent-decoded), a token-like user
+    name without a password, and the values of credential-like query parameters. Not a URL: []."""
+    if not isinstance(text, str) or "://" not in text:
+        return []
+    out: list[str] = []
+    for m in _URL.finditer(text.strip().strip("'\"")):
+        try:
+            u = urlsplit(m.group(0))
+            user, password = u.username, u.password
+        except ValueError:  # a bad port or bracket: not a URL we can take apart (the scrub patterns still apply)
+            continue
+        if password:
+            out += [password, unquote(password)]
+        elif user and len(user) >= MIN_USER_TOKEN_LEN:
+            out += [user, unquote(user)]
+        for part in u.query.split("&"):
+            name, sep, value = part.partition("=")
+            if sep and value and _CRED_QUERY.match(unquote(name)):
+                out += [value, unquote(value)]
+    return out
+
+
 def register_environment(environ: dict[str, str] | None = None, names: Iterable[str] = ()) -> None:
     """Values of secret-looking variables (``*_API_KEY``, ``*_TOKEN``, ...) and of the variables named."""
     env = os.environ if environ is None else environ
@@ -85,11 +129,15 @@ def register_argv(argv: Iterable[str]) -> None:
         key, sep, value = str(arg).partition("=")
         if sep and is_secret_key(key):
             register(value, *value.strip("[]()").split(","))
+        register(*url_secrets(str(arg)))  # a URL with credentials, under any key (vlm.base_url=http://u:p@h/v1)
 
 
 def register_config(obj: Any) -> None:
-    """Values under secret-looking keys, and the variables that ``*_env`` keys name (``api_key_env``)."""
-    if isinstance(obj, dict):
+    """Values under secret-looking keys, the variables that ``*_env`` keys name (``api_key_env``), and the
+    credentials of every URL in any string value (``url_secrets``)."""
+    if isinstance(obj, str):
+        register(*url_secrets(obj))
+    elif isinstance(obj, dict):
         for k, v in obj.items():
             if isinstance(k, str) and isinstance(v, str):
                 if is_secret_key(k):
@@ -253,18 +301,59 @@ def install(argv: Iterable[str] | None = None) -> None:
 # --------------------------------------------------------------------------- Hydra: folder names and saved files
 
 
+NAME_MAX = 255  # bytes in one folder name on the usual file systems
+_NOISY_FLOAT = re.compile(r"(?<![\w.])-?\d+\.\d+(?:[eE][-+]?\d+)?(?![\w.])")
+_UNSAFE = re.compile(r"[%/\x00-\x1f\x7f]")
+
+
+def strip_url_credentials(text: str) -> str:
+    """Every URL in ``text`` without its userinfo and without credential-like query parameters (the host, port,
+    path and other parameters stay): ``http://u:p@h:8000/v1?key=k&x=1`` -> ``http://h:8000/v1?x=1``."""
+
+    def clean(m: re.Match) -> str:
+        try:
+            u = urlsplit(m.group(0))
+        except ValueError:
+            return REDACTED  # cannot be taken apart: nothing of it goes into a name
+        query = "&".join(p for p in u.query.split("&") if not _CRED_QUERY.match(unquote(p.partition("=")[0])))
+        return urlunsplit((u.scheme, u.netloc.rpartition("@")[2], u.path, query, u.fragment))
+
+    return _URL.sub(clean, text)
+
+
+def _round_noise(m: re.Match) -> str:
+    """``0.30000000000000004`` -> ``0.3`` (a sweep's ``range`` of floats); literals of 12 digits or fewer stay as
+    written, so ``1.10`` is not made ``1.1``."""
+    lit = m.group(0)
+    if sum(c.isdigit() for c in lit.split("e")[0].split("E")[0]) <= 12:
+        return lit
+    return repr(float(f"{float(lit):.12g}"))
+
+
+def _dirname_value(value: str) -> str:
+    value = _NOISY_FLOAT.sub(_round_noise, scrub(strip_url_credentials(value)))
+    # one job, one folder: "/" would nest folders; "%" is encoded too so that the encoding stays one-to-one
+    return _UNSAFE.sub(lambda m: f"%{ord(m.group(0)):02X}", value)
+
+
 def override_dirname(overrides: Any, exclude_keys: Any = ()) -> str:
-    """Hydra's ``job.override_dirname`` (sorted ``key=value`` joined by commas), leaving out the excluded keys and
-    every secret-looking key, so a key never becomes a folder name."""
+    """Hydra's ``job.override_dirname`` (sorted ``key=value`` joined by commas), leaving out the excluded keys,
+    every secret-looking key and every URL's credentials, so a secret never becomes a folder name. ``/`` (and
+    ``%``) in a value are percent-encoded, so a value never nests folders; float noise is rounded away. A name
+    longer than a folder name may be keeps its first part and a hash of the whole."""
     exclude = {str(k) for k in (exclude_keys or ())}
     lines = []
     for o in overrides or ():
         o = str(o)
-        key = o.partition("=")[0].lstrip("+~")
-        if key in exclude or is_secret_key(key):
+        key, sep, value = o.partition("=")
+        if key.lstrip("+~") in exclude or is_secret_key(key.lstrip("+~")):
             continue
-        lines.append(scrub(o))
-    return ",".join(sorted(lines))
+        lines.append(_dirname_value(key) + sep + _dirname_value(value))
+    name = ",".join(sorted(lines))
+    if len(name.encode("utf-8")) > NAME_MAX:
+        digest = hashlib.sha256(name.encode("utf-8")).hexdigest()[:12]
+        name = name.encode("utf-8")[: NAME_MAX - 13].decode("utf-8", "ignore") + "-" + digest
+    return name
 
 
 def register_resolvers() -> None:
@@ -276,8 +365,6 @@ def register_resolvers() -> None:
 
 def scrub_file(path: Path | str) -> bool:
     """Rewrite a text file with its secrets scrubbed (atomically); True when something was replaced."""
-    from tea.jsonio import atomic_write_text
-
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -286,7 +373,7 @@ def scrub_file(path: Path | str) -> bool:
     clean = scrub(text)
     if clean == text:
         return False
-    atomic_write_text(p, clean)
+    write_text_atomic(p, clean)
     return True
 
 

@@ -12,16 +12,17 @@ from __future__ import annotations
 
 import re
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, Sequence
 
-_SPEC = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
+_SPEC = re.compile(r"\s*(\d+)\s*/\s*(\d+)\s*")
 
 
 def parse_shard(spec: Any) -> tuple[int, int] | None:
     """``None``/``""`` -> None (no sharding); ``"i/n"`` (0 <= i < n) -> (i, n); else ValueError naming the value."""
     if spec is None or (isinstance(spec, str) and spec.strip() in ("", "null", "none", "None")):
         return None
-    m = _SPEC.match(str(spec))
+    m = _SPEC.fullmatch(str(spec))
     if not m:
         raise ValueError(f"shard={spec!r}: expected 'i/n' with 0 <= i < n (e.g. shard=0/4), or null")
     i, n = int(m.group(1)), int(m.group(2))
@@ -53,9 +54,10 @@ def select_shard(dataset, spec: Any):
 
 
 def error_episode(error, root) -> str:
-    """The episode folder a dataset error is about (its path may be a file inside the folder)."""
-    from pathlib import Path
-
+    """The episode a dataset error is about: the id the reader gave it (``EpisodeError.episode``), else the first
+    folder of its path under ``root`` (the path may be a file inside the episode, e.g. its ``info.json``)."""
+    if getattr(error, "episode", None):
+        return str(error.episode)
     path = Path(error.path)
     try:
         return path.relative_to(root).parts[0]

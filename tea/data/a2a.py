@@ -2,7 +2,7 @@
 
 Layout: ``{root}/{scene}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. The reader runs the
 cheap checks on every load (JSON, keys, label structure); decoding frames is the validator's job
-(``tea.data.validate``). The checks are written as functions returning *all* problems, so the reader can raise
+(``tea.data.validate``; the bytes-level frame checks live in ``tea.data.frames``). The checks are written as functions returning *all* problems, so the reader can raise
 the first and the validator can report every one with the same wording.
 """
 
@@ -17,6 +17,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
+from tea.data.errors import EpisodeError
+from tea.data.frames import (  # noqa: F401  (re-exported: the data layer's frame API)
+    DEFAULT_MAX_FRAME_PIXELS,
+    decode_frame,
+    decode_frame_bytes,
+    frame_problem,
+    jpeg_problem,
+    jpeg_size,
+    set_max_frame_pixels,
+)
 from tea.jsonio import read_json as _read_json
 from tea.types import (
     GROUND_CATEGORIES,
@@ -35,17 +45,9 @@ FRAME_SIZE: tuple[int, int] = (640, 360)  # (width, height) of every A2A frame
 REQUIRED_INFO_KEYS: tuple[str, ...] = ("episode_id", "instruction", "length")
 GROUND_FILE_NAMES: tuple[str, ...] = ("ground_categories.json", "ground_categories.csv")  # auto-detected in root
 
-_DIR_NAME = re.compile(r"^([A-Za-z]+)_(\d+)$")
-_FRAME_FILE = re.compile(r"^frame_(.*)\.jpg$")
-
-
-class EpisodeError(ValueError):
-    """A broken episode (or data file): ``path`` is the offending file or folder, ``reason`` says why."""
-
-    def __init__(self, path: Path | str, reason: str) -> None:
-        self.path = Path(path)
-        self.reason = reason
-        super().__init__(f"{self.path}: {reason}")
+# matched whole (fullmatch): "$" alone would accept a name ending in a newline ("garden_8\n")
+_DIR_NAME = re.compile(r"([A-Za-z]+)_(\d+)")
+_FRAME_FILE = re.compile(r"frame_(.*)\.jpg")
 
 
 # --------------------------------------------------------------------------- names
@@ -53,7 +55,7 @@ class EpisodeError(ValueError):
 
 def parse_episode_dir_name(name: str) -> tuple[str, int]:
     """``"village_12"`` -> ``("village", 12)``. Raises ValueError for other shapes or unknown scenes."""
-    m = _DIR_NAME.match(name)
+    m = _DIR_NAME.fullmatch(name)
     if not m:
         raise ValueError(f"folder name {name!r} is not of the form {{scene}}_{{n}}")
     scene, digits = m.group(1), m.group(2)
@@ -218,7 +220,7 @@ def list_frames(frames_dir: Path) -> FrameListing:
         return out
     for name, is_file in entries:
         p = frames_dir / name
-        m = _FRAME_FILE.match(name)
+        m = _FRAME_FILE.fullmatch(name)
         if not m or not is_file:
             out.ignored.append(p)
             continue
@@ -262,44 +264,6 @@ def frames_problem(episode: Episode) -> str | None:
         f"missing {len(miss)} of {need + 1} frames needed up to the label stop "
         f"t={_fmt(episode.label_stop_time)} s (last needed {frame_name(need)}): {describe_ticks(miss)}"
     )
-
-
-def jpeg_problem(data: bytes) -> str | None:
-    """Why these bytes are not a whole JPEG, or None. libjpeg "decodes" a truncated file into a grey-padded image
-    (with only a warning on stderr), so the end-of-image marker is checked before decoding."""
-    if not data:
-        return "empty file"
-    if data[:2] != b"\xff\xd8":
-        return "not JPEG data (no start-of-image marker)"
-    if b"\xff\xd9" not in data[-64:]:
-        return "truncated JPEG (no end-of-image marker)"
-    return None
-
-
-def decode_frame(path: Path | str):
-    """A frame as a BGR uint8 array, decoded strictly: an unreadable, empty, truncated or undecodable file raises
-    ``EpisodeError`` naming it (a data error for that episode, never a silently padded image)."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise EpisodeError(path, f"unreadable frame: {e.strerror or e}") from None
-    return decode_frame_bytes(data, path)
-
-
-def decode_frame_bytes(data: bytes, path: Path | str | None = None):
-    """``decode_frame`` for bytes already read (``tea.types.Frame`` reads each file once)."""
-    import cv2
-    import numpy as np
-
-    path = Path(path) if path is not None else Path("<image bytes>")
-    problem = None if data[:8] == b"\x89PNG\r\n\x1a\n" else jpeg_problem(data)  # PNG: cv2 refuses a torn one
-    if problem:
-        raise EpisodeError(path, problem)
-    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
-    if img is None:
-        raise EpisodeError(path, "unreadable JPEG (cv2 could not decode it)")
-    return img
 
 
 # --------------------------------------------------------------------------- ground categories
@@ -369,6 +333,15 @@ def load_episode(path: Path, ground: str | None = None, check_frames: bool = Fal
     decodes them).
     """
     path = Path(path)
+    try:
+        return _load_episode(path, ground, check_frames)
+    except EpisodeError as e:  # whichever file it names, the error is this episode's (errors.json, shards)
+        if e.episode is None:
+            e.episode = path.name
+        raise
+
+
+def _load_episode(path: Path, ground: str | None, check_frames: bool) -> Episode:
     if not path.is_dir():
         raise EpisodeError(path, "not an episode folder" if path.exists() else "missing episode folder")
     try:
@@ -439,7 +412,7 @@ def episode_dirs(root: Path) -> tuple[list[tuple[str, int, Path]], list[EpisodeE
         try:
             scene, n = parse_episode_dir_name(p.name)
         except ValueError as e:
-            errors.append(EpisodeError(p, str(e)))
+            errors.append(EpisodeError(p, str(e), episode=p.name))
             continue
         found.append((scene, n, p))
     found.sort(key=lambda t: episode_sort_key(t[0], t[1]))
@@ -468,7 +441,8 @@ def select_episode_dirs(
         keep = set(wanted)
         found = [t for t in found if t[2].name in keep]
         # Asking for an episode that is not there is an error, never a silently shorter run.
-        errors = [EpisodeError(Path(root) / i, "requested episode not found") for i in wanted if i not in present]
+        errors = [EpisodeError(Path(root) / i, "requested episode not found", episode=i)
+                  for i in wanted if i not in present]
     if limit is not None:
         found = found[: max(0, int(limit))]
     return found, errors
@@ -529,6 +503,7 @@ def _check_scenes(scenes: Iterable[str] | None) -> set[str] | None:
 
 
 __all__ = [
+    "DEFAULT_MAX_FRAME_PIXELS",
     "FRAME_SIZE",
     "Dataset",
     "EpisodeError",
@@ -539,7 +514,11 @@ __all__ = [
     "info_problems",
     "label_problems",
     "decode_frame",
+    "decode_frame_bytes",
+    "frame_problem",
     "jpeg_problem",
+    "jpeg_size",
+    "set_max_frame_pixels",
     "list_frames",
     "load_dataset",
     "load_episode",

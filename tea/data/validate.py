@@ -5,7 +5,8 @@ line ``N episodes, M with problems``. Exit code 1 when there is any error (with 
 A broken episode is reported and skipped; nothing in one episode can stop the run.
 
 Errors are what would make the reader reject an episode or the evaluation go wrong (bad JSON, labels, missing
-or undecodable frames, wrong size, duplicate ids). Warnings are oddities that do no harm to the protocol:
+or undecodable frames, wrong size, duplicate ids). A frame over the run's size limit (``--max-frame-pixels``, the
+runner's ``dataset.max_frame_pixels``, same default) is reported from its header and never decoded. Warnings are oddities that do no harm to the protocol:
 stray files in ``frames/``, a first label segment that does not start at 0, ground entries for absent episodes.
 """
 
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from tea.data.a2a import (
+    DEFAULT_MAX_FRAME_PIXELS,
     FRAME_SIZE,
     EpisodeError,
     episode_dirs,
@@ -34,6 +36,7 @@ from tea.data.a2a import (
     parse_labels,
     read_json,
     select_episode_dirs,
+    set_max_frame_pixels,
 )
 from tea.types import Episode
 
@@ -92,8 +95,9 @@ class Report:
 # --------------------------------------------------------------------------- one frame
 
 
-def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE) -> str | None:
-    """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h))."""
+def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE, max_pixels: int | None = None) -> str | None:
+    """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h)). A frame over
+    ``max_pixels`` (default: the run's limit, ``tea.data.frames.max_frame_pixels()``) is refused from its header."""
     import cv2  # lazy: keeps `import tea.data.validate` fast
     import numpy as np
 
@@ -101,7 +105,7 @@ def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE) -> str | 
         data = Path(path).read_bytes()
     except OSError as e:
         return f"unreadable file: {e.strerror or e}"
-    problem = jpeg_problem(data)  # before decoding: libjpeg "decodes" a truncated file into grey padding
+    problem = jpeg_problem(data, max_pixels)  # before decoding: libjpeg "decodes" a truncated file into grey padding
     if problem:
         return problem
     # Grayscale output still entropy-decodes the whole file (so corrupt data fails) at about half the cost.
@@ -294,6 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--limit", type=int, help="only the first N episodes (after sorting and selection)")
     ap.add_argument("--ground", type=Path, metavar="FILE",
                     help="ground-category file (default: ROOT/ground_categories.json or .csv if present)")
+    ap.add_argument("--max-frame-pixels", type=int, default=DEFAULT_MAX_FRAME_PIXELS, metavar="N",
+                    help="largest width x height a frame may have, read from its header before decoding (the "
+                         f"runner's dataset.max_frame_pixels; default {DEFAULT_MAX_FRAME_PIXELS:,})")
     ap.add_argument("--jobs", type=int, default=None, help="threads for decoding frames (default: min(8, cores))")
     ap.add_argument("--strict", action="store_true", help="warnings also make the exit code 1")
     return ap
@@ -302,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        set_max_frame_pixels(args.max_frame_pixels)
         report = validate_dataset(
             args.root,
             scenes=args.scenes,

@@ -155,7 +155,7 @@ CORPUS = [
     ("truncated jpeg", write_bytes(F3, lambda p: p.read_bytes()[:500]), F3,
      ["truncated JPEG (no end-of-image marker)"], False),
     ("undecodable jpeg", write_bytes(F3, lambda p: b"\xff\xd8" + b"\x00" * 100 + b"\xff\xd9"), F3,
-     ["unreadable JPEG (cv2 could not decode it)"], False),
+     ["damaged JPEG (no frame header before the image data)"], False),
     ("odd tenths frame name", write_bytes("frames/frame_1'3.jpg", lambda p: jpeg(640, 360)), "frames/frame_1'3.jpg",
      ["bad frame name", "not on the 0.2 s grid"], False),
     ("two frames one tick", write_bytes("frames/frame_01'0.jpg", lambda p: jpeg(640, 360)), "frames/frame_1'0.jpg",
