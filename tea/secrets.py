@@ -54,7 +54,7 @@ _PATTERNS: list[tuple[re.Pattern[str], str]] = [
     # a URL's password, whatever its length: http://user:PASS@host -> http://user:***redacted***@host
     (re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://[^/\s:@?#]*:)(?!\*\*\*)[^/\s@?#]+@"), r"\1" + REDACTED + "@"),
     # credential-like query parameters, whatever their length: ?api_key=abc&x=1 -> ?api_key=***redacted***&x=1
-    (re.compile(rf"(?i)([?&;](?:{_QUERY_NAMES})=)(?!\*\*\*)[^&#\s\"'<>]+"), r"\1" + REDACTED),
+    (re.compile(rf"(?i)([?&;](?:{_QUERY_NAMES})=)(?!\*\*\*)[^&#;,\s\"'<>()\[\]{{}}]+"), r"\1" + REDACTED),
 ]
 
 # What each pattern cannot match without (in the case-folded text for the case-insensitive ones): a text without any of

@@ -226,3 +226,109 @@ def test_scrub_skips_only_the_patterns_a_text_cannot_match():
         text = "".join(rng.choice(words) for _ in range(rng.randint(0, 8)))
         assert secrets.scrub(text) == full(text), text
     assert secrets.scrub("a long reply without credentials " * 1000) == "a long reply without credentials " * 1000
+
+
+# --------------------------------------------------------------------------- credentials in URLs (issue 22)
+
+URL_CANARY = "S3CRETPASS"
+
+
+def test_url_credentials_from_argv_are_registered_and_scrubbed():
+    secrets.register_argv(["vlm.base_url=http://user:argvPASS1234@127.0.0.1:9/v1",
+                           "+vlm.extra_url=https://h.example/v1?api_key=argvQUERYkey&x=1&token=argvTOKEN99",
+                           "-m", "x=http://a:sweepONE777@h/v1,http://b:sweepTWO777@h/v1"])
+    text = ("failed: argvPASS1234 / argvQUERYkey / argvTOKEN99 / sweepONE777 / sweepTWO777 "
+            "at http://user:argvPASS1234@127.0.0.1:9/v1")
+    clean = secrets.scrub(text)
+    for s in ("argvPASS1234", "argvQUERYkey", "argvTOKEN99", "sweepONE777", "sweepTWO777"):
+        assert s not in clean
+    assert f"http://user:{secrets.REDACTED}@127.0.0.1:9/v1" in clean  # the host stays readable
+
+
+def test_url_credentials_from_the_config_are_registered():
+    secrets.register_config({"vlm": {"base_url": "http://u:cfgPASS5678@h:8000/v1"},
+                             "roles": [{"url": "https://h/v1?key=cfgQUERY5678&model=m"}],
+                             "plain": "http://h/v1", "note": "not a url cfgPLAIN5678"})
+    clean = secrets.scrub("cfgPASS5678 cfgQUERY5678 cfgPLAIN5678")
+    assert "cfgPASS5678" not in clean and "cfgQUERY5678" not in clean
+    assert "cfgPLAIN5678" in clean  # only credentials, not every string of the config
+
+
+def test_url_patterns_scrub_unregistered_and_short_credentials():
+    """A URL seen only in a message (a library's error, a server's echo) still loses its password and keys."""
+    s = secrets.scrub("GET http://bob:pw@10.0.0.1/v1/models?key=k1&model=m&sig=abc; then ftp://x:y@h/")
+    assert s == (f"GET http://bob:{secrets.REDACTED}@10.0.0.1/v1/models?key={secrets.REDACTED}&model=m"
+                 f"&sig={secrets.REDACTED}; then ftp://x:{secrets.REDACTED}@h/")
+    assert secrets.scrub("http://10.0.0.1:8000/v1?model=m") == "http://10.0.0.1:8000/v1?model=m"
+    assert secrets.url_secrets("http://user:p%40ss-word@h/") == ["p%40ss-word", "p@ss-word"]
+    assert secrets.url_secrets("https://ghp_0123456789abcdefXYZ@h/") == ["ghp_0123456789abcdefXYZ"] * 2
+    assert secrets.url_secrets("ssh://git@h/r") == [] and secrets.url_secrets("not a url") == []
+
+
+def test_dirname_leaves_url_credentials_out_and_never_nests():
+    name = secrets.override_dirname(
+        ["vlm.base_url=http://user:dirPASS123@127.0.0.1:9/v1?api_key=dirKEY123&m=1", "alarm.tau=0.30000000000000004",
+         "alarm.tau_plus=1.10", "x=a/b%c", "y=a_b"], [])
+    assert name == "alarm.tau=0.3,alarm.tau_plus=1.10,vlm.base_url=http:%2F%2F127.0.0.1:9%2Fv1?m=1,x=a%2Fb%25c,y=a_b"
+    assert "/" not in name and "dirPASS" not in name and "dirKEY" not in name
+    # one-to-one: values that differ give folders that differ
+    assert secrets.override_dirname(["x=a/b"], []) != secrets.override_dirname(["x=a%2Fb"], [])
+    long = secrets.override_dirname([f"k{i}=value-{i:03d}" for i in range(40)], [])
+    assert len(long.encode()) <= 255 and long != secrets.override_dirname([f"k{i}=value-{i:03d}" for i in range(41)], [])
+
+
+def test_multirun_folder_name_through_the_resolver():
+    """What Hydra evaluates for ``hydra.sweep.subdir`` (conf/config.yaml): the registered ``tea_dirname``."""
+    from omegaconf import OmegaConf
+
+    secrets.register_resolvers()
+    cfg = OmegaConf.create({
+        "task": ["vlm=vllm", "vlm.base_url=http://user:resolvPASS1@127.0.0.1:9/v1", "seed=2", "workers=4",
+                 "alarm.tau=0.30000000000000004", "+vlm.extra_body.api_key=resolvKEY12"],
+        "exclude": ["workers"],
+        "subdir": "${tea_dirname:${task},${exclude}}",
+    })
+    assert cfg.subdir == "alarm.tau=0.3,seed=2,vlm.base_url=http:%2F%2F127.0.0.1:9%2Fv1,vlm=vllm"
+
+
+def _assert_nowhere(canary, tmp_path, proc):
+    assert canary not in proc.stdout and canary not in proc.stderr, proc.stderr[-2000:]
+    for p in tmp_path.rglob("*"):
+        assert canary not in p.name, p
+        if p.is_file():
+            assert canary.encode() not in p.read_bytes(), p
+
+
+def test_single_run_with_a_url_password_leaks_it_nowhere_at_preflight(tmp_path):
+    """Nothing listens on port 9: pre-flight fails; its message names the host, never the password."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "HF_HUB_OFFLINE": "1", "TEA_CACHE": str(tmp_path / "cache")}
+    args = ["dataset=a2a", f"dataset.root={tiny_split(tmp_path / 'data')}", "vlm=vllm",
+            f"vlm.base_url=http://user:{URL_CANARY}@127.0.0.1:9/v1", "vlm.max_retries=0", "name=url",
+            "progress=false"]
+    proc = subprocess.run([sys.executable, str(REPO / "run.py"), *args], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=240)
+    assert proc.returncode != 0 and "127.0.0.1:9" in proc.stderr, proc.stderr[-2000:]  # the host stays readable
+    _assert_nowhere(URL_CANARY, tmp_path, proc)
+
+
+def test_single_run_with_a_url_password_writes_it_nowhere(tmp_path, echo):
+    """A run that gets as far as its episodes (the server refuses every request) with a credential URL in its
+    config (``+vlm.extra_body.webhook``; today's transports cannot reach a server through a userinfo URL, so the
+    server's own URL stays plain): config.yaml, run.json, run.log, errors.json, summary, the tracker's payloads and
+    the console hold the host, never the password."""
+    hook = f"http://user:{URL_CANARY}@127.0.0.1:9/hook?token=TOKENcanary42"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "TEA_CANARY_KEY": ENV_CANARY, "HF_HUB_OFFLINE": "1",
+           "TEA_TEST_TRACKER_FILE": str(tmp_path / "tracker.jsonl"), "TEA_CACHE": str(tmp_path / "cache")}
+    args = ["dataset=a2a", f"dataset.root={tiny_split(tmp_path / 'data')}", "vlm=vllm", f"vlm.base_url={echo.base_url}",
+            "vlm.model=echo-model", "vlm.api_key_env=TEA_CANARY_KEY", "vlm.max_retries=0", "experiment=agrivln",
+            f"+vlm.extra_body.webhook='{hook}'", "tracker._target_=tests.test_secrets.FileTracker", "progress=false",
+            "name=urlrun"]
+    proc = subprocess.run([sys.executable, str(REPO / "run.py"), *args], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=240)
+    out = tmp_path / "results" / "urlrun"
+    assert (out / "config.yaml").is_file() and (out / "run.json").is_file() and (out / "errors.json").is_file(), \
+        (proc.stderr[-2000:], list(tmp_path.rglob("*")))
+    assert "127.0.0.1:9/hook" in (out / "config.yaml").read_text()  # the host stays readable
+    assert any(r[0] == "POST" for r in echo.requests)
+    _assert_nowhere(URL_CANARY, tmp_path, proc)
+    _assert_nowhere("TOKENcanary42", tmp_path, proc)
