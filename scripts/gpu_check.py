@@ -179,7 +179,8 @@ def hf_chat_model(processor, model, device: str, dtype: str, tiny: bool):
     from tea.vlm.tiny import LARGE, SMALL
 
     hf = HFChatModel("gpu-check/Qwen2.5-VL-7B-random", checkpoints_dir=None, dtype=dtype, device_map=device,
-                     batch_size=max(BATCH_SIZES), min_pixels=SMALL if tiny else None, max_pixels=LARGE if tiny else None)
+                     batch_size=max(BATCH_SIZES), min_pixels=SMALL if tiny else None,
+                     max_pixels=LARGE if tiny else None)
     tok = processor.tokenizer
     tok.padding_side = "left"
     tok("warm up")

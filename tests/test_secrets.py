@@ -273,8 +273,9 @@ def test_dirname_leaves_url_credentials_out_and_never_nests():
     assert "/" not in name and "dirPASS" not in name and "dirKEY" not in name
     # one-to-one: values that differ give folders that differ
     assert secrets.override_dirname(["x=a/b"], []) != secrets.override_dirname(["x=a%2Fb"], [])
-    long = secrets.override_dirname([f"k{i}=value-{i:03d}" for i in range(40)], [])
-    assert len(long.encode()) <= 255 and long != secrets.override_dirname([f"k{i}=value-{i:03d}" for i in range(41)], [])
+    many = [f"k{i}=value-{i:03d}" for i in range(41)]
+    long = secrets.override_dirname(many[:40], [])
+    assert len(long.encode()) <= 255 and long != secrets.override_dirname(many, [])
 
 
 def test_multirun_folder_name_through_the_resolver():

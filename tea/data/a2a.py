@@ -2,8 +2,9 @@
 
 Layout: ``{root}/{scene}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. The reader runs the
 cheap checks on every load (JSON, keys, label structure); decoding frames is the validator's job
-(``tea.data.validate``; the bytes-level frame checks live in ``tea.data.frames``). The checks are written as functions returning *all* problems, so the reader can raise
-the first and the validator can report every one with the same wording.
+(``tea.data.validate``; the bytes-level frame checks live in ``tea.data.frames``). The checks are written as
+functions returning *all* problems, so the reader can raise the first and the validator can report every one with
+the same wording.
 """
 
 from __future__ import annotations

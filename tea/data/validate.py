@@ -6,8 +6,9 @@ A broken episode is reported and skipped; nothing in one episode can stop the ru
 
 Errors are what would make the reader reject an episode or the evaluation go wrong (bad JSON, labels, missing
 or undecodable frames, wrong size, duplicate ids). A frame over the run's size limit (``--max-frame-pixels``, the
-runner's ``dataset.max_frame_pixels``, same default) is reported from its header and never decoded. Warnings are oddities that do no harm to the protocol:
-stray files in ``frames/``, a first label segment that does not start at 0, ground entries for absent episodes.
+runner's ``dataset.max_frame_pixels``, same default) is reported from its header and never decoded. Warnings are
+oddities that do no harm to the protocol: stray files in ``frames/``, a first label segment that does not start at
+0, ground entries for absent episodes.
 """
 
 from __future__ import annotations

@@ -78,7 +78,8 @@ def test_huge_frame_is_a_named_data_error_and_never_decoded(copy_episode, monkey
     with pytest.raises(EpisodeError) as info:
         Frame.from_file(target, tick=5)  # the run's read path: checked on read, before any consumer decodes
     assert info.value.path == target
-    assert "frame 10000x10000 (100.0 MP) is larger than the limit of 16 MP (dataset.max_frame_pixels" in info.value.reason
+    assert ("frame 10000x10000 (100.0 MP) is larger than the limit of 16 MP (dataset.max_frame_pixels"
+            in info.value.reason)
     with pytest.raises(EpisodeError, match="larger than the limit"):
         F.decode_frame(target)
     problems = [p for p in validate_episode(ep) if p.path == target]
@@ -90,7 +91,7 @@ def test_the_limit_is_configurable(copy_episode, limit):
     f = ep / "frames" / "frame_0'0.jpg"
     Frame.from_file(f)  # 640x360 under the default
     limit(640 * 360 - 1)
-    with pytest.raises(EpisodeError, match=r"frame 640x360 .* limit of 0.230399 MP \(dataset.max_frame_pixels=230399\)"):
+    with pytest.raises(EpisodeError, match=r"640x360 .* limit of 0.230399 MP \(dataset.max_frame_pixels=230399\)"):
         Frame.from_file(f)
     assert any("larger than the limit" in p.reason for p in validate_episode(ep))
     limit(640 * 360)
