@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
-from tea.atomic import temp_name, write_text_atomic  # noqa: F401  (temp_name: re-exported for its callers)
+from tea.atomic import write_text_atomic
 from tea.secrets import scrub
 
 
