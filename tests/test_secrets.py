@@ -221,7 +221,8 @@ def test_scrub_skips_only_the_patterns_a_text_cannot_match():
 
     rng = random.Random(3)
     words = ["Bearer", "BASIC", "baſic", "sk-", "api_key", "X-API-KEY", "Passwd", "password", "secret",
-             "access-token", "=", ": ", '"', " ", "abcdefghijklmnop1234", "the robot", "\n", "ſecret"]
+             "access-token", "=", ": ", '"', " ", "abcdefghijklmnop1234", "the robot", "\n", "ſecret",
+             "http://", "://", "u:", "@", "?", "&", "key", "TOKEN", "sig", ";"]
     for _ in range(3000):
         text = "".join(rng.choice(words) for _ in range(rng.randint(0, 8)))
         assert secrets.scrub(text) == full(text), text
