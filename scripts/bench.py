@@ -4,7 +4,7 @@
     python scripts/bench.py --rss 1000      # + RSS start / peak / end over 1,000 episodes (the split reused)
     python scripts/bench.py --shortest 8 --skip-a   # a quick look at (b) only
 
-One process, one invocation. It starts ``tea.vlm.mock_server`` (a subprocess on 127.0.0.1: fixed latency, default
+One process, one invocation. It starts ``tests.support.mock_server`` (a subprocess on 127.0.0.1: fixed latency, default
 200 ms from admission; a concurrency limit; answers from the heuristic stand-in decoding the request's images,
 memoised by request body, the memo kept in a file beside the run folders), then runs TEA-AgriVLN on the same
 synthetic episodes (the 30 shortest, by reference horizon, of a 60-episode split: 16 stay in flight, and (a) fits
@@ -113,7 +113,7 @@ def warm_segments(root: Path, cache: Path, procs: int, ids: list[str] | None = N
 
 def start_server(latency_ms: float, concurrency: int, memo: Path | None = None) -> tuple[subprocess.Popen, str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.Popen([sys.executable, "-m", "tea.vlm.mock_server", "--latency-ms", str(latency_ms),
+    p = subprocess.Popen([sys.executable, "-m", "tests.support.mock_server", "--latency-ms", str(latency_ms),
                           "--max-concurrency", str(concurrency), *(["--memo", str(memo)] if memo else [])],
                          stdout=subprocess.PIPE, text=True, env=env)
     line = p.stdout.readline().strip()

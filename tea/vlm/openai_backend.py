@@ -1,20 +1,49 @@
 """OpenAI-compatible chat backend: the OpenAI API, vLLM servers, Ollama's ``/v1`` endpoint.
 
-Transport only: messages -> HTTP request -> reply text + usage. The SDK's own retries are off (``max_retries=0``)
-so every retry is ours and counted in ``.stats``; after the last one an ``InfrastructureError`` is raised.
-The API key is read from the environment variable named by ``api_key_env`` when the client is first needed; it is
-handed to the SDK client and never stored on this object, logged, or shown by ``repr``.
+Transport only: messages -> ``POST <base_url>/chat/completions`` -> reply text + usage.
 
-Many episodes in flight share one server: every backend instance (every role) talking to the same
-``(base_url, model)`` goes through one ``ServerGate``, which bounds the requests in flight (``max_concurrency``)
-and, when the server pushes back (429, 503), pauses the whole pool and halves its window (then widens it by one
-per window of successes: additive increase, multiplicative decrease), instead of letting the other requests keep
-hammering it. Images are encoded once per frame and format (``Frame.encoded``); an unmodified A2A frame is sent as
-its original JPEG bytes when ``original_bytes`` is on and the format is ``jpeg``.
+**Client.** Every request goes through urllib3 (one keep-alive ``PoolManager`` per backend, ``max_concurrency``
+connections kept); the retry loop is tenacity's. Measured per request against the test server (process CPU, same
+body): urllib3 ~0.5 ms, httpx ~0.75 ms, the openai SDK ~1.4-2 ms (its request options and response model), so the
+SDK is not used; and httpx (0.28 / httpcore 1.0) serves a reply that a server sent twice on one connection as the
+reply to the *next* request (the extra bytes stay in h11's buffer), where urllib3 drops what a response left in its
+buffer with the response and never reuses a connection that has unread bytes on its socket. ``transport`` (``http``
+or ``sdk``) is still accepted so existing configs and resumed runs stay valid; both values mean this one client.
+From the libraries: proxies from ``HTTP(S)_PROXY`` / ``NO_PROXY`` (the standard library's ``getproxies``, as
+curl and requests read them), redirects followed (at most 5, the same for every server), TLS with the system's CA
+store, gzip / deflate replies decoded.
+
+**What a reply must be.** ``timeout_s`` bounds one attempt from send to last byte: the connection and the wait for
+the reply's headers through urllib3's timeouts (``total``), the body against a deadline that shrinks the socket's
+timeout before every read (a server that trickles a byte a second is cut at ``timeout_s``). A body larger than
+``max_reply_bytes`` (after decoding) is not read further. A non-JSON body, a 200 without usable content (no
+choices, no message, ``content`` missing or null, an ``error`` object), a 408/409/429/5xx, a timeout, a dropped
+connection: each is a transient service fault, retried ``max_retries`` times, then an ``InfrastructureError``
+(counted in ``.stats["infra_errors"]``, apart from wrong answers; never cached, never scored). Other 4xx are our
+request's or our config's fault: ``RequestRejected`` at once. Retry n waits
+``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's
+``Retry-After`` up to ``retry_after_max_s``.
+
+**The pool per server.** Every backend instance (every role) talking to the same ``(base_url, model)`` goes through
+one ``ServerGate``, which bounds the requests in flight (``max_concurrency``) and, when the server pushes back
+(429, 503), pauses the whole pool and halves its window (then widens it by one per window of successes: additive
+increase, multiplicative decrease), instead of letting the other requests keep hammering it.
+
+**Stopping.** ``cancel()`` stops new requests and retries at once (waits in the gate and backoff sleeps end), and
+aborts requests that are reading a reply body (their sockets are shut down); a request still waiting for a reply's
+headers ends at its own ``timeout_s`` (urllib3 gives no handle on its connection before the headers). Every one of
+them raises ``RequestCancelled`` (an ``InfrastructureError``: the step is not judged), and no retry follows.
+``close()`` cancels and closes the pool's connections.
+
+Images are encoded once per frame and format (``Frame.encoded``); an unmodified A2A frame is sent as its original
+JPEG bytes when ``original_bytes`` is on and the format is ``jpeg``. The API key is read from the environment
+variable named by ``api_key_env`` when the client is first needed; it lives only in the request headers of the
+client object, which is never pickled, logged or shown by ``repr``.
 """
 
 from __future__ import annotations
 
+import email.utils
 import json
 import logging
 import os
@@ -23,6 +52,7 @@ import secrets as _secrets  # the standard library's (not tea.secrets)
 import socket
 import threading
 import time
+import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -39,14 +69,15 @@ from tea.vlm.base import (
 
 log = logging.getLogger(__name__)
 
-# Sent when a local server needs no key (api_key_env: null); the SDK insists on some value.
+# Sent when a local server needs no key (api_key_env: null); servers that check nothing still want the header.
 DUMMY_API_KEY = "EMPTY"
 # Status codes worth retrying: request timeout, lock conflict, rate limit, and any server error.
 RETRY_STATUS = frozenset({408, 409, 429})
-
-
 # Status codes that mean "the server is overloaded": they slow the whole pool down, not only the one request.
 PUSHBACK_STATUS = frozenset({429, 503})
+OPENAI_URL = "https://api.openai.com/v1"
+MAX_REDIRECTS = 5
+READ_BYTES = 65536
 
 
 class ServerGate:
@@ -67,9 +98,12 @@ class ServerGate:
         self._ok = 0
         self._cond = threading.Condition()
 
-    def acquire(self) -> None:
+    def acquire(self, stop: threading.Event | None = None) -> bool:
+        """Take a slot; ``False`` (no slot taken) as soon as ``stop`` is set (``wake()`` ends the wait)."""
         with self._cond:
             while True:
+                if stop is not None and stop.is_set():
+                    return False
                 wait = self.paused_until - time.monotonic()
                 if wait > 0:
                     self._cond.wait(wait)
@@ -79,7 +113,7 @@ class ServerGate:
                     self.max_in_flight = max(self.max_in_flight, self.in_flight)
                     if self.in_flight < self.window:
                         self._cond.notify()  # a slot is still free: pass the wake-up on (one waiter, not all)
-                    return
+                    return True
                 self._cond.wait()
 
     def release(self, ok: bool = True) -> None:
@@ -102,6 +136,11 @@ class ServerGate:
             self._ok = 0
             self._cond.notify_all()
 
+    def wake(self) -> None:
+        """Wake every waiter (a cancelled backend's threads leave ``acquire``; the others wait on)."""
+        with self._cond:
+            self._cond.notify_all()
+
     def stats(self) -> dict[str, int]:
         with self._cond:
             return {"limit": self.limit, "window": self.window, "in_flight": self.in_flight,
@@ -114,7 +153,7 @@ _GATES_LOCK = threading.Lock()
 
 def server_gate(base_url: str | None, model: str, limit: int) -> ServerGate:
     """The one gate of ``(base_url, model)``; the smallest ``limit`` asked for wins."""
-    key = ((base_url or "https://api.openai.com/v1").rstrip("/"), model)
+    key = ((base_url or OPENAI_URL).rstrip("/"), model)
     with _GATES_LOCK:
         g = _GATES.get(key)
         if g is None:
@@ -132,251 +171,6 @@ def reset_gates() -> None:
         _GATES.clear()
 
 
-class HTTPStatusFault(Exception):
-    """A non-2xx answer on the plain HTTP transport (mirrors the SDK's ``APIStatusError`` fields we use)."""
-
-    def __init__(self, status_code: int, body: bytes, headers: dict[str, str]):
-        super().__init__(f"HTTP {status_code}: {body[:200].decode('utf-8', 'replace')}")
-        self.status_code = int(status_code)
-        self.headers = headers
-
-
-class ConnectionFault(Exception):
-    """The plain HTTP transport could not send or receive (refused, reset, timed out)."""
-
-
-class _NoResponse(Exception):
-    """The connection ended before any byte of a response (a server that closed an idle keep-alive connection)."""
-
-
-class _ProtocolError(Exception):
-    """The bytes that came back are not an HTTP/1.x response."""
-
-
-MAX_HEADER_BYTES = 65536
-# Below malloc's mmap threshold: a larger recv buffer is mapped and unmapped (page faults) on every read.
-RECV_BYTES = 65536
-
-
-class _Conn:
-    """One socket and the bytes read from it but not consumed yet."""
-
-    __slots__ = ("sock", "buf")
-
-    def __init__(self, sock):
-        self.sock = sock
-        self.buf = bytearray()
-
-    def more(self, got_any: bool) -> None:
-        try:
-            chunk = self.sock.recv(RECV_BYTES)
-        except ConnectionResetError:  # a reset before any byte of the response: as good as a close
-            if got_any or self.buf:
-                raise
-            raise _NoResponse() from None
-        if not chunk:
-            if got_any or self.buf:
-                raise _ProtocolError("connection closed in the middle of a response")
-            raise _NoResponse()
-        self.buf += chunk
-
-    def line(self) -> bytes:
-        while True:
-            i = self.buf.find(b"\r\n")
-            if i >= 0:
-                out = bytes(self.buf[:i])
-                del self.buf[: i + 2]
-                return out
-            if len(self.buf) > MAX_HEADER_BYTES:
-                raise _ProtocolError("a line longer than 64 kB")
-            self.more(True)
-
-    def take(self, n: int) -> bytes:
-        while len(self.buf) < n:
-            self.more(True)
-        out = bytes(self.buf[:n])
-        del self.buf[:n]
-        return out
-
-    def rest(self) -> bytes:
-        """Everything until the server closes (a response without length or chunking)."""
-        while True:
-            chunk = self.sock.recv(RECV_BYTES)
-            if not chunk:
-                out = bytes(self.buf)
-                self.buf.clear()
-                return out
-            self.buf += chunk
-
-
-def read_response(conn: _Conn) -> tuple[int, dict[str, str], bytes, bool]:
-    """One HTTP/1.x response from ``conn`` -> (status, lower-cased headers, body, keep the connection). Handles
-    Content-Length, chunked bodies, bodies that end at EOF and interim 1xx responses."""
-    while True:
-        while b"\r\n\r\n" not in conn.buf:
-            if len(conn.buf) > MAX_HEADER_BYTES:
-                raise _ProtocolError("response headers longer than 64 kB")
-            conn.more(False)
-        end = conn.buf.index(b"\r\n\r\n")
-        head = bytes(conn.buf[:end]).decode("latin-1")
-        del conn.buf[: end + 4]
-        lines = head.split("\r\n")
-        parts = lines[0].split(None, 2)
-        if len(parts) < 2 or not parts[0].startswith("HTTP/1.") or not parts[1].isdigit():
-            raise _ProtocolError(f"not an HTTP/1.x status line: {lines[0][:80]!r}")
-        version, status = parts[0], int(parts[1])
-        headers: dict[str, str] = {}
-        for ln in lines[1:]:
-            k, sep, v = ln.partition(":")
-            if not sep:
-                raise _ProtocolError(f"malformed header line: {ln[:80]!r}")
-            k, v = k.strip().lower(), v.strip()
-            headers[k] = f"{headers[k]}, {v}" if k in headers else v
-        if 100 <= status < 200:  # 100 Continue and friends: the real response follows
-            continue
-        break
-    tokens = {t.strip().lower() for t in headers.get("connection", "").split(",")}
-    keep = "close" not in tokens if version == "HTTP/1.1" else "keep-alive" in tokens
-    if status in (204, 304):
-        return status, headers, b"", keep
-    if "chunked" in headers.get("transfer-encoding", "").lower():
-        pieces = []
-        while True:
-            size_line = conn.line().split(b";", 1)[0].strip()
-            try:
-                size = int(size_line, 16)
-            except ValueError:
-                raise _ProtocolError(f"bad chunk size {size_line[:20]!r}") from None
-            if size == 0:
-                while conn.line():  # trailers, up to the empty line
-                    pass
-                return status, headers, b"".join(pieces), keep
-            pieces.append(conn.take(size))
-            if conn.take(2) != b"\r\n":
-                raise _ProtocolError("chunk not followed by CRLF")
-    if "content-length" in headers:
-        try:
-            n = int(headers["content-length"].split(",")[0])
-        except ValueError:
-            raise _ProtocolError(f"bad Content-Length {headers['content-length'][:20]!r}") from None
-        return status, headers, conn.take(n), keep
-    return status, headers, conn.rest(), False
-
-
-class _HTTPTransport:
-    """POST /chat/completions over plain keep-alive HTTP/1.1 sockets, one per thread: the request (a fixed header
-    block made once, the length, the JSON body) goes out in one ``sendall``; the response is parsed here
-    (Content-Length, chunked, EOF-terminated, 1xx), without ``http.client``'s per-request header objects and
-    ``email`` parsing. A reused connection that the server closed while idle is reconnected once.
-
-    The CPU-light path for local servers (vLLM, Ollama, the benchmark's): a fraction of the SDK's per-request CPU
-    (request transform, httpx, response models). https works (``ssl``, the system's CA store); no proxy support:
-    use ``transport: sdk`` behind a proxy.
-    """
-
-    def __init__(self, base_url: str, api_key: str, timeout_s: float):
-        import urllib.parse
-
-        u = urllib.parse.urlsplit(base_url)
-        if u.scheme not in ("http", "https") or not u.hostname:
-            raise ValueError(f"base_url must be http(s)://host[:port]/path, got {base_url!r}")
-        self.https = u.scheme == "https"
-        self.host = u.hostname
-        self.port = u.port or (443 if self.https else 80)
-        self.path = (u.path.rstrip("/") or "") + "/chat/completions"
-        self.api_key = api_key  # read by _redact; never logged
-        self.timeout_s = timeout_s
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        if u.port is not None:
-            host += f":{u.port}"
-        try:
-            self._head = (f"POST {self.path} HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
-                          f"Accept: application/json\r\nAuthorization: Bearer {api_key}\r\n"
-                          f"Content-Length: ").encode("latin-1")
-        except UnicodeEncodeError:
-            raise ValueError("the API key or base_url has characters an HTTP header cannot carry") from None
-        self._ssl = None
-        self._local = threading.local()
-
-    def _connect(self) -> _Conn:
-
-        sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
-        try:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # one write per request: no Nagle wait
-            if self.https:
-                if self._ssl is None:
-                    import ssl
-
-                    self._ssl = ssl.create_default_context()
-                sock = self._ssl.wrap_socket(sock, server_hostname=self.host)
-        except BaseException:
-            sock.close()
-            raise
-        return _Conn(sock)
-
-    def _drop(self) -> None:
-        c = getattr(self._local, "conn", None)
-        self._local.conn = None
-        if c is not None:
-            try:
-                c.sock.close()
-            except OSError:
-                pass
-
-    def post(self, body: dict[str, Any], blobs: list | None = None) -> dict[str, Any]:
-        """POST ``body`` (``blobs``: data URLs marked in it by ``BLOB_MARK``, see ``dumps_body_parts``)."""
-        parts = dumps_body_parts(body, blobs)
-        size = sum(map(len, parts))
-        msg = [b"".join((self._head, str(size).encode("ascii"), b"\r\n\r\n", parts[0])), *parts[1:]]
-        for fresh in (False, True):
-            c = getattr(self._local, "conn", None)
-            reused = c is not None
-            try:
-                if c is None:
-                    c = self._local.conn = self._connect()
-                try:
-                    send_parts(c.sock, msg)
-                except (BrokenPipeError, ConnectionResetError):
-                    raise _NoResponse() from None  # closed before it read anything of ours
-                status, headers, raw, keep = read_response(c)
-                break
-            except _NoResponse:
-                self._drop()
-                if reused and not fresh:  # the server closed an idle keep-alive connection: reconnect once
-                    continue
-                raise ConnectionFault("the server closed the connection without a response") from None
-            except (OSError, _ProtocolError) as e:  # refused, reset, timed out, protocol garbage
-                self._drop()
-                raise ConnectionFault(f"{type(e).__name__}: {e}") from None
-        if not keep:
-            self._drop()
-        if status >= 300:
-            raise HTTPStatusFault(status, raw, headers)
-        try:
-            obj = json.loads(raw)
-        except (ValueError, UnicodeDecodeError):
-            raise _GarbageReply(f"reply body is not JSON ({len(raw)} bytes)") from None
-        if not isinstance(obj, dict):
-            raise _GarbageReply(f"reply body is {type(obj).__name__}, not an object")
-        return obj
-
-
-def send_parts(sock, parts: list[bytes]) -> None:
-    """``sock.sendall(b"".join(parts))`` without the join: one ``sendmsg`` (gather) per try, resumed after a
-    partial send."""
-    if type(sock) is not socket.socket:  # an ssl socket has no sendmsg
-        sock.sendall(b"".join(parts))
-        return
-    views = [memoryview(p) for p in parts if p]
-    while views:
-        n = sock.sendmsg(views)
-        while views and n >= len(views[0]):
-            n -= len(views[0])
-            views.pop(0)
-        if n:
-            views[0] = views[0][n:]
-
-
 class MissingAPIKeyError(RuntimeError):
     """The environment variable that should hold the API key is unset or empty (a configuration error)."""
 
@@ -389,8 +183,89 @@ class RequestRejected(RuntimeError):
         self.status = status
 
 
-class _GarbageReply(Exception):
-    """The server answered 2xx but the body is not a chat completion (treated like a transient fault)."""
+class RequestCancelled(InfrastructureError):
+    """``cancel()`` or ``close()`` stopped this request (or its retries): the step is not judged."""
+
+
+class ServiceUnreachable(ConnectionError):
+    """``get()`` got no HTTP answer (refused, reset, timed out: ``timed_out``)."""
+
+    def __init__(self, message: str, timed_out: bool = False):
+        super().__init__(message)
+        self.timed_out = timed_out
+
+
+class ServiceFault(Exception):
+    """One attempt failed for a reason a retry may cure (timeout, dropped connection, 429/5xx, a 200 without a
+    usable chat completion, a reply over the size cap). ``status``/``retry_after``: the HTTP answer's, if any."""
+
+    def __init__(self, message: str, status: int | None = None, retry_after: float | None = None,
+                 timed_out: bool = False):
+        super().__init__(message)
+        self.status = status
+        self.retry_after = retry_after
+        self.timed_out = timed_out
+        self.delay = 0.0  # the pause before the next attempt (set by the retry loop, for its log line)
+
+
+def retry_after_seconds(value: str | None) -> float | None:
+    """A ``Retry-After`` header (seconds, or an HTTP date) as seconds from now; ``None`` when absent or unreadable."""
+    if not value:
+        return None
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(value)
+    except (TypeError, ValueError):
+        return None
+    return max(0.0, when.timestamp() - time.time()) if when is not None else None
+
+
+def _reason(exc: BaseException) -> BaseException:
+    """The error under urllib3's ``MaxRetryError`` (what really happened)."""
+    return getattr(exc, "reason", None) or exc
+
+
+def _timed_out(exc: BaseException) -> bool:
+    import urllib3.exceptions
+
+    return isinstance(_reason(exc), (urllib3.exceptions.TimeoutError, TimeoutError, socket.timeout))
+
+
+def _pool_manager(url: str, maxsize: int):
+    """A keep-alive pool for ``url``: through the proxy the environment names for it (``NO_PROXY`` honoured)."""
+    import urllib3
+
+    u = urllib3.util.parse_url(url)
+    proxies = urllib.request.getproxies()
+    proxy = proxies.get(u.scheme or "http") or proxies.get("all")
+    # block=False: a connection beyond maxsize is made and not kept (the gate bounds what is in flight)
+    kw = {"num_pools": 4, "maxsize": max(1, int(maxsize)), "block": False}
+    if proxy and not urllib.request.proxy_bypass(u.netloc or ""):
+        return urllib3.ProxyManager(proxy, **kw)
+    return urllib3.PoolManager(**kw)
+
+
+class _Client:
+    """The connection pool, the endpoint and the request headers (the only holder of the key)."""
+
+    def __init__(self, base_url: str, api_key: str, maxsize: int):
+        import urllib3
+
+        try:
+            ("Bearer " + api_key).encode("latin-1")
+        except UnicodeEncodeError:
+            raise ValueError("the API key has characters an HTTP header cannot carry") from None
+        self.base = base_url.rstrip("/")
+        self.api_key = api_key
+        self.pool = _pool_manager(self.base, maxsize)
+        enc = urllib3.util.make_headers(accept_encoding=True)
+        self.headers = {"Content-Type": "application/json", "Accept": "application/json",
+                        "Authorization": f"Bearer {api_key}", **enc}
+        self.retries = urllib3.Retry(total=None, connect=0, read=0, status=0, other=0, redirect=MAX_REDIRECTS,
+                                     raise_on_redirect=True, raise_on_status=False)
 
 
 class OpenAIChatModel(BaseChatModel):
@@ -398,20 +273,21 @@ class OpenAIChatModel(BaseChatModel):
 
     Args:
         model: model name sent in the request (``gpt-4.1-mini``, ``Qwen/Qwen2.5-VL-7B-Instruct``, ``qwen2.5vl:32b``).
-        base_url: API root, e.g. ``http://127.0.0.1:8000/v1`` for vLLM; ``None`` means the OpenAI API.
+        base_url: API root, e.g. ``http://127.0.0.1:8000/v1`` for vLLM; ``None`` means the OpenAI API. No query
+            string or fragment (they would not reach the endpoint the same way).
         api_key_env: name of the environment variable holding the key; ``None`` for servers without auth.
-        timeout_s: per-attempt HTTP timeout.
+        timeout_s: one attempt, from send to the reply's last byte.
         max_retries: retries after the first attempt (so up to ``max_retries + 1`` requests per call).
         backoff_s, backoff_max_s, backoff_jitter: delay before retry n is
-            ``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's
-            ``Retry-After`` when that is not longer than ``backoff_max_s``.
+            ``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``.
+        retry_after_max_s: a server's ``Retry-After`` is waited for up to this long (longer ones are cut to it).
+        max_reply_bytes: a reply body (decoded) larger than this is a service fault, not read further.
         image_format: ``png`` (lossless, overlay colours stay exact) or ``jpeg`` (overlays and the map as JPEG).
         jpeg_quality: quality for ``jpeg``.
         original_bytes: send an unmodified frame's file bytes unchanged when they are already in ``image_format``
             (an A2A JPEG with ``jpeg``): no decode, no re-encode, and the model sees the benchmark's exact bytes.
         max_concurrency: requests in flight to this server/model, shared by every role and episode using it.
-        transport: ``sdk`` (the ``openai`` client: proxies, the OpenAI API's extras) or ``http`` (plain HTTP/1.1
-            keep-alive connections: a fraction of the SDK's CPU per request; for local servers).
+        transport: ``http`` or ``sdk``, both the one client described in the module docstring (kept for configs).
         image_detail: optional OpenAI ``detail`` field (``low``/``high``/``auto``); omitted when ``None``.
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         max_tokens_field: request field for the token limit (``max_completion_tokens`` for models that want it).
@@ -441,18 +317,29 @@ class OpenAIChatModel(BaseChatModel):
         name: str | None = None,
         original_bytes: bool = True,
         max_concurrency: int = 16,
-        transport: str = "sdk",
+        transport: str = "http",
+        retry_after_max_s: float = 60.0,
+        max_reply_bytes: int = 32 * 2**20,
     ) -> None:
         if transport not in ("sdk", "http"):
-            raise ValueError(f"transport must be sdk or http, got {transport!r}")
-        if transport == "http" and base_url is None:
-            raise ValueError("transport http needs a base_url (use transport sdk for the OpenAI API)")
+            raise ValueError(f"transport must be http or sdk, got {transport!r}")
+        if base_url is not None:
+            import urllib.parse
+
+            u = urllib.parse.urlsplit(base_url)
+            if u.scheme not in ("http", "https") or not u.hostname:
+                raise ValueError(f"base_url must be http(s)://host[:port]/path, got {u.scheme}://{u.hostname}...")
+            if u.query or u.fragment or base_url.rstrip().endswith(("?", "#")):
+                raise ValueError("base_url must not have a query string or fragment (?... / #...): "
+                                 f"{u.scheme}://{u.hostname}{u.path} is the API root the endpoint path is added to")
         self.transport = transport
         fmt = image_format.lower().lstrip(".")
         if fmt not in ("png", "jpeg", "jpg"):
             raise ValueError(f"image_format must be png or jpeg, got {image_format!r}")
         if max_retries < 0:
             raise ValueError("max_retries must be >= 0")
+        if int(max_reply_bytes) < 1:
+            raise ValueError("max_reply_bytes must be >= 1")
         self.model = model
         self.base_url = base_url
         self.api_key_env = api_key_env
@@ -461,6 +348,8 @@ class OpenAIChatModel(BaseChatModel):
         self.backoff_s = float(backoff_s)
         self.backoff_max_s = float(backoff_max_s)
         self.backoff_jitter = float(backoff_jitter)
+        self.retry_after_max_s = float(retry_after_max_s)
+        self.max_reply_bytes = int(max_reply_bytes)
         self.image_format = "jpeg" if fmt == "jpg" else fmt
         self.jpeg_quality = int(jpeg_quality)
         self.image_detail = image_detail
@@ -480,8 +369,10 @@ class OpenAIChatModel(BaseChatModel):
             "prompt_tokens": 0,
             "completion_tokens": 0,
         }
-        self._client: Any = None  # the SDK client: the only holder of the key
+        self._client: _Client | None = None
         self._lock = threading.Lock()
+        self._cancel = threading.Event()
+        self._live: set = set()  # responses whose body is being read (cancel() shuts their sockets down)
 
     @property
     def gate(self) -> ServerGate:
@@ -505,13 +396,14 @@ class OpenAIChatModel(BaseChatModel):
     def __getstate__(self) -> dict[str, Any]:
         # Pickling (e.g. to worker processes) must not carry the key: drop the client, rebuild it on first use.
         state = self.__dict__.copy()
-        state["_client"] = None
-        state["_lock"] = None
+        state.update(_client=None, _lock=None, _cancel=None, _live=None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
+        self._cancel = threading.Event()
+        self._live = set()
 
     def _read_key(self) -> str:
         if self.api_key_env is None:
@@ -525,20 +417,34 @@ class OpenAIChatModel(BaseChatModel):
         return key
 
     def load(self) -> "OpenAIChatModel":
-        """Create the SDK client now (reads the key), so a missing key fails before any episode runs."""
+        """Create the client now (reads the key), so a missing key fails before any episode runs."""
         with self._lock:
-            if self._client is None and self.transport == "http":
-                self._client = _HTTPTransport(self.base_url, self._read_key(), self.timeout_s)
             if self._client is None:
-                import openai  # lazy: keeps `import tea.vlm` fast
-
-                self._client = openai.OpenAI(
-                    api_key=self._read_key(),
-                    base_url=self.base_url,
-                    timeout=self.timeout_s,
-                    max_retries=0,  # our own loop retries, so we can count and bound them
-                )
+                self._client = _Client(self.url, self._read_key(), self.max_concurrency)
         return self
+
+    def cancel(self) -> None:
+        """Stop at once: no new request or retry starts, waits for the gate or a backoff end, bodies being read are
+        cut (their sockets shut down). Each affected ``chat`` raises ``RequestCancelled``. For good: make a new
+        backend to go on."""
+        self._cancel.set()
+        self.gate.wake()
+        with self._lock:
+            live = list(self._live)
+        for resp in live:
+            sock = getattr(getattr(resp, "connection", None), "sock", None)
+            try:
+                if sock is not None:
+                    sock.shutdown(socket.SHUT_RDWR)  # wakes a thread blocked in recv on it (close() would not)
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        """``cancel()``, then close the pool's connections."""
+        self.cancel()
+        client = self._client
+        if client is not None:
+            client.pool.clear()
 
     def _redact(self, text: str) -> str:
         """Scrub the key from text we log or raise (a misbehaving server may echo credentials back)."""
@@ -552,7 +458,7 @@ class OpenAIChatModel(BaseChatModel):
     @property
     def url(self) -> str:
         """The API root requests go to (for messages)."""
-        return (self.base_url or "https://api.openai.com/v1").rstrip("/")
+        return (self.base_url or OPENAI_URL).rstrip("/")
 
     def cache_identity(self) -> str:
         """Every setting that changes what the server sees or answers (for the reply-cache key): the model id,
@@ -589,8 +495,7 @@ class OpenAIChatModel(BaseChatModel):
     def to_openai_messages(self, messages: list[Message], blobs: list | None = None) -> list[dict[str, Any]]:
         """Our messages -> the API's. Text-only messages use a plain string (some servers accept nothing else).
         With ``blobs`` (a list) each image URL is ``BLOB_MARK`` in the result and its data URL's ASCII bytes are
-        appended to ``blobs``, in order: ``dumps_body_parts(body, blobs)`` then splices them in without walking the
-        body (and no URL text is made)."""
+        appended to ``blobs``, in order, for ``encode_body`` to splice in."""
         out: list[dict[str, Any]] = []
         for m in messages:
             if not m.images:
@@ -612,271 +517,248 @@ class OpenAIChatModel(BaseChatModel):
             out.append({"role": m.role, "content": parts})
         return out
 
-    def _request_kwargs(self, messages: list[Message], gen: GenerationConfig, blobs: list | None = None
-                        ) -> dict[str, Any]:
-        kw: dict[str, Any] = {
+    def request_body(self, messages: list[Message], gen: GenerationConfig) -> bytes:
+        """The JSON body of ``POST /chat/completions`` for these messages and settings, as sent."""
+        blobs: list = []
+        body: dict[str, Any] = {
             "model": self.model,
             "messages": self.to_openai_messages(messages, blobs),
             "temperature": gen.temperature,
         }
         if gen.top_p is not None:
-            kw["top_p"] = gen.top_p
+            body["top_p"] = gen.top_p
         if gen.seed is not None:
-            kw["seed"] = gen.seed
-        body = dict(self.extra_body or {})
+            body["seed"] = gen.seed
         if self.max_tokens_field == "max_tokens":
-            kw["max_tokens"] = gen.max_tokens
+            body["max_tokens"] = gen.max_tokens
         elif self.max_tokens_field == "max_completion_tokens":
-            kw["max_completion_tokens"] = gen.max_tokens
-        else:  # a server-specific field name goes through extra_body
-            body[self.max_tokens_field] = gen.max_tokens
-        if body:
-            kw["extra_body"] = body
-        return kw
+            body["max_completion_tokens"] = gen.max_tokens
+        body.update(self.extra_body or {})
+        if self.max_tokens_field not in ("max_tokens", "max_completion_tokens"):
+            body[self.max_tokens_field] = gen.max_tokens  # a server-specific field name, after the extra body
+        return encode_body(body, blobs)
 
-    # ------------------------------------------------------------------ calls
+    # ------------------------------------------------------------------ one attempt
 
-    def _create(self, kwargs: dict[str, Any], blobs: list | None = None) -> Any:
-        """POST /chat/completions through the SDK client (its auth, timeouts, errors and response model) without
-        its request transform: ``chat.completions.create`` walks every message part against the typed schema,
-        ~5 ms of CPU per request with images; our body is already plain JSON of the documented shape. With
-        ``transport: http`` the plain transport sends it (``blobs``: the images' data URLs, marked in ``kwargs``)."""
-        body = {k: v for k, v in kwargs.items() if k != "extra_body"}
-        body.update(kwargs.get("extra_body") or {})
-        if isinstance(self._client, _HTTPTransport):
-            return self._client.post(body, blobs)
-        if blobs is not None:
-            body = _restore(body, iter(blobs))
-        from openai.types.chat import ChatCompletion
+    def _session(self) -> _Client:
+        if self._client is None:
+            self.load()
+        return self._client  # type: ignore[return-value]
 
-        return self._client.post("/chat/completions", body=body, cast_to=ChatCompletion)
+    def _read(self, resp, deadline: float, timeout_s: float) -> bytes:
+        """The body of ``resp`` (decoded), against ``deadline`` and ``max_reply_bytes``. Whatever happens, a
+        connection with bytes left unread is closed, never reused."""
+        import urllib3.exceptions
 
-    @staticmethod
-    def _parse(resp: Any) -> tuple[str, int, int, str]:
-        """SDK result or JSON body -> (text, prompt_tokens, completion_tokens, model). Anything else is garbage."""
-        if isinstance(resp, dict):
-            return _parse_body(resp)
-        choices = getattr(resp, "choices", None)
-        if not isinstance(choices, list) or not choices:
-            raise _GarbageReply(f"no choices in reply body ({type(resp).__name__})")
-        message = getattr(choices[0], "message", None)
-        if message is None:
-            raise _GarbageReply("first choice has no message")
-        text = getattr(message, "content", None)
-        if text is None:
-            text = ""  # e.g. a refusal or an empty answer: a model outcome, not a transport fault
-        if not isinstance(text, str):
-            raise _GarbageReply(f"message content is {type(text).__name__}, not text")
-        usage = getattr(resp, "usage", None)
-        pt = int(getattr(usage, "prompt_tokens", 0) or 0) if usage is not None else 0
-        ct = int(getattr(usage, "completion_tokens", 0) or 0) if usage is not None else 0
-        return text, pt, ct, str(getattr(resp, "model", "") or "")
-
-    def _retryable(self, exc: BaseException) -> tuple[bool, float | None]:
-        """Is this a transient service fault? Also returns a server-suggested delay (Retry-After) if any."""
-        if isinstance(exc, (_GarbageReply, ConnectionFault)):
-            return True, None
-        if isinstance(exc, HTTPStatusFault):
-            if exc.status_code in RETRY_STATUS or exc.status_code >= 500:
-                try:
-                    return True, float(exc.headers.get("retry-after", ""))
-                except (TypeError, ValueError):
-                    return True, None
-            return False, None
-        import openai
-
-        if isinstance(exc, _GarbageReply):
-            return True, None
-        if isinstance(exc, openai.APIStatusError):
-            status = exc.status_code
-            if status in RETRY_STATUS or status >= 500:
-                retry_after = None
-                try:
-                    retry_after = float(exc.response.headers.get("retry-after", ""))
-                except (TypeError, ValueError, AttributeError):
+        sock = getattr(resp.connection, "sock", None)
+        chunks, size, done = [], 0, False
+        with self._lock:
+            self._live.add(resp)
+        try:
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True)
+                if sock is not None and hasattr(sock, "settimeout"):
+                    sock.settimeout(left)  # the next read ends at the deadline, however the bytes trickle in
+                chunk = resp.read(READ_BYTES)
+                if not chunk:
+                    done = True
+                    return b"".join(chunks)
+                size += len(chunk)
+                if size > self.max_reply_bytes:
+                    raise ServiceFault(f"reply body larger than max_reply_bytes={self.max_reply_bytes}")
+                chunks.append(chunk)
+        except (urllib3.exceptions.HTTPError, OSError) as e:
+            if self._cancel.is_set():
+                raise RequestCancelled(f"{self.name}: cancelled") from None
+            if _timed_out(e):
+                raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True) from None
+            raise ServiceFault(f"{type(e).__name__}: {e}") from None
+        finally:
+            with self._lock:
+                self._live.discard(resp)
+            if sock is not None and hasattr(sock, "settimeout"):
+                try:  # urllib3 sets a reused connection's timeout only after sending: not our shrunken one
+                    sock.settimeout(timeout_s)
+                except OSError:
                     pass
-                return True, retry_after
-            return False, None  # 400/401/403/404/422: our request or our config is wrong; retrying won't help
-        if isinstance(exc, (openai.APIConnectionError, openai.APIResponseValidationError)):
-            return True, None  # includes APITimeoutError and dropped connections
-        if isinstance(exc, (json.JSONDecodeError, UnicodeDecodeError)):
-            return True, None  # a 2xx body that is not JSON, surfacing from the SDK's parser
-        return False, None
+            if not done:
+                resp.close()  # closes the connection: its unread bytes never reach another request
+            resp.release_conn()
+
+    def _send(self, method: str, path: str, body: bytes | None, timeout_s: float) -> tuple[int, Any, bytes]:
+        """(status, headers, body) of one request, redirects followed; raises ``ServiceFault`` for no answer."""
+        import urllib3
+
+        c = self._session()
+        deadline = time.monotonic() + timeout_s
+        try:
+            resp = c.pool.request(method, c.base + path, body=body, headers=c.headers, retries=c.retries,
+                                  timeout=urllib3.Timeout(total=timeout_s), preload_content=False,
+                                  decode_content=True)
+        except (urllib3.exceptions.HTTPError, OSError) as e:
+            if self._cancel.is_set():
+                raise RequestCancelled(f"{self.name}: cancelled") from None
+            if _timed_out(e):
+                raise ServiceFault(f"no reply within {timeout_s:g} s", timed_out=True) from None
+            r = _reason(e)
+            raise ServiceFault(f"{type(r).__name__}: {r}") from None
+        return resp.status, resp.headers, self._read(resp, deadline, timeout_s)
+
+    def _attempt(self, body: bytes) -> tuple[str, int, int, str]:
+        if self._cancel.is_set():
+            raise RequestCancelled(f"{self.name}: cancelled")
+        gate = self.gate
+        if not gate.acquire(self._cancel):
+            raise RequestCancelled(f"{self.name}: cancelled")
+        ok = False
+        try:
+            status, headers, raw = self._send("POST", "/chat/completions", body, self.timeout_s)
+            if status >= 300:
+                text = raw[:300].decode("utf-8", "replace")
+                if status in RETRY_STATUS or status >= 500:
+                    raise ServiceFault(f"HTTP {status}: {text}", status, retry_after_seconds(headers.get("retry-after")))
+                raise RequestRejected(self._redact(f"{self.name} at {self.url}: HTTP {status}: {text}")[:500], status)
+            result = parse_reply(raw)
+            ok = True
+            return result
+        finally:
+            gate.release(ok=ok)  # the slot is free before any backoff sleep
+
+    # ------------------------------------------------------------------ retries
 
     def _delay(self, retry_index: int, retry_after: float | None) -> float:
         d = min(self.backoff_max_s, self.backoff_s * (2 ** (retry_index - 1)))
         d *= 1.0 + random.uniform(0.0, self.backoff_jitter)
-        if retry_after is not None and 0 <= retry_after <= self.backoff_max_s:
-            d = max(d, retry_after)
+        if retry_after is not None:
+            d = max(d, min(retry_after, self.retry_after_max_s))
         return d
+
+    def _wait(self, state) -> float:
+        """tenacity's wait: the pause before the next attempt. A push-back (429/503) pauses the whole pool
+        instead, and this request then waits in ``acquire`` with the rest."""
+        exc = state.outcome.exception()
+        exc.delay = self._delay(state.attempt_number, exc.retry_after)
+        if exc.status in PUSHBACK_STATUS:
+            self.gate.push_back(exc.delay)
+            return 0.0
+        return exc.delay
+
+    def _before_sleep(self, state) -> None:
+        exc = state.outcome.exception()
+        self._bump("retries")
+        log.warning("%s: attempt %d/%d failed (%s); retrying in %.2fs", self.name, state.attempt_number,
+                    self.max_retries + 1, self._redact(str(exc))[:300], exc.delay)
 
     def _bump(self, key: str, n: int = 1) -> None:
         with self._lock:
             self.stats[key] += n
 
     def chat(self, messages: list[Message], gen: GenerationConfig | None = None) -> ChatReply:
+        import tenacity
+
         gen = gen or self.default_gen
-        if self._client is None:
-            self.load()
-        # the plain transport gets the images apart (their URLs marked in the body): no walk of the body to find them
-        blobs: list | None = [] if isinstance(self._client, _HTTPTransport) else None
-        kwargs = self._request_kwargs(messages, gen, blobs)
+        self._session()
+        body = self.request_body(messages, gen)
         self._bump("calls")
         attempts = self.max_retries + 1
-        gate = self.gate
         t0 = time.perf_counter()
-        last: BaseException | None = None
-        rejected: RequestRejected | None = None
-        for attempt in range(1, attempts + 1):
-            gate.acquire()
-            exc: BaseException | None = None
-            try:
-                resp = self._create(kwargs, blobs)
-                text, pt, ct, model = self._parse(resp)
-            except Exception as e:  # classified below; non-transient errors re-raise unchanged
-                exc = e
-            finally:
-                gate.release(ok=exc is None)  # the slot is free before any backoff sleep
-            if exc is not None:
-                retry, retry_after = self._retryable(exc)
-                if not retry:
-                    import openai
-
-                    if not isinstance(exc, (openai.APIStatusError, HTTPStatusFault)):
-                        raise exc
-                    # not retried, but still redacted: a 400/401 body may echo the Authorization header; raised
-                    # after this block so the transport's error is not even kept as __context__
-                    rejected = RequestRejected(
-                        self._redact(f"{self.name} at {self.url}: {type(exc).__name__}: {exc}")[:500],
-                        getattr(exc, "status_code", None),
-                    )
-                    break
-                last = exc
-                reason = self._redact(f"{type(exc).__name__}: {exc}")[:300]
-                if attempt == attempts:
-                    break
-                delay = self._delay(attempt, retry_after)
-                self._bump("retries")
-                log.warning(
-                    "%s: attempt %d/%d failed (%s); retrying in %.2fs", self.name, attempt, attempts, reason, delay
-                )
-                if getattr(exc, "status_code", None) in PUSHBACK_STATUS:
-                    gate.push_back(delay)  # the whole pool waits; this request waits in acquire() with the rest
-                else:
-                    time.sleep(delay)  # a fault of this request (timeout, dropped connection): only it waits
-                continue
-            self._bump("prompt_tokens", pt)
-            self._bump("completion_tokens", ct)
-            return ChatReply(
-                text=text,
-                prompt_tokens=pt,
-                completion_tokens=ct,
-                latency_s=time.perf_counter() - t0,
-                model=model or self.model,
-            )
-        if rejected is not None:
-            raise rejected
-        self._bump("infra_errors")
-        reason = self._redact(f"{type(last).__name__}: {last}")[:300]
-        log.error("%s: giving up after %d attempts (%s)", self.name, attempts, reason)
-        # Chain the SDK error for debugging, unless its text carries the key.
-        cause = last if self._redact(str(last)) == str(last) else None
-        raise InfrastructureError(
-            f"{self.name} at {self.url}: service failed after {attempts} attempts; last error: {reason}"
-        ) from cause
+        retrying = tenacity.Retrying(
+            stop=tenacity.stop_after_attempt(attempts),
+            wait=self._wait,
+            retry=tenacity.retry_if_exception_type(ServiceFault),
+            before_sleep=self._before_sleep,
+            sleep=self._cancel.wait,  # a backoff ends at once on cancel(); the next attempt then stops
+            reraise=True,
+        )
+        try:
+            text, pt, ct, model = retrying(self._attempt, body)
+        except ServiceFault as last:
+            self._bump("infra_errors")
+            reason = self._redact(str(last))[:300]
+            log.error("%s: giving up after %d attempts (%s)", self.name, attempts, reason)
+            raise InfrastructureError(
+                f"{self.name} at {self.url}: service failed after {attempts} attempts; last error: {reason}"
+            ) from None
+        self._bump("prompt_tokens", pt)
+        self._bump("completion_tokens", ct)
+        return ChatReply(text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=time.perf_counter() - t0,
+                         model=model or self.model)
 
     def chat_batch(self, requests: list[ChatRequest]) -> list[ChatReply]:
         # The gate bounds what reaches the server whatever batch_concurrency is.
         if len(requests) <= 1 or self.batch_concurrency == 1:
             return [self.chat(r.messages, r.gen) for r in requests]
-        if self._client is None:
-            self.load()
+        self._session()
         # A server batches concurrent requests itself (vLLM continuous batching); order is preserved.
         with ThreadPoolExecutor(max_workers=min(self.batch_concurrency, len(requests))) as pool:
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
 
+    def get(self, path: str, timeout_s: float) -> tuple[int, bytes]:
+        """``GET <url>/<path>`` through this backend's client (pre-flight): (status, body). Raises
+        ``ServiceUnreachable`` when no HTTP answer came (``timed_out`` when none came within ``timeout_s``)."""
+        try:
+            status, _, raw = self._send("GET", "/" + path.lstrip("/"), None, timeout_s)
+        except ServiceFault as e:
+            raise ServiceUnreachable(self._redact(str(e)), timed_out=e.timed_out) from None
+        return status, raw
 
-# Stands for an image's data URL in a request body until the body is encoded (``dumps_body_parts``): an invisible
+
+def parse_reply(raw: bytes) -> tuple[str, int, int, str]:
+    """A 2xx body -> (text, prompt_tokens, completion_tokens, model); ``ServiceFault`` unless it is a chat
+    completion with text content (no choices, no message, content missing or null, an error object: faults)."""
+    try:
+        body = json.loads(raw)
+    except (ValueError, UnicodeDecodeError):
+        raise ServiceFault(f"reply body is not JSON ({len(raw)} bytes)") from None
+    if not isinstance(body, dict):
+        raise ServiceFault(f"reply body is {type(body).__name__}, not an object")
+    if body.get("error"):
+        raise ServiceFault(f"error object in a 2xx reply: {str(body['error'])[:200]}")
+    choices = body.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise ServiceFault("no choices in reply body")
+    message = choices[0].get("message") if isinstance(choices[0], dict) else None
+    if not isinstance(message, dict):
+        raise ServiceFault("first choice has no message")
+    text = message.get("content")
+    if not isinstance(text, str):  # missing or null (a refusal, a server fault): nothing to judge
+        raise ServiceFault(f"message content is {type(text).__name__}, not text")
+    usage = body.get("usage")
+    usage = usage if isinstance(usage, dict) else {}
+    return text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0), str(body.get("model") or "")
+
+
+# Stands for an image's data URL in a request body until the body is encoded (``encode_body``): an invisible
 # separator and a nonce drawn once per process, so never in a prompt by chance (and checked all the same).
 BLOB_MARK = "\u2063" + _secrets.token_hex(8)
 
 
-def dumps_body_parts(body: dict[str, Any], blobs: list | None = None) -> list[bytes]:
-    """``json.dumps(body)`` as UTF-8 byte pieces whose concatenation is the body, with every ``DataURL`` spliced in
-    rather than encoded: the encoder scans strings at ~70 MB/s here, and a classifier body is 1+m images (8 ms for
-    560 kB, now ~0.3 ms). Pieces, not one ``bytes``: the HTTP transport sends them as they are (``sendmsg``), so
-    the images are not copied into a body and then into a message.
-
-    ``blobs``: the body holds ``BLOB_MARK`` where each of these data URLs goes, in order (``to_openai_messages``
-    built it so): no walk of the body to find them. Without it every ``DataURL`` in the body is found and marked."""
-    if blobs is None:
-        blobs = []
-
-        def sub(o: Any) -> Any:
-            t = type(o)
-            if t is DataURL:
-                blobs.append(o)
-                return BLOB_MARK
-            if t is dict:
-                return {k: sub(v) for k, v in o.items()}
-            if t is list:
-                return [sub(v) for v in o]
-            if isinstance(o, dict):
-                return {k: sub(v) for k, v in o.items()}
-            if isinstance(o, list):
-                return [sub(v) for v in o]
-            return o
-
-        skeleton = json.dumps(sub(body), ensure_ascii=False, separators=(",", ":"))
-    else:
-        skeleton = json.dumps(body, ensure_ascii=False, separators=(",", ":"))
+def encode_body(body: dict[str, Any], blobs: list[bytes]) -> bytes:
+    """``json.dumps(body, ensure_ascii=False, separators=(",", ":"))`` as UTF-8, where ``body`` holds ``BLOB_MARK``
+    for each of ``blobs`` (data URLs' ASCII bytes, JSON-safe by construction) in order: they are spliced in rather
+    than scanned by the encoder (~70 MB/s; a classifier body of 1+m images is ~560 kB: 8 ms, spliced ~0.3 ms)."""
+    skeleton = json.dumps(body, ensure_ascii=False, separators=(",", ":"))
     if not blobs:
-        return [skeleton.encode("utf-8")]
+        return skeleton.encode("utf-8")
     pieces = skeleton.split(BLOB_MARK)
-    if len(pieces) != len(blobs) + 1:  # the mark turned up elsewhere: encode plainly
-        plain = _restore(body, iter(blobs))  # marks back to their data URLs (a body without marks: unchanged)
-        return [json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode("utf-8")]
+    if len(pieces) != len(blobs) + 1:  # the mark turned up elsewhere (a prompt): encode plainly
+        plain = _restore(body, iter(blobs))
+        return json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
     out = [pieces[0].encode("utf-8")]
     for blob, piece in zip(blobs, pieces[1:]):
-        t = type(blob)
-        out.append(blob if t is bytes else blob.as_bytes() if t is DataURL else str(blob).encode("utf-8"))
+        out.append(blob)
         out.append(piece.encode("utf-8"))
-    return out
-
-
-def _blob_text(blob: Any) -> Any:
-    return DataURL.of(blob) if isinstance(blob, (bytes, bytearray)) else blob
+    return b"".join(out)
 
 
 def _restore(o: Any, blobs) -> Any:
     """A copy of a body with each image URL that is ``BLOB_MARK`` replaced by the next of ``blobs`` (in document
     order; the mark in any other place, a prompt's text say, stays)."""
     if isinstance(o, dict):
-        return {k: _blob_text(next(blobs)) if k == "url" and v == BLOB_MARK else _restore(v, blobs)
+        return {k: DataURL.of(next(blobs)) if k == "url" and v == BLOB_MARK else _restore(v, blobs)
                 for k, v in o.items()}
     if isinstance(o, list):
         return [_restore(v, blobs) for v in o]
     return o
-
-
-def dumps_body(body: dict[str, Any]) -> bytes:
-    """``json.dumps(body, ensure_ascii=False, separators=(",", ":"))`` as UTF-8 bytes (``dumps_body_parts`` joined)."""
-    return b"".join(dumps_body_parts(body))
-
-
-def _parse_body(body: dict[str, Any]) -> tuple[str, int, int, str]:
-    """``_parse`` for a JSON body (the plain transport's): the same checks, read from the dicts directly."""
-    choices = body.get("choices")
-    if not isinstance(choices, list) or not choices:
-        raise _GarbageReply("no choices in reply body (dict)")
-    message = choices[0].get("message") if isinstance(choices[0], dict) else None
-    if not isinstance(message, dict):
-        raise _GarbageReply("first choice has no message")
-    text = message.get("content")
-    if text is None:
-        text = ""  # e.g. a refusal or an empty answer: a model outcome, not a transport fault
-    if not isinstance(text, str):
-        raise _GarbageReply(f"message content is {type(text).__name__}, not text")
-    usage = body.get("usage")
-    usage = usage if isinstance(usage, dict) else {}
-    return text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0), str(body.get("model") or "")

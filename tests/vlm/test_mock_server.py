@@ -11,7 +11,7 @@ import pytest
 import tea.types as T
 from tea.types import Frame
 from tea.vlm.base import Message
-from tea.vlm.mock_server import MockServer
+from tests.support.mock_server import MockServer
 from tea.vlm.openai_backend import OpenAIChatModel, reset_gates
 
 
@@ -148,7 +148,7 @@ def test_memo_file_round_trip_and_a_damaged_memo_names_its_line(serve, tmp_path)
     import json
     import urllib.request
 
-    from tea.vlm.mock_server import load_memo
+    from tests.support.mock_server import load_memo
 
     calls = []
     path = tmp_path / "memo.jsonl"

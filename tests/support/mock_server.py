@@ -9,7 +9,7 @@ benchmark whose memo was filled beforehand measures the client, as against a mod
 memo can be kept in a JSONL file (``--memo FILE``: loaded at start, written by ``POST /memo/save``).
 ``reject_first=N`` answers the first N requests 429, to test shared backoff.
 
-    python -m tea.vlm.mock_server --port 0 --latency-ms 200 --max-concurrency 16 [--memo FILE]
+    python -m tests.support.mock_server --port 0 --latency-ms 200 --max-concurrency 16 [--memo FILE]
     # prints "listening http://127.0.0.1:PORT/v1", then serves until killed; GET /stats gives its counters
 
 Only for 127.0.0.1: there is no authentication and no limit on body size beyond what the OS gives.
@@ -135,12 +135,6 @@ class MockServer:
         r = resource.getrusage(resource.RUSAGE_SELF)
         s["process_cpu_s"] = r.ru_utime + r.ru_stime
         return s
-
-    def reset_stats(self) -> None:
-        with self._lock:
-            for k in self.stats:
-                if k != "in_flight":
-                    self.stats[k] = 0.0 if isinstance(self.stats[k], float) else 0
 
     # ------------------------------------------------------------------ answering
 
@@ -295,7 +289,7 @@ def load_memo(path: Path) -> dict[str, tuple[str, str]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tea.vlm.mock_server", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m tests.support.mock_server", description=__doc__.split("\n\n")[0])
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=0, help="0: any free port (printed)")
     ap.add_argument("--latency-ms", type=float, default=200.0)

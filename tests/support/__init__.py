@@ -1,0 +1,1 @@
+"""Test and benchmark support: servers and fixtures that are not part of the shipped package."""
