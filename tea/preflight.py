@@ -69,35 +69,20 @@ def used_models(runner: Any) -> dict[str, Any]:
 
 
 def probe_server(model: Any, timeout_s: float) -> None:
-    """``GET <base_url>/models``: the server is up, takes our key and serves ``model.model``. Through ``urllib``
-    (honours the proxy variables like the SDK): ``httpx`` cost ~0.4 s of CPU per run start (its import and an SSL
-    context even for a plain-http server)."""
-    import http.client
-    import socket
-    import urllib.error
-    import urllib.request
+    """``GET <base_url>/models`` through the backend's own client (its proxies, TLS, redirects): the server is up,
+    takes our key and serves ``model.model``."""
+    from tea.vlm.openai_backend import ServiceUnreachable
 
     url = model.url + "/models"
-    key = model._read_key()
-    headers = {} if key in (None, "", "EMPTY") else {"Authorization": f"Bearer {key}"}
     what = f"{model.name}: server {model.url}"
-    timed_out = PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
-                               "(preflight.timeout_s=, vlm.base_url=)")
-    status, body = 0, b""
     try:
-        with urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=timeout_s) as resp:
-            status, body = resp.status, resp.read()
-    except urllib.error.HTTPError as e:
-        status = e.code
-        e.close()
-    except (TimeoutError, socket.timeout):
-        raise timed_out from None
-    except (urllib.error.URLError, OSError, http.client.HTTPException, ValueError) as e:
-        reason = getattr(e, "reason", e)
-        if isinstance(reason, (TimeoutError, socket.timeout)):
-            raise timed_out from None
-        raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {type(reason).__name__}: {reason}); is it "
-                                      "running and is the URL right? (vlm.base_url=)")) from None
+        status, body = model.get("models", timeout_s)
+    except ServiceUnreachable as e:
+        if e.timed_out:
+            raise PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
+                                 "(preflight.timeout_s=, vlm.base_url=)") from None
+        raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {e}); is it running and is the URL "
+                                      "right? (vlm.base_url=)")) from None
     if status in (401, 403):
         env = model.api_key_env or "(none: api_key_env is null)"
         raise PreflightError(f"{what} refused the API key from {env} (HTTP {status} on GET {url})")

@@ -4,7 +4,8 @@ Key: ``messages_digest(messages, extra=<model name> + <its cache_identity()> + <
 it covers the backend, the model and every setting of it that changes what it sees or answers (pixel limits,
 dtype, attention implementation, image encoding and detail, ...), every role/text/image byte, and the sampling
 settings; transport settings (timeouts, retries, base_url) are not in it. Only deterministic settings are cached by
-default (sampling at temperature > 1e-3 without a seed should give fresh answers).
+default (sampling at temperature > 1e-3 without a seed should give fresh answers). Only replies the model returned
+are stored (a service fault raises and is never cached), with known secrets scrubbed (``tea.secrets.scrub``).
 
 Layout: a ``tea.cache.LogStore`` in ``<cache_dir>`` (append-only logs shared by concurrent processes; each record
 is a JSON reply record named ``<key>.json``, checked by CRC on read). A record that cannot be read or parsed is a
@@ -134,12 +135,14 @@ class CachedChatModel(BaseChatModel):
             return None
 
     def put(self, key: str, reply: ChatReply, gen: GenerationConfig) -> None:
+        from tea.secrets import scrub
+
         record = {
             "format": CACHE_FORMAT,
             "key": key,
             "name": self.inner.name,
             "gen": _gen_dict(gen),
-            "text": reply.text,
+            "text": scrub(reply.text),  # a key a model echoes is never stored (steps.jsonl is redacted alike)
             "prompt_tokens": reply.prompt_tokens,
             "completion_tokens": reply.completion_tokens,
             "latency_s": reply.latency_s,

@@ -561,7 +561,7 @@ class OpenAIChatModel(BaseChatModel):
                     raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True)
                 if sock is not None and hasattr(sock, "settimeout"):
                     sock.settimeout(left)  # the next read ends at the deadline, however the bytes trickle in
-                chunk = resp.read(READ_BYTES)
+                chunk = resp.read1(READ_BYTES)  # one socket read at most: read() waits for the whole amount
                 if not chunk:
                     done = True
                     return b"".join(chunks)

@@ -1,73 +1,48 @@
-"""The plain HTTP/1.1 transport (``transport: http``): response framing, keep-alive, reconnects and faults, against
-raw sockets that send exactly the bytes a test scripts."""
+"""The backend's HTTP client against raw sockets that send exactly the bytes a test scripts: keep-alive and stale
+connections, replies sent twice or with a wrong length, trickling and oversized replies, gzip, redirects, proxies,
+cancellation, and the request bytes themselves (against bodies captured from the transport this one replaced)."""
 
+import gzip
 import json
+import re
 import socket
 import struct
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from tea.vlm.openai_backend import (
-    ConnectionFault,
-    HTTPStatusFault,
-    _Conn,
-    _HTTPTransport,
-    _ProtocolError,
-    read_response,
-)
+from tea.types import Frame
+from tea.vlm.base import GenerationConfig, InfrastructureError, Message
+from tea.vlm.openai_backend import OpenAIChatModel, RequestCancelled, reset_gates
+
+DATA = Path(__file__).parent / "data"
 
 
-def _conn_with(data: bytes) -> _Conn:
-    """A connection whose peer sent ``data`` and closed."""
-    a, b = socket.socketpair()
-    b.sendall(data)
-    b.close()
-    return _Conn(a)
+@pytest.fixture(autouse=True)
+def _fresh(monkeypatch):
+    for k in ("HTTP_PROXY", "http_proxy", "HTTPS_PROXY", "https_proxy", "ALL_PROXY", "all_proxy"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    reset_gates()
+    yield
+    reset_gates()
 
 
-def test_content_length_and_keep_alive():
-    c = _conn_with(b"HTTP/1.1 200 OK\r\nContent-Length: 5\r\nX-A: 1\r\n\r\nhelloHTTP/1.1 204 No Content\r\n\r\n")
-    status, headers, body, keep = read_response(c)
-    assert (status, body, keep, headers["x-a"]) == (200, b"hello", True, "1")
-    status, _, body, keep = read_response(c)  # the next response on the same connection
-    assert (status, body, keep) == (204, b"", True)
+def _reply(text: str) -> bytes:
+    return json.dumps({"model": "m", "choices": [{"message": {"role": "assistant", "content": text}}]}).encode()
 
 
-def test_chunked_with_extensions_and_trailers():
-    raw = (b"HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\n\r\n"
-           b"4;ext=1\r\nWiki\r\n5\r\npedia\r\n0\r\nX-Trailer: t\r\n\r\n")
-    status, _, body, keep = read_response(_conn_with(raw))
-    assert (status, body, keep) == (200, b"Wikipedia", True)
-
-
-def test_interim_100_then_final_response():
-    raw = b"HTTP/1.1 100 Continue\r\n\r\nHTTP/1.1 200 OK\r\nContent-Length: 2\r\n\r\nok"
-    assert read_response(_conn_with(raw))[2] == b"ok"
-
-
-def test_http10_body_until_eof_and_connection_close():
-    status, _, body, keep = read_response(_conn_with(b"HTTP/1.0 200 OK\r\n\r\nuntil the end"))
-    assert (status, body, keep) == (200, b"until the end", False)
-    assert read_response(_conn_with(b"HTTP/1.1 200 OK\r\nConnection: close\r\nContent-Length: 0\r\n\r\n"))[3] is False
-    assert read_response(_conn_with(b"HTTP/1.0 200 OK\r\nConnection: keep-alive\r\nContent-Length: 0\r\n\r\n"))[3]
-
-
-@pytest.mark.parametrize("raw", [
-    b"SSH-2.0-OpenSSH\r\n\r\n",  # not HTTP
-    b"HTTP/1.1 200 OK\r\nContent-Length: 10\r\n\r\nshort",  # closed mid-body
-    b"HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n",  # bad chunk size
-    b"HTTP/1.1 200 OK\r\nno colon here\r\n\r\n",
-    b"HTTP/1.1 200 OK\r\nContent-Le",  # closed inside the headers
-])
-def test_malformed_responses_are_protocol_errors(raw):
-    with pytest.raises(_ProtocolError):
-        read_response(_conn_with(raw))
+def _response(payload: bytes, extra: bytes = b"") -> bytes:
+    return b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: %d\r\n%s\r\n%s" % (
+        len(payload), extra, payload)
 
 
 class RawServer:
-    """Accepts connections; each request (read by Content-Length) gets the next scripted action."""
+    """Accepts connections; each request (read by Content-Length) gets the next scripted action; the reply to the
+    n-th request says ``reply n``."""
 
     def __init__(self, script):
         self.script = list(script)
@@ -89,35 +64,71 @@ class RawServer:
 
     def _serve(self, s):
         buf = b""
-        with s:
-            while True:
-                while b"\r\n\r\n" not in buf:
-                    chunk = s.recv(65536)
-                    if not chunk:
+        try:
+            with s:
+                while True:
+                    while b"\r\n\r\n" not in buf:
+                        chunk = s.recv(65536)
+                        if not chunk:
+                            return
+                        buf += chunk
+                    head, buf = buf.split(b"\r\n\r\n", 1)
+                    n = int(re.search(rb"(?im)^content-length:\s*(\d+)", head).group(1)) if b"ength" in head else 0
+                    while len(buf) < n:
+                        buf += s.recv(65536)
+                    body, buf = buf[:n], buf[n:]
+                    self.requests.append((head, body))
+                    action = self.script.pop(0) if self.script else "ok"
+                    if self._act(s, action, _reply(f"reply {len(self.requests)}")) == "close":
                         return
-                    buf += chunk
-                head, buf = buf.split(b"\r\n\r\n", 1)
-                n = int([ln.split(b":")[1] for ln in head.split(b"\r\n") if ln.lower().startswith(b"content-length")][0])
-                while len(buf) < n:
-                    buf += s.recv(65536)
-                body, buf = buf[:n], buf[n:]
-                self.requests.append((head, body))
-                action = self.script.pop(0) if self.script else "ok"
-                if action in ("ok", "ok_then_close", "ok_then_reset"):
-                    payload = json.dumps({"choices": [{"message": {"content": f"reply {len(self.requests)}"}}]}).encode()
-                    s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n%s" % (len(payload), payload))
-                    if action == "ok_then_reset":  # linger 0: the close sends a reset instead of a FIN
-                        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-                    if action != "ok":  # an idle keep-alive connection the server drops, unannounced
-                        return
-                elif action == "chunked_429":
-                    s.sendall(b"HTTP/1.1 429 Too Many Requests\r\nRetry-After: 3\r\nTransfer-Encoding: chunked\r\n\r\n"
-                              b"2\r\nno\r\n0\r\n\r\n")
-                elif action == "drop":
-                    return
-                elif action == "reset":  # read the request, then reset the connection without a byte of reply
-                    s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-                    return
+        except OSError:
+            pass
+
+    def _act(self, s, action, payload):
+        if action in ("ok", "ok_then_close", "ok_then_reset"):
+            s.sendall(_response(payload))
+            if action == "ok_then_reset":  # linger 0: the close sends a reset instead of a FIN
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            return "close" if action != "ok" else None
+        if action == "twice":  # the same reply twice, in one write: the second is never the next request's
+            s.sendall(_response(payload) * 2)
+        elif action == "short_length":  # a Content-Length shorter than the body: the rest stays on the wire
+            s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n%s" % (len(payload) - 5, payload))
+        elif action == "null_content":
+            s.sendall(_response(json.dumps({"choices": [{"message": {"role": "assistant", "content": None}}]}).encode()))
+        elif action == "trickle":  # headers at once, then one byte every 0.1 s
+            data = _response(payload + b" " * 200)
+            cut = data.index(b"\r\n\r\n") + 4
+            s.sendall(data[:cut])
+            for i in range(cut, len(data)):
+                s.sendall(data[i:i + 1])
+                time.sleep(0.1)
+        elif action == "stall_body":  # half a body, then nothing
+            data = _response(payload)
+            s.sendall(data[: len(data) - 10])
+            time.sleep(30)
+            return "close"
+        elif action == "huge":
+            s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n" % (64 << 20))
+            block = b" " * 65536
+            for _ in range(1024):
+                s.sendall(block)
+        elif action == "gzip":
+            z = gzip.compress(payload)
+            s.sendall(_response(z, b"Content-Encoding: gzip\r\n"))
+        elif action == "redirect":
+            s.sendall(b"HTTP/1.1 307 Temporary Redirect\r\nLocation: /v2/chat/completions\r\nContent-Length: 0\r\n\r\n")
+        elif action == "chunked_429":
+            s.sendall(b"HTTP/1.1 429 Too Many Requests\r\nRetry-After: 0.3\r\nTransfer-Encoding: chunked\r\n\r\n"
+                      b"2\r\nno\r\n0\r\n\r\n")
+        elif action == "drop":
+            return "close"
+        elif action == "reset":  # read the request, then reset the connection without a byte of reply
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            return "close"
+        else:  # pragma: no cover
+            raise AssertionError(action)
+        return None
 
     def close(self):
         self.sock.close()
@@ -136,64 +147,232 @@ def raw_server():
         s.close()
 
 
-def test_requests_reuse_one_connection_and_carry_the_body(raw_server):
+def _model(url, model="m", **kw):
+    kw = {"api_key_env": None, "timeout_s": 5.0, "max_retries": 2, "backoff_s": 0.01, "backoff_max_s": 0.02, **kw}
+    return OpenAIChatModel(model, base_url=url, **kw)
+
+
+def _ask(m, text="q"):
+    return m.chat([Message.text("user", text)]).text
+
+
+def test_requests_reuse_one_connection_and_carry_the_body(raw_server, monkeypatch):
+    monkeypatch.setenv("TEA_TEST_KEY", "sk-x")
     srv = raw_server()
-    t = _HTTPTransport(srv.url, "sk-x", 5.0)
-    for i in range(1, 4):
-        assert t.post({"model": "m", "i": i})["choices"][0]["message"]["content"] == f"reply {i}"
-    assert srv.connections == 1
+    m = _model(srv.url, api_key_env="TEA_TEST_KEY")
+    assert [_ask(m, f"q{i}") for i in range(3)] == ["reply 1", "reply 2", "reply 3"]
+    assert srv.connections == 1 and m.stats["retries"] == 0
     head, body = srv.requests[0]
     lines = head.decode().split("\r\n")
     assert lines[0] == "POST /v1/chat/completions HTTP/1.1"
-    assert f"Host: 127.0.0.1:{srv.port}" in lines and "Authorization: Bearer sk-x" in lines
-    assert json.loads(body) == {"model": "m", "i": 1}
+    low = [ln.lower() for ln in lines]
+    assert f"host: 127.0.0.1:{srv.port}" in low and "authorization: bearer sk-x" in low
+    assert any(ln.startswith("accept-encoding:") and "gzip" in ln for ln in low)
+    assert json.loads(body)["messages"] == [{"role": "user", "content": "q0"}]
+
+
+@pytest.mark.parametrize("fault", ["twice", "short_length"])
+def test_a_connection_with_bytes_left_after_a_reply_is_never_reused(raw_server, fault):
+    """Issue 22: a reply sent twice (or a body longer than its Content-Length) left bytes on the connection, and
+    the next request read them as its own reply. Every request gets its own reply, whatever came before."""
+    srv = raw_server("ok", fault, "ok", "ok")
+    m = _model(srv.url)
+    first = [_ask(m, "a"), _ask(m, "b")]
+    assert first[0] == "reply 1"
+    assert first[1] == "reply 2" or fault == "short_length"  # a cut body is not JSON: retried (below)
+    later = [_ask(m, "c"), _ask(m, "d")]
+    n = len(srv.requests)
+    assert later == [f"reply {n - 1}", f"reply {n}"]  # each the reply to that very request
+    assert m.stats["infra_errors"] == 0
+
+
+def test_a_200_without_content_is_a_fault_retried_and_never_an_answer(raw_server):
+    srv = raw_server("null_content", "null_content", "ok")
+    m = _model(srv.url)
+    assert _ask(m) == "reply 3" and m.stats["retries"] == 2
+    srv2 = raw_server(*["null_content"] * 5)
+    m2 = _model(srv2.url)
+    with pytest.raises(InfrastructureError, match="content is NoneType"):
+        _ask(m2)
+    assert m2.stats["infra_errors"] == 1
 
 
 @pytest.mark.parametrize("drop", ["ok_then_close", "ok_then_reset"])
-def test_an_idle_connection_closed_by_the_server_is_reopened_once(raw_server, drop):
+def test_an_idle_connection_closed_by_the_server_is_reopened(raw_server, drop):
     srv = raw_server(drop, "ok")
-    t = _HTTPTransport(srv.url, "k", 5.0)
-    t.post({"a": 1})
+    m = _model(srv.url)
+    _ask(m)
     time.sleep(0.05)  # the close (FIN or RST) reaches the client before its next request
-    assert t.post({"a": 2})["choices"][0]["message"]["content"] == "reply 2"  # transparently on a new connection
-    assert srv.connections == 2 and len(srv.requests) == 2
+    assert _ask(m) == "reply 2"  # on a new connection, no retry spent
+    assert srv.connections == 2 and len(srv.requests) == 2 and m.stats["retries"] == 0
 
 
-def test_a_reset_before_any_reply_on_a_reused_connection_is_retried_once(raw_server):
+def test_a_reset_before_any_reply_is_retried(raw_server):
     srv = raw_server("ok", "reset", "ok")
-    t = _HTTPTransport(srv.url, "k", 5.0)
-    t.post({"a": 1})
-    assert t.post({"a": 2})["choices"][0]["message"]["content"] == "reply 3"  # sent again on a new connection
-    assert srv.connections == 2
+    m = _model(srv.url)
+    _ask(m)
+    assert _ask(m) == "reply 3" and m.stats["retries"] == 1 and srv.connections == 2
 
 
-def test_a_fresh_connection_dropped_without_reply_is_a_fault(raw_server):
+def test_a_connection_dropped_without_reply_is_an_infrastructure_error(raw_server):
     srv = raw_server("drop")
-    with pytest.raises(ConnectionFault, match="without a response"):
-        _HTTPTransport(srv.url, "k", 5.0).post({"a": 1})
+    with pytest.raises(InfrastructureError, match="after 1 attempts"):
+        _ask(_model(srv.url, max_retries=0))
 
 
-def test_status_errors_keep_their_headers(raw_server):
+def test_retry_after_is_honoured_above_backoff_max_and_pauses_the_pool(raw_server):
     srv = raw_server("chunked_429", "ok")
-    t = _HTTPTransport(srv.url, "k", 5.0)
-    with pytest.raises(HTTPStatusFault) as info:
-        t.post({"a": 1})
-    assert info.value.status_code == 429 and info.value.headers["retry-after"] == "3"
-    t.post({"a": 2})  # the connection stays usable after a chunked error body
-    assert srv.connections == 1
+    m = _model(srv.url, backoff_jitter=0.0)
+    t0 = time.monotonic()
+    assert _ask(m) == "reply 2"
+    assert time.monotonic() - t0 >= 0.28  # Retry-After 0.3 s > backoff_max_s 0.02 s
+    assert m.gate.stats()["pushbacks"] == 1 and srv.connections == 1  # the chunked error body was read whole
+    m.retry_after_max_s = 0.05
+    assert m._delay(1, 0.3) == 0.05 and m._delay(1, None) == 0.01
 
 
-def test_refused_connection_is_a_fault():
+def test_refused_connection_is_an_infrastructure_error():
     s = socket.create_server(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    with pytest.raises(ConnectionFault):
-        _HTTPTransport(f"http://127.0.0.1:{port}/v1", "k", 2.0).post({})
+    with pytest.raises(InfrastructureError, match="127.0.0.1"):
+        _ask(_model(f"http://127.0.0.1:{port}/v1", max_retries=0))
 
 
-def test_bad_base_url_and_unsendable_key():
+def test_a_trickling_reply_is_cut_at_timeout_s(raw_server):
+    srv = raw_server("trickle", "ok")
+    m = _model(srv.url, timeout_s=0.5, max_retries=0)
+    t0 = time.monotonic()
+    with pytest.raises(InfrastructureError, match="within 0.5 s"):
+        _ask(m)
+    assert time.monotonic() - t0 < 1.5  # not ~30 s of trickle at one byte per 0.1 s
+
+
+def test_a_reply_over_max_reply_bytes_is_a_fault_and_not_read_whole(raw_server):
+    srv = raw_server("huge", "ok")
+    m = _model(srv.url, max_reply_bytes=100_000, max_retries=0)
+    with pytest.raises(InfrastructureError, match="max_reply_bytes=100000"):
+        _ask(m)
+    assert _ask(m) == "reply 2" and srv.connections == 2  # the cut connection was not reused
+
+
+def test_gzip_replies_and_redirects_come_from_the_library(raw_server):
+    srv = raw_server("gzip", "redirect", "ok")
+    m = _model(srv.url)
+    assert _ask(m, "a") == "reply 1"
+    assert _ask(m, "b") == "reply 3"  # 307: the same POST, body and all, to the new place
+    (h2, b2), (h3, b3) = srv.requests[1:]
+    assert h3.startswith(b"POST /v2/chat/completions ") and b3 == b2 and m.stats["retries"] == 0
+
+
+def test_the_proxy_named_by_the_environment_is_used_and_no_proxy_honoured(raw_server, monkeypatch):
+    proxy = raw_server("ok")
+    monkeypatch.setenv("HTTP_PROXY", f"http://127.0.0.1:{proxy.port}")
+    monkeypatch.setenv("NO_PROXY", "localhost")
+    assert _ask(_model("http://model.invalid:8000/v1")) == "reply 1"
+    assert proxy.requests[0][0].startswith(b"POST http://model.invalid:8000/v1/chat/completions HTTP/1.1")
+    monkeypatch.setenv("NO_PROXY", "model.invalid")
+    with pytest.raises(InfrastructureError):  # straight to a host that does not resolve
+        _ask(_model("http://model.invalid:8000/v1", max_retries=0))
+    assert len(proxy.requests) == 1
+
+
+def test_cancel_cuts_a_reply_being_read_and_stops_retries(raw_server):
+    srv = raw_server("stall_body")
+    m = _model(srv.url, timeout_s=30.0)
+    out = {}
+
+    def call():
+        t0 = time.monotonic()
+        try:
+            _ask(m)
+        except BaseException as e:  # noqa: BLE001 - the test inspects it
+            out["exc"] = e
+        out["s"] = time.monotonic() - t0
+
+    t = threading.Thread(target=call)
+    t.start()
+    time.sleep(0.5)
+    m.cancel()
+    t.join(5)
+    assert not t.is_alive() and isinstance(out["exc"], RequestCancelled) and out["s"] < 3
+    assert len(srv.requests) == 1  # no retry after the cancel
+    with pytest.raises(RequestCancelled):
+        _ask(m)  # and nothing new starts
+
+
+def test_cancel_ends_a_backoff_at_once(raw_server):
+    srv = raw_server("reset", "reset")
+    m = _model(srv.url, backoff_s=20.0, backoff_max_s=20.0)
+    threading.Timer(0.3, m.close).start()
+    t0 = time.monotonic()
+    with pytest.raises(RequestCancelled):
+        _ask(m)
+    assert time.monotonic() - t0 < 3 and len(srv.requests) == 1
+
+
+def test_bad_base_urls_and_an_unsendable_key(monkeypatch):
     with pytest.raises(ValueError, match="base_url"):
-        _HTTPTransport("ftp://x/v1", "k", 1.0)
+        OpenAIChatModel("m", base_url="ftp://x/v1")
+    for url in ("http://h/v1?api-version=1", "http://h/v1#x", "http://h/v1?"):
+        with pytest.raises(ValueError, match="query string") as info:
+            OpenAIChatModel("m", base_url=url)
+        assert "\n" not in str(info.value) and "api-version" not in str(info.value)
+    monkeypatch.setenv("TEA_TEST_KEY", "s\u00e9cr\u20acet")
     with pytest.raises(ValueError, match="HTTP header") as info:
-        _HTTPTransport("http://127.0.0.1:1/v1", "s\u00e9cr\u20acet", 1.0)
+        OpenAIChatModel("m", base_url="http://127.0.0.1:1/v1", api_key_env="TEA_TEST_KEY").load()
     assert "cr\u20ac" not in str(info.value)  # the key is never echoed
+
+
+# --------------------------------------------------------------------------- the bytes a model receives
+
+_URL = re.compile(rb"data:image/(?:png|jpeg);base64,[A-Za-z0-9+/=]+")
+
+
+def _golden_messages():
+    """The message list the golden bodies were captured with (from the transport this one replaced)."""
+    frame = Frame.from_file(DATA / "golden_frame.jpg", tick=3)
+    arr = np.zeros((6, 8, 3), np.uint8)
+    arr[:, :4] = (210, 210, 255)
+    return [Message.text("system", 'You are a robot. Quotes " back\\slash \n é ✓ \u2063'),
+            Message("user", ["Where now?", frame, "and the map:", arr, frame]),
+            Message.text("assistant", "<action>[FORWARD]</action>"),
+            Message("user", ["again", frame])], arr
+
+
+@pytest.mark.parametrize("case, kw", [
+    ("png", dict(image_format="png")),
+    ("jpeg", dict(image_format="jpeg", jpeg_quality=90, image_detail="high", max_tokens_field="max_completion_tokens",
+                  extra_body={"top_k": 1, "repetition_penalty": 1.05})),
+    ("custom_field", dict(image_format="jpeg", max_tokens_field="num_predict", extra_body={"stop": ["</action>"]})),
+])
+@pytest.mark.parametrize("gi, gen", [(0, GenerationConfig(temperature=1e-4, max_tokens=77, seed=5, top_p=0.9)),
+                                     (1, GenerationConfig())])
+@pytest.mark.parametrize("transport", ["http", "sdk"])
+def test_request_bodies_are_the_bytes_the_old_transports_sent(raw_server, case, kw, gi, gen, transport):
+    """Byte for byte what both old transports sent (tests/vlm/data/golden_bodies.json, captured before the
+    rewrite), except the images this machine's OpenCV encodes: those are compared by their pixels."""
+    import base64
+
+    import cv2
+
+    golden = json.loads((DATA / "golden_bodies.json").read_text(encoding="utf-8"))[f"{case}/gen{gi}"].encode("utf-8")
+    srv = raw_server()
+    msgs, arr = _golden_messages()
+    m = _model(srv.url, "test-vlm", transport=transport, **kw)
+    m.chat(msgs, gen)
+    sent = srv.requests[0][1]
+    original = b"data:image/jpeg;base64," + base64.b64encode((DATA / "golden_frame.jpg").read_bytes())
+
+    def mask(body):
+        return _URL.sub(lambda mt: mt.group(0) if mt.group(0) == original else b"<encoded>", body)
+
+    assert mask(sent) == mask(golden)
+    assert sent == m.request_body(msgs, gen)
+    if case == "png":  # lossless: the array's encoding decodes to its exact pixels
+        urls = [u for u in _URL.findall(sent) if u != original]
+        decoded = [cv2.imdecode(np.frombuffer(base64.b64decode(u.split(b",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
+                   for u in urls]
+        assert any(d.shape == arr.shape and np.array_equal(d, arr) for d in decoded)
+    elif transport == "http" and gi == 0:
+        assert original in sent  # the A2A frame goes as its own JPEG bytes
