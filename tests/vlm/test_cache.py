@@ -209,3 +209,18 @@ def test_heuristic_settings_are_in_the_key(tmp_path):
 
     assert _key(HeuristicVLM(), tmp_path) == _key(HeuristicVLM(), tmp_path)
     assert _key(HeuristicVLM(centre_tol=0.2), tmp_path) != _key(HeuristicVLM(), tmp_path)
+
+
+def test_a_secret_a_model_echoes_is_scrubbed_before_it_is_cached(tmp_path):
+    """Issue 22: a key echoed in a 200 reply was redacted in steps.jsonl but stored in plain text in the cache."""
+    from tea import secrets
+
+    key = "sk-test-ECHOED-" + "9" * 24
+    secrets.register(key)
+    inner = ScriptedChatModel(fn=lambda messages: f"<action>[STOP]</action> my key is {key}", name="scripted:echo")
+    m = CachedChatModel(inner, tmp_path)
+    assert key in m.chat(_msgs()).text  # the live reply is the model's (the run's writers redact it)
+    hit = m.chat(_msgs())
+    assert hit.cached and key not in hit.text and "[STOP]" in hit.text
+    stored = b"".join(p.read_bytes() for p in tmp_path.rglob("*") if p.is_file())
+    assert key.encode() not in stored

@@ -105,6 +105,13 @@ class FakeOpenAI:
             self._send(h, 200, {"id": "x", "object": "chat.completion", "model": "m"})
         elif action == "empty_choices":
             self._send(h, 200, {"id": "x", "object": "chat.completion", "model": "m", "choices": []})
+        elif action == "no_message":
+            self._send(h, 200, {"id": "x", "object": "chat.completion", "model": "m", "choices": [{"index": 0}]})
+        elif action in ("null_content", "no_content"):
+            msg = {"role": "assistant", "content": None} if action == "null_content" else {"role": "assistant"}
+            self._send(h, 200, {**ok, "choices": [{"index": 0, "message": msg, "finish_reason": "stop"}]})
+        elif action == "error_object":  # a proxy or server that reports its failure inside a 200
+            self._send(h, 200, {"error": {"message": "upstream timed out", "type": "server_error"}})
         else:  # pragma: no cover
             raise AssertionError(action)
 
@@ -116,9 +123,8 @@ def server():
     s.close()
 
 
-@pytest.fixture(params=["sdk", "http"])
-def client(server, monkeypatch, request):
-    """Both transports must behave the same: retries, errors, bodies, secrets."""
+@pytest.fixture
+def client(server, monkeypatch):
     monkeypatch.setenv(KEY_ENV, SECRET)
     monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
     return OpenAIChatModel(
@@ -129,7 +135,6 @@ def client(server, monkeypatch, request):
         max_retries=3,
         backoff_s=0.01,
         backoff_max_s=0.05,
-        transport=request.param,
     )
 
 
@@ -175,7 +180,8 @@ def test_jpeg_and_detail_options(server, monkeypatch):
 
 
 @pytest.mark.parametrize("fault", ["429", "500", "503", "sleep", "drop", "garbage_text", "garbage_json",
-                                   "no_choices", "empty_choices"])
+                                   "no_choices", "empty_choices", "no_message", "null_content", "no_content",
+                                   "error_object"])
 def test_transient_faults_are_retried(client, server, fault):
     server.script.extend([fault, fault])
     r = client.chat(_msgs())
@@ -189,7 +195,7 @@ def test_infrastructure_error_after_last_retry(client, server, fault):
     server.script.extend([fault] * 10)
     with pytest.raises(InfrastructureError, match="after 4 attempts"):
         client.chat(_msgs())
-    assert len(server.requests) == 4  # 1 + max_retries, the SDK's own retries are off
+    assert len(server.requests) == 4  # 1 + max_retries
     assert client.stats["retries"] == 3 and client.stats["infra_errors"] == 1 and client.stats["calls"] == 1
 
 
@@ -197,8 +203,8 @@ def test_client_errors_are_not_retried(client, server):
     from tea.vlm.openai_backend import RequestRejected
 
     server.script.append("400")
-    with pytest.raises(RequestRejected, match=r"127\.0\.0\.1.*(BadRequestError|HTTPStatusFault)") as info:
-        client.chat(_msgs())  # the SDK's error or the plain transport's, redacted and not kept as the cause
+    with pytest.raises(RequestRejected, match=r"127\.0\.0\.1.*HTTP 400.*injected 400") as info:
+        client.chat(_msgs())  # redacted, and the transport's error is not kept as the cause
     assert info.value.status == 400 and info.value.__cause__ is None
     assert len(server.requests) == 1 and client.stats["retries"] == 0 and client.stats["infra_errors"] == 0
 
@@ -207,7 +213,8 @@ def test_backoff_grows_and_is_capped(client):
     client.backoff_jitter = 0.0
     client.backoff_s, client.backoff_max_s = 1.0, 5.0
     assert [client._delay(i, None) for i in (1, 2, 3, 4)] == [1.0, 2.0, 4.0, 5.0]
-    assert client._delay(1, 3.0) == 3.0 and client._delay(1, 60.0) == 1.0  # Retry-After honoured up to the cap
+    # Retry-After honoured above backoff_max_s, up to its own cap
+    assert client._delay(1, 3.0) == 3.0 and client._delay(1, 45.0) == 45.0 and client._delay(1, 600.0) == 60.0
 
 
 def test_key_never_in_repr_logs_or_pickles(client, server, caplog):
@@ -247,39 +254,14 @@ def test_chat_batch_keeps_order(client, server):
     assert all(isinstance(b["messages"][0]["content"], str) for _, b in server.requests)
 
 
-def test_dumps_body_splices_data_urls_into_exactly_what_json_dumps_gives():
-    import json as _json
-
-    from tea.types import make_data_url
-    from tea.vlm.openai_backend import DataURL, dumps_body
-
-    url = make_data_url(bytes(range(256)) * 40, "jpeg")
-    assert type(url) is DataURL and url.startswith("data:image/jpeg;base64,")
-    body = {"model": "m", "temperature": 0.0, "max_tokens": 10, "messages": [
-        {"role": "system", "content": 'quotes " back\\slash \n é \u2063 (the mark character alone)'},
-        {"role": "user", "content": [{"type": "text", "text": "Segment 1"},
-                                     {"type": "image_url", "image_url": {"url": url, "detail": "high"}},
-                                     {"type": "image_url", "image_url": {"url": "data:image/png;base64,QUJD"}},
-                                     {"type": "image_url", "image_url": {"url": url}}]}]}
-    want = _json.dumps(body, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
-    assert dumps_body(body) == want
-    assert _json.loads(dumps_body(body)) == body
-    assert dumps_body({"model": "m", "messages": []}) == b'{"model":"m","messages":[]}'
-    from tea.vlm.openai_backend import dumps_body_parts
-
-    parts = dumps_body_parts(body)
-    assert b"".join(parts) == want and parts.count(url.ascii) == 2  # the image bytes themselves, not copies made here
-    assert DataURL.of(url.ascii) == url and DataURL.of(str(url)).as_bytes() == url.ascii
-
-
 def test_a_body_with_marked_images_encodes_as_the_body_with_the_images():
-    """``to_openai_messages(..., blobs)`` marks each image and collects its data URL; ``dumps_body_parts(body,
-    blobs)`` then gives the same bytes as the body holding the URLs, also when a prompt contains the mark."""
+    """``to_openai_messages(..., blobs)`` marks each image and collects its data URL; ``encode_body(body, blobs)``
+    then gives the same bytes as the body holding the URLs, also when a prompt contains the mark."""
     import json as _json
 
     from tea.types import Frame
     from tea.vlm.base import Message
-    from tea.vlm.openai_backend import BLOB_MARK, OpenAIChatModel, dumps_body, dumps_body_parts
+    from tea.vlm.openai_backend import BLOB_MARK, OpenAIChatModel, encode_body
 
     rng = np.random.default_rng(2)
     frames = [Frame.from_array(rng.integers(0, 256, (8, 12, 3), dtype=np.uint8)) for _ in range(2)]
@@ -291,31 +273,7 @@ def test_a_body_with_marked_images_encodes_as_the_body_with_the_images():
         plain = {"model": "m", "messages": model.to_openai_messages(msgs), "temperature": 0.5}
         assert len(blobs) == 3 and blobs[0] is blobs[2]  # one data URL per frame, reused
         assert _json.dumps(marked, ensure_ascii=False).count(BLOB_MARK) == 3 + (BLOB_MARK in text)
-        assert b"".join(dumps_body_parts(marked, blobs)) == dumps_body(plain) == \
-            _json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
-
-
-def test_send_parts_sends_everything_across_partial_sends():
-    import socket
-    import threading
-
-    from tea.vlm.openai_backend import send_parts
-
-    a, b = socket.socketpair()
-    a.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)  # small buffer: sendmsg returns partial counts
-    parts = [b"head", b"", bytes(range(256)) * 700, b"x", bytes(100_000)]
-    got = bytearray()
-
-    def read():
-        while len(got) < sum(map(len, parts)):
-            got.extend(b.recv(65536))
-
-    t = threading.Thread(target=read)
-    t.start()
-    send_parts(a, parts)
-    t.join(10)
-    a.close(), b.close()
-    assert bytes(got) == b"".join(parts)
+        assert encode_body(marked, blobs) == _json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode()
 
 
 def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
@@ -351,24 +309,40 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
     assert now["max"] <= 4 and gate.stats()["max_in_flight"] <= 4 and gate.stats()["in_flight"] == 0
 
 
-def test_a_json_reply_body_is_read_like_the_sdk_object_and_garbage_is_garbage():
-    import pytest
-
-    from types import SimpleNamespace
-
-    from tea.vlm.openai_backend import OpenAIChatModel, _GarbageReply
-
-    def _as_obj(d):  # what the SDK gives: attribute access
-        if isinstance(d, dict):
-            return SimpleNamespace(**{k: _as_obj(v) for k, v in d.items()})
-        return [_as_obj(v) for v in d] if isinstance(d, list) else d
+def test_a_reply_body_without_text_content_is_a_fault():
+    from tea.vlm.openai_backend import ServiceFault, parse_reply
 
     good = {"model": "m1", "choices": [{"message": {"role": "assistant", "content": "<action>[STOP]</action>"}}],
             "usage": {"prompt_tokens": 12, "completion_tokens": 3}}
-    assert OpenAIChatModel._parse(good) == ("<action>[STOP]</action>", 12, 3, "m1") == OpenAIChatModel._parse(_as_obj(good))
-    empty = {"choices": [{"message": {"content": None}}]}  # no usage, no model, no text: a model outcome
-    assert OpenAIChatModel._parse(empty) == ("", 0, 0, "") == OpenAIChatModel._parse(_as_obj(empty))
+    assert parse_reply(json.dumps(good).encode()) == ("<action>[STOP]</action>", 12, 3, "m1")
+    assert parse_reply(b'{"choices": [{"message": {"content": ""}}]}') == ("", 0, 0, "")  # an empty answer is one
     for bad in ({}, {"choices": []}, {"choices": "x"}, {"choices": [{}]}, {"choices": [3]},
-                {"choices": [{"message": {"content": 5}}]}):
-        with pytest.raises(_GarbageReply):
-            OpenAIChatModel._parse(bad)
+                {"choices": [{"message": {"content": 5}}]}, {"choices": [{"message": {"content": None}}]},
+                {"choices": [{"message": {"role": "assistant"}}]}, {"error": {"message": "x"}}, [1]):
+        with pytest.raises(ServiceFault):
+            parse_reply(json.dumps(bad).encode())
+    with pytest.raises(ServiceFault, match="not JSON"):
+        parse_reply(b"<html>")
+
+
+def test_a_reply_without_content_is_never_cached(server, monkeypatch, tmp_path):
+    """Issue 22: the empty reply was cached, so a rerun against a healthy server failed the same way."""
+    from tea.vlm.cache import CachedChatModel
+
+    m = OpenAIChatModel("test-vlm", base_url=server.base_url, api_key_env=None, max_retries=1, backoff_s=0.01)
+    cached = CachedChatModel(m, tmp_path / "cache")
+    server.script.extend(["null_content", "null_content"])
+    with pytest.raises(InfrastructureError):
+        cached.chat(_msgs(), GenerationConfig())
+    assert cached.stats["writes"] == 0
+    assert cached.chat(_msgs(), GenerationConfig()).text == "[FORWARD] fine"  # asked again, not served a blank
+    assert len(server.requests) == 3 and cached.stats["writes"] == 1
+
+
+def test_transport_sdk_is_accepted_and_the_same_client():
+    a = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, transport="sdk")
+    b = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, transport="http")
+    msgs = [Message.text("user", "x")]
+    assert a.request_body(msgs, GenerationConfig()) == b.request_body(msgs, GenerationConfig())
+    with pytest.raises(ValueError, match="transport"):
+        OpenAIChatModel("m", transport="grpc")
