@@ -3,9 +3,9 @@
 Transport only: messages -> ``POST <base_url>/chat/completions`` -> reply text + usage.
 
 **Client.** Every request goes through urllib3 (one keep-alive ``PoolManager`` per backend, ``max_concurrency``
-connections kept); the retry loop is tenacity's. Measured per request against the test server (process CPU, same
-body): urllib3 ~0.5 ms, httpx ~0.75 ms, the openai SDK ~1.4-2 ms (its request options and response model), so the
-SDK is not used; and httpx (0.28 / httpcore 1.0) serves a reply that a server sent twice on one connection as the
+connections kept); the retry loop is tenacity's. Measured per request against the test server (client CPU, a 120 kB
+body, loaded box): urllib3 ~0.5 ms, httpx ~0.75 ms, the openai SDK ~1.4-2 ms (request options, response model): the
+SDK is not used; and httpx (0.29 / httpcore 1.0.9) serves a reply that a server sent twice on one connection as the
 reply to the *next* request (the extra bytes stay in h11's buffer), where urllib3 drops what a response left in its
 buffer with the response and never reuses a connection that has unread bytes on its socket. ``transport`` (``http``
 or ``sdk``) is still accepted so existing configs and resumed runs stay valid; both values mean this one client.
@@ -14,8 +14,9 @@ curl and requests read them), redirects followed (at most 5, the same for every 
 store, gzip / deflate replies decoded.
 
 **What a reply must be.** ``timeout_s`` bounds one attempt from send to last byte: the connection and the wait for
-the reply's headers through urllib3's timeouts (``total``), the body against a deadline that shrinks the socket's
-timeout before every read (a server that trickles a byte a second is cut at ``timeout_s``). A body larger than
+the reply's headers through urllib3's timeouts (``total``: what connecting left, per read), the body against a
+deadline that shrinks the socket's timeout before every read (a body that trickles in a byte a second is cut at
+``timeout_s``; headers that trickle in are bounded per read only). A body larger than
 ``max_reply_bytes`` (after decoding) is not read further. A non-JSON body, a 200 without usable content (no
 choices, no message, ``content`` missing or null, an ``error`` object), a 408/409/429/5xx, a timeout, a dropped
 connection: each is a transient service fault, retried ``max_retries`` times, then an ``InfrastructureError``
@@ -29,11 +30,10 @@ one ``ServerGate``, which bounds the requests in flight (``max_concurrency``) an
 (429, 503), pauses the whole pool and halves its window (then widens it by one per window of successes: additive
 increase, multiplicative decrease), instead of letting the other requests keep hammering it.
 
-**Stopping.** ``cancel()`` stops new requests and retries at once (waits in the gate and backoff sleeps end), and
-aborts requests that are reading a reply body (their sockets are shut down); a request still waiting for a reply's
-headers ends at its own ``timeout_s`` (urllib3 gives no handle on its connection before the headers). Every one of
-them raises ``RequestCancelled`` (an ``InfrastructureError``: the step is not judged), and no retry follows.
-``close()`` cancels and closes the pool's connections.
+**Stopping.** ``cancel()`` stops new requests and retries at once (waits in the gate and backoff sleeps end) and
+aborts the requests in flight: the socket of every connection to the server is shut down, which wakes a thread
+blocked reading a reply. Each of them raises ``RequestCancelled`` (an ``InfrastructureError``: the step is not
+judged), and no retry follows. ``close()`` cancels and closes the pool's connections.
 
 Images are encoded once per frame and format (``Frame.encoded``); an unmodified A2A frame is sent as its original
 JPEG bytes when ``original_bytes`` is on and the format is ``jpeg``. The API key is read from the environment
@@ -53,6 +53,7 @@ import socket
 import threading
 import time
 import urllib.request
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -266,6 +267,32 @@ class _Client:
                         "Authorization": f"Bearer {api_key}", **enc}
         self.retries = urllib3.Retry(total=None, connect=0, read=0, status=0, other=0, redirect=MAX_REDIRECTS,
                                      raise_on_redirect=True, raise_on_status=False)
+        # Every connection to the server is remembered (``ConnectionCls``, urllib3's hook for the connection class),
+        # so that cancel() can shut down the sockets of requests still waiting for their reply.
+        self._conns: weakref.WeakSet = weakref.WeakSet()
+        self._conns_lock = threading.Lock()
+        pool = self.pool.connection_from_url(self.base)
+        base_cls, client = pool.ConnectionCls, self
+
+        class Tracked(base_cls):
+            def connect(self):
+                super().connect()
+                with client._conns_lock:
+                    client._conns.add(self)
+
+        pool.ConnectionCls = Tracked
+
+    def abort(self) -> None:
+        """Shut down every socket to the server: a thread blocked reading a reply wakes at once (a close would
+        not wake it)."""
+        with self._conns_lock:
+            conns = list(self._conns)
+        for conn in conns:
+            try:
+                if conn.sock is not None:
+                    conn.sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
 
 
 class OpenAIChatModel(BaseChatModel):
@@ -372,7 +399,6 @@ class OpenAIChatModel(BaseChatModel):
         self._client: _Client | None = None
         self._lock = threading.Lock()
         self._cancel = threading.Event()
-        self._live: set = set()  # responses whose body is being read (cancel() shuts their sockets down)
 
     @property
     def gate(self) -> ServerGate:
@@ -396,14 +422,13 @@ class OpenAIChatModel(BaseChatModel):
     def __getstate__(self) -> dict[str, Any]:
         # Pickling (e.g. to worker processes) must not carry the key: drop the client, rebuild it on first use.
         state = self.__dict__.copy()
-        state.update(_client=None, _lock=None, _cancel=None, _live=None)
+        state.update(_client=None, _lock=None, _cancel=None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
         self._cancel = threading.Event()
-        self._live = set()
 
     def _read_key(self) -> str:
         if self.api_key_env is None:
@@ -424,20 +449,13 @@ class OpenAIChatModel(BaseChatModel):
         return self
 
     def cancel(self) -> None:
-        """Stop at once: no new request or retry starts, waits for the gate or a backoff end, bodies being read are
+        """Stop at once: no new request or retry starts, waits for the gate or a backoff end, requests in flight are
         cut (their sockets shut down). Each affected ``chat`` raises ``RequestCancelled``. For good: make a new
         backend to go on."""
         self._cancel.set()
         self.gate.wake()
-        with self._lock:
-            live = list(self._live)
-        for resp in live:
-            sock = getattr(getattr(resp, "connection", None), "sock", None)
-            try:
-                if sock is not None:
-                    sock.shutdown(socket.SHUT_RDWR)  # wakes a thread blocked in recv on it (close() would not)
-            except OSError:
-                pass
+        if self._client is not None:
+            self._client.abort()
 
     def close(self) -> None:
         """``cancel()``, then close the pool's connections."""
@@ -552,8 +570,6 @@ class OpenAIChatModel(BaseChatModel):
 
         sock = getattr(resp.connection, "sock", None)
         chunks, size, done = [], 0, False
-        with self._lock:
-            self._live.add(resp)
         try:
             while True:
                 left = deadline - time.monotonic()
@@ -576,8 +592,6 @@ class OpenAIChatModel(BaseChatModel):
                 raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True) from None
             raise ServiceFault(f"{type(e).__name__}: {e}") from None
         finally:
-            with self._lock:
-                self._live.discard(resp)
             if sock is not None and hasattr(sock, "settimeout"):
                 try:  # urllib3 sets a reused connection's timeout only after sending: not our shrunken one
                     sock.settimeout(timeout_s)

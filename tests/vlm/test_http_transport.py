@@ -301,6 +301,21 @@ def test_cancel_cuts_a_reply_being_read_and_stops_retries(raw_server):
         _ask(m)  # and nothing new starts
 
 
+def test_cancel_aborts_a_request_waiting_for_its_reply():
+    """A server that accepted the request and never answers (issue 22: Ctrl-C waited out every timeout)."""
+    s = socket.create_server(("127.0.0.1", 0))
+    s.listen(8)
+    m = _model(f"http://127.0.0.1:{s.getsockname()[1]}/v1", timeout_s=60.0)
+    threading.Timer(0.5, m.cancel).start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(RequestCancelled):
+            _ask(m)
+        assert time.monotonic() - t0 < 3
+    finally:
+        s.close()
+
+
 def test_cancel_ends_a_backoff_at_once(raw_server):
     srv = raw_server("reset", "reset")
     m = _model(srv.url, backoff_s=20.0, backoff_max_s=20.0)
