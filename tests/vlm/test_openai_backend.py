@@ -1,4 +1,4 @@
-"""The real openai SDK against a local OpenAI-compatible server with injected faults."""
+"""The backend (urllib3 + tenacity) against a local OpenAI-compatible server with injected faults."""
 
 import base64
 import collections
@@ -218,7 +218,7 @@ def test_backoff_grows_and_is_capped(client):
 
 
 def test_key_never_in_repr_logs_or_pickles(client, server, caplog):
-    caplog.set_level(logging.DEBUG)  # every logger, including the SDK's and httpx's debug output
+    caplog.set_level(logging.DEBUG)  # every logger, urllib3's debug output included
     server.script.extend(["500_echo_key", "500_echo_key", "500_echo_key", "500_echo_key"])
     with pytest.raises(InfrastructureError) as info:
         client.chat(_msgs())
