@@ -683,7 +683,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         for by in args.by or BREAKDOWNS:
             print()
             print(format_table(results, by=by, method=method))
-    print(f"\nwrote {run_dir / 'summary.json'}")
+    if summary.get("scope") == "selection":  # the folder's summary.json covers all its episodes: left as it is
+        from tea.results import selection_summary_path
+
+        print(f"\nwrote {selection_summary_path(run_dir, summary['selection_label'])}")
+        print(f"note: {run_dir / 'summary.json'} (the whole folder's) is not rewritten by a selection "
+              "(--ids/--scenes): rescore without them to refresh it", file=sys.stderr)
+    else:
+        print(f"\nwrote {run_dir / 'summary.json'}")
     return 0 if results else 1
 
 

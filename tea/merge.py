@@ -3,8 +3,9 @@
 
 Each shard's finished episode folders are hard-linked (``--copy``: copied) into ``OUT/<episode id>/``; OUT gets
 the shards' config (``shard: null``), a run.json naming the merged folders, errors.json, and a summary.json
-computed exactly as an unsharded run of the same config computes its own (``tea.results.run_summary``, over the
-full episode selection; tested). Shards of different config hashes are refused, as are two folders of the same
+computed exactly as an unsharded run of the same config computes its own (``tea.results.run_summary``: over
+every finished episode folder OUT holds, so merging into a folder that already holds a run of the same config
+never makes its summary count fewer; tested). OUT cannot be one of the inputs (exit 2). Shards of different config hashes are refused, as are two folders of the same
 shard, shards of different shard counts, and an episode finished in two folders. Episodes that no shard
 finished count as missing, as in a run; rerunning the missing shard and merging again completes the run (an
 episode folder already in OUT with the same evaluate.json is left as it is).
@@ -106,8 +107,9 @@ def merge_runs(
 
     out = Path(out)
     dirs = [Path(d) for d in run_dirs]
-    if any(d.resolve() == out.resolve() for d in dirs):
-        raise MergeError(f"{out}: the output folder cannot also be one of the inputs")
+    if any(d.resolve() == out.resolve() for d in dirs):  # its run.json / errors.json would be overwritten
+        raise MergeError(f"{out} is also one of the folders to merge: merge into another folder "
+                         f"(e.g. the shards' parent: tea-merge results/<name> results/<name>/shard-*)")
     infos = check_runs(dirs)
     h = infos[0]["config_hash"]
     if (out / RUN_JSON).is_file():
@@ -177,6 +179,10 @@ def merge_runs(
         n = {parse_shard(i.get("shard"))[1] for i in infos if i.get("shard")}
         if n and len(infos) < next(iter(n)):
             print(f"note: {len(infos)} of {next(iter(n))} shards merged; the others' episodes count as missing")
+        extra = summary["count"] - summary["selection"]["finished"]
+        if extra > 0:  # e.g. the README's `tea-merge results/<name> results/<name>/shard-*` over an earlier run
+            print(f"note: {out} also holds {extra} finished episode(s) outside the shards' selection: its "
+                  f"summary.json covers all {summary['count']} (the folder's rule, see README)")
         print_summary(summary, scored, out)
     return summary
 
@@ -191,9 +197,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         merge_runs(a.out, a.run_dirs, copy=a.copy, data_root=a.data_root, quiet=a.quiet)
-    except MergeError as e:
+    except MergeError as e:  # a usage mistake, found before anything is written
         print(f"tea-merge: {e}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 

@@ -6,7 +6,10 @@
   ``log.json``       ``[{"time": "S'D", "subtask_list": [{"step": 1, "state": "pending"}, ...]}, ...]`` (optional)
   ``evaluate.json``  ``{"episode_id", "SR", "NE", "ISR": [done, total], "stop_t", "type", "path_length",
                       "label_stop_time"}`` (written by scoring)
-``RUN_DIR/summary.json``: the aggregate, the breakdowns and what could not be scored.
+``RUN_DIR/summary.json``: the aggregate, the breakdowns and what could not be scored, over EVERY finished episode
+folder of RUN_DIR (``run_summary``): a run over a subset of a folder's episodes (``dataset.limit=2`` resuming a
+12-episode folder) or a merge into it never makes it count fewer. A subset's own figures go beside it as
+``RUN_DIR/summary-<selection>.json`` (``selection_summary``, ``selection_label``, ``write_selection_summary``).
 
 Every write is atomic (temp file + rename); every read names the file in its error.
 """
@@ -253,6 +256,30 @@ def subtask_count(episode: Episode, ep_dir: Path | str) -> int | None:
     return None
 
 
+def finished_episode_ids(run_dir: Path | str) -> list[str]:
+    """Every finished episode folder of a run folder (one with ``evaluate.json``: written last, it marks an
+    episode finished), in natural id order (farm_2 before farm_10)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return []
+    ids = [p.name for p in run_dir.iterdir()
+           if p.is_dir() and not p.name.startswith(".") and (p / EVALUATE_FILE).is_file()]
+    return sorted(ids, key=_natural_key)
+
+
+def _natural_key(eid: str) -> list[Any]:
+    import re
+
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", eid)]
+
+
+def is_subset(run_dir: Path | str, episodes: Sequence[Episode]) -> bool:
+    """True when the folder holds finished episodes outside ``episodes``: a run over this selection then
+    reports the selection's figures apart (``selection_summary``), beside the folder's summary.json."""
+    selected = {ep.episode_id for ep in episodes}
+    return any(eid not in selected for eid in finished_episode_ids(run_dir))
+
+
 def run_summary(
     run_dir: Path | str,
     episodes: Sequence[Episode],
@@ -261,42 +288,135 @@ def run_summary(
     context: Mapping[str, Any] | None = None,
     interrupted: bool = False,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
-    """A run folder's summary.json object, from its episode folders alone (evaluate.json, episode.json,
-    tea_metrics.json), so a run and the merge of its shards (``tea.merge``) write the same summary.
+    """A run folder's summary.json object: over EVERY finished episode folder it holds, whatever this
+    invocation selected, so a resumed run over a subset (``dataset.limit=2``) or a merge into the folder never
+    replaces the summary of more episodes with one of fewer. Computed from the episode folders alone
+    (evaluate.json, episode.json, tea_metrics.json), so a run and the merge of its shards (``tea.merge``) write
+    the same summary.
 
     Args:
-        run_dir: the run folder; episodes without ``{id}/evaluate.json`` count as missing.
-        episodes: the run's selected episodes, in dataset order.
+        run_dir: the run folder.
+        episodes: this invocation's selected episodes; those without ``{id}/evaluate.json`` count as missing.
+            Finished folders outside the selection take their scene / ground / subtask count from their
+            episode.json.
         errors: skipped episodes (``kind``: data | run | infra); the infra ones are counted apart.
         context: name, agent, models, stand_in, mode (first keys of the summary).
     Returns:
-        (summary, the scored episode results in dataset order).
+        (summary, the scored episode results in natural id order). ``summary["selection"]`` says how many
+        episodes this invocation selected and how many of them are finished.
     """
+    run_dir = Path(run_dir)
+    selected = {ep.episode_id: ep for ep in episodes}
+    finished = finished_episode_ids(run_dir)
+    missing = [ep.episode_id for ep in episodes if not (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
+    summary, scored = _summary_over(run_dir, [(eid, selected.get(eid)) for eid in finished], missing, protocol,
+                                    errors, context, interrupted)
+    summary["scope"] = "folder"
+    summary["selection"] = {"episodes": len(episodes), "finished": len(episodes) - len(missing)}
+    return summary, scored
+
+
+def selection_summary(
+    run_dir: Path | str,
+    episodes: Sequence[Episode],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]] = (),
+    context: Mapping[str, Any] | None = None,
+    interrupted: bool = False,
+    label: str | None = None,
+) -> tuple[dict[str, Any], list[EpisodeResult]]:
+    """The figures of this invocation's selection only (e.g. ``dataset.limit=2`` in a 12-episode folder), in
+    dataset order: what a subset run prints and writes as ``summary-<label>.json`` (``write_selection_summary``)
+    beside the folder's summary.json, which it never replaces."""
+    run_dir = Path(run_dir)
+    done = [ep for ep in episodes if (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
+    done_ids = {ep.episode_id for ep in done}
+    missing = [ep.episode_id for ep in episodes if ep.episode_id not in done_ids]
+    chosen = {ep.episode_id for ep in episodes}
+    summary, scored = _summary_over(run_dir, [(ep.episode_id, ep) for ep in done], missing, protocol,
+                                    [e for e in errors if _error_id(e) in chosen or _error_id(e) is None],
+                                    context, interrupted)
+    summary["scope"] = "selection"
+    summary["selection_label"] = label
+    summary["folder_episodes"] = len(finished_episode_ids(run_dir))
+    return summary, scored
+
+
+def _error_id(e: Mapping[str, Any]) -> str | None:
+    return e.get("episode") or e.get("episode_id")
+
+
+def selection_label(limit: int | None = None, ids: Sequence[str] | str | None = None,
+                    scenes: Sequence[str] | str | None = None) -> str:
+    """A file-name-safe name of a selection: ``limit-2``, ``scenes-farm+forest``, ``ids-farm_1+farm_2`` (more than
+    four ids: ``ids-<count>-<hash>``), joined by ``_`` when several apply; ``selection`` when none does."""
+    import hashlib
+
+    def listed(v):
+        return [v] if isinstance(v, str) else [str(x) for x in v]
+
+    parts = []
+    if scenes:
+        parts.append("scenes-" + "+".join(listed(scenes)))
+    if ids:
+        ids = listed(ids)
+        if len(ids) <= 4:
+            parts.append("ids-" + "+".join(ids))
+        else:
+            digest = hashlib.sha256("\n".join(sorted(ids)).encode()).hexdigest()[:8]
+            parts.append(f"ids-{len(ids)}-{digest}")
+    if limit is not None:
+        parts.append(f"limit-{int(limit)}")
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.+-]", "-", "_".join(parts)) or "selection"
+
+
+def selection_summary_path(run_dir: Path | str, label: str) -> Path:
+    return Path(run_dir) / f"summary-{label}.json"
+
+
+def write_selection_summary(run_dir: Path | str, label: str, summary: Mapping[str, Any]) -> Path:
+    """Write a selection's figures as ``RUN_DIR/summary-<label>.json`` (summary.json stays the folder's)."""
+    path = selection_summary_path(run_dir, label)
+    atomic_write_json(path, dict(summary))
+    return path
+
+
+def _summary_over(
+    run_dir: Path,
+    items: Sequence[tuple[str, Episode | None]],
+    missing: Sequence[str],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]],
+    context: Mapping[str, Any] | None,
+    interrupted: bool,
+) -> tuple[dict[str, Any], list[EpisodeResult]]:
+    """The summary of the finished episode folders ``items`` ((id, its dataset episode or None))."""
     import json
 
     from tea import tea_metrics as tm
 
-    run_dir = Path(run_dir)
     scored: list[EpisodeResult] = []
     plan_failed: list[str] = []
     calls = steps = discarded = 0
     tcounts = tm.empty_counts()
     have_t = False
-    missing: list[str] = []
-    for ep in episodes:
-        d = run_dir / ep.episode_id
-        if not (d / EVALUATE_FILE).is_file():
-            missing.append(ep.episode_id)
-            continue
+    for eid, ep in items:
+        d = run_dir / eid
         ev = read_evaluate(d / EVALUATE_FILE)
-        scored.append(EpisodeResult.from_json(ev, scene=ep.scene, ground=ep.ground, n_subtasks=subtask_count(ep, d)))
-        if (d / "episode.json").exists():
-            info = json.loads((d / "episode.json").read_text())
-            calls += info.get("calls", 0)
-            steps += info.get("steps", 0)
-            discarded += info.get("speculative_discarded", 0)
-            if info.get("error"):
-                plan_failed.append(ep.episode_id)
+        info = json.loads((d / "episode.json").read_text()) if (d / "episode.json").exists() else {}
+        if ep is not None:
+            scored.append(EpisodeResult.from_json(ev, scene=ep.scene, ground=ep.ground,
+                                                  n_subtasks=subtask_count(ep, d)))
+        else:  # outside this invocation's selection: what the run that finished it recorded
+            scored.append(EpisodeResult.from_json(ev, scene=info.get("scene"), ground=info.get("ground"),
+                                                  n_subtasks=info.get("n_subtasks")))
+        calls += info.get("calls", 0)
+        steps += info.get("steps", 0)
+        discarded += info.get("speculative_discarded", 0)
+        if info.get("error"):
+            plan_failed.append(eid)
         if (d / "tea_metrics.json").exists():
             tcounts = tm.merge(tcounts, json.loads((d / "tea_metrics.json").read_text()))
             have_t = True
@@ -311,7 +431,7 @@ def run_summary(
     if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
         from tea.sim.run_files import closed_loop_summary
 
-        summary.update(closed_loop_summary(run_dir, [ep.episode_id for ep in episodes], _sim_config(run_dir)))
+        summary.update(closed_loop_summary(run_dir, [eid for eid, _ in items], _sim_config(run_dir)))
     return summary, scored
 
 
@@ -338,6 +458,9 @@ def rescore_run(
     write: bool = True,
 ) -> tuple[list[EpisodeResult], dict[str, Any]]:
     """Score every dataset episode from ``run_dir/{id}/``; write evaluate.json files and summary.json.
+
+    With ``scenes`` or ``ids`` (a selection) the summary goes to ``summary-<selection>.json`` and the folder's
+    summary.json (which covers all its episodes) is left as it is (``summary["scope"] == "selection"``).
 
     Not scored, but reported in the summary: dataset episodes without predict.json ("missing", counted),
     run folders whose id is not in the (selected) dataset ("unknown_ids", skipped), unreadable run files
@@ -377,8 +500,13 @@ def rescore_run(
     summary = summarise(
         results, protocol, missing, unknown, errors, data_root=str(data_root), run_dir=str(run_dir)
     )
+    subset = bool(scenes or ids)
+    if subset:  # the folder's summary.json covers all its episodes: a subset's figures go beside it
+        summary["scope"] = "selection"
+        summary["selection_label"] = selection_label(ids=list(ids) if ids else None,
+                                                     scenes=list(scenes) if scenes else None)
     old_path = run_dir / SUMMARY_FILE
-    if old_path.is_file():  # keep what only the run knew (its name, models, call counts, GT metrics)
+    if old_path.is_file() and not subset:  # keep what only the run knew (its name, models, call counts, GT metrics)
         try:
             old = _read_json(old_path)
         except RunFileError:
@@ -386,7 +514,9 @@ def rescore_run(
         if isinstance(old, dict):
             for key, value in old.items():
                 summary.setdefault(key, value)
-    if write:
+    if write and subset:
+        write_selection_summary(run_dir, summary["selection_label"], summary)
+    elif write:
         write_summary(run_dir, summary)
     return results, summary
 
@@ -397,14 +527,20 @@ __all__ = [
     "read_log",
     "read_predict",
     "read_stl",
+    "finished_episode_ids",
+    "is_subset",
     "rescore_run",
     "run_summary",
+    "selection_label",
+    "selection_summary",
+    "selection_summary_path",
     "score_episode_dir",
     "subtask_count",
     "summarise",
     "write_evaluate",
     "write_log",
     "write_predict",
+    "write_selection_summary",
     "write_stl",
     "write_summary",
 ]

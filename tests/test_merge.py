@@ -73,7 +73,7 @@ def test_partial_merge_counts_missing_and_refusals(split4, tmp_path, capsys):
     Runner(make_cfg(split4, other, "experiment=random", "agent.seed=7", "shard=1/2")).run()
     with pytest.raises(MergeError, match="different configs"):
         merge_runs(tmp_path / "bad", [d0, other / "shard-1-of-2"], quiet=True)
-    assert merge_main([str(tmp_path / "bad2"), str(d0), str(other / "shard-1-of-2")]) == 1
+    assert merge_main([str(tmp_path / "bad2"), str(d0), str(other / "shard-1-of-2")]) == 2
     assert "config hashes differ" in capsys.readouterr().err
     with pytest.raises(MergeError, match="both shard 0/2"):
         merge_runs(tmp_path / "dup", [d0, d0], quiet=True)
@@ -81,3 +81,26 @@ def test_partial_merge_counts_missing_and_refusals(split4, tmp_path, capsys):
         merge_runs(tmp_path / "none", [tmp_path], quiet=True)
     assert merge_main([str(tmp_path / "ok"), str(d0), str(d1), "--copy", "--quiet"]) == 0
     assert (tmp_path / "ok" / "summary.json").exists()
+
+
+def test_merge_into_a_folder_holding_more_keeps_its_whole_summary(split4, tmp_path, capsys):
+    """The README-literal `tea-merge results/<name> results/<name>/shard-*` over a folder that already holds the
+    full run: its summary.json still counts every episode it holds; merging into an input is refused."""
+    base = tmp_path / "runs"
+    full = Runner(make_cfg(split4, base, "experiment=random")).run()
+    assert full["count"] == 4
+    before = _read(base / "summary.json")
+    for i in range(2):  # a quick subset, sharded
+        Runner(make_cfg(split4, base, "experiment=random", "dataset.limit=2", f"shard={i}/2")).run()
+    shards = sorted(base.glob("shard-*"))
+    assert merge_main([str(base), *map(str, shards)]) == 0
+    out = capsys.readouterr().out
+    after = _read(base / "summary.json")
+    assert after["count"] == 4 and after["selection"] == {"episodes": 2, "finished": 2}
+    for key in ("SR", "NE", "ISR", "types", "breakdown", "model_calls"):
+        assert after[key] == before[key], key
+    assert "also holds 2 finished episode(s) outside the shards' selection" in out
+
+    assert merge_main([str(shards[0]), *map(str, shards)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("tea-merge: ") and "is also one of the folders to merge" in err and "\n" not in err

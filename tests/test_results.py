@@ -186,11 +186,16 @@ def test_cli_rescoring(tiny, capsys):
 
 def test_cli_protocol_and_errors(tiny, capsys):
     root, run = tiny
+    assert main([str(root), str(run), "--quiet"]) == 0
+    whole = (run / "summary.json").read_bytes()
     assert main([str(root), str(run), "--protocol", "a2a_v0", "--quiet", "--ids", "farm_1"]) == 0
     farm = json.loads((run / "farm_1" / "evaluate.json").read_text())
     assert farm["SR"] == 1 and farm["ISR"] == [3, 3]  # v0: 2.727 m < 3 m
-    summary = json.loads((run / "summary.json").read_text())
-    assert summary["protocol"]["name"] == "a2a_v0" and summary["count"] == 1
+    # a selection's figures go beside the folder's summary, which is left as it is (and the CLI says so)
+    assert (run / "summary.json").read_bytes() == whole
+    assert "summary.json (the whole folder's) is not rewritten" in capsys.readouterr().err
+    summary = json.loads((run / "summary-ids-farm_1.json").read_text())
+    assert summary["protocol"]["name"] == "a2a_v0" and summary["count"] == 1 and summary["scope"] == "selection"
     assert summary["unknown_ids"] == ["forest_1", "garden_9", "village_2"]  # outside the selection
 
     with pytest.raises(SystemExit) as e:
@@ -207,6 +212,79 @@ def test_cli_protocol_and_errors(tiny, capsys):
     assert summary["missing"] == 1
     assert len(summary["errors"]) == 1 and summary["errors"][0]["episode_id"] == "farm_1"
     assert "0.2 s grid" in summary["errors"][0]["reason"]
+
+
+# --------------------------------------------------------------------------- the folder's summary rule
+
+
+@pytest.fixture
+def twelve(tmp_path):
+    """A 12-episode dataset and a run folder that finished all 12 (as `python run.py` leaves it)."""
+    from tea.data.a2a import load_dataset
+
+    root, run = tmp_path / "a2a", tmp_path / "run"
+    short = (LabelSpan(0.0, 0.7, WAIT), LabelSpan(0.7, 3.3, FWD), LabelSpan(3.3, 999.0, STOP))
+    ids = [f"{scene}_{n}" for scene in ("farm", "forest", "village") for n in (1, 2, 3, 10)]
+    for i, eid in enumerate(ids):
+        write_episode(root, eid, "walk on", 4.0 + i, short, frames=blank_frames(1, h=36, w=64))
+    episodes = load_dataset(root).episodes
+    for i, ep in enumerate(episodes):  # a stop at a tick that varies with i: SR and NE differ per episode
+        R.write_predict(run / ep.episode_id, {**{k: FWD for k in range(2 * i + 3)}, 2 * i + 3: STOP})
+        R.score_episode_dir(ep, run / ep.episode_id)
+        dump(run / ep.episode_id / "episode.json", {"calls": 2, "steps": 3, "scene": ep.scene, "ground": ep.ground,
+                                                     "n_subtasks": None, "error": None})
+    (run / "report").mkdir()  # not an episode
+    return root, run, episodes
+
+
+def test_a_subset_resume_never_shrinks_the_folder_summary(twelve):
+    from tea.data.a2a import load_dataset
+    from tea.evaluate import A2A
+
+    root, run, episodes = twelve
+    full, scored = R.run_summary(run, episodes, A2A, context={"name": "x"})
+    assert full["count"] == 12 and len(scored) == 12 and full["missing"] == 0 and full["scope"] == "folder"
+    R.write_summary(run, full)
+    # the second invocation: `dataset.limit=2` resumes the folder (both episodes finished before)
+    two = load_dataset(root, limit=2).episodes
+    assert R.is_subset(run, two) and not R.is_subset(run, episodes)
+    again, _ = R.run_summary(run, two, A2A, context={"name": "x"})
+    assert again["count"] == 12 and again["model_calls"] == 24 and again["selection"] == {"episodes": 2, "finished": 2}
+    for key in ("SR", "NE", "ISR", "types", "breakdown"):
+        assert again[key] == full[key], key
+    # the subset's own figures, in a file of their own
+    label = R.selection_label(limit=2)
+    sub, sub_scored = R.selection_summary(run, two, A2A, context={"name": "x"}, label=label)
+    assert label == "limit-2" and sub["count"] == 2 and [r.episode_id for r in sub_scored] == ["farm_1", "farm_2"]
+    assert sub["SR"] != full["SR"] or sub["NE"] != full["NE"]  # the test can tell the two apart
+    assert sub["folder_episodes"] == 12 and sub["scope"] == "selection"
+    path = R.write_selection_summary(run, label, sub)
+    assert path.name == "summary-limit-2.json" and json.loads(path.read_text())["count"] == 2
+    # a selection with an unfinished episode: missing counts this invocation's selection
+    import shutil
+
+    shutil.rmtree(run / "farm_2")
+    part, _ = R.run_summary(run, two, A2A)
+    assert part["count"] == 11 and part["missing_ids"] == ["farm_2"]
+
+
+def test_folder_episodes_outside_the_selection_keep_their_breakdowns(twelve):
+    from tea.evaluate import A2A
+
+    _, run, episodes = twelve
+    full, _ = R.run_summary(run, episodes, A2A)
+    none, scored = R.run_summary(run, [], A2A)  # scene / ground from each episode.json alone
+    assert none["breakdown"] == full["breakdown"] and none["count"] == 12
+    assert [r.episode_id for r in scored][:5] == ["farm_1", "farm_2", "farm_3", "farm_10", "forest_1"]
+
+
+def test_selection_labels():
+    assert R.selection_label() == "selection"
+    assert R.selection_label(scenes=["farm", "forest"], limit=3) == "scenes-farm+forest_limit-3"
+    assert R.selection_label(ids="farm_1") == "ids-farm_1"
+    many = R.selection_label(ids=[f"farm_{i}" for i in range(9)])
+    assert many.startswith("ids-9-") and many == R.selection_label(ids=[f"farm_{i}" for i in reversed(range(9))])
+    assert "/" not in R.selection_label(scenes=["a/b"])
 
 
 def test_module_entry_point(tiny):
