@@ -1,4 +1,4 @@
-# Segmenter fine-tuning: python scripts/finetune_segmenter.py [overrides]   (docs/finetuning.md)
+# Segmenter fine-tuning: tea-finetune [overrides] (or python -m tea.finetune)   (docs/finetuning.md)
 # Its own config groups live in conf/finetune/ (data, model, trainer, preset); tracker is run.py's group.
 defaults:
   - _self_
@@ -7,6 +7,7 @@ defaults:
   - trainer: default
   - tracker: none
   - optional preset: null      # preset=smoke: tiny random SAM 2, a few dozen CPU steps
+  - override hydra/job_logging: finetune   # plain console lines; finetune.log in the checkpoint folder
 
 name: ${hydra:runtime.choices.model}-${hydra:runtime.choices.data}-${data.ground}
 checkpoints_dir: ${oc.env:TEA_CHECKPOINTS,checkpoints}
@@ -27,6 +28,7 @@ eval:                 # held-out evaluation with the automatic mask generator th
 hydra:
   output_subdir: null
   job:
+    name: finetune
     chdir: false
     config:
       override_dirname:

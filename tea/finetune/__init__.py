@@ -10,7 +10,7 @@ Lightning-style split of roles:
 - ``trainer``: ``Trainer`` owns devices, precision, gradient accumulation, seeding, logging (through accelerate);
 - ``metrics``: mIoU vs matched GT, object recall, zone traversability upper bound (pure numpy);
 - ``superpixel_fit``: an Optuna search over the superpixel segmenter's thresholds against the same GT;
-- ``app``: the Hydra entry point behind ``scripts/finetune_segmenter.py``.
+- ``app``: the Hydra app, console script ``tea-finetune`` (``python -m tea.finetune``).
 
 Importing this package is light: torch, transformers, peft, optuna and pycocotools load on use.
 """

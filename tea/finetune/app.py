@@ -1,4 +1,4 @@
-"""``scripts/finetune_segmenter.py``: fine-tune SAM 2 (``model=sam2``) or fit the superpixel segmenter
+"""``tea-finetune`` (``python -m tea.finetune``): fine-tune SAM 2 (``model=sam2``) or fit the superpixel segmenter
 (``model=superpixel``) on GT instance masks, evaluate before / after on held-out episodes, write the checkpoint.
 
 Output folder ``${checkpoints_dir}/${name}`` (multirun: one subfolder per override set):
@@ -9,6 +9,7 @@ Output folder ``${checkpoints_dir}/${name}`` (multirun: one subfolder per overri
     train_log.jsonl          one row per logged step (loss parts, lr, images/s)
     examples/*.png           held-out frames: GT | predicted masks, before and after
     segmenter.yaml           (superpixel) the fitted segmenter config, also written to model.segmenter_config
+    finetune.log             what the console showed (plus each logged training step), with timestamps
 
 A config mistake stops the run before any training with one line and exit code 2.
 """
@@ -217,7 +218,7 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
     split = load_split(cfg)
     with tempfile.TemporaryDirectory(prefix="tea-ft-") as tmpd:
         start_model = _initial_model(cfg, Path(tmpd))
-        print(f"data: {split['source']}: train episodes {split['train_ids']} ({len(split['train'])} frames), "
+        log.info(f"data: {split['source']}: train episodes {split['train_ids']} ({len(split['train'])} frames), "
               f"held-out {split['heldout_ids']} ({len(split['heldout'])} frames)")
         n_ex = int(cfg.eval.examples)
         seg_before = _sam2_segmenter(cfg, start_model)
@@ -230,7 +231,7 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                                             "heldout_frames": len(split["heldout"])}}
         if cfg.eval_only:
             result["eval"] = before
-            print(metrics_table({"eval": before}))
+            log.info("%s", metrics_table({"eval": before}))
             return result
         del seg_before
 
@@ -254,7 +255,7 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                                    progress=bool(cfg.progress))
         cache_s = time.perf_counter() - t0
         counts = module.parameter_counts()
-        print(f"model: {counts['trainable']:,} of {counts['total']:,} parameters trained; "
+        log.info(f"model: {counts['trainable']:,} of {counts['total']:,} parameters trained; "
               f"{len(items)} training views ({'cached embeddings' if module.uses_cache else 'encoder in the loop'}, "
               f"{cache_s:.1f}s to cache); {trainer.total_steps(len(items))} steps on {trainer.device} "
               f"(precision {trainer.precision})")
@@ -263,11 +264,11 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
             lm = LoadedSam2(module.merged_model(), module.processor, Path(start_model), device,
                             resolve_dtype(cfg.model.dtype, device))
             rep, _ = _evaluate(cfg, _sam2_segmenter(cfg, start_model, lm), split["heldout"], 0)
-            print(f"epoch {epoch} step {step}: held-out miou {rep['miou']}, recall {rep['recall']}")
+            log.info(f"epoch {epoch} step {step}: held-out miou {rep['miou']}, recall {rep['recall']}")
             return {k: v for k, v in rep.items() if isinstance(v, (int, float))} | {"epoch": epoch}
 
         t1 = time.perf_counter()
-        history = trainer.fit(module, items, tracker, out / "train_log.jsonl", on_epoch_end)
+        history = trainer.fit(module, items, tracker, out / "train_log.jsonl", on_epoch_end, progress=bool(cfg.progress))
         train_s = time.perf_counter() - t1
         module.save(out)
         module.net = module.loaded = loaded = None  # free the training copy before the checkpoint is loaded back
@@ -284,8 +285,8 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                       "precision": trainer.precision, "cached_encoder": items[0].embeddings is not None,
                       "parameters": counts},
         })
-        print(metrics_table({"before": before, "after": after}))
-        print(f"loss: first {result['loss']['first']:.4f} -> last {result['loss']['last']:.4f} "
+        log.info("%s", metrics_table({"before": before, "after": after}))
+        log.info(f"loss: first {result['loss']['first']:.4f} -> last {result['loss']['last']:.4f} "
               f"({result['train']['steps']} steps, {train_s:.1f}s)")
         return result
 
@@ -308,13 +309,13 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
     if m.segmenter_config and Path(str(m.segmenter_config)).stem in ("sam2", "superpixel", "zone"):
         raise ConfigError(f"model.segmenter_config={m.segmenter_config} would overwrite a built-in segmenter config")
     split = load_split(cfg)
-    print(f"data: {split['source']}: fit on {split['train_ids']} ({len(split['train'])} frames), "
+    log.info(f"data: {split['source']}: fit on {split['train_ids']} ({len(split['train'])} frames), "
           f"score on {split['heldout_ids']} ({len(split['heldout'])} frames)")
     n_ex = int(cfg.eval.examples)
     before, kept = _evaluate(cfg, SuperpixelSegmenter(**base), split["heldout"], n_ex)
     save_examples(out / "examples", "before", kept, tracker)
     if cfg.eval_only:
-        print(metrics_table({"eval": before}))
+        log.info("%s", metrics_table({"eval": before}))
         return {"model": str(base_path), "eval": before}
     zone = {k: float(v) for k, v in cfg.eval.zone.items()}
     t0 = time.perf_counter()
@@ -326,15 +327,15 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
             tracker.log_metrics({"fit/objective": t.value, **{f"fit/{k}": v for k, v in t.params.items()}}, step=t.number)
     after, kept = _evaluate(cfg, SuperpixelSegmenter(**best), split["heldout"], n_ex)
     save_examples(out / "examples", "after", kept, tracker)
-    header = (f"Superpixel segmenter fitted by scripts/finetune_segmenter.py model=superpixel name={cfg.name}\n"
+    header = (f"Superpixel segmenter fitted by tea-finetune model=superpixel name={cfg.name}\n"
               f"objective {m.objective} on {split['train_ids']}: {study.best_value:.4f} ({len(study.trials)} trials); "
               f"held-out {m.objective}: {before.get(m.objective)} -> {after.get(m.objective)}")
     write_segmenter_config(out / "segmenter.yaml", best, header)
     written = None
     if m.segmenter_config:
         written = str(write_segmenter_config(Path(str(m.segmenter_config)), best, header))
-        print(f"fitted segmenter config: {written} (python run.py segmenter={Path(written).stem})")
-    print(metrics_table({"before": before, "after": after}))
+        log.info(f"fitted segmenter config: {written} (python run.py segmenter={Path(written).stem})")
+    log.info("%s", metrics_table({"before": before, "after": after}))
     return {"model": "superpixel", "before": before, "after": after,
             "fit": {"objective": str(m.objective), "best_train": study.best_value, "trials": len(study.trials),
                     "seconds": fit_s, "params": {k: best[k] for k in m.space}, "segmenter_config": written},
@@ -388,14 +389,38 @@ def main(cfg) -> dict[str, Any]:
         tracker.finish()
     result["name"] = str(cfg.name)
     atomic_write_json(out / ("eval.json" if cfg.eval_only else "metrics.json"), result)
-    print(f"wrote {out / ('eval.json' if cfg.eval_only else 'metrics.json')}")
+    log.info(f"wrote {out / ('eval.json' if cfg.eval_only else 'metrics.json')}")
     if kind == "sam2" and not cfg.eval_only:
         held = result["split"]["heldout"]
         import os
 
         shown = os.path.relpath(out) if not os.path.relpath(out).startswith("..") else str(out)
-        print(f"use it: python run.py segmenter=sam2 segmenter.model={shown} dataset.ids='[{','.join(held)}]'")
+        log.info(f"use it: python run.py segmenter=sam2 segmenter.model={shown} dataset.ids='[{','.join(held)}]'")
     return result
+
+
+def config_dir() -> Path:
+    """run.py's conf/ (finetune.yaml, conf/finetune/ and the shared groups): the checkout's when running from a
+    source tree (an editable install), else the copy shipped in the wheel as the package ``tea.conf``."""
+    src = Path(__file__).resolve().parents[2] / "conf"
+    if (src / "finetune.yaml").is_file():
+        return src
+    import tea.conf
+
+    return Path(tea.conf.__file__).resolve().parent
+
+
+def cli() -> None:
+    """Console script ``tea-finetune`` (also ``python -m tea.finetune``): the Hydra app of ``conf/finetune.yaml``."""
+    import hydra
+
+    from tea import secrets
+
+    secrets.install()
+    conf = config_dir()
+    # the app's own groups (data, model, trainer, preset) live in conf/finetune/, out of run.py's composition
+    sys.argv[1:1] = ["--config-dir", str(conf / "finetune")]
+    hydra.main(version_base=None, config_path=str(conf), config_name="finetune")(hydra_main)()
 
 
 def hydra_main(cfg) -> float | None:

@@ -8,13 +8,17 @@ accumulation, seeding, the step loop, logging (a local ``train_log.jsonl`` plus 
 from __future__ import annotations
 
 import json
+import logging
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+log = logging.getLogger("tea.finetune")
 
 
 def resolve_precision(precision: str, device: str) -> str:
@@ -71,9 +75,16 @@ class Trainer:
         return max(1, per_epoch * int(self.epochs))
 
     def fit(self, module, items: list, tracker: Any = None, log_path: Path | str | None = None,
-            on_epoch_end: Callable[[int, int], dict | None] | None = None) -> list[dict[str, Any]]:
-        """Train until ``total_steps`` optimizer steps. Returns the logged rows (also in ``log_path``)."""
+            on_epoch_end: Callable[[int, int], dict | None] | None = None,
+            progress: bool = False) -> list[dict[str, Any]]:
+        """Train until ``total_steps`` optimizer steps. Returns the logged rows (also in ``log_path``, and on the
+        ``tea.finetune`` logger at DEBUG: the app's finetune.log). ``progress``: a bar of the optimizer steps
+        with the last logged loss."""
+        import contextlib
+
         import torch
+        from tqdm import tqdm
+        from tqdm.contrib.logging import logging_redirect_tqdm
 
         if not items:
             raise ValueError("no training views (no frame with a GT mask)")
@@ -86,6 +97,10 @@ class Trainer:
         rng = np.random.default_rng(int(self.seed))
         log_f = open(log_path, "a", encoding="utf-8") if log_path else None
         step, epoch, seen, t0 = 0, 0, 0, time.perf_counter()
+        bar = tqdm(total=total, desc="train", unit="step", file=sys.stderr, disable=not progress, dynamic_ncols=True)
+        redirect = contextlib.ExitStack()
+        if progress:  # log lines (the per-epoch evaluation) go above the bar instead of breaking it
+            redirect.enter_context(logging_redirect_tqdm())
         try:
             while step < total:
                 order = rng.permutation(len(items))
@@ -114,8 +129,13 @@ class Trainer:
                         if log_f:
                             log_f.write(json.dumps(row) + "\n")
                             log_f.flush()
+                        log.debug("step %d/%d epoch %d: loss %.4f (focal %.4f dice %.4f iou %.4f) lr %.3g, %.1f images/s",
+                                  step, total, epoch, row["loss"], row["focal"], row["dice"], row["iou"], row["lr"],
+                                  row["images_per_s"])
+                        bar.set_postfix(loss=f"{row['loss']:.4f}", refresh=False)
                         if tracker is not None and hasattr(tracker, "log_metrics"):
                             tracker.log_metrics({f"train/{k}": v for k, v in row.items() if k != "step"}, step=step)
+                    bar.update(1)
                     if step >= total:
                         break
                 epoch += 1
@@ -127,6 +147,8 @@ class Trainer:
                     if extra and tracker is not None and hasattr(tracker, "log_metrics"):
                         tracker.log_metrics({f"eval/{k}": v for k, v in extra.items()}, step=step)
         finally:
+            bar.close()
+            redirect.close()
             if log_f:
                 log_f.close()
         net.eval()

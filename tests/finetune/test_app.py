@@ -39,9 +39,13 @@ def _smoke(fake_split, out, *extra):
 
 
 @pytest.mark.slow
-def test_smoke_finetune_then_eval_only(fake_split, tmp_path, capsys):
+def test_smoke_finetune_then_eval_only(fake_split, tmp_path, caplog):
     pytest.importorskip("transformers")
+    import logging
+
     from tea.finetune.app import main
+
+    caplog.set_level(logging.INFO, logger="tea.finetune")
 
     out = tmp_path / "checkpoints" / "smoke-test"
     res = main(_smoke(fake_split, out, "trainer.eval_every_epochs=1"))
@@ -57,7 +61,7 @@ def test_smoke_finetune_then_eval_only(fake_split, tmp_path, capsys):
     for f in ("config.json", "model.safetensors", "finetune_config.yaml", "train_log.jsonl"):
         assert (out / f).is_file(), f
     assert len(list((out / "examples").glob("*.png"))) == 2
-    table = capsys.readouterr().out
+    table = caplog.text
     assert "before" in table and "after" in table and "miou" in table and "segmenter.model=" in table
     assert "epoch 1 step 2: held-out miou" in table  # 4 views / batch 2: the per-epoch evaluation ran once
 
@@ -119,8 +123,26 @@ def test_missing_weights_stop_before_training(fake_split, tmp_path, capsys):
     assert "sam2.1-hiera-large" in capsys.readouterr().err
 
 
-def test_script_composes_from_any_folder(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "finetune_segmenter.py"), "preset=smoke", "model=superpixel",
+def test_module_composes_from_any_folder(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "tea.finetune", "preset=smoke", "model=superpixel",
                         "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "kind: superpixel" in r.stdout and "init: tiny_random" in r.stdout
+
+
+@pytest.mark.slow
+def test_app_shows_a_loss_bar_and_writes_its_log(fake_split, tmp_path):
+    """The console app end to end: a progress bar with the loss on stderr, finetune.log with every step."""
+    pytest.importorskip("transformers")
+    out = tmp_path / "ck"
+    args = ["preset=smoke", "name=t", f"out_dir={out}", f"data.root_dir={fake_split}", "data.heldout_ids=[mountain_1]",
+            "data.max_frames_per_episode=2", "trainer.max_steps=3", "trainer.log_every=1", "model.tiny_image_size=128",
+            "eval.max_frames=1", "eval.examples=0", "eval.segmenter.points_per_side=4"]
+    r = subprocess.run([sys.executable, "-m", "tea.finetune", *args], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "train: 100%" in r.stderr and "loss=" in r.stderr and "3/3" in r.stderr
+    assert "miou" in r.stdout and "[INFO]" not in r.stdout  # plain lines on the console
+    text = (out / "finetune.log").read_text()
+    assert "[tea.finetune][INFO] - data: " in text and "loss: first" in text and "miou" in text
+    assert "step 3/3 epoch" in text and "[DEBUG]" in text
