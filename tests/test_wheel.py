@@ -1,5 +1,6 @@
-"""The wheel ships the configs (conf/ as the package tea.conf): build it, install it into a fresh venv and run
-`tea-run --cfg job` from a folder outside the repository."""
+"""The wheel ships the configs (conf/ as the package tea.conf) and every user tool as an entry point: build it,
+install it into a fresh venv and run `tea-run --cfg job`, `tea-run --help` and a short `tea-finetune` from a folder
+outside the repository."""
 
 import os
 import shutil
@@ -12,8 +13,14 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def outer_site_dirs() -> list[str]:
+    """The running interpreter's package folders (a README venv's site-packages, or the system's): the test venv
+    sees the dependencies installed here, whichever interpreter runs the tests."""
+    return [p for p in sys.path if p and Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir()]
+
+
 @pytest.mark.slow
-def test_wheel_install_runs_tea_run_outside_the_repo(tmp_path):
+def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path):
     src = tmp_path / "src"
     src.mkdir()
     for name in ("pyproject.toml", "setup.py", "README.md"):
@@ -21,30 +28,80 @@ def test_wheel_install_runs_tea_run_outside_the_repo(tmp_path):
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     shutil.copytree(ROOT / "tea", src / "tea", ignore=ignore)
     shutil.copytree(ROOT / "conf", src / "conf", ignore=ignore)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PIP_REQUIRE_VIRTUALENV")}
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PIP_REQUIRE_VIRTUALENV", "VIRTUAL_ENV")}
     env["PIP_NO_INDEX"] = "1"  # nothing is downloaded: build with the installed setuptools, install without deps
+    env["TEA_CHECKPOINTS"] = str(tmp_path / "checkpoints")
 
-    def sh(*cmd, cwd=tmp_path):
-        p = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    def sh(*cmd, cwd=tmp_path, timeout=300):
+        p = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
         assert p.returncode == 0, f"{cmd}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
-        return p.stdout
+        return p
 
     sh(sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", tmp_path / "dist", "./src")
     wheel = next((tmp_path / "dist").glob("tea_agrivln-*.whl"))
     import zipfile
 
     names = zipfile.ZipFile(wheel).namelist()
-    assert "tea/conf/config.yaml" in names and "tea/conf/hydra/help/tea.yaml" in names
-    assert "tea/conf/sweep/alarm_thresholds.yaml" in names and "tea/prompts/classify_system.txt" in names
-    # --system-site-packages: torch & co. come from the machine; the wheel itself goes into the venv
-    # (--without-pip and the outer pip's --python: the venv needs no pip of its own, which saves most of its cost)
-    sh(sys.executable, "-m", "venv", "--without-pip", "--system-site-packages", tmp_path / "venv")
-    venv_bin = tmp_path / "venv" / "bin"
-    sh(sys.executable, "-m", "pip", "--python", venv_bin / "python", "install", "-q", "--no-deps", "--force-reinstall", wheel)
+    for name in ("tea/conf/config.yaml", "tea/conf/hydra/help/tea.yaml", "tea/conf/sweep/alarm_thresholds.yaml",
+                 "tea/prompts/classify_system.txt", "tea/conf/finetune.yaml", "tea/conf/finetune/preset/smoke.yaml",
+                 "tea/conf/hydra/job_logging/finetune.yaml", "tea/finetune/__main__.py"):
+        assert name in names, name
+    entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+    scripts = zipfile.ZipFile(wheel).read(entry_points).decode()
+    for tool in ("tea-run", "tea-eval", "tea-merge", "tea-finetune"):
+        assert f"{tool} = " in scripts, tool
+
+    # a venv of its own for the wheel (--without-pip and the outer pip's --python: the venv needs no pip of its
+    # own, which saves most of its cost); the dependencies come from the running interpreter's environment
+    venv = tmp_path / "venv"
+    sh(sys.executable, "-m", "venv", "--without-pip", venv)
+    py, venv_bin = venv / "bin" / "python", venv / "bin"
+    sh(sys.executable, "-m", "pip", "--python", py, "install", "-q", "--no-deps", wheel)
+    # after the install, so pip never sees (nor touches) the outer environment's own tea-agrivln; plain path lines
+    # are not processed as site dirs, so the outer editable install's .pth / finder stays out of this venv
+    purelib = sh(py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])").stdout.strip()
+    (Path(purelib) / "zz_outer_env.pth").write_text("\n".join(outer_site_dirs()) + "\n")
+
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    where = sh(venv_bin / "python", "-c", "import tea; print(tea.__file__)", cwd=elsewhere)
-    assert str(tmp_path / "venv") in where  # the wheel's copy, not the checkout
-    out = sh(venv_bin / "tea-run", "--cfg", "job", cwd=elsewhere)
+    where = sh(py, "-c", "import tea; print(tea.__file__)", cwd=elsewhere).stdout
+    assert str(venv) in where  # the wheel's copy, not the checkout
+    out = sh(venv_bin / "tea-run", "--cfg", "job", cwd=elsewhere).stdout
     assert out.startswith("name: ") and "tau_a: 0.02" in out and "objective: SR" in out
-    assert "Common commands" in sh(venv_bin / "tea-run", "--help", cwd=elsewhere)
+    helptext = sh(venv_bin / "tea-run", "--help", cwd=elsewhere).stdout
+    assert "Common commands" in helptext and "finetune/" not in helptext
+
+    # tea-finetune from the wheel: composition, then a three-step smoke fine-tune on a hand-written split
+    ft = sh(venv_bin / "tea-finetune", "preset=smoke", "name=x", "--cfg", "job", cwd=elsewhere).stdout
+    assert "init: tiny_random" in ft and "max_steps: 30" in ft
+    import importlib.util
+
+    if importlib.util.find_spec("transformers") is None:  # the venv sees this interpreter's packages
+        pytest.skip("transformers is not installed (the [hf] extra): the fine-tuning run itself is not tried")
+    from tests.finetune.conftest import write_fake_episode
+
+    split = tmp_path / "split"
+    write_fake_episode(split, "forest_1", "sparse_plant")
+    write_fake_episode(split, "mountain_1", "sparse_plant", shift=20)
+    r = sh(venv_bin / "tea-finetune", "preset=smoke", "name=x", f"data.root_dir={split}", "data.heldout_ids=[mountain_1]",
+           "data.max_frames_per_episode=2", "trainer.max_steps=3", "model.tiny_image_size=128", "eval.max_frames=1",
+           "eval.examples=0", "eval.segmenter.points_per_side=4", cwd=elsewhere, timeout=600)
+    ck = tmp_path / "checkpoints" / "x"
+    assert (ck / "model.safetensors").is_file() and (ck / "metrics.json").is_file()
+    assert "loss=" in r.stderr and "loss: first" in (ck / "finetune.log").read_text()
+
+
+def test_help_lists_run_groups_every_mode_and_the_selection_keys():
+    """`python run.py --help`: run.py's groups and options only (not the fine-tuning app's), every mode,
+    dataset.limit and shard; every option of every group folder is named (the text cannot go stale)."""
+    p = subprocess.run([sys.executable, str(ROOT / "run.py"), "--help"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    text = p.stdout
+    assert "finetune" not in text.split("Common commands")[0]
+    for word in ("online", "reference", "closed_loop", "dataset.limit", "shard=", "tea-finetune", "tea-merge"):
+        assert word in text, word
+    for group in sorted(d for d in (ROOT / "conf").iterdir() if d.is_dir() and d.name not in ("hydra", "finetune")):
+        line = next((ln for ln in text.splitlines() if ln.strip().startswith(group.name + " ")), None)
+        assert line is not None, f"group {group.name} not in --help"
+        for option in sorted(f.stem for f in group.glob("*.yaml")):
+            assert option in line, f"{group.name}={option} not in --help"
