@@ -12,6 +12,7 @@ defaults:
   - experiment: tea_agrivln
   - override hydra/job_logging: tea   # console only: run.log is opened by tea.run once the run folder is locked
   - override hydra/help: tea
+  - override hydra/hydra_logging: tea   # Hydra's lines without the sweep plugins' setup noise (tea.sweep)
 
 # The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
 name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}${oc.select:sim.run_suffix.${mode},""}

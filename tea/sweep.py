@@ -11,6 +11,10 @@ multirun each job leaves ``<job dir>/job.json`` (number, overrides, status, obje
 at the end of the multirun the sweep folder gets ``sweep.md`` and ``sweep.csv`` (one row per job: its overrides as
 columns, SR / NE / ISR for low / high / all, the objective) and ``best.json`` (the best completed job).
 ``python -m tea.sweep results/sweeps/NAME`` rebuilds them, e.g. after a multirun that stopped early.
+
+On the console a multirun shows one line per job when it ends (``job_line``) and the table at the end: the jobs'
+console logging is raised to warnings, and Hydra's logging (``conf/hydra/hydra_logging/tea.yaml``) drops the
+plugins' setup lines (``PluginNoiseFilter``). Job folder names round long floats (``round_override``).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import json
 import logging
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -219,7 +224,7 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
                      "objective": best["objective"], "objective_name": best["objective_name"],
                      **{f"{m}_{g}": best[f"{m}_{g}"] for g in GROUPS for m in METRICS}}
         md += ["", f"best: job {best['num']} ({name} {best['objective']:.4f}): "
-               + " ".join(f"{k}={best['overrides'].get(k)}" for k in keys) + f"  -> {best['dir']}"]
+               + " ".join(round_override(f"{k}={best['overrides'].get(k)}", 4) for k in keys) + f"  -> {best['dir']}"]
     for r in failed:
         md.append(f"failed: job {r['num']} ({r['dir'].name}): {r['error'] or 'see its run.log'}")
     text = "\n".join(md) + "\n"
@@ -231,6 +236,75 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
         print(text, end="")
         print(f"sweep table: {sweep_dir / TABLE_MD} and {sweep_dir / TABLE_CSV}")
     return best_json
+
+
+# --------------------------------------------------------------------------- folder names and console lines
+
+DIRNAME_DIGITS = 6  # significant digits of a float in a job folder's name: short, and two Optuna samples that
+# differ only past it are ~1e-6 apart (sharing a folder would make the second a refused resume, a failed trial)
+_FLOAT = re.compile(r"[+-]?(\d+\.\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def round_float_text(value: str, digits: int = DIRNAME_DIGITS) -> str:
+    """``0.5439321535345922`` -> ``0.543932``, ``0.30000000000000004`` -> ``0.3``; anything that is not a
+    float literal with a fractional part or an exponent (ints, names, lists, ``1e-4`` as written) is kept."""
+    if not _FLOAT.fullmatch(value.strip()):
+        return value
+    f = float(value)
+    if not math.isfinite(f):
+        return value
+    short = f"{f:.{digits}g}"
+    if "e" not in short and "." not in short:
+        short += ".0"  # stays a float when read back
+    return short if len(short) < len(value) else value
+
+
+def round_override(override: str, digits: int = DIRNAME_DIGITS) -> str:
+    """``key=value`` with a long float value rounded (``round_float_text``); for multirun folder names
+    (``${tea_dirname:...}``) and the console. Values of a sweep's choice lists (``a,b``) are rounded each."""
+    key, eq, value = override.partition("=")
+    if not eq:
+        return override
+    return key + eq + ",".join(round_float_text(v, digits) for v in value.split(","))
+
+
+class PluginNoiseFilter(logging.Filter):
+    """Hydra's own logging (``conf/hydra/hydra_logging/tea.yaml``) without the sweep plugins' setup lines: the
+    launchers' "Launching N jobs" / "#i : overrides" (each job prints its own line when it ends, see
+    ``SweepSummary``), the Optuna sweeper's study settings and best trial (the sweep table has it), and the
+    "setup plugin" lines optuna's alembic import logs. Warnings and errors always pass."""
+
+    QUIET = ("alembic", "hydra_plugins.hydra_optuna_sweeper", "hydra_plugins.hydra_joblib_launcher",
+             "hydra._internal.core_plugins.basic_launcher")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.WARNING:
+            return True
+        return not any(record.name == q or record.name.startswith(q + ".") for q in self.QUIET)
+
+
+def job_line(record: Mapping[str, Any], keys: Sequence[str] | None = None) -> str:
+    """One console line for a finished multirun job: its number, overrides (floats rounded), headline figures
+    (or its error) and folder."""
+    keys = list(record["overrides"]) if keys is None else keys
+    ov = " ".join(round_override(f"{k}={record['overrides'][k]}", 4) for k in keys if k in record["overrides"])
+    head = f"job {record['num']}" + (f"  {ov}" if ov else "")
+    if record["status"] != "completed":
+        return f"{head}: FAILED: {record['error'] or 'see its run.log'}"
+    figures = "  ".join(f"{m} {_cell(record[f'{m}_all'])}" for m in METRICS)
+    obj = record["objective"]
+    name = record.get("objective_name") or "objective"
+    tail = f"  ({record['count']} episodes" + (", stand-in" if record["stand_in"] else "") + ")"
+    return f"{head}: {figures}" + (f"  objective {name} {obj:.4f}" if obj is not None else "") + tail \
+        + f" -> {record['dir']}"
+
+
+def _quiet_job_console() -> None:
+    """Inside a multirun job: the console shows warnings and errors only (the job's own line comes at its end);
+    files (run.log) keep everything."""
+    for h in logging.getLogger().handlers:
+        if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler):
+            h.setLevel(max(h.level, logging.WARNING))
 
 
 # --------------------------------------------------------------------------- the Hydra callback
@@ -245,6 +319,18 @@ def _is_multirun(config) -> bool:
 
 class SweepSummary(Callback):
     """Hydra callback: one job.json per multirun job; the sweep table after each job and at the end."""
+
+    def on_multirun_start(self, config, **kwargs: Any) -> None:
+        if "optuna" in str(config.hydra.sweeper.get("_target_", "")).lower():
+            try:  # "A new study created in memory ...": the sweep table says what ran
+                import optuna
+            except ImportError:  # the sweeper itself reports the missing [sweep] extra
+                return
+            optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+    def on_job_start(self, config, **kwargs: Any) -> None:
+        if _is_multirun(config):
+            _quiet_job_console()
 
     def on_job_end(self, config, job_return, **kwargs: Any) -> None:
         if not _is_multirun(config):
@@ -269,6 +355,9 @@ class SweepSummary(Callback):
                 "pid": os.getpid(),
             })
             write_sweep_table(Path(config.hydra.sweep.dir))
+            rec = job_record(out)
+            quiet = {str(k) for k in (config.hydra.job.config.override_dirname.get("exclude_keys") or [])}
+            print(job_line(rec, [k for k in rec["overrides"] if k not in quiet]), flush=True)
         except Exception as e:  # the summary must never fail the job it describes
             log.warning("sweep table: could not record this job: %s", e)
 

@@ -133,3 +133,52 @@ def test_optuna_three_trials_maximize(synth_split, tmp_path):
     assert len(set(values)) > 1 and res.best_value == max(values)
     assert json.loads((sweep / "best.json").read_text())["objective"] == max(values)
     assert (sweep / "sweep.md").is_file()
+    # one line per job and the table; none of the plugins' setup lines
+    console = p.stdout + p.stderr
+    assert sum(line.startswith("job ") for line in p.stdout.splitlines()) == 3, p.stdout[-3000:]
+    for noise in ("setup plugin", "A new study created", "Study name:", "Sampler:", "Launching", "#0 :"):
+        assert noise not in console, noise
+    assert "| job |" in p.stdout and "best: job" in p.stdout
+
+
+def test_long_floats_are_rounded_for_folder_names():
+    from tea.sweep import round_float_text, round_override
+
+    assert round_float_text("0.5439321535345922") == "0.543932"
+    assert round_float_text("0.30000000000000004") == "0.3"
+    assert round_float_text("1.0000000000000002e-05") == "1e-05"
+    for kept in ("0.5", "3", "1e-4", "oracle", "[0.1,0.2]", "nan"):
+        assert round_float_text(kept) == kept
+    assert round_override("alarm.tau_plus=0.5439321535345922") == "alarm.tau_plus=0.543932"
+    assert round_override("experiment=oracle") == "experiment=oracle" and round_override("+sweep") == "+sweep"
+    assert float(round_float_text("0.123456789")) != float(round_float_text("0.123457789"))  # distinct samples
+
+
+def test_plugin_noise_filter_keeps_warnings_and_other_lines():
+    import logging
+
+    from tea.sweep import PluginNoiseFilter
+
+    f = PluginNoiseFilter()
+
+    def rec(name, level=logging.INFO):
+        return logging.LogRecord(name, level, __file__, 1, "msg", (), None)
+
+    assert not f.filter(rec("alembic.runtime.plugins"))
+    assert not f.filter(rec("hydra_plugins.hydra_optuna_sweeper._impl"))
+    assert not f.filter(rec("hydra._internal.core_plugins.basic_launcher"))
+    assert f.filter(rec("hydra_plugins.hydra_optuna_sweeper._impl", logging.WARNING))
+    assert f.filter(rec("hydra._internal.utils")) and f.filter(rec("tea"))
+
+
+def test_job_line_is_one_line_with_rounded_overrides(tmp_path):
+    from tea.sweep import job_line
+
+    base = {"num": 3, "overrides": {"alarm.tau_plus": "0.5439321535345922", "experiment": "oracle"}, "dir": tmp_path,
+            "status": "completed", "error": None, "objective": -1.25, "objective_name": "NE", "stand_in": True,
+            "count": 12, "SR_all": 0.5, "NE_all": 1.25, "ISR_all": 0.75}
+    line = job_line(base)
+    assert line.startswith("job 3  alarm.tau_plus=0.5439 experiment=oracle: SR 0.500  NE 1.250  ISR 0.750")
+    assert "objective NE -1.2500" in line and "(12 episodes, stand-in)" in line and "\n" not in line
+    failed = job_line({**base, "status": "failed", "error": "RunFailed: no episode was scored"}, ["experiment"])
+    assert failed == "job 3  experiment=oracle: FAILED: RunFailed: no episode was scored"
