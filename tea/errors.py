@@ -7,6 +7,8 @@ transient service fault) are reported and skipped instead; they never raise one 
 
 from __future__ import annotations
 
+import importlib.util
+
 
 class FatalError(RuntimeError):
     """The run cannot go on; the message is one line that says what is wrong and what to do."""
@@ -35,3 +37,22 @@ class RunFolderBusy(FatalError):
 
 class RunFailed(FatalError):
     """The run finished without scoring a single episode: there is no objective to report."""
+
+
+class MissingExtra(PreflightError, ImportError):
+    """An optional package a chosen component needs is not installed; the message names the extra to install."""
+
+
+def require_extra(what: str, extra: str, *modules: str) -> None:
+    """Raise ``MissingExtra`` naming ``pip install -e ".[extra]"`` when one of ``modules`` is not importable
+    (checked with ``find_spec``: nothing is imported), before a raw ``ModuleNotFoundError`` deep in a load."""
+    missing = []
+    for m in modules:
+        try:
+            if importlib.util.find_spec(m) is None:
+                missing.append(m)
+        except (ImportError, ValueError):  # a parent package missing, or a broken install
+            missing.append(m)
+    if missing:
+        raise MissingExtra(f"{what} needs {', '.join(missing)}, not installed: pip install -e \".[{extra}]\" "
+                           f"(from a checkout; or pip install \"tea-agrivln[{extra}]\")")

@@ -22,6 +22,8 @@ import re
 from pathlib import Path
 from typing import Any
 
+from tea.errors import require_extra
+
 log = logging.getLogger("tea.track")
 
 
@@ -134,6 +136,7 @@ class WandbTracker(NullTracker):
     def __init__(self, project: str = "tea-agrivln", entity: str | None = None, mode: str = "offline",
                  group: str | None = None, tags: list[str] | None = None, dir: str | None = None,
                  images: int = 4, table: bool = True, artifact: bool = True, init_timeout: float = 30.0):
+        require_extra("tracker=wandb", "wandb", "wandb")
         self.project, self.entity, self.mode = project, entity, mode
         self.group, self.extra_tags, self.dir = group, list(tags or []), dir
         self.images, self.table, self.artifact, self.init_timeout = int(images), bool(table), bool(artifact), init_timeout

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from tea.errors import FatalError, require_extra
+
 log = logging.getLogger("tea.finetune")
 
 METRIC_ROWS = ("miou", "recall", "zone_accuracy", "overall_accuracy", "gt_instances", "frames", "masks_per_frame",
@@ -60,6 +62,7 @@ def load_split(cfg) -> dict[str, Any]:
         held = synthetic_samples([by_id[i] for i in held_ids], **kw)
         where = str(root)
     elif source == "coco":
+        require_extra("tea-finetune data=coco", "finetune", "pycocotools")
         if not d.train.annotations or not d.train.images:
             raise ConfigError("data=coco needs data.train.annotations=FILE.json and data.train.images=FOLDER")
         cats = None if d.categories is None else list(d.categories)
@@ -198,6 +201,8 @@ def save_random_arch_sam2(folder: Path, arch: str, seed: int = 0) -> Path:
 
 
 def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
+    require_extra("tea-finetune model=sam2", "finetune", "torch", "transformers", "accelerate",
+                  *(["peft"] if int((cfg.model.get("lora") or {}).get("r") or 0) > 0 else []))
     import torch
 
     from tea.finetune.module import Sam2FinetuneModule
@@ -300,6 +305,7 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
     from tea.finetune.superpixel_fit import fit_superpixel, write_segmenter_config
     from tea.segment.superpixel import SuperpixelSegmenter
 
+    require_extra("tea-finetune model=superpixel", "finetune", "optuna")
     m = cfg.model
     base_path = Path(str(m.base_config))
     if not base_path.is_file():
@@ -430,7 +436,7 @@ def hydra_main(cfg) -> float | None:
 
     try:
         res = main(cfg)
-    except (ConfigError, DatasetError, Sam2WeightsNotFound) as e:
+    except (ConfigError, DatasetError, Sam2WeightsNotFound, FatalError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     part = res.get("after") or res.get("eval") or {}

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from tea.errors import require_extra
 from tea.segment.base import SegmenterBase, sort_segments
 from tea.types import Segment
 
@@ -248,6 +249,7 @@ class Sam2Segmenter(SegmenterBase):
         encoder_batch_size: int = 8,
         encoder_max_wait_ms: float = 5.0,
     ) -> None:
+        require_extra("segmenter=sam2", "hf", "torch", "transformers", "huggingface_hub")
         if int(points_per_side) < 1 or int(points_per_batch) < 1:
             raise ValueError("points_per_side and points_per_batch must be >= 1")
         self.model = str(model)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tea.errors import require_extra
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, Message
 
 log = logging.getLogger(__name__)
@@ -106,6 +107,7 @@ class HFChatModel(BaseChatModel):
         allow_download: bool = False,
         revision: str | None = None,
     ) -> None:
+        require_extra(f"a local Hugging Face model ({model})", "hf", "torch", "transformers", "huggingface_hub")
         self.model_id = str(model)
         self.checkpoints_dir = None if checkpoints_dir is None else Path(checkpoints_dir)
         self.dtype = dtype
