@@ -100,7 +100,14 @@ class Trainer:
         bar = tqdm(total=total, desc="train", unit="step", file=sys.stderr, disable=not progress, dynamic_ncols=True)
         redirect = contextlib.ExitStack()
         if progress:  # log lines (the per-epoch evaluation) go above the bar instead of breaking it
+            root = logging.getLogger()
+            before = list(root.handlers)
+            console = [h.level for h in before if isinstance(h, logging.StreamHandler)
+                       and not isinstance(h, logging.FileHandler)]
             redirect.enter_context(logging_redirect_tqdm())
+            for h in root.handlers:  # tqdm's stand-in drops the console's level: the DEBUG step lines are the log's
+                if h not in before and console:
+                    h.setLevel(console[0])
         try:
             while step < total:
                 order = rng.permutation(len(items))

@@ -143,6 +143,7 @@ def test_app_shows_a_loss_bar_and_writes_its_log(fake_split, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     assert "train: 100%" in r.stderr and "loss=" in r.stderr and "3/3" in r.stderr
     assert "miou" in r.stdout and "[INFO]" not in r.stdout  # plain lines on the console
+    assert "step 1/3" not in r.stdout + r.stderr  # the per-step lines are the log file's (DEBUG)
     text = (out / "finetune.log").read_text()
     assert "[tea.finetune][INFO] - data: " in text and "loss: first" in text and "miou" in text
     assert "step 3/3 epoch" in text and "[DEBUG]" in text
