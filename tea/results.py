@@ -383,6 +383,29 @@ def write_selection_summary(run_dir: Path | str, label: str, summary: Mapping[st
     return path
 
 
+def write_run_summaries(
+    run_dir: Path | str,
+    episodes: Sequence[Episode],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]] = (),
+    context: Mapping[str, Any] | None = None,
+    interrupted: bool = False,
+    label: str | None = None,
+) -> tuple[dict[str, Any], list[EpisodeResult], tuple[dict[str, Any], list[EpisodeResult], Path] | None]:
+    """What a run writes at its end, by the folder rule: summary.json over every finished episode of the folder
+    (``run_summary``) and, when the folder also holds finished episodes outside this selection, the selection's
+    figures as ``summary-<label>.json`` (``selection_summary``; label: ``selection_label(...)``).
+
+    Returns (folder summary, its scored results, (selection summary, its scored results, its path) or None)."""
+    summary, scored = run_summary(run_dir, episodes, protocol, errors, context, interrupted)
+    write_summary(run_dir, summary)
+    if not is_subset(run_dir, episodes):
+        return summary, scored, None
+    label = label or "selection"
+    sub, sub_scored = selection_summary(run_dir, episodes, protocol, errors, context, interrupted, label)
+    return summary, scored, (sub, sub_scored, write_selection_summary(run_dir, label, sub))
+
+
 def _summary_over(
     run_dir: Path,
     items: Sequence[tuple[str, Episode | None]],
@@ -540,6 +563,7 @@ __all__ = [
     "write_evaluate",
     "write_log",
     "write_predict",
+    "write_run_summaries",
     "write_selection_summary",
     "write_stl",
     "write_summary",

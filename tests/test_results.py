@@ -268,6 +268,20 @@ def test_a_subset_resume_never_shrinks_the_folder_summary(twelve):
     assert part["count"] == 11 and part["missing_ids"] == ["farm_2"]
 
 
+def test_write_run_summaries_adds_the_selection_file_only_for_a_subset(twelve):
+    from tea.data.a2a import load_dataset
+    from tea.evaluate import A2A
+
+    root, run, episodes = twelve
+    full, scored, sub = R.write_run_summaries(run, episodes, A2A, label="all")
+    assert full["count"] == 12 and sub is None and not list(run.glob("summary-*.json"))
+    two = load_dataset(root, limit=2).episodes
+    again, _, (s2, s2_scored, path) = R.write_run_summaries(run, two, A2A, label=R.selection_label(limit=2))
+    assert json.loads((run / "summary.json").read_text())["count"] == again["count"] == 12
+    assert path == run / "summary-limit-2.json" and s2["count"] == len(s2_scored) == 2
+    assert json.loads(path.read_text())["selection_label"] == "limit-2"
+
+
 def test_folder_episodes_outside_the_selection_keep_their_breakdowns(twelve):
     from tea.evaluate import A2A
 
