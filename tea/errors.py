@@ -8,6 +8,7 @@ transient service fault) are reported and skipped instead; they never raise one 
 from __future__ import annotations
 
 import importlib.util
+import sys
 
 
 class FatalError(RuntimeError):
@@ -48,6 +49,8 @@ def require_extra(what: str, extra: str, *modules: str) -> None:
     (checked with ``find_spec``: nothing is imported), before a raw ``ModuleNotFoundError`` deep in a load."""
     missing = []
     for m in modules:
+        if m in sys.modules:  # imported already (or stood in for by a test): present
+            continue
         try:
             if importlib.util.find_spec(m) is None:
                 missing.append(m)

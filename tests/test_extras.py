@@ -9,20 +9,27 @@ from tea.errors import FatalError, MissingExtra, require_extra
 
 @pytest.fixture
 def without(monkeypatch):
-    """Make find_spec report the given modules as absent."""
+    """``without(name)``: the module looks absent (find_spec finds nothing, and it is out of sys.modules, as
+    when an earlier test imported it), until the test ends."""
+    import sys
+
     real = importlib.util.find_spec
     gone: set[str] = set()
 
     def fake(name, *a, **kw):
         return None if name in gone else real(name, *a, **kw)
 
+    def hide(name: str) -> None:
+        gone.add(name)
+        monkeypatch.delitem(sys.modules, name, raising=False)
+
     monkeypatch.setattr(importlib.util, "find_spec", fake)
-    return gone
+    return hide
 
 
 def test_require_extra_names_the_extra_and_what_needs_it(without):
     require_extra("anything", "hf", "json")  # present: nothing raised
-    without.add("huggingface_hub")
+    without("huggingface_hub")
     with pytest.raises(MissingExtra) as e:
         require_extra("segmenter=sam2", "hf", "torch", "huggingface_hub")
     msg = str(e.value)
@@ -40,6 +47,7 @@ def test_components_name_their_extra(without, build, module, extra):
 
     mod, cls = build.split(":")
     target = getattr(importlib.import_module(mod), cls)
-    without.add(module)
+    importlib.import_module(module)  # as after an earlier test imported it
+    without(module)
     with pytest.raises(MissingExtra, match=rf'needs {module}, not installed: pip install -e "\.\[{extra}\]"'):
         target()
