@@ -322,12 +322,14 @@ def strip_url_credentials(text: str) -> str:
 
 
 def _round_noise(m: re.Match) -> str:
-    """``0.30000000000000004`` -> ``0.3`` (a sweep's ``range`` of floats); literals of 12 digits or fewer stay as
-    written, so ``1.10`` is not made ``1.1``."""
+    """A long float in a folder name is rounded to 6 significant digits: ``0.30000000000000004`` -> ``0.3`` (a
+    sweep's ``range`` of floats), ``0.5439321535345922`` -> ``0.543932`` (an Optuna sample: two samples still almost
+    never share a folder); literals of 8 digits or fewer stay as written, so ``1.10`` is not made ``1.1``."""
     lit = m.group(0)
-    if sum(c.isdigit() for c in lit.split("e")[0].split("E")[0]) <= 12:
+    if sum(c.isdigit() for c in lit.split("e")[0].split("E")[0]) <= 8:
         return lit
-    return repr(float(f"{float(lit):.12g}"))
+    short = f"{float(lit):.6g}"
+    return short if ("." in short or "e" in short) else short + ".0"
 
 
 def _dirname_value(value: str) -> str:

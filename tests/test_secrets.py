@@ -269,8 +269,8 @@ def test_url_patterns_scrub_unregistered_and_short_credentials():
 def test_dirname_leaves_url_credentials_out_and_never_nests():
     name = secrets.override_dirname(
         ["vlm.base_url=http://user:dirPASS123@127.0.0.1:9/v1?api_key=dirKEY123&m=1", "alarm.tau=0.30000000000000004",
-         "alarm.tau_plus=1.10", "x=a/b%c", "y=a_b"], [])
-    assert name == "alarm.tau=0.3,alarm.tau_plus=1.10,vlm.base_url=http:%2F%2F127.0.0.1:9%2Fv1?m=1,x=a%2Fb%25c,y=a_b"
+         "alarm.tau_plus=1.10", "alarm.tau_minus=0.5439321535345922", "x=a/b%c", "y=a_b"], [])
+    assert name == "alarm.tau=0.3,alarm.tau_minus=0.543932,alarm.tau_plus=1.10,vlm.base_url=http:%2F%2F127.0.0.1:9%2Fv1?m=1,x=a%2Fb%25c,y=a_b"
     assert "/" not in name and "dirPASS" not in name and "dirKEY" not in name
     # one-to-one: values that differ give folders that differ
     assert secrets.override_dirname(["x=a/b"], []) != secrets.override_dirname(["x=a%2Fb"], [])
