@@ -71,7 +71,7 @@ def test_tea_run_writes_everything_and_rescores_identically(split, tmp_path, cap
     assert before == after
     # the report pieces read the same folder
     from tea.report.case_study import find_cases, render
-    from tea.report.paper import comparison_table
+    from tea.report.tables import comparison_table
 
     cases = find_cases(out, 2, alarm_only=False)
     png = render(cases, tmp_path / "case.png")

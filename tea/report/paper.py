@@ -58,24 +58,6 @@ ABLATION_STAGES = {
 }
 
 
-def _fmt(x: Any) -> str:
-    return "-" if x is None else f"{x:.2f}"
-
-
-def run_row(summary: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
-    b = summary.get("breakdown", {}).get("subtasks", {})
-    row = {g: (b.get(g, {}).get("SR"), b.get(g, {}).get("NE")) for g in ("low", "high")}
-    row["all"] = (summary.get("SR"), summary.get("NE"))
-    return row
-
-
-def comparison_table(run_dirs: list[Path]) -> str:
-    """Markdown: the runs as paper table 1 (low / high / all; SR, NE, ISR), each beside its paper row."""
-    from tea.report.tables import comparison, load_runs, render
-
-    return render(comparison(load_runs(run_dirs), paper=True), "md")
-
-
 def paper_table1_md() -> str:
     """The paper's table 1 as markdown (what ``--paper`` compares against)."""
     head = "| method | " + " | ".join(f"{g} SR | {g} NE" for g in ("low", "high", "all")) + " |"

@@ -407,5 +407,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ta
     return 0
 
 
+def comparison_table(run_dirs: list[Path]) -> str:
+    """Markdown: the runs as paper table 1 (low / high / all; SR, NE, ISR), each beside its paper row."""
+    return render(comparison(load_runs(run_dirs), paper=True), "md")
+
+
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
