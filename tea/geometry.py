@@ -6,6 +6,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from tea import masks
+
 
 def zone_polygon(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
     """Corners (x, y) of the alarming zone Z = (t_z, b_z, h_z) in pixel-edge coordinates.
@@ -51,6 +53,16 @@ def _zone_mask_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.
 def zone_mask(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
     """Boolean (h, w) mask of the alarming zone; a pixel is inside when its centre is. Read-only, cached."""
     return _zone_mask_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+
+
+@lru_cache(maxsize=32)
+def _zone_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "masks.RLE":
+    return masks.encode(_zone_mask_cached(h, w, t_z, b_z, h_z))
+
+
+def zone_rle(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> "masks.RLE":
+    """``zone_mask`` as COCO RLE (stage three intersects it with the unions of G+ / G-). Cached: do not change it."""
+    return _zone_rle_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
 
 
 def area_threshold(h: int, w: int, tau_a: float = 0.02) -> float:

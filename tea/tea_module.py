@@ -11,13 +11,12 @@ cached on disk by (frame content, segmenter config) and (frame, masks, classifie
 Cost: the frame is hashed once (``Frame.digest``) for every key; overlays O_i and the map O are lazy ``Frame``s,
 drawn only when a consumer needs their pixels or bytes (a classifier or reply-cache miss, a rethink, evidence),
 with digests derived from what they are made of (frame digest, mask digest, colours), so no cache key hashes them.
-Blends run through ``cv2.addWeighted`` on the mask's bounding box.
+Masks travel as COCO RLE (``tea.masks``): areas and zone scores come from the runs, pixels are decoded
+only to draw. The drawing is ``tea.draw``; ``tea.pool_workers`` moves it to worker processes.
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
 import json
 import threading
 import time
@@ -26,16 +25,34 @@ from typing import Any
 
 import numpy as np
 
-from tea import prompts
+from tea import masks, prompts
 from tea.cache import DiskCache, key_hasher, key_of
-from tea.geometry import keep_by_area, zone_fraction, zone_mask, zone_polygon
+from tea.draw import (  # noqa: F401  (re-exported: the drawing of the method's images)
+    draw_number,
+    draw_overlay,
+    draw_zone,
+    job_image,
+    map_job,
+    overlay_job,
+    paste,
+    segment_job,
+    segment_overlays,
+    tint,
+    tint_all,
+    traversability_image,
+)
+from tea.geometry import keep_by_area, zone_rle
 from tea.parsing import first_tag, parse_number_list
+from tea.runtime.workers import WorkerPool
+from tea.segment.base import segments_from_entry, segments_to_entry
 from tea.types import Action, Frame, Segment, TraversabilityMap
 from tea.vlm.base import ChatModel, GenerationConfig, Message
 
 # Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
-# by those digests never serve a reply to differently drawn pixels.
-DRAW_VERSION = 2
+# by those digests never serve a reply to differently drawn pixels. 3: tints round to nearest (cv2.transform).
+DRAW_VERSION = 3
+# Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
+SEGMENT_CACHE_VERSION = 3
 
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 ALARM_RULES = ("bidirectional", "forward_only", "stop_only", "never")
@@ -70,7 +87,7 @@ class TEAConfig:
     # classification does not depend on it); a rotation discards it. Results are identical either way.
     speculative: str = "adaptive"  # adaptive: unless the previous decision was a rotation | always | off
     # Worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
-    # (tea.draw_pool); 0: everything in-process. Execution only: the bytes are the same.
+    # (tea.runtime.workers); 0: everything in-process. Execution only: the bytes are the same.
     pool_workers: int = 0
 
     def __post_init__(self):
@@ -95,83 +112,9 @@ def filter_segments(segments: list[Segment], h: int, w: int, tau_a: float = 0.02
     return [segments[i] for i in keep]
 
 
-# addWeighted rounds to nearest; this offset makes it truncate like the float formula it replaced
-# (trunc((1 - alpha) * px + alpha * c)), so overlays, maps and every cached reply stay bit-identical. Exact for
-# alpha = 0.5 (fractions .0/.5); other alphas can differ by 1 where the fraction is >= 0.999.
-_TRUNC = -0.499
-
-
-def tint(image: np.ndarray, mask: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
-    """Blend ``color`` over the masked pixels of a copy of ``image``: trunc((1 - alpha) * px + alpha * color),
-    by ``cv2.addWeighted`` on the mask's bounding box (no boolean fancy indexing of the whole frame)."""
-    import cv2
-
-    out = np.array(image, copy=True)
-    m8 = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
-    x, y, w, h = cv2.boundingRect(m8)
-    if w == 0 or h == 0:
-        return out
-    roi = out[y : y + h, x : x + w]
-    colour = solid(out.shape, color)[y : y + h, x : x + w]
-    blended = cv2.addWeighted(roi, 1.0 - alpha, colour, alpha, _TRUNC)
-    cv2.copyTo(blended, m8[y : y + h, x : x + w], roi)  # writes into the ROI view of ``out``
-    return out
-
-
-def tint_all(image: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
-    """The whole frame blended with ``color`` as ``tint`` blends masked pixels: the m overlays of a frame share one
-    blend and each only pastes its mask (``paste``), bit-identical to ``tint`` per mask."""
-    import cv2
-
-    return cv2.addWeighted(np.ascontiguousarray(image), 1.0 - alpha, solid(image.shape, color), alpha, _TRUNC)
-
-
-@functools.lru_cache(maxsize=8)  # a run needs one per colour (c_u, c+, c-) and frame size
-def _solid(shape: tuple[int, ...], color: BGR) -> np.ndarray:
-    out = np.empty(shape, np.uint8)
-    out[:] = np.asarray(color, dtype=np.uint8)
-    out.flags.writeable = False  # shared by every caller
-    return out
-
-
-def solid(shape: tuple[int, ...], color) -> np.ndarray:
-    """A read-only uint8 image of ``shape`` in one colour, made once per (shape, colour): filling a 640x360 frame
-    by broadcasting costs ~1.5 ms, more than the blend it feeds (~0.1 ms)."""
-    return _solid(tuple(int(v) for v in shape), tuple(int(v) for v in color))
-
-
-def paste(image: np.ndarray, blended: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """A copy of ``image`` with ``blended``'s pixels where ``mask`` (bool, or 0/1 uint8) is set."""
-    import cv2
-
-    out = np.array(image, copy=True)
-    m8 = mask.view(np.uint8) if mask.dtype == bool else mask
-    cv2.copyTo(blended, np.ascontiguousarray(m8), out)
-    return out
-
-
-def draw_number(image: np.ndarray, n: int) -> np.ndarray:
-    """The segment number in a white box in the top-left corner (in place, returns the image)."""
-    import cv2
-
-    label = str(n)
-    scale, thick = 0.9, 2
-    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
-    x0, y0 = 4, 4
-    cv2.rectangle(image, (x0, y0), (x0 + max(tw + 16, 44), y0 + th + base + 12), (255, 255, 255), -1)
-    cv2.putText(image, label, (x0 + 8, y0 + th + 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick, cv2.LINE_AA)
-    return image
-
-
-def draw_overlay(image: np.ndarray, blended: np.ndarray, mask: np.ndarray, n: int) -> np.ndarray:
-    """O_n: the mask's pixels from ``blended`` (``tint_all`` of the frame in c_u) on I, numbered n."""
-    return draw_number(paste(image, blended, mask), n)
-
-
-def segment_overlays(image: np.ndarray, segments: list[Segment], c_u: BGR, alpha: float = 0.5) -> list[np.ndarray]:
-    """O_1..O_m': each mask tinted in c_u on I, numbered from 1 (one blend of I serves them all)."""
-    blended = tint_all(image, c_u, alpha)
-    return [draw_overlay(image, blended, s.mask, i) for i, s in enumerate(segments, start=1)]
+def digest_masks(segments: list[Segment]) -> str:
+    """One key for a list of masks (what overlays, maps and classifications are keyed by): of their RLEs."""
+    return key_of(*[x for s in segments for x in (json.dumps(masks.size(s.rle)), s.rle["counts"])])
 
 
 # ----------------------------------------------------------------------------- stage two
@@ -233,79 +176,22 @@ def parse_classification(text: str, n: int, unlisted: str = "unknown", in_both: 
     return Classification(thought, sorted(pos), sorted(neg), problems)
 
 
-def traversability_image(
-    image: np.ndarray,
-    segments: list[Segment],
-    positive: list[int],
-    negative: list[int],
-    c_plus: BGR,
-    c_minus: BGR,
-    alpha: float = 0.5,
-) -> np.ndarray:
-    """The map O: G+ masks tinted c+, G- masks tinted c- (G- drawn last: where masks overlap, caution shows)."""
-    h, w = image.shape[:2]
-    pos = np.zeros((h, w), bool)
-    neg = np.zeros((h, w), bool)
-    for n in positive:
-        pos |= segments[n - 1].mask
-    for n in negative:
-        neg |= segments[n - 1].mask
-    return tint(tint(image, pos & ~neg, c_plus, alpha), neg, c_minus, alpha)
-
-
-def draw_zone(image: "np.ndarray | Frame", t_z: float, b_z: float, h_z: float, color: BGR = (0, 200, 255)) -> np.ndarray:
-    import cv2
-
-    image = image.array if isinstance(image, Frame) else image
-    h, w = image.shape[:2]
-    poly = np.round(zone_polygon(h, w, t_z, b_z, h_z)).astype(np.int32)
-    poly[:, 1] = np.minimum(poly[:, 1], h - 1)
-    out = np.array(image, copy=True)
-    cv2.polylines(out, [poly.reshape(-1, 1, 2)], True, color, 2, cv2.LINE_AA)
-    return out
-
-
 # ----------------------------------------------------------------------------- stage three
 
 
-_ZONE_ROWS: dict[int, tuple[np.ndarray, tuple[int, int, int, np.ndarray]]] = {}
-
-
-def _zone_rows(zone: np.ndarray) -> tuple[int, int, int, np.ndarray]:
-    """(y0, y1, |Z|, Z's rows h-1..y0 bit-packed bottom-up) of a zone mask; made once per zone array
-    (``tea.geometry.zone_mask`` hands out one read-only array per geometry)."""
-    hit = _ZONE_ROWS.get(id(zone))
-    if hit is not None and hit[0] is zone:
-        return hit[1]
-    ys = np.flatnonzero(zone.any(axis=1))
-    if ys.size == 0:
-        out = (0, 0, 0, np.zeros(0, np.uint8))
-    else:
-        y0 = int(ys[0])
-        out = (y0, int(ys[-1]) + 1, int(np.count_nonzero(zone)), np.packbits(zone[y0:][::-1].ravel()))
-    if not zone.flags.writeable:  # only arrays nobody can change are remembered (and kept alive by the memo)
-        if len(_ZONE_ROWS) > 16:
-            _ZONE_ROWS.clear()
-        _ZONE_ROWS[id(zone)] = (zone, out)
-    return out
-
-
-def zone_scores(tmap: TraversabilityMap, zone: np.ndarray) -> tuple[float, float]:
-    """S+ = |(∪ G+ masks) ∩ Z| / |Z| and S- likewise (a pixel in overlapping masks counts once per union)."""
-    shape = zone.shape
-    y0, y1, z_count, zbits = _zone_rows(zone)
+def zone_scores(tmap: TraversabilityMap, zone: "np.ndarray | masks.RLE") -> tuple[float, float]:
+    """S+ = |(∪ G+ masks) ∩ Z| / |Z| and S- likewise (a pixel in overlapping masks counts once per union), from
+    the masks' RLEs; ``zone`` is Z as a bool mask or its RLE (``tea.geometry.zone_rle``)."""
+    z = zone if isinstance(zone, dict) else masks.encode(zone)
+    z_count = masks.area(z)
     if z_count == 0:
         return 0.0, 0.0
-    pos, neg = tmap.packed_union(tmap.positive, shape, y0), tmap.packed_union(tmap.negative, shape, y0)
-    if pos is not None and neg is not None:
-        # segment-cache entries not inflated yet: AND with the zone packed the same way, count (no mask rows unpacked)
-        return int(np.bitwise_count(pos & zbits).sum()) / z_count, int(np.bitwise_count(neg & zbits).sum()) / z_count
-    # Z is zero outside its rows, so the fractions over those rows are the fractions over the frame
-    z = zone[y0:y1]
-    return (
-        zone_fraction(tmap.union(tmap.positive, shape, (y0, y1)), z),
-        zone_fraction(tmap.union(tmap.negative, shape, (y0, y1)), z),
-    )
+    shape = masks.size(z)
+
+    def share(numbers: list[int]) -> float:
+        return masks.intersection_area(tmap.union_rle(numbers, shape), z) / z_count if numbers else 0.0
+
+    return share(tmap.positive), share(tmap.negative)
 
 
 def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0.5, tau_minus: float = 0.1,
@@ -323,11 +209,6 @@ def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0
 
 
 # ----------------------------------------------------------------------------- the module
-
-
-def _pool_image(frame: Frame):
-    """What a worker process gets: the file's bytes when there are some (small; it decodes them), else pixels."""
-    return frame.source if frame.source is not None and frame.source_format is not None else np.asarray(frame.array)
 
 
 class _Item:
@@ -393,9 +274,11 @@ class TEAModule:
         self._cls_key: str | None = None
         self._lock = threading.Lock()
         self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
-        from tea.draw_pool import DrawPool
+        self.pool = WorkerPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
 
-        self.pool = DrawPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
+    def close(self) -> None:
+        """Stop the worker processes (queued jobs cancelled); the module stays usable (workers restart on need)."""
+        self.pool.close()
 
     # -- keys
     def _segmenter_key(self) -> str:
@@ -427,46 +310,34 @@ class TEAModule:
         return segs, hit
 
     def _segments(self, frame: Frame) -> tuple[list[Segment], str, bool]:
-        """Stage one -> (kept segments, their digest, cache hit). The cache holds the segmenter's raw masks (keyed by
-        frame and segmenter config), and the area filter runs after it, so a tau_a sweep reuses the segmentation
-        but never stale filtered lists. The mask digest hashes the packed entry once (not the masks again)."""
-        from tea.segment.base import pack_segments, unpack_segments
-
-        key = key_of("seg", frame.digest, self._segmenter_key())
-        raw = self.seg_cache.get_bytes(key, ".npz")
+        """Stage one -> (kept segments, their digest, cache hit). The cache holds the segmenter's raw masks as COCO RLE
+        (keyed by frame and segmenter config), and the area filter runs after it, so a tau_a sweep reuses the
+        segmentation but never stale filtered lists. The mask digest hashes the kept masks' RLEs."""
+        key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, self._segmenter_key())
         segs: list[Segment] | None = None
-        if raw is not None:
+        entry = self.seg_cache.get_json(key)
+        if entry is not None:
             try:
-                segs = unpack_segments(raw)
-            except Exception:  # a torn or foreign entry: recompute
-                segs, raw = None, None
+                segs = segments_from_entry(entry)
+            except ValueError:  # a foreign or damaged entry: recompute (and overwrite it)
+                segs = None
         hit = segs is not None
-        if segs is None and self.pool.enabled and getattr(self.segmenter, "poolable", False):
-            from tea.draw_pool import segment_job
-
-            raw = self.pool.submit(segment_job, self.segmenter, _pool_image(frame)).result()
-            segs = unpack_segments(raw)
+        if segs is None:
+            if self.pool.enabled and getattr(self.segmenter, "poolable", False):
+                out = self.pool.submit(segment_job, self.segmenter, job_image(frame)).result()
+                segs = [Segment(rle=r, score=sc, label=lb) for r, sc, lb in out]
+            else:
+                t0 = time.thread_time()
+                segs = self.segmenter.segment(frame.array)
+                with self._lock:
+                    self.stats["segment_cpu_s"] += time.thread_time() - t0
             with self._lock:
-                self.stats["segmentations"] += 1
-            self.seg_cache.put_bytes(key, raw, ".npz")
-        elif segs is None:
-            t0 = time.thread_time()
-            segs = self.segmenter.segment(frame.array)
-            dt = time.thread_time() - t0
-            with self._lock:
-                self.stats["segment_cpu_s"] += dt
                 self.stats["segmentations"] += 1
             if self.seg_cache.enabled:
-                raw = pack_segments(segs)
-                self.seg_cache.put_bytes(key, raw, ".npz")
+                self.seg_cache.put_json(key, segments_to_entry(segs))
         h, w = segs[0].shape if segs else frame.shape[:2]
-        keep = keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)
-        kept = [segs[i] for i in keep]
-        if raw is not None:
-            masks_key = key_of(hashlib.sha256(raw).digest(), json.dumps(keep))
-        else:  # no cache entry to name them: hash the kept masks themselves
-            masks_key = key_of(*[np.packbits(s.mask).tobytes() for s in kept])
-        return kept, masks_key, hit
+        kept = [segs[i] for i in keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)]
+        return kept, digest_masks(kept), hit
 
     def overlays(self, frame: Frame, segments: list[Segment], masks_key: str) -> list[Frame]:
         """O_1..O_m' as lazy frames (drawn on first use), digests derived from frame, masks and colours."""
@@ -507,7 +378,7 @@ class TEAModule:
         if n == 0:
             return Classification("no segment passed the area filter", [], [], []), "", [], False
         if masks_key is None:
-            masks_key = key_of(*[np.packbits(s.mask).tobytes() for s in segments])
+            masks_key = digest_masks(segments)
         overlays = self.overlays(frame, segments, masks_key)
         key = key_of("cls", frame.digest, masks_key, self._classifier_key())
         hit = self.cls_cache.get_json(key)
@@ -516,11 +387,8 @@ class TEAModule:
                     hit["raw"], overlays, True)
         enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
-            from tea.draw_pool import Deferred, overlay_job, pool_masks
-
-            # submitted when the request first needs an overlay (never, on a reply-cache hit)
-            job = Deferred(self.pool, overlay_job, _pool_image(frame), pool_masks(segments), segments[0].shape, c.c_u,
-                           c.alpha, enc[0], enc[1], True)
+            job = self.pool.submit(overlay_job, job_image(frame), [s.rle for s in segments], c.c_u, c.alpha,
+                                   enc[0], enc[1], True)
             for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
                 o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
         messages = classifier_messages(frame, overlays, c.robot_identity)
@@ -557,18 +425,15 @@ class TEAModule:
                         {"segments": seg_hit, "classification": cls_hit}, cls.attempts, frame)
 
     def promise_map(self, est: Estimate, fmt: str, quality: int) -> bool:
-        """Have the map O of ``est`` drawn and encoded in a draw-pool worker when its data URL for (``fmt``,
-        ``quality``) is first asked for (the same bytes as drawing it here). False (nothing promised) without a pool,
-        without segments, when the map has been drawn already or its data URL is made or promised."""
-        from tea.draw_pool import Deferred, map_job, pool_masks
-
+        """Have the map O of ``est`` drawn and encoded in a worker process for its data URL in (``fmt``, ``quality``)
+        (the same bytes as drawing it here). False (nothing promised) without a pool, without segments, when the map
+        has been drawn already or its data URL is made or promised."""
         c, tmap, m = self.cfg, est.tmap, est.map_image
         if not self.pool.enabled or not tmap.segments or est.frame is None or m.decoded or m.has_data_url(fmt, quality):
             return False
         zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
-        # submitted when the rethink's request first needs it (never, on a reply-cache hit)
-        job = Deferred(self.pool, map_job, _pool_image(est.frame), pool_masks(tmap.segments), tmap.segments[0].shape,
-                       list(tmap.positive), list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality)
+        job = self.pool.submit(map_job, job_image(est.frame), [s.rle for s in tmap.segments], list(tmap.positive),
+                               list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality)
         m.promise(fmt, quality, job, as_data_url=True)
         return True
 
@@ -579,7 +444,7 @@ class TEAModule:
         segs = est.tmap.segments
         if segs:
             h, w = segs[0].shape
-            s_plus, s_minus = zone_scores(est.tmap, zone_mask(h, w, c.t_z, c.b_z, c.h_z))
+            s_plus, s_minus = zone_scores(est.tmap, zone_rle(h, w, c.t_z, c.b_z, c.h_z))
         else:
             s_plus = s_minus = 0.0
         on = alarm(action, s_plus, s_minus, c.tau_plus, c.tau_minus, c.rule)

@@ -18,6 +18,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from tea import masks
+
 # --------------------------------------------------------------------------- actions
 
 
@@ -481,116 +483,53 @@ class Decision:
 # --------------------------------------------------------------------------- segmentation and traversability
 
 
-@dataclass
 class Segment:
-    """One instance mask from a segmenter."""
+    """One instance mask from a segmenter, carried as COCO RLE (``tea.masks``): a segmenter may give the pixels
+    (encoded on first need), a cache entry or a worker gives the RLE (decoded only where pixels are needed:
+    drawing, GT metrics). Area and the zone scores come from the runs."""
 
-    mask: np.ndarray  # bool (h, w)
-    score: float = 1.0
-    label: str | None = None  # class name when the segmenter knows one
+    __slots__ = ("_mask", "_rle", "score", "label")
 
-    @property
-    def area(self) -> int:
-        return int(np.count_nonzero(self.mask))
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(h, w) of the mask (a lazy segment knows it without unpacking)."""
-        return self.mask.shape  # type: ignore[return-value]
-
-    def rows(self, y0: int, y1: int) -> np.ndarray:
-        """Rows ``y0:y1`` of the mask (stage three reads only the alarming zone's rows)."""
-        return self.mask[y0:y1]
-
-    def packed_bits(self) -> np.ndarray:
-        """The mask bit-packed row-major (``np.packbits`` of the flat mask), as the segment cache and the draw
-        pool carry it."""
-        return np.packbits(np.ascontiguousarray(self.mask, dtype=bool).ravel())
-
-
-class LazySegment(Segment):
-    """A segment as a cache holds it: the mask unpacked only on first use (``_unpack``), ``rows`` read without it
-    (``_rows``), the area from the entry when it has one. On the hot path no whole mask is needed: stage one
-    filters by area, the draw pool gets the stored bits, stage three reads only the zone's rows."""
-
-    def __init__(self, shape: tuple[int, int], score: float = 1.0, label: str | None = None, area: int | None = None):
-        self._shape = (int(shape[0]), int(shape[1]))
-        self.score, self.label = score, label
-        self._area: int | None = area
-        self._mask: np.ndarray | None = None
+    def __init__(self, mask: np.ndarray | None = None, score: float = 1.0, label: str | None = None, *,
+                 rle: "masks.RLE | None" = None):
+        if (mask is None) == (rle is None):
+            raise ValueError("a Segment needs exactly one of a mask or an RLE")
+        if mask is not None:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.ndim != 2:
+                raise ValueError(f"a mask must be 2-D, got shape {mask.shape}")
+        self._mask, self._rle, self.score, self.label = mask, rle, float(score), label
 
     @property
-    def shape(self) -> tuple[int, int]:
-        return self._shape
-
-    def _unpack(self) -> np.ndarray:
-        """The whole (h, w) mask as writable bool."""
-        raise NotImplementedError
-
-    def _rows(self, y0: int, y1: int) -> np.ndarray:
-        """Rows y0:y1 (0 <= y0 < y1 <= h) as bool, without unpacking the whole mask."""
-        raise NotImplementedError
+    def rle(self) -> "masks.RLE":
+        r = self._rle
+        if r is None:  # two threads may both encode: the same runs, so the race is benign
+            r = self._rle = masks.encode(self._mask)
+        return r
 
     @property
-    def mask(self) -> np.ndarray:  # type: ignore[override]
+    def mask(self) -> np.ndarray:
+        """bool (h, w); decoded from the RLE on first use and kept."""
         m = self._mask
-        if m is None:  # two threads may both unpack: the same bytes, so the race is benign
-            m = self._mask = self._unpack()
+        if m is None:
+            m = self._mask = masks.decode(self._rle)
         return m
 
     @property
-    def inflated(self) -> bool:
-        """Whether the whole mask has been unpacked (and is kept)."""
+    def decoded(self) -> bool:
+        """Whether the pixels exist (given, or decoded)."""
         return self._mask is not None
 
     @property
     def area(self) -> int:
-        if self._area is None:
-            self._area = self._count()
-        return self._area
+        return masks.area(self._rle) if self._rle is not None else int(np.count_nonzero(self._mask))
 
-    def _count(self) -> int:
-        """The area when the entry has none."""
-        return int(np.count_nonzero(self.mask))
-
-    def rows(self, y0: int, y1: int) -> np.ndarray:
-        if self._mask is not None:
-            return self._mask[y0:y1]
-        h, w = self.shape
-        y0, y1 = max(0, y0), min(h, y1)
-        if y1 <= y0:
-            return np.zeros((0, w), dtype=bool)
-        return self._rows(y0, y1)
+    @property
+    def shape(self) -> tuple[int, int]:
+        return masks.size(self._rle) if self._rle is not None else self._mask.shape  # type: ignore[return-value]
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
-
-
-class PackedSegment(LazySegment):
-    """A segment of a format-1 segment-cache entry: its mask bit-packed row-major (one row of the entry's bits)."""
-
-    def __init__(self, packed: np.ndarray, shape: tuple[int, int], score: float = 1.0, label: str | None = None,
-                 area: int | None = None):
-        super().__init__(shape, score, label, area)
-        self.packed = packed
-
-    def _count(self) -> int:
-        if hasattr(np, "bitwise_count"):  # numpy >= 2: a popcount of the bits, no unpacking
-            return int(np.bitwise_count(self.packed).sum())
-        return super()._count()
-
-    def _unpack(self) -> np.ndarray:
-        h, w = self.shape
-        return np.unpackbits(self.packed, count=h * w).reshape(h, w).view(bool)
-
-    def _rows(self, y0: int, y1: int) -> np.ndarray:
-        w = self.shape[1]
-        b0, b1 = y0 * w, y1 * w  # bit range; unpack from the byte that holds b0
-        part = np.unpackbits(self.packed[b0 // 8 : (b1 + 7) // 8])[b0 % 8 : b0 % 8 + (b1 - b0)]
-        return part.reshape(y1 - y0, w).view(bool)
-
-    def packed_bits(self) -> np.ndarray:
-        return self.packed
+        return f"Segment(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
 
 
 @dataclass
@@ -604,35 +543,13 @@ class TraversabilityMap:
     raw: str = ""
     image: Any = field(default=None, repr=False)  # the map O: a lazy Frame (drawn on first use) or a BGR array
 
-    def union(self, numbers: list[int], shape: tuple[int, int], rows: tuple[int, int] | None = None) -> np.ndarray:
-        """The union of segments ``numbers`` (1-based); with ``rows=(y0, y1)`` only those rows of it."""
-        if rows is None:
-            packed = self.packed_union(numbers, shape)
-            if packed is not None:  # unpacked once, no mask inflated
-                h, w = shape
-                return np.ascontiguousarray(np.unpackbits(packed, count=h * w).reshape(h, w)[::-1]).view(bool)
-            out = np.zeros(shape, dtype=bool)
-            for n in numbers:
-                out |= self.segments[n - 1].mask
-            return out
-        y0, y1 = rows
-        out = np.zeros((max(0, y1 - y0), shape[1]), dtype=bool)
-        for n in numbers:
-            out |= self.segments[n - 1].rows(y0, y1)
-        return out
+    def union_rle(self, numbers: list[int], shape: tuple[int, int]) -> "masks.RLE":
+        """The union of segments ``numbers`` (1-based) as RLE (a pixel in overlapping masks counts once)."""
+        return masks.union([self.segments[n - 1].rle for n in numbers], shape)
 
-    def packed_union(self, numbers: list[int], shape: tuple[int, int], y0: int = 0) -> np.ndarray | None:
-        """The union of segments ``numbers`` over rows h-1 down to ``y0``, bit-packed bottom-up as segment-cache
-        entries store masks (``StoredSegment.bottom_bits``), ORed without inflating any mask; None unless each of
-        them is such an entry of this shape, not inflated yet."""
-        segs = [self.segments[n - 1] for n in numbers]
-        if not all(hasattr(s, "bottom_bits") and not s.inflated and s.shape == tuple(shape) for s in segs):
-            return None
-        h, w = shape
-        acc = np.zeros(((h - y0) * w + 7) // 8, np.uint8)
-        for s in segs:
-            acc |= np.frombuffer(s.bottom_bits(y0), np.uint8)
-        return acc
+    def union(self, numbers: list[int], shape: tuple[int, int]) -> np.ndarray:
+        """The union of segments ``numbers`` as a bool (h, w) mask (merged as RLE, decoded once)."""
+        return masks.decode(self.union_rle(numbers, shape))
 
 
 @dataclass

@@ -128,7 +128,7 @@ def test_overlays_tint_the_mask_and_number_the_corner():
     img = np.full((H, W, 3), 100, np.uint8)
     m = rect(200, 300, 300, 400)
     (o1, o2) = segment_overlays(img, [Segment(m), Segment(rect(10, 20, 500, 600))], (210, 210, 255), 0.5)
-    assert o1[250, 350].tolist() == [155, 155, 177]  # (100 + 210)/2, (100 + 255)/2
+    assert o1[250, 350].tolist() == [155, 155, 178]  # (100 + 210)/2, (100 + 255)/2 = 177.5 rounded to even
     assert o1[100, 100].tolist() == [100, 100, 100]  # outside the mask and the label: untouched
     assert (o1[8:30, 8:40] == 255).any() and (o1[8:30, 8:40] == 0).any()  # white box, black digit
     assert not np.array_equal(o1[:40, :60], o2[:40, :60])  # different numbers
@@ -138,9 +138,9 @@ def test_traversability_map_colours():
     img = np.zeros((H, W, 3), np.uint8)
     a, b = rect(0, 100, 0, 100), rect(50, 150, 50, 150)
     out = traversability_image(img, [Segment(a), Segment(b)], [1], [2], (185, 225, 255), (210, 210, 255), 0.5)
-    assert out[10, 10].tolist() == [92, 112, 127]   # c+ only
-    assert out[120, 120].tolist() == [105, 105, 127]  # c- only
-    assert out[75, 75].tolist() == [105, 105, 127]  # overlap: G- is drawn last
+    assert out[10, 10].tolist() == [92, 112, 128]   # c+ only (halves round to even)
+    assert out[120, 120].tolist() == [105, 105, 128]  # c- only
+    assert out[75, 75].tolist() == [105, 105, 128]  # overlap: G- is drawn last
     assert out[300, 300].tolist() == [0, 0, 0]
 
 
@@ -253,34 +253,24 @@ def test_overlay_and_map_digests_change_with_what_they_show(tmp_path):
     assert a.overlays[0].digest != a.overlays[1].digest
 
 
-def test_tint_matches_the_float_formula_it_replaced():
+def test_tint_is_the_float_formula_rounded_to_nearest():
+    from tea.tea_module import tint_all
+
     rng = np.random.default_rng(3)
-    img = rng.integers(0, 256, (60, 80, 3), dtype=np.uint8)
-    m = rng.random((60, 80)) < 0.4
-    for alpha in (0.5, 0.3, 0.7):
-        ref = img.copy()
-        ref[m] = np.clip((1 - alpha) * img[m].astype(np.float32) + alpha * np.float32([210, 210, 255]), 0, 255).astype(np.uint8)
-        assert np.array_equal(tint(img, m, (210, 210, 255), alpha), ref)
-    assert np.array_equal(tint(img, np.zeros((60, 80), bool), (1, 2, 3)), img)
-
-
-def test_solid_colour_images_are_shared_read_only_and_keyed_by_shape_and_colour():
-    from tea.tea_module import solid, tint_all
-
-    a = solid((4, 5, 3), [10, 20, 30])  # a config list works as a key
-    assert a.shape == (4, 5, 3) and a.dtype == np.uint8 and (a == [10, 20, 30]).all() and not a.flags.writeable
-    assert solid((4, 5, 3), (10, 20, 30)) is a  # made once
-    assert solid((5, 4, 3), (10, 20, 30)).shape == (5, 4, 3) and (solid((4, 5, 3), (1, 2, 3)) == [1, 2, 3]).all()
-    rng = np.random.default_rng(4)
-    for shape in ((60, 80, 3), (33, 17, 3)):  # frames of two sizes and two colours, interleaved: no stale colour
+    for shape in ((60, 80, 3), (33, 17, 3)):
         img = rng.integers(0, 256, shape, dtype=np.uint8)
-        m = rng.random(shape[:2]) < 0.5
-        for colour in ((210, 210, 255), (0, 128, 7)):
-            ref = np.clip(0.5 * img.astype(np.float32) + 0.5 * np.float32(colour), 0, 255).astype(np.uint8)
-            assert np.array_equal(tint_all(img, colour, 0.5), ref)
-            expect = img.copy()
-            expect[m] = ref[m]
-            assert np.array_equal(tint(img, m, colour, 0.5), expect)
+        m = rng.random(shape[:2]) < 0.4
+        for alpha in (0.5, 0.3, 0.7):
+            for colour in ((210, 210, 255), (0, 128, 7)):
+                exact = (1 - alpha) * img.astype(np.float64) + alpha * np.float64(colour)
+                got = tint_all(img, colour, alpha).astype(np.float64)
+                assert np.abs(got - exact).max() <= 0.5 + 1e-6  # rounded to nearest, never truncated
+                if alpha == 0.5:  # halves round to even, as OpenCV's saturate_cast does
+                    assert np.array_equal(got, np.rint(exact))
+                expect = img.copy()
+                expect[m] = got.astype(np.uint8)[m]
+                assert np.array_equal(tint(img, m, colour, alpha), expect)
+    assert np.array_equal(tint(img, np.zeros(shape[:2], bool), (1, 2, 3)), img)
 
 
 def test_draw_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
@@ -364,53 +354,62 @@ def test_a_result_frees_its_masks_without_the_cycle_collector():
         gc.enable()
 
 
-def test_zone_scores_over_the_zone_rows_equal_the_whole_frame_computation():
-    import numpy as np
+def _whole_frame_scores(segs, pos, neg, zone):
+    """The paper's S+ / S- with whole-frame numpy arrays: |(∪ masks) ∩ Z| / |Z| per list."""
+    h, w = zone.shape
 
-    from tea.geometry import zone_fraction, zone_mask
-    from tea.tea_module import zone_scores
-    from tea.types import PackedSegment, Segment, TraversabilityMap
+    def share(numbers):
+        u = np.zeros((h, w), bool)
+        for n in numbers:
+            u |= segs[n - 1]
+        return np.count_nonzero(u & zone) / np.count_nonzero(zone) if zone.any() else 0.0
 
-    from tea.segment.base import StoredSegment, pack_segments, unpack_segments
+    return share(pos), share(neg)
 
-    rng = np.random.default_rng(5)
-    for h, w in ((90, 157), (64, 80)):  # a width that is not a whole number of bytes, and one that is
-        segs = [Segment(rng.random((h, w)) < p) for p in (0.4, 0.05, 0.7, 0.4)]
-        packed = [PackedSegment(s.packed_bits(), (h, w)) for s in segs]
-        for t_z, b_z, h_z in ((0.32, 0.4, 0.1), (0.1, 0.9, 0.5), (0.5, 0.5, 1.0), (0.01, 0.02, 0.01)):
-            z = zone_mask(h, w, t_z, b_z, h_z)
-            stored = unpack_segments(pack_segments(segs))  # cache entries: counted in their packed form
-            assert all(isinstance(s, StoredSegment) for s in stored)
-            for ss in (segs, packed, stored):
-                for pos, neg in (([1, 3], [2, 3, 4]), ([], [4]), ([1, 2, 3, 4], [])):
-                    tm = TraversabilityMap(ss, pos, neg)
-                    want = (zone_fraction(np.logical_or.reduce([segs[i - 1].mask for i in pos] or [np.zeros((h, w), bool)]), z),
-                            zone_fraction(np.logical_or.reduce([segs[i - 1].mask for i in neg] or [np.zeros((h, w), bool)]), z))
-                    assert zone_scores(tm, z) == want, (h, w, t_z, b_z, h_z, type(ss[0]).__name__, pos, neg)
-                    assert zone_scores(tm, z.copy()) == want  # a writable zone: not memoised, same answer
-            assert not any(s.inflated for s in stored)  # no whole mask was inflated for the scores
+
+@pytest.mark.parametrize("h,w", [(90, 157), (64, 80), (360, 640), (7, 3)])
+def test_zone_scores_from_rle_equal_the_whole_frame_formula(h, w):
+    """S+ / S- from the masks' RLEs (pycocotools merge / area) equal the whole-frame computation, on several zones and
+    frame sizes, with overlapping masks, a mask in both G+ and G- unions' reach and empty lists; from cache entries
+    (RLE only) no mask is decoded."""
+    from tea.geometry import zone_rle
+    from tea.segment.base import segments_from_entry, segments_to_entry
+
+    rng = np.random.default_rng(h * 1000 + w)
+    raw = [rng.random((h, w)) < p for p in (0.4, 0.05, 0.7, 0.4, 0.0)]
+    raw.append(np.zeros((h, w), bool))
+    raw[-1][h // 2 :, : w // 2] = True  # a block overlapping the others and the zone's left half
+    segs = [Segment(m) for m in raw]
+    for t_z, b_z, h_z in ((0.32, 0.4, 0.1), (0.1, 0.9, 0.5), (0.5, 0.5, 1.0), (0.01, 0.02, 0.01), (1.0, 1.0, 1.0)):
+        z = zone_mask(h, w, t_z, b_z, h_z)
+        stored = segments_from_entry(segments_to_entry(segs))  # what the segment cache gives back
+        for ss in (segs, stored):
+            for pos, neg in (([1, 3], [2, 3, 4]), ([], [4]), ([1, 2, 3, 4, 6], []), ([6], [1, 6]), ([5], [])):
+                tm = TraversabilityMap(ss, pos, neg)
+                want = _whole_frame_scores(raw, pos, neg, z)
+                assert zone_scores(tm, z) == want, (h, w, t_z, b_z, h_z, pos, neg)
+                assert zone_scores(tm, zone_rle(h, w, t_z, b_z, h_z)) == want
+        assert not any(s.decoded for s in stored)  # scored on the runs: no pixels decoded
 
 
 def test_one_blend_per_frame_gives_the_overlays_tint_gives_and_the_pool_job_the_same_bytes_or_urls():
     import base64
 
-    import numpy as np
-
-    from tea.draw_pool import overlay_job
-    from tea.tea_module import draw_number, paste, tint, tint_all
+    from tea import masks
+    from tea.tea_module import draw_number, overlay_job, paste, tint_all
     from tea.types import encode_array
 
     rng = np.random.default_rng(6)
     img = rng.integers(0, 256, (48, 80, 3), dtype=np.uint8)
-    masks = [rng.random((48, 80)) < p for p in (0.05, 0.5, 0.0)]
+    ms = [rng.random((48, 80)) < p for p in (0.05, 0.5, 0.0)]
     for alpha in (0.5, 0.3):
         b = tint_all(img, (210, 210, 255), alpha)
-        for m in masks:
+        for m in ms:
             assert np.array_equal(paste(img, b, m), tint(img, m, (210, 210, 255), alpha))
-    packed = np.stack([np.packbits(m.ravel()) for m in masks])
-    want = [encode_array(draw_number(tint(img, m, (210, 210, 255), 0.5), i + 1), "jpeg", 90) for i, m in enumerate(masks)]
-    got, cpu = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90)
+    rles = [masks.encode(m) for m in ms]
+    want = [encode_array(draw_number(tint(img, m, (210, 210, 255), 0.5), i + 1), "jpeg", 90) for i, m in enumerate(ms)]
+    got, cpu = overlay_job(img, rles, (210, 210, 255), 0.5, "jpeg", 90)
     assert got == want and cpu >= 0
-    urls, _ = overlay_job(img, packed, (48, 80), (210, 210, 255), 0.5, "jpeg", 90, True)  # their ASCII bytes
+    urls, _ = overlay_job(img, rles, (210, 210, 255), 0.5, "jpeg", 90, True)  # their ASCII bytes
     assert [base64.b64decode(u.split(b",", 1)[1]) for u in urls] == want
     assert all(u.startswith(b"data:image/jpeg;base64,") for u in urls)

@@ -6,6 +6,6 @@ Choose one with the ``segmenter=`` Hydra group: ``sam2`` (tea.segment.sam2.Sam2S
 transformers and cv2 load when a segmenter first runs.
 """
 
-from tea.segment.base import Segmenter, SegmenterBase, pack_segments, unpack_segments
+from tea.segment.base import Segmenter, SegmenterBase, segments_from_entry, segments_to_entry
 
-__all__ = ["Segmenter", "SegmenterBase", "pack_segments", "unpack_segments"]
+__all__ = ["Segmenter", "SegmenterBase", "segments_from_entry", "segments_to_entry"]

@@ -47,7 +47,7 @@ class SuperpixelSegmenter(SegmenterBase):
 
     name = "superpixel"
     version = 1
-    poolable = True  # plain settings, CPU only: may run in tea.draw_pool worker processes
+    poolable = True  # plain settings, CPU only: may run in tea.runtime.workers processes
 
     def __init__(
         self,

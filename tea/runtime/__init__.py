@@ -1,0 +1,1 @@
+"""Execution machinery that does not change results (worker processes, ...)."""
