@@ -550,6 +550,8 @@ class Runner:
         finally:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)  # running episodes stop at their next step
+            if getattr(self.agent, "tea", None) is not None:
+                self.agent.tea.close()  # its worker processes (tea.pool_workers), queued jobs cancelled
             bar.close()
         self.writer.close()
         summary = self.summarise(dataset, interrupted)

@@ -305,7 +305,7 @@ class Frame:
             return self.source, fmt
         key = ("enc", fmt, int(quality) if fmt == "jpeg" else None)
         v = self._memo.get(key)
-        if v is not None and hasattr(v, "result"):  # promised by a worker process (tea.draw_pool)
+        if v is not None and hasattr(v, "result"):  # promised by a worker process (tea.runtime.workers)
             v = (v.result(), fmt)
             with self._lock:
                 self._memo[key] = v

@@ -9,10 +9,18 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from tea.data.writer import blank_frames, write_episode  # noqa: E402
+from tea.data.writer import write_episode  # noqa: E402
 from tea.types import LabelSpan, ticks_until  # noqa: E402
 
 # SPEC section 3 worked example: WAIT[0,1], FWD[1,8], LEFT[8,10], FWD[10,14], STOP[14,999], length 15 m
+def blank_frames(last_tick: int, h: int = 360, w: int = 640, value: int = 96) -> dict:
+    """Plain grey frames for ticks 0..last_tick (tests that only need the files to exist)."""
+    import numpy as np
+
+    img = np.full((h, w, 3), value, dtype=np.uint8)
+    return {k: img for k in range(last_tick + 1)}
+
+
 WORKED_LABELS = (
     LabelSpan(0.0, 1.0, "[WAIT]"),
     LabelSpan(1.0, 8.0, "[FORWARD]"),

@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from tea import results as R
-from tea.data.writer import blank_frames, write_episode
+from tea.data.writer import write_episode
 from tea.evaluate import EVALUATE_KEYS, main
 from tea.types import LabelSpan, Subtask
+from tests.conftest import blank_frames
 
 FWD, LEFT, RIGHT, STOP, WAIT = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]", "[WAIT]"
 WORKED = (LabelSpan(0.0, 1.0, WAIT), LabelSpan(1.0, 8.0, FWD), LabelSpan(8.0, 10.0, LEFT),

@@ -197,6 +197,29 @@ def test_module_end_to_end_and_caches(tmp_path):
     assert other.check(img, "[FORWARD]").cached["classification"] is False
 
 
+def test_segment_cache_entries_are_coco_rle_and_a_damaged_one_is_recomputed(tmp_path):
+    from tea.cache import key_of
+    from tea.tea_module import SEGMENT_CACHE_VERSION
+    from tea.types import Frame
+
+    img = np.random.default_rng(1).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
+    reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
+    tea = TEAModule(seg, ScriptedChatModel([reply] * 3), TEAConfig(), cache_dir=str(tmp_path))
+    frame = Frame.from_array(img)
+    r = tea.check(frame, "[FORWARD]")
+    key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, seg.config_key())
+    entry = tea.seg_cache.get_json(key)
+    assert entry["format"] == "coco_rle/1" and len(entry["masks"]) == 2
+    assert entry["masks"][0]["segmentation"]["size"] == [H, W] and isinstance(entry["masks"][0]["segmentation"]["counts"], str)
+    tea.seg_cache.put_json(key, {"format": "coco_rle/1", "masks": [{"segmentation": {"size": [H, W]}}]})  # damaged
+    tea2 = TEAModule(seg, ScriptedChatModel([reply] * 3), TEAConfig(), cache_dir=str(tmp_path))
+    r2 = tea2.check(Frame.from_array(img), "[FORWARD]")
+    assert r2.cached["segments"] is False and seg.calls == 2  # recomputed, not an error
+    assert (r2.s_plus, r2.s_minus) == (r.s_plus, r.s_minus)
+    assert tea2.seg_cache.get_json(key) == entry  # and rewritten
+
+
 def test_module_repairs_a_reply_without_list_tags(tmp_path):
     img = np.zeros((H, W, 3), np.uint8)
     seg = FixedSegmenter([rect(200, H, 0, W)])
@@ -273,7 +296,7 @@ def test_tint_is_the_float_formula_rounded_to_nearest():
     assert np.array_equal(tint(img, np.zeros(shape[:2], bool), (1, 2, 3)), img)
 
 
-def test_draw_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
+def test_worker_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     """Segmentation and overlay drawing in worker processes: the same masks and the same encoded bytes."""
     import cv2
 

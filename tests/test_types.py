@@ -103,46 +103,27 @@ def test_promised_encoding_is_used(jpeg_file):
     assert g.existing_encoding("jpeg") == (b"url-from-the-pool", "jpeg")
 
 
-def test_packed_segment_is_the_segment_it_packs_rows_area_and_mask():
+def test_a_segment_is_its_mask_or_its_rle_area_shape_and_pixels_alike():
     import numpy as np
 
-    from tea.types import PackedSegment, Segment
-
-    rng = np.random.default_rng(3)
-    for h, w in ((37, 61), (360, 640), (5, 3)):
-        m = rng.random((h, w)) < 0.3
-        seg = Segment(m, score=0.5, label="x")
-        p = PackedSegment(seg.packed_bits(), (h, w), 0.5, "x")
-        for y0, y1 in ((0, h), (h // 3, h - 1), (h - 2, h), (1, 2), (h, h + 4)):
-            assert np.array_equal(p.rows(y0, y1), m[y0:y1])
-        assert p._mask is None  # rows and area never unpacked the whole mask
-        assert p.area == int(m.sum()) and p._mask is None
-        assert np.array_equal(p.mask, m) and p.mask.flags.writeable and (p.score, p.label) == (seg.score, seg.label)
-
-
-def test_segment_pack_round_trip_keeps_areas_and_reads_old_entries_without_them():
-    import io
-    import json
-
-    import numpy as np
-
-    from tea.segment.base import pack_segments, unpack_segments
+    from tea import masks
     from tea.types import Segment
 
-    rng = np.random.default_rng(4)
-    segs = [Segment(rng.random((20, 30)) < p, score=p) for p in (0.2, 0.6)]
-    back = unpack_segments(pack_segments(segs))
-    assert [s.area for s in back] == [s.area for s in segs]
-    assert all(np.array_equal(a.mask, b.mask) and a.score == b.score for a, b in zip(back, segs))
-    # an entry written before areas were stored: the areas are counted from the bits
-    bits = np.packbits(np.stack([s.mask for s in segs]).reshape(2, -1), axis=1)
-    meta = {"format": 1, "shape": [20, 30], "scores": [0.2, 0.6], "labels": [None, None]}
-    buf = io.BytesIO()
-    np.savez_compressed(buf, bits=bits, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
-    old = unpack_segments(buf.getvalue())
-    assert old[0]._area is None
-    assert [s.area for s in old] == [s.area for s in segs]
-    assert all(np.array_equal(a.mask, b.mask) for a, b in zip(old, segs))
+    rng = np.random.default_rng(3)
+    for h, w in ((37, 61), (360, 640), (5, 3), (1, 1)):
+        m = rng.random((h, w)) < 0.3
+        seg = Segment(m, score=0.5, label="x")
+        r = Segment(rle=seg.rle, score=0.5, label="x")
+        assert seg.rle["size"] == [h, w] and isinstance(seg.rle["counts"], bytes)
+        assert r.area == seg.area == int(m.sum()) and r.shape == seg.shape == (h, w) and not r.decoded
+        assert np.array_equal(r.mask, m) and r.mask.flags.writeable and r.mask.flags.c_contiguous and r.decoded
+        assert np.array_equal(masks.decode(masks.from_json(masks.to_json(r.rle))), m)  # COCO's JSON form
+    with pytest.raises(ValueError):
+        Segment()
+    with pytest.raises(ValueError):
+        Segment(np.zeros((2, 2, 2), bool))
+    with pytest.raises(ValueError):
+        Segment(np.zeros((2, 2), bool), rle=masks.encode(np.zeros((2, 2), bool)))
 
 
 def test_url_ascii_is_the_data_url_of_the_source_or_of_the_encoding(jpeg_file):
@@ -154,17 +135,19 @@ def test_url_ascii_is_the_data_url_of_the_source_or_of_the_encoding(jpeg_file):
     assert f.url_ascii("png").startswith(b"data:image/png;base64,")
 
 
-def test_union_of_stored_segments_in_packed_form_is_the_union_of_their_masks():
-    from tea.segment.base import pack_segments, unpack_segments
+def test_union_of_rle_segments_is_the_union_of_their_masks():
+    from tea.segment.base import segments_from_entry, segments_to_entry
     from tea.types import Segment, TraversabilityMap
 
     rng = np.random.default_rng(8)
     for h, w in ((37, 53), (16, 24)):
         segs = [Segment(rng.random((h, w)) < p) for p in (0.3, 0.05, 0.6)]
-        stored = unpack_segments(pack_segments(segs))
+        stored = segments_from_entry(segments_to_entry(segs))
         tm = TraversabilityMap(stored, [1, 3], [2])
         for numbers in ([1, 3], [2], [1, 2, 3], []):
             want = np.logical_or.reduce([segs[n - 1].mask for n in numbers] or [np.zeros((h, w), bool)])
             got = tm.union(numbers, (h, w))
             assert got.dtype == bool and got.flags.c_contiguous and np.array_equal(got, want), (h, w, numbers)
-        assert not any(s.inflated for s in stored)  # counted in packed form: no mask inflated
+        assert not any(s.decoded for s in stored)  # merged as runs: no mask decoded
+        with pytest.raises(ValueError, match="size"):
+            tm.union([1], (h + 1, w))  # pycocotools alone would give an empty mask

@@ -39,9 +39,3 @@ def write_episode(
         if not ok:
             raise OSError(f"could not write frame {k} of {episode_id}")
     return ep
-
-
-def blank_frames(last_tick: int, h: int = 360, w: int = 640, value: int = 96) -> dict[int, np.ndarray]:
-    """Plain grey frames for ticks 0..last_tick (tests that only need the files to exist)."""
-    img = np.full((h, w, 3), value, dtype=np.uint8)
-    return {k: img for k in range(last_tick + 1)}

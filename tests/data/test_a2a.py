@@ -20,8 +20,9 @@ from tea.data.a2a import (
     load_ground_categories,
     parse_episode_dir_name,
 )
-from tea.data.writer import blank_frames, write_episode
+from tea.data.writer import write_episode
 from tea.types import SCENES, LabelSpan, WAIT
+from tests.conftest import blank_frames
 
 from .conftest import GOOD_LABELS
 

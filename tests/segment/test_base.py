@@ -10,9 +10,9 @@ from tea.segment.base import (
     SegmenterBase,
     check_image,
     make_config_key,
-    pack_segments,
+    segments_from_entry,
+    segments_to_entry,
     sort_segments,
-    unpack_segments,
 )
 from tea.types import Segment
 
@@ -27,29 +27,41 @@ def _segs(h=37, w=53, n=4, seed=0):
     ]
 
 
-def test_pack_roundtrip_odd_shape():
+def test_entry_roundtrip_odd_shape_through_json():
+    import json
+
     segs = _segs()
-    data = pack_segments(segs)
-    assert isinstance(data, bytes)
-    back = unpack_segments(data)
+    entry = json.loads(json.dumps(segments_to_entry(segs)))  # what the cache stores and gives back
+    assert entry["format"] == "coco_rle/1"
+    rle = entry["masks"][0]["segmentation"]
+    assert rle["size"] == [37, 53] and isinstance(rle["counts"], str)  # COCO's compressed RLE, counts as text
+    back = segments_from_entry(entry)
     assert len(back) == len(segs)
     for a, b in zip(segs, back):
-        assert b.mask.dtype == bool and b.mask.shape == a.mask.shape
-        assert np.array_equal(a.mask, b.mask)
+        assert not b.decoded and b.area == a.area and b.shape == a.shape  # area from the runs
+        assert b.mask.dtype == bool and np.array_equal(a.mask, b.mask)
         assert b.score == a.score and b.label == a.label
     back[0].mask[0, 0] = not back[0].mask[0, 0]  # writable
 
 
-def test_pack_empty_and_compact():
-    assert unpack_segments(pack_segments([])) == []
+def test_entry_empty_and_compact():
+    import json
+
+    assert segments_from_entry(segments_to_entry([])) == []
     big = [Segment(mask=np.zeros((360, 640), bool)) for _ in range(20)]
     big[0].mask[100:200, 100:300] = True
-    assert len(pack_segments(big)) < 20_000  # bit-packed and compressed, not 20 x 230 kB
+    assert len(json.dumps(segments_to_entry(big))) < 4_000  # run-length encoded, not 20 x 230 kB
 
 
-def test_pack_rejects_mixed_shapes():
+def test_entry_rejects_mixed_shapes_and_foreign_or_damaged_entries():
     with pytest.raises(ValueError):
-        pack_segments([Segment(np.zeros((4, 4), bool)), Segment(np.zeros((4, 5), bool))])
+        segments_to_entry([Segment(np.zeros((4, 4), bool)), Segment(np.zeros((4, 5), bool))])
+    good = segments_to_entry(_segs(n=2))
+    bad_size = {**good, "masks": [good["masks"][0], {**good["masks"][1], "segmentation": {"size": [3, 3], "counts": "9"}}]}
+    for bad in (None, [], {"format": 2}, {**good, "format": "npz"}, {**good, "masks": [{"score": 1}]},
+                {**good, "masks": [{**good["masks"][0], "segmentation": {"size": [37, 53], "counts": 5}}]}, bad_size):
+        with pytest.raises(ValueError):
+            segments_from_entry(bad)
 
 
 def test_config_key_stable():
@@ -114,38 +126,3 @@ def test_yaml_instantiates(name, monkeypatch, tmp_path):
 
     params = set(inspect.signature(type(seg).__init__).parameters) - {"self"}
     assert params == set(k for k in cfg if k != "_target_")
-
-
-def test_format_2_reads_areas_and_zone_rows_without_inflating_masks_and_rejects_damage():
-    import zlib
-
-    from tea.draw_pool import overlay_job
-    from tea.segment.base import StoredSegment, stream_mask
-
-    rng = np.random.default_rng(8)
-    segs = [Segment(rng.random((45, 70)) < p, score=p, label=str(p)) for p in (0.1, 0.5, 0.9)]
-    data = pack_segments(segs)
-    assert data[:8] == b"TEASEG2\0"
-    back = unpack_segments(data)
-    assert all(isinstance(s, StoredSegment) for s in back)
-    for a, s in zip(back, segs):
-        assert a.area == s.area and (a.score, a.label) == (s.score, s.label)
-        assert a.shape == s.shape == (45, 70)
-        for y0, y1 in ((40, 45), (0, 45), (10, 11), (44, 50)):
-            assert np.array_equal(a.rows(y0, y1), s.mask[y0:y1])
-        assert a._mask is None  # areas and rows never inflated a whole mask
-        assert np.array_equal(a.mask, s.mask) and a.mask.flags.writeable
-        assert np.array_equal(stream_mask(a.stream, (45, 70)).view(bool), s.mask)
-    # the pool draws the same overlays from the streams as from packed bits
-    img = rng.integers(0, 256, (45, 70, 3), dtype=np.uint8)
-    packed = np.stack([np.packbits(s.mask.ravel()) for s in segs])
-    assert overlay_job(img, [a.stream for a in back], (45, 70), (1, 2, 3), 0.5, "png", 95)[0] == \
-        overlay_job(img, packed, (45, 70), (1, 2, 3), 0.5, "png", 95)[0]
-    # damage: a flipped byte in a stream, a cut entry
-    bad = bytearray(data)
-    bad[-3] ^= 0xFF
-    with pytest.raises(ValueError, match="CRC"):
-        unpack_segments(bytes(bad))
-    with pytest.raises(ValueError, match="bytes"):
-        unpack_segments(data[:-5])
-    assert zlib.crc32(data) == zlib.crc32(pack_segments(segs))  # deterministic bytes

@@ -13,7 +13,7 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 
-from tea.segment.base import Segmenter, pack_segments, unpack_segments  # noqa: E402
+from tea.segment.base import Segmenter, segments_from_entry, segments_to_entry  # noqa: E402
 from tea.segment.sam2 import (  # noqa: E402
     Sam2Segmenter,
     Sam2WeightsNotFound,
@@ -67,7 +67,7 @@ def test_masks_from_tiny_model(ckpt_dir, frame):
     # NMS off and no filters: every non-empty mask of every prompt survives (8 x 8 points x 3 masks at most)
     assert len(segs) <= 8 * 8 * 3
     # results survive the cache format
-    back = unpack_segments(pack_segments(segs))
+    back = segments_from_entry(segments_to_entry(segs))
     assert all(np.array_equal(a.mask, b.mask) for a, b in zip(segs, back))
 
 

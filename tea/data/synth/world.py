@@ -94,13 +94,6 @@ class World:
     instances: dict[int, Instance] = field(default_factory=dict)
     landmarks: list[Landmark] = field(default_factory=list)
 
-    def ground_class_at(self, x: float, y: float) -> str:
-        i = int((y - self.origin[1]) / self.cell)
-        j = int((x - self.origin[0]) / self.cell)
-        i = min(max(i, 0), self.labels.shape[0] - 1)
-        j = min(max(j, 0), self.labels.shape[1] - 1)
-        return GROUND_CLASSES[int(self.labels[i, j])]
-
 
 class _Builder:
     """Mutable state while a world is built: instance ids, parts, and the keep-out test."""
