@@ -30,6 +30,11 @@ def area(rle: RLE) -> int:
     return int(coco_mask.area(rle))
 
 
+def areas(rles: list[RLE]) -> list[int]:
+    """The areas of a list of RLEs in one call."""
+    return [int(a) for a in coco_mask.area(rles)] if rles else []
+
+
 def size(rle: RLE) -> tuple[int, int]:
     h, w = rle["size"]
     return int(h), int(w)

@@ -114,7 +114,7 @@ def filter_segments(segments: list[Segment], h: int, w: int, tau_a: float = 0.02
 
 def digest_masks(segments: list[Segment]) -> str:
     """One key for a list of masks (what overlays, maps and classifications are keyed by): of their RLEs."""
-    return key_of(*[x for s in segments for x in (json.dumps(masks.size(s.rle)), s.rle["counts"])])
+    return key_of(*[x for s in segments for x in ("%dx%d" % masks.size(s.rle), s.rle["counts"])])
 
 
 # ----------------------------------------------------------------------------- stage two

@@ -488,17 +488,17 @@ class Segment:
     (encoded on first need), a cache entry or a worker gives the RLE (decoded only where pixels are needed:
     drawing, GT metrics). Area and the zone scores come from the runs."""
 
-    __slots__ = ("_mask", "_rle", "score", "label")
+    __slots__ = ("_mask", "_rle", "_area", "score", "label")
 
     def __init__(self, mask: np.ndarray | None = None, score: float = 1.0, label: str | None = None, *,
-                 rle: "masks.RLE | None" = None):
+                 rle: "masks.RLE | None" = None, area: int | None = None):
         if (mask is None) == (rle is None):
             raise ValueError("a Segment needs exactly one of a mask or an RLE")
         if mask is not None:
             mask = np.asarray(mask, dtype=bool)
             if mask.ndim != 2:
                 raise ValueError(f"a mask must be 2-D, got shape {mask.shape}")
-        self._mask, self._rle, self.score, self.label = mask, rle, float(score), label
+        self._mask, self._rle, self._area, self.score, self.label = mask, rle, area, float(score), label
 
     @property
     def rle(self) -> "masks.RLE":
@@ -522,7 +522,11 @@ class Segment:
 
     @property
     def area(self) -> int:
-        return masks.area(self._rle) if self._rle is not None else int(np.count_nonzero(self._mask))
+        """Pixels in the mask (``area``: the RLE's area, given by a reader that counted a list of them at once)."""
+        a = self._area
+        if a is None:
+            a = self._area = masks.area(self._rle) if self._rle is not None else int(np.count_nonzero(self._mask))
+        return a
 
     @property
     def shape(self) -> tuple[int, int]:

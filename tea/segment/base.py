@@ -103,10 +103,10 @@ def segments_from_entry(entry: Any) -> list[Segment]:
     if not isinstance(entry, dict) or entry.get("format") != ENTRY_FORMAT or not isinstance(entry.get("masks"), list):
         raise ValueError("not a segment-cache entry")
     try:
-        out = [Segment(rle=masks.from_json(m["segmentation"]), score=float(m["score"]), label=m["label"])
-               for m in entry["masks"]]
+        rles = [masks.from_json(m["segmentation"]) for m in entry["masks"]]
+        if len({masks.size(r) for r in rles}) > 1:
+            raise ValueError("segment-cache entry: masks of different sizes")
+        return [Segment(rle=r, score=float(m["score"]), label=m["label"], area=a)
+                for r, m, a in zip(rles, entry["masks"], masks.areas(rles))]  # areas counted in one call
     except (KeyError, TypeError) as e:
         raise ValueError(f"segment-cache entry: bad mask record ({e!r})") from None
-    if len({s.shape for s in out}) > 1:
-        raise ValueError("segment-cache entry: masks of different sizes")
-    return out
