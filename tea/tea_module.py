@@ -233,7 +233,7 @@ class Estimate:
     timings: dict[str, float]
     cached: dict[str, bool]
     calls: int
-    frame: Frame | None = None  # the frame I (what a draw-pool job for the map needs)
+    frame: Frame | None = None  # the frame I (what a worker job for the map needs)
 
 
 @dataclass
@@ -439,7 +439,7 @@ class TEAModule:
 
     def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None) -> TEAResult:
         """Stage three for a decided action (callers skip rotations). With ``map_encoding`` (the decision backend's
-        (format, quality)) and a draw pool, an alarm's map is drawn and encoded in a worker for the rethink."""
+        (format, quality)) and worker processes, an alarm's map is drawn and encoded in a worker for the rethink."""
         c = self.cfg
         segs = est.tmap.segments
         if segs:

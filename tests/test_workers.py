@@ -144,3 +144,44 @@ class KillerSegmenter:
 
     def config_key(self):
         return "killer"
+
+
+CTRL_C_SCRIPT = r'''
+import os, signal, sys, threading, time
+from tea.runtime.workers import PoolError, WorkerPool
+from tests.test_workers import echo
+
+if __name__ == "__main__":
+    pool = WorkerPool(2)
+    futs = [pool.submit(echo, k, 0.2) for k in range(40)]  # ~4 s of queued work
+    futs[0].result()
+    print("pids", *pool._executor._processes, flush=True)
+    try:
+        os.killpg(os.getpgid(0), signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
+        time.sleep(30)
+    except KeyboardInterrupt:
+        t0 = time.monotonic()
+        pool.close()
+        failed = sum(1 for f in futs if isinstance(f.exception(), PoolError))
+        print("closed", round(time.monotonic() - t0, 2), "cancelled", failed, flush=True)
+'''
+
+
+def test_ctrl_c_stops_cleanly_the_queue_is_cancelled_and_no_worker_is_left(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    script = tmp_path / "ctrl_c.py"
+    script.write_text(CTRL_C_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=env,
+                       start_new_session=True, cwd=root)
+    assert p.returncode == 0, p.stderr
+    lines = dict(line.split(" ", 1) for line in p.stdout.splitlines())
+    closed, _, cancelled = lines["closed"].split()
+    assert float(closed) < 3 and int(cancelled) > 20  # running jobs finished, the queue was dropped
+    for pid in map(int, lines["pids"].split()):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # every worker has exited (and was reaped)
