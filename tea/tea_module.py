@@ -27,20 +27,8 @@ import numpy as np
 
 from tea import masks, prompts
 from tea.cache import DiskCache, key_hasher, key_of
-from tea.draw import (  # noqa: F401  (re-exported: the drawing of the method's images)
-    draw_number,
-    draw_overlay,
-    draw_zone,
-    job_image,
-    map_job,
-    overlay_job,
-    paste,
-    segment_job,
-    segment_overlays,
-    tint,
-    tint_all,
-    traversability_image,
-)
+from tea.draw import (draw_overlay, draw_zone, job_image, map_job, overlay_job, segment_job, tint_all,
+                      traversability_image)
 from tea.geometry import keep_by_area, zone_rle
 from tea.parsing import first_tag, parse_number_list
 from tea.runtime.workers import WorkerPool

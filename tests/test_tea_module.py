@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from tea.draw import segment_overlays, tint, traversability_image
 from tea.geometry import zone_mask
 from tea.tea_module import (
     TEAConfig,
@@ -11,9 +12,6 @@ from tea.tea_module import (
     classifier_messages,
     filter_segments,
     parse_classification,
-    segment_overlays,
-    tint,
-    traversability_image,
     zone_scores,
 )
 from tea.types import Segment, TraversabilityMap
@@ -277,7 +275,7 @@ def test_overlay_and_map_digests_change_with_what_they_show(tmp_path):
 
 
 def test_tint_is_the_float_formula_rounded_to_nearest():
-    from tea.tea_module import tint_all
+    from tea.draw import tint_all
 
     rng = np.random.default_rng(3)
     for shape in ((60, 80, 3), (33, 17, 3)):
@@ -336,7 +334,7 @@ def test_worker_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     assert len(m0) == len(m1) >= 2 and all(np.array_equal(a, b) for a, b in zip(m0, m1))
     assert o0 == o1  # the pool encodes exactly what the main process would
     assert u0 == u1  # the map too (drawn here for workers=0, in the pool for workers=1)
-    from tea.tea_module import draw_number
+    from tea.draw import draw_number
 
     ref = encode_array(draw_number(tint(cv2.imread(str(p)), m0[0], (210, 210, 255), 0.5), 1), "jpeg", 90)
     assert o1[0] == ref
@@ -419,7 +417,7 @@ def test_one_blend_per_frame_gives_the_overlays_tint_gives_and_the_pool_job_the_
     import base64
 
     from tea import masks
-    from tea.tea_module import draw_number, overlay_job, paste, tint_all
+    from tea.draw import draw_number, overlay_job, paste, tint_all
     from tea.types import encode_array
 
     rng = np.random.default_rng(6)

@@ -4,8 +4,10 @@ superpixel segmenter) and drawing + encoding the overlays O_i and the map O for 
 same either way.
 
 A ``concurrent.futures.ProcessPoolExecutor`` with the spawn context (safe beside the run's threads), started on the
-first job. Processes, not threads: the superpixel segmenter's region merging is Python and holds the GIL
-(docs/performance.md has the measurement). Each job returns its CPU time, summed in ``stats``.
+first job. Processes, not threads: OpenCV releases the GIL while it blends and encodes, but the superpixel
+segmenter's region merging is Python, and in threads every job's CPU is the main process's (measured, 2 workers:
+~1 ms of main-process CPU per job in processes against ~11 ms per overlay job and ~49 ms per segmentation in
+threads, for about the same wall time). Each job returns its CPU time, summed in ``stats``.
 """
 
 from __future__ import annotations
