@@ -9,8 +9,9 @@ defaults:
   - alarm: bidirectional
   - agent: agrivln
   - tracker: none
+  - callbacks: default  # progress bar, evidence, GT metrics, tracker, closed-loop figure (conf/callbacks/)
   - experiment: tea_agrivln
-  - override hydra/job_logging: tea   # console only: run.log is opened by tea.run once the run folder is locked
+  - override hydra/job_logging: tea   # console only: run.log is opened by the runner once the run folder is locked
   - override hydra/help: tea
 
 # The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
@@ -27,6 +28,7 @@ shard: null           # "i/n": run only shard i of n of the selected episodes, i
 writer_threads: 2     # evidence images and GT metrics are written by these threads, off the step (0: inline)
 resume: true          # skip episodes whose evaluate.json exists; refuse a run folder made by another config
 progress: true
+stop_grace_s: 3.0     # after Ctrl-C / SIGTERM: how long episodes being written may take before they are abandoned
 
 cache:
   enabled: true

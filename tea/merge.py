@@ -102,7 +102,7 @@ def merge_runs(
     from tea.build import load_dataset
     from tea.evaluate import get_protocol
     from tea.jsonio import atomic_write_json
-    from tea.run import print_summary
+    from tea.runtime.console import print_summary
 
     out = Path(out)
     dirs = [Path(d) for d in run_dirs]

@@ -13,13 +13,10 @@ Baselines that need no model (random, fixed, oracle) check only the dataset and 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
-import netrc
-import os
 import time
-from typing import Any
+from typing import Any, Callable, Sequence
 
 from tea.errors import FatalError, PreflightError
 from tea.secrets import scrub
@@ -52,18 +49,17 @@ def _inner(model: Any) -> Any:
     return getattr(model, "inner", model)
 
 
-def used_models(runner: Any) -> dict[str, Any]:
-    """"planner/decider/..." -> backend (unwrapped from the reply cache): the roles the agent really uses, one entry
-    per model instance."""
+def used_models(agent: Any, components: Any) -> dict[str, Any]:
+    """"planner/decider/..." -> backend (unwrapped from the reply cache): the roles ``agent`` really uses, one entry
+    per model instance (``components.models``: built here when the agent uses any)."""
     from tea.agent import AgriVLNAgent
 
-    agent = runner.agent
     if not isinstance(agent, AgriVLNAgent):
         return {}
     roles = ["planner", "decider"] + (["classifier"] if agent.uses_tea else [])
     by_id: dict[int, tuple[list[str], Any]] = {}
     for r in roles:
-        m = _inner(runner.components.models[r])
+        m = _inner(components.models[r])
         by_id.setdefault(id(m), ([], m))[0].append(r)
     return {"/".join(rs): m for rs, m in by_id.values()}
 
@@ -147,29 +143,12 @@ def check_segmenter(seg: Any) -> None:
 # --------------------------------------------------------------------------- tracker
 
 
-def _wandb_logged_in() -> bool:
-    if os.environ.get("WANDB_API_KEY", "").strip():
-        return True
-    try:
-        rc = netrc.netrc(os.environ.get("NETRC") or None)
-    except (OSError, netrc.NetrcParseError):
-        return False
-    host = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai").split("://")[-1].split("/")[0]
-    return rc.authenticators(host) is not None
-
-
 def check_tracker(tracker: Any) -> None:
-    from tea.track import WandbTracker
-
-    tracker = getattr(tracker, "inner", tracker)  # tea.run wraps trackers in its redaction
-    if not isinstance(tracker, WandbTracker):
-        return
-    if importlib.util.find_spec("wandb") is None:
-        raise PreflightError("tracker=wandb: the wandb package is not installed (pip install wandb), or use tracker=none")
-    mode = getattr(tracker, "mode", None) or "online"  # the config resolves WANDB_MODE (conf/tracker/wandb.yaml)
-    if mode == "online" and not _wandb_logged_in():
-        raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb login`), "
-                             "or WANDB_MODE=offline / tracker.mode=offline, or tracker=none")
+    """A tracker that can check itself (``check()``: wandb importable and logged in) does so now."""
+    tracker = getattr(tracker, "inner", tracker)  # the tracker callback wraps trackers in its redaction
+    check = getattr(tracker, "check", None)
+    if callable(check):
+        check()
 
 
 # --------------------------------------------------------------------------- dataset
@@ -207,23 +186,28 @@ def _pf(cfg: Any, key: str, default: Any) -> Any:
     return default if node is None or node.get(key) is None else node.get(key)
 
 
-def run_preflight(cfg: Any, runner: Any):
-    """Check and load every component of ``runner`` (a ``tea.run.Runner``); returns the loaded dataset.
-    Raises ``PreflightError`` (one line) on the first problem; writes nothing under the run folder."""
+def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
+                  checks: Sequence[tuple[str, Callable[[], None]]] = ()):
+    """Check and load the run's components; returns the loaded dataset. ``models``: role(s) -> backend
+    (``used_models``); ``segmenter``: TEA's segmenter, or None when the agent runs no TEA; ``checks``: (name, fn)
+    of the callbacks that check something themselves (a tracker's login). Raises ``PreflightError`` (one line) on
+    the first problem; writes nothing under the run folder. The time it reports leaves out the dataset's load
+    (a synthetic split is generated then, on first use), which is reported apart."""
     t0 = time.perf_counter()
-    models = used_models(runner)
-    uses_tea = bool(getattr(runner.agent, "uses_tea", False))
     try:
         for role, m in models.items():
             check_model(role, m, cfg)
-        if uses_tea:
-            check_segmenter(runner.components.segmenter)
-        check_tracker(runner.tracker)
+        if segmenter is not None:
+            check_segmenter(segmenter)
+        for _name, check in checks:
+            check()
     except FatalError:
         raise
     except Exception as e:  # a component that cannot even be checked is a start-up failure too
         raise _fail("pre-flight", e) from None
+    t_data = time.perf_counter()
     dataset = load_dataset_checked(cfg)
+    t_data = time.perf_counter() - t_data
     for role, m in models.items():
         load = getattr(m, "load", None)
         if callable(load):
@@ -231,15 +215,15 @@ def run_preflight(cfg: Any, runner: Any):
                 load()
             except Exception as e:
                 raise _fail(f"{role} model {getattr(m, 'name', '?')}: could not load", e) from None
-    if uses_tea:
-        seg = runner.components.segmenter
-        if callable(getattr(seg, "load", None)):
-            try:
-                seg.load()
-            except Exception as e:
-                raise _fail(f"segmenter {getattr(seg, 'name', '?')}: could not load", e) from None
-    log.info("pre-flight passed in %.1f s (%d episodes, models: %s)", time.perf_counter() - t0, len(dataset.episodes),
-             ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none")
+    if segmenter is not None and callable(getattr(segmenter, "load", None)):
+        try:
+            segmenter.load()
+        except Exception as e:
+            raise _fail(f"segmenter {getattr(segmenter, 'name', '?')}: could not load", e) from None
+    log.info("pre-flight passed in %.1f s (models: %s); dataset ready in %.1f s (%d episodes)",
+             time.perf_counter() - t0 - t_data,
+             ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none", t_data,
+             len(dataset.episodes))
     return dataset
 
 

@@ -16,11 +16,16 @@ the run goes on locally.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
+import netrc
+import os
 import re
 from pathlib import Path
 from typing import Any
+
+from tea.errors import PreflightError
 
 log = logging.getLogger("tea.track")
 
@@ -121,6 +126,17 @@ def _multirun() -> bool:
         return False
 
 
+def wandb_logged_in() -> bool:
+    if os.environ.get("WANDB_API_KEY", "").strip():
+        return True
+    try:
+        rc = netrc.netrc(os.environ.get("NETRC") or None)
+    except (OSError, netrc.NetrcParseError):
+        return False
+    host = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai").split("://")[-1].split("/")[0]
+    return rc.authenticators(host) is not None
+
+
 def artifact_name(name: str) -> str:
     return "run-" + re.sub(r"[^A-Za-z0-9._-]+", "_", name)[:120]
 
@@ -140,6 +156,16 @@ class WandbTracker(NullTracker):
         self.run = None
         self.out: Path | None = None
         self._warned = False
+
+    def check(self) -> None:
+        """Pre-flight: wandb is installed and, in online mode, logged in (one line, before the first episode)."""
+        if importlib.util.find_spec("wandb") is None:
+            raise PreflightError("tracker=wandb: the wandb package is not installed (pip install wandb), or use "
+                                 "tracker=none")
+        mode = self.mode or "online"  # the config resolves WANDB_MODE (conf/tracker/wandb.yaml)
+        if mode == "online" and not wandb_logged_in():
+            raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb "
+                                 "login`), or WANDB_MODE=offline / tracker.mode=offline, or tracker=none")
 
     def _disable(self, what: str, e: BaseException) -> None:
         """One line, then the run goes on locally without wandb."""

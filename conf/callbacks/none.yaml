@@ -1,0 +1,1 @@
+# callbacks=none: no progress bar, evidence, GT metrics, tracker or figures

@@ -1,0 +1,120 @@
+"""The Hydra app: ``main`` (the task of ``python run.py`` and ``tea-run``), ``cli`` (the console script) and ``run``
+(config -> objective). Exit status: 0 done; 2 a user's mistake before any episode (one line, nothing written);
+1 no episode scored or a callback raised; 130 / 143 stopped by SIGINT / SIGTERM (finished episodes are kept and
+the summary says interrupted; rerun the same command to resume)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf
+
+from tea import secrets
+from tea.errors import FatalError, RunFailed
+from tea.runtime.context import CallbackError
+from tea.runtime.runner import Runner
+from tea.sweep import NoObjective, check_objective, objective_value
+
+log = logging.getLogger("tea")
+
+
+class JobFailed(RuntimeError):
+    """A multirun job that could not run (its one-line reason); Hydra records the job as failed."""
+
+
+class Interrupted(RuntimeError):
+    """The run was stopped (a signal, or a callback that raised): its summary is written, marked interrupted."""
+
+    def __init__(self, code: int, summary: dict):
+        self.code, self.summary = code, summary
+        super().__init__(f"interrupted (exit {code})")
+
+
+def run(cfg: DictConfig) -> float:
+    """Run the configured experiment; returns ``objective=`` (SR by default; larger is better, see tea.sweep).
+    A run that scored no episode raises ``RunFailed``, and a multirun job without an objective raises
+    ``NoObjective``: the sweeper records a failed trial, never 0.0. A stopped run raises ``Interrupted``."""
+    name = str(cfg.get("objective", "SR"))
+    try:
+        check_objective(name)
+    except ValueError as e:  # a config mistake: one line, before the first episode
+        raise FatalError(f"config error: {e}") from None
+    runner = Runner(cfg)
+    summary = runner.run()
+    if summary.get("interrupted"):  # non-zero even when some episodes were scored: the run is not complete
+        raise Interrupted(runner.exit_code, summary)
+    if not summary.get("count"):
+        n = len(summary.get("errors") or [])
+        raise RunFailed(f"no episode was scored ({n} error(s), {summary.get('missing', 0)} missing): see "
+                        f"{Path(cfg.out_dir) / 'errors.json'}")
+    try:
+        return objective_value(summary, name)
+    except NoObjective as e:
+        if _is_multirun():
+            raise
+        log.warning("objective %s: %s", name, e)
+        return float("nan")
+
+
+def _is_multirun() -> bool:
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def _drop_empty_folder(path: Path) -> None:
+    """Hydra makes the job's folder before the task runs: a run stopped before its first write leaves none (in a
+    multirun also the empty folders between it and the sweep folder: an override value with "/" nests them)."""
+    stop = Path(str(HydraConfig.get().sweep.dir)).resolve() if _is_multirun() else None
+    p = path.resolve()
+    while True:
+        try:
+            p.rmdir()  # only succeeds when empty
+        except OSError:
+            return
+        p = p.parent
+        if stop is None or p == stop or stop not in p.parents:
+            return
+
+
+def main(cfg: DictConfig) -> float:
+    secrets.install()  # idempotent (run.py did it before Hydra parsed the command line)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    out = Path(str(cfg.get("out_dir"))) if OmegaConf.select(cfg, "out_dir", throw_on_resolution_failure=False) else None
+    try:
+        return run(cfg)
+    except FatalError as e:
+        if out is not None:
+            _drop_empty_folder(out)
+        msg = secrets.scrub(f"tea: {e}")
+        if _is_multirun():
+            log.error("job failed: %s", msg)
+            raise JobFailed(msg) from None  # the job is marked failed; the other jobs still run
+        print(msg, file=sys.stderr)
+        raise SystemExit(2) from None
+    except Interrupted as e:
+        raise SystemExit(e.code) from None  # a sweep stops too: stop means stop
+    except CallbackError as e:
+        print(secrets.scrub(f"tea: {e}; finished episodes are kept"), file=sys.stderr)
+        raise SystemExit(1) from None
+    except KeyboardInterrupt:  # Ctrl-C before the episodes started (pre-flight, a split being generated)
+        if out is not None:
+            _drop_empty_folder(out)
+        print("tea: interrupted before the first episode", file=sys.stderr)
+        raise SystemExit(130) from None
+
+
+def config_path() -> str:
+    """The source tree's conf/ when running from a checkout (an editable install), else the copy shipped in the
+    wheel as the package tea.conf."""
+    src = Path(__file__).resolve().parent.parent.parent / "conf"
+    return str(src) if (src / "config.yaml").is_file() else "pkg://tea.conf"
+
+
+def cli() -> None:
+    """Console script ``tea-run``: the same Hydra app as ``python run.py``."""
+    secrets.install()
+    hydra.main(version_base="1.3", config_path=config_path(), config_name="config")(main)()
