@@ -6,6 +6,7 @@ the summary says interrupted; rerun the same command to resume)."""
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -30,8 +31,8 @@ class JobFailed(RuntimeError):
 class Interrupted(RuntimeError):
     """The run was stopped (a signal, or a callback that raised): its summary is written, marked interrupted."""
 
-    def __init__(self, code: int, summary: dict):
-        self.code, self.summary = code, summary
+    def __init__(self, code: int, summary: dict, abandoned: bool = False):
+        self.code, self.summary, self.abandoned = code, summary, abandoned
         super().__init__(f"interrupted (exit {code})")
 
 
@@ -47,7 +48,7 @@ def run(cfg: DictConfig) -> float:
     runner = Runner(cfg)
     summary = runner.run()
     if summary.get("interrupted"):  # non-zero even when some episodes were scored: the run is not complete
-        raise Interrupted(runner.exit_code, summary)
+        raise Interrupted(runner.exit_code, summary, runner.abandoned)
     if not summary.get("count"):
         n = len(summary.get("errors") or [])
         raise RunFailed(f"no episode was scored ({n} error(s), {summary.get('missing', 0)} missing): see "
@@ -96,6 +97,11 @@ def main(cfg: DictConfig) -> float:
         print(msg, file=sys.stderr)
         raise SystemExit(2) from None
     except Interrupted as e:
+        if e.abandoned:  # a thread stuck in a request (a library's pool thread too) must not hold the exit
+            sys.stdout.flush()
+            sys.stderr.flush()
+            logging.shutdown()
+            os._exit(e.code)
         raise SystemExit(e.code) from None  # a sweep stops too: stop means stop
     except CallbackError as e:
         print(secrets.scrub(f"tea: {e}; finished episodes are kept"), file=sys.stderr)

@@ -11,7 +11,7 @@ from typing import Any
 import tea
 
 # the libraries whose versions can change a result or a file (read from metadata: nothing heavy is imported)
-LIBRARIES = ("numpy", "opencv-python", "opencv-python-headless", "opencv-contrib-python", "pillow", "omegaconf",
+LIBRARIES = ("numpy", "opencv-python", "opencv-python-headless", "opencv-contrib-python", "opencv-contrib-python-headless", "pillow", "omegaconf",
              "hydra-core", "openai", "httpx", "torch", "transformers", "sam2", "wandb", "scikit-image", "tqdm")
 
 

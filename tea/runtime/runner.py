@@ -96,6 +96,7 @@ class Runner:
         self.writer = Writer(0)  # replaced by run(): each run has its own writer threads
         self.signals = StopSignals(self.stop, self.cancel_requests)
         self.callback_error: CallbackError | None = None
+        self.abandoned = False  # a stop left episodes stuck in a request (their daemon threads must not hold the exit)
 
     # ------------------------------------------------------------------ what the run is
     def model_names(self) -> dict[str, str]:
@@ -186,8 +187,8 @@ class Runner:
                  len(ctx.episodes) - len(ctx.todo), len(ctx.todo), self.out)
         with self.signals:
             self.callbacks.call("on_run_start", ctx)
-            abandoned = self._episodes(ctx)
-        self.writer.close(wait=not abandoned)
+            self.abandoned = self._episodes(ctx)
+        self.writer.close(wait=not self.abandoned)
         self.folder.close()  # no episode is renamed in after this; this process's temp folders go
         ctx.interrupted = self.stop.is_set()
         ctx.summary, scored = self.summarise(dataset, ctx.interrupted)
