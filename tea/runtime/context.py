@@ -74,6 +74,7 @@ class EpisodeContext:
     folder: Path                  # the temporary episode folder (renamed to out/<episode_id>/ when complete)
     frames: Any                   # the frame source: .image(tick), .gt_traversability(tick, robot); closed loop .sim
     steps: int = 0                # agent steps so far
+    phase: str = "steps"          # steps -> writing (its last step is done: its files are being written)
     run: Any = None               # tea.loop.EpisodeRun (records, subtasks, plan state), set before on_episode_end
     result: dict | None = None    # the episode's row (evaluate.json + calls, steps, wall_s, ...), None: not finished
     error: str | None = None      # why it did not finish (None when it did)

@@ -29,12 +29,14 @@ def frame_source(episode, sim_cfg=None):
 
 
 def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: RunFolder, callbacks: CallbackList,
-            writer: Writer, sim_cfg=None) -> dict:
+            writer: Writer, sim_cfg=None, live: dict | None = None) -> dict:
     """Run and write one episode; returns its row. A step's masks and images are dropped once its callbacks have
     had them, so memory stays flat however long the episode."""
     frames = frame_source(episode, sim_cfg)  # closed loop: a broken world fails here, before any folder exists
     ep = EpisodeContext(episode, index, folder.temp(episode.episode_id), frames, _submit=writer.submit)
     stop, committed, ended = run.stop, False, False
+    live = {} if live is None else live  # the runner's view of running episodes (a stop waits for those writing)
+    live[episode.episode_id] = ep
 
     def on_step(loop_run, rec):
         if stop.is_set():
@@ -47,6 +49,7 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
         callbacks.call("on_episode_start", run, ep, episode=ep)
         with EPISODES.track():  # local models' batching schedulers count the episodes in flight
             ep.run = loop = run_episode(agent, episode, protocol, run.mode, on_step=on_step, frames=frames)
+        ep.phase = "writing"
         Writer.join(ep.jobs)  # the steps' jobs (evidence, GT counts) are done before the episode is summed up
         folder.write_run_files(ep.folder, loop)
         n_sub = len(loop.subtasks) if loop.subtasks else None
@@ -77,3 +80,4 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
         Writer.settle(ep.jobs)  # an episode that stopped early: its jobs finish before its folder goes
         if not committed:
             folder.drop(ep.folder)
+        live.pop(episode.episode_id, None)

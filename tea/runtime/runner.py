@@ -41,6 +41,7 @@ RUN_LOG = "run.log"
 _LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
 DEFAULT_GRACE_S = 3.0  # after a stop, how long episodes that are being written may take before they are abandoned
+STEP_GRACE_S = 0.5  # ... and episodes still stepping (a cancelled request returns; one stuck in a request never does)
 
 
 def build_callbacks(cfg: DictConfig) -> dict[str, Any]:
@@ -202,10 +203,10 @@ class Runner:
 
     def _episodes(self, ctx: RunContext) -> bool:
         """Run ``ctx.todo`` on ``workers`` daemon threads (the main thread stays free for signals). After a stop,
-        episodes still running get ``stop_grace_s`` to finish; those still stuck (a stalled request) are abandoned
-        (their threads are daemons: they never hold the exit). Returns whether any was abandoned."""
+        episodes being written get ``stop_grace_s`` to finish, those still stepping ``STEP_GRACE_S``; then the
+        rest (stuck in a request) are abandoned: daemon threads never hold the exit. Returns whether any was."""
         queue, take = list(ctx.todo), threading.Lock()
-        self._ctx, self._order = ctx, {}
+        self._ctx, self._order, self._live = ctx, {}, {}
         counter = iter(range(len(queue)))
 
         def worker():
@@ -221,22 +222,23 @@ class Runner:
         for t in threads:
             t.start()
         grace = float(self.cfg.get("stop_grace_s", DEFAULT_GRACE_S))
-        deadline = None
+        since = None
         while any(t.is_alive() for t in threads):
             for t in threads:
                 t.join(0.1)
             if self.stop.is_set():
-                deadline = deadline or time.monotonic() + grace
-                if time.monotonic() > deadline:
-                    log.warning("%d episode(s) still waiting on a request after %.0f s: abandoned (not written)",
-                                sum(t.is_alive() for t in threads), grace)
+                since = since or time.monotonic()
+                writing = any(ep.phase == "writing" for ep in list(self._live.values()))
+                if time.monotonic() - since > (grace if writing else min(grace, STEP_GRACE_S)):
+                    log.warning("%d episode(s) still running %.1f s after the stop: abandoned (not written)",
+                                sum(t.is_alive() for t in threads), time.monotonic() - since)
                     return True
         return False
 
     def run_one(self, episode) -> dict[str, Any]:
         return episode_mod.execute(episode, self._order.get(episode.episode_id, 0), agent=self.agent,
                                    protocol=self.protocol, run=self._ctx, folder=self.folder, callbacks=self.callbacks,
-                                   writer=self.writer, sim_cfg=self.sim_cfg)
+                                   writer=self.writer, sim_cfg=self.sim_cfg, live=self._live)
 
     def _one(self, ep, index: int) -> None:
         self._order[ep.episode_id] = index
