@@ -119,3 +119,34 @@ def test_command_line_exits_nonzero_with_one_line_and_no_folder(tmp_path):
     assert "Traceback" not in p.stdout + p.stderr
     # Hydra makes results/<name>/ before the task runs; a run stopped at start-up takes it away again
     assert not (tmp_path / "results").exists() or not any((tmp_path / "results").iterdir())
+
+
+def test_preflight_takes_the_components_and_times_the_dataset_apart(tmp_path, data, caplog, monkeypatch):
+    """``run_preflight`` gets what it checks (models, segmenter, callbacks' checks), not the runner; its time leaves
+    out the dataset's load (a synthetic split is generated then), reported apart."""
+    import logging
+    import re
+
+    from tea import preflight
+
+    cfg = compose_cfg(f"out_dir={tmp_path / 'o'}", "dataset=a2a", f"dataset.root={data}", "experiment=fixed")
+    orig = preflight.load_dataset_checked
+
+    def slow(c):
+        time.sleep(1.0)
+        return orig(c)
+
+    monkeypatch.setattr(preflight, "load_dataset_checked", slow)
+    checked = []
+    with caplog.at_level(logging.INFO, logger="tea.preflight"):
+        ds = preflight.run_preflight(cfg, {}, None, [("probe", lambda: checked.append(1))])
+    assert checked == [1] and [e.episode_id for e in ds.episodes] == ["farm_1"]
+    line = next(r.getMessage() for r in caplog.records if "pre-flight passed" in r.getMessage())
+    m = re.search(r"passed in ([\d.]+) s .*dataset ready in ([\d.]+) s", line)
+    assert float(m.group(1)) < 0.9 and float(m.group(2)) >= 1.0, line
+
+    def refuse():
+        raise PreflightError("probe: not ready")
+
+    with pytest.raises(PreflightError, match="probe: not ready"):
+        preflight.run_preflight(cfg, {}, None, [("probe", refuse)])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import logging
 import os
 import shutil
 import sys
@@ -115,6 +116,28 @@ def hydra_choices() -> dict[str, Any]:
     if not HydraConfig.initialized():
         return {}
     return {k: v for k, v in HydraConfig.get().runtime.choices.items() if not k.startswith("hydra")}
+
+
+class RunLog:
+    """``run.log``: the run's INFO lines (whoever embeds the run and whatever its logging levels), from the lock to
+    the last line (the final metrics and the wall time)."""
+
+    FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"
+
+    def __init__(self, path: Path):
+        self.handler = logging.FileHandler(path, encoding="utf-8")
+        self.handler.setFormatter(logging.Formatter(self.FORMAT))
+        self.handler.setLevel(logging.INFO)
+        logging.getLogger().addHandler(self.handler)
+        self.tea = logging.getLogger("tea")
+        self.level = self.tea.level
+        if self.tea.getEffectiveLevel() > logging.INFO:  # e.g. under pytest (root at WARNING)
+            self.tea.setLevel(logging.INFO)
+
+    def close(self) -> None:
+        self.tea.setLevel(self.level)
+        logging.getLogger().removeHandler(self.handler)
+        self.handler.close()
 
 
 class RunFolder:

@@ -28,7 +28,7 @@ from tea.preflight import load_dataset_checked, one_line, run_preflight, used_mo
 from tea.runtime import episode as episode_mod
 from tea.runtime.console import final_line, print_summary
 from tea.runtime.context import CallbackError, CallbackList, RunContext
-from tea.runtime.run_folder import Abandoned, RunFolder
+from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
 from tea.runtime.signals import StopSignals
 from tea.runtime.writers import Writer
 from tea.sim.oracle import closed_loop_agent
@@ -38,7 +38,6 @@ from tea.vlm.base import InfrastructureError
 
 log = logging.getLogger("tea")
 RUN_LOG = "run.log"
-_LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"
 STAND_IN = "heuristic"  # model names starting so are the rule-based stand-in: results are labelled as such
 DEFAULT_GRACE_S = 3.0  # after a stop, how long episodes that are being written may take before they are abandoned
 STEP_GRACE_S = 0.5  # ... and episodes still stepping (a cancelled request returns; one stuck in a request never does)
@@ -144,7 +143,7 @@ class Runner:
             self.folder.prepare(self.cfg, {"agent": self.agent.name, "models": self.model_names(),
                                            "stand_in": self.is_stand_in(), "protocol": self.protocol.name,
                                            "shard": None if self.shard is None else f"{self.shard[0]}/{self.shard[1]}"})
-            handler = self._open_log()
+            run_log = RunLog(self.out / RUN_LOG)
             # Everything loaded so far (configs, models, libraries: most of the process's objects) lives for the
             # whole run: frozen, the collector's full passes stop re-scanning it between steps (~2-3 % of CPU).
             gc.freeze()
@@ -156,8 +155,7 @@ class Runner:
                 raise
             finally:
                 gc.unfreeze()
-                logging.getLogger().removeHandler(handler)
-                handler.close()
+                run_log.close()
         finally:
             self.folder.close()
             self.folder.release()
@@ -169,13 +167,6 @@ class Runner:
         return RunContext(cfg=self.cfg, out=self.out, name=str(self.cfg.name), mode=str(self.cfg.mode),
                           protocol=self.protocol.name, agent=self.agent.name, tea=self.tea_cfg,
                           episodes=list(dataset.episodes), todo=todo, stop=self.stop)
-
-    def _open_log(self) -> logging.Handler:
-        h = logging.FileHandler(self.out / RUN_LOG, encoding="utf-8")
-        h.setFormatter(logging.Formatter(_LOG_FORMAT))
-        h.setLevel(logging.INFO)
-        logging.getLogger().addHandler(h)
-        return h
 
     def _run(self, dataset, ctx: RunContext, t0: float) -> dict[str, Any]:
         self.errors: list[dict[str, Any]] = []
