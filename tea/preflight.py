@@ -18,8 +18,14 @@ import logging
 import time
 from typing import Any, Callable, Sequence
 
+from tea.agent import AgriVLNAgent
+from tea.build import load_dataset
+from tea.data.a2a import EpisodeError
 from tea.errors import FatalError, PreflightError
 from tea.secrets import scrub
+from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
+from tea.vlm.hf import HFChatModel, MissingWeightsError
+from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +58,6 @@ def _inner(model: Any) -> Any:
 def used_models(agent: Any, components: Any) -> dict[str, Any]:
     """"planner/decider/..." -> backend (unwrapped from the reply cache): the roles ``agent`` really uses, one entry
     per model instance (``components.models``: built here when the agent uses any)."""
-    from tea.agent import AgriVLNAgent
-
     if not isinstance(agent, AgriVLNAgent):
         return {}
     roles = ["planner", "decider"] + (["classifier"] if agent.uses_tea else [])
@@ -113,9 +117,6 @@ def probe_server(model: Any, timeout_s: float) -> None:
 
 def check_model(role: str, model: Any, cfg: Any) -> None:
     """Cheap checks of one backend (no weights loaded yet)."""
-    from tea.vlm.hf import HFChatModel, MissingWeightsError
-    from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel
-
     if isinstance(model, OpenAIChatModel):
         try:
             model._read_key()
@@ -131,8 +132,6 @@ def check_model(role: str, model: Any, cfg: Any) -> None:
 
 
 def check_segmenter(seg: Any) -> None:
-    from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
-
     if isinstance(seg, Sam2Segmenter) and not seg.allow_download:
         try:
             resolve_sam2_weights(seg.model, seg.checkpoints_dir)
@@ -156,9 +155,6 @@ def check_tracker(tracker: Any) -> None:
 
 def load_dataset_checked(cfg: Any):
     """The run's dataset; a missing or empty root, or one without a single usable episode, is a PreflightError."""
-    from tea.build import load_dataset
-    from tea.data.a2a import EpisodeError
-
     try:
         ds = load_dataset(cfg)
     except EpisodeError as e:

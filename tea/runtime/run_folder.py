@@ -17,6 +17,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from tea import __version__, decide, plan, prompts, results, secrets, tea_module
@@ -111,8 +112,6 @@ def step_json(rec) -> dict[str, Any]:
 
 def hydra_choices() -> dict[str, Any]:
     """The config group options of this run (experiment, vlm, ...), when run as a Hydra app."""
-    from hydra.core.hydra_config import HydraConfig
-
     if not HydraConfig.initialized():
         return {}
     return {k: v for k, v in HydraConfig.get().runtime.choices.items() if not k.startswith("hydra")}
