@@ -106,10 +106,10 @@ def main(cfg: DictConfig) -> float:
     except CallbackError as e:
         print(secrets.scrub(f"tea: {e}; finished episodes are kept"), file=sys.stderr)
         raise SystemExit(1) from None
-    except KeyboardInterrupt:  # Ctrl-C before the episodes started (pre-flight, a split being generated)
+    except KeyboardInterrupt:  # Ctrl-C outside the episodes (pre-flight, a split being generated)
         if out is not None:
             _drop_empty_folder(out)
-        print("tea: interrupted before the first episode", file=sys.stderr)
+        print("tea: interrupted", file=sys.stderr)
         raise SystemExit(130) from None
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+log = logging.getLogger("tea")
 HOOKS = ("on_run_start", "on_episode_start", "on_step", "on_episode_end", "on_run_end", "on_exception")
 
 
@@ -130,7 +131,7 @@ class CallbackList:
             try:
                 fn(run, exc)
             except Exception as e:
-                logging.getLogger("tea").warning("callback %r failed in on_exception: %s: %s", name, type(e).__name__, e)
+                log.warning("callback %r failed in on_exception: %s: %s", name, type(e).__name__, e)
 
     def preflight_checks(self) -> list[tuple[str, Callable[[], None]]]:
         return [(n, c.preflight) for n, c in self.items if callable(getattr(c, "preflight", None))]

@@ -82,7 +82,8 @@ class Runner:
             self.tea_cfg = tea_config(cfg) if getattr(self.agent, "uses_tea", False) else None
             if self.closed_loop:
                 try:
-                    self.sim_cfg = SimConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None)
+                    sim = OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None
+                    self.sim_cfg = SimConfig.from_dict(sim)
                 except ValueError as e:
                     raise FatalError(f"config error: sim: {e}") from None
                 self.agent = closed_loop_agent(self.agent)
@@ -177,17 +178,17 @@ class Runner:
         self.writer = Writer(int(self.cfg.get("writer_threads", 2)))
         log.info("%d episodes: %d finished before, %d to run -> %s", len(ctx.episodes),
                  len(ctx.episodes) - len(ctx.todo), len(ctx.todo), self.out)
-        with self.signals:
+        with self.signals:  # until the summary is written: a first signal then only marks the run interrupted
             self.callbacks.call("on_run_start", ctx)
             self.abandoned = self._episodes(ctx)
-        self.writer.close(wait=not self.abandoned)
-        self.folder.close()  # no episode is renamed in after this; this process's temp folders go
-        ctx.interrupted = self.stop.is_set()
-        ctx.summary, scored = self.summarise(dataset, ctx.interrupted)
-        ctx.wall_s = time.perf_counter() - t0
-        self.callbacks.call("on_run_end", ctx)
-        print_summary(ctx.summary, scored, self.out)
-        log.info("%s", final_line(ctx.summary, ctx.wall_s))
+            self.writer.close(wait=not self.abandoned)
+            self.folder.close()  # no episode is renamed in after this; this process's temp folders go
+            ctx.interrupted = self.stop.is_set()
+            ctx.summary, scored = self.summarise(dataset, ctx.interrupted)
+            ctx.wall_s = time.perf_counter() - t0
+            self.callbacks.call("on_run_end", ctx)
+            print_summary(ctx.summary, scored, self.out)
+            log.info("%s", final_line(ctx.summary, ctx.wall_s))
         if self.callback_error is not None:
             raise self.callback_error
         return ctx.summary

@@ -88,3 +88,10 @@ def test_a_callback_that_does_not_build_is_a_preflight_error(synth_split, tmp_pa
 
     with pytest.raises(PreflightError, match="could not build callback 'nope'"):
         Runner(compose_run_cfg(synth_split, tmp_path / "n", "+callbacks.nope._target_=tests.callbacks.probe.Nope"))
+
+
+def test_the_opt_in_case_study_figure(synth_split, tmp_path):
+    out = tmp_path / "case"
+    Runner(compose_run_cfg(synth_split, out, "segmenter=zone", "evidence.save=tea", "evidence.max_per_episode=2",
+                           "callbacks=[default,case_study]", "callbacks.case_study.alarm_only=false")).run()
+    assert (out / "case_study.png").stat().st_size > 10_000
