@@ -32,8 +32,9 @@ class StopSignals:
             return
         self.signum = signum
         self.stop.set()
-        log.warning("%s: stopping: no new requests, in-flight ones cancelled; finished episodes are kept (rerun the "
-                    "same command to resume; %s again exits at once)", why or signal.Signals(signum).name,
+        log.warning("%s: stopping: no new requests or retries, in-flight ones cancelled where the backend can; finished "
+                    "episodes are kept (rerun the same command to resume; %s again exits at once)",
+                    why or signal.Signals(signum).name,
                     "Ctrl-C" if signum == signal.SIGINT else "the signal")
         self.on_stop()
 

@@ -140,3 +140,16 @@ def test_a_second_ctrl_c_exits_at_once_without_a_traceback(tmp_path, tiny):
     code, took, err = stop(p, signal.SIGINT)
     assert code == 130 and took < 5, (code, took, err)
     assert "Traceback" not in err and "SIGINT again: exiting now" in err
+
+
+def test_a_stop_cancels_every_backend_that_can(tmp_path, tiny):
+    from tea.run import Runner
+    from tests.conftest import compose_run_cfg
+
+    r = Runner(compose_run_cfg(tiny, tmp_path / "c", "experiment=agrivln", "vlm=scripted", "vlm.replies=[x]"))
+    calls = []
+    for m in r.components.models.values():  # one instance serves every role ("same")
+        inner = getattr(m, "inner", m)
+        inner.cancel = lambda inner=inner: calls.append(id(inner))
+    r.signals.request(signal.SIGTERM)
+    assert r.stop.is_set() and r.exit_code == 143 and len(calls) == len(set(calls)) == 1
