@@ -272,15 +272,15 @@ class Runner:
         models = self.components.__dict__.get("models") or {}  # never built: nothing to cancel
         seen: set[int] = set()
         for m in models.values():
-            for obj in (m, getattr(m, "inner", None)):
-                cancel = getattr(obj, "cancel", None)
-                if obj is None or id(obj) in seen or not callable(cancel):
-                    continue
-                seen.add(id(obj))
-                try:
-                    cancel()
-                except Exception as e:  # stopping goes on whatever one backend does
-                    log.warning("%s: cancel() failed: %s: %s", getattr(obj, "name", "?"), type(e).__name__, e)
+            obj = getattr(m, "inner", m)  # the backend under its reply cache: the one with connections
+            cancel = getattr(obj, "cancel", None)
+            if id(obj) in seen or not callable(cancel):
+                continue
+            seen.add(id(obj))
+            try:
+                cancel()
+            except Exception as e:  # stopping goes on whatever one backend does
+                log.warning("%s: cancel() failed: %s: %s", getattr(obj, "name", "?"), type(e).__name__, e)
 
     def summarise(self, dataset, interrupted: bool):
         summary, scored = results.run_summary(self.out, dataset.episodes, self.protocol,
