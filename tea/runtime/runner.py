@@ -135,8 +135,8 @@ class Runner:
 
     # ------------------------------------------------------------------ -> lock -> episodes -> summary
     def run(self) -> dict[str, Any]:
+        t0 = time.perf_counter()  # the wall time in run.log counts the pre-flight too
         dataset = self.preflight()  # FatalError: nothing written yet
-        t0 = time.perf_counter()
         self.folder = RunFolder(self.out)
         self.stop.clear()
         self.callback_error, self.signals.signum = None, None
