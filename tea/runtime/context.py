@@ -1,19 +1,23 @@
-"""The hook protocol of a run and the objects its callbacks receive (Lightning-style; docs/architecture.md).
+"""The hook protocol of a run and the objects its callbacks receive (Lightning-style; the built-ins: tea.callbacks).
 
 A callback is any object with some of these methods (``tea.callbacks.base.Callback`` has them all as no-ops)::
 
     on_run_start(run: RunContext)                               main thread, after the run folder is locked
     on_episode_start(run, episode: EpisodeContext)              the episode's worker thread, before its first step
     on_step(run, episode, step: StepRecord)                     the worker thread, after each agent step
-    on_episode_end(run, episode)                                the worker thread, once per started episode
+    on_episode_end(run, episode)                                the worker thread, once per started episode,
+                                                                finished or not (episode.finished / .error); its
+                                                                files are in episode.folder, not yet renamed
     on_run_end(run)                                             main thread, after summary.json (run.summary)
-    on_exception(run, exc)                                      main thread, when the run fails or is stopped by one
+    on_exception(run, exc)                                      main thread, when the run raises (CallbackError too)
     preflight()                                                 during pre-flight: raise PreflightError to refuse
 
 ``StepRecord`` is ``tea.types.StepRecord`` (tick, time, action, decision, rethink, alarm, S+ / S-, thoughts,
 states, timings, ``tea_result``). ``step.tea_result`` (masks, overlays, the map) is released as soon as every
 ``on_step`` returned: a callback that needs it later hands ``copy.copy(step)`` to ``episode.submit``. With
 ``workers > 1`` the episode hooks of different episodes run concurrently: a callback guards its shared state.
+
+An episode whose frame source cannot be built (closed loop: a broken world) gets no hooks; it is in errors.json.
 
 A hook that raises stops the run: its name and hook are reported (``CallbackError``), the episode it was working
 on is not written, finished episodes stay as they are, the summary is written and the process exits 1. Jobs given
