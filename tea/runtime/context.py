@@ -113,7 +113,7 @@ class CallbackList:
     def __init__(self, callbacks: dict[str, Any]):
         self.items = [(n, c) for n, c in callbacks.items() if c is not None]
         # only callbacks that define a hook are called for it: on_step runs ~1000 times per episode
-        self._by_hook = {h: [(n, getattr(c, h)) for n, c in self.items if callable(getattr(c, h, None))] for h in HOOKS}
+        self._by_hook = {h: [(n, getattr(c, h)) for n, c in self.items if _defines(c, h)] for h in HOOKS}
 
     def names(self) -> list[str]:
         return [n for n, _ in self.items]
@@ -138,4 +138,10 @@ class CallbackList:
                 log.warning("callback %r failed in on_exception: %s: %s", name, type(e).__name__, e)
 
     def preflight_checks(self) -> list[tuple[str, Callable[[], None]]]:
-        return [(n, c.preflight) for n, c in self.items if callable(getattr(c, "preflight", None))]
+        return [(n, c.preflight) for n, c in self.items if _defines(c, "preflight")]
+
+
+def _defines(callback: Any, hook: str) -> bool:
+    """The callback has the hook and it is not the no-op of ``tea.callbacks.base.Callback``."""
+    fn = getattr(callback, hook, None)
+    return callable(fn) and not getattr(fn, "__tea_noop__", False)
