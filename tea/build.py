@@ -8,6 +8,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from tea.data.frames import DEFAULT_MAX_FRAME_PIXELS
 from tea.vlm.base import GenerationConfig
 
 
@@ -122,5 +123,6 @@ def load_dataset(cfg: DictConfig):
     d = cfg.dataset
     root = dataset_root(cfg)
     ds = _load(root, scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
-               ground_file=d.get("ground_file"), on_error="skip")
+               ground_file=d.get("ground_file"), on_error="skip",
+               max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS))
     return select_shard(ds, None if spec is None else f"{spec[0]}/{spec[1]}")

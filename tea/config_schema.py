@@ -227,7 +227,7 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "planner": {"max_attempts": ONE_UP},
         "decider": {"max_attempts": ONE_UP, "fallback_action": Choice(*AGENT_ACTIONS) | None,
                     "premature_stop": Choice("reask", "allow")},
-        "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP},
+        "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP, "max_frame_pixels": ONE_UP},
         "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
                 "time_limit_factor": POS, "success_distance": POS, "early_stop_lookahead": NONNEG,
                 "spl_reference": Choice(*SPL_REFERENCES)},

@@ -10,3 +10,4 @@ scenes: null
 ids: null
 limit: null
 ground_file: null
+max_frame_pixels: 16000000   # a larger frame is a data error of its episode, read from its header, never decoded

@@ -457,6 +457,7 @@ def load_dataset(
     ground_file: Path | str | None = None,
     on_error: str = "skip",
     check_frames: bool = False,
+    max_frame_pixels: int = DEFAULT_MAX_FRAME_PIXELS,
 ) -> Dataset:
     """Load the episodes under ``root``, sorted by scene (SPEC order) then n.
 
@@ -467,6 +468,7 @@ def load_dataset(
     """
     if on_error not in ("skip", "raise"):
         raise ValueError(f"on_error must be 'skip' or 'raise', got {on_error!r}")
+    set_max_frame_pixels(max_frame_pixels)  # process-wide: frames are read later, by the episodes
     root = Path(root)
     if not root.is_dir():
         raise EpisodeError(root, "dataset root is not a folder" if root.exists() else "dataset root does not exist")
