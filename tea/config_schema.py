@@ -400,7 +400,8 @@ def root_model() -> type[BaseModel]:
         "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
         "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
         "shard": (Union[Annotated[S, AfterValidator(_check_shard), Allowed("'i/n' with 0 <= i < n")], None], None),
-        "resume": (B, None), "progress": (B, None),
+        "resume": (B, None), "progress": (B, None), "stop_grace_s": (_constrain(F, NONNEG), None),
+        "callbacks": (Union[dict[str, Union[dict[str, Any], None]], None], None),  # each a _target_ node (below)
     }
     top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by target_model
     return _model("config", top)
@@ -505,7 +506,15 @@ def known_keys(plain: Mapping[str, Any]) -> list[str]:
 def _target_nodes(plain: Mapping[str, Any]) -> list[tuple[str, dict]]:
     nodes = [(g, plain.get(g)) for g in TARGET_GROUPS]
     nodes.append(("dataset.root", _at(plain, ["dataset", "root"])))
-    return [(k, n) for k, n in nodes if isinstance(n, dict) and "_target_" in n]
+    callbacks = plain.get("callbacks")
+    if isinstance(callbacks, dict):
+        nodes += [(f"callbacks.{name}", node) for name, node in callbacks.items()]
+    out = [(k, n) for k, n in nodes if isinstance(n, dict) and "_target_" in n]
+    for key, node in list(out):  # a node a target takes as a parameter (callbacks.tracker.tracker) is checked too,
+        for k, v in node.items():  # unless it is a copy of a node checked already (an interpolated group)
+            if isinstance(v, dict) and "_target_" in v and not any(v == n for _, n in out):
+                out.append((f"{key}.{k}", v))
+    return out
 
 
 def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
@@ -523,6 +532,11 @@ def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
         if tm is None:
             continue
         out += _errors(tm, {k: v for k, v in node.items() if k not in _HYDRA_KEYS}, key + ".", known)
+        for flag in ("_recursive_", "_partial_"):  # Hydra's own instantiation flags
+            if flag in node and not isinstance(node[flag], bool):
+                out.append(ConfigError(f"{key}.{flag}", node[flag], "true or false"))
+        if "_convert_" in node and node["_convert_"] not in ("none", "partial", "object", "all"):
+            out.append(ConfigError(f"{key}._convert_", node["_convert_"], "one of 'none', 'partial', 'object', 'all'"))
     out += _cross_checks(plain)
     return out
 

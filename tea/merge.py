@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from tea.shard import parse_shard
+from tea.shard import error_episode, parse_shard
 
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
@@ -150,7 +150,8 @@ def merge_runs(
 
     errors: list[dict[str, Any]] = []
     for e in dataset.errors:  # broken episodes, reported once, in dataset order, as the unsharded run does
-        errors.append({"episode": Path(e.path).name, "path": str(e.path), "reason": e.reason, "kind": "data"})
+        errors.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
+                       "kind": "data"})
     interrupted = False
     for d in dirs:
         if (d / ERRORS_JSON).is_file():

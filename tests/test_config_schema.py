@@ -281,7 +281,7 @@ def test_runner_refuses_before_building_anything(tmp_path, monkeypatch):
 
 
 def test_resuming_with_only_the_transport_changed_is_accepted(tmp_path):
-    from tea.run import Runner, config_hash, plain_config
+    from tea.runtime.run_folder import RunFolder, config_hash, plain_config
 
     a = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "vlm.transport=http")
     b = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "vlm.transport=sdk")
@@ -289,11 +289,12 @@ def test_resuming_with_only_the_transport_changed_is_accepted(tmp_path):
     other = compose_cfg("vlm=vllm", "vlm.original_bytes=false")  # what the model receives: not neutral
     assert config_hash(plain_config(a)) != config_hash(plain_config(other))
     for cfg in (a, b):  # b: FatalError "holds a run of a different config" before (transport was not neutral)
-        r = Runner(cfg)
+        folder = RunFolder(tmp_path / "run")
         try:
-            r.prepare()
+            folder.prepare(cfg, {})
         finally:
-            r.run_lock.release()
+            folder.close()
+            folder.release()
 
 
 @pytest.mark.parametrize("argv, line", [

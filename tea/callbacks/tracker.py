@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Mapping
 from typing import Any
+
+from hydra.utils import instantiate
 
 from tea import secrets
 from tea.callbacks.base import Callback
@@ -43,9 +46,11 @@ class RedactingTracker:
 
 
 class TrackerCallback(Callback):
-    """``tracker``: the tracker object (conf/callbacks/tracker.yaml passes the ``tracker:`` group's node)."""
+    """``tracker``: the ``tracker:`` group's node (conf/callbacks/tracker.yaml), built here, or a tracker object."""
 
-    def __init__(self, tracker):
+    def __init__(self, tracker: Mapping[str, Any]):
+        if isinstance(tracker, Mapping):
+            tracker = instantiate(tracker)
         self.tracker = RedactingTracker(tracker)
         self._lock = threading.Lock()
 
