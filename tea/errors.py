@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from pathlib import Path
 
 
 class FatalError(RuntimeError):
@@ -59,3 +60,14 @@ def require_extra(what: str, extra: str, *modules: str) -> None:
     if missing:
         raise MissingExtra(f"{what} needs {', '.join(missing)}, not installed: pip install -e \".[{extra}]\" "
                            f"(from a checkout; or pip install \"tea-agrivln[{extra}]\")")
+
+
+class EpisodeError(ValueError):
+    """A broken episode (or data file): ``path`` is the offending file or folder, ``reason`` says why, ``episode``
+    the id of the episode it belongs to (its folder name; None for a file of the whole dataset)."""
+
+    def __init__(self, path: Path | str, reason: str, episode: str | None = None) -> None:
+        self.path = Path(path)
+        self.reason = reason
+        self.episode = episode
+        super().__init__(f"{self.path}: {reason}")

@@ -14,16 +14,16 @@ All comparisons run on integer ticks (t = 0.2 k s) and integer milliseconds, nev
 0.6 s or 12.4 s never miss because of rounding. ``OnlineVerdict`` runs the same scan incrementally so the
 agent loop can stop calling models as soon as the verdict can no longer change.
 
-Rescore a run folder: ``python -m tea.evaluate DATA_ROOT RUN_DIR [--protocol a2a]`` (also ``tea-eval``).
+Rescore a run folder: ``tea-eval DATA_ROOT RUN_DIR [--protocol a2a]`` (``tea.evaluate_cli``).
 """
 
 from __future__ import annotations
 
-import sys
-from dataclasses import asdict, dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Mapping, Sequence
 
 from tea.types import (
+    EpisodeResult,
     GROUND_CATEGORIES,
     SCENES,
     STEP_MS,
@@ -42,9 +42,6 @@ FORWARD = Action.FORWARD.value
 VERDICT_TYPES: tuple[str, ...] = ("valid_stop", "deviation", "no_stop")
 WINDOW_RULES: tuple[str, ...] = ("fraction", "all_wrong")
 BREAKDOWNS: tuple[str, ...] = ("subtasks", "scene", "ground")
-EVALUATE_KEYS: tuple[str, ...] = (
-    "episode_id", "SR", "NE", "ISR", "stop_t", "type", "path_length", "label_stop_time",
-)
 
 # --------------------------------------------------------------------------- protocols
 
@@ -298,56 +295,6 @@ def isr(
 
 
 # --------------------------------------------------------------------------- episodes
-
-
-@dataclass
-class EpisodeResult:
-    """One scored episode. ``to_json`` gives exactly the keys of the published ``evaluate.json``."""
-
-    episode_id: str
-    SR: int
-    NE: float
-    ISR: tuple[int, int]
-    stop_t: float  # the stop; for no_stop the label stop time (as published)
-    type: str
-    path_length: float
-    label_stop_time: float
-    scene: str | None = None
-    ground: str | None = None
-    n_subtasks: int | None = None
-    scan_tick: int | None = field(default=None, compare=False)
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "episode_id": self.episode_id,
-            "SR": int(self.SR),
-            "NE": float(self.NE),
-            "ISR": [int(self.ISR[0]), int(self.ISR[1])],
-            "stop_t": float(self.stop_t),
-            "type": self.type,
-            "path_length": float(self.path_length),
-            "label_stop_time": float(self.label_stop_time),
-        }
-
-    @classmethod
-    def from_json(
-        cls, d: Mapping[str, Any], scene: str | None = None, ground: str | None = None,
-        n_subtasks: int | None = None,
-    ) -> "EpisodeResult":
-        """Rebuild from an ``evaluate.json`` (the breakdown fields come from the dataset)."""
-        missing = [k for k in EVALUATE_KEYS if k not in d]
-        if missing:
-            raise ValueError(f"evaluate record lacks {missing}")
-        done, total = d["ISR"]
-        eid = str(d["episode_id"])
-        if scene is None:
-            scene = eid.rsplit("_", 1)[0]
-        return cls(
-            episode_id=eid, SR=int(d["SR"]), NE=float(d["NE"]), ISR=(int(done), int(total)),
-            stop_t=float(d["stop_t"]), type=str(d["type"]), path_length=float(d["path_length"] or 0.0),
-            label_stop_time=float(d["label_stop_time"]), scene=scene, ground=ground,
-            n_subtasks=n_subtasks if n_subtasks is not None else (int(total) if total else None),
-        )
 
 
 def evaluate_verdict(
@@ -627,76 +574,3 @@ def format_summary(summary: Mapping[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------- CLI
-
-
-def _split(values: Iterable[str] | None) -> list[str] | None:
-    if not values:
-        return None
-    out = [v.strip() for item in values for v in item.split(",") if v.strip()]
-    return out or None
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Rescore a run folder: write evaluate.json per episode and summary.json, print the tables."""
-    import argparse
-
-    parser = argparse.ArgumentParser(
-        prog="tea-eval",
-        description="Rescore a run folder (one folder per episode with predict.json, optional STL.json and "
-        "log.json) against an A2A dataset with the A2A protocol. Writes evaluate.json in each episode "
-        "folder and summary.json in RUN_DIR.",
-    )
-    parser.add_argument("data_root", help="A2A dataset root (one folder per episode)")
-    parser.add_argument("run_dir", help="run folder: RUN_DIR/{episode_id}/predict.json")
-    parser.add_argument("--protocol", default="a2a", help=f"one of {', '.join(sorted(PROTOCOLS))} (default a2a)")
-    parser.add_argument("--ground", default=None, help="ground-category annotation file for the dataset")
-    parser.add_argument("--scenes", action="append", help="only these scenes (comma-separated, repeatable)")
-    parser.add_argument("--ids", action="append", help="only these episode ids (comma-separated, repeatable)")
-    parser.add_argument("--by", action="append", choices=BREAKDOWNS, help="tables to print (default: all)")
-    parser.add_argument("--method", default=None, help="row name in the tables (default: the run folder name)")
-    parser.add_argument("--quiet", action="store_true", help="print only the headline")
-    args = parser.parse_args(list(argv) if argv is not None else None)
-
-    try:
-        protocol = get_protocol(args.protocol)
-    except ValueError as e:
-        parser.error(str(e))
-    from pathlib import Path
-
-    from tea.results import rescore_run
-
-    run_dir = Path(args.run_dir)
-    if not run_dir.is_dir():
-        print(f"tea-eval: run folder not found: {run_dir}", file=sys.stderr)
-        return 1
-    try:
-        results, summary = rescore_run(
-            args.data_root, run_dir, protocol, ground_file=args.ground,
-            scenes=_split(args.scenes), ids=_split(args.ids),
-        )
-    except (OSError, ValueError) as e:
-        print(f"tea-eval: {e}", file=sys.stderr)
-        return 1
-    print(format_summary(summary))
-    if not args.quiet and results:
-        method = args.method or run_dir.resolve().name
-        for by in args.by or BREAKDOWNS:
-            print()
-            print(format_table(results, by=by, method=method))
-    if summary.get("scope") == "selection":  # the folder's summary.json covers all its episodes: left as it is
-        from tea.results import selection_summary_path
-
-        print(f"\nwrote {selection_summary_path(run_dir, summary['selection_label'])}")
-        print(f"note: {run_dir / 'summary.json'} (the whole folder's) is not rewritten by a selection "
-              "(--ids/--scenes): rescore without them to refresh it", file=sys.stderr)
-    else:
-        print(f"\nwrote {run_dir / 'summary.json'}")
-    return 0 if results else 1
-
-
-if __name__ == "__main__":
-    # Run the imported module's main, not this __main__ copy: tea.results imports tea.evaluate, and two
-    # copies of the module would mean two different Protocol classes.
-    from tea.evaluate import main as _main
-
-    sys.exit(_main())

@@ -169,7 +169,7 @@ def merge_runs(
                  "stand_in": bool(first.get("stand_in")), "mode": cfg.get("mode")},
         interrupted=interrupted,
     )
-    from tea.data.writer import atomic_write_text
+    from tea.jsonio import atomic_write_text
 
     atomic_write_text(out / CONFIG_YAML, OmegaConf.to_yaml(cfg))
     atomic_write_json(out / RUN_JSON, {**first, "shard": None, "merged_from": [str(d) for d in dirs],

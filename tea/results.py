@@ -23,15 +23,13 @@ from tea.jsonio import atomic_write_json, atomic_write_records, read_json
 from tea.evaluate import (
     A2A,
     BREAKDOWNS,
-    EVALUATE_KEYS,
-    EpisodeResult,
     Protocol,
     aggregate,
     breakdown,
     evaluate_episode,
     get_protocol,
 )
-from tea.types import Episode, Subtask, format_time, parse_time
+from tea.types import EVALUATE_KEYS, EpisodeResult, Episode, Subtask, format_time, parse_time
 
 PREDICT_FILE = "predict.json"
 STL_FILE = "STL.json"

@@ -203,7 +203,7 @@ def format_csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, Any] | None:
     """(Re)write sweep.md, sweep.csv and best.json in ``sweep_dir``; returns best.json's content (or None)."""
     from tea.jsonio import atomic_write_json
-    from tea.data.writer import atomic_write_text
+    from tea.jsonio import atomic_write_text
 
     sweep_dir = Path(sweep_dir)
     records = [job_record(d) for d in job_dirs(sweep_dir)]

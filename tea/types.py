@@ -14,11 +14,13 @@ import threading
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from tea import masks
+from tea.data.frames import decode_frame_bytes, jpeg_problem
+from tea.errors import EpisodeError
 
 # --------------------------------------------------------------------------- actions
 
@@ -162,7 +164,7 @@ class Episode:
 
     def load_frame(self, k: int) -> np.ndarray:
         """The frame at tick k as a BGR uint8 array (h, w, 3), decoded strictly: a truncated or unreadable file
-        raises ``tea.data.a2a.EpisodeError`` naming it (``tea.data.a2a.decode_frame_bytes``)."""
+        raises ``tea.errors.EpisodeError`` naming it (``tea.data.frames.decode_frame_bytes``)."""
         return self.frame(k).array
 
     def frame(self, k: int) -> "Frame":
@@ -225,7 +227,6 @@ class Frame:
     # -- constructors
     @classmethod
     def from_file(cls, path: Path | str, tick: int | None = None) -> "Frame":
-        from tea.data.a2a import EpisodeError  # lazy: the data layer imports this module
 
         p = path if isinstance(path, Path) else Path(path)
         try:
@@ -235,7 +236,6 @@ class Frame:
             raise EpisodeError(p, f"unreadable frame: {e.strerror or e}") from None
         fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
         if fmt == "jpeg":  # checked on read, not on decode: an agent that never needs pixels still meets a torn file
-            from tea.data.a2a import jpeg_problem
 
             problem = jpeg_problem(data)
             if problem:
@@ -429,7 +429,6 @@ def encode_array(img: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
 
 
 def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
-    from tea.data.a2a import decode_frame_bytes  # strict: a truncated JPEG is a data error naming the file
 
     return decode_frame_bytes(data, path)
 
@@ -437,7 +436,6 @@ def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
 def _imread(p: Path) -> np.ndarray:
     import cv2
 
-    from tea.data.a2a import EpisodeError
 
     img = cv2.imread(str(p), cv2.IMREAD_COLOR)
     if img is None:
@@ -578,3 +576,60 @@ class StepRecord:
     @property
     def time(self) -> str:
         return format_time(self.tick)
+
+
+# --------------------------------------------------------------------------- a scored episode
+
+EVALUATE_KEYS: tuple[str, ...] = (
+    "episode_id", "SR", "NE", "ISR", "stop_t", "type", "path_length", "label_stop_time",
+)
+
+
+@dataclass
+class EpisodeResult:
+    """One scored episode. ``to_json`` gives exactly the keys of the published ``evaluate.json``."""
+
+    episode_id: str
+    SR: int
+    NE: float
+    ISR: tuple[int, int]
+    stop_t: float  # the stop; for no_stop the label stop time (as published)
+    type: str
+    path_length: float
+    label_stop_time: float
+    scene: str | None = None
+    ground: str | None = None
+    n_subtasks: int | None = None
+    scan_tick: int | None = field(default=None, compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "episode_id": self.episode_id,
+            "SR": int(self.SR),
+            "NE": float(self.NE),
+            "ISR": [int(self.ISR[0]), int(self.ISR[1])],
+            "stop_t": float(self.stop_t),
+            "type": self.type,
+            "path_length": float(self.path_length),
+            "label_stop_time": float(self.label_stop_time),
+        }
+
+    @classmethod
+    def from_json(
+        cls, d: Mapping[str, Any], scene: str | None = None, ground: str | None = None,
+        n_subtasks: int | None = None,
+    ) -> "EpisodeResult":
+        """Rebuild from an ``evaluate.json`` (the breakdown fields come from the dataset)."""
+        missing = [k for k in EVALUATE_KEYS if k not in d]
+        if missing:
+            raise ValueError(f"evaluate record lacks {missing}")
+        done, total = d["ISR"]
+        eid = str(d["episode_id"])
+        if scene is None:
+            scene = eid.rsplit("_", 1)[0]
+        return cls(
+            episode_id=eid, SR=int(d["SR"]), NE=float(d["NE"]), ISR=(int(done), int(total)),
+            stop_t=float(d["stop_t"]), type=str(d["type"]), path_length=float(d["path_length"] or 0.0),
+            label_stop_time=float(d["label_stop_time"]), scene=scene, ground=ground,
+            n_subtasks=n_subtasks if n_subtasks is not None else (int(total) if total else None),
+        )

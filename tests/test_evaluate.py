@@ -11,7 +11,6 @@ from tea.evaluate import (
     A2A,
     A2A_V0,
     A2A_V1,
-    EpisodeResult,
     OnlineVerdict,
     Protocol,
     aggregate,
@@ -25,7 +24,7 @@ from tea.evaluate import (
     label_action_at,
     nav_error,
 )
-from tea.types import Episode, LabelSpan
+from tea.types import EpisodeResult, EVALUATE_KEYS, Episode, LabelSpan
 
 FWD, LEFT, RIGHT, STOP, WAIT = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]", "[WAIT]"
 
@@ -416,7 +415,7 @@ class TestAggregate:
         preds = replay(WORKED, 59)
         preds[60] = STOP
         d = evaluate_episode(episode(), preds, n_subtasks=3).to_json()
-        assert list(d) == list(E.EVALUATE_KEYS)
+        assert list(d) == list(EVALUATE_KEYS)
         assert d == {"episode_id": "farm_1", "SR": 0, "NE": 2.727, "ISR": [0, 3], "stop_t": 12.0,
                      "type": "valid_stop", "path_length": 15.0, "label_stop_time": 14.0}
         json.dumps(d)

@@ -54,7 +54,7 @@ def test_merged_shards_reproduce_the_unsharded_summary(split4, tmp_path):
     run = _read(sharded / "run.json")
     assert run["shard"] is None and len(run["merged_from"]) == 3
     # the merged folder is a run folder: tea-eval rescores it to the same numbers
-    from tea.evaluate import main as tea_eval
+    from tea.evaluate_cli import main as tea_eval
 
     assert tea_eval([str(split4), str(sharded), "--quiet"]) == 0
     # merging again (e.g. after rerunning a shard) is harmless

@@ -9,7 +9,8 @@ import pytest
 
 from tea import results as R
 from tea.data.writer import write_episode
-from tea.evaluate import EVALUATE_KEYS, main
+from tea.evaluate_cli import main
+from tea.types import EVALUATE_KEYS
 from tea.types import LabelSpan, Subtask
 from tests.conftest import blank_frames
 
@@ -307,7 +308,7 @@ def test_module_entry_point(tiny):
     import sys
 
     root, run = tiny
-    proc = subprocess.run([sys.executable, "-m", "tea.evaluate", str(root), str(run), "--by", "subtasks"],
+    proc = subprocess.run([sys.executable, "-m", "tea.evaluate_cli", str(root), str(run), "--by", "subtasks"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "SR 0.00" in proc.stdout and "Scene" not in proc.stdout

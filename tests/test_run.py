@@ -64,7 +64,7 @@ def test_tea_run_writes_everything_and_rescores_identically(split, tmp_path, cap
     run = json.loads((out / "run.json").read_text())
     assert run["models"]["decider"].startswith("heuristic") and len(run["prompt_hashes"]) >= 8
     before = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/evaluate.json")}
-    from tea.evaluate import main as tea_eval
+    from tea.evaluate_cli import main as tea_eval
 
     assert tea_eval([str(split), str(out), "--quiet"]) == 0
     after = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/evaluate.json")}

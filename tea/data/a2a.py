@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-from tea.data.errors import EpisodeError
+from tea.errors import EpisodeError
 from tea.data.frames import (  # noqa: F401  (re-exported: the data layer's frame API)
     DEFAULT_MAX_FRAME_PIXELS,
     decode_frame,

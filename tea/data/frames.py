@@ -12,7 +12,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-from tea.data.errors import EpisodeError
+from tea.errors import EpisodeError
 
 DEFAULT_MAX_FRAME_PIXELS = 16_000_000  # 16 MP: 70x an A2A frame, far below what hurts
 LIMIT_KEY = "dataset.max_frame_pixels"

@@ -7,7 +7,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from tea.jsonio import atomic_write_json, atomic_write_text  # noqa: F401  (re-exported)
+from tea.jsonio import atomic_write_json
 from tea.types import LabelSpan, frame_name
 
 

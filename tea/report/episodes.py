@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
-from tea.types import GROUND_CATEGORIES, SCENES  # noqa: F401  (GROUND_CATEGORIES: for the report modules)
+from tea.types import SCENES
 
 
 def _json(path: Path, default: Any = None) -> Any:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
 
 # (SR, NE) on A2A: low (2 subtasks), high (>= 3), all
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {

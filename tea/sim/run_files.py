@@ -22,7 +22,7 @@ TOPDOWN_FILE = "topdown.png"
 
 def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None, figure: bool = True):
     """Write the episode's closed-loop files; returns its EpisodeResult (closed-loop SR / NE)."""
-    from tea.evaluate import EpisodeResult
+    from tea.types import EpisodeResult
 
     traj = sim.trajectory_json()
     atomic_write_json(Path(ep_dir) / TRAJECTORY_FILE, traj)
