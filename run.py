@@ -3,14 +3,14 @@
 import hydra
 from omegaconf import DictConfig
 
-from tea.secrets import install
+from tea.core.secrets import install
 
 install()  # before Hydra parses the command line: keys in overrides never reach a log, the console or a folder name
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> float:
-    from tea.run import main as run_main
+    from tea.runtime.app import main as run_main
 
     return run_main(cfg)
 
@@ -18,6 +18,6 @@ def main(cfg: DictConfig) -> float:
 if __name__ == "__main__":
     from pathlib import Path
 
-    from tea.config_schema import run_hydra
+    from tea.runtime.config import run_hydra
 
     run_hydra(main, str(Path(__file__).resolve().parent / "conf"))  # Hydra's composition errors: one line, exit 2

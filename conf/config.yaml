@@ -13,17 +13,17 @@ defaults:
   - experiment: tea_agrivln
   - override hydra/job_logging: tea   # console only: run.log is opened by the runner once the run folder is locked
   - override hydra/help: tea
-  - override hydra/hydra_logging: tea   # Hydra's lines without the sweep plugins' setup noise (tea.sweep)
+  - override hydra/hydra_logging: tea   # Hydra's lines without the sweep plugins' setup noise (tea.experiments.sweep)
 
 # The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
 name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}${oc.select:sim.run_suffix.${mode},""}
 out_dir: ${hydra:runtime.output_dir}
 sweep_name: sweep     # folder of a multirun under results/sweeps/
-objective: SR         # what a run returns to a sweeper, larger is better: SR | NE (returns -NE) | ISR | SR_low | NE_high | ... (tea.sweep)
+objective: SR         # what a run returns to a sweeper, larger is better: SR | NE (returns -NE) | ISR | SR_low | NE_high | ... (tea.experiments.sweep)
 seed: 0
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
                       # | closed_loop: the agent drives in the synthetic world (tea.sim, `sim:` below)
-protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.evaluate.PROTOCOLS)
+protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.eval.protocol.PROTOCOLS)
 workers: 1            # episodes in flight at once (threads; local models batch their calls across them)
 shard: null           # "i/n": run only shard i of n of the selected episodes, into <out_dir>/shard-i-of-n/ (tea-merge joins them)
 writer_threads: 2     # evidence images and GT metrics are written by these threads, off the step (0: inline)
@@ -100,7 +100,7 @@ hydra:
     dir: results/${name}
   sweep:               # -m runs: results/sweeps/<sweep_name>/<overrides>/, stable, so a rerun resumes
     dir: results/sweeps/${sweep_name}
-    # Hydra's override_dirname without secret-looking keys (tea.secrets.override_dirname)
+    # Hydra's override_dirname without secret-looking keys (tea.core.secrets.override_dirname)
     subdir: ${tea_dirname:${hydra:overrides.task},${hydra:job.config.override_dirname.exclude_keys}}
   job:
     chdir: false
@@ -110,6 +110,6 @@ hydra:
         exclude_keys: [workers, progress, resume, sweep_name, shard, sweep, objective, tracker, cache.dir, dataset.root]
   callbacks:
     redact:             # scrubs keys from the multirun.yaml Hydra saves with the raw overrides
-      _target_: tea.secrets.RedactHydraFiles
+      _target_: tea.core.secrets.RedactHydraFiles
     sweep_summary:      # multirun: job.json per job; results/sweeps/<sweep_name>/sweep.{md,csv} + best.json
-      _target_: tea.sweep.SweepSummary
+      _target_: tea.experiments.sweep.SweepSummary

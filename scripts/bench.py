@@ -72,8 +72,8 @@ def split_root(cache: Path, eps: int, seed: int) -> Path:
 def _warm_one(args):
     cache_dir, items = args
     from tea.segment.superpixel import SuperpixelSegmenter
-    from tea.tea_module import TEAModule
-    from tea.types import Frame
+    from tea.method.tea_module import TEAModule
+    from tea.core.types import Frame
 
     tea = TEAModule(SuperpixelSegmenter(), None, cache_dir=cache_dir)
     n = 0
@@ -87,7 +87,7 @@ def select(root: Path, limit: int | None, shortest: int | None) -> list[str] | N
     if not limit and not shortest:
         return None
     from tea.data.a2a import load_dataset
-    from tea.loop import reference_horizon
+    from tea.runtime.loop import reference_horizon
 
     eps = load_dataset(root).episodes
     if shortest:
@@ -100,7 +100,7 @@ def warm_segments(root: Path, cache: Path, procs: int, ids: list[str] | None = N
     from multiprocessing import get_context
 
     from tea.data.a2a import load_dataset
-    from tea.loop import reference_horizon
+    from tea.runtime.loop import reference_horizon
 
     ds = load_dataset(root)
     jobs = [(str(cache), [(k, e.frames[k]) for k in range(min(reference_horizon(e), e.last_frame_tick) + 1)])
@@ -176,7 +176,7 @@ def cpu_s() -> float:
 
 
 def run_setting(tag: str, root: Path, bench: Path, shared: Path, url: str, overrides: list[str], runner_hook=None):
-    from tea.run import Runner
+    from tea.runtime.runner import Runner
     from tea.vlm.openai_backend import reset_gates
 
     reset_gates()
@@ -310,7 +310,7 @@ def rss_run(n_episodes: int, root: Path, bench: Path, shared: Path, url: str, wo
     """Run the (b) setting over the split again and again in ONE Runner until n_episodes are done. The reply cache
     is kept across passes (pass 1 asks the server, later passes are served by the disk cache), run folders are
     deleted after each pass; RSS is sampled every 0.5 s."""
-    from tea.run import Runner
+    from tea.runtime.runner import Runner
 
     overrides = [o.format(workers=workers, pool=POOL) for o in SETTINGS["b"]]
     cfg = make_cfg(root, bench / "rss-0", fresh_cache(bench, "rss", shared), url, overrides)

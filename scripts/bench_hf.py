@@ -99,10 +99,10 @@ def main(argv=None) -> int:
 
     import torch
 
-    from tea.batching import InFlight
+    from tea.core.batching import InFlight
     from tea.vlm.hf import HFChatModel
     from tea.vlm.scheduler import ScheduledChatModel
-    from tea.vlm.tiny import LARGE, MODEL_ID, NAME, SMALL, save_tiny_random_qwen
+    from tea.vlm.standins.tiny import LARGE, MODEL_ID, NAME, SMALL, save_tiny_random_qwen
 
     with tempfile.TemporaryDirectory(prefix="tea-bench-hf-") as tmp:
         save_tiny_random_qwen(Path(tmp) / NAME, hidden=a.hidden, layers=a.layers)

@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
     import numpy as np
 
-    from tea.types import Frame
+    from tea.core.types import Frame
     from tea.vlm.base import Message
 
     if a.module:

@@ -60,7 +60,7 @@ QWEN_7B_VISION = dict(depth=32, hidden_size=1280, intermediate_size=3420, num_he
                       patch_size=14, spatial_merge_size=2, temporal_patch_size=2, window_size=112,
                       fullatt_block_indexes=[7, 15, 23, 31], tokens_per_second=2)
 QWEN_7B_REGULAR_TOKENS = 151643  # the real tokenizer's ids before its special tokens
-# The tiny sizes (tea.vlm.tiny's model): the same code, seconds on a CPU.
+# The tiny sizes (tea.vlm.standins.tiny's model): the same code, seconds on a CPU.
 QWEN_TINY_TEXT = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
                       num_key_value_heads=1, vocab_size=600, max_position_embeddings=2048,
                       rope_parameters={"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [2, 3, 3]})
@@ -118,7 +118,7 @@ def qwen_tokenizer(n_regular: int):
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers
     from transformers import PreTrainedTokenizerFast
 
-    from tea.vlm.tiny import SPECIAL
+    from tea.vlm.standins.tiny import SPECIAL
 
     alphabet = sorted(pre_tokenizers.ByteLevel.alphabet())
     vocab = {ch: i for i, ch in enumerate(alphabet)}
@@ -138,7 +138,7 @@ def qwen_processor(tokenizer, tiny: bool):
     from transformers import Qwen2_5_VLProcessor, Qwen2VLImageProcessor
     from transformers.models.qwen2_vl.video_processing_qwen2_vl import Qwen2VLVideoProcessor
 
-    from tea.vlm.tiny import LARGE, SMALL, TEMPLATE
+    from tea.vlm.standins.tiny import LARGE, SMALL, TEMPLATE
 
     image = Qwen2VLImageProcessor(min_pixels=SMALL, max_pixels=LARGE) if tiny else Qwen2VLImageProcessor()
     return Qwen2_5_VLProcessor(image_processor=image, tokenizer=tokenizer, video_processor=Qwen2VLVideoProcessor(),
@@ -176,7 +176,7 @@ def hf_chat_model(processor, model, device: str, dtype: str, tiny: bool):
     padding; ``load()`` is then a no-op): every request goes through the backend's own prepare / collate /
     generate / decode."""
     from tea.vlm.hf import HFChatModel
-    from tea.vlm.tiny import LARGE, SMALL
+    from tea.vlm.standins.tiny import LARGE, SMALL
 
     hf = HFChatModel("gpu-check/Qwen2.5-VL-7B-random", checkpoints_dir=None, dtype=dtype, device_map=device,
                      batch_size=max(BATCH_SIZES), min_pixels=SMALL if tiny else None,
@@ -191,7 +191,7 @@ def hf_chat_model(processor, model, device: str, dtype: str, tiny: bool):
 def case_hf(a, device: str) -> list[Row]:
     from bench_hf import drive, requests
 
-    from tea.batching import InFlight
+    from tea.core.batching import InFlight
     from tea.vlm.scheduler import ScheduledChatModel
 
     dtype = "bfloat16" if device.startswith("cuda") else "float32"

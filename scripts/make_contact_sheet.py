@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     from tea.data.synth.trajectory import plan_trajectory
     from tea.data.synth.vocab import SCENE_GROUND_MIX
     from tea.data.synth.world import build_world
-    from tea.types import GROUND_CATEGORIES, SCENES
+    from tea.core.types import GROUND_CATEGORIES, SCENES
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "synthetic_contact_sheet.png")

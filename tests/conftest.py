@@ -10,7 +10,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from tea.data.writer import write_episode  # noqa: E402
-from tea.types import LabelSpan, ticks_until  # noqa: E402
+from tea.core.types import LabelSpan, ticks_until  # noqa: E402
 
 # SPEC section 3 worked example: WAIT[0,1], FWD[1,8], LEFT[8,10], FWD[10,14], STOP[14,999], length 15 m
 def blank_frames(last_tick: int, h: int = 360, w: int = 640, value: int = 96) -> dict:
@@ -72,7 +72,7 @@ def compose_run_cfg(split, out, *overrides, name=None):
 def tea_run_dir(synth_split, tmp_path_factory):
     """A finished TEA-AgriVLN run folder (heuristic stand-in; the zone segmenter keeps it fast), evidence on
     every TEA step (at most 3 per episode)."""
-    from tea.run import Runner
+    from tea.runtime.runner import Runner
 
     out = tmp_path_factory.mktemp("runs") / "tea_agrivln-a2a-heuristic-zone"
     Runner(compose_run_cfg(synth_split, out, "segmenter=zone", "evidence.save=tea", "evidence.max_per_episode=3")).run()

@@ -6,7 +6,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from tea.build import role_configs, tea_config
+from tea.runtime.build import role_configs, tea_config
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
@@ -19,7 +19,7 @@ def compose_cfg(*overrides):
 
 def test_default_is_tea_agrivln_with_paper_hyperparameters():
     cfg = compose_cfg()
-    assert cfg.agent._target_ == "tea.agent.AgriVLNAgent" and cfg.agent.tea is True
+    assert cfg.agent._target_ == "tea.method.agent.AgriVLNAgent" and cfg.agent.tea is True
     t = tea_config(cfg)
     assert (t.tau_a, t.t_z, t.b_z, t.h_z, t.tau_plus, t.tau_minus, t.rule) == (0.02, 0.32, 0.4, 0.1, 0.5, 0.1, "bidirectional")
     assert t.c_u == (210, 210, 255) and t.c_plus == (185, 225, 255) and t.c_minus == (210, 210, 255)
@@ -31,16 +31,16 @@ def test_default_is_tea_agrivln_with_paper_hyperparameters():
 def test_every_experiment_composes(exp):
     cfg = compose_cfg(f"experiment={exp}")
     OmegaConf.to_container(cfg, resolve=False)
-    assert cfg.agent._target_.startswith("tea.agent.")
+    assert cfg.agent._target_.startswith("tea.method.agent.")
 
 
 def test_paper_ablations_change_what_they_should():
     assert compose_cfg("experiment=agrivln").agent.tea is False
     assert compose_cfg("experiment=tea_no_seg").segmenter._target_.endswith("ZoneSegmenter")
     assert compose_cfg("experiment=tea_no_cls").tea.robot_identity == ""
-    assert compose_cfg("experiment=random").agent._target_ == "tea.agent.RandomAgent"
+    assert compose_cfg("experiment=random").agent._target_ == "tea.method.agent.RandomAgent"
     assert compose_cfg("experiment=fixed").agent.action == "[FORWARD]"
-    assert compose_cfg("experiment=oracle").agent._target_ == "tea.agent.OracleAgent"
+    assert compose_cfg("experiment=oracle").agent._target_ == "tea.method.agent.OracleAgent"
 
 
 @pytest.mark.parametrize("group", ["vlm", "segmenter", "alarm", "dataset", "llm", "classifier"])

@@ -59,7 +59,7 @@ def test_every_sweep_config_composes_with_a_valid_search_space(sweep):
 def test_objective_and_callback_are_configured():
     cfg = compose_cfg(hydra_cfg=True)
     assert cfg.objective == "SR"
-    assert cfg.hydra.callbacks.sweep_summary._target_ == "tea.sweep.SweepSummary"
+    assert cfg.hydra.callbacks.sweep_summary._target_ == "tea.experiments.sweep.SweepSummary"
     assert {"sweep", "objective", "dataset.root", "cache.dir"} <= set(cfg.hydra.job.config.override_dirname.exclude_keys)
 
 

@@ -2,11 +2,11 @@
 
 import pytest
 
-from tea import prompts
-from tea.cache import DiskCache, key_of
-from tea.parsing import normalize_action, parse_number_list, tag_contents
-from tea.secrets import REDACTED, redact, scrub_text
-from tea.types import format_time, frame_name, parse_time, tick_time, ticks_until, time_to_tick, to_ms
+from tea.method import prompts
+from tea.core.cache import DiskCache, key_of
+from tea.core.parsing import normalize_action, parse_number_list, tag_contents
+from tea.core.secrets import REDACTED, redact, scrub_text
+from tea.core.types import format_time, frame_name, parse_time, tick_time, ticks_until, time_to_tick, to_ms
 
 
 @pytest.mark.parametrize("t,k", [(0.0, 0), (0.6, 3), (12.4, 62), (0.2 * 3, 3), (0.1 + 0.2 + 0.3, 3), (999.8, 4999)])
@@ -83,7 +83,7 @@ def test_number_ranges_and_percentages():
 
 
 def test_config_hash_ignores_result_neutral_settings():
-    from tea.run import config_hash
+    from tea.runtime.run_folder import config_hash
 
     a = {"seed": 0, "cache": {"dir": "x"}, "dataset": {"root": {"workers": 2, "seed": 0}, "limit": None}}
     b = {"seed": 0, "cache": {"dir": "y"}, "dataset": {"root": {"workers": 1, "seed": 0}, "limit": 3}}

@@ -43,7 +43,7 @@ def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path):
 
     names = zipfile.ZipFile(wheel).namelist()
     for name in ("tea/conf/config.yaml", "tea/conf/hydra/help/tea.yaml", "tea/conf/sweep/alarm_thresholds.yaml",
-                 "tea/prompts/classify_system.txt", "tea/conf/finetune.yaml", "tea/conf/finetune/preset/smoke.yaml",
+                 "tea/method/prompts/classify_system.txt", "tea/conf/finetune.yaml", "tea/conf/finetune/preset/smoke.yaml",
                  "tea/conf/hydra/job_logging/finetune.yaml", "tea/finetune/__main__.py"):
         assert name in names, name
     entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))

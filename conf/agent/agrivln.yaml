@@ -1,3 +1,3 @@
 # The AgriVLN backbone; `tea: true` adds the TEA module (TEA-AgriVLN).
-_target_: tea.agent.AgriVLNAgent
+_target_: tea.method.agent.AgriVLNAgent
 tea: true

@@ -1,2 +1,2 @@
-_target_: tea.agent.FixedAgent
+_target_: tea.method.agent.FixedAgent
 action: "[FORWARD]"

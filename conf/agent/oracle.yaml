@@ -1,1 +1,1 @@
-_target_: tea.agent.OracleAgent
+_target_: tea.method.agent.OracleAgent

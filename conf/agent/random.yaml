@@ -1,2 +1,2 @@
-_target_: tea.agent.RandomAgent
+_target_: tea.method.agent.RandomAgent
 seed: ${seed}

@@ -1,6 +1,6 @@
 # Mirror runs to Weights & Biases (pip install -e ".[wandb]"). Offline unless you say otherwise:
 # WANDB_MODE=online (key from WANDB_API_KEY) or tracker.mode=online. Files go to <run folder>/wandb/.
-_target_: tea.track.WandbTracker
+_target_: tea.callbacks.trackers.WandbTracker
 project: tea-agrivln
 entity: null
 mode: ${oc.env:WANDB_MODE,offline}   # offline | online | disabled

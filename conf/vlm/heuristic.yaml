@@ -1,7 +1,7 @@
 # Rule-based STAND-IN for planner, decision-maker and classifier: no weights, no network, deterministic.
-# Results made with it are a stand-in's, not a model's. Rules: the docstring of tea/vlm/heuristic.py.
+# Results made with it are a stand-in's, not a model's. Rules: the docstring of tea/vlm/standins/heuristic.py.
 # Thresholds are fractions of the image (x of the width, rows of the height, areas of the area).
-_target_: tea.vlm.heuristic.HeuristicVLM
+_target_: tea.vlm.standins.heuristic.HeuristicVLM
 name: heuristic:rules-v2
 centre_tol: 0.12       # |target x - 0.5| under which it is straight ahead (turns end)
 rotate_tol: 0.3        # offset beyond which a move subtask rotates toward its target

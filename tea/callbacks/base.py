@@ -7,7 +7,7 @@ line: ``python run.py +callbacks.NAME._target_=my_module.MyCallback``. No runner
 from __future__ import annotations
 
 from tea.runtime.context import EpisodeContext, RunContext
-from tea.types import StepRecord
+from tea.core.types import StepRecord
 
 
 def _noop(fn):
@@ -18,7 +18,7 @@ def _noop(fn):
 class Callback:
     @_noop
     def preflight(self) -> None:
-        """Check what this callback needs before the first episode (raise ``tea.errors.PreflightError``)."""
+        """Check what this callback needs before the first episode (raise ``tea.core.errors.PreflightError``)."""
 
     @_noop
     def on_run_start(self, run: RunContext) -> None:

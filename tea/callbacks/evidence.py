@@ -9,15 +9,15 @@ from pathlib import Path
 import cv2
 
 from tea.callbacks.base import Callback
-from tea.jsonio import atomic_write_json
-from tea.tea_module import draw_zone
-from tea.types import Frame
+from tea.core.jsonio import atomic_write_json
+from tea.method.tea_module import draw_zone
+from tea.core.types import Frame
 
 MODES = ("alarm", "tea", "none")
 
 
 def save_evidence(ep_dir: Path, episode, rec, tea_cfg, frame=None) -> None:
-    """``frame`` is the ``tea.types.Frame`` the agent saw (default: the episode's recorded frame). Bytes that exist
+    """``frame`` is the ``tea.core.types.Frame`` the agent saw (default: the episode's recorded frame). Bytes that exist
     already are written as they are (the A2A frame's own JPEG; an overlay already encoded at the same JPEG quality);
     everything else is encoded here."""
     res = rec.tea_result

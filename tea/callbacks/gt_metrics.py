@@ -6,10 +6,10 @@ from __future__ import annotations
 import copy
 import threading
 
-from tea import tea_metrics as tm
+from tea.eval import tea_metrics as tm
 from tea.callbacks.base import Callback
-from tea.geometry import zone_mask
-from tea.jsonio import atomic_write_json
+from tea.core.geometry import zone_mask
+from tea.core.jsonio import atomic_write_json
 
 METRICS_FILE = "tea_metrics.json"
 

@@ -11,9 +11,9 @@ from typing import Any
 
 from hydra.utils import instantiate
 
-from tea import secrets
+from tea.core import secrets
 from tea.callbacks.base import Callback
-from tea.preflight import check_tracker
+from tea.runtime.preflight import check_tracker
 from tea.runtime.run_folder import plain_config
 
 log = logging.getLogger("tea")

@@ -2,7 +2,7 @@
 
 Layout: ``{root}/{scene}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. The reader runs the
 cheap checks on every load (JSON, keys, label structure); decoding frames is the validator's job
-(``tea.data.validate``; the bytes-level frame checks live in ``tea.data.frames``). The checks are written as
+(``tea.data.validate``; the bytes-level frame checks live in ``tea.core.frames``). The checks are written as
 functions returning *all* problems, so the reader can raise the first and the validator can report every one with
 the same wording.
 """
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-from tea.errors import EpisodeError
-from tea.data.frames import (  # noqa: F401  (re-exported: the data layer's frame API)
+from tea.core.errors import EpisodeError
+from tea.core.frames import (  # noqa: F401  (re-exported: the data layer's frame API)
     DEFAULT_MAX_FRAME_PIXELS,
     decode_frame,
     decode_frame_bytes,
@@ -28,8 +28,8 @@ from tea.data.frames import (  # noqa: F401  (re-exported: the data layer's fram
     jpeg_size,
     set_max_frame_pixels,
 )
-from tea.jsonio import read_json as _read_json
-from tea.types import (
+from tea.core.jsonio import read_json as _read_json
+from tea.core.types import (
     GROUND_CATEGORIES,
     LABEL_ACTIONS,
     LABEL_END_SENTINEL,

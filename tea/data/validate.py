@@ -39,7 +39,7 @@ from tea.data.a2a import (
     select_episode_dirs,
     set_max_frame_pixels,
 )
-from tea.types import Episode
+from tea.core.types import Episode
 
 ERROR = "error"
 WARNING = "warning"
@@ -98,7 +98,7 @@ class Report:
 
 def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE, max_pixels: int | None = None) -> str | None:
     """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h)). A frame over
-    ``max_pixels`` (default: the run's limit, ``tea.data.frames.max_frame_pixels()``) is refused from its header."""
+    ``max_pixels`` (default: the run's limit, ``tea.core.frames.max_frame_pixels()``) is refused from its header."""
     import cv2  # lazy: keeps `import tea.data.validate` fast
     import numpy as np
 

@@ -7,8 +7,8 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from tea.jsonio import atomic_write_json
-from tea.types import LabelSpan, frame_name
+from tea.core.jsonio import atomic_write_json
+from tea.core.types import LabelSpan, frame_name
 
 
 def labels_to_json(labels: Iterable[LabelSpan]) -> list[dict[str, Any]]:

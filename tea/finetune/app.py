@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from tea.errors import FatalError, require_extra
+from tea.core.errors import FatalError, require_extra
 
 log = logging.getLogger("tea.finetune")
 
@@ -134,7 +134,7 @@ def save_examples(folder: Path, tag: str, kept: list, tracker: Any, step: int | 
 def redacted(cfg) -> dict:
     from omegaconf import OmegaConf
 
-    from tea.secrets import redact
+    from tea.core.secrets import redact
 
     return redact(OmegaConf.to_container(cfg, resolve=True))
 
@@ -366,7 +366,7 @@ def main(cfg) -> dict[str, Any]:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from tea.jsonio import atomic_write_json
+    from tea.core.jsonio import atomic_write_json
 
     try:  # transformers' per-shard progress bars would bury the report
         from transformers.utils import logging as hf_logging
@@ -420,8 +420,7 @@ def cli() -> None:
     """Console script ``tea-finetune`` (also ``python -m tea.finetune``): the Hydra app of ``conf/finetune.yaml``."""
     import hydra
 
-    from tea import secrets
-
+    from tea.core import secrets
     secrets.install()
     conf = config_dir()
     # the app's own groups (data, model, trainer, preset) live in conf/finetune/, out of run.py's composition

@@ -24,7 +24,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from tea.jsonio import read_json
+from tea.core.jsonio import read_json
 
 
 class DatasetError(ValueError):

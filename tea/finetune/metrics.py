@@ -8,7 +8,7 @@ Per frame, GT instances of at least ``tau_a`` of the image (TEA's area filter, p
 - ``zone_accuracy`` (upper bound of what TEA can see): predicted masks of at least ``tau_a`` of the image (the masks
   TEA keeps) each take the majority GT traversability label of their known pixels (ties: non-traversable); the map
   is drawn as TEA draws it (G- wins where masks overlap, uncovered pixels are unpredicted and count as wrong) and
-  scored inside the alarming zone against the GT map (``tea.tea_metrics``). ``overall_accuracy`` is the same over
+  scored inside the alarming zone against the GT map (``tea.eval.tea_metrics``). ``overall_accuracy`` is the same over
   the whole frame. A perfect classifier on these masks could not do better.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tea.tea_metrics import confusion, map_scores
+from tea.eval.tea_metrics import confusion, map_scores
 
 TRAVERSABLE, BLOCKED, UNKNOWN = 1, 0, 255
 
@@ -121,7 +121,7 @@ def evaluate_segmenter(segmenter: Any, samples: list, tau_a: float = 0.02, iou_t
     Returns (report, the first ``keep_masks`` (sample, predicted masks) pairs, for example images)."""
     import time
 
-    from tea.geometry import zone_mask
+    from tea.core.geometry import zone_mask
 
     ev = SegEval(tau_a=tau_a, iou_thresh=iou_thresh)
     kept = []

@@ -66,7 +66,7 @@ class Case:
 def collect_cases(run_dir: Path, alarm_only: bool = True, data_root: Path | None = None) -> list[Case]:
     """Every evidence step of a run, with its label action and whether the decided and final actions were right
     (from the dataset the run read, when it can be found)."""
-    from tea.evaluate import judge, label_action_at
+    from tea.eval.protocol import judge, label_action_at
     from tea.report.episodes import dataset_root, load_labels
 
     run_dir = Path(run_dir)

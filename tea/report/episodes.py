@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
-from tea.types import SCENES
+from tea.core.types import SCENES
 
 
 def _json(path: Path, default: Any = None) -> Any:

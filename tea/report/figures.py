@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from tea.types import GROUND_CATEGORIES, SCENES
+from tea.core.types import GROUND_CATEGORIES, SCENES
 
 ACTIONS = ("[FORWARD]", "[STOP]")
 
@@ -193,7 +193,7 @@ def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
 
 def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
     """One figure per numeric swept key: SR of every completed job against the key (objective beside it)."""
-    from tea.sweep import job_dirs, job_record, swept_keys
+    from tea.experiments.sweep import job_dirs, job_record, swept_keys
 
     recs = [job_record(d) for d in job_dirs(sweep_dir)]
     recs = [r for r in recs if r["status"] == "completed" and r["SR_all"] is not None]
@@ -228,7 +228,7 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
 
 def make_figures(paths: Sequence[Path | str], out: Path | str | None = None) -> list[Path]:
     from tea.report.tables import load_runs
-    from tea.sweep import job_dirs
+    from tea.experiments.sweep import job_dirs
 
     paths = [Path(p) for p in paths]
     out = Path(out) if out else paths[0] / "figures"

@@ -48,7 +48,7 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
             episode = load_episode(data_root / ep_dir.name)
         except Exception:
             episode = None
-    from tea.evaluate import judge, label_action_at
+    from tea.eval.protocol import judge, label_action_at
 
     evidence = _evidence_by_time(ep_dir)
     thumbs = report / "frames" / ep_dir.name

@@ -34,7 +34,7 @@ from tea.report.paper import (
     PAPER_SUBTASKS,
     PAPER_TABLE1,
 )
-from tea.types import GROUND_CATEGORIES, SCENES
+from tea.core.types import GROUND_CATEGORIES, SCENES
 
 TABLES = ("comparison", "ablation", "subtasks", "ground", "scene")
 GROUP_TITLES = {"low": "2", "high": ">= 3", "paved_road": "Paved Road", "dirt": "Dirt", "meadow": "Meadow",
@@ -132,7 +132,7 @@ def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None
 def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
     """Run folders and sweep folders -> runs (a sweep's jobs in job order). A folder that is neither raises
     RunFolderError, or is passed to ``on_error(message)`` and skipped."""
-    from tea.sweep import job_dirs, job_record, swept_keys
+    from tea.experiments.sweep import job_dirs, job_record, swept_keys
 
     runs: list[Run] = []
     for p in paths:
@@ -193,7 +193,7 @@ def paper_order(runs: Sequence[Run]) -> list[Run]:
 
 
 def _swept(runs: Sequence[Run]) -> list[str]:
-    from tea.sweep import swept_keys
+    from tea.experiments.sweep import swept_keys
 
     recs = [{"overrides": r.overrides} for r in runs if r.sweep]
     return swept_keys(recs) if recs else []

@@ -15,12 +15,12 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from tea import secrets
-from tea.config_schema import composed, run_hydra
-from tea.errors import FatalError, RunFailed
+from tea.core import secrets
+from tea.runtime.config import composed, run_hydra
+from tea.core.errors import FatalError, RunFailed
 from tea.runtime.context import CallbackError
 from tea.runtime.runner import Runner
-from tea.sweep import NoObjective, check_objective, objective_value
+from tea.experiments.sweep import NoObjective, check_objective, objective_value
 
 log = logging.getLogger("tea")
 
@@ -38,7 +38,7 @@ class Interrupted(RuntimeError):
 
 
 def run(cfg: DictConfig) -> float:
-    """Run the configured experiment; returns ``objective=`` (SR by default; larger is better, see tea.sweep).
+    """Run the configured experiment; returns ``objective=`` (SR by default; larger is better, see tea.experiments.sweep).
     A run that scored no episode raises ``RunFailed``, and a multirun job without an objective raises
     ``NoObjective``: the sweeper records a failed trial, never 0.0. A stopped run raises ``Interrupted``."""
     name = str(cfg.get("objective", "SR"))
@@ -83,7 +83,7 @@ def _drop_empty_folder(path: Path) -> None:
 
 
 def main(cfg: DictConfig) -> float:
-    composed()  # composition errors were one line (tea.config_schema.run_hydra); from here Hydra reports as usual
+    composed()  # composition errors were one line (tea.runtime.config.run_hydra); from here Hydra reports as usual
     secrets.install()  # idempotent (run.py did it before Hydra parsed the command line)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     out = Path(str(cfg.get("out_dir"))) if OmegaConf.select(cfg, "out_dir", throw_on_resolution_failure=False) else None

@@ -1,11 +1,11 @@
-"""What a run prints at its end: the paper-style tables of its summary (``tea.results.run_summary``)."""
+"""What a run prints at its end: the paper-style tables of its summary (``tea.eval.results.run_summary``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from tea.evaluate import format_summary, format_table
+from tea.eval.protocol import format_summary, format_table
 from tea.sim.report import format_closed_loop
 
 

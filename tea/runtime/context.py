@@ -12,7 +12,7 @@ A callback is any object with some of these methods (``tea.callbacks.base.Callba
     on_exception(run, exc)                                      main thread, when the run raises (CallbackError too)
     preflight()                                                 during pre-flight: raise PreflightError to refuse
 
-``StepRecord`` is ``tea.types.StepRecord`` (tick, time, action, decision, rethink, alarm, S+ / S-, thoughts,
+``StepRecord`` is ``tea.core.types.StepRecord`` (tick, time, action, decision, rethink, alarm, S+ / S-, thoughts,
 states, timings, ``tea_result``). ``step.tea_result`` (masks, overlays, the map) is released as soon as every
 ``on_step`` returned: a callback that needs it later hands ``copy.copy(step)`` to ``episode.submit``. With
 ``workers > 1`` the episode hooks of different episodes run concurrently: a callback guards its shared state.
@@ -53,10 +53,10 @@ class RunContext:
     out: Path                     # the run folder (results/<name>, or its shard-i-of-n/)
     name: str
     mode: str                     # online | reference | closed_loop
-    protocol: str                 # the A2A protocol's name (tea.evaluate.PROTOCOLS)
+    protocol: str                 # the A2A protocol's name (tea.eval.protocol.PROTOCOLS)
     agent: str                    # the agent's name (tea-agrivln, agrivln, oracle, ...)
-    tea: Any = None               # tea.tea_module.TEAConfig when the agent runs TEA, else None
-    episodes: list = field(default_factory=list)   # the run's selection (tea.types.Episode), dataset order
+    tea: Any = None               # tea.method.tea_module.TEAConfig when the agent runs TEA, else None
+    episodes: list = field(default_factory=list)   # the run's selection (tea.core.types.Episode), dataset order
     todo: list = field(default_factory=list)       # those this invocation runs (the rest finished before)
     stop: threading.Event = field(default_factory=threading.Event)  # set once the run is stopping
     summary: dict | None = None   # summary.json's object, set before on_run_end
@@ -74,13 +74,13 @@ class EpisodeContext:
     ``on_episode_end`` or through ``submit``) becomes part of the episode atomically, when it is renamed into place
     after ``on_episode_end`` returned and every submitted job finished."""
 
-    episode: Any                  # tea.types.Episode
+    episode: Any                  # tea.core.types.Episode
     index: int                    # 0-based order in which this run started its episodes
     folder: Path                  # the temporary episode folder (renamed to out/<episode_id>/ when complete)
     frames: Any                   # the frame source: .image(tick), .gt_traversability(tick, robot); closed loop .sim
     steps: int = 0                # agent steps so far
     phase: str = "steps"          # steps -> writing (its last step is done: its files are being written)
-    run: Any = None               # tea.loop.EpisodeRun (records, subtasks, plan state), set before on_episode_end
+    run: Any = None               # tea.runtime.loop.EpisodeRun (records, subtasks, plan state), set before on_episode_end
     result: dict | None = None    # the episode's row (evaluate.json + calls, steps, wall_s, ...), None: not finished
     error: str | None = None      # why it did not finish (None when it did)
     state: dict = field(default_factory=dict)      # callbacks' per-episode scratch (key: something of their own)

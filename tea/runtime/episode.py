@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import logging
 
-from tea.batching import EPISODES
-from tea.evaluate import evaluate_episode
-from tea.loop import RecordedFrames, run_episode
-from tea.results import subtask_count
+from tea.core.batching import EPISODES
+from tea.eval.protocol import evaluate_episode
+from tea.runtime.loop import RecordedFrames, run_episode
+from tea.eval.results import subtask_count
 from tea.runtime.context import CallbackError, CallbackList, EpisodeContext, RunContext
 from tea.runtime.run_folder import RunFolder
 from tea.runtime.writers import Writer

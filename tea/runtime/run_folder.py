@@ -20,10 +20,17 @@ from typing import Any
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from tea import __version__, decide, plan, prompts, results, secrets, tea_module
-from tea.errors import FatalError
-from tea.jsonio import atomic_write_json, atomic_write_text
-from tea.runlock import RunLock, remove_stale_temps
+from tea import __version__
+
+from tea.method import decide, plan, prompts, tea_module
+
+from tea.eval import results
+
+from tea.core import secrets
+from tea.core.errors import FatalError
+from tea.core.jsonio import atomic_write_json, atomic_write_text
+from tea.core.temps import remove_stale_temps
+from tea.runtime.lock import RunLock
 from tea.runtime.provenance import git_info, library_versions
 
 # transport-only settings of a model backend: how requests travel, never what they say or what comes back

@@ -14,23 +14,25 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from tea import results, secrets
-from tea.agent import AgriVLNAgent
-from tea.build import Components, build_agent, shard_spec, tea_config
-from tea.config_schema import validate
+from tea.eval import results
+
+from tea.core import secrets
+from tea.method.agent import AgriVLNAgent
+from tea.runtime.build import Components, build_agent, shard_spec, tea_config
+from tea.runtime.config import validate
 from tea.data.a2a import EpisodeError
-from tea.errors import FatalError, PreflightError
-from tea.evaluate import get_protocol
-from tea.jsonio import atomic_write_json
-from tea.loop import FrameMissing
-from tea.preflight import load_dataset_checked, one_line, run_preflight, used_models
+from tea.core.errors import FatalError, PreflightError
+from tea.eval.protocol import get_protocol
+from tea.core.jsonio import atomic_write_json
+from tea.runtime.loop import FrameMissing
+from tea.runtime.preflight import load_dataset_checked, one_line, run_preflight, used_models
 from tea.runtime import episode as episode_mod
 from tea.runtime.console import final_line, print_summary, selection_line
 from tea.runtime.context import CallbackError, CallbackList, RunContext
 from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
 from tea.runtime.signals import StopSignals
 from tea.runtime.writers import Writer
-from tea.shard import error_episode
+from tea.runtime.shard import error_episode
 from tea.sim.oracle import closed_loop_agent
 from tea.sim.scene import has_synthetic_gt
 from tea.sim.simulator import SimConfig
@@ -121,7 +123,7 @@ class Runner:
 
     # ------------------------------------------------------------------ build -> pre-flight
     def preflight(self):
-        """The loaded dataset, after every component was checked and loaded (``tea.preflight``)."""
+        """The loaded dataset, after every component was checked and loaded (``tea.runtime.preflight``)."""
         pf = self.cfg.get("preflight")
         if pf is not None and pf.get("enabled") is False:
             dataset = load_dataset_checked(self.cfg)
@@ -286,7 +288,7 @@ class Runner:
 
     def summarise(self, dataset, interrupted: bool):
         """summary.json over every finished episode of the folder; a run over a subset of a fuller folder also
-        writes (and prints) its selection's figures as summary-<selection>.json (``tea.results``: the folder rule)."""
+        writes (and prints) its selection's figures as summary-<selection>.json (``tea.eval.results``: the folder rule)."""
         d = self.cfg.dataset
         summary, scored, sub = results.write_run_summaries(
             self.out, dataset.episodes, self.protocol, self.errors + self.infra_errors, context=self.context(),

@@ -13,8 +13,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from tea import masks
-from tea.types import Segment
+from tea.core import masks
+from tea.core.types import Segment
 
 
 @runtime_checkable

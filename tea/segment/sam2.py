@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from tea.errors import require_extra
+from tea.core.errors import require_extra
 from tea.segment.base import SegmenterBase, sort_segments
-from tea.types import Segment
+from tea.core.types import Segment
 
 DEFAULT_MODEL = "facebook/sam2.1-hiera-large"
 # the SAM 2.1 sizes on the Hugging Face hub (transformers format); checkpoints/<name> is where we look first
@@ -215,7 +215,7 @@ class Sam2Segmenter(SegmenterBase):
         multimask_output: three masks per point (SAM's default for automatic generation) or one.
         max_masks: keep at most this many masks after sorting (None: all).
         encoder_batch_size: image-encoder calls of concurrently segmenting episodes are batched up to this many
-            crops (a ``tea.batching.BatchScheduler``; 1: no batching, each image encoded alone).
+            crops (a ``tea.core.batching.BatchScheduler``; 1: no batching, each image encoded alone).
         encoder_max_wait_ms: longest a crop waits for others to join its encoder batch.
 
     Episodes in threads share one segmenter: the encoder goes through the batching scheduler, the prompt decoder
@@ -333,7 +333,7 @@ class Sam2Segmenter(SegmenterBase):
         if self._encoder is None:
             with self._lock:
                 if self._encoder is None:
-                    from tea.batching import EPISODES, BatchScheduler
+                    from tea.core.batching import EPISODES, BatchScheduler
 
                     self._encoder = BatchScheduler(self._encode_batch, batch_size=self.encoder_batch_size,
                                                    max_wait_ms=self.encoder_max_wait_ms,

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from tea.segment.base import SegmenterBase, check_image, sort_segments
-from tea.types import Segment
+from tea.core.types import Segment
 
 _ALGORITHMS = ("slic", "slico", "mslic", "seeds")
 _MIN_SIDE = 64
@@ -47,7 +47,7 @@ class SuperpixelSegmenter(SegmenterBase):
 
     name = "superpixel"
     version = 1
-    poolable = True  # plain settings, CPU only: may run in tea.runtime.workers processes
+    poolable = True  # plain settings, CPU only: may run in tea.core.workers processes
 
     def __init__(
         self,

@@ -6,13 +6,13 @@ from typing import Any
 
 import numpy as np
 
-from tea.geometry import zone_mask
+from tea.core.geometry import zone_mask
 from tea.segment.base import SegmenterBase
-from tea.types import Segment
+from tea.core.types import Segment
 
 
 class ZoneSegmenter(SegmenterBase):
-    """One segment: the trapezoid Z = (t_z, b_z, h_z) of ``tea.geometry.zone_mask``, label ``"zone"``.
+    """One segment: the trapezoid Z = (t_z, b_z, h_z) of ``tea.core.geometry.zone_mask``, label ``"zone"``.
 
     Keep t_z/b_z/h_z equal to the alarm's zone, so the ablation's single mask is exactly Z.
     """

@@ -29,7 +29,7 @@ class Footprint:
 
     front: float = 0.15
     back: float = 0.55
-    width: float = 0.35  # ranges: tea.config_schema
+    width: float = 0.35  # ranges: tea.runtime.config
 
     def corners(self, pose: Pose, extra_front: float = 0.0) -> np.ndarray:
         """(4, 2) world corners, counter-clockwise; ``extra_front`` lengthens the box forward (a swept step)."""

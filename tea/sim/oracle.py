@@ -1,6 +1,6 @@
 """The oracle in closed loop: replay the labelled motion by time.
 
-The open-loop oracle (``tea.agent.OracleAgent``) answers the label's action at each tick's time and [WAIT] with
+The open-loop oracle (``tea.method.agent.OracleAgent``) answers the label's action at each tick's time and [WAIT] with
 the next action; in a simulator that would walk on through the [WAIT] and drift at every off-grid boundary.
 This one replays the labelled *motion* ([WAIT] spans dropped: the robot has no idle action): each segment lasts
 round(duration / 0.2 s) steps, rotations carry their rounding error into the next rotation (so the heading
@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from tea.agent import EpisodeState, OracleAgent, _plain_step
-from tea.types import STEP_MS, WAIT, Action, Episode, LabelSpan, StepRecord
+from tea.method.agent import EpisodeState, OracleAgent, _plain_step
+from tea.core.types import STEP_MS, WAIT, Action, Episode, LabelSpan, StepRecord
 
 
 def motion_schedule(labels: Sequence[LabelSpan]) -> list[str]:

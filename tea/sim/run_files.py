@@ -9,8 +9,8 @@ import logging
 from pathlib import Path
 from typing import Any, Sequence
 
-from tea.jsonio import atomic_write_json
-from tea.types import tick_time
+from tea.core.jsonio import atomic_write_json
+from tea.core.types import tick_time
 
 from . import metrics
 
@@ -22,7 +22,7 @@ TOPDOWN_FILE = "topdown.png"
 
 def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None, figure: bool = True):
     """Write the episode's closed-loop files; returns its EpisodeResult (closed-loop SR / NE)."""
-    from tea.types import EpisodeResult
+    from tea.core.types import EpisodeResult
 
     traj = sim.trajectory_json()
     atomic_write_json(Path(ep_dir) / TRAJECTORY_FILE, traj)

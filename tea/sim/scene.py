@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tea.jsonio import read_json
-from tea.types import Episode
+from tea.core.jsonio import read_json
+from tea.core.types import Episode
 
 
 class SceneError(ValueError):
@@ -90,7 +90,7 @@ def load_scene(episode: Episode) -> SyntheticScene:
 
 
 def _check_poses(gt_file: Path, poses: list, traj) -> None:
-    from tea.types import tick_time
+    from tea.core.types import tick_time
 
     for k in (0, len(poses) // 2, len(poses) - 1) if poses else ():
         p = traj.pose_at(tick_time(k))

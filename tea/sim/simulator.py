@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tea.types import STEP_MS, STEP_S, Action, to_ms
+from tea.core.types import STEP_MS, STEP_S, Action, to_ms
 
 from .footprint import CollisionMap, Footprint, Hit
 from .scene import SyntheticScene
@@ -224,7 +224,7 @@ def jpeg_round_trip(img: np.ndarray, quality: int) -> np.ndarray:
 
 
 class SimulatorFrames:
-    """Closed-loop frame source for ``tea.loop.run_episode``: frame(tick) renders, advance(tick, record) moves."""
+    """Closed-loop frame source for ``tea.runtime.loop.run_episode``: frame(tick) renders, advance(tick, record) moves."""
 
     closed_loop = True
 
@@ -233,7 +233,7 @@ class SimulatorFrames:
         self.last_tick = sim.max_ticks - 1
         self._tick: int | None = None
         self._img: np.ndarray | None = None
-        self._frame = None  # the tea.types.Frame of _img, handed to the agent
+        self._frame = None  # the tea.core.types.Frame of _img, handed to the agent
         self._ids: np.ndarray | None = None
         self._luts: dict[str, np.ndarray] = {}
 
@@ -242,7 +242,7 @@ class SimulatorFrames:
             raise RuntimeError(f"closed loop: frame for tick {tick} asked at simulator tick {self.sim.tick}")
         img, self._ids = self.sim.observe()
         if img is not self._img or self._frame is None:  # the same pose gives the same array: keep its Frame (digest)
-            from tea.types import Frame
+            from tea.core.types import Frame
 
             self._frame = Frame.from_array(img, tick=tick)
         self._img, self._tick = img, tick

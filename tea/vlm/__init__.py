@@ -27,8 +27,8 @@ _LAZY = {
     "MissingAPIKeyError": "tea.vlm.openai_backend",
     "HFChatModel": "tea.vlm.hf",
     "MissingWeightsError": "tea.vlm.hf",
-    "ScriptedChatModel": "tea.vlm.scripted",
-    "ScriptExhaustedError": "tea.vlm.scripted",
+    "ScriptedChatModel": "tea.vlm.standins.scripted",
+    "ScriptExhaustedError": "tea.vlm.standins.scripted",
     "CachedChatModel": "tea.vlm.cache",
     "build_models": "tea.vlm.registry",
 }

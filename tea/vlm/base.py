@@ -14,7 +14,7 @@ from typing import Protocol, Union, runtime_checkable
 
 import numpy as np
 
-from tea.types import Frame, array_digest, encode_array
+from tea.core.types import Frame, array_digest, encode_array
 
 # A content part is text or an image: a ``Frame`` (decoded, hashed and encoded at most once, shared by every role
 # and retry of a step) or a plain BGR uint8 array (as OpenCV reads it).

@@ -5,9 +5,9 @@ it covers the backend, the model and every setting of it that changes what it se
 dtype, attention implementation, image encoding and detail, ...), every role/text/image byte, and the sampling
 settings; transport settings (timeouts, retries, base_url) are not in it. Only deterministic settings are cached by
 default (sampling at temperature > 1e-3 without a seed should give fresh answers). Only replies the model returned
-are stored (a service fault raises and is never cached), with known secrets scrubbed (``tea.secrets.scrub``).
+are stored (a service fault raises and is never cached), with known secrets scrubbed (``tea.core.secrets.scrub``).
 
-Layout: a ``tea.cache.Store`` for ``<cache_dir>`` (one SQLite database, ``<cache_dir>/cache.sqlite3``, shared by
+Layout: a ``tea.core.cache.Store`` for ``<cache_dir>`` (one SQLite database, ``<cache_dir>/cache.sqlite3``, shared by
 concurrent processes; each reply a JSON record named ``<key>.json``, checked by CRC on read). A record that cannot
 be read or parsed is a miss and is superseded by the next write, never an error. Older cache formats are not read.
 """
@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tea.cache import Store, store_for
+from tea.core.cache import Store, store_for
 from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, Message, messages_digest
 
 log = logging.getLogger(__name__)
@@ -134,7 +134,7 @@ class CachedChatModel(BaseChatModel):
             return None
 
     def put(self, key: str, reply: ChatReply, gen: GenerationConfig) -> None:
-        from tea.secrets import scrub
+        from tea.core.secrets import scrub
 
         record = {
             "format": CACHE_FORMAT,

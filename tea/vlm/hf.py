@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tea.errors import require_extra
+from tea.core.errors import require_extra
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, Message
 
 log = logging.getLogger(__name__)
@@ -79,7 +79,7 @@ class HFChatModel(BaseChatModel):
         attn_implementation: ``sdpa``, ``flash_attention_2``, ``eager``, or ``None`` for the library default.
         batch_size: most requests per ``generate`` call (``chat_batch`` chunks, the scheduler gathers up to it).
         max_wait_ms: longest the dynamic-batching scheduler holds a partial batch back for others to join it
-            (small next to a generate call of a real model; see tea.batching).
+            (small next to a generate call of a real model; see tea.core.batching).
         min_pixels, max_pixels: image resolution bounds for the processor (``None`` keeps the checkpoint's).
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         trust_remote_code: passed to ``from_pretrained`` (off by default).
@@ -255,7 +255,7 @@ class HFChatModel(BaseChatModel):
                 if isinstance(p, str):
                     parts.append({"type": "text", "text": p})
                 else:
-                    p = getattr(p, "array", p)  # a tea.types.Frame: its pixels, decoded once
+                    p = getattr(p, "array", p)  # a tea.core.types.Frame: its pixels, decoded once
                     if p.ndim == 3 and p.shape[2] == 4:
                         rgb = p[..., [2, 1, 0, 3]]  # BGRA -> RGBA
                     elif p.ndim == 3:

@@ -48,7 +48,7 @@ import json
 import logging
 import os
 import random
-import secrets as _secrets  # the standard library's (not tea.secrets)
+import secrets as _secrets  # the standard library's (not tea.core.secrets)
 import socket
 import threading
 import time
@@ -57,7 +57,7 @@ import weakref
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from tea.types import DataURL, Frame, data_url_ascii, encode_array, make_data_url
+from tea.core.types import DataURL, Frame, data_url_ascii, encode_array, make_data_url
 from tea.vlm.base import (
     BaseChatModel,
     ChatReply,
@@ -466,7 +466,7 @@ class OpenAIChatModel(BaseChatModel):
 
     def _redact(self, text: str) -> str:
         """Scrub the key from text we log or raise (a misbehaving server may echo credentials back)."""
-        from tea.secrets import scrub
+        from tea.core.secrets import scrub
 
         key = getattr(self._client, "api_key", None)
         if isinstance(key, str) and key and key != DUMMY_API_KEY:
@@ -483,7 +483,7 @@ class OpenAIChatModel(BaseChatModel):
         the image encoding and detail, the token-limit field and the extra body without secret-looking keys.
         Transport settings (base_url, timeouts, retries, backoff, concurrency) are left out. Made once per set of
         values (it is part of every call's key)."""
-        from tea.secrets import is_secret_key
+        from tea.core.secrets import is_secret_key
 
         settings = (self.model, self.image_format, self.jpeg_quality, self.original_bytes, self.image_detail,
                     self.max_tokens_field, repr(self.extra_body))

@@ -66,13 +66,13 @@ def build_models(
             ``<root>/replies/``. ``None``: no reply cache.
         cache: default on/off for the cache (a role's own ``cache`` wins).
         expected: -> callers that could submit now, for the schedulers' early flush (default: the episodes in
-            flight in this process, ``tea.batching.EPISODES``).
+            flight in this process, ``tea.core.batching.EPISODES``).
     Returns:
         role -> model (a ``CachedChatModel`` around the backend where a cache is configured).
     """
     from hydra.utils import instantiate
 
-    from tea.batching import EPISODES
+    from tea.core.batching import EPISODES
     from tea.vlm.cache import CachedChatModel
     from tea.vlm.scheduler import ScheduledChatModel, wants_batching
 

@@ -1,5 +1,5 @@
 """One dynamic-batching scheduler per local model: ``chat()`` calls from every episode in flight become batched
-``generate`` calls (see ``tea.batching.BatchScheduler`` for the flush rules).
+``generate`` calls (see ``tea.core.batching.BatchScheduler`` for the flush rules).
 
 ``ScheduledChatModel(inner)`` is what the registry hands the roles of a backend that batches (``HFChatModel``:
 ``dynamic_batching = True``); the reply cache sits in front of it, so cached replies never enter the queue.
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Protocol, runtime_checkable
 
-from tea.batching import EPISODES, BatchScheduler
+from tea.core.batching import EPISODES, BatchScheduler
 from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, Message
 
 

@@ -11,7 +11,9 @@ import pytest
 from tea.callbacks.evidence import EvidenceImages
 from tea.callbacks.progress import ProgressBar
 from tea.callbacks.tracker import TrackerCallback
-from tea.run import CallbackError, Runner, main
+from tea.runtime.context import CallbackError
+from tea.runtime.runner import Runner
+from tea.runtime.app import main
 from tea.runtime.runner import build_callbacks
 from tests.callbacks.probe import Probe
 from tests.conftest import compose_run_cfg
@@ -36,7 +38,7 @@ def test_probe_receives_every_hook_once_in_order(synth_split, tmp_path):
 
 def test_older_keys_map_onto_the_callbacks(synth_split, tmp_path):
     cfg = compose_run_cfg(synth_split, tmp_path / "x", "progress=false", "evidence.save=tea",
-                          "evidence.max_per_episode=3", "tracker._target_=tests.test_run.CaptureTracker")
+                          "evidence.max_per_episode=3", "tracker._target_=tests.runtime.test_run.CaptureTracker")
     cbs = build_callbacks(cfg)
     assert list(cbs) == ["progress", "evidence", "gt_metrics", "tracker", "topdown"]
     assert isinstance(cbs["progress"], ProgressBar) and cbs["progress"].enabled is False
@@ -84,7 +86,7 @@ def test_a_failing_writer_job_is_the_callbacks_failure(synth_split, tmp_path):
 
 
 def test_a_callback_that_does_not_build_is_a_preflight_error(synth_split, tmp_path):
-    from tea.errors import PreflightError
+    from tea.core.errors import PreflightError
 
     with pytest.raises(PreflightError, match="could not build callback 'nope'"):
         Runner(compose_run_cfg(synth_split, tmp_path / "n", "+callbacks.nope._target_=tests.callbacks.probe.Nope"))

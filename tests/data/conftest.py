@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from tea.data.writer import write_episode
-from tea.types import LabelSpan, ticks_until
+from tea.core.types import LabelSpan, ticks_until
 from tests.conftest import blank_frames
 
 # WAIT first, hand-annotated times off the 0.2 s grid, label stop at 3.0 s (tick 15).

@@ -21,7 +21,7 @@ from tea.data.a2a import (
     parse_episode_dir_name,
 )
 from tea.data.writer import write_episode
-from tea.types import SCENES, LabelSpan, WAIT
+from tea.core.types import SCENES, LabelSpan, WAIT
 from tests.conftest import blank_frames
 
 from .conftest import GOOD_LABELS

@@ -15,7 +15,7 @@ from tea.data.synth.gt import TRAVERSABILITY_RULES, load_gt_episode, load_gt_ins
 from tea.data.synth.objects import box
 from tea.data.synth.vocab import GROUND_CLASSES, LANDMARK_COLOURS, LANDMARK_NOUNS
 from tea.data.synth.world import FIRST_OBJECT_ID, STUFF_IDS, Instance, World
-from tea.types import SCENES, frame_name, ticks_until
+from tea.core.types import SCENES, frame_name, ticks_until
 
 SCENES_UNDER_TEST = ("farm", "village")
 
@@ -198,7 +198,7 @@ def test_gt_files_and_readers(split):
     tr = load_gt_traversability(ep, 0, "dog")
     assert (tr[:100] == 255).mean() > 0.5  # sky/far scenery is unknown
     # the path ahead is clear at the start: the alarming zone is traversable ground for the dog
-    from tea.geometry import zone_mask
+    from tea.core.geometry import zone_mask
 
     assert (tr[zone_mask(360, 640)] == 1).mean() > 0.95
     stuff = {STUFF_IDS[c] for c in ("paved_road", "dirt", "meadow", "sparse_plant")}

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tea.types import frame_name
+from tea.core.types import frame_name
 
 H, W = 360, 640
 # instance id -> (class, box x0, y0, x1, y1); ids 0..9 are stuff in the generator (0 sky, 6 sparse_plant)

@@ -21,12 +21,12 @@ def compose_ft(*overrides):
 def test_groups_compose_and_stay_out_of_run_config():
     cfg = compose_ft("name=t", "out_dir=/tmp/unused")
     assert cfg.model.kind == "sam2" and cfg.model.path == "facebook/sam2.1-hiera-large" and cfg.model.freeze_encoder
-    assert cfg.data.ground == "sparse_plant" and cfg.model.loss.focal == 20.0 and cfg.tracker._target_ == "tea.track.NullTracker"
+    assert cfg.data.ground == "sparse_plant" and cfg.model.loss.focal == 20.0 and cfg.tracker._target_ == "tea.callbacks.trackers.NullTracker"
     smoke = compose_ft("preset=smoke", "name=t", "out_dir=/tmp/unused")
     assert smoke.model.init == "tiny_random" and smoke.trainer.max_steps == 30 and smoke.trainer.device == "cpu"
     assert compose_ft("model=superpixel", "name=t", "out_dir=/x").model.kind == "superpixel"
     assert compose_ft("data=coco", "name=t", "out_dir=/x").data.source == "coco"
-    assert compose_ft("tracker=wandb", "name=t", "out_dir=/x").tracker._target_ == "tea.track.WandbTracker"
+    assert compose_ft("tracker=wandb", "name=t", "out_dir=/x").tracker._target_ == "tea.callbacks.trackers.WandbTracker"
     # run.py's own composition has no data / model / trainer / preset groups
     assert not any((CONF / g).exists() for g in ("data", "model", "trainer", "preset"))
 

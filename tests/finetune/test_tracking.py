@@ -1,8 +1,8 @@
-"""The generic tracker methods fine-tuning uses (tea/track.py): numeric metrics at a step, images as RGB."""
+"""The generic tracker methods fine-tuning uses (tea/callbacks/trackers.py): numeric metrics at a step, images as RGB."""
 
 import numpy as np
 
-from tea.track import NullTracker, WandbTracker
+from tea.callbacks.trackers import NullTracker, WandbTracker
 
 
 class FakeRun:

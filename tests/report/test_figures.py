@@ -35,7 +35,7 @@ def test_sweep_curve(tmp_path, capsys):
 def test_case_study_defaults_to_the_run_folder_and_explains_runs_without_tea(tea_run_dir, synth_split, tmp_path, capsys):
     assert case_study([str(tea_run_dir), "--all-steps", "--cases", "2"]) == 0
     assert (tea_run_dir / "case_study.png").stat().st_size > 10_000
-    from tea.run import Runner
+    from tea.runtime.runner import Runner
 
     from tests.conftest import compose_run_cfg
 

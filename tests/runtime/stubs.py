@@ -10,7 +10,7 @@ from pathlib import Path
 def stall_on_blue(messages):
     """Heuristic replies, but a request for an instruction mentioning "blue" never comes back while
     ``TEA_TEST_STALL`` is set (it names a file touched when the stall begins)."""
-    from tea.vlm.heuristic import HeuristicVLM
+    from tea.vlm.standins.heuristic import HeuristicVLM
 
     mark = os.environ.get("TEA_TEST_STALL")
     if mark and any("blue" in m.joined_text() for m in messages):

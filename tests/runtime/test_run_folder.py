@@ -8,8 +8,8 @@ import re
 
 import pytest
 
-from tea.errors import FatalError
-from tea.run import Runner
+from tea.core.errors import FatalError
+from tea.runtime.runner import Runner
 from tea.runtime.console import print_summary
 from tea.runtime.run_folder import config_diff
 from tests.conftest import compose_run_cfg

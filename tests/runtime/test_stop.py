@@ -143,7 +143,7 @@ def test_a_second_ctrl_c_exits_at_once_without_a_traceback(tmp_path, tiny):
 
 
 def test_a_stop_cancels_every_backend_that_can(tmp_path, tiny):
-    from tea.run import Runner
+    from tea.runtime.runner import Runner
     from tests.conftest import compose_run_cfg
 
     r = Runner(compose_run_cfg(tiny, tmp_path / "c", "experiment=agrivln", "vlm=scripted", "vlm.replies=[x]"))

@@ -14,7 +14,7 @@ from tea.segment.base import (
     segments_to_entry,
     sort_segments,
 )
-from tea.types import Segment
+from tea.core.types import Segment
 
 ROOT = Path(__file__).resolve().parents[2]
 

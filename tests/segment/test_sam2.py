@@ -237,7 +237,7 @@ def test_encoder_batched_across_threads_gives_the_same_masks(ckpt_dir):
     import threading
     from concurrent.futures import ThreadPoolExecutor
 
-    from tea.batching import EPISODES
+    from tea.core.batching import EPISODES
 
     frames = [field_frame(360, 640, seed=s) for s in range(3)]
     alone = _seg(ckpt_dir, points_per_side=3, encoder_batch_size=1)

@@ -1,6 +1,6 @@
 import numpy as np
 
-from tea.geometry import zone_mask
+from tea.core.geometry import zone_mask
 from tea.segment.base import Segmenter
 from tea.segment.zone import ZoneSegmenter
 

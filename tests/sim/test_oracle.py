@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tea.sim.oracle import MotionReplayOracle, closed_loop_agent, motion_schedule
-from tea.types import LabelSpan
+from tea.core.types import LabelSpan
 
 F, L, R, S, W = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]", "[WAIT]"
 
@@ -57,7 +57,7 @@ def test_replay_reaches_the_goal_on_many_generated_paths(seed):
 
 
 def test_oracle_agent_is_swapped_in_closed_loop_only():
-    from tea.agent import FixedAgent, OracleAgent
+    from tea.method.agent import FixedAgent, OracleAgent
 
     assert isinstance(closed_loop_agent(OracleAgent()), MotionReplayOracle)
     fixed = FixedAgent()

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from tea.run import Runner
+from tea.runtime.runner import Runner
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -74,21 +74,21 @@ def test_closed_loop_needs_a_synthetic_split(tmp_path):
     from tests.conftest import make_episode
 
     make_episode(tmp_path / "data")
-    from tea.errors import FatalError
+    from tea.core.errors import FatalError
 
     with pytest.raises(FatalError, match="closed_loop needs a synthetic split"):
         Runner(make_cfg(tmp_path / "data", tmp_path / "out", "experiment=fixed")).run()
 
 
 def test_bad_sim_setting_stops_before_the_first_episode(sim_split, tmp_path):
-    from tea.errors import FatalError
+    from tea.core.errors import FatalError
 
     with pytest.raises(FatalError, match="sim.collision"):
         Runner(make_cfg(sim_split, tmp_path / "out", "experiment=fixed", "sim.collision=bounce"))
 
 
 def test_open_loop_hash_ignores_the_sim_node():
-    from tea.run import config_hash
+    from tea.runtime.run_folder import config_hash
 
     base = {"mode": "online", "seed": 0, "sim": {"collision": "block"}}
     assert config_hash(base) == config_hash({**base, "sim": {"collision": "end"}}) == config_hash(
@@ -98,7 +98,7 @@ def test_open_loop_hash_ignores_the_sim_node():
 
 
 def test_a2a_rescoring_refuses_a_closed_loop_folder(tmp_path):
-    from tea.results import RunFileError, rescore_run
+    from tea.eval.results import RunFileError, rescore_run
 
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "run.json").write_text('{"mode": "closed_loop"}')

@@ -11,7 +11,7 @@ import pytest
 from tea.sim.footprint import Footprint, convex_overlap
 from tea.sim.scene import load_scene
 from tea.sim.simulator import SimConfig, Simulator, SimulatorFrames, time_limit_ticks
-from tea.types import Decision, StepRecord, tick_time
+from tea.core.types import Decision, StepRecord, tick_time
 
 from .conftest import add_wall
 
@@ -112,7 +112,7 @@ def test_frame_at_a_recorded_pose_is_the_generators_frame(sim_episodes, scenes):
             assert np.array_equal(cv2.imread(str(png), cv2.IMREAD_UNCHANGED).astype(np.uint16), ids)
         # what the agent gets at tick 0 is exactly the open-loop frame
         frames = SimulatorFrames(sim)
-        assert np.array_equal(frames.frame(0).array, ep.load_frame(0))  # a tea.types.Frame, as open loop gives
+        assert np.array_equal(frames.frame(0).array, ep.load_frame(0))  # a tea.core.types.Frame, as open loop gives
         from tea.data.synth import load_gt_traversability
 
         assert np.array_equal(frames.gt_traversability(0), load_gt_traversability(ep.path, 0))
@@ -196,7 +196,7 @@ def test_tea_counterfactuals_are_against_ground_truth(fresh):
 
 
 def test_config_errors_are_one_clear_line():
-    # values: tea.config_schema (tests/test_config_schema.py); keys: here
+    # values: tea.runtime.config (tests/runtime/test_config.py); keys: here
     with pytest.raises(ValueError, match="unknown key"):
         SimConfig.from_dict({"speed": 3})
     assert SimConfig.from_dict({"footprint": {"front": 0.2}, "run_suffix": {"closed_loop": "-x"}}).footprint.front == 0.2

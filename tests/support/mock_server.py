@@ -3,7 +3,7 @@
 It simulates a model service: every request is admitted under a concurrency limit (``max_concurrency``; beyond it
 a request waits in a queue, or with ``overload="reject"`` is answered 429 with ``Retry-After``), answered after a
 fixed latency counted from admission (default 200 ms), and its reply comes from the rule-based heuristic stand-in
-(``tea.vlm.heuristic``) run on the request's decoded images. Replies are memoised by the request body's bytes
+(``tea.vlm.standins.heuristic``) run on the request's decoded images. Replies are memoised by the request body's bytes
 (sha1): a repeated request costs the server a hash, not a JSON parse, image decodes and the stand-in's compute, so a
 benchmark whose memo was filled beforehand measures the client, as against a model server on another machine. The
 memo can be kept in a JSONL file (``--memo FILE``: loaded at start, written by ``POST /memo/save``).
@@ -36,7 +36,7 @@ OVERLOAD = ("queue", "reject")
 
 def heuristic_model():
     """The stand-in as the default config builds it (conf/vlm/heuristic.yaml), else with its own defaults."""
-    from tea.vlm.heuristic import HeuristicVLM
+    from tea.vlm.standins.heuristic import HeuristicVLM
 
     conf = Path(__file__).resolve().parents[2] / "conf" / "vlm" / "heuristic.yaml"
     if conf.exists():
@@ -142,7 +142,7 @@ class MockServer:
         """Write the memo to ``memo_path`` (atomically); the number of entries."""
         if self.memo_path is None:
             raise ValueError("this server has no memo file (--memo)")
-        from tea.jsonio import atomic_write_text
+        from tea.core.jsonio import atomic_write_text
 
         with self._lock:
             items = list(self._memo.items())

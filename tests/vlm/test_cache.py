@@ -5,10 +5,10 @@ import threading
 import numpy as np
 import pytest
 
-from tea.cache import DB_NAME, Store
+from tea.core.cache import DB_NAME, Store
 from tea.vlm.base import ChatRequest, GenerationConfig, Message
 from tea.vlm.cache import CachedChatModel
-from tea.vlm.scripted import ScriptedChatModel
+from tea.vlm.standins.scripted import ScriptedChatModel
 
 
 def _msgs(text="go", value=0):
@@ -201,7 +201,7 @@ def test_key_covers_what_changes_model_input_or_output(tmp_path):
 
 
 def test_heuristic_settings_are_in_the_key(tmp_path):
-    from tea.vlm.heuristic import HeuristicVLM
+    from tea.vlm.standins.heuristic import HeuristicVLM
 
     assert _key(HeuristicVLM(), tmp_path) == _key(HeuristicVLM(), tmp_path)
     assert _key(HeuristicVLM(centre_tol=0.2), tmp_path) != _key(HeuristicVLM(), tmp_path)
@@ -209,8 +209,7 @@ def test_heuristic_settings_are_in_the_key(tmp_path):
 
 def test_a_secret_a_model_echoes_is_scrubbed_before_it_is_cached(tmp_path):
     """Issue 22: a key echoed in a 200 reply was redacted in steps.jsonl but stored in plain text in the cache."""
-    from tea import secrets
-
+    from tea.core import secrets
     key = "sk-test-ECHOED-" + "9" * 24
     secrets.register(key)
     inner = ScriptedChatModel(fn=lambda messages: f"<action>[STOP]</action> my key is {key}", name="scripted:echo")

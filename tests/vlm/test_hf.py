@@ -7,7 +7,7 @@ import pytest
 
 from tea.vlm.base import ChatRequest, GenerationConfig, Message
 from tea.vlm.hf import HFChatModel, MissingWeightsError, checkpoint_name
-from tea.vlm.tiny import LARGE, MODEL_ID, NAME, SMALL, save_tiny_random_qwen
+from tea.vlm.standins.tiny import LARGE, MODEL_ID, NAME, SMALL, save_tiny_random_qwen
 
 pytestmark = pytest.mark.slow
 

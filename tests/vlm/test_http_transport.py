@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tea.types import Frame
+from tea.core.types import Frame
 from tea.vlm.base import GenerationConfig, InfrastructureError, Message
 from tea.vlm.openai_backend import OpenAIChatModel, RequestCancelled, reset_gates
 

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-import tea.types as T
-from tea.types import Frame
+import tea.core.types as T
+from tea.core.types import Frame
 from tea.vlm.base import Message
 from tests.support.mock_server import MockServer
 from tea.vlm.openai_backend import OpenAIChatModel, reset_gates
@@ -86,9 +86,9 @@ def test_429_pauses_the_whole_pool(serve):
 
 
 def test_a_step_encodes_its_frame_once_for_every_role_and_sends_original_jpeg(serve, tmp_path, monkeypatch):
-    from tea.decide import DecisionMaker
-    from tea.tea_module import TEAConfig, TEAModule
-    from tea.types import Segment
+    from tea.method.decide import DecisionMaker
+    from tea.method.tea_module import TEAConfig, TEAModule
+    from tea.core.types import Segment
 
     img = np.random.default_rng(1).integers(0, 255, (72, 128, 3), dtype=np.uint8)
     p = tmp_path / "f.jpg"
@@ -120,7 +120,7 @@ def test_a_step_encodes_its_frame_once_for_every_role_and_sends_original_jpeg(se
     encodes = []
     real = T.encode_array
     monkeypatch.setattr(T, "encode_array", lambda a, fmt="png", q=95: encodes.append(fmt) or real(a, fmt, q))
-    from tea.types import Subtask
+    from tea.core.types import Subtask
 
     subs = [Subtask(1, "walk", "always", "at the pots")]
     for fmt, original in (("png", False), ("jpeg", True)):

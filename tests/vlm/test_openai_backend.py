@@ -259,7 +259,7 @@ def test_a_body_with_marked_images_encodes_as_the_body_with_the_images():
     then gives the same bytes as the body holding the URLs, also when a prompt contains the mark."""
     import json as _json
 
-    from tea.types import Frame
+    from tea.core.types import Frame
     from tea.vlm.base import Message
     from tea.vlm.openai_backend import BLOB_MARK, OpenAIChatModel, encode_body
 

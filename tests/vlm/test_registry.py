@@ -7,7 +7,7 @@ from tea.vlm.cache import CachedChatModel
 from tea.vlm.hf import HFChatModel
 from tea.vlm.openai_backend import OpenAIChatModel
 from tea.vlm.registry import build_models
-from tea.vlm.scripted import ScriptedChatModel
+from tea.vlm.standins.scripted import ScriptedChatModel
 
 QWEN = {"_target_": "tea.vlm.hf.HFChatModel", "model": "Qwen/Qwen2.5-VL-7B-Instruct", "batch_size": 4}
 
@@ -40,7 +40,7 @@ def test_interpolations_resolve_before_comparison(monkeypatch):
 
 
 def test_cache_wrapping_and_aliases(tmp_path):
-    s = {"_target_": "tea.vlm.scripted.ScriptedChatModel", "replies": ["r1", "r2"], "name": "scripted:t"}
+    s = {"_target_": "tea.vlm.standins.scripted.ScriptedChatModel", "replies": ["r1", "r2"], "name": "scripted:t"}
     models = build_models(
         {"decider": s, "classifier": "decider", "planner": {**s, "cache": False}, "other": None},
         cache_dir=tmp_path,
@@ -57,7 +57,7 @@ def test_cache_wrapping_and_aliases(tmp_path):
 
 def test_no_cache_dir_means_no_wrapper_and_ready_instances_pass_through():
     ready = ScriptedChatModel(["x"])
-    models = build_models({"a": ready, "b": {"_target_": "tea.vlm.scripted.ScriptedChatModel"}})
+    models = build_models({"a": ready, "b": {"_target_": "tea.vlm.standins.scripted.ScriptedChatModel"}})
     assert models["a"] is ready and isinstance(models["b"], ScriptedChatModel)
     with pytest.raises(KeyError, match="nowhere"):
         build_models({"a": "nowhere"})

@@ -71,7 +71,7 @@ def test_batch_errors_reach_every_caller_of_that_batch():
 
 
 def test_registry_batching_switch(tmp_path):
-    scripted = {"_target_": "tea.vlm.scripted.ScriptedChatModel", "replies": ["a", "b"], "name": "scripted:t"}
+    scripted = {"_target_": "tea.vlm.standins.scripted.ScriptedChatModel", "replies": ["a", "b"], "name": "scripted:t"}
     models = build_models({"decider": {**scripted, "batching": True}, "planner": dict(scripted)})
     assert isinstance(models["decider"], ScheduledChatModel)
     assert models["decider"].inner is models["planner"]  # one backend instance

@@ -1,4 +1,4 @@
-# Hydra's own log lines, plain, without the sweep plugins' setup noise (tea.sweep.PluginNoiseFilter: the
+# Hydra's own log lines, plain, without the sweep plugins' setup noise (tea.experiments.sweep.PluginNoiseFilter: the
 # launchers' per-batch lines, the Optuna sweeper's study settings, alembic's "setup plugin"); warnings always pass.
 version: 1
 formatters:
@@ -6,7 +6,7 @@ formatters:
     format: '%(message)s'
 filters:
   quiet_plugins:
-    (): tea.sweep.PluginNoiseFilter
+    (): tea.experiments.sweep.PluginNoiseFilter
 handlers:
   console:
     class: logging.StreamHandler

@@ -20,8 +20,10 @@ from typing import Sequence
 
 import numpy as np
 
-from tea.data.writer import atomic_write_json, write_episode
-from tea.types import GROUND_CATEGORIES, SCENES, frame_name, tick_time, ticks_until
+from tea.core.temps import remove_stale_temps
+from tea.core.jsonio import atomic_write_json
+from tea.data.writer import write_episode
+from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, tick_time, ticks_until
 
 from .camera import Camera
 from .gt import DEFAULT_ROBOTS, ROBOTS, traversability_lut
@@ -240,7 +242,6 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
     if unknown:
         raise TypeError(f"ensure_synthetic: unknown option(s) {sorted(unknown)}")
     params = SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), **kw)
-    from tea.runlock import remove_stale_temps
 
     cache_dir = Path(cache_dir)
     final = cache_dir / split_name(params)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tea.types import frame_name
+from tea.core.types import frame_name
 
 from .vocab import ALL_CLASSES, OBJECT_CLASSES, UNKNOWN_CLASSES
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tea.types import LABEL_END_SENTINEL, WAIT, Action, LabelSpan
+from tea.core.types import LABEL_END_SENTINEL, WAIT, Action, LabelSpan
 
 Pose = tuple[float, float, float]  # x, y, heading (rad, CCW from +x)
 

@@ -8,7 +8,7 @@ in the world uses a palette colour: ground, vegetation, sky, people and props ar
 
 from __future__ import annotations
 
-from tea.types import GROUND_CATEGORIES, SCENES
+from tea.core.types import GROUND_CATEGORIES, SCENES
 
 # Saturated BGR colours, far from soil browns, vegetation greens, greys and the pale sky.
 LANDMARK_COLOURS: dict[str, tuple[int, int, int]] = {

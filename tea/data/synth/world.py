@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tea.types import GROUND_CATEGORIES
+from tea.core.types import GROUND_CATEGORIES
 
 from .objects import Part, billboard_part, blob, box, cylinder, strip_row
 from .textures import value_noise_grid

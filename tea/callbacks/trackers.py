@@ -1,0 +1,289 @@
+"""Experiment trackers mirror the local run folder (the source of truth); they never hold the only copy.
+
+``NullTracker`` is the default. ``WandbTracker`` (``tracker=wandb``) logs, per run:
+  - name = the run folder's name; group = the sweep (multirun) or the experiment; tags: experiment, dataset,
+    models, segmenter and ``stand-in`` when the heuristic ran;
+  - the redacted config; per-episode scalars as they finish;
+  - at the end, read back from the run folder (so a resumed run is complete): a ``wandb.Table`` of every episode
+    (id, scene, ground, subtasks, type, SR, NE, ISR, calls, alarms), the summary with the paper's breakdowns and
+    TEA's accuracy against synthetic ground truth, a few evidence images (frame, overlay, map with zone) and the
+    run folder's summary, config and run.json as an artifact.
+wandb writes under the run folder (``<run>/wandb/``), not the working directory; the mode is ``offline`` unless the
+user says otherwise (``WANDB_MODE=online`` or ``tracker.mode=online``). wandb reads its key from
+``WANDB_API_KEY`` (never from our config). A missing key, no network or any wandb error gives one warning line and
+the run goes on locally.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import logging
+import netrc
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from tea.core.errors import PreflightError, require_extra
+
+log = logging.getLogger("tea.callbacks.trackers")
+
+
+class NullTracker:
+    name = "none"
+
+    def start(self, run_name: str, config: dict[str, Any]) -> None:
+        pass
+
+    def log_episode(self, row: dict[str, Any]) -> None:
+        pass
+
+    def log_summary(self, summary: dict[str, Any]) -> None:
+        pass
+
+    def log_metrics(self, metrics: dict[str, Any], step: int | None = None) -> None:
+        """Generic numeric metrics (e.g. training losses, learning rate, eval scores) at an optional step."""
+
+    def log_images(self, images: dict[str, Any], step: int | None = None) -> None:
+        """Named BGR uint8 images (h, w, 3), e.g. predicted vs GT masks."""
+
+    def finish(self) -> None:
+        pass
+
+    def fail(self) -> None:
+        """The run raised: close the tracker's run as failed."""
+        self.finish()
+
+
+# --------------------------------------------------------------------------- pure pieces (tested without wandb)
+
+EPISODE_COLUMNS = ("id", "scene", "ground", "subtasks", "type", "SR", "NE", "ISR", "calls", "alarms")
+
+
+def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary flattened for a tracker: totals, the paper's breakdowns (subtasks / scene / ground, each with
+    SR, NE, ISR, n), verdict types and TEA's accuracy against synthetic ground truth."""
+    flat: dict[str, Any] = {}
+    for k in ("SR", "NE", "ISR", "count", "model_calls", "agent_steps", "infra_errors", "plan_failed", "missing"):
+        if summary.get(k) is not None:
+            flat[k] = summary[k]
+    for t, n in (summary.get("types") or {}).items():
+        flat[f"types/{t}"] = n
+    for by, groups in (summary.get("breakdown") or {}).items():
+        for g, agg in groups.items():
+            for m in ("SR", "NE", "ISR"):
+                if agg.get(m) is not None:
+                    flat[f"{by}/{g}/{m}"] = agg[m]
+            flat[f"{by}/{g}/n"] = agg.get("count", 0)
+    trav = summary.get("traversability") or {}
+    for part in ("overall", "zone"):
+        for k, v in (trav.get(part) or {}).items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                flat[f"tea/{part}/{k}"] = v
+    for k, v in (trav.get("alarm") or {}).items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            flat[f"tea/alarm/{k}"] = v
+    if trav.get("steps") is not None:
+        flat["tea/steps"] = trav["steps"]
+    return flat
+
+
+def run_context(config: dict[str, Any]) -> dict[str, Any]:
+    """Name, group and tags of a run, from its config and the run.json beside it (written before tracking starts)."""
+    out = Path(str(config.get("out_dir") or "."))
+    try:
+        run = json.loads((out / "run.json").read_text())
+    except (OSError, ValueError):
+        run = {}
+    choices = run.get("choices") or {}
+    experiment = choices.get("experiment") or str(run.get("name") or config.get("name", "")).split("-")[0] or None
+    multirun = _multirun()
+    tags = [t for t in (
+        experiment and f"experiment:{experiment}",
+        choices.get("dataset") and f"dataset:{choices['dataset']}",
+        choices.get("segmenter") and f"segmenter:{choices['segmenter']}",
+        *[f"{role}:{m}" for role, m in sorted((run.get("models") or {}).items())],
+        "stand-in" if run.get("stand_in") else None,
+        multirun and f"sweep:{config.get('sweep_name')}",
+    ) if t]
+    return {
+        "name": out.name or str(config.get("name")),
+        "group": str(config.get("sweep_name")) if multirun else experiment,
+        "tags": [t[:64] for t in tags],  # wandb's tag length limit
+        "dir": str(out),
+        "run": run,
+    }
+
+
+def _multirun() -> bool:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    except Exception:
+        return False
+
+
+def wandb_logged_in() -> bool:
+    if os.environ.get("WANDB_API_KEY", "").strip():
+        return True
+    try:
+        rc = netrc.netrc(os.environ.get("NETRC") or None)
+    except (OSError, netrc.NetrcParseError):
+        return False
+    host = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai").split("://")[-1].split("/")[0]
+    return rc.authenticators(host) is not None
+
+
+def artifact_name(name: str) -> str:
+    return "run-" + re.sub(r"[^A-Za-z0-9._-]+", "_", name)[:120]
+
+
+# --------------------------------------------------------------------------- wandb
+
+
+class WandbTracker(NullTracker):
+    name = "wandb"
+
+    def __init__(self, project: str = "tea-agrivln", entity: str | None = None, mode: str = "offline",
+                 group: str | None = None, tags: list[str] | None = None, dir: str | None = None,
+                 images: int = 4, table: bool = True, artifact: bool = True, init_timeout: float = 30.0):
+        require_extra("tracker=wandb", "wandb", "wandb")
+        self.project, self.entity, self.mode = project, entity, mode
+        self.group, self.extra_tags, self.dir = group, list(tags or []), dir
+        self.images, self.table, self.artifact, self.init_timeout = int(images), bool(table), bool(artifact), init_timeout
+        self.run = None
+        self.out: Path | None = None
+        self._warned = False
+
+    def check(self) -> None:
+        """Pre-flight: wandb is installed and, in online mode, logged in (one line, before the first episode)."""
+        if importlib.util.find_spec("wandb") is None:
+            raise PreflightError("tracker=wandb: the wandb package is not installed (pip install wandb), or use "
+                                 "tracker=none")
+        mode = self.mode or "online"  # the config resolves WANDB_MODE (conf/tracker/wandb.yaml)
+        if mode == "online" and not wandb_logged_in():
+            raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb "
+                                 "login`), or WANDB_MODE=offline / tracker.mode=offline, or tracker=none")
+
+    def _disable(self, what: str, e: BaseException) -> None:
+        """One line, then the run goes on locally without wandb."""
+        if not self._warned:
+            hint = " (set WANDB_API_KEY, or WANDB_MODE=offline)" if "key" in str(e).lower() or "login" in str(e).lower() else ""
+            log.warning("wandb: %s failed: %s: %s%s; the run goes on locally (%s)", what, type(e).__name__,
+                        str(e).splitlines()[0] if str(e) else "", hint, self.out or "its run folder")
+            self._warned = True
+        run, self.run = self.run, None
+        if run is not None and what != "finish":
+            try:
+                run.finish(exit_code=1)
+            except Exception:
+                pass
+
+    def start(self, run_name: str, config: dict[str, Any]) -> None:
+        ctx = run_context(config)
+        self.out = Path(ctx["dir"])
+        try:
+            import wandb  # lazy: heavy
+
+            from tea.core.secrets import redacted_argv
+
+            wdir = Path(self.dir) if self.dir else self.out
+            wdir.mkdir(parents=True, exist_ok=True)
+            with redacted_argv():  # wandb records sys.argv: an override carrying a key must not reach it
+                self.run = wandb.init(
+                    project=self.project, entity=self.entity, mode=self.mode, dir=str(wdir),
+                    name=ctx["name"], group=self.group or ctx["group"], tags=ctx["tags"] + self.extra_tags,
+                    config=config, reinit="finish_previous",  # a multirun's next job closes the previous run
+                    settings=wandb.Settings(init_timeout=float(self.init_timeout), console="off", silent=True),
+                )
+        except Exception as e:
+            self._disable("init", e)
+
+    def log_episode(self, row: dict[str, Any]) -> None:
+        if self.run is None:
+            return
+        scalars = {f"episode/{k}": v for k, v in row.items()
+                   if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        isr = row.get("ISR")
+        if isinstance(isr, (list, tuple)) and len(isr) == 2 and isr[1]:
+            scalars["episode/ISR"] = isr[0] / isr[1]
+        try:
+            self.run.log(scalars)
+        except Exception as e:
+            self._disable("log", e)
+
+    def log_summary(self, summary: dict[str, Any]) -> None:
+        if self.run is None:
+            return
+        try:
+            import wandb
+
+            self.run.summary.update(summary_metrics(summary))
+            if self.out is not None and self.table:
+                from tea.report.episodes import episode_rows
+
+                rows = episode_rows(self.out)
+                self.run.log({"episodes": wandb.Table(columns=list(EPISODE_COLUMNS),
+                                                      data=[[r.get(c) for c in EPISODE_COLUMNS] for r in rows])})
+            if self.out is not None and self.images > 0:
+                self._log_images(wandb)
+            if self.out is not None and self.artifact:
+                art = wandb.Artifact(artifact_name(self.out.name), type="run-summary",
+                                     metadata={"SR": summary.get("SR"), "NE": summary.get("NE"), "ISR": summary.get("ISR")})
+                for f in ("summary.json", "config.yaml", "run.json", "errors.json"):
+                    if (self.out / f).is_file():
+                        art.add_file(str(self.out / f), name=f)
+                self.run.log_artifact(art)
+        except Exception as e:
+            self._disable("summary", e)
+
+    def _log_images(self, wandb) -> None:
+        from tea.report.case_study import find_cases
+
+        frames, maps, overlays = [], [], []
+        for folder in find_cases(self.out, self.images, alarm_only=False):
+            d = json.loads((folder / "evidence.json").read_text())
+            cap = (f"{d['episode_id']} t={d['time']} {d['decided']}->{d['final']} "
+                   f"S+ {d['s_plus']:.2f} S- {d['s_minus']:.2f} alarm {'on' if d['alarm'] else 'off'}")
+            frames.append(wandb.Image(str(folder / "image.jpg"), caption=cap))
+            maps.append(wandb.Image(str(folder / "map.png"), caption=cap))
+            seg = sorted(folder.glob("segment_*.jpg"))
+            if seg:
+                overlays.append(wandb.Image(str(seg[0]), caption=f"{cap} ({seg[0].stem})"))
+        if frames:
+            self.run.log({"evidence/frame": frames, "evidence/map_with_zone": maps,
+                          **({"evidence/overlay": overlays} if overlays else {})})
+
+    def log_metrics(self, metrics: dict[str, Any], step: int | None = None) -> None:
+        if self.run is None:
+            return
+        row = {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        try:
+            self.run.log(row, step=step) if step is not None else self.run.log(row)
+        except Exception as e:
+            self._disable("log", e)
+
+    def log_images(self, images: dict[str, Any], step: int | None = None) -> None:
+        if self.run is None or not images:
+            return
+        try:
+            import wandb
+
+            row = {k: wandb.Image(v[..., ::-1].copy()) for k, v in images.items()}  # wandb wants RGB
+            self.run.log(row, step=step) if step is not None else self.run.log(row)
+        except Exception as e:
+            self._disable("log", e)
+
+    def finish(self, exit_code: int = 0) -> None:
+        run, self.run = self.run, None
+        if run is not None:
+            try:
+                run.finish(exit_code=exit_code)
+            except Exception as e:
+                self._disable("finish", e)
+
+    def fail(self) -> None:
+        self.finish(exit_code=1)

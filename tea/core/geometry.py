@@ -1,0 +1,81 @@
+"""Pure image-plane geometry of the TEA module: the trapezoidal alarming zone and mask statistics."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from tea.core import masks
+def zone_polygon(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
+    """Corners (x, y) of the alarming zone Z = (t_z, b_z, h_z) in pixel-edge coordinates.
+
+    The paper gives only the three ratios; we centre the trapezoid horizontally and rest it on the bottom edge
+    (the ground just in front of the robot). Order: bottom-left, bottom-right, top-right, top-left.
+    """
+    cx = w / 2.0
+    y_bot = float(h)
+    y_top = h - h_z * h
+    return np.array(
+        [
+            [cx - b_z * w / 2.0, y_bot],
+            [cx + b_z * w / 2.0, y_bot],
+            [cx + t_z * w / 2.0, y_top],
+            [cx - t_z * w / 2.0, y_top],
+        ],
+        dtype=np.float64,
+    )
+
+
+def zone_area(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> float:
+    """Analytic area of the trapezoid in pixels: (top + bottom) / 2 * height."""
+    return (t_z * w + b_z * w) / 2.0 * (h_z * h)
+
+
+@lru_cache(maxsize=32)
+def _zone_mask_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.ndarray:
+    poly = zone_polygon(h, w, t_z, b_z, h_z)
+    ys = np.arange(h, dtype=np.float64)[:, None] + 0.5  # pixel centres
+    xs = np.arange(w, dtype=np.float64)[None, :] + 0.5
+    y_top = poly[3, 1]
+    inside_y = ys >= y_top
+    # half-width grows linearly from t_z*w/2 at the top edge to b_z*w/2 at the bottom edge
+    frac = np.clip((ys - y_top) / max(h - y_top, 1e-9), 0.0, 1.0)
+    half = (t_z * w + (b_z - t_z) * w * frac) / 2.0
+    inside_x = np.abs(xs - w / 2.0) <= half
+    m = inside_y & inside_x
+    m.setflags(write=False)
+    return m
+
+
+def zone_mask(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
+    """Boolean (h, w) mask of the alarming zone; a pixel is inside when its centre is. Read-only, cached."""
+    return _zone_mask_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+
+
+@lru_cache(maxsize=32)
+def _zone_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "masks.RLE":
+    return masks.encode(_zone_mask_cached(h, w, t_z, b_z, h_z))
+
+
+def zone_rle(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> "masks.RLE":
+    """``zone_mask`` as COCO RLE (stage three intersects it with the unions of G+ / G-). Cached: do not change it."""
+    return _zone_rle_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+
+
+def area_threshold(h: int, w: int, tau_a: float = 0.02) -> float:
+    return tau_a * h * w
+
+
+def keep_by_area(areas: list[int], h: int, w: int, tau_a: float = 0.02) -> list[int]:
+    """Indices of masks kept by stage one: area >= tau_a * h * w (the paper drops areas *less than* it)."""
+    thr = area_threshold(h, w, tau_a)
+    return [i for i, a in enumerate(areas) if a >= thr]
+
+
+def zone_fraction(mask: np.ndarray, zone: np.ndarray) -> float:
+    """|mask ∩ Z| / |Z|."""
+    z = int(np.count_nonzero(zone))
+    if z == 0:
+        return 0.0
+    return float(np.count_nonzero(mask & zone)) / z

@@ -1,0 +1,635 @@
+"""The project's vocabulary: plain dataclasses and constants shared by every module.
+
+Times: the A2A benchmark runs at 5 FPS. Internally every moment of the agent's clock is an integer
+*tick* k (t = 0.2 k seconds). Label times are hand-annotated floats; they are compared against ticks in
+integer milliseconds (``to_ms``), so 0.6 s or 12.4 s never miss because of float rounding.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import re
+import threading
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from tea.core import masks
+from tea.core.frames import decode_frame_bytes, jpeg_problem
+from tea.core.errors import EpisodeError
+
+# --------------------------------------------------------------------------- actions
+
+
+class Action(str, Enum):
+    """The agent's action space. Values are the exact strings of the A2A files."""
+
+    FORWARD = "[FORWARD]"
+    LEFT = "[LEFT ROTATE]"
+    RIGHT = "[RIGHT ROTATE]"
+    STOP = "[STOP]"
+
+    def __str__(self) -> str:  # so f-strings and json dumps give the A2A string
+        return self.value
+
+
+AGENT_ACTIONS: tuple[str, ...] = tuple(a.value for a in Action)
+WAIT = "[WAIT]"  # appears in labels only: either neighbouring action is right
+LABEL_ACTIONS: tuple[str, ...] = AGENT_ACTIONS + (WAIT,)
+
+SCENES: tuple[str, ...] = ("farm", "greenhouse", "forest", "mountain", "garden", "village")
+GROUND_CATEGORIES: tuple[str, ...] = ("paved_road", "dirt", "meadow", "sparse_plant")
+SUBTASK_STATES: tuple[str, ...] = ("pending", "doing", "done")
+
+# --------------------------------------------------------------------------- time
+
+FPS = 5
+STEP_S = 0.2
+STEP_MS = 200
+LABEL_END_SENTINEL = 999.0  # the last [STOP] segment ends here
+
+
+def to_ms(t: float) -> int:
+    """Seconds -> integer milliseconds (labels are compared rounded to 3 decimals)."""
+    return int(round(float(t) * 1000.0))
+
+
+def tick_ms(k: int) -> int:
+    return STEP_MS * int(k)
+
+
+def tick_time(k: int) -> float:
+    """Tick -> seconds. ``k / 5`` is the correctly rounded double of the decimal, equal to the JSON literal."""
+    return int(k) / FPS
+
+
+def time_to_tick(t: float) -> int:
+    """Seconds on the 0.2 s grid -> tick. Raises if ``t`` is not on the grid (within 1 ms)."""
+    ms = to_ms(t)
+    k, rem = divmod(ms, STEP_MS)
+    if rem == 0:
+        return k
+    if rem >= STEP_MS - 1:
+        return k + 1
+    if rem <= 1:
+        return k
+    raise ValueError(f"time {t!r} s is not on the 0.2 s grid")
+
+
+def ticks_until(t: float) -> int:
+    """The last tick whose time is <= t (float-safe)."""
+    return to_ms(t) // STEP_MS
+
+
+_TIME_STR = re.compile(r"^(\d+)'(\d)$")
+
+
+def format_time(k: int) -> str:
+    """Tick -> the A2A time string ``S'D``: tick 62 -> ``12'4``."""
+    tenths = 2 * int(k)
+    return f"{tenths // 10}'{tenths % 10}"
+
+
+def parse_time(s: str) -> int:
+    """The A2A time string ``S'D`` (also the file stem part of ``frame_S'D.jpg``) -> tick."""
+    m = _TIME_STR.match(s.strip())
+    if not m:
+        raise ValueError(f"not an A2A time string (S'D): {s!r}")
+    tenths = int(m.group(1)) * 10 + int(m.group(2))
+    if tenths % 2:
+        raise ValueError(f"A2A time {s!r} is not on the 0.2 s grid (tenths must be even)")
+    return tenths // 2
+
+
+def frame_name(k: int) -> str:
+    return f"frame_{format_time(k)}.jpg"
+
+
+# --------------------------------------------------------------------------- episodes
+
+
+@dataclass(frozen=True)
+class LabelSpan:
+    """One segment of ``label.json``: ``action`` holds on [start, end)."""
+
+    start: float
+    end: float
+    action: str
+
+    @property
+    def start_ms(self) -> int:
+        return to_ms(self.start)
+
+    @property
+    def end_ms(self) -> int:
+        return to_ms(self.end)
+
+
+@dataclass
+class Episode:
+    """One A2A episode. Frames load lazily from ``frames``: tick -> file path."""
+
+    episode_id: str
+    scene: str
+    instruction: str
+    length: float  # metres; <= 0 means unknown
+    labels: tuple[LabelSpan, ...]
+    frames: dict[int, Path] = field(default_factory=dict, repr=False)
+    path: Path | None = None
+    ground: str | None = None  # optional annotation: one of GROUND_CATEGORIES
+    extra: dict[str, Any] = field(default_factory=dict, repr=False)  # unknown info.json keys, kept
+
+    @property
+    def label_stop_time(self) -> float:
+        return self.labels[-1].start
+
+    @property
+    def label_stop_tick(self) -> int:
+        """The last tick at or before the label stop time."""
+        return ticks_until(self.label_stop_time)
+
+    @property
+    def last_frame_tick(self) -> int:
+        return max(self.frames) if self.frames else -1
+
+    def frame_path(self, k: int) -> Path:
+        try:
+            return self.frames[k]
+        except KeyError:
+            raise KeyError(f"{self.episode_id}: no frame for t={format_time(k)} ({frame_name(k)})") from None
+
+    def load_frame(self, k: int) -> np.ndarray:
+        """The frame at tick k as a BGR uint8 array (h, w, 3), decoded strictly: a truncated or unreadable file
+        raises ``tea.core.errors.EpisodeError`` naming it (``tea.core.frames.decode_frame_bytes``)."""
+        return self.frame(k).array
+
+    def frame(self, k: int) -> "Frame":
+        """The frame at tick k: its file's bytes, decoded only when some consumer needs pixels."""
+        return Frame.from_file(self.frame_path(k), tick=k)
+
+
+# --------------------------------------------------------------------------- images of a step
+
+_MIME = {"jpeg": "image/jpeg", "png": "image/png"}
+
+
+def _norm_format(fmt: str) -> str:
+    f = str(fmt).lower().lstrip(".")
+    f = "jpeg" if f == "jpg" else f
+    if f not in _MIME:
+        raise ValueError(f"image format must be png or jpeg, got {fmt!r}")
+    return f
+
+
+class Frame:
+    """One image of a step, shared by every role and retry: decoded at most once, hashed at most once, encoded
+    at most once per (format, quality).
+
+    Three sources: a file's bytes (an A2A frame, ``from_file``: the original JPEG can be sent unchanged), an array
+    (``from_array``), or a maker (``lazy``: derived images such as overlays O_i and the map O, drawn only when some
+    consumer needs pixels or bytes; their ``digest`` is given, computed from what they are made of, so cache keys
+    never need the pixels). Thread-safe: the decision and the speculative classification share one frame.
+    The decoded array is read-only, so no consumer can change what another one sees.
+    """
+
+    __slots__ = ("tick", "path", "source", "source_format", "_array", "_make", "_digest", "_memo", "_lock")
+
+    def __init__(
+        self,
+        array: np.ndarray | None = None,
+        *,
+        source: bytes | None = None,
+        source_format: str | None = None,
+        make: Callable[[], np.ndarray] | None = None,
+        digest: str | None = None,
+        tick: int | None = None,
+        path: Path | None = None,
+    ):
+        if array is None and source is None and make is None:
+            raise ValueError("a Frame needs an array, encoded bytes or a maker")
+        if array is not None:  # a read-only view: consumers cannot change what the others see (the caller's stays)
+            array = array.view()
+            array.flags.writeable = False
+        self._array = array
+        self.source = source
+        self.source_format = _norm_format(source_format) if source_format else None
+        self._make = make
+        self._digest = digest
+        self.tick = tick
+        self.path = path
+        self._memo: dict[Any, Any] = {}
+        self._lock = threading.Lock()
+
+    # -- constructors
+    @classmethod
+    def from_file(cls, path: Path | str, tick: int | None = None) -> "Frame":
+
+        p = path if isinstance(path, Path) else Path(path)
+        try:
+            with open(p, "rb", buffering=0) as f:  # unbuffered: one read, no BufferedReader (half Path.read_bytes' CPU)
+                data = f.readall()
+        except OSError as e:
+            raise EpisodeError(p, f"unreadable frame: {e.strerror or e}") from None
+        fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
+        if fmt == "jpeg":  # checked on read, not on decode: an agent that never needs pixels still meets a torn file
+
+            problem = jpeg_problem(data)
+            if problem:
+                raise EpisodeError(p, problem)
+        elif not data:
+            raise EpisodeError(p, "empty file")
+        return cls(source=data, source_format=fmt, tick=tick, path=p) if fmt else cls(make=lambda: _imread(p), tick=tick, path=p)
+
+    @classmethod
+    def from_array(cls, array: np.ndarray, digest: str | None = None, tick: int | None = None) -> "Frame":
+        return cls(np.asarray(array), digest=digest, tick=tick)
+
+    @classmethod
+    def lazy(cls, make: Callable[[], np.ndarray], digest: str) -> "Frame":
+        return cls(make=make, digest=digest)
+
+    @classmethod
+    def of(cls, image: "Frame | np.ndarray", tick: int | None = None) -> "Frame":
+        """A frame as is; an array wrapped (once: wrap it yourself to share it between calls)."""
+        return image if isinstance(image, Frame) else cls.from_array(image, tick=tick)
+
+    # -- pixels
+    @property
+    def decoded(self) -> bool:
+        return self._array is not None
+
+    @property
+    def array(self) -> np.ndarray:
+        """BGR uint8 (h, w, 3), read-only; decoded (or drawn) on first use, once."""
+        a = self._array
+        if a is not None:
+            return a
+        with self._lock:
+            if self._array is None:
+                if self._make is not None:
+                    a = self._make()
+                else:
+                    a = _imdecode(self.source, self.path)
+                a.flags.writeable = False
+                self._array = a
+                self._make = None  # drop the closure (and what it holds) once drawn
+            return self._array
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.array.shape
+
+    # -- identity
+    @property
+    def digest(self) -> str:
+        """One content hash, reused by every cache key: of the file bytes, else given, else of the pixels."""
+        d = self._digest
+        if d is None:
+            if self.source is not None:
+                d = hashlib.sha256(b"encoded:" + self.source).hexdigest()
+            else:
+                d = array_digest(self.array)
+            self._digest = d
+        return d
+
+    # -- bytes
+    def encoded(self, fmt: str = "png", quality: int = 95, original: bool = True) -> tuple[bytes, str]:
+        """(bytes, format). With ``original`` and a source in ``fmt`` (an unmodified A2A JPEG), the source
+        bytes unchanged; otherwise the pixels encoded once per (format, quality) and kept."""
+        fmt = _norm_format(fmt)
+        if original and self.source is not None and self.source_format == fmt:
+            return self.source, fmt
+        key = ("enc", fmt, int(quality) if fmt == "jpeg" else None)
+        v = self._memo.get(key)
+        if v is not None and hasattr(v, "result"):  # promised by a worker process (tea.core.workers)
+            v = (v.result(), fmt)
+            with self._lock:
+                self._memo[key] = v
+            return v
+        if v is None and ("url",) + key[1:] in self._memo:  # a promised data URL holds these bytes in base64
+            url = self.url_ascii(fmt, quality, original=False)
+            return self.memo(key, lambda: (base64.b64decode(url.split(b",", 1)[1]), fmt))
+        return self.memo(key, lambda: (encode_array(self.array, fmt, quality), fmt))
+
+    def url_ascii(self, fmt: str = "png", quality: int = 95, original: bool = True) -> bytes:
+        """``data_url(...)``'s ASCII bytes (what a request sends), built once and kept; no text made. The bytes a
+        worker process promised (``promise(..., as_data_url=True)``) are used as they came."""
+        fmt = _norm_format(fmt)
+        if original and self.source is not None and self.source_format == fmt:
+            return self.memo(("url-source", fmt), lambda: data_url_ascii(self.source, fmt))
+        key = ("url", fmt, int(quality) if fmt == "jpeg" else None)
+        v = self._memo.get(key)
+        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there (data_url_ascii)
+            r = v.result()
+            v = r.encode("ascii") if isinstance(r, str) else bytes(r)
+            with self._lock:
+                self._memo[key] = v
+            return v
+        return self.memo(key, lambda: data_url_ascii(self.encoded(fmt, quality, original=False)[0], fmt))
+
+    def data_url(self, fmt: str = "png", quality: int = 95, original: bool = True) -> "DataURL":
+        """``encoded(...)`` as a data URL, built once and kept (every role and retry sends the same string)."""
+        fmt = _norm_format(fmt)
+        src = original and self.source is not None and self.source_format == fmt
+        key = ("url-text", fmt, None if src else int(quality) if fmt == "jpeg" else None, src)
+        return self.memo(key, lambda: DataURL.of(self.url_ascii(fmt, quality, original)))
+
+    def promise(self, fmt: str, quality: int, pending: Any, as_data_url: bool = False) -> None:
+        """Bytes for (fmt, quality) will come from ``pending.result()`` (made elsewhere, e.g. a worker process);
+        with ``as_data_url`` the result is their data URL (base64 made there too)."""
+        fmt = _norm_format(fmt)
+        with self._lock:
+            self._memo.setdefault(("url" if as_data_url else "enc", fmt, int(quality) if fmt == "jpeg" else None), pending)
+
+    def has_data_url(self, fmt: str, quality: int = 95) -> bool:
+        """Is a data URL for (fmt, quality) made or promised already (not counting the source's own bytes)?"""
+        fmt = _norm_format(fmt)
+        return ("url", fmt, int(quality) if fmt == "jpeg" else None) in self._memo
+
+    def existing_encoding(self, fmt: str) -> tuple[bytes, str] | None:
+        """Bytes in ``fmt`` that exist already (the source, a cached or promised encoding), else None."""
+        fmt = _norm_format(fmt)
+        if self.source is not None and self.source_format == fmt:
+            return self.source, fmt
+        for key in list(self._memo):
+            if isinstance(key, tuple) and len(key) == 3 and key[0] in ("enc", "url") and key[1] == fmt:
+                return self.encoded(fmt, key[2] or 95, original=False)
+        return None
+
+    def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
+        """A per-frame memo for derived values (encodings, data URLs): computed once, under the frame's lock."""
+        try:
+            return self._memo[key]
+        except KeyError:
+            pass
+        v = fn()
+        with self._lock:
+            return self._memo.setdefault(key, v)
+
+    def __repr__(self) -> str:
+        src = f"{self.source_format}:{len(self.source)}B" if self.source is not None else "array" if self._array is not None else "lazy"
+        return f"Frame(tick={self.tick}, {src}, decoded={self.decoded})"
+
+
+def mime_type(fmt: str) -> str:
+    return _MIME[_norm_format(fmt)]
+
+
+class DataURL(str):
+    """A data URL made by ``make_data_url``: ASCII base64 after a fixed prefix, so JSON-safe by construction; request
+    bodies splice it in as is instead of having the JSON encoder scan it (``tea.vlm.openai_backend.dumps_body``).
+    ``ascii`` keeps its bytes (when it was made from them), so every request that sends it skips an encode."""
+
+    ascii: bytes | None = None
+
+    @classmethod
+    def of(cls, value: "str | bytes") -> "DataURL":
+        """From a data URL's text or its ASCII bytes (what a worker process sends)."""
+        if isinstance(value, (bytes, bytearray)):
+            d = cls(value.decode("ascii"))
+            d.ascii = bytes(value)
+            return d
+        return cls(value)
+
+    def as_bytes(self) -> bytes:
+        return self.ascii if self.ascii is not None else self.encode("ascii")
+
+
+def data_url_ascii(data: bytes, fmt: str) -> bytes:
+    """The data URL of ``data`` as ASCII bytes (``make_data_url`` without the text)."""
+    return b"".join((b"data:", mime_type(fmt).encode("ascii"), b";base64,", base64.b64encode(data)))
+
+
+def make_data_url(data: bytes, fmt: str) -> DataURL:
+    return DataURL.of(data_url_ascii(data, fmt))
+
+
+def array_digest(img: np.ndarray) -> str:
+    """Content hash of an image array (shape, dtype and bytes)."""
+    h = hashlib.sha256()
+    h.update(str((img.shape, str(img.dtype))).encode())
+    h.update(np.ascontiguousarray(img).data)
+    return h.hexdigest()
+
+
+def encode_array(img: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
+    """BGR array -> encoded bytes (PNG: lossless, so overlays keep their exact colours)."""
+    import cv2
+
+    fmt = _norm_format(fmt)
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if fmt == "jpeg" else []
+    ok, buf = cv2.imencode(".jpg" if fmt == "jpeg" else ".png", img, params)
+    if not ok:
+        raise ValueError("could not encode image")
+    return buf.tobytes()
+
+
+def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
+
+    return decode_frame_bytes(data, path)
+
+
+def _imread(p: Path) -> np.ndarray:
+    import cv2
+
+
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise EpisodeError(p, "unreadable image (neither JPEG nor PNG, and cv2 could not decode it)")
+    return img
+
+
+# --------------------------------------------------------------------------- plans and decisions
+
+
+@dataclass
+class Subtask:
+    step: int
+    subtask: str
+    start_condition: str
+    end_condition: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "subtask": self.subtask,
+            "start_condition": self.start_condition,
+            "end_condition": self.end_condition,
+        }
+
+
+@dataclass
+class Decision:
+    """One decision-maker reply, parsed. ``action`` is None when no action tag could be read."""
+
+    action: str | None
+    thought: str = ""
+    state_statement: str = ""
+    raw: str = ""
+    attempts: int = 1  # model calls spent, repair retries included
+    fallback: bool = False  # True when the action is the configured fallback, not the model's
+    error: str | None = None  # parse problem, if any
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    latency_s: float = 0.0
+
+
+# --------------------------------------------------------------------------- segmentation and traversability
+
+
+class Segment:
+    """One instance mask from a segmenter, carried as COCO RLE (``tea.core.masks``): a segmenter may give the pixels
+    (encoded on first need), a cache entry or a worker gives the RLE (decoded only where pixels are needed:
+    drawing, GT metrics). Area and the zone scores come from the runs."""
+
+    __slots__ = ("_mask", "_rle", "_area", "score", "label")
+
+    def __init__(self, mask: np.ndarray | None = None, score: float = 1.0, label: str | None = None, *,
+                 rle: "masks.RLE | None" = None, area: int | None = None):
+        if (mask is None) == (rle is None):
+            raise ValueError("a Segment needs exactly one of a mask or an RLE")
+        if mask is not None:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.ndim != 2:
+                raise ValueError(f"a mask must be 2-D, got shape {mask.shape}")
+        self._mask, self._rle, self._area, self.score, self.label = mask, rle, area, float(score), label
+
+    @property
+    def rle(self) -> "masks.RLE":
+        r = self._rle
+        if r is None:  # two threads may both encode: the same runs, so the race is benign
+            r = self._rle = masks.encode(self._mask)
+        return r
+
+    @property
+    def mask(self) -> np.ndarray:
+        """bool (h, w); decoded from the RLE on first use and kept."""
+        m = self._mask
+        if m is None:
+            m = self._mask = masks.decode(self._rle)
+        return m
+
+    @property
+    def decoded(self) -> bool:
+        """Whether the pixels exist (given, or decoded)."""
+        return self._mask is not None
+
+    @property
+    def area(self) -> int:
+        """Pixels in the mask (``area``: the RLE's area, given by a reader that counted a list of them at once)."""
+        a = self._area
+        if a is None:
+            a = self._area = masks.area(self._rle) if self._rle is not None else int(np.count_nonzero(self._mask))
+        return a
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return masks.size(self._rle) if self._rle is not None else self._mask.shape  # type: ignore[return-value]
+
+    def __repr__(self) -> str:
+        return f"Segment(shape={self.shape}, area={self.area}, score={self.score}, label={self.label!r})"
+
+
+@dataclass
+class TraversabilityMap:
+    """Stage-two output: masks split into traversable (G+) and non-traversable (G-), 1-based numbers."""
+
+    segments: list[Segment]
+    positive: list[int]  # G+
+    negative: list[int]  # G-
+    thought: str = ""
+    raw: str = ""
+    image: Any = field(default=None, repr=False)  # the map O: a lazy Frame (drawn on first use) or a BGR array
+
+    def union_rle(self, numbers: list[int], shape: tuple[int, int]) -> "masks.RLE":
+        """The union of segments ``numbers`` (1-based) as RLE (a pixel in overlapping masks counts once)."""
+        return masks.union([self.segments[n - 1].rle for n in numbers], shape)
+
+    def union(self, numbers: list[int], shape: tuple[int, int]) -> np.ndarray:
+        """The union of segments ``numbers`` as a bool (h, w) mask (merged as RLE, decoded once)."""
+        return masks.decode(self.union_rle(numbers, shape))
+
+
+@dataclass
+class StepRecord:
+    """Everything that happened at one tick; serialised into the run folder's step records."""
+
+    tick: int
+    action: str | None  # the final action (after rethinking)
+    decision: Decision
+    rethink: Decision | None = None
+    alarm: bool | None = None  # None: TEA did not run (rotation, or TEA off)
+    s_plus: float | None = None
+    s_minus: float | None = None
+    tea_thought: str = ""
+    positive: list[int] | None = None  # G+ / G- / m' of this step's traversability map (TEA steps only)
+    negative: list[int] | None = None
+    n_segments: int | None = None
+    states: list[str] = field(default_factory=list)  # subtask states after this step
+    timings: dict[str, float] = field(default_factory=dict)
+    tea_result: Any = field(default=None, repr=False)  # the TEAResult: in memory for one step only (evidence)
+
+    @property
+    def time(self) -> str:
+        return format_time(self.tick)
+
+
+# --------------------------------------------------------------------------- a scored episode
+
+EVALUATE_KEYS: tuple[str, ...] = (
+    "episode_id", "SR", "NE", "ISR", "stop_t", "type", "path_length", "label_stop_time",
+)
+
+
+@dataclass
+class EpisodeResult:
+    """One scored episode. ``to_json`` gives exactly the keys of the published ``evaluate.json``."""
+
+    episode_id: str
+    SR: int
+    NE: float
+    ISR: tuple[int, int]
+    stop_t: float  # the stop; for no_stop the label stop time (as published)
+    type: str
+    path_length: float
+    label_stop_time: float
+    scene: str | None = None
+    ground: str | None = None
+    n_subtasks: int | None = None
+    scan_tick: int | None = field(default=None, compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "episode_id": self.episode_id,
+            "SR": int(self.SR),
+            "NE": float(self.NE),
+            "ISR": [int(self.ISR[0]), int(self.ISR[1])],
+            "stop_t": float(self.stop_t),
+            "type": self.type,
+            "path_length": float(self.path_length),
+            "label_stop_time": float(self.label_stop_time),
+        }
+
+    @classmethod
+    def from_json(
+        cls, d: Mapping[str, Any], scene: str | None = None, ground: str | None = None,
+        n_subtasks: int | None = None,
+    ) -> "EpisodeResult":
+        """Rebuild from an ``evaluate.json`` (the breakdown fields come from the dataset)."""
+        missing = [k for k in EVALUATE_KEYS if k not in d]
+        if missing:
+            raise ValueError(f"evaluate record lacks {missing}")
+        done, total = d["ISR"]
+        eid = str(d["episode_id"])
+        if scene is None:
+            scene = eid.rsplit("_", 1)[0]
+        return cls(
+            episode_id=eid, SR=int(d["SR"]), NE=float(d["NE"]), ISR=(int(done), int(total)),
+            stop_t=float(d["stop_t"]), type=str(d["type"]), path_length=float(d["path_length"] or 0.0),
+            label_stop_time=float(d["label_stop_time"]), scene=scene, ground=ground,
+            n_subtasks=n_subtasks if n_subtasks is not None else (int(total) if total else None),
+        )

@@ -1,0 +1,567 @@
+"""Run folders in the published AgriVLN format, and rescoring them.
+
+``RUN_DIR/{episode_id}/``:
+  ``predict.json``   ``[{"time": "S'D", "action": "[FORWARD]" | null, ...}, ...]`` one entry per queried tick
+  ``STL.json``       ``[{"step", "subtask", "start_condition", "end_condition"}, ...]`` (optional)
+  ``log.json``       ``[{"time": "S'D", "subtask_list": [{"step": 1, "state": "pending"}, ...]}, ...]`` (optional)
+  ``evaluate.json``  ``{"episode_id", "SR", "NE", "ISR": [done, total], "stop_t", "type", "path_length",
+                      "label_stop_time"}`` (written by scoring)
+``RUN_DIR/summary.json``: the aggregate, the breakdowns and what could not be scored, over EVERY finished episode
+folder of RUN_DIR (``run_summary``): a run over a subset of a folder's episodes (``dataset.limit=2`` resuming a
+12-episode folder) or a merge into it never makes it count fewer. A subset's own figures go beside it as
+``RUN_DIR/summary-<selection>.json`` (``selection_summary``, ``selection_label``, ``write_selection_summary``).
+
+Every write is atomic (temp file + rename); every read names the file in its error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from tea.core.jsonio import atomic_write_json, atomic_write_records, read_json
+from tea.eval.protocol import (
+    A2A,
+    BREAKDOWNS,
+    Protocol,
+    aggregate,
+    breakdown,
+    evaluate_episode,
+    get_protocol,
+)
+from tea.core.types import EVALUATE_KEYS, EpisodeResult, Episode, Subtask, format_time, parse_time
+
+PREDICT_FILE = "predict.json"
+STL_FILE = "STL.json"
+LOG_FILE = "log.json"
+EVALUATE_FILE = "evaluate.json"
+SUMMARY_FILE = "summary.json"
+RUN_FILES = (PREDICT_FILE, STL_FILE, LOG_FILE, EVALUATE_FILE)
+STL_KEYS = ("step", "subtask", "start_condition", "end_condition")
+
+
+class RunFileError(ValueError):
+    """A run-folder file that cannot be read: ``path`` is the file, ``reason`` says why."""
+
+    def __init__(self, path: Path | str, reason: str) -> None:
+        self.path = Path(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+def _read_json(path: Path | str) -> Any:
+    return read_json(path, RunFileError)
+
+
+def _tick_of(path: Path, where: str, value: Any) -> int:
+    if not isinstance(value, str):
+        raise RunFileError(path, f"{where}: 'time' must be an S'D string, got {value!r}")
+    try:
+        return parse_time(value)
+    except ValueError as e:
+        raise RunFileError(path, f"{where}: {e}") from None
+
+
+def _list_of_objects(path: Path, obj: Any, what: str) -> list[dict]:
+    if not isinstance(obj, list):
+        raise RunFileError(path, f"expected a JSON list of {what}, got {type(obj).__name__}")
+    for i, item in enumerate(obj):
+        if not isinstance(item, dict):
+            raise RunFileError(path, f"entry {i}: expected an object, got {type(item).__name__}")
+    return obj
+
+
+# --------------------------------------------------------------------------- predict.json
+
+
+def write_predict(
+    ep_dir: Path | str,
+    predictions: Mapping[int, str | None],
+    extra: Mapping[int, Mapping[str, Any]] | None = None,
+) -> Path:
+    """Write ``predict.json``: one entry per tick in time order; ``extra[tick]`` adds keys to that entry
+    (thoughts, timings, ...); it cannot override "time" or "action"."""
+    records = []
+    for k in sorted(predictions):
+        rec: dict[str, Any] = {"time": format_time(k), "action": predictions[k]}
+        for key, value in (extra or {}).get(k, {}).items():
+            if key not in rec:
+                rec[key] = value
+        records.append(rec)
+    path = Path(ep_dir) / PREDICT_FILE
+    atomic_write_records(path, records)
+    return path
+
+
+def read_predict(path: Path | str) -> dict[int, str | None]:
+    """``predict.json`` -> {tick: raw action string or None}. Extra keys (e.g. "judge") are ignored."""
+    path = Path(path)
+    out: dict[int, str | None] = {}
+    for i, rec in enumerate(_list_of_objects(path, _read_json(path), "predictions")):
+        where = f"entry {i}"
+        if "time" not in rec or "action" not in rec:
+            raise RunFileError(path, f"{where}: needs keys 'time' and 'action' (null allowed), got {sorted(rec)}")
+        tick = _tick_of(path, where, rec["time"])
+        action = rec["action"]
+        if action is not None and not isinstance(action, str):
+            raise RunFileError(path, f"{where}: 'action' must be a string or null, got {action!r}")
+        if tick in out:
+            raise RunFileError(path, f"{where}: time {rec['time']!r} appears twice")
+        out[tick] = action
+    return out
+
+
+# --------------------------------------------------------------------------- STL.json
+
+
+def write_stl(ep_dir: Path | str, subtasks: Iterable[Subtask | Mapping[str, Any]]) -> Path:
+    records = [s.to_dict() if isinstance(s, Subtask) else dict(s) for s in subtasks]
+    path = Path(ep_dir) / STL_FILE
+    atomic_write_json(path, records)
+    return path
+
+
+def read_stl(path: Path | str) -> list[dict[str, Any]]:
+    """``STL.json`` -> its list of subtask objects (each with step, subtask, start/end condition)."""
+    path = Path(path)
+    items = _list_of_objects(path, _read_json(path), "subtasks")
+    for i, item in enumerate(items):
+        missing = [k for k in STL_KEYS if k not in item]
+        if missing:
+            raise RunFileError(path, f"entry {i}: missing key(s) {', '.join(repr(k) for k in missing)}")
+    return items
+
+
+# --------------------------------------------------------------------------- log.json
+
+
+def write_log(ep_dir: Path | str, log: Iterable[tuple[int, Sequence[str]]]) -> Path:
+    """Write ``log.json`` from (tick, subtask states in step order) pairs."""
+    records = [
+        {"time": format_time(k), "subtask_list": [{"step": i + 1, "state": s} for i, s in enumerate(states)]}
+        for k, states in log
+    ]
+    path = Path(ep_dir) / LOG_FILE
+    atomic_write_records(path, records)
+    return path
+
+
+def read_log(path: Path | str) -> list[tuple[int, list[str]]]:
+    """``log.json`` -> [(tick, states)] in file order; states sorted by "step" when every entry has one."""
+    path = Path(path)
+    out: list[tuple[int, list[str]]] = []
+    for i, rec in enumerate(_list_of_objects(path, _read_json(path), "log entries")):
+        where = f"entry {i}"
+        if "time" not in rec or "subtask_list" not in rec:
+            raise RunFileError(path, f"{where}: needs keys 'time' and 'subtask_list'")
+        tick = _tick_of(path, where, rec["time"])
+        subs = rec["subtask_list"]
+        if not isinstance(subs, list) or not all(isinstance(s, dict) and isinstance(s.get("state"), str) for s in subs):
+            raise RunFileError(path, f"{where}: 'subtask_list' must be a list of objects with a string 'state'")
+        if all(isinstance(s.get("step"), int) for s in subs):
+            subs = sorted(subs, key=lambda s: s["step"])
+        out.append((tick, [s["state"] for s in subs]))
+    return out
+
+
+# --------------------------------------------------------------------------- evaluate.json, summary.json
+
+
+def write_evaluate(ep_dir: Path | str, result: EpisodeResult | Mapping[str, Any]) -> Path:
+    data = result.to_json() if isinstance(result, EpisodeResult) else {k: result[k] for k in EVALUATE_KEYS}
+    path = Path(ep_dir) / EVALUATE_FILE
+    atomic_write_json(path, data)
+    return path
+
+
+def read_evaluate(path: Path | str) -> dict[str, Any]:
+    path = Path(path)
+    obj = _read_json(path)
+    if not isinstance(obj, dict):
+        raise RunFileError(path, f"expected a JSON object, got {type(obj).__name__}")
+    missing = [k for k in EVALUATE_KEYS if k not in obj]
+    if missing:
+        raise RunFileError(path, f"missing key(s) {', '.join(missing)}")
+    return obj
+
+
+def write_summary(run_dir: Path | str, summary: Mapping[str, Any]) -> Path:
+    path = Path(run_dir) / SUMMARY_FILE
+    atomic_write_json(path, dict(summary))
+    return path
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+def score_episode_dir(
+    episode: Episode, ep_dir: Path | str, protocol: Protocol | str = A2A, write: bool = True
+) -> EpisodeResult:
+    """Score one episode folder from its files (STL.json and log.json optional) and write evaluate.json.
+
+    Raises RunFileError for a missing predict.json or any unreadable file.
+    """
+    protocol = get_protocol(protocol)
+    ep_dir = Path(ep_dir)
+    predictions = read_predict(ep_dir / PREDICT_FILE)
+    # an empty STL (plan failure) counts as no STL, as in the run loop
+    n_subtasks = (len(read_stl(ep_dir / STL_FILE)) or None) if (ep_dir / STL_FILE).exists() else None
+    states_log = read_log(ep_dir / LOG_FILE) if (ep_dir / LOG_FILE).exists() else None
+    result = evaluate_episode(episode, predictions, states_log, n_subtasks, protocol)
+    if write:
+        write_evaluate(ep_dir, result)
+    return result
+
+
+def _looks_like_episode_dir(p: Path) -> bool:
+    # Run folders also hold config, logs or reports: only folders with run files count as episodes.
+    return any((p / name).is_file() for name in RUN_FILES)
+
+
+def summarise(
+    results: Sequence[EpisodeResult],
+    protocol: Protocol,
+    missing_ids: Sequence[str] = (),
+    unknown_ids: Sequence[str] = (),
+    errors: Sequence[Mapping[str, Any]] = (),
+    **context: Any,
+) -> dict[str, Any]:
+    """The summary.json object: context, aggregate, missing/unknown/unreadable episodes, breakdowns."""
+    summary: dict[str, Any] = {"protocol": protocol.to_json(), **context}
+    summary.update(aggregate(results))
+    summary.update(
+        missing=len(missing_ids),
+        missing_ids=list(missing_ids),
+        unknown_ids=list(unknown_ids),
+        errors=[dict(e) for e in errors],
+        breakdown={by: breakdown(results, by) for by in BREAKDOWNS},
+    )
+    return summary
+
+
+def subtask_count(episode: Episode, ep_dir: Path | str) -> int | None:
+    """The STL length (the paper's complexity split); agents without a planner fall back to the synthetic
+    ground-truth subtask count when there is one, else None (the episode then counts in "all" only)."""
+    ep_dir = Path(ep_dir)
+    if (ep_dir / STL_FILE).exists():
+        n = len(read_stl(ep_dir / STL_FILE))
+        if n:
+            return n
+    if episode.path is not None and (episode.path / "gt" / "gt.json").exists():
+        from tea.data.synth import load_gt_episode
+
+        return load_gt_episode(episode.path).get("subtask_count")
+    return None
+
+
+def finished_episode_ids(run_dir: Path | str) -> list[str]:
+    """Every finished episode folder of a run folder (one with ``evaluate.json``: written last, it marks an
+    episode finished), in natural id order (farm_2 before farm_10)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return []
+    ids = [p.name for p in run_dir.iterdir()
+           if p.is_dir() and not p.name.startswith(".") and (p / EVALUATE_FILE).is_file()]
+    return sorted(ids, key=_natural_key)
+
+
+def _natural_key(eid: str) -> list[Any]:
+    import re
+
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", eid)]
+
+
+def is_subset(run_dir: Path | str, episodes: Sequence[Episode]) -> bool:
+    """True when the folder holds finished episodes outside ``episodes``: a run over this selection then
+    reports the selection's figures apart (``selection_summary``), beside the folder's summary.json."""
+    selected = {ep.episode_id for ep in episodes}
+    return any(eid not in selected for eid in finished_episode_ids(run_dir))
+
+
+def run_summary(
+    run_dir: Path | str,
+    episodes: Sequence[Episode],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]] = (),
+    context: Mapping[str, Any] | None = None,
+    interrupted: bool = False,
+) -> tuple[dict[str, Any], list[EpisodeResult]]:
+    """A run folder's summary.json object: over EVERY finished episode folder it holds, whatever this
+    invocation selected, so a resumed run over a subset (``dataset.limit=2``) or a merge into the folder never
+    replaces the summary of more episodes with one of fewer. Computed from the episode folders alone
+    (evaluate.json, episode.json, tea_metrics.json), so a run and the merge of its shards (``tea.runtime.merge``) write
+    the same summary.
+
+    Args:
+        run_dir: the run folder.
+        episodes: this invocation's selected episodes; those without ``{id}/evaluate.json`` count as missing.
+            Finished folders outside the selection take their scene / ground / subtask count from their
+            episode.json.
+        errors: skipped episodes (``kind``: data | run | infra); the infra ones are counted apart.
+        context: name, agent, models, stand_in, mode (first keys of the summary).
+    Returns:
+        (summary, the scored episode results in natural id order). ``summary["selection"]`` says how many
+        episodes this invocation selected and how many of them are finished.
+    """
+    run_dir = Path(run_dir)
+    selected = {ep.episode_id: ep for ep in episodes}
+    finished = finished_episode_ids(run_dir)
+    missing = [ep.episode_id for ep in episodes if not (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
+    summary, scored = _summary_over(run_dir, [(eid, selected.get(eid)) for eid in finished], missing, protocol,
+                                    errors, context, interrupted)
+    summary["scope"] = "folder"
+    summary["selection"] = {"episodes": len(episodes), "finished": len(episodes) - len(missing)}
+    return summary, scored
+
+
+def selection_summary(
+    run_dir: Path | str,
+    episodes: Sequence[Episode],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]] = (),
+    context: Mapping[str, Any] | None = None,
+    interrupted: bool = False,
+    label: str | None = None,
+) -> tuple[dict[str, Any], list[EpisodeResult]]:
+    """The figures of this invocation's selection only (e.g. ``dataset.limit=2`` in a 12-episode folder), in
+    dataset order: what a subset run prints and writes as ``summary-<label>.json`` (``write_selection_summary``)
+    beside the folder's summary.json, which it never replaces."""
+    run_dir = Path(run_dir)
+    done = [ep for ep in episodes if (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
+    done_ids = {ep.episode_id for ep in done}
+    missing = [ep.episode_id for ep in episodes if ep.episode_id not in done_ids]
+    chosen = {ep.episode_id for ep in episodes}
+    summary, scored = _summary_over(run_dir, [(ep.episode_id, ep) for ep in done], missing, protocol,
+                                    [e for e in errors if _error_id(e) in chosen or _error_id(e) is None],
+                                    context, interrupted)
+    summary["scope"] = "selection"
+    summary["selection_label"] = label
+    summary["folder_episodes"] = len(finished_episode_ids(run_dir))
+    return summary, scored
+
+
+def _error_id(e: Mapping[str, Any]) -> str | None:
+    return e.get("episode") or e.get("episode_id")
+
+
+def selection_label(limit: int | None = None, ids: Sequence[str] | str | None = None,
+                    scenes: Sequence[str] | str | None = None) -> str:
+    """A file-name-safe name of a selection: ``limit-2``, ``scenes-farm+forest``, ``ids-farm_1+farm_2`` (more than
+    four ids: ``ids-<count>-<hash>``), joined by ``_`` when several apply; ``selection`` when none does."""
+    import hashlib
+
+    def listed(v):
+        return [v] if isinstance(v, str) else [str(x) for x in v]
+
+    parts = []
+    if scenes:
+        parts.append("scenes-" + "+".join(listed(scenes)))
+    if ids:
+        ids = listed(ids)
+        if len(ids) <= 4:
+            parts.append("ids-" + "+".join(ids))
+        else:
+            digest = hashlib.sha256("\n".join(sorted(ids)).encode()).hexdigest()[:8]
+            parts.append(f"ids-{len(ids)}-{digest}")
+    if limit is not None:
+        parts.append(f"limit-{int(limit)}")
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.+-]", "-", "_".join(parts)) or "selection"
+
+
+def selection_summary_path(run_dir: Path | str, label: str) -> Path:
+    return Path(run_dir) / f"summary-{label}.json"
+
+
+def write_selection_summary(run_dir: Path | str, label: str, summary: Mapping[str, Any]) -> Path:
+    """Write a selection's figures as ``RUN_DIR/summary-<label>.json`` (summary.json stays the folder's)."""
+    path = selection_summary_path(run_dir, label)
+    atomic_write_json(path, dict(summary))
+    return path
+
+
+def write_run_summaries(
+    run_dir: Path | str,
+    episodes: Sequence[Episode],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]] = (),
+    context: Mapping[str, Any] | None = None,
+    interrupted: bool = False,
+    label: str | None = None,
+) -> tuple[dict[str, Any], list[EpisodeResult], tuple[dict[str, Any], list[EpisodeResult], Path] | None]:
+    """What a run writes at its end, by the folder rule: summary.json over every finished episode of the folder
+    (``run_summary``) and, when the folder also holds finished episodes outside this selection, the selection's
+    figures as ``summary-<label>.json`` (``selection_summary``; label: ``selection_label(...)``).
+
+    Returns (folder summary, its scored results, (selection summary, its scored results, its path) or None)."""
+    summary, scored = run_summary(run_dir, episodes, protocol, errors, context, interrupted)
+    write_summary(run_dir, summary)
+    if not is_subset(run_dir, episodes):
+        return summary, scored, None
+    label = label or "selection"
+    sub, sub_scored = selection_summary(run_dir, episodes, protocol, errors, context, interrupted, label)
+    return summary, scored, (sub, sub_scored, write_selection_summary(run_dir, label, sub))
+
+
+def _summary_over(
+    run_dir: Path,
+    items: Sequence[tuple[str, Episode | None]],
+    missing: Sequence[str],
+    protocol: Protocol,
+    errors: Sequence[Mapping[str, Any]],
+    context: Mapping[str, Any] | None,
+    interrupted: bool,
+) -> tuple[dict[str, Any], list[EpisodeResult]]:
+    """The summary of the finished episode folders ``items`` ((id, its dataset episode or None))."""
+    import json
+
+    from tea.eval import tea_metrics as tm
+    scored: list[EpisodeResult] = []
+    plan_failed: list[str] = []
+    calls = steps = discarded = 0
+    tcounts = tm.empty_counts()
+    have_t = False
+    for eid, ep in items:
+        d = run_dir / eid
+        ev = read_evaluate(d / EVALUATE_FILE)
+        info = json.loads((d / "episode.json").read_text()) if (d / "episode.json").exists() else {}
+        if ep is not None:
+            scored.append(EpisodeResult.from_json(ev, scene=ep.scene, ground=ep.ground,
+                                                  n_subtasks=subtask_count(ep, d)))
+        else:  # outside this invocation's selection: what the run that finished it recorded
+            scored.append(EpisodeResult.from_json(ev, scene=info.get("scene"), ground=info.get("ground"),
+                                                  n_subtasks=info.get("n_subtasks")))
+        calls += info.get("calls", 0)
+        steps += info.get("steps", 0)
+        discarded += info.get("speculative_discarded", 0)
+        if info.get("error"):
+            plan_failed.append(eid)
+        if (d / "tea_metrics.json").exists():
+            tcounts = tm.merge(tcounts, json.loads((d / "tea_metrics.json").read_text()))
+            have_t = True
+    summary = summarise(
+        scored, protocol, missing_ids=missing, errors=errors, **dict(context or {}),
+        model_calls=calls, agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
+        plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
+    )
+    summary["speculative_discarded"] = discarded  # classifications started with the frame, dropped on a rotation
+    if have_t:
+        summary["traversability"] = tm.report(tcounts)
+    if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
+        from tea.sim.run_files import closed_loop_summary
+
+        summary.update(closed_loop_summary(run_dir, [eid for eid, _ in items], _sim_config(run_dir)))
+    return summary, scored
+
+
+def _sim_config(run_dir: Path):
+    """The run's simulator settings, from the config.yaml in its folder (written before any episode)."""
+    from omegaconf import OmegaConf
+
+    from tea.sim.simulator import SimConfig
+
+    try:
+        node = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")).get("sim")
+    except OSError:
+        node = None
+    return SimConfig.from_dict(node)
+
+
+def rescore_run(
+    data_root: Path | str,
+    run_dir: Path | str,
+    protocol: Protocol | str = A2A,
+    ground_file: Path | str | None = None,
+    scenes: Iterable[str] | None = None,
+    ids: Iterable[str] | None = None,
+    write: bool = True,
+) -> tuple[list[EpisodeResult], dict[str, Any]]:
+    """Score every dataset episode from ``run_dir/{id}/``; write evaluate.json files and summary.json.
+
+    With ``scenes`` or ``ids`` (a selection) the summary goes to ``summary-<selection>.json`` and the folder's
+    summary.json (which covers all its episodes) is left as it is (``summary["scope"] == "selection"``).
+
+    Not scored, but reported in the summary: dataset episodes without predict.json ("missing", counted),
+    run folders whose id is not in the (selected) dataset ("unknown_ids", skipped), unreadable run files
+    and broken dataset episodes ("errors"). Means cover the scored episodes only.
+    """
+    from tea.data.a2a import load_dataset  # lazy: only the CLI path needs the reader
+
+    protocol = get_protocol(protocol)
+    run_dir = Path(run_dir)
+    run_json = run_dir / "run.json"
+    if run_json.is_file():
+        info = _read_json(run_json)
+        if isinstance(info, dict) and info.get("mode") == "closed_loop":  # evaluate.json holds the simulator's scores
+            raise RunFileError(run_json, "a closed-loop run (mode=closed_loop): scored by the simulator "
+                                         "(closed_loop.json), not by the A2A protocol; see docs/closed_loop.md")
+    dataset = load_dataset(data_root, scenes=scenes, ids=ids, ground_file=ground_file, on_error="skip")
+    errors: list[dict[str, Any]] = [
+        {"episode_id": e.path.name, "path": str(e.path), "reason": e.reason, "source": "dataset"}
+        for e in dataset.errors
+    ]
+    known = {ep.episode_id for ep in dataset.episodes} | {e.path.name for e in dataset.errors}
+    results: list[EpisodeResult] = []
+    missing: list[str] = []
+    for ep in dataset.episodes:
+        ep_dir = run_dir / ep.episode_id
+        if not (ep_dir / PREDICT_FILE).is_file():
+            missing.append(ep.episode_id)
+            continue
+        try:
+            results.append(score_episode_dir(ep, ep_dir, protocol, write=write))
+        except RunFileError as e:
+            errors.append({"episode_id": ep.episode_id, "path": str(e.path), "reason": e.reason, "source": "run"})
+    unknown = sorted(
+        p.name for p in run_dir.iterdir()
+        if p.is_dir() and not p.name.startswith(".") and p.name not in known and _looks_like_episode_dir(p)
+    ) if run_dir.is_dir() else []
+    summary = summarise(
+        results, protocol, missing, unknown, errors, data_root=str(data_root), run_dir=str(run_dir)
+    )
+    subset = bool(scenes or ids)
+    if subset:  # the folder's summary.json covers all its episodes: a subset's figures go beside it
+        summary["scope"] = "selection"
+        summary["selection_label"] = selection_label(ids=list(ids) if ids else None,
+                                                     scenes=list(scenes) if scenes else None)
+    old_path = run_dir / SUMMARY_FILE
+    if old_path.is_file() and not subset:  # keep what only the run knew (its name, models, call counts, GT metrics)
+        try:
+            old = _read_json(old_path)
+        except RunFileError:
+            old = None
+        if isinstance(old, dict):
+            for key, value in old.items():
+                summary.setdefault(key, value)
+    if write and subset:
+        write_selection_summary(run_dir, summary["selection_label"], summary)
+    elif write:
+        write_summary(run_dir, summary)
+    return results, summary
+
+
+__all__ = [
+    "RunFileError",
+    "read_evaluate",
+    "read_log",
+    "read_predict",
+    "read_stl",
+    "finished_episode_ids",
+    "is_subset",
+    "rescore_run",
+    "run_summary",
+    "selection_label",
+    "selection_summary",
+    "selection_summary_path",
+    "score_episode_dir",
+    "subtask_count",
+    "summarise",
+    "write_evaluate",
+    "write_log",
+    "write_predict",
+    "write_run_summaries",
+    "write_selection_summary",
+    "write_stl",
+    "write_summary",
+]

@@ -1,0 +1,386 @@
+"""Sweeps: the objective a run returns, and the table of all jobs a multirun writes beside itself.
+
+``objective=`` picks the number a run returns to Hydra's sweeper (``SR`` by default). Every objective is returned
+so that *larger is better*: the NE objectives return ``-NE``, so the sweep configs can always say
+``direction: maximize``. A run that scored nothing, was interrupted or lost episodes to model-service failures
+has no objective: in a multirun it raises :class:`NoObjective`, which the sweeper records as a *failed* trial
+(never as 0.0).
+
+:class:`SweepSummary` is a Hydra callback (registered in ``conf/config.yaml`` under ``hydra.callbacks``). In a
+multirun each job leaves ``<job dir>/job.json`` (number, overrides, status, objective, error); after each job and
+at the end of the multirun the sweep folder gets ``sweep.md`` and ``sweep.csv`` (one row per job: its overrides as
+columns, SR / NE / ISR for low / high / all, the objective) and ``best.json`` (the best completed job).
+``python -m tea.experiments.sweep results/sweeps/NAME`` rebuilds them, e.g. after a multirun that stopped early.
+
+On the console a multirun shows one line per job when it ends (``job_line``) and the table at the end: the jobs'
+console logging is raised to warnings, and Hydra's logging (``conf/hydra/hydra_logging/tea.yaml``) drops the
+plugins' setup lines (``PluginNoiseFilter``). Job folder names round long floats (``round_override``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import logging
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from hydra.experimental.callback import Callback
+
+log = logging.getLogger("tea.experiments.sweep")
+
+JOB_FILE = "job.json"
+TABLE_MD, TABLE_CSV, BEST_FILE = "sweep.md", "sweep.csv", "best.json"
+GROUPS = ("low", "high", "all")
+METRICS = ("SR", "NE", "ISR")
+# objective name -> (metric, group, sign); sign -1: smaller is better, returned negated
+OBJECTIVES: dict[str, tuple[str, str, int]] = {}
+for _m, _sign in (("SR", 1), ("NE", -1), ("ISR", 1)):
+    OBJECTIVES[_m] = (_m, "all", _sign)
+    for _g in ("low", "high"):
+        OBJECTIVES[f"{_m}_{_g}"] = (_m, _g, _sign)
+# synthetic ground truth only (summary["traversability"]): TEA's accuracy
+TEA_OBJECTIVES = {
+    "map_accuracy": ("overall", "accuracy"),
+    "zone_accuracy": ("zone", "accuracy"),
+    "alarm_precision": ("alarm", "precision"),
+    "alarm_recall": ("alarm", "recall"),
+}
+
+
+class NoObjective(RuntimeError):
+    """This run has no objective value (a failed trial)."""
+
+
+def check_objective(name: str) -> None:
+    if name not in OBJECTIVES and name not in TEA_OBJECTIVES:
+        raise ValueError(f"objective={name!r} is not known; choose one of {', '.join([*OBJECTIVES, *TEA_OBJECTIVES])}")
+
+
+def metric_of(summary: Mapping[str, Any], metric: str, group: str = "all") -> float | None:
+    if group == "all":
+        return summary.get(metric)
+    return ((summary.get("breakdown") or {}).get("subtasks") or {}).get(group, {}).get(metric)
+
+
+def objective_value(summary: Mapping[str, Any], name: str = "SR") -> float:
+    """The objective of a finished run (larger is better). Raises NoObjective when the run has none."""
+    check_objective(name)
+    if not summary.get("count"):
+        raise NoObjective("no episode was scored")
+    if summary.get("interrupted"):
+        raise NoObjective("the run was interrupted")
+    if summary.get("infra_errors"):
+        raise NoObjective(f"{summary['infra_errors']} episode(s) lost to model-service failures (rerun to resume)")
+    if name in TEA_OBJECTIVES:
+        part, key = TEA_OBJECTIVES[name]
+        value = ((summary.get("traversability") or {}).get(part) or {}).get(key)
+        if value is None:
+            raise NoObjective(f"objective={name} needs TEA on a split with traversability ground truth")
+        return float(value)
+    metric, group, sign = OBJECTIVES[name]
+    value = metric_of(summary, metric, group)
+    if value is None:
+        raise NoObjective(f"objective={name}: no episode in group {group!r}")
+    return sign * float(value)
+
+
+# --------------------------------------------------------------------------- the sweep table
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    key, _, value = text.partition("=")
+    return key.lstrip("+~"), value
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def job_dirs(sweep_dir: Path) -> list[Path]:
+    """Job folders of a sweep: those with a job.json or a summary.json (at any depth: an override value holding a
+    "/" nests the folder), in job order."""
+    sweep_dir = Path(sweep_dir)
+    found = sorted({p.parent for name in (JOB_FILE, "summary.json") for p in sweep_dir.rglob(name)} - {sweep_dir})
+
+    def order(p: Path):
+        job = _read_json(p / JOB_FILE) or {}
+        return (job.get("num") if isinstance(job.get("num"), int) else 1 << 30, p.name)
+
+    return sorted(found, key=order)
+
+
+def job_record(job_dir: Path) -> dict[str, Any]:
+    """What the table needs about one job, from its folder alone."""
+    job = _read_json(job_dir / JOB_FILE) or {}
+    summary = _read_json(job_dir / "summary.json") or {}
+    overrides = job.get("overrides")
+    if overrides is None:  # a folder from before job.json: its name is Hydra's override_dirname
+        overrides = [p for p in job_dir.name.split(",") if "=" in p]  # (a value holding "," or "/" is cut)
+    status = job.get("status") or ("completed" if summary else "unknown")
+    objective = job.get("objective")
+    rec: dict[str, Any] = {
+        "dir": job_dir, "num": job.get("num"), "status": status, "error": job.get("error"),
+        "overrides": dict(parse_override(o) for o in overrides),
+        "objective": objective if isinstance(objective, (int, float)) and math.isfinite(objective) else None,
+        "objective_name": job.get("objective_name"), "summary": summary,
+        "stand_in": bool(summary.get("stand_in")), "count": summary.get("count"),
+    }
+    for g in GROUPS:
+        for m in METRICS:
+            rec[f"{m}_{g}"] = metric_of(summary, m, g) if summary else None
+    return rec
+
+
+def swept_keys(records: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Override keys of the jobs, in first-seen order; with several jobs, keys equal in every job are dropped."""
+    keys: list[str] = []
+    for r in records:
+        keys += [k for k in r["overrides"] if k not in keys]
+    if len(records) > 1:
+        varying = [k for k in keys if len({r["overrides"].get(k) for r in records}) > 1]
+        keys = varying or keys
+    return keys
+
+
+def best_record(records: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    done = [r for r in records if r["status"] == "completed" and r["objective"] is not None]
+    return max(done, key=lambda r: r["objective"]) if done else None
+
+
+def _cell(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.3f}"
+    return str(x)
+
+
+def _short(v: Any) -> Any:
+    """An override value for the markdown table: long floats (Optuna's samples) to 4 significant digits."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return v
+    return f"{f:.4g}" if "." in str(v) else v
+
+
+def table_rows(records: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[Any]]]:
+    keys = swept_keys(records)
+    header = ["job", *keys] + [f"{m} {g}" for g in GROUPS for m in METRICS] + ["n", "objective", "status"]
+    rows = []
+    for r in records:
+        status = r["status"] + (" (stand-in)" if r["stand_in"] else "")
+        rows.append([r["num"] if r["num"] is not None else r["dir"].name, *[r["overrides"].get(k) for k in keys],
+                     *[r[f"{m}_{g}"] for g in GROUPS for m in METRICS], r["count"], r["objective"], status])
+    return header, rows
+
+
+def format_markdown(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    cells = [[_cell(c) for c in row] for row in rows]
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" for row in cells]
+    return "\n".join(out)
+
+
+def format_csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for row in rows:
+        w.writerow(["" if c is None else c for c in row])
+    return buf.getvalue()
+
+
+def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, Any] | None:
+    """(Re)write sweep.md, sweep.csv and best.json in ``sweep_dir``; returns best.json's content (or None)."""
+    from tea.core.jsonio import atomic_write_json
+    from tea.core.jsonio import atomic_write_text
+
+    sweep_dir = Path(sweep_dir)
+    records = [job_record(d) for d in job_dirs(sweep_dir)]
+    if not records:
+        if not quiet:
+            print(f"{sweep_dir}: no job folders (job.json / summary.json) yet")
+        return None
+    header, rows = table_rows(records)
+    keys = swept_keys(records)
+    md_rows = [[row[0], *[_short(v) for v in row[1:1 + len(keys)]], *row[1 + len(keys):]] for row in rows]
+    best = best_record(records)
+    failed = [r for r in records if r["status"] == "failed"]
+    md = [f"# sweep {sweep_dir.name}: {len(records)} jobs, {len(failed)} failed", "", format_markdown(header, md_rows)]
+    best_json = None
+    if best is not None:
+        name = best["objective_name"] or "objective"
+        best_json = {"job": best["num"], "dir": str(best["dir"]), "overrides": best["overrides"],
+                     "objective": best["objective"], "objective_name": best["objective_name"],
+                     **{f"{m}_{g}": best[f"{m}_{g}"] for g in GROUPS for m in METRICS}}
+        md += ["", f"best: job {best['num']} ({name} {best['objective']:.4f}): "
+               + " ".join(round_override(f"{k}={best['overrides'].get(k)}", 4) for k in keys) + f"  -> {best['dir']}"]
+    for r in failed:
+        md.append(f"failed: job {r['num']} ({r['dir'].name}): {r['error'] or 'see its run.log'}")
+    text = "\n".join(md) + "\n"
+    atomic_write_text(sweep_dir / TABLE_MD, text)
+    atomic_write_text(sweep_dir / TABLE_CSV, format_csv(header, rows))
+    if best_json is not None:
+        atomic_write_json(sweep_dir / BEST_FILE, best_json)
+    if not quiet:
+        print(text, end="")
+        print(f"sweep table: {sweep_dir / TABLE_MD} and {sweep_dir / TABLE_CSV}")
+    return best_json
+
+
+# --------------------------------------------------------------------------- folder names and console lines
+
+DIRNAME_DIGITS = 6  # significant digits of a float in a job folder's name: short, and two Optuna samples that
+# differ only past it are ~1e-6 apart (sharing a folder would make the second a refused resume, a failed trial)
+_FLOAT = re.compile(r"[+-]?(\d+\.\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def round_float_text(value: str, digits: int = DIRNAME_DIGITS) -> str:
+    """``0.5439321535345922`` -> ``0.543932``, ``0.30000000000000004`` -> ``0.3``; anything that is not a
+    float literal with a fractional part or an exponent (ints, names, lists, ``1e-4`` as written) is kept."""
+    if not _FLOAT.fullmatch(value.strip()):
+        return value
+    f = float(value)
+    if not math.isfinite(f):
+        return value
+    short = f"{f:.{digits}g}"
+    if "e" not in short and "." not in short:
+        short += ".0"  # stays a float when read back
+    return short if len(short) < len(value) else value
+
+
+def round_override(override: str, digits: int = DIRNAME_DIGITS) -> str:
+    """``key=value`` with a long float value rounded (``round_float_text``); for multirun folder names
+    (``${tea_dirname:...}``) and the console. Values of a sweep's choice lists (``a,b``) are rounded each."""
+    key, eq, value = override.partition("=")
+    if not eq:
+        return override
+    return key + eq + ",".join(round_float_text(v, digits) for v in value.split(","))
+
+
+class PluginNoiseFilter(logging.Filter):
+    """Hydra's own logging (``conf/hydra/hydra_logging/tea.yaml``) without the sweep plugins' setup lines: the
+    launchers' "Launching N jobs" / "#i : overrides" (each job prints its own line when it ends, see
+    ``SweepSummary``), the Optuna sweeper's study settings and best trial (the sweep table has it), and the
+    "setup plugin" lines optuna's alembic import logs. Warnings and errors always pass."""
+
+    QUIET = ("alembic", "hydra_plugins.hydra_optuna_sweeper", "hydra_plugins.hydra_joblib_launcher",
+             "hydra._internal.core_plugins.basic_launcher")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.WARNING:
+            return True
+        return not any(record.name == q or record.name.startswith(q + ".") for q in self.QUIET)
+
+
+def job_line(record: Mapping[str, Any], keys: Sequence[str] | None = None) -> str:
+    """One console line for a finished multirun job: its number, overrides (floats rounded), headline figures
+    (or its error) and folder."""
+    keys = list(record["overrides"]) if keys is None else keys
+    ov = " ".join(round_override(f"{k}={record['overrides'][k]}", 4) for k in keys if k in record["overrides"])
+    head = f"job {record['num']}" + (f"  {ov}" if ov else "")
+    if record["status"] != "completed":
+        return f"{head}: FAILED: {record['error'] or 'see its run.log'}"
+    figures = "  ".join(f"{m} {_cell(record[f'{m}_all'])}" for m in METRICS)
+    obj = record["objective"]
+    name = record.get("objective_name") or "objective"
+    tail = f"  ({record['count']} episodes" + (", stand-in" if record["stand_in"] else "") + ")"
+    return f"{head}: {figures}" + (f"  objective {name} {obj:.4f}" if obj is not None else "") + tail \
+        + f" -> {record['dir']}"
+
+
+def _quiet_job_console() -> None:
+    """Inside a multirun job: the console shows warnings and errors only (the job's own line comes at its end);
+    files (run.log) keep everything."""
+    for h in logging.getLogger().handlers:
+        if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler):
+            h.setLevel(max(h.level, logging.WARNING))
+
+
+# --------------------------------------------------------------------------- the Hydra callback
+
+
+def _is_multirun(config) -> bool:
+    from hydra.types import RunMode
+
+    mode = config.hydra.get("mode") if "hydra" in config else None
+    return mode == RunMode.MULTIRUN or str(mode) == "MULTIRUN"
+
+
+class SweepSummary(Callback):
+    """Hydra callback: one job.json per multirun job; the sweep table after each job and at the end."""
+
+    def on_multirun_start(self, config, **kwargs: Any) -> None:
+        if "optuna" in str(config.hydra.sweeper.get("_target_", "")).lower():
+            try:  # "A new study created in memory ...": the sweep table says what ran
+                import optuna
+            except ImportError:  # the sweeper itself reports the missing [sweep] extra
+                return
+            optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+    def on_job_start(self, config, **kwargs: Any) -> None:
+        if _is_multirun(config):
+            _quiet_job_console()
+
+    def on_job_end(self, config, job_return, **kwargs: Any) -> None:
+        if not _is_multirun(config):
+            return
+        from hydra.core.utils import JobStatus
+        from tea.core.jsonio import atomic_write_json
+
+        try:
+            out = Path(config.hydra.runtime.output_dir)
+            failed = job_return.status != JobStatus.COMPLETED
+            value = None if failed else job_return._return_value
+            error = None
+            if failed:
+                err = job_return._return_value
+                error = f"{type(err).__name__}: {err}" if isinstance(err, BaseException) else str(err)
+            out.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(out / JOB_FILE, {
+                "num": int(config.hydra.job.num), "overrides": list(job_return.overrides or []),
+                "status": "failed" if failed else "completed",
+                "objective": float(value) if isinstance(value, (int, float)) else None,
+                "objective_name": str(config.get("objective", "SR")), "error": error,
+                "pid": os.getpid(),
+            })
+            write_sweep_table(Path(config.hydra.sweep.dir))
+            rec = job_record(out)
+            quiet = {str(k) for k in (config.hydra.job.config.override_dirname.get("exclude_keys") or [])}
+            print(job_line(rec, [k for k in rec["overrides"] if k not in quiet]), flush=True)
+        except Exception as e:  # the summary must never fail the job it describes
+            log.warning("sweep table: could not record this job: %s", e)
+
+    def on_multirun_end(self, config, **kwargs: Any) -> None:
+        try:
+            write_sweep_table(Path(config.hydra.sweep.dir), quiet=False)
+        except Exception as e:
+            log.warning("sweep table: could not write it: %s", e)
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tea.experiments.sweep", description="(Re)write a sweep folder's table and best job.")
+    ap.add_argument("sweep_dirs", nargs="+", type=Path, help="results/sweeps/<name>")
+    a = ap.parse_args(list(argv) if argv is not None else None)
+    rc = 0
+    for d in a.sweep_dirs:
+        if not d.is_dir():
+            print(f"{d}: not a folder")
+            rc = 1
+            continue
+        write_sweep_table(d, quiet=False)
+    return rc
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

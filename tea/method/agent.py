@@ -1,0 +1,224 @@
+"""Agents: ``reset(episode) -> state`` and ``act(state, tick, image) -> StepRecord``.
+
+All per-episode state lives in the object ``reset`` returns (no globals), so many episodes can run at once
+against one server or one batched local model. Random, fixed and oracle agents are the floors and the ceiling.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from tea.method.decide import DecisionMaker, apply_statement, initial_states
+from tea.method.plan import Planner, PlanResult
+from tea.core.types import AGENT_ACTIONS, WAIT, Action, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
+
+
+class PlanFailed(RuntimeError):
+    """The STL module produced no usable subtask list; the episode is recorded as failed with this reason."""
+
+    def __init__(self, reason: str, plan: PlanResult | None = None):
+        super().__init__(reason)
+        self.plan = plan
+
+
+@dataclass
+class EpisodeState:
+    episode: Episode
+    subtasks: list[Subtask] = field(default_factory=list)
+    states: list[str] = field(default_factory=list)
+    plan: PlanResult | None = None
+    rng: random.Random | None = None
+    stops: int = 0
+    calls: int = 0  # model calls this episode asked for (repairs, classifier and rethinks included; cache hits too)
+    speculative_discarded: int = 0  # speculative classifications whose decision was a rotation (not in ``calls``)
+    last_decided: str | None = None  # the previous step's decided action (adaptive speculation predicts from it)
+
+
+class Agent(Protocol):
+    name: str
+    uses_tea: bool
+
+    def reset(self, episode: Episode) -> EpisodeState: ...
+
+    def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord: ...
+
+
+def _plain_step(tick: int, action: str, thought: str, state: EpisodeState) -> StepRecord:
+    return StepRecord(tick=tick, action=action, decision=Decision(action=action, thought=thought, attempts=0),
+                      states=list(state.states))
+
+
+class RandomAgent:
+    """Uniform action each step, seeded per episode (the paper's 'Random' floor)."""
+
+    uses_tea = False
+
+    def __init__(self, components: Any = None, seed: int = 0):
+        self.seed = int(seed)
+        self.name = f"random(seed={self.seed})"
+
+    def reset(self, episode: Episode) -> EpisodeState:
+        return EpisodeState(episode, rng=random.Random(f"{self.seed}:{episode.episode_id}"))
+
+    def act(self, state: EpisodeState, tick: int, image: np.ndarray) -> StepRecord:
+        assert state.rng is not None
+        return _plain_step(tick, state.rng.choice(AGENT_ACTIONS), "uniform random action", state)
+
+
+class FixedAgent:
+    """Always the same action (the paper's 'Fixed' floor: always FORWARD)."""
+
+    uses_tea = False
+
+    def __init__(self, components: Any = None, action: str = Action.FORWARD.value):
+        if action not in AGENT_ACTIONS:
+            raise ValueError(f"fixed action must be one of {AGENT_ACTIONS}, got {action!r}")
+        self.action = action
+        self.name = f"fixed({action})"
+
+    def reset(self, episode: Episode) -> EpisodeState:
+        return EpisodeState(episode)
+
+    def act(self, state: EpisodeState, tick: int, image: np.ndarray) -> StepRecord:
+        return _plain_step(tick, self.action, "fixed action", state)
+
+
+def oracle_action(episode: Episode, tick: int) -> str:
+    """The label's action at ``tick``: WAIT -> the next segment's action; [STOP] from the last scanned tick
+    at or before the label stop time onwards, so the evaluator finds a valid stop even when the hand-annotated
+    stop time is off the 0.2 s grid."""
+    if tick >= episode.label_stop_tick:
+        return Action.STOP.value
+    t = tick_ms(tick)
+    spans = episode.labels
+    for i, s in enumerate(spans):
+        if s.start_ms <= t < s.end_ms:
+            if s.action != WAIT:
+                return s.action
+            for nxt in spans[i + 1 :]:
+                if nxt.action != WAIT:
+                    return nxt.action
+    return Action.STOP.value
+
+
+class OracleAgent:
+    """Replays the labels: a ceiling and a sanity check of the whole pipeline (SR must be 1)."""
+
+    uses_tea = False
+    name = "oracle"
+
+    def __init__(self, components: Any = None):
+        pass
+
+    def reset(self, episode: Episode) -> EpisodeState:
+        return EpisodeState(episode)
+
+    def act(self, state: EpisodeState, tick: int, image: np.ndarray) -> StepRecord:
+        return _plain_step(tick, oracle_action(state.episode, tick), "label replay", state)
+
+
+class AgriVLNAgent:
+    """The AgriVLN backbone (STL + decision-maker), with the TEA module as a post-processing layer when given.
+
+    TEA runs only when the decided action is [FORWARD] or [STOP]; if it alarms, the same decision-maker is asked
+    again with the traversability map, and the new decision replaces the old one. The subtask state statement of
+    the final decision is the one applied.
+
+    With ``tea.speculative`` TEA's stages one and two (segment, classify: they depend on the frame only) start when
+    the frame arrives, in a thread, concurrently with the decision, so an alarm step costs max(decide, classify) +
+    rethink instead of the sum. A rotation discards it (cancelled if it has not started, counted in
+    ``EpisodeState.speculative_discarded``). ``adaptive`` (default) speculates unless the previous decision was a
+    rotation (rotations come in runs, so few classifications are wasted); ``always``; ``off`` (sequential). Every decision and result is the same as in the
+    sequential order: the classification never sees the decision, and the alarm is judged after both.
+    """
+
+    def __init__(self, components: Any, tea: bool = True, name: str | None = None, speculative_threads: int = 64):
+        self.planner: Planner = components.planner
+        self.decider: DecisionMaker = components.decider
+        self.tea = components.tea if tea else None
+        self.uses_tea = self.tea is not None
+        self.name = name or ("tea-agrivln" if self.uses_tea else "agrivln")
+        mode = getattr(self.tea.cfg, "speculative", "off") if self.tea is not None else "off"
+        self.speculative = {True: "always", False: "off"}.get(mode, mode)
+        self.speculative_threads = max(1, int(speculative_threads))
+        # (format, quality) the decision backend sends images in, when it sends bytes: an alarm's map is then drawn
+        # and encoded in TEA's draw pool for the rethink, not on this thread
+        enc = getattr(getattr(self.decider, "model", None), "image_encoding", None)
+        self.map_encoding = enc if isinstance(enc, tuple) and len(enc) == 2 else None
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
+
+    def _executor(self) -> ThreadPoolExecutor:
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=self.speculative_threads, thread_name_prefix="tea-spec")
+            return self._pool
+
+    def reset(self, episode: Episode) -> EpisodeState:
+        plan = self.planner.plan(episode.instruction)
+        st = EpisodeState(episode, plan=plan, calls=plan.attempts)
+        if not plan.ok:
+            raise PlanFailed(f"subtask list unusable after {plan.attempts} attempts: {plan.error}", plan)
+        st.subtasks = list(plan.subtasks or [])
+        st.states = initial_states(len(st.subtasks))
+        return st
+
+    def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord:
+        frame = Frame.of(image, tick=tick)  # one frame for every role and retry of this step
+        spec: Future | None = None
+        rotating = state.last_decided in (Action.LEFT.value, Action.RIGHT.value)
+        if self.speculative == "always" or (self.speculative == "adaptive" and not rotating):
+            spec = self._executor().submit(self._timed_estimate, frame)
+        t0 = time.perf_counter()
+        try:
+            d = self.decider.decide(state.subtasks, state.states, frame)
+        except BaseException:
+            if spec is not None:
+                spec.cancel()
+            raise
+        state.calls += d.attempts
+        state.last_decided = d.action
+        rec = StepRecord(tick=tick, action=d.action, decision=d)
+        rec.timings["decide_s"] = time.perf_counter() - t0
+        final = d
+        if self.tea is not None and d.action in (Action.FORWARD.value, Action.STOP.value):
+            t1 = time.perf_counter()
+            if spec is not None:
+                est, est_s = spec.result()  # raises what the classification raised, as the sequential order would
+                rec.timings["tea_wait_s"] = time.perf_counter() - t1  # what the step waited beyond the decision
+            else:
+                est, est_s = self._timed_estimate(frame)
+            res = self.tea.judge(est, d.action, self.map_encoding)
+            rec.timings["tea_s"] = est_s
+            rec.timings.update(res.timings)
+            rec.alarm, rec.s_plus, rec.s_minus = res.alarm, res.s_plus, res.s_minus
+            rec.tea_thought = res.tmap.thought
+            rec.positive, rec.negative, rec.n_segments = res.tmap.positive, res.tmap.negative, len(res.tmap.segments)
+            rec.tea_result = res  # in memory only, for evidence images
+            state.calls += res.classifier_calls  # logical calls: the same with or without a warm cache
+            if res.alarm:
+                t2 = time.perf_counter()
+                r = self.decider.decide(state.subtasks, state.states, frame, res.map_image)
+                state.calls += r.attempts
+                rec.rethink, final = r, r
+                rec.action = r.action
+                rec.timings["rethink_s"] = time.perf_counter() - t2
+        elif spec is not None:
+            spec.cancel()  # not started yet: no request is made; else it finishes unseen (its errors are not ours)
+            state.speculative_discarded += 1
+        if not final.fallback:  # a reply that was rejected carries no usable statement
+            state.states, _ = apply_statement(state.states, final.state_statement)
+        rec.states = list(state.states)
+        return rec
+
+    def _timed_estimate(self, frame: Frame):
+        t0 = time.perf_counter()
+        est = self.tea.estimate(frame)
+        return est, time.perf_counter() - t0

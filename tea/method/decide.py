@@ -1,0 +1,201 @@
+"""The decision-maker D and the subtask state machine (SPEC section 4).
+
+D sees only the subtask list with states and the current image (plus, when TEA alarms, the traversability map)
+and answers with a thought, one action and one state statement. Subtasks complete in order, pending -> doing ->
+done, never skipping doing; a statement changes a state only if its "from" state is the current one.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import re
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from tea.method import prompts
+from tea.core.parsing import normalize_action, tag_contents
+from tea.core.types import Action, Decision, Frame, Subtask
+from tea.vlm.base import ChatModel, GenerationConfig, Message
+
+PROMPT_NAMES = ["decide_system", "decide_user", "decide_reminder", "decide_map_sentence", "decide_map_input"]
+
+# ----------------------------------------------------------------------------- the state machine
+
+_Q = r"[\"'`*_]*"  # quotes, backticks or markdown emphasis around a state word
+_CHANGE = re.compile(
+    rf"subtask\s*(?:no\.?|number|#)?\s*(\d+)\D{{0,12}}?changes?\s+(?:its\s+)?(?:state\s+)?from\s+{_Q}(pending|doing|done){_Q}"
+    rf"\s+to\s+{_Q}(pending|doing|done){_Q}",
+    re.I,
+)
+_KEEP = re.compile(
+    rf"subtask\s*(?:no\.?|number|#)?\s*(\d+)\D{{0,12}}?keeps?\s+(?:the\s+|its\s+)?state\s+(?:of\s+|as\s+)?{_Q}(pending|doing|done){_Q}",
+    re.I,
+)
+_ALLOWED = {("pending", "doing"), ("doing", "done")}
+
+
+def initial_states(n: int) -> list[str]:
+    return ["pending"] * n
+
+
+def parse_statement(text: str) -> tuple[int, str, str] | None:
+    """``"Subtask NO.2 changes from doing to done"`` -> (2, "doing", "done"); keeps -> (n, A, A); else None."""
+    if not text:
+        return None
+    m = _CHANGE.search(text)
+    if m:
+        return int(m.group(1)), m.group(2).lower(), m.group(3).lower()
+    m = _KEEP.search(text)
+    if m:
+        s = m.group(2).lower()
+        return int(m.group(1)), s, s
+    return None
+
+
+def apply_statement(states: list[str], statement: str) -> tuple[list[str], str | None]:
+    """Apply one state statement. Returns (new states, reason it was not applied or None)."""
+    parsed = parse_statement(statement)
+    if parsed is None:
+        return list(states), "no state statement"
+    n, a, b = parsed
+    if not 1 <= n <= len(states):
+        return list(states), f"subtask {n} does not exist"
+    if a == b:
+        return list(states), None
+    if states[n - 1] != a:
+        return list(states), f"subtask {n} is {states[n - 1]}, not {a}"
+    if (a, b) not in _ALLOWED:
+        return list(states), f"{a} -> {b} is not allowed"
+    if b == "doing" and any(s != "done" for s in states[: n - 1]):
+        return list(states), f"subtask {n} cannot start before the earlier subtasks are done"
+    new = list(states)
+    new[n - 1] = b
+    return new, None
+
+
+def all_done(states: list[str]) -> bool:
+    return bool(states) and all(s == "done" for s in states)
+
+
+# ----------------------------------------------------------------------------- messages and parsing
+
+
+def subtask_list_json(subtasks: list[Subtask], states: list[str]) -> str:
+    # every step of an episode renders the same list until a state changes: the indented (pure-Python) encoding
+    # is made once per distinct list
+    return _subtask_list_json(tuple(tuple(s.to_dict().items()) for s in subtasks), tuple(states))
+
+
+@functools.lru_cache(maxsize=1024)
+def _subtask_list_json(subtasks: tuple, states: tuple) -> str:
+    items = [dict(s, state=st) for s, st in zip(subtasks, states)]
+    return json.dumps(items, ensure_ascii=False, indent=1)
+
+
+def decision_messages(
+    subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray", tmap: "Frame | np.ndarray | None" = None
+) -> list[Message]:
+    """The image parts are passed through as given: a ``Frame`` is encoded once for every call and retry."""
+    rethink = tmap is not None
+    system = prompts.render(
+        "decide_system",
+        map_sentence=prompts.load("decide_map_sentence").rstrip("\n") if rethink else "",
+        map_input=prompts.load("decide_map_input").rstrip("\n") if rethink else "",
+    )
+    user: list = [prompts.render("decide_user", subtask_list=subtask_list_json(subtasks, states)), image, "</current_image>"]
+    if rethink:
+        user += ["<traversability_map>", tmap, "</traversability_map>"]
+    return [Message.text("system", system), Message("user", user)]
+
+
+@dataclass
+class ParsedDecision:
+    action: str | None
+    thought: str
+    statement: str
+    problem: str | None  # None when the reply is fully usable
+
+
+def parse_decision(text: str) -> ParsedDecision:
+    thoughts = tag_contents(text, "thought")
+    actions = tag_contents(text, "action")
+    statements = tag_contents(text, "subtask_state")
+    thought = thoughts[0] if thoughts else ""
+    statement = statements[-1] if statements else ""
+    if not actions:
+        return ParsedDecision(None, thought, statement, "no <action> tag")
+    norm = [normalize_action(a) for a in actions]
+    valid = {a for a in norm if a is not None}
+    if not valid:
+        return ParsedDecision(None, thought, statement, f"the action {actions[0][:40]!r} is not one of the four actions")
+    if len(valid) > 1:
+        return ParsedDecision(None, thought, statement, "several different actions were given")
+    return ParsedDecision(valid.pop(), thought, statement, None)
+
+
+class DecisionMaker:
+    """Asks D, repairs unusable replies with a reminder, applies the configured fallback after the last attempt.
+
+    ``premature_stop``: what to do with ``[STOP]`` while some subtask is not done (after this reply's own
+    statement): ``reask`` treats it as unusable (reminder, then fallback), ``allow`` keeps it.
+    """
+
+    def __init__(
+        self,
+        model: ChatModel,
+        gen: GenerationConfig | None = None,
+        max_attempts: int = 3,
+        fallback_action: str | None = None,
+        premature_stop: str = "reask",
+    ):
+        if fallback_action is not None and fallback_action not in {a.value for a in Action}:
+            raise ValueError(f"fallback_action must be one of the four actions or null, got {fallback_action!r}")
+        if premature_stop not in ("reask", "allow"):
+            raise ValueError(f"premature_stop must be 'reask' or 'allow', got {premature_stop!r}")
+        if fallback_action == Action.STOP.value and premature_stop == "reask":
+            raise ValueError("fallback_action [STOP] would bypass the rule that STOP needs every subtask done")
+        self.model = model
+        self.gen = gen or GenerationConfig()
+        self.max_attempts = max(1, int(max_attempts))
+        self.fallback_action = fallback_action
+        self.premature_stop = premature_stop
+
+    def decide(
+        self, subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray",
+        tmap: "Frame | np.ndarray | None" = None,
+    ) -> Decision:
+        messages = decision_messages(subtasks, states, image, tmap)
+        d = Decision(action=None, attempts=0)
+        raws: list[str] = []
+        t0 = time.perf_counter()
+        parsed = None
+        for attempt in range(1, self.max_attempts + 1):
+            reply = self.model.chat(messages, self.gen)
+            d.attempts = attempt
+            d.prompt_tokens += reply.prompt_tokens
+            d.completion_tokens += reply.completion_tokens
+            raws.append(reply.text)
+            parsed = parse_decision(reply.text)
+            problem = parsed.problem
+            if problem is None and parsed.action == Action.STOP.value and self.premature_stop == "reask":
+                after, _ = apply_statement(states, parsed.statement)
+                if not all_done(after):
+                    problem = "[STOP] is only allowed once every subtask is done"
+            if problem is None:
+                d.action, d.error = parsed.action, None
+                break
+            d.error = problem
+            messages = messages + [
+                Message.text("assistant", reply.text),
+                Message.text("user", prompts.render("decide_reminder", problem=problem)),
+            ]
+        if d.error is not None:
+            d.action, d.fallback = self.fallback_action, True
+        assert parsed is not None
+        d.thought, d.state_statement = parsed.thought, parsed.statement
+        d.raw = raws[-1] if len(raws) == 1 else "\n\n----- repair -----\n\n".join(raws)
+        d.latency_s = time.perf_counter() - t0
+        return d

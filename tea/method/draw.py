@@ -1,0 +1,156 @@
+"""The images of TEA (paper section "TEA Module"): the overlays O_i (a kept mask tinted in c_u on I, numbered) and the
+traversability map O (G+ tinted c+, G- tinted c-), plus the alarming zone's outline for evidence images.
+
+A tint is one affine colour transform, dst = round((1 - alpha) * px + alpha * colour), by ``cv2.transform`` (one
+rounding, no solid-colour image to fill). The ``*_job`` functions are the same work as pure functions of (frame bytes
+or pixels, masks as COCO RLE, settings), so they can run in worker processes (``tea.core.workers``) and give the
+bytes the main process would make.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from tea.core import masks
+from tea.core.geometry import zone_polygon
+from tea.core.types import Frame, Segment, data_url_ascii, encode_array
+
+BGR = tuple[int, int, int]
+
+
+def _blend_matrix(color: BGR, alpha: float) -> np.ndarray:
+    m = np.zeros((3, 4), np.float64)
+    m[:, :3] = np.eye(3) * (1.0 - alpha)
+    m[:, 3] = np.asarray(color, np.float64) * alpha
+    return m
+
+
+def tint_all(image: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
+    """The whole frame blended with ``color``: round((1 - alpha) * px + alpha * color) per channel."""
+    import cv2
+
+    return cv2.transform(np.ascontiguousarray(image), _blend_matrix(color, alpha))
+
+
+def tint(image: np.ndarray, mask: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:
+    """A copy of ``image`` with the masked pixels blended as ``tint_all`` blends them (on the mask's bounding box)."""
+    import cv2
+
+    out = np.array(image, copy=True)
+    m8 = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
+    x, y, w, h = cv2.boundingRect(m8)
+    if w == 0 or h == 0:
+        return out
+    roi = out[y : y + h, x : x + w]
+    cv2.copyTo(tint_all(roi, color, alpha), m8[y : y + h, x : x + w], roi)  # writes into the ROI view of ``out``
+    return out
+
+
+def paste(image: np.ndarray, blended: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """A copy of ``image`` with ``blended``'s pixels where ``mask`` (bool, or 0/1 uint8) is set."""
+    import cv2
+
+    out = np.array(image, copy=True)
+    m8 = mask.view(np.uint8) if mask.dtype == bool else mask
+    cv2.copyTo(blended, np.ascontiguousarray(m8), out)
+    return out
+
+
+def draw_number(image: np.ndarray, n: int) -> np.ndarray:
+    """The segment number in a white box in the top-left corner (in place, returns the image)."""
+    import cv2
+
+    label = str(n)
+    scale, thick = 0.9, 2
+    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+    x0, y0 = 4, 4
+    cv2.rectangle(image, (x0, y0), (x0 + max(tw + 16, 44), y0 + th + base + 12), (255, 255, 255), -1)
+    cv2.putText(image, label, (x0 + 8, y0 + th + 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick, cv2.LINE_AA)
+    return image
+
+
+def draw_overlay(image: np.ndarray, blended: np.ndarray, mask: np.ndarray, n: int) -> np.ndarray:
+    """O_n: the mask's pixels from ``blended`` (``tint_all`` of the frame in c_u) on I, numbered n."""
+    return draw_number(paste(image, blended, mask), n)
+
+
+def segment_overlays(image: np.ndarray, segments: list[Segment], c_u: BGR, alpha: float = 0.5) -> list[np.ndarray]:
+    """O_1..O_m': each mask tinted in c_u on I, numbered from 1 (one blend of I serves them all)."""
+    blended = tint_all(image, c_u, alpha)
+    return [draw_overlay(image, blended, s.mask, i) for i, s in enumerate(segments, start=1)]
+
+
+def traversability_image(image: np.ndarray, segments: list[Segment], positive: list[int], negative: list[int],
+                         c_plus: BGR, c_minus: BGR, alpha: float = 0.5) -> np.ndarray:
+    """The map O: G+ masks tinted c+, G- masks tinted c- (G- drawn last: where masks overlap, caution shows)."""
+    shape = image.shape[:2]
+    pos = masks.decode(masks.union([segments[n - 1].rle for n in positive], shape))
+    neg = masks.decode(masks.union([segments[n - 1].rle for n in negative], shape))
+    return tint(tint(image, pos & ~neg, c_plus, alpha), neg, c_minus, alpha)
+
+
+def draw_zone(image: "np.ndarray | Frame", t_z: float, b_z: float, h_z: float, color: BGR = (0, 200, 255)) -> np.ndarray:
+    import cv2
+
+    image = image.array if isinstance(image, Frame) else image
+    h, w = image.shape[:2]
+    poly = np.round(zone_polygon(h, w, t_z, b_z, h_z)).astype(np.int32)
+    poly[:, 1] = np.minimum(poly[:, 1], h - 1)
+    out = np.array(image, copy=True)
+    cv2.polylines(out, [poly.reshape(-1, 1, 2)], True, color, 2, cv2.LINE_AA)
+    return out
+
+
+# ----------------------------------------------------------------------------- jobs for worker processes
+
+
+def job_image(frame: Frame) -> Any:
+    """What a job gets for a frame: the file's bytes when there are some (small; the job decodes them), else pixels."""
+    return frame.source if frame.source is not None and frame.source_format is not None else np.asarray(frame.array)
+
+
+def _pixels(image: Any) -> np.ndarray:
+    if isinstance(image, (bytes, bytearray)):
+        import cv2
+
+        img = cv2.imdecode(np.frombuffer(image, np.uint8), cv2.IMREAD_COLOR)
+        if img is None:
+            raise OSError("worker job: the frame bytes do not decode")
+        return img
+    return image
+
+
+def overlay_job(image: Any, rles: list, c_u: BGR, alpha: float, fmt: str, quality: int,
+                as_data_url: bool = False) -> tuple[list[bytes], float]:
+    """(frame bytes or pixels, the kept masks' RLEs) -> (O_1..O_m' encoded, or their data URLs' ASCII bytes with
+    ``as_data_url``; CPU seconds)."""
+    t0 = time.process_time()
+    img = _pixels(image)
+    blended = tint_all(img, tuple(c_u), alpha)
+    out = []
+    for i, rle in enumerate(rles, start=1):
+        data = encode_array(draw_overlay(img, blended, masks.decode(rle), i), fmt, quality)
+        out.append(data_url_ascii(data, fmt) if as_data_url else data)
+    return out, time.process_time() - t0
+
+
+def map_job(image: Any, rles: list, positive: list[int], negative: list[int], c_plus: BGR, c_minus: BGR, alpha: float,
+            zone: tuple[float, float, float] | None, fmt: str, quality: int) -> tuple[bytes, float]:
+    """The map O of a frame (the zone drawn when ``zone`` is (t_z, b_z, h_z)) -> (its data URL's ASCII bytes, CPU s)."""
+    t0 = time.process_time()
+    img = _pixels(image)
+    out = traversability_image(img, [Segment(rle=r) for r in rles], positive, negative, tuple(c_plus),
+                               tuple(c_minus), alpha)
+    if zone is not None:
+        out = draw_zone(out, *zone)
+    return data_url_ascii(encode_array(out, fmt, quality), fmt), time.process_time() - t0
+
+
+def segment_job(segmenter: Any, image: Any) -> tuple[list[tuple], float]:
+    """(picklable segmenter, frame bytes or pixels) -> ([(RLE, score, label)] of its segments, CPU seconds)."""
+    t0 = time.process_time()
+    segs = segmenter.segment(_pixels(image))
+    return [(s.rle, s.score, s.label) for s in segs], time.process_time() - t0

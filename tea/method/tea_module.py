@@ -1,0 +1,440 @@
+"""TEA, the Traversability Estimation Alarm (paper section "TEA Module", SPEC section 5).
+
+Stage one: segment I, drop masks with area < tau_a*h*w, overlay each kept mask in c_u with its number (O_i).
+Stage two: a VLM classifies every segment as traversable (G+) or not (G-) for robot R; the map O tints G+ in c+
+and G- in c- on I. Stage three: S+ / S- are the shares of the trapezoidal alarming zone Z covered by the union of
+G+ / G- masks, and a rule decides whether the decision-maker must rethink.
+
+Stages one and two depend only on the frame (not on the agent) in the open-loop benchmark, so their results are
+cached on disk by (frame content, segmenter config) and (frame, masks, classifier config).
+
+Cost: the frame is hashed once (``Frame.digest``) for every key; overlays O_i and the map O are lazy ``Frame``s,
+drawn only when a consumer needs their pixels or bytes (a classifier or reply-cache miss, a rethink, evidence),
+with digests derived from what they are made of (frame digest, mask digest, colours), so no cache key hashes them.
+Masks travel as COCO RLE (``tea.core.masks``): areas and zone scores come from the runs, pixels are decoded
+only to draw. The drawing is ``tea.method.draw``; ``tea.pool_workers`` moves it to worker processes.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tea.core import masks
+
+from tea.method import prompts
+from tea.core.cache import DiskCache, key_hasher, key_of
+from tea.method.draw import (draw_overlay, draw_zone, job_image, map_job, overlay_job, segment_job, tint_all,
+                      traversability_image)
+from tea.core.geometry import keep_by_area, zone_rle
+from tea.core.parsing import first_tag, parse_number_list
+from tea.core.workers import WorkerPool
+from tea.segment.base import segments_from_entry, segments_to_entry
+from tea.core.types import Action, Frame, Segment, TraversabilityMap
+from tea.vlm.base import ChatModel, GenerationConfig, Message
+
+# Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
+# by those digests never serve a reply to differently drawn pixels. 3: tints round to nearest (cv2.transform).
+DRAW_VERSION = 3
+# Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
+SEGMENT_CACHE_VERSION = 3
+
+PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
+ALARM_RULES = ("bidirectional", "forward_only", "stop_only", "never")
+UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
+BOTH_POLICIES = ("non_traversable", "traversable", "unknown")
+SPECULATIVE = ("adaptive", "always", "off")
+
+BGR = tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class TEAConfig:
+    """Paper hyperparameters as defaults (colours in BGR, as the paper gives them)."""
+
+    tau_a: float = 0.02
+    c_u: BGR = (210, 210, 255)
+    c_plus: BGR = (185, 225, 255)
+    c_minus: BGR = (210, 210, 255)
+    alpha: float = 0.5  # open: the paper does not give the blend factor of its overlays
+    robot_identity: str = "This is a four-leg robotic dog."
+    t_z: float = 0.32
+    b_z: float = 0.4
+    h_z: float = 0.1
+    tau_plus: float = 0.5
+    tau_minus: float = 0.1
+    rule: str = "bidirectional"
+    unlisted: str = "unknown"  # a kept segment in neither list: counts in neither S+ nor S-
+    in_both: str = "non_traversable"  # a segment in both lists: the cautious reading
+    draw_zone_in_map: bool = False  # the paper's map O has no zone outline; evidence images always draw it
+    max_attempts: int = 2  # classifier calls when the reply has neither list tag
+    # Execution, not method: classify as soon as the frame arrives, concurrently with the decision (the
+    # classification does not depend on it); a rotation discards it. Results are identical either way.
+    speculative: str = "adaptive"  # adaptive: unless the previous decision was a rotation | always | off
+    # Worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
+    # (tea.core.workers); 0: everything in-process. Execution only: the bytes are the same.
+    pool_workers: int = 0
+
+    def __post_init__(self):  # values are checked by tea.runtime.config (refinements of these fields)
+        if isinstance(self.speculative, bool):  # yaml true/false
+            object.__setattr__(self, "speculative", "always" if self.speculative else "off")
+
+
+# ----------------------------------------------------------------------------- stage one
+
+
+def filter_segments(segments: list[Segment], h: int, w: int, tau_a: float = 0.02) -> list[Segment]:
+    """Drop noisy segments: keep area >= tau_a * h * w, in the segmenter's order."""
+    keep = keep_by_area([s.area for s in segments], h, w, tau_a)
+    return [segments[i] for i in keep]
+
+
+def digest_masks(segments: list[Segment]) -> str:
+    """One key for a list of masks (what overlays, maps and classifications are keyed by): of their RLEs."""
+    return key_of(*[x for s in segments for x in ("%dx%d" % masks.size(s.rle), s.rle["counts"])])
+
+
+# ----------------------------------------------------------------------------- stage two
+
+
+def classifier_messages(image: "Frame | np.ndarray", overlays: list, robot_identity: str) -> list[Message]:
+    """System prompt P_sys^C (the paper's wording) and user input P_usr^C(R, I, O_1..O_m')."""
+    text = prompts.render("classify_user", robot_identity=robot_identity.strip(), n_segments=len(overlays))
+    user: list = [text, image]
+    for i, o in enumerate(overlays, start=1):
+        user += [f"Segment {i}:", o]
+    user.append("</images>")
+    return [Message.text("system", prompts.load("classify_system")), Message("user", user)]
+
+
+@dataclass
+class Classification:
+    thought: str
+    positive: list[int]
+    negative: list[int]
+    problems: list[str] = field(default_factory=list)
+    attempts: int = 0  # classifier calls it took (also when later served from the cache: logical calls)
+
+
+def parse_classification(text: str, n: int, unlisted: str = "unknown", in_both: str = "non_traversable") -> Classification:
+    """Extract rho_C, G+ and G- and make them a partition of 1..n where the reply is not one.
+
+    Policy (the paper assumes a clean partition): numbers outside 1..n are dropped; duplicates within a list are
+    merged; a number in both lists goes to ``in_both``; a number in neither goes to ``unlisted`` ("unknown" =
+    in neither set, so it counts in neither S+ nor S-). Every repair is listed in ``problems``.
+    """
+    thought = first_tag(text, "thought_summary") or ""
+    pos_raw, p1 = parse_number_list(first_tag(text, "traversable_seg"))
+    neg_raw, p2 = parse_number_list(first_tag(text, "non-traversable_seg"))
+    problems = [f"traversable_seg: {p}" for p in p1] + [f"non-traversable_seg: {p}" for p in p2]
+    out_of_range = sorted({x for x in pos_raw + neg_raw if not 1 <= x <= n})
+    if out_of_range:
+        problems.append(f"numbers out of range 1..{n}: {out_of_range}")
+    pos = {x for x in pos_raw if 1 <= x <= n}
+    neg = {x for x in neg_raw if 1 <= x <= n}
+    if len(pos) < len([x for x in pos_raw if 1 <= x <= n]) or len(neg) < len([x for x in neg_raw if 1 <= x <= n]):
+        problems.append("duplicated numbers")
+    both = pos & neg
+    if both:
+        problems.append(f"in both lists: {sorted(both)} -> {in_both}")
+        pos -= both
+        neg -= both
+        if in_both == "traversable":
+            pos |= both
+        elif in_both == "non_traversable":
+            neg |= both
+    missing = set(range(1, n + 1)) - pos - neg - (both if in_both == "unknown" else set())
+    if missing:
+        problems.append(f"not listed: {sorted(missing)} -> {unlisted}")
+        if unlisted == "traversable":
+            pos |= missing
+        elif unlisted == "non_traversable":
+            neg |= missing
+    return Classification(thought, sorted(pos), sorted(neg), problems)
+
+
+# ----------------------------------------------------------------------------- stage three
+
+
+def zone_scores(tmap: TraversabilityMap, zone: "np.ndarray | masks.RLE") -> tuple[float, float]:
+    """S+ = |(∪ G+ masks) ∩ Z| / |Z| and S- likewise (a pixel in overlapping masks counts once per union), from
+    the masks' RLEs; ``zone`` is Z as a bool mask or its RLE (``tea.core.geometry.zone_rle``)."""
+    z = zone if isinstance(zone, dict) else masks.encode(zone)
+    z_count = masks.area(z)
+    if z_count == 0:
+        return 0.0, 0.0
+    shape = masks.size(z)
+
+    def share(numbers: list[int]) -> float:
+        return masks.intersection_area(tmap.union_rle(numbers, shape), z) / z_count if numbers else 0.0
+
+    return share(tmap.positive), share(tmap.negative)
+
+
+def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0.5, tau_minus: float = 0.1,
+          rule: str = "bidirectional") -> bool:
+    """The rule-based alarm A(S+, S-) (paper equations for FORWARD and STOP; strict inequalities as written)."""
+    if rule not in ALARM_RULES:
+        raise ValueError(f"alarm rule must be one of {ALARM_RULES}, got {rule!r}")
+    if rule == "never":
+        return False
+    if action == Action.FORWARD.value and rule in ("bidirectional", "forward_only"):
+        return s_minus > tau_minus
+    if action == Action.STOP.value and rule in ("bidirectional", "stop_only"):
+        return s_plus > tau_plus and s_minus < tau_minus
+    return False
+
+
+# ----------------------------------------------------------------------------- the module
+
+
+class _Item:
+    """Element ``i`` of a future's list result, itself future-like (``result()``)."""
+
+    __slots__ = ("future", "i")
+
+    def __init__(self, future, i: int):
+        self.future, self.i = future, i
+
+    def result(self):
+        return self.future.result()[self.i]
+
+
+@dataclass
+class Estimate:
+    """Stages one and two for one frame (independent of the decision, so it can run while the decision is made)."""
+
+    tmap: TraversabilityMap
+    map_image: Frame  # lazy: drawn only for a rethink or evidence
+    overlays: list[Frame]  # lazy O_i
+    timings: dict[str, float]
+    cached: dict[str, bool]
+    calls: int
+    frame: Frame | None = None  # the frame I (what a worker job for the map needs)
+
+
+@dataclass
+class TEAResult:
+    alarm: bool
+    s_plus: float
+    s_minus: float
+    tmap: TraversabilityMap
+    map_image: Frame  # what the decision-maker sees on a rethink (lazy: drawn on first use)
+    overlays: list[Frame] | None  # O_i (lazy)
+    timings: dict[str, float]
+    cached: dict[str, bool]
+    classifier_calls: int = 0
+
+
+def _model_identity(model) -> str:
+    from tea.vlm.cache import model_identity
+
+    return model_identity(model) if hasattr(model, "name") else type(model).__name__
+
+
+class TEAModule:
+    def __init__(
+        self,
+        segmenter: Any,
+        classifier: ChatModel,
+        cfg: TEAConfig | None = None,
+        gen: GenerationConfig | None = None,
+        cache_dir: str | None = None,
+        cache: bool = True,
+    ):
+        self.segmenter = segmenter
+        self.classifier = classifier
+        self.cfg = cfg or TEAConfig()
+        self.gen = gen or GenerationConfig()
+        self.seg_cache = DiskCache(cache_dir, "segments", enabled=cache)
+        self.cls_cache = DiskCache(cache_dir, "classifications", enabled=cache and self.gen.deterministic)
+        self._cls_key: str | None = None
+        self._lock = threading.Lock()
+        self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
+        self.pool = WorkerPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
+
+    def close(self) -> None:
+        """Stop the worker processes (queued jobs cancelled); the module stays usable (workers restart on need)."""
+        self.pool.close()
+
+    # -- keys
+    def _segmenter_key(self) -> str:
+        key = getattr(self.segmenter, "config_key", None)
+        return key() if callable(key) else type(self.segmenter).__name__
+
+    def _classifier_key(self) -> str:
+        if self._cls_key is None:  # fixed for the module's life: built once
+            c = self.cfg
+            self._cls_key = json.dumps(
+                {
+                    "model": _model_identity(self.classifier),
+                    "gen": asdict(self.gen),
+                    "prompts": prompts.digests(PROMPT_NAMES),
+                    "R": c.robot_identity,
+                    "c_u": c.c_u,
+                    "alpha": c.alpha,
+                    "tau_a": c.tau_a,
+                    "unlisted": c.unlisted,
+                    "in_both": c.in_both,
+                },
+                sort_keys=True,
+            )
+        return self._cls_key
+
+    # -- stages one and two
+    def segments(self, image: "Frame | np.ndarray", frame_key: str | None = None) -> tuple[list[Segment], bool]:
+        segs, _, hit = self._segments(Frame.of(image))
+        return segs, hit
+
+    def _segments(self, frame: Frame) -> tuple[list[Segment], str, bool]:
+        """Stage one -> (kept segments, their digest, cache hit). The cache holds the segmenter's raw masks as COCO RLE
+        (keyed by frame and segmenter config), and the area filter runs after it, so a tau_a sweep reuses the
+        segmentation but never stale filtered lists. The mask digest hashes the kept masks' RLEs."""
+        key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, self._segmenter_key())
+        segs: list[Segment] | None = None
+        entry = self.seg_cache.get_json(key)
+        if entry is not None:
+            try:
+                segs = segments_from_entry(entry)
+            except ValueError:  # a foreign or damaged entry: recompute (and overwrite it)
+                segs = None
+        hit = segs is not None
+        if segs is None:
+            if self.pool.enabled and getattr(self.segmenter, "poolable", False):
+                out = self.pool.submit(segment_job, self.segmenter, job_image(frame)).result()
+                segs = [Segment(rle=r, score=sc, label=lb) for r, sc, lb in out]
+            else:
+                t0 = time.thread_time()
+                segs = self.segmenter.segment(frame.array)
+                with self._lock:
+                    self.stats["segment_cpu_s"] += time.thread_time() - t0
+            with self._lock:
+                self.stats["segmentations"] += 1
+            if self.seg_cache.enabled:
+                self.seg_cache.put_json(key, segments_to_entry(segs))
+        h, w = segs[0].shape if segs else frame.shape[:2]
+        kept = [segs[i] for i in keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)]
+        return kept, digest_masks(kept), hit
+
+    def overlays(self, frame: Frame, segments: list[Segment], masks_key: str) -> list[Frame]:
+        """O_1..O_m' as lazy frames (drawn on first use), digests derived from frame, masks and colours."""
+        c = self.cfg
+        out = []
+
+        def blended() -> np.ndarray:  # one blend per frame, shared by its overlays (drawn only if one is drawn)
+            return frame.memo(("tint_all", tuple(c.c_u), c.alpha), lambda: tint_all(frame.array, c.c_u, c.alpha))
+
+        colours = json.dumps([c.c_u, c.alpha])
+        head = key_hasher("overlay", str(DRAW_VERSION), frame.digest, masks_key)  # the parts all O_i share, hashed once
+        for i, s in enumerate(segments, start=1):
+            d = key_hasher(str(i), colours, base=head).hexdigest()  # == key_of("overlay", ..., masks_key, str(i), colours)
+            out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i), d))
+        return out
+
+    def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
+        c = self.cfg
+        d = key_of("map", str(DRAW_VERSION), frame.digest, masks_key,
+                   json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
+                               c.t_z, c.b_z, c.h_z]))
+
+        # the closure holds the masks, not ``tmap``: tmap.image is this frame, and a tmap <-> closure cycle would keep
+        # every step's masks alive until a full garbage collection (RSS grew ~45 MB per 4 episodes)
+        segs, pos, neg = tmap.segments, list(tmap.positive), list(tmap.negative)
+
+        def make() -> np.ndarray:
+            img = traversability_image(frame.array, segs, pos, neg, c.c_plus, c.c_minus, c.alpha)
+            return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
+
+        return Frame.lazy(make, d)
+
+    def classify(self, image: "Frame | np.ndarray", segments: list[Segment], masks_key: str | None = None
+                 ) -> tuple[Classification, str, list[Frame], bool]:
+        c = self.cfg
+        frame = Frame.of(image)
+        n = len(segments)
+        if n == 0:
+            return Classification("no segment passed the area filter", [], [], []), "", [], False
+        if masks_key is None:
+            masks_key = digest_masks(segments)
+        overlays = self.overlays(frame, segments, masks_key)
+        key = key_of("cls", frame.digest, masks_key, self._classifier_key())
+        hit = self.cls_cache.get_json(key)
+        if hit is not None:
+            return (Classification(hit["thought"], hit["positive"], hit["negative"], hit["problems"], hit.get("attempts", 1)),
+                    hit["raw"], overlays, True)
+        enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
+        if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
+            job = self.pool.submit(overlay_job, job_image(frame), [s.rle for s in segments], c.c_u, c.alpha,
+                                   enc[0], enc[1], True)
+            for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
+                o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
+        messages = classifier_messages(frame, overlays, c.robot_identity)
+        raws = []
+        cls = None
+        for _ in range(max(1, c.max_attempts)):
+            reply = self.classifier.chat(messages, self.gen)
+            raws.append(reply.text)
+            cls = parse_classification(reply.text, n, c.unlisted, c.in_both)
+            if first_tag(reply.text, "traversable_seg") is not None or first_tag(reply.text, "non-traversable_seg") is not None:
+                break
+            messages = messages + [
+                Message.text("assistant", reply.text),
+                Message.text("user", prompts.render("classify_reminder", problem="neither list tag was found", n_segments=n)),
+            ]
+        assert cls is not None
+        cls.attempts = len(raws)
+        raw = "\n\n----- repair -----\n\n".join(raws)
+        self.cls_cache.put_json(key, {"thought": cls.thought, "positive": cls.positive, "negative": cls.negative,
+                                      "problems": cls.problems, "raw": raw, "attempts": cls.attempts})
+        return cls, raw, overlays, False
+
+    def estimate(self, image: "Frame | np.ndarray") -> Estimate:
+        """Stages one and two (they depend on the frame only)."""
+        frame = Frame.of(image)
+        t0 = time.perf_counter()
+        segs, masks_key, seg_hit = self._segments(frame)
+        t1 = time.perf_counter()
+        cls, raw, overlays, cls_hit = self.classify(frame, segs, masks_key)
+        t2 = time.perf_counter()
+        tmap = TraversabilityMap(segs, cls.positive, cls.negative, thought=cls.thought, raw=raw)
+        tmap.image = self.map_frame(frame, tmap, masks_key)
+        return Estimate(tmap, tmap.image, overlays, {"segment_s": t1 - t0, "classify_s": t2 - t1},
+                        {"segments": seg_hit, "classification": cls_hit}, cls.attempts, frame)
+
+    def promise_map(self, est: Estimate, fmt: str, quality: int) -> bool:
+        """Have the map O of ``est`` drawn and encoded in a worker process for its data URL in (``fmt``, ``quality``)
+        (the same bytes as drawing it here). False (nothing promised) without a pool, without segments, when the map
+        has been drawn already or its data URL is made or promised."""
+        c, tmap, m = self.cfg, est.tmap, est.map_image
+        if not self.pool.enabled or not tmap.segments or est.frame is None or m.decoded or m.has_data_url(fmt, quality):
+            return False
+        zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
+        job = self.pool.submit(map_job, job_image(est.frame), [s.rle for s in tmap.segments], list(tmap.positive),
+                               list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality)
+        m.promise(fmt, quality, job, as_data_url=True)
+        return True
+
+    def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None) -> TEAResult:
+        """Stage three for a decided action (callers skip rotations). With ``map_encoding`` (the decision backend's
+        (format, quality)) and worker processes, an alarm's map is drawn and encoded in a worker for the rethink."""
+        c = self.cfg
+        segs = est.tmap.segments
+        if segs:
+            h, w = segs[0].shape
+            s_plus, s_minus = zone_scores(est.tmap, zone_rle(h, w, c.t_z, c.b_z, c.h_z))
+        else:
+            s_plus = s_minus = 0.0
+        on = alarm(action, s_plus, s_minus, c.tau_plus, c.tau_minus, c.rule)
+        if on and map_encoding:
+            self.promise_map(est, *map_encoding)
+        return TEAResult(on, s_plus, s_minus, est.tmap, est.map_image, est.overlays, dict(est.timings),
+                         dict(est.cached), est.calls)
+
+    def check(self, image: "Frame | np.ndarray", action: str | None) -> TEAResult:
+        """Run the three stages for a decided action (callers skip rotations)."""
+        return self.judge(self.estimate(image), action)

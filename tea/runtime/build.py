@@ -1,0 +1,128 @@
+"""Build the run's components from the composed config. Models and the segmenter are built lazily, on first
+use, so baselines that need no model (random, fixed, oracle) never load one."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS
+from tea.vlm.base import GenerationConfig
+
+
+def _node(cfg: DictConfig, key: str) -> Any:
+    v = OmegaConf.select(cfg, key)
+    return v
+
+
+def role_configs(cfg: DictConfig) -> dict[str, Any]:
+    """Model config of each role. ``llm`` and ``classifier`` left empty (``same``) mean: the VLM's config, which
+    makes the registry hand all roles one instance (local weights load once)."""
+    vlm = cfg.vlm
+    out = {"decider": vlm}
+    for role, key in (("planner", "llm"), ("classifier", "classifier")):
+        node = _node(cfg, key)
+        out[role] = node if node is not None and "_target_" in node else vlm
+    return out
+
+
+def generation(cfg: DictConfig) -> GenerationConfig:
+    g = cfg.generation
+    return GenerationConfig(temperature=float(g.temperature), max_tokens=int(g.max_tokens),
+                            top_p=g.get("top_p"), seed=g.get("seed"))
+
+
+def tea_config(cfg: DictConfig):
+    from tea.method.tea_module import TEAConfig
+
+    t = OmegaConf.to_container(cfg.tea, resolve=True)
+    t["rule"] = cfg.alarm.rule
+    t["tau_plus"] = cfg.alarm.get("tau_plus", t.get("tau_plus", 0.5))
+    t["tau_minus"] = cfg.alarm.get("tau_minus", t.get("tau_minus", 0.1))
+    for k in ("c_u", "c_plus", "c_minus"):
+        t[k] = tuple(int(x) for x in t[k])
+    return TEAConfig(**t)
+
+
+class Components:
+    """The pieces an agent may need: planner, decision-maker, TEA module. Each is built on first access."""
+
+    def __init__(self, cfg: DictConfig):
+        self.cfg = cfg
+
+    @cached_property
+    def models(self) -> dict[str, Any]:
+        from tea.vlm.registry import build_models
+
+        c = self.cfg.cache
+        return build_models(role_configs(self.cfg), cache_dir=c.dir if c.enabled else None)
+
+    @cached_property
+    def planner(self):
+        from tea.method.plan import Planner
+
+        return Planner(self.models["planner"], generation(self.cfg), max_attempts=self.cfg.planner.max_attempts)
+
+    @cached_property
+    def decider(self):
+        from tea.method.decide import DecisionMaker
+
+        d = self.cfg.decider
+        return DecisionMaker(self.models["decider"], generation(self.cfg), max_attempts=d.max_attempts,
+                             fallback_action=d.fallback_action, premature_stop=d.premature_stop)
+
+    @cached_property
+    def segmenter(self):
+        from hydra.utils import instantiate
+
+        return instantiate(self.cfg.segmenter)
+
+    @cached_property
+    def tea(self):
+        from tea.method.tea_module import TEAModule
+
+        c = self.cfg.cache
+        return TEAModule(self.segmenter, self.models["classifier"], tea_config(self.cfg), generation(self.cfg),
+                         cache_dir=c.dir if c.enabled else None, cache=c.enabled)
+
+
+def build_agent(cfg: DictConfig, components: Components | None = None):
+    from hydra.utils import instantiate
+
+    components = components or Components(cfg)
+    return instantiate(cfg.agent, components=components, _recursive_=False)
+
+
+def dataset_root(cfg: DictConfig):
+    from hydra.utils import instantiate
+
+    root = cfg.dataset.root
+    if isinstance(root, DictConfig):  # a generator node, e.g. the synthetic split made on first use
+        return instantiate(root)
+    return root
+
+
+def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
+    """The run's ``shard`` as (i, n), or None. A malformed value stops the run with one line."""
+    from tea.runtime.shard import parse_shard
+
+    try:
+        return parse_shard(cfg.get("shard"))
+    except ValueError as e:
+        raise SystemExit(f"config error: {e}") from None
+
+
+def load_dataset(cfg: DictConfig):
+    """The selected episodes (``dataset.scenes``, ``ids``, ``limit``), then this run's shard of them (``shard``)."""
+    from tea.data.a2a import load_dataset as _load
+    from tea.runtime.shard import select_shard
+
+    spec = shard_spec(cfg)
+    d = cfg.dataset
+    root = dataset_root(cfg)
+    ds = _load(root, scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
+               ground_file=d.get("ground_file"), on_error="skip",
+               max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS))
+    return select_shard(ds, None if spec is None else f"{spec[0]}/{spec[1]}")

@@ -1,0 +1,644 @@
+"""The config's schema, made from the code it configures, checked right after composition (before anything is
+built): a mistake stops the run with one line naming the key, the value and what is allowed.
+
+Design. Every section is a pydantic model built from the code that consumes it, so a new parameter or field is
+known (and type-checked) the moment it exists in the code:
+
+- ``_target_`` groups (vlm, llm, classifier, segmenter, agent, tracker, dataset.root): one model per target,
+  made from the target's ``__init__`` parameters (their annotations and defaults), cached per class. A key the
+  constructor does not take is an unknown key (with the closest known key), whichever option is selected;
+- ``tea`` / ``alarm`` from the ``tea.method.tea_module.TEAConfig`` dataclass, ``sim`` from ``tea.sim.SimConfig`` and
+  its ``Footprint``, ``generation`` from ``tea.vlm.base.GenerationConfig``, ``planner`` / ``decider`` from the
+  ``Planner`` / ``DecisionMaker`` signatures, ``dataset`` from ``tea.data.a2a.load_dataset``;
+- the few leaves no component takes (name, workers, shard, cache, evidence, preflight, ...) are declared below.
+
+Annotations give the types (bool, int, float and str strictly: ``"1"`` is no integer, ``1`` no boolean);
+``_refinements()`` adds what an annotation cannot say (ranges, choices), keyed by the parameter it refines: a
+refinement naming a parameter that no longer exists fails when the schema is built, so the two cannot drift apart
+either (``tests/runtime/test_config.py`` builds every shipped option's).
+
+Why pydantic and not Hydra structured configs in a ConfigStore: OmegaConf's types have no ranges or choices
+(``Literal``), its errors are multi-line tracebacks raised during composition, and per-backend ``_target_``
+nodes would need a schema file per option kept beside the YAML. A pydantic model built from the signature is
+the code's own declaration, with ranges, choices and unknown-key errors, and gives one line per mistake.
+
+Hydra itself refuses an override of a key that is not in the composed config (its advice: add ``+``);
+``run_hydra`` turns that into the same one-line error, with the closest known key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+import importlib
+import inspect
+import os
+import re
+import sys
+import types
+import typing
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import annotated_types as at
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from pydantic import AfterValidator, AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError, create_model
+
+from tea.core.errors import ConfigError
+
+_NONE = type(None)
+_HYDRA_KEYS = ("_target_", "_recursive_", "_convert_", "_partial_", "_args_")
+
+
+class Allowed(str):
+    """``Annotated`` metadata: what the message says is allowed, where the type alone would not say it well."""
+
+
+class UnknownKeyError(ConfigError):
+    """A key no schema knows: names the closest known key."""
+
+    def __init__(self, key: str, value: object, known: Iterable[str] = (), more: int = 0, hint: str | None = None):
+        if hint is None:
+            close = closest_key(key, known)
+            hint = f"did you mean {close}?" if close else "no such setting"
+        super().__init__(key, value, hint, more)
+        extra = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+        self.args = (f"config error: unknown key {key} ({hint}){extra}",)
+
+
+def closest_key(key: str, known: Iterable[str]) -> str | None:
+    """The known key most like ``key``: the same name in another section first (``tau_plus`` ->
+    ``alarm.tau_plus``), else the closest dotted key."""
+    known = list(known)
+    leaf = key.rsplit(".", 1)[-1]
+    same_leaf = [k for k in known if k.rsplit(".", 1)[-1] == leaf and k != key]
+    close = difflib.get_close_matches(key, same_leaf, n=1, cutoff=0.0) or \
+        difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+# ----------------------------------------------------------------------------- types
+
+def Choice(*values: Any) -> Any:  # noqa: N802 - reads like a type
+    return Literal.__getitem__(tuple(values))
+
+
+UNIT = (at.Ge(0), at.Le(1))  # thresholds and shares
+RATIO = (at.Gt(0), at.Le(1))  # zone sizes: (0, 1]
+POS = (at.Gt(0),)
+NONNEG = (at.Ge(0),)
+ONE_UP = (at.Ge(1),)
+BYTE = (at.Ge(0), at.Le(255))  # colour channels
+PERCENT = (at.Ge(1), at.Le(100))  # JPEG quality
+_DTYPES = ("auto", "bfloat16", "float16", "float32", "bf16", "fp16", "fp32")
+
+
+def _check_shard(v: str) -> str:
+    from tea.runtime.shard import parse_shard
+
+    parse_shard(v)  # ValueError: reported as a pydantic error on shard
+    return v
+
+
+def _strict(tp: Any) -> Any:
+    """The annotation as pydantic should check a config value: scalars strict, paths as strings, sequences as
+    lists, callables and exceptions (only code passes those) left out."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is bool:
+        return Annotated[bool, Strict()]
+    if tp is int:
+        return Annotated[int, Strict()]
+    if tp is float:
+        return Annotated[float, Strict(), AllowInfNan(False)]
+    if tp is str or tp in (Path, os.PathLike) or origin is os.PathLike:
+        return Annotated[str, Strict()]
+    if origin is Annotated:
+        return Annotated[(_strict(args[0]), *tp.__metadata__)]
+    if origin in (Union, types.UnionType):
+        kept = [a for a in args if not _code_only(a)]
+        return Union[tuple(dict.fromkeys(_strict(a) for a in kept))]
+    if origin in (list, Sequence, Iterable, tuple) and args:
+        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+            return tuple[tuple(_strict(a) for a in args)]
+        return list[_strict(args[0])]
+    if origin in (dict, Mapping):
+        return dict[str, Any] if not args else dict[_strict(args[0]), args[1] if args[1] is Any else _strict(args[1])]
+    return tp
+
+
+def _code_only(tp: Any) -> bool:
+    return (isinstance(tp, type) and issubclass(tp, BaseException)) or typing.get_origin(tp) is Callable \
+        or tp is Callable
+
+
+def _constrain(tp: Any, meta: tuple) -> Any:
+    """Apply range metadata to the numbers inside ``tp`` (through Optional, unions, lists and tuples)."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Annotated:
+        base = args[0]
+        if base in (int, float):
+            return Annotated[(base, *tp.__metadata__, *meta)]
+        return Annotated[(_constrain(base, meta), *tp.__metadata__)]
+    if origin in (Union, types.UnionType):
+        return Union[tuple(a if a is _NONE else _constrain(a, meta) for a in args)]
+    if origin is list:
+        return list[_constrain(args[0], meta)]
+    if origin is tuple:
+        return tuple[tuple(a if a is Ellipsis else _constrain(a, meta) for a in args)]
+    if tp in (int, float):
+        return Annotated[(tp, *meta)]
+    raise TypeError(f"cannot apply {meta} to {tp}")
+
+
+def allowed(tp: Any) -> str:
+    """What ``tp`` allows, in words: 'an integer >= 1', 'one of 'a', 'b'', 'a list of 3 integers in [0, 255]'."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Annotated:
+        meta = tp.__metadata__
+        for m in meta:
+            if isinstance(m, Allowed):
+                return str(m)
+        return allowed(args[0]) + _range(meta)
+    if origin in (Union, types.UnionType):
+        parts = [allowed(a) for a in args if a is not _NONE]
+        return " or ".join(parts) + (" or null" if _NONE in args else "")
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if origin is list:
+        return "a list of " + _plural(allowed(args[0]))
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return "a list of " + _plural(allowed(args[0]))
+        return f"a list of {len(args)} " + _plural(allowed(args[0]))
+    if origin is dict or tp is dict:
+        return "a mapping"
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return "a section with keys " + ", ".join(tp.model_fields)
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string", _NONE: "null"}.get(
+        tp, getattr(tp, "__name__", str(tp)))
+
+
+def _range(meta: tuple) -> str:
+    lo = next((m for m in meta if isinstance(m, (at.Ge, at.Gt))), None)
+    hi = next((m for m in meta if isinstance(m, (at.Le, at.Lt))), None)
+    a, b = (None if lo is None else _num(getattr(lo, "ge", getattr(lo, "gt", 0)))), \
+        (None if hi is None else _num(getattr(hi, "le", getattr(hi, "lt", 0))))
+    if lo is not None and hi is not None:
+        return f" in {'[' if isinstance(lo, at.Ge) else '('}{a}, {b}{']' if isinstance(hi, at.Le) else ')'}"
+    if lo is not None:
+        return f" {'>=' if isinstance(lo, at.Ge) else '>'} {a}"
+    return "" if hi is None else f" {'<=' if isinstance(hi, at.Le) else '<'} {b}"
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else str(x)
+
+
+def _plural(s: str) -> str:
+    for one, many in (("an integer", "integers"), ("a number", "numbers"), ("a string", "strings"),
+                      ("true or false", "booleans")):
+        if s.startswith(one):
+            return many + s[len(one):]
+    return "values, each " + s
+
+
+# ----------------------------------------------------------------------------- sections from the code
+
+# What an annotation cannot say. A tuple of annotated_types constraints narrows the annotated numbers; anything
+# else replaces the annotation. Keyed by section (or _target_) and the parameter / field it refines.
+def _refinements() -> dict[str, dict[str, Any]]:
+    from tea.data.synth.gt import ROBOTS
+    from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES
+    from tea.method.tea_module import ALARM_RULES, BOTH_POLICIES, SPECULATIVE, UNLISTED_POLICIES
+    from tea.core.types import AGENT_ACTIONS, SCENES
+
+    tea_section = {
+        "tau_a": UNIT, "c_u": BYTE, "c_plus": BYTE, "c_minus": BYTE, "alpha": UNIT, "t_z": RATIO, "b_z": RATIO,
+        "h_z": RATIO, "unlisted": Choice(*UNLISTED_POLICIES), "in_both": Choice(*BOTH_POLICIES), "max_attempts": ONE_UP,
+        "speculative": Union[Choice(*SPECULATIVE), Annotated[bool, Strict()]],  # true / false: always / off
+        "pool_workers": NONNEG,
+    }
+    return {
+        "tea": tea_section,
+        "alarm": {"rule": Choice(*ALARM_RULES), "tau_plus": UNIT, "tau_minus": UNIT},
+        "generation": {"temperature": NONNEG, "max_tokens": ONE_UP, "top_p": RATIO},
+        "planner": {"max_attempts": ONE_UP},
+        "decider": {"max_attempts": ONE_UP, "fallback_action": Choice(*AGENT_ACTIONS) | None,
+                    "premature_stop": Choice("reask", "allow")},
+        "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP, "max_frame_pixels": ONE_UP},
+        "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
+                "time_limit_factor": POS, "success_distance": POS, "early_stop_lookahead": NONNEG,
+                "spl_reference": Choice(*SPL_REFERENCES)},
+        "sim.footprint": {"front": NONNEG, "back": NONNEG, "width": POS},
+        "tea.vlm.openai_backend.OpenAIChatModel": {
+            "timeout_s": POS, "max_retries": NONNEG, "backoff_s": NONNEG, "backoff_max_s": NONNEG,
+            "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": PERCENT,
+            "image_detail": Choice("low", "high", "auto") | None, "temperature": NONNEG, "max_tokens": ONE_UP,
+            "batch_concurrency": ONE_UP, "max_concurrency": ONE_UP, "transport": Choice("sdk", "http"),
+        },
+        "tea.vlm.hf.HFChatModel": {
+            "dtype": Choice(*_DTYPES),
+            "device_map": _strict(str | dict[str, int | str]),  # accelerate: "auto" or module -> device
+            "attn_implementation": Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager") | None,
+            "batch_size": ONE_UP, "max_wait_ms": NONNEG, "min_pixels": ONE_UP, "max_pixels": ONE_UP,
+            "temperature": NONNEG, "max_tokens": ONE_UP,
+        },
+        "tea.vlm.standins.heuristic.HeuristicVLM": {
+            **{k: UNIT for k in ("centre_tol", "rotate_tol", "reach_area", "reach_bottom", "see_area", "near_area",
+                                 "near_bottom", "strict_bottom", "open_frac", "block_frac", "clear_frac", "clear_minus",
+                                 "tall_frac", "object_frac", "horizon")},
+            "firm_factor": POS, "colour_dist": NONNEG, "lightness_weight": NONNEG, "diff_thr": NONNEG,
+            "label_box": NONNEG, "c_plus": BYTE, "c_minus": BYTE, "t_z": RATIO, "b_z": RATIO, "h_z": RATIO,
+            "analysis_width": (at.Ge(16),), "noise": NONNEG,
+        },
+        "tea.segment.sam2.Sam2Segmenter": {
+            "dtype": Choice(*_DTYPES), "points_per_side": ONE_UP, "points_per_batch": ONE_UP, "pred_iou_thresh": UNIT,
+            "stability_score_thresh": UNIT, "box_nms_thresh": UNIT, "crop_n_layers": NONNEG, "crop_nms_thresh": UNIT,
+            "crop_overlap_ratio": (at.Ge(0), at.Lt(1)), "crop_n_points_downscale_factor": ONE_UP,
+            "min_mask_region_area": NONNEG, "max_masks": ONE_UP, "encoder_batch_size": ONE_UP,
+            "encoder_max_wait_ms": NONNEG,
+        },
+        "tea.segment.superpixel.SuperpixelSegmenter": {
+            "algorithm": Choice("slic", "slico", "mslic", "seeds"), "region_size": ONE_UP, "ruler": POS,
+            "iterations": ONE_UP, "num_superpixels": ONE_UP, "seeds_levels": ONE_UP, "seeds_prior": NONNEG,
+            "seeds_histogram_bins": ONE_UP, "min_element_size": NONNEG, "scale": RATIO, "blur": NONNEG,
+            "merge_threshold": NONNEG, "texture_weight": NONNEG, "min_region_frac": UNIT, "max_regions": ONE_UP,
+        },
+        "tea.segment.zone.ZoneSegmenter": {"t_z": RATIO, "b_z": RATIO, "h_z": RATIO},
+        "tea.method.agent.FixedAgent": {"action": Choice(*AGENT_ACTIONS)},
+        "tea.method.agent.AgriVLNAgent": {"speculative_threads": ONE_UP},
+        "tea.callbacks.trackers.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared"), "images": NONNEG,
+                                   "init_timeout": POS},
+        "tea.data.synth.generate.ensure_synthetic": {"episodes_per_scene": ONE_UP, "workers": ONE_UP,
+                                                     "jpeg_quality": PERCENT,
+                                                     "scenes": Union[list[Choice(*SCENES)], None],
+                                                     "robots": Union[list[Choice(*ROBOTS)], None]},
+    }
+
+
+@functools.cache
+def _refine() -> dict[str, dict[str, Any]]:
+    return _refinements()
+
+
+# filled in by the code, never by the config: the agent's components (tea.runtime.build.build_agent)
+_INJECTED = ("components",)
+
+
+def _fields(where: str, entries: Iterable[tuple[str, Any]]) -> dict:
+    """pydantic field definitions from (name, annotation) pairs, refined by ``_refinements()[where]``. Every
+    field defaults to None, unchecked: a key the config leaves out takes the code's default."""
+    refine = dict(_refine().get(where, {}))
+    out: dict[str, Any] = {}
+    for name, tp in entries:
+        tp = _strict(tp)
+        if name in refine:
+            r = refine.pop(name)
+            tp = _constrain(tp, r) if isinstance(r, tuple) else r
+        out[name] = (tp, None)
+    if refine:  # the code renamed or dropped a parameter the schema still refines
+        raise TypeError(f"config schema: {where} has no parameter(s) {sorted(refine)}")
+    return out
+
+
+def dataclass_entries(cls: type, only: Iterable[str] | None = None, skip: Iterable[str] = ()) -> list:
+    hints = typing.get_type_hints(cls)
+    keep = set(only) if only is not None else None
+    return [(f.name, hints[f.name]) for f in dataclasses.fields(cls)
+            if (keep is None or f.name in keep) and f.name not in set(skip)]
+
+
+def signature_entries(fn: Callable, skip: Iterable[str] = ()) -> tuple[list, bool]:
+    """(name, annotation) of ``fn``'s keyword parameters, and whether it takes ``**kwargs``."""
+    skip = {*_INJECTED, *skip}
+    target = fn.__init__ if isinstance(fn, type) else fn
+    hints = typing.get_type_hints(target)
+    out, var_kw = [], False
+    for p in inspect.signature(fn).parameters.values():
+        if p.kind is inspect.Parameter.VAR_KEYWORD:
+            var_kw = True
+        elif p.kind is not inspect.Parameter.VAR_POSITIONAL and p.name not in skip:
+            out.append((p.name, hints.get(p.name, Any)))
+    return out, var_kw
+
+
+def _model(name: str, fields: dict) -> type[BaseModel]:
+    m = create_model(name, __config__=ConfigDict(extra="forbid", arbitrary_types_allowed=True), **fields)
+    m.__tea_types__ = {k: v[0] for k, v in fields.items()}
+    return m
+
+
+@functools.cache
+def target_model(target: str) -> type[BaseModel] | None:
+    """The model of one ``_target_`` node (its constructor's parameters); None when the target does not import
+    (pre-flight builds it and reports that failure there)."""
+    mod, _, name = target.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(mod), name)
+    except Exception:
+        return None
+    where = f"{getattr(obj, '__module__', mod)}.{name}"
+    entries, var_kw = signature_entries(obj)
+    if where == "tea.data.synth.generate.ensure_synthetic":  # **kw: the generator's own parameters
+        from tea.data.synth.generate import SynthParams
+
+        entries += dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))
+        entries += [("workers", int), ("progress", bool)]  # taken out of **kw by ensure_synthetic itself
+    elif var_kw:
+        return None  # takes anything: its constructor checks
+    if where.startswith("tea.vlm."):  # taken out by tea.vlm.registry before instantiation
+        from tea.vlm.registry import build_models
+
+        entries += [(n, t | None) for n, t in signature_entries(build_models)[0] if n in ("cache_dir", "cache")]
+        entries += [("batching", bool | None)]
+    return _model(name, _fields(where, entries))
+
+
+@functools.cache
+def root_model() -> type[BaseModel]:
+    """conf/config.yaml's sections, from the code that takes them (the _target_ groups are checked apart)."""
+    from tea.data.a2a import load_dataset
+    from tea.method.decide import DecisionMaker
+    from tea.eval.protocol import PROTOCOLS
+    from tea.runtime.loop import MODES
+    from tea.method.plan import Planner
+    from tea.sim.footprint import Footprint
+    from tea.sim.simulator import SimConfig
+    from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
+    from tea.method.tea_module import TEAConfig
+    from tea.vlm.base import GenerationConfig
+
+    S, B, I = Annotated[str, Strict()], Annotated[bool, Strict()], Annotated[int, Strict()]  # noqa: N806
+    F = Annotated[float, Strict(), AllowInfNan(False)]  # noqa: N806
+    alarm_keys = ("rule", "tau_plus", "tau_minus")
+    footprint = _model("footprint", _fields("sim.footprint", dataclass_entries(Footprint)))
+    sim = _fields("sim", dataclass_entries(SimConfig, skip=("footprint",)))
+    sim["footprint"] = (footprint, None)
+    sim["run_suffix"] = (dict[Choice(*MODES), S], None)  # naming only: appended to the default run name
+    dataset = _fields("dataset", signature_entries(load_dataset, skip=("root", "on_error", "check_frames"))[0])
+    dataset["root"] = (Annotated[Union[S, dict[str, Any]], Allowed("a path or a _target_ node")], None)
+    sections = {
+        "tea": _fields("tea", dataclass_entries(TEAConfig, skip=alarm_keys)),
+        "alarm": _fields("alarm", dataclass_entries(TEAConfig, only=alarm_keys)),
+        "generation": _fields("generation", dataclass_entries(GenerationConfig)),
+        "planner": _fields("planner", signature_entries(Planner, skip=("model", "gen"))[0]),
+        "decider": _fields("decider", signature_entries(DecisionMaker, skip=("model", "gen"))[0]),
+        "sim": sim,
+        "dataset": dataset,
+        # read by tea.run / tea.runtime.build / tea.runtime.preflight directly (no component takes them as parameters)
+        "cache": {"enabled": (B, None), "dir": (S, None)},
+        "metrics": {"gt_robot": (_refine()["sim"]["robot"], None)},
+        "evidence": {"save": (Choice("alarm", "tea", "none"), None), "max_per_episode": (_constrain(I, NONNEG), None)},
+        "preflight": {"enabled": (B, None), "check_server": (B, None), "timeout_s": (_constrain(F, POS), None)},
+    }
+    top = {k: (_model(k, v), None) for k, v in sections.items()}
+    top |= {
+        "name": (S, None), "out_dir": (S, None), "sweep_name": (S, None), "seed": (I, None),
+        "objective": (Choice(*OBJECTIVES, *TEA_OBJECTIVES), None),
+        "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
+        "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
+        "shard": (Union[Annotated[S, AfterValidator(_check_shard), Allowed("'i/n' with 0 <= i < n")], None], None),
+        "resume": (B, None), "progress": (B, None), "stop_grace_s": (_constrain(F, NONNEG), None),
+        "callbacks": (Union[dict[str, Union[dict[str, Any], None]], None], None),  # each a _target_ node (below)
+    }
+    top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by target_model
+    return _model("config", top)
+
+
+TARGET_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker")
+
+
+# ----------------------------------------------------------------------------- checking
+
+def _resolved(cfg: DictConfig) -> dict[str, Any]:
+    """The config as plain values; an unresolvable value is a config error naming its key."""
+    try:
+        return OmegaConf.to_container(cfg, resolve=True)
+    except Exception:
+        pass
+    for key in leaf_keys(cfg):
+        try:
+            OmegaConf.select(cfg, key, throw_on_resolution_failure=True)
+        except Exception as e:  # e.g. ${oc.env:...} without a default, a typo in an interpolation
+            raw = OmegaConf.select(cfg, key, throw_on_resolution_failure=False)
+            raise ConfigError(key, raw, f"its value does not resolve ({type(e).__name__}: {str(e).splitlines()[0]})") \
+                from None
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def leaf_keys(cfg: Any, prefix: str = "") -> list[str]:
+    """Dotted keys of every leaf (a list is one leaf; an empty mapping has none)."""
+    out: list[str] = []
+    items = cfg.items_ex(resolve=False) if isinstance(cfg, DictConfig) else cfg.items()
+    for k, v in items:
+        key = f"{prefix}{k}"
+        if isinstance(v, (DictConfig, dict)) and not (isinstance(v, DictConfig) and v._is_none()):
+            out += leaf_keys(v, key + ".")
+        else:
+            out.append(key)
+    return out
+
+
+def _at(d: Any, path: Sequence[str]) -> Any:
+    for p in path:
+        d = d.get(p) if isinstance(d, dict) else None
+    return d
+
+
+def _errors(model: type[BaseModel], data: dict, prefix: str, known: list[str]) -> list[ConfigError]:
+    try:
+        model.model_validate(data)
+        return []
+    except ValidationError as e:
+        raw = e.errors()
+    out, seen = [], set()
+    for err in raw:
+        m, path, tp = model, [], None
+        loc = list(err["loc"])
+        while loc:  # walk the models; the key is the deepest model field (or mapping key), never a list index
+            part = loc[0]
+            if isinstance(m, type) and issubclass(m, BaseModel) and part in m.__tea_types__:
+                tp = m = m.__tea_types__[part]
+            elif typing.get_origin(m) is dict and isinstance(part, str) and loc[1:2] != ["[key]"]:
+                tp = m = typing.get_args(m)[1]  # a mapping's value (sim.run_suffix.closed_loop)
+            else:
+                break
+            path.append(str(part))
+            loc.pop(0)
+        key = prefix + ".".join(path)
+        if err["type"] == "extra_forbidden":
+            key = prefix + ".".join(map(str, err["loc"]))
+            if key not in seen:
+                seen.add(key)
+                out.append(UnknownKeyError(key, _plain_value(err.get("input")), known))
+            continue
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append(ConfigError(key, _at(data, path), allowed(tp) if tp is not None else err["msg"]))
+    return out
+
+
+def _plain_value(v: Any) -> Any:
+    return OmegaConf.to_container(v) if isinstance(v, (DictConfig, ListConfig)) else v
+
+
+def known_keys(plain: Mapping[str, Any]) -> list[str]:
+    """Every key the schema knows for this config (its selected _target_ nodes' parameters included)."""
+    def walk(m: type[BaseModel], prefix: str) -> list[str]:
+        out = []
+        for k, tp in m.__tea_types__.items():
+            if isinstance(tp, type) and issubclass(tp, BaseModel):
+                out += walk(tp, f"{prefix}{k}.")
+            out.append(f"{prefix}{k}")
+        return out
+
+    keys = walk(root_model(), "")
+    for key, node in _target_nodes(plain):
+        tm = target_model(str(node["_target_"])) if isinstance(node.get("_target_"), str) else None
+        if tm is not None:
+            keys += walk(tm, key + ".")
+    return keys
+
+
+def _target_nodes(plain: Mapping[str, Any]) -> list[tuple[str, dict]]:
+    nodes = [(g, plain.get(g)) for g in TARGET_GROUPS]
+    nodes.append(("dataset.root", _at(plain, ["dataset", "root"])))
+    callbacks = plain.get("callbacks")
+    if isinstance(callbacks, dict):
+        nodes += [(f"callbacks.{name}", node) for name, node in callbacks.items()]
+    out = [(k, n) for k, n in nodes if isinstance(n, dict) and "_target_" in n]
+    for key, node in list(out):  # a node a target takes as a parameter (callbacks.tracker.tracker) is checked too,
+        for k, v in node.items():  # unless it is a copy of a node checked already (an interpolated group)
+            if isinstance(v, dict) and "_target_" in v and not any(v == n for _, n in out):
+                out.append((f"{key}.{k}", v))
+    return out
+
+
+def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
+    """Every schema violation of a composed config, or of its resolved plain form (empty: fine)."""
+    plain = _resolved(cfg) if isinstance(cfg, DictConfig) else dict(cfg)
+    plain.pop("hydra", None)
+    known = known_keys(plain)
+    out = _errors(root_model(), plain, "", known)
+    for key, node in _target_nodes(plain):
+        target = node["_target_"]
+        if not isinstance(target, str):
+            out.append(ConfigError(f"{key}._target_", target, "a dotted class path"))
+            continue
+        tm = target_model(target)
+        if tm is None:
+            continue
+        out += _errors(tm, {k: v for k, v in node.items() if k not in _HYDRA_KEYS}, key + ".", known)
+        for flag in ("_recursive_", "_partial_"):  # Hydra's own instantiation flags
+            if flag in node and not isinstance(node[flag], bool):
+                out.append(ConfigError(f"{key}.{flag}", node[flag], "true or false"))
+        if "_convert_" in node and node["_convert_"] not in ("none", "partial", "object", "all"):
+            out.append(ConfigError(f"{key}._convert_", node["_convert_"], "one of 'none', 'partial', 'object', 'all'"))
+    out += _cross_checks(plain)
+    return out
+
+
+def _cross_checks(plain: Mapping[str, Any]) -> list[ConfigError]:
+    """Rules between two keys."""
+    out = []
+    fp = _at(plain, ["sim", "footprint"]) or {}
+    front, back = fp.get("front"), fp.get("back")
+    if isinstance(front, (int, float)) and isinstance(back, (int, float)) and front + back <= 0:
+        out.append(ConfigError("sim.footprint.back", back, "front + back > 0 (a footprint with a length)"))
+    for g in ("vlm", "llm", "classifier"):
+        node = plain.get(g)
+        if isinstance(node, dict) and str(node.get("_target_", "")).endswith("HFChatModel"):
+            lo, hi = node.get("min_pixels"), node.get("max_pixels")
+            if isinstance(lo, int) and isinstance(hi, int) and lo > hi:
+                out.append(ConfigError(f"{g}.min_pixels", lo, f"at most {g}.max_pixels ({hi})"))
+    return out
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise the first ``ConfigError`` (its message counts the others)."""
+    errs = problems(cfg)
+    if errs:
+        first, more = errs[0], len(errs) - 1
+        if isinstance(first, UnknownKeyError):
+            raise UnknownKeyError(first.key, first.value, more=more, hint=first.allowed)
+        raise ConfigError(first.key, first.value, first.allowed, more=more)
+
+
+# ----------------------------------------------------------------------------- Hydra's composition errors
+
+def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "config") -> Any:
+    """Run a ``@hydra.main`` app; a composition error (an unknown key, an unknown group option) is one line and
+    exit 2, as a schema error is. Hydra re-raises instead of printing only while HYDRA_FULL_ERROR is set."""
+    from hydra.errors import ConfigCompositionException
+
+    global _FULL_ERROR_SET
+    _FULL_ERROR_SET = "HYDRA_FULL_ERROR" not in os.environ
+    os.environ.setdefault("HYDRA_FULL_ERROR", "1")
+    try:
+        return app()
+    except ConfigCompositionException as e:
+        from tea.core.secrets import scrub
+
+        print(scrub(f"tea: {explain_compose_error(e, sys.argv[1:], config_dir, config_name)}"), file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+_FULL_ERROR_SET = False
+
+
+def composed() -> None:
+    """Called by the task once its config is composed: later errors are reported the way Hydra reports them."""
+    global _FULL_ERROR_SET
+    if _FULL_ERROR_SET:
+        os.environ.pop("HYDRA_FULL_ERROR", None)
+        _FULL_ERROR_SET = False
+
+
+_OVERRIDE = re.compile(r"Could not override '([^']+)'")
+_NO_OPTION = re.compile(r"Could not find '([^']+)/([^'/]+)'")
+
+
+def explain_compose_error(e: Exception, argv: Sequence[str], config_dir: str, config_name: str = "config") -> str:
+    msg = str(e)
+    m = _OVERRIDE.search(msg)
+    if m:
+        key = m.group(1)
+        overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+        value = next((a.split("=", 1)[1] for a in overrides if a.split("=", 1)[0].lstrip("+~") == key), None)
+        rest = [a for a in overrides if a.split("=", 1)[0].lstrip("+~") != key]
+        return str(UnknownKeyError(key, value, _known_after_compose(rest, config_dir, config_name)))
+    m = _NO_OPTION.search(msg)
+    if m:
+        group, option = m.group(1), m.group(2)
+        options = re.findall(r"^\t(\S+)$", msg, flags=re.M)
+        return str(ConfigError(group, option, "one of " + ", ".join(map(repr, options)) if options else "an option "
+                               f"in conf/{group}/"))
+    return "config error: " + "; ".join(line.strip() for line in msg.splitlines() if line.strip())
+
+
+def _known_after_compose(overrides: list[str], config_dir: str, config_name: str) -> list[str]:
+    """The known keys of the config composed without the refused overrides (every key, on a second failure)."""
+    from hydra import compose, initialize_config_dir, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    def init():
+        GlobalHydra.instance().clear()
+        if config_dir.startswith("pkg://"):
+            return initialize_config_module(config_dir.removeprefix("pkg://"), version_base="1.3")
+        return initialize_config_dir(str(Path(config_dir).resolve()), version_base="1.3")
+
+    for _ in range(10):  # each refused override out, until the rest composes
+        try:
+            with init():
+                cfg = compose(config_name=config_name, overrides=overrides)
+            plain = OmegaConf.to_container(cfg, resolve=False)
+            return sorted(set(known_keys(plain)) | set(leaf_keys(cfg)))
+        except Exception as e:
+            m = _OVERRIDE.search(str(e))
+            if not m:
+                break
+            overrides = [a for a in overrides if a.split("=", 1)[0].lstrip("+~") != m.group(1)]
+    return list(known_keys({}))

@@ -1,0 +1,208 @@
+"""Join the shard folders of one run (``shard=i/n``) into one run folder: ``python -m tea.runtime.merge OUT RUN_DIR...``
+(console script ``tea-merge``).
+
+Each shard's finished episode folders are hard-linked (``--copy``: copied) into ``OUT/<episode id>/``; OUT gets
+the shards' config (``shard: null``), a run.json naming the merged folders, errors.json, and a summary.json
+computed exactly as an unsharded run of the same config computes its own (``tea.eval.results.run_summary``: over
+every finished episode folder OUT holds, so merging into a folder that already holds a run of the same config
+never makes its summary count fewer; tested). OUT cannot be one of the inputs (exit 2). Shards of different config hashes are refused, as are two folders of the same
+shard, shards of different shard counts, and an episode finished in two folders. Episodes that no shard
+finished count as missing, as in a run; rerunning the missing shard and merging again completes the run (an
+episode folder already in OUT with the same evaluate.json is left as it is).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from tea.runtime.shard import error_episode, parse_shard
+
+RUN_JSON = "run.json"
+CONFIG_YAML = "config.yaml"
+ERRORS_JSON = "errors.json"
+
+
+class MergeError(ValueError):
+    """The folders cannot be merged; the message says which and why."""
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MergeError(f"{path}: missing (not a run folder written by tea)") from None
+    except (OSError, ValueError) as e:
+        raise MergeError(f"{path}: unreadable: {e}") from None
+
+
+def _finished(run_dir: Path) -> list[str]:
+    return sorted(p.name for p in run_dir.iterdir()
+                  if p.is_dir() and not p.name.startswith(".") and (p / "evaluate.json").is_file())
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:  # another file system, or links not allowed: copy
+        shutil.copy2(src, dst)
+
+
+def check_runs(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
+    """Each folder's run.json, after checking that they are shards of one run (else ``MergeError``)."""
+    if not run_dirs:
+        raise MergeError("no run folders to merge")
+    infos = []
+    for d in run_dirs:
+        if not d.is_dir():
+            raise MergeError(f"{d}: not a folder")
+        info = _read_json(d / RUN_JSON)
+        if not isinstance(info, dict) or "config_hash" not in info:
+            raise MergeError(f"{d / RUN_JSON}: no config_hash")
+        infos.append(info)
+    hashes = {info["config_hash"] for info in infos}
+    if len(hashes) > 1:
+        listing = "; ".join(f"{d}: {info['config_hash']}" for d, info in zip(run_dirs, infos))
+        raise MergeError(f"refusing to merge runs of different configs (config hashes differ: {listing}); "
+                         "only shards of one run can be merged")
+    specs: dict[tuple[int, int], Path] = {}
+    counts = set()
+    for d, info in zip(run_dirs, infos):
+        try:
+            spec = parse_shard(info.get("shard"))
+        except ValueError as e:
+            raise MergeError(f"{d / RUN_JSON}: {e}") from None
+        if spec is None:
+            continue
+        if spec in specs:
+            raise MergeError(f"{specs[spec]} and {d} are both shard {spec[0]}/{spec[1]}")
+        specs[spec] = d
+        counts.add(spec[1])
+    if len(counts) > 1:
+        raise MergeError(f"shards of different shard counts ({', '.join(f'n={n}' for n in sorted(counts))}); "
+                         "merge the shards of one split")
+    return infos
+
+
+def merge_runs(
+    out: Path | str,
+    run_dirs: Sequence[Path | str],
+    copy: bool = False,
+    data_root: str | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Merge shard folders into ``out``; returns the summary written to ``out/summary.json``."""
+    from omegaconf import OmegaConf
+
+    from tea.eval import results
+    from tea.runtime.build import load_dataset
+    from tea.eval.protocol import get_protocol
+    from tea.core.jsonio import atomic_write_json
+    from tea.runtime.console import print_summary
+
+    out = Path(out)
+    dirs = [Path(d) for d in run_dirs]
+    if any(d.resolve() == out.resolve() for d in dirs):  # its run.json / errors.json would be overwritten
+        raise MergeError(f"{out} is also one of the folders to merge: merge into another folder "
+                         f"(e.g. the shards' parent: tea-merge results/<name> results/<name>/shard-*)")
+    infos = check_runs(dirs)
+    h = infos[0]["config_hash"]
+    if (out / RUN_JSON).is_file():
+        old = _read_json(out / RUN_JSON)
+        if isinstance(old, dict) and old.get("config_hash") != h:
+            raise MergeError(f"{out} holds a run of a different config (hash {old.get('config_hash')} != {h})")
+
+    # which folder finished which episode: each at most once
+    owner: dict[str, Path] = {}
+    for d in dirs:
+        for eid in _finished(d):
+            if eid in owner:
+                raise MergeError(f"episode {eid} is finished in both {owner[eid]} and {d}")
+            owner[eid] = d
+
+    try:
+        cfg = OmegaConf.load(dirs[0] / CONFIG_YAML)
+    except (OSError, ValueError) as e:
+        raise MergeError(f"{dirs[0] / CONFIG_YAML}: unreadable: {e}") from None
+    cfg.shard = None
+    if data_root is not None:
+        cfg.dataset.root = data_root
+    dataset = load_dataset(cfg)  # the full selection, as the unsharded run sees it
+
+    out.mkdir(parents=True, exist_ok=True)
+    fn = shutil.copy2 if copy else _link_or_copy
+    for eid, src in sorted(owner.items()):
+        dst = out / eid
+        if dst.exists():
+            if (dst / "evaluate.json").is_file() and \
+                    (dst / "evaluate.json").read_bytes() == (src / eid / "evaluate.json").read_bytes():
+                continue  # merged before
+            raise MergeError(f"{dst} exists and differs from {src / eid}; merge into an empty folder")
+        tmp = out / f".{eid}.tmp-merge-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(src / eid, tmp, copy_function=fn)
+        os.replace(tmp, dst)  # as in a run: an episode folder appears whole or not at all
+
+    errors: list[dict[str, Any]] = []
+    for e in dataset.errors:  # broken episodes, reported once, in dataset order, as the unsharded run does
+        errors.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
+                       "kind": "data"})
+    interrupted = False
+    for d in dirs:
+        if (d / ERRORS_JSON).is_file():
+            errs = _read_json(d / ERRORS_JSON)
+            errors += [e for e in errs if isinstance(e, dict) and e.get("kind") != "data"]
+        if (d / results.SUMMARY_FILE).is_file():
+            s = _read_json(d / results.SUMMARY_FILE)
+            interrupted |= bool(isinstance(s, dict) and s.get("interrupted"))
+
+    first = infos[0]
+    protocol = get_protocol(cfg.protocol)
+    summary, scored = results.run_summary(
+        out, dataset.episodes, protocol, errors,
+        context={"name": cfg.get("name"), "agent": first.get("agent"), "models": first.get("models", {}),
+                 "stand_in": bool(first.get("stand_in")), "mode": cfg.get("mode")},
+        interrupted=interrupted,
+    )
+    from tea.core.jsonio import atomic_write_text
+
+    atomic_write_text(out / CONFIG_YAML, OmegaConf.to_yaml(cfg))
+    atomic_write_json(out / RUN_JSON, {**first, "shard": None, "merged_from": [str(d) for d in dirs],
+                                       "merged_shards": sorted(str(i.get("shard")) for i in infos)})
+    atomic_write_json(out / ERRORS_JSON, errors)
+    results.write_summary(out, summary)
+    if not quiet:
+        n = {parse_shard(i.get("shard"))[1] for i in infos if i.get("shard")}
+        if n and len(infos) < next(iter(n)):
+            print(f"note: {len(infos)} of {next(iter(n))} shards merged; the others' episodes count as missing")
+        extra = summary["count"] - summary["selection"]["finished"]
+        if extra > 0:  # e.g. the README's `tea-merge results/<name> results/<name>/shard-*` over an earlier run
+            print(f"note: {out} also holds {extra} finished episode(s) outside the shards' selection: its "
+                  f"summary.json covers all {summary['count']} (the folder's rule, see README)")
+        print_summary(summary, scored, out)
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="tea-merge", description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", help="the merged run folder (created; may be the parent of the shard folders)")
+    ap.add_argument("run_dirs", nargs="+", help="shard folders (results/<name>/shard-<i>-of-<n>)")
+    ap.add_argument("--copy", action="store_true", help="copy episode folders instead of hard-linking them")
+    ap.add_argument("--data-root", help="the dataset root on this machine, if it moved since the shards ran")
+    ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    a = ap.parse_args(argv)
+    try:
+        merge_runs(a.out, a.run_dirs, copy=a.copy, data_root=a.data_root, quiet=a.quiet)
+    except MergeError as e:  # a usage mistake, found before anything is written
+        print(f"tea-merge: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

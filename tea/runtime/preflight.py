@@ -1,0 +1,212 @@
+"""Pre-flight: build, find and load everything the agent needs before the first episode, so a missing weight file,
+API key, server, dataset or tracker login stops the run at once with one line, instead of failing every episode.
+
+Order (cheapest first, so the common mistakes are reported in seconds):
+  1. each model the agent uses: the API key is set; the server answers ``GET <base_url>/models`` within
+     ``preflight.timeout_s`` and serves the configured model; local weights are on disk (the hub only with
+     ``allow_download``); the segmenter's weights likewise;
+  2. the tracker: wandb importable and logged in (or ``WANDB_MODE`` offline/disabled);
+  3. the dataset root: exists, holds episodes (a synthetic split is generated here on first use);
+  4. the loads: local models and the segmenter are loaded now, not on the first step.
+Baselines that need no model (random, fixed, oracle) check only the dataset and the tracker.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from typing import Any, Callable, Sequence
+
+from tea.method.agent import AgriVLNAgent
+from tea.runtime.build import load_dataset
+from tea.data.a2a import EpisodeError
+from tea.core.errors import FatalError, PreflightError
+from tea.core.secrets import scrub
+from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
+from tea.vlm.hf import HFChatModel, MissingWeightsError
+from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TIMEOUT_S = 5.0
+
+
+def one_line(text: str) -> str:
+    """Multi-line library messages (SAM 2's "Looked at:" list) as one line."""
+    lines = [ln.strip().lstrip("- ").strip() for ln in str(text).splitlines()]
+    return scrub("; ".join(ln for ln in lines if ln).replace(":;", ":"))
+
+
+def _fail(what: str, exc: BaseException | str) -> PreflightError:
+    if isinstance(exc, BaseException):
+        msg = str(exc) or type(exc).__name__
+        if not isinstance(exc, (FileNotFoundError, PreflightError)) and type(exc).__name__ not in msg:
+            msg = f"{type(exc).__name__}: {msg}"
+    else:
+        msg = exc
+    return PreflightError(one_line(f"{what}: {msg}"))
+
+
+# --------------------------------------------------------------------------- models
+
+
+def _inner(model: Any) -> Any:
+    return getattr(model, "inner", model)
+
+
+def used_models(agent: Any, components: Any) -> dict[str, Any]:
+    """"planner/decider/..." -> backend (unwrapped from the reply cache): the roles ``agent`` really uses, one entry
+    per model instance (``components.models``: built here when the agent uses any)."""
+    if not isinstance(agent, AgriVLNAgent):
+        return {}
+    roles = ["planner", "decider"] + (["classifier"] if agent.uses_tea else [])
+    by_id: dict[int, tuple[list[str], Any]] = {}
+    for r in roles:
+        m = _inner(components.models[r])
+        by_id.setdefault(id(m), ([], m))[0].append(r)
+    return {"/".join(rs): m for rs, m in by_id.values()}
+
+
+def probe_server(model: Any, timeout_s: float) -> None:
+    """``GET <base_url>/models`` through the backend's own client (its proxies, TLS, redirects): the server is up,
+    takes our key and serves ``model.model``."""
+    from tea.vlm.openai_backend import ServiceUnreachable
+
+    url = model.url + "/models"
+    what = f"{model.name}: server {model.url}"
+    try:
+        status, body = model.get("models", timeout_s)
+    except ServiceUnreachable as e:
+        if e.timed_out:
+            raise PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
+                                 "(preflight.timeout_s=, vlm.base_url=)") from None
+        raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {e}); is it running and is the URL "
+                                      "right? (vlm.base_url=)")) from None
+    if status in (401, 403):
+        env = model.api_key_env or "(none: api_key_env is null)"
+        raise PreflightError(f"{what} refused the API key from {env} (HTTP {status} on GET {url})")
+    if status >= 400:
+        # reachable: a server without /models (404) or a transient fault is left to the run's retries
+        log.warning("%s: GET %s answered HTTP %d; going on", model.name, url, status)
+        return
+    try:
+        ids = [str(m.get("id")) for m in json.loads(body).get("data", []) if isinstance(m, dict)]
+    except Exception:
+        ids = []
+    if ids and model.model not in ids:
+        shown = ", ".join(ids[:6]) + (", ..." if len(ids) > 6 else "")
+        raise PreflightError(f"{what} does not serve {model.model!r} (it serves: {shown}); set vlm.model= "
+                             "(or VLLM_MODEL) to one of those")
+
+
+def check_model(role: str, model: Any, cfg: Any) -> None:
+    """Cheap checks of one backend (no weights loaded yet)."""
+    if isinstance(model, OpenAIChatModel):
+        try:
+            model._read_key()
+        except MissingAPIKeyError as e:  # its message starts with the model's name
+            raise PreflightError(one_line(f"{role} model: {e}")) from None
+        if _pf(cfg, "check_server", True):
+            probe_server(model, float(_pf(cfg, "timeout_s", DEFAULT_TIMEOUT_S)))
+    elif isinstance(model, HFChatModel):
+        try:
+            model.resolve_weights()
+        except MissingWeightsError as e:
+            raise _fail(f"{role} model {model.name}", e) from None
+
+
+def check_segmenter(seg: Any) -> None:
+    if isinstance(seg, Sam2Segmenter) and not seg.allow_download:
+        try:
+            resolve_sam2_weights(seg.model, seg.checkpoints_dir)
+        except Sam2WeightsNotFound as e:
+            raise _fail("segmenter sam2", e) from None
+
+
+# --------------------------------------------------------------------------- tracker
+
+
+def check_tracker(tracker: Any) -> None:
+    """A tracker that can check itself (``check()``: wandb importable and logged in) does so now."""
+    tracker = getattr(tracker, "inner", tracker)  # the tracker callback wraps trackers in its redaction
+    check = getattr(tracker, "check", None)
+    if callable(check):
+        check()
+
+
+# --------------------------------------------------------------------------- dataset
+
+
+def load_dataset_checked(cfg: Any):
+    """The run's dataset; a missing or empty root, or one without a single usable episode, is a PreflightError."""
+    try:
+        ds = load_dataset(cfg)
+    except EpisodeError as e:
+        hint = " (set dataset.root= or A2A_ROOT)" if "does not exist" in e.reason or "not a folder" in e.reason else ""
+        raise PreflightError(one_line(f"dataset: {e}{hint}")) from None
+    except (ValueError, OSError) as e:  # a bad selection (unknown scene), an unwritable cache for the generator
+        raise _fail("dataset", e) from None
+    if not ds.episodes:
+        if ds.errors and cfg.get("shard"):
+            return ds  # this shard's slice holds only broken episodes: they are reported, the other shards run
+        if ds.errors:
+            raise PreflightError(one_line(f"dataset {ds.root}: none of its {len(ds.errors)} episode(s) is usable; "
+                                          f"first: {ds.errors[0]}"))
+        sel = any(cfg.dataset.get(k) is not None for k in ("scenes", "ids", "limit"))
+        raise PreflightError(f"dataset {ds.root}: no episode folders ({{scene}}_{{n}}/)"
+                             + (" match the selection (dataset.scenes / ids / limit)" if sel else " in it"))
+    return ds
+
+
+# --------------------------------------------------------------------------- the whole check
+
+
+def _pf(cfg: Any, key: str, default: Any) -> Any:
+    node = cfg.get("preflight") if hasattr(cfg, "get") else None
+    return default if node is None or node.get(key) is None else node.get(key)
+
+
+def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
+                  checks: Sequence[tuple[str, Callable[[], None]]] = ()):
+    """Check and load the run's components; returns the loaded dataset. ``models``: role(s) -> backend
+    (``used_models``); ``segmenter``: TEA's segmenter, or None when the agent runs no TEA; ``checks``: (name, fn)
+    of the callbacks that check something themselves (a tracker's login). Raises ``PreflightError`` (one line) on
+    the first problem; writes nothing under the run folder. The time it reports leaves out the dataset's load
+    (a synthetic split is generated then, on first use), which is reported apart."""
+    t0 = time.perf_counter()
+    try:
+        for role, m in models.items():
+            check_model(role, m, cfg)
+        if segmenter is not None:
+            check_segmenter(segmenter)
+        for _name, check in checks:
+            check()
+    except FatalError:
+        raise
+    except Exception as e:  # a component that cannot even be checked is a start-up failure too
+        raise _fail("pre-flight", e) from None
+    t_data = time.perf_counter()
+    dataset = load_dataset_checked(cfg)
+    t_data = time.perf_counter() - t_data
+    for role, m in models.items():
+        load = getattr(m, "load", None)
+        if callable(load):
+            try:
+                load()
+            except Exception as e:
+                raise _fail(f"{role} model {getattr(m, 'name', '?')}: could not load", e) from None
+    if segmenter is not None and callable(getattr(segmenter, "load", None)):
+        try:
+            segmenter.load()
+        except Exception as e:
+            raise _fail(f"segmenter {getattr(segmenter, 'name', '?')}: could not load", e) from None
+    log.info("pre-flight passed in %.1f s (models: %s); dataset ready in %.1f s (%d episodes)",
+             time.perf_counter() - t0 - t_data,
+             ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none", t_data,
+             len(dataset.episodes))
+    return dataset
+
+
+__all__ = ["run_preflight", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
+           "used_models", "one_line"]

@@ -1,0 +1,187 @@
+"""tea.core.workers.WorkerPool: jobs in spawned worker processes (concurrent.futures), a dead worker failing only
+the job that kills it, Ctrl-C left to the parent."""
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from tea.core.workers import PoolError, WorkerPool
+
+
+def echo(x, delay=0.0):  # a job: (result, cpu seconds)
+    time.sleep(delay)
+    return (x, os.getpid()), 0.001
+
+
+def boom(msg):
+    raise ValueError(msg)
+
+
+def die():
+    os._exit(3)
+
+
+def sigint_handler():
+    return signal.getsignal(signal.SIGINT) == signal.SIG_IGN, 0.0
+
+
+@pytest.fixture
+def pool():
+    p = WorkerPool(2)
+    yield p
+    p.close()
+
+
+def test_concurrent_threads_get_their_own_replies(pool):
+    out: dict = {}
+
+    def worker(t):
+        jobs = [(i, pool.submit(echo, (t, i), 0.002 * (i % 3))) for i in range(15)]
+        for i, j in reversed(jobs):  # waited for in another order than sent
+            out[(t, i)] = j.result()[0]
+
+    threads = [threading.Thread(target=worker, args=(t,)) for t in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert out == {(t, i): (t, i) for t in range(8) for i in range(15)}
+    assert pool.stats["jobs"] == 120 and pool.stats["cpu_s"] == pytest.approx(0.12)
+    jobs = [pool.submit(echo, k, 0.05) for k in range(8)]  # outstanding at once: spread over both workers
+    pids = {j.result()[1] for j in jobs}
+    assert len(pids) == 2 and os.getpid() not in pids
+
+
+def test_workers_start_on_the_first_job_and_zero_means_disabled():
+    p = WorkerPool(0)
+    assert not p.enabled and p._executor is None
+    q = WorkerPool(1)
+    try:
+        assert q.enabled and q._executor is None  # nothing started before a job
+        assert q.submit(echo, 1).result()[0] == 1
+    finally:
+        q.close()
+
+
+def test_a_failing_job_raises_its_error_and_the_pool_goes_on(pool):
+    with pytest.raises(ValueError, match="bad input"):
+        pool.submit(boom, "bad input").result()
+    assert pool.submit(echo, 1).result()[0] == 1
+
+
+def test_an_unpicklable_job_fails_alone(pool):
+    with pytest.raises(Exception):
+        pool.submit(echo, lambda: 0).result(10)  # a lambda cannot go to another process
+    assert pool.submit(echo, 1).result()[0] == 1
+
+
+def test_a_dead_worker_fails_only_the_job_that_kills_it(pool):
+    slow = pool.submit(echo, "slow", 0.5)  # running in the other worker when the executor breaks
+    j = pool.submit(die)
+    with pytest.raises(PoolError, match="died"):
+        j.result(30)
+    assert slow.result(30)[0] == "slow"  # broken with it, run again in fresh workers
+    got = [x.result(30) for x in [pool.submit(echo, k, 0.05) for k in range(6)]]
+    assert [g[0] for g in got] == list(range(6)) and len({g[1] for g in got}) == 2  # two live workers again
+
+
+def test_close_cancels_queued_jobs_and_a_closed_pool_restarts():
+    p = WorkerPool(1)
+    jobs = [p.submit(echo, k, 0.3) for k in range(8)]
+    time.sleep(0.5)  # the first one runs
+    t0 = time.monotonic()
+    p.close()
+    assert time.monotonic() - t0 < 3  # waits for what runs, not for the queue
+    assert jobs[0].result()[0] == 0
+    with pytest.raises(PoolError, match="closed"):
+        jobs[-1].result()
+    assert p.submit(echo, 2).result()[0] == 2
+    p.close()
+
+
+def test_ctrl_c_is_the_parents_a_worker_ignores_sigint(pool):
+    assert pool.submit(sigint_handler).result() is True
+    j = pool.submit(echo, "x", 0.5)
+    time.sleep(0.2)
+    for pid in list(pool._executor._processes):  # as a terminal's Ctrl-C reaches the whole process group
+        os.kill(pid, signal.SIGINT)
+    assert j.result(10)[0] == "x"
+
+
+def test_a_segmenter_that_kills_its_worker_fails_that_frame_only():
+    """BrokenProcessPool becomes that step's (so that episode's) error; the next frame is segmented as usual."""
+    from tea.method.tea_module import TEAConfig, TEAModule
+    from tea.core.types import Frame
+    from tea.vlm.standins.scripted import ScriptedChatModel
+
+    model = ScriptedChatModel(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
+    tea = TEAModule(KillerSegmenter(), model, TEAConfig(pool_workers=1), cache=False)
+    try:
+        with pytest.raises(PoolError, match="died"):
+            tea.estimate(Frame.from_array(np.full((40, 60, 3), 255, np.uint8)))
+        est = tea.estimate(Frame.from_array(np.zeros((40, 60, 3), np.uint8)))
+        assert len(est.tmap.segments) == 1 and est.tmap.segments[0].area == 40 * 60
+    finally:
+        tea.close()
+
+
+class KillerSegmenter:
+    """A poolable segmenter whose worker dies on a white frame."""
+
+    name = "killer"
+    poolable = True
+
+    def segment(self, image):
+        from tea.core.types import Segment
+
+        if image.min() == 255:
+            os._exit(9)
+        return [Segment(np.ones(image.shape[:2], bool))]
+
+    def config_key(self):
+        return "killer"
+
+
+CTRL_C_SCRIPT = r'''
+import os, signal, sys, threading, time
+from tea.core.workers import PoolError, WorkerPool
+from tests.core.test_workers import echo
+
+if __name__ == "__main__":
+    pool = WorkerPool(2)
+    futs = [pool.submit(echo, k, 0.2) for k in range(40)]  # ~4 s of queued work
+    futs[0].result()
+    print("pids", *pool._executor._processes, flush=True)
+    try:
+        os.killpg(os.getpgid(0), signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
+        time.sleep(30)
+    except KeyboardInterrupt:
+        t0 = time.monotonic()
+        pool.close()
+        failed = sum(1 for f in futs if isinstance(f.exception(), PoolError))
+        print("closed", round(time.monotonic() - t0, 2), "cancelled", failed, flush=True)
+'''
+
+
+def test_ctrl_c_stops_cleanly_the_queue_is_cancelled_and_no_worker_is_left(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    script = tmp_path / "ctrl_c.py"
+    script.write_text(CTRL_C_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=env,
+                       start_new_session=True, cwd=root)
+    assert p.returncode == 0, p.stderr
+    lines = dict(line.split(" ", 1) for line in p.stdout.splitlines())
+    closed, _, cancelled = lines["closed"].split()
+    assert float(closed) < 3 and int(cancelled) > 20  # running jobs finished, the queue was dropped
+    for pid in map(int, lines["pids"].split()):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # every worker has exited (and was reaped)

@@ -1,0 +1,121 @@
+"""The concurrent (speculative) step: identical decisions and results to the sequential order."""
+
+import time
+
+import numpy as np
+import pytest
+
+from tea.method.agent import AgriVLNAgent
+from tea.method.decide import DecisionMaker
+from tea.eval.protocol import evaluate_episode
+from tea.runtime.loop import run_episode
+from tea.method.plan import Planner
+from tea.method.tea_module import TEAConfig, TEAModule
+from tea.core.types import Segment
+from tea.vlm.base import as_array
+from tea.vlm.standins.scripted import ScriptedChatModel
+
+from tests.conftest import WORKED_LABELS
+
+PLAN = ('<thought>t</thought><subtask_list>[{"step": 1, "subtask": "walk to the pots", "start_condition": "always", '
+        '"end_condition": "Stop when at the pots"}]</subtask_list>')
+
+
+@pytest.fixture
+def varied_episode(tmp_path):
+    """Frames whose brightness encodes the tick, so scripted models answer from the image alone."""
+    from tea.data.a2a import load_episode
+    from tea.data.writer import write_episode
+
+    frames = {k: np.full((72, 128, 3), 8 * k + 4, np.uint8) for k in range(0, 30)}
+    return load_episode(write_episode(tmp_path, "farm_1", "Walk to the red pots.", 15.0, WORKED_LABELS, frames))
+
+
+def _tick_of(img) -> int:
+    return int(round((float(as_array(img).mean()) - 4) / 8))
+
+
+class Half:
+    name = "half"
+
+    def segment(self, image):
+        a = np.zeros(image.shape[:2], bool)
+        a[36:] = True
+        return [Segment(a), Segment(~a)]
+
+    def config_key(self):
+        return "half"
+
+
+def _agent(mode, log):
+    def decider(messages):
+        k = _tick_of(messages[1].images[0])
+        log.append(("d0", k, time.perf_counter()))
+        time.sleep(0.01)
+        log.append(("d1", k, time.perf_counter()))
+        rethink = len(messages[1].images) == 2
+        act = "[LEFT ROTATE]" if (k % 4 == 1 or rethink) else "[STOP]" if k >= 20 else "[FORWARD]"
+        st = "changes from doing to done" if act == "[STOP]" else "keeps state of doing" if k else "changes from pending to doing"
+        return f"<thought>k={k} rethink={rethink}</thought><action>{act}</action><subtask_state>Subtask NO.1 {st}</subtask_state>"
+
+    def classifier(messages):
+        k = _tick_of(messages[1].images[0])
+        log.append(("c0", k, time.perf_counter()))
+        time.sleep(0.01)
+        blocked = k % 3 == 0  # every third frame: the lower half (the zone) is not traversable
+        return f"<traversable_seg>{2 if blocked else 1}</traversable_seg><non-traversable_seg>{1 if blocked else 2}</non-traversable_seg>"
+
+    tea = TEAModule(Half(), ScriptedChatModel(fn=classifier), TEAConfig(speculative=mode), cache=False)
+
+    class C:
+        planner = Planner(ScriptedChatModel([PLAN]))
+
+    C.decider, C.tea = DecisionMaker(ScriptedChatModel(fn=decider)), tea
+    return AgriVLNAgent(C())
+
+
+@pytest.mark.parametrize("mode", ["always", "adaptive", True])
+def test_speculative_step_is_identical_to_sequential(varied_episode, mode):
+    runs = {}
+    logs = {}
+    for m in ("off", mode):
+        logs[m] = []
+        runs[m] = run_episode(_agent(m, logs[m]), varied_episode, mode="reference")
+    seq, spec = runs["off"], runs[mode]
+    key = lambda r: (r.tick, r.action, r.decision.action, r.decision.raw, r.alarm, r.s_plus, r.s_minus,  # noqa: E731
+                     r.positive, r.negative, r.rethink.raw if r.rethink else None, tuple(r.states))
+    assert [key(r) for r in spec.records] == [key(r) for r in seq.records]
+    assert spec.calls == seq.calls  # logical calls: discarded speculation is counted apart
+    assert any(r.alarm for r in seq.records) and any(r.rethink for r in seq.records)
+    a = evaluate_episode(varied_episode, seq.predictions, seq.states_log, 1)
+    b = evaluate_episode(varied_episode, spec.predictions, spec.states_log, 1)
+    assert (a.SR, a.NE, a.ISR) == (b.SR, b.NE, b.ISR)
+    assert spec.state.speculative_discarded > 0 and seq.state.speculative_discarded == 0
+    # the classification really ran while the decision was being made (at least once)
+    lg = logs[mode]
+    overlap = any(c[0] == "c0" and d0[0] == "d0" and d0[1] == c[1] and d0[2] <= c[2] < d1[2]
+                  for c in lg for d0 in lg for d1 in lg if d1[0] == "d1" and d1[1] == d0[1])
+    assert overlap
+
+
+def test_adaptive_wastes_fewer_classifications_than_always(varied_episode):
+    n = {}
+    for m in ("always", "adaptive"):
+        n[m] = run_episode(_agent(m, []), varied_episode, mode="reference").state.speculative_discarded
+    assert 0 < n["adaptive"] <= n["always"]
+
+
+def test_speculative_errors_surface_like_sequential_ones(varied_episode):
+    class Boom(Exception):
+        pass
+
+    agent = _agent("always", [])
+
+    def broken(frame):
+        raise Boom("segmenter down")
+
+    agent.tea.estimate = broken
+    st = agent.reset(varied_episode)
+    with pytest.raises(Boom):
+        agent.act(st, 0, varied_episode.frame(0))  # tick 0 decides FORWARD: TEA's error is the step's error
+

@@ -1,0 +1,106 @@
+"""tea-merge: shards of one run joined into one run folder whose summary is exactly the unsharded run's."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tea.runtime.merge import MergeError, main as merge_main, merge_runs
+from tea.runtime.runner import Runner
+from tests.runtime.test_run import make_cfg
+
+
+@pytest.fixture(scope="module")
+def split4(tmp_path_factory):
+    """Four small A2A-format episodes of two scenes plus a broken one (reported by exactly one shard)."""
+    from tests.conftest import make_episode
+
+    root = tmp_path_factory.mktemp("split4")
+    for eid, instr in (("farm_1", "Walk to the red pots."), ("farm_2", "Go forward, then stop at the bench."),
+                       ("village_1", "Turn left at the tree and stop."), ("village_2", "Walk ahead to the gate.")):
+        make_episode(root, eid, instruction=instr, extra_ticks=0)
+    make_episode(root, "farm_9", extra_ticks=0)
+    (root / "farm_9" / "label.json").write_text("[broken")
+    return root
+
+
+def _read(p: Path):
+    return json.loads(p.read_text())
+
+
+def test_merged_shards_reproduce_the_unsharded_summary(split4, tmp_path):
+    full = tmp_path / "full"
+    s_full = Runner(make_cfg(split4, full, "experiment=agrivln")).run()
+    assert s_full["count"] == 4 and len(s_full["errors"]) == 1 and s_full["model_calls"] > 0
+
+    sharded = tmp_path / "sharded"
+    shard_sums = [Runner(make_cfg(split4, sharded, "experiment=agrivln", f"shard={i}/3")).run() for i in range(3)]
+    dirs = [sharded / f"shard-{i}-of-3" for i in range(3)]
+    assert [s["count"] for s in shard_sums] == [2, 2, 0]  # sorted ids, every 3rd; farm_9 (broken) is shard 2
+    assert sum(len(s["errors"]) for s in shard_sums) == 1
+    hashes = {_read(d / "run.json")["config_hash"] for d in dirs}
+    assert hashes == {_read(full / "run.json")["config_hash"]}  # shard is result-neutral
+
+    assert merge_main([str(sharded), *map(str, dirs), "--quiet"]) == 0
+    merged = _read(sharded / "summary.json")
+    assert merged == _read(full / "summary.json")  # exactly, breakdowns and errors included
+    for ep in ("farm_1", "farm_2", "village_1", "village_2"):
+        a, b = full / ep, sharded / ep
+        assert _read(a / "evaluate.json") == _read(b / "evaluate.json")
+        assert (a / "predict.json").read_bytes() == (b / "predict.json").read_bytes()
+    # hard links by default: no second copy of the episode files
+    src = next(d / "farm_1" for d in dirs if (d / "farm_1").exists())
+    assert (src / "predict.json").stat().st_ino == (sharded / "farm_1" / "predict.json").stat().st_ino
+    run = _read(sharded / "run.json")
+    assert run["shard"] is None and len(run["merged_from"]) == 3
+    # the merged folder is a run folder: tea-eval rescores it to the same numbers
+    from tea.eval.cli import main as tea_eval
+
+    assert tea_eval([str(split4), str(sharded), "--quiet"]) == 0
+    # merging again (e.g. after rerunning a shard) is harmless
+    assert merge_runs(sharded, dirs, quiet=True) == merged
+
+
+def test_partial_merge_counts_missing_and_refusals(split4, tmp_path, capsys):
+    base = tmp_path / "runs"
+    for i in range(2):
+        Runner(make_cfg(split4, base, "experiment=random", f"shard={i}/2")).run()
+    d0, d1 = base / "shard-0-of-2", base / "shard-1-of-2"
+    s = merge_runs(tmp_path / "part", [d0], quiet=True)
+    assert s["missing"] == 4 - s["count"] and s["missing"] > 0
+
+    other = tmp_path / "other"
+    Runner(make_cfg(split4, other, "experiment=random", "agent.seed=7", "shard=1/2")).run()
+    with pytest.raises(MergeError, match="different configs"):
+        merge_runs(tmp_path / "bad", [d0, other / "shard-1-of-2"], quiet=True)
+    assert merge_main([str(tmp_path / "bad2"), str(d0), str(other / "shard-1-of-2")]) == 2
+    assert "config hashes differ" in capsys.readouterr().err
+    with pytest.raises(MergeError, match="both shard 0/2"):
+        merge_runs(tmp_path / "dup", [d0, d0], quiet=True)
+    with pytest.raises(MergeError, match="run.json: missing"):
+        merge_runs(tmp_path / "none", [tmp_path], quiet=True)
+    assert merge_main([str(tmp_path / "ok"), str(d0), str(d1), "--copy", "--quiet"]) == 0
+    assert (tmp_path / "ok" / "summary.json").exists()
+
+
+def test_merge_into_a_folder_holding_more_keeps_its_whole_summary(split4, tmp_path, capsys):
+    """The README-literal `tea-merge results/<name> results/<name>/shard-*` over a folder that already holds the
+    full run: its summary.json still counts every episode it holds; merging into an input is refused."""
+    base = tmp_path / "runs"
+    full = Runner(make_cfg(split4, base, "experiment=random")).run()
+    assert full["count"] == 4
+    before = _read(base / "summary.json")
+    for i in range(2):  # a quick subset, sharded
+        Runner(make_cfg(split4, base, "experiment=random", "dataset.limit=2", f"shard={i}/2")).run()
+    shards = sorted(base.glob("shard-*"))
+    assert merge_main([str(base), *map(str, shards)]) == 0
+    out = capsys.readouterr().out
+    after = _read(base / "summary.json")
+    assert after["count"] == 4 and after["selection"] == {"episodes": 2, "finished": 2}
+    for key in ("SR", "NE", "ISR", "types", "breakdown", "model_calls"):
+        assert after[key] == before[key], key
+    assert "also holds 2 finished episode(s) outside the shards' selection" in out
+
+    assert merge_main([str(shards[0]), *map(str, shards)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("tea-merge: ") and "is also one of the folders to merge" in err and "\n" not in err
