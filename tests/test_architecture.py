@@ -15,9 +15,10 @@ import pytest
 TEA = Path(__file__).resolve().parents[1] / "tea"
 
 # libraries heavy or optional enough to be imported where they are used (so `import tea` and --help stay fast)
-HEAVY = {"torch", "torchvision", "transformers", "accelerate", "peft", "safetensors", "huggingface_hub", "wandb",
-         "matplotlib", "cv2", "optuna", "openai", "httpx", "playwright", "pycocotools", "scipy", "submitit", "ray",
-         "hydra_plugins", "sam2", "PIL", "tokenizers", "tqdm", "rich", "tenacity", "yaml"}
+HEAVY = {"torch", "torchvision", "transformers", "accelerate", "peft", "safetensors", "huggingface_hub", "tokenizers",
+         "sam2", "wandb", "matplotlib", "cv2", "optuna", "playwright", "scipy", "submitit", "ray", "hydra",
+         "hydra_plugins", "pydantic", "urllib3", "tenacity", "openai", "httpx", "PIL", "pycocotools", "tqdm", "rich",
+         "yaml", "psutil"}
 
 
 def _modules() -> dict[str, Path]:

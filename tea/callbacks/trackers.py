@@ -26,6 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from tea.core.errors import PreflightError, require_extra
+from tea.core.secrets import redacted_argv
+from tea.report.case_study import find_cases
+from tea.report.episodes import episode_rows
 
 log = logging.getLogger("tea.callbacks.trackers")
 
@@ -188,8 +191,6 @@ class WandbTracker(NullTracker):
         try:
             import wandb  # lazy: heavy
 
-            from tea.core.secrets import redacted_argv
-
             wdir = Path(self.dir) if self.dir else self.out
             wdir.mkdir(parents=True, exist_ok=True)
             with redacted_argv():  # wandb records sys.argv: an override carrying a key must not reach it
@@ -223,8 +224,6 @@ class WandbTracker(NullTracker):
 
             self.run.summary.update(summary_metrics(summary))
             if self.out is not None and self.table:
-                from tea.report.episodes import episode_rows
-
                 rows = episode_rows(self.out)
                 self.run.log({"episodes": wandb.Table(columns=list(EPISODE_COLUMNS),
                                                       data=[[r.get(c) for c in EPISODE_COLUMNS] for r in rows])})
@@ -241,8 +240,6 @@ class WandbTracker(NullTracker):
             self._disable("summary", e)
 
     def _log_images(self, wandb) -> None:
-        from tea.report.case_study import find_cases
-
         frames, maps, overlays = [], [], []
         for folder in find_cases(self.out, self.images, alarm_only=False):
             d = json.loads((folder / "evidence.json").read_text())

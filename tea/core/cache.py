@@ -18,6 +18,7 @@ for the rest of the process, with one warning, and its entries are still served.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import logging
@@ -438,8 +439,6 @@ def _clear(folder: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     ap = argparse.ArgumentParser(prog="python -m tea.core.cache", description="Maintain tea cache folders (one SQLite "
                                  f"database, {DB_NAME}, per folder). A cache root such as .cache/tea stands for each "
                                  "cache folder in it.")

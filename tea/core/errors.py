@@ -11,6 +11,8 @@ import importlib.util
 import sys
 from pathlib import Path
 
+from tea.core.secrets import REDACTED, is_secret_key
+
 
 class FatalError(RuntimeError):
     """The run cannot go on; the message is one line that says what is wrong and what to do."""
@@ -20,8 +22,6 @@ class ConfigError(FatalError, ValueError):
     """A config value of the wrong type or out of range: names the key, the value and what is allowed."""
 
     def __init__(self, key: str, value: object, allowed: str, more: int = 0):
-        from tea.core.secrets import REDACTED, is_secret_key
-
         if is_secret_key(key) and value not in (None, ""):
             value = REDACTED  # the message is printed: never the key itself
         self.key, self.value, self.allowed = key, value, allowed

@@ -12,6 +12,8 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import numpy as np
+
 from tea.core.errors import EpisodeError
 
 DEFAULT_MAX_FRAME_PIXELS = 16_000_000  # 16 MP: 70x an A2A frame, far below what hurts
@@ -120,7 +122,6 @@ def decode_frame(path: Path | str):
 def decode_frame_bytes(data: bytes, path: Path | str | None = None):
     """``decode_frame`` for bytes already read (``tea.core.types.Frame`` reads each file once)."""
     import cv2
-    import numpy as np
 
     path = Path(path) if path is not None else Path("<image bytes>")
     problem = frame_problem(data)

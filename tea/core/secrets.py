@@ -19,16 +19,18 @@ leaves the process.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import logging
 import os
 import re
 import sys
-import hashlib
 import threading
 import traceback
 from pathlib import Path
 from typing import Any, Iterable
 from urllib.parse import unquote, urlsplit, urlunsplit
+
+from omegaconf import OmegaConf
 
 from tea.core.atomic import write_text_atomic
 
@@ -359,8 +361,6 @@ def override_dirname(overrides: Any, exclude_keys: Any = ()) -> str:
 
 
 def register_resolvers() -> None:
-    from omegaconf import OmegaConf
-
     if not OmegaConf.has_resolver("tea_dirname"):
         OmegaConf.register_new_resolver("tea_dirname", override_dirname)
 

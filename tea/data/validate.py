@@ -21,6 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+import numpy as np
+
+from tea.core.types import Episode
 from tea.data.a2a import (
     DEFAULT_MAX_FRAME_PIXELS,
     FRAME_SIZE,
@@ -39,7 +42,6 @@ from tea.data.a2a import (
     select_episode_dirs,
     set_max_frame_pixels,
 )
-from tea.core.types import Episode
 
 ERROR = "error"
 WARNING = "warning"
@@ -100,7 +102,6 @@ def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE, max_pixel
     """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h)). A frame over
     ``max_pixels`` (default: the run's limit, ``tea.core.frames.max_frame_pixels()``) is refused from its header."""
     import cv2  # lazy: keeps `import tea.data.validate` fast
-    import numpy as np
 
     try:
         data = Path(path).read_bytes()

@@ -16,10 +16,19 @@ Every write is atomic (temp file + rename); every read names the file in its err
 
 from __future__ import annotations
 
+import hashlib
+import json
+import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from omegaconf import OmegaConf
+
 from tea.core.jsonio import atomic_write_json, atomic_write_records, read_json
+from tea.core.types import EVALUATE_KEYS, Episode, EpisodeResult, Subtask, format_time, parse_time
+from tea.data.a2a import load_dataset
+from tea.data.synth import load_gt_episode
+from tea.eval import tea_metrics as tm
 from tea.eval.protocol import (
     A2A,
     BREAKDOWNS,
@@ -29,7 +38,8 @@ from tea.eval.protocol import (
     evaluate_episode,
     get_protocol,
 )
-from tea.core.types import EVALUATE_KEYS, EpisodeResult, Episode, Subtask, format_time, parse_time
+from tea.sim.run_files import closed_loop_summary
+from tea.sim.simulator import SimConfig
 
 PREDICT_FILE = "predict.json"
 STL_FILE = "STL.json"
@@ -248,7 +258,6 @@ def subtask_count(episode: Episode, ep_dir: Path | str) -> int | None:
         if n:
             return n
     if episode.path is not None and (episode.path / "gt" / "gt.json").exists():
-        from tea.data.synth import load_gt_episode
 
         return load_gt_episode(episode.path).get("subtask_count")
     return None
@@ -266,8 +275,6 @@ def finished_episode_ids(run_dir: Path | str) -> list[str]:
 
 
 def _natural_key(eid: str) -> list[Any]:
-    import re
-
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", eid)]
 
 
@@ -348,7 +355,6 @@ def selection_label(limit: int | None = None, ids: Sequence[str] | str | None = 
                     scenes: Sequence[str] | str | None = None) -> str:
     """A file-name-safe name of a selection: ``limit-2``, ``scenes-farm+forest``, ``ids-farm_1+farm_2`` (more than
     four ids: ``ids-<count>-<hash>``), joined by ``_`` when several apply; ``selection`` when none does."""
-    import hashlib
 
     def listed(v):
         return [v] if isinstance(v, str) else [str(x) for x in v]
@@ -365,7 +371,6 @@ def selection_label(limit: int | None = None, ids: Sequence[str] | str | None = 
             parts.append(f"ids-{len(ids)}-{digest}")
     if limit is not None:
         parts.append(f"limit-{int(limit)}")
-    import re
 
     return re.sub(r"[^A-Za-z0-9_.+-]", "-", "_".join(parts)) or "selection"
 
@@ -414,9 +419,7 @@ def _summary_over(
     interrupted: bool,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
     """The summary of the finished episode folders ``items`` ((id, its dataset episode or None))."""
-    import json
 
-    from tea.eval import tea_metrics as tm
     scored: list[EpisodeResult] = []
     plan_failed: list[str] = []
     calls = steps = discarded = 0
@@ -449,7 +452,6 @@ def _summary_over(
     if have_t:
         summary["traversability"] = tm.report(tcounts)
     if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
-        from tea.sim.run_files import closed_loop_summary
 
         summary.update(closed_loop_summary(run_dir, [eid for eid, _ in items], _sim_config(run_dir)))
     return summary, scored
@@ -457,9 +459,7 @@ def _summary_over(
 
 def _sim_config(run_dir: Path):
     """The run's simulator settings, from the config.yaml in its folder (written before any episode)."""
-    from omegaconf import OmegaConf
 
-    from tea.sim.simulator import SimConfig
 
     try:
         node = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")).get("sim")
@@ -486,7 +486,6 @@ def rescore_run(
     run folders whose id is not in the (selected) dataset ("unknown_ids", skipped), unreadable run files
     and broken dataset episodes ("errors"). Means cover the scored episodes only.
     """
-    from tea.data.a2a import load_dataset  # lazy: only the CLI path needs the reader
 
     protocol = get_protocol(protocol)
     run_dir = Path(run_dir)

@@ -32,6 +32,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from hydra.experimental.callback import Callback
 
+from tea.core.jsonio import atomic_write_json, atomic_write_text
+
 log = logging.getLogger("tea.experiments.sweep")
 
 JOB_FILE = "job.json"
@@ -202,8 +204,6 @@ def format_csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, Any] | None:
     """(Re)write sweep.md, sweep.csv and best.json in ``sweep_dir``; returns best.json's content (or None)."""
-    from tea.core.jsonio import atomic_write_json
-    from tea.core.jsonio import atomic_write_text
 
     sweep_dir = Path(sweep_dir)
     records = [job_record(d) for d in job_dirs(sweep_dir)]
@@ -336,7 +336,6 @@ class SweepSummary(Callback):
         if not _is_multirun(config):
             return
         from hydra.core.utils import JobStatus
-        from tea.core.jsonio import atomic_write_json
 
         try:
             out = Path(config.hydra.runtime.output_dir)

@@ -17,6 +17,7 @@ A config mistake stops the run before any training with one line and exit code 2
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import tempfile
 import time
@@ -24,8 +25,36 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from omegaconf import OmegaConf
 
+import tea.conf
+from tea.core import secrets
 from tea.core.errors import FatalError, require_extra
+from tea.core.jsonio import atomic_write_json
+from tea.core.secrets import redact
+from tea.finetune.data import (
+    DatasetError,
+    check_samples,
+    coco_samples,
+    split_by_episode,
+    synthetic_episodes,
+    synthetic_samples,
+)
+from tea.finetune.metrics import evaluate_segmenter
+from tea.finetune.module import Sam2FinetuneModule
+from tea.finetune.superpixel_fit import fit_superpixel, write_segmenter_config
+from tea.finetune.trainer import Trainer
+from tea.segment.sam2 import (
+    LoadedSam2,
+    Sam2Segmenter,
+    Sam2WeightsNotFound,
+    load_sam2,
+    resolve_device,
+    resolve_dtype,
+    resolve_sam2_weights,
+    save_tiny_random_sam2,
+)
+from tea.segment.superpixel import SuperpixelSegmenter
 
 log = logging.getLogger("tea.finetune")
 
@@ -44,8 +73,6 @@ def load_split(cfg) -> dict[str, Any]:
     """{"train": [Sample], "heldout": [Sample], "train_ids", "heldout_ids", "source"} for ``cfg.data``."""
     from hydra.utils import instantiate
 
-    from tea.finetune.data import (DatasetError, check_samples, coco_samples, split_by_episode,
-                                   synthetic_episodes, synthetic_samples)
 
     d = cfg.data
     source = str(d.source)
@@ -132,10 +159,6 @@ def save_examples(folder: Path, tag: str, kept: list, tracker: Any, step: int | 
 
 
 def redacted(cfg) -> dict:
-    from omegaconf import OmegaConf
-
-    from tea.core.secrets import redact
-
     return redact(OmegaConf.to_container(cfg, resolve=True))
 
 
@@ -143,8 +166,6 @@ def redacted(cfg) -> dict:
 
 
 def _sam2_segmenter(cfg, model_path: str, loaded=None):
-    from tea.segment.sam2 import Sam2Segmenter
-
     params = dict(cfg.eval.segmenter or {})
     seg = Sam2Segmenter(model=model_path, checkpoints_dir=cfg.model.checkpoints_dir,
                         device=cfg.trainer.device, dtype=cfg.eval.dtype, **params)
@@ -154,15 +175,12 @@ def _sam2_segmenter(cfg, model_path: str, loaded=None):
 
 
 def _evaluate(cfg, seg, samples, examples: int = 0):
-    from tea.finetune.metrics import evaluate_segmenter
-
     zone = {k: float(v) for k, v in cfg.eval.zone.items()}
     return evaluate_segmenter(seg, samples, cfg.eval.tau_a, cfg.eval.iou_thresh, zone, keep_masks=examples)
 
 
 def _initial_model(cfg, tmp: Path) -> str:
     """The model to start from: a hub id / folder, or (``model.init=tiny_random``) a tiny random SAM 2 in ``tmp``."""
-    from tea.segment.sam2 import save_tiny_random_sam2
 
     if str(cfg.model.init) == "tiny_random":
         return str(save_tiny_random_sam2(tmp / "tiny-random-sam2", int(cfg.model.tiny_image_size), int(cfg.seed)))
@@ -205,9 +223,6 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                   *(["peft"] if int((cfg.model.get("lora") or {}).get("r") or 0) > 0 else []))
     import torch
 
-    from tea.finetune.module import Sam2FinetuneModule
-    from tea.finetune.trainer import Trainer
-    from tea.segment.sam2 import LoadedSam2, load_sam2, resolve_device, resolve_dtype
 
     init = str(cfg.model.init)
     if init not in ("pretrained", "tiny_random", "random_arch"):
@@ -217,7 +232,6 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
     if init == "pretrained":
         if not cfg.model.path:
             raise ConfigError("model.path is empty: name a SAM 2.1 model (facebook/sam2.1-hiera-large) or a folder")
-        from tea.segment.sam2 import resolve_sam2_weights
 
         resolve_sam2_weights(str(cfg.model.path), cfg.model.checkpoints_dir)  # missing weights stop the run here
     split = load_split(cfg)
@@ -300,11 +314,6 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
 
 
 def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
-    from omegaconf import OmegaConf
-
-    from tea.finetune.superpixel_fit import fit_superpixel, write_segmenter_config
-    from tea.segment.superpixel import SuperpixelSegmenter
-
     require_extra("tea-finetune model=superpixel", "finetune", "optuna")
     m = cfg.model
     base_path = Path(str(m.base_config))
@@ -364,9 +373,7 @@ def output_dir(cfg) -> Path:
 def main(cfg) -> dict[str, Any]:
     """Run the configured job; returns the metrics dict (also written to metrics.json / eval.json)."""
     from hydra.utils import instantiate
-    from omegaconf import OmegaConf
 
-    from tea.core.jsonio import atomic_write_json
 
     try:  # transformers' per-shard progress bars would bury the report
         from transformers.utils import logging as hf_logging
@@ -398,7 +405,6 @@ def main(cfg) -> dict[str, Any]:
     log.info(f"wrote {out / ('eval.json' if cfg.eval_only else 'metrics.json')}")
     if kind == "sam2" and not cfg.eval_only:
         held = result["split"]["heldout"]
-        import os
 
         shown = os.path.relpath(out) if not os.path.relpath(out).startswith("..") else str(out)
         log.info(f"use it: python run.py segmenter=sam2 segmenter.model={shown} dataset.ids='[{','.join(held)}]'")
@@ -411,7 +417,6 @@ def config_dir() -> Path:
     src = Path(__file__).resolve().parents[2] / "conf"
     if (src / "finetune.yaml").is_file():
         return src
-    import tea.conf
 
     return Path(tea.conf.__file__).resolve().parent
 
@@ -420,7 +425,6 @@ def cli() -> None:
     """Console script ``tea-finetune`` (also ``python -m tea.finetune``): the Hydra app of ``conf/finetune.yaml``."""
     import hydra
 
-    from tea.core import secrets
     secrets.install()
     conf = config_dir()
     # the app's own groups (data, model, trainer, preset) live in conf/finetune/, out of run.py's composition
@@ -430,9 +434,6 @@ def cli() -> None:
 
 def hydra_main(cfg) -> float | None:
     """Hydra wrapper: config and data mistakes exit 2 with one line; returns the after-miou (for sweepers)."""
-    from tea.finetune.data import DatasetError
-    from tea.segment.sam2 import Sam2WeightsNotFound
-
     try:
         res = main(cfg)
     except (ConfigError, DatasetError, Sam2WeightsNotFound, FatalError) as e:

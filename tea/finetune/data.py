@@ -25,6 +25,10 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from tea.core.jsonio import read_json
+from tea.data.a2a import episode_dirs, list_frames, normalise_ground
+from tea.data.synth import load_gt_episode, load_gt_traversability
+from tea.data.synth.gt import load_instance_classes
+from tea.data.synth.vocab import ALL_CLASSES, UNKNOWN_CLASSES
 
 
 class DatasetError(ValueError):
@@ -78,8 +82,6 @@ def split_by_episode(episode_ids: Sequence[str], heldout_fraction: float = 0.34,
 
 def synthetic_episodes(root: Path | str, ground: str | Sequence[str] | None = "sparse_plant") -> list[Path]:
     """Episode folders of a synthetic split whose ground category is ``ground`` (one name, a list, or None: all)."""
-    from tea.data.a2a import episode_dirs, normalise_ground
-    from tea.data.synth import load_gt_episode
 
     root = Path(root)
     if not root.is_dir():
@@ -100,8 +102,6 @@ def synthetic_episodes(root: Path | str, ground: str | Sequence[str] | None = "s
 
 
 def target_classes(classes: Iterable[str] | None, exclude: Iterable[str] | None) -> set[str]:
-    from tea.data.synth.vocab import ALL_CLASSES, UNKNOWN_CLASSES
-
     known = set(ALL_CLASSES) - set(UNKNOWN_CLASSES)
     chosen = set(known if classes is None else classes)
     bad = sorted(chosen - known) + sorted(set(exclude or ()) - set(ALL_CLASSES))
@@ -116,9 +116,6 @@ def synthetic_samples(episodes: Sequence[Path], classes: Iterable[str] | None = 
     """Frames of ``episodes`` every ``frame_stride`` ticks with their instance masks of the chosen classes."""
     import cv2
 
-    from tea.data.a2a import list_frames
-    from tea.data.synth import load_gt_traversability
-    from tea.data.synth.gt import load_instance_classes
 
     keep = target_classes(classes, exclude_classes)
     stride = max(1, int(frame_stride))

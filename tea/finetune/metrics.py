@@ -14,11 +14,13 @@ Per frame, GT instances of at least ``tau_a`` of the image (TEA's area filter, p
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from tea.core.geometry import zone_mask
 from tea.eval.tea_metrics import confusion, map_scores
 
 TRAVERSABLE, BLOCKED, UNKNOWN = 1, 0, 255
@@ -119,9 +121,7 @@ def evaluate_segmenter(segmenter: Any, samples: list, tau_a: float = 0.02, iou_t
                        zone_params: dict[str, float] | None = None, keep_masks: int = 0) -> tuple[dict[str, Any], list]:
     """Run ``segmenter.segment`` (the automatic generator TEA really uses) on every sample and score it.
     Returns (report, the first ``keep_masks`` (sample, predicted masks) pairs, for example images)."""
-    import time
 
-    from tea.core.geometry import zone_mask
 
     ev = SegEval(tau_a=tau_a, iou_thresh=iou_thresh)
     kept = []

@@ -20,6 +20,7 @@ Choices where the issue / paper are silent (all in ``conf/finetune/model/sam2.ya
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 from dataclasses import dataclass, field
@@ -165,7 +166,6 @@ class Sam2FinetuneModule:
 
     def build_items(self, samples: list[Sample], seed: int = 0, autocast=None, progress: bool = False) -> list[TrainItem]:
         """Training views; with a frozen encoder each is encoded now, once (the cache every epoch reuses)."""
-        import contextlib
 
         import torch
 

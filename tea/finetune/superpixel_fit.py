@@ -12,6 +12,11 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from omegaconf import OmegaConf
+
+from tea.finetune.metrics import evaluate_segmenter
+from tea.segment.superpixel import SuperpixelSegmenter
+
 # parameter -> (kind, low, high[, log]); the search space of conf/finetune/model/superpixel.yaml
 DEFAULT_SPACE: dict[str, list] = {
     "merge_threshold": ["float", 4.0, 30.0],
@@ -44,8 +49,6 @@ def fit_superpixel(train_samples: list, base_params: dict[str, Any], space: dict
     """Returns (best params merged over ``base_params``, the optuna study)."""
     import optuna
 
-    from tea.finetune.metrics import evaluate_segmenter
-    from tea.segment.superpixel import SuperpixelSegmenter
 
     if objective not in OBJECTIVES:
         raise ValueError(f"model.objective must be one of {OBJECTIVES}, got {objective!r}")
@@ -74,7 +77,6 @@ def fit_superpixel(train_samples: list, base_params: dict[str, Any], space: dict
 
 def write_segmenter_config(path: Path | str, params: dict[str, Any], header: str) -> Path:
     """A complete segmenter config (``_target_`` + every argument) for the superpixel segmenter."""
-    from omegaconf import OmegaConf
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

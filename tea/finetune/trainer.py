@@ -7,6 +7,7 @@ accumulation, seeding, the step loop, logging (a local ``train_log.jsonl`` plus 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -17,6 +18,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from tea.segment.sam2 import resolve_device
 
 log = logging.getLogger("tea.finetune")
 
@@ -50,8 +53,6 @@ class Trainer:
     eval_every_epochs: int = 0  # 0: evaluate only before and after training
 
     def __post_init__(self) -> None:
-        from tea.segment.sam2 import resolve_device
-
         self.device = resolve_device(self.device)
         self.precision = resolve_precision(self.precision, self.device)
         if int(self.batch_size) < 1 or int(self.grad_accum) < 1:
@@ -80,7 +81,6 @@ class Trainer:
         """Train until ``total_steps`` optimizer steps. Returns the logged rows (also in ``log_path``, and on the
         ``tea.finetune`` logger at DEBUG: the app's finetune.log). ``progress``: a bar of the optimizer steps
         with the last logged loss."""
-        import contextlib
 
         import torch
         from tqdm import tqdm

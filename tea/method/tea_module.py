@@ -26,17 +26,25 @@ from typing import Any
 import numpy as np
 
 from tea.core import masks
-
-from tea.method import prompts
 from tea.core.cache import DiskCache, key_hasher, key_of
-from tea.method.draw import (draw_overlay, draw_zone, job_image, map_job, overlay_job, segment_job, tint_all,
-                      traversability_image)
 from tea.core.geometry import keep_by_area, zone_rle
 from tea.core.parsing import first_tag, parse_number_list
-from tea.core.workers import WorkerPool
-from tea.segment.base import segments_from_entry, segments_to_entry
 from tea.core.types import Action, Frame, Segment, TraversabilityMap
+from tea.core.workers import WorkerPool
+from tea.method import prompts
+from tea.method.draw import (
+    draw_overlay,
+    draw_zone,
+    job_image,
+    map_job,
+    overlay_job,
+    segment_job,
+    tint_all,
+    traversability_image,
+)
+from tea.segment.base import segments_from_entry, segments_to_entry
 from tea.vlm.base import ChatModel, GenerationConfig, Message
+from tea.vlm.cache import model_identity
 
 # Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
 # by those digests never serve a reply to differently drawn pixels. 3: tints round to nearest (cv2.transform).
@@ -232,8 +240,6 @@ class TEAResult:
 
 
 def _model_identity(model) -> str:
-    from tea.vlm.cache import model_identity
-
     return model_identity(model) if hasattr(model, "name") else type(model).__name__
 
 

@@ -8,6 +8,7 @@ to differ (a FORWARD overturned, a STOP overturned, an alarm on a right decision
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import textwrap
@@ -15,6 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from omegaconf import OmegaConf
+
+from tea.eval.protocol import judge, label_action_at
+from tea.report.episodes import dataset_root, load_labels
+from tea.report.labels import run_label
 
 FORWARD, STOP = "[FORWARD]", "[STOP]"
 # the kinds of alarm step a case study should show, in the order they are picked
@@ -66,8 +72,6 @@ class Case:
 def collect_cases(run_dir: Path, alarm_only: bool = True, data_root: Path | None = None) -> list[Case]:
     """Every evidence step of a run, with its label action and whether the decided and final actions were right
     (from the dataset the run read, when it can be found)."""
-    from tea.eval.protocol import judge, label_action_at
-    from tea.report.episodes import dataset_root, load_labels
 
     run_dir = Path(run_dir)
     root = data_root if data_root is not None else dataset_root(run_dir)
@@ -215,7 +219,6 @@ def _has_tea(run_dir: Path) -> bool | None:
     cfg = Path(run_dir) / "config.yaml"
     if not cfg.is_file():
         return None
-    from omegaconf import OmegaConf
 
     try:
         agent = OmegaConf.load(cfg).get("agent") or {}
@@ -226,7 +229,6 @@ def _has_tea(run_dir: Path) -> bool | None:
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.case_study") -> int:
     """Writes RUN_DIR/case_study.png by default; a folder that is not a finished run: one line, exit 2."""
-    import argparse
 
     ap = argparse.ArgumentParser(prog=prog, description="Render a case-study figure (like the paper's) from the "
                                  "evidence of a run folder: label, decided and rethought actions per case.")
@@ -263,7 +265,6 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ca
     if pool and missing:
         print(f"  none of the {len(pool)} alarm steps is a {' / '.join(missing)} case")
     out = a.out or a.run_dir / "case_study.png"
-    from tea.report.labels import run_label
 
     render(cases, out, a.title or f"TEA case study: {run_label(a.run_dir)} ({a.run_dir.name})")
     for c in cases:

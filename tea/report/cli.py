@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import importlib
 import sys
 from typing import Callable, Sequence
 
@@ -43,7 +44,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cmd not in COMMANDS:
         print(f"tea-report: unknown subcommand {cmd!r} (one of: {', '.join(COMMANDS)})", file=sys.stderr)
         return 2
-    import importlib
 
     module = importlib.import_module(COMMANDS[cmd][0])
     run: Callable[..., int] = module.main

@@ -3,12 +3,17 @@ browser and the figures all read the run folder through here (the folder is the 
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
+from omegaconf import OmegaConf
+
 from tea.core.types import SCENES
+from tea.data.a2a import load_episode
+from tea.data.synth.generate import SynthParams, split_name
 
 
 def _json(path: Path, default: Any = None) -> Any:
@@ -82,7 +87,6 @@ def episode_rows(run_dir: Path | str) -> list[dict[str, Any]]:
 
 def dataset_root(run_dir: Path | str) -> Path | None:
     """The dataset a run read, from its config.yaml, without generating anything."""
-    from omegaconf import OmegaConf
 
     run_dir = Path(run_dir)
     cfg_path = run_dir / "config.yaml"
@@ -93,7 +97,6 @@ def dataset_root(run_dir: Path | str) -> Path | None:
     except Exception:
         return None
     if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
-        from tea.data.synth.generate import SynthParams, split_name
 
         kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
               if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
@@ -110,7 +113,6 @@ def load_labels(run_dir: Path | str, episode_dir_name: str, root: Path | None = 
     root = root if root is not None else dataset_root(Path(run_dir))
     if root is None or not (root / episode_dir_name / "label.json").is_file():
         return None
-    from tea.data.a2a import load_episode
 
     try:
         return load_episode(root / episode_dir_name).labels
@@ -136,7 +138,6 @@ EPISODE_COLUMNS = ("id", "scene", "ground", "subtasks", "type", "SR", "NE", "ISR
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.episodes") -> int:
     """Print one row per finished episode of a run folder (tab-separated, with a header)."""
-    import argparse
 
     ap = argparse.ArgumentParser(prog=prog, description="One row per finished episode of a run folder (TSV).")
     ap.add_argument("run_dir", type=Path)

@@ -16,10 +16,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from tea.core.types import GROUND_CATEGORIES, SCENES
+from tea.experiments.sweep import job_dirs, job_record, swept_keys
+from tea.report.episodes import episode_dirs, read_steps
+from tea.report.labels import KEY_LABELS
+from tea.report.tables import RunFolderError, load_runs
 
 ACTIONS = ("[FORWARD]", "[STOP]")
 
@@ -90,7 +97,6 @@ def _legend(fig, handles, labels) -> None:
     """One legend for the figure, below its axes (never over a bar, never past the edge)."""
     if not labels:
         return
-    import textwrap
 
     wrapped = [textwrap.fill(lab, 38) for lab in labels]
     ncol = max(1, min(len(labels), int(WIDTH_IN // 3.2)))
@@ -99,7 +105,6 @@ def _legend(fig, handles, labels) -> None:
 
 def _tick_labels(ax, labels: Sequence[str], width: int = 12) -> None:
     """Tick labels wrapped onto two lines where long, rotated when there are many."""
-    import textwrap
 
     ax.set_xticks(range(len(labels)), [textwrap.fill(lab, width) for lab in labels],
                   rotation=30 if len(labels) > 5 else 0, ha="right" if len(labels) > 5 else "center", fontsize=8)
@@ -107,7 +112,6 @@ def _tick_labels(ax, labels: Sequence[str], width: int = 12) -> None:
 
 def alarm_stats(run_dir: Path) -> dict[str, Any]:
     """Per decided action: TEA steps, alarms, firing rate; flips (a rethink changed the action) over alarms."""
-    from tea.report.episodes import episode_dirs, read_steps
 
     st = {a: {"steps": 0, "alarms": 0, "flips": 0} for a in ACTIONS}
     for d in episode_dirs(run_dir):
@@ -133,7 +137,6 @@ def alarm_stats(run_dir: Path) -> dict[str, Any]:
 
 def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
     """SR and NE per group, one bar per run; the two panels side by side, or stacked when there are many bars."""
-    import numpy as np
 
     plt = _plt()
     groups = list(SCENES if by == "scene" else GROUND_CATEGORIES)
@@ -161,8 +164,6 @@ def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
 
 
 def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
-    import numpy as np
-
     plt = _plt()
     stats = [alarm_stats(r.dir) for r in runs]
     runs, stats = [r for r, s in zip(runs, stats) if s["all"]["steps"]], [s for s in stats if s["all"]["steps"]]
@@ -193,7 +194,6 @@ def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
 
 def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
     """One figure per numeric swept key: SR of every completed job against the key (objective beside it)."""
-    from tea.experiments.sweep import job_dirs, job_record, swept_keys
 
     recs = [job_record(d) for d in job_dirs(sweep_dir)]
     recs = [r for r in recs if r["status"] == "completed" and r["SR_all"] is not None]
@@ -215,7 +215,6 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
             ax2 = ax.twinx()
             ax2.plot([xs[i] for i in order], obj, "s--", color="tab:orange", label=name)
             ax2.set_ylabel(f"objective ({name})", fontsize=8)
-        from tea.report.labels import KEY_LABELS
 
         ax.set_xlabel(KEY_LABELS.get(key, key))
         ax.set_ylabel("SR")
@@ -227,9 +226,6 @@ def sweep_figures(sweep_dir: Path, out: Path) -> list[Path]:
 
 
 def make_figures(paths: Sequence[Path | str], out: Path | str | None = None) -> list[Path]:
-    from tea.report.tables import load_runs
-    from tea.experiments.sweep import job_dirs
-
     paths = [Path(p) for p in paths]
     out = Path(out) if out else paths[0] / "figures"
     runs = load_runs(paths)
@@ -249,7 +245,6 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.fi
     ap.add_argument("dirs", nargs="+", type=Path, help="run folders or sweep folders")
     ap.add_argument("--out", type=Path, help="default: <first dir>/figures")
     a = ap.parse_args(argv)
-    from tea.report.tables import RunFolderError
 
     try:
         written = make_figures(a.dirs, a.out)

@@ -19,7 +19,13 @@ from pathlib import Path
 from typing import Any, Sequence
 from urllib.parse import quote
 
+from tea.data.a2a import load_episode
+from tea.eval.protocol import judge, label_action_at
 from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
+from tea.report.episodes import episode_dirs, episode_row, iter_evidence, read_steps, run_info
+from tea.report.figures import make_figures
+from tea.report.tables import _cell as cell
+from tea.report.tables import build, load_runs
 
 REPORT_DIR = "report"
 THUMB_W = 320
@@ -31,24 +37,19 @@ def _js_json(obj: Any) -> str:
 
 
 def _evidence_by_time(ep_dir: Path) -> dict[str, tuple[Path, dict]]:
-    from tea.report.episodes import iter_evidence
-
     return {d.get("time"): (folder, d) for folder, d in iter_evidence(ep_dir)}
 
 
 def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | None, frames: bool) -> list[dict]:
     """Every step of one episode as plain data for the page (paths relative to report/)."""
-    from tea.report.episodes import read_steps
 
     episode = None
     if data_root is not None and (data_root / ep_dir.name / "label.json").is_file():
-        from tea.data.a2a import load_episode
 
         try:
             episode = load_episode(data_root / ep_dir.name)
         except Exception:
             episode = None
-    from tea.eval.protocol import judge, label_action_at
 
     evidence = _evidence_by_time(ep_dir)
     thumbs = report / "frames" / ep_dir.name
@@ -107,8 +108,6 @@ def _url(rel: Path | str) -> str:
 
 
 def _tables_html(run_dir: Path) -> str:
-    from tea.report.tables import build, load_runs
-
     parts = []
     for t in build(load_runs([run_dir]), paper=True):
         head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
@@ -121,14 +120,11 @@ def _tables_html(run_dir: Path) -> str:
 
 
 def _cell(c: Any) -> str:
-    from tea.report.tables import _cell as cell
-
     return cell(c)
 
 
 def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True, data_root: Path | None = None) -> Path:
     """Write RUN_DIR/report/ (index.html, episodes/*.js, frames/, figures/); returns index.html."""
-    from tea.report.episodes import episode_dirs, episode_row, run_info
 
     run_dir = Path(run_dir).resolve()
     info = run_info(run_dir)
@@ -150,7 +146,6 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
             f"window.teaEpisodeLoaded({_js_json(d.name)}, {_js_json(steps)});\n", encoding="utf-8")
     figs: list[str] = []
     if figures and info["summary"]:
-        from tea.report.figures import make_figures
 
         try:
             figs = [str(p.relative_to(report)) for p in make_figures([run_dir], report / "figures") if p.suffix == ".png"]

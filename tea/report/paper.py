@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 
 # (SR, NE) on A2A: low (2 subtasks), high (>= 3), all
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {
@@ -66,8 +67,6 @@ def paper_table1_md() -> str:
 
 
 def main(argv=None, prog: str = "python -m tea.report.paper") -> int:
-    import argparse
-
     argparse.ArgumentParser(prog=prog, description="Print the paper's table 1 (our runs beside it: "
                             "tea-report tables RUN... --paper).").parse_args(argv)
     print(paper_table1_md())

@@ -24,6 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from tea.core.types import GROUND_CATEGORIES, SCENES
+from tea.experiments.sweep import job_dirs, job_record, swept_keys
+from tea.report.labels import PLUMBING, label_for, override_label, run_meta
 from tea.report.paper import (
     ABLATION_STAGES,
     EXPERIMENT_ROW,
@@ -34,7 +37,6 @@ from tea.report.paper import (
     PAPER_SUBTASKS,
     PAPER_TABLE1,
 )
-from tea.core.types import GROUND_CATEGORIES, SCENES
 
 TABLES = ("comparison", "ablation", "subtasks", "ground", "scene")
 GROUP_TITLES = {"low": "2", "high": ">= 3", "paved_road": "Paved Road", "dirt": "Dirt", "meadow": "Meadow",
@@ -113,7 +115,6 @@ def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None
              vary: Sequence[str] | None = None) -> Run:
     """One run folder; its label from its experiment and overrides (``vary``: the keys that tell the runs shown
     together apart, see tea.report.labels)."""
-    from tea.report.labels import label_for, run_meta
 
     d = Path(d)
     summary = _json(d / "summary.json")
@@ -132,7 +133,6 @@ def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None
 def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
     """Run folders and sweep folders -> runs (a sweep's jobs in job order). A folder that is neither raises
     RunFolderError, or is passed to ``on_error(message)`` and skipped."""
-    from tea.experiments.sweep import job_dirs, job_record, swept_keys
 
     runs: list[Run] = []
     for p in paths:
@@ -161,7 +161,6 @@ def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
 def _disambiguate(runs: Sequence[Run]) -> None:
     """Runs that would share a label get what tells them apart: the method overrides that differ among them, else
     the sweep they belong to, else the folder's name (their episode counts are the tables' n column)."""
-    from tea.report.labels import PLUMBING, override_label
 
     groups: dict[str, list[Run]] = {}
     for r in runs:
@@ -193,8 +192,6 @@ def paper_order(runs: Sequence[Run]) -> list[Run]:
 
 
 def _swept(runs: Sequence[Run]) -> list[str]:
-    from tea.experiments.sweep import swept_keys
-
     recs = [{"overrides": r.overrides} for r in runs if r.sweep]
     return swept_keys(recs) if recs else []
 

@@ -9,7 +9,13 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS
+from tea.data.a2a import load_dataset as _load
+from tea.method.decide import DecisionMaker
+from tea.method.plan import Planner
+from tea.method.tea_module import TEAConfig, TEAModule
+from tea.runtime.shard import parse_shard, select_shard
 from tea.vlm.base import GenerationConfig
+from tea.vlm.registry import build_models
 
 
 def _node(cfg: DictConfig, key: str) -> Any:
@@ -35,8 +41,6 @@ def generation(cfg: DictConfig) -> GenerationConfig:
 
 
 def tea_config(cfg: DictConfig):
-    from tea.method.tea_module import TEAConfig
-
     t = OmegaConf.to_container(cfg.tea, resolve=True)
     t["rule"] = cfg.alarm.rule
     t["tau_plus"] = cfg.alarm.get("tau_plus", t.get("tau_plus", 0.5))
@@ -54,21 +58,15 @@ class Components:
 
     @cached_property
     def models(self) -> dict[str, Any]:
-        from tea.vlm.registry import build_models
-
         c = self.cfg.cache
         return build_models(role_configs(self.cfg), cache_dir=c.dir if c.enabled else None)
 
     @cached_property
     def planner(self):
-        from tea.method.plan import Planner
-
         return Planner(self.models["planner"], generation(self.cfg), max_attempts=self.cfg.planner.max_attempts)
 
     @cached_property
     def decider(self):
-        from tea.method.decide import DecisionMaker
-
         d = self.cfg.decider
         return DecisionMaker(self.models["decider"], generation(self.cfg), max_attempts=d.max_attempts,
                              fallback_action=d.fallback_action, premature_stop=d.premature_stop)
@@ -81,8 +79,6 @@ class Components:
 
     @cached_property
     def tea(self):
-        from tea.method.tea_module import TEAModule
-
         c = self.cfg.cache
         return TEAModule(self.segmenter, self.models["classifier"], tea_config(self.cfg), generation(self.cfg),
                          cache_dir=c.dir if c.enabled else None, cache=c.enabled)
@@ -106,7 +102,6 @@ def dataset_root(cfg: DictConfig):
 
 def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
     """The run's ``shard`` as (i, n), or None. A malformed value stops the run with one line."""
-    from tea.runtime.shard import parse_shard
 
     try:
         return parse_shard(cfg.get("shard"))
@@ -116,8 +111,6 @@ def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
 
 def load_dataset(cfg: DictConfig):
     """The selected episodes (``dataset.scenes``, ``ids``, ``limit``), then this run's shard of them (``shard``)."""
-    from tea.data.a2a import load_dataset as _load
-    from tea.runtime.shard import select_shard
 
     spec = shard_spec(cfg)
     d = cfg.dataset

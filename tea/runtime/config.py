@@ -47,6 +47,22 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from pydantic import AfterValidator, AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError, create_model
 
 from tea.core.errors import ConfigError
+from tea.core.secrets import scrub
+from tea.core.types import AGENT_ACTIONS, SCENES
+from tea.data.a2a import load_dataset
+from tea.data.synth.generate import SynthParams
+from tea.data.synth.gt import ROBOTS
+from tea.eval.protocol import PROTOCOLS
+from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
+from tea.method.decide import DecisionMaker
+from tea.method.plan import Planner
+from tea.method.tea_module import ALARM_RULES, BOTH_POLICIES, SPECULATIVE, UNLISTED_POLICIES, TEAConfig
+from tea.runtime.loop import MODES
+from tea.runtime.shard import parse_shard
+from tea.sim.footprint import Footprint
+from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES, SimConfig
+from tea.vlm.base import GenerationConfig
+from tea.vlm.registry import build_models
 
 _NONE = type(None)
 _HYDRA_KEYS = ("_target_", "_recursive_", "_convert_", "_partial_", "_args_")
@@ -96,8 +112,6 @@ _DTYPES = ("auto", "bfloat16", "float16", "float32", "bf16", "fp16", "fp32")
 
 
 def _check_shard(v: str) -> str:
-    from tea.runtime.shard import parse_shard
-
     parse_shard(v)  # ValueError: reported as a pydantic error on shard
     return v
 
@@ -209,11 +223,6 @@ def _plural(s: str) -> str:
 # What an annotation cannot say. A tuple of annotated_types constraints narrows the annotated numbers; anything
 # else replaces the annotation. Keyed by section (or _target_) and the parameter / field it refines.
 def _refinements() -> dict[str, dict[str, Any]]:
-    from tea.data.synth.gt import ROBOTS
-    from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES
-    from tea.method.tea_module import ALARM_RULES, BOTH_POLICIES, SPECULATIVE, UNLISTED_POLICIES
-    from tea.core.types import AGENT_ACTIONS, SCENES
-
     tea_section = {
         "tau_a": UNIT, "c_u": BYTE, "c_plus": BYTE, "c_minus": BYTE, "alpha": UNIT, "t_z": RATIO, "b_z": RATIO,
         "h_z": RATIO, "unlisted": Choice(*UNLISTED_POLICIES), "in_both": Choice(*BOTH_POLICIES), "max_attempts": ONE_UP,
@@ -342,14 +351,12 @@ def target_model(target: str) -> type[BaseModel] | None:
     where = f"{getattr(obj, '__module__', mod)}.{name}"
     entries, var_kw = signature_entries(obj)
     if where == "tea.data.synth.generate.ensure_synthetic":  # **kw: the generator's own parameters
-        from tea.data.synth.generate import SynthParams
 
         entries += dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))
         entries += [("workers", int), ("progress", bool)]  # taken out of **kw by ensure_synthetic itself
     elif var_kw:
         return None  # takes anything: its constructor checks
     if where.startswith("tea.vlm."):  # taken out by tea.vlm.registry before instantiation
-        from tea.vlm.registry import build_models
 
         entries += [(n, t | None) for n, t in signature_entries(build_models)[0] if n in ("cache_dir", "cache")]
         entries += [("batching", bool | None)]
@@ -359,16 +366,6 @@ def target_model(target: str) -> type[BaseModel] | None:
 @functools.cache
 def root_model() -> type[BaseModel]:
     """conf/config.yaml's sections, from the code that takes them (the _target_ groups are checked apart)."""
-    from tea.data.a2a import load_dataset
-    from tea.method.decide import DecisionMaker
-    from tea.eval.protocol import PROTOCOLS
-    from tea.runtime.loop import MODES
-    from tea.method.plan import Planner
-    from tea.sim.footprint import Footprint
-    from tea.sim.simulator import SimConfig
-    from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
-    from tea.method.tea_module import TEAConfig
-    from tea.vlm.base import GenerationConfig
 
     S, B, I = Annotated[str, Strict()], Annotated[bool, Strict()], Annotated[int, Strict()]  # noqa: N806
     F = Annotated[float, Strict(), AllowInfNan(False)]  # noqa: N806
@@ -580,8 +577,6 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
     try:
         return app()
     except ConfigCompositionException as e:
-        from tea.core.secrets import scrub
-
         print(scrub(f"tea: {explain_compose_error(e, sys.argv[1:], config_dir, config_name)}"), file=sys.stderr)
         raise SystemExit(2) from None
 

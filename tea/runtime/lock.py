@@ -17,6 +17,11 @@ from pathlib import Path
 
 from tea.core.errors import RunFolderBusy
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None
+
 log = logging.getLogger(__name__)
 
 LOCK_NAME = ".run.lock"
@@ -45,9 +50,7 @@ class RunLock:
     def acquire(self) -> "RunLock":
         if self._fd is not None:
             return self
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX: no OS lock; say so rather than pretend
+        if fcntl is None:  # pragma: no cover - not POSIX: no OS lock; say so rather than pretend
             log.warning("no fcntl on this platform: %s is not locked against a second process", self.folder)
             return self
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -73,7 +76,6 @@ class RunLock:
     def release(self) -> None:
         if self._fd is None:
             return
-        import fcntl
 
         try:
             os.ftruncate(self._fd, 0)

@@ -14,8 +14,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from tea.method.agent import Agent, EpisodeState, PlanFailed
 from tea.core.types import Action, Episode, StepRecord, Subtask, format_time, ticks_until
+from tea.data.synth import load_gt_traversability
+from tea.eval.protocol import A2A, OnlineVerdict
+from tea.method.agent import Agent, EpisodeState, PlanFailed
 
 MODES = ("online", "reference", "closed_loop")
 REFERENCE_TAIL_S = 0.4
@@ -60,8 +62,6 @@ class RecordedFrames:
         return self.episode.frame(tick)
 
     def gt_traversability(self, tick: int, robot: str = "dog"):
-        from tea.data.synth import load_gt_traversability
-
         return load_gt_traversability(self.episode.path, tick, robot=robot)
 
     def advance(self, tick: int, rec: StepRecord) -> bool:
@@ -96,7 +96,6 @@ def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "onli
                 frames: FrameSource | None = None) -> EpisodeRun:
     """Query ``agent`` tick by tick. ``on_step(run, record)`` is called after every step, before the frame source
     is told the action (progress, evidence). ``frames`` defaults to the recorded frames (open loop)."""
-    from tea.eval.protocol import A2A, OnlineVerdict
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

@@ -21,6 +21,13 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from omegaconf import OmegaConf
+
+from tea.core.jsonio import atomic_write_json, atomic_write_text
+from tea.eval import results
+from tea.eval.protocol import get_protocol
+from tea.runtime.build import load_dataset
+from tea.runtime.console import print_summary
 from tea.runtime.shard import error_episode, parse_shard
 
 RUN_JSON = "run.json"
@@ -97,13 +104,7 @@ def merge_runs(
     quiet: bool = False,
 ) -> dict[str, Any]:
     """Merge shard folders into ``out``; returns the summary written to ``out/summary.json``."""
-    from omegaconf import OmegaConf
 
-    from tea.eval import results
-    from tea.runtime.build import load_dataset
-    from tea.eval.protocol import get_protocol
-    from tea.core.jsonio import atomic_write_json
-    from tea.runtime.console import print_summary
 
     out = Path(out)
     dirs = [Path(d) for d in run_dirs]
@@ -169,7 +170,6 @@ def merge_runs(
                  "stand_in": bool(first.get("stand_in")), "mode": cfg.get("mode")},
         interrupted=interrupted,
     )
-    from tea.core.jsonio import atomic_write_text
 
     atomic_write_text(out / CONFIG_YAML, OmegaConf.to_yaml(cfg))
     atomic_write_json(out / RUN_JSON, {**first, "shard": None, "merged_from": [str(d) for d in dirs],

@@ -18,14 +18,14 @@ import logging
 import time
 from typing import Any, Callable, Sequence
 
-from tea.method.agent import AgriVLNAgent
-from tea.runtime.build import load_dataset
-from tea.data.a2a import EpisodeError
 from tea.core.errors import FatalError, PreflightError
 from tea.core.secrets import scrub
+from tea.data.a2a import EpisodeError
+from tea.method.agent import AgriVLNAgent
+from tea.runtime.build import load_dataset
 from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
 from tea.vlm.hf import HFChatModel, MissingWeightsError
-from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel
+from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel, ServiceUnreachable
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,6 @@ def used_models(agent: Any, components: Any) -> dict[str, Any]:
 def probe_server(model: Any, timeout_s: float) -> None:
     """``GET <base_url>/models`` through the backend's own client (its proxies, TLS, redirects): the server is up,
     takes our key and serves ``model.model``."""
-    from tea.vlm.openai_backend import ServiceUnreachable
 
     url = model.url + "/models"
     what = f"{model.name}: server {model.url}"

@@ -22,19 +22,19 @@ component of model>`` (e.g. ``checkpoints/sam2.1-hiera-large``); the Hugging Fac
 
 from __future__ import annotations
 
-import threading
-
 import math
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tea.core.batching import EPISODES, BatchScheduler
 from tea.core.errors import require_extra
-from tea.segment.base import SegmenterBase, sort_segments
 from tea.core.types import Segment
+from tea.segment.base import SegmenterBase, sort_segments
 
 DEFAULT_MODEL = "facebook/sam2.1-hiera-large"
 # the SAM 2.1 sizes on the Hugging Face hub (transformers format); checkpoints/<name> is where we look first
@@ -333,7 +333,6 @@ class Sam2Segmenter(SegmenterBase):
         if self._encoder is None:
             with self._lock:
                 if self._encoder is None:
-                    from tea.core.batching import EPISODES, BatchScheduler
 
                     self._encoder = BatchScheduler(self._encode_batch, batch_size=self.encoder_batch_size,
                                                    max_wait_ms=self.encoder_max_wait_ms,

@@ -8,6 +8,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from tea.data.synth.vocab import GROUND_CLASSES
+
 # ground class colours (RGB 0-1) for the map
 _GROUND_RGB = {"paved_road": (0.72, 0.72, 0.72), "dirt": (0.74, 0.62, 0.46), "meadow": (0.62, 0.80, 0.52),
                "sparse_plant": (0.70, 0.72, 0.50), "water": (0.45, 0.65, 0.90)}
@@ -20,7 +22,6 @@ def render_topdown(sim, traj: Mapping[str, Any], m: Mapping[str, Any], path: Pat
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon
 
-    from tea.data.synth.vocab import GROUND_CLASSES
 
     w = sim.scene.world
     gt = np.asarray(traj["gt_path"], float)

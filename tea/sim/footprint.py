@@ -16,6 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tea.data.synth.gt import BLOCKED, traversable
+from tea.data.synth.vocab import GROUND_CLASSES
+
 Pose = tuple[float, float, float]
 _DISC_SIDES = 16
 _ROT_STEP = math.radians(2.0)  # sweep sampling of rotations
@@ -91,9 +94,6 @@ class CollisionMap:
     """Non-traversable geometry of one world for one robot identity."""
 
     def __init__(self, world, robot: str = "dog", clearance_height: float = 0.6):
-        from tea.data.synth.gt import BLOCKED, traversable
-        from tea.data.synth.vocab import GROUND_CLASSES
-
         self.world = world
         self.robot = robot
         self.clearance = float(clearance_height)
@@ -147,7 +147,6 @@ class CollisionMap:
         robot cannot walk on; a polygon reaching past the grid has left the world."""
         import cv2
 
-        from tea.data.synth.vocab import GROUND_CLASSES
 
         w = self.world
         g = (poly - np.array(w.origin)) / w.cell  # continuous cell coordinates (x = column, y = row)

@@ -10,9 +10,10 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from tea.core.jsonio import atomic_write_json
-from tea.core.types import tick_time
+from tea.core.types import EpisodeResult, tick_time
 
 from . import metrics
+from .figure import render_topdown
 
 log = logging.getLogger("tea")
 TRAJECTORY_FILE = "trajectory.json"
@@ -22,7 +23,6 @@ TOPDOWN_FILE = "topdown.png"
 
 def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None, figure: bool = True):
     """Write the episode's closed-loop files; returns its EpisodeResult (closed-loop SR / NE)."""
-    from tea.core.types import EpisodeResult
 
     traj = sim.trajectory_json()
     atomic_write_json(Path(ep_dir) / TRAJECTORY_FILE, traj)
@@ -30,8 +30,6 @@ def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None, f
     atomic_write_json(Path(ep_dir) / CLOSED_LOOP_FILE, m)
     if figure:
         try:
-            from .figure import render_topdown
-
             render_topdown(sim, traj, m, Path(ep_dir) / TOPDOWN_FILE)
         except Exception as e:  # a figure never costs the episode
             log.warning("%s: top-down map not drawn: %s: %s", episode.episode_id, type(e).__name__, e)

@@ -10,7 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from tea.core.jsonio import read_json
-from tea.core.types import Episode
+from tea.core.types import Episode, tick_time
+from tea.data.synth.camera import Camera
+from tea.data.synth.generate import GENERATOR_VERSION, MANIFEST, episode_world
 
 
 class SceneError(ValueError):
@@ -57,8 +59,6 @@ def has_synthetic_gt(episode: Episode) -> bool:
 
 def load_scene(episode: Episode) -> SyntheticScene:
     """The scene of a synthetic episode (``{ep}/gt/gt.json`` from ``tea-synth``). Raises SceneError naming the file."""
-    from tea.data.synth.camera import Camera
-    from tea.data.synth.generate import GENERATOR_VERSION, MANIFEST, episode_world
 
     if episode.path is None:
         raise SceneError(f"{episode.episode_id}: episode has no folder; closed loop needs a tea-synth episode")
@@ -90,8 +90,6 @@ def load_scene(episode: Episode) -> SyntheticScene:
 
 
 def _check_poses(gt_file: Path, poses: list, traj) -> None:
-    from tea.core.types import tick_time
-
     for k in (0, len(poses) // 2, len(poses) - 1) if poses else ():
         p = traj.pose_at(tick_time(k))
         q = poses[k]

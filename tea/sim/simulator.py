@@ -14,15 +14,18 @@ decided action would have done (collision? early stop?), so the TEA counts are a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from tea.core.types import STEP_MS, STEP_S, Action, to_ms
+from tea.core.types import STEP_MS, STEP_S, Action, Frame, to_ms
+from tea.data.synth.gt import traversability_lut
+from tea.data.synth.render import Renderer
+from tea.data.synth.world import STUFF_IDS
 
 from .footprint import CollisionMap, Footprint, Hit
-from .scene import SyntheticScene
+from .scene import SyntheticScene, load_scene
 
 COLLISION_POLICIES = ("block", "end")
 SPL_REFERENCES = ("gt_path", "euclidean")
@@ -56,8 +59,6 @@ class SimConfig:
             raise ValueError(f"sim.footprint: {e}") from None
 
     def to_json(self) -> dict[str, Any]:
-        from dataclasses import asdict
-
         return asdict(self)
 
 
@@ -99,8 +100,6 @@ class Simulator:
 
     @classmethod
     def from_episode(cls, episode, cfg: SimConfig | None = None) -> "Simulator":
-        from .scene import load_scene
-
         return cls(load_scene(episode), cfg)
 
     # ------------------------------------------------------------------ state
@@ -121,7 +120,6 @@ class Simulator:
     def renderer(self):
         """The generator's renderer for this world, built on first use (its textures take a moment)."""
         if self._renderer is None:
-            from tea.data.synth.render import Renderer
 
             self._renderer = Renderer(self.scene.camera, self.scene.world, texture_seed=self.scene.texture_seed)
         return self._renderer
@@ -242,7 +240,6 @@ class SimulatorFrames:
             raise RuntimeError(f"closed loop: frame for tick {tick} asked at simulator tick {self.sim.tick}")
         img, self._ids = self.sim.observe()
         if img is not self._img or self._frame is None:  # the same pose gives the same array: keep its Frame (digest)
-            from tea.core.types import Frame
 
             self._frame = Frame.from_array(img, tick=tick)
         self._img, self._tick = img, tick
@@ -259,8 +256,6 @@ class SimulatorFrames:
         if tick != self._tick or self._ids is None:
             raise KeyError(f"closed loop keeps only the current frame (tick {self._tick}), asked {tick}")
         if robot not in self._luts:
-            from tea.data.synth.gt import traversability_lut
-            from tea.data.synth.world import STUFF_IDS
 
             inst = {i: {"class": c, "height": 0.0} for c, i in STUFF_IDS.items()}
             inst.update({i: v.to_dict() for i, v in self.sim.scene.world.instances.items()})

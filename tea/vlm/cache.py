@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from tea.core.cache import Store, store_for
+from tea.core.secrets import scrub
 from tea.vlm.base import BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, Message, messages_digest
 
 log = logging.getLogger(__name__)
@@ -134,8 +135,6 @@ class CachedChatModel(BaseChatModel):
             return None
 
     def put(self, key: str, reply: ChatReply, gen: GenerationConfig) -> None:
-        from tea.core.secrets import scrub
-
         record = {
             "format": CACHE_FORMAT,
             "key": key,

@@ -10,6 +10,7 @@ call or ``load()``, so building a config is cheap.
 from __future__ import annotations
 
 import copy
+import json
 import logging
 import os
 import threading
@@ -17,6 +18,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from tea.core.errors import require_extra
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, Message
@@ -231,7 +234,6 @@ class HFChatModel(BaseChatModel):
     def cache_identity(self) -> str:
         """Every setting that changes what the model sees or answers (for the reply-cache key); batch size and
         device placement are left out."""
-        import json
 
         return json.dumps({
             "model": self.model_id, "revision": self.revision, "dtype": str(self.dtype),
@@ -244,7 +246,6 @@ class HFChatModel(BaseChatModel):
     @staticmethod
     def _conversation(messages: list[Message]) -> tuple[list[dict[str, Any]], list[Any]]:
         """Our messages -> chat-template conversation + images in order (BGR arrays -> RGB PIL)."""
-        import numpy as np
         from PIL import Image
 
         conv: list[dict[str, Any]] = []

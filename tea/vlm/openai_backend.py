@@ -52,11 +52,13 @@ import secrets as _secrets  # the standard library's (not tea.core.secrets)
 import socket
 import threading
 import time
+import urllib.parse
 import urllib.request
 import weakref
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from tea.core.secrets import is_secret_key, scrub
 from tea.core.types import DataURL, Frame, data_url_ascii, encode_array, make_data_url
 from tea.vlm.base import (
     BaseChatModel,
@@ -351,8 +353,6 @@ class OpenAIChatModel(BaseChatModel):
         if transport not in ("sdk", "http"):
             raise ValueError(f"transport must be http or sdk, got {transport!r}")
         if base_url is not None:
-            import urllib.parse
-
             u = urllib.parse.urlsplit(base_url)
             if u.scheme not in ("http", "https") or not u.hostname:
                 raise ValueError(f"base_url must be http(s)://host[:port]/path, got {u.scheme}://{u.hostname}...")
@@ -466,7 +466,6 @@ class OpenAIChatModel(BaseChatModel):
 
     def _redact(self, text: str) -> str:
         """Scrub the key from text we log or raise (a misbehaving server may echo credentials back)."""
-        from tea.core.secrets import scrub
 
         key = getattr(self._client, "api_key", None)
         if isinstance(key, str) and key and key != DUMMY_API_KEY:
@@ -483,7 +482,6 @@ class OpenAIChatModel(BaseChatModel):
         the image encoding and detail, the token-limit field and the extra body without secret-looking keys.
         Transport settings (base_url, timeouts, retries, backoff, concurrency) are left out. Made once per set of
         values (it is part of every call's key)."""
-        from tea.core.secrets import is_secret_key
 
         settings = (self.model, self.image_format, self.jpeg_quality, self.original_bytes, self.image_detail,
                     self.max_tokens_field, repr(self.extra_body))

@@ -22,7 +22,12 @@ import os
 from pathlib import Path
 from typing import Any, Mapping
 
+from omegaconf import DictConfig, OmegaConf
+
+from tea.core.batching import EPISODES
 from tea.vlm.base import ChatModel
+from tea.vlm.cache import CachedChatModel
+from tea.vlm.scheduler import ScheduledChatModel, wants_batching
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +36,6 @@ REPLIES_SUBDIR = "replies"
 
 def _to_plain(cfg: Any) -> Any:
     """DictConfig/dict -> plain resolved dict (interpolations such as ${oc.env:...} resolved)."""
-    from omegaconf import DictConfig, OmegaConf
 
     if isinstance(cfg, DictConfig):
         return OmegaConf.to_container(cfg, resolve=True)
@@ -42,8 +46,6 @@ def _to_plain(cfg: Any) -> Any:
 
 
 def _is_config(cfg: Any) -> bool:
-    from omegaconf import DictConfig
-
     return isinstance(cfg, (Mapping, DictConfig))
 
 
@@ -72,9 +74,6 @@ def build_models(
     """
     from hydra.utils import instantiate
 
-    from tea.core.batching import EPISODES
-    from tea.vlm.cache import CachedChatModel
-    from tea.vlm.scheduler import ScheduledChatModel, wants_batching
 
     inner_by_cfg: dict[str, Any] = {}  # backend config -> backend instance
     outer_by_cfg: dict[str, Any] = {}  # backend config + cache settings -> what the role gets

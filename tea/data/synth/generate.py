@@ -8,10 +8,13 @@ byte-identical JSON and identical frames.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import hashlib
 import json
+import multiprocessing as mp
 import os
 import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -20,14 +23,15 @@ from typing import Sequence
 
 import numpy as np
 
-from tea.core.temps import remove_stale_temps
 from tea.core.jsonio import atomic_write_json
-from tea.data.writer import write_episode
+from tea.core.temps import remove_stale_temps
 from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, tick_time, ticks_until
+from tea.data.writer import write_episode
 
 from .camera import Camera
 from .gt import DEFAULT_ROBOTS, ROBOTS, traversability_lut
 from .instructions import make_instruction
+from .render import Renderer
 from .trajectory import plan_trajectory
 from .vocab import SCENE_GROUND_MIX
 from .world import STUFF_IDS, build_world
@@ -84,7 +88,6 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     """Write ``{root}/{scene}_{n}``; returns a small summary (id, ground, subtask count, frames)."""
     import cv2
 
-    from .render import Renderer
 
     camera = camera or Camera()
     n_sub, ground, traj, world, instruction, subtasks = episode_world(params.seed, scene, n)
@@ -154,12 +157,9 @@ def _die_with_parent(parent: int) -> None:
     """Pool worker initializer: a worker must not outlive (and write into the temp folder of) a killed parent.
     Linux: the kernel sends SIGKILL when the parent dies (PR_SET_PDEATHSIG); the parent check covers the race
     where the parent died before this line ran."""
-    import signal
 
     if sys.platform.startswith("linux"):
         try:
-            import ctypes
-
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
         except (OSError, AttributeError):  # pragma: no cover - no libc prctl: the per-job check below remains
             pass
@@ -195,8 +195,6 @@ def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progr
         bar = tqdm(total=len(jobs), desc="synthetic split (first use)", unit="ep", file=sys.stderr, dynamic_ncols=True)
     try:
         if pooled and len(jobs) > 1:
-            import multiprocessing as mp
-
             with mp.get_context("fork").Pool(workers, initializer=_die_with_parent, initargs=(parent,)) as pool:
                 for s in pool.imap(_gen_one, jobs):
                     summaries.append(s)

@@ -73,8 +73,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tea.vlm.standins import heuristic_vision as hv
+from tea.core.geometry import zone_fraction, zone_mask
+from tea.data.synth.vocab import LANDMARK_NOUNS
 from tea.vlm.base import BaseChatModel, ChatReply, GenerationConfig, Message, as_array, is_image, messages_digest
+from tea.vlm.standins import heuristic_vision as hv
 
 FORWARD, LEFT, RIGHT, STOP = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]"
 ACTIONS = (FORWARD, LEFT, RIGHT, STOP)
@@ -258,7 +260,6 @@ class HeuristicVLM(BaseChatModel):
 
     def cache_identity(self) -> str:
         """Every rule setting (they all change the answers) and the palette, for the reply-cache key."""
-        import json
 
         plain = {k: v for k, v in vars(self).items()
                  if not k.startswith("_") and isinstance(v, (bool, int, float, str, tuple))}
@@ -676,7 +677,6 @@ class HeuristicVLM(BaseChatModel):
             map_small = cv2.resize(map_small, (w, h), interpolation=cv2.INTER_AREA)
         if map_small.ndim == 3:
             plus[y0:], minus[y0:] = hv.read_map(small[y0:], map_small[y0:], self.c_plus, self.c_minus, self.diff_thr)
-        from tea.core.geometry import zone_fraction, zone_mask
 
         zone = zone_mask(h, w, *self.zone)
         s_plus, s_minus = zone_fraction(plus, zone), zone_fraction(minus, zone)
@@ -813,8 +813,6 @@ def size_prior(noun: str) -> float:
 
 
 def _known_nouns() -> tuple[str, ...]:
-    from tea.data.synth.vocab import LANDMARK_NOUNS
-
     return tuple(sorted((str(n).lower() for n in LANDMARK_NOUNS), key=len, reverse=True))
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tea.data.synth.vocab import LANDMARK_COLOURS
 
 # Coarse pixel classes of ``categorise`` (values of the uint8 map).
 OTHER, SKY, WATER, GREEN, BROWN, GREY, LANDMARK, DARK = range(8)
@@ -20,7 +21,6 @@ CATEGORY_NAMES = ("other", "sky", "water", "green", "brown", "grey", "landmark",
 
 def load_palette() -> tuple[dict[str, tuple[int, int, int]], str]:
     """The landmark palette (name -> BGR), shared with the synthetic generator, and where it came from."""
-    from tea.data.synth.vocab import LANDMARK_COLOURS
 
     return {str(k).lower(): tuple(int(c) for c in v) for k, v in LANDMARK_COLOURS.items()}, "synth-vocab"
 
