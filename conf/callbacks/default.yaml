@@ -7,3 +7,4 @@ defaults:
   - gt_metrics
   - tracker
   - topdown
+  - segmenter_health

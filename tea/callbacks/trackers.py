@@ -278,9 +278,22 @@ class WandbTracker(NullTracker):
         run, self.run = self.run, None
         if run is not None:
             try:
+                where = where_line(self.mode, getattr(run, "dir", None), getattr(run, "url", None))
                 run.finish(exit_code=exit_code)
+                log.info("%s", where)
             except Exception as e:
                 self._disable("finish", e)
 
     def fail(self) -> None:
         self.finish(exit_code=1)
+
+
+def where_line(mode: str | None, files_dir: str | None, url: str | None) -> str:
+    """Where the tracker's run went and how to look at it (printed when it finishes)."""
+    if mode in (None, "online") and url:
+        return f"wandb: run at {url}"
+    run_dir = Path(files_dir).parent if files_dir else None  # <dir>/wandb/offline-run-<time>-<id>/files
+    if run_dir is None:
+        return f"wandb: {mode} run (no local folder)"
+    return (f"wandb: {mode} run saved in {run_dir}; view it here with `wandb leet {run_dir}` "
+            f"or upload it with `wandb sync {run_dir}`")

@@ -30,7 +30,7 @@ def test_run_context_names_groups_and_tags(tea_run_dir):
     assert "experiment:tea_agrivln" in ctx["tags"] and all(len(t) <= 64 for t in ctx["tags"])
 
 
-def test_offline_run_writes_under_the_run_folder(tea_run_dir, tmp_path, monkeypatch):
+def test_offline_run_writes_under_the_run_folder(tea_run_dir, tmp_path, monkeypatch, caplog):
     run_dir = tmp_path / "copy" / tea_run_dir.name
     shutil.copytree(tea_run_dir, run_dir)
     monkeypatch.chdir(tmp_path)
@@ -51,8 +51,12 @@ def test_offline_run_writes_under_the_run_folder(tea_run_dir, tmp_path, monkeypa
         assert t.run is not None
         t.log_episode({"episode_id": "farm_1", "SR": 0, "NE": 1.5, "ISR": [1, 2], "type": "deviation"})
         t.log_summary(summary)
-        t.finish()
+        with caplog.at_level(logging.INFO, logger="tea"):
+            t.finish()
     assert t.run is None and wandb.run is None  # finished cleanly
+    offline = next((run_dir / "wandb").glob("offline-run-*"))
+    assert f"wandb: offline run saved in {offline}; view it here with `wandb leet {offline}` or upload it with " \
+           f"`wandb sync {offline}`" in caplog.text  # where the run went, and how to look at it
     assert seen["name"] == run_dir.name and seen["group"] == "tea_agrivln" and seen["reinit"] == "finish_previous"
     assert seen["mode"] == "offline" and "stand-in" in seen["tags"] and seen["dir"] == str(run_dir)
     assert not (tmp_path / "wandb").exists()  # nothing in the working directory

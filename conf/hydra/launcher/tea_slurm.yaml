@@ -14,5 +14,10 @@ cpus_per_task: 16         # preprocessing, segmentation post-processing and JSON
 mem_gb: 64
 array_parallelism: 64     # shards running at once
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
+# Pre-emption and the time limit: SLURM's SIGTERM stops the run as Ctrl-C does (finished episodes kept, summary
+# marked interrupted, exit 143); submitit's USR2 warning (signal_delay_s before the end) requeues the job, up to
+# max_num_timeout times, and the requeued job resumes its run folder (finished episodes are skipped).
+max_num_timeout: 3
+signal_delay_s: 120
 setup:                    # run on the node before python starts
   - export HF_HUB_OFFLINE=1
