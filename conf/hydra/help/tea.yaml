@@ -11,8 +11,8 @@ footer: |
     python run.py dataset=a2a dataset.root=/data/A2A     the real benchmark
     python run.py -m +sweep=ablations                    the ablation table as one multirun
     python run.py -m +sweep=alarm_thresholds hydra.sweeper.n_trials=20    Optuna over tau_+ / tau_- ([sweep] extra)
-    python -m tea.report.tables results/* --paper        paper tables from run folders (md | latex | csv)
-    python -m tea.report.html results/NAME               the episode browser -> results/NAME/report/index.html
+    tea-report tables results/* --paper                  paper tables from run folders (md | latex | csv)
+    tea-report html results/NAME                         the episode browser -> results/NAME/report/index.html
     python run.py dataset.limit=2                        a quick look at the first two episodes
     python run.py shard=0/4 ; tea-merge results/NAME results/NAME/shard-*     a run split over machines
     python run.py mode=closed_loop                       the agent drives in the synthetic world
@@ -33,6 +33,8 @@ template: |
     alarm        the alarm rule: bidirectional (paper) | forward_only | stop_only | never
     agent        agrivln | random | fixed | oracle (set by experiment)
     tracker      none | wandb (offline unless WANDB_MODE=online)
+    callbacks    default | none | [default,case_study] (each: progress evidence gt_metrics tracker topdown segmenter_health)
+                 one more: +callbacks.NAME._target_=module.Class;  one off: callbacks.NAME=null
     sweep        with -m: +sweep=alarm_thresholds | tau_a | zone | robot_identity | ablations
 
   == Keys (key=value) ==
