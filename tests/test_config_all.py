@@ -69,6 +69,6 @@ def test_app_help_lists_groups_and_commands():
                        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"}, timeout=120)
     assert p.returncode == 0, p.stderr
     for needle in ("== Config groups", "experiment   the paper row", "segmenter", "+sweep=alarm_thresholds",
-                   "python -m tea.report.html", "Common commands", "sweep        with -m: +sweep=alarm_thresholds"):
+                   "tea-report html", "Common commands", "sweep        with -m: +sweep=alarm_thresholds"):
         assert needle in p.stdout, needle
     assert "Powered by Hydra" not in p.stdout

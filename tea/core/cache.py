@@ -26,6 +26,7 @@ import os
 import sqlite3
 import sys
 import threading
+import time
 import weakref
 import zlib
 from pathlib import Path
@@ -130,7 +131,6 @@ class Store:
         self._rlock, self._wlock = threading.Lock(), threading.Lock()
         self._rconn: sqlite3.Connection | None = None
         self._wconn: sqlite3.Connection | None = None
-        self._journal = ""
         _ALL.add(self)
 
     def __reduce__(self):  # a spawned worker opens its own connections
@@ -152,11 +152,6 @@ class Store:
             if not self._schema_ok(conn, write):  # first: a file that is not ours is left exactly as it is
                 conn.close()
                 return None
-            if not self._journal:
-                # WAL needs memory shared by every process using the file, so one host: on a network file system
-                # the rollback journal (fcntl locks) is SQLite's way for several hosts.
-                self._journal = "DELETE" if _on_network_fs(os.path.realpath(self.dir)) else "WAL"
-            conn.execute(f"PRAGMA journal_mode={self._journal}")  # kept in the file: a no-op after the first time
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: atomic commits; only power loss can undo the last
         except BaseException:
             conn.close()
@@ -181,10 +176,14 @@ class Store:
         return conn
 
     def _schema_ok(self, conn: sqlite3.Connection, write: bool) -> bool:
-        app, ver = _ids(conn)
+        conn.execute("BEGIN")  # one snapshot: another process may be setting the database up right now
+        try:
+            app, ver = _ids(conn)
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        finally:
+            conn.execute("COMMIT")
         if app == APP_ID and ver == SCHEMA_VERSION:
             return True
-        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         ours_older = app == APP_ID and ver < SCHEMA_VERSION
         if not (ours_older or (app == 0 and not tables)):
             self._unusable(f"not a tea cache of schema {SCHEMA_VERSION} (application_id {app:#x}, version {ver}, "
@@ -199,11 +198,32 @@ class Store:
                 conn.execute("CREATE TABLE entries (name TEXT PRIMARY KEY, value BLOB NOT NULL, crc INTEGER NOT NULL)")
                 conn.execute(f"PRAGMA application_id = {APP_ID}")
                 conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                made = True
+            else:
+                made = False
             conn.execute("COMMIT")
         except BaseException:
             conn.execute("ROLLBACK")
             raise
+        if made:
+            self._set_journal(conn)
         return True
+
+    def _set_journal(self, conn: sqlite3.Connection) -> None:
+        """The journal mode, set once by the process that made the database (it is kept in the file). WAL needs
+        memory shared by every process using the file, so one host: on a network file system the rollback journal
+        (fcntl locks) is SQLite's way for several hosts. Changing it needs the file to itself, and SQLite answers
+        busy at once rather than waiting, so this waits here while others read the new, empty database."""
+        mode = "DELETE" if _on_network_fs(os.path.realpath(self.dir)) else "WAL"
+        deadline = time.monotonic() + BUSY_S
+        while True:
+            try:
+                conn.execute(f"PRAGMA journal_mode={mode}")
+                return
+            except sqlite3.OperationalError as exc:
+                if _code(exc) not in _BUSY or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.005)
 
     def _unusable(self, why: object) -> None:
         # (connections are closed by close(), not here: another thread may be using one)

@@ -40,7 +40,7 @@ def test_older_keys_map_onto_the_callbacks(synth_split, tmp_path):
     cfg = compose_run_cfg(synth_split, tmp_path / "x", "progress=false", "evidence.save=tea",
                           "evidence.max_per_episode=3", "tracker._target_=tests.runtime.test_run.CaptureTracker")
     cbs = build_callbacks(cfg)
-    assert list(cbs) == ["progress", "evidence", "gt_metrics", "tracker", "topdown"]
+    assert list(cbs) == ["progress", "evidence", "gt_metrics", "tracker", "topdown", "segmenter_health"]
     assert isinstance(cbs["progress"], ProgressBar) and cbs["progress"].enabled is False
     assert isinstance(cbs["evidence"], EvidenceImages) and (cbs["evidence"].save, cbs["evidence"].max) == ("tea", 3)
     assert isinstance(cbs["tracker"], TrackerCallback)

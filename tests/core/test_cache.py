@@ -351,3 +351,37 @@ def test_a_network_file_system_gets_the_rollback_journal(tmp_path, monkeypatch):
     assert s.put("k", b"v") and s.get("k") == b"v"
     s.close()
     assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+
+
+def test_stores_opening_a_database_being_set_up_never_call_it_foreign(tmp_path, caplog):
+    """Readers and writers racing the first writer's set-up (each with its own connections): the schema ids are
+    read in one snapshot, so a half-seen set-up is never taken for a foreign file (a flaky failure before)."""
+    import logging
+    import threading
+
+    from tea.core.cache import Store
+
+    for round_ in range(12):
+        folder = tmp_path / f"r{round_}"
+        stores = [Store(folder) for _ in range(8)]
+        go = threading.Event()
+
+        def work(i):
+            go.wait()
+            for _ in range(3):
+                stores[i].get("k0")
+            stores[i].put(f"k{i}", b"v")
+
+        threads = [threading.Thread(target=work, args=(i,)) for i in range(8)]
+        with caplog.at_level(logging.WARNING, logger="tea.core.cache"):
+            for t in threads:
+                t.start()
+            go.set()
+            for t in threads:
+                t.join()
+        for s in stores:
+            s.close()
+        fresh = Store(folder)
+        assert fresh.names() == [f"k{i}" for i in range(8)]
+        fresh.close()
+    assert "cannot be used" not in caplog.text
