@@ -5,7 +5,8 @@ import pytest
 from tea.method import prompts
 from tea.core.cache import DiskCache, key_of
 from tea.core.parsing import normalize_action, parse_number_list, tag_contents
-from tea.core.secrets import REDACTED, redact, scrub_text
+from tea.core import secrets
+from tea.core.secrets import REDACTED, redact
 from tea.core.types import format_time, frame_name, parse_time, tick_time, ticks_until, time_to_tick, to_ms
 
 
@@ -47,7 +48,8 @@ def test_redact_keeps_env_names_and_hides_values():
     r = redact(cfg)
     assert r["vlm"]["api_key_env"] == "OPENAI_API_KEY" and r["vlm"]["api_key"] == REDACTED
     assert r["token"] == REDACTED and r["x"][0]["password"] == REDACTED and r["vlm"]["model"] == "m"
-    assert scrub_text("key=sk-123456!", ["sk-123456"]) == f"key={REDACTED}!"
+    secrets.register("sk-123456")
+    assert secrets.scrub("key=sk-123456!") == f"key={REDACTED}!"
 
 
 def test_disk_cache_roundtrip_and_corruption(tmp_path):

@@ -215,14 +215,6 @@ def redacted_argv():
         sys.argv[:] = saved
 
 
-def scrub_text(text: str, secrets: list[str]) -> str:
-    """Replace the given values (kept for callers that hold their own secret list)."""
-    for s in secrets:
-        if s and len(s) >= MIN_SECRET_LEN:
-            text = text.replace(s, REDACTED)
-    return scrub(text)
-
-
 def scrub_exception(exc: BaseException) -> str:
     return scrub(f"{type(exc).__name__}: {exc}")
 

@@ -61,3 +61,19 @@ class WriterJobBoom:
             raise OSError("disk full")
 
         episode.submit(job)
+
+
+class FileProbe(Probe):
+    """A ``Probe`` that writes its events to ``path`` (JSON) at the end of the run: for a probe given on the command
+    line of a real run, ``+callbacks.probe._target_=tests.callbacks.probe.FileProbe +callbacks.probe.path=...``."""
+
+    def __init__(self, path: str):
+        super().__init__()
+        self.path = path
+
+    def on_run_end(self, run):
+        super().on_run_end(run)
+        import json
+
+        with open(self.path, "w", encoding="utf-8") as f:
+            json.dump({"events": Probe.events, "agent_steps": run.summary.get("agent_steps")}, f)

@@ -1,5 +1,5 @@
 # Hydra's default job logging minus its file handler: Hydra would create results/<name>/run.log before the
-# run's config is even validated. tea.run adds run.log itself once the run folder is locked.
+# run's config is even validated. tea.runtime.run_folder adds run.log itself once the run folder is locked.
 version: 1
 formatters:
   simple:
