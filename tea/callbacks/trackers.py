@@ -27,6 +27,7 @@ from typing import Any
 
 from tea.core.errors import PreflightError, require_extra
 from tea.core.secrets import redacted_argv
+from tea.experiments.sweep import in_multirun
 from tea.report.case_study import find_cases
 from tea.report.episodes import episode_rows
 
@@ -101,7 +102,7 @@ def run_context(config: dict[str, Any]) -> dict[str, Any]:
         run = {}
     choices = run.get("choices") or {}
     experiment = choices.get("experiment") or str(run.get("name") or config.get("name", "")).split("-")[0] or None
-    multirun = _multirun()
+    multirun = in_multirun()
     tags = [t for t in (
         experiment and f"experiment:{experiment}",
         choices.get("dataset") and f"dataset:{choices['dataset']}",
@@ -118,15 +119,6 @@ def run_context(config: dict[str, Any]) -> dict[str, Any]:
         "run": run,
     }
 
-
-def _multirun() -> bool:
-    try:
-        from hydra.core.hydra_config import HydraConfig
-        from hydra.types import RunMode
-
-        return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-    except Exception:
-        return False
 
 
 def wandb_logged_in() -> bool:

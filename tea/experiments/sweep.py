@@ -30,7 +30,9 @@ import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 
 from tea.core.jsonio import atomic_write_json, atomic_write_text
 
@@ -311,10 +313,13 @@ def _quiet_job_console() -> None:
 
 
 def _is_multirun(config) -> bool:
-    from hydra.types import RunMode
-
     mode = config.hydra.get("mode") if "hydra" in config else None
     return mode == RunMode.MULTIRUN or str(mode) == "MULTIRUN"
+
+
+def in_multirun() -> bool:
+    """Whether this process runs a job of a Hydra multirun (sweep)."""
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 class SweepSummary(Callback):

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from tea.core import secrets
@@ -20,7 +19,7 @@ from tea.runtime.config import composed, run_hydra
 from tea.core.errors import FatalError, RunFailed
 from tea.runtime.context import CallbackError
 from tea.runtime.runner import Runner
-from tea.experiments.sweep import NoObjective, check_objective, objective_value
+from tea.experiments.sweep import NoObjective, check_objective, in_multirun, objective_value
 
 log = logging.getLogger("tea")
 
@@ -57,20 +56,17 @@ def run(cfg: DictConfig) -> float:
     try:
         return objective_value(summary, name)
     except NoObjective as e:
-        if _is_multirun():
+        if in_multirun():
             raise
         log.warning("objective %s: %s", name, e)
         return float("nan")
 
 
-def _is_multirun() -> bool:
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-
 
 def _drop_empty_folder(path: Path) -> None:
     """Hydra makes the job's folder before the task runs: a run stopped before its first write leaves none (in a
     multirun also the empty folders between it and the sweep folder: an override value with "/" nests them)."""
-    stop = Path(str(HydraConfig.get().sweep.dir)).resolve() if _is_multirun() else None
+    stop = Path(str(HydraConfig.get().sweep.dir)).resolve() if in_multirun() else None
     p = path.resolve()
     while True:
         try:
@@ -93,7 +89,7 @@ def main(cfg: DictConfig) -> float:
         if out is not None:
             _drop_empty_folder(out)
         msg = secrets.scrub(f"tea: {e}")
-        if _is_multirun():
+        if in_multirun():
             log.error("job failed: %s", msg)
             raise JobFailed(msg) from None  # the job is marked failed; the other jobs still run
         print(msg, file=sys.stderr)

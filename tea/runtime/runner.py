@@ -14,25 +14,25 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from tea.eval import results
-
 from tea.core import secrets
+from tea.core.errors import FatalError, PreflightError
+from tea.core.jsonio import atomic_write_json
+from tea.data.a2a import EpisodeError
+from tea.eval import results
+from tea.eval.protocol import get_protocol
+from tea.experiments.sweep import in_multirun
 from tea.method.agent import AgriVLNAgent
+from tea.runtime import episode as episode_mod
 from tea.runtime.build import Components, build_agent, shard_spec, tea_config
 from tea.runtime.config import validate
-from tea.data.a2a import EpisodeError
-from tea.core.errors import FatalError, PreflightError
-from tea.eval.protocol import get_protocol
-from tea.core.jsonio import atomic_write_json
-from tea.runtime.loop import FrameMissing
-from tea.runtime.preflight import load_dataset_checked, one_line, run_preflight, used_models
-from tea.runtime import episode as episode_mod
 from tea.runtime.console import final_line, print_summary, selection_line
 from tea.runtime.context import CallbackError, CallbackList, RunContext
+from tea.runtime.loop import FrameMissing
+from tea.runtime.preflight import load_dataset_checked, one_line, run_preflight, used_models
 from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
+from tea.runtime.shard import error_episode
 from tea.runtime.signals import StopSignals
 from tea.runtime.writers import Writer
-from tea.runtime.shard import error_episode
 from tea.sim.oracle import closed_loop_agent
 from tea.sim.scene import has_synthetic_gt
 from tea.sim.simulator import SimConfig
@@ -189,7 +189,8 @@ class Runner:
             ctx.summary, scored = self.summarise(dataset, ctx.interrupted)
             ctx.wall_s = time.perf_counter() - t0
             self.callbacks.call("on_run_end", ctx)
-            print_summary(ctx.summary, scored, self.out)
+            if not in_multirun():  # a sweep's job prints one line (SweepSummary) and the table comes at the end
+                print_summary(ctx.summary, scored, self.out)
             if self.selection is not None:  # the folder holds more than this run selected: say both
                 print(selection_line(ctx.summary, *self.selection))
             log.info("%s", final_line(ctx.summary, ctx.wall_s))
