@@ -8,6 +8,7 @@ defaults:
   - tracker: none
   - optional preset: null      # preset=smoke: tiny random SAM 2, a few dozen CPU steps
   - override hydra/job_logging: finetune   # plain console lines; finetune.log in the checkpoint folder
+  - override hydra/help: finetune         # --help lists this app's groups only
 
 name: ${hydra:runtime.choices.model}-${hydra:runtime.choices.data}-${data.ground}
 checkpoints_dir: ${oc.env:TEA_CHECKPOINTS,checkpoints}

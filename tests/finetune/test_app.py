@@ -147,3 +147,14 @@ def test_app_shows_a_loss_bar_and_writes_its_log(fake_split, tmp_path):
     text = (out / "finetune.log").read_text()
     assert "[tea.finetune][INFO] - data: " in text and "loss: first" in text and "miou" in text
     assert "step 3/3 epoch" in text and "[DEBUG]" in text
+
+
+def test_help_lists_only_the_fine_tuning_groups():
+    p = subprocess.run([sys.executable, "-m", "tea.finetune", "--help"], capture_output=True, text=True, timeout=120,
+                       cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    groups = p.stdout.split("== Keys")[0]
+    for g in ("data ", "model ", "trainer ", "preset ", "tracker "):
+        assert g in groups, g
+    for run_group in ("experiment", "segmenter ", "classifier", "alarm "):
+        assert run_group not in groups, run_group
