@@ -153,8 +153,5 @@ def test_help_lists_only_the_fine_tuning_groups():
     p = subprocess.run([sys.executable, "-m", "tea.finetune", "--help"], capture_output=True, text=True, timeout=120,
                        cwd=ROOT)
     assert p.returncode == 0, p.stderr
-    groups = p.stdout.split("== Keys")[0]
-    for g in ("data ", "model ", "trainer ", "preset ", "tracker "):
-        assert g in groups, g
-    for run_group in ("experiment", "segmenter ", "classifier", "alarm "):
-        assert run_group not in groups, run_group
+    groups = [ln.split()[0] for ln in p.stdout.split("== Config groups")[1].split("== Keys")[0].splitlines() if ln.strip()]
+    assert groups == ["data", "model", "trainer", "preset", "tracker"]  # not run.py's experiment, segmenter, ...
