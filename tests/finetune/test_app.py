@@ -153,5 +153,6 @@ def test_help_lists_only_the_fine_tuning_groups():
     p = subprocess.run([sys.executable, "-m", "tea.finetune", "--help"], capture_output=True, text=True, timeout=120,
                        cwd=ROOT)
     assert p.returncode == 0, p.stderr
-    groups = [ln.split()[0] for ln in p.stdout.split("== Config groups")[1].split("== Keys")[0].splitlines() if ln.strip()]
+    block = p.stdout.split("== Config groups (group=option) ==")[1].split("== Keys")[0]
+    groups = [ln.split()[0] for ln in block.splitlines() if ln.strip()]
     assert groups == ["data", "model", "trainer", "preset", "tracker"]  # not run.py's experiment, segmenter, ...
