@@ -2,3 +2,5 @@
 # Baseline: random agent (no model is loaded).
 defaults:
   - override /agent: random
+# it loads no model and runs no segmenter: the run is named after what it really ran
+name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}${oc.select:sim.run_suffix.${mode},""}
