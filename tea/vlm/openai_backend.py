@@ -58,6 +58,7 @@ import weakref
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from tea.core.errors import require_extra
 from tea.core.secrets import is_secret_key, scrub
 from tea.core.types import DataURL, Frame, data_url_ascii, encode_array, make_data_url
 from tea.vlm.base import (
@@ -350,6 +351,7 @@ class OpenAIChatModel(BaseChatModel):
         retry_after_max_s: float = 60.0,
         max_reply_bytes: int = 32 * 2**20,
     ) -> None:
+        require_extra(f"the OpenAI-compatible backend ({model})", "openai", "urllib3", "tenacity")
         if transport not in ("sdk", "http"):
             raise ValueError(f"transport must be http or sdk, got {transport!r}")
         if base_url is not None:

@@ -51,3 +51,15 @@ def test_components_name_their_extra(without, build, module, extra):
     without(module)
     with pytest.raises(MissingExtra, match=rf'needs {module}, not installed: pip install -e "\.\[{extra}\]"'):
         target()
+
+
+@pytest.mark.parametrize("module", ["tenacity", "urllib3"])
+def test_the_openai_compatible_backend_names_its_extra(without, module):
+    import importlib
+
+    from tea.vlm.openai_backend import OpenAIChatModel
+
+    importlib.import_module(module)
+    without(module)
+    with pytest.raises(MissingExtra, match=rf'needs {module}, not installed: pip install -e "\.\[openai\]"'):
+        OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1")
