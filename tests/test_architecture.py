@@ -18,7 +18,8 @@ TEA = Path(__file__).resolve().parents[1] / "tea"
 HEAVY = {"torch", "torchvision", "transformers", "accelerate", "peft", "safetensors", "huggingface_hub", "tokenizers",
          "sam2", "wandb", "matplotlib", "cv2", "optuna", "playwright", "scipy", "submitit", "ray", "hydra",
          "hydra_plugins", "pydantic", "urllib3", "tenacity", "openai", "httpx", "PIL", "pycocotools", "tqdm", "rich",
-         "yaml", "psutil"}
+         "yaml", "psutil",
+         "omegaconf"}  # omegaconf (~0.1 s with antlr4 and yaml): kept out of tea.core's import path
 
 
 def _modules() -> dict[str, Path]:
@@ -126,9 +127,10 @@ def test_imports_inside_functions_are_heavy_optional_libraries_only():
     bad = []
     for p in TEA.rglob("*.py"):
         tree = ast.parse(p.read_text(), str(p))
+        lazy_hooks = {n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "__getattr__"}
         for fn in ast.walk(tree):
-            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                continue
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)) or fn in lazy_hooks:
+                continue  # a module's own __getattr__ (PEP 562) is the documented way to load a submodule on use
             for node in ast.walk(fn):
                 if isinstance(node, ast.Import):
                     roots = [a.name.split(".")[0] for a in node.names]
@@ -140,7 +142,11 @@ def test_imports_inside_functions_are_heavy_optional_libraries_only():
     assert bad == []
 
 
-@pytest.mark.skipif(shutil.which("lint-imports") is None, reason="import-linter is not installed")
+# the interpreter's own scripts first: in a venv that is not activated (.ci/run), lint-imports is not on PATH
+_LINT = shutil.which("lint-imports", path=str(Path(sys.executable).parent)) or shutil.which("lint-imports")
+
+
+@pytest.mark.skipif(_LINT is None, reason="import-linter is not installed")
 def test_import_linter_contract_holds():
-    proc = subprocess.run(["lint-imports"], cwd=TEA.parent, capture_output=True, text=True)
+    proc = subprocess.run([_LINT], cwd=TEA.parent, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-3000:]

@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any, Iterable
 from urllib.parse import unquote, urlsplit, urlunsplit
 
-from omegaconf import OmegaConf
 
 from tea.core.atomic import write_text_atomic
 
@@ -353,6 +352,8 @@ def override_dirname(overrides: Any, exclude_keys: Any = ()) -> str:
 
 
 def register_resolvers() -> None:
+    from omegaconf import OmegaConf  # here, not at the top: the vocabulary (tea.core) imports this module
+
     if not OmegaConf.has_resolver("tea_dirname"):
         OmegaConf.register_new_resolver("tea_dirname", override_dirname)
 

@@ -227,7 +227,6 @@ class Frame:
     # -- constructors
     @classmethod
     def from_file(cls, path: Path | str, tick: int | None = None) -> "Frame":
-
         p = path if isinstance(path, Path) else Path(path)
         try:
             with open(p, "rb", buffering=0) as f:  # unbuffered: one read, no BufferedReader (half Path.read_bytes' CPU)
@@ -236,7 +235,6 @@ class Frame:
             raise EpisodeError(p, f"unreadable frame: {e.strerror or e}") from None
         fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
         if fmt == "jpeg":  # checked on read, not on decode: an agent that never needs pixels still meets a torn file
-
             problem = jpeg_problem(data)
             if problem:
                 raise EpisodeError(p, problem)
@@ -429,7 +427,6 @@ def encode_array(img: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
 
 
 def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
-
     return decode_frame_bytes(data, path)
 
 

@@ -258,7 +258,6 @@ def subtask_count(episode: Episode, ep_dir: Path | str) -> int | None:
         if n:
             return n
     if episode.path is not None and (episode.path / "gt" / "gt.json").exists():
-
         return load_gt_episode(episode.path).get("subtask_count")
     return None
 
@@ -452,7 +451,6 @@ def _summary_over(
     if have_t:
         summary["traversability"] = tm.report(tcounts)
     if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
-
         summary.update(closed_loop_summary(run_dir, [eid for eid, _ in items], _sim_config(run_dir)))
     return summary, scored
 

@@ -97,7 +97,6 @@ def dataset_root(run_dir: Path | str) -> Path | None:
     except Exception:
         return None
     if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
-
         kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
               if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
         params = SynthParams(episodes_per_scene=int(root["episodes_per_scene"]), seed=int(root["seed"]), **kw)

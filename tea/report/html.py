@@ -45,7 +45,6 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
 
     episode = None
     if data_root is not None and (data_root / ep_dir.name / "label.json").is_file():
-
         try:
             episode = load_episode(data_root / ep_dir.name)
         except Exception:
@@ -146,7 +145,6 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
             f"window.teaEpisodeLoaded({_js_json(d.name)}, {_js_json(steps)});\n", encoding="utf-8")
     figs: list[str] = []
     if figures and info["summary"]:
-
         try:
             figs = [str(p.relative_to(report)) for p in make_figures([run_dir], report / "figures") if p.suffix == ".png"]
         except Exception as e:  # figures are a nicety: the browser still works without them

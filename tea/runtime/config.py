@@ -351,13 +351,11 @@ def target_model(target: str) -> type[BaseModel] | None:
     where = f"{getattr(obj, '__module__', mod)}.{name}"
     entries, var_kw = signature_entries(obj)
     if where == "tea.data.synth.generate.ensure_synthetic":  # **kw: the generator's own parameters
-
         entries += dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))
         entries += [("workers", int), ("progress", bool)]  # taken out of **kw by ensure_synthetic itself
     elif var_kw:
         return None  # takes anything: its constructor checks
     if where.startswith("tea.vlm."):  # taken out by tea.vlm.registry before instantiation
-
         entries += [(n, t | None) for n, t in signature_entries(build_models)[0] if n in ("cache_dir", "cache")]
         entries += [("batching", bool | None)]
     return _model(name, _fields(where, entries))

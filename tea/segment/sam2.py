@@ -333,7 +333,6 @@ class Sam2Segmenter(SegmenterBase):
         if self._encoder is None:
             with self._lock:
                 if self._encoder is None:
-
                     self._encoder = BatchScheduler(self._encode_batch, batch_size=self.encoder_batch_size,
                                                    max_wait_ms=self.encoder_max_wait_ms,
                                                    key=lambda pv: tuple(pv.shape), expected=EPISODES,

@@ -120,7 +120,6 @@ class Simulator:
     def renderer(self):
         """The generator's renderer for this world, built on first use (its textures take a moment)."""
         if self._renderer is None:
-
             self._renderer = Renderer(self.scene.camera, self.scene.world, texture_seed=self.scene.texture_seed)
         return self._renderer
 
@@ -240,7 +239,6 @@ class SimulatorFrames:
             raise RuntimeError(f"closed loop: frame for tick {tick} asked at simulator tick {self.sim.tick}")
         img, self._ids = self.sim.observe()
         if img is not self._img or self._frame is None:  # the same pose gives the same array: keep its Frame (digest)
-
             self._frame = Frame.from_array(img, tick=tick)
         self._img, self._tick = img, tick
         return self._frame
@@ -256,7 +254,6 @@ class SimulatorFrames:
         if tick != self._tick or self._ids is None:
             raise KeyError(f"closed loop keeps only the current frame (tick {self._tick}), asked {tick}")
         if robot not in self._luts:
-
             inst = {i: {"class": c, "height": 0.0} for c, i in STUFF_IDS.items()}
             inst.update({i: v.to_dict() for i, v in self.sim.scene.world.instances.items()})
             self._luts[robot] = traversability_lut(robot, inst)

@@ -7,7 +7,6 @@ Public API: ``ensure_synthetic``, ``generate_split``, ``main``; GT readers ``loa
 
 from __future__ import annotations
 
-from . import generate
 from .gt import ROBOTS, TRAVERSABILITY_RULES, load_gt_episode, load_gt_instances, load_gt_traversability
 from .vocab import LANDMARK_COLOURS, LANDMARK_NOUNS, landmark_phrase
 
@@ -27,8 +26,9 @@ __all__ = [
 ]
 
 
-def __getattr__(name):  # the generator pulls in cv2 lazily
+def __getattr__(name):  # the generator (world, renderer, trajectories) is loaded on first use
     if name in ("ensure_synthetic", "generate_split", "main", "SynthParams", "GENERATOR_VERSION", "generate_episode"):
+        from . import generate
 
         return getattr(generate, name)
     raise AttributeError(name)
