@@ -1,6 +1,6 @@
 """The wheel ships the configs (conf/ as the package tea.conf) and every user tool as an entry point: build it,
-install it into a fresh venv and run `tea-run --cfg job`, `tea-run --help` and a short `tea-finetune` from a folder
-outside the repository."""
+install it into a fresh venv and run `tea-run --cfg job`, `tea-run --help`, the `tea-report` commands (tables,
+figures, html, case study) and a short `tea-finetune` from a folder outside the repository."""
 
 import os
 import shutil
@@ -20,7 +20,7 @@ def outer_site_dirs() -> list[str]:
 
 
 @pytest.mark.slow
-def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path):
+def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path, tea_run_dir):
     src = tmp_path / "src"
     src.mkdir()
     for name in ("pyproject.toml", "setup.py", "README.md"):
@@ -48,7 +48,7 @@ def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path):
         assert name in names, name
     entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
     scripts = zipfile.ZipFile(wheel).read(entry_points).decode()
-    for tool in ("tea-run", "tea-eval", "tea-merge", "tea-finetune"):
+    for tool in ("tea-run", "tea-eval", "tea-merge", "tea-report", "tea-finetune"):
         assert f"{tool} = " in scripts, tool
 
     # a venv of its own for the wheel (--without-pip and the outer pip's --python: the venv needs no pip of its
@@ -70,6 +70,19 @@ def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path):
     assert out.startswith("name: ") and "tau_a: 0.02" in out and "objective: SR" in out
     helptext = sh(venv_bin / "tea-run", "--help", cwd=elsewhere).stdout
     assert "Common commands" in helptext and "finetune/" not in helptext
+
+    # the report commands from the wheel, on a copy of a finished run folder (html writes into the folder)
+    run = tmp_path / "run"
+    shutil.copytree(tea_run_dir, run)
+    tables = sh(venv_bin / "tea-report", "tables", run, "--out", tmp_path / "tables", cwd=elsewhere).stdout
+    assert "TEA-AgriVLN" in tables and any((tmp_path / "tables").iterdir())
+    sh(venv_bin / "tea-report", "figures", run, "--out", tmp_path / "figures", cwd=elsewhere)
+    assert {"by_scene.png", "alarm_rates.png"} <= {f.name for f in (tmp_path / "figures").iterdir()}
+    sh(venv_bin / "tea-report", "html", run, "--no-frames", cwd=elsewhere)
+    assert (run / "report" / "index.html").stat().st_size > 1000
+    sh(venv_bin / "tea-report", "case-study", run, "--all-steps", "--cases", "2", "--out", tmp_path / "cs.png",
+       cwd=elsewhere)
+    assert (tmp_path / "cs.png").stat().st_size > 10_000
 
     # tea-finetune from the wheel: composition, then a three-step smoke fine-tune on a hand-written split
     ft = sh(venv_bin / "tea-finetune", "preset=smoke", "name=x", "--cfg", "job", cwd=elsewhere).stdout
