@@ -72,6 +72,7 @@ def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
     for k in ("SR", "NE", "ISR", "count", "model_calls", "agent_steps", "infra_errors", "plan_failed", "missing"):
         if summary.get(k) is not None:
             flat[k] = summary[k]
+    flat.update(_uncertainty(summary))
     for t, n in (summary.get("types") or {}).items():
         flat[f"types/{t}"] = n
     for by, groups in (summary.get("breakdown") or {}).items():
@@ -80,6 +81,7 @@ def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
                 if agg.get(m) is not None:
                     flat[f"{by}/{g}/{m}"] = agg[m]
             flat[f"{by}/{g}/n"] = agg.get("count", 0)
+            flat.update({f"{by}/{g}/{k}": v for k, v in _uncertainty(agg).items()})
     trav = summary.get("traversability") or {}
     for part in ("overall", "zone"):
         for k, v in (trav.get(part) or {}).items():
@@ -91,6 +93,18 @@ def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
     if trav.get("steps") is not None:
         flat["tea/steps"] = trav["steps"]
     return flat
+
+
+def _uncertainty(agg: dict[str, Any]) -> dict[str, Any]:
+    """SR's Wilson 95 % bounds, NE's standard error, the no-stop rate and NE / ISR over the stopped episodes."""
+    out: dict[str, Any] = {}
+    ci = agg.get("SR_ci")
+    if isinstance(ci, list) and len(ci) == 2:
+        out["SR_ci_lo"], out["SR_ci_hi"] = ci
+    for k in ("NE_se", "no_stop_rate", "NE_stopped", "ISR_stopped"):
+        if agg.get(k) is not None:
+            out[k] = agg[k]
+    return out
 
 
 def run_context(config: dict[str, Any]) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from tea.core.types import (
     time_to_tick,
     to_ms,
 )
+from tea.eval import stats
 
 STOP = Action.STOP.value
 FORWARD = Action.FORWARD.value
@@ -437,7 +438,8 @@ class OnlineVerdict:
 
 def aggregate(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     """Benchmark numbers: SR and NE are plain means over all episodes (no_stop NE = 0 included),
-    ISR = sum(done) / sum(total). Empty input gives None metrics."""
+    ISR = sum(done) / sum(total), with their uncertainty (``tea.eval.stats.describe``). Empty input gives None
+    metrics."""
     n = len(results)
     done = sum(r.ISR[0] for r in results)
     total = sum(r.ISR[1] for r in results)
@@ -452,6 +454,9 @@ def aggregate(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         "ISR_done": done,
         "ISR_total": total,
         "types": types,
+        # SR's Wilson interval, NE's standard error, NE / ISR over the episodes that stopped, the no-stop rate
+        **stats.describe([r.SR for r in results], [r.NE for r in results], [r.ISR for r in results],
+                         [r.type for r in results]),
     }
 
 
@@ -496,8 +501,25 @@ _GROUP_TITLES = {
 }
 
 
-def _num(x: float | None) -> str:
-    return "-" if x is None else f"{x:.2f}"
+def fmt_rate(x: float | None) -> str:
+    """SR / ISR for display: 3 significant digits (0.833, 1.00, 0.0500)."""
+    return "-" if x is None else f"{x:#.3g}"
+
+
+def fmt_m(x: float | None, unit: bool = True) -> str:
+    """NE for display: 2 decimals and the unit."""
+    return "-" if x is None else f"{x:.2f}" + (" m" if unit else "")
+
+
+def fmt_ci(ci: Sequence[float] | None) -> str:
+    return "-" if not ci else f"[{fmt_rate(ci[0])}, {fmt_rate(ci[1])}]"
+
+
+def fmt_pm(x: float | None, se: float | None, unit: bool = True) -> str:
+    """NE +- its standard error: ``1.23 +- 0.10 m``."""
+    if x is None:
+        return "-"
+    return f"{x:.2f}" + (f" ± {se:.2f}" if se is not None else "") + (" m" if unit else "")
 
 
 def _markdown(header: list[str], rows: list[list[str]]) -> str:
@@ -507,31 +529,32 @@ def _markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join([line(header), sep] + [line(r) for r in rows])
 
 
+TABLE_HEADER = ["SR", "SR 95% CI (Wilson)", "NE ± SE", "ISR", "NE if stopped", "ISR if stopped", "no-stop", "n"]
+
+
+def _row_cells(agg: Mapping[str, Any]) -> list[str]:
+    if not agg.get("count"):
+        return ["-"] * (len(TABLE_HEADER) - 1) + [str(agg.get("count", 0))]
+    ns = agg.get("no_stop_rate")
+    return [fmt_rate(agg["SR"]), fmt_ci(agg.get("SR_ci")), fmt_pm(agg["NE"], agg.get("NE_se")), fmt_rate(agg["ISR"]),
+            fmt_m(agg.get("NE_stopped")), fmt_rate(agg.get("ISR_stopped")), "-" if ns is None else f"{ns:.0%}",
+            str(agg["count"])]
+
+
 def format_table(
     data: Sequence[EpisodeResult] | Mapping[str, Sequence[EpisodeResult]],
     by: str = "subtasks",
     method: str = "run",
 ) -> str:
-    """A markdown table in the paper's layout. ``data``: one run's results, or method name -> results.
+    """A markdown table of the paper's breakdowns. ``data``: one run's results, or method name -> results.
 
-    subtasks (paper table 1): one row per method, cells "SR / NE" for low, high, all.
-    scene / ground (paper tables 4, 5): one row per group and method: SR, NE and the episode count n.
+    One row per group and method: SR (success rate, 0-1) with its Wilson 95 % interval, NE (metres) +- its standard
+    error, ISR, NE and ISR over the episodes that stopped, the no-stop rate, n. ``by``: subtasks (paper tables 1
+    and 3: low = 2 subtasks, high = >= 3), scene (table 5) or ground (table 4).
     """
     runs = {method: list(data)} if not isinstance(data, Mapping) else {m: list(r) for m, r in data.items()}
     tables = {m: breakdown(r, by) for m, r in runs.items()}
-    if by == "subtasks":
-        cols = ["low", "high"] + sorted({k for t in tables.values() for k in t if k not in ("low", "high", "all")})
-        cols.append("all")
-        header = ["method"] + [_GROUP_TITLES.get(c, c) for c in cols]
-        rows = []
-        for m, t in tables.items():
-            cells = [m]
-            for c in cols:
-                agg = t.get(c)
-                cells.append("-" if not agg or not agg["count"] else f"{_num(agg['SR'])} / {_num(agg['NE'])}")
-            rows.append(cells)
-        return _markdown(header, rows)
-    title = "Scene" if by == "scene" else "Ground"
+    title = {"subtasks": "Subtasks", "scene": "Scene", "ground": "Ground"}[by]
     groups: list[str] = []
     for t in tables.values():
         groups += [g for g in t if g not in groups]
@@ -541,8 +564,8 @@ def format_table(
         for i, (m, t) in enumerate(tables.items()):
             agg = t.get(g) or aggregate([])
             name = _GROUP_TITLES.get(g, g.capitalize()) if i == 0 else ""
-            rows.append([name, m, _num(agg["SR"]), _num(agg["NE"]), str(agg["count"])])
-    return _markdown([title, "Method", "SR", "NE", "n"], rows)
+            rows.append([name, m, *_row_cells(agg)])
+    return _markdown([title, "Method", *TABLE_HEADER], rows)
 
 
 def format_summary(summary: Mapping[str, Any]) -> str:
@@ -552,9 +575,14 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         f"protocol {summary.get('protocol', {}).get('name', '?')}: {summary.get('count', 0)} episodes scored"
         f" (valid_stop {types.get('valid_stop', 0)}, deviation {types.get('deviation', 0)},"
         f" no_stop {types.get('no_stop', 0)})",
-        f"SR {_num(summary.get('SR'))}  NE {_num(summary.get('NE'))}  ISR {_num(summary.get('ISR'))}"
+        f"SR {fmt_rate(summary.get('SR'))} (95% CI {fmt_ci(summary.get('SR_ci'))}, Wilson)  "
+        f"NE {fmt_pm(summary.get('NE'), summary.get('NE_se'))} (± SE)  ISR {fmt_rate(summary.get('ISR'))}"
         + ("  (means over the scored episodes only)" if summary.get("missing") or summary.get("errors") else ""),
     ]
+    if summary.get("count") and summary.get("no_stop_rate") is not None:
+        lines.append(f"over the {summary.get('stopped', 0)} episodes that stopped: NE {fmt_m(summary.get('NE_stopped'))}"
+                     f"  ISR {fmt_rate(summary.get('ISR_stopped'))}; no-stop rate {summary['no_stop_rate']:.0%} "
+                     "(the scorer gives a no-stop episode NE = 0)")
     for key, label in (("missing_ids", "missing predict.json"), ("unknown_ids", "not in the dataset, skipped")):
         ids = summary.get(key) or []
         if ids:

@@ -273,6 +273,17 @@ def finished_episode_ids(run_dir: Path | str) -> list[str]:
     return sorted(ids, key=_natural_key)
 
 
+def episode_outcomes(run_dir: Path | str) -> dict[str, tuple[int, float]]:
+    """{episode id: (SR, NE)} of every finished episode folder (its evaluate.json): what paired comparisons
+    (``tea.eval.stats.pair``) match by id."""
+    run_dir = Path(run_dir)
+    out: dict[str, tuple[int, float]] = {}
+    for eid in finished_episode_ids(run_dir):
+        ev = read_evaluate(run_dir / eid / EVALUATE_FILE)
+        out[str(ev["episode_id"])] = (int(ev["SR"]), float(ev["NE"]))
+    return out
+
+
 def _natural_key(eid: str) -> list[Any]:
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", eid)]
 
@@ -544,6 +555,7 @@ __all__ = [
     "read_log",
     "read_predict",
     "read_stl",
+    "episode_outcomes",
     "finished_episode_ids",
     "is_subset",
     "rescore_run",

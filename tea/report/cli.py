@@ -1,6 +1,9 @@
 """``tea-report``: the report tools of a run (or sweep) folder as one command.
 
     tea-report tables RUN_OR_SWEEP_DIR... [--paper] [--format md|latex|csv] [--table NAME] [--out DIR]
+    tea-report tables A B C --baseline A     (adds the paired comparison table)
+    tea-report compare BASELINE RUN... [--paper] [--format md|latex|csv]
+    tea-report power --sr 0.47 --delta 0.03 [--discordant 0.15] [--n 1560]
     tea-report html RUN_DIR [--data ROOT] [--no-frames] [--no-figures] [--screenshot PNG]
     tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]
     tea-report case-study RUN_DIR [--out PNG] [--cases N] [--all-steps]
@@ -18,6 +21,8 @@ from typing import Callable, Sequence
 # subcommand -> (module, one-line help); modules are imported only for the subcommand run
 COMMANDS: dict[str, tuple[str, str]] = {
     "tables": ("tea.report.tables", "the paper's tables (1-5) from run / sweep folders, md | latex | csv"),
+    "compare": ("tea.report.compare", "runs against a baseline on the same episodes: paired intervals, McNemar, Holm"),
+    "power": ("tea.report.power", "episodes needed to detect an SR difference (paired and unpaired)"),
     "html": ("tea.report.html", "the static episode browser -> RUN_DIR/report/index.html"),
     "figures": ("tea.report.figures", "SR / NE by scene and ground, alarm rates, sweep curves (PNG + PDF)"),
     "case-study": ("tea.report.case_study", "the paper-style case-study figure -> RUN_DIR/case_study.png"),

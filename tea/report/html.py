@@ -20,11 +20,13 @@ from typing import Any, Sequence
 from urllib.parse import quote
 
 from tea.data.a2a import load_episode
-from tea.eval.protocol import judge, label_action_at
+from tea.eval.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, judge, label_action_at
 from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
 from tea.report.episodes import episode_dirs, episode_row, iter_evidence, read_steps, run_info
 from tea.report.figures import make_figures
 from tea.report.tables import _cell as cell
+from tea.report.tables import _kind as column_kind
+from tea.report.tables import _shown_header as shown_header
 from tea.report.tables import build, load_runs
 
 REPORT_DIR = "report"
@@ -109,10 +111,11 @@ def _url(rel: Path | str) -> str:
 def _tables_html(run_dir: Path) -> str:
     parts = []
     for t in build(load_runs([run_dir]), paper=True):
-        head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
-        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>"
+        head = "".join(f"<th>{html.escape(shown_header(h))}</th>" for h in t.header)
+        kinds = [column_kind(h) for h in t.header]
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(cell(c, k))}</td>" for c, k in zip(r, kinds)) + "</tr>"
                        for r in t.display_rows())
-        notes = "".join(f'<div class="muted">{html.escape(n)}</div>' for n in t.notes)
+        notes = "".join(f'<div class="muted">{html.escape(n)}</div>' for n in t.notes + ([t.caption] if t.caption else []))
         parts.append(f'<details class="tbl"><summary>{html.escape(t.title)}</summary>'
                      f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{notes}</details>")
     return "\n".join(parts)
@@ -120,6 +123,16 @@ def _tables_html(run_dir: Path) -> str:
 
 def _cell(c: Any) -> str:
     return cell(c)
+
+
+def _kpis(s: dict[str, Any]) -> list[list[str]]:
+    """The header's figures as display text, each with its uncertainty (tea.eval.stats)."""
+    ci, ns = s.get("SR_ci"), s.get("no_stop_rate")
+    sr = fmt_rate(s.get("SR")) + (f" (95% CI {fmt_ci(ci)}, Wilson)" if ci else "")
+    out = [["SR", sr], ["NE", fmt_pm(s.get("NE"), s.get("NE_se"))], ["ISR", fmt_rate(s.get("ISR"))]]
+    if ns is not None:
+        out += [["no-stop", f"{ns:.0%}"], ["if stopped", f"NE {fmt_m(s.get('NE_stopped'))}, ISR {fmt_rate(s.get('ISR_stopped'))}"]]
+    return out
 
 
 def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True, data_root: Path | None = None) -> Path:
@@ -158,6 +171,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     meta = {
         "name": s.get("name") or run_dir.name, "agent": s.get("agent"), "models": s.get("models"),
         "stand_in": s.get("stand_in"), "SR": s.get("SR"), "NE": s.get("NE"), "ISR": s.get("ISR"),
+        "kpis": _kpis(s),
         "count": s.get("count"), "types": s.get("types"), "model_calls": s.get("model_calls"),
         "protocol": (s.get("protocol") or {}).get("name"), "data_root": str(root) if root else None,
         "traversability": s.get("traversability"),
@@ -319,9 +333,10 @@ let sortKey = null, sortDir = 1, current = null, STEPS = [];
 function header() {
   $("#title").textContent = META.name + (META.agent ? "  [" + META.agent + "]" : "");
   const k = $("#kpis");
-  for (const [n, v] of [["SR", META.SR], ["NE", META.NE], ["ISR", META.ISR], ["episodes", META.count],
-                        ["model calls", META.model_calls], ["protocol", META.protocol]]) {
-    k.appendChild(el("span", {class: "kpi"}, n + " " + fmt(v)));
+  const kpis = META.kpis || [["SR", fmt(META.SR)], ["NE", fmt(META.NE)], ["ISR", fmt(META.ISR)]];
+  for (const [n, v] of [...kpis, ["episodes", fmt(META.count)], ["model calls", fmt(META.model_calls)],
+                        ["protocol", fmt(META.protocol)]]) {
+    k.appendChild(el("span", {class: "kpi"}, n + " " + v));
   }
   if (META.stand_in) k.appendChild(el("span", {class: "standin"}, "heuristic stand-in: not a paper result"));
   document.title = "tea report: " + META.name;

@@ -32,9 +32,17 @@ KEY_LABELS = {
     "vlm": "VLM",
     "llm": "LLM",
 }
-# overrides that choose where / how much / how a run goes, not what method it is: never part of a label
+# overrides that choose where / how much / how a run goes, not what method it is: never part of a label (every
+# result-neutral key of tea.runtime.run_folder's config hash is one; tests/report/test_labels.py checks it)
+_TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
+              "batch_concurrency", "device_map", "transport", "retry_after_max_s", "max_reply_bytes", "max_concurrency")
 PLUMBING = ("dataset.limit", "shard", "out_dir", "name", "progress", "tracker", "cache", "evidence", "workers",
-            "hydra", "vlm.base_url", "llm.base_url", "sweep", "sweep_name", "dataset.root", "mode", "seed")
+            "hydra", "sweep", "sweep_name", "dataset.root", "mode", "seed", "resume", "metrics", "preflight",
+            "objective", "callbacks", "stop_grace_s", "dataset.ids", "dataset.scenes", "dataset.max_frame_pixels",
+            "sim.figure", "segmenter.device", "segmenter.points_per_batch", "tea.speculative", "tea.pool_workers",
+            "writer_threads", *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT))
+# plumbing still shown when it is what a sweep varies (a sweep over seeds is about seeds)
+SWEPT_PLUMBING = ("seed",)
 
 
 def experiment_label(experiment: str | None) -> str:
@@ -43,7 +51,7 @@ def experiment_label(experiment: str | None) -> str:
     return EXPERIMENT_LABELS.get(experiment, experiment)
 
 
-def _value(v: Any) -> str:
+def value_label(v: Any) -> str:
     """Floats to 3 significant digits (Optuna samples carry 17), everything else as written."""
     s = str(v)
     try:
@@ -63,7 +71,7 @@ def _plumbing(key: str) -> bool:
 def override_label(key: str, value: Any) -> str:
     key = key.lstrip("+~")
     name = KEY_LABELS.get(key, key.rsplit(".", 1)[-1])
-    return f"{name} = {_value(value)}"
+    return f"{name} = {value_label(value)}"
 
 
 def label_for(experiment: str | None, overrides: Mapping[str, Any] | None = None,
@@ -72,9 +80,9 @@ def label_for(experiment: str | None, overrides: Mapping[str, Any] | None = None
     that differ between the runs shown together (None: a run on its own, labelled by its method overrides).
     The experiment's name leads unless the runs share it and something else tells them apart."""
     overrides = {k.lstrip("+~"): v for k, v in (overrides or {}).items()}
-    # a swept key is shown whatever it is (a sweep over seeds is about seeds); alone, only method overrides
+    # only result-changing keys (and a swept seed): "progress = False" tells no reader anything
     keys = [k for k in (overrides if vary is None else vary) if k in overrides and k != "experiment"
-            and (vary is not None or not _plumbing(k))]
+            and (not _plumbing(k) or (vary is not None and k.lstrip("+~") in SWEPT_PLUMBING))]
     parts = [override_label(k, overrides[k]) for k in keys]
     if vary is None or "experiment" in vary or not parts:
         exp = overrides.get("experiment", experiment)

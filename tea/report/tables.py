@@ -25,8 +25,12 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from tea.core.types import GROUND_CATEGORIES, SCENES
+from tea.eval import stats
+from tea.eval.results import episode_outcomes
+from tea.eval.protocol import fmt_rate
 from tea.experiments.sweep import job_dirs, job_record, swept_keys
-from tea.report.labels import PLUMBING, label_for, override_label, run_meta
+from tea.report.labels import PLUMBING, SWEPT_PLUMBING, _plumbing, label_for, override_label, run_meta
+from tea.report.labels import value_label as _value
 from tea.report.paper import (
     ABLATION_STAGES,
     EXPERIMENT_ROW,
@@ -51,6 +55,38 @@ class RunFolderError(ValueError):
     pass
 
 
+class Est(float):
+    """A table number with its uncertainty: ``lo`` / ``hi`` (an interval: SR's Wilson 95 %, a difference's paired
+    bootstrap 95 %) or ``se`` (NE's standard error). Compares and computes as the plain float it is."""
+
+    lo: float | None
+    hi: float | None
+    se: float | None
+
+    def __new__(cls, value: float, lo: float | None = None, hi: float | None = None, se: float | None = None):
+        obj = super().__new__(cls, value)
+        obj.lo, obj.hi, obj.se = lo, hi, se
+        return obj
+
+    @property
+    def half(self) -> float | None:
+        """The +- of the printed cell: half the interval, else the standard error."""
+        if self.lo is not None and self.hi is not None:
+            return (self.hi - self.lo) / 2
+        return self.se
+
+
+def _est(agg: dict[str, Any], m: str) -> Any:
+    v = agg.get(m)
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return v
+    if m == "SR" and isinstance(agg.get("SR_ci"), list) and len(agg["SR_ci"]) == 2:
+        return Est(v, *agg["SR_ci"])
+    if m == "NE" and isinstance(agg.get("NE_se"), (int, float)):
+        return Est(v, se=agg["NE_se"])
+    return v
+
+
 @dataclass
 class Run:
     dir: Path
@@ -60,6 +96,7 @@ class Run:
     stand_in: bool = False
     sweep: str | None = None
     overrides: dict[str, str] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)  # its run.json
 
     @property
     def title(self) -> str:
@@ -72,9 +109,15 @@ class Run:
         return int(c) if isinstance(c, (int, float)) else None
 
     def metric(self, by: str, group: str, m: str) -> Any:
+        """SR (an ``Est`` with its Wilson interval when the summary has it), NE (with its standard error), ISR."""
         if by == "total":
-            return self.summary.get(m)
-        return ((self.summary.get("breakdown") or {}).get(by) or {}).get(group, {}).get(m)
+            return _est(self.summary, m)
+        return _est(((self.summary.get("breakdown") or {}).get(by) or {}).get(group, {}), m)
+
+    @property
+    def config_hash(self) -> str | None:
+        """The run's config hash (run.json): the manifest a table row traces back to."""
+        return self.meta.get("config_hash")
 
     def count(self, by: str, group: str) -> int:
         return int(((self.summary.get("breakdown") or {}).get(by) or {}).get(group, {}).get("count") or 0)
@@ -89,6 +132,8 @@ class Table:
     notes: list[str] = field(default_factory=list)
     # rows whose episode count differs from the most the table's comparable rows count (marked, with a note)
     marks: set[int] = field(default_factory=set)
+    refs: dict[int, Run] = field(default_factory=dict)  # row index -> the run it shows (CSV: its folder, config hash)
+    caption: str = ""  # what the +- of the cells means (LaTeX caption, under md tables)
 
     def display_rows(self, marker: str = "*") -> list[list[Any]]:
         """The rows with ``marker`` appended to the n cell of every marked row."""
@@ -127,7 +172,8 @@ def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None
     name = str(summary.get("name") or run.get("name") or d.name)
     exp = meta["experiment"] or name.split("-")[0]
     ov = dict(overrides if overrides is not None else meta["overrides"])
-    return Run(d, label_for(exp, ov, vary), exp, summary, bool(summary.get("stand_in", run.get("stand_in"))), sweep, ov)
+    return Run(d, label_for(exp, ov, vary), exp, summary, bool(summary.get("stand_in", run.get("stand_in"))), sweep, ov,
+               run)
 
 
 def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
@@ -135,8 +181,12 @@ def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
     RunFolderError, or is passed to ``on_error(message)`` and skipped."""
 
     runs: list[Run] = []
+    seen: set[Path] = set()
     for p in paths:
         p = Path(p)
+        if p.resolve() in seen:  # the same folder twice (a glob and a name): one row
+            continue
+        seen.add(p.resolve())
         try:
             if (p / "summary.json").is_file():
                 runs.append(load_run(p))
@@ -145,6 +195,9 @@ def load_runs(paths: Iterable[Path | str], on_error=None) -> list[Run]:
                 recs = [job_record(jd) for jd in jobs]
                 vary = swept_keys(recs) if len(recs) > 1 else None
                 for jd, rec in zip(jobs, recs):
+                    if jd.resolve() in seen:
+                        continue
+                    seen.add(jd.resolve())
                     runs.append(load_run(jd, sweep=p.name, overrides=rec["overrides"], vary=vary))
             elif not p.exists():
                 raise RunFolderError(f"{p}: no such folder")
@@ -192,17 +245,21 @@ def paper_order(runs: Sequence[Run]) -> list[Run]:
 
 
 def _swept(runs: Sequence[Run]) -> list[str]:
+    """The swept keys that change results (a grid that also varied ``progress`` gets no column for it)."""
     recs = [{"overrides": r.overrides} for r in runs if r.sweep]
-    return swept_keys(recs) if recs else []
+    keys = swept_keys(recs) if recs else []
+    return [k for k in keys if not _plumbing(k) or k.lstrip("+~") in SWEPT_PLUMBING]
 
 
 def comparison(runs: Sequence[Run], paper: bool = False) -> Table:
     keys = [k for k in _swept(runs) if k != "experiment"]  # the method column names the experiment
     header = ["method", *keys] + [f"{g} {m}" for g in ("low", "high", "all") for m in ("SR", "NE", "ISR")] + ["n"]
-    rows = []
+    rows: list[list[Any]] = []
+    refs: dict[int, Run] = {}
     ordered = paper_order(runs)
     for i, r in enumerate(ordered):
-        cells = [r.title, *[r.overrides.get(k, "-") for k in keys]]
+        refs[len(rows)] = r
+        cells = [r.title, *[_value(r.overrides.get(k, "-")) for k in keys]]
         for g in ("low", "high"):
             cells += [r.metric("subtasks", g, m) if r.count("subtasks", g) else None for m in ("SR", "NE", "ISR")]
         cells += [r.metric("total", "all", m) for m in ("SR", "NE", "ISR")]
@@ -214,32 +271,37 @@ def comparison(runs: Sequence[Run], paper: bool = False) -> Table:
             rows.append([f"paper: {row}", *["" for _ in keys]]
                         + [x for g in ("low", "high", "all") for x in (*p[g], None)] + [None])
     return _mark_counts(Table("comparison", "Comparison (paper table 1): low = 2 subtasks, high = >= 3, all", header,
-                              rows, ["ISR is not reported in the paper."] if paper else []))
+                              rows, ["ISR is not reported in the paper."] if paper else [], refs=refs, caption=CAPTION))
 
 
 def ablation(runs: Sequence[Run], paper: bool = False) -> Table:
     header = ["method", "Segm.", "Clas.", "Alrm.", "SR", "NE", "ISR", "n"]
-    rows = []
+    rows: list[list[Any]] = []
+    refs: dict[int, Run] = {}
     mark = {True: "yes", False: "no"}
     for exp in ABLATION_STAGES:
         for r in [r for r in runs if r.experiment == exp]:
+            refs[len(rows)] = r
             rows.append([r.title, *[mark[x] for x in ABLATION_STAGES[exp]],
                          r.metric("total", "all", "SR"), r.metric("total", "all", "NE"), r.metric("total", "all", "ISR"), r.n])
         if paper and exp in PAPER_ABLATIONS and any(r.experiment == exp for r in runs):
             rows.append([f"paper: {ABLATION_NAMES[exp]}", *[mark[x] for x in ABLATION_STAGES[exp]], *PAPER_ABLATIONS[exp], None,
                          None])
-    return _mark_counts(Table("ablation", "Ablation of the three TEA stages (paper table 2)", header, rows))
+    return _mark_counts(Table("ablation", "Ablation of the three TEA stages (paper table 2)", header, rows, refs=refs,
+                              caption=CAPTION))
 
 
 def _grouped(runs: Sequence[Run], by: str, groups: Sequence[str], paper_numbers: dict, paper: bool,
              title: str, name: str, first: str, delta: bool = False) -> Table:
     ordered = sorted(runs, key=lambda r: (0 if r.experiment == "tea_agrivln" else 1 if r.experiment == "agrivln" else 2))
     header = [first, "method", "SR", "NE", "ISR", "n"]
-    rows = []
+    rows: list[list[Any]] = []
+    refs: dict[int, Run] = {}
     for g in groups:
         gt = GROUP_TITLES.get(g, g)
         for i, r in enumerate(ordered):
             n = r.count(by, g)
+            refs[len(rows)] = r
             rows.append([gt, r.title, *(r.metric(by, g, m) if n else None for m in ("SR", "NE", "ISR")), n])
             last_of_kind = i + 1 == len(ordered) or ordered[i + 1].experiment != r.experiment
             if paper and last_of_kind and r.experiment in (paper_numbers.get(g) or {}):
@@ -251,7 +313,7 @@ def _grouped(runs: Sequence[Run], by: str, groups: Sequence[str], paper_numbers:
             o, b = ours[0], base[0]
             rows.append([gt, "delta (w/o TEA - Ours)",
                          *(_sub(b.metric(by, g, m), o.metric(by, g, m)) for m in ("SR", "NE", "ISR")), None])
-    return _mark_counts(Table(name, title, header, rows), by_first=True)
+    return _mark_counts(Table(name, title, header, rows, refs=refs, caption=CAPTION), by_first=True)
 
 
 def _mark_counts(t: Table, by_first: bool = False) -> Table:
@@ -291,34 +353,129 @@ def scene(runs: Sequence[Run], paper: bool = False) -> Table:
     return _grouped(runs, "scene", SCENES, PAPER_SCENE, paper, "Scene classes (paper table 5)", "scene", "scene")
 
 
+PAIRED_HEADER = ["method", "n", "dropped", "SR base", "SR", "dSR", "b", "c", "McNemar p", "Holm p", "NE base", "NE",
+                 "dNE", "MDD SR"]
+
+
+class NothingToPair(RunFolderError):
+    """A run and the baseline share no episode."""
+
+
+def paired(runs: Sequence[Run], baseline: Run, paper: bool = False, n_boot: int = stats.N_BOOT,
+           seed: int = stats.SEED) -> Table:
+    """Each run against ``baseline`` on their common episodes (paired by episode id): SR and NE differences
+    (run - baseline) with paired-bootstrap 95 % intervals, the discordant counts b (the run solves, the baseline
+    does not) and c, the exact McNemar p, Holm-adjusted across the rows, and the minimum detectable SR difference
+    (80 % power). ``paper``: a "sig." column, yes only when the Holm-adjusted p < 0.05. Raises NothingToPair."""
+    others = [r for r in runs if r.dir.resolve() != baseline.dir.resolve()]
+    base = episode_outcomes(baseline.dir)
+    outs = [episode_outcomes(r.dir) for r in others]
+    for r, o in zip(others, outs):
+        if not set(o) & set(base):
+            raise NothingToPair(f"{r.dir} and the baseline {baseline.dir} share no episode: nothing to pair")
+    rows_stats = stats.compare(base, outs, n_boot=n_boot, seed=seed)
+    header = PAIRED_HEADER + (["sig."] if paper else [])
+    rows: list[list[Any]] = []
+    refs: dict[int, Run] = {}
+    for r, p in zip(others, rows_stats):
+        refs[len(rows)] = r
+        row = [r.title, p.n, p.dropped_base + p.dropped_run, p.sr_base, p.sr_run, Est(p.sr_diff, *p.sr_ci), p.b, p.c,
+               p.p_mcnemar, p.p_holm, p.ne_base, p.ne_run, Est(p.ne_diff, *p.ne_ci), p.mdd]
+        rows.append(row + (["yes" if (p.p_holm or 1.0) < stats.ALPHA else "no"] if paper else []))
+    notes = [f"baseline: {baseline.title} ({baseline.dir}); d = run - baseline, on the episodes both finished "
+             "(dropped: episodes only one of them has).",
+             f"dSR, dNE: paired bootstrap 95% interval ({n_boot} resamples, seed {seed}); b: episodes the run solves "
+             "and the baseline does not, c: the reverse; McNemar p: exact (binomial on b of b + c); Holm p: adjusted "
+             f"across the {len(rows)} row(s).",
+             "MDD SR: the smallest SR difference this comparison detects with 80% power at alpha 0.05 (paired, at the "
+             "observed discordant rate (b + c) / n); '-' when no episode is discordant."]
+    if paper:
+        notes.append("sig.: yes only when the Holm-adjusted p < 0.05.")
+    return Table("paired", f"Paired comparison against {baseline.title}", header, rows, notes, refs=refs,
+                 caption="Differences with their paired bootstrap 95% interval: [lo, hi] (LaTeX: ± half of it).")
+
+
 BUILDERS = {"comparison": comparison, "ablation": ablation, "subtasks": subtasks, "ground": ground, "scene": scene}
 
 
-def build(runs: Sequence[Run], names: Sequence[str] = TABLES, paper: bool = False) -> list[Table]:
-    tables = [BUILDERS[n](runs, paper) for n in names]
+def build(runs: Sequence[Run], names: Sequence[str] = TABLES, paper: bool = False,
+          baseline: Run | None = None) -> list[Table]:
+    """The tables that have rows; with ``baseline``, the paired comparison first."""
+    tables = [BUILDERS[n](runs, paper) for n in names if n != "paired"]
+    if baseline is not None:
+        tables.insert(0, paired(runs, baseline, paper))
     return [t for t in tables if t.rows]
 
 
 # --------------------------------------------------------------------------- rendering
 
 
-def _cell(x: Any) -> str:
+CAPTION = ("SR: success rate (0-1) ± half its Wilson 95% interval; NE: navigation error in metres ± its standard "
+           "error; ISR: independent success rate (0-1). The CSV holds the interval bounds at full precision.")
+
+
+def _kind(h: str) -> str:
+    """The metric a column holds, from its header: SR, NE, ISR, p, diff or other."""
+    last = h.split()[-1] if h else ""
+    if h.startswith("dSR") or h.startswith("dNE"):
+        return "d" + h[1:3]
+    if last in ("SR", "ISR", "NE") or h in ("SR base", "NE base"):
+        return h.split()[0] if h.endswith("base") else last
+    if h.endswith(" p") or h == "p":
+        return "p"
+    return "other"
+
+
+def _num(x: float, kind: str, tex: bool = False) -> str:
+    if kind in ("SR", "ISR"):
+        return fmt_rate(x)
+    if kind in ("NE", "dNE"):
+        return f"{x:.2f}"
+    if kind == "dSR":
+        return f"{x:+.3f}"
+    if kind == "p":
+        return ("$<$0.001" if tex else "<0.001") if x < 0.001 else f"{x:.3f}"
+    return f"{x:.2f}"
+
+
+def _cell(x: Any, kind: str = "other", tex: bool = False) -> str:
+    """A cell for md / LaTeX / HTML: SR / ISR to 3 significant digits, NE to 2 decimals (the header says "m"),
+    an ``Est`` as ``value +- half-width``."""
     if x is None:
         return "-"
     if isinstance(x, bool):
         return "yes" if x else "no"
     if isinstance(x, float):
-        return f"{x:.2f}"
+        s = _num(x, kind, tex)
+        half = x.half if isinstance(x, Est) else None
+        if kind in ("dSR", "dNE") and not tex and half is not None and x.lo is not None:  # asymmetric: both bounds
+            return f"{s} [{_num(x.lo, kind)}, {_num(x.hi, kind)}]"
+        if half is not None:
+            pm = r" $\pm$ " if tex else " ± "
+            s += pm + (f"{half:.3f}" if kind == "dSR" else f"{half:.2f}")
+        return s
     return str(x)
 
 
+def _shown_header(h: str) -> str:
+    """md / LaTeX headers carry NE's unit."""
+    return f"{h} (m)" if _kind(h) in ("NE", "dNE") else h
+
+
 def _md(t: Table) -> str:
-    cells = [[_cell(c).replace("|", "\\|") for c in row] for row in t.display_rows()]
-    widths = [max(len(x) for x in col) for col in zip(t.header, *cells)]
+    kinds = [_kind(h) for h in t.header]
+    cells = [[_cell(c, k).replace("|", "\\|") for c, k in zip(row, kinds)] for row in t.display_rows()]
+    header = [_shown_header(h) for h in t.header]
+    widths = [max(len(x) for x in col) for col in zip(header, *cells)]
     line = lambda cs: "| " + " | ".join(c.ljust(w) for c, w in zip(cs, widths)) + " |"  # noqa: E731
-    out = [f"### {t.title}", "", line(t.header), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    out = [f"### {t.title}", "", line(header), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     out += [line(r) for r in cells]
-    return "\n".join(out + ([""] + t.notes if t.notes else []))
+    notes = t.notes + ([t.caption] if t.caption and _has_est(t) else [])
+    return "\n".join(out + ([""] + notes if notes else []))
+
+
+def _has_est(t: Table) -> bool:
+    return any(isinstance(c, Est) for r in t.rows for c in r)
 
 
 _TEX = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
@@ -326,18 +483,24 @@ _TEX = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", 
 
 
 def _tex_escape(s: str) -> str:
-    s = "".join(_TEX.get(ch, ch) for ch in s)
+    s = "".join(_TEX.get(ch, ch) for ch in s).replace("±", r"$\pm$")
     return s.replace(">= 3", r"$\geq$ 3").replace("(stand-in)", r"(stand-in)$^\dagger$")
 
 
 def _latex(t: Table) -> str:
+    kinds = [_kind(h) for h in t.header]
     cols = "".join("c" if _numeric_col(t, h) else "l" for h in t.header)
-    out = [r"\begin{table}[t]", r"\centering", rf"\caption{{{_tex_escape(t.title)}}}", rf"\begin{{tabular}}{{{cols}}}",
-           r"\toprule", " & ".join(rf"\textbf{{{_tex_escape(h)}}}" for h in t.header) + r" \\", r"\midrule"]
+    caption = t.title + (". " + t.caption if t.caption and _has_est(t) else "")
+    out = [r"\begin{table}[t]", r"\centering", rf"\caption{{{_tex_escape(caption)}}}", rf"\begin{{tabular}}{{{cols}}}",
+           r"\toprule", " & ".join(rf"\textbf{{{_tex_escape(_shown_header(h))}}}" for h in t.header) + r" \\",
+           r"\midrule"]
     for row in t.display_rows("\x00"):  # a placeholder: the marker must not be escaped
         cells = []
-        for c in row:
-            s = _tex_escape(_cell(c)).replace("\x00", r"$^{*}$")
+        for c, k in zip(row, kinds):
+            if isinstance(c, float) and not isinstance(c, bool):
+                s = _cell(c, k, tex=True)  # already LaTeX
+            else:
+                s = _tex_escape(_cell(c, k)).replace("\x00", r"$^{*}$")
             cells.append({"yes": r"\ding{51}", "no": r"\ding{55}"}.get(s, s) if t.name == "ablation" else s)
         out.append(" & ".join(cells) + r" \\")
     out += [r"\bottomrule", r"\end{tabular}"]
@@ -355,11 +518,30 @@ def _numeric_col(t: Table, h: str) -> bool:
 
 
 def _csv(t: Table) -> str:
+    """Full precision; each column with intervals gets its bounds (``<col> lo``, ``<col> hi``) or standard error
+    (``<col> se``) beside it; every row of a run ends with its folder and config hash (run.json)."""
+    extra: list[list[str]] = []
+    for j, h in enumerate(t.header):
+        ests = [r[j] for r in t.rows if isinstance(r[j], Est)]
+        cols = []
+        if any(e.lo is not None for e in ests):
+            cols += ["lo", "hi"]
+        if any(e.se is not None for e in ests):
+            cols += ["se"]
+        extra.append(cols)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["table", *t.header])
-    for row in t.rows:
-        w.writerow([t.name, *["" if c is None else c for c in row]])
+    w.writerow(["table", *[x for h, cols in zip(t.header, extra) for x in [h, *(f"{h} {c}" for c in cols)]],
+                "run_dir", "config_hash"])
+    for i, row in enumerate(t.rows):
+        out = [t.name]
+        for c, cols in zip(row, extra):
+            out.append("" if c is None else repr(float(c)) if isinstance(c, Est) else c)
+            for k in cols:
+                v = getattr(c, k, None) if isinstance(c, Est) else None
+                out.append("" if v is None else repr(float(v)))
+        ref = t.refs.get(i)
+        w.writerow(out + ([str(ref.dir), ref.config_hash or ""] if ref is not None else ["", ""]))
     return buf.getvalue()
 
 
@@ -385,6 +567,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ta
     ap.add_argument("--format", choices=list(EXT), default="md")
     ap.add_argument("--table", action="append", choices=TABLES, help="tables to build (default: all that have rows)")
     ap.add_argument("--out", type=Path, help="also write one file per table into this folder")
+    ap.add_argument("--baseline", type=Path, help="a run folder: every other run is compared with it on the same "
+                                                   "episodes (paired table: bootstrap intervals, McNemar, Holm)")
     a = ap.parse_args(argv)
     errors: list[str] = []
     runs = load_runs(a.run_dirs, on_error=errors.append)
@@ -394,7 +578,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ta
         return 2
     for e in errors:
         print(f"skipped: {e}", file=sys.stderr)
-    tables = build(runs, a.table or TABLES, a.paper)
+    try:
+        baseline = _baseline(runs, a.baseline) if a.baseline else None
+        tables = build(runs, a.table or TABLES, a.paper, baseline)
+    except RunFolderError as e:
+        print(e, file=sys.stderr)
+        return 2
     print(render(tables, a.format), end="")
     if a.out:
         a.out.mkdir(parents=True, exist_ok=True)
@@ -402,6 +591,19 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ta
             (a.out / f"{t.name}.{EXT[a.format]}").write_text(render_one(t, a.format) + "\n", encoding="utf-8")
         print(f"wrote {len(tables)} tables to {a.out}", file=sys.stderr)
     return 0
+
+
+def _baseline(runs: list[Run], path: Path) -> Run:
+    """The run of ``path`` among ``runs`` (added first when it is not one of them)."""
+    for r in runs:
+        if r.dir.resolve() == path.resolve():
+            return r
+    if not (path / "summary.json").is_file():
+        raise RunFolderError(f"--baseline {path}: not a finished run folder (no summary.json)")
+    base = load_run(path)
+    runs.insert(0, base)
+    _disambiguate(runs)
+    return base
 
 
 def comparison_table(run_dirs: list[Path]) -> str:

@@ -19,6 +19,8 @@ def test_summary_metrics_carry_breakdowns_and_tea_accuracy(tea_run_dir):
     assert flat["SR"] == s["SR"] and flat["count"] == 2
     assert flat["scene/farm/n"] == 1 and "scene/village/NE" in flat and "ground/all/SR" in flat
     assert flat["subtasks/all/ISR"] == s["breakdown"]["subtasks"]["all"]["ISR"]
+    assert [flat["SR_ci_lo"], flat["SR_ci_hi"]] == s["SR_ci"] and flat["NE_se"] == s["NE_se"]  # uncertainty too
+    assert flat["scene/all/SR_ci_hi"] == s["breakdown"]["scene"]["all"]["SR_ci"][1] and "no_stop_rate" in flat
     assert 0.0 <= flat["tea/overall/accuracy"] <= 1.0 and "tea/alarm/rate" in flat and flat["tea/steps"] > 0
     assert artifact_name("a=b,c/d") == "run-a_b_c_d"
 

@@ -451,7 +451,11 @@ class TestAggregate:
         rs = [result("farm_1", 1, 1.0, n=2), result("farm_2", 0, 3.0, n=3)]
         t = format_table(rs, "subtasks", method="TEA-AgriVLN")
         assert "low (2 subtasks)" in t and "high (>=3)" in t
-        assert "| TEA-AgriVLN | 1.00 / 1.00" in t and "0.00 / 3.00" in t and "0.50 / 2.00" in t
+        rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in t.splitlines()[2:]}
+        assert rows["low (2 subtasks)"][:4] == ["TEA-AgriVLN", "1.00", "[0.207, 1.00]", "1.00 m"]  # n = 1: no SE
+        assert rows["high (>=3)"][:4] == ["TEA-AgriVLN", "0.00", "[0.00, 0.793]", "3.00 m"]
+        assert rows["all"][1:4] == ["0.500", "[0.0945, 0.905]", "2.00 ± 1.00 m"] and rows["all"][-1] == "2"
+        assert "SR 95% CI (Wilson)" in t.splitlines()[0] and "NE ± SE" in t.splitlines()[0]
         t2 = format_table({"Ours": rs, "w/o TEA": rs[:1]}, "scene")
         lines = t2.splitlines()
         assert lines[0].split("|")[1].strip() == "Scene"

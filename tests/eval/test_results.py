@@ -176,10 +176,15 @@ def test_cli_rescoring(tiny, capsys):
     assert summary["SR"] == 0 and summary["NE"] == pytest.approx((2.727 + 3.38) / 2)
     assert summary["ISR"] == pytest.approx(1 / 5)
     assert summary["types"] == {"valid_stop": 1, "deviation": 1, "no_stop": 0}
+    # the uncertainty beside the means: Wilson 95 % of 0 / 2, NE's standard error, the stopped-only figures
+    assert summary["SR_ci"][0] == 0 and summary["SR_ci"][1] == pytest.approx(0.6576, abs=1e-4)
+    assert summary["NE_se"] == pytest.approx(abs(2.727 - 3.38) / 2) and summary["no_stop_rate"] == 0
+    assert summary["NE_stopped"] == pytest.approx(summary["NE"]) and summary["stopped"] == 2
     b = summary["breakdown"]
     assert b["subtasks"]["high"]["count"] == 1 and b["subtasks"]["other"]["count"] == 1  # forest: no STL
     assert b["ground"]["dirt"]["count"] == 1 and b["ground"]["sparse_plant"]["count"] == 1
     assert b["scene"]["farm"]["count"] == 1 and b["scene"]["village"]["count"] == 0
+    assert b["scene"]["farm"]["SR_ci"][1] == pytest.approx(0.7935, abs=1e-4) and b["scene"]["village"]["SR_ci"] is None
 
     assert "2 episodes scored" in out and "missing predict.json: 1: village_2" in out
     assert "not in the dataset, skipped: 1: garden_9" in out

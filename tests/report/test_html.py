@@ -167,3 +167,14 @@ def test_no_element_of_the_episode_table_overflows_its_box(tea_run_dir, tmp_path
         page.add_style_tag(content="#episodes td{white-space:nowrap;padding:0 90px}")
         assert overflowing(page)
         browser.close()
+
+
+def test_header_figures_carry_their_uncertainty(tea_run_dir):
+    from tea.report.html import _kpis
+
+    s = json.loads((tea_run_dir / "summary.json").read_text())
+    kpis = dict(_kpis(s))
+    assert kpis["SR"].endswith(f"(95% CI [{s['SR_ci'][0]:#.3g}, {s['SR_ci'][1]:#.3g}], Wilson)")
+    assert kpis["NE"] == f"{s['NE']:.2f} ± {s['NE_se']:.2f} m" and kpis["no-stop"] == f"{s['no_stop_rate']:.0%}"
+    page = build_report(tea_run_dir, frames=False, figures=False).read_text()
+    assert "META.kpis" in page and json.dumps(kpis["SR"], ensure_ascii=False) in page  # the header shows them

@@ -24,6 +24,16 @@ def test_swept_keys_label_a_sweep_and_plumbing_is_left_out():
     assert label_for("tea_agrivln", {"seed": "1"}, vary=["seed"]) == "seed = 1"  # a seed sweep is about seeds
     assert label_for("x", {"+segmenter": "zone"}, vary=["segmenter"]) == "segmenter = zone"
     assert label_for("tea_agrivln", {"alarm.tau_minus": "5"}, vary=["alarm.tau_minus"]) == "tau- = 5"
+    # a grid that also varied result-neutral settings: they stay out of the label
+    assert label_for("tea_agrivln", {"alarm.tau_plus": "0.36044278952248554", "progress": "False"},
+                     vary=["alarm.tau_plus", "progress"]) == "tau+ = 0.36"
+
+
+def test_every_result_neutral_key_of_the_config_hash_is_plumbing():
+    from tea.report.labels import _plumbing
+    from tea.runtime.run_folder import _VOLATILE
+
+    assert [k for k in _VOLATILE if not _plumbing(k)] == []
 
 
 def test_run_meta_from_job_json_run_json_or_name(tmp_path):

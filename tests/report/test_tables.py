@@ -101,10 +101,10 @@ def test_formats_and_cli(runs, tmp_path, capsys):
     T.main([str(runs[0]), "--format", "csv", "--table", "comparison"])
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("table,method,low SR") and lines[1].startswith("comparison,AgriVLN,0.4,3.0,0.5")
-    assert lines[0].endswith(",n") and lines[1].endswith(",4")
+    assert lines[0].endswith(",n,run_dir,config_hash") and lines[1].endswith(f",4,{runs[0]},")  # traceable row
     T.main([str(runs[0]), "--table", "scene"])
     md = capsys.readouterr().out
-    assert md.startswith("### Scene classes") and "| Farm " in md and "| -    |" in md
+    assert md.startswith("### Scene classes") and "| Farm " in md and "| -     | -      | -     | 0 |" in md
 
 
 def test_a_folder_without_summary_is_named(tmp_path, capsys):
