@@ -2,10 +2,12 @@
 root:
   _target_: tea.data.synth.ensure_synthetic
   cache_dir: ${cache.dir}/synthetic
-  episodes_per_scene: 2
+  episodes_per_scene: 2 # without a preset (a preset has its own size)
   seed: 0
-  workers: 2            # generator processes (first use only)
+  preset: ${dataset.preset}
+  workers: 0            # generator processes (first use only); 0 = every core
   progress: ${progress} # a progress bar while the split is generated
+preset: null            # a2a: A2A's size and mix, 1,560 episodes (tea.data.synth.presets)
 scenes: null
 ids: null
 limit: null

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 from tea.core.types import SCENES
 from tea.data.a2a import load_episode
-from tea.data.synth.generate import SynthParams, split_name
+from tea.data.synth.generate import split_name, split_params
 
 
 def _json(path: Path, default: Any = None) -> Any:
@@ -97,9 +97,8 @@ def dataset_root(run_dir: Path | str) -> Path | None:
     except Exception:
         return None
     if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in root.items()
-              if k in ("scenes", "robots", "jpeg_quality", "write_gt") and v is not None}
-        params = SynthParams(episodes_per_scene=int(root["episodes_per_scene"]), seed=int(root["seed"]), **kw)
+        kw = {k: v for k, v in root.items() if k in ("scenes", "robots", "jpeg_quality", "write_gt", "preset")}
+        params = split_params(int(root["episodes_per_scene"]), int(root["seed"]), **kw)
         p = Path(root["cache_dir"]) / split_name(params)
         return p if p.is_dir() else None
     if isinstance(root, str) and Path(root).is_dir():

@@ -104,10 +104,10 @@ def main(cfg: DictConfig) -> float:
     except CallbackError as e:
         print(secrets.scrub(f"tea: {e}; finished episodes are kept"), file=sys.stderr)
         raise SystemExit(1) from None
-    except KeyboardInterrupt:  # Ctrl-C outside the episodes (pre-flight, a split being generated)
+    except KeyboardInterrupt as e:  # Ctrl-C outside the episodes (pre-flight, a split being generated)
         if out is not None:
             _drop_empty_folder(out)
-        print("tea: interrupted", file=sys.stderr)
+        print(f"tea: {e}" if str(e) else "tea: interrupted", file=sys.stderr)  # the generator says what it kept
         raise SystemExit(130) from None
 
 

@@ -52,6 +52,7 @@ from tea.core.types import AGENT_ACTIONS, SCENES
 from tea.data.a2a import load_dataset
 from tea.data.synth.generate import SynthParams
 from tea.data.synth.gt import ROBOTS
+from tea.data.synth.presets import PRESETS
 from tea.eval.protocol import PROTOCOLS
 from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
 from tea.method.decide import DecisionMaker
@@ -280,7 +281,9 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "tea.method.agent.AgriVLNAgent": {"speculative_threads": ONE_UP},
         "tea.callbacks.trackers.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared"), "images": NONNEG,
                                    "init_timeout": POS},
-        "tea.data.synth.generate.ensure_synthetic": {"episodes_per_scene": ONE_UP, "workers": ONE_UP,
+        "tea.data.synth.generate.ensure_synthetic": {"episodes_per_scene": ONE_UP, "workers": NONNEG,
+                                                     # checked as dataset.preset, its source (one error, not two)
+                                                     "preset": Union[str, None],
                                                      "jpeg_quality": PERCENT,
                                                      "scenes": Union[list[Choice(*SCENES)], None],
                                                      "robots": Union[list[Choice(*ROBOTS)], None]},
@@ -374,6 +377,7 @@ def root_model() -> type[BaseModel]:
     sim["run_suffix"] = (dict[Choice(*MODES), S], None)  # naming only: appended to the default run name
     dataset = _fields("dataset", signature_entries(load_dataset, skip=("root", "on_error", "check_frames"))[0])
     dataset["root"] = (Annotated[Union[S, dict[str, Any]], Allowed("a path or a _target_ node")], None)
+    dataset["preset"] = (Union[Choice(*PRESETS), None], None)  # the synthetic split's (conf/dataset/synthetic.yaml)
     sections = {
         "tea": _fields("tea", dataclass_entries(TEAConfig, skip=alarm_keys)),
         "alarm": _fields("alarm", dataclass_entries(TEAConfig, only=alarm_keys)),

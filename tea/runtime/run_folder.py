@@ -42,7 +42,7 @@ _VOLATILE = (
     "preflight", "objective", "callbacks", "stop_grace_s",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.max_frame_pixels", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
-    "dataset.root.progress", "sim.figure",
+    "dataset.root.progress", "dataset.preset", "sim.figure",  # dataset.preset: its copy dataset.root.preset counts
     *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
     "segmenter.device", "segmenter.points_per_batch",  # placement and batching of the same computation
     "tea.speculative", "tea.pool_workers", "writer_threads",  # execution order only: decisions and results are identical

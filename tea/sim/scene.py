@@ -74,7 +74,9 @@ def load_scene(episode: Episode) -> SyntheticScene:
     if not n.isdigit():
         raise SceneError(f"{gt_file}: episode id {episode.episode_id!r} is not {{scene}}_{{n}}")
     seed = int(gt["seed"])
-    _, _, traj, world, _, _ = episode_world(seed, scene, int(n))
+    # the episode's recorded ground and subtask count: a preset assigns them (for other splits they are the draws)
+    assigned = (int(gt["subtask_count"]), str(gt["ground"])) if "subtask_count" in gt and "ground" in gt else None
+    _, _, traj, world, _, _ = episode_world(seed, scene, int(n), assigned)
     cam = gt.get("camera", {})
     camera = Camera()
     if cam and (cam.get("width"), cam.get("height"), cam.get("hfov_deg"), cam.get("mount_height_m"),

@@ -292,7 +292,8 @@ def test_temp_folders_of_killed_generators_are_removed(tmp_path):
 
 
 def test_generator_pool_dies_with_its_parent(tmp_path):
-    """The pool's workers get SIGKILL when the parent is killed (they used to write on for ~10 s)."""
+    """The pool's workers get SIGKILL when the parent is killed (they used to write on for ~10 s): the forkserver
+    exits with the parent, and the workers die with the forkserver."""
     import signal
     import subprocess
     import sys
@@ -300,8 +301,8 @@ def test_generator_pool_dies_with_its_parent(tmp_path):
 
     script = (
         "import os, sys, time, multiprocessing as mp\n"
-        "from tea.data.synth.generate import _die_with_parent\n"
-        "pool = mp.get_context('fork').Pool(2, initializer=_die_with_parent, initargs=(os.getpid(),))\n"
+        "from tea.data.synth.generate import _init_worker\n"
+        "pool = mp.get_context('forkserver').Pool(2, initializer=_init_worker)\n"
         "print(' '.join(str(p.pid) for p in pool._pool), flush=True)\n"
         "time.sleep(60)\n"
     )

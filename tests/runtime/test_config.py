@@ -120,7 +120,8 @@ def test_wrong_values_name_key_value_and_what_is_allowed(override, key, allowed)
     (["segmenter=superpixel", "segmenter.algorithm=watershed"], "segmenter.algorithm"),
     (["experiment=fixed", "agent.action=[JUMP]"], "agent.action"),
     (["tracker=wandb", "tracker.mode=loud"], "tracker.mode"),
-    (["dataset.root.workers=0"], "dataset.root.workers"),
+    (["dataset.root.workers=-1"], "dataset.root.workers"),  # 0 = every core
+    (["dataset.preset=a2b"], "dataset.preset"),
     (["+dataset.root.robots=[cat]"], "dataset.root.robots"),
 ])
 def test_known_keys_of_target_leaves_are_checked(overrides, key):

@@ -2,7 +2,13 @@
 
 Every episode draws from its own ``SeedSequence([seed, scene index, n])``: an episode's files depend only on
 (seed, scene, n, parameters), never on generation order or worker count, and the same seed gives
-byte-identical JSON and identical frames.
+byte-identical JSON and identical frames. A preset (``presets.py``, e.g. ``a2a``) fixes the split's size and
+assigns each episode its ground category and subtask count from exact per-scene quotas.
+
+Generation is resumable: each episode is written into ``.{id}.tmp-{PID}`` and renamed into place when complete,
+so an interrupted generation (Ctrl-C, a kill) leaves only finished episodes, and the next call generates only the
+missing ones. Workers are a forkserver process pool (safe beside threads) that ignores Ctrl-C: the parent stops
+them and prints one line.
 """
 
 from __future__ import annotations
@@ -24,13 +30,14 @@ from typing import Sequence
 import numpy as np
 
 from tea.core.jsonio import atomic_write_json
-from tea.core.temps import remove_stale_temps
+from tea.core.temps import remove_stale_temps, stale_temps
 from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, tick_time, ticks_until
 from tea.data.writer import write_episode
 
 from .camera import Camera
 from .gt import DEFAULT_ROBOTS, ROBOTS, traversability_lut
 from .instructions import make_instruction
+from .presets import get_preset, scene_assignment
 from .render import Renderer
 from .trajectory import plan_trajectory
 from .vocab import SCENE_GROUND_MIX
@@ -50,9 +57,10 @@ class SynthParams:
     robots: tuple[str, ...] = DEFAULT_ROBOTS
     jpeg_quality: int = 90
     write_gt: bool = True
+    preset: str | None = None  # a name in presets.PRESETS: per-scene quotas of ground category and subtask count
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "generator_version": GENERATOR_VERSION,
             "episodes_per_scene": self.episodes_per_scene,
             "seed": self.seed,
@@ -61,6 +69,23 @@ class SynthParams:
             "jpeg_quality": self.jpeg_quality,
             "write_gt": self.write_gt,
         }
+        if self.preset is not None:  # absent without one, so a preset-less split keeps its name and manifest
+            d["preset"] = self.preset
+        return d
+
+    def assignment(self, scene: str, n: int) -> tuple[int, str] | None:
+        """(subtask count, ground) the preset gives episode ``n`` of ``scene``; None without a preset."""
+        if self.preset is None:
+            return None
+        return scene_assignment(self.preset, self.seed, scene, self.episodes_per_scene)[n - 1]
+
+
+def synth_params(episodes_per_scene: int, seed: int, preset: str | None = None, **kw) -> SynthParams:
+    """The parameters a config node (or a call) names. With a preset the split's size is the preset's
+    (``episodes_per_scene`` is then not used: the config's default of 2 must not shrink A2A)."""
+    if preset is not None:
+        episodes_per_scene = get_preset(preset).episodes_per_scene
+    return SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), preset=preset, **kw)
 
 
 def _r(v: float, nd: int = 4) -> float:
@@ -71,13 +96,17 @@ def episode_rng(seed: int, scene: str, n: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), SCENES.index(scene), int(n)]))
 
 
-def episode_world(seed: int, scene: str, n: int):
+def episode_world(seed: int, scene: str, n: int, assigned: tuple[int, str] | None = None):
     """The episode's random draws, in generation order: (subtask count, ground, trajectory, world, instruction,
-    subtasks). Also used by the closed-loop simulator (``tea.sim``) to rebuild the world of a written episode."""
+    subtasks). ``assigned`` (a preset's (subtask count, ground)) replaces the first two draws, which are still made so
+    the rest of the stream is where it always is. Also used by the closed-loop simulator (``tea.sim``) to rebuild
+    the world of a written episode."""
     rng = episode_rng(seed, scene, n)
     counts = list(SUBTASK_COUNT_PROBS)
     n_sub = int(rng.choice(counts, p=list(SUBTASK_COUNT_PROBS.values())))
     ground = str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
+    if assigned is not None:
+        n_sub, ground = int(assigned[0]), str(assigned[1])
     traj = plan_trajectory(rng, n_sub)
     world = build_world(rng, scene, ground, traj)
     instruction, subtasks = make_instruction(rng, world.landmarks, traj.turns, ground)
@@ -90,7 +119,7 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
 
 
     camera = camera or Camera()
-    n_sub, ground, traj, world, instruction, subtasks = episode_world(params.seed, scene, n)
+    n_sub, ground, traj, world, instruction, subtasks = episode_world(params.seed, scene, n, params.assignment(scene, n))
     eid = f"{scene}_{n}"
     length = round(traj.length, 3)
     ep = write_episode(root, eid, instruction, length, traj.labels, frames=None, jpeg_quality=params.jpeg_quality)
@@ -153,65 +182,198 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     return {"episode_id": eid, "ground": ground, "subtask_count": n_sub, "frames": last_tick + 1}
 
 
-def _die_with_parent(parent: int) -> None:
-    """Pool worker initializer: a worker must not outlive (and write into the temp folder of) a killed parent.
-    Linux: the kernel sends SIGKILL when the parent dies (PR_SET_PDEATHSIG); the parent check covers the race
-    where the parent died before this line ran."""
+class GenerationInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGINT) during generation. Every finished episode stays on disk; the message says how many and
+    that the same command continues from them."""
 
+
+_PARENT: int | None = None  # a pool worker's parent (the pool's server process), checked before each episode
+
+
+def _init_worker() -> None:
+    """Pool worker initializer: Ctrl-C is the parent's (it stops the pool and prints one line), and a worker must
+    not outlive its parent. Linux: the kernel sends SIGKILL when the parent dies (PR_SET_PDEATHSIG); the parent
+    check before each episode covers the platforms without it."""
+    global _PARENT
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
-        except (OSError, AttributeError):  # pragma: no cover - no libc prctl: the per-job check below remains
+        except (OSError, AttributeError):  # pragma: no cover - no libc prctl: the per-job check remains
             pass
-    if os.getppid() != parent:
+    _PARENT = os.getppid()
+
+
+def _gen_one(job) -> dict:
+    root, scene, n, params = job
+    if _PARENT is not None and os.getppid() != _PARENT:  # the parent died: write nothing more
         os._exit(1)
+    return write_episode_atomic(Path(root), scene, n, params)
 
 
-def _gen_one(args) -> dict:
-    root, scene, n, params, parent = args if len(args) == 5 else (*args, None)
-    if parent is not None and os.getppid() != parent:  # the parent died: write nothing more into its temp folder
-        os._exit(1)
-    return generate_episode(Path(root), scene, n, params)
+def write_episode_atomic(root: Path, scene: str, n: int, params: SynthParams) -> dict:
+    """``generate_episode`` into ``{root}/.{id}.tmp-{PID}``, then one rename to ``{root}/{id}``: an episode folder
+    exists complete or not at all. A folder a concurrent generator renamed first is kept (it has the same bytes)."""
+    eid = f"{scene}_{n}"
+    tmp = root / f".{eid}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        summary = generate_episode(tmp, scene, n, params)
+        try:
+            os.rename(tmp / eid, root / eid)
+        except OSError:
+            if episode_on_disk(root, scene, n, params) is None:
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return summary
 
 
-def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progress: bool = False) -> list[dict]:
-    """Write every episode of the split into ``out`` (created), plus ``ground_categories.json`` and a manifest."""
+def _last_tick(stop: float) -> int:
+    return max(ticks_until(stop) + 3, ticks_until(stop + 0.4))
+
+
+def episode_on_disk(root: Path, scene: str, n: int, params: SynthParams) -> dict | None:
+    """The summary of episode ``n`` of ``scene`` when ``root`` holds it complete, else None. Episodes appear by one
+    rename, so this only meets a hand-damaged one: it checks the files exist (frames and GT masks up to the last
+    tick), not their bytes."""
+    eid = f"{scene}_{n}"
+    ep = root / eid
+    try:
+        frames = set(os.listdir(ep / "frames"))
+        labels = json.loads((ep / "label.json").read_text(encoding="utf-8"))
+        if not (ep / "info.json").is_file():
+            return None
+        if params.write_gt:
+            gt = json.loads((ep / "gt" / "gt.json").read_text(encoding="utf-8"))
+            count, ground, n_sub = int(gt["last_tick"]) + 1, str(gt["ground"]), int(gt["subtask_count"])
+            for sub in ["instances", *(f"traversability_{r}" for r in params.robots)]:
+                if len(os.listdir(ep / "gt" / sub)) < count:
+                    return None
+            if not (ep / "gt" / "instances.json").is_file():
+                return None
+        else:
+            count = _last_tick(float(labels[-1]["time_range"][0])) + 1
+            n_sub, ground = params.assignment(scene, n) or episode_draws(params.seed, scene, n)
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        return None
+    if any(frame_name(k) not in frames for k in range(count)):
+        return None
+    return {"episode_id": eid, "ground": ground, "subtask_count": n_sub, "frames": count}
+
+
+def episode_draws(seed: int, scene: str, n: int) -> tuple[int, str]:
+    """(subtask count, ground) of a preset-less episode: its stream's first two draws (as ``episode_world``)."""
+    rng = episode_rng(seed, scene, n)
+    n_sub = int(rng.choice(list(SUBTASK_COUNT_PROBS), p=list(SUBTASK_COUNT_PROBS.values())))
+    return n_sub, str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
+
+
+PARAMS_FILE = ".synth_params.json"  # the parameters of a split being generated (a resume must not mix two)
+
+
+def _claim(out: Path, params: SynthParams) -> None:
+    """Record the split's parameters in ``out``, or refuse when ``out`` holds (part of) a split of others."""
+    want = params.to_dict()
+    for name in (MANIFEST, PARAMS_FILE):
+        f = out / name
+        if f.is_file():
+            try:
+                have = json.loads(f.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            have = {k: v for k, v in have.items() if k != "episodes"}
+            if have != want:
+                diff = sorted(k for k in want.keys() | have.keys() if want.get(k) != have.get(k))
+                raise ValueError(f"{out} holds a synthetic split with other parameters ({', '.join(diff)}): "
+                                 "choose another folder or remove it")
+            return
+    atomic_write_json(out / PARAMS_FILE, want)
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progress: bool = False,
+                   desc: str = "synthetic split") -> list[dict]:
+    """Write every episode of the split into ``out`` (created), plus ``ground_categories.json`` and a manifest.
+
+    Resumable: episodes already in ``out`` are kept and only the missing ones generated (a damaged one is
+    regenerated); ``out`` holding a split of other parameters is refused. ``workers`` processes (0: every core).
+    Ctrl-C stops the workers at once and raises ``GenerationInterrupted`` (finished episodes stay)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     for r in params.robots:
         if r not in ROBOTS:
             raise ValueError(f"unknown robot identity {r!r}; known: {ROBOTS}")
     for s in params.scenes:
         if s not in SCENES:
             raise ValueError(f"unknown scene {s!r}; known: {SCENES}")
-    pooled = workers > 1
-    parent = os.getpid() if pooled else None  # pool workers check that their parent is still this process
-    jobs = [(str(out), s, n, params, parent) for s in params.scenes for n in range(1, params.episodes_per_scene + 1)]
-    summaries: list[dict] = []
+    if params.preset is not None:
+        get_preset(params.preset)
+    out.mkdir(parents=True, exist_ok=True)
+    _claim(out, params)
+    remove_stale_temps(out, depth=0)  # episodes half-written by killed workers
+    keys = [(s, n) for s in params.scenes for n in range(1, params.episodes_per_scene + 1)]
+    done: dict[str, dict] = {}
+    todo = []
+    for s, n in keys:
+        summary = episode_on_disk(out, s, n, params)
+        if summary is not None:
+            done[summary["episode_id"]] = summary
+            continue
+        if (out / f"{s}_{n}").exists():  # damaged by hand: made again
+            print(f"{out / f'{s}_{n}'}: incomplete, generating it again", file=sys.stderr)
+            shutil.rmtree(out / f"{s}_{n}")
+        todo.append((str(out), s, n, params))
+    workers = default_workers() if int(workers) <= 0 else int(workers)
     bar = None
-    if progress:  # first use takes minutes: show it
+    if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), desc="synthetic split (first use)", unit="ep", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=len(keys), initial=len(done), desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True)
+
+    def finished(summary: dict) -> None:
+        done[summary["episode_id"]] = summary
+        if bar is not None:
+            bar.set_postfix_str(summary["episode_id"], refresh=False)
+            bar.update(1)
+
     try:
-        if pooled and len(jobs) > 1:
-            with mp.get_context("fork").Pool(workers, initializer=_die_with_parent, initargs=(parent,)) as pool:
-                for s in pool.imap(_gen_one, jobs):
-                    summaries.append(s)
-                    if bar is not None:
-                        bar.set_postfix_str(s["episode_id"], refresh=False)
-                        bar.update(1)
+        if workers > 1 and len(todo) > 1:
+            # forkserver: no fork of a parent that may run threads (the run's own pools, tqdm's monitor)
+            pool = mp.get_context("forkserver").Pool(min(workers, len(todo)), initializer=_init_worker)
+            try:
+                for summary in pool.imap_unordered(_gen_one, todo):
+                    finished(summary)
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
         else:
-            for job in jobs:
-                summaries.append(_gen_one(job))
-                if bar is not None:
-                    bar.set_postfix_str(summaries[-1]["episode_id"], refresh=False)
-                    bar.update(1)
+            for job in todo:
+                finished(_gen_one(job))
+    except KeyboardInterrupt:
+        for tmp in stale_temps(out, depth=0):  # the stopped workers' half-written episodes (quietly: one line)
+            shutil.rmtree(tmp, ignore_errors=True)
+        have = sum((out / f"{s}_{n}").is_dir() for s, n in keys)  # also those renamed as the pool stopped
+        raise GenerationInterrupted(
+            f"split generation interrupted: {have} of {len(keys)} episodes are in {out}; "
+            "the same command continues from them") from None
     finally:
         if bar is not None:
             bar.close()
+    summaries = [done[f"{s}_{n}"] for s, n in keys]
     atomic_write_json(out / GROUND_FILE, {s["episode_id"]: s["ground"] for s in summaries})
     atomic_write_json(out / MANIFEST, {**params.to_dict(), "episodes": summaries})
+    (out / PARAMS_FILE).unlink(missing_ok=True)
     return summaries
 
 
@@ -222,64 +384,90 @@ def split_name(params: SynthParams) -> str:
     return f"synth_v{GENERATOR_VERSION}_e{params.episodes_per_scene}_s{params.seed}_{h}"
 
 
-def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, **kw) -> Path:
-    """The split for these parameters under ``cache_dir``; generated on first use.
-
-    Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``workers``, ``progress`` (a bar on
-    stderr, default on). The split is built in a hidden temp folder (``.NAME.tmp-PID``) and renamed into place when
-    complete, so an interrupted run never leaves a folder that looks finished; temp folders of dead generators are
-    removed on the next call.
-    """
-    workers = int(kw.pop("workers", 1))
-    progress = bool(kw.pop("progress", True))
+def split_params(episodes_per_scene: int, seed: int, **kw) -> SynthParams:
+    """The ``SynthParams`` of an ``ensure_synthetic`` call (or of its config node): its keyword options without the
+    ones that change no byte (``workers``, ``progress``); None values are the defaults."""
     for key in ("scenes", "robots"):
         if key in kw and kw[key] is not None:
             kw[key] = tuple(kw[key])
-    kw = {k: v for k, v in kw.items() if v is not None}
-    unknown = set(kw) - {"scenes", "robots", "jpeg_quality", "write_gt"}
+    kw = {k: v for k, v in kw.items() if v is not None and k not in ("workers", "progress")}
+    unknown = set(kw) - {"scenes", "robots", "jpeg_quality", "write_gt", "preset"}
     if unknown:
         raise TypeError(f"ensure_synthetic: unknown option(s) {sorted(unknown)}")
-    params = SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), **kw)
+    return synth_params(episodes_per_scene, seed, **kw)
+
+
+def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, **kw) -> Path:
+    """The split for these parameters under ``cache_dir``; generated on first use.
+
+    Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``preset`` (then the split's size is
+    the preset's), ``workers`` (0: every core), ``progress`` (a bar on stderr, default on). The split is built in
+    a hidden ``.NAME.partial`` folder and renamed into place when complete, so an interrupted run never leaves a
+    folder that looks finished, and the next call continues from the episodes already written. Concurrent calls
+    for the same split wait for one another (a file lock), and the second finds the split done.
+    """
+    workers = int(kw.get("workers") or 0)
+    progress = bool(kw.get("progress", True))
+    params = split_params(episodes_per_scene, seed, **kw)
 
     cache_dir = Path(cache_dir)
     final = cache_dir / split_name(params)
-    remove_stale_temps(cache_dir, depth=0)  # splits of killed generators (12-30 MB each); a live one's is kept
+    remove_stale_temps(cache_dir, depth=0)  # whole-split temp folders (12-30 MB) of older versions' killed generators
     if (final / MANIFEST).exists():
         return final
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = cache_dir / f".{final.name}.tmp-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
-        print(f"generating the synthetic split into {final} (first use only) ...", file=sys.stderr)
-        generate_split(tmp, params, workers=workers, progress=progress)
-        try:
-            os.rename(tmp, final)
-        except OSError:
-            if not (final / MANIFEST).exists():  # not a concurrent winner: a real error
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    partial = cache_dir / f".{final.name}.partial"
+    lock = cache_dir / f".{final.name}.lock"
+    with open(lock, "a+") as fd:
+        _flock(fd)
+        if (final / MANIFEST).exists():  # a concurrent generator finished it while this one waited
+            return final
+        have = sum(1 for p in partial.iterdir() if not p.name.startswith(".")) if partial.is_dir() else 0
+        more = f", continuing from {have} entries already written" if have else " (first use only)"
+        print(f"generating the synthetic split into {final}{more} ...", file=sys.stderr)
+        generate_split(partial, params, workers=workers, progress=progress,
+                       desc="synthetic split" + (" (continued)" if have else " (first use)"))
+        os.rename(partial, final)
+        lock.unlink(missing_ok=True)
     return final
 
 
+def _flock(fd) -> None:
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: episodes are still atomic, concurrent calls may both work
+        return
+    fcntl.flock(fd, fcntl.LOCK_EX)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from .presets import PRESETS
+
     ap = argparse.ArgumentParser(prog="tea-synth", description="Generate a synthetic A2A-format split with traversability ground truth.")
-    ap.add_argument("--out", required=True, type=Path, help="output folder (the split root)")
-    ap.add_argument("--episodes-per-scene", type=int, default=10)
+    ap.add_argument("--out", required=True, type=Path, help="output folder (the split root); rerun to continue an interrupted one")
+    ap.add_argument("--preset", choices=sorted(PRESETS), help="a benchmark's size and mix: a2a = 1,560 episodes, "
+                    "260 per scene, A2A's ground categories and subtask counts (docs/performance.md)")
+    ap.add_argument("--episodes-per-scene", type=int, default=None,
+                    help="default 10, or the preset's size (given with --preset: the preset's mix at this size)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     ap.add_argument("--robots", nargs="+", default=list(DEFAULT_ROBOTS), choices=list(ROBOTS), help="traversability masks to write")
     ap.add_argument("--jpeg-quality", type=int, default=90)
     ap.add_argument("--no-gt", action="store_true", help="write only the A2A files")
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=0, help="generator processes (default 0: every core)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    params = SynthParams(a.episodes_per_scene, a.seed, tuple(a.scenes), tuple(a.robots), a.jpeg_quality, not a.no_gt)
+    eps = a.episodes_per_scene or (PRESETS[a.preset].episodes_per_scene if a.preset else 10)
+    params = SynthParams(eps, a.seed, tuple(a.scenes), tuple(a.robots), a.jpeg_quality, not a.no_gt, a.preset)
     t0 = time.time()
-    summ = generate_split(a.out, params, workers=a.workers, progress=not a.quiet)
+    try:
+        summ = generate_split(a.out, params, workers=a.workers, progress=not a.quiet, desc="tea-synth")
+    except GenerationInterrupted as e:
+        print(f"tea-synth: {e}", file=sys.stderr)
+        return 130
+    except ValueError as e:
+        print(f"tea-synth: {e}", file=sys.stderr)
+        return 2
     dt = time.time() - t0
     frames = sum(s["frames"] for s in summ)
     print(f"wrote {len(summ)} episodes, {frames} frames to {a.out} in {dt:.1f}s ({len(summ) / dt:.2f} episodes/s, {frames / dt:.1f} frames/s)")
