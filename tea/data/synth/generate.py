@@ -29,6 +29,11 @@ from typing import Sequence
 
 import numpy as np
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None
+
 from tea.core.jsonio import atomic_write_json
 from tea.core.temps import remove_stale_temps, stale_temps
 from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, tick_time, ticks_until
@@ -37,7 +42,7 @@ from tea.data.writer import write_episode
 from .camera import Camera
 from .gt import DEFAULT_ROBOTS, ROBOTS, traversability_lut
 from .instructions import make_instruction
-from .presets import get_preset, scene_assignment
+from .presets import PRESETS, get_preset, scene_assignment
 from .render import Renderer
 from .trajectory import plan_trajectory
 from .vocab import SCENE_GROUND_MIX
@@ -433,16 +438,11 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
 
 
 def _flock(fd) -> None:
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX: episodes are still atomic, concurrent calls may both work
-        return
-    fcntl.flock(fd, fcntl.LOCK_EX)
+    if fcntl is not None:  # not POSIX: episodes are still atomic, concurrent calls may both work
+        fcntl.flock(fd, fcntl.LOCK_EX)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .presets import PRESETS
-
     ap = argparse.ArgumentParser(prog="tea-synth", description="Generate a synthetic A2A-format split with traversability ground truth.")
     ap.add_argument("--out", required=True, type=Path, help="output folder (the split root); rerun to continue an interrupted one")
     ap.add_argument("--preset", choices=sorted(PRESETS), help="a benchmark's size and mix: a2a = 1,560 episodes, "
