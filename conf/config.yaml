@@ -43,10 +43,23 @@ generation:            # the paper: temperature 1e-4
 
 planner:
   max_attempts: 3      # the first call plus format-reminder repairs
-decider:
-  max_attempts: 3
+decider:                  # tea's safer reply handling stays the default; experiment=tea_agrivln_released turns it off
+  max_attempts: 3         # calls per decision: the first plus format reminders (released: 1, never re-asks)
   fallback_action: null   # action after the last failed repair; null is judged wrong, as in the published runs
-  premature_stop: reask   # reask | allow: [STOP] while a subtask is not done
+  premature_stop: reask   # reask | allow: [STOP] while a subtask is not done (released: allow, the STOP counts)
+  statement_tag: subtask_state  # subtask_state | state (released): the tag the prompt asks for and the parser reads
+  action_parser: tea      # tea: tolerant tags, <think> dropped, "Forward" -> [FORWARD], two different actions unusable
+                          # | released: the first <action> of the raw text, kept as written
+  statement_rules: checked  # checked: pending -> doing -> done in order (SPEC) | released: any change whose "from"
+                          # matches, only in the "NO.n changes from A to B" form
+  failed_statement: drop  # drop | apply (released): the statement of a reply that stayed unusable (no action tag)
+  message_layout: tagged  # tagged: [list + <current_image>, I, </current_image>] | released: [list, I] (+ map O)
+
+loop:                     # the open-loop episode (tea.runtime.loop)
+  horizon: released       # mode=reference runs to: released (the authors' loop: to the end of the integer second
+                          # before label stop + 0.4 s; 9.08 s -> 9.8 s) | exact (label stop + 0.4 s; 9.08 s -> 9.4 s)
+  states_logged_at: next_tick  # log.json: next_tick (released: an all-pending entry at 0, the states after tick t
+                          # filed under t + 0.2, so ISR does not count the stop tick's own statement) | same_tick
 
 tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   tau_a: 0.02
@@ -64,6 +77,22 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   max_attempts: 2
   speculative: adaptive # classify while deciding: adaptive (unless the last decision rotated) | always | off; same results
   pool_workers: 0       # processes for CPU segmentation + overlay drawing/encoding for a remote classifier (0: in-process)
+  # Where the paper is silent, the authors' released TEA-AgriVLN code decides (docs/fidelity.md, one row each).
+  filter_strict: false  # true: keep area > tau_a*h*w (released) | false: >= (the paper drops areas "< tau_a*h*w")
+  filter_order: area    # numbering of kept masks: area (largest first, released) | segmenter (its own order)
+  filter_iou: 0.9       # drop a mask whose IoU with a kept (larger) one is > this (released); null: keep duplicates
+  frame_size: frame     # h x w of the area threshold and the zone: frame | camera (camera_size, released; equal on A2A)
+  camera_size: [640, 360]  # (w, h) for frame_size=camera (the released config's camera)
+  zone_raster: released # Z as pixels: released (row by row from the bottom, int() edges) | exact (pixel centres)
+  round_to: 3           # S+ / S- rounded to this many decimals before the alarm's comparisons (released); null: exact
+  border_px: 2          # outline of each overlay's mask (in c_u) and of each map mask (in c+ / c-): released 2; 0 none
+  label: number         # overlay label: number (the paper: "its number i") | segment ("segment #i", released)
+  tint: truncate        # colour blend: truncate (released: integer part) | round
+  map_style: sequential # map O: sequential (mask by mask, G+ then G-, outlined: released) | union (G+ \ G-, then G-)
+  classifier_message: tagged  # tagged: <robot_identity>, <images> text, "Segment i:" per O_i | released:
+                        # "<robot_information> R </robot_information>", then I, O_1..O_m'
+  classifier_tags: paper  # paper: <traversable_seg> / <non-traversable_seg> | released: <traversable_segments> /
+                        # <non-traversable_segments>, items read by their trailing number ("segment #3" -> 3)
 
 preflight:              # checked and loaded before the first episode (docs/fail_fast.md)
   enabled: true

@@ -1,4 +1,5 @@
-# DeepSeek-R1-32B served by Ollama's OpenAI endpoint (the open-model planner of the AgriVLN code).
+# DeepSeek-R1-32B served by Ollama's OpenAI endpoint (the local planner of the AgriVLN and the released TEA-AgriVLN code,
+# config.yaml: subtask_list.llm_local; the released code sends it no sampling fields).
 #   ollama pull deepseek-r1:32b && ollama serve
 # R1 thinks aloud before answering: give it room (generation.max_tokens) and a generous timeout.
 _target_: tea.vlm.openai_backend.OpenAIChatModel

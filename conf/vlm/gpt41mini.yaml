@@ -8,11 +8,14 @@ timeout_s: 60
 max_retries: 5             # then InfrastructureError (counted apart from wrong answers)
 backoff_s: 1.0             # retry n waits min(backoff_max_s, backoff_s * 2^(n-1)), plus jitter
 backoff_max_s: 30.0
-image_format: png          # lossless, so overlay colours arrive exactly; jpeg is smaller
+image_format: png          # drawn images (overlays, the map) lossless, as the released code's PNG files
+source_bytes: true         # frames as their own file bytes (A2A: the JPEG), as the released code sends them
 jpeg_quality: 95
-image_detail: null         # low | high | auto; null leaves the API default
+image_detail: high         # the released code sends detail "high" with every image
 max_tokens_field: max_tokens
 batch_concurrency: 4       # parallel requests inside one chat_batch
 original_bytes: true       # an unmodified A2A frame goes as its own JPEG bytes when image_format is jpeg
 max_concurrency: 16        # requests in flight, shared by every role and episode; 429/503 slow the whole pool
-transport: sdk             # the openai client (proxies etc.); http: plain keep-alive HTTP
+transport: sdk
+             # the openai client (proxies etc.); http: plain keep-alive HTTP
+sampling: [temperature]    # sent sampling fields: the released code sends temperature (1e-4) only, no max_tokens

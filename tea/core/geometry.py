@@ -58,19 +58,54 @@ def _zone_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "mas
     return masks.encode(_zone_mask_cached(h, w, t_z, b_z, h_z))
 
 
-def zone_rle(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> "masks.RLE":
-    """``zone_mask`` as COCO RLE (stage three intersects it with the unions of G+ / G-). Cached: do not change it."""
+def zone_rle(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1,
+             raster: str = "exact") -> "masks.RLE":
+    """``zone_mask`` (``raster="exact"``) or ``zone_mask_rows`` (``"released"``) as COCO RLE (stage three intersects
+    it with the unions of G+ / G-). Cached: do not change it."""
+    if raster == "released":
+        return _zone_rows_rle_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+    if raster != "exact":
+        raise ValueError(f"zone raster must be 'exact' or 'released', got {raster!r}")
     return _zone_rle_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+
+
+ZONE_RASTERS = ("released", "exact")
+
+
+@lru_cache(maxsize=32)
+def _zone_rows_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.ndarray:
+    rows = int(h * h_z)  # the zone's height in whole rows (truncated)
+    m = np.zeros((h, w), dtype=bool)
+    for i in range(rows):  # row i counted from the bottom; width interpolated from b_z*w (bottom) to t_z*w (top)
+        r = i / max(rows - 1, 1)
+        half = (b_z * w * (1 - r) + t_z * w * r) / 2.0
+        left, right = max(int(w / 2.0 - half), 0), min(int(w / 2.0 + half), w)
+        m[h - 1 - i, left:right] = True
+    m.setflags(write=False)
+    return m
+
+
+def zone_mask_rows(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
+    """The alarming zone as the authors' released code rasterises it: int(h_z * h) rows up from the bottom edge, row
+    i spanning int(centre - width_i / 2) .. int(centre + width_i / 2) (end excluded), width_i linear from b_z*w on
+    the bottom row to t_z*w on the top row. Read-only, cached."""
+    return _zone_rows_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+
+
+@lru_cache(maxsize=32)
+def _zone_rows_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "masks.RLE":
+    return masks.encode(_zone_rows_cached(h, w, t_z, b_z, h_z))
 
 
 def area_threshold(h: int, w: int, tau_a: float = 0.02) -> float:
     return tau_a * h * w
 
 
-def keep_by_area(areas: list[int], h: int, w: int, tau_a: float = 0.02) -> list[int]:
-    """Indices of masks kept by stage one: area >= tau_a * h * w (the paper drops areas *less than* it)."""
+def keep_by_area(areas: list[int], h: int, w: int, tau_a: float = 0.02, strict: bool = False) -> list[int]:
+    """Indices of masks kept by stage one: area >= tau_a * h * w (the paper drops areas *less than* it); with
+    ``strict``, area > tau_a * h * w (the released code)."""
     thr = area_threshold(h, w, tau_a)
-    return [i for i, a in enumerate(areas) if a >= thr]
+    return [i for i, a in enumerate(areas) if (a > thr if strict else a >= thr)]
 
 
 def zone_fraction(mask: np.ndarray, zone: np.ndarray) -> float:

@@ -67,6 +67,13 @@ def tag_contents(text: str, name: str) -> list[str]:
     return out
 
 
+def exact_tag(text: str, name: str) -> str | None:
+    """The first ``<name> ... </name>`` read the way the authors' released code reads tags: exact and
+    case-sensitive, both tags present, in the raw text (``<think>`` blocks and fences included), stripped."""
+    m = re.search(rf"<{re.escape(name)}>\s*(.*?)\s*</{re.escape(name)}>", text or "", re.S)
+    return m.group(1).strip() if m else None
+
+
 def first_tag(text: str, name: str) -> str | None:
     found = tag_contents(text, name)
     return found[0] if found else None

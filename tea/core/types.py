@@ -8,6 +8,7 @@ integer milliseconds (``to_ms``), so 0.6 s or 12.4 s never miss because of float
 from __future__ import annotations
 
 import base64
+import math
 import hashlib
 import re
 import threading
@@ -83,6 +84,21 @@ def time_to_tick(t: float) -> int:
 def ticks_until(t: float) -> int:
     """The last tick whose time is <= t (float-safe)."""
     return to_ms(t) // STEP_MS
+
+
+REFERENCE_TAIL_S = 0.4  # the reference loop runs to label stop + 0.4 s (FPS 5 x safe_redundancy 2 in the released code)
+HORIZONS = ("released", "exact")
+
+
+def horizon_tick(label_stop_s: float, horizon: str = "released") -> int:
+    """``exact``: the last tick <= label stop + 0.4 s. ``released``: the last tick of the last integer second that
+    is < label stop + 0.4 s (the released ``while t_a < max_time`` over integer seconds t_a)."""
+    end = label_stop_s + REFERENCE_TAIL_S
+    if horizon == "exact":
+        return ticks_until(end)
+    if horizon != "released":
+        raise ValueError(f"loop.horizon must be one of {HORIZONS}, got {horizon!r}")
+    return math.ceil(round(end, 6)) * FPS - 1
 
 
 _TIME_STR = re.compile(r"^(\d+)'(\d)$")

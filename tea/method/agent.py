@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from tea.method.decide import DecisionMaker, apply_statement, initial_states
+from tea.method.decide import DecisionMaker, initial_states
 from tea.method.plan import Planner, PlanResult
 from tea.core.types import AGENT_ACTIONS, WAIT, Action, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
 
@@ -213,8 +213,7 @@ class AgriVLNAgent:
         elif spec is not None:
             spec.cancel()  # not started yet: no request is made; else it finishes unseen (its errors are not ours)
             state.speculative_discarded += 1
-        if not final.fallback:  # a reply that was rejected carries no usable statement
-            state.states, _ = apply_statement(state.states, final.state_statement)
+        state.states = self.decider.next_states(state.states, final)  # a rejected reply's statement: per the rules
         rec.states = list(state.states)
         return rec
 

@@ -3,6 +3,9 @@
 D sees only the subtask list with states and the current image (plus, when TEA alarms, the traversability map)
 and answers with a thought, one action and one state statement. Subtasks complete in order, pending -> doing ->
 done, never skipping doing; a statement changes a state only if its "from" state is the current one.
+
+The authors' released code reads replies more loosely (``DecisionMaker``'s ``action_parser``, ``statement_rules``,
+``statement_tag``; docs/fidelity.md): the first ``<action>`` as written, any change whose "from" state matches.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tea.method import prompts
-from tea.core.parsing import normalize_action, tag_contents
+from tea.core.parsing import exact_tag, normalize_action, tag_contents
 from tea.core.types import Action, Decision, Frame, Subtask
 from tea.vlm.base import ChatModel, GenerationConfig, Message
 
@@ -35,6 +38,11 @@ _KEEP = re.compile(
     re.I,
 )
 _ALLOWED = {("pending", "doing"), ("doing", "done")}
+_RELEASED_CHANGE = re.compile(r"NO\.(\d+)\s+changes from (\w+)\s+to (\w+)")  # case-sensitive, as released
+ACTION_PARSERS = ("tea", "released")
+STATEMENT_RULES = ("checked", "released")
+FAILED_STATEMENTS = ("drop", "apply")
+MESSAGE_LAYOUTS = ("tagged", "released")
 
 
 def initial_states(n: int) -> list[str]:
@@ -76,6 +84,24 @@ def apply_statement(states: list[str], statement: str) -> tuple[list[str], str |
     return new, None
 
 
+def apply_statement_released(states: list[str], statement: str) -> tuple[list[str], str | None]:
+    """The released code's rule: a statement containing "change" and matching ``NO.n changes from A to B`` sets
+    subtask n to B (any word) when A is its current state; no order or transition check; anything else keeps."""
+    if not statement or "change" not in statement:
+        return list(states), None if statement and "keep" in statement else "no state statement"
+    m = _RELEASED_CHANGE.search(statement)
+    if not m:
+        return list(states), "no 'NO.n changes from A to B' in the statement"
+    n, a, b = int(m.group(1)), m.group(2), m.group(3)
+    if not 1 <= n <= len(states):
+        return list(states), f"subtask {n} does not exist"
+    if states[n - 1] != a:
+        return list(states), f"subtask {n} is {states[n - 1]}, not {a}"
+    new = list(states)
+    new[n - 1] = b
+    return new, None
+
+
 def all_done(states: list[str]) -> bool:
     return bool(states) and all(s == "done" for s in states)
 
@@ -95,16 +121,31 @@ def _subtask_list_json(subtasks: tuple, states: tuple) -> str:
     return json.dumps(items, ensure_ascii=False, indent=1)
 
 
+def with_statement_tag(text: str, tag: str) -> str:
+    """A decision prompt (written with ``<subtask_state>``) asking for the statement in ``<tag>`` instead."""
+    return text if tag == "subtask_state" else re.sub(r"<(/?)subtask_state>", rf"<\1{tag}>", text)
+
+
 def decision_messages(
-    subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray", tmap: "Frame | np.ndarray | None" = None
+    subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray", tmap: "Frame | np.ndarray | None" = None,
+    layout: str = "tagged", statement_tag: str = "subtask_state",
 ) -> list[Message]:
-    """The image parts are passed through as given: a ``Frame`` is encoded once for every call and retry."""
+    """The image parts are passed through as given: a ``Frame`` is encoded once for every call and retry.
+
+    ``tagged``: [subtask list text ending in <current_image>, I, "</current_image>"] (+ the map between
+    <traversability_map> tags on a rethink); ``released``: [the subtask list (JSON, indent 3) in <subtask_list>, I]
+    (+ the map), as the released code sends them. A rethink adds the map sentence to the system prompt either way.
+    """
     rethink = tmap is not None
-    system = prompts.render(
+    system = with_statement_tag(prompts.render(
         "decide_system",
         map_sentence=prompts.load("decide_map_sentence").rstrip("\n") if rethink else "",
-        map_input=prompts.load("decide_map_input").rstrip("\n") if rethink else "",
-    )
+        map_input=prompts.load("decide_map_input").rstrip("\n") if rethink and layout == "tagged" else "",
+    ), statement_tag)
+    if layout == "released":
+        items = [dict(s.to_dict(), state=st) for s, st in zip(subtasks, states)]
+        text = "<subtask_list>\n" + json.dumps(items, indent=3, ensure_ascii=False) + "\n</subtask_list>"
+        return [Message.text("system", system), Message("user", [text, image] + ([tmap] if rethink else []))]
     user: list = [prompts.render("decide_user", subtask_list=subtask_list_json(subtasks, states)), image, "</current_image>"]
     if rethink:
         user += ["<traversability_map>", tmap, "</traversability_map>"]
@@ -119,10 +160,18 @@ class ParsedDecision:
     problem: str | None  # None when the reply is fully usable
 
 
-def parse_decision(text: str) -> ParsedDecision:
+def parse_decision_released(text: str, statement_tag: str = "state") -> ParsedDecision:
+    """The released reading: the first <action>, <thought> and statement tag of the raw text (``<think>`` blocks
+    included), the action kept as written (``Forward`` stays ``Forward`` and is judged wrong)."""
+    action = exact_tag(text, "action")
+    return ParsedDecision(action, exact_tag(text, "thought") or "", exact_tag(text, statement_tag) or "",
+                          None if action is not None else "no <action> tag")
+
+
+def parse_decision(text: str, statement_tag: str = "subtask_state") -> ParsedDecision:
     thoughts = tag_contents(text, "thought")
     actions = tag_contents(text, "action")
-    statements = tag_contents(text, "subtask_state")
+    statements = tag_contents(text, statement_tag)
     thought = thoughts[0] if thoughts else ""
     statement = statements[-1] if statements else ""
     if not actions:
@@ -141,6 +190,11 @@ class DecisionMaker:
 
     ``premature_stop``: what to do with ``[STOP]`` while some subtask is not done (after this reply's own
     statement): ``reask`` treats it as unusable (reminder, then fallback), ``allow`` keeps it.
+    ``statement_tag``: the tag the prompt asks the statement in and the parser reads (``subtask_state`` | ``state``).
+    ``action_parser``: ``tea`` (tolerant tags, ``<think>`` dropped, the action normalised, several different
+    actions unusable) | ``released`` (``parse_decision_released``). ``statement_rules``: ``checked``
+    (``apply_statement``) | ``released`` (``apply_statement_released``). ``failed_statement``: the statement of a
+    reply that stayed unusable is ``drop``-ped or ``apply``-ed (released). ``message_layout``: ``decision_messages``.
     """
 
     def __init__(
@@ -150,6 +204,11 @@ class DecisionMaker:
         max_attempts: int = 3,
         fallback_action: str | None = None,
         premature_stop: str = "reask",
+        statement_tag: str = "subtask_state",
+        action_parser: str = "tea",
+        statement_rules: str = "checked",
+        failed_statement: str = "drop",
+        message_layout: str = "tagged",
     ):
         if fallback_action is not None and fallback_action not in {a.value for a in Action}:
             raise ValueError(f"fallback_action must be one of the four actions or null, got {fallback_action!r}")
@@ -157,17 +216,47 @@ class DecisionMaker:
             raise ValueError(f"premature_stop must be 'reask' or 'allow', got {premature_stop!r}")
         if fallback_action == Action.STOP.value and premature_stop == "reask":
             raise ValueError("fallback_action [STOP] would bypass the rule that STOP needs every subtask done")
+        for name, value, allowed in (("action_parser", action_parser, ACTION_PARSERS),
+                                     ("statement_rules", statement_rules, STATEMENT_RULES),
+                                     ("failed_statement", failed_statement, FAILED_STATEMENTS),
+                                     ("message_layout", message_layout, MESSAGE_LAYOUTS)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        if not re.fullmatch(r"[A-Za-z][\w-]*", statement_tag or ""):
+            raise ValueError(f"statement_tag must be a tag name, got {statement_tag!r}")
         self.model = model
         self.gen = gen or GenerationConfig()
         self.max_attempts = max(1, int(max_attempts))
         self.fallback_action = fallback_action
         self.premature_stop = premature_stop
+        self.statement_tag = statement_tag
+        self.action_parser = action_parser
+        self.statement_rules = statement_rules
+        self.failed_statement = failed_statement
+        self.message_layout = message_layout
+
+    def parse(self, text: str) -> ParsedDecision:
+        if self.action_parser == "released":
+            return parse_decision_released(text, self.statement_tag)
+        return parse_decision(text, self.statement_tag)
+
+    def apply(self, states: list[str], statement: str) -> tuple[list[str], str | None]:
+        """One statement under this decision-maker's rules."""
+        if self.statement_rules == "released":
+            return apply_statement_released(states, statement)
+        return apply_statement(states, statement)
+
+    def next_states(self, states: list[str], d: Decision) -> list[str]:
+        """The states after decision ``d`` (a reply that stayed unusable: its statement per ``failed_statement``)."""
+        if d.fallback and self.failed_statement == "drop":
+            return list(states)
+        return self.apply(states, d.state_statement)[0]
 
     def decide(
         self, subtasks: list[Subtask], states: list[str], image: "Frame | np.ndarray",
         tmap: "Frame | np.ndarray | None" = None,
     ) -> Decision:
-        messages = decision_messages(subtasks, states, image, tmap)
+        messages = decision_messages(subtasks, states, image, tmap, self.message_layout, self.statement_tag)
         d = Decision(action=None, attempts=0)
         raws: list[str] = []
         t0 = time.perf_counter()
@@ -178,10 +267,10 @@ class DecisionMaker:
             d.prompt_tokens += reply.prompt_tokens
             d.completion_tokens += reply.completion_tokens
             raws.append(reply.text)
-            parsed = parse_decision(reply.text)
+            parsed = self.parse(reply.text)
             problem = parsed.problem
             if problem is None and parsed.action == Action.STOP.value and self.premature_stop == "reask":
-                after, _ = apply_statement(states, parsed.statement)
+                after, _ = self.apply(states, parsed.statement)
                 if not all_done(after):
                     problem = "[STOP] is only allowed once every subtask is done"
             if problem is None:
@@ -190,7 +279,8 @@ class DecisionMaker:
             d.error = problem
             messages = messages + [
                 Message.text("assistant", reply.text),
-                Message.text("user", prompts.render("decide_reminder", problem=problem)),
+                Message.text("user", with_statement_tag(prompts.render("decide_reminder", problem=problem),
+                                                        self.statement_tag)),
             ]
         if d.error is not None:
             d.action, d.fallback = self.fallback_action, True

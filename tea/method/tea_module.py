@@ -18,6 +18,7 @@ only to draw. The drawing is ``tea.method.draw``; ``tea.pool_workers`` moves it 
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -27,12 +28,13 @@ import numpy as np
 
 from tea.core import masks
 from tea.core.cache import DiskCache, key_hasher, key_of
-from tea.core.geometry import keep_by_area, zone_rle
-from tea.core.parsing import first_tag, parse_number_list
+from tea.core.geometry import zone_rle
+from tea.core.parsing import exact_tag, first_tag, parse_number_list
 from tea.core.types import Action, Frame, Segment, TraversabilityMap
 from tea.core.workers import WorkerPool
 from tea.method import prompts
 from tea.method.draw import (
+    DrawStyle,
     draw_overlay,
     draw_zone,
     job_image,
@@ -42,13 +44,15 @@ from tea.method.draw import (
     tint_all,
     traversability_image,
 )
+from tea.method.filter import filter_segments
 from tea.segment.base import segments_from_entry, segments_to_entry
 from tea.vlm.base import ChatModel, GenerationConfig, Message
 from tea.vlm.cache import model_identity
 
 # Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
 # by those digests never serve a reply to differently drawn pixels. 3: tints round to nearest (cv2.transform).
-DRAW_VERSION = 3
+# 4: the drawing style (border, label, tint, map style) is part of the digests.
+DRAW_VERSION = 4
 # Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
 SEGMENT_CACHE_VERSION = 3
 
@@ -57,6 +61,12 @@ ALARM_RULES = ("bidirectional", "forward_only", "stop_only", "never")
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
 BOTH_POLICIES = ("non_traversable", "traversable", "unknown")
 SPECULATIVE = ("adaptive", "always", "off")
+FRAME_SIZES = ("frame", "camera")
+CLASSIFIER_MESSAGES = ("tagged", "released")
+CLASSIFIER_TAGS = ("paper", "released")
+# (G+ tag, G- tag) the classifier's prompt asks for and its parser reads
+REPLY_TAGS = {"paper": ("traversable_seg", "non-traversable_seg"),
+              "released": ("traversable_segments", "non-traversable_segments")}
 
 BGR = tuple[int, int, int]
 
@@ -87,6 +97,24 @@ class TEAConfig:
     # Worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
     # (tea.core.workers); 0: everything in-process. Execution only: the bytes are the same.
     pool_workers: int = 0
+    # Where the paper is silent, the authors' released code (docs/fidelity.md); conf/config.yaml documents each.
+    filter_strict: bool = False  # keep area > tau_a*h*w (released) instead of >= (the paper drops "less than")
+    filter_order: str = "area"  # area: largest first (released) | segmenter: the segmenter's order
+    filter_iou: float | None = 0.9  # drop a mask with IoU > this with a kept one (released); None: keep all
+    frame_size: str = "frame"  # frame: h x w of the frame | camera: camera_size (released), the zone rasterised there
+    camera_size: tuple[int, int] = (640, 360)  # (w, h) of frame_size=camera
+    zone_raster: str = "released"  # released: row by row, int() edges | exact: pixel centres in the trapezoid
+    round_to: int | None = 3  # S+ / S- rounded to this many decimals before the alarm (released); None: exact
+    border_px: int = 2  # overlay and map outlines in the tint colour (released: 2); 0: none
+    label: str = "number"  # number: "n" in a white box (the paper: its number) | segment: "segment #n" (released)
+    tint: str = "truncate"  # truncate (released) | round
+    map_style: str = "sequential"  # sequential: mask by mask, outlined (released) | union: G+ \ G- then G-
+    classifier_message: str = "tagged"  # tagged: tea's user message | released: <robot_information> R and the images
+    classifier_tags: str = "paper"  # paper: <traversable_seg> ... | released: <traversable_segments> ...
+
+    @property
+    def style(self) -> DrawStyle:
+        return DrawStyle(self.border_px, self.label, self.tint, self.map_style)
 
     def __post_init__(self):  # values are checked by tea.runtime.config (refinements of these fields)
         if isinstance(self.speculative, bool):  # yaml true/false
@@ -94,12 +122,6 @@ class TEAConfig:
 
 
 # ----------------------------------------------------------------------------- stage one
-
-
-def filter_segments(segments: list[Segment], h: int, w: int, tau_a: float = 0.02) -> list[Segment]:
-    """Drop noisy segments: keep area >= tau_a * h * w, in the segmenter's order."""
-    keep = keep_by_area([s.area for s in segments], h, w, tau_a)
-    return [segments[i] for i in keep]
 
 
 def digest_masks(segments: list[Segment]) -> str:
@@ -110,14 +132,31 @@ def digest_masks(segments: list[Segment]) -> str:
 # ----------------------------------------------------------------------------- stage two
 
 
-def classifier_messages(image: "Frame | np.ndarray", overlays: list, robot_identity: str) -> list[Message]:
-    """System prompt P_sys^C (the paper's wording) and user input P_usr^C(R, I, O_1..O_m')."""
-    text = prompts.render("classify_user", robot_identity=robot_identity.strip(), n_segments=len(overlays))
+def with_reply_tags(text: str, tags: str) -> str:
+    """A classifier prompt (written with the paper's tags) asking for the ``tags`` set of list tags instead."""
+    if tags == "paper":
+        return text
+    pos_tag, neg_tag = REPLY_TAGS[tags]
+    return re.sub(r"<(/?)(non-)?traversable_seg>",
+                  lambda m: f"<{m.group(1)}{neg_tag if m.group(2) else pos_tag}>", text)
+
+
+def classifier_messages(image: "Frame | np.ndarray", overlays: list, robot_identity: str, layout: str = "tagged",
+                        tags: str = "paper") -> list[Message]:
+    """System prompt P_sys^C (the paper's wording, asking for the ``tags`` reply tags) and user input
+    P_usr^C(R, I, O_1..O_m'): ``tagged`` (tea: R in <robot_identity>, an <images> description, "Segment i:" before
+    each O_i) or ``released`` (one text part, R in <robot_information>, then I, O_1..O_m')."""
+    system = with_reply_tags(prompts.load("classify_system"), tags)
+    if layout == "released":
+        return [Message.text("system", system),
+                Message("user", [f"<robot_information> {robot_identity.strip()} </robot_information>", image, *overlays])]
+    text = with_reply_tags(prompts.render("classify_user", robot_identity=robot_identity.strip(),
+                                          n_segments=len(overlays)), tags)
     user: list = [text, image]
     for i, o in enumerate(overlays, start=1):
         user += [f"Segment {i}:", o]
     user.append("</images>")
-    return [Message.text("system", prompts.load("classify_system")), Message("user", user)]
+    return [Message.text("system", system), Message("user", user)]
 
 
 @dataclass
@@ -127,6 +166,43 @@ class Classification:
     negative: list[int]
     problems: list[str] = field(default_factory=list)
     attempts: int = 0  # classifier calls it took (also when later served from the cache: logical calls)
+
+
+def released_numbers(body: str | None) -> tuple[list[int], list[str]]:
+    """The released parser's reading of a list tag: comma-separated items, each read by its trailing number
+    (``segment #3`` -> 3); an item without one is dropped and reported (the released code stops there)."""
+    if body is None:
+        return [], ["missing tag"]
+    out, problems = [], []
+    for item in (x.strip() for x in body.split(",")):
+        if not item:
+            continue
+        m = re.search(r"\d+$", item)
+        if m:
+            out.append(int(m.group()))
+        else:
+            problems.append(f"no trailing number in {item[:40]!r}")
+    return out, problems
+
+
+def parse_classification_released(text: str, n: int) -> Classification:
+    """The released classifier's reading: <thought_summary>, <traversable_segments>, <non-traversable_segments>
+    (else <non_traversable_segments>); a segment in neither list is unknown, one in both non-traversable (the
+    later assignment wins). Numbers outside 1..n are dropped and reported (the released code indexes with them)."""
+    thought = exact_tag(text, "thought_summary") or ""
+    pos_body = exact_tag(text, "traversable_segments")
+    neg_body = exact_tag(text, "non-traversable_segments")
+    if neg_body is None:
+        neg_body = exact_tag(text, "non_traversable_segments")
+    pos_raw, p1 = released_numbers(pos_body)
+    neg_raw, p2 = released_numbers(neg_body)
+    problems = [f"traversable_segments: {p}" for p in p1] + [f"non-traversable_segments: {p}" for p in p2]
+    bad = sorted({x for x in pos_raw + neg_raw if not 1 <= x <= n})
+    if bad:
+        problems.append(f"numbers out of range 1..{n}: {bad}")
+    neg = {x for x in neg_raw if 1 <= x <= n}
+    pos = {x for x in pos_raw if 1 <= x <= n} - neg
+    return Classification(thought, sorted(pos), sorted(neg), problems)
 
 
 def parse_classification(text: str, n: int, unlisted: str = "unknown", in_both: str = "non_traversable") -> Classification:
@@ -182,6 +258,11 @@ def zone_scores(tmap: TraversabilityMap, zone: "np.ndarray | masks.RLE") -> tupl
         return masks.intersection_area(tmap.union_rle(numbers, shape), z) / z_count if numbers else 0.0
 
     return share(tmap.positive), share(tmap.negative)
+
+
+def rounded(x: float, round_to: int | None) -> float:
+    """S+ / S- as the alarm compares them: rounded to ``round_to`` decimals (the released code: 3), or exact."""
+    return x if round_to is None else round(x, int(round_to))
 
 
 def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0.5, tau_minus: float = 0.1,
@@ -269,6 +350,20 @@ class TEAModule:
         self.pool.close()
 
     # -- keys
+    def _area_size_key(self) -> list | None:
+        return list(self.cfg.camera_size) if self.cfg.frame_size == "camera" else None
+
+    def _size(self, h: int, w: int) -> tuple[int, int]:
+        """(h, w) the area threshold and the zone use: the frame's, or the camera's (frame_size=camera), which the
+        masks must then have (the released code's arrays would not combine otherwise)."""
+        c = self.cfg
+        if c.frame_size != "camera":
+            return h, w
+        cw, ch = int(c.camera_size[0]), int(c.camera_size[1])
+        if (h, w) != (ch, cw):
+            raise ValueError(f"tea.frame_size=camera expects {cw}x{ch} frames (tea.camera_size), got {w}x{h}")
+        return ch, cw
+
     def _segmenter_key(self) -> str:
         key = getattr(self.segmenter, "config_key", None)
         return key() if callable(key) else type(self.segmenter).__name__
@@ -287,6 +382,9 @@ class TEAModule:
                     "tau_a": c.tau_a,
                     "unlisted": c.unlisted,
                     "in_both": c.in_both,
+                    "filter": [c.filter_strict, c.filter_order, c.filter_iou, self._area_size_key()],
+                    "style": c.style.key(),
+                    "message": [c.classifier_message, c.classifier_tags],
                 },
                 sort_keys=True,
             )
@@ -323,37 +421,41 @@ class TEAModule:
                 self.stats["segmentations"] += 1
             if self.seg_cache.enabled:
                 self.seg_cache.put_json(key, segments_to_entry(segs))
-        h, w = segs[0].shape if segs else frame.shape[:2]
-        kept = [segs[i] for i in keep_by_area([s.area for s in segs], h, w, self.cfg.tau_a)]
+        c = self.cfg
+        h, w = self._size(*(segs[0].shape if segs else frame.shape[:2]))
+        kept = filter_segments(segs, h, w, c.tau_a, c.filter_strict, c.filter_order, c.filter_iou)
         return kept, digest_masks(kept), hit
 
     def overlays(self, frame: Frame, segments: list[Segment], masks_key: str) -> list[Frame]:
         """O_1..O_m' as lazy frames (drawn on first use), digests derived from frame, masks and colours."""
         c = self.cfg
+        style = c.style
+        trunc = style.tint == "truncate"
         out = []
 
         def blended() -> np.ndarray:  # one blend per frame, shared by its overlays (drawn only if one is drawn)
-            return frame.memo(("tint_all", tuple(c.c_u), c.alpha), lambda: tint_all(frame.array, c.c_u, c.alpha))
+            return frame.memo(("tint_all", tuple(c.c_u), c.alpha, trunc),
+                              lambda: tint_all(frame.array, c.c_u, c.alpha, trunc))
 
-        colours = json.dumps([c.c_u, c.alpha])
+        colours = json.dumps([c.c_u, c.alpha, style.key()])
         head = key_hasher("overlay", str(DRAW_VERSION), frame.digest, masks_key)  # the parts all O_i share, hashed once
         for i, s in enumerate(segments, start=1):
             d = key_hasher(str(i), colours, base=head).hexdigest()  # == key_of("overlay", ..., masks_key, str(i), colours)
-            out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i), d))
+            out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i, c.c_u, style), d))
         return out
 
     def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
         c = self.cfg
         d = key_of("map", str(DRAW_VERSION), frame.digest, masks_key,
                    json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
-                               c.t_z, c.b_z, c.h_z]))
+                               c.t_z, c.b_z, c.h_z, c.style.key()]))
 
         # the closure holds the masks, not ``tmap``: tmap.image is this frame, and a tmap <-> closure cycle would keep
         # every step's masks alive until a full garbage collection (RSS grew ~45 MB per 4 episodes)
         segs, pos, neg = tmap.segments, list(tmap.positive), list(tmap.negative)
 
         def make() -> np.ndarray:
-            img = traversability_image(frame.array, segs, pos, neg, c.c_plus, c.c_minus, c.alpha)
+            img = traversability_image(frame.array, segs, pos, neg, c.c_plus, c.c_minus, c.alpha, c.style)
             return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
 
         return Frame.lazy(make, d)
@@ -376,21 +478,29 @@ class TEAModule:
         enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
         if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
             job = self.pool.submit(overlay_job, job_image(frame), [s.rle for s in segments], c.c_u, c.alpha,
-                                   enc[0], enc[1], True)
+                                   enc[0], enc[1], True, c.style)
             for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
                 o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
-        messages = classifier_messages(frame, overlays, c.robot_identity)
+        messages = classifier_messages(frame, overlays, c.robot_identity, c.classifier_message, c.classifier_tags)
         raws = []
         cls = None
         for _ in range(max(1, c.max_attempts)):
             reply = self.classifier.chat(messages, self.gen)
             raws.append(reply.text)
-            cls = parse_classification(reply.text, n, c.unlisted, c.in_both)
-            if first_tag(reply.text, "traversable_seg") is not None or first_tag(reply.text, "non-traversable_seg") is not None:
+            if c.classifier_tags == "released":
+                cls = parse_classification_released(reply.text, n)
+                found = any(exact_tag(reply.text, t) is not None for t in
+                            ("traversable_segments", "non-traversable_segments", "non_traversable_segments"))
+            else:
+                cls = parse_classification(reply.text, n, c.unlisted, c.in_both)
+                found = first_tag(reply.text, "traversable_seg") is not None \
+                    or first_tag(reply.text, "non-traversable_seg") is not None
+            if found:
                 break
             messages = messages + [
                 Message.text("assistant", reply.text),
-                Message.text("user", prompts.render("classify_reminder", problem="neither list tag was found", n_segments=n)),
+                Message.text("user", with_reply_tags(prompts.render("classify_reminder", problem="neither list tag was found",
+                                                                    n_segments=n), c.classifier_tags)),
             ]
         assert cls is not None
         cls.attempts = len(raws)
@@ -421,7 +531,7 @@ class TEAModule:
             return False
         zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
         job = self.pool.submit(map_job, job_image(est.frame), [s.rle for s in tmap.segments], list(tmap.positive),
-                               list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality)
+                               list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality, c.style)
         m.promise(fmt, quality, job, as_data_url=True)
         return True
 
@@ -431,8 +541,9 @@ class TEAModule:
         c = self.cfg
         segs = est.tmap.segments
         if segs:
-            h, w = segs[0].shape
-            s_plus, s_minus = zone_scores(est.tmap, zone_rle(h, w, c.t_z, c.b_z, c.h_z))
+            h, w = self._size(*segs[0].shape)
+            s_plus, s_minus = zone_scores(est.tmap, zone_rle(h, w, c.t_z, c.b_z, c.h_z, c.zone_raster))
+            s_plus, s_minus = rounded(s_plus, c.round_to), rounded(s_minus, c.round_to)
         else:
             s_plus = s_minus = 0.0
         on = alarm(action, s_plus, s_minus, c.tau_plus, c.tau_minus, c.rule)

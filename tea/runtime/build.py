@@ -45,8 +45,9 @@ def tea_config(cfg: DictConfig):
     t["rule"] = cfg.alarm.rule
     t["tau_plus"] = cfg.alarm.get("tau_plus", t.get("tau_plus", 0.5))
     t["tau_minus"] = cfg.alarm.get("tau_minus", t.get("tau_minus", 0.1))
-    for k in ("c_u", "c_plus", "c_minus"):
-        t[k] = tuple(int(x) for x in t[k])
+    for k in ("c_u", "c_plus", "c_minus", "camera_size"):
+        if k in t:
+            t[k] = tuple(int(x) for x in t[k])
     return TEAConfig(**t)
 
 
@@ -69,7 +70,9 @@ class Components:
     def decider(self):
         d = self.cfg.decider
         return DecisionMaker(self.models["decider"], generation(self.cfg), max_attempts=d.max_attempts,
-                             fallback_action=d.fallback_action, premature_stop=d.premature_stop)
+                             fallback_action=d.fallback_action, premature_stop=d.premature_stop,
+                             **{k: d[k] for k in ("statement_tag", "action_parser", "statement_rules",
+                                                  "failed_statement", "message_layout") if k in d})
 
     @cached_property
     def segmenter(self):

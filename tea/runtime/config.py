@@ -55,10 +55,23 @@ from tea.data.synth.gt import ROBOTS
 from tea.data.synth.presets import PRESETS
 from tea.eval.protocol import PROTOCOLS
 from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
-from tea.method.decide import DecisionMaker
+from tea.core.geometry import ZONE_RASTERS
+from tea.core.types import HORIZONS
+from tea.method.decide import ACTION_PARSERS, FAILED_STATEMENTS, MESSAGE_LAYOUTS, STATEMENT_RULES, DecisionMaker
+from tea.method.draw import LABELS, MAP_STYLES, TINTS
+from tea.method.filter import FILTER_ORDERS
 from tea.method.plan import Planner
-from tea.method.tea_module import ALARM_RULES, BOTH_POLICIES, SPECULATIVE, UNLISTED_POLICIES, TEAConfig
-from tea.runtime.loop import MODES
+from tea.method.tea_module import (
+    ALARM_RULES,
+    BOTH_POLICIES,
+    CLASSIFIER_MESSAGES,
+    CLASSIFIER_TAGS,
+    FRAME_SIZES,
+    SPECULATIVE,
+    UNLISTED_POLICIES,
+    TEAConfig,
+)
+from tea.runtime.loop import MODES, STATES_LOGGED_AT
 from tea.runtime.shard import parse_shard
 from tea.sim.footprint import Footprint
 from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES, SimConfig
@@ -229,6 +242,10 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "h_z": RATIO, "unlisted": Choice(*UNLISTED_POLICIES), "in_both": Choice(*BOTH_POLICIES), "max_attempts": ONE_UP,
         "speculative": Union[Choice(*SPECULATIVE), Annotated[bool, Strict()]],  # true / false: always / off
         "pool_workers": NONNEG,
+        "filter_order": Choice(*FILTER_ORDERS), "filter_iou": UNIT,
+        "frame_size": Choice(*FRAME_SIZES), "zone_raster": Choice(*ZONE_RASTERS), "round_to": NONNEG,
+        "border_px": NONNEG, "label": Choice(*LABELS), "tint": Choice(*TINTS), "map_style": Choice(*MAP_STYLES),
+        "classifier_message": Choice(*CLASSIFIER_MESSAGES), "classifier_tags": Choice(*CLASSIFIER_TAGS),
     }
     return {
         "tea": tea_section,
@@ -236,7 +253,9 @@ def _refinements() -> dict[str, dict[str, Any]]:
         "generation": {"temperature": NONNEG, "max_tokens": ONE_UP, "top_p": RATIO},
         "planner": {"max_attempts": ONE_UP},
         "decider": {"max_attempts": ONE_UP, "fallback_action": Choice(*AGENT_ACTIONS) | None,
-                    "premature_stop": Choice("reask", "allow")},
+                    "premature_stop": Choice("reask", "allow"), "statement_tag": Choice("subtask_state", "state"),
+                    "action_parser": Choice(*ACTION_PARSERS), "statement_rules": Choice(*STATEMENT_RULES),
+                    "failed_statement": Choice(*FAILED_STATEMENTS), "message_layout": Choice(*MESSAGE_LAYOUTS)},
         "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP, "max_frame_pixels": ONE_UP},
         "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
                 "time_limit_factor": POS, "success_distance": POS, "early_stop_lookahead": NONNEG,
@@ -247,6 +266,7 @@ def _refinements() -> dict[str, dict[str, Any]]:
             "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": PERCENT,
             "image_detail": Choice("low", "high", "auto") | None, "temperature": NONNEG, "max_tokens": ONE_UP,
             "batch_concurrency": ONE_UP, "max_concurrency": ONE_UP, "transport": Choice("sdk", "http"),
+            "sampling": Union[list[Choice("temperature", "max_tokens", "top_p", "seed")], None],
         },
         "tea.vlm.hf.HFChatModel": {
             "dtype": Choice(*_DTYPES),
@@ -391,6 +411,7 @@ def root_model() -> type[BaseModel]:
         "metrics": {"gt_robot": (_refine()["sim"]["robot"], None)},
         "evidence": {"save": (Choice("alarm", "tea", "none"), None), "max_per_episode": (_constrain(I, NONNEG), None)},
         "preflight": {"enabled": (B, None), "check_server": (B, None), "timeout_s": (_constrain(F, POS), None)},
+        "loop": {"horizon": (Choice(*HORIZONS), None), "states_logged_at": (Choice(*STATES_LOGGED_AT), None)},
     }
     top = {k: (_model(k, v), None) for k, v in sections.items()}
     top |= {

@@ -21,10 +21,17 @@ class Cancelled(Exception):
     """Raised inside a worker between steps once the run is stopping."""
 
 
-def frame_source(episode, sim_cfg=None):
+def loop_options(cfg) -> tuple[str, str]:
+    """(``loop.horizon``, ``loop.states_logged_at``) of a run config (defaults where it has no ``loop`` section)."""
+    node = cfg.get("loop") if cfg is not None and hasattr(cfg, "get") else None
+    node = node or {}
+    return str(node.get("horizon", "released")), str(node.get("states_logged_at", "same_tick"))
+
+
+def frame_source(episode, sim_cfg=None, horizon: str = "released"):
     """The recorded frames (open loop) or the simulator of this episode's world (closed loop: ``sim_cfg``)."""
     if sim_cfg is None:
-        return RecordedFrames(episode)
+        return RecordedFrames(episode, horizon)
     return SimulatorFrames(Simulator.from_episode(episode, sim_cfg))
 
 
@@ -32,7 +39,8 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
             writer: Writer, sim_cfg=None, live: dict | None = None) -> dict:
     """Run and write one episode; returns its row. A step's masks and images are dropped once its callbacks have
     had them, so memory stays flat however long the episode."""
-    frames = frame_source(episode, sim_cfg)  # closed loop: a broken world fails here, before any folder exists
+    horizon, states_at = loop_options(run.cfg)
+    frames = frame_source(episode, sim_cfg, horizon)  # closed loop: a broken world fails here, before any folder exists
     ep = EpisodeContext(episode, index, folder.temp(episode.episode_id), frames, _submit=writer.submit)
     stop, committed, ended = run.stop, False, False
     live = {} if live is None else live  # the runner's view of running episodes (a stop waits for those writing)
@@ -48,7 +56,8 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
     try:
         callbacks.call("on_episode_start", run, ep, episode=ep)
         with EPISODES.track():  # local models' batching schedulers count the episodes in flight
-            ep.run = loop = run_episode(agent, episode, protocol, run.mode, on_step=on_step, frames=frames)
+            ep.run = loop = run_episode(agent, episode, protocol, run.mode, on_step=on_step, frames=frames,
+                                        horizon=horizon, states_at=states_at)
         ep.phase = "writing"
         Writer.join(ep.jobs)  # the steps' jobs (evidence, GT counts) are done before the episode is summed up
         folder.write_run_files(ep.folder, loop)

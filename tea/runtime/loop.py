@@ -2,8 +2,10 @@
 
 A frame source yields the frame for a tick and is told the chosen action. Open loop (``RecordedFrames``): the
 episode's recorded frames; ``online`` stops calling the agent as soon as the A2A verdict can no longer change;
-``reference`` keeps the published loop horizon (label stop + 0.4 s, or the agent's 3rd [STOP]). Both give
-identical SR / NE / ISR: the online verdict is fixed only when no later prediction could change it.
+``reference`` keeps the published loop horizon (or the agent's 3rd [STOP]). Both give identical SR / NE / ISR: the
+online verdict is fixed only when no later prediction could change it. The horizon (``loop.horizon``): ``released``,
+the authors' loop, runs while the integer second is < label stop + 0.4 s, i.e. to the end of that second (label
+stop 9.08 s: to 9.8 s); ``exact`` stops at label stop + 0.4 s (9.4 s).
 ``closed_loop``: the simulator (``tea.sim.SimulatorFrames``) renders each frame from the robot's pose and moves it
 by the chosen action; the episode runs until [STOP], a collision end or the time limit (no A2A verdict).
 """
@@ -14,14 +16,16 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from tea.core.types import Action, Episode, StepRecord, Subtask, format_time, ticks_until
+from tea.core.types import Action, Episode, StepRecord, Subtask, format_time, horizon_tick
 from tea.data.synth import load_gt_traversability
 from tea.eval.protocol import A2A, OnlineVerdict
 from tea.method.agent import Agent, EpisodeState, PlanFailed
 
 MODES = ("online", "reference", "closed_loop")
-REFERENCE_TAIL_S = 0.4
 REFERENCE_MAX_STOPS = 3
+# when the states after tick t's decision are logged (ISR reads the latest entry <= stop_t): at the next tick after
+# an all-pending entry at 0 (the released log) | at t itself
+STATES_LOGGED_AT = ("next_tick", "same_tick")
 
 
 class FrameMissing(RuntimeError):
@@ -43,9 +47,9 @@ class RecordedFrames:
 
     closed_loop = False
 
-    def __init__(self, episode: Episode):
+    def __init__(self, episode: Episode, horizon: str = "released"):
         self.episode = episode
-        self.last_tick = min(reference_horizon(episode), episode.last_frame_tick)
+        self.last_tick = min(reference_horizon(episode, horizon), episode.last_frame_tick)
         self._last = None  # (tick, Frame) handed to the agent last: evidence reuses its bytes and pixels
 
     def frame(self, tick: int):
@@ -78,6 +82,7 @@ class EpisodeRun:
     error: str | None = None  # the episode could not be run (plan failure): scored as a failure, reason kept
     calls: int = 0
     wall_s: float = 0.0
+    states_at: str = "same_tick"  # STATES_LOGGED_AT
 
     @property
     def predictions(self) -> dict[int, str | None]:
@@ -85,26 +90,34 @@ class EpisodeRun:
 
     @property
     def states_log(self) -> list[tuple[int, list[str]]]:
+        if self.states_at == "next_tick":
+            first = [(0, ["pending"] * len(self.subtasks))] if self.subtasks else []
+            return first + [(r.tick + 1, list(r.states)) for r in self.records]
         return [(r.tick, list(r.states)) for r in self.records]
 
 
-def reference_horizon(episode: Episode) -> int:
-    return ticks_until(episode.label_stop_time + REFERENCE_TAIL_S)
+def reference_horizon(episode: Episode, horizon: str = "released") -> int:
+    """The last tick of the reference loop (``HORIZONS``)."""
+    return horizon_tick(episode.label_stop_time, horizon)
 
 
 def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "online", on_step=None,
-                frames: FrameSource | None = None) -> EpisodeRun:
+                frames: FrameSource | None = None, horizon: str = "released",
+                states_at: str = "same_tick") -> EpisodeRun:
     """Query ``agent`` tick by tick. ``on_step(run, record)`` is called after every step, before the frame source
-    is told the action (progress, evidence). ``frames`` defaults to the recorded frames (open loop)."""
+    is told the action (progress, evidence). ``frames`` defaults to the recorded frames (open loop) to ``horizon``;
+    ``states_at``: ``STATES_LOGGED_AT``."""
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     closed = mode == "closed_loop"
     if closed and not getattr(frames, "closed_loop", False):
         raise ValueError("mode closed_loop needs a simulator frame source (tea.sim.SimulatorFrames)")
-    frames = frames if frames is not None else RecordedFrames(episode)
+    if states_at not in STATES_LOGGED_AT:
+        raise ValueError(f"loop.states_logged_at must be one of {STATES_LOGGED_AT}, got {states_at!r}")
+    frames = frames if frames is not None else RecordedFrames(episode, horizon)
     protocol = protocol or A2A
-    run = EpisodeRun(episode, mode)
+    run = EpisodeRun(episode, mode, states_at=states_at)
     t0 = time.perf_counter()
     try:
         state = agent.reset(episode)

@@ -298,6 +298,9 @@ class _Client:
                 pass
 
 
+SAMPLING_FIELDS = ("temperature", "max_tokens", "top_p", "seed")
+
+
 class OpenAIChatModel(BaseChatModel):
     """Chat completions over any OpenAI-compatible HTTP API.
 
@@ -322,6 +325,11 @@ class OpenAIChatModel(BaseChatModel):
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
         max_tokens_field: request field for the token limit (``max_completion_tokens`` for models that want it).
         extra_body: extra JSON fields merged into each request (server-specific options).
+        source_bytes: send every frame that has file bytes as those bytes in their own format (an A2A JPEG as
+            JPEG even with ``image_format`` png), drawn images (overlays, the map) in ``image_format``: what the
+            released code sends (each image's file).
+        sampling: the sampling fields sent (of ``temperature``, ``max_tokens``, ``top_p``, ``seed``; the last two only
+            when set); ``None``: all of them. The released code's planner sends none, its decider ``[temperature]``.
         batch_concurrency: parallel requests in ``chat_batch``.
         name: result label; default ``openai:<model>``.
     """
@@ -350,6 +358,8 @@ class OpenAIChatModel(BaseChatModel):
         transport: str = "http",
         retry_after_max_s: float = 60.0,
         max_reply_bytes: int = 32 * 2**20,
+        sampling: list[str] | None = None,
+        source_bytes: bool = False,
     ) -> None:
         require_extra(f"the OpenAI-compatible backend ({model})", "openai", "urllib3", "tenacity")
         if transport not in ("sdk", "http"):
@@ -384,6 +394,11 @@ class OpenAIChatModel(BaseChatModel):
         self.image_detail = image_detail
         self.default_gen = GenerationConfig(temperature=temperature, max_tokens=max_tokens)
         self.max_tokens_field = max_tokens_field
+        bad = sorted(set(sampling or ()) - set(SAMPLING_FIELDS))
+        if bad:
+            raise ValueError(f"sampling fields must be among {SAMPLING_FIELDS}, got {bad}")
+        self.sampling = None if sampling is None else tuple(sampling)
+        self.source_bytes = bool(source_bytes)
         self.extra_body = dict(extra_body) if extra_body else None
         self.batch_concurrency = max(1, int(batch_concurrency))
         self.original_bytes = bool(original_bytes)
@@ -486,7 +501,7 @@ class OpenAIChatModel(BaseChatModel):
         values (it is part of every call's key)."""
 
         settings = (self.model, self.image_format, self.jpeg_quality, self.original_bytes, self.image_detail,
-                    self.max_tokens_field, repr(self.extra_body))
+                    self.max_tokens_field, repr(self.extra_body), self.sampling, self.source_bytes)
         memo = self.__dict__.get("_identity_memo")
         if memo is not None and memo[0] == settings:
             return memo[1]
@@ -496,6 +511,8 @@ class OpenAIChatModel(BaseChatModel):
             "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
             "original_bytes": self.original_bytes,  # an A2A frame sent as its own JPEG, not re-encoded
             "image_detail": self.image_detail, "max_tokens_field": self.max_tokens_field, "extra_body": body,
+            **({"sampling": list(self.sampling)} if self.sampling is not None else {}),
+            **({"source_bytes": True} if self.source_bytes else {}),
         }, sort_keys=True, default=str)
         self.__dict__["_identity_memo"] = (settings, ident)
         return ident
@@ -506,6 +523,8 @@ class OpenAIChatModel(BaseChatModel):
         """A data URL (``ascii``: its ASCII bytes, no text made); for a ``Frame`` built once per (format, quality,
         original) and kept on the frame, so the decider, the classifier, a rethink and every retry reuse it."""
         fmt, q, orig = self.image_format, self.jpeg_quality, self.original_bytes
+        if self.source_bytes and isinstance(img, Frame) and img.source is not None and img.source_format:
+            fmt, orig = img.source_format, True
         if isinstance(img, Frame):
             return img.url_ascii(fmt, q, orig) if ascii else img.data_url(fmt, q, orig)
         return data_url_ascii(encode_array(img, fmt, q), fmt) if ascii else make_data_url(encode_array(img, fmt, q), fmt)
@@ -538,21 +557,24 @@ class OpenAIChatModel(BaseChatModel):
     def request_body(self, messages: list[Message], gen: GenerationConfig) -> bytes:
         """The JSON body of ``POST /chat/completions`` for these messages and settings, as sent."""
         blobs: list = []
+        sent = SAMPLING_FIELDS if self.sampling is None else self.sampling
         body: dict[str, Any] = {
             "model": self.model,
             "messages": self.to_openai_messages(messages, blobs),
-            "temperature": gen.temperature,
         }
-        if gen.top_p is not None:
+        if "temperature" in sent:
+            body["temperature"] = gen.temperature
+        if gen.top_p is not None and "top_p" in sent:
             body["top_p"] = gen.top_p
-        if gen.seed is not None:
+        if gen.seed is not None and "seed" in sent:
             body["seed"] = gen.seed
-        if self.max_tokens_field == "max_tokens":
+        limit = "max_tokens" in sent
+        if limit and self.max_tokens_field == "max_tokens":
             body["max_tokens"] = gen.max_tokens
-        elif self.max_tokens_field == "max_completion_tokens":
+        elif limit and self.max_tokens_field == "max_completion_tokens":
             body["max_completion_tokens"] = gen.max_tokens
         body.update(self.extra_body or {})
-        if self.max_tokens_field not in ("max_tokens", "max_completion_tokens"):
+        if limit and self.max_tokens_field not in ("max_tokens", "max_completion_tokens"):
             body[self.max_tokens_field] = gen.max_tokens  # a server-specific field name, after the extra body
         return encode_body(body, blobs)
 

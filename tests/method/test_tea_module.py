@@ -42,7 +42,7 @@ def test_area_filter_keeps_equal_drops_less():
     b.flat[: thr - 1] = True
     c = np.zeros((H, W), bool)
     c.flat[: thr + 1] = True
-    kept = filter_segments([Segment(a), Segment(b), Segment(c)], H, W, 0.02)
+    kept = filter_segments([Segment(a), Segment(b), Segment(c)], H, W, 0.02, order="segmenter", iou_threshold=None)
     assert [s.area for s in kept] == [thr, thr + 1]
 
 
@@ -253,7 +253,8 @@ def test_map_and_overlays_are_lazy(tmp_path):
     r = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
     assert not r.map_image.decoded  # no rethink, no evidence yet: the map O was never drawn
     assert not any(o.decoded for o in r.overlays)  # a model that never reads their pixels: never drawn either
-    expected = traversability_image(img, r.tmap.segments, [1], [2], (185, 225, 255), (210, 210, 255), 0.5)
+    expected = traversability_image(img, r.tmap.segments, [1], [2], (185, 225, 255), (210, 210, 255), 0.5,
+                                    TEAConfig().style)
     assert np.array_equal(r.map_image.array, expected)  # drawn on demand, the same pixels
     # warm classification cache: the overlays are not drawn at all
     r2 = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
@@ -312,7 +313,9 @@ def test_worker_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     segs = {}
     for workers in (0, 1):
         model = Remote(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
-        tea = TEAModule(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001), cache=False)
+        # tea's earlier drawing (no border, rounded tints): the reference below draws it by hand
+        tea = TEAModule(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001, border_px=0,
+                                                                tint="round", map_style="union"), cache=False)
         try:
             est = tea.estimate(Frame.from_file(p))
             assert not tea.judge(est, "[FORWARD]", ("jpeg", 90)).alarm  # no alarm: nothing promised

@@ -36,7 +36,7 @@ except ImportError:  # pragma: no cover - not POSIX
 
 from tea.core.jsonio import atomic_write_json
 from tea.core.temps import remove_stale_temps, stale_temps
-from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, tick_time, ticks_until
+from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, horizon_tick, tick_time, ticks_until
 from tea.data.writer import write_episode
 
 from .camera import Camera
@@ -48,7 +48,7 @@ from .trajectory import plan_trajectory
 from .vocab import SCENE_GROUND_MIX
 from .world import STUFF_IDS, build_world
 
-GENERATOR_VERSION = 2  # bump whenever the output changes: cached splits are keyed by it
+GENERATOR_VERSION = 3  # 3: frames to the released loop's horizon. Bump whenever the output changes: cached splits are keyed by it
 SUBTASK_COUNT_PROBS = {2: 0.45, 3: 0.25, 4: 0.2, 5: 0.1}  # both complexity groups about equally large
 MANIFEST = "synth_manifest.json"
 GROUND_FILE = "ground_categories.json"
@@ -130,7 +130,8 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     ep = write_episode(root, eid, instruction, length, traj.labels, frames=None, jpeg_quality=params.jpeg_quality)
 
     stop = traj.stop_time
-    last_tick = max(ticks_until(stop) + 3, ticks_until(stop + 0.4))
+    # frames for either reference horizon (loop.horizon): the released one ends later unless stop + 0.4 s is whole
+    last_tick = max(ticks_until(stop) + 3, horizon_tick(stop, "exact"), horizon_tick(stop, "released"))
     renderer = Renderer(camera, world, texture_seed=params.seed)
     instances = {i: {"class": c, "height": 0.0} for c, i in STUFF_IDS.items()}
     instances.update({i: inst.to_dict() for i, inst in world.instances.items()})

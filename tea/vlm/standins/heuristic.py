@@ -285,6 +285,7 @@ class HeuristicVLM(BaseChatModel):
             text = self._classify(parts, rng)
         else:
             text = "I am a rule-based stand-in and cannot tell what this conversation asks for."
+        text = _answer_in_prompt_tags(text, system)
         prompt_words = sum(len(t.split()) for m in messages for t in m.texts)
         return ChatReply(
             text=text,
@@ -717,7 +718,7 @@ class HeuristicVLM(BaseChatModel):
 
     def _classify(self, parts: list, rng: np.random.Generator | None) -> str:
         text = "\n".join(p for p in parts if isinstance(p, str))
-        m = re.search(r"<robot_identity>(.*?)</robot_identity>", text, re.S | re.I)
+        m = re.search(r"<robot_(?:identity|information)>(.*?)</robot_(?:identity|information)>", text, re.S | re.I)
         identity = (m.group(1) if m else "").strip()
         base, overlays = _split_images(parts)
         if base is None:
@@ -831,7 +832,7 @@ def _identity_class(identity: str) -> tuple[str, set[str]]:
 
 def detect_role(system: str) -> str:
     """"planner" | "decider" | "classifier" | "unknown", from the system prompt text."""
-    if "<traversable_seg>" in system:
+    if "<traversable_seg>" in system or "<traversable_segments>" in system:
         return "classifier"
     if "<action>" in system:
         return "decider"
@@ -898,6 +899,17 @@ def _split_images(parts: list) -> tuple[np.ndarray | None, list[tuple[int, np.nd
         else:
             overlays.append((len(overlays) + 1, p))
     return base, overlays
+
+
+def _answer_in_prompt_tags(text: str, system: str) -> str:
+    """The reply in the tags the system prompt asks for, where it asks for the released code's tag names
+    (``<traversable_segments>``, ``<state>``) instead of the paper's."""
+    if "<traversable_segments>" in system:
+        text = re.sub(r"<(/?)(non-)?traversable_seg>", lambda m: f"<{m.group(1)}{m.group(2) or ''}traversable_segments>",
+                      text)
+    if "<state>" in system and "<subtask_state>" not in system:
+        text = re.sub(r"<(/?)subtask_state>", r"<\1state>", text)
+    return text
 
 
 def _render_decision(d: _Decision) -> str:
