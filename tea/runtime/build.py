@@ -40,6 +40,11 @@ def generation(cfg: DictConfig) -> GenerationConfig:
                             top_p=g.get("top_p"), seed=g.get("seed"))
 
 
+def decider_options(cfg: DictConfig) -> dict[str, Any]:
+    """The ``decider`` section as ``DecisionMaker`` keyword arguments."""
+    return dict(OmegaConf.to_container(cfg.decider, resolve=True))
+
+
 def tea_config(cfg: DictConfig):
     t = OmegaConf.to_container(cfg.tea, resolve=True)
     t["rule"] = cfg.alarm.rule
@@ -68,11 +73,7 @@ class Components:
 
     @cached_property
     def decider(self):
-        d = self.cfg.decider
-        return DecisionMaker(self.models["decider"], generation(self.cfg), max_attempts=d.max_attempts,
-                             fallback_action=d.fallback_action, premature_stop=d.premature_stop,
-                             **{k: d[k] for k in ("statement_tag", "action_parser", "statement_rules",
-                                                  "failed_statement", "message_layout") if k in d})
+        return DecisionMaker(self.models["decider"], generation(self.cfg), **decider_options(self.cfg))
 
     @cached_property
     def segmenter(self):
