@@ -71,13 +71,15 @@ def test_every_shipped_backend_config_instantiates(monkeypatch):
 
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     conf = Path(__file__).resolve().parents[2] / "conf"
-    names = ["vlm/gpt41mini", "vlm/gpt41", "vlm/vllm", "vlm/ollama_qwen", "vlm/qwen", "vlm/scripted",
-             "llm/gpt41", "llm/ollama_deepseek"]
+    names = ["vlm/gpt41mini", "vlm/gpt41", "vlm/vllm", "vlm/ollama_qwen", "vlm/ollama_qwen3vl", "vlm/qwen",
+             "vlm/scripted", "llm/gpt41", "llm/ollama_deepseek"]
     cfgs = {n: OmegaConf.load(conf / f"{n}.yaml") for n in names}
     for c in cfgs.values():
         assert "api_key" not in c  # only the variable's name is ever configured
     models = build_models(cfgs)
-    assert models["vlm/gpt41"] is models["llm/gpt41"]
+    # as the planner GPT-4.1 sends no sampling fields, as a VLM temperature only (the released code): two instances
+    assert models["vlm/gpt41"] is not models["llm/gpt41"] and models["llm/gpt41"].sampling == ()
+    assert models["vlm/ollama_qwen3vl"].model == "qwen3-vl:8b"
     assert isinstance(models["vlm/gpt41mini"], OpenAIChatModel) and models["vlm/gpt41mini"].model == "gpt-4.1-mini"
     assert models["vlm/gpt41mini"].api_key_env == "OPENAI_API_KEY"
     assert models["vlm/vllm"].base_url == "http://127.0.0.1:8000/v1" and models["vlm/vllm"].api_key_env is None
