@@ -4,6 +4,7 @@
     tea-report tables A B C --baseline A     (adds the paired comparison table)
     tea-report compare BASELINE RUN... [--paper] [--format md|latex|csv]
     tea-report power --sr 0.47 --delta 0.03 [--discordant 0.15] [--n 1560]
+    tea-report verify RUN_DIR [--data ROOT]  (exit 1 naming what differs)
     tea-report html RUN_DIR [--data ROOT] [--no-frames] [--no-figures] [--screenshot PNG]
     tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]
     tea-report case-study RUN_DIR [--out PNG] [--cases N] [--all-steps]
@@ -23,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tables": ("tea.report.tables", "the paper's tables (1-5) from run / sweep folders, md | latex | csv"),
     "compare": ("tea.report.compare", "runs against a baseline on the same episodes: paired intervals, McNemar, Holm"),
     "power": ("tea.report.power", "episodes needed to detect an SR difference (paired and unpaired)"),
+    "verify": ("tea.report.verify", "recompute a run's prompt hashes, split digest and every episode's score"),
     "html": ("tea.report.html", "the static episode browser -> RUN_DIR/report/index.html"),
     "figures": ("tea.report.figures", "SR / NE by scene and ground, alarm rates, sweep curves (PNG + PDF)"),
     "case-study": ("tea.report.case_study", "the paper-style case-study figure -> RUN_DIR/case_study.png"),

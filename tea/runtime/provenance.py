@@ -12,7 +12,8 @@ import tea
 
 # the libraries whose versions can change a result or a file (read from metadata: nothing heavy is imported)
 LIBRARIES = ("numpy", "opencv-python", "opencv-python-headless", "opencv-contrib-python",
-             "opencv-contrib-python-headless", "pillow", "omegaconf", "hydra-core", "openai", "httpx", "torch", "transformers", "sam2", "wandb", "scikit-image", "tqdm")
+             "opencv-contrib-python-headless", "pillow", "omegaconf", "hydra-core", "openai", "httpx", "torch", "transformers", "sam2", "wandb", "scikit-image", "tqdm",
+             "scipy", "statsmodels", "pycocotools", "urllib3", "tenacity", "accelerate", "peft", "safetensors")
 
 
 def git_info(start: Path | None = None) -> dict[str, Any] | None:

@@ -29,6 +29,7 @@ from tea.runtime.console import final_line, print_summary, selection_line
 from tea.runtime.context import CallbackError, CallbackList, RunContext
 from tea.runtime.loop import FrameMissing
 from tea.runtime.preflight import load_dataset_checked, one_line, run_preflight, used_models
+from tea.runtime.manifest import RunManifest
 from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
 from tea.runtime.shard import error_episode
 from tea.runtime.signals import StopSignals
@@ -89,7 +90,7 @@ class Runner:
                 except ValueError as e:
                     raise FatalError(f"config error: sim: {e}") from None
                 self.agent = closed_loop_agent(self.agent)
-            self.callbacks = CallbackList(build_callbacks(cfg))
+            self.callbacks = CallbackList({"manifest": RunManifest(self.components, self.model_names), **build_callbacks(cfg)})
         except FatalError:
             raise
         except Exception as e:

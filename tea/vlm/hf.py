@@ -10,6 +10,7 @@ call or ``load()``, so building a config is cheap.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import logging
 import os
@@ -230,6 +231,18 @@ class HFChatModel(BaseChatModel):
             self.processor, self.hf_model, self.source = processor, model, source
             log.info("%s: loaded in %.1fs", self.name, time.perf_counter() - t0)
         return self
+
+    def identity(self) -> dict[str, Any]:
+        """What manifest.json records: the checkpoint, where it was loaded from, and the SHA-256 of the chat
+        template the processor applied (None before the model is loaded, or when it has none)."""
+        template = None
+        if self.processor is not None:
+            template = getattr(self.processor, "chat_template", None) or getattr(
+                getattr(self.processor, "tokenizer", None), "chat_template", None)
+        if isinstance(template, dict):  # several named templates: hash them all, in key order
+            template = json.dumps(template, sort_keys=True)
+        return {"model": self.model_id, "revision": self.revision, "source": self.source,
+                "chat_template_sha256": hashlib.sha256(template.encode()).hexdigest() if isinstance(template, str) else None}
 
     def cache_identity(self) -> str:
         """Every setting that changes what the model sees or answers (for the reply-cache key); batch size and

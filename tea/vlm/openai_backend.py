@@ -416,6 +416,7 @@ class OpenAIChatModel(BaseChatModel):
         self._client: _Client | None = None
         self._lock = threading.Lock()
         self._cancel = threading.Event()
+        self._reported: dict[tuple[str, str | None], int] = {}  # (model, system_fingerprint) the server replied with
 
     @property
     def gate(self) -> ServerGate:
@@ -656,9 +657,12 @@ class OpenAIChatModel(BaseChatModel):
                 if status in RETRY_STATUS or status >= 500:
                     raise ServiceFault(f"HTTP {status}: {text}", status, retry_after_seconds(headers.get("retry-after")))
                 raise RequestRejected(self._redact(f"{self.name} at {self.url}: HTTP {status}: {text}")[:500], status)
-            result = parse_reply(raw)
+            *result, fingerprint = parse_reply_full(raw)
+            with self._lock:
+                key = (result[3], fingerprint)
+                self._reported[key] = self._reported.get(key, 0) + 1
             ok = True
-            return result
+            return tuple(result)
         finally:
             gate.release(ok=ok)  # the slot is free before any backoff sleep
 
@@ -686,6 +690,14 @@ class OpenAIChatModel(BaseChatModel):
         self._bump("retries")
         log.warning("%s: attempt %d/%d failed (%s); retrying in %.2fs", self.name, state.attempt_number,
                     self.max_retries + 1, self._redact(str(exc))[:300], exc.delay)
+
+    def identity(self) -> dict[str, Any]:
+        """The configured model and what the server said it ran (manifest.json): each (model,
+        system_fingerprint) its replies carried, with their count (replies from the cache carry none)."""
+        with self._lock:
+            seen = sorted(self._reported.items(), key=lambda kv: (kv[0][0], kv[0][1] or ""))
+        return {"model": self.model, "base_url": self.base_url,
+                "reported": [{"model": m, "system_fingerprint": f, "replies": n} for (m, f), n in seen]}
 
     def _bump(self, key: str, n: int = 1) -> None:
         with self._lock:
@@ -744,6 +756,11 @@ class OpenAIChatModel(BaseChatModel):
 def parse_reply(raw: bytes) -> tuple[str, int, int, str]:
     """A 2xx body -> (text, prompt_tokens, completion_tokens, model); ``ServiceFault`` unless it is a chat
     completion with text content (no choices, no message, content missing or null, an error object: faults)."""
+    return parse_reply_full(raw)[:4]
+
+
+def parse_reply_full(raw: bytes) -> tuple[str, int, int, str, str | None]:
+    """``parse_reply`` plus the body's ``system_fingerprint`` (None when the server sends none)."""
     try:
         body = json.loads(raw)
     except (ValueError, UnicodeDecodeError):
@@ -763,7 +780,9 @@ def parse_reply(raw: bytes) -> tuple[str, int, int, str]:
         raise ServiceFault(f"message content is {type(text).__name__}, not text")
     usage = body.get("usage")
     usage = usage if isinstance(usage, dict) else {}
-    return text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0), str(body.get("model") or "")
+    fp = body.get("system_fingerprint")
+    return (text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0),
+            str(body.get("model") or ""), str(fp) if fp else None)
 
 
 # Stands for an image's data URL in a request body until the body is encoded (``encode_body``): an invisible

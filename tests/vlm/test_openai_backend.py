@@ -87,6 +87,8 @@ class FakeOpenAI:
         }
         if action == "ok":
             self._send(h, 200, ok)
+        elif action == "fingerprint":  # a server that names its build (OpenAI's system_fingerprint)
+            self._send(h, 200, {**ok, "model": "test-vlm-2025-01-01", "system_fingerprint": "fp_abc"})
         elif action in ("429", "500", "503", "401", "400"):
             self._send(h, int(action), {"error": {"message": f"injected {action}", "type": "test"}})
         elif action == "500_echo_key":  # a server that echoes the credentials back in its error
@@ -307,6 +309,16 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
         t.join(20)
     assert now["done"] == 40 and not any(t.is_alive() for t in threads)
     assert now["max"] <= 4 and gate.stats()["max_in_flight"] <= 4 and gate.stats()["in_flight"] == 0
+
+
+def test_identity_records_what_the_server_reported(client, server):
+    server.script.extend(["ok", "fingerprint", "fingerprint"])
+    for _ in range(3):
+        client.chat(_msgs(), GenerationConfig(temperature=1e-4, max_tokens=8))
+    ident = client.identity()
+    assert ident["model"] == "test-vlm" and ident["base_url"] == server.base_url
+    assert ident["reported"] == [{"model": "test-vlm", "system_fingerprint": None, "replies": 1},
+                                 {"model": "test-vlm-2025-01-01", "system_fingerprint": "fp_abc", "replies": 2}]
 
 
 def test_a_reply_body_without_text_content_is_a_fault():
