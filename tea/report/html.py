@@ -188,16 +188,17 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
 
 
 def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str = "/usr/bin/chromium",
-               episode: str | None = None, full_page: bool = False) -> dict[str, Any]:
-    """Open the page in headless Chromium (Playwright driving the system browser), click an episode (the first with
-    an alarm) and its first alarm step, save a screenshot; returns the console errors and what was on the page."""
+               episode: str | None = None, full_page: bool = False, width: int = 1400) -> dict[str, Any]:
+    """Open the page in headless Chromium (Playwright driving the system browser) ``width`` px wide, click an episode
+    (the first with an alarm) and its first alarm step, save a screenshot; returns the console errors, what was on
+    the page and its layout problems (``layout_problems``)."""
     from playwright.sync_api import sync_playwright
 
     errors: list[str] = []
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, headless=True,
                                     args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
-        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        page = browser.new_page(viewport={"width": width, "height": 1000})
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(Path(index).resolve().as_uri())
@@ -223,11 +224,12 @@ def screenshot(index: Path, png: Path, click_first: bool = True, chromium: str =
         broken = page.eval_on_selector_all("img", "ims => ims.filter(i => i.naturalWidth === 0)"
                                                   ".map(i => i.getAttribute('src'))")
         over = overflowing(page)
+        layout = layout_problems(page)
         Path(png).parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(png), full_page=full_page)
         browser.close()
     return {"errors": errors, "rows": rows, "first": first, "steps": steps, "images": images,
-            "broken_images": broken, "overflow": over}
+            "broken_images": broken, "overflow": over, "layout": layout}
 
 
 # every element of the episode list whose content is wider than its box (scrollWidth > clientWidth): cells that
@@ -242,6 +244,50 @@ def overflowing(page) -> list[dict[str, Any]]:
     return page.evaluate(OVERFLOW_JS)
 
 
+# What a reader at this width would see wrong in the episode table and the step table:
+# - "broken word": a cell whose text goes to a new line other than at a space (each character's line, from a Range);
+# - "clipped": a cell whose content is wider than its box;
+# - "hidden column": a header outside its table's visible box, or a table wider than that box (a scrolled-off column).
+LAYOUT_JS = """() => {
+  const out = [], tables = [["#episodes-wrap", "#episodes"], ["#steps", "#step-table"]];
+  for (const [boxSel, tableSel] of tables) {
+    const box = document.querySelector(boxSel), table = document.querySelector(tableSel);
+    if (!box || !table || !table.getClientRects().length) continue;
+    const b = box.getBoundingClientRect();
+    if (box.scrollWidth > box.clientWidth + 0.5)
+      out.push({kind: "hidden column", where: tableSel, text: "table " + box.scrollWidth + " px in " + box.clientWidth});
+    for (const th of table.querySelectorAll("thead th")) {
+      const r = th.getBoundingClientRect();
+      if (r.width < 1 || r.right > b.right + 0.5 || r.left < b.left - 0.5)
+        out.push({kind: "hidden column", where: tableSel, text: th.textContent});
+    }
+    for (const c of table.querySelectorAll("th, td")) {
+      if (c.scrollWidth > c.clientWidth + 0.5) out.push({kind: "clipped", where: tableSel, text: c.textContent.slice(0, 40)});
+      const walk = document.createTreeWalker(c, NodeFilter.SHOW_TEXT);
+      let top = null, prev = " ";
+      for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+        const t = n.textContent;
+        for (let i = 0; i < t.length; i++) {
+          const rg = document.createRange(); rg.setStart(n, i); rg.setEnd(n, i + 1);
+          const rs = rg.getClientRects(); if (!rs.length) continue;  // collapsed white space
+          const y = rs[0].top + rs[0].height / 2;
+          if (top !== null && Math.abs(y - top) > rs[0].height / 2 && prev !== " " && t[i] !== " ")
+            out.push({kind: "broken word", where: tableSel, text: c.textContent.slice(0, 40)});
+          top = y; prev = t[i];
+        }
+      }
+    }
+  }
+  return out;
+}"""
+
+
+def layout_problems(page) -> list[dict[str, Any]]:
+    """Broken words, clipped cells and hidden columns of the episode and step tables on a Playwright page
+    (``LAYOUT_JS``); [] when every cell wraps only at spaces and every column is in view."""
+    return page.evaluate(LAYOUT_JS)
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.html") -> int:
     ap = argparse.ArgumentParser(prog=prog, description="Write RUN_DIR/report/index.html, "
                                  "a static episode browser (open it from disk).")
@@ -250,6 +296,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ht
     ap.add_argument("--no-frames", action="store_true", help="do not copy frame thumbnails")
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--screenshot", type=Path, help="also open it in headless Chromium and save a PNG (needs playwright)")
+    ap.add_argument("--width", type=int, default=1400, help="the screenshot's window width in px (default 1400)")
     a = ap.parse_args(argv)
     try:
         index = build_report(a.run_dir, frames=not a.no_frames, figures=not a.no_figures, data_root=a.data)
@@ -258,10 +305,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ht
         return 2
     print(index)
     if a.screenshot:
-        res = screenshot(index, a.screenshot)
+        res = screenshot(index, a.screenshot, width=a.width)
         print(f"{a.screenshot}: {res['rows']} episodes, {res['steps']} steps of {res['first']}, "
               f"{len(res['errors'])} console errors, {len(res['broken_images'])} broken images, "
-              f"{len(res['overflow'])} overflowing cells")
+              f"{len(res['overflow'])} overflowing cells, {len(res['layout'])} layout problems "
+              "(broken words, clipped cells, hidden columns)")
     return 0
 
 
@@ -273,25 +321,29 @@ _PAGE = r"""<!doctype html>
 body{font:14px/1.4 system-ui,-apple-system,Segoe UI,sans-serif;margin:0;color:#222;background:#fafaf7}
 header{padding:10px 18px;background:#2f4f3a;color:#fff} header h1{font-size:18px;margin:0 0 4px}
 header .kpi{display:inline-block;margin-right:18px} .standin{background:#c0392b;padding:1px 6px;border-radius:3px}
-main{display:grid;grid-template-columns:minmax(560px,46%) minmax(0,1fr);gap:12px;padding:12px}
+main{display:grid;grid-template-columns:minmax(600px,48%) minmax(0,1fr);gap:12px;padding:12px}
 section{background:#fff;border:1px solid #ddd;border-radius:6px;padding:8px 10px;overflow:auto}
 #summary{grid-column:1/3} .fig{width:min(560px,100%);height:auto;margin:4px;border:1px solid #eee;vertical-align:top}
 #steps{max-height:46vh;overflow:auto}
+#step-table{width:100%} #step-table th,#step-table td{white-space:nowrap} #step-table th{cursor:default}
 table{border-collapse:collapse;font-size:12.5px} th,td{padding:2px 6px;border-bottom:1px solid #eee;text-align:left}
 th{cursor:pointer;background:#f3f3ee;position:sticky;top:0} tr[data-episode]{cursor:pointer}
 tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
 .filters{display:flex;gap:6px;flex-wrap:wrap;margin-bottom:6px} .filters *{font-size:12.5px}
-#episodes-wrap{max-height:70vh;overflow-y:auto;overflow-x:hidden}
-#episodes{width:100%} #episodes th,#episodes td{padding:2px 4px;overflow-wrap:anywhere}
+#episodes-wrap{max-height:70vh;overflow:auto}
+#episodes{width:100%} #episodes th,#episodes td{padding:2px 4px;white-space:nowrap}
+#episodes td.words{white-space:normal;overflow-wrap:normal;word-break:keep-all} /* wraps at its spaces only */
+.pager{display:flex;gap:6px;align-items:center;margin:4px 0} .pager *{font-size:12.5px}
 #episodes td:nth-child(4),#episodes td:nth-child(n+6),#episodes th:nth-child(4),#episodes th:nth-child(n+6){text-align:right}
 .timeline{display:flex;flex-wrap:wrap;gap:2px;margin:6px 0}
 .tl{width:12px;height:22px;border-radius:2px;background:#bbb;position:relative;cursor:pointer}
 .tl.right{background:#5aa55a}.tl.wrong{background:#d9534f}.tl.alarm::after{content:"";position:absolute;left:3px;top:-6px;width:6px;height:6px;border-radius:3px;background:#f0ad4e}
 .tl.rethink{outline:2px solid #333}
-.step{display:grid;grid-template-columns:58px 120px 120px 60px 120px 1fr;gap:4px;padding:2px 4px;border-bottom:1px solid #f0f0f0;cursor:pointer;font-size:12.5px}
-.step:hover{background:#f5f5ef}.step.on{background:#e4efe4}.bad{color:#c0392b}.ok{color:#2e7d32}
+tr.step[data-tick]{cursor:pointer} tr.step[data-tick]:hover{background:#f5f5ef} tr.step.on{background:#e4efe4}.bad{color:#c0392b}.ok{color:#2e7d32}
 #detail img{max-width:300px;max-height:170px;margin:2px;border:1px solid #ddd}.thought{white-space:pre-wrap;background:#f7f7f2;padding:6px;border-radius:4px;margin:4px 0}
 .muted{color:#888} details.tbl{margin:4px 0}
+/* narrower than 1200 px: the list above the episode, both full width (no column cut, no word broken) */
+@media (max-width:1199px){main{grid-template-columns:minmax(0,1fr)} #summary{grid-column:1}}
 </style></head>
 <body>
 <header><h1 id="title"></h1><div id="kpis"></div></header>
@@ -302,10 +354,14 @@ tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
   <select id="f-scene"><option value="">all scenes</option></select>
   <select id="f-ground"><option value="">all grounds</option></select>
   <select id="f-type"><option value="">all verdicts</option></select>
+  <select id="f-alarm"><option value="">alarms any</option><option value="1">with alarms</option><option value="0">no alarm</option></select>
   <select id="f-sr"><option value="">SR any</option><option value="1">SR 1</option><option value="0">SR 0</option></select>
   <span id="count" class="muted"></span>
  </div>
  <div id="episodes-wrap"><table id="episodes"><thead><tr></tr></thead><tbody></tbody></table></div>
+ <div class="pager"><button id="prev" type="button">&lsaquo; prev</button><span id="page" class="muted"></span>
+  <button id="next" type="button">next &rsaquo;</button>
+  <select id="f-page" title="episodes per page"><option>50</option><option selected>100</option><option>250</option><option>1000</option></select></div>
 </section>
 <section id="episode" data-loaded="">
  <div id="ep-head" class="muted">Click an episode to see its steps.</div>
@@ -321,14 +377,18 @@ tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
 "use strict";
 const META = JSON.parse(document.getElementById("meta").textContent);
 const ROWS = JSON.parse(document.getElementById("rows").textContent);
-const COLS = [["id","episode"],["scene","scene"],["ground","ground"],["subtasks","subtasks"],["type","verdict"],
-              ["SR","SR"],["NE","NE"],["ISR","ISR"],["calls","calls"],["alarms","alarms"]];
+// [key, header, header's title]: short headers (with their meaning as a title) so the table fits at 1000 px
+const COLS = [["id","episode"],["scene","scene"],["ground","ground"],["subtasks","sub.","subtasks"],["type","verdict"],
+              ["SR","SR","success rate (NE < 2 m)"],["NE","NE","navigation error (m)"],["ISR","ISR","subtask success rate"],
+              ["calls","calls","model calls"],["alarms","alarms","TEA alarms"]];
+const WORDS = new Set(["ground", "type"]);  // snake_case values shown with spaces: they wrap there, never inside a word
 const $ = (s) => document.querySelector(s);
 const el = (tag, attrs, text) => { const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, v);
   if (text !== undefined && text !== null) e.textContent = text; return e; };
 const fmt = (v) => v === null || v === undefined ? "-" : (typeof v === "number" && !Number.isInteger(v) ? v.toFixed(2) : String(v));
-let sortKey = null, sortDir = 1, current = null, STEPS = [];
+let sortKey = null, sortDir = 1, current = null, STEPS = [], page = 0;
+const show = (key, v) => WORDS.has(key) && typeof v === "string" ? v.replace(/_/g, " ") : fmt(v);
 
 function header() {
   $("#title").textContent = META.name + (META.agent ? "  [" + META.agent + "]" : "");
@@ -344,35 +404,45 @@ function header() {
 
 function filters() {
   const opts = (key, sel) => [...new Set(ROWS.map((r) => r[key]).filter((v) => v !== null && v !== undefined))]
-    .forEach((v) => $(sel).appendChild(el("option", {value: v}, v)));
+    .sort().forEach((v) => $(sel).appendChild(el("option", {value: v}, show(key, v))));
   opts("scene", "#f-scene"); opts("ground", "#f-ground"); opts("type", "#f-type");
-  for (const s of ["#q", "#f-scene", "#f-ground", "#f-type", "#f-sr"]) $(s).addEventListener("input", renderList);
+  for (const s of ["#q", "#f-scene", "#f-ground", "#f-type", "#f-alarm", "#f-sr", "#f-page"])
+    $(s).addEventListener("input", () => { page = 0; renderList(); });
+  $("#prev").addEventListener("click", () => { page -= 1; renderList(); });
+  $("#next").addEventListener("click", () => { page += 1; renderList(); });
   const tr = $("#episodes thead tr");
-  for (const [key, title] of COLS) {
-    const th = el("th", {"data-key": key}, title);
-    th.addEventListener("click", () => { sortDir = sortKey === key ? -sortDir : 1; sortKey = key; renderList(); });
+  for (const [key, head, title] of COLS) {
+    const th = el("th", title ? {"data-key": key, title: title} : {"data-key": key}, head);
+    th.addEventListener("click", () => { sortDir = sortKey === key ? -sortDir : 1; sortKey = key; page = 0; renderList(); });
     tr.appendChild(th);
   }
 }
 
 function renderList() {
   const q = $("#q").value.trim().toLowerCase(), sc = $("#f-scene").value, gr = $("#f-ground").value,
-        ty = $("#f-type").value, sr = $("#f-sr").value;
+        ty = $("#f-type").value, sr = $("#f-sr").value, al = $("#f-alarm").value;
   let rows = ROWS.filter((r) => (!q || r.id.toLowerCase().includes(q)) && (!sc || r.scene === sc) &&
-    (!gr || r.ground === gr) && (!ty || r.type === ty) && (sr === "" || String(r.SR) === sr));
+    (!gr || r.ground === gr) && (!ty || r.type === ty) && (sr === "" || String(r.SR) === sr) &&
+    (al === "" || (al === "1") === (r.alarms > 0)));
   if (sortKey) rows = rows.slice().sort((a, b) => {
     const x = a[sortKey], y = b[sortKey];
     if (x === y) return 0; if (x === null || x === undefined) return 1; if (y === null || y === undefined) return -1;
     return (x < y ? -1 : 1) * sortDir; });
-  const tb = $("#episodes tbody"); tb.textContent = "";
-  for (const r of rows) {
+  // one page of rows in the DOM (a 1,560-episode run stays fast); sorting and filters cover every row
+  const size = parseInt($("#f-page").value, 10) || 100, pages = Math.max(1, Math.ceil(rows.length / size));
+  page = Math.min(Math.max(page, 0), pages - 1);
+  const tb = $("#episodes tbody"), frag = document.createDocumentFragment();
+  for (const r of rows.slice(page * size, (page + 1) * size)) {
     const tr = el("tr", {"data-episode": r.id});
     if (r.id === current) tr.classList.add("sel");
-    for (const [key] of COLS) tr.appendChild(el("td", {}, fmt(r[key])));
+    for (const [key] of COLS) tr.appendChild(el("td", WORDS.has(key) ? {class: "words"} : {}, show(key, r[key])));
     tr.addEventListener("click", () => openEpisode(r.id));
-    tb.appendChild(tr);
+    frag.appendChild(tr);
   }
+  tb.textContent = ""; tb.appendChild(frag);
   $("#count").textContent = rows.length + " / " + ROWS.length + " episodes";
+  $("#page").textContent = "page " + (page + 1) + " of " + pages;
+  $("#prev").disabled = page === 0; $("#next").disabled = page >= pages - 1;
 }
 
 function openEpisode(id) {
@@ -395,23 +465,25 @@ window.teaEpisodeLoaded = function (key, steps) {
     " subtasks, verdict " + fmt(r.type) + ", SR " + fmt(r.SR) + ", NE " + fmt(r.NE) + " m, " + steps.length + " steps";
   const tl = $("#timeline"); tl.textContent = "";
   const list = $("#steps"); list.textContent = "";
-  const head = el("div", {class: "step muted"}); ["time", "action", "label", "judge", "alarm S+/S-", "rethink"]
-    .forEach((h) => head.appendChild(el("span", {}, h))); list.appendChild(head);
+  const table = el("table", {id: "step-table"}), thead = el("thead", {}), htr = el("tr", {}), body = el("tbody", {});
+  [["time", "s"], ["action"], ["label"], ["judge", "action vs label"], ["alarm S+/S-", "TEA alarm, S+ / S-"], ["rethink"]]
+    .forEach(([h, t]) => htr.appendChild(el("th", t ? {title: t} : {}, h)));
+  thead.appendChild(htr); table.appendChild(thead); table.appendChild(body); list.appendChild(table);
   steps.forEach((st, i) => {
     const cls = ["tl", st.right === true ? "right" : st.right === false ? "wrong" : "", st.alarm ? "alarm" : "",
                  st.rethink ? "rethink" : ""].filter(Boolean).join(" ");
     const t = el("div", {class: cls, title: st.time + " " + (st.action || "null")}); t.addEventListener("click", () => showStep(i));
     tl.appendChild(t);
-    const row = el("div", {class: "step", "data-tick": st.tick});
-    row.appendChild(el("span", {}, st.time));
-    row.appendChild(el("span", {}, st.action || "null"));
-    row.appendChild(el("span", {}, st.label || "-"));
-    row.appendChild(el("span", {class: st.right === false ? "bad" : "ok"}, st.right === undefined ? "-" : st.right ? "right" : "wrong"));
-    row.appendChild(el("span", {}, st.s_minus === null || st.s_minus === undefined ? "-" :
+    const row = el("tr", {class: "step", "data-tick": st.tick});
+    row.appendChild(el("td", {}, st.time));
+    row.appendChild(el("td", {}, st.action || "null"));
+    row.appendChild(el("td", {}, st.label || "-"));
+    row.appendChild(el("td", {class: st.right === false ? "bad" : "ok"}, st.right === undefined ? "-" : st.right ? "right" : "wrong"));
+    row.appendChild(el("td", {}, st.s_minus === null || st.s_minus === undefined ? "-" :
       (st.alarm ? "ON " : "off ") + fmt(st.s_plus) + " / " + fmt(st.s_minus)));
-    row.appendChild(el("span", {}, st.rethink ? (st.decided + " -> " + st.action) : ""));
+    row.appendChild(el("td", {}, st.rethink ? (st.decided + " -> " + st.action) : ""));
     row.addEventListener("click", () => showStep(i));
-    list.appendChild(row);
+    body.appendChild(row);
   });
   $("#detail").textContent = "";
   $("#episode").setAttribute("data-loaded", id);

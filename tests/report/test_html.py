@@ -178,3 +178,85 @@ def test_header_figures_carry_their_uncertainty(tea_run_dir):
     assert kpis["NE"] == f"{s['NE']:.2f} ± {s['NE_se']:.2f} m" and kpis["no-stop"] == f"{s['no_stop_rate']:.0%}"
     page = build_report(tea_run_dir, frames=False, figures=False).read_text()
     assert "META.kpis" in page and json.dumps(kpis["SR"], ensure_ascii=False) in page  # the header shows them
+
+
+def _worst_rows(page, n: int) -> None:
+    """Add ``n`` rows with the longest values a 1,560-episode A2A run shows (greenhouse_260, sparse_plant,
+    valid_stop, NE 11.96, four-digit calls) to the page's episode list, and draw it again."""
+    page.evaluate("""(n) => {
+      const scenes = ["farm", "greenhouse", "forest", "mountain", "garden", "village"];
+      const grounds = ["paved_road", "dirt", "meadow", "sparse_plant"], types = ["valid_stop", "deviation", "no_stop"];
+      for (let i = 0; i < n; i++) ROWS.push({...ROWS[0], id: scenes[i % 6] + "_" + (260 - (i % 260)), key: ROWS[0].key,
+        scene: scenes[i % 6], ground: grounds[i % 4], type: types[i % 3], SR: i % 2, NE: 11.96 - (i % 997) / 100,
+        ISR: 0.333, calls: 1000 + i, alarms: i % 5, subtasks: 2 + (i % 4)});
+      renderList();
+    }""", n)
+
+
+def test_tables_read_at_1000_and_1400_px(tea_run_dir, tmp_path):
+    """Issue 32: at 1000 and 1400 px no cell of the episode table or the step table breaks a word (text wraps only
+    at spaces), no cell is clipped and every column is in view; and the check finds such problems when they exist."""
+    _chromium()
+    from playwright.sync_api import sync_playwright
+
+    from tea.report.html import layout_problems
+
+    index = build_report(tea_run_dir, figures=False, frames=False)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        for width in (1000, 1400):
+            page = browser.new_page(viewport={"width": width, "height": 900})
+            page.goto(index.as_uri())
+            page.wait_for_selector("tr[data-episode]")
+            _worst_rows(page, 30)
+            page.locator('tr[data-episode="farm_1"]').click()
+            page.wait_for_selector('#episode[data-loaded="farm_1"]')
+            assert page.locator("#step-table tr.step[data-tick]").count() > 0
+            assert page.locator("#episodes td").count() >= 300
+            assert layout_problems(page) == [], width
+            if width == 1000:  # the check can fail: words broken inside, a step table too wide for its box
+                page.add_style_tag(content="#episodes-wrap{width:200px} #episodes td{white-space:normal;overflow-wrap:anywhere}"
+                                           "#steps{max-width:260px}")
+                kinds = {(d["kind"], d["where"]) for d in layout_problems(page)}
+                assert ("broken word", "#episodes") in kinds and ("hidden column", "#step-table") in kinds, kinds
+            page.close()
+        browser.close()
+
+
+def test_episode_list_pages_filters_and_sorts_at_scale(tea_run_dir):
+    """1,560 episodes: one page of rows in the DOM, paging, the alarm filter and sorting over every row."""
+    _chromium()
+    from playwright.sync_api import sync_playwright
+
+    index = build_report(tea_run_dir, figures=False, frames=False)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(index.as_uri())
+        page.wait_for_selector("tr[data-episode]")
+        _worst_rows(page, 1558)
+        rows = lambda: page.locator("#episodes tbody tr").count()  # noqa: E731
+        assert rows() == 100 and page.text_content("#count").startswith("1560 / 1560")
+        assert page.text_content("#page") == "page 1 of 16" and page.is_disabled("#prev")
+        first = page.locator("#episodes tbody tr").first.get_attribute("data-episode")
+        page.click("#next")
+        assert page.text_content("#page") == "page 2 of 16" and page.locator("#episodes tbody tr").first.get_attribute("data-episode") != first
+        page.select_option("#f-page", "250")
+        assert rows() == 250 and page.text_content("#page") == "page 1 of 7"
+        want = page.evaluate("ROWS.filter((r) => !(r.alarms > 0)).length")
+        page.select_option("#f-alarm", "0")
+        assert page.text_content("#count").startswith(f"{want} / 1560")
+        assert set(page.eval_on_selector_all("#episodes tbody td:nth-child(10)", "ts => ts.map(t => t.textContent)")) <= {"0", "-"}
+        page.select_option("#f-alarm", "")
+        ground = page.evaluate("ROWS[0].ground")  # the options are the run's own grounds
+        page.select_option("#f-ground", ground)
+        shown = set(page.eval_on_selector_all("#episodes tbody td:nth-child(3)", "ts => ts.map(t => t.textContent)"))
+        assert shown == {ground.replace("_", " ")}
+        page.select_option("#f-ground", "")
+        page.click('th[data-key="NE"]')
+        ne = page.eval_on_selector_all("#episodes tbody td:nth-child(7)", "ts => ts.map(t => parseFloat(t.textContent))")
+        smallest = page.evaluate("Math.min(...ROWS.map((r) => r.NE).filter((v) => typeof v === 'number'))")
+        assert ne == sorted(ne) and ne[0] == pytest.approx(smallest, abs=0.006)
+        browser.close()

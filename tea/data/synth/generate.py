@@ -201,7 +201,10 @@ def _init_worker() -> None:
     not outlive its parent. Linux: the kernel sends SIGKILL when the parent dies (PR_SET_PDEATHSIG); the parent
     check before each episode covers the platforms without it."""
     global _PARENT
+    import cv2
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    cv2.setNumThreads(1)  # one process per core: OpenCV's own threads would only contend (bytes are the same)
     if sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG

@@ -42,6 +42,14 @@ def _wrap(v: np.ndarray, period: int) -> np.ndarray:
     return v - np.floor(v * np.float32(1.0 / period)) * p
 
 
+def _wrapped_cols(a: np.ndarray, start: int, width: int) -> np.ndarray:
+    """``a[:, (start + arange(width)) % a.shape[1]]`` without the gather: a view when the range does not wrap."""
+    period = a.shape[1]
+    if start + width <= period:
+        return a[:, start : start + width]
+    return np.concatenate([a[:, start:], a[:, : start + width - period]], axis=1)
+
+
 def clip_near(pc: np.ndarray, near: float) -> np.ndarray:
     """Sutherland-Hodgman clip of a convex polygon (n, 3), camera coords, against z >= near."""
     out = []
@@ -163,16 +171,17 @@ class Renderer:
         """BGR uint8 (h, w, 3) image and uint16 instance ids (h, w) for one pose."""
         img = self.sky.copy()
         ids = np.full((self.h, self.w), STUFF_IDS["ceiling" if self.world.scene == "greenhouse" else "sky"], np.uint16)
-        shift = int(round(pose[2] * self.cam.fx)) % self.detail_period
-        cols = (np.arange(self.w) - shift) % self.detail_period
-        noise = self.detail[:, cols]
-        self._draw_background(img, ids, pose, cols)
+        start = -int(round(pose[2] * self.cam.fx)) % self.detail_period  # columns start.. wrapped: a view, or two
+        noise = _wrapped_cols(self.detail, start, self.w)
+        self._draw_background(img, ids, pose, start)
         self._draw_ground(img, ids, pose)
         self._draw_parts(img, ids, pose)
         self._detail(img, ids, noise)
         return img, ids
 
-    def _draw_background(self, img, ids, pose, cols) -> None:
+    def _draw_background(self, img, ids, pose, start: int) -> None:
+        import cv2
+
         x, y, th = pose
         cam = self.cam
         prof, _ = self.silhouette
@@ -183,8 +192,9 @@ class Renderer:
         if self.world.scene == "greenhouse":
             self._greenhouse_roof(img, th)
         sub = img[: self.r0]
-        np.copyto(sub, self.silhouette_img[:, cols], where=m[..., None])
-        np.copyto(ids[: self.r0], np.uint16(STUFF_IDS["far_background"]), where=m)
+        m8 = m.view(np.uint8)
+        cv2.copyTo(_wrapped_cols(self.silhouette_img, start, self.w), m8, sub)  # in place: sub is contiguous
+        ids[: self.r0][m] = STUFF_IDS["far_background"]
 
     def _greenhouse_roof(self, img, th) -> None:
         """Frame arches every 6 degrees of azimuth and two purlins: the inside of a plastic tunnel."""
