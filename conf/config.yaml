@@ -15,10 +15,11 @@ defaults:
   - override hydra/help: tea
   - override hydra/hydra_logging: tea   # Hydra's lines without the sweep plugins' setup noise (tea.experiments.sweep)
 
-# The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped).
-name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}${oc.select:sim.run_suffix.${mode},""}
+# The run folder is results/<name>; rerunning the same name resumes it (finished episodes are skipped). The name
+# carries the result-changing overrides of the command line: ...-superpixel,alarm.tau_plus=0.3 (tea.runtime.naming)
+name: ${hydra:runtime.choices.experiment}-${hydra:runtime.choices.dataset}-${hydra:runtime.choices.vlm}-${hydra:runtime.choices.segmenter}${oc.select:sim.run_suffix.${mode},""}${tea_run_overrides:${hydra:overrides.task}}
 out_dir: ${hydra:runtime.output_dir}
-sweep_name: sweep     # folder of a multirun under results/sweeps/
+sweep_name: null      # folder of a multirun under results/sweeps/; null: named from the swept keys (tea.runtime.naming)
 objective: SR         # what a run returns to a sweeper, larger is better: SR | NE (returns -NE) | ISR | SR_low | NE_high | ... (tea.experiments.sweep)
 seed: 0
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
@@ -127,8 +128,8 @@ hydra:
   output_subdir: null   # we save our own (redacted) config.yaml in the run folder
   run:
     dir: results/${name}
-  sweep:               # -m runs: results/sweeps/<sweep_name>/<overrides>/, stable, so a rerun resumes
-    dir: results/sweeps/${sweep_name}
+  sweep:               # -m runs: results/sweeps/<sweep_name or swept keys-hash>/<overrides>/, stable, so a rerun resumes
+    dir: results/sweeps/${tea_sweep_dir:${sweep_name}}
     # Hydra's override_dirname without secret-looking keys (tea.core.secrets.override_dirname)
     subdir: ${tea_dirname:${hydra:overrides.task},${hydra:job.config.override_dirname.exclude_keys}}
   job:
@@ -138,6 +139,8 @@ hydra:
         # result-neutral keys and paths (a "/" would nest the folder) stay out of the job folder's name
         exclude_keys: [workers, progress, resume, sweep_name, shard, sweep, objective, tracker, cache.dir, dataset.root]
   callbacks:
+    sweep_dir:          # multirun: its folder resolved once (swept keys + hash, or a timestamp) and pinned for every job
+      _target_: tea.runtime.naming.PinSweepDir
     redact:             # scrubs keys from the multirun.yaml Hydra saves with the raw overrides
       _target_: tea.core.secrets.RedactHydraFiles
     sweep_summary:      # multirun: job.json per job; results/sweeps/<sweep_name>/sweep.{md,csv} + best.json

@@ -117,17 +117,18 @@ def run_context(config: dict[str, Any]) -> dict[str, Any]:
     choices = run.get("choices") or {}
     experiment = choices.get("experiment") or str(run.get("name") or config.get("name", "")).split("-")[0] or None
     multirun = in_multirun()
+    sweep = config.get("sweep_name") or (out.parent.name if multirun else None)  # null: the folder named by its keys
     tags = [t for t in (
         experiment and f"experiment:{experiment}",
         choices.get("dataset") and f"dataset:{choices['dataset']}",
         choices.get("segmenter") and f"segmenter:{choices['segmenter']}",
         *[f"{role}:{m}" for role, m in sorted((run.get("models") or {}).items())],
         "stand-in" if run.get("stand_in") else None,
-        multirun and f"sweep:{config.get('sweep_name')}",
+        multirun and f"sweep:{sweep}",
     ) if t]
     return {
         "name": out.name or str(config.get("name")),
-        "group": str(config.get("sweep_name")) if multirun else experiment,
+        "group": str(sweep) if multirun else experiment,
         "tags": [t[:64] for t in tags],  # wandb's tag length limit
         "dir": str(out),
         "run": run,
@@ -284,7 +285,8 @@ class WandbTracker(NullTracker):
         run, self.run = self.run, None
         if run is not None:
             try:
-                where = where_line(self.mode, getattr(run, "dir", None), getattr(run, "url", None))
+                online = self.mode in (None, "online")  # an offline run's .url logs "URL not available" itself
+                where = where_line(self.mode, getattr(run, "dir", None), getattr(run, "url", None) if online else None)
                 run.finish(exit_code=exit_code)
                 log.info("%s", where)
             except Exception as e:

@@ -9,7 +9,10 @@ has no objective: in a multirun it raises :class:`NoObjective`, which the sweepe
 :class:`SweepSummary` is a Hydra callback (registered in ``conf/config.yaml`` under ``hydra.callbacks``). In a
 multirun each job leaves ``<job dir>/job.json`` (number, overrides, status, objective, error); after each job and
 at the end of the multirun the sweep folder gets ``sweep.md`` and ``sweep.csv`` (one row per job: its overrides as
-columns, SR / NE / ISR for low / high / all, the objective) and ``best.json`` (the best completed job).
+columns, SR / NE / ISR for low / high / all, the objective) and ``best.json`` (the best completed job). At the
+start, ``sweep.json`` records the resolved sweep (sweeper, direction, sampler and seed, n_trials, search space,
+launcher, overrides) with an ``id`` every job.json carries: the table covers that multirun's jobs only, with one
+column per swept key.
 ``python -m tea.experiments.sweep results/sweeps/NAME`` rebuilds them, e.g. after a multirun that stopped early.
 
 On the console a multirun shows one line per job when it ends (``job_line``) and the table at the end: the jobs'
@@ -27,19 +30,23 @@ import logging
 import math
 import os
 import re
+import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
+from omegaconf import OmegaConf
 
+from tea.core import secrets
 from tea.core.jsonio import atomic_write_json, atomic_write_text
 
 log = logging.getLogger("tea.experiments.sweep")
 
 JOB_FILE = "job.json"
-TABLE_MD, TABLE_CSV, BEST_FILE = "sweep.md", "sweep.csv", "best.json"
+TABLE_MD, TABLE_CSV, BEST_FILE, SWEEP_FILE = "sweep.md", "sweep.csv", "best.json", "sweep.json"
 GROUPS = ("low", "high", "all")
 METRICS = ("SR", "NE", "ISR")
 # objective name -> (metric, group, sign); sign -1: smaller is better, returned negated
@@ -102,6 +109,58 @@ def parse_override(text: str) -> tuple[str, str]:
     return key.lstrip("+~"), value
 
 
+def swept_keys_of(overrides: Iterable[Any], params: Mapping[str, Any] | None = None) -> list[str]:
+    """The keys a multirun sweeps: its command line's sweep overrides (``a=1,2``, ``range(...)``,
+    ``hydra.sweeper.params.a=...``) and its sweeper's ``params`` (basic and Optuna sweepers alike)."""
+    overrides = [str(o) for o in overrides or ()]
+    keys: list[str] = []
+    for text, ov in zip(overrides, OverridesParser.create().parse_overrides(overrides=overrides)):
+        key = text.partition("=")[0].lstrip("+~")
+        if key.startswith("hydra.sweeper.params."):
+            keys.append(key.removeprefix("hydra.sweeper.params."))
+        elif ov.is_sweep_override() and not key.startswith("hydra"):
+            keys.append(key)
+    keys += [str(k) for k in (params or {}) if str(k) not in keys]
+    return list(dict.fromkeys(keys))
+
+
+def sweep_record(config) -> dict[str, Any]:
+    """sweep.json: what this multirun sweeps and how (the sweeper, its direction, sampler and seed, n_trials, the
+    search space), its launcher and overrides (secrets redacted); jobs carry its ``id``."""
+    def plain(node):
+        if node is None:
+            return None
+        try:
+            return secrets.redact(OmegaConf.to_container(node, resolve=True)) if OmegaConf.is_config(node) else node
+        except Exception:  # an interpolation only a job can resolve: the raw text says what it is
+            return secrets.redact(OmegaConf.to_container(node, resolve=False))
+
+    sweeper = config.hydra.sweeper
+    overrides = [str(o) for o in config.hydra.overrides.task]
+    params = plain(sweeper.get("params")) or {}
+    space = dict(params)
+    for o in overrides:  # the command line's grid (a=1,2) and search space (hydra.sweeper.params.a=...)
+        key, _, value = o.partition("=")
+        if key.lstrip("+~") in swept_keys_of([o]):
+            space[key.lstrip("+~").removeprefix("hydra.sweeper.params.")] = value
+    sampler = plain(sweeper.get("sampler"))
+    return secrets.redact({
+        "id": f"{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}",
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "dir": str(config.hydra.sweep.dir),
+        "sweeper": str(sweeper.get("_target_")),
+        "direction": plain(sweeper.get("direction")),
+        "sampler": sampler,
+        "seed": (sampler or {}).get("seed") if isinstance(sampler, dict) else None,
+        "n_trials": plain(sweeper.get("n_trials")),
+        "search_space": {k: space[k] for k in swept_keys_of(overrides, params) if k in space},
+        "swept_keys": swept_keys_of(overrides, params),
+        "objective": str(config.get("objective", "SR")),
+        "launcher": str(config.hydra.launcher.get("_target_")),
+        "overrides": [secrets.scrub(o) for o in secrets.redact_argv(overrides)],
+    })
+
+
 def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
@@ -114,6 +173,9 @@ def job_dirs(sweep_dir: Path) -> list[Path]:
     "/" nests the folder), in job order."""
     sweep_dir = Path(sweep_dir)
     found = sorted({p.parent for name in (JOB_FILE, "summary.json") for p in sweep_dir.rglob(name)} - {sweep_dir})
+    sweep_id = (_read_json(sweep_dir / SWEEP_FILE) or {}).get("id")
+    if sweep_id:  # the last multirun's jobs only (an earlier one into the same sweep_name= is not mixed in)
+        found = [p for p in found if (_read_json(p / JOB_FILE) or {}).get("sweep_id") == sweep_id]
 
     def order(p: Path):
         job = _read_json(p / JOB_FILE) or {}
@@ -144,15 +206,16 @@ def job_record(job_dir: Path) -> dict[str, Any]:
     return rec
 
 
-def swept_keys(records: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Override keys of the jobs, in first-seen order; with several jobs, keys equal in every job are dropped."""
+def swept_keys(records: Sequence[Mapping[str, Any]], declared: Sequence[str] = ()) -> list[str]:
+    """The table's key columns: the keys the sweep declares (sweep.json), then override keys whose value differs
+    between jobs (a key equal in every job is no column)."""
     keys: list[str] = []
     for r in records:
         keys += [k for k in r["overrides"] if k not in keys]
-    if len(records) > 1:
-        varying = [k for k in keys if len({r["overrides"].get(k) for r in records}) > 1]
-        keys = varying or keys
-    return keys
+    varying = [k for k in keys if len({r["overrides"].get(k) for r in records}) > 1]
+    out = [k for k in declared if any(k in r["overrides"] for r in records)]
+    out += [k for k in varying if k not in out]
+    return out or ([] if declared or len(records) > 1 else keys)
 
 
 def best_record(records: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
@@ -177,8 +240,8 @@ def _short(v: Any) -> Any:
     return f"{f:.4g}" if "." in str(v) else v
 
 
-def table_rows(records: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[Any]]]:
-    keys = swept_keys(records)
+def table_rows(records: Sequence[Mapping[str, Any]], declared: Sequence[str] = ()) -> tuple[list[str], list[list[Any]]]:
+    keys = swept_keys(records, declared)
     header = ["job", *keys] + [f"{m} {g}" for g in GROUPS for m in METRICS] + ["n", "objective", "status"]
     rows = []
     for r in records:
@@ -213,8 +276,9 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
         if not quiet:
             print(f"{sweep_dir}: no job folders (job.json / summary.json) yet")
         return None
-    header, rows = table_rows(records)
-    keys = swept_keys(records)
+    declared = (_read_json(sweep_dir / SWEEP_FILE) or {}).get("swept_keys") or ()
+    header, rows = table_rows(records, declared)
+    keys = swept_keys(records, declared)
     md_rows = [[row[0], *[_short(v) for v in row[1:1 + len(keys)]], *row[1 + len(keys):]] for row in rows]
     best = best_record(records)
     failed = [r for r in records if r["status"] == "failed"]
@@ -226,7 +290,8 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
                      "objective": best["objective"], "objective_name": best["objective_name"],
                      **{f"{m}_{g}": best[f"{m}_{g}"] for g in GROUPS for m in METRICS}}
         md += ["", f"best: job {best['num']} ({name} {best['objective']:.4f}): "
-               + " ".join(round_override(f"{k}={best['overrides'].get(k)}", 4) for k in keys) + f"  -> {best['dir']}"]
+               + " ".join(round_override(f"{k}={best['overrides'][k]}", 4) for k in keys if k in best["overrides"])
+               + f"  -> {best['dir']}"]
     for r in failed:
         md.append(f"failed: job {r['num']} ({r['dir'].name}): {r['error'] or 'see its run.log'}")
     text = "\n".join(md) + "\n"
@@ -326,6 +391,12 @@ class SweepSummary(Callback):
     """Hydra callback: one job.json per multirun job; the sweep table after each job and at the end."""
 
     def on_multirun_start(self, config, **kwargs: Any) -> None:
+        try:
+            sweep_dir = Path(str(config.hydra.sweep.dir))
+            sweep_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(sweep_dir / SWEEP_FILE, sweep_record(config))
+        except Exception as e:  # the record must never stop the sweep it describes
+            log.warning("sweep.json: could not record this multirun: %s", e)
         if "optuna" in str(config.hydra.sweeper.get("_target_", "")).lower():
             try:  # "A new study created in memory ...": the sweep table says what ran
                 import optuna
@@ -357,11 +428,13 @@ class SweepSummary(Callback):
                 "objective": float(value) if isinstance(value, (int, float)) else None,
                 "objective_name": str(config.get("objective", "SR")), "error": error,
                 "pid": os.getpid(),
+                "sweep_id": (_read_json(Path(config.hydra.sweep.dir) / SWEEP_FILE) or {}).get("id"),
             })
             write_sweep_table(Path(config.hydra.sweep.dir))
             rec = job_record(out)
+            declared = (_read_json(Path(config.hydra.sweep.dir) / SWEEP_FILE) or {}).get("swept_keys")
             quiet = {str(k) for k in (config.hydra.job.config.override_dirname.get("exclude_keys") or [])}
-            print(job_line(rec, [k for k in rec["overrides"] if k not in quiet]), flush=True)
+            print(job_line(rec, declared or [k for k in rec["overrides"] if k not in quiet]), flush=True)
         except Exception as e:  # the summary must never fail the job it describes
             log.warning("sweep table: could not record this job: %s", e)
 

@@ -8,7 +8,9 @@ Output folder ``${checkpoints_dir}/${name}`` (multirun: one subfolder per overri
     metrics.json             {"before": {...}, "after": {...}, "loss": {"first", "last"}, "split": {...}, ...}
     train_log.jsonl          one row per logged step (loss parts, lr, images/s)
     examples/*.png           held-out frames: GT | predicted masks, before and after
-    segmenter.yaml           (superpixel) the fitted segmenter config, also written to model.segmenter_config
+    segmenter.yaml           (superpixel) the fitted segmenter config, also as conf/segmenter/<name>.yaml: a config
+                             group run.py finds with hydra.searchpath (the command is printed); nothing is written
+                             outside this folder
     finetune.log             what the console showed (plus each logged training step), with timestamps
 
 A config mistake stops the run before any training with one line and exit code 2.
@@ -317,12 +319,15 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
     require_extra("tea-finetune model=superpixel", "finetune", "optuna")
     m = cfg.model
     base_path = Path(str(m.base_config))
+    if not base_path.is_file() and not base_path.is_absolute() and base_path.parts[:1] == ("conf",):
+        base_path = config_dir().joinpath(*base_path.parts[1:])  # run.py's configs, from any folder
     if not base_path.is_file():
         raise ConfigError(f"model.base_config: {base_path} not found (the superpixel segmenter config to start from)")
     base = OmegaConf.to_container(OmegaConf.load(base_path), resolve=True)
     base.pop("_target_", None)
-    if m.segmenter_config and Path(str(m.segmenter_config)).stem in ("sam2", "superpixel", "zone"):
-        raise ConfigError(f"model.segmenter_config={m.segmenter_config} would overwrite a built-in segmenter config")
+    option = Path(str(cfg.name)).name
+    if option in ("sam2", "superpixel", "zone"):  # the built-in config would win over the fitted one
+        raise ConfigError(f"name={option} is a built-in segmenter's name; give the fitted segmenter another name")
     split = load_split(cfg)
     log.info(f"data: {split['source']}: fit on {split['train_ids']} ({len(split['train'])} frames), "
           f"score on {split['heldout_ids']} ({len(split['heldout'])} frames)")
@@ -346,10 +351,9 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
               f"objective {m.objective} on {split['train_ids']}: {study.best_value:.4f} ({len(study.trials)} trials); "
               f"held-out {m.objective}: {before.get(m.objective)} -> {after.get(m.objective)}")
     write_segmenter_config(out / "segmenter.yaml", best, header)
-    written = None
-    if m.segmenter_config:
-        written = str(write_segmenter_config(Path(str(m.segmenter_config)), best, header))
-        log.info(f"fitted segmenter config: {written} (python run.py segmenter={Path(written).stem})")
+    written = str(write_segmenter_config(out / "conf" / "segmenter" / f"{option}.yaml", best, header))
+    log.info(f"fitted segmenter config: {written}")
+    log.info(f"use it: {use_command(out, option)}")
     log.info("%s", metrics_table({"before": before, "after": after}))
     return {"model": "superpixel", "before": before, "after": after,
             "fit": {"objective": str(m.objective), "best_train": study.best_value, "trials": len(study.trials),
@@ -359,6 +363,18 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- entry point
+
+
+def _shown(path: Path) -> str:
+    rel = os.path.relpath(path)
+    return rel if not rel.startswith("..") else str(path.resolve())
+
+
+def use_command(out: Path, option: str) -> str:
+    """The run.py command that uses a fitted superpixel segmenter: its folder's conf/ joins Hydra's search path, so
+    ``segmenter=<option>`` is found there (the checkout's conf/ is never written)."""
+    conf = Path(_shown(out / "conf"))
+    return f"python run.py 'hydra.searchpath=[file://{conf.as_posix()}]' segmenter={option}"
 
 
 def output_dir(cfg) -> Path:
@@ -405,9 +421,7 @@ def main(cfg) -> dict[str, Any]:
     log.info(f"wrote {out / ('eval.json' if cfg.eval_only else 'metrics.json')}")
     if kind == "sam2" and not cfg.eval_only:
         held = result["split"]["heldout"]
-
-        shown = os.path.relpath(out) if not os.path.relpath(out).startswith("..") else str(out)
-        log.info(f"use it: python run.py segmenter=sam2 segmenter.model={shown} dataset.ids='[{','.join(held)}]'")
+        log.info(f"use it: python run.py segmenter=sam2 segmenter.model={_shown(out)} dataset.ids='[{','.join(held)}]'")
     return result
 
 

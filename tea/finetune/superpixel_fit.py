@@ -2,12 +2,14 @@
 SLIC region size against the same GT instances, scored by the same metrics as SAM 2 (``tea.finetune.metrics``).
 
 The search runs on the training episodes; the best parameters are then scored on the held-out episodes against the
-segmenter's current defaults, and written as a segmenter config (a full ``conf/segmenter/<name>.yaml``, usable as
-``python run.py segmenter=<name>``): the segmenter loads them through its ordinary constructor arguments.
+segmenter's current defaults, and written as a segmenter config inside the checkpoint folder (a full
+``<out>/conf/segmenter/<name>.yaml``, usable as ``python run.py 'hydra.searchpath=[file://<out>/conf]'
+segmenter=<name>``): the segmenter loads them through its ordinary constructor arguments.
 """
 
 from __future__ import annotations
 
+import logging
 import warnings
 from pathlib import Path
 from typing import Any
@@ -47,8 +49,8 @@ def fit_superpixel(train_samples: list, base_params: dict[str, Any], space: dict
                    n_trials: int = 30, objective: str = "miou", seed: int = 0, tau_a: float = 0.02,
                    iou_thresh: float = 0.5, zone_params: dict | None = None, timeout_s: float | None = None):
     """Returns (best params merged over ``base_params``, the optuna study)."""
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # optuna's storage import logs "setup plugin" x7
     import optuna
-
 
     if objective not in OBJECTIVES:
         raise ValueError(f"model.objective must be one of {OBJECTIVES}, got {objective!r}")

@@ -20,7 +20,8 @@ from omegaconf import OmegaConf
 
 from tea.eval.protocol import judge, label_action_at
 from tea.report.episodes import dataset_root, load_labels
-from tea.report.labels import run_label
+from tea.report.labels import run_label, run_meta
+from tea.report.palette import method_colour
 
 FORWARD, STOP = "[FORWARD]", "[STOP]"
 # the kinds of alarm step a case study should show, in the order they are picked
@@ -149,11 +150,19 @@ def _as_case(c: Case | Path) -> Case:
 OK, BAD, UNKNOWN = "#2e7d32", "#c0392b", "#555555"
 
 
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
 def _colour(right: bool | None) -> str:
     return UNKNOWN if right is None else OK if right else BAD
 
 
-def render(cases: Sequence[Case | Path], out: Path, title: str = "") -> Path:
+def render(cases: Sequence[Case | Path], out: Path, title: str = "", title_colour: str = "black") -> Path:
     import cv2
     import matplotlib
 
@@ -206,7 +215,7 @@ def render(cases: Sequence[Case | Path], out: Path, title: str = "") -> Path:
                     sp.set_edgecolor(colour)
                     sp.set_linewidth(2)
     if title:
-        fig.suptitle(title, fontsize=11)
+        fig.suptitle(title, fontsize=11, color=title_colour)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
@@ -266,7 +275,13 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ca
         print(f"  none of the {len(pool)} alarm steps is a {' / '.join(missing)} case")
     out = a.out or a.run_dir / "case_study.png"
 
-    render(cases, out, a.title or f"TEA case study: {run_label(a.run_dir)} ({a.run_dir.name})")
+    meta = run_meta(a.run_dir)
+    label = run_label(a.run_dir)
+    stand_in = bool(_read_json(a.run_dir / "run.json").get("stand_in"))
+    title = a.title or f"TEA case study: {label} ({a.run_dir.name})"
+    if stand_in:  # like every table row of a stand-in run: these are not a paper result
+        title += "\n(stand-in: heuristic models, not a paper result)"
+    render(cases, out, title, method_colour(meta["experiment"], label, {label: "black"}))
     for c in cases:
         print(f"  {c.evidence.get('episode_id')} t={c.evidence.get('time')}: {', '.join(c.kinds()) or 'no alarm'}; "
               f"label {c.label or '?'}, decided {c.evidence.get('decided')}, final {c.evidence.get('final')} "

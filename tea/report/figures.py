@@ -9,7 +9,7 @@
     python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]
 
 Runs are named by their experiment and overrides (tea.report.labels), at one page width, with constrained layout
-and one legend below the axes.
+and one legend below the axes; each method keeps its colour in every figure (tea.report.palette).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from tea.core.types import GROUND_CATEGORIES, SCENES
 from tea.experiments.sweep import job_dirs, job_record, swept_keys
 from tea.report.episodes import episode_dirs, read_steps
 from tea.report.labels import KEY_LABELS
+from tea.report.palette import colours
 from tea.report.tables import RunFolderError, load_runs
 
 ACTIONS = ("[FORWARD]", "[STOP]")
@@ -135,10 +136,11 @@ def alarm_stats(run_dir: Path) -> dict[str, Any]:
     return st
 
 
-def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
+def group_figure(runs: Sequence, by: str, out: Path, palette: dict[str, str] | None = None) -> list[Path]:
     """SR and NE per group, one bar per run; the two panels side by side, or stacked when there are many bars."""
 
     plt = _plt()
+    palette = palette or colours(runs)
     groups = list(SCENES if by == "scene" else GROUND_CATEGORIES)
     labels = [g.replace("_", " ").capitalize() for g in groups]
     stacked = len(groups) * len(runs) > 24  # too many bars for half a page width each
@@ -151,7 +153,7 @@ def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
         for ax, m in zip(axes, ("SR", "NE")):
             vals = [r.metric(by, g, m) if r.count(by, g) else None for g in groups]
             ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
-                   label=r.title, color=f"C{i % 10}")
+                   label=r.title, color=palette[r.label])
     for ax, m in zip(axes, ("SR (higher is better)", "NE in m (lower is better)")):
         _tick_labels(ax, labels)
         ax.set_title(m, fontsize=10)
@@ -163,8 +165,9 @@ def group_figure(runs: Sequence, by: str, out: Path) -> list[Path]:
     return _save(fig, out, f"by_{by}")
 
 
-def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
+def alarm_figure(runs: Sequence, out: Path, palette: dict[str, str] | None = None) -> list[Path]:
     plt = _plt()
+    palette = palette or colours(runs)  # before the runs without TEA steps are left out: colours stay
     stats = [alarm_stats(r.dir) for r in runs]
     runs, stats = [r for r, s in zip(runs, stats) if s["all"]["steps"]], [s for s in stats if s["all"]["steps"]]
     if not runs:  # no run used TEA: no alarm to show (runs without TEA would only add empty bars)
@@ -177,7 +180,7 @@ def alarm_figure(runs: Sequence, out: Path) -> list[Path]:
         for ax, k, (num, den) in zip(axes, ("rate", "flip_rate"), (("alarms", "steps"), ("flips", "alarms"))):
             vals = [s[c][k] for c in cats]
             bars = ax.bar(x + (i - (len(runs) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
-                          label=r.title, color=f"C{i % 10}")
+                          label=r.title, color=palette[r.label])
             if len(runs) <= 3:  # the counts behind each rate (0 of 700 is not "no data")
                 ax.bar_label(bars, [f"{s[c][num]}/{s[c][den]}" if s[c][den] else "n/a" for c in cats], fontsize=7,
                              padding=2)
@@ -231,9 +234,10 @@ def make_figures(paths: Sequence[Path | str], out: Path | str | None = None) -> 
     runs = load_runs(paths)
     written: list[Path] = []
     if runs:
-        written += group_figure(runs, "scene", out)
-        written += group_figure(runs, "ground", out)
-        written += alarm_figure(runs, out)
+        palette = colours(runs)  # one colour per method across all the figures
+        written += group_figure(runs, "scene", out, palette)
+        written += group_figure(runs, "ground", out, palette)
+        written += alarm_figure(runs, out, palette)
     for p in paths:
         if not (p / "summary.json").is_file() and p.is_dir() and job_dirs(p):
             written += sweep_figures(p, out)

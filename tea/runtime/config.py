@@ -71,6 +71,7 @@ from tea.method.tea_module import (
     UNLISTED_POLICIES,
     TEAConfig,
 )
+from tea.runtime import naming
 from tea.runtime.loop import MODES, STATES_LOGGED_AT
 from tea.runtime.shard import parse_shard
 from tea.sim.footprint import Footprint
@@ -415,7 +416,7 @@ def root_model() -> type[BaseModel]:
     }
     top = {k: (_model(k, v), None) for k, v in sections.items()}
     top |= {
-        "name": (S, None), "out_dir": (S, None), "sweep_name": (S, None), "seed": (I, None),
+        "name": (S, None), "out_dir": (S, None), "sweep_name": (Union[S, None], None), "seed": (I, None),
         "objective": (Choice(*OBJECTIVES, *TEA_OBJECTIVES), None),
         "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
         "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
@@ -595,6 +596,7 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
     from hydra.errors import ConfigCompositionException
 
     global _FULL_ERROR_SET
+    naming.register_resolvers()  # the run's and the multirun's folder names (conf/config.yaml)
     _FULL_ERROR_SET = "HYDRA_FULL_ERROR" not in os.environ
     os.environ.setdefault("HYDRA_FULL_ERROR", "1")
     try:
@@ -619,8 +621,24 @@ _OVERRIDE = re.compile(r"Could not override '([^']+)'")
 _NO_OPTION = re.compile(r"Could not find '([^']+)/([^'/]+)'")
 
 
+# Hydra plugins' config options -> the extra that installs the plugin (pyproject.toml)
+PLUGIN_EXTRAS = {("sweeper", "optuna"): "sweep", ("launcher", "joblib"): "sweep",
+                 ("launcher", "submitit_slurm"): "slurm", ("launcher", "submitit_local"): "slurm",
+                 ("launcher", "tea_slurm"): "slurm", ("launcher", "ray"): "ray", ("launcher", "ray_aws"): "ray",
+                 ("launcher", "tea_ray"): "ray"}
+_PLUGIN_OPTION = re.compile(r"(?:find|load) 'hydra/(sweeper|launcher)/([^'/]+)'")
+
+
 def explain_compose_error(e: Exception, argv: Sequence[str], config_dir: str, config_name: str = "config") -> str:
     msg = str(e)
+    m = _PLUGIN_OPTION.search(msg)
+    if m and (m.group(1), m.group(2)) in PLUGIN_EXTRAS:  # a sweeper / launcher whose plugin is not installed
+        kind, option = m.group(1), m.group(2)
+        extra = PLUGIN_EXTRAS[kind, option]
+        outer = re.search(rf"In 'hydra/{kind}/([^'/]+)'", msg)  # tea_slurm, which builds on submitit_slurm
+        option = outer.group(1) if outer else option
+        return (f"hydra/{kind}={option} needs its Hydra plugin, not installed: pip install -e \".[{extra}]\" "
+                f"(from a checkout; or pip install \"tea-agrivln[{extra}]\")")
     m = _OVERRIDE.search(msg)
     if m:
         key = m.group(1)

@@ -18,14 +18,17 @@ import logging
 import time
 from typing import Any, Callable, Sequence
 
+from hydra.utils import instantiate
+
 from tea.core.errors import FatalError, PreflightError
 from tea.core.secrets import scrub
 from tea.data.a2a import EpisodeError
 from tea.method.agent import AgriVLNAgent
-from tea.runtime.build import load_dataset
+from tea.runtime.build import load_dataset, role_configs
 from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
 from tea.vlm.hf import HFChatModel, MissingWeightsError
 from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel, ServiceUnreachable
+from tea.vlm.registry import build_models
 
 log = logging.getLogger(__name__)
 
@@ -38,8 +41,18 @@ def one_line(text: str) -> str:
     return scrub("; ".join(ln for ln in lines if ln).replace(":;", ":"))
 
 
+def unwrap(exc: BaseException) -> BaseException:
+    """The error under Hydra's ``InstantiationException`` (a ``MissingExtra`` raised by a component's constructor
+    reads as itself: one line naming the extra, not Hydra's wrapper)."""
+    seen = exc
+    while type(seen).__name__ == "InstantiationException" and seen.__cause__ is not None:
+        seen = seen.__cause__
+    return seen
+
+
 def _fail(what: str, exc: BaseException | str) -> PreflightError:
     if isinstance(exc, BaseException):
+        exc = unwrap(exc)
         msg = str(exc) or type(exc).__name__
         if not isinstance(exc, (FileNotFoundError, PreflightError)) and type(exc).__name__ not in msg:
             msg = f"{type(exc).__name__}: {msg}"
@@ -52,7 +65,9 @@ def _fail(what: str, exc: BaseException | str) -> PreflightError:
 
 
 def _inner(model: Any) -> Any:
-    return getattr(model, "inner", model)
+    while getattr(model, "inner", None) is not None:  # the reply cache, then a batching scheduler, then the backend
+        model = model.inner
+    return model
 
 
 def used_models(agent: Any, components: Any) -> dict[str, Any]:
@@ -80,6 +95,9 @@ def probe_server(model: Any, timeout_s: float) -> None:
         if e.timed_out:
             raise PreflightError(f"{what} did not answer within {timeout_s:g} s (GET {url}); is it running? "
                                  "(preflight.timeout_s=, vlm.base_url=)") from None
+        if "refused" in str(e).lower():
+            raise PreflightError(f"{what} refused the connection (GET {url}): nothing listens there; is the server "
+                                 "running and the port right? (vlm.base_url=)") from None
         raise PreflightError(one_line(f"{what} is unreachable (GET {url}: {e}); is it running and is the URL "
                                       "right? (vlm.base_url=)")) from None
     if status in (401, 403):
@@ -166,25 +184,36 @@ def _pf(cfg: Any, key: str, default: Any) -> Any:
     return default if node is None or node.get(key) is None else node.get(key)
 
 
+def problems_text(problems: Sequence[str]) -> str:
+    """Every problem of the pre-flight at once, in one line, so a user fixes them in one go."""
+    problems = list(dict.fromkeys(problems))
+    if len(problems) == 1:
+        return problems[0]
+    return f"{len(problems)} problems stop this run: " + "; ".join(f"({i}) {p}" for i, p in enumerate(problems, 1))
+
+
 def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
-                  checks: Sequence[tuple[str, Callable[[], None]]] = ()):
+                  checks: Sequence[tuple[str, Callable[[], None]]] = (), problems: Sequence[str] = ()):
     """Check and load the run's components; returns the loaded dataset. ``models``: role(s) -> backend
     (``used_models``); ``segmenter``: TEA's segmenter, or None when the agent runs no TEA; ``checks``: (name, fn)
-    of the callbacks that check something themselves (a tracker's login). Raises ``PreflightError`` (one line) on
-    the first problem; writes nothing under the run folder. The time it reports leaves out the dataset's load
+    of the callbacks that check something themselves (a tracker's login); ``problems``: what could not even be
+    built (reported with the rest). Raises ``PreflightError`` listing every problem found (in one line) before
+    any load; writes nothing under the run folder. The time it reports leaves out the dataset's load
     (a synthetic split is generated then, on first use), which is reported apart."""
     t0 = time.perf_counter()
-    try:
-        for role, m in models.items():
-            check_model(role, m, cfg)
-        if segmenter is not None:
-            check_segmenter(segmenter)
-        for _name, check in checks:
-            check()
-    except FatalError:
-        raise
-    except Exception as e:  # a component that cannot even be checked is a start-up failure too
-        raise _fail("pre-flight", e) from None
+    found = list(problems)
+    steps = [*((lambda r=role, m=m: check_model(r, m, cfg)) for role, m in models.items()),
+             *([lambda: check_segmenter(segmenter)] if segmenter is not None else []),
+             *(check for _name, check in checks)]
+    for step in steps:  # every check runs: all missing models, weights, keys and servers are listed at once
+        try:
+            step()
+        except FatalError as e:
+            found.append(str(e))
+        except Exception as e:  # a component that cannot even be checked is a start-up failure too
+            found.append(str(_fail("pre-flight", e)))
+    if found:
+        raise PreflightError(problems_text(found))
     t_data = time.perf_counter()
     dataset = load_dataset_checked(cfg)
     t_data = time.perf_counter() - t_data
@@ -207,5 +236,36 @@ def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
     return dataset
 
 
-__all__ = ["run_preflight", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
+def build_problem(what: str, exc: BaseException) -> str:
+    """A component that could not be built (a missing extra, a bad argument), as one pre-flight line."""
+    exc = unwrap(exc)
+    if isinstance(exc, FatalError):
+        return one_line(str(exc))
+    return str(_fail(what, exc))
+
+
+def build_problems(cfg: Any, error: BaseException) -> list[str]:
+    """What stopped the run's components from being built (``error``), each model role and the segmenter tried
+    alone, so every missing extra or bad setting is named at once (building is cheap: weights load later)."""
+    agent = cfg.get("agent") or {}
+    if "AgriVLNAgent" not in str(agent.get("_target_", "")):
+        return [build_problem("could not build the run's components", error)]
+    uses_tea = bool(agent.get("tea", False))
+    out = []
+    for role, node in role_configs(cfg).items():
+        if role == "classifier" and not uses_tea:
+            continue
+        try:
+            build_models({role: node}, cache_dir=None)
+        except Exception as e:
+            out.append(build_problem(f"{role} model", e))
+    if uses_tea:
+        try:
+            instantiate(cfg.segmenter)
+        except Exception as e:
+            out.append(build_problem(f"segmenter {cfg.segmenter.get('_target_')}", e))
+    return out or [build_problem("could not build the run's components", error)]
+
+
+__all__ = ["run_preflight", "build_problem", "build_problems", "problems_text", "unwrap", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
            "used_models", "one_line"]

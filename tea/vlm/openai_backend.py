@@ -235,7 +235,10 @@ def _reason(exc: BaseException) -> BaseException:
 def _timed_out(exc: BaseException) -> bool:
     import urllib3.exceptions
 
-    return isinstance(_reason(exc), (urllib3.exceptions.TimeoutError, TimeoutError, socket.timeout))
+    reason = _reason(exc)
+    if isinstance(reason, urllib3.exceptions.NewConnectionError):  # refused / unroutable: urllib3 2 derives it
+        return False  # from ConnectTimeoutError, yet a connect that timed out raises ConnectTimeoutError itself
+    return isinstance(reason, (urllib3.exceptions.TimeoutError, TimeoutError, socket.timeout))
 
 
 def _pool_manager(url: str, maxsize: int):

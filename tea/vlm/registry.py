@@ -98,7 +98,8 @@ def build_models(
         key = _canonical(d)
         if key not in inner_by_cfg:
             inner_by_cfg[key] = instantiate(d, _convert_="all")
-            log.info("built model %s for role %s", getattr(inner_by_cfg[key], "name", "?"), role)
+            log.debug("configured model %s for role %s (checked and loaded by the pre-flight)",
+                      getattr(inner_by_cfg[key], "name", "?"), role)
         inner = inner_by_cfg[key]
         if batching is None:
             batching = wants_batching(inner)

@@ -72,18 +72,25 @@ def test_smoke_finetune_then_eval_only(fake_split, tmp_path, caplog):
 
 
 @pytest.mark.slow
-def test_superpixel_fit_writes_a_loadable_segmenter_config(fake_split, tmp_path):
+def test_superpixel_fit_writes_a_loadable_segmenter_config(fake_split, tmp_path, caplog):
     pytest.importorskip("optuna")
+    import logging
+    import shlex
+
+    caplog.set_level(logging.INFO)
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
     from tea.finetune.app import main
     from tea.segment.superpixel import SuperpixelSegmenter
 
-    seg_yaml = tmp_path / "conf" / "segmenter" / "superpixel_fit.yaml"
+    before = sorted(p.name for p in (CONF / "segmenter").iterdir())
     res = main(compose_ft("model=superpixel", "name=sp", f"out_dir={tmp_path / 'sp'}", f"data.root_dir={fake_split}",
                           "data.heldout_ids=[mountain_1]", "model.n_trials=4", f"model.base_config={CONF}/segmenter/superpixel.yaml",
-                          f"model.segmenter_config={seg_yaml}", "eval.examples=0"))
+                          "eval.examples=0"))
+    seg_yaml = tmp_path / "sp" / "conf" / "segmenter" / "sp.yaml"  # a config group inside the output folder
+    assert sorted(p.name for p in (CONF / "segmenter").iterdir()) == before  # the checkout's conf/ is untouched
+    assert res["fit"]["segmenter_config"] == str(seg_yaml)
     m = json.loads((tmp_path / "sp" / "metrics.json").read_text())
     assert m["fit"]["trials"] == 4 and set(m["fit"]["params"]) == {"merge_threshold", "texture_weight", "region_size",
                                                                    "min_region_frac"}
@@ -94,6 +101,18 @@ def test_superpixel_fit_writes_a_loadable_segmenter_config(fake_split, tmp_path)
     assert seg.region_size == m["fit"]["params"]["region_size"]
     base = OmegaConf.load(CONF / "segmenter" / "superpixel.yaml")
     assert seg.algorithm == base.algorithm and seg.scale == base.scale  # untouched arguments keep the run's values
+    assert "setup plugin" not in caplog.text  # optuna's alembic import is quiet
+    # the printed command works as printed (from the folder it was printed in)
+    from tea.finetune.app import use_command
+
+    printed = use_command(tmp_path / "sp", "sp")
+    assert printed in caplog.text
+    args = shlex.split(printed)[2:]
+    p = subprocess.run([sys.executable, str(CONF.parent / "run.py"), *args, "--cfg", "job"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    job = OmegaConf.create(p.stdout)
+    assert job.segmenter.merge_threshold == pytest.approx(seg.merge_threshold) and job.segmenter.region_size == seg.region_size
 
 
 @pytest.mark.parametrize("override, message", [

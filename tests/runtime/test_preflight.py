@@ -65,7 +65,8 @@ def test_dead_server_is_named_with_its_url(tmp_path, data):
         port = s.getsockname()[1]
     url = f"http://127.0.0.1:{port}/v1"
     t0 = time.perf_counter()
-    refused(tmp_path, "dataset=a2a", f"dataset.root={data}", "vlm=vllm", f"vlm.base_url={url}", match=url)
+    msg = refused(tmp_path, "dataset=a2a", f"dataset.root={data}", "vlm=vllm", f"vlm.base_url={url}", match=url)
+    assert "refused the connection" in msg and "did not answer" not in msg  # refused, not timed out
     assert time.perf_counter() - t0 < 60  # not ~35 s per episode of retries
 
 
@@ -90,6 +91,43 @@ def test_server_that_cannot_serve_us(tmp_path, data, status, models_status, mode
                 "vlm.model=wanted-model", match=match)
     finally:
         srv.close()
+
+
+def test_every_missing_weight_is_listed_at_once(tmp_path, data):
+    msg = refused(tmp_path, "dataset=a2a", f"dataset.root={data}", "segmenter=sam2", "vlm=qwen",
+                  f"segmenter.checkpoints_dir={tmp_path / 'ckpt'}", f"vlm.checkpoints_dir={tmp_path / 'ckpt'}",
+                  match="2 problems stop this run")
+    assert "(1)" in msg and "Qwen2.5-VL-7B-Instruct" in msg and "(2) segmenter sam2: SAM2 weights" in msg
+
+
+def test_missing_extras_are_named_for_every_component_not_wrapped_by_hydra(tmp_path, data, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "transformers" else real(name, *a))
+    for mod in [m for m in sys.modules if m == "transformers" or m.startswith("transformers.")]:
+        monkeypatch.delitem(sys.modules, mod)
+    from tea.core.errors import MissingExtra  # noqa: F401  (what the constructors raise)
+
+    with pytest.raises(PreflightError) as info:
+        Runner(compose_cfg(f"out_dir={tmp_path / 'o'}", "dataset=a2a", f"dataset.root={data}", "segmenter=sam2",
+                           "vlm=qwen"))
+    msg = str(info.value)
+    assert msg.startswith("2 problems") and msg.count('pip install -e ".[hf]"') == 2, msg
+    assert "InstantiationException" not in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("option, extra", [("hydra/sweeper=optuna", "sweep"), ("hydra/launcher=joblib", "sweep"),
+                                           ("hydra/launcher=tea_slurm", "slurm")])
+def test_a_missing_sweeper_or_launcher_plugin_names_its_extra(option, extra):
+    from tea.runtime.config import explain_compose_error
+
+    kind, name = option.removeprefix("hydra/").split("=")
+    inner = {"tea_slurm": "submitit_slurm"}.get(name, name)
+    text = (f"In 'hydra/{kind}/{name}': Could not load 'hydra/{kind}/{inner}'." if inner != name else
+            f"Could not find 'hydra/{kind}/{name}'\nAvailable options in 'hydra/{kind}':\n\tbasic")
+    msg = explain_compose_error(Exception(text), ["-m", option], str(REPO / "conf"))
+    assert msg.startswith(f"{option} needs its Hydra plugin") and f'pip install -e ".[{extra}]"' in msg
 
 
 def test_missing_and_empty_dataset_roots(tmp_path):

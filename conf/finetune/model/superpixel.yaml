@@ -1,7 +1,6 @@
 # The CPU fallback learns too: Optuna search over the superpixel segmenter's thresholds against the same GT.
 kind: superpixel
 base_config: conf/segmenter/superpixel.yaml   # the config to start from (its values are the first trial)
-segmenter_config: conf/segmenter/${name}.yaml # the fitted config (python run.py segmenter=${name}); null: only in out_dir
 n_trials: 30
 timeout_s: null
 objective: miou             # miou | recall | zone_accuracy (on the training episodes)
