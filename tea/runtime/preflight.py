@@ -267,5 +267,10 @@ def build_problems(cfg: Any, error: BaseException) -> list[str]:
     return out or [build_problem("could not build the run's components", error)]
 
 
-__all__ = ["run_preflight", "build_problem", "build_problems", "problems_text", "unwrap", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
+def build_failure(cfg: Any, error: BaseException) -> str:
+    """The one line a run that could not build its components stops with (every problem in it)."""
+    return problems_text(build_problems(cfg, error))
+
+
+__all__ = ["run_preflight", "build_problem", "build_problems", "build_failure", "problems_text", "unwrap", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
            "used_models", "one_line"]

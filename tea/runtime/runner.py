@@ -29,8 +29,7 @@ from tea.runtime.console import final_line, print_summary, selection_line
 from tea.runtime.context import CallbackError, CallbackList, RunContext
 from tea.runtime.loop import FrameMissing
 from tea.runtime.manifest import RunManifest
-from tea.runtime.preflight import (build_problems, load_dataset_checked, one_line, problems_text, run_preflight,
-                                   used_models)
+from tea.runtime.preflight import build_failure, load_dataset_checked, one_line, run_preflight, used_models
 from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
 from tea.runtime.shard import error_episode
 from tea.runtime.signals import StopSignals
@@ -95,7 +94,7 @@ class Runner:
         except FatalError:
             raise
         except Exception as e:
-            raise PreflightError(problems_text(build_problems(cfg, e))) from None
+            raise PreflightError(build_failure(cfg, e)) from None
         self.lock = threading.Lock()
         self.stop = threading.Event()
         self.writer = Writer(0)  # replaced by run(): each run has its own writer threads
