@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tea.core.types import Frame, LabelSpan, Subtask
+from tea.core.types import Frame, LabelSpan, Segment, Subtask
 from tea.method.agent import AgriVLNAgent
 from tea.method.decide import DecisionMaker, decision_messages
 from tea.method.plan import Planner
@@ -131,3 +131,67 @@ def test_premature_stops_end_the_released_loop(configs, tmp_path):
     assert [r.tick for r in rel.records][-1] == 17 and [r.action for r in rel.records[15:]] == ["[STOP]"] * 3
     assert len(dft.records) == 50 and all(r.action is None for r in dft.records[15:])  # to 9.8 s
     assert rel.states_log[:2] == [(0, ["pending", "pending"]), (1, ["doing", "pending"])]
+
+
+def test_released_preset_tick_by_tick_on_given_masks(configs):
+    """The preset's TEA and decider together, on crafted masks and scripted replies: kept masks, overlay and map
+    pixels, verdicts, S+ / S- to 3 decimals, the alarm and the rethink's action, as the released rules give them."""
+    from tea.core.geometry import zone_mask_rows
+    from tea.method.tea_module import TEAModule
+    from tea.runtime.build import tea_config
+
+    cfg = configs["released"]
+    H, W = 360, 640
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    zone = zone_mask_rows(H, W)
+    ground = np.zeros((H, W), bool)
+    ground[300:, :] = True  # the whole zone
+    wall = np.zeros((H, W), bool)
+    wall[340:352, 280:360] = True  # 960 of the zone's 8,295 px: S- = 0.11573 -> 0.116
+    wall[:10, :] = True  # 6,400 px more, outside the zone
+    assert zone[340:352, 280:360].all()
+    near = ground.copy()
+    near[300, :5] = False  # IoU with ground > 0.9: dropped
+    exact = np.zeros((H, W), bool)
+    exact.flat[: int(0.02 * H * W)] = True  # 4,608 px, exactly the threshold: dropped (area > threshold)
+    masks = [wall, exact, near, ground]
+
+    class Seg:
+        def segment(self, image):
+            return [Segment(m) for m in masks]
+
+    cls_reply = ("<thought_summary>t</thought_summary><traversable_segments>segment #1</traversable_segments>"
+                 "<non-traversable_segments>segment #2</non-traversable_segments>")
+    classifier = ScriptedChatModel([cls_reply], cycle=True)
+    tea = TEAModule(Seg(), classifier, tea_config(cfg), cache=False)
+    seen = []
+
+    def decide(messages):
+        seen.append(messages[1].content)
+        n_images = len(messages[1].images)
+        act = "[FORWARD]" if n_images == 1 else "[LEFT ROTATE]"
+        return reply("state", act, "Subtask NO.1 changes from pending to doing")
+
+    comps = SimpleNamespace(planner=Planner(ScriptedChatModel([PLAN], cycle=True)),
+                            decider=DecisionMaker(ScriptedChatModel(fn=decide), **decider_options(cfg)), tea=tea)
+    agent = AgriVLNAgent(comps)
+    st = agent.reset(SimpleNamespace(instruction="walk", episode_id="farm_1"))
+    rec = agent.act(st, 0, Frame.from_array(img, tick=0))
+    res = rec.tea_result
+    assert [s.area for s in res.tmap.segments] == [ground.sum(), wall.sum()]  # area order; near copy, 4,608 px gone
+    assert (rec.positive, rec.negative, rec.s_plus, rec.s_minus) == ([1], [2], 1.0, 0.116)
+    assert rec.alarm and rec.action == "[LEFT ROTATE]" and st.states == ["doing", "pending"]
+    o1 = res.overlays[0].array
+    c_u = np.array([203, 192, 255], float)
+    assert np.array_equal(o1[330, 300], (0.5 * c_u + 0.5 * img[330, 300]).astype(np.uint8))  # truncated tint
+    assert (o1[301, 300] == [203, 192, 255]).all()  # the 2-px outline just inside the top edge
+    m = res.map_image.array
+    c_plus, c_minus = np.array([185, 225, 255], float), np.array([210, 210, 255], float)
+    y, x = 346, 320  # inside both masks, away from their outlines: c+ first, then c- over it, truncated twice
+    assert wall[y - 2:y + 3, x - 2:x + 3].all()
+    once = (0.5 * c_plus + 0.5 * img[y, x]).astype(np.uint8)
+    assert np.array_equal(m[y, x], (0.5 * c_minus + 0.5 * once).astype(np.uint8))
+    assert np.array_equal(m[200, 300], img[200, 300])  # in no mask: untouched
+    assert seen[1][1:] == [seen[0][1], res.map_image] and len(seen[0]) == 2  # rethink: [text, I, O]
+    assert len(classifier.calls) == 1 and classifier.calls[0].messages[1].content[0].startswith("<robot_information>")

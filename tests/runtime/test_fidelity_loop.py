@@ -71,3 +71,27 @@ def test_states_logged_at_the_next_tick_do_not_count_the_stop_tick(tmp_path):
     r_next = evaluate_episode(ep, nxt.predictions, nxt.states_log, 2)
     assert (r_same.type, r_same.SR, r_next.type, r_next.SR) == ("valid_stop", 0, "valid_stop", 0)
     assert tuple(r_same.ISR) == (1, 2) and tuple(r_next.ISR) == (0, 2)
+
+
+def test_released_preset_reference_run_reaches_the_released_horizon(synth_split, tmp_path):
+    """experiment=tea_agrivln_released mode=reference on the synthetic split: each predict.json runs to the released
+    loop's horizon or to its third [STOP], and log.json starts with the all-pending entry at 0'0."""
+    import json
+
+    from tea.core.types import parse_time
+    from tea.data.a2a import load_dataset
+    from tea.runtime.runner import Runner
+
+    from tests.conftest import compose_run_cfg
+
+    out = tmp_path / "released"
+    Runner(compose_run_cfg(synth_split, out, "experiment=tea_agrivln_released", "mode=reference", "segmenter=zone",
+                           "evidence.save=none")).run()
+    for ep in load_dataset(synth_split):
+        pred = json.loads((out / ep.episode_id / "predict.json").read_text())
+        stops = [p for p in pred if p["action"] == "[STOP]"]
+        last = parse_time(pred[-1]["time"])
+        assert last == horizon_tick(ep.label_stop_time, "released") or (len(stops) == 3 and pred[-1] is stops[-1])
+        log = json.loads((out / ep.episode_id / "log.json").read_text())
+        assert log[0]["time"] == "0'0" and {s["state"] for s in log[0]["subtask_list"]} == {"pending"}
+        assert log[-1]["time"] == format_time(last + 1)
