@@ -6,6 +6,8 @@ dtype, attention implementation, image encoding and detail, ...), every role/tex
 settings; transport settings (timeouts, retries, base_url) are not in it. Only deterministic settings are cached by
 default (sampling at temperature > 1e-3 without a seed should give fresh answers). Only replies the model returned
 are stored (a service fault raises and is never cached), with known secrets scrubbed (``tea.core.secrets.scrub``).
+A reply in another model's name than the configured one (``answered_identity`` of the backend) is stored under the
+key that model would have, never served as the configured model's.
 
 Layout: a ``tea.core.cache.Store`` for ``<cache_dir>`` (one SQLite database, ``<cache_dir>/cache.sqlite3``, shared by
 concurrent processes; each reply a JSON record named ``<key>.json``, checked by CRC on read). A record that cannot
@@ -134,6 +136,16 @@ class CachedChatModel(BaseChatModel):
             self._count("corrupt")
             return None
 
+    def _answered_key(self, req: ChatRequest, key: str, reply: ChatReply) -> str:
+        """Where ``reply`` is kept: ``key``, unless the backend says another model answered
+        (``answered_identity``): then under that model's identity, so it is never served as the configured
+        model's reply."""
+        fn = getattr(self.inner, "answered_identity", None)
+        ident = fn(reply) if callable(fn) else None
+        if ident is None:
+            return key
+        return messages_digest(req.messages, extra=self.inner.name + "\x00" + ident + "\x00" + gen_settings_json(req.gen))
+
     def put(self, key: str, reply: ChatReply, gen: GenerationConfig) -> None:
         record = {
             "format": CACHE_FORMAT,
@@ -190,7 +202,7 @@ class CachedChatModel(BaseChatModel):
                 raise RuntimeError(f"{self.name}: chat_batch returned {len(replies)} replies for {len(reqs)} requests")
             for (req, k, slots), rep in zip(sends, replies):
                 if k is not None:
-                    self.put(k, rep, req.gen)
+                    self.put(self._answered_key(req, k, rep), rep, req.gen)
                 for i in slots:
                     out[i] = rep
         return out  # type: ignore[return-value]

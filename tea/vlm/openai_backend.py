@@ -13,22 +13,32 @@ From the libraries: proxies from ``HTTP(S)_PROXY`` / ``NO_PROXY`` (the standard 
 curl and requests read them), redirects followed (at most 5, the same for every server), TLS with the system's CA
 store, gzip / deflate replies decoded.
 
-**What a reply must be.** ``timeout_s`` bounds one attempt from send to last byte: the connection and the wait for
-the reply's headers through urllib3's timeouts (``total``: what connecting left, per read), the body against a
-deadline that shrinks the socket's timeout before every read (a body that trickles in a byte a second is cut at
-``timeout_s``; headers that trickle in are bounded per read only). A body larger than
-``max_reply_bytes`` (after decoding) is not read further. A non-JSON body, a 200 without usable content (no
-choices, no message, ``content`` missing or null, an ``error`` object), a 408/409/429/5xx, a timeout, a dropped
-connection: each is a transient service fault, retried ``max_retries`` times, then an ``InfrastructureError``
-(counted in ``.stats["infra_errors"]``, apart from wrong answers; never cached, never scored). Other 4xx are our
-request's or our config's fault: ``RequestRejected`` at once. Retry n waits
-``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's
-``Retry-After`` up to ``retry_after_max_s``.
+**What a reply must be.** ``timeout_s`` bounds one attempt from send to last byte, headers and interim replies
+included: urllib3's timeouts bound each socket operation (``total``: what connecting left, per read), the body is
+read against a deadline that shrinks the socket's timeout before every read, and a watchdog (one thread for the
+process, ``_Watchdog``) shuts the attempt's socket down at ``timeout_s``, which ends a server that sends ``100
+Continue`` every 0.5 s or its headers a byte a second (each read of those returns in time, so no read timeout
+fires). A body larger than ``max_reply_bytes`` (after decoding) is not read further. A reply must be whole: a
+``finish_reason`` other than ``finish_reasons`` (default ``stop``; ``length`` is a reply cut at ``max_tokens``,
+``content_filter`` one the server withheld) is an ``IncompleteReply``, named in the error and counted in
+``.stats["incomplete"]``. A non-JSON body (nested too deep included), a 200 without usable content (no choices, no
+message, ``content`` missing or null, an ``error`` object), usage figures that are not token counts, text that is
+not valid Unicode (a lone surrogate ``\\ud800``), whatever else reading a 200 body raises, a 408/409/429/5xx, a
+timeout, a dropped connection: each is a transient service fault, retried ``max_retries`` times, then an
+``InfrastructureError`` (counted in ``.stats["infra_errors"]``, apart from wrong answers; never cached, never
+scored: the episode is left for the rerun). Other 4xx are our request's or our config's fault: ``RequestRejected``
+at once. Retry n waits ``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the
+server's ``Retry-After`` up to ``retry_after_max_s``. A reply in another model's name than ``model`` (a dated
+snapshot of it, ``gpt-4.1-mini-2025-04-14``, is the same model) is used, counted in ``.stats["other_model"]``,
+warned about once per model and backend, and kept in the reply cache under the model that answered
+(``answered_identity``), never as the configured model's.
 
-**The pool per server.** Every backend instance (every role) talking to the same ``(base_url, model)`` goes through
-one ``ServerGate``, which bounds the requests in flight (``max_concurrency``) and, when the server pushes back
-(429, 503), pauses the whole pool and halves its window (then widens it by one per window of successes: additive
-increase, multiplicative decrease), instead of letting the other requests keep hammering it.
+**The window per server.** Every backend instance (every role) talking to one server (its ``base_url``) goes
+through one ``ServerGate``. Its window is the largest ``max_concurrency`` of the roles using it, and each role's own
+``max_concurrency`` caps that role's requests in flight (``RoleShare``), so a lower limit for one role never lowers
+another's; freed slots go round robin to the roles with waiters under their cap. When the server pushes back (429,
+503) the whole pool pauses and the window halves (then widens by one per window of successes: additive increase,
+multiplicative decrease), instead of letting the other requests keep hammering it.
 
 **Stopping.** ``cancel()`` stops new requests and retries at once (waits in the gate and backoff sleeps end) and
 aborts the requests in flight: the socket of every connection to the server is shut down, which wakes a thread
@@ -44,10 +54,14 @@ client object, which is never pickled, logged or shown by ``repr``.
 from __future__ import annotations
 
 import email.utils
+import heapq
+import http.client
+import itertools
 import json
 import logging
 import os
 import random
+import re
 import secrets as _secrets  # the standard library's (not tea.core.secrets)
 import socket
 import threading
@@ -56,7 +70,7 @@ import urllib.parse
 import urllib.request
 import weakref
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, Callable
 
 from tea.core.errors import require_extra
 from tea.core.secrets import is_secret_key, scrub
@@ -84,12 +98,34 @@ MAX_REDIRECTS = 5
 READ_BYTES = 65536
 
 
-class ServerGate:
-    """The requests in flight to one server/model, shared by every role and thread that uses it.
+class RoleShare:
+    """One role's part of a ``ServerGate``: its own cap (``max_concurrency``) and what it has in flight."""
 
-    ``acquire`` blocks while ``window`` requests are in flight or while the pool is paused. ``push_back(delay)``
-    (a 429/503) pauses everyone for ``delay`` and halves the window; every ``window`` successes widen it by one,
-    up to ``limit``. ``max_in_flight`` records the most requests ever in flight at once (for tests and benchmarks).
+    def __init__(self, gate: "ServerGate", cap: int):
+        self.gate = gate
+        self.cap = max(1, int(cap))
+        self.in_flight = 0
+        self.max_in_flight = 0
+        self.waiting = 0
+        self.cond = threading.Condition(gate._lock)  # the gate's lock: one lock guards the window and every share
+
+    def stats(self) -> dict[str, int]:
+        with self.gate._lock:
+            return {"cap": self.cap, "in_flight": self.in_flight, "max_in_flight": self.max_in_flight}
+
+
+class ServerGate:
+    """The requests in flight to one server, shared by every role and thread that uses it.
+
+    The rule: the server's window is the **largest** ``max_concurrency`` among the roles using it (what the server
+    is said to take), and each role keeps its own ``max_concurrency`` as a cap on its own requests in flight. So a
+    classifier capped at 4 and a decision-maker at 16 on one server have at most 16 requests in flight together,
+    at most 4 of them the classifier's; the classifier's cap never lowers the decision-maker's. A freed slot goes
+    to the next role (round robin) with a waiter under its cap.
+
+    ``acquire(share)`` blocks while the window is full, the role is at its cap or the pool is paused.
+    ``push_back(delay)`` (a 429/503) pauses everyone for ``delay`` and halves the window; every ``window`` successes
+    widen it by one, up to ``limit``. ``max_in_flight`` records the most requests ever in flight at once.
     """
 
     def __init__(self, limit: int):
@@ -100,72 +136,109 @@ class ServerGate:
         self.pushbacks = 0
         self.paused_until = 0.0
         self._ok = 0
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()
+        self._shares: list[weakref.ref] = []
+        self._next = 0  # where the round robin over the shares starts
 
-    def acquire(self, stop: threading.Event | None = None) -> bool:
-        """Take a slot; ``False`` (no slot taken) as soon as ``stop`` is set (``wake()`` ends the wait)."""
-        with self._cond:
-            while True:
-                if stop is not None and stop.is_set():
-                    return False
-                wait = self.paused_until - time.monotonic()
-                if wait > 0:
-                    self._cond.wait(wait)
-                    continue
-                if self.in_flight < self.window:
-                    self.in_flight += 1
-                    self.max_in_flight = max(self.max_in_flight, self.in_flight)
-                    if self.in_flight < self.window:
-                        self._cond.notify()  # a slot is still free: pass the wake-up on (one waiter, not all)
-                    return True
-                self._cond.wait()
+    def share(self, cap: int) -> RoleShare:
+        """A new role's share (its cap ``cap``); the window grows to the largest cap asked for."""
+        s = RoleShare(self, cap)
+        with self._lock:
+            self._shares = [r for r in self._shares if r() is not None] + [weakref.ref(s)]
+            if s.cap > self.limit:
+                if self.window == self.limit:  # not narrowed by a push-back: it follows the limit
+                    self.window = s.cap
+                self.limit = s.cap
+        return s
 
-    def release(self, ok: bool = True) -> None:
-        with self._cond:
+    def acquire(self, share: RoleShare, stop: threading.Event | None = None) -> bool:
+        """Take a slot for ``share``'s role; ``False`` (no slot taken) as soon as ``stop`` is set (``wake()``
+        ends the wait)."""
+        with self._lock:
+            share.waiting += 1
+            try:
+                while True:
+                    if stop is not None and stop.is_set():
+                        return False
+                    wait = self.paused_until - time.monotonic()
+                    if wait > 0:
+                        share.cond.wait(wait)
+                        continue
+                    if self.in_flight < self.window and share.in_flight < share.cap:
+                        self.in_flight += 1
+                        share.in_flight += 1
+                        self.max_in_flight = max(self.max_in_flight, self.in_flight)
+                        share.max_in_flight = max(share.max_in_flight, share.in_flight)
+                        share.waiting -= 1
+                        self._hand_on()  # a slot may still be free: pass the wake-up on (one waiter, not all)
+                        share.waiting += 1
+                        return True
+                    share.cond.wait()
+            finally:
+                share.waiting -= 1
+
+    def _hand_on(self) -> None:
+        """Wake one waiter that could take a free slot now (lock held): the next share, round robin, with a
+        waiter and room under its cap. One waiter per freed slot: with 32 threads behind a window of 16,
+        waking all of them for each reply cost more than the replies."""
+        if self.in_flight >= self.window:
+            return
+        shares = [s for s in (r() for r in self._shares) if s is not None]
+        n = len(shares)
+        for i in range(n):
+            s = shares[(self._next + i) % n]
+            if s.waiting and s.in_flight < s.cap:
+                self._next = (self._next + i + 1) % n
+                s.cond.notify()
+                return
+
+    def release(self, share: RoleShare, ok: bool = True) -> None:
+        with self._lock:
             self.in_flight -= 1
+            share.in_flight -= 1
             if ok and self.window < self.limit:
                 self._ok += 1
                 if self._ok >= self.window:
                     self.window += 1
                     self._ok = 0
-            # one waiter per freed slot (each that gets one wakes the next while slots stay free): with 32 threads
-            # behind a window of 16, notify_all woke every one of them for each reply
-            self._cond.notify()
+            self._hand_on()
 
     def push_back(self, delay: float) -> None:
-        with self._cond:
+        with self._lock:
             self.pushbacks += 1
             self.paused_until = max(self.paused_until, time.monotonic() + max(0.0, delay))
             self.window = max(1, self.window // 2)
             self._ok = 0
-            self._cond.notify_all()
+            self._wake_all()
+
+    def _wake_all(self) -> None:
+        for r in self._shares:
+            s = r()
+            if s is not None:
+                s.cond.notify_all()
 
     def wake(self) -> None:
         """Wake every waiter (a cancelled backend's threads leave ``acquire``; the others wait on)."""
-        with self._cond:
-            self._cond.notify_all()
+        with self._lock:
+            self._wake_all()
 
     def stats(self) -> dict[str, int]:
-        with self._cond:
+        with self._lock:
             return {"limit": self.limit, "window": self.window, "in_flight": self.in_flight,
                     "max_in_flight": self.max_in_flight, "pushbacks": self.pushbacks}
 
 
-_GATES: dict[tuple[str, str], ServerGate] = {}
+_GATES: dict[str, ServerGate] = {}
 _GATES_LOCK = threading.Lock()
 
 
-def server_gate(base_url: str | None, model: str, limit: int) -> ServerGate:
-    """The one gate of ``(base_url, model)``; the smallest ``limit`` asked for wins."""
-    key = ((base_url or OPENAI_URL).rstrip("/"), model)
+def server_gate(base_url: str | None) -> ServerGate:
+    """The one gate of the server at ``base_url`` (every model it serves: one GPU or one account's endpoint)."""
+    key = (base_url or OPENAI_URL).rstrip("/")
     with _GATES_LOCK:
         g = _GATES.get(key)
         if g is None:
-            g = _GATES[key] = ServerGate(limit)
-        elif limit < g.limit:
-            with g._cond:
-                g.limit = int(limit)
-                g.window = min(g.window, g.limit)
+            g = _GATES[key] = ServerGate(1)  # its limit grows to the largest role cap that joins
         return g
 
 
@@ -255,6 +328,108 @@ def _pool_manager(url: str, maxsize: int):
     return urllib3.PoolManager(**kw)
 
 
+def _shut(conn) -> None:
+    """Shut down ``conn``'s socket in both directions: a thread blocked in a read on it wakes at once (a close would
+    not wake it). The plain socket's shutdown, under a TLS one too (``SSLSocket.shutdown`` drops its TLS state,
+    which the reading thread still uses)."""
+    sock = getattr(conn, "sock", None)
+    if sock is not None:
+        try:
+            socket.socket.shutdown(sock, socket.SHUT_RDWR)
+        except (OSError, TypeError, ValueError):
+            pass
+
+
+class _Watchdog:
+    """One daemon thread that calls each registered function at its deadline unless it was cancelled first.
+
+    Written here because urllib3's timeouts bound each socket operation, not a request: a server that sends
+    ``100 Continue`` every 0.5 s, or its headers a byte a second, never lets one read time out (http.client skips
+    interim replies and reads header lines without a deadline of its own). Entries are ``[when, seq, fn]``; a
+    cancelled one has ``fn`` None and is dropped when it comes up."""
+
+    def __init__(self) -> None:
+        self._heap: list[list] = []
+        self._cond = threading.Condition()
+        self._seq = itertools.count()
+        self._thread: threading.Thread | None = None
+
+    def at(self, when: float, fn: Callable[[], None]) -> list:
+        entry = [when, next(self._seq), fn]
+        with self._cond:
+            heapq.heappush(self._heap, entry)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="tea-http-watchdog", daemon=True)
+                self._thread.start()
+            if self._heap[0] is entry:
+                self._cond.notify()
+        return entry
+
+    def cancel(self, entry: list) -> None:
+        with self._cond:
+            entry[2] = None
+
+    def _run(self) -> None:
+        with self._cond:
+            while True:
+                while self._heap and self._heap[0][2] is None:
+                    heapq.heappop(self._heap)
+                if not self._heap:
+                    self._cond.wait()
+                    continue
+                left = self._heap[0][0] - time.monotonic()
+                if left > 0:
+                    self._cond.wait(left)
+                    continue
+                fn = heapq.heappop(self._heap)[2]
+                self._cond.release()
+                try:
+                    fn()
+                except Exception:  # noqa: BLE001 - one failed shutdown must not stop the watchdog
+                    log.debug("watchdog callback failed", exc_info=True)
+                finally:
+                    self._cond.acquire()
+
+
+WATCHDOG = _Watchdog()
+
+
+class _Attempt:
+    """The connections one attempt is using: at its deadline (``expire``, from the watchdog) their sockets are shut
+    down, which ends whatever read the attempt is blocked in. ``finish`` (before the connection goes back to the
+    pool) makes a late ``expire`` do nothing; a connection another attempt has taken since is never touched."""
+
+    __slots__ = ("conns", "expired", "done", "lock")
+
+    def __init__(self) -> None:
+        self.conns: list = []
+        self.expired = self.done = False
+        self.lock = threading.Lock()
+
+    def add(self, conn) -> None:
+        with self.lock:
+            if self.done:
+                return
+            conn._tea_attempt = self
+            if conn not in self.conns:
+                self.conns.append(conn)
+            if self.expired:
+                _shut(conn)
+
+    def expire(self) -> None:
+        with self.lock:
+            if self.done:
+                return
+            self.expired = True
+            for conn in self.conns:
+                if getattr(conn, "_tea_attempt", None) is self:
+                    _shut(conn)
+
+    def finish(self) -> None:
+        with self.lock:
+            self.done = True
+
+
 class _Client:
     """The connection pool, the endpoint and the request headers (the only holder of the key)."""
 
@@ -280,13 +455,26 @@ class _Client:
         pool = self.pool.connection_from_url(self.base)
         base_cls, client = pool.ConnectionCls, self
 
+        # The attempt a thread is making (``local.attempt``) learns each connection it uses, for its watchdog.
+        self.local = threading.local()
+
         class Tracked(base_cls):
             def connect(self):
                 super().connect()
                 with client._conns_lock:
                     client._conns.add(self)
+                client._watch(self)  # a socket made after the deadline passed is shut at once
+
+            def request(self, *args, **kwargs):
+                client._watch(self)
+                return super().request(*args, **kwargs)
 
         pool.ConnectionCls = Tracked
+
+    def _watch(self, conn) -> None:
+        att = getattr(self.local, "attempt", None)
+        if att is not None:
+            att.add(conn)
 
     def abort(self) -> None:
         """Shut down every socket to the server: a thread blocked reading a reply wakes at once (a close would
@@ -294,11 +482,7 @@ class _Client:
         with self._conns_lock:
             conns = list(self._conns)
         for conn in conns:
-            try:
-                if conn.sock is not None:
-                    conn.sock.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
+            _shut(conn)
 
 
 SAMPLING_FIELDS = ("temperature", "max_tokens", "top_p", "seed")
@@ -318,6 +502,9 @@ class OpenAIChatModel(BaseChatModel):
             ``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``.
         retry_after_max_s: a server's ``Retry-After`` is waited for up to this long (longer ones are cut to it).
         max_reply_bytes: a reply body (decoded) larger than this is a service fault, not read further.
+        finish_reasons: the ``finish_reason`` values of a whole reply (default ``[stop]``); any other (``length``:
+            cut at ``max_tokens``, ``content_filter``, ...) is a service fault named in the error, retried, never
+            cached or scored. A reply without a ``finish_reason`` is taken as whole.
         image_format: ``png`` (lossless, overlay colours stay exact) or ``jpeg`` (overlays and the map as JPEG).
         jpeg_quality: quality for ``jpeg``.
         original_bytes: send an unmodified frame's file bytes unchanged when they are already in ``image_format``
@@ -363,6 +550,7 @@ class OpenAIChatModel(BaseChatModel):
         max_reply_bytes: int = 32 * 2**20,
         sampling: list[str] | None = None,
         source_bytes: bool = False,
+        finish_reasons: list[str] | None = None,
     ) -> None:
         require_extra(f"the OpenAI-compatible backend ({model})", "openai", "urllib3", "tenacity")
         if transport not in ("sdk", "http"):
@@ -392,6 +580,9 @@ class OpenAIChatModel(BaseChatModel):
         self.backoff_jitter = float(backoff_jitter)
         self.retry_after_max_s = float(retry_after_max_s)
         self.max_reply_bytes = int(max_reply_bytes)
+        self.finish_reasons = tuple(str(r) for r in (finish_reasons if finish_reasons is not None else ["stop"]))
+        if not self.finish_reasons:
+            raise ValueError("finish_reasons must name at least one finish_reason (e.g. [stop])")
         self.image_format = "jpeg" if fmt == "jpg" else fmt
         self.jpeg_quality = int(jpeg_quality)
         self.image_detail = image_detail
@@ -415,15 +606,29 @@ class OpenAIChatModel(BaseChatModel):
             "infra_errors": 0,
             "prompt_tokens": 0,
             "completion_tokens": 0,
+            "incomplete": 0,  # replies cut short (finish_reason other than stop): faults, retried, never used
+            "other_model": 0,  # replies in the name of another model than ``model``
         }
         self._client: _Client | None = None
         self._lock = threading.Lock()
         self._cancel = threading.Event()
         self._reported: dict[tuple[str, str | None], int] = {}  # (model, system_fingerprint) the server replied with
+        self._share: RoleShare | None = None
+        self._models_seen: set[str] = set()  # other models that answered (one warning each)
 
     @property
     def gate(self) -> ServerGate:
-        return server_gate(self.base_url, self.model, self.max_concurrency)
+        return self.share.gate
+
+    @property
+    def share(self) -> RoleShare:
+        """This backend's (this role's) share of its server's gate, joined on first use (and again after
+        ``reset_gates``)."""
+        gate = server_gate(self.base_url)
+        s = self.__dict__.get("_share")
+        if s is None or s.gate is not gate:
+            s = self._share = gate.share(self.max_concurrency)
+        return s
 
     @property
     def image_encoding(self) -> tuple[str, int]:
@@ -443,13 +648,14 @@ class OpenAIChatModel(BaseChatModel):
     def __getstate__(self) -> dict[str, Any]:
         # Pickling (e.g. to worker processes) must not carry the key: drop the client, rebuild it on first use.
         state = self.__dict__.copy()
-        state.update(_client=None, _lock=None, _cancel=None)
+        state.update(_client=None, _lock=None, _cancel=None, _share=None, _models_seen=None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
         self._cancel = threading.Event()
+        self._models_seen = set()
 
     def _read_key(self) -> str:
         if self.api_key_env is None:
@@ -498,28 +704,33 @@ class OpenAIChatModel(BaseChatModel):
         """The API root requests go to (for messages)."""
         return (self.base_url or OPENAI_URL).rstrip("/")
 
-    def cache_identity(self) -> str:
+    def cache_identity(self, model: str | None = None) -> str:
         """Every setting that changes what the server sees or answers (for the reply-cache key): the model id,
         the image encoding and detail, the token-limit field and the extra body without secret-looking keys.
         Transport settings (base_url, timeouts, retries, backoff, concurrency) are left out. Made once per set of
-        values (it is part of every call's key)."""
-
+        values (it is part of every call's key). ``model``: the identity as if that model were configured (where
+        a reply another model gave is kept)."""
+        if model is not None and model != self.model:
+            return self._identity(model)
         settings = (self.model, self.image_format, self.jpeg_quality, self.original_bytes, self.image_detail,
                     self.max_tokens_field, repr(self.extra_body), self.sampling, self.source_bytes)
         memo = self.__dict__.get("_identity_memo")
         if memo is not None and memo[0] == settings:
             return memo[1]
+        ident = self._identity(self.model)
+        self.__dict__["_identity_memo"] = (settings, ident)
+        return ident
+
+    def _identity(self, model: str) -> str:
         body = {k: v for k, v in (self.extra_body or {}).items() if not is_secret_key(k)}
-        ident = json.dumps({
-            "model": self.model, "image_format": self.image_format,
+        return json.dumps({
+            "model": model, "image_format": self.image_format,
             "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
             "original_bytes": self.original_bytes,  # an A2A frame sent as its own JPEG, not re-encoded
             "image_detail": self.image_detail, "max_tokens_field": self.max_tokens_field, "extra_body": body,
             **({"sampling": list(self.sampling)} if self.sampling is not None else {}),
             **({"source_bytes": True} if self.source_bytes else {}),
         }, sort_keys=True, default=str)
-        self.__dict__["_identity_memo"] = (settings, ident)
-        return ident
 
     # ------------------------------------------------------------------ request building
 
@@ -589,7 +800,16 @@ class OpenAIChatModel(BaseChatModel):
             self.load()
         return self._client  # type: ignore[return-value]
 
-    def _read(self, resp, deadline: float, timeout_s: float) -> bytes:
+    def _fault(self, e: BaseException, att: _Attempt, timeout_s: float, what: str) -> Exception:
+        """What a transport error in an attempt means: cancelled, past its deadline, or another fault."""
+        if self._cancel.is_set():
+            return RequestCancelled(f"{self.name}: cancelled")
+        if att.expired or _timed_out(e):
+            return ServiceFault(f"no {what} within {timeout_s:g} s", timed_out=True)
+        r = _reason(e)
+        return ServiceFault(f"{type(r).__name__}: {r}")
+
+    def _read(self, resp, deadline: float, timeout_s: float, att: _Attempt) -> bytes:
         """The body of ``resp`` (decoded), against ``deadline`` and ``max_reply_bytes``. Whatever happens, a
         connection with bytes left unread is closed, never reused."""
         import urllib3.exceptions
@@ -605,19 +825,18 @@ class OpenAIChatModel(BaseChatModel):
                     sock.settimeout(left)  # the next read ends at the deadline, however the bytes trickle in
                 chunk = resp.read1(READ_BYTES)  # one socket read at most: read() waits for the whole amount
                 if not chunk:
+                    if att.expired:  # the watchdog shut the socket: an end of stream that is no end of reply
+                        raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True)
                     done = True
                     return b"".join(chunks)
                 size += len(chunk)
                 if size > self.max_reply_bytes:
                     raise ServiceFault(f"reply body larger than max_reply_bytes={self.max_reply_bytes}")
                 chunks.append(chunk)
-        except (urllib3.exceptions.HTTPError, OSError) as e:
-            if self._cancel.is_set():
-                raise RequestCancelled(f"{self.name}: cancelled") from None
-            if _timed_out(e):
-                raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True) from None
-            raise ServiceFault(f"{type(e).__name__}: {e}") from None
+        except (urllib3.exceptions.HTTPError, OSError, http.client.HTTPException, ValueError) as e:
+            raise self._fault(e, att, timeout_s, "complete reply") from None
         finally:
+            att.finish()  # before the connection can go back to the pool: a late watchdog leaves it alone
             if sock is not None and hasattr(sock, "settimeout"):
                 try:  # urllib3 sets a reused connection's timeout only after sending: not our shrunken one
                     sock.settimeout(timeout_s)
@@ -628,29 +847,34 @@ class OpenAIChatModel(BaseChatModel):
             resp.release_conn()
 
     def _send(self, method: str, path: str, body: bytes | None, timeout_s: float) -> tuple[int, Any, bytes]:
-        """(status, headers, body) of one request, redirects followed; raises ``ServiceFault`` for no answer."""
+        """(status, headers, body) of one request, redirects followed; raises ``ServiceFault`` for no answer.
+        The watchdog shuts the attempt's socket at ``timeout_s``, headers and interim replies included."""
         import urllib3
 
         c = self._session()
         deadline = time.monotonic() + timeout_s
+        att = _Attempt()
+        c.local.attempt = att
+        dog = WATCHDOG.at(deadline, att.expire)
         try:
-            resp = c.pool.request(method, c.base + path, body=body, headers=c.headers, retries=c.retries,
-                                  timeout=urllib3.Timeout(total=timeout_s), preload_content=False,
-                                  decode_content=True)
-        except (urllib3.exceptions.HTTPError, OSError) as e:
-            if self._cancel.is_set():
-                raise RequestCancelled(f"{self.name}: cancelled") from None
-            if _timed_out(e):
-                raise ServiceFault(f"no reply within {timeout_s:g} s", timed_out=True) from None
-            r = _reason(e)
-            raise ServiceFault(f"{type(r).__name__}: {r}") from None
-        return resp.status, resp.headers, self._read(resp, deadline, timeout_s)
+            try:
+                resp = c.pool.request(method, c.base + path, body=body, headers=c.headers, retries=c.retries,
+                                      timeout=urllib3.Timeout(total=timeout_s), preload_content=False,
+                                      decode_content=True)
+            except (urllib3.exceptions.HTTPError, OSError, http.client.HTTPException, ValueError) as e:
+                att.finish()
+                raise self._fault(e, att, timeout_s, "reply") from None
+            return resp.status, resp.headers, self._read(resp, deadline, timeout_s, att)
+        finally:
+            WATCHDOG.cancel(dog)
+            c.local.attempt = None
 
     def _attempt(self, body: bytes) -> tuple[str, int, int, str]:
         if self._cancel.is_set():
             raise RequestCancelled(f"{self.name}: cancelled")
-        gate = self.gate
-        if not gate.acquire(self._cancel):
+        share = self.share
+        gate = share.gate
+        if not gate.acquire(share, self._cancel):
             raise RequestCancelled(f"{self.name}: cancelled")
         ok = False
         try:
@@ -660,14 +884,18 @@ class OpenAIChatModel(BaseChatModel):
                 if status in RETRY_STATUS or status >= 500:
                     raise ServiceFault(f"HTTP {status}: {text}", status, retry_after_seconds(headers.get("retry-after")))
                 raise RequestRejected(self._redact(f"{self.name} at {self.url}: HTTP {status}: {text}")[:500], status)
-            *result, fingerprint = parse_reply_full(raw)
+            try:
+                *result, fingerprint = parse_reply_full(raw, self.finish_reasons)
+            except IncompleteReply:
+                self._bump("incomplete")
+                raise
             with self._lock:
                 key = (result[3], fingerprint)
                 self._reported[key] = self._reported.get(key, 0) + 1
             ok = True
             return tuple(result)
         finally:
-            gate.release(ok=ok)  # the slot is free before any backoff sleep
+            gate.release(share, ok=ok)  # the slot is free before any backoff sleep
 
     # ------------------------------------------------------------------ retries
 
@@ -734,8 +962,31 @@ class OpenAIChatModel(BaseChatModel):
             ) from None
         self._bump("prompt_tokens", pt)
         self._bump("completion_tokens", ct)
+        if model and not self.same_model(model):
+            self._other_model(model)
         return ChatReply(text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=time.perf_counter() - t0,
                          model=model or self.model)
+
+    def same_model(self, answered: str) -> bool:
+        """Whether a reply in the name of ``answered`` is from the configured ``model``: the same name, or that
+        name with a dated snapshot (the OpenAI API answers ``gpt-4.1-mini`` as ``gpt-4.1-mini-2025-04-14``)."""
+        return answered == self.model or re.fullmatch(re.escape(self.model) + r"-\d{4}-\d{2}-\d{2}", answered) is not None
+
+    def _other_model(self, answered: str) -> None:
+        self._bump("other_model")
+        with self._lock:
+            first = answered not in self._models_seen
+            self._models_seen.add(answered)
+        if first:  # once per model and backend (per run): the reply cache keeps such replies under that model
+            log.warning("%s at %s: the reply came from model %s, not %s (kept in the reply cache under %s)",
+                        self.name, self.url, ascii(answered)[1:-1][:120], self.model, ascii(answered)[1:-1][:120])
+
+    def answered_identity(self, reply: ChatReply) -> str | None:
+        """For the reply cache: the identity to store ``reply`` under when another model than ``model``
+        answered (``cache_identity`` with that model's name), else ``None`` (the configured identity)."""
+        if not reply.model or self.same_model(reply.model):
+            return None
+        return self.cache_identity(model=reply.model)
 
     def chat_batch(self, requests: list[ChatRequest]) -> list[ChatReply]:
         # The gate bounds what reaches the server whatever batch_concurrency is.
@@ -756,36 +1007,90 @@ class OpenAIChatModel(BaseChatModel):
         return status, raw
 
 
-def parse_reply(raw: bytes) -> tuple[str, int, int, str]:
-    """A 2xx body -> (text, prompt_tokens, completion_tokens, model); ``ServiceFault`` unless it is a chat
-    completion with text content (no choices, no message, content missing or null, an error object: faults)."""
-    return parse_reply_full(raw)[:4]
+MAX_TOKENS_COUNT = 10**12  # a usage figure above this is not a token count
 
 
-def parse_reply_full(raw: bytes) -> tuple[str, int, int, str, str | None]:
+class IncompleteReply(ServiceFault):
+    """A 200 whose reply was cut short (``finish_reason`` ``length``, ``content_filter``, ...): not a whole
+    answer, so a fault (retried, never cached, never scored); ``finish_reason`` names why."""
+
+    def __init__(self, message: str, finish_reason: str):
+        super().__init__(message)
+        self.finish_reason = finish_reason
+
+
+def _token_count(usage: dict, field: str) -> int:
+    v = usage.get(field)
+    if v is None:
+        return 0
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= MAX_TOKENS_COUNT or v != int(v):
+        raise ServiceFault(f"usage.{field} is not a token count: {ascii(v)[:60]}")
+    return int(v)
+
+
+def _utf8(value: str, what: str) -> str:
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:  # a lone surrogate (\ud800) from a JSON escape: no file or cache could hold it
+        raise ServiceFault(f"{what} is not valid Unicode (a lone surrogate)") from None
+    return value
+
+
+def parse_reply(raw: bytes, finish_reasons: "tuple[str, ...] | list[str]" = ("stop",)) -> tuple[str, int, int, str]:
+    """A 2xx body -> (text, prompt_tokens, completion_tokens, model); ``ServiceFault`` unless it is a whole chat
+    completion with text content. Faults: not JSON (or nested too deep to parse), no choices, no message, content
+    missing or null, an error object, usage figures that are not token counts, text that is not valid Unicode;
+    ``IncompleteReply`` when ``finish_reason`` is not one of ``finish_reasons`` (a reply without one is taken as
+    whole: such a server cannot say). Whatever else reading the body raises is a ``ServiceFault`` too, never a
+    run error."""
+    return parse_reply_full(raw, finish_reasons)[:4]
+
+
+def parse_reply_full(raw: bytes, finish_reasons: "tuple[str, ...] | list[str]" = ("stop",)
+                     ) -> tuple[str, int, int, str, str | None]:
     """``parse_reply`` plus the body's ``system_fingerprint`` (None when the server sends none)."""
     try:
+        return _parse_reply(raw, tuple(finish_reasons))
+    except ServiceFault:
+        raise
+    except Exception as e:  # RecursionError (deep JSON), ValueError, TypeError, OverflowError, UnicodeError, ...
+        raise ServiceFault(f"unreadable reply body ({len(raw)} bytes): {type(e).__name__}") from None
+
+
+def _parse_reply(raw: bytes, finish_reasons: tuple[str, ...]) -> tuple[str, int, int, str, str | None]:
+    try:
         body = json.loads(raw)
+    except RecursionError:
+        raise ServiceFault(f"reply body is JSON nested too deep to read ({len(raw)} bytes)") from None
     except (ValueError, UnicodeDecodeError):
         raise ServiceFault(f"reply body is not JSON ({len(raw)} bytes)") from None
     if not isinstance(body, dict):
         raise ServiceFault(f"reply body is {type(body).__name__}, not an object")
     if body.get("error"):
-        raise ServiceFault(f"error object in a 2xx reply: {str(body['error'])[:200]}")
+        raise ServiceFault(f"error object in a 2xx reply: {ascii(body['error'])[:200]}")
     choices = body.get("choices")
     if not isinstance(choices, list) or not choices:
         raise ServiceFault("no choices in reply body")
-    message = choices[0].get("message") if isinstance(choices[0], dict) else None
+    choice = choices[0]
+    message = choice.get("message") if isinstance(choice, dict) else None
     if not isinstance(message, dict):
         raise ServiceFault("first choice has no message")
     text = message.get("content")
     if not isinstance(text, str):  # missing or null (a refusal, a server fault): nothing to judge
         raise ServiceFault(f"message content is {type(text).__name__}, not text")
+    reason = choice.get("finish_reason")
+    if reason is not None and reason not in finish_reasons:
+        name = ascii(reason)[:60] if not isinstance(reason, str) else ascii(reason)[1:-1][:60]
+        raise IncompleteReply(f"reply not whole: finish_reason={name} (finish_reasons accepts "
+                              f"{', '.join(finish_reasons)})", name)
     usage = body.get("usage")
     usage = usage if isinstance(usage, dict) else {}
+    model = body.get("model")
+    model = model if isinstance(model, str) else ""
     fp = body.get("system_fingerprint")
-    return (text, int(usage.get("prompt_tokens") or 0), int(usage.get("completion_tokens") or 0),
-            str(body.get("model") or ""), str(fp) if fp else None)
+    fp = _utf8(fp, "system_fingerprint") if isinstance(fp, str) and fp else None
+    return (_utf8(text, "message content"), _token_count(usage, "prompt_tokens"),
+            _token_count(usage, "completion_tokens"), _utf8(model, "model name"), fp)
 
 
 # Stands for an image's data URL in a request body until the body is encoded (``encode_body``): an invisible

@@ -63,13 +63,14 @@ def _hammer(models, n_threads, per_thread):
 
 def test_max_concurrency_is_never_exceeded_and_is_shared_by_roles(serve):
     s = serve(latency_s=0.03, max_concurrency=64, answer=lambda m: "ok")
-    # two roles, two instances (different configs) on one server/model: one gate, the smaller bound
+    # two roles, two instances (different configs) on one server: one gate, the larger bound for both together,
+    # each role under its own
     decider, classifier = _model(s.base_url, max_concurrency=5), _model(s.base_url, max_concurrency=3, jpeg_quality=80)
     assert decider.gate is classifier.gate
     errors = _hammer([decider, classifier], n_threads=24, per_thread=3)
     assert not errors
-    assert s.stats["requests"] == 72 and s.stats["max_in_flight"] <= 3
-    assert decider.gate.stats()["max_in_flight"] == 3  # the bound was reached, and never passed
+    assert s.stats["requests"] == 72 and s.stats["max_in_flight"] <= 5
+    assert decider.gate.stats()["max_in_flight"] <= 5 and classifier.share.stats()["max_in_flight"] <= 3
 
 
 def test_429_pauses_the_whole_pool(serve):

@@ -167,7 +167,7 @@ def test_success_request_body_and_usage(client, server):
     decoded = cv2.imdecode(np.frombuffer(base64.b64decode(url.split(",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
     assert np.array_equal(decoded, _frame())  # lossless, BGR order preserved
     assert client.stats == {"calls": 1, "retries": 0, "infra_errors": 0, "prompt_tokens": 42,
-                            "completion_tokens": 7}
+                            "completion_tokens": 7, "incomplete": 0, "other_model": 0}
 
 
 def test_jpeg_and_detail_options(server, monkeypatch):
@@ -283,13 +283,15 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
     in the middle, all get through, never more than the window at once, none left asleep by a lost wake-up."""
     from tea.vlm.openai_backend import ServerGate
 
-    gate = ServerGate(4)
+    gate = ServerGate(1)
+    shares = [gate.share(4), gate.share(2)]  # the window is the larger cap; the second role stays under 2
     lock = threading.Lock()
     now = {"n": 0, "max": 0, "done": 0}
 
     def one(i):
+        share = shares[i % 2]
         for _ in range(5):
-            gate.acquire()
+            gate.acquire(share)
             with lock:
                 now["n"] += 1
                 now["max"] = max(now["max"], now["n"])
@@ -298,7 +300,7 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
                 now["n"] -= 1
             if i == 7:
                 gate.push_back(0.02)  # halves the window, pauses everyone
-            gate.release(ok=i != 7)
+            gate.release(share, ok=i != 7)
         with lock:
             now["done"] += 1
 
@@ -309,6 +311,7 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
         t.join(20)
     assert now["done"] == 40 and not any(t.is_alive() for t in threads)
     assert now["max"] <= 4 and gate.stats()["max_in_flight"] <= 4 and gate.stats()["in_flight"] == 0
+    assert shares[1].stats()["max_in_flight"] <= 2 and gate.stats()["limit"] == 4
 
 
 def test_identity_records_what_the_server_reported(client, server):
