@@ -3,20 +3,28 @@ superpixel segmenter) and drawing + encoding the overlays O_i and the map O for 
 (``tea.pool_workers``; 0 = everything in-process). The jobs are pure functions (``tea.method.draw``), so the bytes are the
 same either way.
 
-A ``concurrent.futures.ProcessPoolExecutor`` with the spawn context (safe beside the run's threads), started on the
-first job. Processes, not threads: OpenCV releases the GIL while it blends and encodes, but the superpixel
-segmenter's region merging is Python, and in threads every job's CPU is the main process's (measured, 2 workers:
-~1 ms of main-process CPU per job in processes against ~11 ms per overlay job and ~49 ms per segmentation in
-threads, for about the same wall time). Each job returns its CPU time, summed in ``stats``.
+Processes, not threads: OpenCV releases the GIL while it blends and encodes, but the superpixel segmenter's region
+merging is Python, and in threads every job's CPU is the main process's (measured, 2 workers: ~1 ms of
+main-process CPU per job in processes against ~11 ms per overlay job and ~49 ms per segmentation in threads, for
+about the same wall time). Each job returns its CPU time, summed in ``stats``.
+
+Written here, on ``multiprocessing`` (spawn context: safe beside the run's threads) rather than on
+``concurrent.futures.ProcessPoolExecutor``: when one of its workers dies, the executor is broken and every job in
+it, running or queued, fails with ``BrokenProcessPool``, and it cannot say which job killed the worker (loky, joblib's
+executor, does the same). Here each worker process is driven by one thread of the parent over its own pipe, one job
+at a time, so the job a dead worker was running is known exactly: that job alone fails (``PoolError``), the thread
+starts a fresh process, and every other job runs as if nothing happened. No retry is needed, so a job that kills
+its worker every time fails once, alone.
 """
 
 from __future__ import annotations
 
+import collections
 import multiprocessing
+import multiprocessing.connection
 import signal
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import Future
 from typing import Any, Callable
 
 
@@ -24,88 +32,208 @@ class PoolError(RuntimeError):
     """A worker job could not run: its worker process died, or the pool was closed."""
 
 
-def _ignore_sigint() -> None:
+def _name(fn: Any) -> str:
+    return getattr(fn, "__name__", None) or repr(fn)[:80]
+
+
+def _worker_main(conn) -> None:
+    """A worker process: ``(fn, args)`` in, ``(True, fn(*args))`` or ``(False, exception)`` out; ``None`` ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the run and closes the pool
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:  # the parent went away
+            return
+        except BaseException as e:  # noqa: BLE001 - a job that cannot be unpickled here is that job's error
+            conn.send((False, PoolError(f"the job could not be loaded in the worker: {type(e).__name__}: {e}")))
+            continue
+        if msg is None:
+            return
+        fn, args = msg
+        try:
+            out = (True, fn(*args))
+        except BaseException as e:  # noqa: BLE001 - the job's error goes back to its caller
+            out = (False, e)
+        try:
+            conn.send(out)
+        except Exception as e:  # noqa: BLE001 - a result or error that cannot be pickled
+            conn.send((False, PoolError(f"{_name(fn)}: its result could not be sent back ({type(e).__name__}: {e})")))
+
+
+class _Worker:
+    """One worker process and its end of the pipe, (re)started by the thread that drives it."""
+
+    def __init__(self, ctx):
+        self._ctx = ctx
+        self.process = None
+        self.conn = None
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.is_alive()
+
+    def start(self) -> None:
+        parent, child = self._ctx.Pipe()
+        # daemonic: ended at the parent's exit whatever was left open; a daemonic parent (a launcher's worker) may not
+        # have daemonic children, and there a worker ends when the pipe closes
+        daemon = not multiprocessing.current_process().daemon
+        p = self._ctx.Process(target=_worker_main, args=(child,), name="tea-pool-worker", daemon=daemon)
+        p.start()
+        child.close()
+        self.process, self.conn = p, parent
+
+    def reap(self) -> int | None:
+        """Forget a dead process (joined: no zombie); its exit code."""
+        p, self.process = self.process, None
+        if self.conn is not None:
+            self.conn.close()
+            self.conn = None
+        if p is None:
+            return None
+        p.join(5)
+        return p.exitcode
+
+    def stop(self) -> None:
+        if self.alive():
+            try:
+                self.conn.send(None)
+            except (OSError, ValueError):
+                pass
+            self.process.join(10)
+            if self.process.is_alive():
+                self.process.terminate()
+        self.reap()
 
 
 class WorkerPool:
-    """``workers`` spawned processes (0: disabled). ``submit(fn, *args)`` runs ``fn(*args) -> (result, cpu_s)``
-    in one and gives a ``Future`` of ``result``.
+    """``workers`` spawned processes (0: disabled), started on the first job. ``submit(fn, *args)`` runs
+    ``fn(*args) -> (result, cpu_s)`` in one and gives a ``Future`` of ``result``.
 
-    A worker that dies breaks the whole executor (``BrokenProcessPool`` for every job in it): the pool starts a fresh
-    one and runs each of those jobs once more there, so only a job that breaks its worker again fails (with
-    ``PoolError``: that episode's error), not the other episodes' jobs."""
+    A worker that dies fails only the job it was running (``PoolError`` naming the job: that episode's error); its
+    thread starts a fresh process for the next job. ``stats``: jobs done, their CPU seconds, workers lost."""
 
     def __init__(self, workers: int):
         self.workers = max(0, int(workers))
-        self.stats = {"jobs": 0, "cpu_s": 0.0}
-        self._executor: ProcessPoolExecutor | None = None
-        self._lock = threading.Lock()
+        self.stats = {"jobs": 0, "cpu_s": 0.0, "deaths": 0}
+        self._cond = threading.Condition()
+        self._queue: collections.deque = collections.deque()  # (future, fn, args)
+        self._threads: list[threading.Thread] = []
+        self._workers: list[_Worker] = []
+        self._stopping: threading.Event | None = None  # the running set's stop flag (a closed set keeps its own)
 
     @property
     def enabled(self) -> bool:
         return self.workers > 0
 
-    def _current(self) -> ProcessPoolExecutor:
-        with self._lock:
-            if self._executor is None:
-                self._executor = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                                     initializer=_ignore_sigint)
-            return self._executor
+    def pids(self) -> list[int]:
+        """The process ids of the live workers."""
+        with self._cond:
+            workers = list(self._workers)
+        return [w.process.pid for w in workers if w.alive()]
 
-    def _drop(self, ex: ProcessPoolExecutor) -> None:
-        with self._lock:
-            if self._executor is ex:
-                self._executor = None
-        ex.shutdown(wait=False)  # it is broken; may run in its own manager thread, so no waiting
+    def _ensure_started(self) -> None:  # with self._cond held
+        if self._threads:
+            return
+        ctx = multiprocessing.get_context("spawn")
+        stop = self._stopping = threading.Event()
+        self._workers = [_Worker(ctx) for _ in range(self.workers)]
+        self._threads = [threading.Thread(target=self._drive, args=(w, stop), name=f"tea-pool-{k}", daemon=True)
+                         for k, w in enumerate(self._workers)]
+        for t in self._threads:
+            t.start()
 
     def submit(self, fn: Callable[..., tuple[Any, float]], *args) -> Future:
+        if not self.enabled:
+            raise PoolError("the worker pool is disabled (workers=0)")
         out: Future = Future()
-        self._start(out, fn, args, tries=2)
+        with self._cond:
+            self._ensure_started()
+            self._queue.append((out, fn, args))
+            self._cond.notify()
         return out
 
-    def _start(self, out: Future, fn, args, tries: int) -> None:
-        ex = self._current()
+    def _drive(self, worker: _Worker, stop: threading.Event) -> None:
+        """One worker's thread: take a job, run it in the process, replace the process when it dies."""
         try:
-            inner = ex.submit(fn, *args)
-        except BrokenProcessPool:
-            self._drop(ex)
-            if tries > 1:
-                return self._start(out, fn, args, tries - 1)
-            out.set_exception(PoolError("a worker process died"))
-            return
-        except RuntimeError as e:  # shut down under us (close() from another thread)
-            out.set_exception(PoolError(f"the worker pool was closed ({e})"))
-            return
-        inner.add_done_callback(lambda f: self._finish(f, ex, out, fn, args, tries))
+            try:
+                worker.start()  # at once: the first jobs do not wait for a spawn each
+            except Exception:  # noqa: BLE001 - retried (and reported) when a job needs it
+                pass
+            while True:
+                with self._cond:
+                    while not self._queue and not stop.is_set():
+                        self._cond.wait()
+                    if stop.is_set():
+                        return
+                    fut, fn, args = self._queue.popleft()
+                if fut.set_running_or_notify_cancel():
+                    self._run(worker, fut, fn, args)
+        finally:
+            worker.stop()
 
-    def _finish(self, f: Future, ex: ProcessPoolExecutor, out: Future, fn, args, tries: int) -> None:
-        if f.cancelled():
-            out.set_exception(PoolError("the worker pool was closed"))
+    def _run(self, worker: _Worker, fut: Future, fn, args) -> None:
+        if not worker.alive():
+            if worker.process is not None:  # died between jobs (killed from outside): not this job's doing
+                worker.reap()
+                self._count_death()
+            try:
+                worker.start()
+            except Exception as e:  # noqa: BLE001 - no process to run it in
+                fut.set_exception(PoolError(f"a worker process could not start: {type(e).__name__}: {e}"))
+                return
+        try:
+            worker.conn.send((fn, args))
+        except (OSError, ValueError) as e:  # the pipe broke: the process is gone
+            code = worker.reap()
+            self._count_death()
+            fut.set_exception(PoolError(f"a worker process died before running {_name(fn)} (exit code {code}): {e}"))
             return
-        exc = f.exception()
-        if isinstance(exc, BrokenProcessPool):
-            self._drop(ex)
-            if tries > 1:
-                self._start(out, fn, args, tries - 1)
-            else:
-                out.set_exception(PoolError(f"a worker process died running {getattr(fn, '__name__', fn)}"))
-        elif exc is not None:
-            out.set_exception(exc)
-        else:
-            result, cpu = f.result()
-            with self._lock:
-                self.stats["jobs"] += 1
-                self.stats["cpu_s"] += cpu
-            out.set_result(result)
+        except Exception as e:  # noqa: BLE001 - the job cannot be pickled: its error, the worker is untouched
+            fut.set_exception(e)
+            return
+        ready = multiprocessing.connection.wait([worker.conn, worker.process.sentinel])
+        msg = None
+        if worker.conn in ready:
+            try:
+                msg = worker.conn.recv()
+            except (EOFError, OSError):
+                msg = None
+            except Exception as e:  # noqa: BLE001 - a reply that does not unpickle here
+                fut.set_exception(PoolError(f"{_name(fn)}: its result could not be read ({type(e).__name__}: {e})"))
+                return
+        if msg is None:
+            code = worker.reap()
+            self._count_death()
+            fut.set_exception(PoolError(f"a worker process died running {_name(fn)} (exit code {code})"))
+            return
+        ok, value = msg
+        if not ok:
+            fut.set_exception(value)
+            return
+        result, cpu = value
+        with self._cond:
+            self.stats["jobs"] += 1
+            self.stats["cpu_s"] += cpu
+        fut.set_result(result)
+
+    def _count_death(self) -> None:
+        with self._cond:
+            self.stats["deaths"] += 1
 
     def close(self) -> None:
-        """Stop the workers: queued jobs are cancelled (their futures fail with ``PoolError``), running ones
-        finish. The pool stays usable: a later job starts fresh workers."""
-        with self._lock:
-            ex, self._executor = self._executor, None
-        if ex is not None:
-            ex.shutdown(wait=True, cancel_futures=True)
+        """Stop the workers: queued jobs fail with ``PoolError``, running ones finish. The pool stays usable: a
+        later job starts fresh workers."""
+        with self._cond:
+            threads, self._threads = self._threads, []
+            queued = list(self._queue)
+            self._queue.clear()
+            if self._stopping is not None:
+                self._stopping.set()
+            self._cond.notify_all()
+        for fut, _, _ in queued:
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(PoolError("the worker pool was closed"))
+        for t in threads:
+            t.join()
 
     def __getstate__(self):
         raise TypeError("a WorkerPool is not sent to other processes")

@@ -419,6 +419,11 @@ def write_run_summaries(
     return summary, scored, (sub, sub_scored, write_selection_summary(run_dir, label, sub))
 
 
+def failed_calls(errors: Sequence[Mapping[str, Any]]) -> int:
+    """The model calls the episodes of ``errors`` made before they failed (their rows' ``calls``)."""
+    return sum(c for c in (e.get("calls") for e in errors) if isinstance(c, int) and c > 0)
+
+
 def _summary_over(
     run_dir: Path,
     items: Sequence[tuple[str, Episode | None]],
@@ -455,7 +460,7 @@ def _summary_over(
             have_t = True
     summary = summarise(
         scored, protocol, missing_ids=missing, errors=errors, **dict(context or {}),
-        model_calls=calls, agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
+        model_calls=calls + failed_calls(errors), agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
         plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
     )
     summary["speculative_discarded"] = discarded  # classifications started with the frame, dropped on a rotation

@@ -21,7 +21,7 @@ import numpy as np
 from tea.method import prompts
 from tea.core.parsing import exact_tag, normalize_action, tag_contents
 from tea.core.types import Action, Decision, Frame, Subtask
-from tea.vlm.base import ChatModel, GenerationConfig, Message
+from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
 PROMPT_NAMES = ["decide_system", "decide_user", "decide_reminder", "decide_map_sentence", "decide_map_input"]
 
@@ -262,7 +262,11 @@ class DecisionMaker:
         t0 = time.perf_counter()
         parsed = None
         for attempt in range(1, self.max_attempts + 1):
-            reply = self.model.chat(messages, self.gen)
+            try:
+                reply = self.model.chat(messages, self.gen)
+            except Exception as e:  # the calls this decision made, the failed one included
+                note_calls(e, attempt)
+                raise
             d.attempts = attempt
             d.prompt_tokens += reply.prompt_tokens
             d.completion_tokens += reply.completion_tokens

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from tea.method import prompts
 from tea.core.parsing import first_tag, strip_fences
 from tea.core.types import Subtask
-from tea.vlm.base import ChatModel, GenerationConfig, Message
+from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
 PROMPT_NAMES = ["stl_system", "stl_user", "stl_reminder"]
 _KEYS = ("step", "subtask", "start_condition", "end_condition")
@@ -112,7 +112,11 @@ class Planner:
         res = PlanResult(subtasks=None)
         t0 = time.perf_counter()
         for attempt in range(1, self.max_attempts + 1):
-            reply = self.model.chat(messages, self.gen)  # InfrastructureError propagates: not a wrong answer
+            try:
+                reply = self.model.chat(messages, self.gen)  # InfrastructureError propagates: not a wrong answer
+            except Exception as e:
+                note_calls(e, attempt)
+                raise
             res.attempts = attempt
             res.raw.append(reply.text)
             res.prompt_tokens += reply.prompt_tokens

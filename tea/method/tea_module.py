@@ -46,7 +46,7 @@ from tea.method.draw import (
 )
 from tea.method.filter import filter_segments
 from tea.segment.base import segments_from_entry, segments_to_entry
-from tea.vlm.base import ChatModel, GenerationConfig, Message
+from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 from tea.vlm.cache import model_identity
 
 # Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
@@ -485,7 +485,11 @@ class TEAModule:
         raws = []
         cls = None
         for _ in range(max(1, c.max_attempts)):
-            reply = self.classifier.chat(messages, self.gen)
+            try:
+                reply = self.classifier.chat(messages, self.gen)
+            except Exception as e:  # the calls this classification made, the failed one included
+                note_calls(e, len(raws) + 1)
+                raise
             raws.append(reply.text)
             if c.classifier_tags == "released":
                 cls = parse_classification_released(reply.text, n)

@@ -20,6 +20,7 @@ from tea.core.types import Action, Episode, StepRecord, Subtask, format_time, ho
 from tea.data.synth import load_gt_traversability
 from tea.eval.protocol import A2A, OnlineVerdict
 from tea.method.agent import Agent, EpisodeState, PlanFailed
+from tea.vlm.base import calls_made, note_calls
 
 MODES = ("online", "reference", "closed_loop")
 REFERENCE_MAX_STOPS = 3
@@ -126,7 +127,16 @@ def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "onli
         run.calls = e.plan.attempts if e.plan else 0
         run.state = EpisodeState(episode, plan=e.plan)
         run.wall_s = time.perf_counter() - t0
-        return run
+        return run  # (a planner that raised noted its calls on the error)
+    try:
+        return _steps(agent, episode, protocol, mode, on_step, frames, run, state, t0)
+    except BaseException as e:  # a failed episode reports the calls it made: its steps' and the failed step's
+        note_calls(e, state.calls + calls_made(e))
+        raise
+
+
+def _steps(agent, episode, protocol, mode, on_step, frames, run: EpisodeRun, state, t0: float) -> EpisodeRun:
+    closed = mode == "closed_loop"
     run.state = state
     run.subtasks = list(state.subtasks)
     verdict = None if closed else OnlineVerdict(episode, protocol, max_stops=REFERENCE_MAX_STOPS)

@@ -37,7 +37,7 @@ from tea.runtime.writers import Writer
 from tea.sim.oracle import closed_loop_agent
 from tea.sim.scene import has_synthetic_gt
 from tea.sim.simulator import SimConfig
-from tea.vlm.base import InfrastructureError
+from tea.vlm.base import InfrastructureError, calls_made
 
 log = logging.getLogger("tea")
 RUN_LOG = "run.log"
@@ -258,7 +258,8 @@ class Runner:
             if isinstance(e, InfrastructureError):
                 reason = secrets.scrub(str(e))
                 with self.lock:
-                    self.infra_errors.append({"episode": ep.episode_id, "reason": reason, "kind": "infrastructure"})
+                    self.infra_errors.append({"episode": ep.episode_id, "reason": reason, "kind": "infrastructure",
+                                              "calls": calls_made(e)})
                 log.error("%s: model service failed, episode left for a rerun: %s", ep.episode_id, reason)
             else:  # a broken episode is reported and skipped, never the end of the run
                 self._record_error(ep.episode_id, e)
@@ -268,7 +269,7 @@ class Runner:
             row = {"episode": episode, "path": str(exc.path), "reason": secrets.scrub(exc.reason), "kind": "data"}
         else:
             kind = "data" if isinstance(exc, FrameMissing) else "run"
-            row = {"episode": episode, "reason": secrets.scrub_exception(exc), "kind": kind}
+            row = {"episode": episode, "reason": secrets.scrub_exception(exc), "kind": kind, "calls": calls_made(exc)}
         with self.lock:
             self.errors.append(row)
         log.error("%s: skipped (%s error): %s", episode, row["kind"], row["reason"])

@@ -39,6 +39,21 @@ class InfrastructureError(RuntimeError):
     """The model service failed (after retries). Not a wrong answer: the step cannot be judged."""
 
 
+def note_calls(exc: BaseException, n: int) -> None:
+    """Record on ``exc`` how many model calls the work it ended had made, the failed call included (a role notes
+    its calls, the episode loop adds the episode's before it): a failed episode reports the calls it made."""
+    try:
+        exc.tea_calls = int(n)  # type: ignore[attr-defined]
+    except (AttributeError, TypeError):  # an exception type without instance attributes: nothing to report
+        pass
+
+
+def calls_made(exc: BaseException) -> int:
+    """The model calls noted on ``exc`` by ``note_calls`` (0 when none were)."""
+    n = getattr(exc, "tea_calls", 0)
+    return n if isinstance(n, int) else 0
+
+
 @dataclass
 class Message:
     role: str  # "system" | "user" | "assistant"

@@ -1,5 +1,5 @@
-"""tea.core.workers.WorkerPool: jobs in spawned worker processes (concurrent.futures), a dead worker failing only
-the job that kills it, Ctrl-C left to the parent."""
+"""tea.core.workers.WorkerPool: jobs in spawned worker processes, a dead worker failing only the job that kills it
+(whatever the load: the pool knows which job each worker runs), Ctrl-C left to the parent."""
 
 import os
 import signal
@@ -23,6 +23,20 @@ def boom(msg):
 
 def die():
     os._exit(3)
+
+
+def rendezvous(me, other, wait_s=60.0):
+    """A job that only ends once ``other`` has started too (files as the meeting point): two of them finish only
+    when two workers are alive at once, whatever the scheduling."""
+    from pathlib import Path
+
+    Path(me).touch()
+    end = time.monotonic() + wait_s
+    while not Path(other).exists():
+        if time.monotonic() > end:
+            raise TimeoutError(f"{other} never started: only one live worker")
+        time.sleep(0.01)
+    return os.getpid(), 0.0
 
 
 def sigint_handler():
@@ -58,11 +72,13 @@ def test_concurrent_threads_get_their_own_replies(pool):
 
 def test_workers_start_on_the_first_job_and_zero_means_disabled():
     p = WorkerPool(0)
-    assert not p.enabled and p._executor is None
+    assert not p.enabled and p.pids() == []
+    with pytest.raises(PoolError, match="disabled"):
+        p.submit(echo, 1)
     q = WorkerPool(1)
     try:
-        assert q.enabled and q._executor is None  # nothing started before a job
-        assert q.submit(echo, 1).result()[0] == 1
+        assert q.enabled and q.pids() == []  # nothing started before a job
+        assert q.submit(echo, 1).result()[0] == 1 and len(q.pids()) == 1
     finally:
         q.close()
 
@@ -79,14 +95,37 @@ def test_an_unpicklable_job_fails_alone(pool):
     assert pool.submit(echo, 1).result()[0] == 1
 
 
-def test_a_dead_worker_fails_only_the_job_that_kills_it(pool):
-    slow = pool.submit(echo, "slow", 0.5)  # running in the other worker when the executor breaks
-    j = pool.submit(die)
-    with pytest.raises(PoolError, match="died"):
-        j.result(30)
-    assert slow.result(30)[0] == "slow"  # broken with it, run again in fresh workers
-    got = [x.result(30) for x in [pool.submit(echo, k, 0.05) for k in range(6)]]
-    assert [g[0] for g in got] == list(range(6)) and len({g[1] for g in got}) == 2  # two live workers again
+def test_a_dead_worker_fails_only_the_job_that_kills_it(pool, tmp_path):
+    """Issue 28: with ProcessPoolExecutor a death broke every job in the executor; under load the innocent ones
+    failed with it. Killers among innocents, queued and running: exactly the killers fail, each alone."""
+    jobs = []
+    for k in range(12):
+        jobs.append(("die", pool.submit(die)) if k % 4 == 1 else (k, pool.submit(echo, k, 0.05 * (k % 3))))
+    for k, j in jobs:
+        if k == "die":
+            with pytest.raises(PoolError, match="died running die"):
+                j.result(60)
+        else:
+            assert j.result(60)[0] == k  # never a casualty of another job's death
+    assert pool.stats["deaths"] == 3 and pool.stats["jobs"] == 9
+    a, b = tmp_path / "a", tmp_path / "b"  # two live workers again: these two only end when both run at once
+    pair = [pool.submit(rendezvous, str(a), str(b)), pool.submit(rendezvous, str(b), str(a))]
+    pids = {j.result(90) for j in pair}
+    assert len(pids) == 2 and set(pool.pids()) == pids
+
+
+def test_a_worker_killed_between_jobs_is_replaced_and_no_job_fails(pool):
+    import signal as sig
+
+    pool.submit(echo, 0).result(60)
+    killed = pool.pids()
+    for pid in killed:
+        os.kill(pid, sig.SIGKILL)
+    end = time.monotonic() + 60
+    while set(pool.pids()) & set(killed) and time.monotonic() < end:  # until the pool sees them gone
+        time.sleep(0.01)
+    assert [pool.submit(echo, k).result(60)[0] for k in range(4)] == list(range(4))
+    assert not set(pool.pids()) & set(killed)
 
 
 def test_close_cancels_queued_jobs_and_a_closed_pool_restarts():
@@ -107,7 +146,7 @@ def test_ctrl_c_is_the_parents_a_worker_ignores_sigint(pool):
     assert pool.submit(sigint_handler).result() is True
     j = pool.submit(echo, "x", 0.5)
     time.sleep(0.2)
-    for pid in list(pool._executor._processes):  # as a terminal's Ctrl-C reaches the whole process group
+    for pid in pool.pids():  # as a terminal's Ctrl-C reaches the whole process group
         os.kill(pid, signal.SIGINT)
     assert j.result(10)[0] == "x"
 
@@ -155,7 +194,7 @@ if __name__ == "__main__":
     pool = WorkerPool(2)
     futs = [pool.submit(echo, k, 0.2) for k in range(40)]  # ~4 s of queued work
     futs[0].result()
-    print("pids", *pool._executor._processes, flush=True)
+    print("pids", *pool.pids(), flush=True)
     try:
         os.killpg(os.getpgid(0), signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
         time.sleep(30)
