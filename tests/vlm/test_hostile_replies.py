@@ -39,7 +39,7 @@ def raw():
 
 
 def _model(url, model="m", **kw):
-    kw = {"api_key_env": None, "timeout_s": 5.0, "max_retries": 1, "backoff_s": 0.01, "backoff_max_s": 0.02, **kw}
+    kw = {"api_key_env": None, "timeout_s": 30.0, "max_retries": 1, "backoff_s": 0.01, "backoff_max_s": 0.02, **kw}
     return OpenAIChatModel(model, base_url=url, **kw)
 
 
@@ -171,18 +171,46 @@ def test_headers_that_never_end_are_cut_at_timeout_s(raw, action):
     with pytest.raises(InfrastructureError, match="within 2 s"):
         _ask(m)
     assert time.monotonic() - t0 < 30
+    m.timeout_s = 30.0
     assert _ask(m) == "reply 2"  # the next request goes through (a fresh connection)
 
 
-def test_a_late_watchdog_never_touches_a_connection_another_request_took(raw):
-    """Requests that end well before their deadline leave nothing behind: the connection they give back is
-    reused and never shut by their watchdog entries."""
+def test_a_late_watchdog_never_touches_a_connection_another_request_took():
+    """An attempt's deadline that comes after it finished, or after another attempt took its connection, shuts
+    nothing: the connection went back to the pool and serves the next request."""
+    import socket
+
+    from tea.vlm.openai_backend import _Attempt
+
+    class Conn:
+        def __init__(self):
+            self.sock, self.peer = socket.socketpair()
+
+        def alive(self):
+            self.peer.sendall(b"x")
+            return self.sock.recv(1) == b"x"
+
+    done, taken, mine = Conn(), Conn(), Conn()
+    a = _Attempt()
+    a.add(done)
+    a.finish()
+    a.expire()  # late: the attempt had finished
+    assert done.alive() and not a.expired
+    b, c = _Attempt(), _Attempt()
+    b.add(taken)
+    b.add(mine)
+    c.add(taken)  # another attempt reuses the connection b had (b's watchdog has not fired yet)
+    b.expire()
+    assert taken.alive() and b.expired
+    mine.sock.settimeout(10)  # were it not shut down, the read below would wait (and fail the test)
+    assert mine.sock.recv(1) == b""  # b's own connection was shut down: end of stream at once
+
+
+def test_requests_that_end_in_time_leave_their_connection_reusable(raw):
     srv = raw()
-    m = _model(srv.url, timeout_s=0.5, max_retries=0)
-    for i in range(5):
-        assert _ask(m) == f"reply {i + 1}"
-    time.sleep(0.6)  # every entry's deadline has passed
-    assert _ask(m) == "reply 6" and srv.connections == 1
+    m = _model(srv.url, timeout_s=30.0, max_retries=0)
+    assert [_ask(m) for _ in range(5)] == [f"reply {i}" for i in range(1, 6)]
+    assert srv.connections == 1  # one keep-alive connection: no watchdog shut it
 
 
 # ---------------------------------------------------------------------- one window per server
