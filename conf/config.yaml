@@ -22,6 +22,7 @@ out_dir: ${hydra:runtime.output_dir}
 sweep_name: null      # folder of a multirun under results/sweeps/; null: named from the swept keys (tea.runtime.naming)
 objective: SR         # what a run returns to a sweeper, larger is better: SR | NE (returns -NE) | ISR | SR_low | NE_high | ... (tea.experiments.sweep)
 seed: 0
+repeat: 1             # K > 1: the configuration K times, into <out_dir>/repeat-<k>/ (seed + k; tea.runtime.repeat)
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
                       # | closed_loop: the agent drives in the synthetic world (tea.sim, `sim:` below)
 protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.eval.protocol.PROTOCOLS)

@@ -62,10 +62,12 @@ class Est(float):
     lo: float | None
     hi: float | None
     se: float | None
+    sd: float | None  # between repeats (repeat=K: the value is their mean)
 
-    def __new__(cls, value: float, lo: float | None = None, hi: float | None = None, se: float | None = None):
+    def __new__(cls, value: float, lo: float | None = None, hi: float | None = None, se: float | None = None,
+                sd: float | None = None):
         obj = super().__new__(cls, value)
-        obj.lo, obj.hi, obj.se = lo, hi, se
+        obj.lo, obj.hi, obj.se, obj.sd = lo, hi, se, sd
         return obj
 
     @property
@@ -80,11 +82,13 @@ def _est(agg: dict[str, Any], m: str) -> Any:
     v = agg.get(m)
     if not isinstance(v, (int, float)) or isinstance(v, bool):
         return v
-    if m == "SR" and isinstance(agg.get("SR_ci"), list) and len(agg["SR_ci"]) == 2:
-        return Est(v, *agg["SR_ci"])
+    sd = agg.get(f"{m}_sd") if isinstance(agg.get(f"{m}_sd"), (int, float)) else None
+    ci = agg.get("SR_ci")
+    if m == "SR" and isinstance(ci, list) and len(ci) == 2 and all(isinstance(c, (int, float)) for c in ci):
+        return Est(v, *ci, sd=sd)
     if m == "NE" and isinstance(agg.get("NE_se"), (int, float)):
-        return Est(v, se=agg["NE_se"])
-    return v
+        return Est(v, se=agg["NE_se"], sd=sd)
+    return Est(v, sd=sd) if sd is not None else v
 
 
 @dataclass
@@ -100,7 +104,9 @@ class Run:
 
     @property
     def title(self) -> str:
-        return self.label + (" (stand-in)" if self.stand_in else "")
+        k = self.summary.get("repeats")
+        return self.label + (f" ({k} repeats)" if isinstance(k, int) and k > 1 else "") + (
+            " (stand-in)" if self.stand_in else "")
 
     @property
     def n(self) -> int | None:
@@ -165,10 +171,12 @@ def load_run(d: Path, sweep: str | None = None, overrides: dict[str, str] | None
     summary = _json(d / "summary.json")
     if not isinstance(summary, dict):
         raise RunFolderError(f"{d / 'summary.json'}: expected a JSON object")
-    run = _json(d / "run.json") if (d / "run.json").is_file() else {}
+    reps = summary.get("repeat_dirs")
+    src = d / reps[0] if isinstance(reps, list) and reps else d  # repeat=K: the first repeat says what ran
+    run = _json(src / "run.json") if (src / "run.json").is_file() else {}
     if not isinstance(run, dict):
-        raise RunFolderError(f"{d / 'run.json'}: expected a JSON object")
-    meta = run_meta(d)
+        raise RunFolderError(f"{src / 'run.json'}: expected a JSON object")
+    meta = run_meta(src)
     name = str(summary.get("name") or run.get("name") or d.name)
     exp = meta["experiment"] or name.split("-")[0]
     ov = dict(overrides if overrides is not None else meta["overrides"])
@@ -368,6 +376,10 @@ def paired(runs: Sequence[Run], baseline: Run, paper: bool = False, n_boot: int 
     does not) and c, the exact McNemar p, Holm-adjusted across the rows, and the minimum detectable SR difference
     (80 % power). ``paper``: a "sig." column, yes only when the Holm-adjusted p < 0.05. Raises NothingToPair."""
     others = [r for r in runs if r.dir.resolve() != baseline.dir.resolve()]
+    for r in [baseline, *others]:
+        if r.summary.get("repeat_dirs"):
+            raise RunFolderError(f"{r.dir} holds {r.summary.get('repeats')} repeats: pair one of them "
+                                 f"({r.dir / r.summary['repeat_dirs'][0]}) with the same repeat of the other run")
     base = episode_outcomes(baseline.dir)
     outs = [episode_outcomes(r.dir) for r in others]
     for r, o in zip(others, outs):
@@ -453,6 +465,8 @@ def _cell(x: Any, kind: str = "other", tex: bool = False) -> str:
         if half is not None:
             pm = r" $\pm$ " if tex else " ± "
             s += pm + (f"{half:.3f}" if kind == "dSR" else f"{half:.2f}")
+        if isinstance(x, Est) and x.sd is not None:
+            s += f" (sd {_num(x.sd, kind, tex)})"
         return s
     return str(x)
 
@@ -470,12 +484,20 @@ def _md(t: Table) -> str:
     line = lambda cs: "| " + " | ".join(c.ljust(w) for c, w in zip(cs, widths)) + " |"  # noqa: E731
     out = [f"### {t.title}", "", line(header), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     out += [line(r) for r in cells]
-    notes = t.notes + ([t.caption] if t.caption and _has_est(t) else [])
+    notes = t.notes + ([t.caption] if t.caption and _has_est(t) else []) + ([REPEAT_NOTE] if _has_sd(t) else [])
     return "\n".join(out + ([""] + notes if notes else []))
 
 
 def _has_est(t: Table) -> bool:
     return any(isinstance(c, Est) for r in t.rows for c in r)
+
+
+def _has_sd(t: Table) -> bool:
+    return any(isinstance(c, Est) and c.sd is not None for r in t.rows for c in r)
+
+
+REPEAT_NOTE = ("(K repeats): the mean over the repeats, ± half the repeats' mean within-run interval; "
+               "(sd ...): the standard deviation between the repeats.")
 
 
 _TEX = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
@@ -490,7 +512,7 @@ def _tex_escape(s: str) -> str:
 def _latex(t: Table) -> str:
     kinds = [_kind(h) for h in t.header]
     cols = "".join("c" if _numeric_col(t, h) else "l" for h in t.header)
-    caption = t.title + (". " + t.caption if t.caption and _has_est(t) else "")
+    caption = t.title + (". " + t.caption if t.caption and _has_est(t) else "") + (" " + REPEAT_NOTE if _has_sd(t) else "")
     out = [r"\begin{table}[t]", r"\centering", rf"\caption{{{_tex_escape(caption)}}}", rf"\begin{{tabular}}{{{cols}}}",
            r"\toprule", " & ".join(rf"\textbf{{{_tex_escape(_shown_header(h))}}}" for h in t.header) + r" \\",
            r"\midrule"]
@@ -528,6 +550,8 @@ def _csv(t: Table) -> str:
             cols += ["lo", "hi"]
         if any(e.se is not None for e in ests):
             cols += ["se"]
+        if any(e.sd is not None for e in ests):
+            cols += ["sd"]
         extra.append(cols)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

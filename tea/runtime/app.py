@@ -18,6 +18,7 @@ from tea.core import secrets
 from tea.runtime.config import composed, run_hydra
 from tea.core.errors import FatalError, RunFailed
 from tea.runtime.context import CallbackError
+from tea.runtime.repeat import REPEATS_JSON, run_repeats
 from tea.runtime.runner import Runner
 from tea.experiments.sweep import NoObjective, check_objective, in_multirun, objective_value
 
@@ -45,14 +46,10 @@ def run(cfg: DictConfig) -> float:
         check_objective(name)
     except ValueError as e:  # a config mistake: one line, before the first episode
         raise FatalError(f"config error: {e}") from None
-    runner = Runner(cfg)
-    summary = runner.run()
-    if summary.get("interrupted"):  # non-zero even when some episodes were scored: the run is not complete
-        raise Interrupted(runner.exit_code, summary, runner.abandoned)
-    if not summary.get("count"):
-        n = len(summary.get("errors") or [])
-        raise RunFailed(f"no episode was scored ({n} error(s), {summary.get('missing', 0)} missing): see "
-                        f"{Path(cfg.out_dir) / 'errors.json'}")
+    if int(cfg.get("repeat") or 1) > 1:  # K normal runs in <out_dir>/repeat-<k>/, then their summary
+        summary = run_repeats(cfg, _run_checked)
+    else:
+        summary = _run_checked(cfg)
     try:
         return objective_value(summary, name)
     except NoObjective as e:
@@ -61,6 +58,21 @@ def run(cfg: DictConfig) -> float:
         log.warning("objective %s: %s", name, e)
         return float("nan")
 
+
+def _run_checked(cfg: DictConfig) -> dict:
+    """One run's summary; raises Interrupted (a stop) or RunFailed (nothing scored)."""
+    if (Path(str(cfg.out_dir)) / REPEATS_JSON).is_file():
+        raise FatalError(f"{cfg.out_dir} holds repeats (repeats.json): rerun it with its repeat=K, or give this run "
+                         "another name (name=...)")
+    runner = Runner(cfg)
+    summary = runner.run()
+    if summary.get("interrupted"):  # non-zero even when some episodes were scored: the run is not complete
+        raise Interrupted(runner.exit_code, summary, runner.abandoned)
+    if not summary.get("count"):
+        n = len(summary.get("errors") or [])
+        raise RunFailed(f"no episode was scored ({n} error(s), {summary.get('missing', 0)} missing): see "
+                        f"{Path(cfg.out_dir) / 'errors.json'}")
+    return summary
 
 
 def _drop_empty_folder(path: Path) -> None:

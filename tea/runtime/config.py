@@ -420,6 +420,7 @@ def root_model() -> type[BaseModel]:
         "objective": (Choice(*OBJECTIVES, *TEA_OBJECTIVES), None),
         "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
         "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
+        "repeat": (_constrain(I, ONE_UP), None),
         "shard": (Union[Annotated[S, AfterValidator(_check_shard), Allowed("'i/n' with 0 <= i < n")], None], None),
         "resume": (B, None), "progress": (B, None), "stop_grace_s": (_constrain(F, NONNEG), None),
         "callbacks": (Union[dict[str, Union[dict[str, Any], None]], None], None),  # each a _target_ node (below)

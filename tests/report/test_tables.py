@@ -122,3 +122,29 @@ def test_real_run_folder(tea_run_dir):
     md = T.render(T.build(T.load_runs([tea_run_dir]), paper=True))
     assert "TEA-AgriVLN (stand-in)" in md and "paper: TEA-AgriVLN" in md and "a2a-heuristic-zone" not in md
     assert "### Ground categories" in md and "### Scene classes" in md
+
+
+def test_repeats_show_the_mean_the_spread_and_the_within_run_interval(tmp_path, capsys):
+    from tea.eval.repeats import repeats_summary
+
+    parent = tmp_path / "aa"
+    sums = []
+    for k, sr in enumerate((0.5, 0.75)):
+        d = fake_run(parent, f"repeat-{k}", "tea_no_seg", sr, 2.0 + k)
+        s = json.loads((d / "summary.json").read_text())
+        s["SR_ci"] = [sr - 0.2, sr + 0.1]
+        (d / "summary.json").write_text(json.dumps(s))
+        sums.append(s)
+    (parent / "summary.json").write_text(json.dumps(repeats_summary(sums, ["repeat-0", "repeat-1"], name="aa")))
+    (run,) = T.load_runs([parent])
+    assert run.title == "w/o segmentation (2 repeats)" and run.experiment == "tea_no_seg"
+    sr = run.metric("total", "all", "SR")
+    assert sr == pytest.approx(0.625) and [sr.lo, sr.hi] == pytest.approx([0.425, 0.725])
+    assert sr.sd == pytest.approx(0.1767767, abs=1e-6)  # sd of (0.5, 0.75)
+    md = T.render(T.ablation([run]))
+    assert "0.625 ± 0.15 (sd 0.177)" in md and "(sd ...): the standard deviation between the repeats" in md
+    T.main([str(parent), "--format", "csv", "--table", "ablation"])
+    head, row = capsys.readouterr().out.splitlines()[:2]
+    assert "SR sd" in head.split(",") and "NE sd" in head.split(",")
+    with pytest.raises(T.RunFolderError, match="holds 2 repeats: pair one of them"):
+        T.paired([run], run)

@@ -61,7 +61,10 @@ Classifier (masks are recovered from O_i - I, ignoring the number box in the top
 
 ``noise`` > 0 perturbs answers with a generator seeded by the conversation digest (still deterministic): the
 decision-maker swaps its action for another with probability ``noise``; the classifier flips each segment with
-probability ``noise``. The planner has no noise. Token counts are rough word counts (images count zero).
+probability ``noise``. The planner has no noise. The seeded stochastic mode (off by default): with ``noise`` > 0
+and a request whose generation settings carry a ``seed`` (``generation.seed``; ``repeat=K`` sets seed + k when
+decoding samples), the generator is seeded by the conversation and that seed, so each seed is another sample and
+the same seed the same one: repeats and A/A tests without a model. Token counts are rough word counts (images count zero).
 """
 
 from __future__ import annotations
@@ -276,7 +279,7 @@ class HeuristicVLM(BaseChatModel):
         role = detect_role(system or "\n".join(m.joined_text() for m in task))
         # image parts may be frames (decoded or drawn here, once, on first use) or plain arrays
         parts: list = [as_array(p) if is_image(p) else p for m in task if m.role == "user" for p in m.content]
-        rng = self._rng(messages) if self.noise > 0 else None
+        rng = self._rng(messages, gen) if self.noise > 0 else None
         if role == "planner":
             text = self._plan(parts)
         elif role == "decider":
@@ -295,8 +298,9 @@ class HeuristicVLM(BaseChatModel):
             model=self.name,
         )
 
-    def _rng(self, messages: list[Message]) -> np.random.Generator:
-        return np.random.default_rng(int(messages_digest(messages, self.name)[:16], 16))
+    def _rng(self, messages: list[Message], gen: GenerationConfig | None = None) -> np.random.Generator:
+        seed = "" if gen is None or gen.seed is None else f"\x00seed={int(gen.seed)}"
+        return np.random.default_rng(int(messages_digest(messages, self.name + seed)[:16], 16))
 
     # ------------------------------------------------------------------ planner
 
