@@ -40,7 +40,7 @@ PLUMBING = ("dataset.limit", "shard", "out_dir", "name", "progress", "tracker", 
             "hydra", "sweep", "sweep_name", "dataset.root", "mode", "seed", "resume", "metrics", "preflight",
             "objective", "callbacks", "stop_grace_s", "dataset.ids", "dataset.scenes", "dataset.max_frame_pixels",
             "sim.figure", "segmenter.device", "segmenter.points_per_batch", "tea.speculative", "tea.pool_workers",
-            "writer_threads", "repeat", *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT))
+            "writer_threads", "repeat", "dataset.preset", *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT))
 # plumbing still shown when it is what a sweep varies (a sweep over seeds is about seeds)
 SWEPT_PLUMBING = ("seed",)
 

@@ -38,7 +38,7 @@ _TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff
               "batch_concurrency", "device_map", "transport", "retry_after_max_s", "max_reply_bytes")
 # settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
 _VOLATILE = (
-    "workers", "repeat", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
+    "workers", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
     "preflight", "objective", "callbacks", "stop_grace_s",
     "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.max_frame_pixels", "dataset.root.workers", "dataset.root.cache_dir",
     "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
