@@ -84,14 +84,16 @@ def test_power_figures_of_the_issue():
 
 def test_a_a_calibration_of_the_paired_interval(tea_run_dir):
     """A/A: two runs of one stochastic configuration on the same episodes. Each episode's success probability
-    comes from a real run's outcomes (a success 0.8, a failure 0.25), tiled to 150 episodes; both runs draw their
+    comes from a real run's outcomes (a success 0.8, a failure 0.25, each shifted by a random episode difficulty),
+    tiled to 150 episodes; both runs draw their
     outcomes independently. The paired bootstrap interval of the SR difference must cover 0 in 93-97 % of 1,000
     trials, and the exact McNemar test reject at most ~5 % of them (seeded: the same figures every time)."""
     from tea.eval.results import episode_outcomes
 
     real = np.array([sr for sr, _ in episode_outcomes(tea_run_dir).values()], dtype=float)
-    p = np.resize(np.where(real > 0, 0.8, 0.25), 150)
     rng = np.random.default_rng(2026)
+    # heterogeneous episodes: easy and hard ones, as in any split
+    p = np.clip(np.resize(np.where(real > 0, 0.8, 0.25), 150) + rng.uniform(-0.2, 0.6, 150), 0.02, 0.98)
     covered = rejected = 0
     trials = 1000
     for t in range(trials):

@@ -12,7 +12,7 @@ from tea.report.cli import COMMANDS, main
 
 ROOT = Path(__file__).resolve().parents[2]
 MODULES = ["tea.report", "tea.report.cli", "tea.report.tables", "tea.report.html", "tea.report.figures",
-           "tea.report.case_study", "tea.report.labels", "tea.report.episodes"]
+           "tea.report.case_study", "tea.report.labels", "tea.report.episodes", "tea.report.verify"]
 
 
 def _run(*args, cwd=None):
