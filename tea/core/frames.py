@@ -5,6 +5,13 @@ The size limit (``dataset.max_frame_pixels``, default ``DEFAULT_MAX_FRAME_PIXELS
 decoded at all: a 10,000 x 10,000 JPEG costs minutes and gigabytes to decode, and A2A frames are 640 x 360. It is
 process-wide (``set_max_frame_pixels``, called by the runner at start-up with the configured value), because a
 frame is read deep inside an episode, far from the config.
+
+Decoding has a work bound too: a progressive JPEG is decoded scan by scan, each scan a pass over the whole image,
+so one scan repeated thousands of times (a "scan bomb", a few hundred kB) costs seconds to minutes. A camera writes
+one scan (baseline) and encoders at most about 10 (libjpeg's progressive script) to 20 (mozjpeg): a file with more
+than ``MAX_JPEG_SCANS`` start-of-scan markers, or whose scans times pixels exceed ``MAX_SCAN_PIXEL_FACTOR`` times
+the pixel limit, is refused before decoding. Counting ``FF DA`` in the bytes is exact: inside entropy-coded data a
+0xFF byte is always followed by 0x00 (stuffing) or a restart marker.
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ from tea.core.errors import EpisodeError
 DEFAULT_MAX_FRAME_PIXELS = 16_000_000  # 16 MP: 70x an A2A frame, far below what hurts
 LIMIT_KEY = "dataset.max_frame_pixels"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_JPEG_SCANS = 32  # start-of-scan markers in one frame; libjpeg's progressive script writes 10, mozjpeg up to ~20
+MAX_SCAN_PIXEL_FACTOR = 12  # scans x pixels <= 12 x the pixel limit: a 16 MP progressive photo (10 scans) passes
 
 _max_pixels = DEFAULT_MAX_FRAME_PIXELS
 # Start-of-frame markers (baseline, progressive, lossless, arithmetic...); 0xC4 (DHT), 0xC8 (JPG), 0xCC (DAC) are not.
@@ -74,6 +83,16 @@ def png_size(data: bytes) -> tuple[int, int] | None:
     return w, h
 
 
+def header_size(path: Path | str, max_bytes: int = 1 << 18) -> tuple[int, int] | None:
+    """(width, height) of a JPEG or PNG file from its header (the first ``max_bytes``), or None when unreadable."""
+    try:
+        with open(path, "rb") as f:  # a FIFO never gets here: the listing takes regular files only
+            data = f.read(max_bytes)
+    except OSError:
+        return None
+    return png_size(data) if data[:8] == PNG_SIGNATURE else jpeg_size(data) if data[:2] == b"\xff\xd8" else None
+
+
 def size_problem(size: tuple[int, int], max_pixels: int | None = None) -> str | None:
     """Why a frame of this size is refused (over the limit), or None."""
     limit = _max_pixels if max_pixels is None else int(max_pixels)
@@ -97,7 +116,20 @@ def jpeg_problem(data: bytes, max_pixels: int | None = None) -> str | None:
     size = jpeg_size(data)
     if size is None:
         return "damaged JPEG (no frame header before the image data)"
-    return size_problem(size, max_pixels)
+    return size_problem(size, max_pixels) or scan_problem(data, size, max_pixels)
+
+
+def scan_problem(data: bytes, size: tuple[int, int], max_pixels: int | None = None) -> str | None:
+    """Why decoding these JPEG bytes would cost more work than a real frame does (too many scans), or None."""
+    scans = data.count(b"\xff\xda")
+    limit = _max_pixels if max_pixels is None else int(max_pixels)
+    if scans > MAX_JPEG_SCANS:
+        return (f"JPEG with {scans} scans, more than the {MAX_JPEG_SCANS} any camera or encoder writes "
+                "(a scan bomb?); not decoded")
+    if scans * size[0] * size[1] > MAX_SCAN_PIXEL_FACTOR * limit:
+        return (f"JPEG of {size[0]}x{size[1]} with {scans} scans: more decoding work than "
+                f"{MAX_SCAN_PIXEL_FACTOR} x {LIMIT_KEY}={limit} pixels; not decoded")
+    return None
 
 
 def frame_problem(data: bytes, max_pixels: int | None = None) -> str | None:

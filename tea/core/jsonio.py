@@ -1,8 +1,14 @@
-"""JSON files: atomic writes, and reads whose every failure names the file (and line and column)."""
+"""JSON files: atomic writes, and reads whose every failure names the file (and line and column).
+
+Reads are bounded: only a regular file is opened (a FIFO or a device named ``info.json`` is an error, never a hang),
+its size may be capped (``max_bytes``), and nesting deeper than ``max_depth`` is an error, never a RecursionError.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
 from typing import Any, Callable
 
@@ -32,20 +38,70 @@ def atomic_write_records(path: Path, records: list[Any]) -> None:
     atomic_write_text(path, records_json(records))
 
 
-def read_json(path: Path | str, error: Callable[[Path, str], Exception] = lambda p, r: ValueError(f"{p}: {r}")) -> Any:
-    """Parse a JSON file; a failure raises ``error(path, reason)``."""
+DEFAULT_MAX_DEPTH = 64  # far above any file tea reads (label.json: 3), far below the interpreter's recursion limit
+
+
+def read_regular_bytes(path: Path, max_bytes: int | None = None) -> bytes:
+    """A regular file's bytes. Raises OSError for a missing file, IsADirectoryError for a folder, and ValueError
+    (with the reason) for anything else that is not a regular file or is larger than ``max_bytes``."""
+    # O_NONBLOCK: opening a FIFO without a writer returns at once instead of waiting for one
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError("not a regular file (a FIFO, socket or device): not read")
+        if max_bytes is not None and st.st_size > max_bytes:
+            raise ValueError(f"file of {st.st_size:,} bytes is larger than the limit of {max_bytes:,} bytes: not read")
+        with os.fdopen(os.dup(fd), "rb") as f:
+            data = f.read() if max_bytes is None else f.read(max_bytes + 1)
+        if max_bytes is not None and len(data) > max_bytes:
+            raise ValueError(f"file is larger than the limit of {max_bytes:,} bytes: not read")
+        return data
+    finally:
+        os.close(fd)
+
+
+def json_depth_exceeds(obj: Any, max_depth: int) -> bool:
+    """Is ``obj`` nested deeper than ``max_depth`` lists/objects? Iterative: safe on any depth."""
+    stack = [(obj, 1)]
+    while stack:
+        o, d = stack.pop()
+        if isinstance(o, (list, dict)):
+            if d > max_depth:
+                return True
+            stack.extend((v, d + 1) for v in (o.values() if isinstance(o, dict) else o))
+    return False
+
+
+def read_json(
+    path: Path | str,
+    error: Callable[[Path, str], Exception] = lambda p, r: ValueError(f"{p}: {r}"),
+    max_bytes: int | None = None,
+    max_depth: int = DEFAULT_MAX_DEPTH,
+) -> Any:
+    """Parse a JSON file; a failure raises ``error(path, reason)``: a missing, unreadable or non-regular file, one
+    over ``max_bytes``, text that is not UTF-8 or not JSON, nesting deeper than ``max_depth``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_regular_bytes(path, max_bytes).decode("utf-8")
     except FileNotFoundError:
         raise error(path, "missing file") from None
     except IsADirectoryError:
         raise error(path, "is a folder, expected a JSON file") from None
     except UnicodeDecodeError as e:
         raise error(path, f"not UTF-8 text (byte {e.start})") from None
+    except ValueError as e:
+        raise error(path, str(e)) from None
     except OSError as e:
         raise error(path, f"unreadable: {e.strerror or e}") from None
     try:
-        return json.loads(text)
+        obj = json.loads(text)
     except json.JSONDecodeError as e:
         raise error(path, f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise error(path, f"JSON nested deeper than {max_depth} levels: not read") from None
+    if json_depth_exceeds(obj, max_depth):
+        raise error(path, f"JSON nested deeper than {max_depth} levels: not read")
+    return obj

@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from tea.core import masks
-from tea.core.frames import decode_frame_bytes, jpeg_problem
+from tea.core.frames import PNG_SIGNATURE, decode_frame_bytes, jpeg_problem, jpeg_size, png_size
 from tea.core.errors import EpisodeError
 
 # --------------------------------------------------------------------------- actions
@@ -158,6 +158,7 @@ class Episode:
     path: Path | None = None
     ground: str | None = None  # optional annotation: one of GROUND_CATEGORIES
     extra: dict[str, Any] = field(default_factory=dict, repr=False)  # unknown info.json keys, kept
+    frame_size: tuple[int, int] | None = None  # (w, h) every frame is resized to when read; None: as it is
 
     @property
     def label_stop_time(self) -> float:
@@ -185,7 +186,7 @@ class Episode:
 
     def frame(self, k: int) -> "Frame":
         """The frame at tick k: its file's bytes, decoded only when some consumer needs pixels."""
-        return Frame.from_file(self.frame_path(k), tick=k)
+        return Frame.from_file(self.frame_path(k), tick=k, size=self.frame_size)
 
 
 # --------------------------------------------------------------------------- images of a step
@@ -242,7 +243,9 @@ class Frame:
 
     # -- constructors
     @classmethod
-    def from_file(cls, path: Path | str, tick: int | None = None) -> "Frame":
+    def from_file(cls, path: Path | str, tick: int | None = None, size: tuple[int, int] | None = None) -> "Frame":
+        """The file's frame; with ``size`` (w, h), a frame of another size is resized to it (INTER_AREA), its pixels
+        then made on first use and its bytes re-encoded (the source is not sent)."""
         p = path if isinstance(path, Path) else Path(path)
         try:
             with open(p, "rb", buffering=0) as f:  # unbuffered: one read, no BufferedReader (half Path.read_bytes' CPU)
@@ -256,6 +259,11 @@ class Frame:
                 raise EpisodeError(p, problem)
         elif not data:
             raise EpisodeError(p, "empty file")
+        if size is not None and fmt is not None:
+            have = jpeg_size(data) if fmt == "jpeg" else png_size(data) if data[:8] == PNG_SIGNATURE else None
+            if have is not None and tuple(have) != tuple(size):
+                digest = hashlib.sha256(f"resized:{size[0]}x{size[1]}:".encode() + data).hexdigest()
+                return cls(make=lambda: _resized(data, p, size), digest=digest, tick=tick, path=p)
         return cls(source=data, source_format=fmt, tick=tick, path=p) if fmt else cls(make=lambda: _imread(p), tick=tick, path=p)
 
     @classmethod
@@ -387,6 +395,13 @@ class Frame:
     def __repr__(self) -> str:
         src = f"{self.source_format}:{len(self.source)}B" if self.source is not None else "array" if self._array is not None else "lazy"
         return f"Frame(tick={self.tick}, {src}, decoded={self.decoded})"
+
+
+def _resized(data: bytes, path: Path, size: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    img = decode_frame_bytes(data, path)
+    return cv2.resize(img, (int(size[0]), int(size[1])), interpolation=cv2.INTER_AREA)
 
 
 def mime_type(fmt: str) -> str:

@@ -1,10 +1,17 @@
 """Read the A2A benchmark from disk (SPEC section 2).
 
-Layout: ``{root}/{scene}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. The reader runs the
-cheap checks on every load (JSON, keys, label structure); decoding frames is the validator's job
-(``tea.data.validate``; the bytes-level frame checks live in ``tea.core.frames``). The checks are written as
-functions returning *all* problems, so the reader can raise the first and the validator can report every one with
-the same wording.
+Layout: ``{root}/{place}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. One check,
+``check_episode``, decides every episode's verdict for both the run and the validator (``tea.data.validate``): the
+JSON files (bounded reads), the label structure, the folder name, symlinks, and the frames a run needs (every tick up
+to the label stop listed, the first frame's size read from its header). The validator adds decoding every frame (the
+bytes-level checks live in ``tea.core.frames``, the run meets the same ones as it reads each frame).
+
+What other groups publish in A2A's format (the authors' loader checks only known actions and contiguous segments)
+is read by default, with one warning per kind naming the episodes: no ``episode_id`` (the folder name is the id), a
+last STOP segment that ends at a finite time (kept; the judge already calls a prediction at or past the end of the
+last segment wrong, as the published scorer does), any place prefix (its own scene group, after the six A2A scenes),
+frames of another size (resized when read). ``strict=True`` (``dataset.strict``, ``tea-validate --strict``) refuses
+them as A2A's own format requires.
 """
 
 from __future__ import annotations
@@ -24,11 +31,12 @@ from tea.core.frames import (  # noqa: F401  (re-exported: the data layer's fram
     decode_frame,
     decode_frame_bytes,
     frame_problem,
+    header_size,
     jpeg_problem,
     jpeg_size,
     set_max_frame_pixels,
 )
-from tea.core.jsonio import read_json as _read_json
+from tea.core.jsonio import read_json as _read_json, read_regular_bytes
 from tea.core.types import (
     GROUND_CATEGORIES,
     LABEL_ACTIONS,
@@ -42,25 +50,61 @@ from tea.core.types import (
     to_ms,
 )
 
-FRAME_SIZE: tuple[int, int] = (640, 360)  # (width, height) of every A2A frame
+FRAME_SIZE: tuple[int, int] = (640, 360)  # (width, height) of every A2A frame, what the released TEA code assumes
 REQUIRED_INFO_KEYS: tuple[str, ...] = ("episode_id", "instruction", "length")
 GROUND_FILE_NAMES: tuple[str, ...] = ("ground_categories.json", "ground_categories.csv")  # auto-detected in root
+MAX_EPISODE_JSON_BYTES = 1 << 20  # info.json / label.json: A2A's are under 2 kB
+MAX_GROUND_JSON_BYTES = 16 << 20
+MAX_TIME_S = 999.0  # label times lie in [0, 999]: 999 is the end sentinel of the last segment
+MAX_LENGTH_M = 10_000.0  # a path length in metres; A2A's are 2 to 60
+UNKNOWN_LENGTHS = (0.0, -1.0)  # the "unknown length" convention (NE then uses FORWARD time x 1.3 m/s)
+# what tea-import writes, so the validator can say what is left to fill in
+PLACEHOLDER_INSTRUCTION = "TODO: write the instruction the robot followed"
+TEMPLATE_LABELS: list[dict[str, Any]] = [{"time_range": [0.0, 0.0], "action": "TODO"},
+                                         {"time_range": [0.0, 999.0], "action": "[STOP]"}]
+
+ERROR = "error"
+WARNING = "warning"
+# warnings reported once per kind, naming the episodes (the variants other groups publish)
+W_NO_ID = "no 'episode_id' in info.json: the folder name is the id"
+W_OTHER_ID = "'episode_id' in info.json differs from the folder name: the folder name is the id"
+W_FINITE_STOP = ("the last [STOP] segment ends at a finite time, not 999: kept, and a prediction at or past its end "
+                 "is judged wrong, as the published scorer does")
+W_PLACE = "a place outside the six A2A scenes: its own scene group in tables and figures, after the six"
+W_IGNORED = "files in frames/ that are not frame_S'D.jpg: ignored"
+W_FIRST_START = "the first label segment does not start at 0 (a prediction before it is judged wrong)"
 
 # matched whole (fullmatch): "$" alone would accept a name ending in a newline ("garden_8\n")
-_DIR_NAME = re.compile(r"([A-Za-z]+)_(\d+)")
+_DIR_NAME = re.compile(r"([A-Za-z][A-Za-z0-9_\-]*)_(\d+)")
 _FRAME_FILE = re.compile(r"frame_(.*)\.jpg")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One finding: ``path`` the offending file or folder, ``reason`` why. Warnings with a ``kind`` are reported
+    once per kind, naming their episodes (``warning_lines``)."""
+
+    path: Path
+    reason: str
+    level: str = ERROR
+    kind: str | None = None
+
+    def __str__(self) -> str:
+        tag = "" if self.level == ERROR else f"{self.level}: "
+        return f"{self.path}: {tag}{self.reason}"
 
 
 # --------------------------------------------------------------------------- names
 
 
-def parse_episode_dir_name(name: str) -> tuple[str, int]:
-    """``"village_12"`` -> ``("village", 12)``. Raises ValueError for other shapes or unknown scenes."""
+def parse_episode_dir_name(name: str, strict: bool = True) -> tuple[str, int]:
+    """``"village_12"`` -> ``("village", 12)``. Raises ValueError for other shapes, and (``strict``) for places
+    outside the six A2A scenes; otherwise any place of letters, digits, ``-`` and ``_`` (``farmB_3``) is its own."""
     m = _DIR_NAME.fullmatch(name)
     if not m:
         raise ValueError(f"folder name {name!r} is not of the form {{scene}}_{{n}}")
     scene, digits = m.group(1), m.group(2)
-    if scene not in SCENES:
+    if strict and scene not in SCENES:
         raise ValueError(f"unknown scene {scene!r} in folder name {name!r} (expected one of {', '.join(SCENES)})")
     # Leading zeros would let village_012 and village_12 name the same episode.
     if digits != str(int(digits)) or int(digits) < 1:
@@ -68,17 +112,19 @@ def parse_episode_dir_name(name: str) -> tuple[str, int]:
     return scene, int(digits)
 
 
-def episode_sort_key(scene: str, n: int) -> tuple[int, int]:
-    """SPEC table order of scenes, then n numerically (village_2 before village_10)."""
-    return (SCENES.index(scene), n)
+def episode_sort_key(scene: str, n: int) -> tuple[int, str, int]:
+    """SPEC table order of scenes (other places after them, by name), then n numerically (village_2 before
+    village_10)."""
+    return (SCENES.index(scene) if scene in SCENES else len(SCENES), scene, n)
 
 
 # --------------------------------------------------------------------------- JSON files
 
 
-def read_json(path: Path) -> Any:
-    """Parse a JSON file; every failure becomes an EpisodeError naming the file (with line and column)."""
-    return _read_json(path, EpisodeError)
+def read_json(path: Path, max_bytes: int | None = MAX_EPISODE_JSON_BYTES) -> Any:
+    """Parse a JSON file, bounded (regular files only, ``max_bytes``, nesting depth); every failure becomes an
+    EpisodeError naming the file (with line and column)."""
+    return _read_json(path, EpisodeError, max_bytes=max_bytes)
 
 
 def _is_number(x: Any) -> bool:
@@ -94,11 +140,13 @@ def _fmt(x: float) -> str:
 # --------------------------------------------------------------------------- info.json
 
 
-def info_problems(obj: Any) -> list[str]:
-    """Every problem of a parsed ``info.json`` (empty list: fine). Unknown keys are not problems."""
+def info_problems(obj: Any, strict: bool = True) -> list[str]:
+    """Every problem of a parsed ``info.json`` (empty list: fine). Unknown keys are not problems; without
+    ``strict`` a missing ``episode_id`` is not one either (the folder name is the id)."""
     if not isinstance(obj, dict):
         return [f"expected a JSON object, got {type(obj).__name__}"]
-    out = [f"missing required key {k!r}" for k in REQUIRED_INFO_KEYS if k not in obj]
+    out = [f"missing required key {k!r}" for k in REQUIRED_INFO_KEYS if k not in obj
+           and (strict or k != "episode_id")]
     if "episode_id" in obj and not (isinstance(obj["episode_id"], str) and obj["episode_id"]):
         out.append(f"'episode_id' must be a non-empty string, got {obj['episode_id']!r}")
     if "instruction" in obj:
@@ -107,22 +155,26 @@ def info_problems(obj: Any) -> list[str]:
             out.append(f"'instruction' must be a string, got {type(ins).__name__}")
         elif not ins.strip():
             out.append("'instruction' is empty")
+        elif ins.strip() == PLACEHOLDER_INSTRUCTION:
+            out.append("'instruction' is still tea-import's placeholder: write the instruction the robot followed")
     if "length" in obj:
         ln = obj["length"]
         if not _is_number(ln):
             out.append(f"'length' must be a number, got {ln!r}")
         elif not math.isfinite(ln):
             out.append(f"'length' must be finite, got {ln!r}")
+        elif ln not in UNKNOWN_LENGTHS and not 0 < ln <= MAX_LENGTH_M:
+            out.append(f"'length' must be metres in (0, {MAX_LENGTH_M:g}] or -1 (unknown), got {_fmt(ln)}")
     return out
 
 
-def parse_info(obj: Any, path: Path) -> tuple[str, str, float, dict[str, Any]]:
-    """-> (episode_id, instruction, length, extra keys). Raises EpisodeError on the first problem."""
-    problems = info_problems(obj)
+def parse_info(obj: Any, path: Path, strict: bool = True) -> tuple[str | None, str, float, dict[str, Any]]:
+    """-> (episode_id or None, instruction, length, extra keys). Raises EpisodeError on the first problem."""
+    problems = info_problems(obj, strict)
     if problems:
         raise EpisodeError(path, problems[0])
     extra = {k: v for k, v in obj.items() if k not in REQUIRED_INFO_KEYS}
-    return obj["episode_id"], obj["instruction"], float(obj["length"]), extra
+    return obj.get("episode_id"), obj["instruction"], float(obj["length"]), extra
 
 
 # --------------------------------------------------------------------------- label.json
@@ -149,6 +201,8 @@ def _segment_problems(i: int, seg: Any) -> tuple[list[str], LabelSpan | None]:
         return out + [f"{where}: 'time_range' must be a list of two numbers, got {tr!r}"], None
     if not all(math.isfinite(x) for x in tr):
         return out + [f"{where}: 'time_range' must be finite, got {tr!r}"], None
+    if any(x > MAX_TIME_S for x in tr):  # also keeps 1e308 away from the ms conversion (an OverflowError)
+        return out + [f"{where}: 'time_range' {tr!r} is out of range (times lie in [0, {MAX_TIME_S:g}] s)"], None
     span = LabelSpan(float(tr[0]), float(tr[1]), action if isinstance(action, str) else "")
     bad_times = False
     if span.start_ms < 0:
@@ -160,12 +214,16 @@ def _segment_problems(i: int, seg: Any) -> tuple[list[str], LabelSpan | None]:
     return out, (None if bad_times else span)
 
 
-def label_problems(obj: Any) -> list[str]:
-    """Every problem of a parsed ``label.json`` (empty list: fine)."""
+def label_problems(obj: Any, strict: bool = True) -> list[str]:
+    """Every problem of a parsed ``label.json`` (empty list: fine). Without ``strict`` the last STOP segment may end
+    at any time after its start (the authors' loader and scorer take it: ``finite_stop``)."""
     if not isinstance(obj, list):
         return [f"expected a JSON list of segments, got {type(obj).__name__}"]
     if not obj:
         return ["no segments"]
+    if obj == TEMPLATE_LABELS:
+        return ["still tea-import's template: label the episode (tea-report label EPISODE_FOLDER writes a page "
+                "that saves label.json)"]
     out: list[str] = []
     spans: list[LabelSpan | None] = []
     for i, seg in enumerate(obj):
@@ -185,13 +243,18 @@ def label_problems(obj: Any) -> list[str]:
     last = obj[-1]
     if isinstance(last, dict) and isinstance(last.get("action"), str) and last["action"] != Action.STOP.value:
         out.append(f"last segment is {last['action']!r}, expected '[STOP]'")
-    if spans[-1] is not None and spans[-1].end_ms != to_ms(LABEL_END_SENTINEL):
+    if strict and spans[-1] is not None and spans[-1].end_ms != to_ms(LABEL_END_SENTINEL):
         out.append(f"last segment ends at {_fmt(spans[-1].end)}, expected {_fmt(LABEL_END_SENTINEL)}")
     return out
 
 
-def parse_labels(obj: Any, path: Path) -> tuple[LabelSpan, ...]:
-    problems = label_problems(obj)
+def finite_stop(labels: Sequence[LabelSpan]) -> bool:
+    """Does the last segment end before the 999 sentinel (a variant other groups publish)?"""
+    return bool(labels) and labels[-1].end_ms != to_ms(LABEL_END_SENTINEL)
+
+
+def parse_labels(obj: Any, path: Path, strict: bool = True) -> tuple[LabelSpan, ...]:
+    problems = label_problems(obj, strict)
     if problems:
         raise EpisodeError(path, problems[0])
     return tuple(LabelSpan(float(s["time_range"][0]), float(s["time_range"][1]), s["action"]) for s in obj)
@@ -208,20 +271,45 @@ class FrameListing:
     bad_names: list[tuple[Path, str]] = field(default_factory=list)  # frame_*.jpg whose time does not parse
     duplicates: list[tuple[Path, Path]] = field(default_factory=list)  # (ignored, kept): same tick twice
     ignored: list[Path] = field(default_factory=list)  # anything else (not frame_*.jpg)
+    bad_links: list[tuple[Path, str]] = field(default_factory=list)  # symlinks that loop or leave the episode
+    error: str | None = None  # the folder itself could not be listed
 
 
-def list_frames(frames_dir: Path) -> FrameListing:
-    """List ``frames/`` without opening any image. A missing folder gives an empty listing."""
+def link_problem(path: Path, base: Path | None) -> str | None:
+    """Why the symlink ``path`` may not be followed (a loop, or a target outside ``base``), or None. A dangling
+    link is left to the read that follows (a missing file)."""
+    try:
+        target = Path(os.path.realpath(path, strict=True))
+    except FileNotFoundError:
+        return None
+    except (OSError, RuntimeError) as e:
+        return f"symlink loop, not followed ({getattr(e, 'strerror', None) or e})"
+    if base is not None and not target.is_relative_to(base):
+        return f"symlink leads outside the episode folder (to {target}), not followed"
+    return None
+
+
+def list_frames(frames_dir: Path, base: Path | None = None) -> FrameListing:
+    """List ``frames/`` without opening any image. A missing folder gives an empty listing. Symlinked entries that
+    loop or leave ``base`` (the episode folder, resolved) are listed in ``bad_links``, not as frames."""
     out = FrameListing()
     frames_dir = Path(frames_dir)
     try:  # scandir: names and file types from one directory read, no stat per frame; sorted by name (str)
         with os.scandir(frames_dir) as it:
-            entries = sorted((e.name, e.is_file()) for e in it)
+            entries = sorted((e.name, e.is_file(), e.is_symlink()) for e in it)
     except (FileNotFoundError, NotADirectoryError):
         return out
-    for name, is_file in entries:
+    except OSError as e:
+        out.error = f"frames folder cannot be listed: {e.strerror or e}"
+        return out
+    for name, is_file, is_link in entries:
         p = frames_dir / name
         m = _FRAME_FILE.fullmatch(name)
+        if is_link and m:
+            why = link_problem(p, base)
+            if why:
+                out.bad_links.append((p, why))
+                continue
         if not m or not is_file:
             out.ignored.append(p)
             continue
@@ -255,6 +343,17 @@ def describe_ticks(ticks: Sequence[int], max_runs: int = 8) -> str:
     return ", ".join(parts)
 
 
+def frame_gaps_problem(frames: dict[int, Path]) -> str | None:
+    """For labels that cannot be read: the ticks missing between 0 and the last frame (or no frame at all)."""
+    if not frames:
+        return "no frame_S'D.jpg files"
+    last = max(frames)
+    miss = missing_frame_ticks(frames, last)
+    if not miss:
+        return None
+    return f"missing {len(miss)} of {last + 1} frames up to the last one, {frame_name(last)}: {describe_ticks(miss)}"
+
+
 def frames_problem(episode: Episode) -> str | None:
     """The reason the frames cannot serve the episode (a tick 0..label stop without a file), or None."""
     need = episode.label_stop_tick
@@ -280,12 +379,18 @@ def load_ground_categories(path: Path | str) -> dict[str, str]:
     path = Path(path)
     if path.suffix.lower() == ".csv":
         try:
-            text = path.read_text(encoding="utf-8-sig")
+            text = read_regular_bytes(path, MAX_GROUND_JSON_BYTES).decode("utf-8-sig")
         except FileNotFoundError:
             raise EpisodeError(path, "missing file") from None
+        except UnicodeDecodeError as e:
+            raise EpisodeError(path, f"not UTF-8 text (byte {e.start})") from None
+        except ValueError as e:
+            raise EpisodeError(path, str(e)) from None
+        except OSError as e:
+            raise EpisodeError(path, f"unreadable: {e.strerror or e}") from None
         rows = _ground_csv_rows(text, path)
     else:
-        obj = read_json(path)
+        obj = read_json(path, MAX_GROUND_JSON_BYTES)
         if not isinstance(obj, dict):
             raise EpisodeError(path, f"expected a JSON object {{episode_id: category}}, got {type(obj).__name__}")
         rows = [(None, k, v) for k, v in obj.items()]
@@ -324,58 +429,249 @@ def find_ground_file(root: Path) -> Path | None:
     return None
 
 
-# --------------------------------------------------------------------------- episodes
+# --------------------------------------------------------------------------- episodes: the one check
 
 
-def load_episode(path: Path, ground: str | None = None, check_frames: bool = False) -> Episode:
-    """Load one episode folder. Frames are only listed, not decoded.
+@dataclass
+class EpisodeCheck:
+    """``check_episode``'s verdict: the episode (None when any error), and every problem found, in order."""
 
-    ``check_frames``: also require a frame for every tick 0..label stop (file presence only; the validator
-    decodes them).
+    path: Path
+    episode: Episode | None
+    problems: list[Problem]
+    claimed_id: str | None = None  # the episode_id its info.json gives (the validator's duplicate check)
+
+    @property
+    def errors(self) -> list[Problem]:
+        return [p for p in self.problems if p.level == ERROR]
+
+    @property
+    def warnings(self) -> list[Problem]:
+        return [p for p in self.problems if p.level == WARNING]
+
+    def error(self) -> EpisodeError | None:
+        """The first error as the exception the reader raises (it names the file and the rule)."""
+        errs = self.errors
+        return EpisodeError(errs[0].path, errs[0].reason, episode=self.path.name) if errs else None
+
+
+_UNREAD = object()
+
+
+def _read_episode_json(path: Path, base: Path | None, out: list[Problem]) -> Any:
+    """A JSON file of the episode, or ``_UNREAD`` after adding its problem (a bad symlink, an unreadable file)."""
+    if path.is_symlink():
+        why = link_problem(path, base)
+        if why:
+            out.append(Problem(path, why))
+            return _UNREAD
+    try:
+        return read_json(path)
+    except EpisodeError as e:
+        out.append(Problem(e.path, e.reason))
+        return _UNREAD
+
+
+def check_episode(
+    path: Path | str,
+    strict: bool = False,
+    frame_size: tuple[int, int] | None = FRAME_SIZE,
+    ground: str | None = None,
+    check_frames: bool = True,
+) -> EpisodeCheck:
+    """Every problem of one episode folder that decides whether it runs, and the episode when none is an error.
+
+    The run (``load_dataset``) and the validator call this one function, so they agree on every verdict and word
+    every message alike. Frames are listed and the first one's header read (its size), nothing decoded: every tick
+    up to the label stop must have a file, whatever agent runs it; when the labels cannot be read, the frames must
+    still run without gaps from 0 to the last one. ``frame_size`` (w, h): frames of another size are resized to it
+    when read, one warning for the episode (``strict``: an error); None keeps every size as it is.
     """
     path = Path(path)
-    try:
-        return _load_episode(path, ground, check_frames)
-    except EpisodeError as e:  # whichever file it names, the error is this episode's (errors.json, shards)
-        if e.episode is None:
-            e.episode = path.name
-        raise
-
-
-def _load_episode(path: Path, ground: str | None, check_frames: bool) -> Episode:
+    out: list[Problem] = []
     if not path.is_dir():
-        raise EpisodeError(path, "not an episode folder" if path.exists() else "missing episode folder")
+        why = "not an episode folder" if path.exists() or path.is_symlink() else "missing episode folder"
+        return EpisodeCheck(path, None, [Problem(path, why)])
     try:
-        scene, _ = parse_episode_dir_name(path.name)
+        base = Path(os.path.realpath(path, strict=True))
+    except (OSError, RuntimeError) as e:
+        return EpisodeCheck(path, None, [Problem(path, f"episode folder cannot be resolved: {e}")])
+    scene = None
+    try:
+        scene, _ = parse_episode_dir_name(path.name, strict=strict)
+        if scene not in SCENES:
+            out.append(Problem(path, f"place {scene!r}", WARNING, W_PLACE))
     except ValueError as e:
-        raise EpisodeError(path, str(e)) from None
-    info_path = path / "info.json"
-    episode_id, instruction, length, extra = parse_info(read_json(info_path), info_path)
-    if episode_id != path.name:
-        raise EpisodeError(info_path, f"episode_id {episode_id!r} does not match folder name {path.name!r}")
+        out.append(Problem(path, str(e)))
+
+    # info.json and label.json are checked independently so both files' problems show up at once.
+    info_path, claimed_id, parsed_info = path / "info.json", None, None
+    info = _read_episode_json(info_path, base, out)
+    if info is not _UNREAD:
+        reasons = info_problems(info, strict)
+        out += [Problem(info_path, r) for r in reasons]
+        eid = info.get("episode_id") if isinstance(info, dict) else None
+        if isinstance(eid, str) and eid:
+            claimed_id = eid
+            if eid != path.name:
+                if strict:
+                    out.append(Problem(info_path, f"episode_id {eid!r} does not match folder name {path.name!r}"))
+                else:
+                    out.append(Problem(info_path, f"episode_id {eid!r}", WARNING, W_OTHER_ID))
+        elif isinstance(info, dict) and "episode_id" not in info and not strict:
+            out.append(Problem(info_path, "no episode_id", WARNING, W_NO_ID))
+        if not reasons:
+            parsed_info = parse_info(info, info_path, strict)
+
+    labels = None
     label_path = path / "label.json"
-    labels = parse_labels(read_json(label_path), label_path)
+    raw = _read_episode_json(label_path, base, out)
+    if raw is not _UNREAD:
+        reasons = label_problems(raw, strict)
+        out += [Problem(label_path, r) for r in reasons]
+        if not reasons:
+            labels = parse_labels(raw, label_path, strict)
+            if finite_stop(labels):
+                out.append(Problem(label_path, f"[STOP] ends at {_fmt(labels[-1].end)}", WARNING, W_FINITE_STOP))
+            if labels[0].start_ms != 0:
+                out.append(Problem(label_path, f"first segment starts at {_fmt(labels[0].start)} s",
+                                   WARNING, W_FIRST_START))
+
     if ground is not None and normalise_ground(ground) not in GROUND_CATEGORIES:
-        raise EpisodeError(path, f"unknown ground category {ground!r} (expected one of {', '.join(GROUND_CATEGORIES)})")
+        out.append(Problem(path, f"unknown ground category {ground!r} (expected one of {', '.join(GROUND_CATEGORIES)})"))
+
     frames_dir = path / "frames"
+    listing, first_size = _check_frames(frames_dir, base, labels, strict, frame_size, out, check_frames)
+    if any(p.level == ERROR for p in out):
+        return EpisodeCheck(path, None, out, claimed_id)
+    _, instruction, length, extra = parsed_info
     ep = Episode(
-        episode_id=episode_id,
+        episode_id=path.name,  # == info's episode_id in strict mode; the folder name is the id otherwise
         scene=scene,
         instruction=instruction,
         length=length,
         labels=labels,
-        frames=list_frames(frames_dir).frames,
+        frames=listing.frames,
         path=path,
         ground=normalise_ground(ground) if ground is not None else None,
         extra=extra,
+        frame_size=tuple(frame_size) if frame_size is not None and first_size is not None else None,
     )
-    if check_frames:
-        if not frames_dir.is_dir():
-            raise EpisodeError(frames_dir, "missing frames folder")
-        reason = frames_problem(ep)
-        if reason:
-            raise EpisodeError(frames_dir, reason)
-    return ep
+    return EpisodeCheck(path, ep, out, claimed_id)
+
+
+def _check_frames(frames_dir: Path, base: Path, labels, strict: bool, frame_size, out: list[Problem],
+                  check_frames: bool) -> tuple[FrameListing, tuple[int, int] | None]:
+    """The frame listing's problems (added to ``out``), the listing, and the first frame's size (None: unread)."""
+    if frames_dir.is_symlink():
+        why = link_problem(frames_dir, base)
+        if why:
+            out.append(Problem(frames_dir, why))
+            return FrameListing(), None
+    if not frames_dir.is_dir():
+        if check_frames:
+            out.append(Problem(frames_dir, "missing frames folder"))
+        return FrameListing(), None
+    listing = list_frames(frames_dir, base)
+    if listing.error:
+        out.append(Problem(frames_dir, listing.error))
+        return listing, None
+    out += [Problem(p, why) for p, why in listing.bad_links]
+    out += [Problem(p, f"bad frame name: {why}") for p, why in listing.bad_names]
+    out += [Problem(p, f"same tick as {kept.name} (two frames for one time)") for p, kept in listing.duplicates]
+    if listing.ignored:
+        shown = ", ".join(p.name for p in listing.ignored[:3]) + (f" +{len(listing.ignored) - 3} more"
+                                                                   if len(listing.ignored) > 3 else "")
+        out.append(Problem(frames_dir, f"{len(listing.ignored)} other file(s): {shown}", WARNING, W_IGNORED))
+    if not check_frames:
+        return listing, None
+    if labels is not None:
+        reason = frames_problem(Episode("", "", "", 0.0, labels, frames=listing.frames))
+    else:  # the labels have their own problems: the frames are still checked, as far as they can be
+        reason = frame_gaps_problem(listing.frames)
+    if reason:
+        out.append(Problem(frames_dir, reason))
+    if not listing.frames:
+        return listing, None
+    first = listing.frames[min(listing.frames)]
+    size = header_size(first)
+    if size is not None and frame_size is not None and tuple(size) != tuple(frame_size):
+        out.append(size_mismatch(frames_dir, first, size, frame_size, strict))
+    return listing, size
+
+
+def size_mismatch(frames_dir: Path, frame: Path, size, frame_size, strict: bool) -> Problem:
+    """The one problem an episode of another frame size gets (the run and the validator word it alike)."""
+    w, h = size
+    if strict:
+        return Problem(frame, f"frame size {w}x{h}, expected {frame_size[0]}x{frame_size[1]}")
+    return Problem(frames_dir, f"frames of {w}x{h} (e.g. {frame.name}): resized to {frame_size[0]}x{frame_size[1]} "
+                               "when read (dataset.frame_size)", WARNING)
+
+
+def load_episode(path: Path, ground: str | None = None, check_frames: bool = False, strict: bool = True,
+                 frame_size: tuple[int, int] | None = None) -> Episode:
+    """Load one episode folder (``check_episode``), raising its first error as an EpisodeError naming the file.
+
+    ``check_frames``: also require a frame for every tick 0..label stop (file presence; the validator decodes them)
+    and read the first frame's size. The defaults are A2A's own format, frames kept as they are.
+    """
+    chk = check_episode(path, strict=strict, frame_size=frame_size, ground=ground, check_frames=check_frames)
+    err = chk.error()
+    if err is not None:
+        raise err
+    return chk.episode
+
+
+def warning_lines(problems: Iterable[Problem], max_names: int = 10) -> list[str]:
+    """Warnings as printed: one line per kind naming its episodes (``+N more``), others one line each."""
+    kinds: dict[str, list[str]] = {}
+    lines: list[str] = []
+    for p in problems:
+        if p.level != WARNING:
+            continue
+        if p.kind is None:
+            lines.append(str(p))
+            continue
+        ep = _episode_of(p.path)
+        names = kinds.setdefault(p.kind, [])
+        if ep not in names:
+            names.append(ep)
+    grouped = []
+    for kind, names in kinds.items():
+        shown = ", ".join(names[:max_names]) + (f" +{len(names) - max_names} more" if len(names) > max_names else "")
+        grouped.append(f"warning: {kind}: {len(names)} episode(s): {shown}")
+    return grouped + lines
+
+
+def _episode_of(path: Path) -> str:
+    """The episode folder a problem's path lies in: the folder itself, or the parent of info.json / frames/..."""
+    p = Path(path)
+    if p.parent.name == "frames":
+        return p.parent.parent.name
+    if p.name in ("info.json", "label.json", "frames", "gt"):
+        return p.parent.name
+    return p.name
+
+
+def error_lines(errors: Sequence[Any], limit: int = 10) -> list[str]:
+    """Errors (EpisodeError or Problem) one line each, naming the file: the first ``limit``, then ``+N more``."""
+    lines = [str(e) for e in errors[:limit]]
+    if len(errors) > limit:
+        lines.append(f"+{len(errors) - limit} more")
+    return lines
+
+
+def reason_counts(errors: Iterable[Any]) -> list[tuple[str, int]]:
+    """(rule, count) over errors, most frequent first: the rule is the file name and the reason with its numbers
+    and quoted names blanked ("label.json: last segment ends at N, expected N")."""
+    counts: dict[str, int] = {}
+    for e in errors:
+        reason = re.sub(r"'[^']*'|\"[^\"]*\"", "'...'", e.reason)
+        reason = re.sub(r"\d+(?:\.\d+)?", "N", reason.split(": ", 1)[0] if len(reason) > 80 else reason)
+        key = f"{Path(e.path).name}: {reason}"
+        counts[key] = counts.get(key, 0) + 1
+    return sorted(counts.items(), key=lambda kv: -kv[1])
 
 
 @dataclass
@@ -383,6 +679,7 @@ class Dataset:
     root: Path
     episodes: list[Episode]
     errors: list[EpisodeError] = field(default_factory=list)
+    warnings: list[Problem] = field(default_factory=list)  # of the loaded episodes (``warning_lines`` prints them)
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -401,8 +698,9 @@ class Dataset:
         return [ep.episode_id for ep in self.episodes]
 
 
-def episode_dirs(root: Path) -> tuple[list[tuple[str, int, Path]], list[EpisodeError]]:
-    """Sorted ``(scene, n, folder)`` of every episode folder in root, plus errors for folders with bad names.
+def episode_dirs(root: Path, strict: bool = True) -> tuple[list[tuple[str, int, Path]], list[EpisodeError]]:
+    """Sorted ``(scene, n, folder)`` of every episode folder in root, plus errors for folders with bad names
+    (``strict``: also for places outside the six A2A scenes).
 
     Files in root (README, the ground file) and hidden entries are not episodes and are skipped.
     """
@@ -411,7 +709,7 @@ def episode_dirs(root: Path) -> tuple[list[tuple[str, int, Path]], list[EpisodeE
         if p.name.startswith(".") or not p.is_dir():
             continue
         try:
-            scene, n = parse_episode_dir_name(p.name)
+            scene, n = parse_episode_dir_name(p.name, strict=strict)
         except ValueError as e:
             errors.append(EpisodeError(p, str(e), episode=p.name))
             continue
@@ -427,12 +725,13 @@ def select_episode_dirs(
     scenes: Iterable[str] | None = None,
     ids: Iterable[str] | None = None,
     limit: int | None = None,
+    strict: bool = False,
 ) -> tuple[list[tuple[str, int, Path]], list[EpisodeError]]:
     """Apply the selection to sorted episode folders: scenes, then ids, then the first ``limit``.
 
     Returns the kept folders and an error for each requested id that has no folder.
     """
-    scene_set = _check_scenes(scenes)
+    scene_set = _check_scenes(scenes, strict)
     present = {p.name for _, _, p in found}  # before the scene filter: scenes x ids is an intersection
     errors: list[EpisodeError] = []
     if scene_set is not None:
@@ -456,15 +755,20 @@ def load_dataset(
     limit: int | None = None,
     ground_file: Path | str | None = None,
     on_error: str = "skip",
-    check_frames: bool = False,
+    check_frames: bool = True,
     max_frame_pixels: int = DEFAULT_MAX_FRAME_PIXELS,
+    strict: bool = False,
+    frame_size: tuple[int, int] | None = FRAME_SIZE,
 ) -> Dataset:
-    """Load the episodes under ``root``, sorted by scene (SPEC order) then n.
+    """Load the episodes under ``root``, sorted by scene (SPEC order, other places after) then n.
 
     Selection happens on folder names before anything is read: ``scenes``, then ``ids``, then the first
     ``limit`` folders (so a broken episode inside the limit is reported, not replaced by the next one).
-    ``on_error="skip"`` collects broken episodes in ``Dataset.errors``; ``"raise"`` raises the first.
-    A broken ground file always raises: it is not one episode's problem.
+    Each episode gets ``check_episode``'s verdict (the validator's): ``on_error="skip"`` collects broken episodes
+    in ``Dataset.errors`` (the first error of each), ``"raise"`` raises the first; warnings go to
+    ``Dataset.warnings``. ``strict``: A2A's own format only. ``frame_size``: frames of another size are resized
+    to it when read. ``check_frames=False`` (rescoring a run) skips the frame checks. A broken ground file always
+    raises: it is not one episode's problem.
     """
     if on_error not in ("skip", "raise"):
         raise ValueError(f"on_error must be 'skip' or 'raise', got {on_error!r}")
@@ -475,37 +779,70 @@ def load_dataset(
     gpath = Path(ground_file) if ground_file is not None else find_ground_file(root)
     ground = load_ground_categories(gpath) if gpath is not None else {}
 
-    found, errors = episode_dirs(root)
+    if frame_size is not None:
+        frame_size = _frame_size(frame_size)
+    found, errors = episode_dirs(root, strict=strict)
     if scenes is not None or ids is not None:
         errors = []  # a folder with a bad name is outside any scene or id selection
-    found, missing = select_episode_dirs(root, found, scenes=scenes, ids=ids, limit=limit)
+    found, missing = select_episode_dirs(root, found, scenes=scenes, ids=ids, limit=limit, strict=strict)
     errors += missing
     if errors and on_error == "raise":
         raise errors[0]
-    episodes = []
+    episodes, warnings = [], []
     for _, _, p in found:
         try:
-            episodes.append(load_episode(p, ground=ground.get(p.name), check_frames=check_frames))
-        except EpisodeError as e:
+            chk = check_episode(p, strict=strict, frame_size=frame_size, ground=ground.get(p.name),
+                                check_frames=check_frames)
+        except Exception as e:  # a bug or an OS fault is this episode's error, never the end of the load
+            chk = EpisodeCheck(p, None, [Problem(p, f"internal error while checking: {type(e).__name__}: {e}")])
+        err = chk.error()
+        if err is not None:
             if on_error == "raise":
-                raise
-            errors.append(e)
-    return Dataset(root=root, episodes=episodes, errors=errors)
+                raise err
+            errors.append(err)
+            continue
+        episodes.append(chk.episode)
+        warnings += chk.warnings
+    return Dataset(root=root, episodes=episodes, errors=errors, warnings=warnings)
 
 
-def _check_scenes(scenes: Iterable[str] | None) -> set[str] | None:
+def _frame_size(value: Any) -> tuple[int, int]:
+    """``dataset.frame_size``: [w, h] of positive integers."""
+    try:
+        w, h = (int(x) for x in value)
+        if w > 0 and h > 0 and [w, h] == [x for x in value]:
+            return w, h
+    except (TypeError, ValueError):
+        pass
+    raise ValueError(f"dataset.frame_size must be [width, height] in pixels, e.g. [640, 360]; got {value!r}")
+
+
+def _check_scenes(scenes: Iterable[str] | None, strict: bool = False) -> set[str] | None:
     if scenes is None:
         return None
     if isinstance(scenes, str):  # a single name, not its letters
         scenes = [scenes]
     s = set(scenes)
-    unknown = sorted(s - set(SCENES))
-    if unknown:
-        raise ValueError(f"unknown scene(s) {', '.join(unknown)} (expected one of {', '.join(SCENES)})")
+    if strict:
+        unknown = sorted(s - set(SCENES))
+        if unknown:
+            raise ValueError(f"unknown scene(s) {', '.join(unknown)} (expected one of {', '.join(SCENES)})")
+    bad = sorted(x for x in s if not isinstance(x, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_\-]*", x))
+    if bad:
+        raise ValueError(f"bad scene name(s) {', '.join(map(repr, bad))} (A2A's: {', '.join(SCENES)}; "
+                         "or another place's prefix, letters first)")
     return s
 
 
 __all__ = [
+    "ERROR",
+    "WARNING",
+    "Problem",
+    "EpisodeCheck",
+    "check_episode",
+    "warning_lines",
+    "error_lines",
+    "reason_counts",
     "DEFAULT_MAX_FRAME_PIXELS",
     "FRAME_SIZE",
     "Dataset",

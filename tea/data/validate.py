@@ -1,14 +1,18 @@
 """Check an A2A dataset on disk and report every problem: ``python -m tea.data.validate ROOT``.
 
-Each problem is printed as ``{file}: {reason}`` (warnings as ``{file}: warning: {reason}``), then a summary
-line ``N episodes, M with problems``. Exit code 1 when there is any error (with ``--strict``, any warning too).
-A broken episode is reported and skipped; nothing in one episode can stop the run.
+Each problem is printed as ``{file}: {reason}`` (warnings as ``{file}: warning: {reason}``; the variants other
+groups publish once per kind, naming the episodes), then a summary line ``N episodes, M with problems``. Exit code
+1 when there is any error (with ``--strict``, any warning too). A broken episode is reported and skipped; nothing
+in one episode can stop the run.
 
-Errors are what would make the reader reject an episode or the evaluation go wrong (bad JSON, labels, missing
-or undecodable frames, wrong size, duplicate ids). A frame over the run's size limit (``--max-frame-pixels``, the
-runner's ``dataset.max_frame_pixels``, same default) is reported from its header and never decoded. Warnings are
-oddities that do no harm to the protocol: stray files in ``frames/``, a first label segment that does not start at
-0, ground entries for absent episodes.
+The verdict is the run's: each episode goes through ``tea.data.a2a.check_episode``, the function the run's loader
+calls, with the run's defaults (``--strict`` = ``dataset.strict=true``, ``--size`` = ``dataset.frame_size``), so an
+episode accepted here runs and one refused here is skipped before the first episode with the same message. On top
+the validator decodes every frame (what the run meets only when it reads that frame): an unreadable, truncated or
+undecodable file, a frame over the size limit (``--max-frame-pixels`` = ``dataset.max_frame_pixels``, read from the
+header, never decoded) or a progressive JPEG with more scans than any encoder writes (a scan bomb). Warnings do no
+harm to the protocol: stray files in ``frames/``, a first label segment that does not start at 0, frames of another
+size (resized when read, once per episode), ground entries for absent episodes.
 """
 
 from __future__ import annotations
@@ -23,39 +27,30 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from tea.core.types import Episode
-from tea.data.a2a import (
+from tea.data.a2a import (  # noqa: F401  (Problem, ERROR, WARNING re-exported: the validator's vocabulary)
     DEFAULT_MAX_FRAME_PIXELS,
+    ERROR,
     FRAME_SIZE,
+    W_FINITE_STOP,
+    W_FIRST_START,
+    W_IGNORED,
+    W_NO_ID,
+    W_OTHER_ID,
+    W_PLACE,
+    WARNING,
     EpisodeError,
+    Problem,
+    check_episode,
     episode_dirs,
     find_ground_file,
-    frames_problem,
-    info_problems,
     jpeg_problem,
-    label_problems,
     list_frames,
     load_ground_categories,
-    parse_episode_dir_name,
-    parse_labels,
-    read_json,
     select_episode_dirs,
     set_max_frame_pixels,
+    size_mismatch,
+    warning_lines,
 )
-
-ERROR = "error"
-WARNING = "warning"
-
-
-@dataclass(frozen=True)
-class Problem:
-    path: Path  # the offending file or folder
-    reason: str
-    level: str = ERROR
-
-    def __str__(self) -> str:
-        tag = "" if self.level == ERROR else f"{self.level}: "
-        return f"{self.path}: {tag}{self.reason}"
 
 
 @dataclass
@@ -98,13 +93,16 @@ class Report:
 # --------------------------------------------------------------------------- one frame
 
 
-def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE, max_pixels: int | None = None) -> str | None:
-    """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h)). A frame over
-    ``max_pixels`` (default: the run's limit, ``tea.core.frames.max_frame_pixels()``) is refused from its header."""
+def frame_file_problem(path: Path, size: tuple[int, int] | None = FRAME_SIZE, max_pixels: int | None = None,
+                       sizes: dict | None = None) -> str | None:
+    """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h); None: any size,
+    each one counted in ``sizes``). A frame over ``max_pixels`` (default: the run's limit,
+    ``tea.core.frames.max_frame_pixels()``) or with too many scans is refused from its header."""
     import cv2  # lazy: keeps `import tea.data.validate` fast
 
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as f:
+            data = f.read()
     except OSError as e:
         return f"unreadable file: {e.strerror or e}"
     problem = jpeg_problem(data, max_pixels)  # before decoding: libjpeg "decodes" a truncated file into grey padding
@@ -115,7 +113,9 @@ def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE, max_pixel
     if img is None:
         return "unreadable JPEG (cv2 could not decode it)"
     h, w = img.shape[:2]
-    if (w, h) != tuple(size):
+    if sizes is not None:  # (w, h) -> [count, first file]
+        sizes.setdefault((w, h), [0, Path(path)])[0] += 1
+    if size is not None and (w, h) != tuple(size):
         return f"frame size {w}x{h}, expected {size[0]}x{size[1]}"
     return None
 
@@ -124,78 +124,36 @@ def frame_file_problem(path: Path, size: tuple[int, int] = FRAME_SIZE, max_pixel
 
 
 def _check_episode(
-    path: Path, size: tuple[int, int] = FRAME_SIZE, decode: bool = True
+    path: Path, size: tuple[int, int] | None = FRAME_SIZE, decode: bool = True, strict: bool = False
 ) -> tuple[list[Problem], str | None]:
-    """All problems of one episode folder, and the episode_id its info.json claims (for duplicate checks)."""
-    path = Path(path)
-    out: list[Problem] = []
-    if not path.is_dir():
-        return [Problem(path, "not an episode folder" if path.exists() else "missing episode folder")], None
-    try:
-        parse_episode_dir_name(path.name)
-    except ValueError as e:
-        out.append(Problem(path, str(e)))
-
-    # info.json and label.json are checked independently so both files' problems show up at once.
-    claimed_id = None
-    info_path = path / "info.json"
-    try:
-        info = read_json(info_path)
-        out += [Problem(info_path, r) for r in info_problems(info)]
-        eid = info.get("episode_id") if isinstance(info, dict) else None
-        if isinstance(eid, str) and eid:
-            claimed_id = eid
-            if eid != path.name:
-                out.append(Problem(info_path, f"episode_id {eid!r} does not match folder name {path.name!r}"))
-    except EpisodeError as e:
-        out.append(Problem(e.path, e.reason))
-
-    labels = None
-    label_path = path / "label.json"
-    try:
-        raw = read_json(label_path)
-        reasons = label_problems(raw)
-        out += [Problem(label_path, r) for r in reasons]
-        if not reasons:
-            labels = parse_labels(raw, label_path)
-            if labels[0].start_ms != 0:
-                out.append(Problem(label_path, f"first segment starts at {labels[0].start:g} s, not 0", WARNING))
-    except EpisodeError as e:
-        out.append(Problem(e.path, e.reason))
-
-    out += _frame_problems(path / "frames", labels, size, decode)
-    return out, claimed_id
-
-
-def _frame_problems(frames_dir: Path, labels, size: tuple[int, int], decode: bool) -> list[Problem]:
-    if not frames_dir.is_dir():
-        return [Problem(frames_dir, "missing frames folder")]
-    listing = list_frames(frames_dir)
-    out = [Problem(p, f"bad frame name: {why}") for p, why in listing.bad_names]
-    out += [Problem(p, f"same tick as {kept.name} (two frames for one time)") for p, kept in listing.duplicates]
-    out += [Problem(p, "not a frame_S'D.jpg file, ignored", WARNING) for p in listing.ignored]
-    if labels is not None:
-        # A stand-in episode: frames_problem only needs the labels and the frame listing.
-        ep = Episode("", "", "", 0.0, labels, frames=listing.frames)
-        reason = frames_problem(ep)
-        if reason:
-            out.append(Problem(frames_dir, reason))
-    if decode:
+    """All problems of one episode folder: the run's verdict (``check_episode``), then every frame decoded."""
+    chk = check_episode(path, strict=strict, frame_size=size)
+    out = list(chk.problems)
+    if decode and Path(path).is_dir():
+        frames_dir = Path(path) / "frames"
+        listing = list_frames(frames_dir, base=Path(path).resolve())
+        sizes: dict[tuple[int, int], int] = {}
         for k in sorted(listing.frames):
-            reason = frame_file_problem(listing.frames[k], size)
+            reason = frame_file_problem(listing.frames[k], None, sizes=sizes)
             if reason:
                 out.append(Problem(listing.frames[k], reason))
-    return out
+        other = {s: v for s, v in sizes.items() if size is not None and s != tuple(size)}
+        reported = any("resized to" in p.reason or "frame size" in p.reason for p in out)
+        if other and not reported:  # the first frame had the size, later ones do not: the same one line
+            most = max(other, key=lambda s: other[s][0])
+            out.append(size_mismatch(frames_dir, other[most][1], most, size, strict))
+    return out, chk.claimed_id
 
 
-def validate_episode(path: Path, size: tuple[int, int] = FRAME_SIZE, decode: bool = True) -> list[Problem]:
+def validate_episode(path: Path, size: tuple[int, int] | None = FRAME_SIZE, decode: bool = True,
+                     strict: bool = False) -> list[Problem]:
     """Every problem of one episode folder (empty list: fine). Never raises for bad data."""
-    return _safe_check(Path(path), size, decode)[0]
+    return _safe_check(Path(path), size, decode, strict)[0]
 
 
-def _safe_check(path: Path, size: tuple[int, int], decode: bool) -> tuple[list[Problem], str | None]:
+def _safe_check(path: Path, size, decode: bool, strict: bool = False) -> tuple[list[Problem], str | None]:
     try:
-        return _check_episode(path, size, decode)
+        return _check_episode(path, size, decode, strict)
     except Exception as e:  # a validator bug or an OS fault must not end the run over one episode
         return [Problem(path, f"internal error while checking: {type(e).__name__}: {e}")], None
 
@@ -209,12 +167,14 @@ def validate_dataset(
     ids: Iterable[str] | None = None,
     limit: int | None = None,
     ground_file: Path | str | None = None,
-    size: tuple[int, int] = FRAME_SIZE,
+    size: tuple[int, int] | None = FRAME_SIZE,
     decode: bool = True,
     jobs: int | None = None,
     on_episode: Callable[[Path, list[Problem]], None] | None = None,
+    strict: bool = False,
 ) -> Report:
-    """Check every (selected) episode under ``root``. ``on_episode`` sees each folder's problems as they come."""
+    """Check every (selected) episode under ``root``. ``on_episode`` sees each folder's problems as they come.
+    The defaults are the run's (``dataset.strict=false``, ``dataset.frame_size=[640, 360]``)."""
     root = Path(root)
     report = Report(root)
     if not root.is_dir():
@@ -222,9 +182,9 @@ def validate_dataset(
             Problem(root, "dataset root is not a folder" if root.exists() else "dataset root does not exist")
         )
         return report
-    found, name_errors = episode_dirs(root)
+    found, name_errors = episode_dirs(root, strict=strict)
     selected = scenes is not None or ids is not None
-    found, missing = select_episode_dirs(root, found, scenes=scenes, ids=ids, limit=limit)
+    found, missing = select_episode_dirs(root, found, scenes=scenes, ids=ids, limit=limit, strict=strict)
     report.dataset_problems += [Problem(e.path, e.reason) for e in missing]
 
     # Folders with bad names are still episodes that failed; report them with their other problems too.
@@ -236,14 +196,14 @@ def validate_dataset(
     jobs = jobs or min(8, os.cpu_count() or 1)
     # Threads: cv2.imdecode releases the GIL, so decoding frames scales with cores.
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for d, (problems, eid) in zip(dirs, pool.map(lambda d: _safe_check(d, size, decode), dirs)):
+        for d, (problems, eid) in zip(dirs, pool.map(lambda d: _safe_check(d, size, decode, strict), dirs)):
             report.episodes[d] = problems
             if eid is not None:
                 ids_seen.setdefault(eid, []).append(d)
             if on_episode is not None:
                 on_episode(d, problems)
 
-    for eid, folders in ids_seen.items():
+    for eid, folders in ids_seen.items() if strict else ():  # otherwise the folder name is the id: unique
         for d in folders if len(folders) > 1 else ():
             others = ", ".join(o.name for o in folders if o != d)
             dup = Problem(d / "info.json", f"duplicate episode_id {eid!r} (also claimed by {others})")
@@ -292,7 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("root", type=Path, help="dataset root holding {scene}_{n} episode folders")
     ap.add_argument("--size", type=_parse_size, default=FRAME_SIZE, metavar="WxH",
-                    help=f"expected frame size (default {FRAME_SIZE[0]}x{FRAME_SIZE[1]})")
+                    help=f"the run's frame size (dataset.frame_size): frames of another size are resized to it "
+                         f"when read, a warning; with --strict an error (default {FRAME_SIZE[0]}x{FRAME_SIZE[1]})")
     ap.add_argument("--no-frames", action="store_true",
                     help="do not decode frames (still checks that every needed frame file exists)")
     ap.add_argument("--scene", action="append", dest="scenes", metavar="SCENE", help="only this scene (repeatable)")
@@ -304,7 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="largest width x height a frame may have, read from its header before decoding (the "
                          f"runner's dataset.max_frame_pixels; default {DEFAULT_MAX_FRAME_PIXELS:,})")
     ap.add_argument("--jobs", type=int, default=None, help="threads for decoding frames (default: min(8, cores))")
-    ap.add_argument("--strict", action="store_true", help="warnings also make the exit code 1")
+    ap.add_argument("--strict", action="store_true",
+                    help="A2A's own format only, as dataset.strict=true: no episode_id, a finite STOP end, another "
+                         "place or frame size are errors; warnings also make the exit code 1")
     return ap
 
 
@@ -321,14 +284,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             size=args.size,
             decode=not args.no_frames,
             jobs=args.jobs,
-            # Print as each episode finishes, so a long run over 1,560 episodes shows progress.
-            on_episode=lambda _d, ps: [print(p, flush=True) for p in ps],
+            # Errors print as each episode finishes (a long run over 1,560 episodes shows progress); the warnings
+            # of one kind come once, at the end, naming their episodes.
+            on_episode=lambda _d, ps: [print(p, flush=True) for p in ps if p.level == ERROR or p.kind is None],
+            strict=args.strict,
         )
     except ValueError as e:  # bad selection, e.g. an unknown scene name
         print(f"tea-validate: error: {e}", file=sys.stderr)
         return 2
     for p in report.dataset_problems:
         print(p)
+    for line in warning_lines([p for p in report.warnings if p.kind is not None]):
+        print(line)
     print(report.summary())
     return 0 if report.ok(strict=args.strict) else 1
 

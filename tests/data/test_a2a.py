@@ -244,7 +244,10 @@ def test_selection(dataset_root):
     assert load_dataset(dataset_root, scenes=["farm"], ids=["farm_2", "village_2"]).ids == ["farm_2"]
     assert load_dataset(dataset_root, limit=0).ids == []
     with pytest.raises(ValueError, match="unknown scene"):
-        load_dataset(dataset_root, scenes=["orchard"])
+        load_dataset(dataset_root, scenes=["orchard"], strict=True)
+    assert load_dataset(dataset_root, scenes=["orchard"]).ids == []  # another group's place: none here
+    with pytest.raises(ValueError, match="bad scene name"):
+        load_dataset(dataset_root, scenes=["../x"])
 
 
 def test_requested_id_not_found(dataset_root):
@@ -259,7 +262,7 @@ def test_broken_episodes_skipped_with_errors(dataset_root, copy_episode):
     (dataset_root / "farm_2" / "label.json").write_text("[")
     (dataset_root / "garden_1" / "info.json").write_text(json.dumps({"episode_id": "garden_1", "length": 3}))
     copy_episode("orchard_4", dataset_root)
-    ds = load_dataset(dataset_root)
+    ds = load_dataset(dataset_root, strict=True)
     assert ds.ids == [n for n in SORTED if n not in ("farm_2", "garden_1")]
     msgs = sorted(str(e) for e in ds.errors)
     assert msgs == sorted([
@@ -270,6 +273,7 @@ def test_broken_episodes_skipped_with_errors(dataset_root, copy_episode):
     ])
     with pytest.raises(EpisodeError):
         load_dataset(dataset_root, on_error="raise")
+    assert "orchard_4" in load_dataset(dataset_root).ids  # by default another place is its own scene
     # A selection that excludes the bad folders sees no errors.
     assert load_dataset(dataset_root, scenes=["village"], on_error="raise").ids == ["village_2", "village_10"]
     with pytest.raises(ValueError, match="on_error"):

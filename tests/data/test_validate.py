@@ -95,6 +95,7 @@ def seg(i, **kw):
     return fn
 
 
+# A2A's own format (strict: dataset.strict=true, tea-validate --strict): what other groups publish is refused too.
 # (kind, mutation, offending path relative to the episode, expected message fragments, reader also rejects?)
 CORPUS = [
     ("info missing", remove("info.json"), "info.json", ["missing file"], True),
@@ -157,9 +158,9 @@ CORPUS = [
     ("undecodable jpeg", write_bytes(F3, lambda p: b"\xff\xd8" + b"\x00" * 100 + b"\xff\xd9"), F3,
      ["damaged JPEG (no frame header before the image data)"], False),
     ("odd tenths frame name", write_bytes("frames/frame_1'3.jpg", lambda p: jpeg(640, 360)), "frames/frame_1'3.jpg",
-     ["bad frame name", "not on the 0.2 s grid"], False),
+     ["bad frame name", "not on the 0.2 s grid"], True),
     ("two frames one tick", write_bytes("frames/frame_01'0.jpg", lambda p: jpeg(640, 360)), "frames/frame_1'0.jpg",
-     ["same tick as frame_01'0.jpg"], False),
+     ["same tick as frame_01'0.jpg"], True),
 ]
 
 
@@ -170,9 +171,9 @@ def test_corpus_is_large_enough():
 @pytest.mark.parametrize("kind,mutate,rel,fragments,reader_rejects", CORPUS, ids=[c[0] for c in CORPUS])
 def test_broken_episode(copy_episode, kind, mutate, rel, fragments, reader_rejects):
     ep = copy_episode("farm_1")
-    assert validate_episode(ep) == []  # the copy starts good
+    assert validate_episode(ep, strict=True) == []  # the copy starts good
     mutate(ep)
-    problems = [p for p in validate_episode(ep) if p.level == V.ERROR]
+    problems = [p for p in validate_episode(ep, strict=True) if p.level == V.ERROR]
     target = ep / rel
     hits = [p for p in problems if p.path == target and all(f in p.reason for f in fragments)]
     assert hits, f"{kind}: expected {fragments} on {rel}, got {[str(p) for p in problems]}"
@@ -191,10 +192,11 @@ def test_bad_folder_names(copy_episode, tmp_path):
     for name, frag in [("orchard_1", "unknown scene 'orchard'"), ("farm1", "is not of the form {scene}_{n}"),
                        ("farm_01", "without leading zeros"), ("farm_0", "positive integer")]:
         ep = copy_episode(name, root)
-        msgs = [str(p) for p in validate_episode(ep)]
+        msgs = [str(p) for p in validate_episode(ep, strict=True)]
         assert any(m.startswith(f"{ep}: ") and frag in m for m in msgs), msgs
         with pytest.raises(EpisodeError, match=frag.replace("{", r"\{").replace("}", r"\}").replace("(", r"\(")):
             load_episode(ep)
+    assert [p.level for p in validate_episode(root / "orchard_1")] == [V.WARNING]  # by default: its own scene
 
 
 def test_several_problems_in_one_episode_are_all_reported(copy_episode):
@@ -202,7 +204,7 @@ def test_several_problems_in_one_episode_are_all_reported(copy_episode):
     set_info(length=DROP, instruction=3)(ep)
     edit_labels(lambda L: [seg for seg in L if seg["action"] != "[LEFT ROTATE]"] + [{"time_range": [9, 8], "action": "x"}])(ep)
     write_bytes(F3, lambda p: jpeg(10, 10))(ep)
-    reasons = [p.reason for p in validate_episode(ep)]
+    reasons = [p.reason for p in validate_episode(ep, strict=True)]
     assert "missing required key 'length'" in reasons
     assert "'instruction' must be a string, got int" in reasons
     assert any("segments[2] starts at 2.4 but segments[1] ends at 1.3" in r for r in reasons)
@@ -216,11 +218,11 @@ def test_warnings_do_not_fail(copy_episode, tmp_path, capsys):
     edit_labels(seg(0, time_range=[0.2, 0.6]))(ep)
     ps = validate_episode(ep)
     assert {p.level for p in ps} == {V.WARNING}
-    assert any("not a frame_S'D.jpg file, ignored" in p.reason and p.path.name == "Thumbs.db" for p in ps)
-    assert any("first segment starts at 0.2 s, not 0" in p.reason for p in ps)
+    assert any(p.kind == V.W_IGNORED and "Thumbs.db" in p.reason and p.path.name == "frames" for p in ps)
+    assert any(p.kind == V.W_FIRST_START and "first segment starts at 0.2 s" in p.reason for p in ps)
     assert main([str(tmp_path / "data")]) == 0
     out = capsys.readouterr().out
-    assert f"{ep / 'frames' / 'Thumbs.db'}: warning: not a frame" in out
+    assert f"warning: {V.W_IGNORED}: 1 episode(s): farm_1" in out
     assert out.strip().endswith("1 episodes, 0 with problems, 2 warnings")
     assert main([str(tmp_path / "data"), "--strict"]) == 1
 
@@ -236,16 +238,21 @@ def test_dataset_with_broken_episodes_reports_and_continues(copy_episode, tmp_pa
     write_bytes(F3, lambda p: jpeg(320, 180))(root / "village_10")
     (root / "README.txt").write_text("not an episode")  # files in root are ignored
 
-    rc = main([str(root)])
+    rc = main([str(root), "--strict"])
     out = capsys.readouterr().out.splitlines()
     assert rc == 1
     assert f"{root / 'farm_2' / 'info.json'}: missing file" in out
     assert f"{root / 'village_10' / F3}: frame size 320x180, expected 640x360" in out
     assert out[-1] == "4 episodes, 2 with problems"
-    assert main([str(root), "--no-frames"]) == 1
+    assert main([str(root), "--no-frames", "--strict"]) == 1
     assert capsys.readouterr().out.splitlines()[-1] == "4 episodes, 1 with problems"
-    assert main([str(root), "--size", "320x180", "--scene", "village", "--limit", "1"]) == 1  # village_2 is 640x360
-    assert "frame size 640x360, expected 320x180" in capsys.readouterr().out
+    assert main([str(root), "--size", "320x180", "--scene", "village", "--limit", "1", "--strict"]) == 1
+    assert "frame size 640x360, expected 320x180" in capsys.readouterr().out  # village_2 is 640x360
+    assert main([str(root)]) == 1  # by default the other size is resized: one warning for the episode
+    out = capsys.readouterr().out.splitlines()
+    assert [line for line in out if "village_10" in line] == [
+        f"{root / 'village_10' / 'frames'}: warning: frames of 320x180 (e.g. frame_0'6.jpg): resized to 640x360 "
+        "when read (dataset.frame_size)"]
 
 
 def test_crash_in_one_episode_does_not_stop_the_run(copy_episode, tmp_path, monkeypatch):
@@ -270,7 +277,8 @@ def test_duplicate_ids(copy_episode, tmp_path):
     copy_episode("farm_1", root)
     copy_episode("farm_2", root)
     set_info(episode_id="farm_1")(root / "farm_2")
-    rep = validate_dataset(root, decode=False)
+    assert not validate_dataset(root, decode=False).errors  # by default the folder name is the id
+    rep = validate_dataset(root, decode=False, strict=True)
     msgs = [str(p) for p in rep.errors]
     assert f"{root / 'farm_1' / 'info.json'}: duplicate episode_id 'farm_1' (also claimed by farm_2)" in msgs
     assert f"{root / 'farm_2' / 'info.json'}: duplicate episode_id 'farm_1' (also claimed by farm_1)" in msgs
@@ -290,12 +298,12 @@ def test_selection_and_unknown_ids(copy_episode, tmp_path, capsys):
     root = tmp_path / "data"
     copy_episode("farm_1", root)
     copy_episode("orchard_1", root)  # bad name: reported without a selection, outside any selection
-    rep = validate_dataset(root, decode=False)
+    rep = validate_dataset(root, decode=False, strict=True)
     assert [p.reason for p in rep.errors] == ["unknown scene 'orchard' in folder name 'orchard_1' (expected one of "
                                               "farm, greenhouse, forest, mountain, garden, village)"]
     rep = validate_dataset(root, ids=["farm_1", "farm_9"], decode=False)
     assert [str(p) for p in rep.problems] == [f"{root / 'farm_9'}: requested episode not found"]
-    assert main([str(root), "--scene", "orchard"]) == 2
+    assert main([str(root), "--scene", "orchard", "--strict"]) == 2
 
 
 def test_ground_file_problems(copy_episode, tmp_path):
