@@ -13,3 +13,5 @@ ids: null
 limit: null
 ground_file: null
 max_frame_pixels: 16000000   # a larger frame is a data error of its episode, read from its header, never decoded
+strict: false   # true: A2A's own format only (episode_id, STOP to 999, the six scenes, 640x360); as tea-validate --strict
+frame_size: [640, 360]   # [w, h] frames are resized to when read (what A2A and the released TEA code assume); null: as they are

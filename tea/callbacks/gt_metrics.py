@@ -6,12 +6,22 @@ from __future__ import annotations
 import copy
 import threading
 
+import cv2
+
 from tea.eval import tea_metrics as tm
 from tea.callbacks.base import Callback
 from tea.core.geometry import zone_mask
 from tea.core.jsonio import atomic_write_json
 
 METRICS_FILE = "tea_metrics.json"
+
+
+def _at_map_size(gt, tmap):
+    """The GT mask at the size TEA's masks have (frames of another size are resized when read: the GT is not)."""
+    shape = next((seg.shape for seg in tmap.segments), None)
+    if shape is None or tuple(gt.shape[:2]) == tuple(shape):
+        return gt
+    return cv2.resize(gt, (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_NEAREST)
 
 
 class GTTraversability(Callback):
@@ -46,6 +56,7 @@ class GTTraversability(Callback):
             gt = self._gt(frames, rec.tick)
         if gt is None:
             return
+        gt = _at_map_size(gt, rec.tea_result.tmap)
         zone = zone_mask(gt.shape[0], gt.shape[1], c.t_z, c.b_z, c.h_z)
         with lock:
             tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), c.tau_plus,

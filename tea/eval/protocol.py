@@ -596,9 +596,17 @@ def format_summary(summary: Mapping[str, Any]) -> str:
             k = e.get("kind") or ("unreadable" if e.get("source") else "error")
             kinds[k] = kinds.get(k, 0) + 1
         lines.append(f"errors: {len(errors)} (" + ", ".join(f"{k} {n}" for k, n in kinds.items()) + ")")
-        lines += [f"  {e.get('episode_id') or e.get('episode') or e.get('path') or '?'}: {e.get('reason')}"
-                  for e in errors[:8]]
+        lines += error_list_lines(errors)
     return "\n".join(lines)
+
+
+def error_list_lines(errors: Sequence[Mapping[str, Any]], limit: int = 8) -> list[str]:
+    """Recorded errors one indented line each, naming the file where one is known, then ``+N more``."""
+    lines = [f"  {e.get('path') or e.get('episode_id') or e.get('episode') or '?'}: {e.get('reason')}"
+             for e in errors[:limit]]
+    if len(errors) > limit:
+        lines.append(f"  +{len(errors) - limit} more (errors.json)")
+    return lines
 
 
 # --------------------------------------------------------------------------- CLI

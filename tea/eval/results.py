@@ -244,6 +244,9 @@ def summarise(
         missing_ids=list(missing_ids),
         unknown_ids=list(unknown_ids),
         errors=[dict(e) for e in errors],
+        # the episodes the dataset refused before the first one ran, with the file and the rule
+        skipped=[{"episode": e.get("episode"), "path": e.get("path"), "reason": e.get("reason")}
+                 for e in errors if e.get("stage") == "load"],
         breakdown={by: breakdown(results, by) for by in BREAKDOWNS},
     )
     return summary
@@ -509,7 +512,9 @@ def rescore_run(
         if isinstance(info, dict) and info.get("mode") == "closed_loop":  # evaluate.json holds the simulator's scores
             raise RunFileError(run_json, "a closed-loop run (mode=closed_loop): scored by the simulator "
                                          "(closed_loop.json), not by the A2A protocol; see docs/closed_loop.md")
-    dataset = load_dataset(data_root, scenes=scenes, ids=ids, ground_file=ground_file, on_error="skip")
+    # rescoring needs the labels only: frames are not checked (a run folder may be rescored without them)
+    dataset = load_dataset(data_root, scenes=scenes, ids=ids, ground_file=ground_file, on_error="skip",
+                           check_frames=False)
     errors: list[dict[str, Any]] = [
         {"episode_id": e.path.name, "path": str(e.path), "reason": e.reason, "source": "dataset"}
         for e in dataset.errors

@@ -48,7 +48,7 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
     episode = None
     if data_root is not None and (data_root / ep_dir.name / "label.json").is_file():
         try:
-            episode = load_episode(data_root / ep_dir.name)
+            episode = load_episode(data_root / ep_dir.name, strict=False)
         except Exception:
             episode = None
 
@@ -135,6 +135,17 @@ def _kpis(s: dict[str, Any]) -> list[list[str]]:
     return out
 
 
+def skipped_html(summary: dict[str, Any]) -> str:
+    """The episodes the dataset refused before the run (summary.json's ``skipped``): each with its file and rule."""
+    skipped = summary.get("skipped") or []
+    if not skipped:
+        return ""
+    items = "".join(f"<li><b>{html.escape(str(e.get('episode') or '?'))}</b>: <code>{html.escape(str(e.get('path') or ''))}"
+                    f"</code>: {html.escape(str(e.get('reason') or ''))}</li>" for e in skipped)
+    return (f'<details class="tbl" id="skipped"><summary>skipped episodes ({len(skipped)}): refused by the dataset '
+            f"check, not scored</summary><ul>{items}</ul></details>")
+
+
 def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True, data_root: Path | None = None) -> Path:
     """Write RUN_DIR/report/ (index.html, episodes/*.js, frames/, figures/); returns index.html."""
 
@@ -177,7 +188,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
         "traversability": s.get("traversability"),
     }
     page = (_PAGE.replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
-            .replace("__TABLES__", _tables_html(run_dir) if info["summary"] else "")
+            .replace("__TABLES__", (_tables_html(run_dir) if info["summary"] else "") + skipped_html(s))
             .replace("__FIGURES__", "".join(f'<a href="{html.escape(f)}"><img class="fig" src="{html.escape(f)}" '
                                             f'alt="{html.escape(Path(f).stem)}" title="full size: click"></a>'
                                             for f in figs))

@@ -9,7 +9,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS
-from tea.data.a2a import load_dataset as _load
+from tea.data.a2a import FRAME_SIZE, load_dataset as _load
 from tea.method.decide import DecisionMaker
 from tea.method.plan import Planner
 from tea.method.tea_module import TEAConfig, TEAModule
@@ -119,7 +119,9 @@ def load_dataset(cfg: DictConfig):
     spec = shard_spec(cfg)
     d = cfg.dataset
     root = dataset_root(cfg)
+    size = d.get("frame_size", FRAME_SIZE)
     ds = _load(root, scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
                ground_file=d.get("ground_file"), on_error="skip",
-               max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS))
+               max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS),
+               strict=bool(d.get("strict", False)), frame_size=None if size is None else tuple(size))
     return select_shard(ds, None if spec is None else f"{spec[0]}/{spec[1]}")

@@ -257,7 +257,9 @@ def _refinements() -> dict[str, dict[str, Any]]:
                     "premature_stop": Choice("reask", "allow"), "statement_tag": Choice("subtask_state", "state"),
                     "action_parser": Choice(*ACTION_PARSERS), "statement_rules": Choice(*STATEMENT_RULES),
                     "failed_statement": Choice(*FAILED_STATEMENTS), "message_layout": Choice(*MESSAGE_LAYOUTS)},
-        "dataset": {"scenes": Union[list[Choice(*SCENES)], None], "limit": ONE_UP, "max_frame_pixels": ONE_UP},
+        # scenes: A2A's six, or another group's place prefix ({place}_{n}); a typo selects nothing and says so
+        "dataset": {"scenes": Union[list[Annotated[str, Strict()]], None], "limit": ONE_UP, "max_frame_pixels": ONE_UP,
+                    "frame_size": Union[Annotated[list[Annotated[int, Strict(), at.Ge(1)]], at.Len(2, 2)], None]},
         "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
                 "time_limit_factor": POS, "success_distance": POS, "early_stop_lookahead": NONNEG,
                 "spl_reference": Choice(*SPL_REFERENCES)},

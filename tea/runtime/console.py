@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from tea.eval.protocol import format_summary, format_table
+from tea.eval.protocol import error_list_lines, format_summary, format_table
 from tea.sim.report import format_closed_loop
 
 
@@ -22,8 +22,8 @@ def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
         errors = summary.get("errors") or []
         if errors:
             print(f"errors: {len(errors)}")
-            for e in errors[:8]:
-                print(f"  {e.get('episode') or e.get('path') or '?'}: {e.get('reason')}")
+            for line in error_list_lines(errors):
+                print(line)
     else:
         print(format_summary(summary))
         if scored:

@@ -152,7 +152,7 @@ def merge_runs(
     errors: list[dict[str, Any]] = []
     for e in dataset.errors:  # broken episodes, reported once, in dataset order, as the unsharded run does
         errors.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
-                       "kind": "data"})
+                       "kind": "data", "stage": "load"})
     interrupted = False
     for d in dirs:
         if (d / ERRORS_JSON).is_file():

@@ -22,9 +22,10 @@ from hydra.utils import instantiate
 
 from tea.core.errors import FatalError, PreflightError
 from tea.core.secrets import scrub
-from tea.data.a2a import EpisodeError
+from tea.data.a2a import EpisodeError, reason_counts, warning_lines
 from tea.method.agent import AgriVLNAgent
 from tea.runtime.build import load_dataset, role_configs
+from tea.runtime.shard import error_episode
 from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
 from tea.vlm.hf import HFChatModel, MissingWeightsError
 from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel, ServiceUnreachable
@@ -168,12 +169,41 @@ def load_dataset_checked(cfg: Any):
         if ds.errors and cfg.get("shard"):
             return ds  # this shard's slice holds only broken episodes: they are reported, the other shards run
         if ds.errors:
-            raise PreflightError(one_line(f"dataset {ds.root}: none of its {len(ds.errors)} episode(s) is usable; "
-                                          f"first: {ds.errors[0]}"))
+            raise PreflightError(no_usable_episode(ds.root, ds.errors))
         sel = any(cfg.dataset.get(k) is not None for k in ("scenes", "ids", "limit"))
         raise PreflightError(f"dataset {ds.root}: no episode folders ({{scene}}_{{n}}/)"
                              + (" match the selection (dataset.scenes / ids / limit)" if sel else " in it"))
     return ds
+
+
+def no_usable_episode(root, errors, shown: int = 5) -> str:
+    """The one line of a dataset without a usable episode: the counts per reason, and where to see each one."""
+    counts = reason_counts(errors)
+    parts = [f"{n} x {rule}" for rule, n in counts[:shown]]
+    if len(counts) > shown:
+        parts.append(f"+{len(counts) - shown} more reasons")
+    return one_line(f"dataset {root}: none of its {len(errors)} episode(s) is usable: " + "; ".join(parts)
+                    + f" (every problem, file by file: tea-validate {root})")
+
+
+SHOWN_ERRORS = 10  # broken episodes named in the log one by one; the rest are counted (errors.json has all)
+
+
+def report_dataset(dataset) -> list[dict[str, Any]]:
+    """Log the dataset's warnings (one line per kind, naming the episodes) and its broken episodes (each naming the
+    file and the rule, the first ``SHOWN_ERRORS``, then ``+N more``); returns the errors.json rows of the latter."""
+    for line in warning_lines(dataset.warnings):
+        log.warning("%s", line)
+    rows = []
+    for i, e in enumerate(dataset.errors):
+        if i < SHOWN_ERRORS:
+            log.warning("skipped broken episode: %s", e)
+        rows.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
+                     "kind": "data", "stage": "load"})
+    if len(dataset.errors) > SHOWN_ERRORS:
+        log.warning("skipped broken episodes: +%d more (all in errors.json; every problem: tea-validate %s)",
+                    len(dataset.errors) - SHOWN_ERRORS, dataset.root)
+    return rows
 
 
 # --------------------------------------------------------------------------- the whole check

@@ -29,9 +29,8 @@ from tea.runtime.console import final_line, print_summary, selection_line
 from tea.runtime.context import CallbackError, CallbackList, RunContext
 from tea.runtime.loop import FrameMissing
 from tea.runtime.manifest import RunManifest
-from tea.runtime.preflight import build_failure, load_dataset_checked, one_line, run_preflight, used_models
+from tea.runtime.preflight import build_failure, load_dataset_checked, one_line, report_dataset, run_preflight, used_models
 from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
-from tea.runtime.shard import error_episode
 from tea.runtime.signals import StopSignals
 from tea.runtime.writers import Writer
 from tea.sim.oracle import closed_loop_agent
@@ -172,10 +171,7 @@ class Runner:
     def _run(self, dataset, ctx: RunContext, t0: float) -> dict[str, Any]:
         self.errors: list[dict[str, Any]] = []
         self.infra_errors: list[dict[str, Any]] = []
-        for e in dataset.errors:
-            log.warning("skipped broken episode: %s", e)
-            self.errors.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
-                                "kind": "data"})
+        self.errors += report_dataset(dataset)  # its warnings and the broken episodes skipped before the first
         self.writer = Writer(int(self.cfg.get("writer_threads", 2)))
         log.info("%d episodes: %d finished before, %d to run -> %s", len(ctx.episodes),
                  len(ctx.episodes) - len(ctx.todo), len(ctx.todo), self.out)

@@ -234,7 +234,7 @@ def twelve(tmp_path):
     ids = [f"{scene}_{n}" for scene in ("farm", "forest", "village") for n in (1, 2, 3, 10)]
     for i, eid in enumerate(ids):
         write_episode(root, eid, "walk on", 4.0 + i, short, frames=blank_frames(1, h=36, w=64))
-    episodes = load_dataset(root).episodes
+    episodes = load_dataset(root, check_frames=False).episodes  # scoring needs no frames
     for i, ep in enumerate(episodes):  # a stop at a tick that varies with i: SR and NE differ per episode
         R.write_predict(run / ep.episode_id, {**{k: FWD for k in range(2 * i + 3)}, 2 * i + 3: STOP})
         R.score_episode_dir(ep, run / ep.episode_id)
@@ -253,7 +253,7 @@ def test_a_subset_resume_never_shrinks_the_folder_summary(twelve):
     assert full["count"] == 12 and len(scored) == 12 and full["missing"] == 0 and full["scope"] == "folder"
     R.write_summary(run, full)
     # the second invocation: `dataset.limit=2` resumes the folder (both episodes finished before)
-    two = load_dataset(root, limit=2).episodes
+    two = load_dataset(root, limit=2, check_frames=False).episodes
     assert R.is_subset(run, two) and not R.is_subset(run, episodes)
     again, _ = R.run_summary(run, two, A2A, context={"name": "x"})
     assert again["count"] == 12 and again["model_calls"] == 24 and again["selection"] == {"episodes": 2, "finished": 2}
@@ -282,7 +282,7 @@ def test_write_run_summaries_adds_the_selection_file_only_for_a_subset(twelve):
     root, run, episodes = twelve
     full, scored, sub = R.write_run_summaries(run, episodes, A2A, label="all")
     assert full["count"] == 12 and sub is None and not list(run.glob("summary-*.json"))
-    two = load_dataset(root, limit=2).episodes
+    two = load_dataset(root, limit=2, check_frames=False).episodes
     again, _, (s2, s2_scored, path) = R.write_run_summaries(run, two, A2A, label=R.selection_label(limit=2))
     assert json.loads((run / "summary.json").read_text())["count"] == again["count"] == 12
     assert path == run / "summary-limit-2.json" and s2["count"] == len(s2_scored) == 2

@@ -251,7 +251,7 @@ def test_truncated_frame_is_reported_for_its_episode_only(tiny, tmp_path):
     from tea.eval.protocol import format_summary
 
     text = format_summary(s)
-    assert "farm_2: truncated JPEG" in text and "None:" not in text and "errors: 1 (data 1)" in text
+    assert f"{frame}: truncated JPEG" in text and "None:" not in text and "errors: 1 (data 1)" in text
 
 
 def test_resume_ignores_transport_only_settings(tmp_path):
