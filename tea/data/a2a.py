@@ -289,6 +289,13 @@ def link_problem(path: Path, base: Path | None) -> str | None:
     return None
 
 
+def _is_file(entry: os.DirEntry) -> bool:
+    try:
+        return entry.is_file()
+    except OSError:  # a symlink loop: not a file (link_problem names it)
+        return False
+
+
 def list_frames(frames_dir: Path, base: Path | None = None) -> FrameListing:
     """List ``frames/`` without opening any image. A missing folder gives an empty listing. Symlinked entries that
     loop or leave ``base`` (the episode folder, resolved) are listed in ``bad_links``, not as frames."""
@@ -296,7 +303,7 @@ def list_frames(frames_dir: Path, base: Path | None = None) -> FrameListing:
     frames_dir = Path(frames_dir)
     try:  # scandir: names and file types from one directory read, no stat per frame; sorted by name (str)
         with os.scandir(frames_dir) as it:
-            entries = sorted((e.name, e.is_file(), e.is_symlink()) for e in it)
+            entries = sorted((e.name, _is_file(e), e.is_symlink()) for e in it)
     except (FileNotFoundError, NotADirectoryError):
         return out
     except OSError as e:
