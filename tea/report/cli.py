@@ -9,6 +9,7 @@
     tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]
     tea-report case-study RUN_DIR [--out PNG] [--cases N] [--all-steps]
     tea-report labels DIR...          (how each folder is named in tables and legends)
+    tea-report label ROOT/EPISODE [--out PAGE.html]   (a page to label one episode; saves label.json)
 
 ``python -m tea.report SUBCOMMAND ...`` is the same; each subcommand is also ``python -m tea.report.<module>``.
 """
@@ -29,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "figures": ("tea.report.figures", "SR / NE by scene and ground, alarm rates, sweep curves (PNG + PDF)"),
     "case-study": ("tea.report.case_study", "the paper-style case-study figure -> RUN_DIR/case_study.png"),
     "labels": ("tea.report.labels", "the label each run folder gets in tables and legends"),
+    "label": ("tea.report.labelling", "a self-contained page to label one episode's frames -> label.json"),
     "episodes": ("tea.report.episodes", "one row per finished episode of a run folder (TSV)"),
     "paper": ("tea.report.paper", "the paper's table 1, as our tables compare against it"),
 }
