@@ -142,7 +142,10 @@ def group_figure(runs: Sequence, by: str, out: Path, palette: dict[str, str] | N
     plt = _plt()
     palette = palette or colours(runs)
     groups = list(SCENES if by == "scene" else GROUND_CATEGORIES)
-    labels = [g.replace("_", " ").capitalize() for g in groups]
+    groups += sorted({g for r in runs for g in ((r.summary.get("breakdown") or {}).get(by) or {})
+                      if g not in groups and g not in ("all", "unknown") and r.count(by, g)})  # other places
+    known = set(SCENES) | set(GROUND_CATEGORIES)
+    labels = [g.replace("_", " ").capitalize() if g in known else g for g in groups]
     stacked = len(groups) * len(runs) > 24  # too many bars for half a page width each
     shape, size = ((2, 1), (WIDTH_IN, 7.2)) if stacked else ((1, 2), (WIDTH_IN, 4.2))
     fig, axes = plt.subplots(*shape, figsize=size, layout="constrained", squeeze=False)

@@ -358,7 +358,10 @@ def ground(runs: Sequence[Run], paper: bool = False) -> Table:
 
 
 def scene(runs: Sequence[Run], paper: bool = False) -> Table:
-    return _grouped(runs, "scene", SCENES, PAPER_SCENE, paper, "Scene classes (paper table 5)", "scene", "scene")
+    # the six A2A scenes keep their names and order; another group's places follow, each its own group
+    groups = list(SCENES) + sorted({g for r in runs for g in ((r.summary.get("breakdown") or {}).get("scene") or {})
+                                    if g not in SCENES and g != "all"})
+    return _grouped(runs, "scene", groups, PAPER_SCENE, paper, "Scene classes (paper table 5)", "scene", "scene")
 
 
 PAIRED_HEADER = ["method", "n", "dropped", "SR base", "SR", "dSR", "b", "c", "McNemar p", "Holm p", "NE base", "NE",

@@ -145,6 +145,14 @@ def test_run_scores_the_variants_as_the_published_scorer(published, tmp_path, ca
     assert len(kinds) == 4 and any("farm_2, garden_2, demo_1" in k for k in kinds)  # one line per kind
     assert list(s["breakdown"]["scene"])[-3:] == ["demo", "farmB", "all"]  # own groups, after the six
     assert s["breakdown"]["scene"]["demo"]["count"] == 1
+    from tea.report.figures import group_figure
+    from tea.report.tables import build, load_runs
+
+    runs = load_runs([out])
+    (table,) = [t for t in build(runs) if t.name == "scene"]
+    assert list(dict.fromkeys(r[0] for r in table.rows))[-3:] == ["Village", "demo", "farmB"]
+    (png,) = [p for p in group_figure(runs, "scene", tmp_path / "fig") if p.suffix == ".png"]
+    assert png.stat().st_size > 10_000
     for eid in ("farm_1", "farm_2", "garden_2", "demo_1", "farmB_3"):
         preds = _read_predict(out / eid / "predict.json")
         segs = json.loads((published / eid / "label.json").read_text())
