@@ -48,7 +48,7 @@ def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path, tea_run_dir):
         assert name in names, name
     entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
     scripts = zipfile.ZipFile(wheel).read(entry_points).decode()
-    for tool in ("tea-run", "tea-eval", "tea-merge", "tea-report", "tea-finetune"):
+    for tool in ("tea-run", "tea-eval", "tea-merge", "tea-report", "tea-finetune", "tea-validate", "tea-import"):
         assert f"{tool} = " in scripts, tool
 
     # a venv of its own for the wheel (--without-pip and the outer pip's --python: the venv needs no pip of its

@@ -194,6 +194,10 @@ def test_a_missing_frame_before_the_label_stop_refuses_the_episode_for_every_age
                                  "reason": s["skipped"][0]["reason"]}]
         assert "missing 1 of 24 frames needed up to the label stop" in s["skipped"][0]["reason"]
     assert scored["tea_agrivln"] == scored["random"] == scored["oracle"] == ["farm_1", "village_1"]
+    from tea.report.html import build_report
+
+    page = build_report(tmp_path / "random", frames=False, figures=False).read_text()
+    assert "skipped episodes (1)" in page and "missing 1 of 24 frames" in page  # the HTML report lists it too
     # the validator refuses it with the same message
     rep = V.validate_dataset(root, decode=False)
     assert [f"{p}" for p in rep.errors] == [f"{root / 'farm_2' / 'frames'}: {s['skipped'][0]['reason']}"]
