@@ -31,7 +31,8 @@ def test_default_is_tea_agrivln_with_paper_hyperparameters():
 def test_every_experiment_composes(exp):
     cfg = compose_cfg(f"experiment={exp}")
     OmegaConf.to_container(cfg, resolve=False)
-    assert cfg.agent._target_.startswith("tea.method.agent.")
+    # every agent is the method's, but the remote one, whose decisions come from a tea-serve server
+    assert cfg.agent._target_.startswith("tea.serve.client." if exp == "remote" else "tea.method.agent.")
 
 
 def test_paper_ablations_change_what_they_should():

@@ -141,21 +141,26 @@ def _steps(agent, episode, protocol, mode, on_step, frames, run: EpisodeRun, sta
     run.subtasks = list(state.subtasks)
     verdict = None if closed else OnlineVerdict(episode, protocol, max_stops=REFERENCE_MAX_STOPS)
     stops = 0
-    for k in range(0, frames.last_tick + 1):
-        rec = agent.act(state, k, frames.frame(k))  # a Frame: decoded at most once, only if someone needs pixels
-        run.records.append(rec)
-        if on_step is not None:
-            on_step(run, rec)
-        if frames.advance(k, rec):
-            break
-        if closed:
-            continue
-        fixed = verdict.observe(k, rec.action)
-        stops += rec.action == Action.STOP.value
-        if mode == "online" and fixed:
-            break
-        if stops >= REFERENCE_MAX_STOPS:
-            break
+    try:
+        for k in range(0, frames.last_tick + 1):
+            rec = agent.act(state, k, frames.frame(k))  # a Frame: decoded at most once, only if someone needs pixels
+            run.records.append(rec)
+            if on_step is not None:
+                on_step(run, rec)
+            if frames.advance(k, rec):
+                break
+            if closed:
+                continue
+            fixed = verdict.observe(k, rec.action)
+            stops += rec.action == Action.STOP.value
+            if mode == "online" and fixed:
+                break
+            if stops >= REFERENCE_MAX_STOPS:
+                break
+    finally:
+        finish = getattr(agent, "finish", None)  # an agent holding a resource per episode (a remote policy's session)
+        if callable(finish):
+            finish(state)
     run.calls = state.calls
     run.wall_s = time.perf_counter() - t0
     return run

@@ -223,13 +223,15 @@ def problems_text(problems: Sequence[str]) -> str:
 
 
 def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
-                  checks: Sequence[tuple[str, Callable[[], None]]] = (), problems: Sequence[str] = ()):
+                  checks: Sequence[tuple[str, Callable[[], None]]] = (), problems: Sequence[str] = (),
+                  dataset: bool = True):
     """Check and load the run's components; returns the loaded dataset. ``models``: role(s) -> backend
     (``used_models``); ``segmenter``: TEA's segmenter, or None when the agent runs no TEA; ``checks``: (name, fn)
     of the callbacks that check something themselves (a tracker's login); ``problems``: what could not even be
     built (reported with the rest). Raises ``PreflightError`` listing every problem found (in one line) before
     any load; writes nothing under the run folder. The time it reports leaves out the dataset's load
-    (a synthetic split is generated then, on first use), which is reported apart."""
+    (a synthetic split is generated then, on first use), which is reported apart. ``dataset=False`` (the policy
+    server, whose frames come from its clients): no dataset is loaded, None is returned."""
     t0 = time.perf_counter()
     found = list(problems)
     steps = [*((lambda r=role, m=m: check_model(r, m, cfg)) for role, m in models.items()),
@@ -245,7 +247,7 @@ def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
     if found:
         raise PreflightError(problems_text(found))
     t_data = time.perf_counter()
-    dataset = load_dataset_checked(cfg)
+    data = load_dataset_checked(cfg) if dataset else None
     t_data = time.perf_counter() - t_data
     for role, m in models.items():
         load = getattr(m, "load", None)
@@ -259,11 +261,13 @@ def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
             segmenter.load()
         except Exception as e:
             raise _fail(f"segmenter {getattr(segmenter, 'name', '?')}: could not load", e) from None
+    names = ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none"
+    if data is None:
+        log.info("pre-flight passed in %.1f s (models: %s)", time.perf_counter() - t0, names)
+        return None
     log.info("pre-flight passed in %.1f s (models: %s); dataset ready in %.1f s (%d episodes)",
-             time.perf_counter() - t0 - t_data,
-             ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none", t_data,
-             len(dataset.episodes))
-    return dataset
+             time.perf_counter() - t0 - t_data, names, t_data, len(data.episodes))
+    return data
 
 
 def build_problem(what: str, exc: BaseException) -> str:

@@ -24,14 +24,14 @@ footer: |
 template: |
   ${hydra.help.header}
   == Config groups (group=option) ==
-    experiment   the paper row to run: tea_agrivln (default) | tea_agrivln_released | agrivln | tea_no_seg | tea_no_cls | random | fixed | oracle
+    experiment   the paper row to run: tea_agrivln (default) | tea_agrivln_released | agrivln | tea_no_seg | tea_no_cls | random | fixed | oracle | remote
     dataset      synthetic (generated on first use) | a2a (dataset.root=...)
     vlm          the decision-maker's model: heuristic stand-in | scripted | qwen | vllm | gpt41mini | gpt41 | ollama_qwen | ollama_qwen3vl
     llm          the planner's model: same (the vlm, default) | gpt41 | ollama_deepseek
     classifier   TEA's classifier model: same (the vlm, default) | heuristic | qwen | vllm | gpt41mini | gpt41 | ollama_qwen | ollama_qwen3vl
     segmenter    superpixel (CPU) | sam2 (the paper's) | zone (w/o segmentation)
     alarm        the alarm rule: bidirectional (paper) | forward_only | stop_only | never
-    agent        agrivln | random | fixed | oracle (set by experiment)
+    agent        agrivln | random | fixed | oracle | remote (set by experiment)
     tracker      none | wandb (offline unless WANDB_MODE=online)
     callbacks    default | none | [default,case_study] (each: progress evidence gt_metrics tracker topdown segmenter_health)
                  one more: +callbacks.NAME._target_=module.Class;  one off: callbacks.NAME=null
