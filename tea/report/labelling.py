@@ -6,9 +6,10 @@ segments as a coloured bar, and a button that saves ``label.json`` (a download m
 where). What it saves is valid by construction: contiguous segments from 0, the last one ``[STOP]`` ending at 999.
 It replaces the authors' timeline video (the time burned into each frame, labelled by hand in a text editor).
 
-Keys: Left / Right one frame (Shift: 1 s), Home / End; F forward, L left rotate, R right rotate, W wait, S stop: the
-segment of that action starts at the frame shown (at 0 it sets the first segment); X removes the boundary at the
-frame shown; Ctrl+S or the button saves.
+Keys: Left / Right one frame (Shift: 1 s), Home / End (or click a frame or the bar); F forward, L left rotate,
+R right rotate, W wait, S stop: the segment of that action starts at the frame shown (at 0 it sets the first
+segment); X removes the boundary at the frame shown; Ctrl+S or the button saves (one segment a line). A STOP before
+the last segment is valid (the validator takes it) but flagged on the page.
 """
 
 from __future__ import annotations
@@ -85,19 +86,26 @@ h1{font-size:18px;margin:0 0 4px} .muted{color:#666}
 #view img{width:640px;max-width:60vw;border:1px solid #ccc;background:#000;display:block}
 #now{font-size:16px;margin:6px 0} #now b{font-size:20px}
 #side{min-width:300px} kbd{border:1px solid #bbb;border-radius:3px;padding:0 4px;background:#fff;font-size:12px}
-#keys td{padding:1px 6px}
+#keys td{padding:1px 6px} .sw{display:inline-block;width:10px;height:10px;border-radius:2px;margin:0 3px 0 8px;vertical-align:-1px}
+#keys td.acts{line-height:1.7}
 #timeline{position:relative;margin-top:14px;user-select:none}
 #strip{display:flex;gap:1px;overflow-x:auto;padding-bottom:4px}
 .cell{flex:0 0 auto;width:56px;text-align:center;cursor:pointer;font-size:11px;color:#555}
 .cell img{width:56px;height:32px;object-fit:cover;display:block;border:2px solid transparent}
+.tag{height:6px;margin:1px 0 2px;background:#e0e0e0}
 .cell.cur img{border-color:#d00} .cell.cur{color:#d00;font-weight:bold}
-#bar{display:flex;height:26px;margin-top:6px;border:1px solid #999;border-radius:3px;overflow:hidden}
+.cell.edge span{border-left:2px solid #333;padding-left:2px}
+#barwrap{position:relative;margin-top:6px;cursor:pointer}
+#bar{display:flex;height:26px;border:1px solid #999;border-radius:3px;overflow:hidden}
+#cursor{position:absolute;top:-3px;bottom:-3px;width:2px;margin-left:-1px;background:#d00;pointer-events:none}
 .seg{height:100%;font-size:11px;line-height:26px;color:#fff;overflow:hidden;white-space:nowrap;text-align:center;
      border-right:1px solid #fff;box-sizing:border-box}
 .a0{background:#2e7d32}.a1{background:#1565c0}.a2{background:#6a1b9a}.a3{background:#c62828}.a4{background:#9e9e9e}
-#list td{padding:1px 8px} #msg{margin-top:8px;min-height:1.2em} #msg.bad{color:#c62828} #msg.ok{color:#2e7d32}
+#list{border-collapse:collapse;margin-top:6px} #list td{padding:1px 8px} #list td.n{text-align:right;font-variant-numeric:tabular-nums}
+#list tr.cur{background:#fde7e7} #list th{font-weight:normal;color:#666;text-align:left;padding:1px 8px}
+#msg{margin-top:8px;min-height:1.2em} #msg.bad{color:#c62828} #msg.ok{color:#2e7d32} #msg.warn{color:#b26a00}
 button{font-size:15px;padding:6px 14px;cursor:pointer}
-pre{background:#fff;border:1px solid #ddd;padding:6px;max-height:180px;overflow:auto;font-size:12px}
+pre{background:#fff;border:1px solid #ddd;padding:6px;max-height:160px;overflow:auto;font-size:12px;margin:8px 0 0}
 </style></head><body>
 <h1 id="title"></h1><div id="instruction" class="muted"></div>
 <div id="main">
@@ -107,9 +115,13 @@ pre{background:#fff;border:1px solid #ddd;padding:6px;max-height:180px;overflow:
    <tr><td><kbd>&larr;</kbd> <kbd>&rarr;</kbd></td><td>one frame (0.2 s); with <kbd>Shift</kbd>: 1 s</td></tr>
    <tr><td><kbd>Home</kbd> <kbd>End</kbd></td><td>first / last frame</td></tr>
    <tr><td><kbd>F</kbd> <kbd>L</kbd> <kbd>R</kbd> <kbd>W</kbd> <kbd>S</kbd></td>
-       <td>from this frame on: FORWARD, LEFT, RIGHT, WAIT, STOP</td></tr>
+       <td>start a segment at this frame:</td></tr>
+   <tr><td></td><td class="acts"><kbd>F</kbd><span class="sw a0"></span>FORWARD &nbsp; <kbd>L</kbd><span class="sw a1"></span>LEFT ROTATE
+       &nbsp; <kbd>R</kbd><span class="sw a2"></span>RIGHT ROTATE<br><kbd>W</kbd><span class="sw a4"></span>WAIT
+       &nbsp; <kbd>S</kbd><span class="sw a3"></span>STOP (the robot stops here: the last segment)</td></tr>
    <tr><td><kbd>X</kbd></td><td>remove the boundary at this frame</td></tr>
    <tr><td><kbd>Ctrl</kbd>+<kbd>S</kbd></td><td>save label.json</td></tr>
+   <tr><td class="muted">mouse</td><td>click a frame or the bar to go there</td></tr>
   </table>
   <p><button id="save">save label.json</button></p>
   <div id="msg"></div>
@@ -117,7 +129,7 @@ pre{background:#fff;border:1px solid #ddd;padding:6px;max-height:180px;overflow:
   <pre id="json"></pre>
  </div>
 </div>
-<div id="timeline"><div id="strip"></div><div id="bar"></div></div>
+<div id="timeline"><div id="strip"></div><div id="barwrap"><div id="bar"></div><div id="cursor"></div></div></div>
 <script id="data" type="application/json">__DATA__</script>
 <script>
 "use strict";
@@ -130,7 +142,8 @@ let cur = 0;
 // segments: [{start (ms), action}], sorted, the first at 0; each ends where the next starts, the last at 999 s
 let segs = D.segments.length ? D.segments : [{start: 0, action: null}];
 
-function fmt(ms) { return (ms / 1000).toFixed(1).replace(/\.0$/, ".0"); }
+// seconds with as many decimals as they have (0.41 stays 0.41), at least one: 0.0, 1.6, 15.1
+function fmt(ms) { const s = String(ms / 1000); return s.includes(".") ? s : s + ".0"; }
 function segAt(ms) { let i = 0; while (i + 1 < segs.length && segs[i + 1].start <= ms) i++; return i; }
 
 function setAction(action) {
@@ -160,13 +173,30 @@ function problem() {
   return null;
 }
 
+function warning() {  // valid, but rarely meant: A2A's episodes stop once, at the end
+  const i = segs.findIndex((s, j) => s.action === "[STOP]" && j + 1 < segs.length);
+  return i < 0 ? null : `a [STOP] segment at ${fmt(segs[i].start)} s before the last one (X there removes it)`;
+}
+
+// label.json as A2A writes it: one segment a line
+function labelText() {
+  return "[\n" + labels().map((l) => `  {"time_range": [${JSON.stringify(l.time_range[0])}, ` +
+    `${JSON.stringify(l.time_range[1])}], "action": ${JSON.stringify(l.action)}}`).join(",\n") + "\n]\n";
+}
+
 function render() {
   const f = F[cur];
   document.getElementById("frame").src = f.src;
   const si = segAt(msOf(cur)), a = segs[si].action;
   document.getElementById("now").innerHTML = `t = <b>${f.time.toFixed(1)} s</b> &nbsp; frame_${f.name}.jpg` +
     ` &nbsp; (${cur + 1} / ${N}) &nbsp; label: <b>${a || "none yet"}</b>`;
-  document.querySelectorAll(".cell").forEach((c, i) => c.classList.toggle("cur", i === cur));
+  document.querySelectorAll(".cell").forEach((c, i) => {
+    const s = segs[segAt(msOf(i))];
+    c.classList.toggle("cur", i === cur);
+    c.classList.toggle("edge", i > 0 && segs.some((x) => x.start === msOf(i)));
+    c.querySelector(".tag").className = "tag " + (CLS[s.action] || "");
+    c.title = `${F[i].time.toFixed(1)} s: ${s.action || "no label yet"}`;
+  });
   const strip = document.getElementById("strip"), cell = strip.children[cur];
   if (cell) { const l = cell.offsetLeft - strip.clientWidth / 2; strip.scrollLeft = Math.max(0, l); }
   const total = msOf(N - 1) + 200, bar = document.getElementById("bar");
@@ -182,20 +212,23 @@ function render() {
     d.dataset.start = s.start;
     bar.appendChild(d);
   });
-  document.getElementById("list").innerHTML = labels().map((l, i) =>
-    `<tr><td>${i}</td><td>${l.time_range[0].toFixed(1)}</td><td>${l.time_range[1] === 999 ? "999" :
-      l.time_range[1].toFixed(1)}</td><td>${l.action || "?"}</td></tr>`).join("");
-  const p = problem(), m = document.getElementById("msg");
-  m.textContent = p || "ready to save: " + segs.length + " segments";
-  m.className = p ? "bad" : "ok";
-  document.getElementById("json").textContent = p ? "" : JSON.stringify(labels(), null, 1);
+  document.getElementById("cursor").style.left = (100 * (msOf(cur) + 100) / total) + "%";
+  document.getElementById("list").innerHTML = "<tr><th></th><th>from s</th><th>to s</th><th>action</th></tr>" +
+    labels().map((l, i) => `<tr${i === si ? ' class="cur"' : ""}><td class="n">${i}</td>` +
+      `<td class="n">${fmt(Math.round(l.time_range[0] * 1000))}</td><td class="n">${l.time_range[1] === 999 ? "999" :
+      fmt(Math.round(l.time_range[1] * 1000))}</td><td><span class="sw ${CLS[l.action] || ""}"></span>${l.action || "?"}` +
+      `</td></tr>`).join("");
+  const p = problem(), w = warning(), m = document.getElementById("msg");
+  m.textContent = p || "ready to save: " + segs.length + " segments" + (w ? "; note: " + w : "");
+  m.className = p ? "bad" : w ? "warn" : "ok";
+  document.getElementById("json").textContent = p ? "" : labelText();
   document.body.dataset.segments = segs.length;
 }
 
 function save() {
   const p = problem();
   if (p) { render(); return; }
-  const blob = new Blob([JSON.stringify(labels(), null, 2) + "\n"], {type: "application/json"});
+  const blob = new Blob([labelText()], {type: "application/json"});
   const a = document.createElement("a");
   a.href = URL.createObjectURL(blob);
   a.download = "label.json";
@@ -221,6 +254,12 @@ document.addEventListener("keydown", (e) => {
   e.preventDefault();
 });
 document.getElementById("save").addEventListener("click", save);
+document.getElementById("barwrap").addEventListener("click", (e) => {
+  const r = e.currentTarget.getBoundingClientRect(), ms = (e.clientX - r.left) / r.width * (msOf(N - 1) + 200);
+  let i = 0;
+  while (i + 1 < N && msOf(i + 1) <= ms) i++;  // the frame shown at that time
+  go(i);
+});
 
 document.getElementById("title").textContent = "label " + D.episode;
 document.getElementById("instruction").textContent = D.instruction;
@@ -228,7 +267,7 @@ const strip = document.getElementById("strip");
 F.forEach((f, i) => {
   const c = document.createElement("div");
   c.className = "cell";
-  c.innerHTML = `<img alt="" src="${f.src}"><span>${f.time.toFixed(1)}</span>`;
+  c.innerHTML = `<img alt="" src="${f.src}"><div class="tag"></div><span>${f.time.toFixed(1)}</span>`;
   c.addEventListener("click", () => go(i));
   strip.appendChild(c);
 });

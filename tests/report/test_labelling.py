@@ -75,16 +75,34 @@ def test_label_an_episode_by_key_presses_in_chromium(episode, tmp_path):
         kb.press("r")  # a mistake ...
         kb.press("x")  # ... removed
         kb.press("s")  # 3.2 s: STOP
-        assert page.locator("#msg").text_content().startswith("ready to save: 5 segments")
+        assert page.locator("#msg").text_content() == "ready to save: 5 segments"
+        # the strip under the thumbnails shows each frame's action, in the bar's colours
+        tags = page.locator("#strip .tag").evaluate_all("els => els.map((e) => e.className)")
+        assert tags[:4] == ["tag a4"] * 3 + ["tag a0"] and tags[-1] == "tag a3"
+        # a STOP before the last segment is valid but flagged; X takes it back
+        kb.press("Home")
+        for _ in range(5):
+            kb.press("ArrowRight")  # 1.0 s, inside the first FORWARD
+        kb.press("s")
+        assert page.locator("#msg").get_attribute("class") == "warn"
+        assert "a [STOP] segment at 1.0 s before the last one" in page.locator("#msg").text_content()
+        kb.press("x")
+        assert page.locator("#msg").text_content() == "ready to save: 5 segments"
+        kb.press("End")
         with page.expect_download() as dl:
             page.click("#save")
         saved = tmp_path / "label.json"
         dl.value.save_as(saved)
         png = tmp_path / "labelling_page.png"
         page.screenshot(path=str(png))
+        box = page.locator("#bar").bounding_box()  # a click on the bar goes to the frame shown at that time
+        page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] / 2)
+        assert page.locator("#now").text_content().startswith("t = 2.4 s")
         browser.close()
     assert errors == []
-    labels = json.loads(saved.read_text())
+    text = saved.read_text()
+    assert text.count("\n") == 7 and text.splitlines()[1] == '  {"time_range": [0, 0.6], "action": "[WAIT]"},'
+    labels = json.loads(text)
     assert labels == [{"time_range": [0, 0.6], "action": "[WAIT]"}, {"time_range": [0.6, 1.6], "action": "[FORWARD]"},
                       {"time_range": [1.6, 2], "action": "[LEFT ROTATE]"}, {"time_range": [2, 3.2], "action": "[FORWARD]"},
                       {"time_range": [3.2, 999], "action": "[STOP]"}]
