@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import math
 import os
 import shutil
 import sys
@@ -108,7 +109,7 @@ def import_video(video: Path | str, root: Path | str, place: str, size: tuple[in
     root.mkdir(parents=True, exist_ok=True)
     fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
     count = cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0
-    expect = int(count / fps * 1000 / STEP_MS) + 1 if fps > 0 and count > 0 else None
+    expect = math.ceil((count / fps * 1000 - _EPS_MS) / STEP_MS) if fps > 0 and count > 0 else None  # ticks < end
     tmp = Path(tempfile.mkdtemp(prefix=f".{place}.tmp-", dir=root))  # hidden: no loader takes it for an episode
     bar = tqdm(total=expect, desc=video.name, unit="frame", file=sys.stderr, disable=not progress, leave=False)
     try:
