@@ -144,22 +144,29 @@ let segs = D.segments.length ? D.segments : [{start: 0, action: null}];
 
 // seconds with as many decimals as they have (0.41 stays 0.41), at least one: 0.0, 1.6, 15.1
 function fmt(ms) { const s = String(ms / 1000); return s.includes(".") ? s : s + ".0"; }
+// the segment starting while frame i is shown ([its time, the next frame's)): labels written elsewhere may start
+// between ticks (0.41 s); -1 if none
+function boundaryIn(i) {
+  const lo = msOf(i), hi = i + 1 < N ? msOf(i + 1) : lo + 200;
+  return segs.findIndex((s) => s.start >= lo && s.start < hi);
+}
 function segAt(ms) { let i = 0; while (i + 1 < segs.length && segs[i + 1].start <= ms) i++; return i; }
 
 function setAction(action) {
   const ms = msOf(cur);
-  let i = segs.findIndex((s) => s.start === ms);
+  let i = cur === 0 ? 0 : boundaryIn(cur);
   if (i < 0) { i = segAt(ms) + 1; segs.splice(i, 0, {start: ms, action}); }
   else segs[i].action = action;
-  // a segment of the same action as its predecessor is no boundary
-  if (i > 0 && segs[i - 1].action === action) segs.splice(i, 1);
-  if (i + 1 < segs.length && segs[i + 1].action === action) segs.splice(i + 1, 1);
+  merge();
   render();
 }
 
+// a segment of the same action as its predecessor is no boundary
+function merge() { segs = segs.filter((s, j) => j === 0 || !s.action || s.action !== segs[j - 1].action); }
+
 function removeBoundary() {
-  const ms = msOf(cur), i = segs.findIndex((s) => s.start === ms);
-  if (i > 0) { segs.splice(i, 1); render(); }
+  const i = boundaryIn(cur);
+  if (i > 0) { segs.splice(i, 1); merge(); render(); }
 }
 
 function labels() {
@@ -193,7 +200,7 @@ function render() {
   document.querySelectorAll(".cell").forEach((c, i) => {
     const s = segs[segAt(msOf(i))];
     c.classList.toggle("cur", i === cur);
-    c.classList.toggle("edge", i > 0 && segs.some((x) => x.start === msOf(i)));
+    c.classList.toggle("edge", boundaryIn(i) > 0);
     c.querySelector(".tag").className = "tag " + (CLS[s.action] || "");
     c.title = `${F[i].time.toFixed(1)} s: ${s.action || "no label yet"}`;
   });

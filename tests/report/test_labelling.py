@@ -113,3 +113,37 @@ def test_label_an_episode_by_key_presses_in_chromium(episode, tmp_path):
     assert png.stat().st_size > 20_000
     if os.environ.get("TEA_UPDATE_DOCS"):  # TEA_UPDATE_DOCS=1 refreshes the committed screenshot
         shutil.copy(png, Path(__file__).resolve().parents[2] / "docs" / "labelling_page.png")
+
+
+@pytest.mark.slow
+def test_labels_written_elsewhere_open_for_editing_in_chromium(episode, tmp_path):
+    """A valid label.json whose boundaries lie between ticks (0.41 s, as A2A's and hand-written ones do): the page
+    opens with it, X on the frame shown at that time removes the boundary and the equal neighbours merge."""
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[dev]')")
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"no Chromium at {CHROMIUM} (CI installs Debian's chromium; apt-get install -y chromium)")
+    from playwright.sync_api import sync_playwright
+
+    (episode / "label.json").write_text(json.dumps([
+        {"time_range": [0, 0.41], "action": "[WAIT]"}, {"time_range": [0.41, 1.63], "action": "[FORWARD]"},
+        {"time_range": [1.63, 2.05], "action": "[LEFT ROTATE]"}, {"time_range": [2.05, 3.3], "action": "[FORWARD]"},
+        {"time_range": [3.3, 999], "action": "[STOP]"}]))
+    page_path = build_page(episode, tmp_path / "label.html")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-background-networking", "--disable-component-update"])
+        page = browser.new_page(viewport={"width": 1300, "height": 820})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(page_path.resolve().as_uri())
+        page.wait_for_selector("body[data-ready='1']")
+        rows = lambda: [r.split("\t")[1:] for r in page.locator("#list").inner_text().splitlines()[1:]]  # noqa: E731
+        assert rows()[:2] == [["0.0", "0.41", "[WAIT]"], ["0.41", "1.63", "[FORWARD]"]]  # times as written
+        edges = page.locator(".cell.edge span").all_inner_texts()
+        assert edges == ["0.4", "1.6", "2.0", "3.2"]  # the frames shown when each segment starts
+        for _ in range(8):
+            page.keyboard.press("ArrowRight")  # 1.6 s: the frame shown at 1.63
+        page.keyboard.press("x")
+        assert rows() == [["0.0", "0.41", "[WAIT]"], ["0.41", "3.3", "[FORWARD]"], ["3.3", "999", "[STOP]"]]
+        browser.close()
+    assert errors == []
