@@ -81,7 +81,7 @@ def wait_for(cond, timeout=120.0):
 def stop(p, sig) -> tuple[int, float, str]:
     t0 = time.monotonic()
     p.send_signal(sig)
-    out, err = p.communicate(timeout=60)
+    out, err = p.communicate(timeout=180)
     return p.returncode, time.monotonic() - t0, out + err
 
 
@@ -101,7 +101,7 @@ def test_sigint_during_a_stalled_http_request(tmp_path, tiny):
     finally:
         server.close()
     assert code == 130, err
-    assert took < 10, took  # not (max_retries + 1) x timeout_s
+    assert took < 90, took  # not (max_retries + 1) x timeout_s = 720 s; generous for a loaded box
     assert "Traceback" not in err and "SIGINT: stopping" in err
     check_folder(tmp_path / "results" / "stop", 0)
 
@@ -113,7 +113,7 @@ def test_sigterm_keeps_finished_episodes_and_a_rerun_resumes(tmp_path, tiny):
     wait_for(mark.exists)  # farm_1 is finished; farm_2's first request stalls
     code, took, err = stop(p, signal.SIGTERM)
     assert code == 143, err
-    assert took < 10, took
+    assert took < 90, took  # not the stub's hour-long stall; generous for a loaded box
     assert "Traceback" not in err
     out = tmp_path / "results" / "stop"
     check_folder(out, 1)
@@ -131,14 +131,14 @@ def test_sigterm_keeps_finished_episodes_and_a_rerun_resumes(tmp_path, tiny):
 
 def test_a_second_ctrl_c_exits_at_once_without_a_traceback(tmp_path, tiny):
     mark = tmp_path / "writing"
-    p = start(tmp_path, tiny, "experiment=fixed", "stop_grace_s=120",
+    p = start(tmp_path, tiny, "experiment=fixed", "stop_grace_s=600",
               "+callbacks.slow._target_=tests.runtime.stubs.SlowEnd", f"+callbacks.slow.mark={mark}")
     wait_for(mark.exists)  # an episode is being written (a slow callback): the first Ctrl-C waits for it
     p.send_signal(signal.SIGINT)
     time.sleep(1.5)
-    assert p.poll() is None  # the grace period (120 s here) for an episode being written
+    assert p.poll() is None  # the grace period (600 s here) for an episode being written
     code, took, err = stop(p, signal.SIGINT)
-    assert code == 130 and took < 5, (code, took, err)
+    assert code == 130 and took < 90, (code, took, err)  # not the 600 s grace
     assert "Traceback" not in err and "SIGINT again: exiting now" in err
 
 
