@@ -1,6 +1,7 @@
 """The paper's tables from run folders alone (their summary.json and run.json).
 
     python -m tea.report.tables RUN_DIR... [--paper] [--format md|latex|csv] [--table NAME ...] [--out DIR]
+                                [--baseline RUN_DIR]
 
 RUN_DIR may be a run folder (``results/<name>``) or a sweep folder (``results/sweeps/<sweep>``: every job in it).
 Tables, in the paper's layout and row order:
@@ -9,6 +10,9 @@ Tables, in the paper's layout and row order:
   subtasks    table 3: per complexity, each method, and the paper's delta (w/o TEA - Ours)
   ground      table 4: per ground category (paved road, dirt, meadow, sparse plant)
   scene       table 5: per scene class (farm, greenhouse, forest, mountain, garden, village)
+Every SR cell carries its Wilson 95 % interval and every NE cell its standard error (tea.eval.stats); with
+``--baseline`` a paired table comes first: each run against the baseline on their common episodes (paired bootstrap
+intervals, exact McNemar, Holm-adjusted across the rows, the minimum detectable difference).
 ``--paper`` puts the paper's own numbers on a row beside each of our runs that reproduces a paper row. Runs of
 the heuristic stand-in are marked "(stand-in)": they test the pipeline, they are not a paper result.
 """

@@ -157,3 +157,17 @@ def test_power_command(capsys):
     assert power.main(["--sr", "0.47", "--delta", "0.03"]) == 0
     assert "if the runs' successes were independent" in capsys.readouterr().out
     assert cli.main(["power", "--sr", "0.47", "--delta", "0.03", "--discordant", "0.0001"]) == 2
+
+
+def test_paper_mode_marks_only_what_survives_holm(tmp_path, capsys):
+    # two runs, each solving 6 episodes the baseline fails (b = 6, c = 0): raw McNemar p = 2 / 2^6 = 0.031 < 0.05
+    # for both, Holm-adjusted 0.0625 >= 0.05 for both: nothing is marked significant
+    ids = [f"farm_{i}" for i in range(1, 41)]
+    base = _fake_run(tmp_path, "agrivln-b", "agrivln", {e: 0 for e in ids}, 1)
+    runs = [_fake_run(tmp_path, f"{exp}-r", exp, {e: int(i < 6) for i, e in enumerate(ids)}, 2 + k)
+            for k, exp in enumerate(("tea_no_seg", "tea_agrivln"))]
+    assert compare.main([str(base), *map(str, runs), "--paper", "--format", "csv"]) == 0
+    rows = _rows(capsys.readouterr().out)
+    assert [float(r["McNemar p"]) for r in rows] == pytest.approx([0.03125, 0.03125])
+    assert [float(r["Holm p"]) for r in rows] == pytest.approx([0.0625, 0.0625])
+    assert [r["sig."] for r in rows] == ["no", "no"] and [r["b"] for r in rows] == ["6", "6"]
