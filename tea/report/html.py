@@ -94,12 +94,18 @@ def _thumb(episode, tick: int, folder: Path) -> str | None:
             src = episode.frame_path(tick)
         except KeyError:
             return None
-        img = cv2.imread(str(src)) if src.is_file() else None
+        # the JPEG decoder scales by 1/2 while decoding (A2A's 640 px frames: exactly THUMB_W), several times cheaper
+        # than a full decode and a resize: at 1,560 episodes this is most of the report's build time
+        img = cv2.imread(str(src), cv2.IMREAD_REDUCED_COLOR_2) if src.is_file() else None
+        if img is not None and img.shape[1] < THUMB_W:
+            img = cv2.imread(str(src))
         if img is None:
             return None
         folder.mkdir(parents=True, exist_ok=True)
-        h = int(round(img.shape[0] * THUMB_W / img.shape[1]))
-        cv2.imwrite(str(dst), cv2.resize(img, (THUMB_W, h), interpolation=cv2.INTER_AREA), [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if img.shape[1] != THUMB_W:
+            h = int(round(img.shape[0] * THUMB_W / img.shape[1]))
+            img = cv2.resize(img, (THUMB_W, h), interpolation=cv2.INTER_AREA)
+        cv2.imwrite(str(dst), img, [cv2.IMWRITE_JPEG_QUALITY, 80])
     return _url(Path("frames") / folder.name / dst.name)
 
 
