@@ -215,8 +215,10 @@ def test_ctrl_c_stops_cleanly_the_queue_is_cancelled_and_no_worker_is_left(tmp_p
     script = tmp_path / "ctrl_c.py"
     script.write_text(CTRL_C_SCRIPT)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    # SIGINT back to its default: a suite started in the background (nohup, `&`) passes it on ignored
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=env,
-                       start_new_session=True, cwd=root)
+                       start_new_session=True, cwd=root,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert p.returncode == 0, p.stderr
     lines = dict(line.split(" ", 1) for line in p.stdout.splitlines())
     closed, _, cancelled = lines["closed"].split()

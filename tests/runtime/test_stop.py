@@ -68,7 +68,9 @@ def start(tmp_path, tiny, *overrides, env=None):
     env = {**os.environ, "PYTHONPATH": str(REPO), "TEA_CACHE": str(tmp_path / "cache"), **(env or {})}
     cmd = [sys.executable, str(REPO / "run.py"), "dataset=a2a", f"dataset.root={tiny}", "experiment=agrivln",
            "cache.enabled=false", "name=stop", "progress=false", *overrides]
-    return subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT back to its default: a suite started in the background (nohup, `&`) passes it on ignored
+    return subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def wait_for(cond, timeout=120.0):
