@@ -130,12 +130,11 @@ def test_a_worker_killed_between_jobs_is_replaced_and_no_job_fails(pool):
 
 def test_close_cancels_queued_jobs_and_a_closed_pool_restarts():
     p = WorkerPool(1)
-    jobs = [p.submit(echo, k, 0.3) for k in range(8)]
-    time.sleep(0.5)  # the first one runs
-    t0 = time.monotonic()
+    jobs = [p.submit(echo, k, 0.3) for k in range(20)]
+    assert jobs[0].result()[0] == 0  # the pool runs (an event, not a duration: a loaded box starts workers slowly)
     p.close()
-    assert time.monotonic() - t0 < 3  # waits for what runs, not for the queue
-    assert jobs[0].result()[0] == 0
+    # close waits for what runs, not for the queue: the queued jobs fail as closed (counted, not timed)
+    assert sum(isinstance(j.exception(), PoolError) for j in jobs) >= 15
     with pytest.raises(PoolError, match="closed"):
         jobs[-1].result()
     assert p.submit(echo, 2).result()[0] == 2
