@@ -468,8 +468,9 @@ def test_import_is_fast_and_light():
     import subprocess
     import sys
 
-    code = ("import sys, time; t = time.time(); import tea.eval.protocol; "
-            "print(time.time() - t); print(any(m in sys.modules for m in ('torch', 'cv2', 'transformers')))")
+    # CPU time, not wall time: on a loaded box the wall time of an import is the box's, not the import's
+    code = ("import sys, time; t = time.process_time(); import tea.eval.protocol; "
+            "print(time.process_time() - t); print(any(m in sys.modules for m in ('torch', 'cv2', 'transformers')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out[1] == "False"
     assert float(out[0]) < 2.0
