@@ -18,7 +18,7 @@ TEA = Path(__file__).resolve().parents[1] / "tea"
 HEAVY = {"torch", "torchvision", "transformers", "accelerate", "peft", "safetensors", "huggingface_hub", "tokenizers",
          "sam2", "wandb", "matplotlib", "cv2", "optuna", "playwright", "scipy", "submitit", "ray", "hydra",
          "hydra_plugins", "pydantic", "urllib3", "tenacity", "openai", "httpx", "PIL", "pycocotools", "tqdm", "rich",
-         "yaml", "psutil", "statsmodels",
+         "yaml", "psutil", "statsmodels", "rerun",
          "omegaconf"}  # omegaconf (~0.1 s with antlr4 and yaml): kept out of tea.core's import path
 
 

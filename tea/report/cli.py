@@ -8,6 +8,7 @@
     tea-report html RUN_DIR [--data ROOT] [--no-frames] [--no-figures] [--screenshot PNG]
     tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]
     tea-report case-study RUN_DIR [--out PNG] [--cases N] [--all-steps]
+    tea-report rerun RUN_DIR [--episode ID] [--out DIR]   (Rerun recordings, the [viewer] extra)
     tea-report labels DIR...          (how each folder is named in tables and legends)
     tea-report label ROOT/EPISODE [--out PAGE.html]   (a page to label one episode; saves label.json)
 
@@ -29,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "html": ("tea.report.html", "the static episode browser -> RUN_DIR/report/index.html"),
     "figures": ("tea.report.figures", "SR / NE by scene and ground, alarm rates, sweep curves (PNG + PDF)"),
     "case-study": ("tea.report.case_study", "the paper-style case-study figure -> RUN_DIR/case_study.png"),
+    "rerun": ("tea.report.rerun_view", "episodes as Rerun recordings -> RUN_DIR/rerun/<episode>.rrd ([viewer])"),
     "labels": ("tea.report.labels", "the label each run folder gets in tables and legends"),
     "label": ("tea.report.labelling", "a self-contained page to label one episode's frames -> label.json"),
     "episodes": ("tea.report.episodes", "one row per finished episode of a run folder (TSV)"),
