@@ -7,7 +7,7 @@ from __future__ import annotations
 import logging
 
 from tea.callbacks.base import Callback
-from tea.report.case_study import find_cases, render
+from tea.report.case_study import figure_title, find_cases, render
 
 log = logging.getLogger("tea")
 
@@ -21,5 +21,5 @@ class CaseStudyFigure(Callback):
         if not cases:
             log.info("case study: no evidence step to show (evidence.save=tea keeps every TEA step)")
             return
-        path = render(cases, run.out / self.file, title=run.name)
+        path = render(cases, run.out / self.file, title=figure_title(run.out, run.name))
         log.info("case study: %d cases -> %s", len(cases), path)

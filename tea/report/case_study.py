@@ -158,6 +158,17 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
+STAND_IN_MARK = "(stand-in: heuristic models, not a paper result)"
+
+
+def figure_title(run_dir: Path, title: str) -> str:
+    """``title``, with the stand-in mark on a second line when the run used the heuristic stand-in (its run.json
+    says so): like every table row of such a run, the figure is not a paper result."""
+    if bool(_read_json(Path(run_dir) / "run.json").get("stand_in")) and STAND_IN_MARK not in title:
+        return f"{title}\n{STAND_IN_MARK}"
+    return title
+
+
 def _colour(right: bool | None) -> str:
     return UNKNOWN if right is None else OK if right else BAD
 
@@ -277,10 +288,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ca
 
     meta = run_meta(a.run_dir)
     label = run_label(a.run_dir)
-    stand_in = bool(_read_json(a.run_dir / "run.json").get("stand_in"))
-    title = a.title or f"TEA case study: {label} ({a.run_dir.name})"
-    if stand_in:  # like every table row of a stand-in run: these are not a paper result
-        title += "\n(stand-in: heuristic models, not a paper result)"
+    title = figure_title(a.run_dir, a.title or f"TEA case study: {label} ({a.run_dir.name})")
     render(cases, out, title, method_colour(meta["experiment"], label, {label: "black"}))
     for c in cases:
         print(f"  {c.evidence.get('episode_id')} t={c.evidence.get('time')}: {', '.join(c.kinds()) or 'no alarm'}; "

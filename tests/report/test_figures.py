@@ -46,6 +46,21 @@ def test_case_study_defaults_to_the_run_folder_and_explains_runs_without_tea(tea
     assert "did not use TEA" in capsys.readouterr().err and not (out / "case_study.png").exists()
 
 
+def test_the_case_study_of_a_stand_in_run_carries_the_stand_in_mark(tea_run_dir, tmp_path, monkeypatch):
+    """Like every table row of a stand-in run, its case-study PNG says it is no paper result (also with --title,
+    and from the opt-in callback)."""
+    import tea.report.case_study as cs
+
+    titles = []
+    monkeypatch.setattr(cs, "render", lambda cases, out, title="", title_colour="black": titles.append(title) or out)
+    assert cs.main([str(tea_run_dir), "--all-steps", "--cases", "1", "--out", str(tmp_path / "a.png")]) == 0
+    assert cs.main([str(tea_run_dir), "--all-steps", "--cases", "1", "--out", str(tmp_path / "b.png"),
+                    "--title", "mine"]) == 0
+    assert [t.splitlines()[-1] for t in titles] == [cs.STAND_IN_MARK] * 2 and titles[1].startswith("mine")
+    assert cs.figure_title(tea_run_dir, titles[0]) == titles[0]  # once, never twice
+    assert cs.figure_title(tmp_path, "x") == "x"  # no run.json saying stand-in: no mark
+
+
 def _case(tmp_path, i, scene, decided, final, label, alarm=True):
     from tea.report.case_study import Case
 
