@@ -107,6 +107,19 @@ def test_formats_and_cli(runs, tmp_path, capsys):
     assert md.startswith("### Scene classes") and "| Farm " in md and "| -     | -      | -     | 0 |" in md
 
 
+def test_the_stand_in_mark_once_per_latex_row(tmp_path):
+    """Every LaTeX table marks a stand-in row once (the dagger), with one footnote, when every run is a stand-in."""
+    runs = [fake_run(tmp_path, "agrivln-x", "agrivln", 0.4, 3.0, True),
+            fake_run(tmp_path, "tea_agrivln-x", "tea_agrivln", 0.5, 2.5, True)]
+    loaded = T.load_runs(runs)
+    for t in T.build(loaded, paper=True):
+        tex = T.render(t, "latex")
+        rows = [line for line in tex.splitlines() if line.endswith(r" \\") and "stand-in" in line]
+        assert rows, t.name
+        assert all(line.count("stand-in") == 1 and line.count(r"$^\dagger$") == 1 for line in rows), t.name
+        assert tex.count("heuristic stand-in models: not a paper result") == 1, t.name
+
+
 def test_a_folder_without_summary_is_named(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     with pytest.raises(T.RunFolderError, match="empty: no summary.json"):
