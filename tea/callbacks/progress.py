@@ -34,7 +34,7 @@ class ProgressBar(Callback):
                     self._ne.append(float(row["NE"]))
                 post = {"SR": f"{sum(self._sr) / len(self._sr):.2f}"}
                 if self._ne:
-                    post["NE"] = f"{sum(self._ne) / len(self._ne):.2f}"
+                    post["NE"] = f"{sum(self._ne) / len(self._ne):.2f} m"
                 self.bar.set_postfix(post, refresh=False)
             self.bar.update(1)
 

@@ -63,7 +63,7 @@ def comparison_table(closed_dirs: Iterable[Path | str], open_dirs: Iterable[Path
     for d in open_dirs:
         r = open_loop_row(d)
         opened[r["name"]] = r
-    head = ("| run | agent | A2A SR / NE | CL SR | CL NE (m) | SPL | oracle SR | collisions / ep | collisions / m "
+    head = ("| run | agent | A2A SR / NE (m) | CL SR | CL NE (m) | SPL | oracle SR | collisions / ep | collisions / m "
             "| contact s / ep | early stops | alarms | rethinks changed | prevented coll. | corrected stops | caused coll. |")
     lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]
     for d in closed_dirs:

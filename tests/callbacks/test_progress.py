@@ -14,9 +14,9 @@ def test_the_bar_shows_running_sr_and_ne(capsys):
     bar.on_episode_end(run, SimpleNamespace(result={"SR": 1, "NE": 0.5}))
     bar.on_episode_end(run, SimpleNamespace(result=None))  # not finished: counted, not in the means
     bar.on_episode_end(run, SimpleNamespace(result={"SR": 0, "NE": 2.5}))
-    assert bar.bar.n == 3 and bar.bar.postfix == "SR=0.50, NE=1.50"
+    assert bar.bar.n == 3 and bar.bar.postfix == "SR=0.50, NE=1.50 m"
     bar.on_run_end(run)
-    assert "SR=0.50, NE=1.50" in capsys.readouterr().err
+    assert "SR=0.50, NE=1.50 m" in capsys.readouterr().err
 
 
 def test_off_or_nothing_to_run_is_no_bar():
