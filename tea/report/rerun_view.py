@@ -10,11 +10,12 @@ One recording per episode, on the timelines ``tick`` (the agent's steps, 0.2 s a
     action/predicted       the action taken (text), action/decided (before a rethink), action/label (the label's)
     action/code            predicted and label actions as numbers (0 FORWARD, 1 LEFT, 2 RIGHT, 3 STOP): a plot
     subtasks/state         each subtask's state after the step ("1 done, 2 doing, 3 pending")
-    tea/overlay            the TEA traversability map with the zone (steps with saved evidence)
+    tea/overlay            the TEA traversability map (steps with saved evidence), tea/overlay/zone the zone over it
     tea/s_plus, tea/s_minus  the zone's traversable / non-traversable shares; tea/alarm 0 | 1
     tea/rethink            the rethought decision and its thought, when the alarm made the agent rethink
     world/...              closed-loop runs: the top-down pose, path so far, labelled path and goal
 
+The recording carries a default blueprint (``blueprint``): camera and map side by side, the plots, the log.
 The Rerun SDK is imported here only (the ``[viewer]`` extra); the rest of tea never needs it.
 """
 
@@ -64,6 +65,28 @@ def _frames(data_root: Path | None, episode_id: str):
         return None
 
 
+def blueprint(closed_loop: bool):
+    """The layout the viewer opens with: the camera with the zone and the TEA map side by side, S+ / S- / alarm
+    and the action codes as plots, the actions, subtask states and rethinks as a log (and the top-down view)."""
+    import rerun.blueprint as rrb
+
+    images = [rrb.Spatial2DView(origin="camera", name="camera + alarming zone"),
+              rrb.Spatial2DView(origin="tea/overlay", name="TEA traversability map")]
+    if closed_loop:
+        images.append(rrb.Spatial2DView(origin="world", name="top-down: pose, path, goal"))
+    plots = rrb.Vertical(
+        rrb.TimeSeriesView(origin="tea", contents=["$origin/s_plus", "$origin/s_minus", "$origin/alarm"],
+                           name="S+ / S- in the zone, alarm"),
+        rrb.TimeSeriesView(origin="action/code", name="action: predicted vs label (0 FWD 1 LEFT 2 RIGHT 3 STOP)"))
+    logs = rrb.Vertical(
+        rrb.TextDocumentView(origin="instruction", name="instruction"),
+        rrb.TextLogView(origin="/", contents=["action/predicted", "action/decided", "action/label",
+                                              "subtasks/state", "tea/rethink"], name="actions, subtasks, rethinks"),
+        row_shares=[1, 4])
+    return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*images), rrb.Horizontal(plots, logs), row_shares=[3, 2]),
+                         rrb.TimePanel(timeline="tick"), collapse_panels=True)
+
+
 def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None) -> dict[str, int]:
     """One episode's recording at ``out``; returns what was logged per entity (for the console line)."""
     require_extra("tea-report rerun", "viewer", "rerun")
@@ -75,7 +98,7 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
     traj = _json(ep_dir / "trajectory.json", None)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("tea-agrivln", recording_id=f"{run_dir.name}/{ep_dir.name}")
-    rec.save(str(out))
+    rec.save(str(out), default_blueprint=blueprint(bool((traj or {}).get("poses"))))
     counts: dict[str, int] = {}
 
     def log(entity: str, value: Any, static: bool = False) -> None:
@@ -92,7 +115,7 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
         if traj.get("goal"):
             log("world/goal", rr.Points2D([traj["goal"][:2]], colors=[[0, 160, 0]], radii=0.3), static=True)
     poses = (traj or {}).get("poses") or []
-    size = None
+    size, poly = None, []
     for step in read_steps(ep_dir):
         tick = step.get("tick")
         if not isinstance(tick, int):
@@ -111,8 +134,9 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
 
                     img = cv2.imread(str(frame))
                     size = img.shape[:2] if img is not None else None
+                    if size is not None:
+                        poly = zone_polygon(size[0], size[1], **zone).tolist()
                 if size is not None:
-                    poly = zone_polygon(size[0], size[1], **zone).tolist()
                     log("camera/zone", rr.LineStrips2D([poly + poly[:1]], colors=[[255, 200, 0]], radii=1.5))
         action, decided = step.get("action"), (step.get("decision") or {}).get("action")
         log("action/predicted", rr.TextLog(str(action)))
@@ -132,6 +156,8 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
         folder = evidence.get(step.get("time"))
         if folder is not None and (folder / "map.png").is_file():
             log("tea/overlay", rr.EncodedImage(path=folder / "map.png"))
+            if size is not None:  # the map is drawn without the zone (tea.draw_zone_in_map): the viewer adds it
+                log("tea/overlay/zone", rr.LineStrips2D([poly + poly[:1]], colors=[[255, 200, 0]], radii=1.5))
         if step.get("rethink"):
             re = step["rethink"] or {}
             log("tea/rethink", rr.TextLog(f"{decided} -> {re.get('action')}: {re.get('thought') or ''}",

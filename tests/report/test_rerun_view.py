@@ -17,6 +17,7 @@ def entity_rows(path):
     """entity path -> rows logged, read back through the SDK's RRD reader."""
     reader = rr.chunk.RrdReader(str(path))
     assert [s.application_id for s in reader.recordings()] == ["tea-agrivln"]
+    assert [s.application_id for s in reader.blueprints()] == ["tea-agrivln"]  # the layout the viewer opens with
     rows = Counter()
     for chunk in reader.stream().to_chunks():
         rows[chunk.entity_path] += chunk.num_rows
@@ -38,7 +39,7 @@ def test_an_episode_recording_holds_every_step(tea_run_dir, tmp_path, capsys):
     assert tea_steps and rows["/tea/s_plus"] == rows["/tea/s_minus"] == rows["/tea/alarm"] == tea_steps
     assert rows["/tea/rethink"] == sum(1 for s in steps if s.get("rethink"))
     evidence = len(list((tea_run_dir / "farm_1" / "evidence").glob("*/map.png")))
-    assert evidence and rows["/tea/overlay"] == evidence
+    assert evidence and rows["/tea/overlay"] == rows["/tea/overlay/zone"] == evidence  # the map, the zone over it
     assert not any(k.startswith("/world") for k in rows)  # an open-loop run has no top-down view
 
 
