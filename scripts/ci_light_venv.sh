@@ -17,7 +17,7 @@ export PIP_DISABLE_PIP_VERSION_CHECK=1 TEA_CACHE="$WORK/cache" WANDB_MODE=disabl
 if [ ! -x "$VENV/bin/python" ]; then
   start=$(date +%s)
   python3 -m venv "$VENV"
-  "$VENV/bin/pip" install -q -c constraints.txt -e ".[openai]"
+  "$VENV/bin/pip" install -q -c constraints.txt -e ".[openai]" 2>&1 | { grep -v "is ignored: it is neither" || true; }
   echo "light install: $(( $(date +%s) - start )) s, $(du -sm "$VENV" | cut -f1) MB"
 fi
 "$VENV/bin/python" - <<'PY'
