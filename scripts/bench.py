@@ -11,7 +11,8 @@ synthetic episodes (the 30 shortest, by reference horizon, of a 60-episode split
 the time budget) twice:
 
   (a) the published way: workers=1, the sequential step (decide -> classify -> rethink), mode=reference (the
-      published horizon), every image PNG-encoded, the openai SDK;
+      published horizon), every image PNG-encoded, ``vlm.transport=sdk`` (kept for old configs: the same urllib3
+      client as (b), tea has no openai SDK path any more);
   (b) our default way: workers=16, the speculative step (classification concurrent with the decision),
       mode=online, the A2A frame's original JPEG bytes and JPEG overlays, the plain HTTP transport,
       max_concurrency=16 shared by all roles.

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The light install the README offers API users and CPU machines: a fresh venv with the core + [openai] only (no
-# torch, transformers, wandb, optuna), which must run the default job and an API backend. CI step (.ci/run), about
-# 1-2 minutes: the install (~20 s with a warm pip cache, ~440 MB), a 1-episode default run, a 1-episode run of the
-# OpenAI-compatible backend against the test server (tests/support/mock_server).
+# torch, transformers, wandb, optuna, rerun), which must run the default job and the API backends. A CI step
+# (.ci/run), a few minutes: the install (~740 MB), a 1-episode default run, 1-episode runs of vlm=vllm and of
+# llm=gpt41 vlm=gpt41mini against the OpenAI-compatible test server (tests/support/mock_server).
 #   scripts/ci_light_venv.sh                 # a new venv in a temporary folder, removed at the end
 #   LIGHT_VENV=/tmp/light scripts/ci_light_venv.sh   # that venv, made (or reused) there
 set -euo pipefail
@@ -39,3 +39,8 @@ URL=$(sed -n 's/^listening //p' server.log)
   || { tail -20 api.log; exit 1; }
 grep -q "run finished: 1 episodes scored" api.log || { tail -20 api.log; exit 1; }
 echo "API backend (vlm=vllm against the test server): ok"
+# the OpenAI API's configs (the paper's llm=gpt41 vlm=gpt41mini: their request shapes), pointed at the test server
+OPENAI_API_KEY=sk-light-venv-test "$VENV/bin/python" "$ROOT/run.py" "${small[@]}" llm=gpt41 vlm=gpt41mini \
+  "vlm.base_url=$URL" vlm.model=mock "llm.base_url=$URL" llm.model=mock > gpt.log 2>&1 || { tail -20 gpt.log; exit 1; }
+grep -q "run finished: 1 episodes scored" gpt.log || { tail -20 gpt.log; exit 1; }
+echo "API backend (llm=gpt41 vlm=gpt41mini against the test server): ok"
