@@ -5,7 +5,8 @@
 
 One recording per episode, on the timelines ``tick`` (the agent's steps, 0.2 s apart) and ``time``:
 
-    camera/frame           the frame the agent saw (from the dataset the run read), with the alarming zone
+    camera/frame           the frame the agent saw (open loop: the dataset's; closed loop: the rendered frame of
+                           the steps with saved evidence), with the alarming zone
     camera/zone            the trapezoid Z = (t_z, b_z, h_z) of the run's config, drawn over the frame
     action/predicted       the action taken (text), action/decided (before a rethink), action/label (the label's)
     action/code            predicted and label actions as numbers (0 FORWARD, 1 LEFT, 2 RIGHT, 3 STOP): a plot
@@ -13,7 +14,8 @@ One recording per episode, on the timelines ``tick`` (the agent's steps, 0.2 s a
     tea/overlay            the TEA traversability map (steps with saved evidence), tea/overlay/zone the zone over it
     tea/s_plus, tea/s_minus  the zone's traversable / non-traversable shares; tea/alarm 0 | 1
     tea/rethink            the rethought decision and its thought, when the alarm made the agent rethink
-    world/...              closed-loop runs: the top-down pose, path so far, labelled path and goal
+    world/...              closed-loop runs: the top-down pose, path so far, labelled path and goal (no label
+                           action: the agent's own path decides what it sees)
 
 The recording carries a default blueprint (``blueprint``): camera and map side by side, the plots, the log.
 The Rerun SDK is imported here only (the ``[viewer]`` extra); the rest of tea never needs it.
@@ -96,6 +98,7 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
     zone = _zone(run_dir)
     evidence = {d.get("time"): folder for folder, d in iter_evidence(ep_dir)}
     traj = _json(ep_dir / "trajectory.json", None)
+    closed_loop = traj is not None  # only closed-loop runs write trajectory.json
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("tea-agrivln", recording_id=f"{run_dir.name}/{ep_dir.name}")
     rec.save(str(out), default_blueprint=blueprint(bool((traj or {}).get("poses"))))
@@ -122,27 +125,32 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
             continue
         rec.set_time("tick", sequence=tick)
         rec.set_time("time", duration=tick * TICK_S)
-        if episode is not None:
+        folder = evidence.get(step.get("time"))
+        frame = None
+        if closed_loop:  # the simulator rendered what the agent saw: the dataset's frames are not it
+            if folder is not None and (folder / "image.jpg").is_file():
+                frame = folder / "image.jpg"
+        elif episode is not None:
             try:
                 frame = episode.frame_path(tick)
             except KeyError:
                 frame = None
-            if frame is not None and frame.is_file():
-                log("camera/frame", rr.EncodedImage(path=frame))
-                if size is None:
-                    import cv2
+        if frame is not None and frame.is_file():
+            log("camera/frame", rr.EncodedImage(path=frame))
+            if size is None:
+                import cv2
 
-                    img = cv2.imread(str(frame))
-                    size = img.shape[:2] if img is not None else None
-                    if size is not None:
-                        poly = zone_polygon(size[0], size[1], **zone).tolist()
+                img = cv2.imread(str(frame))
+                size = img.shape[:2] if img is not None else None
                 if size is not None:
-                    log("camera/zone", rr.LineStrips2D([poly + poly[:1]], colors=[[255, 200, 0]], radii=1.5))
+                    poly = zone_polygon(size[0], size[1], **zone).tolist()
+            if size is not None:
+                log("camera/zone", rr.LineStrips2D([poly + poly[:1]], colors=[[255, 200, 0]], radii=1.5))
         action, decided = step.get("action"), (step.get("decision") or {}).get("action")
         log("action/predicted", rr.TextLog(str(action)))
         if decided and decided != action:
             log("action/decided", rr.TextLog(str(decided)))
-        label = label_action_at(episode.labels, tick) if episode is not None else None
+        label = label_action_at(episode.labels, tick) if episode is not None and not closed_loop else None
         if label:
             log("action/label", rr.TextLog(label))
         for name, value in (("action/code/predicted", _code(action)), ("action/code/label", _code(label))):
@@ -153,7 +161,6 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
             log("tea/s_plus", rr.Scalars(float(step.get("s_plus") or 0.0)))
             log("tea/s_minus", rr.Scalars(float(step["s_minus"])))
             log("tea/alarm", rr.Scalars(1.0 if step.get("alarm") else 0.0))
-        folder = evidence.get(step.get("time"))
         if folder is not None and (folder / "map.png").is_file():
             log("tea/overlay", rr.EncodedImage(path=folder / "map.png"))
             if size is not None:  # the map is drawn without the zone (tea.draw_zone_in_map): the viewer adds it

@@ -53,6 +53,10 @@ def test_closed_loop_episodes_get_the_pose_and_path(tea_run_dir, tmp_path):
     assert report_main(["rerun", str(run), "--episode", "farm_1"]) == 0
     rows = entity_rows(run / "rerun" / "farm_1.rrd")  # the default: RUN/rerun/ID.rrd
     assert rows["/world/pose"] == rows["/world/path"] == n and rows["/world/gt_path"] == 1 and rows["/world/goal"] == 1
+    # what the agent saw was rendered by the simulator, not the dataset's frames: only the saved evidence images
+    evidence = len(list((run / "farm_1" / "evidence").glob("*/image.jpg")))
+    assert evidence and rows["/camera/frame"] == rows["/camera/zone"] == evidence < n
+    assert "/action/label" not in rows and "/action/code/label" not in rows
 
 
 def test_an_unknown_episode_is_one_line_and_exit_2(tea_run_dir, tmp_path, capsys):
