@@ -37,6 +37,11 @@ class RunFolderBusy(FatalError):
     """Another live process holds the run folder's lock."""
 
 
+class StorageError(FatalError):
+    """The run folder cannot be written (read-only, full disk, no permission): the message names the path. The run
+    stops (exit 1); the episodes finished before stay on disk."""
+
+
 class RunFailed(FatalError):
     """The run finished without scoring a single episode: there is no objective to report."""
 

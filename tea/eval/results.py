@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import math
 import re
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from omegaconf import OmegaConf
 
@@ -46,6 +48,7 @@ STL_FILE = "STL.json"
 LOG_FILE = "log.json"
 EVALUATE_FILE = "evaluate.json"
 SUMMARY_FILE = "summary.json"
+log = logging.getLogger("tea")
 RUN_FILES = (PREDICT_FILE, STL_FILE, LOG_FILE, EVALUATE_FILE)
 STL_KEYS = ("step", "subtask", "start_condition", "end_condition")
 
@@ -201,6 +204,157 @@ def write_summary(run_dir: Path | str, summary: Mapping[str, Any]) -> Path:
     return path
 
 
+# --------------------------------------------------------------------------- trusting a finished episode folder
+
+
+class UntrustedEpisode(RunFileError):
+    """A finished episode folder whose files do not re-derive (unreadable, out of range, naming another episode, or
+    an evaluate.json its own predict.json and the labels disagree with): never counted; a resume re-runs it."""
+
+
+class ForeignEpisode(UntrustedEpisode):
+    """A finished episode folder written by a run of another config (its episode.json's config hash)."""
+
+
+_READ_FAULTS = (RunFileError, RecursionError, MemoryError, OverflowError, ValueError, TypeError, OSError)
+
+
+def _trusted_json(path: Path, kind: type, what: str) -> Any:
+    try:
+        obj = _read_json(path)
+    except RunFileError as e:
+        raise UntrustedEpisode(path, e.reason) from None
+    except _READ_FAULTS as e:  # e.g. a 100k-deep nesting (RecursionError)
+        raise UntrustedEpisode(path, f"unreadable: {type(e).__name__}") from None
+    if not isinstance(obj, kind):
+        raise UntrustedEpisode(path, f"expected {what}, got {type(obj).__name__}")
+    return obj
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def check_evaluate(path: Path, ev: Mapping[str, Any], episode_id: str) -> None:
+    """evaluate.json's values in range and naming ``episode_id`` (else ``UntrustedEpisode`` naming the key)."""
+    missing = [k for k in EVALUATE_KEYS if k not in ev]
+    if missing:
+        raise UntrustedEpisode(path, f"missing key(s) {', '.join(missing)}")
+    if ev["episode_id"] != episode_id:
+        raise UntrustedEpisode(path, f"names episode {ev['episode_id']!r}, not its folder's {episode_id!r}")
+    bad = None
+    if not (_is_count(ev["SR"]) and ev["SR"] in (0, 1)):
+        bad = "SR"
+    elif not (_is_num(ev["NE"]) and ev["NE"] >= 0):
+        bad = "NE"
+    elif not (isinstance(ev["ISR"], list) and len(ev["ISR"]) == 2 and all(map(_is_count, ev["ISR"]))
+              and ev["ISR"][0] <= ev["ISR"][1]):
+        bad = "ISR"
+    elif not isinstance(ev["type"], str):
+        bad = "type"
+    else:
+        for key in ("stop_t", "label_stop_time", "path_length"):
+            v = ev[key]
+            if not ((key == "path_length" and v is None) or (_is_num(v) and v >= 0)):
+                bad = key
+                break
+    if bad is not None:
+        raise UntrustedEpisode(path, f"{bad}={ev[bad]!r} is out of range")
+
+
+def _check_info(path: Path, info: Mapping[str, Any], config_hash: str | None) -> None:
+    if config_hash is not None:
+        h = info.get("config_hash")
+        if h is None:
+            raise UntrustedEpisode(path, "records no config hash (not written by this run's config)")
+        if h != config_hash:
+            raise ForeignEpisode(path, f"written by a run of another config (hash {h!r} != {config_hash!r})")
+    for key in ("calls", "steps", "speculative_discarded"):
+        if key in info and not _is_count(info[key]):
+            raise UntrustedEpisode(path, f"{key}={info[key]!r} is not a count")
+    if info.get("n_subtasks") is not None and not _is_count(info["n_subtasks"]):
+        raise UntrustedEpisode(path, f"n_subtasks={info['n_subtasks']!r} is not a count")
+    for key in ("scene", "ground"):
+        if info.get(key) is not None and not isinstance(info[key], str):
+            raise UntrustedEpisode(path, f"{key}={info[key]!r} is not a name")
+
+
+def _check_tea_metrics(path: Path, counts: Mapping[str, Any]) -> None:
+    shape = tm.empty_counts()
+    for part, value in counts.items():
+        ok = part in shape and (_is_count(value) if part == "steps" else
+                                isinstance(value, dict) and all(k in shape[part] and _is_count(v)
+                                                                for k, v in value.items()))
+        if not ok:
+            raise UntrustedEpisode(path, f"{part!r}: not a count of {sorted(shape)}")
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+    return a == b
+
+
+def trusted_episode(
+    run_dir: Path | str,
+    episode_id: str,
+    episode: Episode | None = None,
+    protocol: Protocol | str = A2A,
+    config_hash: str | None = None,
+    closed_loop: bool = False,
+) -> tuple[EpisodeResult, dict[str, Any], dict[str, Any] | None]:
+    """Re-derive one finished episode folder, never trusting what it says: (result, episode.json, tea_metrics.json).
+
+    Checks: every file it holds parses (evaluate.json, predict.json, STL.json, log.json, episode.json,
+    tea_metrics.json) and is of the right shape; evaluate.json names the folder's episode and its values are in
+    range; with ``config_hash``, episode.json records that hash (another hash: ``ForeignEpisode``); with
+    ``episode`` (its labels) an open-loop evaluate.json must equal the protocol's score of its own predict.json.
+    (A closed-loop evaluate.json holds the simulator's scores: range-checked here, re-derived from trajectory.json
+    by ``tea-eval --closed-loop``.) Any failure raises ``UntrustedEpisode`` naming the file and the rule."""
+    protocol = get_protocol(protocol)
+    d = Path(run_dir) / episode_id
+    if d.is_symlink() or not d.is_dir():
+        raise UntrustedEpisode(d, "not a folder")
+    ev = _trusted_json(d / EVALUATE_FILE, dict, "a JSON object")
+    check_evaluate(d / EVALUATE_FILE, ev, episode_id)
+    info: dict[str, Any] = {}
+    if (d / "episode.json").exists() or config_hash is not None:
+        info = _trusted_json(d / "episode.json", dict, "a JSON object")
+    _check_info(d / "episode.json", info, config_hash)
+    counts = None
+    if (d / "tea_metrics.json").exists():
+        counts = _trusted_json(d / "tea_metrics.json", dict, "a JSON object")
+        _check_tea_metrics(d / "tea_metrics.json", counts)
+    try:
+        predictions = read_predict(d / PREDICT_FILE)
+        stl = read_stl(d / STL_FILE) if (d / STL_FILE).exists() else None
+        states_log = read_log(d / LOG_FILE) if (d / LOG_FILE).exists() else None
+    except RunFileError as e:
+        raise UntrustedEpisode(e.path, e.reason) from None
+    except _READ_FAULTS as e:
+        raise UntrustedEpisode(d, f"unreadable run file: {type(e).__name__}") from None
+    if episode is not None and not closed_loop:
+        derived = evaluate_episode(episode, predictions, states_log, len(stl) if stl else None, protocol).to_json()
+        differs = [k for k in EVALUATE_KEYS if not _same(derived[k], ev[k])]
+        if differs:
+            k = differs[0]
+            raise UntrustedEpisode(d / EVALUATE_FILE, f"disagrees with its predict.json and the labels ({k} "
+                                                      f"{ev[k]!r}, re-derived {derived[k]!r})")
+    if episode is not None:
+        n_sub = len(stl) if stl else None
+        if n_sub is None and episode.path is not None and (episode.path / "gt" / "gt.json").exists():
+            n_sub = load_gt_episode(episode.path).get("subtask_count")
+        result = EpisodeResult.from_json(ev, scene=episode.scene, ground=episode.ground, n_subtasks=n_sub)
+    else:  # outside this invocation's selection: what the run that finished it recorded
+        result = EpisodeResult.from_json(ev, scene=info.get("scene"), ground=info.get("ground"),
+                                         n_subtasks=info.get("n_subtasks"))
+    return result, info, counts
+
+
 # --------------------------------------------------------------------------- scoring
 
 
@@ -298,6 +452,9 @@ def is_subset(run_dir: Path | str, episodes: Sequence[Episode]) -> bool:
     return any(eid not in selected for eid in finished_episode_ids(run_dir))
 
 
+LabelLoader = Callable[[Sequence[str]], Mapping[str, Episode]]
+
+
 def run_summary(
     run_dir: Path | str,
     episodes: Sequence[Episode],
@@ -305,20 +462,25 @@ def run_summary(
     errors: Sequence[Mapping[str, Any]] = (),
     context: Mapping[str, Any] | None = None,
     interrupted: bool = False,
+    config_hash: str | None = None,
+    labels: LabelLoader | None = None,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
     """A run folder's summary.json object: over EVERY finished episode folder it holds, whatever this
     invocation selected, so a resumed run over a subset (``dataset.limit=2``) or a merge into the folder never
     replaces the summary of more episodes with one of fewer. Computed from the episode folders alone
     (evaluate.json, episode.json, tea_metrics.json), so a run and the merge of its shards (``tea.runtime.merge``) write
-    the same summary.
+    the same summary. Only trusted folders count (``trusted_episode``); the others are listed under ``ignored``.
 
     Args:
         run_dir: the run folder.
-        episodes: this invocation's selected episodes; those without ``{id}/evaluate.json`` count as missing.
+        episodes: this invocation's selected episodes; those without a trusted ``{id}/`` count as missing.
             Finished folders outside the selection take their scene / ground / subtask count from their
             episode.json.
         errors: skipped episodes (``kind``: data | run | infra); the infra ones are counted apart.
         context: name, agent, models, stand_in, mode (first keys of the summary).
+        config_hash: the run's; each episode folder must record it.
+        labels: loads the dataset episodes of folder ids outside the selection, so they are re-derived too (a
+            folder whose name is no dataset episode is then ignored); None: those are range-checked only.
     Returns:
         (summary, the scored episode results in natural id order). ``summary["selection"]`` says how many
         episodes this invocation selected and how many of them are finished.
@@ -326,11 +488,13 @@ def run_summary(
     run_dir = Path(run_dir)
     selected = {ep.episode_id: ep for ep in episodes}
     finished = finished_episode_ids(run_dir)
-    missing = [ep.episode_id for ep in episodes if not (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
-    summary, scored = _summary_over(run_dir, [(eid, selected.get(eid)) for eid in finished], missing, protocol,
-                                    errors, context, interrupted)
+    outside = [eid for eid in finished if eid not in selected]
+    known = dict(labels(outside)) if labels is not None and outside else {}
+    items = [(eid, selected.get(eid) or known.get(eid)) for eid in finished]
+    summary, scored = _summary_over(run_dir, items, episodes, protocol, errors, context, interrupted, config_hash,
+                                    strict_ids=labels is not None)
     summary["scope"] = "folder"
-    summary["selection"] = {"episodes": len(episodes), "finished": len(episodes) - len(missing)}
+    summary["selection"] = {"episodes": len(episodes), "finished": len(episodes) - summary["missing"]}
     return summary, scored
 
 
@@ -342,18 +506,17 @@ def selection_summary(
     context: Mapping[str, Any] | None = None,
     interrupted: bool = False,
     label: str | None = None,
+    config_hash: str | None = None,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
     """The figures of this invocation's selection only (e.g. ``dataset.limit=2`` in a 12-episode folder), in
     dataset order: what a subset run prints and writes as ``summary-<label>.json`` (``write_selection_summary``)
     beside the folder's summary.json, which it never replaces."""
     run_dir = Path(run_dir)
     done = [ep for ep in episodes if (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
-    done_ids = {ep.episode_id for ep in done}
-    missing = [ep.episode_id for ep in episodes if ep.episode_id not in done_ids]
     chosen = {ep.episode_id for ep in episodes}
-    summary, scored = _summary_over(run_dir, [(ep.episode_id, ep) for ep in done], missing, protocol,
+    summary, scored = _summary_over(run_dir, [(ep.episode_id, ep) for ep in done], episodes, protocol,
                                     [e for e in errors if _error_id(e) in chosen or _error_id(e) is None],
-                                    context, interrupted)
+                                    context, interrupted, config_hash)
     summary["scope"] = "selection"
     summary["selection_label"] = label
     summary["folder_episodes"] = len(finished_episode_ids(run_dir))
@@ -407,18 +570,21 @@ def write_run_summaries(
     context: Mapping[str, Any] | None = None,
     interrupted: bool = False,
     label: str | None = None,
+    config_hash: str | None = None,
+    labels: LabelLoader | None = None,
 ) -> tuple[dict[str, Any], list[EpisodeResult], tuple[dict[str, Any], list[EpisodeResult], Path] | None]:
     """What a run writes at its end, by the folder rule: summary.json over every finished episode of the folder
     (``run_summary``) and, when the folder also holds finished episodes outside this selection, the selection's
     figures as ``summary-<label>.json`` (``selection_summary``; label: ``selection_label(...)``).
 
     Returns (folder summary, its scored results, (selection summary, its scored results, its path) or None)."""
-    summary, scored = run_summary(run_dir, episodes, protocol, errors, context, interrupted)
+    summary, scored = run_summary(run_dir, episodes, protocol, errors, context, interrupted, config_hash, labels)
     write_summary(run_dir, summary)
     if not is_subset(run_dir, episodes):
         return summary, scored, None
     label = label or "selection"
-    sub, sub_scored = selection_summary(run_dir, episodes, protocol, errors, context, interrupted, label)
+    sub, sub_scored = selection_summary(run_dir, episodes, protocol, errors, context, interrupted, label,
+                                        config_hash)
     return summary, scored, (sub, sub_scored, write_selection_summary(run_dir, label, sub))
 
 
@@ -430,47 +596,58 @@ def failed_calls(errors: Sequence[Mapping[str, Any]]) -> int:
 def _summary_over(
     run_dir: Path,
     items: Sequence[tuple[str, Episode | None]],
-    missing: Sequence[str],
+    episodes: Sequence[Episode],
     protocol: Protocol,
     errors: Sequence[Mapping[str, Any]],
     context: Mapping[str, Any] | None,
     interrupted: bool,
+    config_hash: str | None = None,
+    strict_ids: bool = False,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
-    """The summary of the finished episode folders ``items`` ((id, its dataset episode or None))."""
+    """The summary of the finished episode folders ``items`` ((id, its dataset episode or None)) that can be
+    trusted; ``episodes`` without a trusted folder count as missing. ``strict_ids``: a folder without a dataset
+    episode is ignored (no labels to re-derive it from)."""
 
+    closed_loop = (context or {}).get("mode") == "closed_loop"
     scored: list[EpisodeResult] = []
+    ignored: list[dict[str, Any]] = []
+    counted: list[str] = []
     plan_failed: list[str] = []
     calls = steps = discarded = 0
     tcounts = tm.empty_counts()
     have_t = False
     for eid, ep in items:
-        d = run_dir / eid
-        ev = read_evaluate(d / EVALUATE_FILE)
-        info = json.loads((d / "episode.json").read_text()) if (d / "episode.json").exists() else {}
-        if ep is not None:
-            scored.append(EpisodeResult.from_json(ev, scene=ep.scene, ground=ep.ground,
-                                                  n_subtasks=subtask_count(ep, d)))
-        else:  # outside this invocation's selection: what the run that finished it recorded
-            scored.append(EpisodeResult.from_json(ev, scene=info.get("scene"), ground=info.get("ground"),
-                                                  n_subtasks=info.get("n_subtasks")))
+        try:
+            if ep is None and strict_ids:
+                raise UntrustedEpisode(run_dir / eid, "not an episode of the dataset (a stray folder)")
+            result, info, counts = trusted_episode(run_dir, eid, ep, protocol, config_hash, closed_loop)
+        except UntrustedEpisode as e:
+            log.warning("%s: not counted: %s", eid, e)
+            ignored.append({"episode": eid, "path": str(e.path), "reason": e.reason})
+            continue
+        scored.append(result)
+        counted.append(eid)
         calls += info.get("calls", 0)
         steps += info.get("steps", 0)
         discarded += info.get("speculative_discarded", 0)
         if info.get("error"):
             plan_failed.append(eid)
-        if (d / "tea_metrics.json").exists():
-            tcounts = tm.merge(tcounts, json.loads((d / "tea_metrics.json").read_text()))
+        if counts is not None:
+            tcounts = tm.merge(tcounts, counts)
             have_t = True
+    done = set(counted)
+    missing = [ep.episode_id for ep in episodes if ep.episode_id not in done]
     summary = summarise(
         scored, protocol, missing_ids=missing, errors=errors, **dict(context or {}),
         model_calls=calls + failed_calls(errors), agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
         plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
     )
     summary["speculative_discarded"] = discarded  # classifications started with the frame, dropped on a rotation
+    summary["ignored"] = ignored  # finished folders that could not be trusted (tampered, stray, another config)
     if have_t:
         summary["traversability"] = tm.report(tcounts)
     if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
-        summary.update(closed_loop_summary(run_dir, [eid for eid, _ in items], _sim_config(run_dir)))
+        summary.update(closed_loop_summary(run_dir, counted, _sim_config(run_dir)))
     return summary, scored
 
 

@@ -1,7 +1,8 @@
 """The Hydra app: ``main`` (the task of ``python run.py`` and ``tea-run``), ``cli`` (the console script) and ``run``
 (config -> objective). Exit status: 0 done; 2 a user's mistake before any episode (one line, nothing written);
-1 no episode scored or a callback raised; 130 / 143 stopped by SIGINT / SIGTERM (finished episodes are kept and
-the summary says interrupted; rerun the same command to resume)."""
+1 no episode scored, a callback raised or the run folder could not be written (read-only, full: one line naming the
+path); 130 / 143 stopped by SIGINT / SIGTERM (finished episodes are kept and the summary says interrupted; rerun the
+same command to resume)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tea.core import secrets
 from tea.runtime.config import composed, run_hydra
-from tea.core.errors import FatalError, RunFailed
+from tea.core.errors import FatalError, RunFailed, StorageError
 from tea.runtime.context import CallbackError
 from tea.runtime.repeat import REPEATS_JSON, run_repeats
 from tea.runtime.runner import Runner
@@ -105,7 +106,7 @@ def main(cfg: DictConfig) -> float:
             log.error("job failed: %s", msg)
             raise JobFailed(msg) from None  # the job is marked failed; the other jobs still run
         print(msg, file=sys.stderr)
-        raise SystemExit(2) from None
+        raise SystemExit(1 if isinstance(e, StorageError) else 2) from None
     except Interrupted as e:
         if e.abandoned:  # a thread stuck in a request (a library's pool thread too) must not hold the exit
             sys.stdout.flush()

@@ -125,3 +125,16 @@ def load_dataset(cfg: DictConfig):
                max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS),
                strict=bool(d.get("strict", False)), frame_size=None if size is None else tuple(size))
     return select_shard(ds, None if spec is None else f"{spec[0]}/{spec[1]}")
+
+
+def label_loader(cfg: DictConfig, root: Any):
+    """ids -> {id: Episode} of the dataset at ``root`` (the run's, already made): the labels a summary re-derives
+    finished folders outside this invocation's selection from (``tea.eval.results.run_summary``)."""
+    d = cfg.dataset
+
+    def load(ids):
+        ds = _load(root, ids=list(ids), ground_file=d.get("ground_file"), on_error="skip",
+                   max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS))
+        return {ep.episode_id: ep for ep in ds.episodes}
+
+    return load

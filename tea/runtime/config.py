@@ -73,6 +73,7 @@ from tea.method.tea_module import (
 )
 from tea.runtime import naming
 from tea.runtime.loop import MODES, STATES_LOGGED_AT
+from tea.runtime.run_folder import check_name
 from tea.runtime.shard import parse_shard
 from tea.sim.footprint import Footprint
 from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES, SimConfig
@@ -124,6 +125,10 @@ ONE_UP = (at.Ge(1),)
 BYTE = (at.Ge(0), at.Le(255))  # colour channels
 PERCENT = (at.Ge(1), at.Le(100))  # JPEG quality
 _DTYPES = ("auto", "bfloat16", "float16", "float32", "bf16", "fp16", "fp32")
+
+
+def _check_name(v: str) -> str:
+    return check_name(v)  # ValueError: reported as a pydantic error on name
 
 
 def _check_shard(v: str) -> str:
@@ -418,13 +423,14 @@ def root_model() -> type[BaseModel]:
     }
     top = {k: (_model(k, v), None) for k, v in sections.items()}
     top |= {
-        "name": (S, None), "out_dir": (S, None), "sweep_name": (Union[S, None], None), "seed": (I, None),
+        "name": (Annotated[S, AfterValidator(_check_name), Allowed("one folder name (no '/', not '.' or '..')")],
+                 None), "out_dir": (S, None), "sweep_name": (Union[S, None], None), "seed": (I, None),
         "objective": (Choice(*OBJECTIVES, *TEA_OBJECTIVES), None),
         "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
         "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
         "repeat": (_constrain(I, ONE_UP), None),
         "shard": (Union[Annotated[S, AfterValidator(_check_shard), Allowed("'i/n' with 0 <= i < n")], None], None),
-        "resume": (B, None), "progress": (B, None), "stop_grace_s": (_constrain(F, NONNEG), None),
+        "resume": (Union[B, Choice("strict")], None), "progress": (B, None), "stop_grace_s": (_constrain(F, NONNEG), None),
         "callbacks": (Union[dict[str, Union[dict[str, Any], None]], None], None),  # each a _target_ node (below)
     }
     top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by target_model

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 
 from tea.core.batching import EPISODES
@@ -9,12 +10,13 @@ from tea.eval.protocol import evaluate_episode
 from tea.runtime.loop import RecordedFrames, run_episode
 from tea.eval.results import subtask_count
 from tea.runtime.context import CallbackError, CallbackList, EpisodeContext, RunContext
-from tea.runtime.run_folder import RunFolder
+from tea.runtime.run_folder import RunFolder, storage_error
 from tea.runtime.writers import Writer
 from tea.sim.run_files import write_closed_loop
 from tea.sim.simulator import Simulator, SimulatorFrames
 
 log = logging.getLogger("tea")
+WRITE_FAULTS = (errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 
 class Cancelled(Exception):
@@ -84,6 +86,8 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
             ep.result, ep.error = None, f"{type(e).__name__}: {e}"
             if not isinstance(e, CallbackError):
                 callbacks.call("on_episode_end", run, ep, episode=ep)
+        if isinstance(e, OSError) and e.errno in WRITE_FAULTS:  # the disk, not the episode: the run stops
+            raise storage_error(e, ep.folder) from None
         raise
     finally:
         Writer.settle(ep.jobs)  # an episode that stopped early: its jobs finish before its folder goes

@@ -26,9 +26,12 @@ from omegaconf import OmegaConf
 from tea.core.jsonio import atomic_write_json, atomic_write_text
 from tea.eval import results
 from tea.eval.protocol import get_protocol
-from tea.runtime.build import load_dataset
+from tea.core.errors import FatalError
+from tea.runtime.build import label_loader, load_dataset
 from tea.runtime.console import print_summary
-from tea.runtime.shard import error_episode, parse_shard
+from tea.runtime.run_folder import check_target
+from tea.runtime.shard import (SELECTION_KEYS, dataset_ids, error_episode, ids_digest, parse_shard, selection_record,
+                               selection_settings, shard_ids)
 
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
@@ -93,7 +96,41 @@ def check_runs(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
     if len(counts) > 1:
         raise MergeError(f"shards of different shard counts ({', '.join(f'n={n}' for n in sorted(counts))}); "
                          "merge the shards of one split")
+    settings = [_selection(d, info) for d, info in zip(run_dirs, infos)]
+    for key in SELECTION_KEYS:
+        values = {json.dumps(s[key]) for s in settings}
+        if len(values) > 1:
+            listing = ", ".join(f"{s[key]!r} in {d.name}" for d, s in zip(run_dirs, settings))
+            raise MergeError(f"refusing to merge shards of different selections (dataset.{key}: {listing}); "
+                             "only shards of one run can be merged")
     return infos
+
+
+def _selection(d: Path, info: dict[str, Any]) -> dict[str, Any]:
+    """A shard's selection settings: its run.json's ``selection`` (else, from before it was recorded, its
+    config.yaml's dataset node)."""
+    sel = info.get("selection")
+    if isinstance(sel, dict) and all(k in sel for k in SELECTION_KEYS):
+        return selection_settings(sel)
+    try:
+        node = OmegaConf.to_container(OmegaConf.load(d / CONFIG_YAML)).get("dataset")
+    except Exception as e:  # a missing or broken config.yaml: the shard cannot say what it selected
+        raise MergeError(f"{d / CONFIG_YAML}: unreadable ({type(e).__name__}): the shard's selection is unknown") from None
+    return selection_settings(node if isinstance(node, dict) else {})
+
+
+def _check_assignment(d: Path, info: dict[str, Any], all_ids: list[str]) -> set[str] | None:
+    """The ids shard ``d`` was assigned within the full selection (None: not a shard); refuses a shard whose
+    recorded ids are not that part of the selection (it ran over another dataset or selection)."""
+    spec = parse_shard(info.get("shard"))
+    if spec is None:
+        return None
+    expected = shard_ids(all_ids, *spec)
+    sel = info.get("selection")
+    if isinstance(sel, dict) and sel.get("ids_digest") is not None and sel["ids_digest"] != ids_digest(expected):
+        raise MergeError(f"{d} ran {sel.get('episodes')} episode(s) that are not shard {spec[0]}/{spec[1]} of the "
+                         f"selection ({len(expected)} episodes): its dataset or selection differs from the others'")
+    return set(expected)
 
 
 def merge_runs(
@@ -111,20 +148,16 @@ def merge_runs(
     if any(d.resolve() == out.resolve() for d in dirs):  # its run.json / errors.json would be overwritten
         raise MergeError(f"{out} is also one of the folders to merge: merge into another folder "
                          f"(e.g. the shards' parent: tea-merge results/<name> results/<name>/shard-*)")
+    try:
+        check_target(out)  # the shards' parent holds shard folders only; any other folder must be new or empty
+    except FatalError as e:
+        raise MergeError(str(e)) from None
     infos = check_runs(dirs)
     h = infos[0]["config_hash"]
     if (out / RUN_JSON).is_file():
         old = _read_json(out / RUN_JSON)
         if isinstance(old, dict) and old.get("config_hash") != h:
             raise MergeError(f"{out} holds a run of a different config (hash {old.get('config_hash')} != {h})")
-
-    # which folder finished which episode: each at most once
-    owner: dict[str, Path] = {}
-    for d in dirs:
-        for eid in _finished(d):
-            if eid in owner:
-                raise MergeError(f"episode {eid} is finished in both {owner[eid]} and {d}")
-            owner[eid] = d
 
     try:
         cfg = OmegaConf.load(dirs[0] / CONFIG_YAML)
@@ -134,6 +167,30 @@ def merge_runs(
     if data_root is not None:
         cfg.dataset.root = data_root
     dataset = load_dataset(cfg)  # the full selection, as the unsharded run sees it
+    protocol = get_protocol(cfg.protocol)
+    labels = {ep.episode_id: ep for ep in dataset.episodes}
+    all_ids = dataset_ids(dataset)
+
+    # which folder finished which episode: each at most once, and only what re-derives (results.trusted_episode)
+    owner: dict[str, Path] = {}
+    for d, info in zip(dirs, infos):
+        assigned = _check_assignment(d, info, all_ids)
+        for eid in _finished(d):
+            if eid not in labels or (assigned is not None and eid not in assigned):
+                print(f"tea-merge: warning: {d / eid} is not an episode of this shard's selection: not merged",
+                      file=sys.stderr)
+                continue
+            try:
+                results.trusted_episode(d, eid, labels[eid], protocol, h, cfg.get("mode") == "closed_loop")
+            except results.ForeignEpisode as e:
+                raise MergeError(f"episode {eid} in {d} was {e.reason}") from None
+            except results.UntrustedEpisode as e:
+                print(f"tea-merge: warning: {eid} in {d} not merged (counts as missing; rerun its shard): {e}",
+                      file=sys.stderr)
+                continue
+            if eid in owner:
+                raise MergeError(f"episode {eid} is finished in both {owner[eid]} and {d}")
+            owner[eid] = d
 
     out.mkdir(parents=True, exist_ok=True)
     fn = shutil.copy2 if copy else _link_or_copy
@@ -157,22 +214,22 @@ def merge_runs(
     for d in dirs:
         if (d / ERRORS_JSON).is_file():
             errs = _read_json(d / ERRORS_JSON)
-            errors += [e for e in errs if isinstance(e, dict) and e.get("kind") != "data"]
+            errors += [e for e in errs if isinstance(e, dict) and e.get("kind") != "data"] if isinstance(errs, list) else []
         if (d / results.SUMMARY_FILE).is_file():
             s = _read_json(d / results.SUMMARY_FILE)
             interrupted |= bool(isinstance(s, dict) and s.get("interrupted"))
 
     first = infos[0]
-    protocol = get_protocol(cfg.protocol)
     summary, scored = results.run_summary(
         out, dataset.episodes, protocol, errors,
         context={"name": cfg.get("name"), "agent": first.get("agent"), "models": first.get("models", {}),
                  "stand_in": bool(first.get("stand_in")), "mode": cfg.get("mode")},
-        interrupted=interrupted,
+        interrupted=interrupted, config_hash=h, labels=label_loader(cfg, dataset.root),
     )
 
     atomic_write_text(out / CONFIG_YAML, OmegaConf.to_yaml(cfg))
-    atomic_write_json(out / RUN_JSON, {**first, "shard": None, "merged_from": [str(d) for d in dirs],
+    atomic_write_json(out / RUN_JSON, {**first, "shard": None, "selection": selection_record(cfg.dataset, dataset),
+                                       "merged_from": [str(d) for d in dirs],
                                        "merged_shards": sorted(str(i.get("shard")) for i in infos)})
     atomic_write_json(out / ERRORS_JSON, errors)
     results.write_summary(out, summary)

@@ -9,6 +9,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 import sys
 import threading
@@ -27,11 +28,15 @@ from tea.method import decide, plan, prompts, tea_module
 from tea.eval import results
 
 from tea.core import secrets
-from tea.core.errors import FatalError
-from tea.core.jsonio import atomic_write_json, atomic_write_text
+from tea.core.errors import FatalError, StorageError
+from tea.core.jsonio import atomic_write_json, atomic_write_text, read_json
 from tea.core.temps import remove_stale_temps
+from tea.runtime.build import label_loader
 from tea.runtime.lock import RunLock
 from tea.runtime.provenance import git_info, library_versions
+from tea.runtime.shard import selection_record
+
+log = logging.getLogger("tea")
 
 # transport-only settings of a model backend: how requests travel, never what they say or what comes back
 _TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
@@ -50,6 +55,44 @@ _VOLATILE = (
 )
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
+# what a folder may hold before its run.json exists and still be taken as a run folder: the lock of a run that
+# stopped before writing it, a sweep job's record, shard folders (a run's parent), temps of atomic writes and episodes
+_OWN = re.compile(r"\.run\.lock|job\.json|shard-\d+-of-\d+|\..+\.\d+\.\d+\.tmp|\..+\.tmp-\d+-\d+")
+
+
+def check_name(name: str) -> str:
+    """``name`` is the run folder's name under results/: one path component, so a run never writes outside it."""
+    text = str(name)
+    if text in ("", ".", "..") or "/" in text or "\\" in text or "\0" in text:
+        raise ValueError(f"a run name is one folder name (not empty, no '/', not '.' or '..'), got {text!r}")
+    return text
+
+
+def check_target(out: Path) -> None:
+    """Refuse to write into ``out`` unless it is new, empty or a run folder (holds run.json): ``hydra.run.dir`` or
+    ``out_dir`` pointing at any other folder (the app's conf/, a home folder) would get its files overwritten."""
+    out = Path(out)
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir():
+        raise FatalError(f"run folder {out} exists and is not a folder: choose another name (name=...)")
+    if (out / RUN_JSON).is_file():
+        return
+    try:
+        foreign = sorted(p.name for p in out.iterdir() if not _OWN.fullmatch(p.name))
+    except OSError as e:
+        raise FatalError(f"run folder {out}: unreadable ({e.strerror or e})") from None
+    if foreign:
+        listed = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise FatalError(f"refusing to write into {out}: it exists, is not empty ({listed}) and is not a run folder "
+                         f"(no {RUN_JSON}); choose another name (name=...) or an empty folder")
+
+
+def storage_error(e: OSError, where: Path) -> StorageError:
+    """One line for a write that failed (read-only folder, full disk, ...), naming the path."""
+    path = e.filename or where
+    return StorageError(f"cannot write {path}: {e.strerror or e} (the run stopped; episodes finished before are kept "
+                        "in the run folder, rerun the same command to resume once it is writable)")
 
 
 class Abandoned(Exception):
@@ -151,26 +194,62 @@ class RunFolder:
 
     def __init__(self, out: Path):
         self.out = Path(out)
+        check_target(self.out)
         self.lock = RunLock(self.out)
         self._temps: set[Path] = set()
         self._guard = threading.Lock()
         self._closed = False
+        self.config_hash: str | None = None
+        self.done: set[str] = set()
 
     def finished(self, episode_id: str) -> bool:
-        return (self.out / episode_id / results.EVALUATE_FILE).is_file()
+        """Finished before and trusted (``verify``): a resume skips it."""
+        return episode_id in self.done
+
+    def verify(self, episodes, protocol, strict: bool = False, closed_loop: bool = False) -> set[str]:
+        """The selected episodes finished before whose folders re-derive (``results.trusted_episode``). One that
+        does not is re-run (``strict``: refused, naming it); one written by another config is refused."""
+        done: set[str] = set()
+        for ep in episodes:
+            eid = ep.episode_id
+            if not os.path.lexists(self.out / eid / results.EVALUATE_FILE):
+                continue  # never finished (or its evaluate.json was removed): it runs
+            try:
+                results.trusted_episode(self.out, eid, ep, protocol, self.config_hash, closed_loop)
+            except results.ForeignEpisode as e:
+                raise FatalError(f"refusing to resume: episode {eid} ({e.path}) was {e.reason}; remove that "
+                                 "folder, or give this run another name (name=...)") from None
+            except results.UntrustedEpisode as e:
+                if strict:
+                    raise FatalError(f"resume=strict: episode {eid} cannot be trusted: {e}") from None
+                log.warning("%s: finished before but not trusted (%s): it runs again", eid, e)
+                continue
+            done.add(eid)
+        return done
 
     # ------------------------------------------------------------------ start
-    def prepare(self, cfg: DictConfig, info: dict[str, Any]) -> None:
-        """Lock the folder, then write it: stale temps of dead processes out, resume check, config and run.json."""
+    def prepare(self, cfg: DictConfig, info: dict[str, Any], dataset=None, protocol=None) -> None:
+        """Lock the folder, then write it: stale temps of dead processes out, resume check (the folder's config,
+        then each finished episode of ``dataset``: ``verify``), config and run.json (with the selection)."""
+        try:
+            self._prepare(cfg, info, dataset, protocol)
+        except OSError as e:
+            raise storage_error(e, self.out) from None
+
+    def _prepare(self, cfg: DictConfig, info: dict[str, Any], dataset, protocol) -> None:
+        episodes = dataset.episodes if dataset is not None else ()
         cfg_dict = plain_config(cfg)
         h = config_hash(cfg_dict)
+        check_target(self.out)
         self.lock.acquire()  # RunFolderBusy (naming the holder's PID) when another process runs this folder
         self._closed = False
         remove_stale_temps(self.out, depth=1)  # episode folders and atomic-write temps of processes that died
         run_json = self.out / RUN_JSON
         if run_json.exists() and cfg.resume:
-            old = json.loads(run_json.read_text())
-            if old.get("config_hash") != h:
+            old = read_json(run_json, lambda p, r: FatalError(f"{p}: {r}: not a run.json written by tea; give this "
+                                                              "run another name (name=...)"))
+            if not isinstance(old, dict) or old.get("config_hash") != h:
+                old = old if isinstance(old, dict) else {}
                 raise FatalError(f"{self.out} holds a run of a different config (hash {old.get('config_hash')} != {h}"
                                  f"{self._diff_text(cfg_dict)}): give this run another name (name=...). resume=false "
                                  "starts that folder over and DELETES its finished episodes.")
@@ -178,13 +257,18 @@ class RunFolder:
             for p in self.out.iterdir():
                 if p.is_dir() and (p / "predict.json").exists():
                     shutil.rmtree(p)
-        atomic_write_text(self.out / CONFIG_YAML, OmegaConf.to_yaml(OmegaConf.create(cfg_dict)))
+        self.config_hash = h
+        if cfg.resume and episodes:
+            self.done = self.verify(episodes, protocol or results.A2A, strict=cfg.resume == "strict",
+                                    closed_loop=cfg.mode == "closed_loop")
         atomic_write_json(run_json, {
             "name": cfg.name, "config_hash": h, **info,
+            "selection": None if dataset is None else selection_record(cfg.dataset, dataset),
             "prompt_hashes": prompt_hashes(), "mode": cfg.mode, "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "argv": secrets.redact_argv(sys.argv), "tea_version": __version__, "git": git_info(),
             "libraries": library_versions(), "choices": hydra_choices(),
-        })
+        })  # first: from here on the folder is a run folder (check_target)
+        atomic_write_text(self.out / CONFIG_YAML, OmegaConf.to_yaml(OmegaConf.create(cfg_dict)))
 
     def _diff_text(self, new: dict[str, Any]) -> str:
         try:
@@ -197,15 +281,24 @@ class RunFolder:
     # ------------------------------------------------------------------ episodes
     def temp(self, episode_id: str) -> Path:
         tmp = self.out / f".{episode_id}.tmp-{os.getpid()}-{threading.get_ident()}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
+        try:
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            tmp.mkdir(parents=True)
+        except OSError as e:
+            raise storage_error(e, tmp) from None
         with self._guard:
             self._temps.add(tmp)
         return tmp
 
     def write_run_files(self, tmp: Path, run) -> None:
         """An episode's plan, STL, log, predictions and steps (everything but its scores)."""
+        try:
+            self._write_run_files(tmp, run)
+        except OSError as e:
+            raise storage_error(e, tmp) from None
+
+    def _write_run_files(self, tmp: Path, run) -> None:
         plan = run.state.plan if run.state else None
         if plan is not None:
             atomic_write_json(tmp / "plan.json", {"ok": plan.ok, "error": plan.error, "thought": plan.thought,
@@ -224,16 +317,38 @@ class RunFolder:
 
     def commit(self, tmp: Path, episode_id: str, result, extra: dict[str, Any]) -> None:
         """episode.json, then evaluate.json (its presence marks the episode finished), then the rename."""
-        atomic_write_json(tmp / "episode.json", extra)
+        try:
+            self._commit(tmp, episode_id, result, extra)
+        except OSError as e:
+            raise storage_error(e, tmp) from None
+
+    def _commit(self, tmp: Path, episode_id: str, result, extra: dict[str, Any]) -> None:
+        atomic_write_json(tmp / "episode.json", {**extra, "config_hash": self.config_hash})  # resume checks it
         results.write_evaluate(tmp, result)
         final = self.out / episode_id
         with self._guard:  # after close() no episode is renamed in: the summary is written already
             if self._closed:
                 raise Abandoned(episode_id)
-            if final.exists():
+            if final.is_dir() and not final.is_symlink():
                 shutil.rmtree(final)
+            elif os.path.lexists(final):  # a file or a link where the episode's folder goes
+                final.unlink()
             os.replace(tmp, final)
             self._temps.discard(tmp)
+
+    def write_summaries(self, dataset, protocol, errors: list, context: dict, interrupted: bool, cfg: DictConfig):
+        """summary.json (and a subset's summary-<selection>.json: ``results.write_run_summaries``), then
+        errors.json; each written atomically, so a failed write leaves the previous file whole."""
+        d = cfg.dataset
+        try:
+            out = results.write_run_summaries(
+                self.out, dataset.episodes, protocol, errors, context, interrupted,
+                results.selection_label(d.get("limit"), d.get("ids"), d.get("scenes")), self.config_hash,
+                label_loader(cfg, dataset.root))
+            atomic_write_json(self.out / "errors.json", errors)
+        except OSError as e:
+            raise storage_error(e, self.out / results.SUMMARY_FILE) from None
+        return out
 
     def drop(self, tmp: Path) -> None:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -15,10 +15,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from tea.core import secrets
-from tea.core.errors import FatalError, PreflightError
-from tea.core.jsonio import atomic_write_json
+from tea.core.errors import FatalError, PreflightError, StorageError
 from tea.data.a2a import EpisodeError
-from tea.eval import results
 from tea.eval.protocol import get_protocol
 from tea.experiments.sweep import in_multirun
 from tea.method.agent import AgriVLNAgent
@@ -139,14 +137,15 @@ class Runner:
     # ------------------------------------------------------------------ -> lock -> episodes -> summary
     def run(self) -> dict[str, Any]:
         t0 = time.perf_counter()  # the wall time in run.log counts the pre-flight too
+        self.folder = RunFolder(self.out)  # a folder that is no run folder is refused here, before the pre-flight
         dataset = self.preflight()  # FatalError: nothing written yet
-        self.folder = RunFolder(self.out)
         self.stop.clear()
         self.callback_error, self.signals.signum = None, None
         try:
             self.folder.prepare(self.cfg, {"agent": self.agent.name, "models": self.model_names(),
                                            "stand_in": self.is_stand_in(), "protocol": self.protocol.name,
-                                           "shard": None if self.shard is None else f"{self.shard[0]}/{self.shard[1]}"})
+                                           "shard": None if self.shard is None else f"{self.shard[0]}/{self.shard[1]}"
+                                           }, dataset, self.protocol)
             run_log = RunLog(self.out / RUN_LOG)
             ctx = self._context(dataset)
             try:
@@ -240,7 +239,7 @@ class Runner:
             self.run_one(ep)
         except (episode_mod.Cancelled, Abandoned):
             pass
-        except CallbackError as e:  # reported by name; the run stops, finished episodes stay
+        except (CallbackError, StorageError) as e:  # reported by name; the run stops, finished episodes stay
             log.error("%s", e)
             with self.lock:
                 self.callback_error = self.callback_error or e
@@ -288,10 +287,7 @@ class Runner:
     def summarise(self, dataset, interrupted: bool):
         """summary.json over every finished episode of the folder; a run over a subset of a fuller folder also
         writes (and prints) its selection's figures as summary-<selection>.json (``tea.eval.results``: the folder rule)."""
-        d = self.cfg.dataset
-        summary, scored, sub = results.write_run_summaries(
-            self.out, dataset.episodes, self.protocol, self.errors + self.infra_errors, context=self.context(),
-            interrupted=interrupted, label=results.selection_label(d.get("limit"), d.get("ids"), d.get("scenes")))
-        atomic_write_json(self.out / "errors.json", self.errors + self.infra_errors)
+        summary, scored, sub = self.folder.write_summaries(dataset, self.protocol, self.errors + self.infra_errors,
+                                                           self.context(), interrupted, self.cfg)
         self.selection = sub
         return summary, scored

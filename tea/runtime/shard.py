@@ -10,6 +10,7 @@ result-neutral (left out of the config hash), so every shard's run.json carries 
 
 from __future__ import annotations
 
+import hashlib
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -47,8 +48,7 @@ def select_shard(dataset, spec: Any):
     p = parse_shard(spec)
     if p is None:
         return dataset
-    ids = [ep.episode_id for ep in dataset.episodes] + [error_episode(e, dataset.root) for e in dataset.errors]
-    keep = set(shard_ids(ids, *p))
+    keep = set(shard_ids(dataset_ids(dataset), *p))
     return replace(dataset, episodes=[ep for ep in dataset.episodes if ep.episode_id in keep],
                    errors=[e for e in dataset.errors if error_episode(e, dataset.root) in keep])
 
@@ -63,3 +63,35 @@ def error_episode(error, root) -> str:
         return path.relative_to(root).parts[0]
     except (ValueError, IndexError):
         return path.name
+
+
+SELECTION_KEYS = ("scenes", "ids", "limit")
+
+
+def selection_settings(dataset_cfg: Any) -> dict[str, Any]:
+    """``dataset.scenes`` / ``ids`` / ``limit`` as plain values (lists sorted: their order selects nothing)."""
+
+    def norm(v):
+        if v is None or isinstance(v, (int, float)):
+            return v
+        return sorted([str(v)] if isinstance(v, str) else [str(x) for x in v])
+
+    get = dataset_cfg.get if hasattr(dataset_cfg, "get") else (lambda k: None)
+    return {k: norm(get(k)) for k in SELECTION_KEYS}
+
+
+def ids_digest(ids: Sequence[str]) -> str:
+    return hashlib.sha256("\n".join(sorted(set(ids))).encode()).hexdigest()[:16]
+
+
+def dataset_ids(dataset) -> list[str]:
+    """Every episode id a (sharded) dataset holds, broken ones included: what a shard is assigned."""
+    return [ep.episode_id for ep in dataset.episodes] + [error_episode(e, dataset.root) for e in dataset.errors]
+
+
+def selection_record(dataset_cfg: Any, dataset) -> dict[str, Any]:
+    """What a run folder records about its selection (run.json ``selection``): the settings, and the count and
+    digest of the episode ids it was given (after its shard), so ``tea-merge`` can check that shards split one
+    selection."""
+    ids = dataset_ids(dataset)
+    return {**selection_settings(dataset_cfg), "episodes": len(set(ids)), "ids_digest": ids_digest(ids)}
