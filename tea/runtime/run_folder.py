@@ -95,6 +95,19 @@ def storage_error(e: OSError, where: Path) -> StorageError:
                         "in the run folder, rerun the same command to resume once it is writable)")
 
 
+def _read_run_json(path: Path) -> Any:
+    def refuse(p, reason):
+        return FatalError(f"{p}: {reason}: not a run.json written by tea; give this run another name (name=...)")
+
+    try:
+        obj = read_json(path, refuse)
+    except (RecursionError, MemoryError, ValueError) as e:  # e.g. a 100k-deep nesting
+        raise refuse(path, f"unreadable ({type(e).__name__})") from None
+    if not isinstance(obj, dict):
+        raise refuse(path, f"expected a JSON object, got {type(obj).__name__}")
+    return obj
+
+
 class Abandoned(Exception):
     """An episode finished after the run gave up waiting for it (a stop): it is not renamed into place."""
 
@@ -246,10 +259,8 @@ class RunFolder:
         remove_stale_temps(self.out, depth=1)  # episode folders and atomic-write temps of processes that died
         run_json = self.out / RUN_JSON
         if run_json.exists() and cfg.resume:
-            old = read_json(run_json, lambda p, r: FatalError(f"{p}: {r}: not a run.json written by tea; give this "
-                                                              "run another name (name=...)"))
-            if not isinstance(old, dict) or old.get("config_hash") != h:
-                old = old if isinstance(old, dict) else {}
+            old = _read_run_json(run_json)
+            if old.get("config_hash") != h:
                 raise FatalError(f"{self.out} holds a run of a different config (hash {old.get('config_hash')} != {h}"
                                  f"{self._diff_text(cfg_dict)}): give this run another name (name=...). resume=false "
                                  "starts that folder over and DELETES its finished episodes.")

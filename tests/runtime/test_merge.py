@@ -104,3 +104,73 @@ def test_merge_into_a_folder_holding_more_keeps_its_whole_summary(split4, tmp_pa
     assert merge_main([str(shards[0]), *map(str, shards)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("tea-merge: ") and "is also one of the folders to merge" in err and "\n" not in err
+
+
+# --------------------------------------------------------------------------- merges are honest (issue 28)
+
+
+@pytest.fixture(scope="module")
+def two_shards(split4, tmp_path_factory):
+    base = tmp_path_factory.mktemp("honest")
+    for i in range(2):
+        Runner(make_cfg(split4, base, "experiment=oracle", f"shard={i}/2")).run()
+    return base / "shard-0-of-2", base / "shard-1-of-2"
+
+
+def _copy_shards(two_shards, tmp_path):
+    import shutil
+
+    out = []
+    for d in two_shards:
+        shutil.copytree(d, tmp_path / d.name)
+        out.append(tmp_path / d.name)
+    return out
+
+
+def test_a_shard_records_its_selection(two_shards):
+    sel = _read(two_shards[1] / "run.json")["selection"]
+    assert {k: sel[k] for k in ("scenes", "ids", "limit")} == {"scenes": None, "ids": None, "limit": None}
+    assert sel["episodes"] == 2 and len(sel["ids_digest"]) == 16  # village_1 and farm_9 (broken) of 5 ids
+
+
+@pytest.mark.parametrize("override, key", [("dataset.limit=4", "dataset.limit"),
+                                           ("dataset.scenes=[farm]", "dataset.scenes"),
+                                           ("dataset.ids=[farm_1,village_2]", "dataset.ids")])
+def test_shards_of_different_selections_are_refused(split4, two_shards, tmp_path, capsys, override, key):
+    other = tmp_path / "other"
+    Runner(make_cfg(split4, other, "experiment=oracle", "shard=1/2", override)).run()
+    assert merge_main([str(tmp_path / "m"), str(two_shards[0]), str(other / "shard-1-of-2"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "different selections" in err and key in err
+    assert not (tmp_path / "m").exists()  # refused before anything is written
+
+
+def test_a_shard_that_ran_other_episodes_is_refused(two_shards, tmp_path):
+    d0, d1 = _copy_shards(two_shards, tmp_path)
+    run = _read(d1 / "run.json")
+    run["selection"]["ids_digest"] = "0" * 16  # e.g. run over another copy of the dataset
+    (d1 / "run.json").write_text(json.dumps(run))
+    with pytest.raises(MergeError, match="not shard 1/2 of the selection"):
+        merge_runs(tmp_path / "m", [d0, d1], quiet=True)
+
+
+def test_merge_inputs_are_re_derived(split4, two_shards, tmp_path, capsys):
+    import shutil
+
+    d0, d1 = _copy_shards(two_shards, tmp_path)
+    tampered = next(e for e in ("farm_1", "farm_2", "village_1", "village_2") if (d0 / e).is_dir())
+    ev = _read(d0 / tampered / "evaluate.json")
+    (d0 / tampered / "evaluate.json").write_text(json.dumps({**ev, "SR": 7}))
+    stray = d1 / "village_9"  # a copy of another episode, under an id of no dataset episode
+    shutil.copytree(d1 / next(p.name for p in d1.iterdir() if (p / "evaluate.json").is_file()), stray)
+    s = merge_runs(tmp_path / "m", [d0, d1], quiet=True)
+    err = capsys.readouterr().err
+    assert s["count"] == 3 and s["missing_ids"] == [tampered] and s["SR"] == 1.0
+    assert tampered in err and "village_9" in err and not (tmp_path / "m" / "village_9").exists()
+    # an episode of another config in a shard: refused by name
+    other = tmp_path / "other"
+    Runner(make_cfg(split4, other, "experiment=oracle", "seed=5", "shard=0/2")).run()
+    shutil.rmtree(d0 / tampered)
+    shutil.copytree(other / "shard-0-of-2" / tampered, d0 / tampered)
+    with pytest.raises(MergeError, match=f"{tampered} in .*another config"):
+        merge_runs(tmp_path / "m2", [d0, d1], quiet=True)
