@@ -314,7 +314,8 @@ def trusted_episode(
     range; with ``config_hash``, episode.json records that hash (another hash: ``ForeignEpisode``); with
     ``episode`` (its labels) an open-loop evaluate.json must equal the protocol's score of its own predict.json.
     (A closed-loop evaluate.json holds the simulator's scores: range-checked here, re-derived from trajectory.json
-    by ``tea-eval --closed-loop``.) Any failure raises ``UntrustedEpisode`` naming the file and the rule."""
+    by ``tea.sim.run_files.rescore_closed_loop``.) Any failure raises ``UntrustedEpisode`` naming the file and the
+    rule."""
     protocol = get_protocol(protocol)
     d = Path(run_dir) / episode_id
     if d.is_symlink() or not d.is_dir():
