@@ -7,8 +7,8 @@ came from and, for synthetic data, the dog's GT traversability map):
   category (``ground``, default ``sparse_plant``: the case the paper says the pre-trained segmenter misses) and the
   instances by class (``classes`` / ``exclude_classes``; the "unknown" classes sky / ceiling / far background are
   never targets). Frames are subsampled every ``frame_stride`` ticks.
-- ``coco_samples``: COCO instance-segmentation JSON (polygons, uncompressed and compressed RLE, decoded by
-  pycocotools) plus an image folder, for users with real sparse-plant photos. An image's "episode" (the unit of the
+- ``coco_samples``: COCO instance-segmentation JSON (polygons, uncompressed and compressed RLE, checked by
+  ``tea.finetune.coco`` before pycocotools decodes them) plus an image folder, for users with real sparse-plant photos. An image's "episode" (the unit of the
   train / held-out split) is its ``episode_id`` field when present, else the image itself.
 
 ``split_by_episode`` splits episode ids, never frames, so no held-out frame has a near-duplicate in training.
@@ -29,6 +29,7 @@ from tea.data.a2a import episode_dirs, list_frames, normalise_ground
 from tea.data.synth import load_gt_episode, load_gt_traversability
 from tea.data.synth.gt import load_instance_classes
 from tea.data.synth.vocab import ALL_CLASSES, UNKNOWN_CLASSES
+from tea.finetune.coco import MAX_FILE_BYTES, check_coco, decode_mask
 
 
 class DatasetError(ValueError):
@@ -160,52 +161,45 @@ def coco_samples(annotations: Path | str, images_dir: Path | str, categories: It
                  min_area_px: int = 1) -> list[Sample]:
     """Images of a COCO instance-segmentation file with their decoded masks (polygons and RLE, via pycocotools).
 
-    Errors name the file: unreadable JSON, no images, no annotations, an image file missing or of a size other than
-    the JSON says, an annotation without segmentation.
+    The whole file is checked first (``tea.finetune.coco.check_coco``: types, unique ids, known images and
+    categories, finite polygon coordinates, RLE sizes equal to the image's and decodable, ``file_name`` inside
+    ``images_dir``, sizes that bound the decoded masks' memory); then each image is read and must be the size the
+    JSON says. Every error is a ``DatasetError`` naming the file (and the image or annotation id and the rule).
     """
     import cv2
-    from pycocotools.coco import COCO
 
     ann_path = Path(annotations)
     img_dir = Path(images_dir)
-    data = read_json(ann_path, lambda p, why: DatasetError(f"{p}: {why} (a COCO instance annotation file)"))
-    if not isinstance(data, dict):
-        raise DatasetError(f"{ann_path}: not a COCO instance file (a JSON {type(data).__name__}, not an object)")
-    for key in ("images", "annotations", "categories"):
-        if not isinstance(data.get(key), list):
-            raise DatasetError(f"{ann_path}: not a COCO instance file (no {key!r} list)")
-    if not data["images"]:
-        raise DatasetError(f"{ann_path}: no images")
-    if not data["annotations"]:
-        raise DatasetError(f"{ann_path}: no annotations")
-    coco = COCO()
-    coco.dataset = data
-    coco.createIndex()
-    cat_names = {c["id"]: c["name"] for c in data["categories"]}
+
+    def fail(why: str) -> DatasetError:
+        return DatasetError(f"{ann_path}: {why}")
+
+    try:
+        if ann_path.is_file() and ann_path.stat().st_size > MAX_FILE_BYTES:
+            raise fail(f"larger than {MAX_FILE_BYTES >> 20} MiB")
+        data = read_json(ann_path, lambda p, why: DatasetError(f"{p}: {why} (a COCO instance annotation file)"))
+    except RecursionError:
+        raise fail("nested too deeply to be a COCO instance file") from None
+    images, cat_names, per_image = check_coco(data, img_dir, fail)
     wanted = None if categories is None else set(categories)
     if wanted is not None and not wanted & set(cat_names.values()):
-        raise DatasetError(f"{ann_path}: none of the categories {sorted(wanted)} exist (have {sorted(cat_names.values())})")
+        raise fail(f"none of the categories {sorted(wanted)} exist (have {sorted(cat_names.values())})")
     out: list[Sample] = []
-    for img_id in sorted(coco.imgs):
-        info = coco.imgs[img_id]
+    for img_id in sorted(images):
+        info = images[img_id]
         p = img_dir / info["file_name"]
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p.is_file() else None
         if img is None:
             raise DatasetError(f"{p}: image of {ann_path.name} (id {img_id}) missing or unreadable")
         h, w = img.shape[:2]
-        if (info.get("height"), info.get("width")) != (h, w):
-            raise DatasetError(f"{ann_path}: image {info['file_name']} is {w}x{h}, the JSON says "
-                               f"{info.get('width')}x{info.get('height')}")
+        if (info["height"], info["width"]) != (h, w):
+            raise fail(f"image {info['file_name']} is {w}x{h}, the JSON says {info['width']}x{info['height']}")
         masks, cls = [], []
-        for ann in coco.imgToAnns.get(img_id, []):
-            if not ann.get("segmentation"):
-                raise DatasetError(f"{ann_path}: annotation {ann.get('id')} has no segmentation")
-            name = cat_names.get(ann["category_id"])
-            if name is None:
-                raise DatasetError(f"{ann_path}: annotation {ann.get('id')} has unknown category_id {ann['category_id']}")
+        for ann in per_image[img_id]:
+            name = cat_names[ann["category_id"]]
             if wanted is not None and name not in wanted:
                 continue
-            m = coco.annToMask(ann).astype(bool)
+            m = decode_mask(ann["segmentation"], h, w)
             if int(m.sum()) >= int(min_area_px):
                 masks.append(m)
                 cls.append(name)
@@ -213,7 +207,7 @@ def coco_samples(annotations: Path | str, images_dir: Path | str, categories: It
         ep = str(info.get("episode_id", Path(info["file_name"]).stem))
         out.append(Sample(img, stack, cls, ep, info["file_name"], None))
     if not any(len(s.masks) for s in out):
-        raise DatasetError(f"{ann_path}: no instance mask of at least {min_area_px} px in any image")
+        raise fail(f"no instance mask of at least {min_area_px} px in any image")
     return out
 
 

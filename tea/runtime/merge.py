@@ -5,8 +5,12 @@ Each shard's finished episode folders are hard-linked (``--copy``: copied) into 
 the shards' config (``shard: null``), a run.json naming the merged folders, errors.json, and a summary.json
 computed exactly as an unsharded run of the same config computes its own (``tea.eval.results.run_summary``: over
 every finished episode folder OUT holds, so merging into a folder that already holds a run of the same config
-never makes its summary count fewer; tested). OUT cannot be one of the inputs (exit 2). Shards of different config hashes are refused, as are two folders of the same
-shard, shards of different shard counts, and an episode finished in two folders. Episodes that no shard
+never makes its summary count fewer; tested). OUT cannot be one of the inputs (exit 2). Shards of different config hashes or selections (``dataset.scenes``,
+``ids``, ``limit``: each shard's run.json records them, with a digest of the ids it was given) are refused, as are
+two folders of the same shard, shards of different shard counts, a shard that ran other ids than its part of the
+selection, and an episode finished in two folders. Every episode is re-derived before it is merged
+(``tea.eval.results.trusted_episode``): one of another config is refused by name, a tampered or stray one is left
+out with a warning (it counts as missing). Episodes that no shard
 finished count as missing, as in a run; rerunning the missing shard and merging again completes the run (an
 episode folder already in OUT with the same evaluate.json is left as it is).
 """
