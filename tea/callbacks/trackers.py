@@ -231,7 +231,8 @@ class WandbTracker(NullTracker):
 
             self.run.summary.update(summary_metrics(summary))
             if self.out is not None and self.table:
-                rows = episode_rows(self.out)
+                left_out = {i.get("episode") for i in summary.get("ignored") or []}  # untrusted folders
+                rows = [r for r in episode_rows(self.out) if r.get("id") not in left_out]
                 self.run.log({"episodes": wandb.Table(columns=list(EPISODE_COLUMNS),
                                                       data=[[r.get(c) for c in EPISODE_COLUMNS] for r in rows])})
             if self.out is not None and self.images > 0:
