@@ -21,6 +21,7 @@ import json
 import logging
 import math
 import re
+import stat
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -40,7 +41,8 @@ from tea.eval.protocol import (
     evaluate_episode,
     get_protocol,
 )
-from tea.sim.run_files import closed_loop_summary
+from tea.sim import metrics as sim_metrics
+from tea.sim.run_files import CLOSED_LOOP_FILE, TRAJECTORY_FILE, closed_loop_summary
 from tea.sim.simulator import SimConfig
 
 PREDICT_FILE = "predict.json"
@@ -219,7 +221,28 @@ class ForeignEpisode(UntrustedEpisode):
 _READ_FAULTS = (RunFileError, RecursionError, MemoryError, OverflowError, ValueError, TypeError, OSError)
 
 
+MAX_RUN_FILE_BYTES = 64 << 20  # an episode's largest file (predict.json, trajectory.json) is well under 1 MB
+
+
+def _check_file(path: Path) -> None:
+    """A run file is read only when it is a regular file of bounded size: a FIFO named evaluate.json would hang the
+    resume, a link to /dev/zero or a 10 GB file would fill its memory."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return  # the reader says it is missing
+    except (OSError, ValueError) as e:
+        raise UntrustedEpisode(path, f"unreadable: {type(e).__name__}") from None
+    if stat.S_ISDIR(st.st_mode):
+        return  # the reader says it is a folder
+    if not stat.S_ISREG(st.st_mode):
+        raise UntrustedEpisode(path, "not a regular file (a FIFO, socket or device): not read")
+    if st.st_size > MAX_RUN_FILE_BYTES:
+        raise UntrustedEpisode(path, f"{st.st_size:,} bytes, more than the {MAX_RUN_FILE_BYTES:,} a run file may hold")
+
+
 def _trusted_json(path: Path, kind: type, what: str) -> Any:
+    _check_file(path)
     try:
         obj = _read_json(path)
     except RunFileError as e:
@@ -312,10 +335,10 @@ def trusted_episode(
     Checks: every file it holds parses (evaluate.json, predict.json, STL.json, log.json, episode.json,
     tea_metrics.json) and is of the right shape; evaluate.json names the folder's episode and its values are in
     range; with ``config_hash``, episode.json records that hash (another hash: ``ForeignEpisode``); with
-    ``episode`` (its labels) an open-loop evaluate.json must equal the protocol's score of its own predict.json.
-    (A closed-loop evaluate.json holds the simulator's scores: range-checked here, re-derived from trajectory.json
-    by ``tea.sim.run_files.rescore_closed_loop``.) Any failure raises ``UntrustedEpisode`` naming the file and the
-    rule."""
+    ``episode`` (its labels) an open-loop evaluate.json must equal the protocol's score of its own predict.json,
+    and a closed-loop one (``closed_loop``) the simulator's SR / NE re-derived from its trajectory.json, as its
+    closed_loop.json must (the summary's SPL, collisions, ... come from it). Any failure raises ``UntrustedEpisode``
+    naming the file and the rule."""
     protocol = get_protocol(protocol)
     d = Path(run_dir) / episode_id
     if d.is_symlink() or not d.is_dir():
@@ -330,6 +353,8 @@ def trusted_episode(
     if (d / "tea_metrics.json").exists():
         counts = _trusted_json(d / "tea_metrics.json", dict, "a JSON object")
         _check_tea_metrics(d / "tea_metrics.json", counts)
+    for name in (PREDICT_FILE, STL_FILE, LOG_FILE):
+        _check_file(d / name)
     try:
         predictions = read_predict(d / PREDICT_FILE)
         stl = read_stl(d / STL_FILE) if (d / STL_FILE).exists() else None
@@ -345,6 +370,8 @@ def trusted_episode(
             k = differs[0]
             raise UntrustedEpisode(d / EVALUATE_FILE, f"disagrees with its predict.json and the labels ({k} "
                                                       f"{ev[k]!r}, re-derived {derived[k]!r})")
+    if episode is not None and closed_loop:
+        _check_closed_loop(d, ev)
     if episode is not None:
         n_sub = len(stl) if stl else None
         if n_sub is None and episode.path is not None and (episode.path / "gt" / "gt.json").exists():
@@ -354,6 +381,35 @@ def trusted_episode(
         result = EpisodeResult.from_json(ev, scene=info.get("scene"), ground=info.get("ground"),
                                          n_subtasks=info.get("n_subtasks"))
     return result, info, counts
+
+
+def _check_closed_loop(d: Path, ev: Mapping[str, Any]) -> None:
+    """A closed-loop folder: its trajectory.json re-derives its closed_loop.json and evaluate.json's SR / NE."""
+    traj = _trusted_json(d / TRAJECTORY_FILE, dict, "a JSON object")
+    try:
+        derived = json.loads(json.dumps(sim_metrics.episode_metrics(traj)))
+    except (*_READ_FAULTS, KeyError, IndexError, AttributeError, ZeroDivisionError) as e:
+        raise UntrustedEpisode(d / TRAJECTORY_FILE,
+                               f"not a trajectory the simulator wrote ({type(e).__name__})") from None
+    for key in ("SR", "NE"):
+        if not _same(derived[key], ev[key]):
+            raise UntrustedEpisode(d / EVALUATE_FILE, f"disagrees with its {TRAJECTORY_FILE} ({key} {ev[key]!r}, "
+                                                      f"re-derived {derived[key]!r})")
+    stored = _trusted_json(d / CLOSED_LOOP_FILE, dict, "a JSON object")
+    differs = [k for k in derived if k not in stored or not _same_json(derived[k], stored[k])]
+    if differs:
+        raise UntrustedEpisode(d / CLOSED_LOOP_FILE, f"disagrees with its {TRAJECTORY_FILE} ({differs[0]} "
+                                                     f"{stored.get(differs[0])!r}, re-derived {derived[differs[0]]!r})")
+
+
+def _same_json(a: Any, b: Any) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_json(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(map(_same_json, a, b))
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return _same(a, b)
 
 
 # --------------------------------------------------------------------------- scoring

@@ -117,6 +117,11 @@ def main(cfg: DictConfig) -> float:
     except CallbackError as e:
         print(secrets.scrub(f"tea: {e}; finished episodes are kept"), file=sys.stderr)
         raise SystemExit(1) from None
+    except OSError as e:  # a file fault outside the run folder's own writes (repeats.json, ...): one line, the path
+        if e.filename is None or in_multirun():
+            raise
+        print(secrets.scrub(f"tea: {e.filename}: {e.strerror or e}; finished episodes are kept"), file=sys.stderr)
+        raise SystemExit(1) from None
     except KeyboardInterrupt as e:  # Ctrl-C outside the episodes (pre-flight, a split being generated)
         if out is not None:
             _drop_empty_folder(out)

@@ -613,6 +613,11 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
     except ConfigCompositionException as e:
         print(scrub(f"tea: {explain_compose_error(e, sys.argv[1:], config_dir, config_name)}"), file=sys.stderr)
         raise SystemExit(2) from None
+    except OSError as e:  # Hydra making the run folder (hydra.run.dir) on a read-only or full disk, under a file
+        if e.filename is None:
+            raise
+        print(scrub(f"tea: cannot write {e.filename}: {e.strerror or e}"), file=sys.stderr)
+        raise SystemExit(1) from None
 
 
 _FULL_ERROR_SET = False

@@ -262,6 +262,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MergeError as e:  # a usage mistake, found before anything is written
         print(f"tea-merge: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a read-only or full disk under OUT: one line naming the path
+        print(f"tea-merge: cannot write {e.filename or a.out}: {e.strerror or e} (the shards are untouched; merge "
+              "again once it is writable)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -174,3 +174,10 @@ def test_merge_inputs_are_re_derived(split4, two_shards, tmp_path, capsys):
     shutil.copytree(other / "shard-0-of-2" / tampered, d0 / tampered)
     with pytest.raises(MergeError, match=f"{tampered} in .*another config"):
         merge_runs(tmp_path / "m2", [d0, d1], quiet=True)
+
+
+def test_a_merge_that_cannot_write_is_one_line(two_shards, tmp_path, capsys):
+    (tmp_path / "file").write_text("x")  # OUT under a file: the write fault a test can make as root
+    assert merge_main([str(tmp_path / "file" / "m"), *map(str, two_shards), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("tea-merge: cannot write ") and str(tmp_path / "file") in err and "\n" not in err

@@ -115,6 +115,45 @@ def test_the_episode_folder_replaced_by_a_file_is_run_again(synth_split, clean, 
     assert s["count"] == 2 and (run / "farm_1" / "evaluate.json").read_text() == clean[1]["farm_1"]
 
 
+def _fifo(name):
+    def tamper(d: Path):
+        (d / name).unlink()
+        os.mkfifo(d / name)
+    return tamper
+
+
+def _link(name, target):
+    def tamper(d: Path):
+        (d / name).unlink()
+        (d / name).symlink_to(target)
+    return tamper
+
+
+def _huge(name):
+    def tamper(d: Path):
+        with open(d / name, "r+b") as f:  # sparse: costs no disk
+            f.truncate(results.MAX_RUN_FILE_BYTES + 1)
+    return tamper
+
+
+SPECIAL = {  # files no reader may open blindly: a FIFO hangs the read, /dev/zero or a huge file fills the memory
+    **{f"{f} is a FIFO": _fifo(f) for f in ("evaluate.json", "predict.json", "episode.json", "log.json")},
+    "predict.json links to /dev/zero": _link("predict.json", "/dev/zero"),
+    "evaluate.json links to /dev/zero": _link("evaluate.json", "/dev/zero"),
+    "STL.json over the size limit": _huge("STL.json"),
+}
+
+
+@pytest.mark.parametrize("how", SPECIAL)
+def test_a_special_or_huge_run_file_is_never_read_and_the_episode_runs_again(synth_split, clean, run, how):
+    SPECIAL[how](run / "farm_1")
+    with pytest.raises(results.UntrustedEpisode, match="regular file|more than"):
+        results.trusted_episode(run, "farm_1", _episodes(synth_split)["farm_1"], "a2a")
+    s = Runner(cfg(synth_split, run)).run()
+    assert s["count"] == 2 and s["SR"] == 1.0 and s["ignored"] == []
+    assert (run / "farm_1" / "evaluate.json").read_text() == clean[1]["farm_1"]
+
+
 @pytest.mark.parametrize("how", ["SR 7", "predict.json truncated", "episode.json invalid JSON", "STL.json is a folder"])
 def test_resume_strict_refuses_a_tampered_episode_by_name(synth_split, run, how):
     TAMPER[how](run / "farm_1")
@@ -317,3 +356,32 @@ def test_the_summary_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
         results.write_summary(tmp_path, {"count": 13})
     assert json.loads((tmp_path / "summary.json").read_text()) == {"count": 12}
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def test_a_run_folder_hydra_cannot_make_is_one_line(tmp_path):
+    """Hydra makes ``hydra.run.dir`` before the task runs: on a read-only disk, a full one or under a file its
+    OSError is one line naming the path (here: under a file, the one fault a test can make as root)."""
+    (tmp_path / "file").write_text("x")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TEA_CACHE": str(tmp_path / "cache")}
+    env.pop("HYDRA_FULL_ERROR", None)
+    p = subprocess.run([sys.executable, str(ROOT / "run.py"), "experiment=oracle",
+                        f"hydra.run.dir={tmp_path / 'file' / 'run'}"], capture_output=True, text=True, cwd=tmp_path,
+                       env=env, timeout=300)
+    assert p.returncode == 1, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0] == f"tea: cannot write {tmp_path / 'file' / 'run'}: Not a directory", p.stderr
+
+
+@pytest.mark.parametrize("code", [errno.EROFS, errno.ENOSPC])
+def test_any_other_write_fault_of_a_run_is_one_line(synth_split, tmp_path, monkeypatch, capsys, code):
+    from tea.runtime import app
+
+    def fails(cfg):  # e.g. repeats.json of repeat=K, written outside the run folder's own writes
+        raise OSError(code, os.strerror(code), str(tmp_path / "repeats.json"))
+
+    monkeypatch.setattr(app, "_run_checked", fails)
+    with pytest.raises(SystemExit) as info:
+        app.main(cfg(synth_split, tmp_path / "run"))
+    assert info.value.code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(tmp_path / "repeats.json") in err[0] and os.strerror(code) in err[0]

@@ -131,3 +131,43 @@ def test_rescore_recomputes_the_metrics_from_the_trajectories(sim_split, tmp_pat
     agg = rescore_closed_loop(out)
     assert json.loads((out / "village_1" / "closed_loop.json").read_text()) == cl
     assert agg == s["closed_loop"] == json.loads((out / "summary.json").read_text())["closed_loop"]
+
+
+def _set(name, **values):
+    def tamper(d: Path):
+        obj = json.loads((d / name).read_text())
+        obj.update(values)
+        (d / name).write_text(json.dumps(obj))
+    return tamper
+
+
+CLOSED_LOOP_TAMPER = {  # each in range, so only re-deriving from trajectory.json finds it (issue 28)
+    "evaluate.json SR 0 -> 1": _set("evaluate.json", SR=1, NE=0.5),
+    "closed_loop.json SPL": _set("closed_loop.json", SPL=0.99),
+    "closed_loop.json collisions": _set("closed_loop.json", collisions=0),
+    "trajectory.json garbage": lambda d: (d / "trajectory.json").write_text('{"poses": 5}'),
+    "trajectory.json missing": lambda d: (d / "trajectory.json").unlink(),
+}
+
+
+@pytest.mark.parametrize("how", CLOSED_LOOP_TAMPER)
+def test_a_resume_re_derives_closed_loop_episodes_from_their_trajectory(sim_split, tmp_path, how):
+    from tea.eval import results
+
+    out = tmp_path / "fixed"
+    args = ("experiment=fixed", "dataset.ids=[village_1]", "sim.time_limit_factor=0.6", "sim.figure=false")
+    s = Runner(make_cfg(sim_split, out, *args)).run()
+    d = out / "village_1"
+    clean = {f: (d / f).read_text() for f in ("evaluate.json", "closed_loop.json", "trajectory.json")}
+    CLOSED_LOOP_TAMPER[how](d)
+    with pytest.raises(results.UntrustedEpisode):
+        results.trusted_episode(out, "village_1", _episode(sim_split), "a2a", closed_loop=True)
+    s2 = Runner(make_cfg(sim_split, out, *args)).run()  # re-run, never counted as it was left
+    assert s2["SR"] == s["SR"] == 0.0 and s2["closed_loop"] == s["closed_loop"]
+    assert {f: (d / f).read_text() for f in clean} == clean
+
+
+def _episode(split):
+    from tea.data.a2a import load_dataset
+
+    return next(ep for ep in load_dataset(split).episodes if ep.episode_id == "village_1")
