@@ -29,7 +29,7 @@ protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.eval.protocol.PROTOCOLS)
 workers: 1            # episodes in flight at once (threads; local models batch their calls across them)
 shard: null           # "i/n": run only shard i of n of the selected episodes, into <out_dir>/shard-i-of-n/ (tea-merge joins them)
 writer_threads: 2     # evidence images and GT metrics are written by these threads, off the step (0: inline)
-resume: true          # skip episodes whose evaluate.json exists; refuse a run folder made by another config
+resume: true          # skip finished episodes that re-derive (others run again); refuse another config's folder | strict: refuse an untrusted episode
 progress: true
 stop_grace_s: 3.0     # after Ctrl-C / SIGTERM: how long episodes being written may take before they are abandoned
 

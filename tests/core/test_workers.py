@@ -128,26 +128,57 @@ def test_a_worker_killed_between_jobs_is_replaced_and_no_job_fails(pool):
     assert not set(pool.pids()) & set(killed)
 
 
-def test_close_cancels_queued_jobs_and_a_closed_pool_restarts():
+def gate(started, release, x, wait_s=120.0):
+    """A job that says it started (a file) and runs until ``release`` exists: it is running for as long as a test
+    needs, whatever the load."""
+    from pathlib import Path
+
+    Path(started).touch()
+    end = time.monotonic() + wait_s
+    while not Path(release).exists():
+        if time.monotonic() > end:
+            raise TimeoutError("never released")
+        time.sleep(0.01)
+    return (x, os.getpid()), 0.0
+
+
+def _wait_for(path, limit_s=120.0):  # a bound on a hung test only, never a speed assumption
+    end = time.monotonic() + limit_s
+    while not path.exists():
+        assert time.monotonic() < end, f"{path} never appeared"
+        time.sleep(0.01)
+
+
+def test_close_cancels_queued_jobs_and_a_closed_pool_restarts(tmp_path):
+    """close() fails the queued jobs at once and waits for the running one (no clock: the running job ends only
+    when the test releases it, after the queued ones have failed)."""
     p = WorkerPool(1)
-    jobs = [p.submit(echo, k, 0.3) for k in range(20)]
-    assert jobs[0].result()[0] == 0  # the pool runs (an event, not a duration: a loaded box starts workers slowly)
-    p.close()
-    # close waits for what runs, not for the queue: the queued jobs fail as closed (counted, not timed)
-    assert sum(isinstance(j.exception(), PoolError) for j in jobs) >= 15
-    with pytest.raises(PoolError, match="closed"):
-        jobs[-1].result()
-    assert p.submit(echo, 2).result()[0] == 2
+    started, release = tmp_path / "started", tmp_path / "release"
+    first = p.submit(gate, str(started), str(release), 0)
+    queued = [p.submit(echo, k) for k in range(1, 8)]
+    _wait_for(started)  # the one worker runs the first job; the other seven wait in the queue
+    closer = threading.Thread(target=p.close)
+    closer.start()
+    for j in queued:  # failed while the first job still runs: close() does not wait for the queue
+        with pytest.raises(PoolError, match="closed"):
+            j.result(120)
+    assert not first.done() and closer.is_alive()  # ... but it waits for what runs
+    release.touch()
+    closer.join(120)
+    assert not closer.is_alive() and first.result()[0] == 0
+    assert p.submit(echo, 2).result(120)[0] == 2  # a closed pool starts fresh workers
     p.close()
 
 
-def test_ctrl_c_is_the_parents_a_worker_ignores_sigint(pool):
+def test_ctrl_c_is_the_parents_a_worker_ignores_sigint(pool, tmp_path):
     assert pool.submit(sigint_handler).result() is True
-    j = pool.submit(echo, "x", 0.5)
-    time.sleep(0.2)
+    started, release = tmp_path / "started", tmp_path / "release"
+    j = pool.submit(gate, str(started), str(release), "x")
+    _wait_for(started)  # the job runs in a worker when Ctrl-C arrives
     for pid in pool.pids():  # as a terminal's Ctrl-C reaches the whole process group
         os.kill(pid, signal.SIGINT)
-    assert j.result(10)[0] == "x"
+    release.touch()
+    assert j.result(120)[0] == "x"
 
 
 def test_a_segmenter_that_kills_its_worker_fails_that_frame_only():
