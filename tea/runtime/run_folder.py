@@ -60,10 +60,16 @@ CONFIG_YAML = "config.yaml"
 _OWN = re.compile(r"\.run\.lock|job\.json|shard-\d+-of-\d+|\..+\.\d+\.\d+\.tmp|\..+\.tmp-\d+-\d+")
 
 
+_REPEAT_NAME = re.compile(r"(.*)/repeat-\d+")  # repeat=K names its runs <name>/repeat-<k> (tea.runtime.repeat)
+
+
 def check_name(name: str) -> str:
-    """``name`` is the run folder's name under results/: one path component, so a run never writes outside it."""
+    """``name`` is the run folder's name under results/: one path component (a repeat's ``<name>/repeat-<k>``: one
+    below it), so a run never writes outside results/."""
     text = str(name)
-    if text in ("", ".", "..") or "/" in text or "\\" in text or "\0" in text:
+    m = _REPEAT_NAME.fullmatch(text)
+    base = m.group(1) if m else text
+    if base in ("", ".", "..") or "/" in base or "\\" in base or "\0" in base:
         raise ValueError(f"a run name is one folder name (not empty, no '/', not '.' or '..'), got {text!r}")
     return text
 

@@ -233,7 +233,11 @@ def _episodes(split):
 # --------------------------------------------------------------------------- a run writes only into a run folder
 
 
-@pytest.mark.parametrize("name", ["../conf", "a/b", "", ".", "..", "x\\y"])
+def test_a_repeats_name_is_one_folder_below_its_run():
+    assert check_name("aa/repeat-0") == "aa/repeat-0"  # tea.runtime.repeat's runs: results/aa/repeat-0
+
+
+@pytest.mark.parametrize("name", ["../conf", "a/b", "", ".", "..", "x\\y", "../conf/repeat-1", "a/b/repeat-2"])
 def test_a_run_name_is_one_folder_name(synth_split, tmp_path, name):
     with pytest.raises(ValueError):
         check_name(name)
