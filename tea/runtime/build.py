@@ -129,12 +129,14 @@ def load_dataset(cfg: DictConfig):
 
 def label_loader(cfg: DictConfig, root: Any):
     """ids -> {id: Episode} of the dataset at ``root`` (the run's, already made): the labels a summary re-derives
-    finished folders outside this invocation's selection from (``tea.eval.results.run_summary``)."""
+    finished folders outside this invocation's selection from (``tea.eval.results.run_summary``); read as the run
+    reads them (``dataset.strict``), frames unchecked (a summary scores labels only)."""
     d = cfg.dataset
 
     def load(ids):
-        ds = _load(root, ids=list(ids), ground_file=d.get("ground_file"), on_error="skip",
-                   max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS))
+        ds = _load(root, ids=list(ids), ground_file=d.get("ground_file"), on_error="skip", check_frames=False,
+                   max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS),
+                   strict=bool(d.get("strict", False)))
         return {ep.episode_id: ep for ep in ds.episodes}
 
     return load
