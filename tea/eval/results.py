@@ -281,8 +281,8 @@ def check_evaluate(path: Path, ev: Mapping[str, Any], episode_id: str) -> None:
         bad = "type"
     else:
         for key in ("stop_t", "label_stop_time", "path_length"):
-            v = ev[key]
-            if not ((key == "path_length" and v is None) or (_is_num(v) and v >= 0)):
+            v = ev[key]  # a path length <= 0 (or null) is the dataset's "unknown" (SPEC 2): finite is all it must be
+            if not ((key == "path_length" and (v is None or _is_num(v))) or (_is_num(v) and v >= 0)):
                 bad = key
                 break
     if bad is not None:
