@@ -21,7 +21,11 @@ def test_default_is_tea_agrivln_with_paper_hyperparameters():
     cfg = compose_cfg()
     assert cfg.agent._target_ == "tea.method.agent.AgriVLNAgent" and cfg.agent.tea is True
     t = tea_config(cfg)
-    assert (t.tau_a, t.t_z, t.b_z, t.h_z, t.tau_plus, t.tau_minus, t.rule) == (0.02, 0.32, 0.4, 0.1, 0.5, 0.1, "bidirectional")
+    assert (t.tau_a, t.t_z, t.b_z, t.h_z) == (0.02, 0.32, 0.4, 0.1)
+    from tea.method.alarm import Bidirectional
+    from tea.runtime.build import alarm_rule
+
+    assert alarm_rule(cfg.alarm) == Bidirectional(tau_plus=0.5, tau_minus=0.1)
     assert t.c_u == (210, 210, 255) and t.c_plus == (185, 225, 255) and t.c_minus == (210, 210, 255)
     assert cfg.generation.temperature == pytest.approx(1e-4)
     assert cfg.protocol == "a2a" and cfg.mode == "online"
@@ -60,5 +64,10 @@ def test_roles_default_to_the_vlm():
 
 
 def test_alarm_groups():
-    for rule in ["bidirectional", "forward_only", "stop_only", "never"]:
-        assert tea_config(compose_cfg(f"alarm={rule}")).rule == rule
+    from tea.method.alarm import Bidirectional, ForwardOnly, Never, StopOnly
+    from tea.runtime.build import alarm_rule
+
+    for option, cls in [("bidirectional", Bidirectional), ("forward_only", ForwardOnly), ("stop_only", StopOnly),
+                        ("never", Never)]:
+        assert type(alarm_rule(compose_cfg(f"alarm={option}").alarm)) is cls
+    assert alarm_rule(compose_cfg("alarm.tau_plus=0.3").alarm) == Bidirectional(0.3, 0.1)

@@ -1,4 +1,2 @@
-# Alarm rule of TEA stage three (paper: bidirectional, tau_+ = 0.5, tau_- = 0.1).
-rule: never
-tau_plus: 0.5
-tau_minus: 0.1
+# TEA stage three's alarm rule (tea.method.alarm): never alarms (TEA's map and scores are still recorded).
+_target_: tea.method.alarm.Never

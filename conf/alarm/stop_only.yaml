@@ -1,4 +1,5 @@
-# Alarm rule of TEA stage three (paper: bidirectional, tau_+ = 0.5, tau_- = 0.1).
-rule: stop_only
+# TEA stage three's alarm rule (tea.method.alarm): only a decided [STOP] alarms (S+ > tau_+ and S- < tau_-).
+# Paper: tau_+ = 0.5, tau_- = 0.1. Your own rule: alarm._target_=mymodule.my_rule (docs/architecture.md).
+_target_: tea.method.alarm.StopOnly
 tau_plus: 0.5
 tau_minus: 0.1

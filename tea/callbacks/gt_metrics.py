@@ -10,7 +10,7 @@ import cv2
 
 from tea.eval import tea_metrics as tm
 from tea.callbacks.base import Callback
-from tea.core.geometry import zone_mask
+from tea.core.geometry import zone_mask, zone_rle
 from tea.core.jsonio import atomic_write_json
 
 METRICS_FILE = "tea_metrics.json"
@@ -48,19 +48,20 @@ class GTTraversability(Callback):
         frames = episode.frames
         # closed loop: the simulator's GT exists for the current pose only, so it is taken now
         gt = self._gt(frames, step.tick) if frames.closed_loop else None
-        episode.submit(self._add, state, frames, copy.copy(step), run.tea, gt)
+        episode.submit(self._add, state, frames, copy.copy(step), run.tea, run.alarm, gt)
 
-    def _add(self, state, frames, rec, c, gt=None) -> None:
+    def _add(self, state, frames, rec, c, rule, gt=None) -> None:
         counts, lock = state
         if gt is None:
             gt = self._gt(frames, rec.tick)
         if gt is None:
             return
         gt = _at_map_size(gt, rec.tea_result.tmap)
-        zone = zone_mask(gt.shape[0], gt.shape[1], c.t_z, c.b_z, c.h_z)
+        h, w = gt.shape[:2]
+        zone = zone_mask(h, w, c.t_z, c.b_z, c.h_z)
         with lock:
-            tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), c.tau_plus,
-                        c.tau_minus, c.rule)
+            tm.add_step(counts, rec.tea_result.tmap, gt, zone, rec.decision.action, bool(rec.alarm), rule, rec.tick,
+                        zone_rle(h, w, c.t_z, c.b_z, c.h_z, "exact"))
 
     def on_episode_end(self, run, episode) -> None:
         state = episode.state.get("gt_counts")

@@ -12,7 +12,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tea.method.tea_module import alarm
+from tea.core import masks
+from tea.method.alarm import AlarmInput, AlarmRule
 from tea.core.types import TraversabilityMap
 
 CLASSES = ("traversable", "non_traversable")
@@ -88,9 +89,13 @@ def gt_zone_scores(gt: np.ndarray, zone: np.ndarray) -> tuple[float, float]:
     return float(np.count_nonzero(zone & (gt == 1))) / z, float(np.count_nonzero(zone & (gt == 0))) / z
 
 
-def gt_alarm(action: str | None, gt: np.ndarray, zone: np.ndarray, tau_plus: float, tau_minus: float, rule: str) -> bool:
+def gt_alarm(action: str | None, gt: np.ndarray, zone: np.ndarray, rule: AlarmRule, tick: int | None = None,
+             zone_rle: "masks.RLE | None" = None) -> bool:
+    """The alarm ``rule`` (tea.method.alarm) on the ground truth's S+ / S- (no traversability map: ``tmap`` None);
+    ``zone_rle``: ``zone`` as RLE when the caller has it (else encoded here)."""
     s_plus, s_minus = gt_zone_scores(gt, zone)
-    return alarm(action, s_plus, s_minus, tau_plus, tau_minus, rule)
+    z = zone_rle if zone_rle is not None else masks.encode(zone)
+    return bool(rule(AlarmInput(action, s_plus, s_minus, None, z, tick)))
 
 
 def empty_counts() -> dict[str, Any]:
@@ -99,12 +104,13 @@ def empty_counts() -> dict[str, Any]:
 
 
 def add_step(counts: dict[str, Any], tmap: TraversabilityMap, gt: np.ndarray, zone: np.ndarray, action: str | None,
-             predicted_alarm: bool, tau_plus: float, tau_minus: float, rule: str) -> None:
+             predicted_alarm: bool, rule: AlarmRule, tick: int | None = None,
+             zone_rle: "masks.RLE | None" = None) -> None:
     idx = cell_index(predicted_labels(tmap, gt.shape), gt)
     for region_name, region in (("overall", None), ("zone", zone)):
         for k, v in confusion_of(idx, region).items():
             counts[region_name][k] += v
-    truth = gt_alarm(action, gt, zone, tau_plus, tau_minus, rule)
+    truth = gt_alarm(action, gt, zone, rule, tick, zone_rle)
     key = ("tp" if truth else "fp") if predicted_alarm else ("fn" if truth else "tn")
     counts["alarm"][key] += 1
     counts["steps"] += 1

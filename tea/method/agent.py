@@ -195,7 +195,7 @@ class AgriVLNAgent:
                 rec.timings["tea_wait_s"] = time.perf_counter() - t1  # what the step waited beyond the decision
             else:
                 est, est_s = self._timed_estimate(frame)
-            res = self.tea.judge(est, d.action, self.map_encoding)
+            res = self.tea.judge(est, d.action, self.map_encoding, tick)
             rec.timings["tea_s"] = est_s
             rec.timings.update(res.timings)
             rec.alarm, rec.s_plus, rec.s_minus = res.alarm, res.s_plus, res.s_minus

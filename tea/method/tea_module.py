@@ -30,9 +30,10 @@ from tea.core import masks
 from tea.core.cache import DiskCache, key_hasher, key_of
 from tea.core.geometry import zone_rle
 from tea.core.parsing import exact_tag, first_tag, parse_number_list
-from tea.core.types import Action, Frame, Segment, TraversabilityMap
+from tea.core.types import Frame, Segment, TraversabilityMap
 from tea.core.workers import WorkerPool
 from tea.method import prompts
+from tea.method.alarm import AlarmInput, AlarmRule, Bidirectional
 from tea.method.draw import (
     DrawStyle,
     draw_overlay,
@@ -57,7 +58,6 @@ DRAW_VERSION = 4
 SEGMENT_CACHE_VERSION = 3
 
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
-ALARM_RULES = ("bidirectional", "forward_only", "stop_only", "never")
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
 BOTH_POLICIES = ("non_traversable", "traversable", "unknown")
 SPECULATIVE = ("adaptive", "always", "off")
@@ -84,9 +84,6 @@ class TEAConfig:
     t_z: float = 0.32
     b_z: float = 0.4
     h_z: float = 0.1
-    tau_plus: float = 0.5
-    tau_minus: float = 0.1
-    rule: str = "bidirectional"
     unlisted: str = "unknown"  # a kept segment in neither list: counts in neither S+ nor S-
     in_both: str = "non_traversable"  # a segment in both lists: the cautious reading
     draw_zone_in_map: bool = False  # the paper's map O has no zone outline; evidence images always draw it
@@ -265,20 +262,6 @@ def rounded(x: float, round_to: int | None) -> float:
     return x if round_to is None else round(x, int(round_to))
 
 
-def alarm(action: str | None, s_plus: float, s_minus: float, tau_plus: float = 0.5, tau_minus: float = 0.1,
-          rule: str = "bidirectional") -> bool:
-    """The rule-based alarm A(S+, S-) (paper equations for FORWARD and STOP; strict inequalities as written)."""
-    if rule not in ALARM_RULES:
-        raise ValueError(f"alarm rule must be one of {ALARM_RULES}, got {rule!r}")
-    if rule == "never":
-        return False
-    if action == Action.FORWARD.value and rule in ("bidirectional", "forward_only"):
-        return s_minus > tau_minus
-    if action == Action.STOP.value and rule in ("bidirectional", "stop_only"):
-        return s_plus > tau_plus and s_minus < tau_minus
-    return False
-
-
 # ----------------------------------------------------------------------------- the module
 
 
@@ -333,8 +316,10 @@ class TEAModule:
         gen: GenerationConfig | None = None,
         cache_dir: str | None = None,
         cache: bool = True,
+        rule: AlarmRule | None = None,
     ):
         self.segmenter = segmenter
+        self.rule: AlarmRule = rule if rule is not None else Bidirectional()  # stage three's A (tea.method.alarm)
         self.classifier = classifier
         self.cfg = cfg or TEAConfig()
         self.gen = gen or GenerationConfig()
@@ -539,23 +524,27 @@ class TEAModule:
         m.promise(fmt, quality, job, as_data_url=True)
         return True
 
-    def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None) -> TEAResult:
-        """Stage three for a decided action (callers skip rotations). With ``map_encoding`` (the decision backend's
-        (format, quality)) and worker processes, an alarm's map is drawn and encoded in a worker for the rethink."""
+    def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None,
+              tick: int | None = None) -> TEAResult:
+        """Stage three for a decided action (callers skip rotations): S+ / S- over Z, then the alarm rule. With
+        ``map_encoding`` (the decision backend's (format, quality)) and worker processes, an alarm's map is drawn and
+        encoded in a worker for the rethink."""
         c = self.cfg
         segs = est.tmap.segments
+        zone = None
         if segs:
             h, w = self._size(*segs[0].shape)
-            s_plus, s_minus = zone_scores(est.tmap, zone_rle(h, w, c.t_z, c.b_z, c.h_z, c.zone_raster))
+            zone = zone_rle(h, w, c.t_z, c.b_z, c.h_z, c.zone_raster)
+            s_plus, s_minus = zone_scores(est.tmap, zone)
             s_plus, s_minus = rounded(s_plus, c.round_to), rounded(s_minus, c.round_to)
         else:
             s_plus = s_minus = 0.0
-        on = alarm(action, s_plus, s_minus, c.tau_plus, c.tau_minus, c.rule)
+        on = bool(self.rule(AlarmInput(action, s_plus, s_minus, est.tmap, zone, tick)))
         if on and map_encoding:
             self.promise_map(est, *map_encoding)
         return TEAResult(on, s_plus, s_minus, est.tmap, est.map_image, est.overlays, dict(est.timings),
                          dict(est.cached), est.calls)
 
-    def check(self, image: "Frame | np.ndarray", action: str | None) -> TEAResult:
+    def check(self, image: "Frame | np.ndarray", action: str | None, tick: int | None = None) -> TEAResult:
         """Run the three stages for a decided action (callers skip rotations)."""
-        return self.judge(self.estimate(image), action)
+        return self.judge(self.estimate(image), action, tick=tick)

@@ -10,6 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS
 from tea.data.a2a import FRAME_SIZE, load_dataset as _load
+from tea.method.alarm import make_rule
 from tea.method.decide import DecisionMaker
 from tea.method.plan import Planner
 from tea.method.tea_module import TEAConfig, TEAModule
@@ -45,11 +46,16 @@ def decider_options(cfg: DictConfig) -> dict[str, Any]:
     return dict(OmegaConf.to_container(cfg.decider, resolve=True))
 
 
+def alarm_rule(node: DictConfig):
+    """The ``alarm`` group's rule (tea.method.alarm): its ``_target_`` with the node's other keys."""
+    from hydra.utils import get_object
+
+    params = {k: v for k, v in OmegaConf.to_container(node, resolve=True).items() if not k.startswith("_")}
+    return make_rule(get_object(str(node._target_)), params)
+
+
 def tea_config(cfg: DictConfig):
     t = OmegaConf.to_container(cfg.tea, resolve=True)
-    t["rule"] = cfg.alarm.rule
-    t["tau_plus"] = cfg.alarm.get("tau_plus", t.get("tau_plus", 0.5))
-    t["tau_minus"] = cfg.alarm.get("tau_minus", t.get("tau_minus", 0.1))
     for k in ("c_u", "c_plus", "c_minus", "camera_size"):
         if k in t:
             t[k] = tuple(int(x) for x in t[k])
@@ -82,10 +88,14 @@ class Components:
         return instantiate(self.cfg.segmenter)
 
     @cached_property
+    def alarm(self):
+        return alarm_rule(self.cfg.alarm)
+
+    @cached_property
     def tea(self):
         c = self.cfg.cache
         return TEAModule(self.segmenter, self.models["classifier"], tea_config(self.cfg), generation(self.cfg),
-                         cache_dir=c.dir if c.enabled else None, cache=c.enabled)
+                         cache_dir=c.dir if c.enabled else None, cache=c.enabled, rule=self.alarm)
 
 
 def build_agent(cfg: DictConfig, components: Components | None = None):

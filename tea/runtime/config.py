@@ -7,7 +7,9 @@ known (and type-checked) the moment it exists in the code:
 - ``_target_`` groups (vlm, llm, classifier, segmenter, agent, tracker, dataset.root): one model per target,
   made from the target's ``__init__`` parameters (their annotations and defaults), cached per class. A key the
   constructor does not take is an unknown key (with the closest known key), whichever option is selected;
-- ``tea`` / ``alarm`` from the ``tea.method.tea_module.TEAConfig`` dataclass, ``sim`` from ``tea.sim.SimConfig`` and
+- ``alarm`` (a ``_target_`` group too) from its rule's parameters (``tea.method.alarm.rule_parameters``: a class's
+  constructor, a function's keyword parameters), plus the thresholds offered to every rule;
+- ``tea`` from the ``tea.method.tea_module.TEAConfig`` dataclass, ``sim`` from ``tea.sim.SimConfig`` and
   its ``Footprint``, ``generation`` from ``tea.vlm.base.GenerationConfig``, ``planner`` / ``decider`` from the
   ``Planner`` / ``DecisionMaker`` signatures, ``dataset`` from ``tea.data.a2a.load_dataset``;
 - the few leaves no component takes (name, workers, shard, cache, evidence, preflight, ...) are declared below.
@@ -61,8 +63,8 @@ from tea.method.decide import ACTION_PARSERS, FAILED_STATEMENTS, MESSAGE_LAYOUTS
 from tea.method.draw import LABELS, MAP_STYLES, TINTS
 from tea.method.filter import FILTER_ORDERS
 from tea.method.plan import Planner
+from tea.method.alarm import OFFERED, Threshold, rule_parameters
 from tea.method.tea_module import (
-    ALARM_RULES,
     BOTH_POLICIES,
     CLASSIFIER_MESSAGES,
     CLASSIFIER_TAGS,
@@ -255,7 +257,6 @@ def _refinements() -> dict[str, dict[str, Any]]:
     }
     return {
         "tea": tea_section,
-        "alarm": {"rule": Choice(*ALARM_RULES), "tau_plus": UNIT, "tau_minus": UNIT},
         "generation": {"temperature": NONNEG, "max_tokens": ONE_UP, "top_p": RATIO},
         "planner": {"max_attempts": ONE_UP},
         "decider": {"max_attempts": ONE_UP, "fallback_action": Choice(*AGENT_ACTIONS) | None,
@@ -398,7 +399,6 @@ def root_model() -> type[BaseModel]:
 
     S, B, I = Annotated[str, Strict()], Annotated[bool, Strict()], Annotated[int, Strict()]  # noqa: N806
     F = Annotated[float, Strict(), AllowInfNan(False)]  # noqa: N806
-    alarm_keys = ("rule", "tau_plus", "tau_minus")
     footprint = _model("footprint", _fields("sim.footprint", dataclass_entries(Footprint)))
     sim = _fields("sim", dataclass_entries(SimConfig, skip=("footprint",)))
     sim["footprint"] = (footprint, None)
@@ -407,8 +407,7 @@ def root_model() -> type[BaseModel]:
     dataset["root"] = (Annotated[Union[S, dict[str, Any]], Allowed("a path or a _target_ node")], None)
     dataset["preset"] = (Union[Choice(*PRESETS), None], None)  # the synthetic split's (conf/dataset/synthetic.yaml)
     sections = {
-        "tea": _fields("tea", dataclass_entries(TEAConfig, skip=alarm_keys)),
-        "alarm": _fields("alarm", dataclass_entries(TEAConfig, only=alarm_keys)),
+        "tea": _fields("tea", dataclass_entries(TEAConfig)),
         "generation": _fields("generation", dataclass_entries(GenerationConfig)),
         "planner": _fields("planner", signature_entries(Planner, skip=("model", "gen"))[0]),
         "decider": _fields("decider", signature_entries(DecisionMaker, skip=("model", "gen"))[0]),
@@ -437,7 +436,28 @@ def root_model() -> type[BaseModel]:
     return _model("config", top)
 
 
-TARGET_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker")
+TARGET_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker", "alarm")
+
+
+@functools.cache
+def alarm_model(target: str) -> type[BaseModel] | None:
+    """The model of the ``alarm`` node: the rule's own parameters (ranges from their annotations), plus the
+    thresholds every rule is offered (``tea.method.alarm.OFFERED``, in [0, 1]); None when it does not import."""
+    mod, _, name = target.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(mod), name)
+        entries = rule_parameters(obj)
+    except Exception:
+        return None
+    if not callable(obj):
+        return None
+    declared = {n for n, _ in entries}
+    entries += [(k, Threshold) for k in OFFERED if k not in declared]
+    return _model(name, _fields(f"{getattr(obj, '__module__', mod)}.{name}", entries))
+
+
+def _node_model(key: str, target: str) -> type[BaseModel] | None:
+    return alarm_model(target) if key == "alarm" else target_model(target)
 
 
 # ----------------------------------------------------------------------------- checking
@@ -527,7 +547,7 @@ def known_keys(plain: Mapping[str, Any]) -> list[str]:
 
     keys = walk(root_model(), "")
     for key, node in _target_nodes(plain):
-        tm = target_model(str(node["_target_"])) if isinstance(node.get("_target_"), str) else None
+        tm = _node_model(key, str(node["_target_"])) if isinstance(node.get("_target_"), str) else None
         if tm is not None:
             keys += walk(tm, key + ".")
     return keys
@@ -558,7 +578,7 @@ def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
         if not isinstance(target, str):
             out.append(ConfigError(f"{key}._target_", target, "a dotted class path"))
             continue
-        tm = target_model(target)
+        tm = _node_model(key, target)
         if tm is None:
             continue
         out += _errors(tm, {k: v for k, v in node.items() if k not in _HYDRA_KEYS}, key + ".", known)

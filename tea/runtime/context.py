@@ -56,6 +56,7 @@ class RunContext:
     protocol: str                 # the A2A protocol's name (tea.eval.protocol.PROTOCOLS)
     agent: str                    # the agent's name (tea-agrivln, agrivln, oracle, ...)
     tea: Any = None               # tea.method.tea_module.TEAConfig when the agent runs TEA, else None
+    alarm: Any = None             # its alarm rule (tea.method.alarm: AlarmInput -> bool) when it runs TEA, else None
     episodes: list = field(default_factory=list)   # the run's selection (tea.core.types.Episode), dataset order
     todo: list = field(default_factory=list)       # those this invocation runs (the rest finished before)
     stop: threading.Event = field(default_factory=threading.Event)  # set once the run is stopping

@@ -79,7 +79,9 @@ class Runner:
         self.sim_cfg = None
         try:
             self.agent = build_agent(cfg, self.components)
-            self.tea_cfg = tea_config(cfg) if getattr(self.agent, "uses_tea", False) else None
+            uses_tea = getattr(self.agent, "uses_tea", False)
+            self.tea_cfg = tea_config(cfg) if uses_tea else None
+            self.alarm_rule = self.components.alarm if uses_tea else None
             if self.closed_loop:
                 try:
                     sim = OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None
@@ -164,7 +166,7 @@ class Runner:
         if int(self.cfg.workers) > 1:  # longest first: the last episodes to start are short, so the run ends sooner
             todo.sort(key=lambda ep: -len(ep.frames))
         return RunContext(cfg=self.cfg, out=self.out, name=str(self.cfg.name), mode=str(self.cfg.mode),
-                          protocol=self.protocol.name, agent=self.agent.name, tea=self.tea_cfg,
+                          protocol=self.protocol.name, agent=self.agent.name, tea=self.tea_cfg, alarm=self.alarm_rule,
                           episodes=list(dataset.episodes), todo=todo, stop=self.stop)
 
     def _run(self, dataset, ctx: RunContext, t0: float) -> dict[str, Any]:

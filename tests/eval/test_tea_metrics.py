@@ -4,6 +4,7 @@ import pytest
 from tea.eval import tea_metrics as tm
 from tea.core.geometry import zone_mask
 from tea.core.types import Segment, TraversabilityMap
+from tea.method.alarm import Bidirectional
 
 H, W = 360, 640
 
@@ -22,7 +23,7 @@ def test_perfect_map_scores_one_and_matches_gt_alarm():
     counts = tm.empty_counts()
     s_minus = (zone & obst).sum() / zone.sum()
     assert s_minus > 0.1
-    tm.add_step(counts, tmap, gt, zone, "[FORWARD]", True, 0.5, 0.1, "bidirectional")
+    tm.add_step(counts, tmap, gt, zone, "[FORWARD]", True, Bidirectional())
     r = tm.report(counts)
     assert r["overall"]["accuracy"] == 1.0 and r["overall"]["coverage"] == 1.0
     assert r["zone"]["iou_traversable"] == 1.0 and r["zone"]["iou_non_traversable"] == 1.0
@@ -57,9 +58,9 @@ def test_false_alarm_and_miss_counts_and_merge():
     everything = np.ones((H, W), bool)
     blocked = TraversabilityMap([Segment(everything)], [], [1])
     c = tm.empty_counts()
-    tm.add_step(c, blocked, gt, zone, "[FORWARD]", True, 0.5, 0.1, "bidirectional")  # false alarm
+    tm.add_step(c, blocked, gt, zone, "[FORWARD]", True, Bidirectional())  # false alarm
     clear = TraversabilityMap([Segment(everything)], [1], [])
-    tm.add_step(c, clear, gt, zone, "[STOP]", False, 0.5, 0.1, "bidirectional")  # GT: STOP on clear ground alarms
+    tm.add_step(c, clear, gt, zone, "[STOP]", False, Bidirectional())  # GT: STOP on clear ground alarms
     r = tm.report(tm.merge(c, tm.empty_counts()))
     assert (r["alarm"]["fp"], r["alarm"]["fn"], r["alarm"]["tp"]) == (1, 1, 0)
     assert r["alarm"]["precision"] == 0.0 and r["alarm"]["recall"] == 0.0 and r["steps"] == 2

@@ -6,11 +6,11 @@ import pytest
 from tea.core.geometry import zone_mask, zone_mask_rows, zone_rle
 from tea.core.types import Frame, Segment
 from tea.method.draw import DrawStyle, draw_overlay, tint_all, traversability_image
+from tea.method.alarm import AlarmInput, Bidirectional
 from tea.method.filter import filter_segments, iou
 from tea.method.tea_module import (
     TEAConfig,
     TEAModule,
-    alarm,
     classifier_messages,
     parse_classification_released,
     rounded,
@@ -95,6 +95,10 @@ def masks_decode(rle):
     from tea.core import masks
 
     return masks.decode(rle)
+
+
+def alarm(action, s_plus, s_minus):
+    return Bidirectional()(AlarmInput(action, s_plus, s_minus))
 
 
 def test_rounding_at_the_threshold_keeps_the_alarm_off():

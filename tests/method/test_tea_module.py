@@ -8,13 +8,13 @@ from tea.core.geometry import zone_mask
 from tea.method.tea_module import (
     TEAConfig,
     TEAModule,
-    alarm,
     classifier_messages,
     filter_segments,
     parse_classification,
     zone_scores,
 )
 from tea.core.types import Segment, TraversabilityMap
+from tea.method.alarm import AlarmInput, Bidirectional, ForwardOnly, Never, StopOnly
 from tea.vlm.standins.scripted import ScriptedChatModel
 
 H, W = 360, 640
@@ -28,10 +28,10 @@ def rect(y0, y1, x0, x1):
 
 def test_paper_defaults():
     c = TEAConfig()
-    assert (c.tau_a, c.t_z, c.b_z, c.h_z, c.tau_plus, c.tau_minus) == (0.02, 0.32, 0.4, 0.1, 0.5, 0.1)
+    assert (c.tau_a, c.t_z, c.b_z, c.h_z) == (0.02, 0.32, 0.4, 0.1)
+    assert (Bidirectional().tau_plus, Bidirectional().tau_minus) == (0.5, 0.1)
     assert c.c_u == (210, 210, 255) and c.c_plus == (185, 225, 255) and c.c_minus == (210, 210, 255)
     assert c.robot_identity == "This is a four-leg robotic dog."
-    assert c.rule == "bidirectional"
 
 
 def test_area_filter_keeps_equal_drops_less():
@@ -61,15 +61,15 @@ def test_area_filter_keeps_equal_drops_less():
     (None, 1.0, 0.0, False),
 ])
 def test_bidirectional_alarm_at_and_around_thresholds(action, s_plus, s_minus, expected):
-    assert alarm(action, s_plus, s_minus, 0.5, 0.1) is expected
+    assert Bidirectional(0.5, 0.1)(AlarmInput(action, s_plus, s_minus)) is expected
 
 
 def test_other_alarm_rules():
-    assert alarm("[FORWARD]", 0, 1, rule="forward_only") and not alarm("[STOP]", 1, 0, rule="forward_only")
-    assert alarm("[STOP]", 1, 0, rule="stop_only") and not alarm("[FORWARD]", 0, 1, rule="stop_only")
-    assert not alarm("[FORWARD]", 0, 1, rule="never") and not alarm("[STOP]", 1, 0, rule="never")
-    with pytest.raises(ValueError):
-        alarm("[STOP]", 1, 0, rule="sometimes")
+    fwd, stop = AlarmInput("[FORWARD]", 0, 1), AlarmInput("[STOP]", 1, 0)
+    assert ForwardOnly()(fwd) and not ForwardOnly()(stop)
+    assert StopOnly()(stop) and not StopOnly()(fwd)
+    assert not Never()(fwd) and not Never()(stop)
+    assert not Bidirectional(tau_minus=1.0)(fwd)  # thresholds are the rule's fields
 
 
 def test_zone_scores_with_overlapping_masks_use_the_union():

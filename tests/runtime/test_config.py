@@ -76,7 +76,6 @@ MUST_SHOW = [  # issue 20: leaves the old rule table did not check
     ("tea.h_z=0", "tea.h_z", "(0, 1]"),
     ("alarm.tau_plus=abc", "alarm.tau_plus", "[0, 1]"),
     ("alarm.tau_minus=1.5", "alarm.tau_minus", "[0, 1]"),
-    ("alarm.rule=both", "alarm.rule", "'bidirectional'"),
     ("mode=onlin", "mode", "'online', 'reference'"),
     ("protocol=a2a_v9", "protocol", "'a2a'"),
     ("tea.unlisted=maybe", "tea.unlisted", "'unknown'"),
@@ -226,7 +225,7 @@ def test_every_target_parameter_is_checked():
     assert {"tea.vlm.openai_backend.OpenAIChatModel", "tea.vlm.hf.HFChatModel", "tea.segment.sam2.Sam2Segmenter",
             "tea.data.synth.ensure_synthetic", "tea.callbacks.trackers.WandbTracker"} <= targets
     for target in sorted(targets):
-        model = cs.target_model(target)
+        model = cs.alarm_model(target) if target.startswith("tea.method.alarm.") else cs.target_model(target)
         assert model is not None, f"{target}: no schema (does not import, or takes **kwargs)"
         for name, tp in model.__tea_types__.items():
             assert is_checked(tp), (target, name, tp)

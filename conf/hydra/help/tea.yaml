@@ -30,7 +30,7 @@ template: |
     llm          the planner's model: same (the vlm, default) | gpt41 | ollama_deepseek
     classifier   TEA's classifier model: same (the vlm, default) | heuristic | qwen | vllm | gpt41mini | gpt41 | ollama_qwen | ollama_qwen3vl
     segmenter    superpixel (CPU) | sam2 (the paper's) | zone (w/o segmentation)
-    alarm        the alarm rule: bidirectional (paper) | forward_only | stop_only | never
+    alarm        the alarm rule: bidirectional (paper) | forward_only | stop_only | never | alarm._target_=mod.fn
     agent        agrivln | random | fixed | oracle | remote (set by experiment)
     tracker      none | wandb (offline unless WANDB_MODE=online)
     callbacks    default | none | [default,case_study] (each: progress evidence gt_metrics tracker topdown segmenter_health)
