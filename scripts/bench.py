@@ -73,13 +73,13 @@ def split_root(cache: Path, eps: int, seed: int) -> Path:
 def _warm_one(args):
     cache_dir, items = args
     from tea.segment.superpixel import SuperpixelSegmenter
-    from tea.method.tea_module import TEAModule
+    from tea.runtime.tea_executor import TEAExecutor
     from tea.core.types import Frame
 
-    tea = TEAModule(SuperpixelSegmenter(), None, cache_dir=cache_dir)
+    tea = TEAExecutor(SuperpixelSegmenter(), None, cache_dir=cache_dir)
     n = 0
     for k, p in items:
-        n += not tea._segments(Frame.from_file(p, tick=k))[2]
+        n += not tea.segment(Frame.from_file(p, tick=k))[1]
     return n, tea.stats["segment_cpu_s"]
 
 

@@ -32,27 +32,14 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+from tea.core.digest import key_hasher, key_of  # noqa: F401 - the keys of these caches
+
 log = logging.getLogger(__name__)
 
 DB_NAME = "cache.sqlite3"
 SCHEMA_VERSION = 1  # PRAGMA user_version: bump when the table changes (older databases are then emptied, once)
 APP_ID = 0x74656163  # PRAGMA application_id "teac": tells our databases from other SQLite files
 BUSY_S = 10.0  # how long a write waits for another process's transaction before being skipped
-
-
-def key_of(*parts: str | bytes) -> str:
-    return key_hasher(*parts).hexdigest()
-
-
-def key_hasher(*parts: str | bytes, base=None):
-    """The sha256 object of ``key_of(*parts)``; with ``base`` (such an object, not changed) it continues from it:
-    ``key_hasher(*b, base=key_hasher(*a)).hexdigest() == key_of(*a, *b)`` (keys sharing a prefix hash it once)."""
-    h = hashlib.sha256() if base is None else base.copy()
-    for p in parts:
-        b = p.encode("utf-8") if isinstance(p, str) else p
-        h.update(len(b).to_bytes(8, "little"))
-        h.update(b)
-    return h
 
 
 _STORES: dict[str, "Store"] = {}

@@ -1,61 +1,49 @@
-"""TEA, the Traversability Estimation Alarm (paper section "TEA Module", SPEC section 5).
+"""TEA, the Traversability Estimation Alarm (paper section "TEA Module", SPEC section 5), as the paper reads:
 
-Stage one: segment I, drop masks with area < tau_a*h*w, overlay each kept mask in c_u with its number (O_i).
-Stage two: a VLM classifies every segment as traversable (G+) or not (G-) for robot R; the map O tints G+ in c+
-and G- in c- on I. Stage three: S+ / S- are the shares of the trapezoidal alarming zone Z covered by the union of
-G+ / G- masks, and a rule decides whether the decision-maker must rethink.
+    segment -> filter_segments -> overlays -> classify -> traversability map -> zone scores -> alarm -> rethink
 
-Stages one and two depend only on the frame (not on the agent) in the open-loop benchmark, so their results are
-cached on disk by (frame content, segmenter config) and (frame, masks, classifier config).
+Stage one: a segmenter S splits I into masks; masks with area < tau_a*h*w are dropped (``filter_segments``); each
+kept mask i gets its overlay O_i (the mask filled in c_u on I, its number i in the corner). Stage two: a VLM, given
+the robot identity R, I and O_1..O_m', answers rho_C, G+ and G- (``classify``); the map O tints G+ in c+ and G- in
+c- on I. Stage three: S+ / S- are the shares of the trapezoidal alarming zone Z (sized from I: h x w) covered by the
+union of G+ / G- masks (``zone_scores``), and the alarm rule A (``tea.method.alarm``) decides whether the
+decision-maker rethinks with O (``tea.method.agent``).
 
-Cost: the frame is hashed once (``Frame.digest``) for every key; overlays O_i and the map O are lazy ``Frame``s,
-drawn only when a consumer needs their pixels or bytes (a classifier or reply-cache miss, a rethink, evidence),
-with digests derived from what they are made of (frame digest, mask digest, colours), so no cache key hashes them.
-Masks travel as COCO RLE (``tea.core.masks``): areas and zone scores come from the runs, pixels are decoded
-only to draw. The drawing is ``tea.method.draw``; ``tea.pool_workers`` moves it to worker processes.
+This module is the method only: no cache, no worker pool. ``tea.runtime.tea_executor.TEAExecutor`` wraps it from
+outside (the segment and classification caches, drawing and segmenting in worker processes).
+
+Cost: the frame is hashed once (``Frame.digest``); overlays O_i and the map O are lazy ``Frame``s, drawn only when a
+consumer needs their pixels or bytes, with digests derived from what they are made of (frame digest, mask digest,
+colours). Masks travel as COCO RLE (``tea.core.masks``): areas and zone scores come from the runs, pixels are decoded
+only to draw (``tea.method.draw``).
 """
 
 from __future__ import annotations
 
 import json
 import re
-import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from tea.core import masks
-from tea.core.cache import DiskCache, key_hasher, key_of
+from tea.core.frames import PNG_SIGNATURE, jpeg_size, png_size
+from tea.core.digest import key_hasher, key_of
 from tea.core.geometry import zone_rle
 from tea.core.parsing import exact_tag, first_tag, parse_number_list
 from tea.core.types import Frame, Segment, TraversabilityMap
-from tea.core.workers import WorkerPool
 from tea.method import prompts
 from tea.method.alarm import AlarmInput, AlarmRule, Bidirectional
-from tea.method.draw import (
-    DrawStyle,
-    draw_overlay,
-    draw_zone,
-    job_image,
-    map_job,
-    overlay_job,
-    segment_job,
-    tint_all,
-    traversability_image,
-)
+from tea.method.draw import DrawStyle, draw_overlay, draw_zone, tint_all, traversability_image
 from tea.method.filter import filter_segments
-from tea.segment.base import segments_from_entry, segments_to_entry
 from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
-from tea.vlm.cache import model_identity
 
 # Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
 # by those digests never serve a reply to differently drawn pixels. 3: tints round to nearest (cv2.transform).
 # 4: the drawing style (border, label, tint, map style) is part of the digests.
 DRAW_VERSION = 4
-# Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
-SEGMENT_CACHE_VERSION = 3
 
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
@@ -265,18 +253,6 @@ def rounded(x: float, round_to: int | None) -> float:
 # ----------------------------------------------------------------------------- the module
 
 
-class _Item:
-    """Element ``i`` of a future's list result, itself future-like (``result()``)."""
-
-    __slots__ = ("future", "i")
-
-    def __init__(self, future, i: int):
-        self.future, self.i = future, i
-
-    def result(self):
-        return self.future.result()[self.i]
-
-
 @dataclass
 class Estimate:
     """Stages one and two for one frame (independent of the decision, so it can run while the decision is made)."""
@@ -288,6 +264,7 @@ class Estimate:
     cached: dict[str, bool]
     calls: int
     frame: Frame | None = None  # the frame I (what a worker job for the map needs)
+    size: tuple[int, int] | None = None  # (h, w) the area threshold and the zone Z are shares of
 
 
 @dataclass
@@ -303,44 +280,39 @@ class TEAResult:
     classifier_calls: int = 0
 
 
-def _model_identity(model) -> str:
-    return model_identity(model) if hasattr(model, "name") else type(model).__name__
+def frame_size(frame: Frame) -> tuple[int, int]:
+    """(h, w) of I: from its file's header while it is not decoded (no pixels needed for the zone), else its array."""
+    if not frame.decoded and frame.source is not None and frame.source_format is not None:
+        data = frame.source
+        wh = png_size(data) if data[:8] == PNG_SIGNATURE else jpeg_size(data)
+        if wh is not None:
+            return int(wh[1]), int(wh[0])
+    h, w = frame.shape[:2]
+    return int(h), int(w)
 
 
 class TEAModule:
-    def __init__(
-        self,
-        segmenter: Any,
-        classifier: ChatModel,
-        cfg: TEAConfig | None = None,
-        gen: GenerationConfig | None = None,
-        cache_dir: str | None = None,
-        cache: bool = True,
-        rule: AlarmRule | None = None,
-    ):
+    """The three stages for one robot R (``cfg``), one segmenter S, one classifier VLM and one alarm rule A.
+
+    ``estimate(I)`` runs stages one and two (they depend on the frame only); ``judge(estimate, a)`` runs stage three
+    for a decided action a; ``check(I, a)`` both. The methods ``segment`` (S(I)) and ``ask`` (the classifier's
+    reply) are where an executor adds caches and worker processes (``tea.runtime.tea_executor``)."""
+
+    def __init__(self, segmenter: Any, classifier: ChatModel, cfg: TEAConfig | None = None,
+                 gen: GenerationConfig | None = None, rule: AlarmRule | None = None):
         self.segmenter = segmenter
-        self.rule: AlarmRule = rule if rule is not None else Bidirectional()  # stage three's A (tea.method.alarm)
         self.classifier = classifier
         self.cfg = cfg or TEAConfig()
         self.gen = gen or GenerationConfig()
-        self.seg_cache = DiskCache(cache_dir, "segments", enabled=cache)
-        self.cls_cache = DiskCache(cache_dir, "classifications", enabled=cache and self.gen.deterministic)
-        self._cls_key: str | None = None
-        self._lock = threading.Lock()
-        self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
-        self.pool = WorkerPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
+        self.rule: AlarmRule = rule if rule is not None else Bidirectional()  # stage three's A (tea.method.alarm)
 
     def close(self) -> None:
-        """Stop the worker processes (queued jobs cancelled); the module stays usable (workers restart on need)."""
-        self.pool.close()
+        """Release what an executor holds (worker processes); nothing here."""
 
-    # -- keys
-    def _area_size_key(self) -> list | None:
-        return list(self.cfg.camera_size) if self.cfg.frame_size == "camera" else None
-
-    def _size(self, h: int, w: int) -> tuple[int, int]:
-        """(h, w) the area threshold and the zone use: the frame's, or the camera's (frame_size=camera), which the
-        masks must then have (the released code's arrays would not combine otherwise)."""
+    def size(self, frame: Frame) -> tuple[int, int]:
+        """(h, w) the area threshold tau_a*h*w and the zone Z are taken over: the frame's, or the camera's
+        (``frame_size=camera``, the released code's), which the frame must then have."""
+        h, w = frame_size(frame)
         c = self.cfg
         if c.frame_size != "camera":
             return h, w
@@ -349,70 +321,25 @@ class TEAModule:
             raise ValueError(f"tea.frame_size=camera expects {cw}x{ch} frames (tea.camera_size), got {w}x{h}")
         return ch, cw
 
-    def _segmenter_key(self) -> str:
-        key = getattr(self.segmenter, "config_key", None)
-        return key() if callable(key) else type(self.segmenter).__name__
+    # ------------------------------------------------------------------------- stage one
 
-    def _classifier_key(self) -> str:
-        if self._cls_key is None:  # fixed for the module's life: built once
-            c = self.cfg
-            self._cls_key = json.dumps(
-                {
-                    "model": _model_identity(self.classifier),
-                    "gen": asdict(self.gen),
-                    "prompts": prompts.digests(PROMPT_NAMES),
-                    "R": c.robot_identity,
-                    "c_u": c.c_u,
-                    "alpha": c.alpha,
-                    "tau_a": c.tau_a,
-                    "unlisted": c.unlisted,
-                    "in_both": c.in_both,
-                    "filter": [c.filter_strict, c.filter_order, c.filter_iou, self._area_size_key()],
-                    "style": c.style.key(),
-                    "message": [c.classifier_message, c.classifier_tags],
-                },
-                sort_keys=True,
-            )
-        return self._cls_key
+    def segment(self, frame: Frame) -> tuple[list[Segment], bool]:
+        """S(I): the segmenter's masks, and whether they came from a cache (never here)."""
+        return self.segmenter.segment(frame.array), False
 
-    # -- stages one and two
-    def segments(self, image: "Frame | np.ndarray", frame_key: str | None = None) -> tuple[list[Segment], bool]:
-        segs, _, hit = self._segments(Frame.of(image))
-        return segs, hit
-
-    def _segments(self, frame: Frame) -> tuple[list[Segment], str, bool]:
-        """Stage one -> (kept segments, their digest, cache hit). The cache holds the segmenter's raw masks as COCO RLE
-        (keyed by frame and segmenter config), and the area filter runs after it, so a tau_a sweep reuses the
-        segmentation but never stale filtered lists. The mask digest hashes the kept masks' RLEs."""
-        key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, self._segmenter_key())
-        segs: list[Segment] | None = None
-        entry = self.seg_cache.get_json(key)
-        if entry is not None:
-            try:
-                segs = segments_from_entry(entry)
-            except ValueError:  # a foreign or damaged entry: recompute (and overwrite it)
-                segs = None
-        hit = segs is not None
-        if segs is None:
-            if self.pool.enabled and getattr(self.segmenter, "poolable", False):
-                out = self.pool.submit(segment_job, self.segmenter, job_image(frame)).result()
-                segs = [Segment(rle=r, score=sc, label=lb) for r, sc, lb in out]
-            else:
-                t0 = time.thread_time()
-                segs = self.segmenter.segment(frame.array)
-                with self._lock:
-                    self.stats["segment_cpu_s"] += time.thread_time() - t0
-            with self._lock:
-                self.stats["segmentations"] += 1
-            if self.seg_cache.enabled:
-                self.seg_cache.put_json(key, segments_to_entry(segs))
+    def segments(self, image: "Frame | np.ndarray") -> tuple[list[Segment], str, bool]:
+        """Stage one's masks: S(I) filtered (``filter_segments``: area >= tau_a*h*w, numbered 1..m') -> (kept
+        segments, their digest, whether S(I) came from a cache)."""
+        frame = Frame.of(image)
+        raw, hit = self.segment(frame)
+        h, w = self.size(frame)
         c = self.cfg
-        h, w = self._size(*(segs[0].shape if segs else frame.shape[:2]))
-        kept = filter_segments(segs, h, w, c.tau_a, c.filter_strict, c.filter_order, c.filter_iou)
+        kept = filter_segments(raw, h, w, c.tau_a, c.filter_strict, c.filter_order, c.filter_iou)
         return kept, digest_masks(kept), hit
 
     def overlays(self, frame: Frame, segments: list[Segment], masks_key: str) -> list[Frame]:
-        """O_1..O_m' as lazy frames (drawn on first use), digests derived from frame, masks and colours."""
+        """O_1..O_m': mask i filled in c_u on I, its number i in the corner; lazy frames (drawn on first use) whose
+        digests come from frame, masks and colours."""
         c = self.cfg
         style = c.style
         trunc = style.tint == "truncate"
@@ -429,43 +356,26 @@ class TEAModule:
             out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i, c.c_u, style), d))
         return out
 
-    def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
-        c = self.cfg
-        d = key_of("map", str(DRAW_VERSION), frame.digest, masks_key,
-                   json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
-                               c.t_z, c.b_z, c.h_z, c.style.key()]))
-
-        # the closure holds the masks, not ``tmap``: tmap.image is this frame, and a tmap <-> closure cycle would keep
-        # every step's masks alive until a full garbage collection (RSS grew ~45 MB per 4 episodes)
-        segs, pos, neg = tmap.segments, list(tmap.positive), list(tmap.negative)
-
-        def make() -> np.ndarray:
-            img = traversability_image(frame.array, segs, pos, neg, c.c_plus, c.c_minus, c.alpha, c.style)
-            return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
-
-        return Frame.lazy(make, d)
+    # ------------------------------------------------------------------------- stage two
 
     def classify(self, image: "Frame | np.ndarray", segments: list[Segment], masks_key: str | None = None
                  ) -> tuple[Classification, str, list[Frame], bool]:
-        c = self.cfg
+        """(rho_C, G+, G-) for the kept segments -> (classification, raw reply, O_1..O_m', whether from a cache)."""
         frame = Frame.of(image)
-        n = len(segments)
-        if n == 0:
+        if not segments:
             return Classification("no segment passed the area filter", [], [], []), "", [], False
         if masks_key is None:
             masks_key = digest_masks(segments)
         overlays = self.overlays(frame, segments, masks_key)
-        key = key_of("cls", frame.digest, masks_key, self._classifier_key())
-        hit = self.cls_cache.get_json(key)
-        if hit is not None:
-            return (Classification(hit["thought"], hit["positive"], hit["negative"], hit["problems"], hit.get("attempts", 1)),
-                    hit["raw"], overlays, True)
-        enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
-        if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
-            job = self.pool.submit(overlay_job, job_image(frame), [s.rle for s in segments], c.c_u, c.alpha,
-                                   enc[0], enc[1], True, c.style)
-            for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
-                o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
+        cls, raw, hit = self.ask(frame, segments, overlays, masks_key)
+        return cls, raw, overlays, hit
+
+    def ask(self, frame: Frame, segments: list[Segment], overlays: list[Frame], masks_key: str
+            ) -> tuple[Classification, str, bool]:
+        """The classifier VLM on P_sys^C and P_usr^C(R, I, O_1..O_m'), re-asked (``max_attempts``) while its reply
+        has neither list tag -> (classification, raw replies, False: not from a cache)."""
+        c = self.cfg
+        n = len(segments)
         messages = classifier_messages(frame, overlays, c.robot_identity, c.classifier_message, c.classifier_tags)
         raws = []
         cls = None
@@ -493,55 +403,62 @@ class TEAModule:
             ]
         assert cls is not None
         cls.attempts = len(raws)
-        raw = "\n\n----- repair -----\n\n".join(raws)
-        self.cls_cache.put_json(key, {"thought": cls.thought, "positive": cls.positive, "negative": cls.negative,
-                                      "problems": cls.problems, "raw": raw, "attempts": cls.attempts})
-        return cls, raw, overlays, False
+        return cls, "\n\n----- repair -----\n\n".join(raws), False
+
+    def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
+        """The traversability map O: G+ tinted c+ and G- tinted c- on I (lazy; its digest from what it is made of)."""
+        c = self.cfg
+        d = key_of("map", str(DRAW_VERSION), frame.digest, masks_key,
+                   json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
+                               c.t_z, c.b_z, c.h_z, c.style.key()]))
+
+        # the closure holds the masks, not ``tmap``: tmap.image is this frame, and a tmap <-> closure cycle would
+        # keep every step's masks alive until a full garbage collection
+        segs, pos, neg = tmap.segments, list(tmap.positive), list(tmap.negative)
+
+        def make() -> np.ndarray:
+            img = traversability_image(frame.array, segs, pos, neg, c.c_plus, c.c_minus, c.alpha, c.style)
+            return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
+
+        return Frame.lazy(make, d)
 
     def estimate(self, image: "Frame | np.ndarray") -> Estimate:
         """Stages one and two (they depend on the frame only)."""
         frame = Frame.of(image)
         t0 = time.perf_counter()
-        segs, masks_key, seg_hit = self._segments(frame)
+        segs, masks_key, seg_hit = self.segments(frame)
         t1 = time.perf_counter()
         cls, raw, overlays, cls_hit = self.classify(frame, segs, masks_key)
         t2 = time.perf_counter()
         tmap = TraversabilityMap(segs, cls.positive, cls.negative, thought=cls.thought, raw=raw)
         tmap.image = self.map_frame(frame, tmap, masks_key)
         return Estimate(tmap, tmap.image, overlays, {"segment_s": t1 - t0, "classify_s": t2 - t1},
-                        {"segments": seg_hit, "classification": cls_hit}, cls.attempts, frame)
+                        {"segments": seg_hit, "classification": cls_hit}, cls.attempts, frame, self.size(frame))
 
-    def promise_map(self, est: Estimate, fmt: str, quality: int) -> bool:
-        """Have the map O of ``est`` drawn and encoded in a worker process for its data URL in (``fmt``, ``quality``)
-        (the same bytes as drawing it here). False (nothing promised) without a pool, without segments, when the map
-        has been drawn already or its data URL is made or promised."""
-        c, tmap, m = self.cfg, est.tmap, est.map_image
-        if not self.pool.enabled or not tmap.segments or est.frame is None or m.decoded or m.has_data_url(fmt, quality):
-            return False
-        zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
-        job = self.pool.submit(map_job, job_image(est.frame), [s.rle for s in tmap.segments], list(tmap.positive),
-                               list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality, c.style)
-        m.promise(fmt, quality, job, as_data_url=True)
-        return True
+    # ------------------------------------------------------------------------- stage three
+
+    def scores(self, est: Estimate) -> tuple[float, float, "masks.RLE | None"]:
+        """(S+, S-, Z): the zone Z (t_z, b_z, h_z on the frame's h x w) and the shares of it the G+ / G- unions
+        cover, rounded as ``round_to`` says; Z is None (and S+ = S- = 0) when no mask was kept."""
+        c = self.cfg
+        segs = est.tmap.segments
+        if not segs:
+            return 0.0, 0.0, None
+        h, w = est.size if est.size is not None else segs[0].shape
+        bad = next((s.shape for s in segs if tuple(s.shape) != (h, w)), None)
+        if bad is not None:
+            raise ValueError(f"the segmenter returned {bad[1]}x{bad[0]} masks for a {w}x{h} frame")
+        zone = zone_rle(h, w, c.t_z, c.b_z, c.h_z, c.zone_raster)
+        s_plus, s_minus = zone_scores(est.tmap, zone)
+        return rounded(s_plus, c.round_to), rounded(s_minus, c.round_to), zone
 
     def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None,
               tick: int | None = None) -> TEAResult:
-        """Stage three for a decided action (callers skip rotations): S+ / S- over Z, then the alarm rule. With
-        ``map_encoding`` (the decision backend's (format, quality)) and worker processes, an alarm's map is drawn and
-        encoded in a worker for the rethink."""
-        c = self.cfg
-        segs = est.tmap.segments
-        zone = None
-        if segs:
-            h, w = self._size(*segs[0].shape)
-            zone = zone_rle(h, w, c.t_z, c.b_z, c.h_z, c.zone_raster)
-            s_plus, s_minus = zone_scores(est.tmap, zone)
-            s_plus, s_minus = rounded(s_plus, c.round_to), rounded(s_minus, c.round_to)
-        else:
-            s_plus = s_minus = 0.0
+        """Stage three for a decided action a (callers skip rotations): S+ / S- over Z, then A(a, S+, S-, ...).
+        ``map_encoding`` (the decision backend's (format, quality)) lets an executor prepare the map O for the
+        rethink; unused here."""
+        s_plus, s_minus, zone = self.scores(est)
         on = bool(self.rule(AlarmInput(action, s_plus, s_minus, est.tmap, zone, tick)))
-        if on and map_encoding:
-            self.promise_map(est, *map_encoding)
         return TEAResult(on, s_plus, s_minus, est.tmap, est.map_image, est.overlays, dict(est.timings),
                          dict(est.cached), est.calls)
 

@@ -13,8 +13,9 @@ from tea.data.a2a import FRAME_SIZE, load_dataset as _load
 from tea.method.alarm import make_rule
 from tea.method.decide import DecisionMaker
 from tea.method.plan import Planner
-from tea.method.tea_module import TEAConfig, TEAModule
+from tea.method.tea_module import TEAConfig
 from tea.runtime.shard import parse_shard, select_shard
+from tea.runtime.tea_executor import TEAExecutor
 from tea.vlm.base import GenerationConfig
 from tea.vlm.registry import build_models
 
@@ -94,7 +95,7 @@ class Components:
     @cached_property
     def tea(self):
         c = self.cfg.cache
-        return TEAModule(self.segmenter, self.models["classifier"], tea_config(self.cfg), generation(self.cfg),
+        return TEAExecutor(self.segmenter, self.models["classifier"], tea_config(self.cfg), generation(self.cfg),
                          cache_dir=c.dir if c.enabled else None, cache=c.enabled, rule=self.alarm)
 
 

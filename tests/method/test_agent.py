@@ -65,7 +65,7 @@ def _agent(mode, log):
         blocked = k % 3 == 0  # every third frame: the lower half (the zone) is not traversable
         return f"<traversable_seg>{2 if blocked else 1}</traversable_seg><non-traversable_seg>{1 if blocked else 2}</non-traversable_seg>"
 
-    tea = TEAModule(Half(), ScriptedChatModel(fn=classifier), TEAConfig(speculative=mode), cache=False)
+    tea = TEAModule(Half(), ScriptedChatModel(fn=classifier), TEAConfig(speculative=mode))
 
     class C:
         planner = Planner(ScriptedChatModel([PLAN]))

@@ -164,7 +164,7 @@ def test_released_preset_tick_by_tick_on_given_masks(configs):
     cls_reply = ("<thought_summary>t</thought_summary><traversable_segments>segment #1</traversable_segments>"
                  "<non-traversable_segments>segment #2</non-traversable_segments>")
     classifier = ScriptedChatModel([cls_reply], cycle=True)
-    tea = TEAModule(Seg(), classifier, tea_config(cfg), cache=False)
+    tea = TEAModule(Seg(), classifier, tea_config(cfg))
     seen = []
 
     def decide(messages):

@@ -66,12 +66,12 @@ def test_filter_strict_area_drops_the_threshold_itself():
 def test_module_numbers_segments_by_area_and_camera_size_is_checked(tmp_path):
     masks = [rect(0, 50, 0, 100), rect(200, 360, 0, 640)]
     reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
-    tea = TEAModule(FixedSegmenter(masks), ScriptedChatModel([reply], cycle=True), TEAConfig(), cache=False)
+    tea = TEAModule(FixedSegmenter(masks), ScriptedChatModel([reply], cycle=True), TEAConfig())
     r = tea.check(np.zeros((H, W, 3), np.uint8), "[STOP]")
     assert r.tmap.segments[0].area == 160 * 640  # segment 1 is the largest
     assert r.s_plus == 1.0 and r.s_minus == 0.0
     cam = TEAModule(FixedSegmenter([rect(0, 10, 0, 10, 90, 160)]), ScriptedChatModel([reply], cycle=True),
-                    TEAConfig(frame_size="camera"), cache=False)
+                    TEAConfig(frame_size="camera"))
     with pytest.raises(ValueError, match="640x360"):
         cam.check(np.zeros((90, 160, 3), np.uint8), "[FORWARD]")
 
@@ -117,7 +117,7 @@ def test_crafted_s_minus_just_over_tau_minus(round_to, raster, on):
     neg[:40, :200] = True  # outside the zone: only makes the mask pass the area filter
     reply = "<traversable_seg></traversable_seg><non-traversable_seg>1</non-traversable_seg>"
     tea = TEAModule(FixedSegmenter([neg]), ScriptedChatModel([reply], cycle=True),
-                    TEAConfig(round_to=round_to, zone_raster=raster), cache=False)
+                    TEAConfig(round_to=round_to, zone_raster=raster))
     r = tea.check(np.zeros((H, W, 3), np.uint8), "[FORWARD]")
     assert r.alarm is on
     assert r.s_minus == (0.1 if round_to == 3 else pytest.approx(833 / zone.sum() if raster == "released" else
@@ -157,7 +157,7 @@ def test_released_preset_classifies_with_released_tags(tmp_path):
     reply = ("<thought_summary>t</thought_summary><traversable_segments>segment #1</traversable_segments>"
              "<non-traversable_segments>segment #2</non-traversable_segments>")
     model = ScriptedChatModel([reply])
-    r = TEAModule(FixedSegmenter(masks), model, TEAConfig(**RELEASED), cache=False).check(
+    r = TEAModule(FixedSegmenter(masks), model, TEAConfig(**RELEASED)).check(
         np.zeros((H, W, 3), np.uint8), "[STOP]")
     assert (r.tmap.positive, r.tmap.negative, r.s_plus, r.s_minus, r.alarm) == ([1], [2], 1.0, 0.0, True)
     assert len(model.calls) == 1

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from tea.runtime.tea_executor import TEAExecutor
 from tea.method.draw import segment_overlays, tint, traversability_image
 from tea.core.geometry import zone_mask
 from tea.method.tea_module import (
@@ -178,32 +179,32 @@ def test_module_end_to_end_and_caches(tmp_path):
     reply = ("<thought_summary>floor fine, pot not</thought_summary><traversable_seg>1</traversable_seg>"
              "<non-traversable_seg>2</non-traversable_seg>")
     model = ScriptedChatModel([reply], name="scripted-cls")
-    tea = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path))
+    tea = TEAExecutor(seg, model, TEAConfig(), cache_dir=str(tmp_path))
     r = tea.check(img, "[FORWARD]")
     assert len(r.tmap.segments) == 2 and r.tmap.positive == [1] and r.tmap.negative == [2]
     assert r.s_minus > 0.1 and r.alarm is True
     assert len(model.calls) == 1 and len(model.calls[0].messages[1].images) == 3
     # second time: both stages from the disk cache; no model call, no segmenter call
-    tea2 = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path))
+    tea2 = TEAExecutor(seg, model, TEAConfig(), cache_dir=str(tmp_path))
     r2 = tea2.check(img, "[STOP]")
     assert seg.calls == 1 and len(model.calls) == 1
     assert r2.cached == {"segments": True, "classification": True}
     assert r2.s_minus == r.s_minus and r2.alarm is False  # STOP with S- > tau_-: no alarm
     assert r.classifier_calls == r2.classifier_calls == 1  # logical calls count the same from the cache
     # another robot identity is another classifier config: not served from the cache
-    other = TEAModule(seg, ScriptedChatModel([reply]), TEAConfig(robot_identity=""), cache_dir=str(tmp_path))
+    other = TEAExecutor(seg, ScriptedChatModel([reply]), TEAConfig(robot_identity=""), cache_dir=str(tmp_path))
     assert other.check(img, "[FORWARD]").cached["classification"] is False
 
 
 def test_segment_cache_entries_are_coco_rle_and_a_damaged_one_is_recomputed(tmp_path):
     from tea.core.cache import key_of
-    from tea.method.tea_module import SEGMENT_CACHE_VERSION
+    from tea.runtime.tea_executor import SEGMENT_CACHE_VERSION
     from tea.core.types import Frame
 
     img = np.random.default_rng(1).integers(0, 255, (H, W, 3), dtype=np.uint8)
     seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
     reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
-    tea = TEAModule(seg, ScriptedChatModel([reply] * 3), TEAConfig(), cache_dir=str(tmp_path))
+    tea = TEAExecutor(seg, ScriptedChatModel([reply] * 3), TEAConfig(), cache_dir=str(tmp_path))
     frame = Frame.from_array(img)
     r = tea.check(frame, "[FORWARD]")
     key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, seg.config_key())
@@ -211,7 +212,7 @@ def test_segment_cache_entries_are_coco_rle_and_a_damaged_one_is_recomputed(tmp_
     assert entry["format"] == "coco_rle/1" and len(entry["masks"]) == 2
     assert entry["masks"][0]["segmentation"]["size"] == [H, W] and isinstance(entry["masks"][0]["segmentation"]["counts"], str)
     tea.seg_cache.put_json(key, {"format": "coco_rle/1", "masks": [{"segmentation": {"size": [H, W]}}]})  # damaged
-    tea2 = TEAModule(seg, ScriptedChatModel([reply] * 3), TEAConfig(), cache_dir=str(tmp_path))
+    tea2 = TEAExecutor(seg, ScriptedChatModel([reply] * 3), TEAConfig(), cache_dir=str(tmp_path))
     r2 = tea2.check(Frame.from_array(img), "[FORWARD]")
     assert r2.cached["segments"] is False and seg.calls == 2  # recomputed, not an error
     assert (r2.s_plus, r2.s_minus) == (r.s_plus, r.s_minus)
@@ -222,7 +223,7 @@ def test_module_repairs_a_reply_without_list_tags(tmp_path):
     img = np.zeros((H, W, 3), np.uint8)
     seg = FixedSegmenter([rect(200, H, 0, W)])
     model = ScriptedChatModel(["I think it is fine.", "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>"])
-    r = TEAModule(seg, model, TEAConfig(), cache=False).check(img, "[STOP]")
+    r = TEAModule(seg, model, TEAConfig()).check(img, "[STOP]")
     assert len(model.calls) == 2 and r.tmap.positive == [1] and r.alarm is True and r.classifier_calls == 2
 
 
@@ -238,9 +239,9 @@ def test_area_threshold_change_is_not_served_stale_from_the_cache(tmp_path):
     big, small = rect(200, H, 0, W), rect(0, 60, 0, 100)  # 6000 px: kept at tau_a 0.02, dropped at 0.05
     seg = FixedSegmenter([big, small])
     reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
-    a = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(tau_a=0.02), cache_dir=str(tmp_path))
+    a = TEAExecutor(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(tau_a=0.02), cache_dir=str(tmp_path))
     assert len(a.check(img, "[FORWARD]").tmap.segments) == 2
-    b = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(tau_a=0.05), cache_dir=str(tmp_path))
+    b = TEAExecutor(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(tau_a=0.05), cache_dir=str(tmp_path))
     r = b.check(img, "[FORWARD]")
     assert len(r.tmap.segments) == 1 and r.cached["segments"] is True and seg.calls == 1
 
@@ -250,14 +251,14 @@ def test_map_and_overlays_are_lazy(tmp_path):
     seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
     reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
     model = ScriptedChatModel([reply], cycle=True)
-    r = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
+    r = TEAExecutor(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
     assert not r.map_image.decoded  # no rethink, no evidence yet: the map O was never drawn
     assert not any(o.decoded for o in r.overlays)  # a model that never reads their pixels: never drawn either
     expected = traversability_image(img, r.tmap.segments, [1], [2], (185, 225, 255), (210, 210, 255), 0.5,
                                     TEAConfig().style)
     assert np.array_equal(r.map_image.array, expected)  # drawn on demand, the same pixels
     # warm classification cache: the overlays are not drawn at all
-    r2 = TEAModule(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
+    r2 = TEAExecutor(seg, model, TEAConfig(), cache_dir=str(tmp_path)).check(img, "[FORWARD]")
     assert r2.cached["classification"] and not any(o.decoded for o in r2.overlays)
     assert r2.overlays[0].digest == r.overlays[0].digest  # derived digests: stable without pixels
     assert np.array_equal(r2.overlays[0].array, r.overlays[0].array)
@@ -267,9 +268,9 @@ def test_overlay_and_map_digests_change_with_what_they_show(tmp_path):
     img = np.zeros((H, W, 3), np.uint8)
     seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
     reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
-    a = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(), cache=False).check(img, "[STOP]")
-    b = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(c_u=(0, 0, 255)), cache=False).check(img, "[STOP]")
-    c = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(), cache=False).check(img + 1, "[STOP]")
+    a = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig()).check(img, "[STOP]")
+    b = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(c_u=(0, 0, 255))).check(img, "[STOP]")
+    c = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig()).check(img + 1, "[STOP]")
     assert a.overlays[0].digest != b.overlays[0].digest and a.map_image.digest == b.map_image.digest
     assert a.overlays[0].digest != c.overlays[0].digest and a.map_image.digest != c.map_image.digest
     assert a.overlays[0].digest != a.overlays[1].digest
@@ -314,7 +315,7 @@ def test_worker_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     for workers in (0, 1):
         model = Remote(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
         # tea's earlier drawing (no border, rounded tints): the reference below draws it by hand
-        tea = TEAModule(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001, border_px=0,
+        tea = TEAExecutor(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001, border_px=0,
                                                                 tint="round", map_style="union"), cache=False)
         try:
             est = tea.estimate(Frame.from_file(p))
@@ -367,7 +368,7 @@ def test_a_result_frees_its_masks_without_the_cycle_collector():
 
             return ChatReply("<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
 
-    tea = TEAModule(Fresh(), Model(), TEAConfig(), cache=False)
+    tea = TEAModule(Fresh(), Model(), TEAConfig())
     gc.disable()
     try:
         r = tea.check(np.zeros((H, W, 3), np.uint8), "[STOP]")
@@ -437,3 +438,36 @@ def test_one_blend_per_frame_gives_the_overlays_tint_gives_and_the_pool_job_the_
     urls, _ = overlay_job(img, rles, (210, 210, 255), 0.5, "jpeg", 90, True)  # their ASCII bytes
     assert [base64.b64decode(u.split(b",", 1)[1]) for u in urls] == want
     assert all(u.startswith(b"data:image/jpeg;base64,") for u in urls)
+
+
+def test_zone_is_sized_from_the_frame_and_masks_must_have_its_shape(tmp_path):
+    import cv2
+
+    from tea.core.types import Frame
+    from tea.method.tea_module import frame_size
+
+    path = tmp_path / "frame.jpg"
+    cv2.imwrite(str(path), np.zeros((H, W, 3), np.uint8))
+    frame = Frame.from_file(path)
+    assert frame_size(frame) == (H, W) and not frame.decoded  # the header tells: no pixels decoded for Z
+    small = np.zeros((90, 160), bool)
+    small[:, :80] = True
+    reply = "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>"
+    tea = TEAModule(FixedSegmenter([small]), ScriptedChatModel([reply], cycle=True), TEAConfig(tau_a=0.0))
+    with pytest.raises(ValueError, match="160x90 masks for a 640x360 frame"):
+        tea.check(np.zeros((H, W, 3), np.uint8), "[FORWARD]")
+
+
+def test_the_executor_gives_the_pure_method_s_results(tmp_path):
+    img = np.random.default_rng(3).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    seg = FixedSegmenter([rect(250, H, 0, W), rect(300, H, 280, 360)])
+    reply = "<traversable_seg>1</traversable_seg><non-traversable_seg>2</non-traversable_seg>"
+    pure = TEAModule(seg, ScriptedChatModel([reply], cycle=True), TEAConfig()).check(img, "[FORWARD]", tick=3)
+    for _ in range(2):  # a cold and a warm cache
+        run = TEAExecutor(seg, ScriptedChatModel([reply], cycle=True), TEAConfig(), cache_dir=str(tmp_path)).check(
+            img, "[FORWARD]", tick=3)
+        assert (run.alarm, run.s_plus, run.s_minus, run.tmap.positive, run.tmap.negative) == \
+            (pure.alarm, pure.s_plus, pure.s_minus, pure.tmap.positive, pure.tmap.negative)
+        assert [o.digest for o in run.overlays] == [o.digest for o in pure.overlays]
+        assert run.map_image.digest == pure.map_image.digest
+    assert run.cached == {"segments": True, "classification": True}

@@ -79,7 +79,7 @@ def test_agrivln_with_tea_rethinks_on_alarm(worked_episode):
 
     dm = ScriptedChatModel(fn=decider_fn)
     cls = ScriptedChatModel(fn=lambda m: "<traversable_seg></traversable_seg><non-traversable_seg>1</non-traversable_seg>")
-    tea = TEAModule(ZoneSeg(), cls, TEAConfig(), cache=False)
+    tea = TEAModule(ZoneSeg(), cls, TEAConfig())
     agent = AgriVLNAgent(Components(Planner(ScriptedChatModel([PLAN])), DecisionMaker(dm), tea))
     st = agent.reset(worked_episode)
     rec = agent.act(st, 0, worked_episode.load_frame(0))
@@ -99,7 +99,7 @@ def test_agrivln_with_tea_rethinks_on_alarm(worked_episode):
 def test_agrivln_without_tea_never_calls_classifier(worked_episode):
     cls = ScriptedChatModel([])
     dm = ScriptedChatModel(fn=lambda m: "<action>[FORWARD]</action><subtask_state>Subtask NO.1 keeps state of pending</subtask_state>")
-    tea = TEAModule(ZoneSeg(), cls, TEAConfig(), cache=False)
+    tea = TEAModule(ZoneSeg(), cls, TEAConfig())
     agent = AgriVLNAgent(Components(Planner(ScriptedChatModel([PLAN])), DecisionMaker(dm), tea), tea=False)
     run = run_episode(agent, worked_episode)
     assert len(cls.calls) == 0 and all(r.alarm is None for r in run.records)

@@ -127,7 +127,7 @@ def test_a_step_encodes_its_frame_once_for_every_role_and_sends_original_jpeg(se
     for fmt, original in (("png", False), ("jpeg", True)):
         encodes.clear()
         model = _model(s.base_url, image_format=fmt, original_bytes=original)
-        tea = TEAModule(Zone(), model, TEAConfig(), cache=False)
+        tea = TEAModule(Zone(), model, TEAConfig())
         dm = DecisionMaker(model)
         frame = Frame.from_file(p, tick=0)
         d = dm.decide(subs, ["pending"], frame)

@@ -1,0 +1,168 @@
+"""TEA as a run executes it: the pure method (``tea.method.tea_module.TEAModule``) wrapped with disk caches and
+worker processes. Results are the method's, byte for byte; only where and how often the work is done changes.
+
+- Stage one's S(I) is cached on disk by (frame content, segmenter config): the segmenter's raw masks as COCO RLE,
+  so the area filter runs after the cache and a tau_a sweep reuses the segmentation. With ``tea.pool_workers`` a
+  poolable (CPU) segmenter runs in a worker process.
+- Stage two's classification is cached by (frame, kept masks, classifier identity: model, sampling, prompts, R and
+  every option that changes the request or its reading) when sampling is deterministic. With worker processes the
+  overlays O_i a remote classifier needs are drawn and encoded there (data URLs made in the worker), and so is the
+  map O of an alarm, for the rethink.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import asdict
+from typing import Any
+
+from tea.core.cache import DiskCache, key_of
+from tea.core.types import Frame, Segment
+from tea.core.workers import WorkerPool
+from tea.method import prompts
+from tea.method.alarm import AlarmRule
+from tea.method.draw import job_image, map_job, overlay_job, segment_job
+from tea.method.tea_module import (
+    PROMPT_NAMES,
+    Classification,
+    Estimate,
+    TEAConfig,
+    TEAModule,
+    TEAResult,
+)
+from tea.segment.base import segments_from_entry, segments_to_entry
+from tea.vlm.base import ChatModel, GenerationConfig
+from tea.vlm.cache import model_identity
+
+# Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
+SEGMENT_CACHE_VERSION = 3
+
+
+class _Item:
+    """Element ``i`` of a future's list result, itself future-like (``result()``)."""
+
+    __slots__ = ("future", "i")
+
+    def __init__(self, future, i: int):
+        self.future, self.i = future, i
+
+    def result(self):
+        return self.future.result()[self.i]
+
+
+def _model_identity(model) -> str:
+    return model_identity(model) if hasattr(model, "name") else type(model).__name__
+
+
+class TEAExecutor(TEAModule):
+    """``TEAModule`` with the segment and classification caches under ``cache_dir`` (off with ``cache=False`` or
+    no folder) and ``cfg.pool_workers`` worker processes (0: in-process)."""
+
+    def __init__(self, segmenter: Any, classifier: ChatModel, cfg: TEAConfig | None = None,
+                 gen: GenerationConfig | None = None, cache_dir: str | None = None, cache: bool = True,
+                 rule: AlarmRule | None = None):
+        super().__init__(segmenter, classifier, cfg, gen, rule)
+        self.seg_cache = DiskCache(cache_dir, "segments", enabled=cache)
+        self.cls_cache = DiskCache(cache_dir, "classifications", enabled=cache and self.gen.deterministic)
+        self._cls_key: str | None = None
+        self._lock = threading.Lock()
+        self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
+        self.pool = WorkerPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
+
+    def close(self) -> None:
+        """Stop the worker processes (queued jobs cancelled); the module stays usable (workers restart on need)."""
+        self.pool.close()
+
+    # -- identities
+    def _segmenter_key(self) -> str:
+        key = getattr(self.segmenter, "config_key", None)
+        return key() if callable(key) else type(self.segmenter).__name__
+
+    def _classifier_key(self) -> str:
+        if self._cls_key is None:  # fixed for the module's life: built once
+            c = self.cfg
+            area_size = list(c.camera_size) if c.frame_size == "camera" else None
+            self._cls_key = json.dumps(
+                {
+                    "model": _model_identity(self.classifier),
+                    "gen": asdict(self.gen),
+                    "prompts": prompts.digests(PROMPT_NAMES),
+                    "R": c.robot_identity,
+                    "c_u": c.c_u,
+                    "alpha": c.alpha,
+                    "tau_a": c.tau_a,
+                    "unlisted": c.unlisted,
+                    "in_both": c.in_both,
+                    "filter": [c.filter_strict, c.filter_order, c.filter_iou, area_size],
+                    "style": c.style.key(),
+                    "message": [c.classifier_message, c.classifier_tags],
+                },
+                sort_keys=True,
+            )
+        return self._cls_key
+
+    # -- stage one: S(I), cached, in a worker process when the segmenter allows
+    def segment(self, frame: Frame) -> tuple[list[Segment], bool]:
+        key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, self._segmenter_key())
+        entry = self.seg_cache.get_json(key)
+        if entry is not None:
+            try:
+                return segments_from_entry(entry), True
+            except ValueError:  # a foreign or damaged entry: recompute (and overwrite it)
+                pass
+        if self.pool.enabled and getattr(self.segmenter, "poolable", False):
+            out = self.pool.submit(segment_job, self.segmenter, job_image(frame)).result()
+            segs = [Segment(rle=r, score=sc, label=lb) for r, sc, lb in out]
+        else:
+            t0 = time.thread_time()
+            segs, _ = super().segment(frame)
+            with self._lock:
+                self.stats["segment_cpu_s"] += time.thread_time() - t0
+        with self._lock:
+            self.stats["segmentations"] += 1
+        if self.seg_cache.enabled:
+            self.seg_cache.put_json(key, segments_to_entry(segs))
+        return segs, False
+
+    # -- stage two: the classification, cached; overlays drawn and encoded in a worker for a remote classifier
+    def ask(self, frame: Frame, segments: list[Segment], overlays: list[Frame], masks_key: str
+            ) -> tuple[Classification, str, bool]:
+        key = key_of("cls", frame.digest, masks_key, self._classifier_key())
+        hit = self.cls_cache.get_json(key)
+        if hit is not None:
+            return Classification(hit["thought"], hit["positive"], hit["negative"], hit["problems"],
+                                  hit.get("attempts", 1)), hit["raw"], True
+        c = self.cfg
+        enc = getattr(self.classifier, "image_encoding", None)  # (format, quality) of a backend that sends bytes
+        if enc and self.pool.enabled:  # draw and encode O_i in a worker process, in the format the request needs
+            job = self.pool.submit(overlay_job, job_image(frame), [s.rle for s in segments], c.c_u, c.alpha,
+                                   enc[0], enc[1], True, c.style)
+            for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
+                o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
+        cls, raw, _ = super().ask(frame, segments, overlays, masks_key)
+        self.cls_cache.put_json(key, {"thought": cls.thought, "positive": cls.positive, "negative": cls.negative,
+                                      "problems": cls.problems, "raw": raw, "attempts": cls.attempts})
+        return cls, raw, False
+
+    # -- stage three: an alarm's map O drawn and encoded in a worker for the rethink
+    def promise_map(self, est: Estimate, fmt: str, quality: int) -> bool:
+        """Have the map O of ``est`` drawn and encoded in a worker process for its data URL in (``fmt``, ``quality``)
+        (the same bytes as drawing it here). False (nothing promised) without a pool, without segments, when the map
+        has been drawn already or its data URL is made or promised."""
+        c, tmap, m = self.cfg, est.tmap, est.map_image
+        if not self.pool.enabled or not tmap.segments or est.frame is None or m.decoded or m.has_data_url(fmt, quality):
+            return False
+        zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
+        job = self.pool.submit(map_job, job_image(est.frame), [s.rle for s in tmap.segments], list(tmap.positive),
+                               list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality, c.style)
+        m.promise(fmt, quality, job, as_data_url=True)
+        return True
+
+    def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None,
+              tick: int | None = None) -> TEAResult:
+        res = super().judge(est, action, map_encoding, tick)
+        if res.alarm and map_encoding:
+            self.promise_map(est, *map_encoding)
+        return res
