@@ -25,7 +25,7 @@ seed: 0
 repeat: 1             # K > 1: the configuration K times, into <out_dir>/repeat-<k>/ (seed + k; tea.runtime.repeat)
 mode: online          # online: stop querying once the A2A verdict is fixed | reference: the published horizon
                       # | closed_loop: the agent drives in the synthetic world (tea.sim, `sim:` below)
-protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.eval.protocol.PROTOCOLS)
+protocol: a2a         # a2a | a2a_v0 | a2a_v1 (see tea.score.protocol.PROTOCOLS)
 workers: 1            # episodes in flight at once (threads; local models batch their calls across them)
 shard: null           # "i/n": run only shard i of n of the selected episodes, into <out_dir>/shard-i-of-n/ (tea-merge joins them)
 writer_threads: 2     # evidence images and GT metrics are written by these threads, off the step (0: inline)

@@ -1,5 +1,6 @@
-"""``tea-eval DATA_ROOT RUN_DIR``: rescore a run folder with the A2A protocol (``tea.eval.protocol``) and print the
-paper's tables."""
+"""``tea-eval DATA_ROOT RUN_DIR``: rescore a run folder with the A2A protocol (``tea.score.protocol``) and print the
+paper's tables; a closed-loop folder (``mode=closed_loop``) has its simulator metrics recomputed from its
+trajectories instead (``tea.eval.results.rescore_closed_loop``)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import sys
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from tea.eval.protocol import BREAKDOWNS, PROTOCOLS, format_summary, format_table, get_protocol
-from tea.eval.results import rescore_run, selection_summary_path
+from tea.score.protocol import BREAKDOWNS, PROTOCOLS, format_summary, format_table, get_protocol
+import json
+
+from tea.eval.results import rescore_closed_loop, rescore_run, selection_summary_path
 
 
 def _split(values: Iterable[str] | None) -> list[str] | None:
@@ -17,6 +20,13 @@ def _split(values: Iterable[str] | None) -> list[str] | None:
         return None
     out = [v.strip() for item in values for v in item.split(",") if v.strip()]
     return out or None
+
+
+def _closed_loop(run_dir: Path) -> bool:
+    try:
+        return json.loads((run_dir / "run.json").read_text()).get("mode") == "closed_loop"
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -46,6 +56,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not run_dir.is_dir():
         print(f"tea-eval: run folder not found: {run_dir}", file=sys.stderr)
         return 1
+    if _closed_loop(run_dir):
+        agg = rescore_closed_loop(run_dir)
+        print(f"closed-loop run: {agg.get('count', 0)} episodes' metrics recomputed from trajectory.json "
+              f"(SR {agg.get('SR')}, SPL {agg.get('SPL')}); wrote {run_dir / 'summary.json'}")
+        return 0
     try:
         results, summary = rescore_run(
             args.data_root, run_dir, protocol, ground_file=args.ground,

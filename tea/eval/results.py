@@ -32,7 +32,7 @@ from tea.core.types import EVALUATE_KEYS, Episode, EpisodeResult, Subtask, forma
 from tea.data.a2a import load_dataset
 from tea.data.synth import load_gt_episode
 from tea.eval import tea_metrics as tm
-from tea.eval.protocol import (
+from tea.score.protocol import (
     A2A,
     BREAKDOWNS,
     Protocol,
@@ -489,7 +489,7 @@ def finished_episode_ids(run_dir: Path | str) -> list[str]:
 
 def episode_outcomes(run_dir: Path | str) -> dict[str, tuple[int, float]]:
     """{episode id: (SR, NE)} of every finished episode folder (its evaluate.json): what paired comparisons
-    (``tea.eval.stats.pair``) match by id."""
+    (``tea.score.stats.pair``) match by id."""
     run_dir = Path(run_dir)
     out: dict[str, tuple[int, float]] = {}
     for eid in finished_episode_ids(run_dir):
@@ -793,6 +793,31 @@ def rescore_run(
     return results, summary
 
 
+def rescore_closed_loop(run_dir: Path | str) -> dict[str, Any]:
+    """Recompute every ``closed_loop.json`` of a run folder from its ``trajectory.json`` (the metrics are pure
+    functions of it) and refresh the closed-loop keys of ``summary.json``; returns the new aggregate.
+    evaluate.json is rewritten with the same SR / NE (ISR kept)."""
+    run_dir = Path(run_dir)
+    ids = []
+    for tp in sorted(run_dir.glob(f"*/{TRAJECTORY_FILE}")):
+        d = tp.parent
+        if not (d / EVALUATE_FILE).is_file():
+            continue
+        m = sim_metrics.episode_metrics(json.loads(tp.read_text(encoding="utf-8")))
+        atomic_write_json(d / CLOSED_LOOP_FILE, m)
+        ev = json.loads((d / EVALUATE_FILE).read_text(encoding="utf-8"))
+        ev.update(SR=int(m["SR"]), NE=float(m["NE"]))
+        atomic_write_json(d / EVALUATE_FILE, ev)
+        ids.append(d.name)
+    sp = run_dir / SUMMARY_FILE
+    block = closed_loop_summary(run_dir, ids)
+    if sp.is_file():
+        s = json.loads(sp.read_text(encoding="utf-8"))
+        s.update(block)
+        atomic_write_json(sp, s)
+    return block["closed_loop"]
+
+
 __all__ = [
     "RunFileError",
     "read_evaluate",
@@ -802,6 +827,7 @@ __all__ = [
     "episode_outcomes",
     "finished_episode_ids",
     "is_subset",
+    "rescore_closed_loop",
     "rescore_run",
     "run_summary",
     "selection_label",

@@ -18,7 +18,7 @@ from typing import Any, Iterable, Sequence
 
 from omegaconf import OmegaConf
 
-from tea.eval.protocol import judge, label_action_at
+from tea.score.protocol import judge, label_action_at
 from tea.report.episodes import dataset_root, load_labels
 from tea.report.labels import run_label, run_meta
 from tea.report.palette import method_colour

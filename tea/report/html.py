@@ -20,7 +20,7 @@ from typing import Any, Sequence
 from urllib.parse import quote
 
 from tea.data.a2a import load_episode
-from tea.eval.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, judge, label_action_at
+from tea.score.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, judge, label_action_at
 from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
 from tea.report.episodes import episode_dirs, episode_row, iter_evidence, read_steps, run_info
 from tea.report.figures import make_figures
@@ -132,7 +132,7 @@ def _cell(c: Any) -> str:
 
 
 def _kpis(s: dict[str, Any]) -> list[list[str]]:
-    """The header's figures as display text, each with its uncertainty (tea.eval.stats)."""
+    """The header's figures as display text, each with its uncertainty (tea.score.stats)."""
     ci, ns = s.get("SR_ci"), s.get("no_stop_rate")
     sr = fmt_rate(s.get("SR")) + (f" (95% CI {fmt_ci(ci)}, Wilson)" if ci else "")
     out = [["SR", sr], ["NE", fmt_pm(s.get("NE"), s.get("NE_se"))], ["ISR", fmt_rate(s.get("ISR"))]]

@@ -5,7 +5,7 @@ Prints the episodes needed for 80 % power at alpha 0.05 (two-sided) to detect an
 (both runs on the same episodes, a McNemar design; ``--discordant`` is the share of episodes the two runs disagree
 on: from a pilot pair, ``(b + c) / n`` of ``tea-report compare``; without it, the share two independent runs would
 give, an upper bound for related agents). With ``--n``: the minimum detectable difference at that many episodes.
-See tea.eval.stats and docs/research.md.
+See tea.score.stats and docs/research.md.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
-from tea.eval import stats
+from tea.score import stats
 
 
 def report(sr: float, delta: float, discordant: float | None = None, n: int | None = None,

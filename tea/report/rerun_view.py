@@ -34,7 +34,7 @@ from tea.core.errors import require_extra
 from tea.core.geometry import zone_polygon
 from tea.core.types import AGENT_ACTIONS
 from tea.data.a2a import load_episode
-from tea.eval.protocol import label_action_at
+from tea.score.protocol import label_action_at
 from tea.report.episodes import _json, dataset_root, episode_dirs, iter_evidence, read_steps
 
 TICK_S = 0.2

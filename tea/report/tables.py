@@ -10,7 +10,7 @@ Tables, in the paper's layout and row order:
   subtasks    table 3: per complexity, each method, and the paper's delta (w/o TEA - Ours)
   ground      table 4: per ground category (paved road, dirt, meadow, sparse plant)
   scene       table 5: per scene class (farm, greenhouse, forest, mountain, garden, village)
-Every SR cell carries its Wilson 95 % interval and every NE cell its standard error (tea.eval.stats); with
+Every SR cell carries its Wilson 95 % interval and every NE cell its standard error (tea.score.stats); with
 ``--baseline`` a paired table comes first: each run against the baseline on their common episodes (paired bootstrap
 intervals, exact McNemar, Holm-adjusted across the rows, the minimum detectable difference).
 ``--paper`` puts the paper's own numbers on a row beside each of our runs that reproduces a paper row. Runs of
@@ -29,9 +29,9 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from tea.core.types import GROUND_CATEGORIES, SCENES
-from tea.eval import stats
+from tea.score import stats
 from tea.eval.results import episode_outcomes
-from tea.eval.protocol import fmt_rate
+from tea.score.protocol import fmt_rate
 from tea.experiments.sweep import job_dirs, job_record, swept_keys
 from tea.report.labels import PLUMBING, SWEPT_PLUMBING, _plumbing, label_for, override_label, run_meta
 from tea.report.labels import value_label as _value

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from tea.data.a2a import load_dataset
-from tea.eval.protocol import aggregate, get_protocol
+from tea.score.protocol import aggregate, get_protocol
 from tea.eval.results import (
     EVALUATE_FILE,
     RunFileError,

@@ -55,7 +55,7 @@ from tea.data.a2a import load_dataset
 from tea.data.synth.generate import SynthParams
 from tea.data.synth.gt import ROBOTS
 from tea.data.synth.presets import PRESETS
-from tea.eval.protocol import PROTOCOLS
+from tea.score.protocol import PROTOCOLS
 from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
 from tea.core.geometry import ZONE_RASTERS
 from tea.core.types import HORIZONS

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from tea.eval.protocol import error_list_lines, format_summary, format_table
+from tea.score.protocol import error_list_lines, format_summary, format_table
 from tea.sim.report import format_closed_loop
 
 

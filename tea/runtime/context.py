@@ -53,7 +53,7 @@ class RunContext:
     out: Path                     # the run folder (results/<name>, or its shard-i-of-n/)
     name: str
     mode: str                     # online | reference | closed_loop
-    protocol: str                 # the A2A protocol's name (tea.eval.protocol.PROTOCOLS)
+    protocol: str                 # the A2A protocol's name (tea.score.protocol.PROTOCOLS)
     agent: str                    # the agent's name (tea-agrivln, agrivln, oracle, ...)
     tea: Any = None               # tea.method.tea_module.TEAConfig when the agent runs TEA, else None
     alarm: Any = None             # its alarm rule (tea.method.alarm: AlarmInput -> bool) when it runs TEA, else None

@@ -6,7 +6,7 @@ import errno
 import logging
 
 from tea.core.batching import EPISODES
-from tea.eval.protocol import evaluate_episode
+from tea.score.protocol import evaluate_episode
 from tea.runtime.loop import RecordedFrames, run_episode
 from tea.eval.results import subtask_count
 from tea.runtime.context import CallbackError, CallbackList, EpisodeContext, RunContext

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 from tea.core.types import Action, Episode, StepRecord, Subtask, format_time, horizon_tick
 from tea.data.synth import load_gt_traversability
-from tea.eval.protocol import A2A, OnlineVerdict
+from tea.score.protocol import A2A, OnlineVerdict
 from tea.method.agent import Agent, EpisodeState, PlanFailed
 from tea.vlm.base import calls_made, note_calls
 

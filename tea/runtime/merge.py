@@ -29,7 +29,7 @@ from omegaconf import OmegaConf
 
 from tea.core.jsonio import atomic_write_json, atomic_write_text
 from tea.eval import results
-from tea.eval.protocol import get_protocol
+from tea.score.protocol import get_protocol
 from tea.core.errors import FatalError
 from tea.runtime.build import label_loader, load_dataset
 from tea.runtime.console import print_summary

@@ -1,5 +1,5 @@
 """``repeat=K``: one configuration run K times, each a normal run folder ``<out_dir>/repeat-<k>/`` (k = 0..K-1,
-resumable one by one), and ``<out_dir>/summary.json`` over them (``tea.eval.repeats``: the mean, the spread between
+resumable one by one), and ``<out_dir>/summary.json`` over them (``tea.score.repeats``: the mean, the spread between
 repeats, the within-run interval) with ``repeats.json`` listing the repeats.
 
 Repeat k runs with ``seed + k`` (anything seeded by it: the random agent, the stand-in's noise) and, when decoding
@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from tea.core.errors import FatalError
 from tea.core.jsonio import atomic_write_json
-from tea.eval.repeats import repeats_summary
+from tea.score.repeats import repeats_summary
 from tea.eval.results import write_summary
 
 log = logging.getLogger("tea")

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from tea.core import secrets
 from tea.core.errors import FatalError, PreflightError, StorageError
 from tea.data.a2a import EpisodeError
-from tea.eval.protocol import get_protocol
+from tea.score.protocol import get_protocol
 from tea.experiments.sweep import in_multirun
 from tea.method.agent import AgriVLNAgent
 from tea.runtime import episode as episode_mod

@@ -30,7 +30,7 @@ from tea.core.frames import frame_problem, size_problem
 from tea.core.jsonio import atomic_write_json
 from tea.core.types import Episode, Frame, StepRecord, frame_name
 from tea.eval import results
-from tea.eval.protocol import evaluate_episode, get_protocol
+from tea.score.protocol import evaluate_episode, get_protocol
 from tea.method.agent import AgriVLNAgent, EpisodeState, PlanFailed
 from tea.runtime.build import Components, build_agent
 from tea.runtime.config import validate

@@ -72,28 +72,3 @@ def closed_loop_summary(run_dir: Path | str, episode_ids: Sequence[str], cfg=Non
     if cfg is not None:
         out["sim"] = cfg.to_json()
     return out
-
-
-def rescore_closed_loop(run_dir: Path | str) -> dict[str, Any]:
-    """Recompute every ``closed_loop.json`` of a run folder from its ``trajectory.json`` (the metrics are pure
-    functions of it) and refresh the closed-loop keys of ``summary.json``; returns the new aggregate.
-    evaluate.json is rewritten with the same SR / NE (ISR kept)."""
-    run_dir = Path(run_dir)
-    ids = []
-    for tp in sorted(run_dir.glob(f"*/{TRAJECTORY_FILE}")):
-        d = tp.parent
-        if not (d / "evaluate.json").is_file():
-            continue
-        m = metrics.episode_metrics(json.loads(tp.read_text(encoding="utf-8")))
-        atomic_write_json(d / CLOSED_LOOP_FILE, m)
-        ev = json.loads((d / "evaluate.json").read_text(encoding="utf-8"))
-        ev.update(SR=int(m["SR"]), NE=float(m["NE"]))
-        atomic_write_json(d / "evaluate.json", ev)
-        ids.append(d.name)
-    sp = run_dir / "summary.json"
-    block = closed_loop_summary(run_dir, ids)
-    if sp.is_file():
-        s = json.loads(sp.read_text(encoding="utf-8"))
-        s.update(block)
-        atomic_write_json(sp, s)
-    return block["closed_loop"]

@@ -17,7 +17,7 @@ from tea.core.types import LabelSpan
 from tea.data import validate as V
 from tea.data.a2a import load_dataset
 from tea.data.writer import write_episode
-from tea.eval.protocol import evaluate_episode
+from tea.score.protocol import evaluate_episode
 from tea.runtime.runner import Runner
 from tests.conftest import blank_frames, compose_run_cfg
 
@@ -258,7 +258,7 @@ def test_no_usable_episode_counts_reasons_and_points_to_the_validator(tmp_path):
 
 
 def test_every_error_list_ends_with_more_and_names_the_file(tmp_path, caplog):
-    from tea.eval.protocol import format_summary
+    from tea.score.protocol import format_summary
 
     root = tmp_path / "many"
     _episode(root, "village_1", frames=blank_frames(28, h=36, w=64))

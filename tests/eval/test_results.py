@@ -246,7 +246,7 @@ def twelve(tmp_path):
 
 def test_a_subset_resume_never_shrinks_the_folder_summary(twelve):
     from tea.data.a2a import load_dataset
-    from tea.eval.protocol import A2A
+    from tea.score.protocol import A2A
 
     root, run, episodes = twelve
     full, scored = R.run_summary(run, episodes, A2A, context={"name": "x"})
@@ -277,7 +277,7 @@ def test_a_subset_resume_never_shrinks_the_folder_summary(twelve):
 
 def test_write_run_summaries_adds_the_selection_file_only_for_a_subset(twelve):
     from tea.data.a2a import load_dataset
-    from tea.eval.protocol import A2A
+    from tea.score.protocol import A2A
 
     root, run, episodes = twelve
     full, scored, sub = R.write_run_summaries(run, episodes, A2A, label="all")
@@ -290,7 +290,7 @@ def test_write_run_summaries_adds_the_selection_file_only_for_a_subset(twelve):
 
 
 def test_folder_episodes_outside_the_selection_keep_their_breakdowns(twelve):
-    from tea.eval.protocol import A2A
+    from tea.score.protocol import A2A
 
     _, run, episodes = twelve
     full, _ = R.run_summary(run, episodes, A2A)

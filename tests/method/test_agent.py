@@ -7,7 +7,7 @@ import pytest
 
 from tea.method.agent import AgriVLNAgent
 from tea.method.decide import DecisionMaker
-from tea.eval.protocol import evaluate_episode
+from tea.score.protocol import evaluate_episode
 from tea.runtime.loop import run_episode
 from tea.method.plan import Planner
 from tea.method.tea_module import TEAConfig, TEAModule

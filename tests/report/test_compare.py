@@ -11,7 +11,7 @@ from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import proportion_confint
 
-from tea.eval.protocol import A2A
+from tea.score.protocol import A2A
 from tea.eval.results import summarise, write_evaluate, write_summary
 from tea.core.types import EpisodeResult
 from tea.report import cli, compare, power

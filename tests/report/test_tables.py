@@ -138,7 +138,7 @@ def test_real_run_folder(tea_run_dir):
 
 
 def test_repeats_show_the_mean_the_spread_and_the_within_run_interval(tmp_path, capsys):
-    from tea.eval.repeats import repeats_summary
+    from tea.score.repeats import repeats_summary
 
     parent = tmp_path / "aa"
     sums = []

@@ -3,7 +3,7 @@
 import pytest
 
 from tea.core.types import LabelSpan, format_time, horizon_tick
-from tea.eval.protocol import evaluate_episode
+from tea.score.protocol import evaluate_episode
 from tea.method.agent import OracleAgent
 from tea.runtime.loop import RecordedFrames, run_episode
 

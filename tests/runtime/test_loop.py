@@ -3,7 +3,7 @@ import pytest
 
 from tea.method.agent import AgriVLNAgent, FixedAgent, OracleAgent, RandomAgent, oracle_action
 from tea.method.decide import DecisionMaker
-from tea.eval.protocol import evaluate_episode
+from tea.score.protocol import evaluate_episode
 from tea.runtime.loop import reference_horizon, run_episode
 from tea.method.plan import Planner
 from tea.method.tea_module import TEAConfig, TEAModule

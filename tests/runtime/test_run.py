@@ -248,7 +248,7 @@ def test_truncated_frame_is_reported_for_its_episode_only(tiny, tmp_path):
     (err,) = json.loads((out / "errors.json").read_text())
     assert err["kind"] == "data" and err["episode"] == "farm_2" and err["path"] == str(frame)
     assert "truncated JPEG" in err["reason"]
-    from tea.eval.protocol import format_summary
+    from tea.score.protocol import format_summary
 
     text = format_summary(s)
     assert f"{frame}: truncated JPEG" in text and "None:" not in text and "errors: 1 (data 1)" in text

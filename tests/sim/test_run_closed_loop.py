@@ -121,16 +121,16 @@ def test_a_broken_world_is_reported_and_skipped(sim_split, tmp_path):
 
 
 def test_rescore_recomputes_the_metrics_from_the_trajectories(sim_split, tmp_path):
-    from tea.sim.run_files import rescore_closed_loop
+    from tea.eval.cli import main
 
     out = tmp_path / "fixed"
     s = Runner(make_cfg(sim_split, out, "experiment=fixed", "dataset.ids=[village_1]", "sim.time_limit_factor=0.6",
                         "sim.figure=false")).run()
     cl = json.loads((out / "village_1" / "closed_loop.json").read_text())
     (out / "village_1" / "closed_loop.json").write_text("{}")
-    agg = rescore_closed_loop(out)
+    assert main([str(sim_split), str(out)]) == 0  # tea-eval on a closed-loop folder: from its trajectories
     assert json.loads((out / "village_1" / "closed_loop.json").read_text()) == cl
-    assert agg == s["closed_loop"] == json.loads((out / "summary.json").read_text())["closed_loop"]
+    assert s["closed_loop"] == json.loads((out / "summary.json").read_text())["closed_loop"]
 
 
 def _set(name, **values):

@@ -27,7 +27,7 @@ def _sd(xs: Sequence[float]) -> float | None:
 
 
 def combine(aggs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """One aggregate (``tea.eval.protocol.aggregate``'s keys) over the repeats' aggregates of the same group."""
+    """One aggregate (``tea.score.protocol.aggregate``'s keys) over the repeats' aggregates of the same group."""
     out: dict[str, Any] = {"repeats": len(aggs)}
     for m in METRICS:
         vals = [a.get(m) for a in aggs]

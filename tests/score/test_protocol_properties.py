@@ -19,8 +19,8 @@ from fractions import Fraction
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tea.eval import protocol as E
-from tea.eval.protocol import OnlineVerdict, evaluate_episode, evaluate_verdict, find_stop, judge
+from tea.score import protocol as E
+from tea.score.protocol import OnlineVerdict, evaluate_episode, evaluate_verdict, find_stop, judge
 from tea.core.types import Episode, LabelSpan, STEP_MS, ticks_until
 
 FWD, LEFT, RIGHT, STOP, WAIT = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]", "[WAIT]"

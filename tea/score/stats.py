@@ -13,7 +13,7 @@ difference at 80 % power.
 Power: the episodes needed to detect an SR difference, unpaired (two proportions, Cohen's h; statsmodels) and paired
 (the per-episode difference of a McNemar design: mean delta, variance p_disc - delta^2; statsmodels' normal power).
 
-scipy and statsmodels are imported where they are used: ``import tea.eval.protocol`` stays fast.
+scipy and statsmodels are imported where they are used: ``import tea.score.protocol`` stays fast.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def mean_se(values: Sequence[float]) -> tuple[float | None, float | None]:
 
 
 def describe(sr: Sequence[int], ne: Sequence[float], isr: Sequence[tuple[int, int]], types: Sequence[str]) -> dict[str, Any]:
-    """The interval fields of one set of episodes (added to ``tea.eval.protocol.aggregate``'s dict):
+    """The interval fields of one set of episodes (added to ``tea.score.protocol.aggregate``'s dict):
     ``SR_ci`` [lo, hi] (Wilson 95 %), ``NE_se``, ``stopped`` (episodes that stopped), ``no_stop_rate``,
     ``NE_stopped`` and ``ISR_stopped`` (over the episodes that stopped), ``NE_stopped_se``."""
     n = len(sr)

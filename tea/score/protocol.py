@@ -1,4 +1,4 @@
-"""The A2A evaluation protocol (SPEC section 3) as pure functions, plus the rescoring CLI.
+"""The A2A evaluation protocol (SPEC section 3) as pure functions over ``tea.core`` (nothing else of ``tea``).
 
 Open loop: the agent's actions never change what it sees, so an episode is scored from its predictions
 alone (tick -> raw action string, or None when the reply had no action tag):
@@ -14,7 +14,7 @@ All comparisons run on integer ticks (t = 0.2 k s) and integer milliseconds, nev
 0.6 s or 12.4 s never miss because of rounding. ``OnlineVerdict`` runs the same scan incrementally so the
 agent loop can stop calling models as soon as the verdict can no longer change.
 
-Rescore a run folder: ``tea-eval DATA_ROOT RUN_DIR [--protocol a2a]`` (``tea.eval.cli``).
+Rescore a run folder: ``tea-eval DATA_ROOT RUN_DIR [--protocol a2a]`` (``tea.eval.cli``, a layer above).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from tea.core.types import (
     time_to_tick,
     to_ms,
 )
-from tea.eval import stats
+from tea.score import stats
 
 STOP = Action.STOP.value
 FORWARD = Action.FORWARD.value
@@ -438,7 +438,7 @@ class OnlineVerdict:
 
 def aggregate(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     """Benchmark numbers: SR and NE are plain means over all episodes (no_stop NE = 0 included),
-    ISR = sum(done) / sum(total), with their uncertainty (``tea.eval.stats.describe``). Empty input gives None
+    ISR = sum(done) / sum(total), with their uncertainty (``tea.score.stats.describe``). Empty input gives None
     metrics."""
     n = len(results)
     done = sum(r.ISR[0] for r in results)

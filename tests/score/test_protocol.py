@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from tea.eval import protocol as E
-from tea.eval.protocol import (
+from tea.score import protocol as E
+from tea.score.protocol import (
     A2A,
     A2A_V0,
     A2A_V1,
@@ -464,13 +464,15 @@ class TestAggregate:
         assert "Sparse Plant" in format_table(rs, "ground")
 
 
-def test_import_is_fast_and_light():
+def test_import_is_light():
     import subprocess
     import sys
 
     # CPU time, not wall time: on a loaded box the wall time of an import is the box's, not the import's
-    code = ("import sys, time; t = time.process_time(); import tea.eval.protocol; "
-            "print(time.process_time() - t); print(any(m in sys.modules for m in ('torch', 'cv2', 'transformers')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out[1] == "False"
-    assert float(out[0]) < 2.0
+    code = ("import sys, time; t = time.process_time(); import tea.score.protocol; print(time.process_time() - t); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'cv2', 'transformers') "
+            "or (m.startswith('tea.') and m.split('.')[1] not in ('core', 'score'))))")
+    cpu, mods = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                               check=True).stdout.strip().split("\n")
+    assert mods == "[]"  # no heavy library, and nothing of tea above tea.core
+    assert float(cpu) < 2.0

@@ -1,4 +1,4 @@
-"""tea.eval.stats: intervals, paired comparisons, Holm and power against independent computations, and an A/A
+"""tea.score.stats: intervals, paired comparisons, Holm and power against independent computations, and an A/A
 calibration of the paired SR interval."""
 
 import math
@@ -9,7 +9,7 @@ from scipy import stats as sps
 from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.proportion import proportion_confint
 
-from tea.eval import stats as S
+from tea.score import stats as S
 
 
 def test_wilson_and_mean_se():
