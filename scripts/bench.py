@@ -11,10 +11,9 @@ synthetic episodes (the 30 shortest, by reference horizon, of a 60-episode split
 the time budget) twice:
 
   (a) the published way: workers=1, the sequential step (decide -> classify -> rethink), mode=reference (the
-      published horizon), every image PNG-encoded, ``vlm.transport=sdk`` (kept for old configs: the same urllib3
-      client as (b), tea has no openai SDK path any more);
+      published horizon), every image PNG-encoded (the same urllib3 client as (b));
   (b) our default way: workers=16, the speculative step (classification concurrent with the decision),
-      mode=online, the A2A frame's original JPEG bytes and JPEG overlays, the plain HTTP transport,
+      mode=online, the A2A frame's original JPEG bytes and JPEG overlays,
       max_concurrency=16 shared by all roles.
 
 Both use the heuristic stand-in behind the server for all three roles, and the same warm segment cache (segments
@@ -142,10 +141,9 @@ def save_server_memo(url: str) -> int:
 # ----------------------------------------------------------------------------- one run
 
 SETTINGS = {
-    "a": ["workers=1", "tea.speculative=off", "tea.pool_workers=0", "mode=reference", "vlm.image_format=png", "vlm.original_bytes=false",
-          "vlm.transport=sdk"],
+    "a": ["workers=1", "tea.speculative=off", "tea.pool_workers=0", "mode=reference", "vlm.image_format=png", "vlm.original_bytes=false"],
     "b": ["workers={workers}", "tea.speculative=adaptive", "tea.pool_workers={pool}", "mode=online", "vlm.image_format=jpeg",
-          "vlm.original_bytes=true", "vlm.transport=http", "vlm.max_concurrency={workers}"],
+          "vlm.original_bytes=true", "vlm.max_concurrency={workers}"],
 }
 
 
@@ -178,7 +176,7 @@ def cpu_s() -> float:
 
 def run_setting(tag: str, root: Path, bench: Path, shared: Path, url: str, overrides: list[str], runner_hook=None):
     from tea.runtime.runner import Runner
-    from tea.vlm.openai_backend import reset_gates
+    from tea.vlm.gate import reset_gates
 
     reset_gates()
     out = bench / f"run-{tag}"

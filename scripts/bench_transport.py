@@ -34,7 +34,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--url")
     ap.add_argument("--n", type=int, default=400)
     ap.add_argument("--module", type=Path, help="a file defining OpenAIChatModel (default: tea.vlm.openai_backend)")
-    ap.add_argument("--transport", default="http")
     a = ap.parse_args(argv)
 
     import cv2
@@ -60,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
         frame = Frame(source=jpg, source_format="jpeg")
         msgs = [Message.text("system", "You are a robot in a field. " * 60), Message("user", ["Where now?", frame])]
-        m = mod.OpenAIChatModel("mock", base_url=url, api_key_env=None, image_format="jpeg", transport=a.transport)
+        m = mod.OpenAIChatModel("mock", base_url=url, api_key_env=None, image_format="jpeg")
         for _ in range(30):  # warm: connections open, the server's memo holds the reply
             m.chat(msgs)
         c0, w0 = _cpu(), time.perf_counter()
@@ -72,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             server.kill()
             server.wait()
     print(json.dumps({"cpu_us_per_request": round(1e6 * cpu / a.n, 1), "wall_us_per_request": round(1e6 * wall / a.n, 1),
-                      "n": a.n, "transport": a.transport, "module": str(a.module or "tea.vlm.openai_backend")}))
+                      "n": a.n, "module": str(a.module or "tea.vlm.openai_backend")}))
     return 0
 
 

@@ -18,4 +18,3 @@ max_tokens_field: max_tokens
 batch_concurrency: 1
 original_bytes: true
 max_concurrency: 1
-transport: http

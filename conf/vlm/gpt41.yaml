@@ -15,5 +15,4 @@ max_tokens_field: max_tokens
 batch_concurrency: 4
 original_bytes: true
 max_concurrency: 16
-transport: http            # urllib3 keep-alive HTTP, proxies from HTTPS_PROXY (tea.vlm.openai_backend)
 sampling: [temperature]      # sent sampling fields: the released code sends temperature (1e-4) only, no max_tokens

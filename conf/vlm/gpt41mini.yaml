@@ -16,5 +16,4 @@ max_tokens_field: max_tokens
 batch_concurrency: 4       # parallel requests inside one chat_batch
 original_bytes: true       # an unmodified A2A frame goes as its own JPEG bytes when image_format is jpeg
 max_concurrency: 16        # requests in flight, shared by every role and episode; 429/503 slow the whole pool
-transport: http            # urllib3 keep-alive HTTP, proxies from HTTPS_PROXY (tea.vlm.openai_backend)
 sampling: [temperature]    # sent sampling fields: the released code sends temperature (1e-4) only, no max_tokens

@@ -16,4 +16,3 @@ max_tokens_field: max_tokens
 batch_concurrency: 1       # Ollama serves one request at a time unless OLLAMA_NUM_PARALLEL is set
 original_bytes: true
 max_concurrency: 1         # requests in flight (raise with OLLAMA_NUM_PARALLEL)
-transport: http

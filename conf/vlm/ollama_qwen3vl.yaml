@@ -19,5 +19,4 @@ max_tokens_field: max_tokens
 batch_concurrency: 1       # Ollama serves one request at a time unless OLLAMA_NUM_PARALLEL is set
 original_bytes: true
 max_concurrency: 1
-transport: http
 sampling: [temperature]    # the released decider sends temperature only

@@ -17,4 +17,3 @@ max_tokens_field: max_tokens
 batch_concurrency: 8       # the server batches concurrent requests itself
 original_bytes: true       # an unmodified A2A frame goes as its own JPEG bytes when image_format is jpeg
 max_concurrency: 64        # requests in flight to this server, shared by every role and episode
-transport: http            # how requests travel: urllib3 keep-alive HTTP (the only client; "sdk" is an alias kept for old configs)

@@ -106,7 +106,7 @@ def test_wrong_values_name_key_value_and_what_is_allowed(override, key, allowed)
 @pytest.mark.parametrize("overrides, key", [
     (["vlm=gpt41mini", "vlm.timeout_s=0"], "vlm.timeout_s"),
     (["vlm=gpt41mini", "vlm.image_detail=mid"], "vlm.image_detail"),
-    (["vlm=gpt41mini", "vlm.transport=grpc"], "vlm.transport"),
+    (["vlm=gpt41mini", "+vlm.transport=grpc"], "vlm.transport"),
     (["vlm=vllm", "vlm.max_concurrency=0"], "vlm.max_concurrency"),
     (["vlm=vllm", "vlm.original_bytes=maybe"], "vlm.original_bytes"),
     (["vlm=qwen", "vlm.dtype=int3"], "vlm.dtype"),
@@ -283,8 +283,8 @@ def test_runner_refuses_before_building_anything(tmp_path, monkeypatch):
 def test_resuming_with_only_the_transport_changed_is_accepted(tmp_path):
     from tea.runtime.run_folder import RunFolder, config_hash, plain_config
 
-    a = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "vlm.transport=http")
-    b = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "vlm.transport=sdk")
+    a = compose_cfg("vlm=vllm", f"out_dir={tmp_path}")
+    b = compose_cfg("vlm=vllm", f"out_dir={tmp_path}", "+vlm.transport=sdk")  # an older config (deprecated key)
     assert config_hash(plain_config(a)) == config_hash(plain_config(b))
     other = compose_cfg("vlm=vllm", "vlm.original_bytes=false")  # what the model receives: not neutral
     assert config_hash(plain_config(a)) != config_hash(plain_config(other))

@@ -11,7 +11,8 @@ import pytest
 
 from tea.vlm.base import GenerationConfig, InfrastructureError, Message
 from tea.vlm.cache import CachedChatModel
-from tea.vlm.openai_backend import OpenAIChatModel, parse_reply, reset_gates
+from tea.vlm.gate import reset_gates
+from tea.vlm.openai_backend import OpenAIChatModel, parse_reply
 from tests.support.raw_server import RawServer, completion, continue_flood, hold, response, trickled_headers
 
 
@@ -113,7 +114,7 @@ def test_parse_reply_turns_whatever_a_body_raises_into_a_service_fault():
     with pytest.raises(IncompleteReply) as e:
         parse_reply(completion("x", finish_reason="length"))
     assert e.value.finish_reason == "length"
-    text, pt, ct, model = parse_reply(completion("fine \u00e9", usage={"prompt_tokens": 12, "completion_tokens": 3.0}))
+    text, pt, ct, model, _ = parse_reply(completion("fine \u00e9", usage={"prompt_tokens": 12, "completion_tokens": 3.0}))
     assert (text, pt, ct, model) == ("fine \u00e9", 12, 3, "m")
 
 
@@ -180,7 +181,7 @@ def test_a_late_watchdog_never_touches_a_connection_another_request_took():
     nothing: the connection went back to the pool and serves the next request."""
     import socket
 
-    from tea.vlm.openai_backend import _Attempt
+    from tea.vlm.http_client import Attempt as _Attempt
 
     class Conn:
         def __init__(self):

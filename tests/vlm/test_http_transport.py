@@ -16,7 +16,8 @@ import pytest
 
 from tea.core.types import Frame
 from tea.vlm.base import GenerationConfig, InfrastructureError, Message
-from tea.vlm.openai_backend import OpenAIChatModel, RequestCancelled, reset_gates
+from tea.vlm.gate import reset_gates
+from tea.vlm.openai_backend import OpenAIChatModel, RequestCancelled
 
 DATA = Path(__file__).parent / "data"
 
@@ -363,8 +364,7 @@ def _golden_messages():
 ])
 @pytest.mark.parametrize("gi, gen", [(0, GenerationConfig(temperature=1e-4, max_tokens=77, seed=5, top_p=0.9)),
                                      (1, GenerationConfig())])
-@pytest.mark.parametrize("transport", ["http", "sdk"])
-def test_request_bodies_are_the_bytes_the_old_transports_sent(raw_server, case, kw, gi, gen, transport):
+def test_request_bodies_are_the_bytes_the_old_transports_sent(raw_server, case, kw, gi, gen):
     """Byte for byte what both old transports sent (tests/vlm/data/golden_bodies.json, captured before the
     rewrite), except the images this machine's OpenCV encodes: those are compared by their pixels."""
     import base64
@@ -374,7 +374,7 @@ def test_request_bodies_are_the_bytes_the_old_transports_sent(raw_server, case, 
     golden = json.loads((DATA / "golden_bodies.json").read_text(encoding="utf-8"))[f"{case}/gen{gi}"].encode("utf-8")
     srv = raw_server()
     msgs, arr = _golden_messages()
-    m = _model(srv.url, "test-vlm", transport=transport, **kw)
+    m = _model(srv.url, "test-vlm", **kw)
     m.chat(msgs, gen)
     sent = srv.requests[0][1]
     original = b"data:image/jpeg;base64," + base64.b64encode((DATA / "golden_frame.jpg").read_bytes())
@@ -389,5 +389,5 @@ def test_request_bodies_are_the_bytes_the_old_transports_sent(raw_server, case, 
         decoded = [cv2.imdecode(np.frombuffer(base64.b64decode(u.split(b",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
                    for u in urls]
         assert any(d.shape == arr.shape and np.array_equal(d, arr) for d in decoded)
-    elif transport == "http" and gi == 0:
+    elif gi == 0:
         assert original in sent  # the A2A frame goes as its own JPEG bytes

@@ -12,7 +12,8 @@ import tea.core.types as T
 from tea.core.types import Frame
 from tea.vlm.base import Message
 from tests.support.mock_server import MockServer
-from tea.vlm.openai_backend import OpenAIChatModel, reset_gates
+from tea.vlm.gate import reset_gates
+from tea.vlm.openai_backend import OpenAIChatModel
 
 
 @pytest.fixture(autouse=True)
@@ -39,7 +40,7 @@ def serve():
 
 
 def _model(url, **kw):
-    return OpenAIChatModel("mock", base_url=url, api_key_env=None, transport="http", max_retries=6, **kw)
+    return OpenAIChatModel("mock", base_url=url, api_key_env=None, max_retries=6, **kw)
 
 
 def _hammer(models, n_threads, per_thread):

@@ -256,32 +256,29 @@ def test_chat_batch_keeps_order(client, server):
     assert all(isinstance(b["messages"][0]["content"], str) for _, b in server.requests)
 
 
-def test_a_body_with_marked_images_encodes_as_the_body_with_the_images():
-    """``to_openai_messages(..., blobs)`` marks each image and collects its data URL; ``encode_body(body, blobs)``
-    then gives the same bytes as the body holding the URLs, also when a prompt contains the mark."""
+def test_a_request_body_is_the_compact_json_of_the_body_with_its_images():
+    """The body's bytes are ``json.dumps(..., ensure_ascii=False, separators=(",", ":"))`` of the body holding the
+    data URLs, whatever the prompts hold (quotes, escapes, non-ASCII, an invisible separator)."""
     import json as _json
 
     from tea.core.types import Frame
-    from tea.vlm.base import Message
-    from tea.vlm.openai_backend import BLOB_MARK, OpenAIChatModel, encode_body
 
     rng = np.random.default_rng(2)
     frames = [Frame.from_array(rng.integers(0, 256, (8, 12, 3), dtype=np.uint8)) for _ in range(2)]
-    model = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, image_format="jpeg")
-    for text in ('plain é \\ "', "a prompt with the mark " + BLOB_MARK, BLOB_MARK):
+    model = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, image_format="jpeg",
+                            extra_body={"stop": ["</action>"], "n": 1.5})
+    for text in ('plain \u00e9 \\ "', "\u2063 \n\t ok"):
         msgs = [Message.text("system", text), Message("user", ["one", frames[0], "two", frames[1], frames[0]])]
-        blobs: list = []
-        marked = {"model": "m", "messages": model.to_openai_messages(msgs, blobs), "temperature": 0.5}
-        plain = {"model": "m", "messages": model.to_openai_messages(msgs), "temperature": 0.5}
-        assert len(blobs) == 3 and blobs[0] is blobs[2]  # one data URL per frame, reused
-        assert _json.dumps(marked, ensure_ascii=False).count(BLOB_MARK) == 3 + (BLOB_MARK in text)
-        assert encode_body(marked, blobs) == _json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode()
+        gen = GenerationConfig(temperature=1e-4, max_tokens=7, seed=3)
+        plain = {"model": "m", "messages": model.to_openai_messages(msgs), "temperature": 1e-4, "seed": 3,
+                 "max_tokens": 7, "stop": ["</action>"], "n": 1.5}
+        assert model.request_body(msgs, gen) == _json.dumps(plain, ensure_ascii=False, separators=(",", ":")).encode()
 
 
 def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
     """One waiter woken per freed slot (no notify_all herd): 40 threads behind a window of 4, with a push-back
     in the middle, all get through, never more than the window at once, none left asleep by a lost wake-up."""
-    from tea.vlm.openai_backend import ServerGate
+    from tea.vlm.gate import ServerGate
 
     gate = ServerGate(1)
     shares = [gate.share(4), gate.share(2)]  # the window is the larger cap; the second role stays under 2
@@ -329,8 +326,8 @@ def test_a_reply_body_without_text_content_is_a_fault():
 
     good = {"model": "m1", "choices": [{"message": {"role": "assistant", "content": "<action>[STOP]</action>"}}],
             "usage": {"prompt_tokens": 12, "completion_tokens": 3}}
-    assert parse_reply(json.dumps(good).encode()) == ("<action>[STOP]</action>", 12, 3, "m1")
-    assert parse_reply(b'{"choices": [{"message": {"content": ""}}]}') == ("", 0, 0, "")  # an empty answer is one
+    assert parse_reply(json.dumps(good).encode()) == ("<action>[STOP]</action>", 12, 3, "m1", None)
+    assert parse_reply(b'{"choices": [{"message": {"content": ""}}]}') == ("", 0, 0, "", None)  # an empty answer is one
     for bad in ({}, {"choices": []}, {"choices": "x"}, {"choices": [{}]}, {"choices": [3]},
                 {"choices": [{"message": {"content": 5}}]}, {"choices": [{"message": {"content": None}}]},
                 {"choices": [{"message": {"role": "assistant"}}]}, {"error": {"message": "x"}}, [1]):
@@ -354,10 +351,11 @@ def test_a_reply_without_content_is_never_cached(server, monkeypatch, tmp_path):
     assert len(server.requests) == 3 and cached.stats["writes"] == 1
 
 
-def test_transport_sdk_is_accepted_and_the_same_client():
-    a = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, transport="sdk")
-    b = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, transport="http")
+def test_the_deprecated_transport_is_accepted_with_a_note_and_changes_nothing(caplog):
+    with caplog.at_level(logging.WARNING, logger="tea.vlm.openai_backend"):
+        a = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None, transport="sdk")
+    assert "deprecated" in caplog.text and "transport" in caplog.text
+    b = OpenAIChatModel("m", base_url="http://127.0.0.1:9/v1", api_key_env=None)
     msgs = [Message.text("user", "x")]
     assert a.request_body(msgs, GenerationConfig()) == b.request_body(msgs, GenerationConfig())
-    with pytest.raises(ValueError, match="transport"):
-        OpenAIChatModel("m", transport="grpc")
+    assert a.cache_identity() == b.cache_identity()

@@ -1,0 +1,224 @@
+"""One HTTP attempt with a deadline on the whole of it, over a urllib3 keep-alive pool (``Client.send``).
+
+urllib3 never reuses a connection with unread bytes on it (httpx served a reply a server sent twice as the reply
+to the next request), follows redirects (at most 5), decodes gzip / deflate and checks TLS against the system's
+store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY`` as curl and requests read them. What it does not do:
+its timeouts bound each socket operation, not a request, so a server that sends ``100 Continue`` every 0.5 s, or
+its headers a byte a second, never lets one read time out. Here one daemon thread per process (``WATCHDOG``) calls
+each attempt's ``Attempt.expire`` at its deadline, which shuts down the sockets the attempt uses and so ends
+whatever read it is blocked in (one heap entry per attempt, no thread per request); a body over ``max_bytes`` is
+not read further; ``abort()`` shuts every socket to the server (cancellation).
+"""
+
+from __future__ import annotations
+
+import heapq
+import http.client
+import itertools
+import logging
+import socket
+import threading
+import time
+import urllib.request
+import weakref
+from typing import Any, Callable
+
+from tea.vlm.reply import ServiceFault
+
+log = logging.getLogger(__name__)
+
+
+def shut(conn) -> None:
+    """Shut down ``conn``'s socket both ways: a thread blocked reading it wakes at once (a close would not wake it).
+    The plain socket's shutdown, under a TLS one too (``SSLSocket.shutdown`` drops TLS state the reader still uses)."""
+    sock = getattr(conn, "sock", None)
+    if sock is not None:
+        try:
+            socket.socket.shutdown(sock, socket.SHUT_RDWR)
+        except (OSError, TypeError, ValueError):
+            pass
+
+
+class Watchdog:
+    """Calls each registered function at its time unless cancelled first. Entries are ``[when, seq, fn]``; a
+    cancelled one has ``fn`` None and is dropped when it comes up."""
+
+    def __init__(self) -> None:
+        self._heap: list[list] = []
+        self._cond = threading.Condition()
+        self._seq = itertools.count()
+        self._thread: threading.Thread | None = None
+
+    def at(self, when: float, fn: Callable[[], None]) -> list:
+        entry = [when, next(self._seq), fn]
+        with self._cond:
+            heapq.heappush(self._heap, entry)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="tea-http-watchdog", daemon=True)
+                self._thread.start()
+            if self._heap[0] is entry:
+                self._cond.notify()
+        return entry
+
+    def cancel(self, entry: list) -> None:
+        with self._cond:
+            entry[2] = None
+
+    def _run(self) -> None:
+        with self._cond:
+            while True:
+                while self._heap and self._heap[0][2] is None:
+                    heapq.heappop(self._heap)
+                left = self._heap[0][0] - time.monotonic() if self._heap else None
+                if left is None or left > 0:
+                    self._cond.wait(left)
+                    continue
+                fn = heapq.heappop(self._heap)[2]
+                self._cond.release()
+                try:
+                    fn()
+                except Exception:  # noqa: BLE001 - one failed shutdown must not stop the watchdog
+                    log.debug("watchdog callback failed", exc_info=True)
+                finally:
+                    self._cond.acquire()
+
+
+WATCHDOG = Watchdog()
+
+
+class Attempt:
+    """The connections one attempt uses (``add``, from the connection's own hooks). ``expire`` (the deadline) shuts
+    them down; after ``finish`` (before a connection goes back to the pool) a late ``expire`` does nothing, and a
+    connection another attempt has taken since is never touched."""
+
+    __slots__ = ("conns", "expired", "done", "lock")
+
+    def __init__(self) -> None:
+        self.conns: list = []
+        self.expired = self.done = False
+        self.lock = threading.Lock()
+
+    def add(self, conn) -> None:
+        with self.lock:
+            if self.done:
+                return
+            conn._tea_attempt = self
+            if conn not in self.conns:
+                self.conns.append(conn)
+            if self.expired:
+                shut(conn)
+
+    def expire(self) -> None:
+        with self.lock:
+            if not self.done:
+                self.expired = True
+                for conn in self.conns:
+                    if getattr(conn, "_tea_attempt", None) is self:
+                        shut(conn)
+
+    def finish(self) -> None:
+        with self.lock:
+            self.done = True
+
+
+class Client:
+    """The connection pool, the endpoint and the request headers (the only holder of the key). Every connection
+    to the server is a ``Tracked`` one (urllib3's ``ConnectionCls`` hook), so that the attempt using it can shut it
+    at its deadline and ``abort()`` can shut them all."""
+
+    def __init__(self, base_url: str, api_key: str, maxsize: int):
+        import urllib3
+
+        try:
+            ("Bearer " + api_key).encode("latin-1")
+        except UnicodeEncodeError:
+            raise ValueError("the API key has characters an HTTP header cannot carry") from None
+        self.base, self.api_key = base_url.rstrip("/"), api_key
+        u = urllib3.util.parse_url(self.base)
+        proxies = urllib.request.getproxies()
+        proxy = proxies.get(u.scheme or "http") or proxies.get("all")
+        kw = {"num_pools": 4, "maxsize": max(1, int(maxsize)), "block": False}  # the gate bounds what is in flight
+        bypass = urllib.request.proxy_bypass(u.netloc or "")
+        self.pool = urllib3.ProxyManager(proxy, **kw) if proxy and not bypass else urllib3.PoolManager(**kw)
+        self.headers = {"Content-Type": "application/json", "Accept": "application/json",
+                        "Authorization": f"Bearer {api_key}", **urllib3.util.make_headers(accept_encoding=True)}
+        self.retries = urllib3.Retry(total=None, connect=0, read=0, status=0, other=0, redirect=5,
+                                     raise_on_redirect=True, raise_on_status=False)
+        self.conns: weakref.WeakSet = weakref.WeakSet()
+        self.lock = threading.Lock()
+        self.local = threading.local()  # .attempt: the attempt this thread is making
+        pool, client = self.pool.connection_from_url(self.base), self
+
+        class Tracked(pool.ConnectionCls):
+            def connect(self):
+                super().connect()
+                with client.lock:
+                    client.conns.add(self)
+                client.watch(self)  # a socket made after the deadline passed is shut at once
+
+            def request(self, *args, **kwargs):
+                client.watch(self)
+                return super().request(*args, **kwargs)
+
+        pool.ConnectionCls = Tracked
+
+    def watch(self, conn) -> None:
+        att = getattr(self.local, "attempt", None)
+        if att is not None:
+            att.add(conn)
+
+    def abort(self) -> None:
+        """Shut down every socket to the server: a thread blocked reading a reply wakes at once."""
+        with self.lock:
+            conns = list(self.conns)
+        for conn in conns:
+            shut(conn)
+
+    def send(self, method: str, path: str, body: bytes | None, timeout_s: float, max_bytes: int) -> tuple[int, Any, bytes]:
+        """(status, headers, body) of one attempt, redirects followed, within ``timeout_s`` and ``max_bytes``;
+        ``ServiceFault`` when no whole answer came. A connection with bytes left unread is closed, never reused."""
+        import urllib3
+
+        errors = (urllib3.exceptions.HTTPError, OSError, http.client.HTTPException, ValueError)
+        att = self.local.attempt = Attempt()
+        dog = WATCHDOG.at(time.monotonic() + timeout_s, att.expire)
+        try:
+            try:
+                resp = self.pool.request(method, self.base + path, body=body, headers=self.headers,
+                                         retries=self.retries, timeout=urllib3.Timeout(total=timeout_s),
+                                         preload_content=False, decode_content=True)
+            except errors as e:
+                att.finish()
+                raise _fault(e, att, timeout_s, "reply") from None
+            chunks, size, whole = [], 0, False
+            try:
+                while chunk := resp.read1(65536):  # one socket read at most: read(n) waits for all n
+                    size += len(chunk)
+                    if size > max_bytes:
+                        raise ServiceFault(f"reply body larger than max_reply_bytes={max_bytes}")
+                    chunks.append(chunk)
+                if att.expired:  # the watchdog shut the socket: an end of stream that is no end of reply
+                    raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True)
+                whole = True
+            except errors as e:
+                raise _fault(e, att, timeout_s, "complete reply") from None
+            finally:
+                att.finish()  # before the connection can go back to the pool: a late watchdog leaves it alone
+                if not whole:
+                    resp.close()  # its unread bytes never reach another request
+                resp.release_conn()
+            return resp.status, resp.headers, b"".join(chunks)
+        finally:
+            WATCHDOG.cancel(dog)
+            self.local.attempt = None
+
+
+def _fault(e: BaseException, att: Attempt, timeout_s: float, what: str) -> ServiceFault:
+    """What a transport error means: past the deadline, or another fault."""
+    import urllib3.exceptions as ue
+
+    r = getattr(e, "reason", None) or e  # under urllib3's MaxRetryError: what really happened
+    # a refused connect is a NewConnectionError, which urllib3 2 derives from ConnectTimeoutError
+    if att.expired or (isinstance(r, (ue.TimeoutError, TimeoutError)) and not isinstance(r, ue.NewConnectionError)):
+        return ServiceFault(f"no {what} within {timeout_s:g} s", timed_out=True)
+    return ServiceFault(f"{type(r).__name__}: {r}")
