@@ -27,11 +27,6 @@ def zone_polygon(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float
     )
 
 
-def zone_area(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> float:
-    """Analytic area of the trapezoid in pixels: (top + bottom) / 2 * height."""
-    return (t_z * w + b_z * w) / 2.0 * (h_z * h)
-
-
 @lru_cache(maxsize=32)
 def _zone_mask_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.ndarray:
     poly = zone_polygon(h, w, t_z, b_z, h_z)

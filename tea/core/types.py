@@ -44,7 +44,6 @@ LABEL_ACTIONS: tuple[str, ...] = AGENT_ACTIONS + (WAIT,)
 
 SCENES: tuple[str, ...] = ("farm", "greenhouse", "forest", "mountain", "garden", "village")
 GROUND_CATEGORIES: tuple[str, ...] = ("paved_road", "dirt", "meadow", "sparse_plant")
-SUBTASK_STATES: tuple[str, ...] = ("pending", "doing", "done")
 
 # --------------------------------------------------------------------------- time
 

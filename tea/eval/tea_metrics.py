@@ -16,8 +16,6 @@ from tea.core import masks
 from tea.method.alarm import AlarmInput, AlarmRule
 from tea.core.types import TraversabilityMap
 
-CLASSES = ("traversable", "non_traversable")
-
 
 def predicted_labels(tmap: TraversabilityMap, shape: tuple[int, int]) -> np.ndarray:
     """uint8 map: 1 traversable, 0 non-traversable, 255 unpredicted."""

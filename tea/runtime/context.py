@@ -41,7 +41,7 @@ class CallbackError(RuntimeError):
     """A callback raised: the run stops (exit 1) with this one line."""
 
     def __init__(self, name: str, hook: str, exc: BaseException):
-        self.name, self.hook, self.cause = name, hook, exc
+        self.name, self.hook = name, hook
         super().__init__(f"callback {name!r} failed in {hook}: {type(exc).__name__}: {exc}")
 
 

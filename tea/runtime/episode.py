@@ -48,7 +48,7 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
     live = {} if live is None else live  # the runner's view of running episodes (a stop waits for those writing)
     live[episode.episode_id] = ep
 
-    def on_step(loop_run, rec):
+    def on_step(_loop, rec):
         if stop.is_set():
             raise Cancelled(episode.episode_id)
         ep.steps += 1

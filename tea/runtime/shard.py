@@ -37,12 +37,6 @@ def shard_ids(ids: Sequence[str], index: int, count: int) -> list[str]:
     return sorted(set(ids))[index::count]
 
 
-def shard_folder(spec: Any) -> str | None:
-    """``"1/4"`` -> ``"shard-1-of-4"`` (the shard's run folder under ``out_dir``); None when not sharded."""
-    p = parse_shard(spec)
-    return None if p is None else f"shard-{p[0]}-of-{p[1]}"
-
-
 def select_shard(dataset, spec: Any):
     """The ``Dataset`` restricted to one shard (episodes and broken-episode errors); unchanged for no shard."""
     p = parse_shard(spec)

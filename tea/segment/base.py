@@ -43,9 +43,6 @@ class SegmenterBase:
     def segment(self, image: np.ndarray) -> list[Segment]:
         return self._segment(check_image(image))
 
-    def segment_batch(self, images: list[np.ndarray]) -> list[list[Segment]]:
-        return [self.segment(im) for im in images]
-
     def config_key(self) -> str:
         return make_config_key(self.name, self.version, self._key_params())
 

@@ -37,13 +37,7 @@ from tea.core.types import Segment
 from tea.segment.base import SegmenterBase, sort_segments
 
 DEFAULT_MODEL = "facebook/sam2.1-hiera-large"
-# the SAM 2.1 sizes on the Hugging Face hub (transformers format); checkpoints/<name> is where we look first
-SAM2_MODELS = {
-    "tiny": "facebook/sam2.1-hiera-tiny",
-    "small": "facebook/sam2.1-hiera-small",
-    "base-plus": "facebook/sam2.1-hiera-base-plus",
-    "large": "facebook/sam2.1-hiera-large",
-}
+# the weight files of a model folder (transformers format); checkpoints/<name> is where we look first
 _WEIGHT_FILES = (
     "model.safetensors",
     "model.safetensors.index.json",

@@ -164,9 +164,6 @@ class CollisionMap:
             return Hit("ground", GROUND_CLASSES[int(sub[bad][0])])
         return None
 
-    def footprint_hit(self, fp: Footprint, pose: Pose) -> Hit | None:
-        return self.hit(fp.corners(pose))
-
     def forward_hit(self, fp: Footprint, pose: Pose, distance: float) -> Hit | None:
         """Sweep the footprint ``distance`` m straight ahead (the box lengthened forward)."""
         return self.hit(fp.corners(pose, extra_front=max(0.0, distance)))

@@ -1,7 +1,12 @@
 import numpy as np
 import pytest
 
-from tea.core.geometry import area_threshold, keep_by_area, zone_area, zone_fraction, zone_mask, zone_polygon
+from tea.core.geometry import area_threshold, keep_by_area, zone_fraction, zone_mask, zone_polygon
+
+
+def zone_area(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> float:
+    """The trapezoid's analytic area in pixels: (top + bottom) / 2 * height."""
+    return (t_z * w + b_z * w) / 2.0 * (h_z * h)
 
 
 def test_zone_pixel_count_matches_analytic_area_at_paper_size():

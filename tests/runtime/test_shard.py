@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tea.runtime.shard import parse_shard, select_shard, shard_folder, shard_ids
+from tea.runtime.shard import parse_shard, select_shard, shard_ids
 
 
 def test_parse_shard():
@@ -13,7 +13,6 @@ def test_parse_shard():
     for bad in ("4/4", "1/0", "-1/4", "a/b", "3", "1/2/3"):
         with pytest.raises(ValueError, match="shard="):
             parse_shard(bad)
-    assert shard_folder("1/4") == "shard-1-of-4" and shard_folder(None) is None
 
 
 @settings(max_examples=60, deadline=None)

@@ -93,8 +93,7 @@ def test_sort_and_default_batch():
 
     seg = Two()
     assert isinstance(seg, Segmenter)
-    out = seg.segment_batch([np.zeros((4, 4, 3), np.uint8)] * 3)
-    assert len(out) == 3 and [s.area for s in out[0]] == [15, 1]
+    assert [s.area for s in seg.segment(np.zeros((4, 4, 3), np.uint8))] == [15, 1]
 
 
 def test_import_is_light():

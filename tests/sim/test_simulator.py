@@ -93,7 +93,7 @@ def test_rotation_sweeps_the_body(fresh):
     scene.world.instances[inst] = Instance(inst, "rock", 0.5)
     scene.world.parts.append(box(inst, x + bx * c - by * s_, y + bx * s_ + by * c, h, 0.08, 0.08, 0.5, (99, 99, 99)))
     sim = Simulator(scene)
-    assert sim.cmap.footprint_hit(sim.fp, sim.pose) is None
+    assert sim.cmap.hit(sim.fp.corners(sim.pose)) is None
     assert [sim.step(L).blocked for _ in range(3)] == [False] * 3  # turning left swings the rear away
     sim.reset()
     right = [sim.step(R).blocked for _ in range(12)]
@@ -164,7 +164,7 @@ def test_water_and_world_edge_block(fresh):
     assert any(hit is not None and (hit.kind, hit.what) == ("ground", "water") for hit in hits)
     edge = Simulator(scene)
     far = (w.origin[0] + 0.05, w.origin[1] + 1.0, math.pi)  # at the grid's west edge, facing out of it
-    assert edge.cmap.footprint_hit(edge.fp, far).kind == "out_of_world"
+    assert edge.cmap.hit(edge.fp.corners(far)).kind == "out_of_world"
 
 
 def test_early_stop_needs_distance_and_open_ground(fresh):

@@ -254,7 +254,7 @@ class HeuristicVLM(BaseChatModel):
         self.zone = (t_z, b_z, h_z)
         self.analysis_width = int(analysis_width)
         self.noise = float(noise)
-        colours, self.palette_source = hv.load_palette()
+        colours, _ = hv.load_palette()
         self.palette = hv.Palette(colours, max_dist=colour_dist, l_weight=lightness_weight)
         self.palette.label(np.zeros((1, 1, 3), np.uint8))  # build the colour table now, not in the first call
         self.colour_words = tuple(self.palette.names) + tuple(c for c in _EXTRA_COLOURS if c not in colours)

@@ -16,7 +16,6 @@ from tea.data.synth.vocab import LANDMARK_COLOURS
 # Coarse pixel classes of ``categorise`` (values of the uint8 map).
 OTHER, SKY, WATER, GREEN, BROWN, GREY, LANDMARK, DARK = range(8)
 N_CATEGORIES = 8
-CATEGORY_NAMES = ("other", "sky", "water", "green", "brown", "grey", "landmark", "dark")
 
 
 def load_palette() -> tuple[dict[str, tuple[int, int, int]], str]:
