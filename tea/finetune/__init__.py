@@ -1,4 +1,4 @@
-"""Segmenter fine-tuning (issue 10): a measured train -> evaluate -> run path for SAM 2.1 and the superpixel fallback.
+"""Segmenter fine-tuning: a measured train -> evaluate -> run path for SAM 2.1 and the superpixel fallback.
 
 Lightning-style split of roles:
 

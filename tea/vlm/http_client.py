@@ -1,7 +1,7 @@
 """One HTTP attempt with a deadline on the whole of it, over a urllib3 keep-alive pool (``Client.send``).
 
-urllib3 never reuses a connection with unread bytes on it (httpx served a reply a server sent twice as the reply
-to the next request), follows redirects (at most 5), decodes gzip / deflate and checks TLS against the system's
+urllib3 never reuses a connection with unread bytes on it (so a reply a server sent twice never answers the next
+request), follows redirects (at most 5), decodes gzip / deflate and checks TLS against the system's
 store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY`` as curl and requests read them. What it does not do:
 its timeouts bound each socket operation, not a request, so a server that sends ``100 Continue`` every 0.5 s, or
 its headers a byte a second, never lets one read time out. Here one daemon thread per process (``WATCHDOG``) calls

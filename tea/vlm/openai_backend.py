@@ -1,8 +1,8 @@
 """OpenAI-compatible chat backend: the OpenAI API, vLLM servers, Ollama's ``/v1`` endpoint.
 
 Messages -> ``POST <base_url>/chat/completions`` -> reply text + usage, over urllib3 (one keep-alive pool per
-backend; it never reuses a connection with unread bytes on it, where httpx served a reply a server sent twice as
-the reply to the next request) with tenacity's retry loop. urllib3 follows redirects (at most 5), decodes gzip /
+backend; it never reuses a connection with unread bytes on it, so a reply a server sent twice never answers the
+next request) with tenacity's retry loop. urllib3 follows redirects (at most 5), decodes gzip /
 deflate and checks TLS against the system's store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY``.
 
 **A reply is whole or it is a fault.** A ``finish_reason`` outside ``finish_reasons`` (``IncompleteReply``), a body
