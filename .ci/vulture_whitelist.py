@@ -27,6 +27,7 @@ _share  # set in __init__ / __setstate__, read by the share property (__dict__.g
 
 # Public API used by tests, scripts and docs (kept on purpose)
 load_frame  # Episode.load_frame(i): the documented way to read a frame (docs/fail_fast.md, docs/closed_loop.md)
+RemoteAgent  # tea.serve.client: the policy server's client, what a user imports (docs)
 pids  # WorkerPool.pids(): the live worker processes (what a supervisor or a test kills)
 validate_episode  # tea.data.validate's per-episode check (tea-validate checks a folder of them)
 ground_row  # Camera.ground_row: the projection's closed form, which the renderer's rows are tested against
