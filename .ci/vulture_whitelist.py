@@ -9,6 +9,7 @@ on_multirun_start, on_multirun_end, on_job_start, on_job_end, on_compose_config
 CaseStudyFigure, EvidenceImages, GTTraversability, ProgressBar, SegmenterHealth, TopDownFigure, TrackerCallback
 WandbTracker, RandomAgent, FixedAgent, ZoneSegmenter, HeuristicVLM, ScriptedChatModel
 RedactHydraFiles, SweepSummary, PluginNoiseFilter, PinSweepDir
+ForwardOnly, StopOnly, Never  # the alarm rules of conf/alarm/*.yaml
 
 # Protocols of the standard library and of other libraries: called by them, not by us
 writelines  # io.TextIOBase, on the redacting stream (tea.core.secrets)
@@ -36,6 +37,5 @@ MODEL_ID, save_tiny_random_qwen  # the tiny random Qwen the hf tests and scripts
 reset_gates  # forget every server's gate: tests and scripts/bench.py (a fresh server on a reused port)
 comparison_table  # tea.report.tables / tea.sim.report: scripts/closed_loop_table.py and docs/closed_loop.md
 
-# Left for the method's refactor (issue 31 items 1-3, in tea/method/): its parameter and test-only function
-frame_key
+# Left for the method's owner (tea/method/draw.py): a function only its tests call
 segment_overlays
