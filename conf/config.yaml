@@ -146,3 +146,5 @@ hydra:
       _target_: tea.core.secrets.RedactHydraFiles
     sweep_summary:      # multirun: job.json per job; results/sweeps/<sweep_name>/sweep.{md,csv} + best.json
       _target_: tea.experiments.sweep.SweepSummary
+    merge_shards:       # multirun end (runs before sweep_summary's): a job's shard-i-of-n folders, all n there, merged into it
+      _target_: tea.runtime.merge.MergeShards

@@ -387,6 +387,20 @@ def in_multirun() -> bool:
     return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
+_RUN_DIR: list[Path] = []  # the folder the current job's run writes (set by the app; a shard's is a sub-folder)
+
+
+def set_run_dir(path: Path | str | None) -> None:
+    """Record where this process's current job writes its run (``tea.runtime.app`` calls it once the runner knows:
+    a job of ``shard=i/n`` writes ``<job dir>/shard-i-of-n/``, which its job.json and console line describe)."""
+    _RUN_DIR[:] = [] if path is None else [Path(path)]
+
+
+def run_dir_of(config) -> Path:
+    """The current job's run folder: the one the app recorded, else the job's Hydra output folder."""
+    return _RUN_DIR[0] if _RUN_DIR else Path(config.hydra.runtime.output_dir)
+
+
 class SweepSummary(Callback):
     """Hydra callback: one job.json per multirun job; the sweep table after each job and at the end."""
 
@@ -405,6 +419,7 @@ class SweepSummary(Callback):
             optuna.logging.set_verbosity(optuna.logging.WARNING)
 
     def on_job_start(self, config, **kwargs: Any) -> None:
+        set_run_dir(None)  # a launcher may run several jobs in one process
         if _is_multirun(config):
             _quiet_job_console()
 
@@ -414,7 +429,7 @@ class SweepSummary(Callback):
         from hydra.core.utils import JobStatus
 
         try:
-            out = Path(config.hydra.runtime.output_dir)
+            out = run_dir_of(config)  # a shard's own folder: the shards of one job share its Hydra folder
             failed = job_return.status != JobStatus.COMPLETED
             value = None if failed else job_return._return_value
             error = None

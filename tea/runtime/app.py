@@ -21,7 +21,7 @@ from tea.core.errors import FatalError, RunFailed, StorageError
 from tea.runtime.context import CallbackError
 from tea.runtime.repeat import REPEATS_JSON, run_repeats
 from tea.runtime.runner import Runner
-from tea.experiments.sweep import NoObjective, check_objective, in_multirun, objective_value
+from tea.experiments.sweep import NoObjective, check_objective, in_multirun, objective_value, set_run_dir
 
 log = logging.getLogger("tea")
 
@@ -49,6 +49,7 @@ def run(cfg: DictConfig) -> float:
         raise FatalError(f"config error: {e}") from None
     if int(cfg.get("repeat") or 1) > 1:  # K normal runs in <out_dir>/repeat-<k>/, then their summary
         summary = run_repeats(cfg, _run_checked)
+        set_run_dir(Path(str(cfg.out_dir)))  # the summary over the repeats is the job's result
     else:
         summary = _run_checked(cfg)
     try:
@@ -66,6 +67,7 @@ def _run_checked(cfg: DictConfig) -> dict:
         raise FatalError(f"{cfg.out_dir} holds repeats (repeats.json): rerun it with its repeat=K, or give this run "
                          "another name (name=...)")
     runner = Runner(cfg)
+    set_run_dir(runner.out)  # a multirun job's job.json and console line describe this folder (a shard's own)
     summary = runner.run()
     if summary.get("interrupted"):  # non-zero even when some episodes were scored: the run is not complete
         raise Interrupted(runner.exit_code, summary, runner.abandoned)

@@ -76,7 +76,7 @@ from tea.method.tea_module import (
 from tea.runtime import naming
 from tea.runtime.loop import MODES, STATES_LOGGED_AT
 from tea.runtime.run_folder import check_name
-from tea.runtime.shard import parse_shard
+from tea.runtime.shard import expand_shards, parse_shard
 from tea.sim.footprint import Footprint
 from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES, SimConfig
 from tea.vlm.base import GenerationConfig
@@ -628,6 +628,11 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
     naming.register_resolvers()  # the run's and the multirun's folder names (conf/config.yaml)
     _FULL_ERROR_SET = "HYDRA_FULL_ERROR" not in os.environ
     os.environ.setdefault("HYDRA_FULL_ERROR", "1")
+    try:
+        sys.argv[1:] = expand_shards(sys.argv[1:])  # shards=N: one multirun job per shard
+    except ValueError as e:
+        print(scrub(f"tea: {e}"), file=sys.stderr)
+        raise SystemExit(2) from None
     try:
         return app()
     except ConfigCompositionException as e:

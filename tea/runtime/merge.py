@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from hydra.experimental.callback import Callback
 from omegaconf import OmegaConf
 
 from tea.core.jsonio import atomic_write_json, atomic_write_text
@@ -36,6 +39,8 @@ from tea.runtime.console import print_summary
 from tea.runtime.run_folder import check_target
 from tea.runtime.shard import (SELECTION_KEYS, dataset_ids, error_episode, ids_digest, parse_shard, selection_record,
                                selection_settings, shard_ids)
+
+log = logging.getLogger("tea.runtime.merge")
 
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
@@ -247,6 +252,46 @@ def merge_runs(
                   f"summary.json covers all {summary['count']} (the folder's rule, see README)")
         print_summary(summary, scored, out)
     return summary
+
+
+_SHARD_DIR = re.compile(r"shard-(\d+)-of-(\d+)")
+
+
+def complete_shard_sets(sweep_dir: Path | str) -> list[tuple[Path, list[Path]]]:
+    """(job folder, its shard folders) for every folder under ``sweep_dir`` holding all n shard folders
+    ``shard-<i>-of-<n>`` of one n, each with a run.json; the shards of one multirun job share its folder."""
+    found: dict[Path, dict[int, dict[int, Path]]] = {}
+    for run_json in Path(sweep_dir).rglob(RUN_JSON):
+        m = _SHARD_DIR.fullmatch(run_json.parent.name)
+        if m:
+            found.setdefault(run_json.parent.parent, {}).setdefault(int(m.group(2)), {})[int(m.group(1))] = \
+                run_json.parent
+    sets = []
+    for parent, by_n in sorted(found.items()):
+        for n, shards in sorted(by_n.items()):
+            if sorted(shards) == list(range(n)):
+                sets.append((parent, [shards[i] for i in range(n)]))
+    return sets
+
+
+class MergeShards(Callback):
+    """Hydra callback (``conf/config.yaml``): at the end of a multirun, each job folder whose shards (``shard=i/n``,
+    e.g. from ``shards=N``) all ran gets the merged run (``merge_runs`` into the shards' parent folder, as
+    ``tea-merge`` does); one console line per merge. A job folder with shards missing is left for ``tea-merge``
+    after they are rerun. A merge that is refused is a warning: the shard folders are intact either way."""
+
+    def on_multirun_end(self, config, **kwargs: Any) -> None:
+        sweep_dir = Path(str(config.hydra.sweep.dir))
+        for parent, shards in complete_shard_sets(sweep_dir):
+            try:
+                s = merge_runs(parent, shards, quiet=True)
+            except (MergeError, OSError, ValueError) as e:
+                log.warning("merging the %d shards of %s: %s (merge them with tea-merge)", len(shards), parent, e)
+                continue
+            figures = "  ".join(f"{k} {s[k]:.3f}" if isinstance(s.get(k), (int, float)) else f"{k} -"
+                                for k in ("SR", "NE", "ISR"))
+            print(f"merged {len(shards)} shards: {figures}  ({s.get('count')} episodes, {s.get('missing', 0)} "
+                  f"missing) -> {parent}", flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

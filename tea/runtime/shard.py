@@ -6,6 +6,10 @@ give shard ``i`` every n-th, starting at the i-th: ``sorted(ids)[i::n]``. Shards
 selection, and differ in size by at most one. The selection itself (``dataset.scenes``, ``ids``, ``limit``)
 happens first and must be the same in every shard. Each shard writes ``<out_dir>/shard-<i>-of-<n>/``; ``shard`` is
 result-neutral (left out of the config hash), so every shard's run.json carries the same hash.
+
+``shards=N`` on a multirun's command line (``python run.py -m hydra/launcher=tea_slurm shards=4 ...``) stands for
+``shard=0/N,1/N,...,N-1/N`` (``expand_shards``, applied before Hydra parses the line), and at the multirun's end
+``tea.runtime.merge.MergeShards`` merges each job folder whose N shard folders are all there.
 """
 
 from __future__ import annotations
@@ -30,6 +34,30 @@ def parse_shard(spec: Any) -> tuple[int, int] | None:
     if n < 1 or not 0 <= i < n:
         raise ValueError(f"shard={spec!r}: needs n >= 1 and 0 <= i < n (the shards of n=4 are 0/4 .. 3/4)")
     return i, n
+
+
+_SHARDS = re.compile(r"\+{0,2}shards=(.*)")
+
+
+def expand_shards(argv: Sequence[str]) -> list[str]:
+    """The command line with ``shards=N`` (or ``+shards=N``) replaced by ``shard=0/N,...,N-1/N``; unchanged when
+    it has none. ValueError (one line) for a bad N, for ``shards`` without ``-m``/``--multirun``, or with ``shard=``."""
+    found = [a for a in argv if _SHARDS.fullmatch(a)]
+    if not found:
+        return list(argv)
+    if len(found) > 1:
+        raise ValueError(f"shards= given {len(found)} times ({' '.join(found)}); give it once")
+    value = _SHARDS.fullmatch(found[0]).group(1).strip()
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"{found[0]}: expected a whole number of shards >= 1 (e.g. shards=4)")
+    if not any(a in ("-m", "--multirun", "hydra.mode=MULTIRUN") for a in argv):
+        raise ValueError(f"{found[0]} launches one job per shard: run it as a multirun, "
+                         f"python run.py -m {found[0]} ... (with hydra/launcher=tea_slurm or tea_ray)")
+    if any(re.fullmatch(r"[+~]{0,2}shard=.*", a) for a in argv):
+        raise ValueError(f"{found[0]} and shard= both given: shards=N runs every shard, shard=i/n one of them")
+    n = int(value)
+    spec = "shard=" + ",".join(f"{i}/{n}" for i in range(n))
+    return [spec if a == found[0] else a for a in argv]
 
 
 def shard_ids(ids: Sequence[str], index: int, count: int) -> list[str]:

@@ -8,6 +8,10 @@ defaults:
 ray:
   init:
     address: auto         # an existing cluster; null starts a local one
+    # hydra-ray-launcher 1.2.2 sets object_store_memory (75 MB) unless the key is there, and Ray refuses it when
+    # connecting to a running cluster (the cluster's `ray start --object-store-memory` decides); with address:
+    # null, Ray's default size is used
+    object_store_memory: null
   remote:
     num_gpus: 1
     num_cpus: 16
