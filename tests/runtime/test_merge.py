@@ -1,11 +1,15 @@
 """tea-merge: shards of one run joined into one run folder whose summary is exactly the unsharded run's."""
 
 import json
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from tea.runtime.merge import MergeError, main as merge_main, merge_runs
+from tea.data.synth import ensure_synthetic
+from tea.runtime.merge import MergeError, complete_shard_sets, main as merge_main, merge_runs
 from tea.runtime.runner import Runner
 from tests.runtime.test_run import make_cfg
 
@@ -181,3 +185,42 @@ def test_a_merge_that_cannot_write_is_one_line(two_shards, tmp_path, capsys):
     assert merge_main([str(tmp_path / "file" / "m"), *map(str, two_shards), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("tea-merge: cannot write ") and str(tmp_path / "file") in err and "\n" not in err
+
+
+def test_shards_n_multirun_writes_every_shard_and_the_merged_folder(tmp_path):
+    """``python run.py -m shards=N``: N jobs (here Hydra's basic launcher; tests/cluster runs SLURM and Ray), each
+    shard's job.json and console line in its own folder, and at the end the merged run in the jobs' folder, equal
+    to the unsharded run's. A shard set with a shard missing is not merged."""
+    root = Path(__file__).resolve().parents[2]
+    split = ensure_synthetic(tmp_path / "split", episodes_per_scene=1, seed=2, scenes=["farm", "village", "forest"],
+                             progress=False)
+    common = ["dataset=a2a", f"dataset.root={split}", "segmenter=zone", "progress=false", f"cache.dir={tmp_path / 'c'}"]
+
+    def run(*args):
+        p = subprocess.run([sys.executable, str(root / "run.py"), *args, *common], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=300)
+        assert p.returncode == 0, p.stderr[-3000:]
+        return p
+
+    run(f"hydra.run.dir={tmp_path / 'full'}")
+    p = run("-m", f"hydra.sweep.dir={tmp_path / 'sweep'}", "shards=2")
+    ((job, shards),) = complete_shard_sets(tmp_path / "sweep")
+    assert [d.name for d in shards] == ["shard-0-of-2", "shard-1-of-2"]
+    for i, d in enumerate(shards):
+        s, j = _read(d / "summary.json"), _read(d / "job.json")
+        assert j["num"] == i and j["objective"] == s["SR"] and s["count"] > 0
+        assert f"SR {s['SR']:.3f}  NE {s['NE']:.3f}  ISR {s['ISR']:.3f}" in p.stdout and f"-> {d}" in p.stdout
+    assert "merged 2 shards" in p.stdout
+    assert _read(job / "summary.json") == _read(tmp_path / "full" / "summary.json")
+    assert "0 failed" in (tmp_path / "sweep" / "sweep.md").read_text()
+
+    shutil.rmtree(shards[1])
+    assert complete_shard_sets(tmp_path / "sweep") == []  # shard 1 of 2 missing: left for tea-merge
+
+
+def test_shards_without_multirun_is_one_line_and_exit_2(tmp_path):
+    root = Path(__file__).resolve().parents[2]
+    p = subprocess.run([sys.executable, str(root / "run.py"), "shards=4"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2 and p.stderr.strip().count("\n") == 0 and "run it as a multirun" in p.stderr
+    assert not (tmp_path / "results").exists()

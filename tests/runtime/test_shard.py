@@ -56,3 +56,17 @@ def test_build_applies_the_shard_and_stops_on_a_bad_one(tmp_path):
     assert load_dataset(OmegaConf.create({**base, "shard": None})).ids == ["village_1", "village_2", "village_3"]
     with pytest.raises(SystemExit, match="config error: shard='3/3'"):
         load_dataset(OmegaConf.create({**base, "shard": "3/3"}))
+
+
+def test_shards_n_expands_to_every_shard_of_a_multirun():
+    from tea.runtime.shard import expand_shards
+
+    argv = ["-m", "hydra/launcher=tea_slurm", "shards=3", "vlm=qwen"]
+    assert expand_shards(argv) == ["-m", "hydra/launcher=tea_slurm", "shard=0/3,1/3,2/3", "vlm=qwen"]
+    assert expand_shards(["--multirun", "+shards=1"]) == ["--multirun", "shard=0/1"]
+    assert expand_shards(["vlm=qwen", "shard=1/4"]) == ["vlm=qwen", "shard=1/4"]  # nothing to expand
+    for argv, why in ((["-m", "shards=0"], "whole number of shards >= 1"), (["-m", "shards=x"], "whole number"),
+                      (["shards=2"], "run it as a multirun"), (["-m", "shards=2", "shard=0/2"], "both given"),
+                      (["-m", "shards=2", "+shards=3"], "given 2 times")):
+        with pytest.raises(ValueError, match=why):
+            expand_shards(argv)
