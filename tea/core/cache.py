@@ -77,8 +77,18 @@ def store_for(folder: str | os.PathLike) -> "Store":
 _NETWORK_FS = ("nfs", "nfs4", "lustre", "cifs", "smb3", "smbfs", "gpfs", "beegfs", "ceph", "glusterfs", "fuse.sshfs")
 
 
+NETWORK_FS_ENV = "TEA_CACHE_NETWORK_FS"  # 1: treat every cache folder as on a network file system, 0: as local
+
+
 def _on_network_fs(path: str) -> bool:
-    """Whether ``path`` lies on a network file system (from /proc/self/mountinfo; False where there is none)."""
+    """Whether ``path`` lies on a network file system (from /proc/self/mountinfo; False where there is none), or
+    what ``TEA_CACHE_NETWORK_FS`` (1 / 0) says: for a shared file system the mount table does not name (a FUSE
+    mount, a container's bind mount of one), and for tests."""
+    forced = os.environ.get(NETWORK_FS_ENV, "").strip().lower()
+    if forced in ("1", "true", "yes", "on"):
+        return True
+    if forced in ("0", "false", "no", "off"):
+        return False
     best, fstype = "", ""
     try:
         with open("/proc/self/mountinfo") as f:
@@ -140,6 +150,9 @@ class Store:
                 conn.close()
                 return None
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: atomic commits; only power loss can undo the last
+            if write and _on_network_fs(os.path.realpath(self.dir)) and \
+                    conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal":
+                self._leave_wal(conn)  # made on one host (or copied), now on shared storage
         except BaseException:
             conn.close()
             raise
@@ -211,6 +224,14 @@ class Store:
                 if _code(exc) not in _BUSY or time.monotonic() > deadline:
                     raise
                 time.sleep(0.005)
+
+    def _leave_wal(self, conn: sqlite3.Connection) -> None:
+        try:
+            self._set_journal(conn)
+        except sqlite3.OperationalError as exc:  # another process has it open: it stays in WAL mode
+            log.warning("cache %s: on a network file system but in WAL mode, which needs one host; switching to the "
+                        "rollback journal failed (%s); a run that opens it while no other process uses it switches it",
+                        self.dir, exc)
 
     def _unusable(self, why: object) -> None:
         # (connections are closed by close(), not here: another thread may be using one)

@@ -353,6 +353,55 @@ def test_a_network_file_system_gets_the_rollback_journal(tmp_path, monkeypatch):
     assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "delete"
 
 
+_SHARED_WRITER = textwrap.dedent("""
+    import sys
+    from tests.core.test_cache import _value
+    from tea.core.cache import Store
+    s = Store(sys.argv[1])
+    own, shared = sys.argv[2], int(sys.argv[3])
+    for i in range(shared):  # both writers put these, the same value under the same name, in opposite orders
+        name = f"{own}-{i}"
+        assert s.put(name, _value(name)), name
+        k = i if own == "a" else shared - 1 - i
+        assert s.put(f"both-{k}", _value(f"both-{k}")), k
+        if i % 40 == 0:
+            for n in s.names():  # reading the other's entries while it writes
+                assert s.get(n) == _value(n), n
+""")
+
+
+def test_processes_on_a_network_file_system_share_one_folder_without_losing_an_entry(tmp_path):
+    """The mode for cache folders on shared storage (several hosts): the rollback journal and SQLite's fcntl
+    locks (WAL needs memory shared by every process). Forced on here with TEA_CACHE_NETWORK_FS=1; three processes
+    write at once, and every entry each wrote is there, whole, once."""
+    env = {**ENV, C.NETWORK_FS_ENV: "1"}
+    kids = [subprocess.Popen([sys.executable, "-c", _SHARED_WRITER, str(tmp_path), w, "300"], env=env) for w in "ab"]
+    assert [k.wait(120) for k in kids] == [0, 0]
+    conn = sqlite3.connect(tmp_path / DB_NAME)
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    rows = conn.execute("SELECT name, value, crc FROM entries").fetchall()
+    conn.close()
+    expected = {f"{w}-{i}" for w in "ab" for i in range(300)} | {f"both-{i}" for i in range(300)}
+    assert len(rows) == len(expected) == 900 and {r[0] for r in rows} == expected
+    assert all(v == _value(n) and zlib.crc32(v) == c for n, v, c in rows)
+    assert not list(tmp_path.glob(DB_NAME + "-*"))  # no journal, WAL or shm file left behind
+
+
+def test_a_wal_database_on_a_network_file_system_switches_to_the_rollback_journal(tmp_path, monkeypatch):
+    s = Store(tmp_path)
+    assert s.put("k", b"v")
+    s.close()
+    assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    monkeypatch.setenv(C.NETWORK_FS_ENV, "1")  # e.g. made on one host, then the folder moved to shared storage
+    s = Store(tmp_path)
+    assert s.put("k2", b"v2") and s.get("k") == b"v"
+    s.close()
+    assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+    monkeypatch.setenv(C.NETWORK_FS_ENV, "0")
+    assert not C._on_network_fs(str(tmp_path))
+
+
 def test_stores_opening_a_database_being_set_up_never_call_it_foreign(tmp_path, caplog):
     """Readers and writers racing the first writer's set-up (each with its own connections): the schema ids are
     read in one snapshot, so a half-seen set-up is never taken for a foreign file (a flaky failure before)."""

@@ -1,10 +1,20 @@
-"""shard=i/n: a deterministic split that covers every selected episode exactly once."""
+"""shard=i/n: a deterministic split that covers every selected episode exactly once; shards=N; shards sharing one
+cache folder."""
+
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tea.runtime.shard import parse_shard, select_shard, shard_ids
+from tea.core.cache import DB_NAME, NETWORK_FS_ENV
+from tea.data.synth import ensure_synthetic
+from tea.runtime.shard import expand_shards, parse_shard, select_shard, shard_ids
 
 
 def test_parse_shard():
@@ -59,8 +69,6 @@ def test_build_applies_the_shard_and_stops_on_a_bad_one(tmp_path):
 
 
 def test_shards_n_expands_to_every_shard_of_a_multirun():
-    from tea.runtime.shard import expand_shards
-
     argv = ["-m", "hydra/launcher=tea_slurm", "shards=3", "vlm=qwen"]
     assert expand_shards(argv) == ["-m", "hydra/launcher=tea_slurm", "shard=0/3,1/3,2/3", "vlm=qwen"]
     assert expand_shards(["--multirun", "+shards=1"]) == ["--multirun", "shard=0/1"]
@@ -70,3 +78,51 @@ def test_shards_n_expands_to_every_shard_of_a_multirun():
                       (["-m", "shards=2", "+shards=3"], "given 2 times")):
         with pytest.raises(ValueError, match=why):
             expand_shards(argv)
+
+
+def _entries(folder):
+    out = {}
+    for db in sorted(folder.glob(f"*/{DB_NAME}")):
+        conn = sqlite3.connect(db)
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        out[db.parent.name] = (conn.execute("PRAGMA journal_mode").fetchone()[0],
+                               dict(conn.execute("SELECT name, value FROM entries")))
+        conn.close()
+    return out
+
+
+@pytest.mark.slow
+def test_two_shard_processes_share_one_cache_folder_in_network_file_system_mode(tmp_path):
+    """Shards on several nodes write one cache folder (cache.dir on shared storage). With the network-file-system
+    mode forced (TEA_CACHE_NETWORK_FS=1: the rollback journal and fcntl locks), two shard processes write one folder
+    at once; together they leave exactly the entries, byte for byte, that one unsharded process leaves in a folder
+    of its own: none lost, none damaged, none extra."""
+    root = Path(__file__).resolve().parents[2]
+    split = ensure_synthetic(tmp_path / "split", episodes_per_scene=1, seed=4, scenes=["farm", "village"],
+                             progress=False)
+    # tea.speculative=off: a speculative classification is made or not depending on thread timing, so with it on
+    # the set of entries is not the same from run to run (the results are)
+    common = [sys.executable, str(root / "run.py"), "dataset=a2a", f"dataset.root={split}", "segmenter=zone",
+              "progress=false", "tea.speculative=off"]
+    env = {**os.environ, NETWORK_FS_ENV: "1"}
+    shards = [subprocess.Popen([*common, f"cache.dir={tmp_path / 'shared'}", f"hydra.run.dir={tmp_path / 'runs'}",
+                                f"shard={i}/2"], cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True) for i in range(2)]
+    errs = [p.communicate(timeout=300)[1] for p in shards]
+    assert [p.returncode for p in shards] == [0, 0], errs
+    one = subprocess.run([*common, f"cache.dir={tmp_path / 'alone'}", f"hydra.run.dir={tmp_path / 'full'}"],
+                         cwd=tmp_path, env={**os.environ, NETWORK_FS_ENV: "0"}, capture_output=True, text=True,
+                         timeout=300)
+    assert one.returncode == 0, one.stderr[-2000:]
+    shared, alone = _entries(tmp_path / "shared"), _entries(tmp_path / "alone")
+    assert set(shared) == set(alone) == {"classifications", "replies", "segments"}
+    for ns in alone:
+        assert shared[ns][0] == "delete" and alone[ns][0] == "wal"
+        assert len(shared[ns][1]) == len(alone[ns][1]) > 0
+        assert set(shared[ns][1]) == set(alone[ns][1]), ns  # every name
+        for name, value in alone[ns][1].items():  # every value: a reply records when it was made and how long it took
+            a, b = json.loads(shared[ns][1][name]), json.loads(value)
+            if ns == "replies":
+                for d in (a, b):
+                    d.pop("created"), d.pop("latency_s")
+            assert a == b, (ns, name)
