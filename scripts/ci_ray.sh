@@ -7,7 +7,8 @@
 # Private to one state folder (TEA_RAY_DIR, default /tmp/tea-ray): Ray's temp dir and the auth token
 # (`ray get-auth-token --generate`, run with HOME there so a developer's ~/.ray/auth_token is never touched; the
 # token is never printed). `stop` ends this cluster's process group (the daemons `ray start` left behind), not
-# `ray stop`, which stops every Ray process on the host. TEA_RAY_PYTHON: the interpreter whose Ray runs it (.venv/bin/python).
+# `ray stop`, which stops every Ray process on the host. TEA_RAY_PYTHON: the interpreter whose Ray runs it
+# (default .venv/bin/python).
 set -euo pipefail
 
 STATE="${TEA_RAY_DIR:-/tmp/tea-ray}"

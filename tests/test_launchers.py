@@ -38,4 +38,5 @@ def test_ray_launcher_composes():
     assert cfg.hydra.launcher.ray.init.address == "auto" and cfg.hydra.launcher.ray.remote.num_gpus == 1
     # present and null: hydra-ray-launcher's setdefault(object_store_memory) then leaves it to the running cluster
     # (Ray refuses the setting when connecting to one; tests/cluster/test_ray.py connects)
-    assert "object_store_memory" in cfg.hydra.launcher.ray.init and cfg.hydra.launcher.ray.init.object_store_memory is None
+    init = cfg.hydra.launcher.ray.init
+    assert "object_store_memory" in init and init.object_store_memory is None
