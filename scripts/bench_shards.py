@@ -3,7 +3,11 @@ both against the OpenAI-compatible test server (``tests.support.mock_server``); 
 the merged summary equals the single process's.
 
     eval "$(scripts/ci_slurm.sh start)"
-    python scripts/bench_shards.py --split /tmp/a2a-synth --shards 4 --workers 8 [--latency-ms 200]
+    python scripts/bench_shards.py --split /tmp/a2a-synth --shards 4 --workers 8 [--latency-ms 200] [OVERRIDE ...]
+
+OVERRIDEs go to both runs (e.g. ``tea.speculative=off``: with speculative classification on, whether a
+speculative request is made depends on thread timing, so ``model_calls`` and ``speculative_discarded`` may
+differ between two runs of the same split while every episode's result is the same).
 
 Each run gets an empty cache folder and a fresh server (the server memoises replies), so neither run profits
 from the other. The SLURM jobs take one CPU each (``hydra.launcher.cpus_per_task=1``, no GPU).
@@ -52,10 +56,12 @@ def main() -> int:
     ap.add_argument("--latency-ms", type=float, default=200.0, help="the test server's latency per request")
     ap.add_argument("--out", help="where the runs go (default: a new temp folder)")
     ap.add_argument("--skip-single", action="store_true", help="only the sharded run")
+    ap.add_argument("overrides", nargs="*", help="run.py overrides for both runs")
     a = ap.parse_args()
     out = Path(a.out or tempfile.mkdtemp(prefix="tea-bench-shards-"))
     common = ["dataset=a2a", f"dataset.root={Path(a.split).resolve()}", "vlm=vllm", "vlm.model=mock",
-              "vlm.name=heuristic@mock-server", "vlm.max_retries=8", f"workers={a.workers}", "progress=false"]
+              "vlm.name=heuristic@mock-server", "vlm.max_retries=8", f"workers={a.workers}", "progress=false",
+              *a.overrides]
     walls = {}
     for kind in ("single", "sharded"):
         if kind == "single" and a.skip_single:
@@ -85,6 +91,8 @@ def main() -> int:
         print(f"single: {s['count']} episodes, SR {s['SR']:.4f} NE {s['NE']:.4f} ISR {s['ISR']:.4f}, "
               f"{s.get('model_calls')} model calls")
         print(f"merged_equals_single={m == s}")
+        if m != s:
+            print("differing keys: " + ", ".join(sorted(k for k in set(m) | set(s) if m.get(k) != s.get(k))))
         print(f"shard_speedup={walls['single'] / walls['sharded']:.2f}")
         return 0 if m == s else 1
     return 0

@@ -49,7 +49,8 @@ start() {
   # setsid: the daemons get a process group of their own, which `stop` ends; fixed default ports (client
   # server 10001, dashboard agent 52365, ...) are replaced by free ones so a second cluster on the host can run
   setsid "$PY" -m ray.scripts.scripts start --head --node-ip-address=127.0.0.1 --port="$port" --num-cpus="$CPUS" \
-    --num-gpus=0 --object-store-memory=100000000 --include-dashboard=false --disable-usage-stats \
+    --num-gpus=0 --object-store-memory=100000000 --include-dashboard=false --dashboard-port="$(free_port)" \
+    --disable-usage-stats \
     --temp-dir="$STATE/tmp" --ray-client-server-port="$(free_port)" --dashboard-agent-listen-port="$(free_port)" \
     --dashboard-agent-grpc-port="$(free_port)" --runtime-env-agent-port="$(free_port)" \
     --metrics-export-port="$(free_port)" --node-manager-port="$(free_port)" --object-manager-port="$(free_port)" \

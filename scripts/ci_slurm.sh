@@ -7,7 +7,7 @@
 #   scripts/ci_slurm.sh stop               # stops the three daemons of that cluster (idempotent)
 # Everything is private to one state folder (TEA_SLURM_DIR, default /tmp/tea-slurm): its own slurm.conf, munge
 # key and socket, free TCP ports, logs and spool, so it never touches /etc/slurm or a munged already running.
-# The node: 2 CPUs, consumable CPUs (two 1-CPU jobs at once), no cgroups (proctrack/linuxproc, task/none), no
+# The node: 2 CPUs (TEA_SLURM_CPUS; more than the host has is allowed: SlurmdParameters=config_overrides), consumable CPUs (two 1-CPU jobs at once), no cgroups (proctrack/linuxproc, task/none), no
 # accounting daemon (submitit then warns that sacct fails and follows its jobs by their result files). Credentials
 # expire after 10 s instead of 120 (cred_expire): a requeued job waits that long before it may start again.
 set -euo pipefail
@@ -43,8 +43,16 @@ install() {
     exit 1
   fi
   log "installing slurm-wlm munge (apt-get; log: $STATE/apt.log)"
-  (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends slurm-wlm munge) \
-    >"$STATE/apt.log" 2>&1 || { tail -20 "$STATE/apt.log" >&2; exit 1; }
+  # DPkg::Lock::Timeout: wait for another apt-get (e.g. .ci/run's Chromium install) instead of failing at once
+  if ! (apt-get update -q -o DPkg::Lock::Timeout=300 && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
+      -o DPkg::Lock::Timeout=300 slurm-wlm munge) >"$STATE/apt.log" 2>&1; then
+    tail -20 "$STATE/apt.log" >&2
+    log "apt-get install slurm-wlm munge failed (full log: $STATE/apt.log)"
+    exit 1
+  fi
+  for cmd in slurmctld slurmd munged sbatch sinfo; do
+    command -v "$cmd" >/dev/null 2>&1 || { log "installed slurm-wlm munge, but $cmd is not on PATH"; exit 1; }
+  done
 }
 
 free_port() {
@@ -95,6 +103,7 @@ SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
 ReturnToService=2
+SlurmdParameters=config_overrides
 JobRequeue=1
 KillWait=10
 MinJobAge=600
@@ -105,7 +114,7 @@ NodeName=$host NodeAddr=127.0.0.1 CPUs=$CPUS RealMemory=4096 State=UNKNOWN
 PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF
   export SLURM_CONF="$STATE/slurm.conf"
-  slurmctld -i  # -i: ignore state left by an earlier cluster of this folder
+  slurmctld -c -i  # -c: a fresh cluster, no node or job state of an earlier one of this folder (a drained node)
   slurmd
   local deadline=$((SECONDS + WAIT_S)) state=""
   while [ $SECONDS -lt $deadline ]; do
@@ -115,7 +124,7 @@ EOF
   done
   if [ "$state" != idle ]; then
     log "the node is not idle after ${WAIT_S}s (state: ${state:-no answer}); logs in $STATE"
-    tail -5 "$STATE/slurmctld.log" "$STATE/slurmd.log" >&2 || true
+    tail -n 5 "$STATE/slurmctld.log" "$STATE/slurmd.log" >&2 || true
     stop
     exit 1
   fi

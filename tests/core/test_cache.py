@@ -388,16 +388,26 @@ def test_processes_on_a_network_file_system_share_one_folder_without_losing_an_e
     assert not list(tmp_path.glob(DB_NAME + "-*"))  # no journal, WAL or shm file left behind
 
 
+def _journal_mode(folder) -> str:
+    """The database's journal mode, read with a connection closed at once (one left open, e.g. held by an
+    assertion's intermediate values, would keep a writer from leaving WAL)."""
+    conn = sqlite3.connect(folder / DB_NAME)
+    try:
+        return conn.execute("PRAGMA journal_mode").fetchone()[0]
+    finally:
+        conn.close()
+
+
 def test_a_wal_database_on_a_network_file_system_switches_to_the_rollback_journal(tmp_path, monkeypatch):
     s = Store(tmp_path)
     assert s.put("k", b"v")
     s.close()
-    assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert _journal_mode(tmp_path) == "wal"
     monkeypatch.setenv(C.NETWORK_FS_ENV, "1")  # e.g. made on one host, then the folder moved to shared storage
     s = Store(tmp_path)
     assert s.put("k2", b"v2") and s.get("k") == b"v"
     s.close()
-    assert sqlite3.connect(tmp_path / DB_NAME).execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+    assert _journal_mode(tmp_path) == "delete"
     monkeypatch.setenv(C.NETWORK_FS_ENV, "0")
     assert not C._on_network_fs(str(tmp_path))
 
