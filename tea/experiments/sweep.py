@@ -397,8 +397,15 @@ def set_run_dir(path: Path | str | None) -> None:
 
 
 def run_dir_of(config) -> Path:
-    """The current job's run folder: the one the app recorded, else the job's Hydra output folder."""
-    return _RUN_DIR[0] if _RUN_DIR else Path(config.hydra.runtime.output_dir)
+    """The current job's run folder: the one the app recorded when it lies in this job's Hydra output folder (a
+    folder recorded by an earlier run of this process, e.g. a run outside any multirun, never applies), else the
+    job's Hydra output folder."""
+    out = Path(config.hydra.runtime.output_dir)
+    if _RUN_DIR:
+        rec, job = _RUN_DIR[0].resolve(), out.resolve()
+        if rec == job or job in rec.parents:
+            return _RUN_DIR[0]
+    return out
 
 
 class SweepSummary(Callback):
@@ -430,6 +437,7 @@ class SweepSummary(Callback):
 
         try:
             out = run_dir_of(config)  # a shard's own folder: the shards of one job share its Hydra folder
+            set_run_dir(None)  # used once: the next job records its own
             failed = job_return.status != JobStatus.COMPLETED
             value = None if failed else job_return._return_value
             error = None

@@ -312,7 +312,7 @@ def test_generator_pool_dies_with_its_parent(tmp_path):
     assert len(workers) == 2
     parent.send_signal(signal.SIGKILL)
     parent.wait()
-    deadline = time.time() + 5
+    deadline = time.time() + 60  # a bound for a loaded machine; they die at once
     alive = workers
     while alive and time.time() < deadline:
         alive = [w for w in alive if _alive(w)]

@@ -95,6 +95,23 @@ def test_callback_records_failed_jobs_as_failed_and_picks_the_best(tmp_path, cap
     assert write_sweep_table(tmp_path / "empty") is None
 
 
+def test_job_json_goes_to_the_recorded_shard_folder_of_this_job_only(tmp_path):
+    """The app records the run folder (a shard's sub-folder); a folder recorded by an earlier run of the process
+    (outside this job's Hydra folder) is ignored, and a record is used once."""
+    from tea.experiments.sweep import set_run_dir
+
+    sweep = tmp_path / "sweeps" / "s"
+    set_run_dir(tmp_path / "an-earlier-run")  # e.g. app.run() called outside any multirun
+    _job(tmp_path, 0, ["seed=1"], "ok", 0.5, sweep)
+    assert (sweep / "seed=1" / "job.json").is_file() and not (tmp_path / "an-earlier-run").exists()
+    shard = sweep / "seed=2" / "shard-0-of-2"
+    set_run_dir(shard)
+    _job(tmp_path, 1, ["seed=2"], "ok", 0.5, sweep)
+    assert json.loads((shard / "job.json").read_text())["num"] == 1 and not (sweep / "seed=2" / "job.json").exists()
+    _job(tmp_path, 2, ["seed=3"], "ok", 0.5, sweep)  # the record was used once
+    assert (sweep / "seed=3" / "job.json").is_file()
+
+
 def _multirun(tmp_path, *args, timeout=240):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "TEA_CACHE": str(tmp_path / "cache"), "HYDRA_FULL_ERROR": "1"}
     return subprocess.run([sys.executable, str(ROOT / "run.py"), "-m", *args], cwd=tmp_path, env=env,
