@@ -8,7 +8,7 @@ on_multirun_start, on_multirun_end, on_job_start, on_job_end, on_compose_config
 # Classes named only by a config's _target_ (conf/**/*.yaml) or a hydra.callbacks entry
 CaseStudyFigure, EvidenceImages, GTTraversability, ProgressBar, SegmenterHealth, TopDownFigure, TrackerCallback
 WandbTracker, RandomAgent, FixedAgent, ZoneSegmenter, HeuristicVLM, ScriptedChatModel
-RedactHydraFiles, SweepSummary, PluginNoiseFilter, PinSweepDir
+RedactHydraFiles, SweepSummary, PluginNoiseFilter, PinSweepDir, MergeShards
 ForwardOnly, StopOnly, Never  # the alarm rules of conf/alarm/*.yaml
 
 # Protocols of the standard library and of other libraries: called by them, not by us
