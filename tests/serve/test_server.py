@@ -175,11 +175,12 @@ def test_a_step_past_its_deadline_is_a_timeout_error_and_ends_the_episode(synth_
 
     def slow(self, s, tick, image):
         if tick == 1:
-            release.wait(60)  # held until the test has seen the timeout
+            release.wait(300)  # held until the test has seen the timeout
         return step(self, s, tick, image)
 
     monkeypatch.setattr(Policy, "step", slow)
-    r = start_server(compose_serve_cfg(synth_split, tmp_path / "slow", "serve.step_timeout_s=0.5"))
+    # the deadline far above a loaded box's step time: only the held step can miss it
+    r = start_server(compose_serve_cfg(synth_split, tmp_path / "slow", "serve.step_timeout_s=30"))
     ep = episodes[0]
     with PolicyClient(r.url) as c:
         c.start(ep.episode_id, ep.instruction)
@@ -196,12 +197,13 @@ def test_a_step_past_its_deadline_is_a_timeout_error_and_ends_the_episode(synth_
         c.end()
     r.stop()
     timed_out = json.loads((r.out / ep.episode_id / "episode.json").read_text())
-    assert timed_out["ended"] == "timeout" and timed_out["steps"] == 1 and "0.5 s" in timed_out["error"]
+    assert timed_out["ended"] == "timeout" and timed_out["steps"] == 1 and "30 s" in timed_out["error"]
     assert (r.out / f"{ep.episode_id}__2" / "predict.json").is_file()  # the second episode never overwrites it
 
 
 def test_an_idle_session_is_closed_and_its_episode_recorded(synth_split, tmp_path, episodes, start_server):
-    r = start_server(compose_serve_cfg(synth_split, tmp_path / "idle", "serve.idle_s=0.3"))
+    # idle far above the test's own gaps between messages on a loaded box
+    r = start_server(compose_serve_cfg(synth_split, tmp_path / "idle", "serve.idle_s=3"))
     ep = episodes[0]
     ws = connect(r.url)
     ws.recv(timeout=30)
