@@ -18,6 +18,7 @@ from tea.core.types import Frame
 from tea.vlm.base import GenerationConfig, InfrastructureError, Message
 from tea.vlm.gate import reset_gates
 from tea.vlm.openai_backend import OpenAIChatModel, RequestCancelled
+from tests.support.raw_server import RawServer as SharedRawServer, response
 
 DATA = Path(__file__).parent / "data"
 
@@ -36,103 +37,62 @@ def _reply(text: str) -> bytes:
     return json.dumps({"model": "m", "choices": [{"message": {"role": "assistant", "content": text}}]}).encode()
 
 
-def _response(payload: bytes, extra: bytes = b"") -> bytes:
-    return b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: %d\r\n%s\r\n%s" % (
-        len(payload), extra, payload)
+def _named(action):
+    """A named action of this file's script as an action of the shared raw-socket server (tests.support)."""
+    if action is None:
+        action = "ok"
+    return lambda conn: _act(conn.sock, action, _reply(f"reply {conn.n}"))
 
 
-class RawServer:
-    """Accepts connections; each request (read by Content-Length) gets the next scripted action; the reply to the
-    n-th request says ``reply n``."""
+def RawServer(script):  # noqa: N802 (the shared server, given this file's named actions)
+    return SharedRawServer([_named(a) for a in script])
 
-    def __init__(self, script):
-        self.script = list(script)
-        self.requests: list[tuple[bytes, bytes]] = []  # (head, body)
-        self.connections = 0
-        self.sock = socket.create_server(("127.0.0.1", 0))
-        self.port = self.sock.getsockname()[1]
-        self.url = f"http://127.0.0.1:{self.port}/v1"
-        threading.Thread(target=self._accept, daemon=True).start()
 
-    def _accept(self):
-        while True:
-            try:
-                s, _ = self.sock.accept()
-            except OSError:
-                return
-            self.connections += 1
-            threading.Thread(target=self._serve, args=(s,), daemon=True).start()
-
-    def _serve(self, s):
-        buf = b""
-        try:
-            with s:
-                while True:
-                    while b"\r\n\r\n" not in buf:
-                        chunk = s.recv(65536)
-                        if not chunk:
-                            return
-                        buf += chunk
-                    head, buf = buf.split(b"\r\n\r\n", 1)
-                    n = int(re.search(rb"(?im)^content-length:\s*(\d+)", head).group(1)) if b"ength" in head else 0
-                    while len(buf) < n:
-                        buf += s.recv(65536)
-                    body, buf = buf[:n], buf[n:]
-                    self.requests.append((head, body))
-                    action = self.script.pop(0) if self.script else "ok"
-                    if self._act(s, action, _reply(f"reply {len(self.requests)}")) == "close":
-                        return
-        except OSError:
-            pass
-
-    def _act(self, s, action, payload):
-        if action in ("ok", "ok_then_close", "ok_then_reset"):
-            s.sendall(_response(payload))
-            if action == "ok_then_reset":  # linger 0: the close sends a reset instead of a FIN
-                s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-            return "close" if action != "ok" else None
-        if action == "twice":  # the same reply twice, in one write: the second is never the next request's
-            s.sendall(_response(payload) * 2)
-        elif action == "short_length":  # a Content-Length shorter than the body: the rest stays on the wire
-            s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n%s" % (len(payload) - 5, payload))
-        elif action == "null_content":
-            s.sendall(_response(json.dumps({"choices": [{"message": {"role": "assistant", "content": None}}]}).encode()))
-        elif action == "trickle":  # headers at once, then one byte every 0.1 s
-            data = _response(payload + b" " * 200)
-            cut = data.index(b"\r\n\r\n") + 4
-            s.sendall(data[:cut])
-            for i in range(cut, len(data)):
-                s.sendall(data[i:i + 1])
-                time.sleep(0.1)
-        elif action == "stall_body":  # half a body, then nothing
-            data = _response(payload)
-            s.sendall(data[: len(data) - 10])
-            time.sleep(30)
-            return "close"
-        elif action == "huge":
-            s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n" % (64 << 20))
-            block = b" " * 65536
-            for _ in range(1024):
-                s.sendall(block)
-        elif action == "gzip":
-            z = gzip.compress(payload)
-            s.sendall(_response(z, b"Content-Encoding: gzip\r\n"))
-        elif action == "redirect":
-            s.sendall(b"HTTP/1.1 307 Temporary Redirect\r\nLocation: /v2/chat/completions\r\nContent-Length: 0\r\n\r\n")
-        elif action == "chunked_429":
-            s.sendall(b"HTTP/1.1 429 Too Many Requests\r\nRetry-After: 0.3\r\nTransfer-Encoding: chunked\r\n\r\n"
-                      b"2\r\nno\r\n0\r\n\r\n")
-        elif action == "drop":
-            return "close"
-        elif action == "reset":  # read the request, then reset the connection without a byte of reply
+def _act(s, action, payload):
+    if action in ("ok", "ok_then_close", "ok_then_reset"):
+        s.sendall(response(payload))
+        if action == "ok_then_reset":  # linger 0: the close sends a reset instead of a FIN
             s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-            return "close"
-        else:  # pragma: no cover
-            raise AssertionError(action)
-        return None
-
-    def close(self):
-        self.sock.close()
+        return "close" if action != "ok" else None
+    if action == "twice":  # the same reply twice, in one write: the second is never the next request's
+        s.sendall(response(payload) * 2)
+    elif action == "short_length":  # a Content-Length shorter than the body: the rest stays on the wire
+        s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n%s" % (len(payload) - 5, payload))
+    elif action == "null_content":
+        s.sendall(response(json.dumps({"choices": [{"message": {"role": "assistant", "content": None}}]}).encode()))
+    elif action == "trickle":  # headers at once, then one byte every 0.1 s
+        data = response(payload + b" " * 200)
+        cut = data.index(b"\r\n\r\n") + 4
+        s.sendall(data[:cut])
+        for i in range(cut, len(data)):
+            s.sendall(data[i:i + 1])
+            time.sleep(0.1)
+    elif action == "stall_body":  # half a body, then nothing
+        data = response(payload)
+        s.sendall(data[: len(data) - 10])
+        time.sleep(30)
+        return "close"
+    elif action == "huge":
+        s.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n" % (64 << 20))
+        block = b" " * 65536
+        for _ in range(1024):
+            s.sendall(block)
+    elif action == "gzip":
+        z = gzip.compress(payload)
+        s.sendall(response(z, extra=b"Content-Encoding: gzip\r\n"))
+    elif action == "redirect":
+        s.sendall(b"HTTP/1.1 307 Temporary Redirect\r\nLocation: /v2/chat/completions\r\nContent-Length: 0\r\n\r\n")
+    elif action == "chunked_429":
+        s.sendall(b"HTTP/1.1 429 Too Many Requests\r\nRetry-After: 0.3\r\nTransfer-Encoding: chunked\r\n\r\n"
+                  b"2\r\nno\r\n0\r\n\r\n")
+    elif action == "drop":
+        return "close"
+    elif action == "reset":  # read the request, then reset the connection without a byte of reply
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        return "close"
+    else:  # pragma: no cover
+        raise AssertionError(action)
+    return None
 
 
 @pytest.fixture
