@@ -151,9 +151,11 @@ def test_interrupted_split_continues_where_it_stopped(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_ctrl_c_with_workers_prints_one_line_and_keeps_finished_episodes(tmp_path):
-    """A terminal Ctrl-C (SIGINT to the whole process group) while two workers generate: one line on stderr, no
-    traceback, exit 130, no worker left, only complete episodes on disk; then the same command finishes the split."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "kill"])
+def test_ctrl_c_with_workers_prints_one_line_and_keeps_finished_episodes(tmp_path, sig):
+    """A terminal Ctrl-C (SIGINT to the whole process group) or a ``kill`` (SIGTERM to the generator alone) while
+    two workers generate: one line on stderr, no traceback, exit 128 + the signal, no worker left, only complete
+    episodes on disk; then the same command finishes the split."""
     out = tmp_path / "split"
     cmd = [sys.executable, "-m", "tea.data.synth", "--out", str(out), "--preset", "a2a", "--episodes-per-scene",
            "3", "--scenes", "farm", "--robots", "dog", "--workers", "2", "--quiet"]
@@ -163,9 +165,12 @@ def test_ctrl_c_with_workers_prints_one_line_and_keeps_finished_episodes(tmp_pat
     while not (out / "farm_1").is_dir() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)  # wait for the first finished episode (an event, not a duration)
     assert proc.poll() is None, "generation ended before it could be interrupted"
-    os.killpg(proc.pid, signal.SIGINT)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + sig, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "interrupted" in lines[0] and "continues" in lines[0], err
     assert "Traceback" not in err

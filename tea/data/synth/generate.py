@@ -464,11 +464,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     eps = a.episodes_per_scene or (PRESETS[a.preset].episodes_per_scene if a.preset else 10)
     params = SynthParams(eps, a.seed, tuple(a.scenes), tuple(a.robots), a.jpeg_quality, not a.no_gt, a.preset)
     t0 = time.time()
+    stopped_by = [signal.SIGINT]
+
+    def on_term(signum, _frame):  # kill / a scheduler's stop: as Ctrl-C (the pool stopped first, no worker traceback)
+        stopped_by[0] = signum
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     try:
         summ = generate_split(a.out, params, workers=a.workers, progress=not a.quiet, desc="tea-synth")
     except GenerationInterrupted as e:
         print(f"tea-synth: {e}", file=sys.stderr)
-        return 130
+        return 128 + int(stopped_by[0])
     except ValueError as e:
         print(f"tea-synth: {e}", file=sys.stderr)
         return 2
