@@ -136,6 +136,8 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     instances = {i: {"class": c, "height": 0.0} for c, i in STUFF_IDS.items()}
     instances.update({i: inst.to_dict() for i, inst in world.instances.items()})
     luts = {r: traversability_lut(r, instances) for r in params.robots}
+    if max(instances) < 256:  # 8-bit ids: a 256-entry table for cv2.LUT (ids above the largest never occur)
+        luts = {r: np.pad(lut, (0, 256 - len(lut)))[:256] for r, lut in luts.items()}
     gt = ep / "gt"
     if params.write_gt:
         (gt / "instances").mkdir(parents=True, exist_ok=True)
@@ -155,9 +157,10 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
             raise OSError(f"could not write {ep / 'frames' / name}")
         if params.write_gt:
             pname = name[:-4] + ".png"
-            cv2.imwrite(str(gt / "instances" / pname), ids.astype(id_dtype, copy=False), png)
+            stored = ids.astype(id_dtype, copy=False)
+            cv2.imwrite(str(gt / "instances" / pname), stored, png)
             for r, lut in luts.items():
-                cv2.imwrite(str(gt / f"traversability_{r}" / pname), lut[ids], png)
+                cv2.imwrite(str(gt / f"traversability_{r}" / pname), cv2.LUT(stored, lut) if lut.size == 256 else lut[ids], png)
     if params.write_gt:
         atomic_write_json(gt / "instances.json", {str(i): instances[i] for i in sorted(instances)})
         atomic_write_json(

@@ -10,6 +10,7 @@ Every pixel also gets an instance id (uint16) in the same pass, so GT masks matc
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -65,57 +66,103 @@ def clip_near(pc: np.ndarray, near: float) -> np.ndarray:
     return np.array(out) if out else np.zeros((0, 3))
 
 
+@lru_cache(maxsize=16)
+def _fixed_parts(camera: Camera, scene: str, classes: tuple[str, ...], texture_seed: int) -> dict:
+    """The renderer's attributes that no episode changes: ground rows and their mip bands, the class atlas, haze,
+    sky, the screen-space detail noise and the far silhouette."""
+    import cv2
+
+    h, w = camera.height_px, camera.width
+    fwd, lat, r0 = camera.ground_offsets
+    dist = np.hypot(fwd, lat)
+    # mip level per ground row from the geometric mean of the pixel footprint (centre column)
+    d = fwd[:, w // 2].astype(np.float64)
+    foot = np.sqrt((d / camera.fx) * (d * d / (camera.fy * camera.mount_height)))
+    lev = np.clip(np.floor(np.log2(np.maximum(foot / TEXEL_M, 1e-6)) + 0.5), 0, MIP_LEVELS - 1).astype(int)
+    bands: list[tuple[int, int, int]] = []  # (row_start, row_end, level), rows relative to r0
+    start = 0
+    for i in range(1, len(lev) + 1):
+        if i == len(lev) or lev[i] != lev[start]:
+            bands.append((start, i, int(lev[start])))
+            start = i
+    pyramids = [ground_pyramid(c, scene, texture_seed * 1000 + GROUND_CLASSES.index(c) * 7 + 1) for c in classes]
+    # one atlas per mip level: the class tiles side by side, each padded by one wrapped texel so bilinear
+    # sampling never bleeds into the neighbour; a single remap per band then draws every class
+    atlas, tile_px = [], []
+    for level in range(MIP_LEVELS):
+        tiles = [cv2.copyMakeBorder(p[level], 1, 1, 1, 1, cv2.BORDER_WRAP) for p in pyramids]
+        atlas.append(np.ascontiguousarray(np.hstack(tiles)))
+        tile_px.append(pyramids[0][level].shape[0])
+    haze_d = _HAZE_DIST.get(scene, _HAZE_DIST["default"])
+    haze_a = (1.0 - np.exp(-dist / haze_d)).astype(np.float32)[..., None]
+    haze_col = np.array(_HAZE.get(scene, _HAZE["default"]), np.float32)
+    rng = np.random.default_rng(texture_seed + 17)
+    n = periodic_noise(rng, 512, 90) * 0.6 + periodic_noise(rng, 512, 30) * 0.4
+    detail = np.ascontiguousarray(cv2.resize(n, (1280, 512))[:h, :])  # periodic in x over 1280 px; scrolled with heading
+    silhouette = _silhouette_profile(scene, np.random.default_rng(texture_seed + 29))
+    shade = 0.85 + 0.3 * detail[:r0, :]
+    return {
+        "fwd": fwd, "lat": lat, "r0": r0, "bands": bands, "atlas": atlas, "tile_px": tile_px,
+        "ground_ids": np.array([STUFF_IDS[c] for c in classes], np.uint16),
+        "one_minus_haze": np.ascontiguousarray(1.0 - haze_a[..., 0]),
+        "haze_term": np.clip(np.round(haze_a * haze_col), 0, 255).astype(np.uint8),
+        "sky": _sky_image(camera, scene), "detail": detail, "detail_period": 1280, "silhouette": silhouette,
+        "silhouette_img": (np.array(silhouette[1], np.float32)[None, None, :] * shade[..., None]).astype(np.uint8),
+        "sky_rows": np.arange(r0, dtype=np.float32)[:, None],
+    }
+
+
+def _sky_image(camera: Camera, scene: str) -> np.ndarray:
+    zen, hor = (np.array(c, np.float32) for c in _SKY.get(scene, _SKY["default"]))
+    rows = np.arange(camera.height_px, dtype=np.float32)
+    hr = camera.horizon_row
+    t = np.clip((hr - rows) / max(hr, 1.0), 0.0, 1.0) ** 0.7
+    img = hor[None, :] * (1 - t[:, None]) + zen[None, :] * t[:, None]
+    return np.repeat(img[:, None, :], camera.width, axis=1).astype(np.uint8)
+
+
+def _silhouette_profile(scene: str, rng) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """Elevation (radians) of distant scenery per 0.1 degree of azimuth, and its colour."""
+    import cv2
+
+    n = 3600
+
+    def periodic(cells):
+        g = rng.random(cells).astype(np.float32)
+        big = np.tile(g, 3)[None, :]
+        up = cv2.resize(big, (3 * n, 1), interpolation=cv2.INTER_CUBIC)[0]
+        return up[n : 2 * n]
+    if scene == "mountain":
+        e = 0.02 + 0.16 * periodic(9) + 0.05 * periodic(40) + 0.012 * periodic(300)
+        col = (140, 130, 115)
+    elif scene == "forest":
+        e = 0.12 + 0.12 * periodic(60) + 0.05 * periodic(400)
+        col = (60, 85, 70)
+    elif scene == "greenhouse":
+        e = 0.015 + 0.02 * periodic(200)
+        col = (90, 130, 100)
+    elif scene == "village":
+        steps = np.repeat(rng.uniform(0.0, 0.07, 90), 40)
+        e = 0.01 + steps + 0.02 * periodic(300) * (steps > 0.02)
+        col = (140, 145, 150)
+    else:  # farm, garden: a far tree line
+        e = 0.01 + 0.04 * periodic(50) + 0.02 * periodic(500)
+        col = (95, 120, 105)
+    return np.maximum(e, 0.0).astype(np.float32), col
+
+
 class Renderer:
     def __init__(self, camera: Camera, world: World, texture_seed: int = 0):
-        import cv2
-
         self.cam = camera
         self.world = world
-        h, w = camera.height_px, camera.width
-        self.h, self.w = h, w
-        fwd, lat, r0 = camera.ground_offsets
-        self.fwd, self.lat, self.r0 = fwd, lat, r0
-        dist = np.hypot(fwd, lat)
-        # mip level per ground row from the geometric mean of the pixel footprint (centre column)
-        d = fwd[:, w // 2].astype(np.float64)
-        foot = np.sqrt((d / camera.fx) * (d * d / (camera.fy * camera.mount_height)))
-        lev = np.clip(np.floor(np.log2(np.maximum(foot / TEXEL_M, 1e-6)) + 0.5), 0, MIP_LEVELS - 1).astype(int)
-        self.bands: list[tuple[int, int, int]] = []  # (row_start, row_end, level), rows relative to r0
-        start = 0
-        for i in range(1, len(lev) + 1):
-            if i == len(lev) or lev[i] != lev[start]:
-                self.bands.append((start, i, int(lev[start])))
-                start = i
-        scene = world.scene
-        pyramids = [ground_pyramid(c, scene, texture_seed * 1000 + GROUND_CLASSES.index(c) * 7 + 1) for c in world.classes]
-        # one atlas per mip level: the class tiles side by side, each padded by one wrapped texel so bilinear
-        # sampling never bleeds into the neighbour; a single remap per band then draws every class
-        self.atlas = []
-        self.tile_px = []
-        for lev in range(MIP_LEVELS):
-            tiles = [cv2.copyMakeBorder(p[lev], 1, 1, 1, 1, cv2.BORDER_WRAP) for p in pyramids]
-            self.atlas.append(np.ascontiguousarray(np.hstack(tiles)))
-            self.tile_px.append(pyramids[0][lev].shape[0])
+        self.h, self.w = camera.height_px, camera.width
+        # what depends only on the camera, the scene, its ground classes and the texture seed: shared by every
+        # episode of the scene a worker renders (read-only)
+        self.__dict__.update(_fixed_parts(camera, world.scene, tuple(world.classes), int(texture_seed)))
         # weights, macro brightness and the dither threshold sampled together, 4 channels per remap call
         cum = np.cumsum(world.weights, axis=-1)[..., :-1]
         stack = np.concatenate([cum, world.macro[..., None], world.dither[..., None]], axis=-1)
         self.chunks = [np.ascontiguousarray(stack[..., i : i + 4]) for i in range(0, stack.shape[-1], 4)]
-        self.ground_ids = np.array([STUFF_IDS[c] for c in world.classes], np.uint16)
-        haze_d = _HAZE_DIST.get(scene, _HAZE_DIST["default"])
-        self.haze_a = (1.0 - np.exp(-dist / haze_d)).astype(np.float32)[..., None]
-        self.haze_col = np.array(_HAZE.get(scene, _HAZE["default"]), np.float32)
-        self.one_minus_haze = np.ascontiguousarray(1.0 - self.haze_a[..., 0])
-        self.haze_term = np.clip(np.round(self.haze_a * self.haze_col), 0, 255).astype(np.uint8)
-        self.sky = self._sky_image()
-        rng = np.random.default_rng(texture_seed + 17)
-        n = periodic_noise(rng, 512, 90) * 0.6 + periodic_noise(rng, 512, 30) * 0.4
-        big = cv2.resize(n, (1280, 512))
-        self.detail = np.ascontiguousarray(big[:h, :])  # periodic in x over 1280 px; scrolled with heading
-        self.detail_period = 1280
-        self.silhouette = self._silhouette_profile(np.random.default_rng(texture_seed + 29))
-        shade = 0.85 + 0.3 * self.detail[: self.r0, :]
-        self.silhouette_img = (np.array(self.silhouette[1], np.float32)[None, None, :] * shade[..., None]).astype(np.uint8)
-        self.sky_rows = np.arange(self.r0, dtype=np.float32)[:, None]
         # per-instance lookups
         max_id = max([FIRST_OBJECT_ID] + list(world.instances)) + 1
         self.detail_lut = np.zeros(max_id, np.float32)
@@ -124,46 +171,6 @@ class Renderer:
             self.detail_lut[i] = 0.04 if inst.name else _DETAIL.get(inst.cls, _DEFAULT_DETAIL)
         self.tan_half = math.tan(math.radians(camera.hfov_deg) / 2)
         self._index_parts()
-
-    # ------------------------------------------------------------------ background
-
-    def _sky_image(self) -> np.ndarray:
-        scene = self.world.scene
-        zen, hor = (np.array(c, np.float32) for c in _SKY.get(scene, _SKY["default"]))
-        rows = np.arange(self.h, dtype=np.float32)
-        hr = self.cam.horizon_row
-        t = np.clip((hr - rows) / max(hr, 1.0), 0.0, 1.0) ** 0.7
-        img = hor[None, :] * (1 - t[:, None]) + zen[None, :] * t[:, None]
-        return np.repeat(img[:, None, :], self.w, axis=1).astype(np.uint8)
-
-    def _silhouette_profile(self, rng) -> tuple[np.ndarray, tuple[int, int, int]]:
-        """Elevation (radians) of distant scenery per 0.1 degree of azimuth, and its colour."""
-        import cv2
-
-        n = 3600
-        def periodic(cells):
-            g = rng.random(cells).astype(np.float32)
-            big = np.tile(g, 3)[None, :]
-            up = cv2.resize(big, (3 * n, 1), interpolation=cv2.INTER_CUBIC)[0]
-            return up[n : 2 * n]
-        scene = self.world.scene
-        if scene == "mountain":
-            e = 0.02 + 0.16 * periodic(9) + 0.05 * periodic(40) + 0.012 * periodic(300)
-            col = (140, 130, 115)
-        elif scene == "forest":
-            e = 0.12 + 0.12 * periodic(60) + 0.05 * periodic(400)
-            col = (60, 85, 70)
-        elif scene == "greenhouse":
-            e = 0.015 + 0.02 * periodic(200)
-            col = (90, 130, 100)
-        elif scene == "village":
-            steps = np.repeat(rng.uniform(0.0, 0.07, 90), 40)
-            e = 0.01 + steps + 0.02 * periodic(300) * (steps > 0.02)
-            col = (140, 145, 150)
-        else:  # farm, garden: a far tree line
-            e = 0.01 + 0.04 * periodic(50) + 0.02 * periodic(500)
-            col = (95, 120, 105)
-        return np.maximum(e, 0.0).astype(np.float32), col
 
     # ------------------------------------------------------------------ frame
 
@@ -247,7 +254,7 @@ class Renderer:
         parts = self.world.parts
         self.part_centre = np.array([p.centre for p in parts], np.float64).reshape(-1, 3)
         self.part_radius = np.array([p.radius for p in parts], np.float64)
-        pts, normals, cents = [], [], []
+        pts, normals = [], []
         bb_anchor, bb_outline = [], []
         n_face = 0
         n_bb = 0
@@ -262,7 +269,6 @@ class Renderer:
                 pts.append(fc.pts)
                 n_face += len(fc.pts)
                 normals.append(fc.normal if fc.normal is not None else np.full(3, np.nan))
-                cents.append(fc.pts.mean(axis=0))
             for bb in p.billboards:
                 lst.append((1, n_bb, n_bb + len(bb.outline), bb.colour, -1, len(bb_starts)))
                 bb_starts.append(n_bb)
@@ -272,7 +278,11 @@ class Renderer:
             self.part_polys.append(lst)
         self.face_pts = np.vstack(pts) if pts else np.zeros((0, 3))
         self.face_normal = np.array(normals).reshape(-1, 3)
-        self.face_centroid = np.array(cents).reshape(-1, 3)
+        if pts:  # each face's mean point, one reduction for all faces
+            counts = np.diff(np.append(face_starts, n_face))[:, None]
+            self.face_centroid = np.add.reduceat(self.face_pts, face_starts, axis=0) / counts
+        else:
+            self.face_centroid = np.zeros((0, 3))
         self.bb_anchor = np.vstack(bb_anchor) if bb_anchor else np.zeros((0, 3))
         self.bb_outline = np.vstack(bb_outline) if bb_outline else np.zeros((0, 2))
         self.face_starts = np.array(face_starts, np.intp)
