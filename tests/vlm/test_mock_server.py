@@ -79,12 +79,16 @@ def test_429_pauses_the_whole_pool(serve):
     m = _model(s.base_url, max_concurrency=4, backoff_s=0.01, backoff_jitter=0.0)
     errors = _hammer([m], n_threads=8, per_thread=2)
     assert not errors and s.stats["rejected"] == 1 and s.stats["requests"] == 17
-    t429 = s.rejected_at[0]
-    # requests already in flight when the 429 came may finish; nobody else is admitted during the pause
-    during = [t for t in s.admitted_at if t429 + 0.05 < t < t429 + 0.35]
-    assert during == []
     g = m.gate.stats()
     assert g["pushbacks"] == 1 and g["max_in_flight"] <= 4
+    # The client paused at t_p (when it read the 429; the server and the client share one monotonic clock).
+    # A request granted after t_p waits until t_p + 0.4, so a request reaching the server inside the pause was
+    # granted before t_p: one of the <= 4 in flight then. Ordering only: a slow box delays events, never advances
+    # them. Without the pause the 16 other requests would all arrive within it.
+    t_p = m.gate.paused_until - 0.4
+    assert s.rejected_at[0] <= t_p
+    during = [t for t in s.admitted_at if t_p < t < t_p + 0.4]
+    assert len(during) <= 4, during
 
 
 def test_a_step_encodes_its_frame_once_for_every_role_and_sends_original_jpeg(serve, tmp_path, monkeypatch):
