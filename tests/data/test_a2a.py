@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import pytest
@@ -294,14 +293,27 @@ def test_import_is_light():
     assert r.stdout.strip() == "False"
 
 
-def test_listing_is_fast(tmp_path):
-    # 1,560 episodes x ~100 frames must list in seconds: no image is opened while loading.
+def test_listing_opens_no_frame(tmp_path, monkeypatch):
+    # 1,560 episodes x ~100 frames must list in seconds: loading lists the frames and opens only the first one's
+    # header, for its size (checked by what is opened, not by a time a loaded box could miss)
+    import builtins
+    import io
+
     d = write_episode(tmp_path, "farm_1", "go", 1.0, GOOD_LABELS)
     for k in range(500):
         (d / "frames" / f"frame_{k // 5}'{2 * (k % 5)}.jpg").write_bytes(b"not decoded")
-    t0 = time.perf_counter()
+    opened: list[str] = []
+    real_open = io.open
+
+    def spy(file, *a, **kw):
+        opened.append(str(file))
+        return real_open(file, *a, **kw)
+
+    monkeypatch.setattr(io, "open", spy)
+    monkeypatch.setattr(builtins, "open", spy)
     ep = load_episode(d, check_frames=True)
-    assert len(ep.frames) == 500 and time.perf_counter() - t0 < 0.5
+    assert len(ep.frames) == 500
+    assert [f for f in opened if f.endswith(".jpg")] == [str(d / "frames" / "frame_0'0.jpg")]
 
 
 def _oracle_ok(segs) -> bool:

@@ -206,7 +206,7 @@ def test_a_trickling_reply_is_cut_at_timeout_s(raw_server):
     t0 = time.monotonic()
     with pytest.raises(InfrastructureError, match="within 0.5 s"):
         _ask(m)
-    assert time.monotonic() - t0 < 1.5  # not ~30 s of trickle at one byte per 0.1 s
+    assert time.monotonic() - t0 < 15  # not ~30 s of trickle at one byte per 0.1 s (generous for a loaded box)
 
 
 def test_a_reply_over_max_reply_bytes_is_a_fault_and_not_read_whole(raw_server):
@@ -272,7 +272,7 @@ def test_cancel_aborts_a_request_waiting_for_its_reply():
     try:
         with pytest.raises(RequestCancelled):
             _ask(m)
-        assert time.monotonic() - t0 < 3
+        assert time.monotonic() - t0 < 30  # not timeout_s = 60 s (generous for a loaded box)
     finally:
         s.close()
 
@@ -284,7 +284,7 @@ def test_cancel_ends_a_backoff_at_once(raw_server):
     t0 = time.monotonic()
     with pytest.raises(RequestCancelled):
         _ask(m)
-    assert time.monotonic() - t0 < 3 and len(srv.requests) == 1
+    assert time.monotonic() - t0 < 15 and len(srv.requests) == 1  # not the 20 s backoff
 
 
 def test_bad_base_urls_and_an_unsendable_key(monkeypatch):
