@@ -75,6 +75,25 @@ def json_depth_exceeds(obj: Any, max_depth: int) -> bool:
     return False
 
 
+def read_text(path: Path | str, error: Callable[[Path, str], Exception] = lambda p, r: ValueError(f"{p}: {r}"),
+              max_bytes: int | None = None, encoding: str = "utf-8", kind: str = "a file") -> str:
+    """A regular file's text; a failure raises ``error(path, reason)``: missing, a folder (``kind`` says what was
+    expected), unreadable, over ``max_bytes``, not text in ``encoding``."""
+    path = Path(path)
+    try:
+        return read_regular_bytes(path, max_bytes).decode(encoding)
+    except FileNotFoundError:
+        raise error(path, "missing file") from None
+    except IsADirectoryError:
+        raise error(path, f"is a folder, expected {kind}") from None
+    except UnicodeDecodeError as e:
+        raise error(path, f"not UTF-8 text (byte {e.start})") from None
+    except ValueError as e:
+        raise error(path, str(e)) from None
+    except OSError as e:
+        raise error(path, f"unreadable: {e.strerror or e}") from None
+
+
 def read_json(
     path: Path | str,
     error: Callable[[Path, str], Exception] = lambda p, r: ValueError(f"{p}: {r}"),
@@ -84,18 +103,7 @@ def read_json(
     """Parse a JSON file; a failure raises ``error(path, reason)``: a missing, unreadable or non-regular file, one
     over ``max_bytes``, text that is not UTF-8 or not JSON, nesting deeper than ``max_depth``."""
     path = Path(path)
-    try:
-        text = read_regular_bytes(path, max_bytes).decode("utf-8")
-    except FileNotFoundError:
-        raise error(path, "missing file") from None
-    except IsADirectoryError:
-        raise error(path, "is a folder, expected a JSON file") from None
-    except UnicodeDecodeError as e:
-        raise error(path, f"not UTF-8 text (byte {e.start})") from None
-    except ValueError as e:
-        raise error(path, str(e)) from None
-    except OSError as e:
-        raise error(path, f"unreadable: {e.strerror or e}") from None
+    text = read_text(path, error, max_bytes, kind="a JSON file")
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as e:

@@ -36,7 +36,7 @@ from tea.core.frames import (  # noqa: F401  (re-exported: the data layer's fram
     jpeg_size,
     set_max_frame_pixels,
 )
-from tea.core.jsonio import read_json as _read_json, read_regular_bytes
+from tea.core.jsonio import read_json as _read_json, read_text
 from tea.core.types import (
     GROUND_CATEGORIES,
     LABEL_ACTIONS,
@@ -92,6 +92,20 @@ class Problem:
     def __str__(self) -> str:
         tag = "" if self.level == ERROR else f"{self.level}: "
         return f"{self.path}: {tag}{self.reason}"
+
+
+class HasProblems:
+    """``errors`` and ``warnings`` of a verdict's ``problems`` (an episode's check, the validator's report)."""
+
+    problems: list[Problem]
+
+    @property
+    def errors(self) -> list[Problem]:
+        return [p for p in self.problems if p.level == ERROR]
+
+    @property
+    def warnings(self) -> list[Problem]:
+        return [p for p in self.problems if p.level == WARNING]
 
 
 # --------------------------------------------------------------------------- names
@@ -385,17 +399,7 @@ def load_ground_categories(path: Path | str) -> dict[str, str]:
     """Read ``{episode_id: category}`` from JSON (an object) or CSV (``episode_id,category``, header optional)."""
     path = Path(path)
     if path.suffix.lower() == ".csv":
-        try:
-            text = read_regular_bytes(path, MAX_GROUND_JSON_BYTES).decode("utf-8-sig")
-        except FileNotFoundError:
-            raise EpisodeError(path, "missing file") from None
-        except UnicodeDecodeError as e:
-            raise EpisodeError(path, f"not UTF-8 text (byte {e.start})") from None
-        except ValueError as e:
-            raise EpisodeError(path, str(e)) from None
-        except OSError as e:
-            raise EpisodeError(path, f"unreadable: {e.strerror or e}") from None
-        rows = _ground_csv_rows(text, path)
+        rows = _ground_csv_rows(read_text(path, EpisodeError, MAX_GROUND_JSON_BYTES, "utf-8-sig"), path)
     else:
         obj = read_json(path, MAX_GROUND_JSON_BYTES)
         if not isinstance(obj, dict):
@@ -440,21 +444,13 @@ def find_ground_file(root: Path) -> Path | None:
 
 
 @dataclass
-class EpisodeCheck:
+class EpisodeCheck(HasProblems):
     """``check_episode``'s verdict: the episode (None when any error), and every problem found, in order."""
 
     path: Path
     episode: Episode | None
     problems: list[Problem]
     claimed_id: str | None = None  # the episode_id its info.json gives (the validator's duplicate check)
-
-    @property
-    def errors(self) -> list[Problem]:
-        return [p for p in self.problems if p.level == ERROR]
-
-    @property
-    def warnings(self) -> list[Problem]:
-        return [p for p in self.problems if p.level == WARNING]
 
     def error(self) -> EpisodeError | None:
         """The first error as the exception the reader raises (it names the file and the rule)."""

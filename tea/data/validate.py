@@ -39,6 +39,7 @@ from tea.data.a2a import (  # noqa: F401  (Problem, ERROR, WARNING re-exported: 
     W_PLACE,
     WARNING,
     EpisodeError,
+    HasProblems,
     Problem,
     check_episode,
     episode_dirs,
@@ -54,7 +55,7 @@ from tea.data.a2a import (  # noqa: F401  (Problem, ERROR, WARNING re-exported: 
 
 
 @dataclass
-class Report:
+class Report(HasProblems):
     root: Path
     episodes: dict[Path, list[Problem]] = field(default_factory=dict)  # folder -> its problems, in order
     dataset_problems: list[Problem] = field(default_factory=list)  # root-level: empty, ground file, ...
@@ -63,14 +64,6 @@ class Report:
     def problems(self) -> list[Problem]:
         out = [p for ps in self.episodes.values() for p in ps]
         return out + self.dataset_problems
-
-    @property
-    def errors(self) -> list[Problem]:
-        return [p for p in self.problems if p.level == ERROR]
-
-    @property
-    def warnings(self) -> list[Problem]:
-        return [p for p in self.problems if p.level == WARNING]
 
     @property
     def bad_episodes(self) -> list[Path]:
