@@ -23,9 +23,10 @@ import netrc
 import os
 import re
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 from tea.core.errors import PreflightError, require_extra
+from tea.core.params import NONNEG, POS
 from tea.core.secrets import redacted_argv
 from tea.experiments.sweep import in_multirun
 from tea.report.case_study import find_cases
@@ -157,9 +158,10 @@ def artifact_name(name: str) -> str:
 class WandbTracker(NullTracker):
     name = "wandb"
 
-    def __init__(self, project: str = "tea-agrivln", entity: str | None = None, mode: str = "offline",
-                 group: str | None = None, tags: list[str] | None = None, dir: str | None = None,
-                 images: int = 4, table: bool = True, artifact: bool = True, init_timeout: float = 30.0):
+    def __init__(self, project: str = "tea-agrivln", entity: str | None = None,
+                 mode: Literal["online", "offline", "disabled", "shared"] = "offline", group: str | None = None,
+                 tags: list[str] | None = None, dir: str | None = None, images: Annotated[int, NONNEG] = 4,
+                 table: bool = True, artifact: bool = True, init_timeout: Annotated[float, POS] = 30.0):
         require_extra("tracker=wandb", "wandb", "wandb")
         self.project, self.entity, self.mode = project, entity, mode
         self.group, self.extra_tags, self.dir = group, list(tags or []), dir

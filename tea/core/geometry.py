@@ -7,7 +7,12 @@ from functools import lru_cache
 import numpy as np
 
 from tea.core import masks
-def zone_polygon(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
+
+# The paper's alarming zone Z: top width t_z, bottom width b_z (shares of the frame's width), height h_z (of its
+# height). Every default of the zone (the TEA config, the zone segmenter, the heuristic stand-in) refers to these.
+T_Z, B_Z, H_Z = 0.32, 0.4, 0.1
+
+def zone_polygon(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z) -> np.ndarray:
     """Corners (x, y) of the alarming zone Z = (t_z, b_z, h_z) in pixel-edge coordinates.
 
     The paper gives only the three ratios; we centre the trapezoid horizontally and rest it on the bottom edge
@@ -43,7 +48,7 @@ def _zone_mask_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.
     return m
 
 
-def zone_mask(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
+def zone_mask(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z) -> np.ndarray:
     """Boolean (h, w) mask of the alarming zone; a pixel is inside when its centre is. Read-only, cached."""
     return _zone_mask_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
 
@@ -53,7 +58,7 @@ def _zone_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "mas
     return masks.encode(_zone_mask_cached(h, w, t_z, b_z, h_z))
 
 
-def zone_rle(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1,
+def zone_rle(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z,
              raster: str = "exact") -> "masks.RLE":
     """``zone_mask`` (``raster="exact"``) or ``zone_mask_rows`` (``"released"``) as COCO RLE (stage three intersects
     it with the unions of G+ / G-). Cached: do not change it."""
@@ -80,7 +85,7 @@ def _zone_rows_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.
     return m
 
 
-def zone_mask_rows(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> np.ndarray:
+def zone_mask_rows(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z) -> np.ndarray:
     """The alarming zone as the authors' released code rasterises it: int(h_z * h) rows up from the bottom edge, row
     i spanning int(centre - width_i / 2) .. int(centre + width_i / 2) (end excluded), width_i linear from b_z*w on
     the bottom row to t_z*w on the top row. Read-only, cached."""

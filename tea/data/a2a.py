@@ -23,7 +23,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Annotated, Any, Iterable, Iterator, Sequence
 
 from tea.core.errors import EpisodeError
 from tea.core.frames import (  # noqa: F401  (re-exported: the data layer's frame API)
@@ -37,6 +37,7 @@ from tea.core.frames import (  # noqa: F401  (re-exported: the data layer's fram
     set_max_frame_pixels,
 )
 from tea.core.jsonio import read_json as _read_json, read_text
+from tea.core.params import NEUTRAL, ONE_UP
 from tea.core.types import (
     GROUND_CATEGORIES,
     LABEL_ACTIONS,
@@ -753,15 +754,16 @@ def select_episode_dirs(
 
 def load_dataset(
     root: Path | str,
-    scenes: Iterable[str] | None = None,
-    ids: Iterable[str] | None = None,
-    limit: int | None = None,
+    # which episodes and how they are read, never what an episode's result is: neutral
+    scenes: Annotated[Iterable[str], NEUTRAL] | None = None,  # A2A's six, or another group's place prefix ({place}_{n})
+    ids: Annotated[Iterable[str], NEUTRAL] | None = None,
+    limit: Annotated[int, ONE_UP, NEUTRAL] | None = None,
     ground_file: Path | str | None = None,
     on_error: str = "skip",
     check_frames: bool = True,
-    max_frame_pixels: int = DEFAULT_MAX_FRAME_PIXELS,
+    max_frame_pixels: Annotated[int, ONE_UP, NEUTRAL] = DEFAULT_MAX_FRAME_PIXELS,
     strict: bool = False,
-    frame_size: tuple[int, int] | None = FRAME_SIZE,
+    frame_size: Annotated[tuple[int, int], ONE_UP] | None = FRAME_SIZE,  # (w, h)
 ) -> Dataset:
     """Load the episodes under ``root``, sorted by scene (SPEC order, other places after) then n.
 

@@ -11,10 +11,11 @@ import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Annotated, Any, Literal, Protocol
 
 import numpy as np
 
+from tea.core.params import ONE_UP
 from tea.method.decide import DecisionMaker, initial_states
 from tea.method.plan import Planner, PlanResult
 from tea.core.types import AGENT_ACTIONS, WAIT, Action, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
@@ -77,7 +78,7 @@ class FixedAgent:
 
     uses_tea = False
 
-    def __init__(self, components: Any = None, action: str = Action.FORWARD.value):
+    def __init__(self, components: Any = None, action: Literal[AGENT_ACTIONS] = Action.FORWARD.value):
         if action not in AGENT_ACTIONS:
             raise ValueError(f"fixed action must be one of {AGENT_ACTIONS}, got {action!r}")
         self.action = action
@@ -139,14 +140,15 @@ class AgriVLNAgent:
     sequential order: the classification never sees the decision, and the alarm is judged after both.
     """
 
-    def __init__(self, components: Any, tea: bool = True, name: str | None = None, speculative_threads: int = 64):
+    def __init__(self, components: Any, tea: bool = True, name: str | None = None,
+                 speculative_threads: Annotated[int, ONE_UP] = 64):
         self.planner: Planner = components.planner
         self.decider: DecisionMaker = components.decider
         self.tea = components.tea if tea else None
         self.uses_tea = self.tea is not None
         self.name = name or ("tea-agrivln" if self.uses_tea else "agrivln")
-        mode = getattr(self.tea.cfg, "speculative", "off") if self.tea is not None else "off"
-        self.speculative = {True: "always", False: "off"}.get(mode, mode)
+        # set by the runtime's executor (tea.runtime.tea_executor.ExecutionConfig); the bare method runs sequentially
+        self.speculative = getattr(self.tea, "speculative", "off") if self.tea is not None else "off"
         self.speculative_threads = max(1, int(speculative_threads))
         # (format, quality) the decision backend sends images in, when it sends bytes: an alarm's map is then drawn
         # and encoded in TEA's draw pool for the rethink, not on this thread

@@ -15,12 +15,14 @@ import json
 import re
 import time
 from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import numpy as np
 
 from tea.method import prompts
+from tea.core.params import ONE_UP
 from tea.core.parsing import exact_tag, normalize_action, tag_contents
-from tea.core.types import Action, Decision, Frame, Subtask
+from tea.core.types import AGENT_ACTIONS, Action, Decision, Frame, Subtask
 from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
 PROMPT_NAMES = ["decide_system", "decide_user", "decide_reminder", "decide_map_sentence", "decide_map_input"]
@@ -201,14 +203,14 @@ class DecisionMaker:
         self,
         model: ChatModel,
         gen: GenerationConfig | None = None,
-        max_attempts: int = 3,
-        fallback_action: str | None = None,
-        premature_stop: str = "reask",
-        statement_tag: str = "subtask_state",
-        action_parser: str = "tea",
-        statement_rules: str = "checked",
-        failed_statement: str = "drop",
-        message_layout: str = "tagged",
+        max_attempts: Annotated[int, ONE_UP] = 3,
+        fallback_action: Literal[AGENT_ACTIONS] | None = None,
+        premature_stop: Literal["reask", "allow"] = "reask",
+        statement_tag: Literal["subtask_state", "state"] = "subtask_state",
+        action_parser: Literal[ACTION_PARSERS] = "tea",
+        statement_rules: Literal[STATEMENT_RULES] = "checked",
+        failed_statement: Literal[FAILED_STATEMENTS] = "drop",
+        message_layout: Literal[MESSAGE_LAYOUTS] = "tagged",
     ):
         if fallback_action is not None and fallback_action not in {a.value for a in Action}:
             raise ValueError(f"fallback_action must be one of the four actions or null, got {fallback_action!r}")

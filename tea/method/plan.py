@@ -11,8 +11,10 @@ import json
 import re
 import time
 from dataclasses import dataclass, field
+from typing import Annotated
 
 from tea.method import prompts
+from tea.core.params import ONE_UP
 from tea.core.parsing import first_tag, strip_fences
 from tea.core.types import Subtask
 from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
@@ -102,7 +104,8 @@ class PlanResult:
 
 
 class Planner:
-    def __init__(self, model: ChatModel, gen: GenerationConfig | None = None, max_attempts: int = 3):
+    def __init__(self, model: ChatModel, gen: GenerationConfig | None = None,
+                 max_attempts: Annotated[int, ONE_UP] = 3):
         self.model = model
         self.gen = gen or GenerationConfig()
         self.max_attempts = max(1, int(max_attempts))

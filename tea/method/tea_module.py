@@ -24,20 +24,22 @@ import json
 import re
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
 from tea.core import masks
 from tea.core.frames import PNG_SIGNATURE, jpeg_size, png_size
 from tea.core.digest import key_hasher, key_of
-from tea.core.geometry import zone_rle
+from tea.core.geometry import B_Z, H_Z, T_Z, ZONE_RASTERS, zone_rle
+from tea.core.params import BYTE, NONNEG, ONE_UP, RATIO, UNIT
 from tea.core.parsing import exact_tag, first_tag, parse_number_list
 from tea.core.types import Frame, Segment, TraversabilityMap
 from tea.method import prompts
 from tea.method.alarm import AlarmInput, AlarmRule, Bidirectional
-from tea.method.draw import DrawStyle, draw_overlay, draw_zone, tint_all, traversability_image
-from tea.method.filter import filter_segments
+from tea.method.draw import (LABELS, MAP_STYLES, TINTS, DrawStyle, draw_overlay, draw_zone, tint_all,
+                             traversability_image)
+from tea.method.filter import FILTER_ORDERS, filter_segments
 from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
 # Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
@@ -48,7 +50,6 @@ DRAW_VERSION = 4
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
 BOTH_POLICIES = ("non_traversable", "traversable", "unknown")
-SPECULATIVE = ("adaptive", "always", "off")
 FRAME_SIZES = ("frame", "camera")
 CLASSIFIER_MESSAGES = ("tagged", "released")
 CLASSIFIER_TAGS = ("paper", "released")
@@ -61,49 +62,46 @@ BGR = tuple[int, int, int]
 
 @dataclass(frozen=True)
 class TEAConfig:
-    """Paper hyperparameters as defaults (colours in BGR, as the paper gives them)."""
+    """Paper hyperparameters as defaults (colours in BGR, as the paper gives them); ranges and choices are declared
+    on the fields (``tea.core.params``). How a run executes TEA (speculation, worker processes) is
+    ``tea.runtime.tea_executor.ExecutionConfig``: the config's ``tea`` section holds the fields of both."""
 
-    tau_a: float = 0.02
-    c_u: BGR = (210, 210, 255)
-    c_plus: BGR = (185, 225, 255)
-    c_minus: BGR = (210, 210, 255)
-    alpha: float = 0.5  # open: the paper does not give the blend factor of its overlays
+    tau_a: Annotated[float, UNIT] = 0.02
+    c_u: Annotated[BGR, BYTE] = (210, 210, 255)
+    c_plus: Annotated[BGR, BYTE] = (185, 225, 255)
+    c_minus: Annotated[BGR, BYTE] = (210, 210, 255)
+    alpha: Annotated[float, UNIT] = 0.5  # open: the paper does not give the blend factor of its overlays
     robot_identity: str = "This is a four-leg robotic dog."
-    t_z: float = 0.32
-    b_z: float = 0.4
-    h_z: float = 0.1
-    unlisted: str = "unknown"  # a kept segment in neither list: counts in neither S+ nor S-
-    in_both: str = "non_traversable"  # a segment in both lists: the cautious reading
+    t_z: Annotated[float, RATIO] = T_Z
+    b_z: Annotated[float, RATIO] = B_Z
+    h_z: Annotated[float, RATIO] = H_Z
+    unlisted: Literal[UNLISTED_POLICIES] = "unknown"  # a kept segment in neither list: counts in neither S+ nor S-
+    in_both: Literal[BOTH_POLICIES] = "non_traversable"  # a segment in both lists: the cautious reading
     draw_zone_in_map: bool = False  # the paper's map O has no zone outline; evidence images always draw it
-    max_attempts: int = 2  # classifier calls when the reply has neither list tag
-    # Execution, not method: classify as soon as the frame arrives, concurrently with the decision (the
-    # classification does not depend on it); a rotation discards it. Results are identical either way.
-    speculative: str = "adaptive"  # adaptive: unless the previous decision was a rotation | always | off
-    # Worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
-    # (tea.core.workers); 0: everything in-process. Execution only: the bytes are the same.
-    pool_workers: int = 0
+    max_attempts: Annotated[int, ONE_UP] = 2  # classifier calls when the reply has neither list tag
     # Where the paper is silent, the authors' released code (docs/fidelity.md); conf/config.yaml documents each.
     filter_strict: bool = False  # keep area > tau_a*h*w (released) instead of >= (the paper drops "less than")
-    filter_order: str = "area"  # area: largest first (released) | segmenter: the segmenter's order
-    filter_iou: float | None = 0.9  # drop a mask with IoU > this with a kept one (released); None: keep all
-    frame_size: str = "frame"  # frame: h x w of the frame | camera: camera_size (released), the zone rasterised there
+    filter_order: Literal[FILTER_ORDERS] = "area"  # area: largest first (released) | segmenter: the segmenter's order
+    filter_iou: Annotated[float, UNIT] | None = 0.9  # drop a mask with IoU > this with a kept one (released); None: all
+    # frame: h x w of the frame | camera: camera_size (released), the zone rasterised there
+    frame_size: Literal[FRAME_SIZES] = "frame"
     camera_size: tuple[int, int] = (640, 360)  # (w, h) of frame_size=camera
-    zone_raster: str = "released"  # released: row by row, int() edges | exact: pixel centres in the trapezoid
-    round_to: int | None = 3  # S+ / S- rounded to this many decimals before the alarm (released); None: exact
-    border_px: int = 2  # overlay and map outlines in the tint colour (released: 2); 0: none
-    label: str = "number"  # number: "n" in a white box (the paper: its number) | segment: "segment #n" (released)
-    tint: str = "truncate"  # truncate (released) | round
-    map_style: str = "sequential"  # sequential: mask by mask, outlined (released) | union: G+ \ G- then G-
-    classifier_message: str = "tagged"  # tagged: tea's user message | released: <robot_information> R and the images
-    classifier_tags: str = "paper"  # paper: <traversable_seg> ... | released: <traversable_segments> ...
+    # released: row by row, int() edges | exact: pixel centres in the trapezoid
+    zone_raster: Literal[ZONE_RASTERS] = "released"
+    round_to: Annotated[int, NONNEG] | None = 3  # S+ / S- rounded to this many decimals (released); None: exact
+    border_px: Annotated[int, NONNEG] = 2  # overlay and map outlines in the tint colour (released: 2); 0: none
+    # number: "n" in a white box (the paper: its number) | segment: "segment #n" (released)
+    label: Literal[LABELS] = "number"
+    tint: Literal[TINTS] = "truncate"  # truncate (released) | round
+    # sequential: mask by mask, outlined (released) | union: G+ \ G- then G-
+    map_style: Literal[MAP_STYLES] = "sequential"
+    # tagged: tea's user message | released: <robot_information> R and the images
+    classifier_message: Literal[CLASSIFIER_MESSAGES] = "tagged"
+    classifier_tags: Literal[CLASSIFIER_TAGS] = "paper"  # paper: <traversable_seg> | released: <traversable_segments>
 
     @property
     def style(self) -> DrawStyle:
         return DrawStyle(self.border_px, self.label, self.tint, self.map_style)
-
-    def __post_init__(self):  # values are checked by tea.runtime.config (refinements of these fields)
-        if isinstance(self.speculative, bool):  # yaml true/false
-            object.__setattr__(self, "speculative", "always" if self.speculative else "off")
 
 
 # ----------------------------------------------------------------------------- stage one

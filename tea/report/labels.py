@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from tea.runtime.settings import neutral_keys
+
 # the paper's names for the experiment configs (tables 1 and 2)
 EXPERIMENT_LABELS = {
     "tea_agrivln": "TEA-AgriVLN",
@@ -32,15 +34,9 @@ KEY_LABELS = {
     "vlm": "VLM",
     "llm": "LLM",
 }
-# overrides that choose where / how much / how a run goes, not what method it is: never part of a label (every
-# result-neutral key of tea.runtime.run_folder's config hash is one; tests/report/test_labels.py checks it)
-_TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
-              "batch_concurrency", "device_map", "transport", "retry_after_max_s", "max_reply_bytes", "max_concurrency")
-PLUMBING = ("dataset.limit", "shard", "out_dir", "name", "progress", "tracker", "cache", "evidence", "workers",
-            "hydra", "sweep", "sweep_name", "dataset.root", "mode", "seed", "resume", "metrics", "preflight",
-            "objective", "callbacks", "stop_grace_s", "dataset.ids", "dataset.scenes", "dataset.max_frame_pixels",
-            "sim.figure", "segmenter.device", "segmenter.points_per_batch", "tea.speculative", "tea.pool_workers",
-            "writer_threads", "repeat", "dataset.preset", *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT))
+# overrides that choose where / how much / how a run goes, not what method it is: never part of a label. Every
+# result-neutral key (declared NEUTRAL where its code is, tea.runtime.settings.neutral_keys) and these.
+PLUMBING = ("hydra", "sweep", "dataset.root", "mode", "seed", "repeat", *sorted(neutral_keys()))
 # plumbing still shown when it is what a sweep varies (a sweep over seeds is about seeds)
 SWEPT_PLUMBING = ("seed",)
 

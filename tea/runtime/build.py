@@ -3,6 +3,7 @@ use, so baselines that need no model (random, fixed, oracle) never load one."""
 
 from __future__ import annotations
 
+from dataclasses import fields
 from functools import cached_property
 from typing import Any
 
@@ -15,7 +16,7 @@ from tea.method.decide import DecisionMaker
 from tea.method.plan import Planner
 from tea.method.tea_module import TEAConfig
 from tea.runtime.shard import parse_shard, select_shard
-from tea.runtime.tea_executor import TEAExecutor
+from tea.runtime.tea_executor import ExecutionConfig, TEAExecutor
 from tea.vlm.base import GenerationConfig
 from tea.vlm.registry import build_models
 
@@ -55,12 +56,23 @@ def alarm_rule(node: DictConfig):
     return make_rule(get_object(str(node._target_)), params)
 
 
-def tea_config(cfg: DictConfig):
+def tea_config(cfg: DictConfig) -> TEAConfig:
+    """The method's fields of the ``tea`` section."""
     t = OmegaConf.to_container(cfg.tea, resolve=True)
+    t = {k: v for k, v in t.items() if k not in _EXECUTION}
     for k in ("c_u", "c_plus", "c_minus", "camera_size"):
         if k in t:
             t[k] = tuple(int(x) for x in t[k])
     return TEAConfig(**t)
+
+
+def execution_config(cfg: DictConfig) -> ExecutionConfig:
+    """The execution fields of the ``tea`` section."""
+    t = OmegaConf.to_container(cfg.tea, resolve=True)
+    return ExecutionConfig(**{k: v for k, v in t.items() if k in _EXECUTION})
+
+
+_EXECUTION = {f.name for f in fields(ExecutionConfig)}
 
 
 class Components:
@@ -96,7 +108,8 @@ class Components:
     def tea(self):
         c = self.cfg.cache
         return TEAExecutor(self.segmenter, self.models["classifier"], tea_config(self.cfg), generation(self.cfg),
-                         cache_dir=c.dir if c.enabled else None, cache=c.enabled, rule=self.alarm)
+                           cache_dir=c.dir if c.enabled else None, cache=c.enabled, rule=self.alarm,
+                           execution=execution_config(self.cfg))
 
 
 def build_agent(cfg: DictConfig, components: Components | None = None):

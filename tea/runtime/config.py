@@ -33,8 +33,6 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import functools
-import importlib
-import inspect
 import os
 import re
 import sys
@@ -46,48 +44,29 @@ from typing import Annotated, Any, Literal, Union
 
 import annotated_types as at
 from omegaconf import DictConfig, ListConfig, OmegaConf
-from pydantic import AfterValidator, AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError, create_model
+from pydantic import AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError, create_model
 
 from tea.core.errors import ConfigError
+from tea.core.params import NONNEG, ONE_UP, POS, RATIO, UNIT, Allowed, Neutral, dataclass_entries, flat_metadata  # noqa
+from tea.core.params import signature_entries as _signature_entries
 from tea.core.secrets import scrub
-from tea.core.types import AGENT_ACTIONS, SCENES
-from tea.data.a2a import load_dataset
-from tea.data.synth.generate import SynthParams
-from tea.data.synth.gt import ROBOTS
-from tea.data.synth.presets import PRESETS
-from tea.score.protocol import PROTOCOLS
-from tea.experiments.sweep import OBJECTIVES, TEA_OBJECTIVES
-from tea.core.geometry import ZONE_RASTERS
-from tea.core.types import HORIZONS
-from tea.method.decide import ACTION_PARSERS, FAILED_STATEMENTS, MESSAGE_LAYOUTS, STATEMENT_RULES, DecisionMaker
-from tea.method.draw import LABELS, MAP_STYLES, TINTS
-from tea.method.filter import FILTER_ORDERS
-from tea.method.plan import Planner
 from tea.method.alarm import OFFERED, Threshold, rule_parameters
-from tea.method.tea_module import (
-    BOTH_POLICIES,
-    CLASSIFIER_MESSAGES,
-    CLASSIFIER_TAGS,
-    FRAME_SIZES,
-    SPECULATIVE,
-    UNLISTED_POLICIES,
-    TEAConfig,
-)
 from tea.runtime import naming
-from tea.runtime.loop import MODES, STATES_LOGGED_AT
-from tea.runtime.run_folder import check_name
-from tea.runtime.shard import expand_shards, parse_shard
-from tea.sim.footprint import Footprint
-from tea.sim.simulator import COLLISION_POLICIES, SPL_REFERENCES, SimConfig
-from tea.vlm.base import GenerationConfig
-from tea.vlm.registry import build_models
+from tea.runtime.settings import (
+    INJECTED,
+    SECTIONS,
+    TARGET_GROUPS,
+    RunSettings,
+    import_target,
+    section_entries,
+    target_entries,
+    target_nodes,
+)
+from tea.runtime.shard import expand_shards
 
 _NONE = type(None)
 _HYDRA_KEYS = ("_target_", "_recursive_", "_convert_", "_partial_", "_args_")
-
-
-class Allowed(str):
-    """``Annotated`` metadata: what the message says is allowed, where the type alone would not say it well."""
+_BOUNDS = (at.Ge, at.Gt, at.Le, at.Lt)
 
 
 class UnknownKeyError(ConfigError):
@@ -115,32 +94,10 @@ def closest_key(key: str, known: Iterable[str]) -> str | None:
 
 # ----------------------------------------------------------------------------- types
 
-def Choice(*values: Any) -> Any:  # noqa: N802 - reads like a type
-    return Literal.__getitem__(tuple(values))
-
-
-UNIT = (at.Ge(0), at.Le(1))  # thresholds and shares
-RATIO = (at.Gt(0), at.Le(1))  # zone sizes: (0, 1]
-POS = (at.Gt(0),)
-NONNEG = (at.Ge(0),)
-ONE_UP = (at.Ge(1),)
-BYTE = (at.Ge(0), at.Le(255))  # colour channels
-PERCENT = (at.Ge(1), at.Le(100))  # JPEG quality
-_DTYPES = ("auto", "bfloat16", "float16", "float32", "bf16", "fp16", "fp32")
-
-
-def _check_name(v: str) -> str:
-    return check_name(v)  # ValueError: reported as a pydantic error on name
-
-
-def _check_shard(v: str) -> str:
-    parse_shard(v)  # ValueError: reported as a pydantic error on shard
-    return v
-
-
 def _strict(tp: Any) -> Any:
     """The annotation as pydantic should check a config value: scalars strict, paths as strings, sequences as
-    lists, callables and exceptions (only code passes those) left out."""
+    lists, callables and exceptions (only code passes those) left out; ``NEUTRAL`` dropped, and a range on a
+    tuple, list or Optional applied to the numbers inside it."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is bool:
         return Annotated[bool, Strict()]
@@ -151,7 +108,13 @@ def _strict(tp: Any) -> Any:
     if tp is str or tp in (Path, os.PathLike) or origin is os.PathLike:
         return Annotated[str, Strict()]
     if origin is Annotated:
-        return Annotated[(_strict(args[0]), *tp.__metadata__)]
+        meta = [m for m in flat_metadata(tp.__metadata__) if not isinstance(m, Neutral)]
+        inner = _strict(args[0])
+        if args[0] not in (int, float):  # bounds of the numbers inside (c_u: 3 channels, each in [0, 255])
+            bounds = tuple(m for m in meta if isinstance(m, _BOUNDS))
+            if bounds:
+                inner, meta = _constrain(inner, bounds), [m for m in meta if not isinstance(m, _BOUNDS)]
+        return Annotated[(inner, *meta)] if meta else inner
     if origin in (Union, types.UnionType):
         kept = [a for a in args if not _code_only(a)]
         return Union[tuple(dict.fromkeys(_strict(a) for a in kept))]
@@ -192,7 +155,7 @@ def allowed(tp: Any) -> str:
     """What ``tp`` allows, in words: 'an integer >= 1', 'one of 'a', 'b'', 'a list of 3 integers in [0, 255]'."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is Annotated:
-        meta = tp.__metadata__
+        meta = flat_metadata(tp.__metadata__)
         for m in meta:
             if isinstance(m, Allowed):
                 return str(m)
@@ -242,127 +205,26 @@ def _plural(s: str) -> str:
 
 # ----------------------------------------------------------------------------- sections from the code
 
-# What an annotation cannot say. A tuple of annotated_types constraints narrows the annotated numbers; anything
-# else replaces the annotation. Keyed by section (or _target_) and the parameter / field it refines.
-def _refinements() -> dict[str, dict[str, Any]]:
-    tea_section = {
-        "tau_a": UNIT, "c_u": BYTE, "c_plus": BYTE, "c_minus": BYTE, "alpha": UNIT, "t_z": RATIO, "b_z": RATIO,
-        "h_z": RATIO, "unlisted": Choice(*UNLISTED_POLICIES), "in_both": Choice(*BOTH_POLICIES), "max_attempts": ONE_UP,
-        "speculative": Union[Choice(*SPECULATIVE), Annotated[bool, Strict()]],  # true / false: always / off
-        "pool_workers": NONNEG,
-        "filter_order": Choice(*FILTER_ORDERS), "filter_iou": UNIT,
-        "frame_size": Choice(*FRAME_SIZES), "zone_raster": Choice(*ZONE_RASTERS), "round_to": NONNEG,
-        "border_px": NONNEG, "label": Choice(*LABELS), "tint": Choice(*TINTS), "map_style": Choice(*MAP_STYLES),
-        "classifier_message": Choice(*CLASSIFIER_MESSAGES), "classifier_tags": Choice(*CLASSIFIER_TAGS),
-    }
-    return {
-        "tea": tea_section,
-        "generation": {"temperature": NONNEG, "max_tokens": ONE_UP, "top_p": RATIO},
-        "planner": {"max_attempts": ONE_UP},
-        "decider": {"max_attempts": ONE_UP, "fallback_action": Choice(*AGENT_ACTIONS) | None,
-                    "premature_stop": Choice("reask", "allow"), "statement_tag": Choice("subtask_state", "state"),
-                    "action_parser": Choice(*ACTION_PARSERS), "statement_rules": Choice(*STATEMENT_RULES),
-                    "failed_statement": Choice(*FAILED_STATEMENTS), "message_layout": Choice(*MESSAGE_LAYOUTS)},
-        # scenes: A2A's six, or another group's place prefix ({place}_{n}); a typo selects nothing and says so
-        "dataset": {"scenes": Union[list[Annotated[str, Strict()]], None], "limit": ONE_UP, "max_frame_pixels": ONE_UP,
-                    "frame_size": Union[Annotated[list[Annotated[int, Strict(), at.Ge(1)]], at.Len(2, 2)], None]},
-        "sim": {"robot": Choice(*ROBOTS), "clearance_height": POS, "collision": Choice(*COLLISION_POLICIES),
-                "time_limit_factor": POS, "success_distance": POS, "early_stop_lookahead": NONNEG,
-                "spl_reference": Choice(*SPL_REFERENCES)},
-        "sim.footprint": {"front": NONNEG, "back": NONNEG, "width": POS},
-        "tea.vlm.openai_backend.OpenAIChatModel": {
-            "timeout_s": POS, "max_retries": NONNEG, "backoff_s": NONNEG, "backoff_max_s": NONNEG,
-            "backoff_jitter": NONNEG, "image_format": Choice("png", "jpeg", "jpg"), "jpeg_quality": PERCENT,
-            "image_detail": Choice("low", "high", "auto") | None, "temperature": NONNEG, "max_tokens": ONE_UP,
-            "batch_concurrency": ONE_UP, "max_concurrency": ONE_UP, "transport": Choice("sdk", "http"),
-            "sampling": Union[list[Choice("temperature", "max_tokens", "top_p", "seed")], None],
-        },
-        "tea.vlm.hf.HFChatModel": {
-            "dtype": Choice(*_DTYPES),
-            "device_map": _strict(str | dict[str, int | str]),  # accelerate: "auto" or module -> device
-            "attn_implementation": Choice("sdpa", "flash_attention_2", "flash_attention_3", "eager") | None,
-            "batch_size": ONE_UP, "max_wait_ms": NONNEG, "min_pixels": ONE_UP, "max_pixels": ONE_UP,
-            "temperature": NONNEG, "max_tokens": ONE_UP,
-        },
-        "tea.vlm.standins.heuristic.HeuristicVLM": {
-            **{k: UNIT for k in ("centre_tol", "rotate_tol", "reach_area", "reach_bottom", "see_area", "near_area",
-                                 "near_bottom", "strict_bottom", "open_frac", "block_frac", "clear_frac", "clear_minus",
-                                 "tall_frac", "object_frac", "horizon")},
-            "firm_factor": POS, "colour_dist": NONNEG, "lightness_weight": NONNEG, "diff_thr": NONNEG,
-            "label_box": NONNEG, "c_plus": BYTE, "c_minus": BYTE, "t_z": RATIO, "b_z": RATIO, "h_z": RATIO,
-            "analysis_width": (at.Ge(16),), "noise": NONNEG,
-        },
-        "tea.segment.sam2.Sam2Segmenter": {
-            "dtype": Choice(*_DTYPES), "points_per_side": ONE_UP, "points_per_batch": ONE_UP, "pred_iou_thresh": UNIT,
-            "stability_score_thresh": UNIT, "box_nms_thresh": UNIT, "crop_n_layers": NONNEG, "crop_nms_thresh": UNIT,
-            "crop_overlap_ratio": (at.Ge(0), at.Lt(1)), "crop_n_points_downscale_factor": ONE_UP,
-            "min_mask_region_area": NONNEG, "max_masks": ONE_UP, "encoder_batch_size": ONE_UP,
-            "encoder_max_wait_ms": NONNEG,
-        },
-        "tea.segment.superpixel.SuperpixelSegmenter": {
-            "algorithm": Choice("slic", "slico", "mslic", "seeds"), "region_size": ONE_UP, "ruler": POS,
-            "iterations": ONE_UP, "num_superpixels": ONE_UP, "seeds_levels": ONE_UP, "seeds_prior": NONNEG,
-            "seeds_histogram_bins": ONE_UP, "min_element_size": NONNEG, "scale": RATIO, "blur": NONNEG,
-            "merge_threshold": NONNEG, "texture_weight": NONNEG, "min_region_frac": UNIT, "max_regions": ONE_UP,
-        },
-        "tea.segment.zone.ZoneSegmenter": {"t_z": RATIO, "b_z": RATIO, "h_z": RATIO},
-        "tea.method.agent.FixedAgent": {"action": Choice(*AGENT_ACTIONS)},
-        "tea.method.agent.AgriVLNAgent": {"speculative_threads": ONE_UP},
-        "tea.callbacks.trackers.WandbTracker": {"mode": Choice("online", "offline", "disabled", "shared"), "images": NONNEG,
-                                   "init_timeout": POS},
-        "tea.data.synth.generate.ensure_synthetic": {"episodes_per_scene": ONE_UP, "workers": NONNEG,
-                                                     # checked as dataset.preset, its source (one error, not two)
-                                                     "preset": Union[str, None],
-                                                     "jpeg_quality": PERCENT,
-                                                     "scenes": Union[list[Choice(*SCENES)], None],
-                                                     "robots": Union[list[Choice(*ROBOTS)], None]},
-    }
-
-
-@functools.cache
-def _refine() -> dict[str, dict[str, Any]]:
-    return _refinements()
-
-
-# filled in by the code, never by the config: the agent's components (tea.runtime.build.build_agent)
-_INJECTED = ("components",)
-
-
-def _fields(where: str, entries: Iterable[tuple[str, Any]]) -> dict:
-    """pydantic field definitions from (name, annotation) pairs, refined by ``_refinements()[where]``. Every
-    field defaults to None, unchecked: a key the config leaves out takes the code's default."""
-    refine = dict(_refine().get(where, {}))
+def _fields(entries: Iterable[tuple[str, Any]]) -> dict:
+    """pydantic field definitions from (name, annotation) pairs, the annotations' ranges and choices included; a
+    dataclass-typed entry is a subsection. Every field defaults to None, unchecked: a key the config leaves out
+    takes the code's default."""
     out: dict[str, Any] = {}
     for name, tp in entries:
-        tp = _strict(tp)
-        if name in refine:
-            r = refine.pop(name)
-            tp = _constrain(tp, r) if isinstance(r, tuple) else r
-        out[name] = (tp, None)
-    if refine:  # the code renamed or dropped a parameter the schema still refines
-        raise TypeError(f"config schema: {where} has no parameter(s) {sorted(refine)}")
+        section = _section_type(tp)
+        out[name] = (_model(name, _fields(dataclass_entries(section))) if section is not None else _strict(tp), None)
     return out
 
 
-def dataclass_entries(cls: type, only: Iterable[str] | None = None, skip: Iterable[str] = ()) -> list:
-    hints = typing.get_type_hints(cls)
-    keep = set(only) if only is not None else None
-    return [(f.name, hints[f.name]) for f in dataclasses.fields(cls)
-            if (keep is None or f.name in keep) and f.name not in set(skip)]
+def _section_type(tp: Any) -> type | None:
+    if typing.get_origin(tp) is Annotated:
+        tp = typing.get_args(tp)[0]
+    return tp if isinstance(tp, type) and dataclasses.is_dataclass(tp) else None
 
 
 def signature_entries(fn: Callable, skip: Iterable[str] = ()) -> tuple[list, bool]:
     """(name, annotation) of ``fn``'s keyword parameters, and whether it takes ``**kwargs``."""
-    skip = {*_INJECTED, *skip}
-    target = fn.__init__ if isinstance(fn, type) else fn
-    hints = typing.get_type_hints(target)
-    out, var_kw = [], False
-    for p in inspect.signature(fn).parameters.values():
-        if p.kind is inspect.Parameter.VAR_KEYWORD:
-            var_kw = True
-        elif p.kind is not inspect.Parameter.VAR_POSITIONAL and p.name not in skip:
-            out.append((p.name, hints.get(p.name, Any)))
-    return out, var_kw
+    return _signature_entries(fn, skip={*INJECTED, *skip})
 
 
 def _model(name: str, fields: dict) -> type[BaseModel]:
@@ -374,90 +236,48 @@ def _model(name: str, fields: dict) -> type[BaseModel]:
 @functools.cache
 def target_model(target: str) -> type[BaseModel] | None:
     """The model of one ``_target_`` node (its constructor's parameters); None when the target does not import
-    (pre-flight builds it and reports that failure there)."""
-    mod, _, name = target.rpartition(".")
-    try:
-        obj = getattr(importlib.import_module(mod), name)
-    except Exception:
+    (pre-flight builds it and reports that failure there) or takes anything (``**kwargs``: it checks)."""
+    obj = import_target(target)
+    if obj is None:
         return None
-    where = f"{getattr(obj, '__module__', mod)}.{name}"
-    entries, var_kw = signature_entries(obj)
-    if where == "tea.data.synth.generate.ensure_synthetic":  # **kw: the generator's own parameters
-        entries += dataclass_entries(SynthParams, skip=("episodes_per_scene", "seed"))
-        entries += [("workers", int), ("progress", bool)]  # taken out of **kw by ensure_synthetic itself
-    elif var_kw:
-        return None  # takes anything: its constructor checks
-    if where.startswith("tea.vlm."):  # taken out by tea.vlm.registry before instantiation
-        entries += [(n, t | None) for n, t in signature_entries(build_models)[0] if n in ("cache_dir", "cache")]
-        entries += [("batching", bool | None)]
-    return _model(name, _fields(where, entries))
+    entries, var_kw = target_entries(obj)
+    if var_kw:
+        return None
+    return _model(target.rpartition(".")[2], _fields(entries))
 
 
 @functools.cache
 def root_model() -> type[BaseModel]:
-    """conf/config.yaml's sections, from the code that takes them (the _target_ groups are checked apart)."""
-
-    S, B, I = Annotated[str, Strict()], Annotated[bool, Strict()], Annotated[int, Strict()]  # noqa: N806
-    F = Annotated[float, Strict(), AllowInfNan(False)]  # noqa: N806
-    footprint = _model("footprint", _fields("sim.footprint", dataclass_entries(Footprint)))
-    sim = _fields("sim", dataclass_entries(SimConfig, skip=("footprint",)))
-    sim["footprint"] = (footprint, None)
-    sim["run_suffix"] = (dict[Choice(*MODES), S], None)  # naming only: appended to the default run name
-    dataset = _fields("dataset", signature_entries(load_dataset, skip=("root", "on_error", "check_frames"))[0])
-    dataset["root"] = (Annotated[Union[S, dict[str, Any]], Allowed("a path or a _target_ node")], None)
-    dataset["preset"] = (Union[Choice(*PRESETS), None], None)  # the synthetic split's (conf/dataset/synthetic.yaml)
-    sections = {
-        "tea": _fields("tea", dataclass_entries(TEAConfig)),
-        "generation": _fields("generation", dataclass_entries(GenerationConfig)),
-        "planner": _fields("planner", signature_entries(Planner, skip=("model", "gen"))[0]),
-        "decider": _fields("decider", signature_entries(DecisionMaker, skip=("model", "gen"))[0]),
-        "sim": sim,
-        "dataset": dataset,
-        # read by tea.run / tea.runtime.build / tea.runtime.preflight directly (no component takes them as parameters)
-        "cache": {"enabled": (B, None), "dir": (S, None)},
-        "metrics": {"gt_robot": (_refine()["sim"]["robot"], None)},
-        "evidence": {"save": (Choice("alarm", "tea", "none"), None), "max_per_episode": (_constrain(I, NONNEG), None)},
-        "preflight": {"enabled": (B, None), "check_server": (B, None), "timeout_s": (_constrain(F, POS), None)},
-        "loop": {"horizon": (Choice(*HORIZONS), None), "states_logged_at": (Choice(*STATES_LOGGED_AT), None)},
-    }
-    top = {k: (_model(k, v), None) for k, v in sections.items()}
-    top |= {
-        "name": (Annotated[S, AfterValidator(_check_name), Allowed("one folder name (no '/', not '.' or '..')")],
-                 None), "out_dir": (S, None), "sweep_name": (Union[S, None], None), "seed": (I, None),
-        "objective": (Choice(*OBJECTIVES, *TEA_OBJECTIVES), None),
-        "mode": (Choice(*MODES), None), "protocol": (Choice(*sorted(PROTOCOLS)), None),
-        "workers": (_constrain(I, ONE_UP), None), "writer_threads": (_constrain(I, NONNEG), None),
-        "repeat": (_constrain(I, ONE_UP), None),
-        "shard": (Union[Annotated[S, AfterValidator(_check_shard), Allowed("'i/n' with 0 <= i < n")], None], None),
-        "resume": (Union[B, Choice("strict")], None), "progress": (B, None), "stop_grace_s": (_constrain(F, NONNEG), None),
-        "callbacks": (Union[dict[str, Union[dict[str, Any], None]], None], None),  # each a _target_ node (below)
-    }
+    """conf/config.yaml's sections, from the code that takes them (``tea.runtime.settings``); the _target_ groups
+    are checked apart."""
+    top = _fields((n, t) for n, t in dataclass_entries(RunSettings) if n not in TARGET_GROUPS)
+    for section in SECTIONS:
+        top[section] = (_model(section, _fields(section_entries(section))), None)
     top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by target_model
     return _model("config", top)
-
-
-TARGET_GROUPS = ("vlm", "llm", "classifier", "segmenter", "agent", "tracker", "alarm")
 
 
 @functools.cache
 def alarm_model(target: str) -> type[BaseModel] | None:
     """The model of the ``alarm`` node: the rule's own parameters (ranges from their annotations), plus the
     thresholds every rule is offered (``tea.method.alarm.OFFERED``, in [0, 1]); None when it does not import."""
-    mod, _, name = target.rpartition(".")
+    obj = import_target(target)
+    if obj is None or not callable(obj):
+        return None
     try:
-        obj = getattr(importlib.import_module(mod), name)
         entries = rule_parameters(obj)
     except Exception:
         return None
-    if not callable(obj):
-        return None
     declared = {n for n, _ in entries}
     entries += [(k, Threshold) for k in OFFERED if k not in declared]
-    return _model(name, _fields(f"{getattr(obj, '__module__', mod)}.{name}", entries))
+    return _model(target.rpartition(".")[2], _fields(entries))
 
 
 def _node_model(key: str, target: str) -> type[BaseModel] | None:
     return alarm_model(target) if key == "alarm" else target_model(target)
+
+
+_target_nodes = target_nodes
 
 
 # ----------------------------------------------------------------------------- checking
@@ -551,20 +371,6 @@ def known_keys(plain: Mapping[str, Any]) -> list[str]:
         if tm is not None:
             keys += walk(tm, key + ".")
     return keys
-
-
-def _target_nodes(plain: Mapping[str, Any]) -> list[tuple[str, dict]]:
-    nodes = [(g, plain.get(g)) for g in TARGET_GROUPS]
-    nodes.append(("dataset.root", _at(plain, ["dataset", "root"])))
-    callbacks = plain.get("callbacks")
-    if isinstance(callbacks, dict):
-        nodes += [(f"callbacks.{name}", node) for name, node in callbacks.items()]
-    out = [(k, n) for k, n in nodes if isinstance(n, dict) and "_target_" in n]
-    for key, node in list(out):  # a node a target takes as a parameter (callbacks.tracker.tracker) is checked too,
-        for k, v in node.items():  # unless it is a copy of a node checked already (an interpolated group)
-            if isinstance(v, dict) and "_target_" in v and not any(v == n for _, n in out):
-                out.append((f"{key}.{k}", v))
-    return out
 
 
 def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:

@@ -3,9 +3,10 @@
 - A single run's folder: ``<experiment>-<dataset>-<vlm>-<segmenter>`` plus the result-changing overrides given on
   the command line, in Hydra's ``override_dirname`` style (``...-superpixel,alarm.tau_plus=0.3``): a one-off
   change gets its own folder and resumes it when repeated. Result-neutral settings (``workers``, caches, progress,
-  trackers, callbacks, the episode selection ``dataset.limit`` / ``ids`` / ``scenes``, transport settings: the
-  ``_VOLATILE`` keys of the resume check), ``hydra.*``, paths (``dataset.root``), the groups already in the name
-  and every secret-looking key stay out. ``${tea_run_overrides:${hydra:overrides.task}}`` in conf/config.yaml.
+  trackers, callbacks, the episode selection ``dataset.limit`` / ``ids`` / ``scenes``, transport settings: what
+  the code declares ``NEUTRAL``, the keys the resume check leaves out, ``tea.runtime.settings``), ``hydra.*``,
+  paths (``dataset.root``), the groups already in the name and every secret-looking key stay out.
+  ``${tea_run_overrides:${hydra:overrides.task}}`` in conf/config.yaml.
 - A multirun's folder under ``results/sweeps/``: ``sweep_name=`` when given, else the swept keys
   (``alarm.tau_minus,alarm.tau_plus-<hash>``: the hash of the sweep's result-changing overrides, so two grids over
   the same keys never share a folder and the same grid resumes its own), else a timestamp.
@@ -24,7 +25,7 @@ from omegaconf import OmegaConf, open_dict, read_write
 
 from tea.core import secrets
 from tea.experiments.sweep import swept_keys_of
-from tea.runtime.run_folder import _VOLATILE
+from tea.runtime.settings import neutral_keys, neutral_paths
 
 # result-changing, yet not part of a folder name: the groups the base name spells out (their choice, not their
 # keys: vlm.model= stays), paths, the name itself
@@ -46,10 +47,12 @@ def _digest(text: str, n: int = 8) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:n]
 
 
-def result_neutral(key: str, mode: str | None = None) -> bool:
-    """Whether an override of ``key`` leaves every episode's result as it is (or is already in the base name)."""
+def result_neutral(key: str, mode: str | None = None, neutral: Iterable[str] | None = None) -> bool:
+    """Whether an override of ``key`` leaves every episode's result as it is (or is already in the base name).
+    ``neutral``: the config's neutral keys (``tea.runtime.settings.neutral_paths``); without it, those of the
+    shipped components (``neutral_keys``)."""
     if key == "hydra" or key.startswith("hydra.") or key in _GROUPS_IN_NAME or _under(key, _NOT_IN_NAME) \
-            or _under(key, _VOLATILE):
+            or _under(key, neutral_keys() if neutral is None else neutral):
         return True
     if mode != "closed_loop" and _under(key, ("sim",)):
         return True  # the simulator's settings change no open-loop result
@@ -62,7 +65,8 @@ def _short_value(value: str) -> str:
     return f"{value[:VALUE_MAX - 9]}~{_digest(value)}"
 
 
-def run_overrides(overrides: Iterable[Any], mode: str | None = None, run_suffixes: Iterable[str] = ()) -> str:
+def run_overrides(overrides: Iterable[Any], mode: str | None = None, run_suffixes: Iterable[str] = (),
+                  neutral: Iterable[str] | None = None) -> str:
     """The result-changing ``key=value`` overrides, sorted and joined by commas (``""`` when there are none);
     ``mode=`` is left out when the base name already carries its suffix (``-closed_loop``)."""
     kept = []
@@ -70,7 +74,7 @@ def run_overrides(overrides: Iterable[Any], mode: str | None = None, run_suffixe
         o = str(o)
         key = _key(o)
         value = o.partition("=")[2]
-        if result_neutral(key, mode) or (key == "mode" and value in set(run_suffixes)):
+        if result_neutral(key, mode, neutral) or (key == "mode" and value in set(run_suffixes)):
             continue
         kept.append(o)
     if not kept:
@@ -84,22 +88,31 @@ def run_overrides(overrides: Iterable[Any], mode: str | None = None, run_suffixe
     return text
 
 
+def _neutral_of(root: Any) -> set[str]:
+    """The composed config's neutral keys (its _target_ nodes' own included), and the shipped components'."""
+    plain = OmegaConf.to_container(root, resolve=False)  # structure and _target_ values only: nothing resolved
+    return neutral_paths(plain) | neutral_keys()
+
+
 def _run_overrides_resolver(overrides: Any, *, _root_: Any) -> str:
     mode = OmegaConf.select(_root_, "mode", default=None)
     suffixes = OmegaConf.select(_root_, "sim.run_suffix", default=None) or {}
-    text = run_overrides(list(overrides or ()), None if mode is None else str(mode), [str(k) for k in suffixes])
+    text = run_overrides(list(overrides or ()), None if mode is None else str(mode), [str(k) for k in suffixes],
+                         _neutral_of(_root_))
     return f",{text}" if text else ""
 
 
 # --------------------------------------------------------------------------- multirun folders
 
 
-def sweep_folder_name(overrides: Iterable[str], params: dict[str, Any] | None = None) -> str:
+def sweep_folder_name(overrides: Iterable[str], params: dict[str, Any] | None = None,
+                      neutral: Iterable[str] | None = None) -> str:
     """``<swept keys>-<hash of the sweep's result-changing overrides>``, or a timestamp when nothing is swept."""
     keys = swept_keys_of(overrides, params)
     if not keys:
         return time.strftime("multirun-%Y-%m-%d_%H-%M-%S")
-    changing = [str(o) for o in overrides or () if not result_neutral(_key(str(o))) or str(o).startswith("hydra.sweeper.params.")]
+    changing = [str(o) for o in overrides or () if not result_neutral(_key(str(o)), None, neutral)
+                or str(o).startswith("hydra.sweeper.params.")]
     changing += [f"{k}={v}" for k, v in (params or {}).items()]
     name = ",".join(secrets.override_dirname([f"{k}=" for k in sorted(keys)]).replace("=", "").split(","))
     if len(name) > SUFFIX_MAX:
@@ -113,7 +126,7 @@ def _sweep_dir_resolver(sweep_name: Any, *, _root_: Any) -> str:
     overrides = OmegaConf.select(_root_, "hydra.overrides.task", default=None) or []
     params = OmegaConf.select(_root_, "hydra.sweeper.params", default=None)
     params = OmegaConf.to_container(params, resolve=True) if params is not None else None
-    return sweep_folder_name(list(overrides), params)
+    return sweep_folder_name(list(overrides), params, _neutral_of(_root_))
 
 
 class PinSweepDir(Callback):

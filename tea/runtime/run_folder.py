@@ -34,44 +34,16 @@ from tea.core.temps import remove_stale_temps
 from tea.runtime.build import label_loader
 from tea.runtime.lock import RunLock
 from tea.runtime.provenance import git_info, library_versions
+from tea.runtime.settings import check_name, neutral_paths  # noqa: F401  (check_name: this module's API too)
 from tea.runtime.shard import selection_record
 
 log = logging.getLogger("tea")
 
-# transport-only settings of a model backend: how requests travel, never what they say or what comes back
-_TRANSPORT = ("timeout_s", "max_retries", "backoff_s", "backoff_max_s", "backoff_jitter", "base_url", "api_key_env",
-              "batch_concurrency", "device_map", "transport", "retry_after_max_s", "max_reply_bytes")
-# settings that do not change any episode's result: a resumed run may differ in these (dotted paths)
-_VOLATILE = (
-    "workers", "progress", "resume", "out_dir", "shard", "tracker", "sweep_name", "name", "cache", "evidence", "metrics",
-    "preflight", "objective", "callbacks", "stop_grace_s",
-    "dataset.ids", "dataset.scenes", "dataset.limit", "dataset.max_frame_pixels", "dataset.root.workers", "dataset.root.cache_dir",
-    "dataset.root.episodes_per_scene",  # synthetic episodes depend on (seed, scene, n) only: a larger split adds some
-    "dataset.root.progress", "dataset.preset", "sim.figure",  # dataset.preset: its copy dataset.root.preset counts
-    *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
-    "segmenter.device", "segmenter.points_per_batch",  # placement and batching of the same computation
-    "tea.speculative", "tea.pool_workers", "writer_threads",  # execution order only: decisions and results are identical
-    "vlm.max_concurrency", "llm.max_concurrency", "classifier.max_concurrency",
-)
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
 # what a folder may hold before its run.json exists and still be taken as a run folder: the lock of a run that
 # stopped before writing it, a sweep job's record, shard folders (a run's parent), temps of atomic writes and episodes
 _OWN = re.compile(r"\.run\.lock|job\.json|shard-\d+-of-\d+|\..+\.\d+\.\d+\.tmp|\..+\.tmp-\d+-\d+")
-
-
-_REPEAT_NAME = re.compile(r"(.*)/repeat-\d+")  # repeat=K names its runs <name>/repeat-<k> (tea.runtime.repeat)
-
-
-def check_name(name: str) -> str:
-    """``name`` is the run folder's name under results/: one path component (a repeat's ``<name>/repeat-<k>``: one
-    below it), so a run never writes outside results/."""
-    text = str(name)
-    m = _REPEAT_NAME.fullmatch(text)
-    base = m.group(1) if m else text
-    if base in ("", ".", "..") or "/" in base or "\\" in base or "\0" in base:
-        raise ValueError(f"a run name is one folder name (not empty, no '/', not '.' or '..'), got {text!r}")
-    return text
 
 
 def check_target(out: Path) -> None:
@@ -123,11 +95,12 @@ def plain_config(cfg: DictConfig) -> dict[str, Any]:
 
 
 def _stable(cfg_dict: dict[str, Any]) -> dict[str, Any]:
-    """The config without its result-neutral settings: what the hash covers."""
+    """The config without its result-neutral settings (those its code declares ``NEUTRAL``,
+    ``tea.runtime.settings.neutral_paths``): what the hash covers."""
     stable = copy.deepcopy(cfg_dict)
     if stable.get("mode") != "closed_loop":  # the simulator's settings change no open-loop result
         stable.pop("sim", None)
-    for path in _VOLATILE:
+    for path in sorted(neutral_paths(cfg_dict)):
         parent = stable
         for part in path.split(".")[:-1]:
             parent = parent.get(part) if isinstance(parent, dict) else None

@@ -15,10 +15,11 @@ from __future__ import annotations
 import json
 import threading
 import time
-from dataclasses import asdict
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Annotated, Any, Literal
 
 from tea.core.cache import DiskCache, key_of
+from tea.core.params import NEUTRAL, NONNEG
 from tea.core.types import Frame, Segment
 from tea.core.workers import WorkerPool
 from tea.method import prompts
@@ -38,6 +39,25 @@ from tea.vlm.cache import model_identity
 
 # Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
 SEGMENT_CACHE_VERSION = 3
+SPECULATIVE = ("adaptive", "always", "off")
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    """How a run executes TEA, never what it computes: the config's ``tea`` section holds these beside the method's
+    ``TEAConfig`` fields. Results are identical whatever the values."""
+
+    # classify as soon as the frame arrives, concurrently with the decision (the classification does not depend on
+    # it); a rotation discards it. adaptive: unless the previous decision was a rotation | always | off. YAML's
+    # true / false read as always / off.
+    speculative: Annotated[Literal[SPECULATIVE] | bool, NEUTRAL] = "adaptive"
+    # worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
+    # (tea.core.workers); 0: everything in-process
+    pool_workers: Annotated[int, NONNEG, NEUTRAL] = 0
+
+    def __post_init__(self):
+        if isinstance(self.speculative, bool):
+            object.__setattr__(self, "speculative", "always" if self.speculative else "off")
 
 
 class _Item:
@@ -58,18 +78,21 @@ def _model_identity(model) -> str:
 
 class TEAExecutor(TEAModule):
     """``TEAModule`` with the segment and classification caches under ``cache_dir`` (off with ``cache=False`` or
-    no folder) and ``cfg.pool_workers`` worker processes (0: in-process)."""
+    no folder), run as ``execution`` says: ``pool_workers`` worker processes (0: in-process) and ``speculative``
+    (read by ``tea.method.agent.AgriVLNAgent``)."""
 
     def __init__(self, segmenter: Any, classifier: ChatModel, cfg: TEAConfig | None = None,
                  gen: GenerationConfig | None = None, cache_dir: str | None = None, cache: bool = True,
-                 rule: AlarmRule | None = None):
+                 rule: AlarmRule | None = None, execution: ExecutionConfig | None = None):
         super().__init__(segmenter, classifier, cfg, gen, rule)
+        self.execution = execution or ExecutionConfig()
+        self.speculative = self.execution.speculative
         self.seg_cache = DiskCache(cache_dir, "segments", enabled=cache)
         self.cls_cache = DiskCache(cache_dir, "classifications", enabled=cache and self.gen.deterministic)
         self._cls_key: str | None = None
         self._lock = threading.Lock()
         self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
-        self.pool = WorkerPool(self.cfg.pool_workers)  # its CPU: self.pool.stats
+        self.pool = WorkerPool(self.execution.pool_workers)  # its CPU: self.pool.stats
 
     def close(self) -> None:
         """Stop the worker processes (queued jobs cancelled); the module stays usable (workers restart on need)."""

@@ -27,12 +27,14 @@ import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import annotated_types as at
 import numpy as np
 
 from tea.core.batching import EPISODES, BatchScheduler
 from tea.core.errors import require_extra
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, TORCH_DTYPES, UNIT
 from tea.core.types import Segment
 from tea.segment.base import SegmenterBase, sort_segments
 
@@ -223,25 +225,25 @@ class Sam2Segmenter(SegmenterBase):
         self,
         model: str = DEFAULT_MODEL,
         checkpoints_dir: str | os.PathLike | None = "checkpoints",
-        device: str = "auto",
-        dtype: str = "auto",
+        device: Annotated[str, NEUTRAL] = "auto",  # placement of the same computation
+        dtype: Literal[TORCH_DTYPES] = "auto",
         allow_download: bool = False,
-        points_per_side: int = 32,
-        points_per_batch: int = 64,
-        pred_iou_thresh: float = 0.8,
-        stability_score_thresh: float = 0.95,
+        points_per_side: Annotated[int, ONE_UP] = 32,
+        points_per_batch: Annotated[int, ONE_UP, NEUTRAL] = 64,  # batching of the same computation
+        pred_iou_thresh: Annotated[float, UNIT] = 0.8,
+        stability_score_thresh: Annotated[float, UNIT] = 0.95,
         stability_score_offset: float = 1.0,
         mask_threshold: float = 0.0,
-        box_nms_thresh: float = 0.7,
-        crop_n_layers: int = 0,
-        crop_nms_thresh: float = 0.7,
-        crop_overlap_ratio: float = 512 / 1500,
-        crop_n_points_downscale_factor: int = 1,
-        min_mask_region_area: int = 0,
+        box_nms_thresh: Annotated[float, UNIT] = 0.7,
+        crop_n_layers: Annotated[int, NONNEG] = 0,
+        crop_nms_thresh: Annotated[float, UNIT] = 0.7,
+        crop_overlap_ratio: Annotated[float, at.Ge(0), at.Lt(1)] = 512 / 1500,
+        crop_n_points_downscale_factor: Annotated[int, ONE_UP] = 1,
+        min_mask_region_area: Annotated[int, NONNEG] = 0,
         multimask_output: bool = True,
-        max_masks: int | None = None,
-        encoder_batch_size: int = 8,
-        encoder_max_wait_ms: float = 5.0,
+        max_masks: Annotated[int, ONE_UP] | None = None,
+        encoder_batch_size: Annotated[int, ONE_UP] = 8,
+        encoder_max_wait_ms: Annotated[float, NONNEG] = 5.0,
     ) -> None:
         require_extra("segmenter=sam2", "hf", "torch", "transformers", "huggingface_hub")
         if int(points_per_side) < 1 or int(points_per_batch) < 1:

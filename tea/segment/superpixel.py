@@ -14,10 +14,11 @@ randomness and ties in the merge order break on region index.
 from __future__ import annotations
 
 import heapq
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
+from tea.core.params import NONNEG, ONE_UP, POS, RATIO, UNIT
 from tea.segment.base import SegmenterBase, check_image, sort_segments
 from tea.core.types import Segment
 
@@ -51,21 +52,21 @@ class SuperpixelSegmenter(SegmenterBase):
 
     def __init__(
         self,
-        algorithm: str = "slic",
-        region_size: int = 12,
-        ruler: float = 10.0,
-        iterations: int = 4,
-        num_superpixels: int = 400,
-        seeds_levels: int = 4,
-        seeds_prior: int = 2,
-        seeds_histogram_bins: int = 5,
-        min_element_size: int = 25,
-        scale: float = 0.5,
-        blur: int = 3,
-        merge_threshold: float = 12.0,
-        texture_weight: float = 0.5,
-        min_region_frac: float = 0.005,
-        max_regions: int | None = None,
+        algorithm: Literal["slic", "slico", "mslic", "seeds"] = "slic",
+        region_size: Annotated[int, ONE_UP] = 12,
+        ruler: Annotated[float, POS] = 10.0,
+        iterations: Annotated[int, ONE_UP] = 4,
+        num_superpixels: Annotated[int, ONE_UP] = 400,
+        seeds_levels: Annotated[int, ONE_UP] = 4,
+        seeds_prior: Annotated[int, NONNEG] = 2,
+        seeds_histogram_bins: Annotated[int, ONE_UP] = 5,
+        min_element_size: Annotated[int, NONNEG] = 25,
+        scale: Annotated[float, RATIO] = 0.5,
+        blur: Annotated[int, NONNEG] = 3,
+        merge_threshold: Annotated[float, NONNEG] = 12.0,
+        texture_weight: Annotated[float, NONNEG] = 0.5,
+        min_region_frac: Annotated[float, UNIT] = 0.005,
+        max_regions: Annotated[int, ONE_UP] | None = None,
     ) -> None:
         algorithm = str(algorithm).lower()
         if algorithm not in _ALGORITHMS:

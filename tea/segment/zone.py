@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
-from tea.core.geometry import zone_mask
+from tea.core.geometry import B_Z, H_Z, T_Z, zone_mask
+from tea.core.params import RATIO
 from tea.segment.base import SegmenterBase
 from tea.core.types import Segment
 
@@ -20,7 +21,8 @@ class ZoneSegmenter(SegmenterBase):
     name = "zone"
     version = 1
 
-    def __init__(self, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> None:
+    def __init__(self, t_z: Annotated[float, RATIO] = T_Z, b_z: Annotated[float, RATIO] = B_Z,
+                 h_z: Annotated[float, RATIO] = H_Z) -> None:
         self.t_z = float(t_z)
         self.b_z = float(b_z)
         self.h_z = float(h_z)

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
+from tea.core.params import NONNEG, POS
 from tea.data.synth.gt import BLOCKED, traversable
 from tea.data.synth.vocab import GROUND_CLASSES
 
@@ -30,9 +32,9 @@ class Footprint:
 
     Default: a robot dog about 0.7 x 0.35 m (Unitree Go2-like) with the head camera 0.15 m behind its front."""
 
-    front: float = 0.15
-    back: float = 0.55
-    width: float = 0.35  # ranges: tea.runtime.config
+    front: Annotated[float, NONNEG] = 0.15
+    back: Annotated[float, NONNEG] = 0.55  # front + back > 0: checked by tea.runtime.config
+    width: Annotated[float, POS] = 0.35
 
     def corners(self, pose: Pose, extra_front: float = 0.0) -> np.ndarray:
         """(4, 2) world corners, counter-clockwise; ``extra_front`` lengthens the box forward (a swept step)."""

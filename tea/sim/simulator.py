@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
+from tea.core.params import NEUTRAL, NONNEG, POS
 from tea.core.types import STEP_MS, STEP_S, Action, Frame, to_ms
-from tea.data.synth.gt import traversability_lut
+from tea.data.synth.gt import ROBOTS, traversability_lut
 from tea.data.synth.render import Renderer
 from tea.data.synth.world import STUFF_IDS
 
@@ -34,16 +35,16 @@ FORWARD, LEFT, RIGHT, STOP = (a.value for a in Action)
 
 @dataclass(frozen=True)
 class SimConfig:
-    robot: str = "dog"  # traversability rules (tea.data.synth.gt) that decide what blocks
+    robot: Literal[ROBOTS] = "dog"  # traversability rules (tea.data.synth.gt) that decide what blocks
     footprint: Footprint = field(default_factory=Footprint)
-    clearance_height: float = 0.6  # parts entirely above this (canopies, roofs) do not block
-    collision: str = "block"  # block | end
-    time_limit_factor: float = 2.0  # x label stop time
-    success_distance: float = 2.0  # m: SR, oracle SR, early stops
-    early_stop_lookahead: float = 0.5  # m of free ground ahead that makes a far-from-goal STOP "early"
-    spl_reference: str = "gt_path"  # gt_path (the labelled path length) | euclidean (start -> goal)
+    clearance_height: Annotated[float, POS] = 0.6  # parts entirely above this (canopies, roofs) do not block
+    collision: Literal[COLLISION_POLICIES] = "block"  # block | end
+    time_limit_factor: Annotated[float, POS] = 2.0  # x label stop time
+    success_distance: Annotated[float, POS] = 2.0  # m: SR, oracle SR, early stops
+    early_stop_lookahead: Annotated[float, NONNEG] = 0.5  # m of free ground ahead that makes a far-from-goal STOP "early"
+    spl_reference: Literal[SPL_REFERENCES] = "gt_path"  # gt_path (the labelled path length) | euclidean (start -> goal)
     agent_jpeg: bool = True  # the agent sees the frame JPEG round-tripped at the split's quality, as in A2A
-    figure: bool = True  # top-down map per episode
+    figure: Annotated[bool, NEUTRAL] = True  # top-down map per episode
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> "SimConfig":

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from typing import Protocol, Union, runtime_checkable
+from typing import Annotated, Protocol, Union, runtime_checkable
 
 import numpy as np
 
+from tea.core.params import NONNEG, ONE_UP, RATIO
 from tea.core.types import Frame, array_digest, encode_array
 
 # A content part is text or an image: a ``Frame`` (decoded, hashed and encoded at most once, shared by every role
@@ -79,9 +80,9 @@ class Message:
 class GenerationConfig:
     """Sampling settings. The paper uses temperature 1e-4 (practically greedy)."""
 
-    temperature: float = 1e-4
-    max_tokens: int = 1024
-    top_p: float | None = None
+    temperature: Annotated[float, NONNEG] = 1e-4
+    max_tokens: Annotated[int, ONE_UP] = 1024
+    top_p: Annotated[float, RATIO] | None = None
     seed: int | None = None
 
     @property

@@ -18,11 +18,12 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
 from tea.core.errors import require_extra
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, TORCH_DTYPES
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, Message
 
 log = logging.getLogger(__name__)
@@ -97,15 +98,15 @@ class HFChatModel(BaseChatModel):
         self,
         model: str = "Qwen/Qwen2.5-VL-7B-Instruct",
         checkpoints_dir: str | os.PathLike | None = "checkpoints",
-        dtype: Any = "auto",
-        device_map: Any = "auto",
-        attn_implementation: str | None = "sdpa",
-        batch_size: int = 8,
-        max_wait_ms: float = 50.0,
-        min_pixels: int | None = None,
-        max_pixels: int | None = None,
-        temperature: float = 1e-4,
-        max_tokens: int = 1024,
+        dtype: Literal[TORCH_DTYPES] = "auto",
+        device_map: Annotated[str | dict[str, int | str], NEUTRAL] = "auto",  # "auto" or module -> device
+        attn_implementation: Literal["sdpa", "flash_attention_2", "flash_attention_3", "eager"] | None = "sdpa",
+        batch_size: Annotated[int, ONE_UP] = 8,
+        max_wait_ms: Annotated[float, NONNEG] = 50.0,
+        min_pixels: Annotated[int, ONE_UP] | None = None,
+        max_pixels: Annotated[int, ONE_UP] | None = None,
+        temperature: Annotated[float, NONNEG] = 1e-4,
+        max_tokens: Annotated[int, ONE_UP] = 1024,
         trust_remote_code: bool = False,
         name: str | None = None,
         allow_download: bool = False,

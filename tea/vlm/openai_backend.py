@@ -32,9 +32,10 @@ import threading
 import time
 import urllib.parse
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Annotated, Any, Literal
 
 from tea.core.errors import require_extra
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT, POS
 from tea.core.secrets import is_secret_key, scrub
 from tea.core.types import DataURL, Frame, encode_array, make_data_url
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, InfrastructureError, Message, is_image
@@ -133,14 +134,32 @@ class OpenAIChatModel(BaseChatModel):
     """
 
     def __init__(
-        self, model: str, base_url: str | None = None, api_key_env: str | None = "OPENAI_API_KEY",
-        timeout_s: float = 60.0, max_retries: int = 5, backoff_s: float = 1.0, backoff_max_s: float = 30.0,
-        backoff_jitter: float = 0.25, image_format: str = "png", jpeg_quality: int = 95, image_detail: str | None = None,
-        temperature: float = 1e-4, max_tokens: int = 1024, max_tokens_field: str = "max_tokens",
-        extra_body: dict[str, Any] | None = None, batch_concurrency: int = 4, name: str | None = None,
-        original_bytes: bool = True, max_concurrency: int = 16, transport: str | None = None,
-        retry_after_max_s: float = 60.0, max_reply_bytes: int = 32 * 2**20, sampling: list[str] | None = None,
-        source_bytes: bool = False, finish_reasons: list[str] | None = None,
+        self, model: str,
+        # how requests travel, never what they say or what comes back: neutral
+        base_url: Annotated[str, NEUTRAL] | None = None,
+        api_key_env: Annotated[str, NEUTRAL] | None = "OPENAI_API_KEY",
+        timeout_s: Annotated[float, POS, NEUTRAL] = 60.0,
+        max_retries: Annotated[int, NONNEG, NEUTRAL] = 5,
+        backoff_s: Annotated[float, NONNEG, NEUTRAL] = 1.0,
+        backoff_max_s: Annotated[float, NONNEG, NEUTRAL] = 30.0,
+        backoff_jitter: Annotated[float, NONNEG, NEUTRAL] = 0.25,
+        image_format: Literal["png", "jpeg", "jpg"] = "png",
+        jpeg_quality: Annotated[int, PERCENT] = 95,
+        image_detail: Literal["low", "high", "auto"] | None = None,
+        temperature: Annotated[float, NONNEG] = 1e-4,
+        max_tokens: Annotated[int, ONE_UP] = 1024,
+        max_tokens_field: str = "max_tokens",
+        extra_body: dict[str, Any] | None = None,
+        batch_concurrency: Annotated[int, ONE_UP, NEUTRAL] = 4,
+        name: str | None = None,
+        original_bytes: bool = True,
+        max_concurrency: Annotated[int, ONE_UP, NEUTRAL] = 16,
+        transport: Annotated[Literal["sdk", "http"], NEUTRAL] | None = None,
+        retry_after_max_s: Annotated[float, NEUTRAL] = 60.0,
+        max_reply_bytes: Annotated[int, NEUTRAL] = 32 * 2**20,
+        sampling: list[Literal["temperature", "max_tokens", "top_p", "seed"]] | None = None,
+        source_bytes: bool = False,
+        finish_reasons: list[str] | None = None,
     ) -> None:
         require_extra(f"the OpenAI-compatible backend ({model})", "openai", "urllib3", "tenacity")
         if base_url is not None:

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from tea.runtime.tea_executor import TEAExecutor
+from tea.runtime.tea_executor import ExecutionConfig, TEAExecutor
 from tea.core.workers import PoolError, WorkerPool
 
 
@@ -189,7 +189,7 @@ def test_a_segmenter_that_kills_its_worker_fails_that_frame_only():
     from tea.vlm.standins.scripted import ScriptedChatModel
 
     model = ScriptedChatModel(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
-    tea = TEAExecutor(KillerSegmenter(), model, TEAConfig(pool_workers=1), cache=False)
+    tea = TEAExecutor(KillerSegmenter(), model, TEAConfig(), cache=False, execution=ExecutionConfig(pool_workers=1))
     try:
         with pytest.raises(PoolError, match="died"):
             tea.estimate(Frame.from_array(np.full((40, 60, 3), 255, np.uint8)))

@@ -10,7 +10,8 @@ from tea.method.decide import DecisionMaker
 from tea.score.protocol import evaluate_episode
 from tea.runtime.loop import run_episode
 from tea.method.plan import Planner
-from tea.method.tea_module import TEAConfig, TEAModule
+from tea.method.tea_module import TEAConfig
+from tea.runtime.tea_executor import ExecutionConfig, TEAExecutor
 from tea.core.types import Segment
 from tea.vlm.base import as_array
 from tea.vlm.standins.scripted import ScriptedChatModel
@@ -65,7 +66,9 @@ def _agent(mode, log):
         blocked = k % 3 == 0  # every third frame: the lower half (the zone) is not traversable
         return f"<traversable_seg>{2 if blocked else 1}</traversable_seg><non-traversable_seg>{1 if blocked else 2}</non-traversable_seg>"
 
-    tea = TEAModule(Half(), ScriptedChatModel(fn=classifier), TEAConfig(speculative=mode))
+    # the runtime's executor says how TEA runs (the bare method: sequentially); YAML's true reads as always
+    tea = TEAExecutor(Half(), ScriptedChatModel(fn=classifier), TEAConfig(), cache=False,
+                      execution=ExecutionConfig(speculative=mode))
 
     class C:
         planner = Planner(ScriptedChatModel([PLAN]))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tea.runtime.tea_executor import TEAExecutor
+from tea.runtime.tea_executor import ExecutionConfig, TEAExecutor
 from tea.method.draw import segment_overlays, tint, traversability_image
 from tea.core.geometry import zone_mask
 from tea.method.tea_module import (
@@ -315,8 +315,9 @@ def test_worker_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     for workers in (0, 1):
         model = Remote(fn=lambda m: "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
         # tea's earlier drawing (no border, rounded tints): the reference below draws it by hand
-        tea = TEAExecutor(SuperpixelSegmenter(), model, TEAConfig(pool_workers=workers, tau_a=0.001, border_px=0,
-                                                                tint="round", map_style="union"), cache=False)
+        tea = TEAExecutor(SuperpixelSegmenter(), model, TEAConfig(tau_a=0.001, border_px=0, tint="round",
+                                                                map_style="union"), cache=False,
+                          execution=ExecutionConfig(pool_workers=workers))
         try:
             est = tea.estimate(Frame.from_file(p))
             assert not tea.judge(est, "[FORWARD]", ("jpeg", 90)).alarm  # no alarm: nothing promised

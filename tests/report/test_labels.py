@@ -31,9 +31,10 @@ def test_swept_keys_label_a_sweep_and_plumbing_is_left_out():
 
 def test_every_result_neutral_key_of_the_config_hash_is_plumbing():
     from tea.report.labels import _plumbing
-    from tea.runtime.run_folder import _VOLATILE
+    from tea.runtime.settings import neutral_keys
 
-    assert [k for k in _VOLATILE if not _plumbing(k)] == []
+    assert [k for k in sorted(neutral_keys()) if not _plumbing(k)] == []
+    assert _plumbing("vlm.timeout_s") and _plumbing("tea.pool_workers") and not _plumbing("tea.tau_a")
 
 
 def test_run_meta_from_job_json_run_json_or_name(tmp_path):

@@ -233,25 +233,20 @@ def test_every_target_parameter_is_checked():
             assert [e.key for e in errs] == [f"x.{name}"], (target, name)
 
 
-def test_a_new_parameter_is_known_and_a_stale_refinement_fails(monkeypatch):
+def test_a_new_parameter_is_known_with_the_range_its_annotation_declares(monkeypatch):
     import tea.segment.zone as zone
+    from tea.core.params import NONNEG
 
     class Wider(zone.ZoneSegmenter):
-        def __init__(self, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1, margin: int = 0):
+        def __init__(self, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1,
+                     margin: Annotated[int, NONNEG] = 0):
             super().__init__(t_z, b_z, h_z)
 
     monkeypatch.setattr(zone, "Wider", Wider, raising=False)
     model = cs.target_model("tea.segment.zone.Wider")  # no line of the schema names it
     assert "margin" in model.__tea_types__ and cs._errors(model, {"margin": "wide"}, "segmenter.", [])
-    cs.target_model.cache_clear()
-    cs._refine.cache_clear()
-    monkeypatch.setattr(cs, "_refinements", lambda: {"tea.segment.zone.ZoneSegmenter": {"t_zz": cs.RATIO}})
-    try:
-        with pytest.raises(TypeError, match="t_zz"):
-            cs.target_model("tea.segment.zone.ZoneSegmenter")
-    finally:
-        cs.target_model.cache_clear()
-        cs._refine.cache_clear()
+    assert [str(e) for e in cs._errors(model, {"margin": -1}, "segmenter.", [])] == [
+        "config error: segmenter.margin=-1 is not allowed: an integer >= 0"]
 
 
 def test_an_unresolvable_value_names_its_key(monkeypatch):

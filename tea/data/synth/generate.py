@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Annotated, Literal, Sequence
 
 import numpy as np
 
@@ -35,6 +35,7 @@ except ImportError:  # pragma: no cover - not POSIX
     fcntl = None
 
 from tea.core.jsonio import atomic_write_json
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT
 from tea.core.temps import remove_stale_temps, stale_temps
 from tea.core.types import GROUND_CATEGORIES, SCENES, frame_name, horizon_tick, tick_time, ticks_until
 from tea.data.writer import write_episode
@@ -58,9 +59,9 @@ GROUND_FILE = "ground_categories.json"
 class SynthParams:
     episodes_per_scene: int
     seed: int = 0
-    scenes: tuple[str, ...] = SCENES
-    robots: tuple[str, ...] = DEFAULT_ROBOTS
-    jpeg_quality: int = 90
+    scenes: tuple[Literal[SCENES], ...] = SCENES
+    robots: tuple[Literal[ROBOTS], ...] = DEFAULT_ROBOTS
+    jpeg_quality: Annotated[int, PERCENT] = 90
     write_gt: bool = True
     preset: str | None = None  # a name in presets.PRESETS: per-scene quotas of ground category and subtask count
 
@@ -409,7 +410,11 @@ def split_params(episodes_per_scene: int, seed: int, **kw) -> SynthParams:
     return synth_params(episodes_per_scene, seed, **kw)
 
 
-def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, **kw) -> Path:
+def ensure_synthetic(cache_dir: Annotated[Path | str, NEUTRAL],
+                     # episodes depend on (seed, scene, n) only: a larger split adds some
+                     episodes_per_scene: Annotated[int, ONE_UP, NEUTRAL], seed: int, *,
+                     workers: Annotated[int, NONNEG, NEUTRAL] = 0, progress: Annotated[bool, NEUTRAL] = True,
+                     **kw) -> Path:
     """The split for these parameters under ``cache_dir``; generated on first use.
 
     Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``preset`` (then the split's size is
@@ -418,8 +423,7 @@ def ensure_synthetic(cache_dir: Path | str, episodes_per_scene: int, seed: int, 
     folder that looks finished, and the next call continues from the episodes already written. Concurrent calls
     for the same split wait for one another (a file lock), and the second finds the split done.
     """
-    workers = int(kw.get("workers") or 0)
-    progress = bool(kw.get("progress", True))
+    workers, progress = int(workers or 0), bool(progress)
     params = split_params(episodes_per_scene, seed, **kw)
 
     cache_dir = Path(cache_dir)

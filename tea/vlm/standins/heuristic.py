@@ -73,10 +73,13 @@ import json
 import re
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
+import annotated_types as at
 import numpy as np
 
-from tea.core.geometry import zone_fraction, zone_mask
+from tea.core.geometry import B_Z, H_Z, T_Z, zone_fraction, zone_mask
+from tea.core.params import BYTE, NONNEG, POS, RATIO, UNIT
 from tea.data.synth.vocab import LANDMARK_NOUNS
 from tea.vlm.base import BaseChatModel, ChatReply, GenerationConfig, Message, as_array, is_image, messages_digest
 from tea.vlm.standins import heuristic_vision as hv
@@ -178,6 +181,9 @@ class _Decision:
         return f"Subtask NO.{self.n} keeps state of {self.state}"
 
 
+Share = Annotated[float, UNIT]  # a fraction of the image's width, height or area
+
+
 class HeuristicVLM(BaseChatModel):
     """Rule-based stand-in for planner, decision-maker and classifier. See the module docstring for the rules.
 
@@ -202,33 +208,33 @@ class HeuristicVLM(BaseChatModel):
     def __init__(
         self,
         name: str = "heuristic:rules-v2",
-        centre_tol: float = 0.12,
-        rotate_tol: float = 0.3,
-        reach_area: float = 0.06,
-        reach_bottom: float = 0.93,
-        see_area: float = 0.001,
-        near_area: float = 0.03,
-        near_bottom: float = 0.85,
-        strict_bottom: float = 0.97,
-        firm_factor: float = 1.5,
-        open_frac: float = 0.6,
-        block_frac: float = 0.3,
-        clear_frac: float = 0.5,
-        clear_minus: float = 0.1,
-        colour_dist: float = 40.0,
-        lightness_weight: float = 0.5,
-        diff_thr: int = 12,
-        label_box: tuple[int, int] | list[int] = (72, 48),
-        tall_frac: float = 0.25,
-        object_frac: float = 0.25,
-        horizon: float = 0.4,
-        c_plus: tuple[int, int, int] | list[int] = (185, 225, 255),
-        c_minus: tuple[int, int, int] | list[int] = (210, 210, 255),
-        t_z: float = 0.32,
-        b_z: float = 0.4,
-        h_z: float = 0.1,
-        analysis_width: int = 320,
-        noise: float = 0.0,
+        centre_tol: Share = 0.12,
+        rotate_tol: Share = 0.3,
+        reach_area: Share = 0.06,
+        reach_bottom: Share = 0.93,
+        see_area: Share = 0.001,
+        near_area: Share = 0.03,
+        near_bottom: Share = 0.85,
+        strict_bottom: Share = 0.97,
+        firm_factor: Annotated[float, POS] = 1.5,
+        open_frac: Share = 0.6,
+        block_frac: Share = 0.3,
+        clear_frac: Share = 0.5,
+        clear_minus: Share = 0.1,
+        colour_dist: Annotated[float, NONNEG] = 40.0,
+        lightness_weight: Annotated[float, NONNEG] = 0.5,
+        diff_thr: Annotated[int, NONNEG] = 12,
+        label_box: Annotated[tuple[int, int] | list[int], NONNEG] = (72, 48),
+        tall_frac: Share = 0.25,
+        object_frac: Share = 0.25,
+        horizon: Share = 0.4,
+        c_plus: Annotated[tuple[int, int, int] | list[int], BYTE] = (185, 225, 255),
+        c_minus: Annotated[tuple[int, int, int] | list[int], BYTE] = (210, 210, 255),
+        t_z: Annotated[float, RATIO] = T_Z,
+        b_z: Annotated[float, RATIO] = B_Z,
+        h_z: Annotated[float, RATIO] = H_Z,
+        analysis_width: Annotated[int, at.Ge(16)] = 320,
+        noise: Annotated[float, NONNEG] = 0.0,
     ):
         self.name = name
         self.centre_tol = centre_tol
