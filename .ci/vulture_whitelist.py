@@ -26,6 +26,10 @@ stop_tick, window_right, window_size  # the stop decision's fields (dataclass fi
 remaining  # the scripted stand-in's replies left (tests and the fail-fast docs read it)
 _share  # set in __init__ / __setstate__, read by the share property (__dict__.get)
 
+# Declarations of config keys read from the config by name, never as attributes (tea.runtime.settings: the schema and
+# the neutral keys are made from these fields)
+gt_robot, check_server, states_logged_at, writer_threads, stop_grace_s, run_suffix
+
 # Public API used by tests, scripts and docs (kept on purpose)
 load_frame  # Episode.load_frame(i): the documented way to read a frame (docs/fail_fast.md, docs/closed_loop.md)
 RemoteAgent  # tea.serve.client: the policy server's client, what a user imports (docs)

@@ -31,7 +31,7 @@ from typing import Any, Sequence
 from omegaconf import OmegaConf
 
 from tea.core.errors import require_extra
-from tea.core.geometry import zone_polygon
+from tea.core.geometry import B_Z, H_Z, T_Z, zone_polygon
 from tea.core.types import AGENT_ACTIONS
 from tea.data.a2a import load_episode
 from tea.score.protocol import label_action_at
@@ -39,7 +39,7 @@ from tea.report.episodes import _json, dataset_root, episode_dirs, iter_evidence
 
 TICK_S = 0.2
 OUT_DIR = "rerun"
-ZONE_DEFAULT = {"t_z": 0.32, "b_z": 0.4, "h_z": 0.1}
+ZONE_DEFAULT = {"t_z": T_Z, "b_z": B_Z, "h_z": H_Z}
 
 
 def _code(action: str | None) -> float | None:

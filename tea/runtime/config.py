@@ -2,22 +2,22 @@
 built): a mistake stops the run with one line naming the key, the value and what is allowed.
 
 Design. Every section is a pydantic model built from the code that consumes it, so a new parameter or field is
-known (and type-checked) the moment it exists in the code:
+known (and checked) the moment it exists in the code, with the rules its annotation declares:
 
 - ``_target_`` groups (vlm, llm, classifier, segmenter, agent, tracker, dataset.root): one model per target,
   made from the target's ``__init__`` parameters (their annotations and defaults), cached per class. A key the
   constructor does not take is an unknown key (with the closest known key), whichever option is selected;
 - ``alarm`` (a ``_target_`` group too) from its rule's parameters (``tea.method.alarm.rule_parameters``: a class's
   constructor, a function's keyword parameters), plus the thresholds offered to every rule;
-- ``tea`` from the ``tea.method.tea_module.TEAConfig`` dataclass, ``sim`` from ``tea.sim.SimConfig`` and
-  its ``Footprint``, ``generation`` from ``tea.vlm.base.GenerationConfig``, ``planner`` / ``decider`` from the
-  ``Planner`` / ``DecisionMaker`` signatures, ``dataset`` from ``tea.data.a2a.load_dataset``;
-- the few leaves no component takes (name, workers, shard, cache, evidence, preflight, ...) are declared below.
+- the fixed sections from the code ``tea.runtime.settings.SECTIONS`` names (``tea``: ``TEAConfig`` and the
+  executor's ``ExecutionConfig``; ``sim``: ``SimConfig`` and its ``Footprint``; ``generation``, ``planner``,
+  ``decider``, ``dataset``), and the leaves no component takes (name, workers, shard, cache, ...) from
+  ``tea.runtime.settings.RunSettings``.
 
-Annotations give the types (bool, int, float and str strictly: ``"1"`` is no integer, ``1`` no boolean);
-``_refinements()`` adds what an annotation cannot say (ranges, choices), keyed by the parameter it refines: a
-refinement naming a parameter that no longer exists fails when the schema is built, so the two cannot drift apart
-either (``tests/runtime/test_config.py`` builds every shipped option's).
+Annotations give the types (bool, int, float and str strictly: ``"1"`` is no integer, ``1`` no boolean), the
+ranges (``Annotated[float, UNIT]``, ``tea.core.params``) and the choices (``Literal[...]``); nothing else in this
+module names a parameter. The same annotations say which settings are result-neutral (``NEUTRAL``), which the
+resume hash, run names and labels leave out (``tea.runtime.settings.neutral_paths``).
 
 Why pydantic and not Hydra structured configs in a ConfigStore: OmegaConf's types have no ranges or choices
 (``Literal``), its errors are multi-line tracebacks raised during composition, and per-backend ``_target_``
@@ -47,13 +47,11 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from pydantic import AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError, create_model
 
 from tea.core.errors import ConfigError
-from tea.core.params import NONNEG, ONE_UP, POS, RATIO, UNIT, Allowed, Neutral, dataclass_entries, flat_metadata  # noqa
-from tea.core.params import signature_entries as _signature_entries
+from tea.core.params import Allowed, Neutral, dataclass_entries, flat_metadata
 from tea.core.secrets import scrub
 from tea.method.alarm import OFFERED, Threshold, rule_parameters
 from tea.runtime import naming
 from tea.runtime.settings import (
-    INJECTED,
     SECTIONS,
     TARGET_GROUPS,
     RunSettings,
@@ -220,11 +218,6 @@ def _section_type(tp: Any) -> type | None:
     if typing.get_origin(tp) is Annotated:
         tp = typing.get_args(tp)[0]
     return tp if isinstance(tp, type) and dataclasses.is_dataclass(tp) else None
-
-
-def signature_entries(fn: Callable, skip: Iterable[str] = ()) -> tuple[list, bool]:
-    """(name, annotation) of ``fn``'s keyword parameters, and whether it takes ``**kwargs``."""
-    return _signature_entries(fn, skip={*INJECTED, *skip})
 
 
 def _model(name: str, fields: dict) -> type[BaseModel]:

@@ -25,7 +25,7 @@ from omegaconf import OmegaConf, open_dict, read_write
 
 from tea.core import secrets
 from tea.experiments.sweep import swept_keys_of
-from tea.runtime.settings import neutral_keys, neutral_paths
+from tea.runtime.settings import TARGET_GROUPS, neutral_keys, neutral_paths
 
 # result-changing, yet not part of a folder name: the groups the base name spells out (their choice, not their
 # keys: vlm.model= stays), paths, the name itself
@@ -89,8 +89,17 @@ def run_overrides(overrides: Iterable[Any], mode: str | None = None, run_suffixe
 
 
 def _neutral_of(root: Any) -> set[str]:
-    """The composed config's neutral keys (its _target_ nodes' own included), and the shipped components'."""
-    plain = OmegaConf.to_container(root, resolve=False)  # structure and _target_ values only: nothing resolved
+    """The composed config's neutral keys (its groups' targets' own included), and the shipped components'. Only
+    the ``_target_`` values are read: the name is resolved whenever it is read, so this stays cheap."""
+    plain: dict[str, Any] = {}
+    for key in ("dataset.root", *TARGET_GROUPS):
+        target = OmegaConf.select(root, f"{key}._target_", default=None, throw_on_resolution_failure=False)
+        if isinstance(target, str):
+            *parents, last = key.split(".")
+            node = plain
+            for p in parents:
+                node = node.setdefault(p, {})
+            node[last] = {"_target_": target}
     return neutral_paths(plain) | neutral_keys()
 
 

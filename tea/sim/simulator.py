@@ -41,7 +41,7 @@ class SimConfig:
     collision: Literal[COLLISION_POLICIES] = "block"  # block | end
     time_limit_factor: Annotated[float, POS] = 2.0  # x label stop time
     success_distance: Annotated[float, POS] = 2.0  # m: SR, oracle SR, early stops
-    early_stop_lookahead: Annotated[float, NONNEG] = 0.5  # m of free ground ahead that makes a far-from-goal STOP "early"
+    early_stop_lookahead: Annotated[float, NONNEG] = 0.5  # m of free ground ahead that makes a far STOP "early"
     spl_reference: Literal[SPL_REFERENCES] = "gt_path"  # gt_path (the labelled path length) | euclidean (start -> goal)
     agent_jpeg: bool = True  # the agent sees the frame JPEG round-tripped at the split's quality, as in A2A
     figure: Annotated[bool, NEUTRAL] = True  # top-down map per episode
