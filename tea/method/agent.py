@@ -7,9 +7,7 @@ against one server or one batched local model. Random, fixed and oracle agents a
 from __future__ import annotations
 
 import random
-import threading
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal, Protocol
 
@@ -132,12 +130,10 @@ class AgriVLNAgent:
     again with the traversability map, and the new decision replaces the old one. The subtask state statement of
     the final decision is the one applied.
 
-    With ``tea.speculative`` TEA's stages one and two (segment, classify: they depend on the frame only) start when
-    the frame arrives, in a thread, concurrently with the decision, so an alarm step costs max(decide, classify) +
-    rethink instead of the sum. A rotation discards it (cancelled if it has not started, counted in
-    ``EpisodeState.speculative_discarded``). ``adaptive`` (default) speculates unless the previous decision was a
-    rotation (rotations come in runs, so few classifications are wasted); ``always``; ``off`` (sequential). Every decision and result is the same as in the
-    sequential order: the classification never sees the decision, and the alarm is judged after both.
+    TEA's stages one and two depend on the frame only: ``tea.start(frame)`` hands them over before the decision and
+    the step collects them after it. The method runs them then, in order; the runtime's executor may start them at
+    once, concurrently with the decision (``tea.speculative``), with the same decisions and results. A discarded
+    head start (the decision was a rotation) is counted in ``EpisodeState.speculative_discarded``.
     """
 
     def __init__(self, components: Any, tea: bool = True, name: str | None = None,
@@ -147,21 +143,12 @@ class AgriVLNAgent:
         self.tea = components.tea if tea else None
         self.uses_tea = self.tea is not None
         self.name = name or ("tea-agrivln" if self.uses_tea else "agrivln")
-        # set by the runtime's executor (tea.runtime.tea_executor.ExecutionConfig); the bare method runs sequentially
-        self.speculative = getattr(self.tea, "speculative", "off") if self.tea is not None else "off"
-        self.speculative_threads = max(1, int(speculative_threads))
+        if self.tea is not None and hasattr(self.tea, "speculative_threads"):  # the executor's head-start threads
+            self.tea.speculative_threads = max(1, int(speculative_threads))
         # (format, quality) the decision backend sends images in, when it sends bytes: an alarm's map is then drawn
         # and encoded in TEA's draw pool for the rethink, not on this thread
         enc = getattr(getattr(self.decider, "model", None), "image_encoding", None)
         self.map_encoding = enc if isinstance(enc, tuple) and len(enc) == 2 else None
-        self._pool: ThreadPoolExecutor | None = None
-        self._pool_lock = threading.Lock()
-
-    def _executor(self) -> ThreadPoolExecutor:
-        with self._pool_lock:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(max_workers=self.speculative_threads, thread_name_prefix="tea-spec")
-            return self._pool
 
     def reset(self, episode: Episode) -> EpisodeState:
         plan = self.planner.plan(episode.instruction)
@@ -174,29 +161,23 @@ class AgriVLNAgent:
 
     def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord:
         frame = Frame.of(image, tick=tick)  # one frame for every role and retry of this step
-        spec: Future | None = None
-        rotating = state.last_decided in (Action.LEFT.value, Action.RIGHT.value)
-        if self.speculative == "always" or (self.speculative == "adaptive" and not rotating):
-            spec = self._executor().submit(self._timed_estimate, frame)
+        pending = self.tea.start(frame, state.last_decided) if self.tea is not None else None
         t0 = time.perf_counter()
         try:
             d = self.decider.decide(state.subtasks, state.states, frame)
         except BaseException:
-            if spec is not None:
-                spec.cancel()
+            if pending is not None:
+                pending.discard()
             raise
         state.calls += d.attempts
         state.last_decided = d.action
         rec = StepRecord(tick=tick, action=d.action, decision=d)
         rec.timings["decide_s"] = time.perf_counter() - t0
         final = d
-        if self.tea is not None and d.action in (Action.FORWARD.value, Action.STOP.value):
-            t1 = time.perf_counter()
-            if spec is not None:
-                est, est_s = spec.result()  # raises what the classification raised, as the sequential order would
-                rec.timings["tea_wait_s"] = time.perf_counter() - t1  # what the step waited beyond the decision
-            else:
-                est, est_s = self._timed_estimate(frame)
+        if pending is not None and d.action in (Action.FORWARD.value, Action.STOP.value):
+            est, est_s, waited = pending.result()
+            if waited is not None:
+                rec.timings["tea_wait_s"] = waited  # what the step waited beyond the decision
             res = self.tea.judge(est, d.action, self.map_encoding, tick)
             rec.timings["tea_s"] = est_s
             rec.timings.update(res.timings)
@@ -205,21 +186,15 @@ class AgriVLNAgent:
             rec.positive, rec.negative, rec.n_segments = res.tmap.positive, res.tmap.negative, len(res.tmap.segments)
             rec.tea_result = res  # in memory only, for evidence images
             state.calls += res.classifier_calls  # logical calls: the same with or without a warm cache
-            if res.alarm:
+            if res.alarm:  # rethink with the traversability map O
                 t2 = time.perf_counter()
                 r = self.decider.decide(state.subtasks, state.states, frame, res.map_image)
                 state.calls += r.attempts
                 rec.rethink, final = r, r
                 rec.action = r.action
                 rec.timings["rethink_s"] = time.perf_counter() - t2
-        elif spec is not None:
-            spec.cancel()  # not started yet: no request is made; else it finishes unseen (its errors are not ours)
+        elif pending is not None and pending.discard():
             state.speculative_discarded += 1
         state.states = self.decider.next_states(state.states, final)  # a rejected reply's statement: per the rules
         rec.states = list(state.states)
         return rec
-
-    def _timed_estimate(self, frame: Frame):
-        t0 = time.perf_counter()
-        est = self.tea.estimate(frame)
-        return est, time.perf_counter() - t0

@@ -251,6 +251,23 @@ def rounded(x: float, round_to: int | None) -> float:
 # ----------------------------------------------------------------------------- the module
 
 
+class Pending:
+    """Stages one and two of a step's frame, computed when collected: ``result()`` gives the estimate, the seconds it
+    took, and the seconds the step waited for it beyond the decision (None: it ran in the step's own order)."""
+
+    def __init__(self, compute):
+        self._compute = compute
+
+    def result(self) -> tuple["Estimate", float, float | None]:
+        t0 = time.perf_counter()
+        est = self._compute()
+        return est, time.perf_counter() - t0, None
+
+    def discard(self) -> bool:
+        """Drop it (the decision was a rotation); True when work already started is thrown away."""
+        return False
+
+
 @dataclass
 class Estimate:
     """Stages one and two for one frame (independent of the decision, so it can run while the decision is made)."""
@@ -419,6 +436,13 @@ class TEAModule:
             return draw_zone(img, c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else img
 
         return Frame.lazy(make, d)
+
+    def start(self, frame: Frame, previous_action: str | None = None) -> "Pending":
+        """Stages one and two of ``frame``, collected with ``result()`` once the decision is [FORWARD] or [STOP] and
+        dropped with ``discard()`` otherwise. Here they run when collected: the paper's sequential order. A runtime
+        may start them at once, concurrently with the decision (``tea.runtime.tea_executor``), with the same result;
+        ``previous_action`` is what it predicts from."""
+        return Pending(lambda: self.estimate(frame))
 
     def estimate(self, image: "Frame | np.ndarray") -> Estimate:
         """Stages one and two (they depend on the frame only)."""

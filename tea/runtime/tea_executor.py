@@ -15,12 +15,13 @@ from __future__ import annotations
 import json
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Annotated, Any, Literal
 
 from tea.core.cache import DiskCache, key_of
 from tea.core.params import NEUTRAL, NONNEG
-from tea.core.types import Frame, Segment
+from tea.core.types import Action, Frame, Segment
 from tea.core.workers import WorkerPool
 from tea.method import prompts
 from tea.method.alarm import AlarmRule
@@ -60,6 +61,22 @@ class ExecutionConfig:
             object.__setattr__(self, "speculative", "always" if self.speculative else "off")
 
 
+class _Speculative:
+    """Stages one and two started when the frame arrived, in a thread, concurrently with the decision."""
+
+    def __init__(self, future: Future):
+        self.future = future
+
+    def result(self) -> tuple[Estimate, float, float]:
+        t0 = time.perf_counter()
+        est, took = self.future.result()  # raises what the classification raised, as the sequential order would
+        return est, took, time.perf_counter() - t0
+
+    def discard(self) -> bool:
+        self.future.cancel()  # not started yet: no request is made; else it finishes unseen (its errors are not ours)
+        return True
+
+
 class _Item:
     """Element ``i`` of a future's list result, itself future-like (``result()``)."""
 
@@ -79,7 +96,7 @@ def _model_identity(model) -> str:
 class TEAExecutor(TEAModule):
     """``TEAModule`` with the segment and classification caches under ``cache_dir`` (off with ``cache=False`` or
     no folder), run as ``execution`` says: ``pool_workers`` worker processes (0: in-process) and ``speculative``
-    (read by ``tea.method.agent.AgriVLNAgent``)."""
+    (``start``)."""
 
     def __init__(self, segmenter: Any, classifier: ChatModel, cfg: TEAConfig | None = None,
                  gen: GenerationConfig | None = None, cache_dir: str | None = None, cache: bool = True,
@@ -93,10 +110,30 @@ class TEAExecutor(TEAModule):
         self._lock = threading.Lock()
         self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
         self.pool = WorkerPool(self.execution.pool_workers)  # its CPU: self.pool.stats
+        self.speculative_threads = 64  # the agent's ``speculative_threads`` sets it (kept there for configs)
+        self._threads: ThreadPoolExecutor | None = None
 
     def close(self) -> None:
         """Stop the worker processes (queued jobs cancelled); the module stays usable (workers restart on need)."""
         self.pool.close()
+
+    # -- speculation: stages one and two started with the frame, concurrently with the decision
+    def start(self, frame: Frame, previous_action: str | None = None):
+        """``speculative``: always, adaptive (unless the previous decision was a rotation: rotations come in runs, so
+        few classifications are wasted) or off (the method's order). The classification never sees the decision and
+        the alarm is judged after both, so every decision and result is the one of the sequential order."""
+        rotating = previous_action in (Action.LEFT.value, Action.RIGHT.value)
+        if self.speculative == "off" or (self.speculative == "adaptive" and rotating):
+            return super().start(frame, previous_action)
+        with self._lock:
+            if self._threads is None:
+                self._threads = ThreadPoolExecutor(max_workers=self.speculative_threads, thread_name_prefix="tea-spec")
+        return _Speculative(self._threads.submit(self._timed_estimate, frame))
+
+    def _timed_estimate(self, frame: Frame) -> tuple[Estimate, float]:
+        t0 = time.perf_counter()
+        est = self.estimate(frame)
+        return est, time.perf_counter() - t0
 
     # -- identities
     def _segmenter_key(self) -> str:
