@@ -1,6 +1,6 @@
 """Errors that stop a run before (or instead of) its episodes: a user's mistake, not one episode's problem.
 
-``tea.run.main`` turns a ``FatalError`` into one line on stderr and a non-zero exit (a single run), or a failed
+``tea.runtime.app.main`` turns a ``FatalError`` into one line on stderr and a non-zero exit (a single run), or a failed
 job (a multirun: the sweeper must never record 0.0 for it). Per-episode problems (bad data, an unusable reply, a
 transient service fault) are reported and skipped instead; they never raise one of these.
 """
