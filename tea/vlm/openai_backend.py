@@ -15,7 +15,7 @@ backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's 
 counted, warned about once and cached under the model that answered (``answered_identity``).
 
 **Limits.** Every role talking to one server shares its window (``tea.vlm.gate``); 429 / 503 pause the whole pool.
-``timeout_s`` bounds one attempt from send to last byte (``tea.vlm.watchdog``), ``max_reply_bytes`` its body.
+``timeout_s`` bounds one attempt from send to last byte (``tea.vlm.http_client``), ``max_reply_bytes`` its body.
 ``cancel()`` stops new requests, retries and waits at once and shuts the sockets of the requests in flight
 (``RequestCancelled``). The API key is read from ``api_key_env`` when the client is first needed and lives only in
 the client's headers: never pickled, logged or shown by ``repr``.
@@ -155,8 +155,8 @@ class OpenAIChatModel(BaseChatModel):
         original_bytes: bool = True,
         max_concurrency: Annotated[int, ONE_UP, NEUTRAL] = 16,
         transport: Annotated[Literal["sdk", "http"], NEUTRAL] | None = None,
-        retry_after_max_s: Annotated[float, NEUTRAL] = 60.0,
-        max_reply_bytes: Annotated[int, NEUTRAL] = 32 * 2**20,
+        retry_after_max_s: Annotated[float, NONNEG, NEUTRAL] = 60.0,
+        max_reply_bytes: Annotated[int, ONE_UP, NEUTRAL] = 32 * 2**20,
         sampling: list[Literal["temperature", "max_tokens", "top_p", "seed"]] | None = None,
         source_bytes: bool = False,
         finish_reasons: list[str] | None = None,

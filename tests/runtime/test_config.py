@@ -63,6 +63,8 @@ MUST_SHOW = [  # issue 20: leaves the old rule table did not check
     ("tea.speculative=maybe", "tea.speculative", "'adaptive', 'always', 'off'"),
     ("writer_threads=-1", "writer_threads", "an integer >= 0"),
     ("vlm.max_concurrency=0", "vlm.max_concurrency", "an integer >= 1"),
+    ("vlm.max_reply_bytes=0", "vlm.max_reply_bytes", "an integer >= 1"),
+    ("vlm.retry_after_max_s=-1.0", "vlm.retry_after_max_s", "a number >= 0"),
     ("shard=5/2", "shard", "'i/n' with 0 <= i < n"),
     ("objective=XYZ", "objective", "'SR', 'SR_low'"),
     ("sim.collision=bounce", "sim.collision", "one of 'block', 'end'"),
