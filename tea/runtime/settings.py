@@ -70,7 +70,7 @@ _PRESET_NAMES = tuple(PRESETS)
 
 
 # ----------------------------------------------------------------------------- the leaves no component takes
-# Declarations only: conf/config.yaml holds the values; tea.run / tea.runtime read them from the config directly.
+# Declarations only: conf/config.yaml holds the values; the runtime reads them from the config directly.
 
 @dataclass
 class CacheSettings:
