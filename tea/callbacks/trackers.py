@@ -27,6 +27,7 @@ from typing import Annotated, Any, Literal
 
 from tea.core.errors import PreflightError, require_extra
 from tea.core.params import NONNEG, POS
+from tea.core.records import RunSummary
 from tea.core.secrets import redacted_argv
 from tea.experiments.sweep import in_multirun
 from tea.report.case_study import find_cases
@@ -233,10 +234,10 @@ class WandbTracker(NullTracker):
 
             self.run.summary.update(summary_metrics(summary))
             if self.out is not None and self.table:
-                left_out = {i.get("episode") for i in summary.get("ignored") or []}  # untrusted folders
-                rows = [r for r in episode_rows(self.out) if r.get("id") not in left_out]
+                left_out = {i.episode for i in RunSummary.from_json(summary).ignored or []}  # untrusted folders
+                rows = [r for r in episode_rows(self.out) if r.id not in left_out]
                 self.run.log({"episodes": wandb.Table(columns=list(EPISODE_COLUMNS),
-                                                      data=[[r.get(c) for c in EPISODE_COLUMNS] for r in rows])})
+                                                      data=[[getattr(r, c) for c in EPISODE_COLUMNS] for r in rows])})
             if self.out is not None and self.images > 0:
                 self._log_images(wandb)
             if self.out is not None and self.artifact:

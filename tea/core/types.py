@@ -39,6 +39,8 @@ class Action(str, Enum):
 
 
 AGENT_ACTIONS: tuple[str, ...] = tuple(a.value for a in Action)
+# the plain strings, for what is stored, compared or written (an Enum member is not a str to yaml or a set of str)
+FORWARD, LEFT, RIGHT, STOP = AGENT_ACTIONS
 WAIT = "[WAIT]"  # appears in labels only: either neighbouring action is right
 LABEL_ACTIONS: tuple[str, ...] = AGENT_ACTIONS + (WAIT,)
 

@@ -8,10 +8,10 @@ bytes-level checks live in ``tea.core.frames``, the run meets the same ones as i
 
 What other groups publish in A2A's format (the authors' loader checks only known actions and contiguous segments)
 is read by default, with one warning per kind naming the episodes: no ``episode_id`` (the folder name is the id), a
-last STOP segment that ends at a finite time (kept; the judge already calls a prediction at or past the end of the
-last segment wrong, as the published scorer does), any place prefix (its own scene group, after the six A2A scenes),
-frames of another size (resized when read). ``strict=True`` (``dataset.strict``, ``tea-validate --strict``) refuses
-them as A2A's own format requires.
+last STOP segment that ends at a finite time (kept; ``prediction_right`` already calls a prediction at or past the end
+of the last segment wrong, as the published scorer does), any place prefix (its own scene group, after the six A2A
+scenes), frames of another size (resized when read). ``strict=True`` (``dataset.strict``, ``tea-validate --strict``)
+refuses them as A2A's own format requires.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from tea.core.types import (
     LABEL_ACTIONS,
     LABEL_END_SENTINEL,
     SCENES,
-    Action,
+    STOP,
     Episode,
     LabelSpan,
     frame_name,
@@ -256,7 +256,7 @@ def label_problems(obj: Any, strict: bool = True) -> list[str]:
             f"({kind}; segments must be contiguous and in order)"
         )
     last = obj[-1]
-    if isinstance(last, dict) and isinstance(last.get("action"), str) and last["action"] != Action.STOP.value:
+    if isinstance(last, dict) and isinstance(last.get("action"), str) and last["action"] != STOP:
         out.append(f"last segment is {last['action']!r}, expected '[STOP]'")
     if strict and spans[-1] is not None and spans[-1].end_ms != to_ms(LABEL_END_SENTINEL):
         out.append(f"last segment ends at {_fmt(spans[-1].end)}, expected {_fmt(LABEL_END_SENTINEL)}")

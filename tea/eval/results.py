@@ -28,6 +28,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from omegaconf import OmegaConf
 
 from tea.core.jsonio import atomic_write_json, atomic_write_records, read_json
+from tea.core.records import ErrorRecord, RunSummary, error_rows
 from tea.core.types import EVALUATE_KEYS, Episode, EpisodeResult, Subtask, format_time, parse_time
 from tea.data.a2a import load_dataset
 from tea.data.synth import load_gt_episode
@@ -448,19 +449,21 @@ def summarise(
     **context: Any,
 ) -> dict[str, Any]:
     """The summary.json object: context, aggregate, missing/unknown/unreadable episodes, breakdowns."""
-    summary: dict[str, Any] = {"protocol": protocol.to_json(), **context}
-    summary.update(aggregate(results))
-    summary.update(
-        missing=len(missing_ids),
-        missing_ids=list(missing_ids),
-        unknown_ids=list(unknown_ids),
-        errors=[dict(e) for e in errors],
-        # the episodes the dataset refused before the first one ran, with the file and the rule
-        skipped=[{"episode": e.get("episode"), "path": e.get("path"), "reason": e.get("reason")}
-                 for e in errors if e.get("stage") == "load"],
-        breakdown={by: breakdown(results, by) for by in BREAKDOWNS},
-    )
-    return summary
+    return summary_record(results, protocol, missing_ids, unknown_ids, errors, context).to_json()
+
+
+def summary_record(
+    results: Sequence[EpisodeResult],
+    protocol: Protocol,
+    missing_ids: Sequence[str] = (),
+    unknown_ids: Sequence[str] = (),
+    errors: Sequence[Mapping[str, Any] | ErrorRecord] = (),
+    context: Mapping[str, Any] | None = None,
+) -> RunSummary:
+    """``summarise`` as a record, for writers that add to it before it is written."""
+    return RunSummary(protocol=protocol.to_json(), context=dict(context or {}), scores=aggregate(results),
+                      missing_ids=list(missing_ids), unknown_ids=list(unknown_ids), errors=error_rows(errors),
+                      breakdown={by: breakdown(results, by) for by in BREAKDOWNS})
 
 
 def subtask_count(episode: Episode, ep_dir: Path | str) -> int | None:
@@ -550,9 +553,9 @@ def run_summary(
     items = [(eid, selected.get(eid) or known.get(eid)) for eid in finished]
     summary, scored = _summary_over(run_dir, items, episodes, protocol, errors, context, interrupted, config_hash,
                                     strict_ids=labels is not None)
-    summary["scope"] = "folder"
-    summary["selection"] = {"episodes": len(episodes), "finished": len(episodes) - summary["missing"]}
-    return summary, scored
+    summary.scope = "folder"
+    summary.selection = {"episodes": len(episodes), "finished": len(episodes) - len(summary.missing_ids)}
+    return summary.to_json(), scored
 
 
 def selection_summary(
@@ -572,16 +575,12 @@ def selection_summary(
     done = [ep for ep in episodes if (run_dir / ep.episode_id / EVALUATE_FILE).is_file()]
     chosen = {ep.episode_id for ep in episodes}
     summary, scored = _summary_over(run_dir, [(ep.episode_id, ep) for ep in done], episodes, protocol,
-                                    [e for e in errors if _error_id(e) in chosen or _error_id(e) is None],
+                                    [e for e in error_rows(errors) if e.episode in chosen or e.episode is None],
                                     context, interrupted, config_hash)
-    summary["scope"] = "selection"
-    summary["selection_label"] = label
-    summary["folder_episodes"] = len(finished_episode_ids(run_dir))
-    return summary, scored
-
-
-def _error_id(e: Mapping[str, Any]) -> str | None:
-    return e.get("episode") or e.get("episode_id")
+    summary.scope = "selection"
+    summary.selection_label = label
+    summary.folder_episodes = len(finished_episode_ids(run_dir))
+    return summary.to_json(), scored
 
 
 def selection_label(limit: int | None = None, ids: Sequence[str] | str | None = None,
@@ -645,9 +644,9 @@ def write_run_summaries(
     return summary, scored, (sub, sub_scored, write_selection_summary(run_dir, label, sub))
 
 
-def failed_calls(errors: Sequence[Mapping[str, Any]]) -> int:
+def failed_calls(errors: Sequence[Mapping[str, Any] | ErrorRecord]) -> int:
     """The model calls the episodes of ``errors`` made before they failed (their rows' ``calls``)."""
-    return sum(c for c in (e.get("calls") for e in errors) if isinstance(c, int) and c > 0)
+    return sum(c for c in (e.calls for e in error_rows(errors)) if isinstance(c, int) and c > 0)
 
 
 def _summary_over(
@@ -660,14 +659,14 @@ def _summary_over(
     interrupted: bool,
     config_hash: str | None = None,
     strict_ids: bool = False,
-) -> tuple[dict[str, Any], list[EpisodeResult]]:
+) -> tuple[RunSummary, list[EpisodeResult]]:
     """The summary of the finished episode folders ``items`` ((id, its dataset episode or None)) that can be
     trusted; ``episodes`` without a trusted folder count as missing. ``strict_ids``: a folder without a dataset
     episode is ignored (no labels to re-derive it from)."""
 
     closed_loop = (context or {}).get("mode") == "closed_loop"
     scored: list[EpisodeResult] = []
-    ignored: list[dict[str, Any]] = []
+    ignored: list[ErrorRecord] = []
     counted: list[str] = []
     plan_failed: list[str] = []
     calls = steps = discarded = 0
@@ -680,7 +679,7 @@ def _summary_over(
             result, info, counts = trusted_episode(run_dir, eid, ep, protocol, config_hash, closed_loop)
         except UntrustedEpisode as e:
             log.warning("%s: not counted: %s", eid, e)
-            ignored.append({"episode": eid, "path": str(e.path), "reason": e.reason})
+            ignored.append(ErrorRecord(eid, str(e.path), e.reason))
             continue
         scored.append(result)
         counted.append(eid)
@@ -694,17 +693,19 @@ def _summary_over(
             have_t = True
     done = set(counted)
     missing = [ep.episode_id for ep in episodes if ep.episode_id not in done]
-    summary = summarise(
-        scored, protocol, missing_ids=missing, errors=errors, **dict(context or {}),
-        model_calls=calls + failed_calls(errors), agent_steps=steps, infra_errors=sum(1 for e in errors if e.get("kind") == "infrastructure"),
-        plan_failed=len(plan_failed), plan_failed_ids=plan_failed, interrupted=bool(interrupted),
-    )
-    summary["speculative_discarded"] = discarded  # classifications started with the frame, dropped on a rotation
-    summary["ignored"] = ignored  # finished folders that could not be trusted (tampered, stray, another config)
+    rows = error_rows(errors)
+    summary = summary_record(scored, protocol, missing_ids=missing, errors=rows, context=context)
+    summary.model_calls = calls + failed_calls(rows)
+    summary.agent_steps = steps
+    summary.infra_errors = sum(1 for e in rows if e.kind == "infrastructure")
+    summary.plan_failed_ids = plan_failed
+    summary.interrupted = bool(interrupted)
+    summary.speculative_discarded = discarded
+    summary.ignored = ignored
     if have_t:
-        summary["traversability"] = tm.report(tcounts)
-    if summary.get("mode") == "closed_loop":  # the simulator's metrics (tea.sim), from the episode folders too
-        summary.update(closed_loop_summary(run_dir, counted, _sim_config(run_dir)))
+        summary.traversability = tm.report(tcounts)
+    if closed_loop:  # the simulator's metrics (tea.sim), from the episode folders too
+        summary.closed_loop = closed_loop_summary(run_dir, counted, _sim_config(run_dir))
     return summary, scored
 
 
@@ -749,10 +750,7 @@ def rescore_run(
     # rescoring needs the labels only: frames are not checked (a run folder may be rescored without them)
     dataset = load_dataset(data_root, scenes=scenes, ids=ids, ground_file=ground_file, on_error="skip",
                            check_frames=False)
-    errors: list[dict[str, Any]] = [
-        {"episode_id": e.path.name, "path": str(e.path), "reason": e.reason, "source": "dataset"}
-        for e in dataset.errors
-    ]
+    errors = [ErrorRecord(e.path.name, str(e.path), e.reason, source="dataset") for e in dataset.errors]
     known = {ep.episode_id for ep in dataset.episodes} | {e.path.name for e in dataset.errors}
     results: list[EpisodeResult] = []
     missing: list[str] = []
@@ -764,7 +762,7 @@ def rescore_run(
         try:
             results.append(score_episode_dir(ep, ep_dir, protocol, write=write))
         except RunFileError as e:
-            errors.append({"episode_id": ep.episode_id, "path": str(e.path), "reason": e.reason, "source": "run"})
+            errors.append(ErrorRecord(ep.episode_id, str(e.path), e.reason, source="run"))
     unknown = sorted(
         p.name for p in run_dir.iterdir()
         if p.is_dir() and not p.name.startswith(".") and p.name not in known and _looks_like_episode_dir(p)

@@ -16,7 +16,7 @@ import numpy as np
 from tea.core.params import ONE_UP
 from tea.method.decide import DecisionMaker, initial_states
 from tea.method.plan import Planner, PlanResult
-from tea.core.types import AGENT_ACTIONS, WAIT, Action, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
+from tea.core.types import AGENT_ACTIONS, FORWARD, STOP, WAIT, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
 
 
 class PlanFailed(RuntimeError):
@@ -76,7 +76,7 @@ class FixedAgent:
 
     uses_tea = False
 
-    def __init__(self, components: Any = None, action: Literal[AGENT_ACTIONS] = Action.FORWARD.value):
+    def __init__(self, components: Any = None, action: Literal[AGENT_ACTIONS] = FORWARD):
         if action not in AGENT_ACTIONS:
             raise ValueError(f"fixed action must be one of {AGENT_ACTIONS}, got {action!r}")
         self.action = action
@@ -94,7 +94,7 @@ def oracle_action(episode: Episode, tick: int) -> str:
     at or before the label stop time onwards, so the evaluator finds a valid stop even when the hand-annotated
     stop time is off the 0.2 s grid."""
     if tick >= episode.label_stop_tick:
-        return Action.STOP.value
+        return STOP
     t = tick_ms(tick)
     spans = episode.labels
     for i, s in enumerate(spans):
@@ -104,7 +104,7 @@ def oracle_action(episode: Episode, tick: int) -> str:
             for nxt in spans[i + 1 :]:
                 if nxt.action != WAIT:
                     return nxt.action
-    return Action.STOP.value
+    return STOP
 
 
 class OracleAgent:
@@ -174,7 +174,7 @@ class AgriVLNAgent:
         rec = StepRecord(tick=tick, action=d.action, decision=d)
         rec.timings["decide_s"] = time.perf_counter() - t0
         final = d
-        if pending is not None and d.action in (Action.FORWARD.value, Action.STOP.value):
+        if pending is not None and d.action in (FORWARD, STOP):
             est, est_s, waited = pending.result()
             if waited is not None:
                 rec.timings["tea_wait_s"] = waited  # what the step waited beyond the decision

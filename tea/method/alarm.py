@@ -22,9 +22,8 @@ from typing import Annotated, Any, Callable
 import annotated_types as at
 
 from tea.core import masks
-from tea.core.types import Action, TraversabilityMap
+from tea.core.types import FORWARD, STOP, TraversabilityMap
 
-FORWARD, STOP = Action.FORWARD.value, Action.STOP.value
 # a threshold on a share of the zone: [0, 1]
 Threshold = Annotated[float, at.Ge(0), at.Le(1)]
 # offered to every rule, passed to those that declare them (the paper's tau_+ and tau_-)

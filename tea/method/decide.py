@@ -22,7 +22,7 @@ import numpy as np
 from tea.method import prompts
 from tea.core.params import ONE_UP
 from tea.core.parsing import exact_tag, normalize_action, tag_contents
-from tea.core.types import AGENT_ACTIONS, Action, Decision, Frame, Subtask
+from tea.core.types import AGENT_ACTIONS, STOP, Decision, Frame, Subtask
 from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
 PROMPT_NAMES = ["decide_system", "decide_user", "decide_reminder", "decide_map_sentence", "decide_map_input"]
@@ -212,11 +212,11 @@ class DecisionMaker:
         failed_statement: Literal[FAILED_STATEMENTS] = "drop",
         message_layout: Literal[MESSAGE_LAYOUTS] = "tagged",
     ):
-        if fallback_action is not None and fallback_action not in {a.value for a in Action}:
+        if fallback_action is not None and fallback_action not in set(AGENT_ACTIONS):
             raise ValueError(f"fallback_action must be one of the four actions or null, got {fallback_action!r}")
         if premature_stop not in ("reask", "allow"):
             raise ValueError(f"premature_stop must be 'reask' or 'allow', got {premature_stop!r}")
-        if fallback_action == Action.STOP.value and premature_stop == "reask":
+        if fallback_action == STOP and premature_stop == "reask":
             raise ValueError("fallback_action [STOP] would bypass the rule that STOP needs every subtask done")
         for name, value, allowed in (("action_parser", action_parser, ACTION_PARSERS),
                                      ("statement_rules", statement_rules, STATEMENT_RULES),
@@ -275,7 +275,7 @@ class DecisionMaker:
             raws.append(reply.text)
             parsed = self.parse(reply.text)
             problem = parsed.problem
-            if problem is None and parsed.action == Action.STOP.value and self.premature_stop == "reask":
+            if problem is None and parsed.action == STOP and self.premature_stop == "reask":
                 after, _ = self.apply(states, parsed.statement)
                 if not all_done(after):
                     problem = "[STOP] is only allowed once every subtask is done"

@@ -18,12 +18,12 @@ from typing import Any, Iterable, Sequence
 
 from omegaconf import OmegaConf
 
-from tea.score.protocol import judge, label_action_at
+from tea.core.types import FORWARD, STOP
+from tea.score.protocol import label_action_at, prediction_right
 from tea.report.episodes import dataset_root, load_labels
 from tea.report.labels import run_label, run_meta
 from tea.report.palette import method_colour
 
-FORWARD, STOP = "[FORWARD]", "[STOP]"
 # the kinds of alarm step a case study should show, in the order they are picked
 KINDS = ("FORWARD overturned", "STOP overturned", "wrong alarm", "rethink kept the action")
 
@@ -92,8 +92,8 @@ def collect_cases(run_dir: Path, alarm_only: bool = True, data_root: Path | None
         labels, tick = labels_of[ep], d.get("tick")
         if labels is not None and isinstance(tick, int):
             c.label = label_action_at(labels, tick)
-            c.decided_right = judge(labels, tick, d.get("decided"))
-            c.final_right = judge(labels, tick, d.get("final"))
+            c.decided_right = prediction_right(labels, tick, d.get("decided"))
+            c.final_right = prediction_right(labels, tick, d.get("final"))
         out.append(c)
     return out
 

@@ -11,6 +11,7 @@ from typing import Any, Iterator, Sequence
 
 from omegaconf import OmegaConf
 
+from tea.core.records import EpisodeRow
 from tea.core.types import SCENES
 from tea.data.a2a import load_episode
 from tea.data.synth.generate import split_name, split_params
@@ -50,7 +51,7 @@ def read_steps(ep_dir: Path) -> list[dict[str, Any]]:
     return out
 
 
-def episode_row(ep_dir: Path) -> dict[str, Any]:
+def episode_row(ep_dir: Path) -> EpisodeRow:
     """id, scene, ground, subtasks, type, SR, NE, ISR (done/total and fraction), calls, steps, alarms, rethinks."""
     ev = _json(ep_dir / "evaluate.json", {}) or {}
     info = _json(ep_dir / "episode.json", {}) or {}
@@ -59,29 +60,29 @@ def episode_row(ep_dir: Path) -> dict[str, Any]:
     isr = ev.get("ISR") or [0, 0]
     n_sub = info.get("n_subtasks") or (len(stl) if isinstance(stl, list) and stl else None)
     eid = ev.get("episode_id") or ep_dir.name
-    return {
-        "id": eid,
-        "scene": info.get("scene") or eid.rpartition("_")[0],
-        "ground": info.get("ground"),
-        "subtasks": n_sub,
-        "type": ev.get("type"),
-        "SR": ev.get("SR"),
-        "NE": ev.get("NE"),
-        "ISR_done": isr[0] if len(isr) > 1 else None,
-        "ISR_total": isr[1] if len(isr) > 1 else None,
-        "ISR": (isr[0] / isr[1]) if len(isr) > 1 and isr[1] else None,
-        "calls": info.get("calls"),
-        "steps": info.get("steps", len(steps)),
-        "alarms": sum(1 for s in steps if s.get("alarm")),
-        "tea_steps": sum(1 for s in steps if s.get("s_minus") is not None),
-        "rethinks": sum(1 for s in steps if s.get("rethink")),
-        "flips": sum(1 for s in steps if s.get("rethink") and s.get("decision")
-                     and (s["decision"] or {}).get("action") != s.get("action")),
-        "error": info.get("error"),
-    }
+    return EpisodeRow(
+        id=eid,
+        scene=info.get("scene") or eid.rpartition("_")[0],
+        ground=info.get("ground"),
+        subtasks=n_sub,
+        type=ev.get("type"),
+        SR=ev.get("SR"),
+        NE=ev.get("NE"),
+        ISR_done=isr[0] if len(isr) > 1 else None,
+        ISR_total=isr[1] if len(isr) > 1 else None,
+        ISR=(isr[0] / isr[1]) if len(isr) > 1 and isr[1] else None,
+        calls=info.get("calls"),
+        steps=info.get("steps", len(steps)),
+        alarms=sum(1 for s in steps if s.get("alarm")),
+        tea_steps=sum(1 for s in steps if s.get("s_minus") is not None),
+        rethinks=sum(1 for s in steps if s.get("rethink")),
+        flips=sum(1 for s in steps if s.get("rethink") and s.get("decision")
+                  and (s["decision"] or {}).get("action") != s.get("action")),
+        error=info.get("error"),
+    )
 
 
-def episode_rows(run_dir: Path | str) -> list[dict[str, Any]]:
+def episode_rows(run_dir: Path | str) -> list[EpisodeRow]:
     return [episode_row(d) for d in episode_dirs(run_dir)]
 
 
@@ -148,7 +149,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ep
     fmt = lambda v: "-" if v is None else f"{v:.2f}" if isinstance(v, float) else str(v)  # noqa: E731
     print("\t".join(EPISODE_COLUMNS))
     for r in rows:
-        print("\t".join(fmt(r.get(c)) for c in EPISODE_COLUMNS))
+        print("\t".join(fmt(getattr(r, c)) for c in EPISODE_COLUMNS))
     return 0
 
 

@@ -3,7 +3,7 @@
 Open it from disk or serve the run folder (``python -m http.server -d RUN_DIR``). Vanilla HTML / CSS / JS, no CDN,
 nothing fetched: the page holds the summary, the paper-layout tables, the figures and the episode list; each
 episode's steps live in ``report/episodes/<id>.js`` (a script tag, so it also works from ``file://``) and are
-loaded when the episode is clicked. Per step: action vs label and the judge, the alarm, S+ / S-, the rethink, the
+loaded when the episode is clicked. Per step: action vs label (right or wrong), the alarm, S+ / S-, the rethink, the
 frame (a thumbnail copied from the dataset when it can be found), the decision and classifier thoughts, and the
 evidence images (overlays O_i and the map with the zone) referenced in place from ``RUN_DIR/{episode}/evidence``.
 """
@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any, Sequence
 from urllib.parse import quote
 
+from tea.core.records import error_rows
 from tea.data.a2a import load_episode
-from tea.score.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, judge, label_action_at
+from tea.score.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, label_action_at, prediction_right
 from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
 from tea.report.episodes import episode_dirs, episode_row, iter_evidence, read_steps, run_info
 from tea.report.figures import make_figures
@@ -69,7 +70,7 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
         }
         if episode is not None and isinstance(tick, int):
             row["label"] = label_action_at(episode.labels, tick)
-            row["right"] = judge(episode.labels, tick, s.get("action"))
+            row["right"] = prediction_right(episode.labels, tick, s.get("action"))
             if frames:
                 row["frame"] = _thumb(episode, tick, thumbs)
         ev = evidence.get(s.get("time"))
@@ -143,11 +144,11 @@ def _kpis(s: dict[str, Any]) -> list[list[str]]:
 
 def skipped_html(summary: dict[str, Any]) -> str:
     """The episodes the dataset refused before the run (summary.json's ``skipped``): each with its file and rule."""
-    skipped = summary.get("skipped") or []
+    skipped = error_rows(summary.get("skipped") or [])
     if not skipped:
         return ""
-    items = "".join(f"<li><b>{html.escape(str(e.get('episode') or '?'))}</b>: <code>{html.escape(str(e.get('path') or ''))}"
-                    f"</code>: {html.escape(str(e.get('reason') or ''))}</li>" for e in skipped)
+    items = "".join(f"<li><b>{html.escape(str(e.episode or '?'))}</b>: <code>{html.escape(str(e.path or ''))}"
+                    f"</code>: {html.escape(str(e.reason or ''))}</li>" for e in skipped)
     return (f'<details class="tbl" id="skipped"><summary>skipped episodes ({len(skipped)}): refused by the dataset '
             f"check, not scored</summary><ul>{items}</ul></details>")
 
@@ -166,7 +167,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     root = data_root or dataset_root(run_dir)
     rows = []
     for d in episode_dirs(run_dir):
-        row = episode_row(d)
+        row = episode_row(d).to_json()
         row["key"] = d.name  # the folder (and step file) name; the id may differ from it
         steps = episode_steps(run_dir, d, report, root, frames)
         row["n_steps"] = len(steps)

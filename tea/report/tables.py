@@ -637,7 +637,7 @@ def _baseline(runs: list[Run], path: Path) -> Run:
     return base
 
 
-def comparison_table(run_dirs: list[Path]) -> str:
+def paper_comparison_table(run_dirs: list[Path]) -> str:
     """Markdown: the runs as paper table 1 (low / high / all; SR, NE, ISR), each beside its paper row."""
     return render(comparison(load_runs(run_dirs), paper=True), "md")
 

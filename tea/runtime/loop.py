@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from tea.core.types import Action, Episode, StepRecord, Subtask, format_time, horizon_tick
+from tea.core.types import STOP, Episode, StepRecord, Subtask, format_time, horizon_tick
 from tea.data.synth import load_gt_traversability
 from tea.score.protocol import A2A, OnlineVerdict
 from tea.method.agent import Agent, EpisodeState, PlanFailed
@@ -152,7 +152,7 @@ def _steps(agent, episode, protocol, mode, on_step, frames, run: EpisodeRun, sta
             if closed:
                 continue
             fixed = verdict.observe(k, rec.action)
-            stops += rec.action == Action.STOP.value
+            stops += rec.action == STOP
             if mode == "online" and fixed:
                 break
             if stops >= REFERENCE_MAX_STOPS:

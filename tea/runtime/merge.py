@@ -31,6 +31,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import OmegaConf
 
 from tea.core.jsonio import atomic_write_json, atomic_write_text
+from tea.core.records import ErrorRecord, RunSummary, error_rows
 from tea.eval import results
 from tea.score.protocol import get_protocol
 from tea.core.errors import FatalError
@@ -217,16 +218,17 @@ def merge_runs(
 
     errors: list[dict[str, Any]] = []
     for e in dataset.errors:  # broken episodes, reported once, in dataset order, as the unsharded run does
-        errors.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
-                       "kind": "data", "stage": "load"})
+        errors.append(ErrorRecord(error_episode(e, dataset.root), str(e.path), e.reason, kind="data",
+                                  stage="load").to_json())
     interrupted = False
     for d in dirs:
         if (d / ERRORS_JSON).is_file():
             errs = _read_json(d / ERRORS_JSON)
-            errors += [e for e in errs if isinstance(e, dict) and e.get("kind") != "data"] if isinstance(errs, list) else []
+            rows = error_rows([e for e in errs if isinstance(e, dict)]) if isinstance(errs, list) else []
+            errors += [e.to_json() for e in rows if e.kind != "data"]
         if (d / results.SUMMARY_FILE).is_file():
             s = _read_json(d / results.SUMMARY_FILE)
-            interrupted |= bool(isinstance(s, dict) and s.get("interrupted"))
+            interrupted |= isinstance(s, dict) and bool(RunSummary.from_json(s).interrupted)
 
     first = infos[0]
     summary, scored = results.run_summary(

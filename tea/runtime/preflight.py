@@ -21,6 +21,7 @@ from typing import Any, Callable, Sequence
 from hydra.utils import instantiate
 
 from tea.core.errors import FatalError, PreflightError
+from tea.core.records import ErrorRecord
 from tea.core.secrets import scrub
 from tea.data.a2a import EpisodeError, reason_counts, warning_lines
 from tea.method.agent import AgriVLNAgent
@@ -198,8 +199,8 @@ def report_dataset(dataset) -> list[dict[str, Any]]:
     for i, e in enumerate(dataset.errors):
         if i < SHOWN_ERRORS:
             log.warning("skipped broken episode: %s", e)
-        rows.append({"episode": error_episode(e, dataset.root), "path": str(e.path), "reason": e.reason,
-                     "kind": "data", "stage": "load"})
+        rows.append(ErrorRecord(error_episode(e, dataset.root), str(e.path), e.reason, kind="data",
+                                stage="load").to_json())
     if len(dataset.errors) > SHOWN_ERRORS:
         log.warning("skipped broken episodes: +%d more (all in errors.json; every problem: tea-validate %s)",
                     len(dataset.errors) - SHOWN_ERRORS, dataset.root)

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tea.core import secrets
 from tea.core.errors import FatalError, PreflightError, StorageError
+from tea.core.records import ErrorRecord
 from tea.data.a2a import EpisodeError
 from tea.score.protocol import get_protocol
 from tea.experiments.sweep import in_multirun
@@ -255,21 +256,21 @@ class Runner:
             if isinstance(e, InfrastructureError):
                 reason = secrets.scrub(str(e))
                 with self.lock:
-                    self.infra_errors.append({"episode": ep.episode_id, "reason": reason, "kind": "infrastructure",
-                                              "calls": calls_made(e)})
+                    self.infra_errors.append(ErrorRecord(ep.episode_id, reason=reason, kind="infrastructure",
+                                                         calls=calls_made(e)).to_json())
                 log.error("%s: model service failed, episode left for a rerun: %s", ep.episode_id, reason)
             else:  # a broken episode is reported and skipped, never the end of the run
                 self._record_error(ep.episode_id, e)
 
     def _record_error(self, episode: str, exc: BaseException) -> None:
         if isinstance(exc, EpisodeError):  # bad data found while running (a truncated frame): named by its file
-            row = {"episode": episode, "path": str(exc.path), "reason": secrets.scrub(exc.reason), "kind": "data"}
+            row = ErrorRecord(episode, str(exc.path), secrets.scrub(exc.reason), kind="data")
         else:
             kind = "data" if isinstance(exc, FrameMissing) else "run"
-            row = {"episode": episode, "reason": secrets.scrub_exception(exc), "kind": kind, "calls": calls_made(exc)}
+            row = ErrorRecord(episode, reason=secrets.scrub_exception(exc), kind=kind, calls=calls_made(exc))
         with self.lock:
-            self.errors.append(row)
-        log.error("%s: skipped (%s error): %s", episode, row["kind"], row["reason"])
+            self.errors.append(row.to_json())
+        log.error("%s: skipped (%s error): %s", episode, row.kind, row.reason)
 
     def cancel_requests(self) -> None:
         """No new requests or retries, in-flight ones abandoned, on every backend that can (``cancel()``)."""

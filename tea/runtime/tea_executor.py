@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal
 
 from tea.core.cache import DiskCache, key_of
 from tea.core.params import NEUTRAL, NONNEG
-from tea.core.types import Action, Frame, Segment
+from tea.core.types import LEFT, RIGHT, Frame, Segment
 from tea.core.workers import WorkerPool
 from tea.method import prompts
 from tea.method.alarm import AlarmRule
@@ -122,7 +122,7 @@ class TEAExecutor(TEAModule):
         """``speculative``: always, adaptive (unless the previous decision was a rotation: rotations come in runs, so
         few classifications are wasted) or off (the method's order). The classification never sees the decision and
         the alarm is judged after both, so every decision and result is the one of the sequential order."""
-        rotating = previous_action in (Action.LEFT.value, Action.RIGHT.value)
+        rotating = previous_action in (LEFT, RIGHT)
         if self.speculative == "off" or (self.speculative == "adaptive" and rotating):
             return super().start(frame, previous_action)
         with self._lock:

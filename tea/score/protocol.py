@@ -3,7 +3,7 @@
 Open loop: the agent's actions never change what it sees, so an episode is scored from its predictions
 alone (tick -> raw action string, or None when the reply had no action tag):
 
-1. ``judge``      each prediction against the label segment that holds at its time;
+1. ``prediction_right``  each prediction against the label segment that holds at its time;
 2. ``find_stop``  scan t = 2.0, 2.2, ... <= label stop time for the agent's STOP (``valid_stop``) or a
                   window of mostly-wrong predictions (``deviation``); neither: ``no_stop``;
 3. ``nav_error``  FORWARD label time left between the stop and the label stop, scaled by the path length;
@@ -22,12 +22,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping, Sequence
 
+from tea.core.records import ErrorRecord, error_rows
 from tea.core.types import (
     EpisodeResult,
     GROUND_CATEGORIES,
     SCENES,
     STEP_MS,
-    Action,
+    FORWARD,
+    STOP,
     Episode,
     LabelSpan,
     WAIT,
@@ -38,8 +40,6 @@ from tea.core.types import (
 )
 from tea.score import stats
 
-STOP = Action.STOP.value
-FORWARD = Action.FORWARD.value
 VERDICT_TYPES: tuple[str, ...] = ("valid_stop", "deviation", "no_stop")
 WINDOW_RULES: tuple[str, ...] = ("fraction", "all_wrong")
 BREAKDOWNS: tuple[str, ...] = ("subtasks", "scene", "ground")
@@ -128,7 +128,7 @@ def get_protocol(name: str | Protocol) -> Protocol:
         ) from None
 
 
-# --------------------------------------------------------------------------- 1. judge
+# --------------------------------------------------------------------------- 1. each prediction right?
 
 
 def _segment_index(labels: Sequence[LabelSpan], ms: int) -> int | None:
@@ -145,7 +145,7 @@ def label_action_at(labels: Sequence[LabelSpan], tick: int) -> str | None:
     return None if i is None else labels[i].action
 
 
-def judge(labels: Sequence[LabelSpan], tick: int, action: str | None) -> bool:
+def prediction_right(labels: Sequence[LabelSpan], tick: int, action: str | None) -> bool:
     """Is the prediction ``action`` at ``tick`` right? Raw string comparison, as in ``predict.json``."""
     i = _segment_index(labels, tick_ms(tick))
     if i is None:
@@ -200,7 +200,7 @@ class _Judged:
 
     def add(self, tick: int, action: str | None) -> None:
         self.actions[tick] = action
-        self.right[tick] = judge(self.labels, tick, action)
+        self.right[tick] = prediction_right(self.labels, tick, action)
 
 
 def _scan_step(judged: _Judged, k: int, protocol: Protocol) -> StopVerdict | None:
@@ -588,22 +588,21 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         if ids:
             shown = ", ".join(ids[:8]) + (f", ... (+{len(ids) - 8})" if len(ids) > 8 else "")
             lines.append(f"{label}: {len(ids)}: {shown}")
-    errors = summary.get("errors") or []
+    errors = error_rows(summary.get("errors") or [])
     if errors:
         # rescoring records unreadable run files ("source"); a run records data / run / infrastructure errors
         kinds: dict[str, int] = {}
         for e in errors:
-            k = e.get("kind") or ("unreadable" if e.get("source") else "error")
+            k = e.kind or ("unreadable" if e.source else "error")
             kinds[k] = kinds.get(k, 0) + 1
         lines.append(f"errors: {len(errors)} (" + ", ".join(f"{k} {n}" for k, n in kinds.items()) + ")")
         lines += error_list_lines(errors)
     return "\n".join(lines)
 
 
-def error_list_lines(errors: Sequence[Mapping[str, Any]], limit: int = 8) -> list[str]:
+def error_list_lines(errors: Sequence[Mapping[str, Any] | ErrorRecord], limit: int = 8) -> list[str]:
     """Recorded errors one indented line each, naming the file where one is known, then ``+N more``."""
-    lines = [f"  {e.get('path') or e.get('episode_id') or e.get('episode') or '?'}: {e.get('reason')}"
-             for e in errors[:limit]]
+    lines = [f"  {e.path or e.episode or '?'}: {e.reason}" for e in error_rows(errors[:limit])]
     if len(errors) > limit:
         lines.append(f"  +{len(errors) - limit} more (errors.json)")
     return lines

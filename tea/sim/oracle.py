@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from tea.method.agent import EpisodeState, OracleAgent, _plain_step
-from tea.core.types import STEP_MS, WAIT, Action, Episode, LabelSpan, StepRecord
+from tea.core.types import LEFT, RIGHT, STEP_MS, STOP, WAIT, Episode, LabelSpan, StepRecord
 
 
 def motion_schedule(labels: Sequence[LabelSpan]) -> list[str]:
@@ -24,8 +24,8 @@ def motion_schedule(labels: Sequence[LabelSpan]) -> list[str]:
         if s.action == WAIT:
             continue
         dur = s.end_ms - s.start_ms
-        if s.action in (Action.LEFT.value, Action.RIGHT.value):
-            sign = 1 if s.action == Action.LEFT.value else -1
+        if s.action in (LEFT, RIGHT):
+            sign = 1 if s.action == LEFT else -1
             n = max(0, (2 * (dur - sign * carry) + STEP_MS) // (2 * STEP_MS))  # round half up, integer ms
             carry += sign * (n * STEP_MS - dur)
         else:
@@ -52,7 +52,7 @@ class MotionReplayOracle:
         return ReplayState(episode, schedule=motion_schedule(episode.labels))
 
     def act(self, state: ReplayState, tick: int, image) -> StepRecord:
-        a = state.schedule[tick] if tick < len(state.schedule) else Action.STOP.value
+        a = state.schedule[tick] if tick < len(state.schedule) else STOP
         return _plain_step(tick, a, "labelled motion replay", state)
 
 

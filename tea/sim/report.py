@@ -56,7 +56,7 @@ def _f(v, nd=2) -> str:
     return "-" if v is None else f"{v:.{nd}f}"
 
 
-def comparison_table(closed_dirs: Iterable[Path | str], open_dirs: Iterable[Path | str] = ()) -> str:
+def closed_vs_open_table(closed_dirs: Iterable[Path | str], open_dirs: Iterable[Path | str] = ()) -> str:
     """Markdown table: per closed-loop run its closed-loop numbers and, when an open-loop run of the same name
     (the closed-loop name without ``-closed_loop``) is given, its A2A SR / NE."""
     opened = {}

@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from tea.core.params import NEUTRAL, NONNEG, POS
-from tea.core.types import STEP_MS, STEP_S, Action, Frame, to_ms
+from tea.core.types import FORWARD, LEFT, RIGHT, STEP_MS, STEP_S, STOP, Frame, to_ms
 from tea.data.synth.gt import ROBOTS, traversability_lut
 from tea.data.synth.render import Renderer
 from tea.data.synth.world import STUFF_IDS
@@ -30,7 +30,6 @@ from .scene import SyntheticScene, load_scene
 
 COLLISION_POLICIES = ("block", "end")
 SPL_REFERENCES = ("gt_path", "euclidean")
-FORWARD, LEFT, RIGHT, STOP = (a.value for a in Action)
 
 
 @dataclass(frozen=True)

@@ -217,7 +217,7 @@ def test_cli_protocol_and_errors(tiny, capsys):
     results, summary = R.rescore_run(root, run)
     assert [r.episode_id for r in results] == ["forest_1"]
     assert summary["missing"] == 1
-    assert len(summary["errors"]) == 1 and summary["errors"][0]["episode_id"] == "farm_1"
+    assert len(summary["errors"]) == 1 and summary["errors"][0]["episode"] == "farm_1"
     assert "0.2 s grid" in summary["errors"][0]["reason"]
 
 

@@ -20,7 +20,7 @@ from tea.score.protocol import (
     format_table,
     get_protocol,
     isr,
-    judge,
+    prediction_right,
     label_action_at,
     nav_error,
 )
@@ -60,59 +60,59 @@ def no_stop_replay(labels):
     return out
 
 
-# --------------------------------------------------------------------------- judge
+# --------------------------------------------------------------------------- prediction_right
 
 
 class TestJudge:
     def test_plain_segments(self):
-        assert judge(WORKED, 5, FWD)  # 1.0 s: FORWARD
-        assert not judge(WORKED, 5, LEFT)
-        assert judge(WORKED, 45, LEFT)  # 9.0 s
-        assert judge(WORKED, 70, STOP)  # 14.0 s: the STOP segment
-        assert not judge(WORKED, 70, FWD)
+        assert prediction_right(WORKED, 5, FWD)  # 1.0 s: FORWARD
+        assert not prediction_right(WORKED, 5, LEFT)
+        assert prediction_right(WORKED, 45, LEFT)  # 9.0 s
+        assert prediction_right(WORKED, 70, STOP)  # 14.0 s: the STOP segment
+        assert not prediction_right(WORKED, 70, FWD)
 
     def test_segment_end_is_exclusive(self):
         assert label_action_at(WORKED, 40) == LEFT  # 8.0 s starts LEFT
-        assert judge(WORKED, 40, LEFT) and not judge(WORKED, 40, FWD)
-        assert judge(WORKED, 39, FWD)
+        assert prediction_right(WORKED, 40, LEFT) and not prediction_right(WORKED, 40, FWD)
+        assert prediction_right(WORKED, 39, FWD)
 
     def test_wait_accepts_either_neighbour(self):
         labels = (LabelSpan(0, 2, FWD), LabelSpan(2, 3, WAIT), LabelSpan(3, 5, LEFT), LabelSpan(5, 999, STOP))
-        assert judge(labels, 12, FWD)  # 2.4 s in WAIT: previous
-        assert judge(labels, 12, LEFT)  # next
-        assert not judge(labels, 12, RIGHT)
-        assert not judge(labels, 12, WAIT)  # neither neighbour is WAIT
-        assert not judge(labels, 12, None)  # null is wrong in a WAIT that is not first
+        assert prediction_right(labels, 12, FWD)  # 2.4 s in WAIT: previous
+        assert prediction_right(labels, 12, LEFT)  # next
+        assert not prediction_right(labels, 12, RIGHT)
+        assert not prediction_right(labels, 12, WAIT)  # neither neighbour is WAIT
+        assert not prediction_right(labels, 12, None)  # null is wrong in a WAIT that is not first
 
     def test_first_wait_null_quirk(self):
         # Published quirk: a first-segment WAIT has previous action None, so null is right there.
-        assert judge(WORKED, 0, None)
-        assert judge(WORKED, 4, None)  # 0.8 s
-        assert judge(WORKED, 4, FWD)  # next action
-        assert not judge(WORKED, 4, STOP)
-        assert not judge(WORKED, 5, None)  # 1.0 s is FORWARD: null is wrong
+        assert prediction_right(WORKED, 0, None)
+        assert prediction_right(WORKED, 4, None)  # 0.8 s
+        assert prediction_right(WORKED, 4, FWD)  # next action
+        assert not prediction_right(WORKED, 4, STOP)
+        assert not prediction_right(WORKED, 5, None)  # 1.0 s is FORWARD: null is wrong
 
     def test_null_wrong_elsewhere(self):
-        assert not judge(WORKED, 20, None)
-        assert not judge(WORKED, 70, None)
+        assert not prediction_right(WORKED, 20, None)
+        assert not prediction_right(WORKED, 70, None)
 
     def test_no_segment_is_wrong(self):
         labels = (LabelSpan(0.5, 3.0, FWD), LabelSpan(3.0, 999, STOP))
-        assert not judge(labels, 0, FWD)  # 0.0 s is before every segment
-        assert not judge(labels, 2, FWD)  # 0.4 s
-        assert judge(labels, 3, FWD)  # 0.6 s
-        assert not judge(WORKED, 999 * 5, STOP)  # 999 s: end is exclusive
+        assert not prediction_right(labels, 0, FWD)  # 0.0 s is before every segment
+        assert not prediction_right(labels, 2, FWD)  # 0.4 s
+        assert prediction_right(labels, 3, FWD)  # 0.6 s
+        assert not prediction_right(WORKED, 999 * 5, STOP)  # 999 s: end is exclusive
 
     def test_float_safety_of_boundaries(self):
         # 0.1 + 0.2 = 0.30000000000000004 and 0.6 / 12.4 style values must behave as the decimals.
         labels = (LabelSpan(0.0, 0.1 + 0.2, FWD), LabelSpan(0.1 + 0.2, 3 * 0.2, LEFT),
                   LabelSpan(3 * 0.2, 12.4, RIGHT), LabelSpan(12.4, 999, STOP))
         assert 3 * 0.2 != 0.6
-        assert judge(labels, 1, FWD)  # 0.2 s
-        assert judge(labels, 2, LEFT)  # 0.4 s
-        assert judge(labels, 3, RIGHT)  # 0.6 s starts RIGHT although 3 * 0.2 > 0.6
-        assert judge(labels, 61, RIGHT)  # 12.2 s
-        assert judge(labels, 62, STOP)  # 12.4 s
+        assert prediction_right(labels, 1, FWD)  # 0.2 s
+        assert prediction_right(labels, 2, LEFT)  # 0.4 s
+        assert prediction_right(labels, 3, RIGHT)  # 0.6 s starts RIGHT although 3 * 0.2 > 0.6
+        assert prediction_right(labels, 61, RIGHT)  # 12.2 s
+        assert prediction_right(labels, 62, STOP)  # 12.4 s
 
 
 # --------------------------------------------------------------------------- find_stop and NE
@@ -335,7 +335,7 @@ class TestProtocols:
         assert (v.type, v.scan_tick, v.stop_t) == ("deviation", 0, -2.0)
         r = evaluate_episode(episode(), {}, protocol=A2A_V0, n_subtasks=2)
         assert (r.NE, r.SR, r.ISR, r.stop_t) == (15.0, 0, (0, 2), -2.0)
-        assert judge(WORKED, 0, None)  # the first-WAIT quirk: null at 0.0 is right ...
+        assert prediction_right(WORKED, 0, None)  # the first-WAIT quirk: null at 0.0 is right ...
         # ... until the last null (tick 4) leaves the 2 s window: at t = 3.0 it is empty
         assert find_stop(WORKED, {k: None for k in range(5)}, A2A_V0).scan_tick == 15
 

@@ -1,7 +1,7 @@
 """Property tests of the A2A protocol over random label timelines and predictions.
 
 The replay. "Replaying the labels" means predicting, at each tick k, the label action that holds at
-t = 0.2 k (a WAIT -> the next segment's action, which ``judge`` accepts). The label stop time T is a
+t = 0.2 k (a WAIT -> the next segment's action, which ``prediction_right`` accepts). The label stop time T is a
 hand-annotated float, usually off the 0.2 s grid; the scan only looks at ticks <= T, and a plain replay
 would predict its first STOP at the first tick >= T, which is *after* T whenever T is off the grid: that
 replay ends ``no_stop``. The right replay therefore predicts STOP at K = the last tick <= T
@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tea.score import protocol as E
-from tea.score.protocol import OnlineVerdict, evaluate_episode, evaluate_verdict, find_stop, judge
+from tea.score.protocol import OnlineVerdict, evaluate_episode, evaluate_verdict, find_stop, prediction_right
 from tea.core.types import Episode, LabelSpan, STEP_MS, ticks_until
 
 FWD, LEFT, RIGHT, STOP, WAIT = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]", "[WAIT]"
@@ -78,7 +78,7 @@ def replay(labels):
 def test_replay_is_a_valid_stop_with_minimal_ne(labels, length):
     ep = episode(labels, length)
     preds = replay(labels)
-    assert all(judge(labels, k, a) for k, a in preds.items() if k < E.scan_end_tick(labels))
+    assert all(prediction_right(labels, k, a) for k, a in preds.items() if k < E.scan_end_tick(labels))
     r = evaluate_episode(ep, preds)
     assert r.type == "valid_stop"
     stop_ms = labels[-1].start_ms

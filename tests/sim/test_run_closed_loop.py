@@ -36,11 +36,11 @@ def test_oracle_reaches_every_goal_and_writes_the_run_folder(sim_split, tmp_path
     # resume: nothing left to run, same summary
     s2 = Runner(make_cfg(sim_split, out, "experiment=oracle")).run()
     assert s2["SR"] == 1.0 and s2["closed_loop"] == s["closed_loop"]
-    from tea.sim.report import closed_loop_row, comparison_table
+    from tea.sim.report import closed_loop_row, closed_vs_open_table
 
     row = closed_loop_row(out)
     assert row["SR"] == 1.0 and row["count"] == 2
-    assert "oracle(motion replay)" in comparison_table([out])
+    assert "oracle(motion replay)" in closed_vs_open_table([out])
 
 
 def test_fixed_forward_collides_and_runs_to_the_time_limit(sim_split, tmp_path):

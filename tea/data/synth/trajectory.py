@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tea.core.types import LABEL_END_SENTINEL, WAIT, Action, LabelSpan
+from tea.core.types import FORWARD, LABEL_END_SENTINEL, LEFT, RIGHT, STOP, WAIT, LabelSpan
 
 Pose = tuple[float, float, float]  # x, y, heading (rad, CCW from +x)
 
@@ -128,9 +128,9 @@ def plan_trajectory(rng: np.random.Generator, n_legs: int, max_tries: int = 200)
         plan.append((WAIT, float(rng.uniform(0.3, 1.8))))
     for i in range(n_legs):
         if i:
-            act = Action.LEFT.value if dirs[i - 1] == "left" else Action.RIGHT.value
+            act = LEFT if dirs[i - 1] == "left" else RIGHT
             plan.append((act, math.radians(angles[i - 1]) / omega))
-        plan.append((Action.FORWARD.value, dists[i] / speed))
+        plan.append((FORWARD, dists[i] / speed))
     bounds = [0.0]
     acc = 0.0
     for _, d in plan:
@@ -140,7 +140,7 @@ def plan_trajectory(rng: np.random.Generator, n_legs: int, max_tries: int = 200)
             b = round(bounds[-1] + 10 ** -digits, digits)
         bounds.append(b)
     labels = [LabelSpan(bounds[i], bounds[i + 1], a) for i, (a, _) in enumerate(plan)]
-    labels.append(LabelSpan(bounds[-1], LABEL_END_SENTINEL, Action.STOP.value))
+    labels.append(LabelSpan(bounds[-1], LABEL_END_SENTINEL, STOP))
 
     x, y, hd = 0.0, 0.0, h0
     motions: list[Motion] = []
@@ -149,17 +149,17 @@ def plan_trajectory(rng: np.random.Generator, n_legs: int, max_tries: int = 200)
     for sp in labels[:-1]:
         dur = sp.end - sp.start
         p0 = (x, y, hd)
-        if sp.action == Action.FORWARD.value:
+        if sp.action == FORWARD:
             x += speed * dur * math.cos(hd)
             y += speed * dur * math.sin(hd)
-        elif sp.action == Action.LEFT.value:
+        elif sp.action == LEFT:
             hd += omega * dur
             turns.append(("left", math.degrees(omega * dur)))
-        elif sp.action == Action.RIGHT.value:
+        elif sp.action == RIGHT:
             hd -= omega * dur
             turns.append(("right", math.degrees(omega * dur)))
         p1 = (x, y, hd)
         motions.append(Motion(sp.action, sp.start, sp.end, p0, p1))
-        if sp.action == Action.FORWARD.value:
+        if sp.action == FORWARD:
             legs.append((p0, p1))
     return Trajectory(speed, omega, motions, labels, legs, turns)

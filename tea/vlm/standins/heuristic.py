@@ -80,11 +80,11 @@ import numpy as np
 
 from tea.core.geometry import B_Z, H_Z, T_Z, zone_fraction, zone_mask
 from tea.core.params import BYTE, NONNEG, POS, RATIO, UNIT
+from tea.core.types import FORWARD, LEFT, RIGHT, STOP
 from tea.data.synth.vocab import LANDMARK_NOUNS
 from tea.vlm.base import BaseChatModel, ChatReply, GenerationConfig, Message, as_array, is_image, messages_digest
 from tea.vlm.standins import heuristic_vision as hv
 
-FORWARD, LEFT, RIGHT, STOP = "[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]"
 ACTIONS = (FORWARD, LEFT, RIGHT, STOP)
 
 # Colour words the planner knows (the decider can only see palette colours).
