@@ -163,16 +163,22 @@ def test_idle_worker_ends_and_frees_the_model():
         def run(self, items):
             return items
 
+    def workers():
+        return [t for t in threading.enumerate() if t.name == "idle-test-scheduler"]
+
+    def until_no_worker():  # a condition, not a duration: a loaded box only takes longer
+        deadline = time.monotonic() + 30
+        while workers() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return not workers()
+
     model = Model()
     ref = weakref.ref(model)
-    sched = BatchScheduler(model.run, batch_size=2, max_wait_ms=0, idle_exit_s=0.05)
+    sched = BatchScheduler(model.run, batch_size=2, max_wait_ms=0, idle_exit_s=0.05, name="idle-test")
     assert sched(1) == 1
-    deadline = time.monotonic() + 5
-    while sched._thread is not None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert sched._thread is None  # no thread left behind by an idle scheduler
+    assert until_no_worker()  # no thread left behind by an idle scheduler
     assert sched(2) == 2  # the next submit starts a new worker
-    time.sleep(0.3)
+    assert until_no_worker()
     del sched, model
     gc.collect()
     assert ref() is None  # nothing keeps the model alive once its scheduler is gone

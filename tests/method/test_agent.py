@@ -1,6 +1,6 @@
 """The concurrent (speculative) step: identical decisions and results to the sequential order."""
 
-import time
+import threading
 
 import numpy as np
 import pytest
@@ -48,21 +48,29 @@ class Half:
         return "half"
 
 
-def _agent(mode, log):
+def _agent(mode, log, watch=False):
+    """watch: the first decision waits for frame 0's classification to begin (speculative modes only)."""
+    started: dict[int, threading.Event] = {}  # tick -> its classification has begun
+    lock = threading.Lock()
+
+    def began(k):
+        with lock:
+            return started.setdefault(k, threading.Event())
+
     def decider(messages):
         k = _tick_of(messages[1].images[0])
-        log.append(("d0", k, time.perf_counter()))
-        time.sleep(0.01)
-        log.append(("d1", k, time.perf_counter()))
         rethink = len(messages[1].images) == 2
+        if watch and mode != "off" and k == 0 and not rethink:
+            # frame 0's classification starts with the frame: it begins while this decision is still being made
+            # (a condition, not a duration: a loaded box only takes longer; sequential would wait it out)
+            log.append(("classified during the decision", began(k).wait(60)))
         act = "[LEFT ROTATE]" if (k % 4 == 1 or rethink) else "[STOP]" if k >= 20 else "[FORWARD]"
         st = "changes from doing to done" if act == "[STOP]" else "keeps state of doing" if k else "changes from pending to doing"
         return f"<thought>k={k} rethink={rethink}</thought><action>{act}</action><subtask_state>Subtask NO.1 {st}</subtask_state>"
 
     def classifier(messages):
         k = _tick_of(messages[1].images[0])
-        log.append(("c0", k, time.perf_counter()))
-        time.sleep(0.01)
+        began(k).set()
         blocked = k % 3 == 0  # every third frame: the lower half (the zone) is not traversable
         return f"<traversable_seg>{2 if blocked else 1}</traversable_seg><non-traversable_seg>{1 if blocked else 2}</non-traversable_seg>"
 
@@ -83,7 +91,7 @@ def test_speculative_step_is_identical_to_sequential(varied_episode, mode):
     logs = {}
     for m in ("off", mode):
         logs[m] = []
-        runs[m] = run_episode(_agent(m, logs[m]), varied_episode, mode="reference")
+        runs[m] = run_episode(_agent(m, logs[m], watch=True), varied_episode, mode="reference")
     seq, spec = runs["off"], runs[mode]
     key = lambda r: (r.tick, r.action, r.decision.action, r.decision.raw, r.alarm, r.s_plus, r.s_minus,  # noqa: E731
                      r.positive, r.negative, r.rethink.raw if r.rethink else None, tuple(r.states))
@@ -94,11 +102,8 @@ def test_speculative_step_is_identical_to_sequential(varied_episode, mode):
     b = evaluate_episode(varied_episode, spec.predictions, spec.states_log, 1)
     assert (a.SR, a.NE, a.ISR) == (b.SR, b.NE, b.ISR)
     assert spec.state.speculative_discarded > 0 and seq.state.speculative_discarded == 0
-    # the classification really ran while the decision was being made (at least once)
-    lg = logs[mode]
-    overlap = any(c[0] == "c0" and d0[0] == "d0" and d0[1] == c[1] and d0[2] <= c[2] < d1[2]
-                  for c in lg for d0 in lg for d1 in lg if d1[0] == "d1" and d1[1] == d0[1])
-    assert overlap
+    # the classification really ran while the decision was being made
+    assert logs[mode] == [("classified during the decision", True)] and logs["off"] == []
 
 
 def test_adaptive_wastes_fewer_classifications_than_always(varied_episode):

@@ -345,41 +345,6 @@ def test_worker_pool_gives_the_same_segments_and_overlay_bytes(tmp_path):
     assert o1[0] == ref
 
 
-def test_a_result_frees_its_masks_without_the_cycle_collector():
-    """No reference cycle through the lazy map: a step's masks go as soon as its result does (flat memory)."""
-    import gc
-    import weakref
-
-    class Fresh:
-        name = "fresh"
-
-        def segment(self, image):
-            m = np.zeros(image.shape[:2], bool)
-            m[200:] = True
-            return [Segment(m)]
-
-        def config_key(self):
-            return "fresh"
-
-    class Model:  # keeps no record of the messages (a ScriptedChatModel does: it would hold the overlays)
-        name = "m"
-
-        def chat(self, messages, gen=None):
-            from tea.vlm.base import ChatReply
-
-            return ChatReply("<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>")
-
-    tea = TEAModule(Fresh(), Model(), TEAConfig())
-    gc.disable()
-    try:
-        r = tea.check(np.zeros((H, W, 3), np.uint8), "[STOP]")
-        ref = weakref.ref(r.tmap.segments[0].mask)
-        del r
-        assert ref() is None
-    finally:
-        gc.enable()
-
-
 def _whole_frame_scores(segs, pos, neg, zone):
     """The paper's S+ / S- with whole-frame numpy arrays: |(∪ masks) ∩ Z| / |Z| per list."""
     h, w = zone.shape

@@ -64,6 +64,7 @@ class RawServer:
         self.script = list(script)
         self.requests: list[tuple[bytes, bytes]] = []  # (head, body) of each request, in arrival order
         self.connections = 0
+        self.closed = 0  # connections this server has closed (their FIN or RST is on the wire)
         self.stop = threading.Event()
         self._lock = threading.Lock()
         self.sock = socket.create_server(("127.0.0.1", 0))
@@ -111,6 +112,9 @@ class RawServer:
                         return
         except OSError:
             pass
+        finally:
+            with self._lock:
+                self.closed += 1
 
     def close(self) -> None:
         self.stop.set()

@@ -4,6 +4,7 @@ cancellation, and the request bytes themselves (against bodies captured from the
 
 import gzip
 import json
+import logging
 import re
 import socket
 import struct
@@ -163,7 +164,10 @@ def test_an_idle_connection_closed_by_the_server_is_reopened(raw_server, drop):
     srv = raw_server(drop, "ok")
     m = _model(srv.url)
     _ask(m)
-    time.sleep(0.05)  # the close (FIN or RST) reaches the client before its next request
+    deadline = time.monotonic() + 30  # until the server has closed it (a condition: a loaded box takes longer)
+    while srv.closed < 1 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert srv.closed == 1  # its FIN or RST is on the wire before the client's next request
     assert _ask(m) == "reply 2"  # on a new connection, no retry spent
     assert srv.connections == 2 and len(srv.requests) == 2 and m.stats["retries"] == 0
 
@@ -181,15 +185,17 @@ def test_a_connection_dropped_without_reply_is_an_infrastructure_error(raw_serve
         _ask(_model(srv.url, max_retries=0))
 
 
-def test_retry_after_is_honoured_above_backoff_max_and_pauses_the_pool(raw_server):
-    srv = raw_server("chunked_429", "ok")
+def test_retry_after_is_honoured_above_backoff_max_and_pauses_the_pool(raw_server, caplog):
+    caplog.set_level(logging.WARNING)
+    srv = raw_server("chunked_429", "ok", "chunked_429", "ok")
     m = _model(srv.url, backoff_jitter=0.0)
-    t0 = time.monotonic()
     assert _ask(m) == "reply 2"
-    assert time.monotonic() - t0 >= 0.28  # Retry-After 0.3 s > backoff_max_s 0.02 s
     assert m.gate.stats()["pushbacks"] == 1 and srv.connections == 1  # the chunked error body was read whole
     m.retry_after_max_s = 0.05
-    assert m._delay(1, 0.3) == 0.05 and m._delay(1, None) == 0.01
+    assert _ask(m) == "reply 4" and srv.connections == 1
+    # Retry-After 0.3 s waited above backoff_max_s 0.02 s; then cut to retry_after_max_s
+    assert re.findall(r"retrying in ([0-9.]+)s", caplog.text) == ["0.30", "0.05"]
+    assert m.gate.stats()["pushbacks"] == 2
 
 
 def test_refused_connection_is_an_infrastructure_error():

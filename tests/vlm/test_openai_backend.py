@@ -5,6 +5,7 @@ import collections
 import json
 import logging
 import pickle
+import re
 import socket
 import threading
 import time
@@ -67,10 +68,12 @@ class FakeOpenAI:
         self.server.server_close()
 
     @staticmethod
-    def _send(h, status, payload, ctype="application/json"):
+    def _send(h, status, payload, ctype="application/json", headers=()):
         data = payload if isinstance(payload, bytes) else json.dumps(payload).encode()
         h.send_response(status)
         h.send_header("Content-Type", ctype)
+        for k, v in headers:
+            h.send_header(k, v)
         h.send_header("Content-Length", str(len(data)))
         h.end_headers()
         h.wfile.write(data)
@@ -91,6 +94,9 @@ class FakeOpenAI:
             self._send(h, 200, {**ok, "model": "test-vlm-2025-01-01", "system_fingerprint": "fp_abc"})
         elif action in ("429", "500", "503", "401", "400"):
             self._send(h, int(action), {"error": {"message": f"injected {action}", "type": "test"}})
+        elif action.startswith("429_after_"):  # a push-back naming its pause: 429_after_<seconds>
+            self._send(h, 429, {"error": {"message": "slow down", "type": "test"}},
+                       headers=[("Retry-After", action.removeprefix("429_after_"))])
         elif action == "500_echo_key":  # a server that echoes the credentials back in its error
             self._send(h, 500, {"error": {"message": "bad auth " + h.headers.get("Authorization", "")}})
         elif action == "sleep":
@@ -211,12 +217,29 @@ def test_client_errors_are_not_retried(client, server):
     assert len(server.requests) == 1 and client.stats["retries"] == 0 and client.stats["infra_errors"] == 0
 
 
-def test_backoff_grows_and_is_capped(client):
-    client.backoff_jitter = 0.0
-    client.backoff_s, client.backoff_max_s = 1.0, 5.0
-    assert [client._delay(i, None) for i in (1, 2, 3, 4)] == [1.0, 2.0, 4.0, 5.0]
-    # Retry-After honoured above backoff_max_s, up to its own cap
-    assert client._delay(1, 3.0) == 3.0 and client._delay(1, 45.0) == 45.0 and client._delay(1, 600.0) == 60.0
+def _retry_waits(caplog) -> list[float]:
+    """The waits the client announced before each retry (its warning lines), in order."""
+    return [float(s) for s in re.findall(r"retrying in ([0-9.]+)s", caplog.text)]
+
+
+def test_backoff_grows_and_is_capped(client, server, caplog):
+    caplog.set_level(logging.WARNING)
+    client.backoff_jitter, client.max_retries = 0.0, 4
+    client.backoff_s, client.backoff_max_s = 0.01, 0.05
+    server.script.extend(["500"] * 4)
+    assert client.chat(_msgs()).text
+    assert _retry_waits(caplog) == [0.01, 0.02, 0.04, 0.05]  # doubling, then backoff_max_s
+    assert len(server.requests) == 5
+
+
+def test_retry_after_is_honoured_above_backoff_up_to_its_cap(client, server, caplog):
+    caplog.set_level(logging.WARNING)
+    client.backoff_jitter, client.retry_after_max_s = 0.0, 0.2
+    server.script.extend(["429_after_0.1", "429_after_45", "ok"])
+    assert client.chat(_msgs()).text
+    # 0.1 s above the 0.01 s backoff; 45 s cut to retry_after_max_s
+    assert _retry_waits(caplog) == [0.1, 0.2]
+    assert client.gate.stats()["pushbacks"] == 2 and len(server.requests) == 3
 
 
 def test_key_never_in_repr_logs_or_pickles(client, server, caplog):
