@@ -767,14 +767,13 @@ def rescore_run(
         p.name for p in run_dir.iterdir()
         if p.is_dir() and not p.name.startswith(".") and p.name not in known and _looks_like_episode_dir(p)
     ) if run_dir.is_dir() else []
-    summary = summarise(
-        results, protocol, missing, unknown, errors, data_root=str(data_root), run_dir=str(run_dir)
-    )
+    record = summary_record(results, protocol, missing, unknown, errors,
+                            context={"data_root": str(data_root), "run_dir": str(run_dir)})
     subset = bool(scenes or ids)
     if subset:  # the folder's summary.json covers all its episodes: a subset's figures go beside it
-        summary["scope"] = "selection"
-        summary["selection_label"] = selection_label(ids=list(ids) if ids else None,
-                                                     scenes=list(scenes) if scenes else None)
+        record.scope = "selection"
+        record.selection_label = selection_label(ids=list(ids) if ids else None,
+                                                 scenes=list(scenes) if scenes else None)
     old_path = run_dir / SUMMARY_FILE
     if old_path.is_file() and not subset:  # keep what only the run knew (its name, models, call counts, GT metrics)
         try:
@@ -782,10 +781,11 @@ def rescore_run(
         except RunFileError:
             old = None
         if isinstance(old, dict):
-            for key, value in old.items():
-                summary.setdefault(key, value)
+            written = record.to_json()
+            record.extra = {k: v for k, v in old.items() if k not in written}
+    summary = record.to_json()
     if write and subset:
-        write_selection_summary(run_dir, summary["selection_label"], summary)
+        write_selection_summary(run_dir, record.selection_label, summary)
     elif write:
         write_summary(run_dir, summary)
     return results, summary
