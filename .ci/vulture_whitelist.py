@@ -25,6 +25,8 @@ description  # a preset's and a protocol's description field (the protocol's to_
 stop_tick, window_right, window_size  # the stop decision's fields (dataclass fields read by the tests and asdict)
 remaining  # the scripted stand-in's replies left (tests and the fail-fast docs read it)
 _share  # set in __init__ / __setstate__, read by the share property (__dict__.get)
+# tea.core.records: fields written by to_json (dataclasses.fields) into summary.json and the tables' rows
+ISR_done, ISR_total, alarms, tea_steps, rethinks, flips, model_calls, agent_steps, scope, folder_episodes
 
 # Declarations of config keys read from the config by name, never as attributes (tea.runtime.settings: the schema and
 # the neutral keys are made from these fields)
@@ -39,7 +41,8 @@ ground_row  # Camera.ground_row: the projection's closed form, which the rendere
 zone_mask_rows  # the released code's rasterisation of the zone, chosen by raster="released" (docs/fidelity.md)
 MODEL_ID, save_tiny_random_qwen  # the tiny random Qwen the hf tests and scripts/bench_hf.py build
 reset_gates  # forget every server's gate: tests and scripts/bench.py (a fresh server on a reused port)
-comparison_table  # tea.report.tables / tea.sim.report: scripts/closed_loop_table.py and docs/closed_loop.md
+paper_comparison_table  # tea.report.tables: the paper's comparison table as one function (tests call it)
+closed_vs_open_table  # tea.sim.report: docs/closed_loop.md and the closed-loop tests
 
 # Left for the method's owner (tea/method/draw.py): a function only its tests call
 segment_overlays
