@@ -3,7 +3,7 @@
     python scripts/closed_loop_table.py results/*-closed_loop --open results/tea_agrivln-* results/agrivln-* ...
 
 A closed-loop run ``X-closed_loop`` is paired with the open-loop run named ``X`` when it is given after --open.
-Prints a markdown table (tea.sim.report.comparison_table).
+Prints a markdown table (tea.sim.report.closed_vs_open_table).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 
 
 def main(argv=None) -> int:
-    from tea.sim.report import comparison_table
+    from tea.sim.report import closed_vs_open_table
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("closed", nargs="+", help="closed-loop run folders")
@@ -21,7 +21,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     closed = [d for d in a.closed if d not in a.open]
     try:
-        print(comparison_table(closed, a.open))
+        print(closed_vs_open_table(closed, a.open))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -41,6 +41,16 @@ def test_oracle_reaches_every_goal_and_writes_the_run_folder(sim_split, tmp_path
     row = closed_loop_row(out)
     assert row["SR"] == 1.0 and row["count"] == 2
     assert "oracle(motion replay)" in closed_vs_open_table([out])
+    # the script that prints it (scripts/closed_loop_table.py) prints the same table
+    import contextlib
+    import io
+    import runpy
+
+    script = runpy.run_path(str(Path(__file__).parents[2] / "scripts" / "closed_loop_table.py"))
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert script["main"]([str(out)]) == 0
+    assert printed.getvalue().strip() == closed_vs_open_table([out]).strip()
 
 
 def test_fixed_forward_collides_and_runs_to_the_time_limit(sim_split, tmp_path):
