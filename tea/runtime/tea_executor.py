@@ -69,7 +69,7 @@ class _Speculative:
 
     def result(self) -> tuple[Estimate, float, float]:
         t0 = time.perf_counter()
-        est, took = self.future.result()  # raises what the classification raised, as the sequential order would
+        est, took, _ = self.future.result()  # raises what the classification raised, as the sequential order would
         return est, took, time.perf_counter() - t0
 
     def discard(self) -> bool:
@@ -128,12 +128,7 @@ class TEAExecutor(TEAModule):
         with self._lock:
             if self._threads is None:
                 self._threads = ThreadPoolExecutor(max_workers=self.speculative_threads, thread_name_prefix="tea-spec")
-        return _Speculative(self._threads.submit(self._timed_estimate, frame))
-
-    def _timed_estimate(self, frame: Frame) -> tuple[Estimate, float]:
-        t0 = time.perf_counter()
-        est = self.estimate(frame)
-        return est, time.perf_counter() - t0
+        return _Speculative(self._threads.submit(super().start(frame, previous_action).result))  # the method's, early
 
     # -- identities
     def _segmenter_key(self) -> str:

@@ -138,7 +138,7 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     instances.update({i: inst.to_dict() for i, inst in world.instances.items()})
     luts = {r: traversability_lut(r, instances) for r in params.robots}
     if max(instances) < 256:  # 8-bit ids: a 256-entry table for cv2.LUT (ids above the largest never occur)
-        luts = {r: np.pad(lut, (0, 256 - len(lut)))[:256] for r, lut in luts.items()}
+        luts = {r: np.pad(lut, (0, 256 - len(lut))) for r, lut in luts.items()}
     gt = ep / "gt"
     if params.write_gt:
         (gt / "instances").mkdir(parents=True, exist_ok=True)
