@@ -1,74 +1,42 @@
 """``heuristic``: a rule-based STAND-IN for the three model roles. Not a model; results it gives are labelled so.
 
-It reads only the messages (prompt text and image pixels, never simulator ground truth) and answers the planner,
-the decision-maker and the traversability classifier in their exact tag formats. It lets the whole pipeline run
-with no weights and no network, and it is a realistic, imperfect agent: its errors are the kind TEA can fix.
-Every call is stateless: all it knows comes from the subtask states and the pixels of this turn.
+It reads only the messages (prompt text and image pixels, never simulator ground truth), answers in each role's
+exact tag format, and is stateless. It lets the pipeline run with no weights and no network, as a realistic,
+imperfect agent whose errors are the kind TEA can fix. The role comes from the system message (``detect_role``);
+only the messages before the first assistant message are read, so a repair turn gets an answer to the original task.
 
-Role (from the system message): ``<traversable_seg>`` -> classifier; ``<action>`` -> decision-maker;
-``<subtask_list>`` after "Output format" -> planner; anything else -> a reply without tags. Only the messages
-before the first assistant message are read, so a repair turn (assistant answer + user reminder) gets a proper
-answer to the original task.
+Planner (text only): split the instruction into clauses (sentence ends, "then", "after that", ", and", ...); apply
+self-corrections ("no wait", "sorry", "I mean", ...: a colour, noun, direction, number or whole clause replaces
+the corrected one); drop clauses with no movement verb, first-person asides, verbless comma tails and "uh"/"um";
+merge a bare final "stop" into the previous subtask (a middle "stop at X" becomes "walk up to X"). End conditions:
+the "until ..." text, else "you are next to the <landmark>", else "the turn ... is complete"; the last one is
+"Stop when ...". Fewer than 2 clauses -> approach + stop at the landmark.
 
-Planner (text only)
-  1. Split the instruction into clauses at sentence ends and at "then", "and then", "after that", "next",
-     "finally", ", and", and "and" + movement verb.
-  2. Corrections ("no wait", "sorry", "I mean", "oops", "scratch that", "correction", "no,"): what follows the
-     marker replaces the matching part of the clause before it (or of the last kept clause): a colour (+ noun
-     unless it says "one"), a direction, a number; a correction that is a whole movement clause replaces it.
-  3. Drop clauses with no movement verb (greetings, asides, "oh and by the way ..."), first-person asides, and
-     comma tails with no verb, colour or direction (", it's not far", ", careful, ..."); drop inline "uh"/"um".
-  4. A clause whose only verb is "stop" ("stop there", "that's where you stop") merges into the previous subtask; "stop" in a middle clause becomes "walk up to".
-     Ends: the "until ..." text, else "you are next to the <landmark>", else "the turn ... is complete"; the last
-     end condition is "Stop when ...". Later starts are "after subtask n-1 is done". Fewer than 2 -> approach +
-     stop at the landmark.
+Decision-maker (current subtask = first one not done): the target "<colour> <noun>" is the largest blob of pixels
+nearest that palette colour in Lab (lightness down-weighted). A move subtask is done when the target is reached
+(area >= reach_area x the noun's ``size_prior``, or bottom >= reach_bottom; merely visible for "see"/"spot"), and
+rotates toward it when off-centre by more than rotate_tol (centre_tol for face/toward); without a target it ends
+when the next subtask's target appears, else when the ground ahead stops looking open. A turn subtask rotates
+until its own (else the next) target is centred within centre_tol, else until the ground ahead looks open; "at the
+X" names where to turn, not what to face; "turn left and go to the X" follows the move rule once X is centred.
+Rethink (a second image, the traversability map): tints are decoded against the camera image; in the alarming
+zone a FORWARD with non-traversable share > block_frac finishes a near target's subtask or rotates toward the
+more traversable side; a STOP with the zone clear and the target not firmly reached becomes FORWARD.
 
-Decision-maker (current subtask = first one not done; a pending one first changes to doing)
-  - Target = "<colour> <noun>" with a palette colour, from the subtask text, else its end condition. It is found
-    as the largest blob of pixels nearest that palette colour in Lab (lightness down-weighted for shading).
-    Blob: area fraction, centroid x, lowest row.
-  - Move subtask with a target: reached (area >= reach_area x a size prior of the noun -- pots 0.2, barrels and
-    signs 1, benches 1.2, tanks/gates 2, cars 3, sheds/buildings 4 -- or bottom >= reach_bottom; or merely
-    visible when the end condition says "see"/"spot") -> done; off-centre by more than rotate_tol (or centre_tol when the
-    subtask says face/toward) -> rotate toward it; otherwise or when unseen -> [FORWARD].
-  - Move subtask without a target: done when the next subtask's target comes into view; with no target
-    anywhere, done when the ground ahead stops looking open (grey/brown/green below the horizon).
-  - Turn subtask ("turn/rotate/face/make a left|right"): rotate that way until its own target (else the next
-    subtask's target) is centred within centre_tol, then done; if it is visible off-centre, rotate toward it;
-    with no target anywhere, done once the ground ahead and further ahead looks open. "at the X" names where
-    to turn, not what to face. A turn that then walks ("turn left and go to the X") follows the move rule once
-    X is centred (or within rotate_tol and >= 1 % of the view).
-  - When a subtask becomes done: the last one -> [STOP]; else a rotation if the next subtask is a turn, else
-    [FORWARD]. No subtasks left -> [STOP].
-  - Rethink (a second image, the traversability map, is present): tints are decoded by comparing the map with
-    the camera image (light orange c+ = traversable, light pink c- = not). In the bottom-centre alarming zone:
-    FORWARD with non-traversable share > block_frac -> if the target is near, finish the subtask (STOP when it
-    is the last) else rotate toward the side with more traversable area; STOP with the zone clear
-    (traversable share > clear_frac, non-traversable < clear_minus) and the target not firmly reached
-    (area < min(firm_factor x reach_area x size prior, 0.25) and bottom < strict_bottom) -> [FORWARD], the subtask keeps
-    doing.
+Classifier: each segment's mask is recovered from O_i - I (ignoring the number box); its region class (sky,
+object, water, tall structure, then ground by majority colour: paved road, dirt, meadow, dense crops, sparse
+plants) is traversable by the robot identity: legged -> paved, dirt, meadow, sparse plants; wheeled -> paved, dirt;
+other stated identities -> paved, dirt, meadow; empty identity -> paved and dirt only (a cautious observer).
 
-Classifier (masks are recovered from O_i - I, ignoring the number box in the top-left)
-  - Horizon: the camera prior (``horizon``, row fraction), moved down only where the sky reaches lower.
-  - Region classes, in order: sky (touches the top / mostly above the horizon and sky-coloured); object
-    (mostly landmark palette colours, or an upright narrow blob); water (blue below the horizon); tall structure
-    (a share above the horizon > tall_frac: trees, crop rows, fences, walls); then ground by majority colour:
-    grey = paved road, brown = dirt, green = meadow (dark, V < 85: bushes/crops), brown with 8-50 % green (or
-    both >= 20 %) = sparse plants; anything else non-traversable.
-  - Robot identity: legged (dog, quadruped, legs) -> paved, dirt, meadow, sparse plants traversable; wheeled
-    (wheel, tractor, cart, rover, car) -> paved, dirt; other stated identities (e.g. a person) -> paved, dirt,
-    meadow; EMPTY identity -> a cautious observer: paved and dirt only.
-
-``noise`` > 0 perturbs answers with a generator seeded by the conversation digest (still deterministic): the
-decision-maker swaps its action for another with probability ``noise``; the classifier flips each segment with
-probability ``noise``. The planner has no noise. The seeded stochastic mode (off by default): with ``noise`` > 0
-and a request whose generation settings carry a ``seed`` (``generation.seed``; ``repeat=K`` sets seed + k when
-decoding samples), the generator is seeded by the conversation and that seed, so each seed is another sample and
-the same seed the same one: repeats and A/A tests without a model. Token counts are rough word counts (images count zero).
+``noise`` > 0 perturbs answers with a generator seeded by the conversation digest (still deterministic) and by
+``generation.seed`` when a request carries one (each seed is another sample): the decision-maker swaps its action,
+the classifier flips each segment, with probability ``noise``; the planner has no noise. Token counts are rough
+word counts (images count zero).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import time
@@ -260,11 +228,11 @@ class HeuristicVLM(BaseChatModel):
         self.zone = (t_z, b_z, h_z)
         self.analysis_width = int(analysis_width)
         self.noise = float(noise)
-        colours, _ = hv.load_palette()
+        colours = hv.load_palette()
         self.palette = hv.Palette(colours, max_dist=colour_dist, l_weight=lightness_weight)
         self.palette.label(np.zeros((1, 1, 3), np.uint8))  # build the colour table now, not in the first call
         self.colour_words = tuple(self.palette.names) + tuple(c for c in _EXTRA_COLOURS if c not in colours)
-        self.known_nouns = _known_nouns()
+        self.known_nouns = tuple(sorted((str(n).lower() for n in LANDMARK_NOUNS), key=len, reverse=True))
         self._colour_re = re.compile(r"\b(" + "|".join(map(re.escape, self.colour_words)) + r")\b", re.I)
 
     def cache_identity(self) -> str:
@@ -280,7 +248,7 @@ class HeuristicVLM(BaseChatModel):
 
     def chat(self, messages: list[Message], gen: GenerationConfig | None = None) -> ChatReply:
         t0 = time.perf_counter()
-        task = _task_messages(messages)
+        task = list(itertools.takewhile(lambda m: m.role != "assistant", messages))  # the task, no repair turns
         system = "\n".join(m.joined_text() for m in task if m.role == "system")
         role = detect_role(system or "\n".join(m.joined_text() for m in task))
         # image parts may be frames (decoded or drawn here, once, on first use) or plain arrays
@@ -310,12 +278,9 @@ class HeuristicVLM(BaseChatModel):
 
     # ------------------------------------------------------------------ planner
 
-    def _colours_in(self, text: str) -> list[re.Match]:
-        return list(self._colour_re.finditer(text))
-
     def _landmark(self, text: str) -> tuple[str, str] | None:
         """First "<colour> <noun>" in ``text`` as (colour, noun); noun may be "" ("the blue one")."""
-        for m in self._colours_in(text):
+        for m in self._colour_re.finditer(text):
             rest = text[m.end() :].lower().lstrip()
             for known in self.known_nouns:  # the synthetic world's nouns, longest first ("water tank")
                 if re.match(re.escape(known) + r"\b", rest):
@@ -339,7 +304,7 @@ class HeuristicVLM(BaseChatModel):
         out = prior
         leftover = fix
         lm_fix = self._landmark(fix)
-        pc = self._colours_in(out)
+        pc = list(self._colour_re.finditer(out))
         if lm_fix and pc:
             m = pc[-1]
             out = out[: m.start()] + lm_fix[0] + out[m.end() :]
@@ -426,7 +391,7 @@ class HeuristicVLM(BaseChatModel):
         """Drop comma-separated tails with no movement, colour or direction: ", it's not far", ", careful"."""
         parts = [p for p in re.split(r"\s*,\s*", clause)]
         keep = [parts[0]] + [
-            p for p in parts[1:] if _MOVE_RE.search(p) or self._colours_in(p) or _DIR_RE.search(p)
+            p for p in parts[1:] if _MOVE_RE.search(p) or self._colour_re.search(p) or _DIR_RE.search(p)
         ]
         return ", ".join(k for k in keep if k)
 
@@ -498,14 +463,8 @@ class HeuristicVLM(BaseChatModel):
                     txt += " and stop"
             else:
                 end = re.sub(r"\bstop(?:ping)?\b", "pause", end, flags=re.I)
-            items.append(
-                {
-                    "step": i + 1,
-                    "subtask": txt,
-                    "start_condition": "always" if i == 0 else f"after subtask {i} is done",
-                    "end_condition": end,
-                }
-            )
+            start = "always" if i == 0 else f"after subtask {i} is done"
+            items.append({"step": i + 1, "subtask": txt, "start_condition": start, "end_condition": end})
         thought = (
             f"The instruction has {len(items)} movement part(s) in order; I left out {dropped} greeting or aside "
             f"part(s) and applied {fixes} self-correction(s). Only the last subtask stops the robot."
@@ -538,15 +497,8 @@ class HeuristicVLM(BaseChatModel):
         if turn:
             direction = "left" if turn.group(1).lower() == "around" else turn.group(1).lower()
         walk = bool(turn and colour and _MOVE_RE.search(_TURN_VERB_RE.sub(" ", text[turn.end() :])))
-        return _Intent(
-            walk=walk,
-            kind="turn" if turn else "move",
-            direction=direction,
-            colour=colour,
-            noun=noun or "",
-            see=see is not None and not turn,
-            face=face is not None,
-        )
+        return _Intent("turn" if turn else "move", direction, colour, noun or "", see=see is not None and not turn,
+                       face=face is not None, walk=walk)
 
     def _find(self, view: _View, colour: str | None) -> hv.Blob | None:
         if colour is None:
@@ -748,12 +700,8 @@ class HeuristicVLM(BaseChatModel):
                 ok = not ok
             (pos if ok else neg).append(num)
             notes.append(f"{num}: {label}, {'traversable' if ok else 'not traversable'}")
-        who = {
-            "legged": "For a legged robot",
-            "wheeled": "For a wheeled robot",
-            "other": "For this robot",
-            "none": "No robot identity is given, so I judge cautiously",
-        }[kind]
+        who = {"legged": "For a legged robot", "wheeled": "For a wheeled robot", "other": "For this robot",
+               "none": "No robot identity is given, so I judge cautiously"}[kind]
         summary = f"{who}: " + "; ".join(notes) + "." if notes else "There are no segments."
         return (
             f"<thought_summary> {summary} </thought_summary>\n"
@@ -823,10 +771,6 @@ def size_prior(noun: str) -> float:
     return 1.0
 
 
-def _known_nouns() -> tuple[str, ...]:
-    return tuple(sorted((str(n).lower() for n in LANDMARK_NOUNS), key=len, reverse=True))
-
-
 def _identity_class(identity: str) -> tuple[str, set[str]]:
     t = identity.lower()
     if not t.strip():
@@ -850,16 +794,6 @@ def detect_role(system: str) -> str:
     if i >= 0 and "<subtask_list>" in system[i:]:
         return "planner"
     return "unknown"
-
-
-def _task_messages(messages: list[Message]) -> list[Message]:
-    """The conversation up to its first assistant message: the task itself, without repair turns."""
-    out = []
-    for m in messages:
-        if m.role == "assistant":
-            break
-        out.append(m)
-    return out
 
 
 def _strip_fillers(s: str) -> str:

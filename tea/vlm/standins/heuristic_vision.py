@@ -18,10 +18,9 @@ OTHER, SKY, WATER, GREEN, BROWN, GREY, LANDMARK, DARK = range(8)
 N_CATEGORIES = 8
 
 
-def load_palette() -> tuple[dict[str, tuple[int, int, int]], str]:
-    """The landmark palette (name -> BGR), shared with the synthetic generator, and where it came from."""
-
-    return {str(k).lower(): tuple(int(c) for c in v) for k, v in LANDMARK_COLOURS.items()}, "synth-vocab"
+def load_palette() -> dict[str, tuple[int, int, int]]:
+    """The landmark palette (name -> BGR), shared with the synthetic generator."""
+    return {str(k).lower(): tuple(int(c) for c in v) for k, v in LANDMARK_COLOURS.items()}
 
 
 def shrink(img: np.ndarray, width: int) -> np.ndarray:
@@ -110,15 +109,12 @@ def lut_index(img: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Blob:
-    """The largest connected blob of a colour; fractions of the image size, rows top = 0 .. bottom = 1."""
+    """The largest connected blob of a colour: its area share, centroid x (fraction of the width) and lowest row
+    (fraction of the height, top = 0 .. bottom = 1)."""
 
     area: float
     cx: float
-    cy: float
-    top: float
     bottom: float
-    left: float
-    right: float
 
     @property
     def offset(self) -> float:
@@ -137,20 +133,12 @@ def largest_blob(mask: np.ndarray, min_area: float, skip_top_touching: bool = Fa
     best = None
     best_area = min_area * h * w
     for i in range(1, n):
-        x, y, bw, bh, area = stats[i]
+        _, y, _, bh, area = stats[i]
         if skip_top_touching and y == 0:
             continue  # a white "landmark" glued to the top edge is sky
         if area >= best_area:
             best_area = area
-            best = Blob(
-                area=float(area) / (h * w),
-                cx=float(cents[i][0] + 0.5) / w,
-                cy=float(cents[i][1] + 0.5) / h,
-                top=float(y) / h,
-                bottom=float(y + bh) / h,
-                left=float(x) / w,
-                right=float(x + bw) / w,
-            )
+            best = Blob(area=float(area) / (h * w), cx=float(cents[i][0] + 0.5) / w, bottom=float(y + bh) / h)
     return best
 
 
@@ -168,13 +156,13 @@ def sky_like(hsv: np.ndarray) -> np.ndarray:
     return blue | pale
 
 
-def estimate_horizon(hsv: np.ndarray, default: float = 0.4, hi: float = 0.7) -> float:
+def estimate_horizon(hsv: np.ndarray, default: float = 0.4) -> float:
     """Row fraction of the horizon. The camera prior ``default`` first (a level camera on a robot: the synthetic
     one, 0.38 m high and pitched down 8 degrees, puts it at 0.395); a sky that reaches lower than that moves it
     down to the sky's lowest mostly-sky row. Distant trees, hills and roofs cut the sky above the real horizon,
     so the sky alone would put it too high."""
     h = hsv.shape[0]
-    upper = int(hi * h)
+    upper = int(0.7 * h)
     frac = sky_like(hsv[:upper]).mean(axis=1)
     y = int(default * h)
     while y < upper and frac[y] > 0.5:
@@ -182,12 +170,11 @@ def estimate_horizon(hsv: np.ndarray, default: float = 0.4, hi: float = 0.7) -> 
     return float(y / h) if y > int(default * h) else float(default)
 
 
-def categorise(img: np.ndarray, palette: Palette, horizon: float | None = None) -> tuple[np.ndarray, float]:
+def categorise(img: np.ndarray, palette: Palette) -> tuple[np.ndarray, float]:
     """Per-pixel coarse class (see the constants above) and the horizon row fraction used."""
     hsv = hsv_of(img)
     h = img.shape[0]
-    if horizon is None:
-        horizon = estimate_horizon(hsv)
+    horizon = estimate_horizon(hsv)
     H = hsv[..., 0].astype(np.int16)
     S = hsv[..., 1].astype(np.int16)
     V = hsv[..., 2].astype(np.int16)
@@ -210,15 +197,20 @@ def categorise(img: np.ndarray, palette: Palette, horizon: float | None = None) 
     return cat, float(horizon)
 
 
-def recover_mask(base: np.ndarray, overlay: np.ndarray, box: tuple[int, int], thr: int = 12) -> np.ndarray:
-    """Where ``overlay`` differs from ``base``: the tinted segment. The number label box (top-left, ``box`` =
-    (width, height) in pixels of these images) is ignored because it differs everywhere it is drawn."""
+def _tinted(base: np.ndarray, overlay: np.ndarray, thr: int) -> tuple[np.ndarray, np.ndarray]:
+    """(``overlay`` at ``base``'s size, mask of the pixels whose summed |O - I| exceeds ``thr``)."""
     import cv2
 
     if overlay.shape != base.shape:
         overlay = cv2.resize(overlay, (base.shape[1], base.shape[0]), interpolation=cv2.INTER_AREA)
     diff = cv2.absdiff(base, overlay)
-    m = (diff[..., 0].astype(np.int16) + diff[..., 1] + diff[..., 2]) > thr
+    return overlay, (diff[..., 0].astype(np.int16) + diff[..., 1] + diff[..., 2]) > thr
+
+
+def recover_mask(base: np.ndarray, overlay: np.ndarray, box: tuple[int, int], thr: int = 12) -> np.ndarray:
+    """Where ``overlay`` differs from ``base``: the tinted segment. The number label box (top-left, ``box`` =
+    (width, height) in pixels of these images) is ignored because it differs everywhere it is drawn."""
+    _, m = _tinted(base, overlay, thr)
     bw, bh = box
     m[:bh, :bw] = False
     return m
@@ -234,25 +226,15 @@ def shrink_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cov >= 128
 
 
-def read_map(
-    base: np.ndarray,
-    overlay: np.ndarray,
-    c_plus: tuple[int, int, int],
-    c_minus: tuple[int, int, int],
-    thr: int = 12,
-) -> tuple[np.ndarray, np.ndarray]:
+def read_map(base: np.ndarray, overlay: np.ndarray, c_plus: tuple[int, int, int], c_minus: tuple[int, int, int],
+             thr: int = 12) -> tuple[np.ndarray, np.ndarray]:
     """Split a traversability map into (traversable, non-traversable) masks.
 
     A tinted pixel is O = (1-a) I + a c. For each candidate tint c the change O - I must lie along c - I; the
     tint whose direction leaves the smaller residual wins. This needs no knowledge of alpha. Only changed pixels
     are examined, channel by channel (numpy reductions over a last axis of 3 are slow).
     """
-    import cv2
-
-    if overlay.shape != base.shape:
-        overlay = cv2.resize(overlay, (base.shape[1], base.shape[0]), interpolation=cv2.INTER_AREA)
-    diff = cv2.absdiff(base, overlay)
-    tinted = (diff[..., 0].astype(np.int16) + diff[..., 1] + diff[..., 2]) > thr
+    overlay, tinted = _tinted(base, overlay, thr)
     plus = np.zeros(tinted.shape, bool)
     if not tinted.any():
         return plus, plus.copy()
