@@ -9,18 +9,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from tea.vlm.base import (
-    BaseChatModel,
-    ChatModel,
-    ChatReply,
-    ChatRequest,
-    GenerationConfig,
-    InfrastructureError,
-    Message,
-    encode_image,
-    image_digest,
-    messages_digest,
-)
+from tea.vlm.base import (BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, InfrastructureError,
+                           Message, encode_image, messages_digest)
 
 _LAZY = {
     "OpenAIChatModel": "tea.vlm.openai_backend",
@@ -33,19 +23,8 @@ _LAZY = {
     "build_models": "tea.vlm.registry",
 }
 
-__all__ = [
-    "BaseChatModel",
-    "ChatModel",
-    "ChatReply",
-    "ChatRequest",
-    "GenerationConfig",
-    "InfrastructureError",
-    "Message",
-    "encode_image",
-    "image_digest",
-    "messages_digest",
-    *_LAZY,
-]
+__all__ = ["BaseChatModel", "ChatModel", "ChatReply", "ChatRequest", "GenerationConfig", "InfrastructureError",
+           "Message", "encode_image", "messages_digest", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:

@@ -129,11 +129,6 @@ class BaseChatModel:
         return [self.chat(r.messages, r.gen) for r in requests]
 
 
-def image_digest(img: "np.ndarray | Frame") -> str:
-    """Content hash of an image part (an array's shape, dtype and bytes; a frame's own digest)."""
-    return part_digest(img)
-
-
 def messages_digest(messages: list[Message], extra: str = "") -> str:
     """A stable key for a conversation: every role and text, each image's content digest (a frame's is computed
     once and reused by every role and retry), plus ``extra`` (model, settings, image encoding)."""

@@ -123,14 +123,8 @@ class CachedChatModel(BaseChatModel):
             d = json.loads(raw.decode("utf-8"))
             if not isinstance(d, dict) or d.get("key") != key or not isinstance(d.get("text"), str):
                 raise ValueError("not a reply record for this key")
-            return ChatReply(
-                text=d["text"],
-                prompt_tokens=int(d.get("prompt_tokens", 0)),
-                completion_tokens=int(d.get("completion_tokens", 0)),
-                latency_s=float(d.get("latency_s", 0.0)),
-                model=str(d.get("model", "")),
-                cached=True,
-            )
+            return ChatReply(d["text"], int(d.get("prompt_tokens", 0)), int(d.get("completion_tokens", 0)),
+                             float(d.get("latency_s", 0.0)), str(d.get("model", "")), cached=True)
         except (ValueError, TypeError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             log.warning("reply cache %s: corrupt entry %s (%s); treating as a miss", self.cache_dir, key, exc)
             self._count("corrupt")
@@ -147,18 +141,11 @@ class CachedChatModel(BaseChatModel):
         return messages_digest(req.messages, extra=self.inner.name + "\x00" + ident + "\x00" + gen_settings_json(req.gen))
 
     def put(self, key: str, reply: ChatReply, gen: GenerationConfig) -> None:
-        record = {
-            "format": CACHE_FORMAT,
-            "key": key,
-            "name": self.inner.name,
-            "gen": _gen_dict(gen),
-            "text": scrub(reply.text),  # a key a model echoes is never stored (steps.jsonl is redacted alike)
-            "prompt_tokens": reply.prompt_tokens,
-            "completion_tokens": reply.completion_tokens,
-            "latency_s": reply.latency_s,
-            "model": reply.model,
-            "created": time.time(),
-        }
+        # scrub: a key a model echoes is never stored (steps.jsonl is redacted alike)
+        record = {"format": CACHE_FORMAT, "key": key, "name": self.inner.name, "gen": _gen_dict(gen),
+                  "text": scrub(reply.text), "prompt_tokens": reply.prompt_tokens,
+                  "completion_tokens": reply.completion_tokens, "latency_s": reply.latency_s, "model": reply.model,
+                  "created": time.time()}
         # dumps: the C encoder (json.dump is pure Python). A cache that cannot be written never stops a run (the
         # store warns once and stops writing); the reply is still returned.
         if self.store.put(f"{key}.json", json.dumps(record, ensure_ascii=False).encode("utf-8")):

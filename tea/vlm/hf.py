@@ -3,8 +3,7 @@
 Transport only: our messages -> the processor's chat template -> ``generate`` -> text. Weights are found in this
 order: ``model`` itself if it is a local folder; ``<checkpoints_dir>/<name>`` (name = last component of the model
 id); the Hugging Face cache; the hub only when ``allow_download=True`` (never with ``HF_HUB_OFFLINE=1``), the same
-rule as SAM 2. Nothing heavy happens until the first
-call or ``load()``, so building a config is cheap.
+rule as SAM 2. Nothing heavy happens until the first call or ``load()``, so building a config is cheap.
 """
 
 from __future__ import annotations
@@ -54,18 +53,12 @@ def checkpoint_name(model: str) -> str:
 
 
 def _torch_dtype(dtype: Any) -> Any:
+    """A ``TORCH_DTYPES`` name (the config schema checks it) -> torch dtype; ``auto`` stays ``auto``."""
     if dtype is None or dtype == "auto":
         return "auto"
-    if isinstance(dtype, str):
-        import torch
+    import torch
 
-        aliases = {"bf16": "bfloat16", "fp16": "float16", "half": "float16", "fp32": "float32", "float": "float32"}
-        name = aliases.get(dtype, dtype).replace("torch.", "")
-        value = getattr(torch, name, None)
-        if not isinstance(value, torch.dtype):
-            raise ValueError(f"unknown dtype {dtype!r}")
-        return value
-    return dtype
+    return getattr(torch, {"bf16": "bfloat16", "fp16": "float16", "fp32": "float32"}.get(dtype, dtype))
 
 
 class HFChatModel(BaseChatModel):
@@ -319,10 +312,8 @@ class HFChatModel(BaseChatModel):
             ids.add(self.processor.tokenizer.eos_token_id)
         return {int(i) for i in ids}
 
-    # The work of one request is split in two so that many episodes can overlap it: ``prepare`` (chat template,
-    # tokenising, image preprocessing: CPU) runs in the caller's thread with no lock held; ``run_prepared`` pads
-    # a group of prepared requests into one batch and runs ``generate`` under the generate lock. The dynamic
-    # batching scheduler (tea.vlm.scheduler) calls them in that order; ``chat_batch`` does the same in one call.
+    # A request in two halves (see tea.vlm.scheduler): ``prepare`` (template, tokens, image preprocessing) in the
+    # caller's thread, no lock held; ``run_prepared`` pads prepared requests into one batch under the generate lock.
 
     def prepare(self, request: ChatRequest) -> "PreparedRequest":
         """Processor inputs (batch of one, on the CPU) for one request. Thread-safe; holds no lock."""
@@ -368,15 +359,8 @@ class HFChatModel(BaseChatModel):
                     n = j + 1  # the end token counts as generated
                     break
             text = self.processor.tokenizer.decode(row[:n], skip_special_tokens=True)
-            replies.append(
-                ChatReply(
-                    text=text,
-                    prompt_tokens=int(n_prompt),
-                    completion_tokens=n,
-                    latency_s=latency,  # the batch's wall time: every request in it waited that long
-                    model=self.model_id,
-                )
-            )
+            # latency: the batch's wall time (every request in it waited that long)
+            replies.append(ChatReply(text, int(n_prompt), n, latency, model=self.model_id))
         with self._stats_lock:
             self.stats["calls"] += len(items)
             self.stats["generate_calls"] += 1

@@ -2,7 +2,7 @@
 
 Roles (decision-maker, classifier, planner, ...) whose resolved configs are equal get the *same* object, so local
 weights load once. Replies are cached under ``<cache root>/replies/`` (the root is shared with other caches).
-Each config is a ``_target_`` node (``conf/vlm/*.yaml``); two optional keys are taken out before
+Each config is a ``_target_`` node (``conf/vlm/*.yaml``); three optional keys are taken out before
 instantiation and configure the reply cache for that role:
 
 - ``cache_dir``: cache root for this role (``None``/absent: the ``cache_dir`` argument of ``build_models``);
@@ -45,14 +45,6 @@ def _to_plain(cfg: Any) -> Any:
     raise TypeError(f"a model config must be a mapping with _target_, got {type(cfg).__name__}")
 
 
-def _is_config(cfg: Any) -> bool:
-    return isinstance(cfg, (Mapping, DictConfig))
-
-
-def _canonical(d: Mapping[str, Any]) -> str:
-    return json.dumps(d, sort_keys=True, default=str)
-
-
 def build_models(
     cfgs: Mapping[str, Any],
     cache_dir: str | os.PathLike | None = None,
@@ -74,7 +66,6 @@ def build_models(
     """
     from hydra.utils import instantiate
 
-
     inner_by_cfg: dict[str, Any] = {}  # backend config -> backend instance
     outer_by_cfg: dict[str, Any] = {}  # backend config + cache settings -> what the role gets
     scheduled: dict[str, Any] = {}  # backend config -> its batching scheduler
@@ -86,7 +77,7 @@ def build_models(
         if isinstance(cfg, str):
             aliases[role] = cfg
             continue
-        if not _is_config(cfg) and isinstance(cfg, ChatModel):
+        if not isinstance(cfg, (Mapping, DictConfig)) and isinstance(cfg, ChatModel):
             out[role] = cfg
             continue
         d = _to_plain(cfg)
@@ -95,7 +86,7 @@ def build_models(
         role_dir = d.pop("cache_dir", None)
         role_on = d.pop("cache", None)
         batching = d.pop("batching", None)
-        key = _canonical(d)
+        key = json.dumps(d, sort_keys=True, default=str)
         if key not in inner_by_cfg:
             inner_by_cfg[key] = instantiate(d, _convert_="all")
             log.debug("configured model %s for role %s (checked and loaded by the pre-flight)",

@@ -143,10 +143,10 @@ class _Decision:
     state: str
     thought: str
 
-    def statement(self) -> str:
-        if self.change:
-            return f"Subtask NO.{self.n} changes from {self.change[0]} to {self.change[1]}"
-        return f"Subtask NO.{self.n} keeps state of {self.state}"
+    def render(self) -> str:
+        st = f"changes from {self.change[0]} to {self.change[1]}" if self.change else f"keeps state of {self.state}"
+        return (f"<thought> {self.thought} </thought>\n<action> {self.action} </action>\n"
+                f"<subtask_state> Subtask NO.{self.n} {st} </subtask_state>")
 
 
 Share = Annotated[float, UNIT]  # a fraction of the image's width, height or area
@@ -264,13 +264,7 @@ class HeuristicVLM(BaseChatModel):
             text = "I am a rule-based stand-in and cannot tell what this conversation asks for."
         text = _answer_in_prompt_tags(text, system)
         prompt_words = sum(len(t.split()) for m in messages for t in m.texts)
-        return ChatReply(
-            text=text,
-            prompt_tokens=prompt_words,
-            completion_tokens=len(text.split()),
-            latency_s=time.perf_counter() - t0,
-            model=self.name,
-        )
+        return ChatReply(text, prompt_words, len(text.split()), time.perf_counter() - t0, model=self.name)
 
     def _rng(self, messages: list[Message], gen: GenerationConfig | None = None) -> np.random.Generator:
         seed = "" if gen is None or gen.seed is None else f"\x00seed={int(gen.seed)}"
@@ -616,7 +610,7 @@ class HeuristicVLM(BaseChatModel):
         subtasks = _parse_subtasks(text)
         if not imgs or not subtasks:
             d = _Decision(FORWARD, 1, None, "doing", "I have no usable image or subtask list, so I walk on carefully.")
-            return _render_decision(d)
+            return d.render()
         view = _View(imgs[0], self.analysis_width)
         d, it = self._base_decision(subtasks, view)
         if len(imgs) >= 2 and it is not None:
@@ -625,7 +619,7 @@ class HeuristicVLM(BaseChatModel):
             others = [a for a in ACTIONS if a != d.action]
             d.action = others[int(rng.integers(len(others)))]
             d.thought += " (On second glance I change my mind.)"
-        return _render_decision(d)
+        return d.render()
 
     def _rethink(self, d: _Decision, it: _Intent, subtasks: list[dict], view: _View, map_small) -> _Decision:
         small = view.img
@@ -855,6 +849,3 @@ def _answer_in_prompt_tags(text: str, system: str) -> str:
         text = re.sub(r"<(/?)subtask_state>", r"<\1state>", text)
     return text
 
-
-def _render_decision(d: _Decision) -> str:
-    return f"<thought> {d.thought} </thought>\n<action> {d.action} </action>\n<subtask_state> {d.statement()} </subtask_state>"

@@ -89,11 +89,5 @@ class ScriptedChatModel(BaseChatModel):
         if isinstance(item, BaseException):
             raise item
         text = str(item)
-        prompt_words = sum(len(t.split()) for m in messages for t in m.texts)
-        return ChatReply(
-            text=text,
-            prompt_tokens=prompt_words,  # word counts: crude, but non-zero for accounting tests
-            completion_tokens=len(text.split()),
-            latency_s=0.0,
-            model=self.name,
-        )
+        prompt_words = sum(len(t.split()) for m in messages for t in m.texts)  # crude, but non-zero for accounting
+        return ChatReply(text, prompt_words, len(text.split()), 0.0, model=self.name)
