@@ -31,6 +31,7 @@ ISR_done, ISR_total, alarms, tea_steps, rethinks, flips, model_calls, agent_step
 # Declarations of config keys read from the config by name, never as attributes (tea.runtime.settings: the schema and
 # the neutral keys are made from these fields)
 gt_robot, check_server, states_logged_at, writer_threads, stop_grace_s, run_suffix
+figure  # sim.figure: read by conf/callbacks/topdown.yaml (${sim.figure})
 
 # Public API used by tests, scripts and docs (kept on purpose)
 load_frame  # Episode.load_frame(i): the documented way to read a frame (docs/fail_fast.md, docs/closed_loop.md)

@@ -85,13 +85,10 @@ def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
             flat[f"{by}/{g}/n"] = agg.get("count", 0)
             flat.update({f"{by}/{g}/{k}": v for k, v in _uncertainty(agg).items()})
     trav = summary.get("traversability") or {}
-    for part in ("overall", "zone"):
+    for part in ("overall", "zone", "alarm"):
         for k, v in (trav.get(part) or {}).items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 flat[f"tea/{part}/{k}"] = v
-    for k, v in (trav.get("alarm") or {}).items():
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            flat[f"tea/alarm/{k}"] = v
     if trav.get("steps") is not None:
         flat["tea/steps"] = trav["steps"]
     return flat
@@ -270,7 +267,7 @@ class WandbTracker(NullTracker):
             return
         row = {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
         try:
-            self.run.log(row, step=step) if step is not None else self.run.log(row)
+            self.run.log(row, step=step)
         except Exception as e:
             self._disable("log", e)
 
@@ -281,7 +278,7 @@ class WandbTracker(NullTracker):
             import wandb
 
             row = {k: wandb.Image(v[..., ::-1].copy()) for k, v in images.items()}  # wandb wants RGB
-            self.run.log(row, step=step) if step is not None else self.run.log(row)
+            self.run.log(row, step=step)
         except Exception as e:
             self._disable("log", e)
 

@@ -75,7 +75,6 @@ def load_split(cfg) -> dict[str, Any]:
     """{"train": [Sample], "heldout": [Sample], "train_ids", "heldout_ids", "source"} for ``cfg.data``."""
     from hydra.utils import instantiate
 
-
     d = cfg.data
     source = str(d.source)
     if source == "synthetic":
@@ -160,6 +159,12 @@ def save_examples(folder: Path, tag: str, kept: list, tracker: Any, step: int | 
         tracker.log_images(images, step=step)
 
 
+def split_info(split: dict[str, Any]) -> dict[str, Any]:
+    """The split as metrics.json records it: episode ids and frame counts of each side."""
+    return {"train": split["train_ids"], "heldout": split["heldout_ids"], "train_frames": len(split["train"]),
+            "heldout_frames": len(split["heldout"])}
+
+
 def redacted(cfg) -> dict:
     return redact(OmegaConf.to_container(cfg, resolve=True))
 
@@ -183,7 +188,6 @@ def _evaluate(cfg, seg, samples, examples: int = 0):
 
 def _initial_model(cfg, tmp: Path) -> str:
     """The model to start from: a hub id / folder, or (``model.init=tiny_random``) a tiny random SAM 2 in ``tmp``."""
-
     if str(cfg.model.init) == "tiny_random":
         return str(save_tiny_random_sam2(tmp / "tiny-random-sam2", int(cfg.model.tiny_image_size), int(cfg.seed)))
     if str(cfg.model.init) == "random_arch":
@@ -208,8 +212,6 @@ def save_random_arch_sam2(folder: Path, arch: str, seed: int = 0) -> Path:
     import torch
     from transformers import Sam2Config, Sam2ImageProcessor, Sam2Model, Sam2Processor
 
-    if arch not in ARCHS:
-        raise ConfigError(f"model.arch must be one of {sorted(ARCHS)}, got {arch!r}")
     bb = ARCHS[arch]
     cfg = Sam2Config(vision_config=dict(model_type="sam2_vision_model",
                                         backbone_config=dict(model_type="sam2_hiera_det_model", **bb),
@@ -225,7 +227,6 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                   *(["peft"] if int((cfg.model.get("lora") or {}).get("r") or 0) > 0 else []))
     import torch
 
-
     init = str(cfg.model.init)
     if init not in ("pretrained", "tiny_random", "random_arch"):
         raise ConfigError(f"model.init must be pretrained, tiny_random or random_arch, got {init!r}")
@@ -234,7 +235,6 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
     if init == "pretrained":
         if not cfg.model.path:
             raise ConfigError("model.path is empty: name a SAM 2.1 model (facebook/sam2.1-hiera-large) or a folder")
-
         resolve_sam2_weights(str(cfg.model.path), cfg.model.checkpoints_dir)  # missing weights stop the run here
     split = load_split(cfg)
     with tempfile.TemporaryDirectory(prefix="tea-ft-") as tmpd:
@@ -245,11 +245,9 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
         seg_before = _sam2_segmenter(cfg, start_model)
         before, kept = _evaluate(cfg, seg_before, split["heldout"], n_ex)
         save_examples(out / "examples", "before" if not cfg.eval_only else "eval", kept, tracker)
-        result: dict[str, Any] = {"model": str(cfg.model.path) if cfg.model.init == "pretrained" else
-                                  ("tiny_random" if cfg.model.init == "tiny_random" else f"random {cfg.model.arch}"),
-                                  "split": {"train": split["train_ids"], "heldout": split["heldout_ids"],
-                                            "train_frames": len(split["train"]),
-                                            "heldout_frames": len(split["heldout"])}}
+        result: dict[str, Any] = {"model": str(cfg.model.path) if init == "pretrained" else
+                                  ("tiny_random" if init == "tiny_random" else f"random {cfg.model.arch}"),
+                                  "split": split_info(split)}
         if cfg.eval_only:
             result["eval"] = before
             log.info("%s", metrics_table({"eval": before}))
@@ -268,8 +266,7 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
                                     multimask_output=m.multimask_output,
                                     cache_dtype=resolve_dtype(m.cache_dtype, device), views_per_frame=cfg.data.views_per_frame,
                                     augment=aug, cache_embeddings=m.cache_embeddings)
-        tcfg = {k: v for k, v in dict(cfg.trainer).items()}
-        trainer = Trainer(**tcfg)
+        trainer = Trainer(**dict(cfg.trainer))
         trainer.setup(module)
         t0 = time.perf_counter()
         items = module.build_items(split["train"], seed=int(cfg.seed), autocast=trainer.accelerator.autocast,
@@ -358,8 +355,7 @@ def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
     return {"model": "superpixel", "before": before, "after": after,
             "fit": {"objective": str(m.objective), "best_train": study.best_value, "trials": len(study.trials),
                     "seconds": fit_s, "params": {k: best[k] for k in m.space}, "segmenter_config": written},
-            "split": {"train": split["train_ids"], "heldout": split["heldout_ids"],
-                      "train_frames": len(split["train"]), "heldout_frames": len(split["heldout"])}}
+            "split": split_info(split)}
 
 
 # --------------------------------------------------------------------------- entry point
@@ -390,12 +386,11 @@ def main(cfg) -> dict[str, Any]:
     """Run the configured job; returns the metrics dict (also written to metrics.json / eval.json)."""
     from hydra.utils import instantiate
 
-
     try:  # transformers' per-shard progress bars would bury the report
         from transformers.utils import logging as hf_logging
 
         hf_logging.disable_progress_bar()
-    except ImportError:  # pragma: no cover - transformers is a core dependency
+    except ImportError:  # the hf extra is not installed (model=superpixel)
         pass
     out = output_dir(cfg)
     out.mkdir(parents=True, exist_ok=True)
@@ -410,7 +405,7 @@ def main(cfg) -> dict[str, Any]:
         flat = {}
         for part in ("before", "after", "eval"):
             for k, v in (result.get(part) or {}).items():
-                if isinstance(v, (int, float)) and v is not None:
+                if isinstance(v, (int, float)):
                     flat[f"{part}/{k}"] = v
         if hasattr(tracker, "log_metrics"):
             tracker.log_metrics(flat)
@@ -431,7 +426,6 @@ def config_dir() -> Path:
     src = Path(__file__).resolve().parents[2] / "conf"
     if (src / "finetune.yaml").is_file():
         return src
-
     return Path(tea.conf.__file__).resolve().parent
 
 

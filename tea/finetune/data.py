@@ -59,7 +59,7 @@ def split_by_episode(episode_ids: Sequence[str], heldout_fraction: float = 0.34,
     set explicitly. At least one episode lands on each side; fewer than two episodes is an error."""
     ids = sorted(dict.fromkeys(episode_ids))
     if heldout_ids is not None:
-        held = [i for i in dict.fromkeys(heldout_ids)]
+        held = list(dict.fromkeys(heldout_ids))
         unknown = [i for i in held if i not in ids]
         if unknown:
             raise DatasetError(f"data.heldout_ids: episode(s) {unknown} are not in the selected data")
@@ -83,7 +83,6 @@ def split_by_episode(episode_ids: Sequence[str], heldout_fraction: float = 0.34,
 
 def synthetic_episodes(root: Path | str, ground: str | Sequence[str] | None = "sparse_plant") -> list[Path]:
     """Episode folders of a synthetic split whose ground category is ``ground`` (one name, a list, or None: all)."""
-
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"{root}: synthetic data root is not a folder")
@@ -116,7 +115,6 @@ def synthetic_samples(episodes: Sequence[Path], classes: Iterable[str] | None = 
                       max_frames_per_episode: int | None = None, min_area_px: int = 1, robot: str = "dog") -> list[Sample]:
     """Frames of ``episodes`` every ``frame_stride`` ticks with their instance masks of the chosen classes."""
     import cv2
-
 
     keep = target_classes(classes, exclude_classes)
     stride = max(1, int(frame_stride))

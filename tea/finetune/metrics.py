@@ -104,7 +104,7 @@ class SegEval:
                     acc[k] = acc.get(k, 0) + v
 
     def report(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
+        return {
             "miou": self.iou_sum / self.n_gt if self.n_gt else None,
             "recall": self.found / self.n_gt if self.n_gt else None,
             "zone_accuracy": map_scores(self.zone)["accuracy"] if self.zone else None,
@@ -114,15 +114,12 @@ class SegEval:
             "masks_per_frame": self.masks / self.frames if self.frames else None,
             "seconds_per_frame": self.seconds / self.frames if self.frames else None,
         }
-        return out
 
 
 def evaluate_segmenter(segmenter: Any, samples: list, tau_a: float = 0.02, iou_thresh: float = 0.5,
                        zone_params: dict[str, float] | None = None, keep_masks: int = 0) -> tuple[dict[str, Any], list]:
     """Run ``segmenter.segment`` (the automatic generator TEA really uses) on every sample and score it.
     Returns (report, the first ``keep_masks`` (sample, predicted masks) pairs, for example images)."""
-
-
     ev = SegEval(tau_a=tau_a, iou_thresh=iou_thresh)
     kept = []
     zp = dict(zone_params or {})

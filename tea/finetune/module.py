@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -166,7 +165,6 @@ class Sam2FinetuneModule:
 
     def build_items(self, samples: list[Sample], seed: int = 0, autocast=None, progress: bool = False) -> list[TrainItem]:
         """Training views; with a frozen encoder each is encoded now, once (the cache every epoch reuses)."""
-
         import torch
 
         items: list[TrainItem] = []
@@ -215,17 +213,14 @@ class Sam2FinetuneModule:
         masks = masks[keep]
         if not len(masks):  # an augmentation pushed every object out of the frame
             masks = item.sample.masks
-        p = self.sample_prompts(masks, rng)
+        ps = self.prompts
+        box = bool(rng.random() < ps.box_prob)
+        p = sample_prompts(masks, ps.per_image, rng, ps.points_per_prompt, box, ps.box_jitter, ps.point_jitter_px)
         out = self._decode(emb, p, sample.shape)
         pred = out.pred_masks[0]  # (P, M, h', w')
         tgt = torch.from_numpy(masks[p.targets].astype(np.float32)).to(dev)
         tgt = (F.interpolate(tgt[:, None], pred.shape[-2:], mode="bilinear", align_corners=False)[:, 0] >= 0.5).float()
         return sam_loss(pred, out.iou_scores[0], tgt, self.loss_weights)
-
-    def sample_prompts(self, masks: np.ndarray, rng: np.random.Generator) -> Prompts:
-        ps = self.prompts
-        box = bool(rng.random() < ps.box_prob)
-        return sample_prompts(masks, ps.per_image, rng, ps.points_per_prompt, box, ps.box_jitter, ps.point_jitter_px)
 
     def _decode(self, embeddings, p: Prompts, hw: tuple[int, int]):
         import torch
@@ -253,7 +248,7 @@ class Sam2FinetuneModule:
         net.vision_encoder = net.vision_encoder.merge_and_unload()
         return net
 
-    def save(self, folder: Path | str, extra: dict[str, Any] | None = None) -> Path:
+    def save(self, folder: Path | str) -> Path:
         """transformers layout (config.json, model.safetensors, processor config): ``run.py segmenter=sam2
         segmenter.model=<folder>`` loads it unchanged."""
         folder = Path(folder)
@@ -265,6 +260,4 @@ class Sam2FinetuneModule:
         self.processor.save_pretrained(folder)
         if was_training:
             net.train()
-        if extra:
-            (folder / "finetune_info.json").write_text(json.dumps(extra, indent=2, default=str) + "\n")
         return folder

@@ -79,7 +79,6 @@ def fit_superpixel(train_samples: list, base_params: dict[str, Any], space: dict
 
 def write_segmenter_config(path: Path | str, params: dict[str, Any], header: str) -> Path:
     """A complete segmenter config (``_target_`` + every argument) for the superpixel segmenter."""
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     body = {"_target_": "tea.segment.superpixel.SuperpixelSegmenter", **params}

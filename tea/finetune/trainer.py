@@ -81,7 +81,6 @@ class Trainer:
         """Train until ``total_steps`` optimizer steps. Returns the logged rows (also in ``log_path``, and on the
         ``tea.finetune`` logger at DEBUG: the app's finetune.log). ``progress``: a bar of the optimizer steps
         with the last logged loss."""
-
         import torch
         from tqdm import tqdm
         from tqdm.contrib.logging import logging_redirect_tqdm

@@ -65,7 +65,7 @@ def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: Ru
         folder.write_run_files(ep.folder, loop)
         n_sub = len(loop.subtasks) if loop.subtasks else None
         if sim_cfg is not None:
-            res = write_closed_loop(ep.folder, episode, loop, frames.sim, n_sub, figure=False)  # figure: a callback
+            res = write_closed_loop(ep.folder, episode, loop, frames.sim, n_sub)
         else:
             res = evaluate_episode(episode, loop.predictions, loop.states_log, n_sub, protocol)
         extra = {"calls": loop.calls, "steps": len(loop.records), "wall_s": round(loop.wall_s, 3), "error": loop.error,

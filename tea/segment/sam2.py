@@ -48,6 +48,12 @@ _WEIGHT_FILES = (
 )
 
 
+# the settings that change the masks (the segment cache key); device, batching and loading are left out
+_KEY_PARAMS = ("model", "points_per_side", "pred_iou_thresh", "stability_score_thresh", "stability_score_offset",
+               "mask_threshold", "box_nms_thresh", "crop_n_layers", "crop_nms_thresh", "crop_overlap_ratio",
+               "crop_n_points_downscale_factor", "min_mask_region_area", "multimask_output", "max_masks")
+
+
 class Sam2WeightsNotFound(FileNotFoundError):
     """No SAM2 weights at any of the expected places."""
 
@@ -83,7 +89,9 @@ def resolve_sam2_weights(model: str = DEFAULT_MODEL, checkpoints_dir: str | os.P
         snap = _hf_cache_snapshot(model)
         if snap is not None:
             return snap
-        tried.append(f"Hugging Face cache for {model!r} ({_hf_cache_dir()})")
+        from huggingface_hub import constants
+
+        tried.append(f"Hugging Face cache for {model!r} ({constants.HF_HUB_CACHE})")
     raise Sam2WeightsNotFound(
         f"SAM2 weights for {model!r} not found. Looked at:\n  - "
         + "\n  - ".join(tried)
@@ -94,18 +102,10 @@ def resolve_sam2_weights(model: str = DEFAULT_MODEL, checkpoints_dir: str | os.P
     )
 
 
-def _hf_cache_dir() -> str:
-    from huggingface_hub import constants
-
-    return str(constants.HF_HUB_CACHE)
-
-
 def _hf_cache_snapshot(model: str) -> Path | None:
     """The cached snapshot folder of a hub repo when its config and weights are cached (no network)."""
-    try:
-        from huggingface_hub import try_to_load_from_cache
-    except ImportError:  # pragma: no cover - huggingface_hub ships with transformers
-        return None
+    from huggingface_hub import try_to_load_from_cache
+
     cfg = try_to_load_from_cache(model, "config.json")
     if not isinstance(cfg, str):
         return None
@@ -190,21 +190,13 @@ def load_sam2(
 class Sam2Segmenter(SegmenterBase):
     """SAM 2.1 automatic mask generation (see the module docstring). Loads lazily on first use or ``load()``.
 
-    Args:
+    Args (the generator's settings are the module docstring's; 0 disables a threshold):
         model: hub id (``facebook/sam2.1-hiera-{tiny,small,base-plus,large}``) or a local folder.
         checkpoints_dir: where ``<checkpoints_dir>/<model name>`` is looked up first.
         device: ``auto`` (cuda when available) or a torch device string.
         dtype: ``auto`` (bfloat16 on cuda, else float32), ``float32``, ``bfloat16`` or ``float16``.
         allow_download: fetch from the hub when no local weights exist (off: a missing model is an error).
-        points_per_side: grid side; the grid has points_per_side**2 prompts (per crop layer 0).
-        points_per_batch: prompts per mask-decoder call (memory vs speed).
-        pred_iou_thresh: minimum predicted IoU (0 disables).
-        stability_score_thresh: minimum stability score (0 disables).
-        stability_score_offset: logit offset of the stability score.
-        mask_threshold: logit threshold that binarises masks.
-        box_nms_thresh: box IoU above which the lower-scored mask is suppressed (within a crop).
         crop_n_layers: extra crop layers (layer k has 4**k crops); 0 = whole image only.
-        crop_nms_thresh: box NMS threshold across crops.
         crop_overlap_ratio: crop overlap as a fraction of the short image side (layer 1; halves per layer).
         crop_n_points_downscale_factor: grid side shrinks by this factor per crop layer.
         min_mask_region_area: fill holes and remove islands smaller than this many pixels (0 disables).
@@ -246,8 +238,6 @@ class Sam2Segmenter(SegmenterBase):
         encoder_max_wait_ms: Annotated[float, NONNEG] = 5.0,
     ) -> None:
         require_extra("segmenter=sam2", "hf", "torch", "transformers", "huggingface_hub")
-        if int(points_per_side) < 1 or int(points_per_batch) < 1:
-            raise ValueError("points_per_side and points_per_batch must be >= 1")
         self.model = str(model)
         self.checkpoints_dir = None if checkpoints_dir is None else str(checkpoints_dir)
         self.device = str(device)
@@ -267,8 +257,6 @@ class Sam2Segmenter(SegmenterBase):
         self.min_mask_region_area = int(min_mask_region_area)
         self.multimask_output = bool(multimask_output)
         self.max_masks = None if max_masks is None else int(max_masks)
-        if int(encoder_batch_size) < 1 or float(encoder_max_wait_ms) < 0:
-            raise ValueError("encoder_batch_size must be >= 1 and encoder_max_wait_ms >= 0")
         self.encoder_batch_size = int(encoder_batch_size)
         self.encoder_max_wait_ms = float(encoder_max_wait_ms)
         self._loaded: LoadedSam2 | None = None
@@ -294,33 +282,11 @@ class Sam2Segmenter(SegmenterBase):
     def _key_params(self) -> dict[str, Any]:
         # device is left out (same masks up to float noise); the resolved dtype is in, bf16 masks differ from fp32
         dtype = self._loaded.dtype if self._loaded else resolve_dtype(self.dtype, resolve_device(self.device))
-        key = {
-            "model": self.model,
-            "dtype": dtype,
-            "points_per_side": self.points_per_side,
-            "pred_iou_thresh": self.pred_iou_thresh,
-            "stability_score_thresh": self.stability_score_thresh,
-            "stability_score_offset": self.stability_score_offset,
-            "mask_threshold": self.mask_threshold,
-            "box_nms_thresh": self.box_nms_thresh,
-            "crop_n_layers": self.crop_n_layers,
-            "crop_nms_thresh": self.crop_nms_thresh,
-            "crop_overlap_ratio": self.crop_overlap_ratio,
-            "crop_n_points_downscale_factor": self.crop_n_points_downscale_factor,
-            "min_mask_region_area": self.min_mask_region_area,
-            "multimask_output": self.multimask_output,
-            "max_masks": self.max_masks,
-        }
+        key = {k: getattr(self, k) for k in _KEY_PARAMS} | {"dtype": dtype}
         weights = local_weights_fingerprint(self.model)
         if weights is not None:  # a local folder (e.g. a fine-tuned checkpoint) retrained under the same path
             key["weights"] = weights
         return key
-
-    # ------------------------------------------------------------------ generation
-
-    def _segment(self, image: np.ndarray) -> list[Segment]:
-        self.load()
-        return self._generate(image)
 
     # ------------------------------------------------------------------ the image encoder, batched
 
@@ -351,32 +317,27 @@ class Sam2Segmenter(SegmenterBase):
                 return self._encode_batch([pixel_values])[0]
         return self.encoder_scheduler()(pixel_values)
 
-    def _generate(self, image: np.ndarray) -> list[Segment]:
+    def _segment(self, image: np.ndarray) -> list[Segment]:
         import torch
 
+        self.load()
         h, w = image.shape[:2]
         rgb = np.ascontiguousarray(image[..., ::-1])  # the processor expects RGB
         crops = crop_boxes(h, w, self.crop_n_layers, self.crop_overlap_ratio)
 
-        masks_all, scores_all, boxes_all, crop_area_all = [], [], [], []
+        parts = []  # (masks, scores, boxes, crop areas) of each crop with a mask
         with torch.inference_mode():
             for box, layer in crops:
                 side = max(1, self.points_per_side // (self.crop_n_points_downscale_factor**layer))
                 m, s, b = self._process_crop(rgb, box, side, (h, w))
-                if len(s) == 0:
-                    continue
-                masks_all.append(m)
-                scores_all.append(s)
-                boxes_all.append(b)
-                crop_area_all.append(torch.full_like(s, float((box[2] - box[0]) * (box[3] - box[1]))))
-            if not scores_all:
+                if len(s):
+                    parts.append((m, s, b, torch.full_like(s, float((box[2] - box[0]) * (box[3] - box[1])))))
+            if not parts:
                 return []
-            masks = torch.cat(masks_all)
-            scores = torch.cat(scores_all)
-            boxes = torch.cat(boxes_all)
+            masks, scores, boxes, crop_areas = (torch.cat(x) for x in zip(*parts))
             if len(crops) > 1:
                 # across crops prefer masks from smaller crops (they saw the object at a higher resolution)
-                keep = _nms(boxes, 1.0 / torch.cat(crop_area_all), self.crop_nms_thresh)
+                keep = _nms(boxes, 1.0 / crop_areas, self.crop_nms_thresh)
                 masks, scores, boxes = masks[keep], scores[keep], boxes[keep]
             masks_np = masks.cpu().numpy()
             scores_np = scores.float().cpu().numpy()
@@ -394,20 +355,16 @@ class Sam2Segmenter(SegmenterBase):
         lm = self.loaded
         x0, y0, x1, y1 = box
         crop = rgb[y0:y1, x0:x1]
-        ch, cw = crop.shape[:2]
-
         pixel_values = lm.processor.image_processor(images=crop, return_tensors="pt")["pixel_values"]
         embeddings = self._encode(pixel_values)  # once per crop, batched with other episodes' crops
-        with self._device_lock:
-            return self._decode_crop(embeddings, box, side, full_hw, (ch, cw))
+        with self._device_lock:  # the prompt decoder: one image at a time
+            return self._decode_crop(embeddings, box, side, full_hw, crop.shape[:2])
 
     def _decode_crop(self, embeddings, box, side, full_hw, crop_hw):
-        """The prompt-grid part of ``_process_crop`` on a crop's embeddings (under the device lock)."""
         import torch
         import torch.nn.functional as F
 
-        lm = self.loaded
-        net, dev = lm.model, lm.device
+        net, dev = self.loaded.model, self.loaded.device
         x0, y0, x1, y1 = box
         ch, cw = crop_hw
         # prompts live in the model's square input frame; the processor resizes without keeping the aspect ratio
@@ -416,7 +373,7 @@ class Sam2Segmenter(SegmenterBase):
         scale = torch.tensor([size / cw, size / ch], dtype=torch.float32, device=dev)
         pts_all = torch.from_numpy(grid).float().to(dev) * scale
 
-        keep_masks, keep_scores, keep_boxes = [], [], []
+        kept = []  # (masks, predicted IoUs, boxes) per prompt batch
         for start in range(0, len(pts_all), self.points_per_batch):
             pts = pts_all[start : start + self.points_per_batch]
             n = len(pts)
@@ -428,19 +385,14 @@ class Sam2Segmenter(SegmenterBase):
             )
             logits = out.pred_masks[0].flatten(0, 1)  # (n * k, h', w') low-res logits
             iou = out.iou_scores[0].flatten(0, 1).float()
-            if self.pred_iou_thresh > 0:
-                sel = iou > self.pred_iou_thresh
-            else:
-                sel = torch.ones_like(iou, dtype=torch.bool)
+            sel = iou > self.pred_iou_thresh if self.pred_iou_thresh > 0 else torch.ones_like(iou, dtype=torch.bool)
             if not sel.any():
                 continue
             logits, iou = logits[sel], iou[sel]
             logits = F.interpolate(logits[:, None].float(), (ch, cw), mode="bilinear", align_corners=False)[:, 0]
             stab = stability_score(logits, self.mask_threshold, self.stability_score_offset)
-            if self.stability_score_thresh > 0:
-                sel = stab >= self.stability_score_thresh
-            else:
-                sel = torch.ones_like(stab, dtype=torch.bool)
+            thr = self.stability_score_thresh
+            sel = stab >= thr if thr > 0 else torch.ones_like(stab, dtype=torch.bool)
             if not sel.any():
                 continue
             masks = logits[sel] > self.mask_threshold
@@ -453,16 +405,12 @@ class Sam2Segmenter(SegmenterBase):
                 # in a partial crop a mask cut by an inner crop edge is an artefact of the crop
                 ok = ~_near_crop_edge(boxes, box, full_hw)
                 masks, iou, boxes = masks[ok], iou[ok], boxes[ok]
-            keep_masks.append(masks)
-            keep_scores.append(iou)
-            keep_boxes.append(boxes)
+            kept.append((masks, iou, boxes))
 
-        if not keep_scores:
+        if not kept:
             e = torch.zeros(0, device=dev)
             return torch.zeros((0, *full_hw), dtype=torch.bool, device=dev), e, e.view(0, 4)
-        masks = torch.cat(keep_masks)
-        scores = torch.cat(keep_scores)
-        boxes = torch.cat(keep_boxes)
+        masks, scores, boxes = (torch.cat(x) for x in zip(*kept))
         keep = _nms(boxes, scores, self.box_nms_thresh)
         masks, scores, boxes = masks[keep], scores[keep], boxes[keep]
         # back into full-image coordinates

@@ -24,6 +24,10 @@ from tea.core.types import Segment
 
 _ALGORITHMS = ("slic", "slico", "mslic", "seeds")
 _MIN_SIDE = 64
+_KEY_COMMON = ("algorithm", "iterations", "scale", "blur", "merge_threshold", "texture_weight", "min_region_frac",
+               "max_regions")
+_KEY_SEEDS = ("num_superpixels", "seeds_levels", "seeds_prior", "seeds_histogram_bins")
+_KEY_SLIC = ("region_size", "ruler", "min_element_size")
 
 
 class SuperpixelSegmenter(SegmenterBase):
@@ -73,8 +77,6 @@ class SuperpixelSegmenter(SegmenterBase):
             raise ValueError(f"superpixel algorithm must be one of {_ALGORITHMS}, got {algorithm!r}")
         if not 0.0 < float(scale) <= 1.0:
             raise ValueError(f"scale must be in (0, 1], got {scale}")
-        if max_regions is not None and int(max_regions) < 1:
-            raise ValueError(f"max_regions must be >= 1 or None, got {max_regions}")
         self.algorithm = algorithm
         self.region_size = int(region_size)
         self.ruler = float(ruler)
@@ -92,27 +94,9 @@ class SuperpixelSegmenter(SegmenterBase):
         self.max_regions = None if max_regions is None else int(max_regions)
 
     def _key_params(self) -> dict[str, Any]:
-        p = {
-            "algorithm": self.algorithm,
-            "iterations": self.iterations,
-            "scale": self.scale,
-            "blur": self.blur,
-            "merge_threshold": self.merge_threshold,
-            "texture_weight": self.texture_weight,
-            "min_region_frac": self.min_region_frac,
-            "max_regions": self.max_regions,
-        }
         # only the settings the chosen algorithm reads, so unrelated edits keep the cache valid
-        if self.algorithm == "seeds":
-            p.update(
-                num_superpixels=self.num_superpixels,
-                seeds_levels=self.seeds_levels,
-                seeds_prior=self.seeds_prior,
-                seeds_histogram_bins=self.seeds_histogram_bins,
-            )
-        else:
-            p.update(region_size=self.region_size, ruler=self.ruler, min_element_size=self.min_element_size)
-        return p
+        names = _KEY_COMMON + (_KEY_SEEDS if self.algorithm == "seeds" else _KEY_SLIC)
+        return {k: getattr(self, k) for k in names}
 
     # ------------------------------------------------------------------ pipeline
 
@@ -144,13 +128,10 @@ class SuperpixelSegmenter(SegmenterBase):
         gy = cv2.Sobel(L, cv2.CV_32F, 0, 1, ksize=3)
         tex = cv2.magnitude(gx, gy) / 8.0  # Sobel 3x3 gain is 8: roughly L units per pixel
         flat = sp.ravel()
-        count = np.bincount(flat, minlength=n).astype(np.float64)
         stats = np.empty((n, 5), dtype=np.float64)  # count, sum L, sum a, sum b, sum tex
-        stats[:, 0] = count
-        stats[:, 1] = np.bincount(flat, weights=L.ravel(), minlength=n)
-        stats[:, 2] = np.bincount(flat, weights=lab[..., 1].ravel() - 128.0, minlength=n)
-        stats[:, 3] = np.bincount(flat, weights=lab[..., 2].ravel() - 128.0, minlength=n)
-        stats[:, 4] = np.bincount(flat, weights=tex.ravel(), minlength=n)
+        stats[:, 0] = np.bincount(flat, minlength=n)
+        for c, v in enumerate((L.ravel(), lab[..., 1].ravel() - 128.0, lab[..., 2].ravel() - 128.0, tex.ravel()), 1):
+            stats[:, c] = np.bincount(flat, weights=v, minlength=n)
 
         edges = _adjacency(sp, n)
         min_count = self.min_region_frac * sp.size  # fraction of the working image == fraction of the frame

@@ -29,7 +29,8 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping, Sequence
 
-STEP_S = 0.2
+from tea.core.types import STEP_S
+
 TEA_KEYS = ("tea_steps", "alarms", "rethinks", "rethinks_changed", "prevented_collisions", "corrected_early_stops",
             "caused_collisions", "overrode_good_stops")
 

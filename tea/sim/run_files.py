@@ -5,7 +5,6 @@ they read an open-loop run) and the summary's closed-loop block."""
 from __future__ import annotations
 
 import json
-import logging
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -13,26 +12,19 @@ from tea.core.jsonio import atomic_write_json
 from tea.core.types import EpisodeResult, tick_time
 
 from . import metrics
-from .figure import render_topdown
 
-log = logging.getLogger("tea")
 TRAJECTORY_FILE = "trajectory.json"
 CLOSED_LOOP_FILE = "closed_loop.json"
 TOPDOWN_FILE = "topdown.png"
 
 
-def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None, figure: bool = True):
-    """Write the episode's closed-loop files; returns its EpisodeResult (closed-loop SR / NE)."""
-
+def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None):
+    """Write the episode's trajectory.json and closed_loop.json (the top-down map is the ``topdown`` callback's);
+    returns its EpisodeResult (closed-loop SR / NE)."""
     traj = sim.trajectory_json()
     atomic_write_json(Path(ep_dir) / TRAJECTORY_FILE, traj)
     m = metrics.episode_metrics(traj)
     atomic_write_json(Path(ep_dir) / CLOSED_LOOP_FILE, m)
-    if figure:
-        try:
-            render_topdown(sim, traj, m, Path(ep_dir) / TOPDOWN_FILE)
-        except Exception as e:  # a figure never costs the episode
-            log.warning("%s: top-down map not drawn: %s: %s", episode.episode_id, type(e).__name__, e)
     total = int(n_subtasks or 0)
     done = sum(1 for s in run.records[-1].states if s == "done") if run.records else 0
     isr = (total, total) if m["SR"] else (min(done, total), total)
