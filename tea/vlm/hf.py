@@ -68,22 +68,13 @@ class HFChatModel(BaseChatModel):
     scheduler (``dynamic_batching``; see ``tea.vlm.scheduler``): prepared in each caller's thread, generated in
     left-padded batches of up to ``batch_size``. Greedy replies are the same batched or one by one (tested).
 
-    Args:
+    Settings are documented in conf/vlm/qwen.yaml; beyond that:
         model: hub id (``Qwen/Qwen2.5-VL-7B-Instruct``, ``Qwen/Qwen2.5-VL-32B-Instruct``, ...) or a local folder.
         checkpoints_dir: folder searched for ``<name>/`` first. A relative path is tried against the current
             directory, then against the repository root.
-        dtype: ``auto`` (the checkpoint's), ``bfloat16``, ``float16``, ``float32``.
-        device_map: accelerate placement (``auto``, ``cpu``, ``cuda:0``, a dict) or ``None``.
-        attn_implementation: ``sdpa``, ``flash_attention_2``, ``eager``, or ``None`` for the library default.
         batch_size: most requests per ``generate`` call (``chat_batch`` chunks, the scheduler gathers up to it).
-        max_wait_ms: longest the dynamic-batching scheduler holds a partial batch back for others to join it
-            (small next to a generate call of a real model; see tea.core.batching).
-        min_pixels, max_pixels: image resolution bounds for the processor (``None`` keeps the checkpoint's).
         temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
-        trust_remote_code: passed to ``from_pretrained`` (off by default).
-        allow_download: fetch from the hub when no local weights exist (off: missing weights are an error at once,
-            instead of minutes of hub retries).
-        revision: hub revision (branch, tag or commit) to load; part of the reply-cache identity.
+        allow_download: off, missing weights are an error at once instead of minutes of hub retries.
         name: result label; default ``hf:<model>``.
     """
 

@@ -40,7 +40,7 @@ import itertools
 import json
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated
 
 import annotated_types as at
@@ -120,19 +120,15 @@ class _Intent:
     walk: bool = False  # a turn subtask that then walks to its target ("turn left and go to the red cart")
 
 
+@dataclass
 class _View:
-    """One shrunken camera image with lazily computed Lab, palette labels and ground shares (computed once)."""
+    """One shrunken camera image and what the rules computed from it, each once: palette labels, ground shares,
+    blobs by colour."""
 
-    def __init__(self, img: np.ndarray, width: int):
-        self.img = hv.shrink(img, width)
-        self._labels: np.ndarray | None = None
-        self._ground: tuple[float, float] | None = None
-        self.blobs: dict[str, hv.Blob | None] = {}
-
-    def labels(self, palette: hv.Palette) -> np.ndarray:
-        if self._labels is None:
-            self._labels = palette.label(self.img)
-        return self._labels
+    img: np.ndarray
+    labels: np.ndarray | None = None
+    ground: tuple[float, float] | None = None
+    blobs: dict[str, hv.Blob | None] = field(default_factory=dict)
 
 
 @dataclass
@@ -155,22 +151,9 @@ Share = Annotated[float, UNIT]  # a fraction of the image's width, height or are
 class HeuristicVLM(BaseChatModel):
     """Rule-based stand-in for planner, decision-maker and classifier. See the module docstring for the rules.
 
-    Decision thresholds are fractions of the image (width for x, height for rows, area for areas):
-      centre_tol: |centroid x - 0.5| under which a target counts as straight ahead (turns end here).
-      rotate_tol: offset beyond which a move subtask rotates toward its target instead of walking.
-      reach_area / reach_bottom: blob area share / lowest row at which the target counts as reached.
-      see_area: smallest blob area share that counts as "visible".
-      near_area / near_bottom: on a rethink, the target is "near" enough to finish when blocked.
-      strict_bottom, firm_factor: on a rethink of a STOP with a clear zone, the stop stands if the target's lowest
-        row reaches strict_bottom or its area reaches firm_factor x the reach area.
-      open_frac: share of ground-looking pixels that makes the way ahead "open".
-      block_frac, clear_frac, clear_minus: alarming-zone shares used on a rethink.
-      colour_dist, lightness_weight: Lab distance limit for palette matching and the weight of lightness in it.
-    Classifier thresholds: diff_thr (summed |O - I| that marks a tinted pixel), label_box (the number box size in
-    pixels of the full image, ignored when decoding), tall_frac (share above the horizon that makes a region
-    tall), object_frac (share of landmark colours that makes it an object), horizon (fallback row fraction).
-    Map colours: c_plus, c_minus (BGR). Zone: t_z, b_z, h_z. analysis_width: images are shrunk to this width.
-    noise: probability of a perturbed answer (seeded by the conversation digest, so still deterministic).
+    Every setting is documented in conf/vlm/heuristic.yaml. Thresholds are fractions of the image (x of the width,
+    rows of the height, areas of the area); c_plus, c_minus are the map tints (BGR); t_z, b_z, h_z the alarming
+    zone; images are shrunk to analysis_width first.
     """
 
     def __init__(
@@ -395,14 +378,13 @@ class HeuristicVLM(BaseChatModel):
             cond = u.group(1).strip(" ,.")
             return cond if re.match(r"(?:you|it|the\s+robot)\b", cond, re.I) else f"you reach {cond}"
         lm = self._landmark(_AT_PLACE_RE.sub(" ", text) if turn else text)
-        if lm and not turn and re.search(r"\bpast\b|\bpass(?:es|ing)?\b", text, re.I):
-            return f"you have passed the {lm[0]} {lm[1]}".rstrip()
-        if lm and not turn:
-            return f"you are next to the {lm[0]} {lm[1]}".rstrip()
+        if turn and lm:
+            return f"the {lm[0]} {lm[1]}".rstrip() + " is straight ahead"
         if turn:
-            if lm:
-                return f"the {lm[0]} {lm[1]}".rstrip() + " is straight ahead"
             return f"the turn to the {turn.group(1).lower()} is complete"
+        if lm:
+            verb = "have passed" if re.search(r"\bpast\b|\bpass(?:es|ing)?\b", text, re.I) else "are next to"
+            return f"you {verb} the {lm[0]} {lm[1]}".rstrip()
         return f"you have finished this: {text[0].lower() + text[1:]}"
 
     def _plan(self, parts: list) -> str:
@@ -487,28 +469,26 @@ class HeuristicVLM(BaseChatModel):
         if re.search(r"\b(?:in\s+front\s+of|close|next\s+to|reach\w*|beside|get\s+to)\b", both, re.I):
             see = None  # "until you see it right in front of you" means reaching it
         face = re.search(r"\b(?:fac(?:e|ing)|toward|towards|head\s+to)\b", text, re.I)
-        direction = None
-        if turn:
-            direction = "left" if turn.group(1).lower() == "around" else turn.group(1).lower()
+        direction = None if not turn else "left" if turn.group(1).lower() == "around" else turn.group(1).lower()
         walk = bool(turn and colour and _MOVE_RE.search(_TURN_VERB_RE.sub(" ", text[turn.end() :])))
         return _Intent("turn" if turn else "move", direction, colour, noun or "", see=see is not None and not turn,
                        face=face is not None, walk=walk)
 
     def _find(self, view: _View, colour: str | None) -> hv.Blob | None:
-        if colour is None:
-            return None
-        k = self.palette.index(colour)
+        k = None if colour is None else self.palette.index(colour)
         if k is None:
             return None
         if colour not in view.blobs:
-            labels = view.labels(self.palette)
-            view.blobs[colour] = hv.largest_blob(labels == k, self.see_area, skip_top_touching=bool(self.palette.achromatic[k]))
+            if view.labels is None:
+                view.labels = self.palette.label(view.img)
+            view.blobs[colour] = hv.largest_blob(view.labels == k, self.see_area,
+                                                 skip_top_touching=bool(self.palette.achromatic[k]))
         return view.blobs[colour]
 
     def _ground(self, view: _View) -> tuple[float, float]:
         """Shares of ground-looking pixels (grey/brown/green) right ahead and further ahead, below the horizon."""
-        if view._ground is not None:
-            return view._ground
+        if view.ground is not None:
+            return view.ground
         img = view.img
         hsv = hv.hsv_of(img)
         h, w = img.shape[:2]
@@ -520,8 +500,8 @@ class HeuristicVLM(BaseChatModel):
         y0 = min(h - 1, int((hz + 0.04) * h))
         y1 = max(y0 + 1, int((hz + 0.2) * h))
         far = ground[y0:y1, int(0.44 * w) : int(0.56 * w)].mean()
-        view._ground = (float(near), float(far))
-        return view._ground
+        view.ground = (float(near), float(far))
+        return view.ground
 
     def _rule(self, it: _Intent, nxt: _Intent | None, view: _View) -> tuple[str, bool, str]:
         """(action while not done, done?, observation text) for the current subtask."""
@@ -611,7 +591,7 @@ class HeuristicVLM(BaseChatModel):
         if not imgs or not subtasks:
             d = _Decision(FORWARD, 1, None, "doing", "I have no usable image or subtask list, so I walk on carefully.")
             return d.render()
-        view = _View(imgs[0], self.analysis_width)
+        view = _View(hv.shrink(imgs[0], self.analysis_width))
         d, it = self._base_decision(subtasks, view)
         if len(imgs) >= 2 and it is not None:
             d = self._rethink(d, it, subtasks, view, hv.shrink(imgs[1], view.img.shape[1]))
