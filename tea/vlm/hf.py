@@ -123,10 +123,8 @@ class HFChatModel(BaseChatModel):
     dynamic_batching = True  # the registry puts a BatchScheduler in front (vlm.batching=false: off)
 
     def __repr__(self) -> str:
-        return (
-            f"HFChatModel(model={self.model_id!r}, dtype={self.dtype!r}, device_map={self.device_map!r}, "
-            f"loaded={self.loaded})"
-        )
+        return (f"HFChatModel(model={self.model_id!r}, dtype={self.dtype!r}, device_map={self.device_map!r}, "
+                f"loaded={self.loaded})")
 
     @property
     def loaded(self) -> bool:
@@ -284,9 +282,7 @@ class HFChatModel(BaseChatModel):
         if gen.temperature <= GREEDY_BELOW:
             # Greedy: clear the checkpoint's sampling knobs so generate() does not warn or half-sample.
             gc.do_sample = False
-            gc.temperature = None
-            gc.top_p = None
-            gc.top_k = None
+            gc.temperature = gc.top_p = gc.top_k = None
         else:
             gc.do_sample = True
             gc.temperature = float(gen.temperature)

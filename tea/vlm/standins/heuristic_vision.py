@@ -54,10 +54,7 @@ class Palette:
         self.l_weight = float(l_weight)
 
     def index(self, name: str) -> int | None:
-        try:
-            return self.names.index(name)
-        except ValueError:
-            return None
+        return self.names.index(name) if name in self.names else None
 
     def label_lab(self, lab: np.ndarray) -> np.ndarray:
         """Per Lab pixel: index of the matching palette colour, or -1 (int16, same shape minus the channel)."""

@@ -14,15 +14,6 @@ class ScriptExhaustedError(RuntimeError):
     """A scripted model was called more often than it has replies (a test bug: fail loudly)."""
 
 
-def _resolve_fn(fn: ReplyFn | str | None) -> ReplyFn | None:
-    if fn is None or callable(fn):
-        return fn
-    # A dotted path from YAML ("pkg.module.function"), so a config can name a reply function.
-    from hydra.utils import get_method
-
-    return get_method(fn)
-
-
 class ScriptedChatModel(BaseChatModel):
     """Replies in order from ``replies``, or ``fn(messages)`` for each call.
 
@@ -46,7 +37,11 @@ class ScriptedChatModel(BaseChatModel):
         if replies is not None and fn is not None:
             raise ValueError("give either replies or fn, not both")
         self.replies = list(replies) if replies is not None else None
-        self.fn = _resolve_fn(fn)
+        if isinstance(fn, str):  # a dotted path from YAML ("pkg.module.function"): a config names a reply function
+            from hydra.utils import get_method
+
+            fn = get_method(fn)
+        self.fn = fn
         if self.replies is None and self.fn is None:
             self.replies = []
         self.cycle = bool(cycle)
