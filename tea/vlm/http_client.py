@@ -1,13 +1,12 @@
 """One HTTP attempt with a deadline on the whole of it, over a urllib3 keep-alive pool (``Client.send``).
 
 urllib3 never reuses a connection with unread bytes on it (so a reply a server sent twice never answers the next
-request), follows redirects (at most 5), decodes gzip / deflate and checks TLS against the system's
-store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY`` as curl and requests read them. What it does not do:
-its timeouts bound each socket operation, not a request, so a server that sends ``100 Continue`` every 0.5 s, or
-its headers a byte a second, never lets one read time out. Here one daemon thread per process (``WATCHDOG``) calls
-each attempt's ``Attempt.expire`` at its deadline, which shuts down the sockets the attempt uses and so ends
-whatever read it is blocked in (one heap entry per attempt, no thread per request); a body over ``max_bytes`` is
-not read further; ``abort()`` shuts every socket to the server (cancellation).
+request), follows redirects (at most 5, ``Authorization`` dropped across hosts), decodes gzip / deflate and checks
+TLS against the system's store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY`` as curl reads them. Its timeouts
+bound each socket operation, not a request, so a server that sends ``100 Continue`` every 0.5 s, or its headers a
+byte a second, never lets one read time out: here one daemon thread per process (``WATCHDOG``) calls each attempt's
+``Attempt.expire`` at its deadline, which shuts down the attempt's sockets and so ends the read it is blocked in
+(one heap entry per attempt, no thread started per request). ``abort()`` shuts every socket (cancellation).
 """
 
 from __future__ import annotations
@@ -31,17 +30,15 @@ log = logging.getLogger(__name__)
 def shut(conn) -> None:
     """Shut down ``conn``'s socket both ways: a thread blocked reading it wakes at once (a close would not wake it).
     The plain socket's shutdown, under a TLS one too (``SSLSocket.shutdown`` drops TLS state the reader still uses)."""
-    sock = getattr(conn, "sock", None)
-    if sock is not None:
-        try:
-            socket.socket.shutdown(sock, socket.SHUT_RDWR)
-        except (OSError, TypeError, ValueError):
-            pass
+    try:
+        socket.socket.shutdown(conn.sock, socket.SHUT_RDWR)
+    except (AttributeError, OSError, TypeError, ValueError):  # no socket (yet, or any more)
+        pass
 
 
 class Watchdog:
-    """Calls each registered function at its time unless cancelled first. Entries are ``[when, seq, fn]``; a
-    cancelled one has ``fn`` None and is dropped when it comes up."""
+    """Calls ``fn`` of each ``at(when, fn)`` at its time, from one daemon thread, unless the entry it returned
+    (``[when, seq, fn]``) had ``fn`` set to None first."""
 
     def __init__(self) -> None:
         self._heap: list[list] = []
@@ -60,27 +57,17 @@ class Watchdog:
                 self._cond.notify()
         return entry
 
-    def cancel(self, entry: list) -> None:
-        with self._cond:
-            entry[2] = None
-
     def _run(self) -> None:
-        with self._cond:
-            while True:
-                while self._heap and self._heap[0][2] is None:
-                    heapq.heappop(self._heap)
-                left = self._heap[0][0] - time.monotonic() if self._heap else None
-                if left is None or left > 0:
-                    self._cond.wait(left)
-                    continue
+        while True:
+            with self._cond:
+                while not self._heap or self._heap[0][0] > time.monotonic():
+                    self._cond.wait(self._heap[0][0] - time.monotonic() if self._heap else None)
                 fn = heapq.heappop(self._heap)[2]
-                self._cond.release()
-                try:
+            try:
+                if fn is not None:
                     fn()
-                except Exception:  # noqa: BLE001 - one failed shutdown must not stop the watchdog
-                    log.debug("watchdog callback failed", exc_info=True)
-                finally:
-                    self._cond.acquire()
+            except Exception:  # noqa: BLE001 - one failed shutdown must not stop the watchdog
+                log.debug("watchdog callback failed", exc_info=True)
 
 
 WATCHDOG = Watchdog()
@@ -100,20 +87,18 @@ class Attempt:
 
     def add(self, conn) -> None:
         with self.lock:
-            if self.done:
-                return
-            conn._tea_attempt = self
-            if conn not in self.conns:
+            if not self.done:
+                conn._tea_attempt = self
                 self.conns.append(conn)
-            if self.expired:
-                shut(conn)
+                if self.expired:
+                    shut(conn)
 
     def expire(self) -> None:
         with self.lock:
             if not self.done:
                 self.expired = True
                 for conn in self.conns:
-                    if getattr(conn, "_tea_attempt", None) is self:
+                    if conn._tea_attempt is self:
                         shut(conn)
 
     def finish(self) -> None:
@@ -182,35 +167,30 @@ class Client:
         errors = (urllib3.exceptions.HTTPError, OSError, http.client.HTTPException, ValueError)
         att = self.local.attempt = Attempt()
         dog = WATCHDOG.at(time.monotonic() + timeout_s, att.expire)
+        resp, whole, chunks, size = None, False, [], 0
         try:
-            try:
-                resp = self.pool.request(method, self.base + path, body=body, headers=self.headers,
-                                         retries=self.retries, timeout=urllib3.Timeout(total=timeout_s),
-                                         preload_content=False, decode_content=True)
-            except errors as e:
-                att.finish()
-                raise _fault(e, att, timeout_s, "reply") from None
-            chunks, size, whole = [], 0, False
-            try:
-                while chunk := resp.read1(65536):  # one socket read at most: read(n) waits for all n
-                    size += len(chunk)
-                    if size > max_bytes:
-                        raise ServiceFault(f"reply body larger than max_reply_bytes={max_bytes}")
-                    chunks.append(chunk)
-                if att.expired:  # the watchdog shut the socket: an end of stream that is no end of reply
-                    raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True)
-                whole = True
-            except errors as e:
-                raise _fault(e, att, timeout_s, "complete reply") from None
-            finally:
-                att.finish()  # before the connection can go back to the pool: a late watchdog leaves it alone
+            resp = self.pool.request(method, self.base + path, body=body, headers=self.headers, retries=self.retries,
+                                     timeout=urllib3.Timeout(total=timeout_s), preload_content=False,
+                                     decode_content=True)
+            while chunk := resp.read1(65536):  # one socket read at most: read(n) waits for all n
+                size += len(chunk)
+                if size > max_bytes:
+                    raise ServiceFault(f"reply body larger than max_reply_bytes={max_bytes}")
+                chunks.append(chunk)
+            if att.expired:  # the watchdog shut the socket: an end of stream that is no end of reply
+                raise ServiceFault(f"no complete reply within {timeout_s:g} s", timed_out=True)
+            whole = True
+            return resp.status, resp.headers, b"".join(chunks)
+        except errors as e:
+            raise _fault(e, att, timeout_s, "complete reply" if resp is not None else "reply") from None
+        finally:
+            att.finish()  # before the connection can go back to the pool: a late watchdog leaves it alone
+            dog[2] = None
+            self.local.attempt = None
+            if resp is not None:
                 if not whole:
                     resp.close()  # its unread bytes never reach another request
                 resp.release_conn()
-            return resp.status, resp.headers, b"".join(chunks)
-        finally:
-            WATCHDOG.cancel(dog)
-            self.local.attempt = None
 
 
 def _fault(e: BaseException, att: Attempt, timeout_s: float, what: str) -> ServiceFault:

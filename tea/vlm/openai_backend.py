@@ -1,21 +1,17 @@
 """OpenAI-compatible chat backend: the OpenAI API, vLLM servers, Ollama's ``/v1`` endpoint.
 
-Messages -> ``POST <base_url>/chat/completions`` -> reply text + usage, over urllib3 (one keep-alive pool per
-backend; it never reuses a connection with unread bytes on it, so a reply a server sent twice never answers the
-next request) with tenacity's retry loop. urllib3 follows redirects (at most 5), decodes gzip /
-deflate and checks TLS against the system's store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY``.
+Messages -> ``POST <base_url>/chat/completions`` -> reply text + usage: one keep-alive urllib3 pool per backend
+(``tea.vlm.http_client``: redirects, TLS, proxies, the deadline) and tenacity's retry loop.
 
-**A reply is whole or it is a fault.** A ``finish_reason`` outside ``finish_reasons`` (``IncompleteReply``), a body
-that is not a chat completion with text content, usage that is not token counts, text that is not valid Unicode,
-whatever else reading a 200 body raises, a 408 / 409 / 429 / 5xx, a timeout, a dropped connection: each is a
-``ServiceFault``, retried ``max_retries`` times, then an ``InfrastructureError`` (never cached, never scored: the
-episode is left for the rerun). Other 4xx are ``RequestRejected`` at once. Retry n waits ``min(backoff_max_s,
-backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's ``Retry-After`` (up to
-``retry_after_max_s``). A reply in another model's name than ``model`` (a dated snapshot is the same model) is used,
-counted, warned about once and cached under the model that answered (``answered_identity``).
+**A reply is whole or it is a fault.** A ``finish_reason`` outside ``finish_reasons`` (``IncompleteReply``), a 200
+body that is not a whole chat completion (``tea.vlm.reply``), a 408 / 409 / 429 / 5xx, a timeout, a dropped
+connection: each is a ``ServiceFault``, retried ``max_retries`` times, then an ``InfrastructureError`` (never
+cached, never scored: the episode is left for the rerun). Other 4xx are ``RequestRejected`` at once. Retry n waits
+``min(backoff_max_s, backoff_s * 2**(n-1)) * (1 + U(0, backoff_jitter))``, and at least the server's
+``Retry-After`` (up to ``retry_after_max_s``). A reply in another model's name than ``model`` (a dated snapshot is
+the same model) is used, counted, warned about once and cached under the model that answered.
 
 **Limits.** Every role talking to one server shares its window (``tea.vlm.gate``); 429 / 503 pause the whole pool.
-``timeout_s`` bounds one attempt from send to last byte (``tea.vlm.http_client``), ``max_reply_bytes`` its body.
 ``cancel()`` stops new requests, retries and waits at once and shuts the sockets of the requests in flight
 (``RequestCancelled``). The API key is read from ``api_key_env`` when the client is first needed and lives only in
 the client's headers: never pickled, logged or shown by ``repr``.
@@ -23,6 +19,8 @@ the client's headers: never pickled, logged or shown by ``repr``.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import json
 import logging
 import os
@@ -30,12 +28,13 @@ import random
 import re
 import threading
 import time
+import typing
 import urllib.parse
 from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated, Any, Literal
 
 from tea.core.errors import require_extra
-from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT, POS
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT, POS, is_neutral, signature_entries
 from tea.core.secrets import is_secret_key, scrub
 from tea.core.types import DataURL, Frame, encode_array, make_data_url
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, InfrastructureError, Message, is_image
@@ -76,12 +75,21 @@ class ServiceUnreachable(ConnectionError):
         self.timed_out = timed_out
 
 
+class CacheKey(str):
+    """``Annotated`` metadata: how the reply cache's key holds a parameter that changes results (not ``NEUTRAL``).
+    ``UNKEYED``: not at all (the generation defaults are keyed as each request's ``GenerationConfig``, the name
+    starts the key, ``finish_reasons`` only decides whether a reply is taken); ``KEYED_WHEN_SET``: only away from its
+    default (at the default the request is what it was before the option existed, so cached replies stay valid).
+    An unmarked one is always in the key."""
+
+
+UNKEYED, KEYED_WHEN_SET = CacheKey("UNKEYED"), CacheKey("KEYED_WHEN_SET")
 _JSON = json.JSONEncoder(ensure_ascii=False, separators=(",", ":")).encode
 
 
 def dumps_body(o: Any) -> bytes:
     """``json.dumps(o, ensure_ascii=False, separators=(",", ":"))`` as UTF-8, with each ``DataURL`` (base64 after a
-    fixed prefix: nothing to escape) copied rather than scanned by the encoder (which costs ~3 ms of CPU per 500 kB)."""
+    fixed prefix: nothing to escape) copied rather than scanned by the encoder (~0.5 ms of CPU per 100 kB)."""
     out: list[bytes] = []
     _dump(o, out)
     return b"".join(out)
@@ -99,8 +107,7 @@ def _dump(o: Any, out: list[bytes]) -> None:
     elif isinstance(o, list):
         out.append(b"[")
         for i, v in enumerate(o):
-            if i:
-                out.append(b",")
+            out.append(b"," if i else b"")
             _dump(v, out)
         out.append(b"]")
     else:
@@ -114,10 +121,8 @@ class OpenAIChatModel(BaseChatModel):
         model: model name sent in the request (``gpt-4.1-mini``, ``Qwen/Qwen2.5-VL-7B-Instruct``, ``qwen2.5vl:32b``).
         base_url: API root (``http://127.0.0.1:8000/v1`` for vLLM); ``None``: the OpenAI API. No query or fragment.
         api_key_env: name of the environment variable holding the key; ``None`` for servers without auth.
-        timeout_s: one attempt, from send to the reply's last byte.
-        max_retries: retries after the first attempt. backoff_s, backoff_max_s, backoff_jitter: the delay above.
-        retry_after_max_s: a server's ``Retry-After`` is waited for up to this long.
-        max_reply_bytes: a reply body (decoded) larger than this is a fault, not read further.
+        timeout_s: one attempt, from send to the reply's last byte; max_reply_bytes: its body (decoded) at most.
+        max_retries, backoff_s, backoff_max_s, backoff_jitter, retry_after_max_s: the retries above.
         finish_reasons: the ``finish_reason`` values of a whole reply (default ``[stop]``); a reply without one is whole.
         image_format: ``png`` (lossless: overlay colours exact) or ``jpeg``; jpeg_quality: its quality.
         original_bytes: send an unmodified frame's file bytes when they are in ``image_format`` (an A2A JPEG).
@@ -131,6 +136,8 @@ class OpenAIChatModel(BaseChatModel):
         sampling: the sampling fields sent (of ``SAMPLING_FIELDS``; ``top_p`` / ``seed`` only when set); ``None``: all.
         batch_concurrency: parallel requests in ``chat_batch``. name: result label (``openai:<model>``).
         transport: deprecated, ignored (there is one client; kept so older configs and resumes stay valid).
+
+    The reply cache's key (``cache_identity``) is read from these annotations (``CacheKey``).
     """
 
     def __init__(
@@ -146,20 +153,20 @@ class OpenAIChatModel(BaseChatModel):
         image_format: Literal["png", "jpeg", "jpg"] = "png",
         jpeg_quality: Annotated[int, PERCENT] = 95,
         image_detail: Literal["low", "high", "auto"] | None = None,
-        temperature: Annotated[float, NONNEG] = 1e-4,
-        max_tokens: Annotated[int, ONE_UP] = 1024,
+        temperature: Annotated[float, NONNEG, UNKEYED] = 1e-4,
+        max_tokens: Annotated[int, ONE_UP, UNKEYED] = 1024,
         max_tokens_field: str = "max_tokens",
         extra_body: dict[str, Any] | None = None,
         batch_concurrency: Annotated[int, ONE_UP, NEUTRAL] = 4,
-        name: str | None = None,
+        name: Annotated[str, UNKEYED] | None = None,
         original_bytes: bool = True,
         max_concurrency: Annotated[int, ONE_UP, NEUTRAL] = 16,
         transport: Annotated[Literal["sdk", "http"], NEUTRAL] | None = None,
         retry_after_max_s: Annotated[float, NONNEG, NEUTRAL] = 60.0,
         max_reply_bytes: Annotated[int, ONE_UP, NEUTRAL] = 32 * 2**20,
-        sampling: list[Literal["temperature", "max_tokens", "top_p", "seed"]] | None = None,
-        source_bytes: bool = False,
-        finish_reasons: list[str] | None = None,
+        sampling: Annotated[list[Literal["temperature", "max_tokens", "top_p", "seed"]], KEYED_WHEN_SET] | None = None,
+        source_bytes: Annotated[bool, KEYED_WHEN_SET] = False,
+        finish_reasons: Annotated[list[str], UNKEYED] | None = None,
     ) -> None:
         require_extra(f"the OpenAI-compatible backend ({model})", "openai", "urllib3", "tenacity")
         if base_url is not None:
@@ -222,8 +229,6 @@ class OpenAIChatModel(BaseChatModel):
         return (f"{type(self).__name__}(model={self.model!r}, base_url={self.base_url!r}, "
                 f"api_key_env={self.api_key_env!r}, timeout_s={self.timeout_s}, max_retries={self.max_retries})")
 
-    __str__ = __repr__
-
     def __getstate__(self) -> dict[str, Any]:  # never the key: the client is rebuilt on first use
         return {**self.__dict__, "_client": None, "_lock": None, "_cancel": None, "_share": None, "_models_seen": None}
 
@@ -253,35 +258,19 @@ class OpenAIChatModel(BaseChatModel):
         if self._client is not None:
             self._client.abort()
 
-    def close(self) -> None:
-        """``cancel()``, then close the pool's connections."""
-        self.cancel()
-        if self._client is not None:
-            self._client.pool.clear()
-
     def _redact(self, text: str) -> str:
         """Scrub the key from text we log or raise (a misbehaving server may echo credentials back)."""
         key = getattr(self._client, "api_key", None)
         return scrub(text.replace(key, "***") if key and key != DUMMY_API_KEY else text)
 
     def cache_identity(self, model: str | None = None) -> str:
-        """What changes what the server sees or answers (the reply cache's key): the model, the image encoding and
-        detail, the token-limit field, the sampling fields and the extra body without secret-looking keys; never
-        how requests travel. ``model``: as if that model were configured (where another model's reply is kept)."""
-        settings = (model or self.model, self.image_format, self.jpeg_quality, self.original_bytes, self.image_detail,
-                    self.max_tokens_field, repr(self.extra_body), self.sampling, self.source_bytes)
-        memo = self.__dict__.get("_identity_memo")
-        if memo is None or memo[0] != settings:
-            body = {k: v for k, v in (self.extra_body or {}).items() if not is_secret_key(k)}
-            memo = self.__dict__["_identity_memo"] = (settings, json.dumps({
-                "model": settings[0], "image_format": self.image_format,
-                "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
-                "original_bytes": self.original_bytes, "image_detail": self.image_detail,
-                "max_tokens_field": self.max_tokens_field, "extra_body": body,
-                **({"sampling": list(self.sampling)} if self.sampling is not None else {}),
-                **({"source_bytes": True} if self.source_bytes else {}),
-            }, sort_keys=True, default=str))
-        return memo[1]
+        """The reply cache's key part: what changes what the server sees or answers (see ``CacheKey``), never how
+        requests travel; the JPEG quality only for JPEG, the extra body without secret-looking keys. ``model``: as
+        if that model were configured (where another model's reply is kept)."""
+        value = {"model": model or self.model, "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
+                 "extra_body": {k: v for k, v in (self.extra_body or {}).items() if not is_secret_key(k)}}
+        return json.dumps({p: value.get(p, getattr(self, p)) for p, default in _keyed_parameters()
+                           if default is _ALWAYS or getattr(self, p) != default}, sort_keys=True, default=str)
 
     # ------------------------------------------------------------------ the request
 
@@ -316,12 +305,9 @@ class OpenAIChatModel(BaseChatModel):
         """The JSON body of ``POST /chat/completions``, as sent."""
         sent = SAMPLING_FIELDS if self.sampling is None else self.sampling
         body: dict[str, Any] = {"model": self.model, "messages": self.to_openai_messages(messages)}
-        if "temperature" in sent:
-            body["temperature"] = gen.temperature
-        if gen.top_p is not None and "top_p" in sent:
-            body["top_p"] = gen.top_p
-        if gen.seed is not None and "seed" in sent:
-            body["seed"] = gen.seed
+        for f in ("temperature", "top_p", "seed"):  # top_p, seed: only when set
+            if f in sent and (f == "temperature" or getattr(gen, f) is not None):
+                body[f] = getattr(gen, f)
         known = self.max_tokens_field in ("max_tokens", "max_completion_tokens")
         if "max_tokens" in sent and known:
             body[self.max_tokens_field] = gen.max_tokens
@@ -367,14 +353,13 @@ class OpenAIChatModel(BaseChatModel):
 
     # ------------------------------------------------------------------ retries
 
-    def _delay(self, retry_index: int, retry_after: float | None) -> float:
-        d = min(self.backoff_max_s, self.backoff_s * (2 ** (retry_index - 1))) * (1.0 + random.uniform(0.0, self.backoff_jitter))
-        return d if retry_after is None else max(d, min(retry_after, self.retry_after_max_s))
-
     def _wait(self, state) -> float:
-        """tenacity's wait. A push-back (429/503) pauses the whole pool instead: this request waits in the gate."""
-        exc = state.outcome.exception()
-        exc.delay = self._delay(state.attempt_number, exc.retry_after)
+        """tenacity's wait: the delay above. A push-back (429/503) pauses the whole pool instead: this request waits
+        in the gate."""
+        exc, n = state.outcome.exception(), state.attempt_number
+        exc.delay = min(self.backoff_max_s, self.backoff_s * 2 ** (n - 1)) * (1 + random.uniform(0, self.backoff_jitter))
+        if exc.retry_after is not None:
+            exc.delay = max(exc.delay, min(exc.retry_after, self.retry_after_max_s))
         if exc.status in PUSHBACK_STATUS:
             self.gate.push_back(exc.delay)
             return 0.0
@@ -420,7 +405,6 @@ class OpenAIChatModel(BaseChatModel):
         """In order; ``batch_concurrency`` at once (a server batches concurrent requests; the gate bounds them)."""
         if len(requests) <= 1 or self.batch_concurrency == 1:
             return [self.chat(r.messages, r.gen) for r in requests]
-        self._client or self.load()
         with ThreadPoolExecutor(max_workers=min(self.batch_concurrency, len(requests))) as pool:
             return list(pool.map(lambda r: self.chat(r.messages, r.gen), requests))
 
@@ -462,3 +446,16 @@ class OpenAIChatModel(BaseChatModel):
         return self.cache_identity(model=reply.model)
 
 
+_ALWAYS = object()
+
+
+@functools.cache
+def _keyed_parameters() -> tuple[tuple[str, Any], ...]:
+    """(name, default) of the parameters in the reply cache's key; default ``_ALWAYS`` unless ``KEYED_WHEN_SET``."""
+    defaults = inspect.signature(OpenAIChatModel).parameters
+    out = []
+    for name, tp in signature_entries(OpenAIChatModel)[0]:
+        marks = [m for a in (tp, *typing.get_args(tp)) if typing.get_origin(a) is Annotated for m in a.__metadata__]
+        if not is_neutral(tp) and UNKEYED not in marks:
+            out.append((name, defaults[name].default if KEYED_WHEN_SET in marks else _ALWAYS))
+    return tuple(out)

@@ -1,6 +1,7 @@
 import json
 import os
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -198,6 +199,46 @@ def test_key_covers_what_changes_model_input_or_output(tmp_path):
     for same in ({"timeout_s": 5}, {"max_retries": 0}, {"backoff_s": 9.0}, {"base_url": "http://other:8000/v1"},
                  {"batch_concurrency": 1}, {"jpeg_quality": 70}, {"extra_body": {"api_key": "sk-rotated-123456"}}):
         assert _key(OpenAIChatModel(**{**api, **same}), tmp_path) == base, same
+
+
+def _hand_list_identity(m, model=None):
+    """The OpenAI backend's cache identity as its hand list wrote it, before the key was read from the annotations."""
+    from tea.core.secrets import is_secret_key
+
+    return json.dumps({
+        "model": model or m.model, "image_format": m.image_format,
+        "jpeg_quality": m.jpeg_quality if m.image_format == "jpeg" else None,
+        "original_bytes": m.original_bytes, "image_detail": m.image_detail,
+        "max_tokens_field": m.max_tokens_field,
+        "extra_body": {k: v for k, v in (m.extra_body or {}).items() if not is_secret_key(k)},
+        **({"sampling": list(m.sampling)} if m.sampling is not None else {}),
+        **({"source_bytes": True} if m.source_bytes else {}),
+    }, sort_keys=True, default=str)
+
+
+def test_the_key_read_from_the_annotations_is_the_hand_lists_for_every_shipped_config():
+    """Users' reply caches stay valid: for every shipped OpenAI-compatible config (and variants of each), the key
+    derived from the constructor's annotations is byte for byte the one the hand list made."""
+    import hydra.utils
+    from omegaconf import OmegaConf
+
+    from tea.vlm.openai_backend import OpenAIChatModel
+
+    root = Path(__file__).resolve().parents[2] / "conf"
+    shipped = [p for g in ("vlm", "classifier", "llm") for p in sorted((root / g).glob("*.yaml"))
+               if "openai_backend.OpenAIChatModel" in p.read_text()]
+    assert len(shipped) >= 6
+    variants = ({}, {"image_format": "jpeg", "jpeg_quality": 70}, {"image_format": "jpg"}, {"sampling": []},
+                {"sampling": ["temperature", "seed"]}, {"source_bytes": True}, {"source_bytes": False},
+                {"extra_body": {"top_k": 5, "api_key": "sk-x"}}, {"finish_reasons": ["stop", "length"]},
+                {"image_detail": "low", "original_bytes": False, "max_tokens_field": "max_completion_tokens"})
+    for path in shipped:
+        node = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+        for change in variants:
+            m = hydra.utils.instantiate({**node, **change})
+            assert isinstance(m, OpenAIChatModel)
+            assert m.cache_identity() == _hand_list_identity(m), (path.name, change)
+            assert m.cache_identity("other-model") == _hand_list_identity(m, "other-model"), (path.name, change)
 
 
 def test_heuristic_settings_are_in_the_key(tmp_path):

@@ -286,7 +286,7 @@ def test_cancel_aborts_a_request_waiting_for_its_reply():
 def test_cancel_ends_a_backoff_at_once(raw_server):
     srv = raw_server("reset", "reset")
     m = _model(srv.url, backoff_s=20.0, backoff_max_s=20.0)
-    threading.Timer(0.3, m.close).start()
+    threading.Timer(0.3, m.cancel).start()
     t0 = time.monotonic()
     with pytest.raises(RequestCancelled):
         _ask(m)
