@@ -33,9 +33,6 @@ class RedactingTracker:
     def log_summary(self, summary: dict[str, Any]) -> None:
         self.inner.log_summary(secrets.scrub_obj(summary))
 
-    def finish(self) -> None:
-        self.inner.finish()
-
     def fail(self) -> None:
         getattr(self.inner, "fail", self.inner.finish)()
 

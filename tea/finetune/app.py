@@ -121,14 +121,11 @@ def load_split(cfg) -> dict[str, Any]:
 
 
 def metrics_table(cols: dict[str, dict[str, Any]]) -> str:
-    names = list(cols)
-    lines = [f"{'metric':<20}" + "".join(f"{n:>12}" for n in names)]
-    for k in METRIC_ROWS:
-        cells = []
-        for n in names:
-            v = cols[n].get(k)
-            cells.append(f"{'-':>12}" if v is None else (f"{v:>12d}" if isinstance(v, int) else f"{v:>12.4f}"))
-        lines.append(f"{k:<20}" + "".join(cells))
+    def cell(v) -> str:
+        return f"{'-':>12}" if v is None else (f"{v:>12d}" if isinstance(v, int) else f"{v:>12.4f}")
+
+    lines = [f"{'metric':<20}" + "".join(f"{n:>12}" for n in cols)]
+    lines += [f"{k:<20}" + "".join(cell(c.get(k)) for c in cols.values()) for k in METRIC_ROWS]
     return "\n".join(lines)
 
 

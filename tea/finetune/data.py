@@ -8,8 +8,9 @@ came from and, for synthetic data, the dog's GT traversability map):
   instances by class (``classes`` / ``exclude_classes``; the "unknown" classes sky / ceiling / far background are
   never targets). Frames are subsampled every ``frame_stride`` ticks.
 - ``coco_samples``: COCO instance-segmentation JSON (polygons, uncompressed and compressed RLE, checked by
-  ``tea.finetune.coco`` before pycocotools decodes them) plus an image folder, for users with real sparse-plant photos. An image's "episode" (the unit of the
-  train / held-out split) is its ``episode_id`` field when present, else the image itself.
+  ``tea.finetune.coco`` before pycocotools decodes them) plus an image folder, for users with real sparse-plant
+  photos. An image's "episode" (the unit of the train / held-out split) is its ``episode_id`` field when present,
+  else the image itself.
 
 ``split_by_episode`` splits episode ids, never frames, so no held-out frame has a near-duplicate in training.
 ``Augment`` applies flip, scale jitter and colour jitter to a frame and its masks together (torchvision v2).
@@ -157,13 +158,9 @@ def synthetic_samples(episodes: Sequence[Path], classes: Iterable[str] | None = 
 
 def coco_samples(annotations: Path | str, images_dir: Path | str, categories: Iterable[str] | None = None,
                  min_area_px: int = 1) -> list[Sample]:
-    """Images of a COCO instance-segmentation file with their decoded masks (polygons and RLE, via pycocotools).
-
-    The whole file is checked first (``tea.finetune.coco.check_coco``: types, unique ids, known images and
-    categories, finite polygon coordinates, RLE sizes equal to the image's and decodable, ``file_name`` inside
-    ``images_dir``, sizes that bound the decoded masks' memory); then each image is read and must be the size the
-    JSON says. Every error is a ``DatasetError`` naming the file (and the image or annotation id and the rule).
-    """
+    """Images of a COCO instance-segmentation file with their decoded masks. The whole file is checked first
+    (``tea.finetune.coco.check_coco``), then each image must be the size the JSON says. Every error is a
+    ``DatasetError`` naming the file (and the image or annotation id and the rule)."""
     import cv2
 
     ann_path = Path(annotations)

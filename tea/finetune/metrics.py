@@ -63,12 +63,10 @@ def upper_bound_map(pred: np.ndarray, gt_trav: np.ndarray, tau_a: float = 0.02) 
     keep = [m for m in pred if m.sum() >= tau_a * h * w]
     labels = majority_labels(np.asarray(keep, bool).reshape(len(keep), h, w), gt_trav) if keep else []
     out = np.full((h, w), UNKNOWN, np.uint8)
-    for m, lab in zip(keep, labels):
-        if lab == TRAVERSABLE:
-            out[m] = TRAVERSABLE
-    for m, lab in zip(keep, labels):
-        if lab == BLOCKED:
-            out[m] = BLOCKED
+    for drawn in (TRAVERSABLE, BLOCKED):  # G- last: it wins where masks overlap
+        for m, lab in zip(keep, labels):
+            if lab == drawn:
+                out[m] = drawn
     return out
 
 

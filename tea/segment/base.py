@@ -85,11 +85,9 @@ ENTRY_FORMAT = "coco_rle/1"
 def segments_to_entry(segs: list[Segment]) -> dict[str, Any]:
     """Segments -> a segment-cache entry (JSON): ``{"format": "coco_rle/1", "masks": [{"segmentation": <COCO RLE,
     counts as text>, "score": s, "label": l}, ...]}``, as SAM's mask generator lists masks. One size for all."""
-    if segs:
-        shape = segs[0].shape
-        for s in segs:
-            if s.shape != shape:
-                raise ValueError(f"all masks must share one shape; got {s.shape} and {shape}")
+    shapes = {s.shape for s in segs}
+    if len(shapes) > 1:
+        raise ValueError(f"all masks must share one shape; got {sorted(shapes)}")
     return {"format": ENTRY_FORMAT,
             "masks": [{"segmentation": masks.to_json(s.rle), "score": s.score, "label": s.label} for s in segs]}
 

@@ -92,12 +92,11 @@ def resolve_sam2_weights(model: str = DEFAULT_MODEL, checkpoints_dir: str | os.P
         from huggingface_hub import constants
 
         tried.append(f"Hugging Face cache for {model!r} ({constants.HF_HUB_CACHE})")
+    dest = Path(checkpoints_dir or "checkpoints") / checkpoint_name(model)
     raise Sam2WeightsNotFound(
-        f"SAM2 weights for {model!r} not found. Looked at:\n  - "
-        + "\n  - ".join(tried)
-        + f"\nPut the transformers-format files (config.json, model.safetensors, processor_config.json / "
-        f"preprocessor_config.json) in {Path(checkpoints_dir or 'checkpoints') / checkpoint_name(model)}, e.g. with "
-        f"`hf download {model} --local-dir {Path(checkpoints_dir or 'checkpoints') / checkpoint_name(model)}`, "
+        f"SAM2 weights for {model!r} not found. Looked at:\n  - " + "\n  - ".join(tried)
+        + "\nPut the transformers-format files (config.json, model.safetensors, processor_config.json / "
+        f"preprocessor_config.json) in {dest}, e.g. with `hf download {model} --local-dir {dest}`, "
         "or set allow_download=true."
     )
 

@@ -2,10 +2,6 @@
 
 A2A is open loop: the agent's actions never move the camera. Here the synthetic generator's world, camera and
 renderer become a simulator: each action moves the robot (0.2 s per step), the next frame is rendered from the
-new pose, and a dog-sized footprint collides with non-traversable objects and ground.
-
-Modules: ``scene`` (rebuild a written synthetic episode's world), ``footprint`` (collision geometry),
-``simulator`` (pose, ``step(action)``, rendering, time limit; the loop's frame source), ``metrics`` (pure
-closed-loop metrics), ``oracle`` (label replay by motion time), ``figure`` (top-down maps), ``report`` (table
-rows read from run folders). Heavy imports (cv2, matplotlib) stay inside the functions that need them.
+new pose, and a dog-sized footprint collides with non-traversable objects and ground. Heavy imports (cv2,
+matplotlib) stay inside the functions that need them.
 """

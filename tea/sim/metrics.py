@@ -27,6 +27,7 @@ early_stop_rate), collisions_per_m = total collisions / total metres, and totals
 from __future__ import annotations
 
 import math
+from collections import Counter
 from typing import Any, Mapping, Sequence
 
 from tea.core.types import STEP_S
@@ -45,10 +46,6 @@ def path_length(poses: Sequence[Sequence[float]]) -> float:
 
 def success(final_xy, goal, stopped: bool, success_distance: float = 2.0) -> int:
     return int(bool(stopped) and distance(final_xy, goal) < success_distance)
-
-
-def oracle_success(poses, goal, success_distance: float = 2.0) -> int:
-    return int(min(distance(p, goal) for p in poses) < success_distance) if len(poses) else 0
 
 
 def spl(sr: int, reference_length: float, travelled: float) -> float:
@@ -98,12 +95,13 @@ def episode_metrics(traj: Mapping[str, Any], success_distance: float | None = No
     l_ref = float(traj["gt_length"]) if ref == "gt_path" else distance(traj["start"], goal)
     blocked = [bool(s["blocked"]) for s in steps]
     n_coll = collision_events(blocked)
+    closest = min(distance(p, goal) for p in poses)  # poses[0] is the start
     return {
         "episode_id": traj["episode_id"],
         "SR": sr,
         "NE": round(distance(final, goal), 4),
-        "oracle_SR": oracle_success(poses, goal, d),
-        "min_distance": round(min(distance(p, goal) for p in poses), 4),
+        "oracle_SR": int(closest < d),
+        "min_distance": round(closest, 4),
         "SPL": round(spl(sr, l_ref, travelled), 4),
         "path_length": round(travelled, 4),
         "reference_length": round(l_ref, 4),
@@ -131,9 +129,7 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     metres = sum(float(r["path_length"]) for r in rows)
     coll = sum(int(r["collisions"]) for r in rows)
     tea = {k: sum(int(r.get("tea", {}).get(k, 0)) for r in rows) for k in TEA_KEYS}
-    ends: dict[str, int] = {}
-    for r in rows:
-        ends[str(r.get("end"))] = ends.get(str(r.get("end")), 0) + 1
+    ends = dict(Counter(str(r.get("end")) for r in rows))
     return {
         "count": n,
         "SR": mean("SR"),

@@ -37,10 +37,8 @@ def closed_loop_row(run_dir: Path | str) -> dict[str, Any]:
         "SR": agg["SR"], "NE": agg["NE"], "SPL": agg["SPL"], "oracle_SR": agg["oracle_SR"],
         "collisions_per_episode": agg["collisions_per_episode"], "collisions_per_m": agg["collisions_per_m"],
         "contact_s_per_episode": agg["contact_s_per_episode"], "early_stops": agg["early_stops"],
-        "alarms": tea.get("alarms", 0), "rethinks_changed": tea.get("rethinks_changed", 0),
-        "prevented_collisions": tea.get("prevented_collisions", 0),
-        "corrected_early_stops": tea.get("corrected_early_stops", 0),
-        "caused_collisions": tea.get("caused_collisions", 0), "overrode_good_stops": tea.get("overrode_good_stops", 0),
+        **{k: tea.get(k, 0) for k in ("alarms", "rethinks_changed", "prevented_collisions", "corrected_early_stops",
+                                      "caused_collisions", "overrode_good_stops")},
     }
 
 
@@ -59,10 +57,7 @@ def _f(v, nd=2) -> str:
 def closed_vs_open_table(closed_dirs: Iterable[Path | str], open_dirs: Iterable[Path | str] = ()) -> str:
     """Markdown table: per closed-loop run its closed-loop numbers and, when an open-loop run of the same name
     (the closed-loop name without ``-closed_loop``) is given, its A2A SR / NE."""
-    opened = {}
-    for d in open_dirs:
-        r = open_loop_row(d)
-        opened[r["name"]] = r
+    opened = {r["name"]: r for r in map(open_loop_row, open_dirs)}
     head = ("| run | agent | A2A SR / NE (m) | CL SR | CL NE (m) | SPL | oracle SR | collisions / ep | collisions / m "
             "| contact s / ep | early stops | alarms | rethinks changed | prevented coll. | corrected stops | caused coll. |")
     lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]

@@ -27,7 +27,6 @@ class SyntheticScene:
     camera: Any  # tea.data.synth.camera.Camera
     texture_seed: int
     jpeg_quality: int
-    gt: dict
 
     @property
     def start(self) -> tuple[float, float, float]:
@@ -88,7 +87,7 @@ def load_scene(episode: Episode) -> SyntheticScene:
     manifest = Path(episode.path).parent / MANIFEST
     if manifest.is_file():
         quality = int(json.loads(manifest.read_text(encoding="utf-8")).get("jpeg_quality", 90))
-    return SyntheticScene(episode.episode_id, world, traj, camera, seed, quality, gt)
+    return SyntheticScene(episode.episode_id, world, traj, camera, seed, quality)
 
 
 def _check_poses(gt_file: Path, poses: list, traj) -> None:
