@@ -37,6 +37,7 @@ figure  # sim.figure: read by conf/callbacks/topdown.yaml (${sim.figure})
 load_frame  # Episode.load_frame(i): the documented way to read a frame (docs/fail_fast.md, docs/closed_loop.md)
 RemoteAgent  # tea.serve.client: the policy server's client, what a user imports (docs)
 pids  # WorkerPool.pids(): the live worker processes (what a supervisor or a test kills)
+decode_frame  # tea.core.frames: decode a frame file strictly (docs/fail_fast.md; the run decodes bytes read once)
 validate_episode  # tea.data.validate's per-episode check (tea-validate checks a folder of them)
 ground_row  # Camera.ground_row: the projection's closed form, which the renderer's rows are tested against
 zone_mask_rows  # the released code's rasterisation of the zone, chosen by raster="released" (docs/fidelity.md)

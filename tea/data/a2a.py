@@ -1,17 +1,14 @@
 """Read the A2A benchmark from disk (SPEC section 2).
 
 Layout: ``{root}/{place}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. One check,
-``check_episode``, decides every episode's verdict for both the run and the validator (``tea.data.validate``): the
-JSON files (bounded reads), the label structure, the folder name, symlinks, and the frames a run needs (every tick up
-to the label stop listed, the first frame's size read from its header). The validator adds decoding every frame (the
-bytes-level checks live in ``tea.core.frames``, the run meets the same ones as it reads each frame).
+``check_episode``, gives every episode's verdict for both the run and the validator (``tea.data.validate``): the
+JSON files (bounded reads), the labels, the folder name, symlinks, and the frames a run needs (every tick up to the
+label stop, the first frame's size from its header). Frame bytes are checked in ``tea.core.frames``.
 
-What other groups publish in A2A's format (the authors' loader checks only known actions and contiguous segments)
-is read by default, with one warning per kind naming the episodes: no ``episode_id`` (the folder name is the id), a
-last STOP segment that ends at a finite time (kept; ``prediction_right`` already calls a prediction at or past the end
-of the last segment wrong, as the published scorer does), any place prefix (its own scene group, after the six A2A
-scenes), frames of another size (resized when read). ``strict=True`` (``dataset.strict``, ``tea-validate --strict``)
-refuses them as A2A's own format requires.
+What other groups publish in A2A's format is read by default, one warning per kind naming the episodes: no
+``episode_id`` (the folder name is the id), a last STOP segment ending at a finite time (a prediction at or past it
+is judged wrong, as the published scorer does), any place prefix (its own scene group, after A2A's six), frames of
+another size (resized when read). ``strict=True`` (``dataset.strict``, ``tea-validate --strict``) refuses them.
 """
 
 from __future__ import annotations
@@ -26,16 +23,7 @@ from pathlib import Path
 from typing import Annotated, Any, Iterable, Iterator, Sequence
 
 from tea.core.errors import EpisodeError
-from tea.core.frames import (  # noqa: F401  (re-exported: the data layer's frame API)
-    DEFAULT_MAX_FRAME_PIXELS,
-    decode_frame,
-    decode_frame_bytes,
-    frame_problem,
-    header_size,
-    jpeg_problem,
-    jpeg_size,
-    set_max_frame_pixels,
-)
+from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS, header_size, set_max_frame_pixels
 from tea.core.jsonio import read_json as _read_json, read_text
 from tea.core.params import NEUTRAL, ONE_UP
 from tea.core.types import (
@@ -183,23 +171,12 @@ def info_problems(obj: Any, strict: bool = True) -> list[str]:
     return out
 
 
-def parse_info(obj: Any, path: Path, strict: bool = True) -> tuple[str | None, str, float, dict[str, Any]]:
-    """-> (episode_id or None, instruction, length, extra keys). Raises EpisodeError on the first problem."""
-    problems = info_problems(obj, strict)
-    if problems:
-        raise EpisodeError(path, problems[0])
-    extra = {k: v for k, v in obj.items() if k not in REQUIRED_INFO_KEYS}
-    return obj.get("episode_id"), obj["instruction"], float(obj["length"]), extra
-
-
 # --------------------------------------------------------------------------- label.json
 
 
 def _segment_problems(i: int, seg: Any) -> tuple[list[str], LabelSpan | None]:
-    """Problems of one segment, and its span when the times are usable (action may still be bad).
-
-    Keeping the span of a segment with a bad action lets the contiguity checks still run around it.
-    """
+    """Problems of one segment, and its span when the times are usable (kept with a bad action: the contiguity
+    checks still run around it)."""
     where = f"segments[{i}]"
     if not isinstance(seg, dict):
         return [f"{where}: expected an object, got {type(seg).__name__}"], None
@@ -261,18 +238,6 @@ def label_problems(obj: Any, strict: bool = True) -> list[str]:
     if strict and spans[-1] is not None and spans[-1].end_ms != to_ms(LABEL_END_SENTINEL):
         out.append(f"last segment ends at {_fmt(spans[-1].end)}, expected {_fmt(LABEL_END_SENTINEL)}")
     return out
-
-
-def finite_stop(labels: Sequence[LabelSpan]) -> bool:
-    """Does the last segment end before the 999 sentinel (a variant other groups publish)?"""
-    return bool(labels) and labels[-1].end_ms != to_ms(LABEL_END_SENTINEL)
-
-
-def parse_labels(obj: Any, path: Path, strict: bool = True) -> tuple[LabelSpan, ...]:
-    problems = label_problems(obj, strict)
-    if problems:
-        raise EpisodeError(path, problems[0])
-    return tuple(LabelSpan(float(s["time_range"][0]), float(s["time_range"][1]), s["action"]) for s in obj)
 
 
 # --------------------------------------------------------------------------- frames
@@ -485,11 +450,10 @@ def check_episode(
 ) -> EpisodeCheck:
     """Every problem of one episode folder that decides whether it runs, and the episode when none is an error.
 
-    The run (``load_dataset``) and the validator call this one function, so they agree on every verdict and word
-    every message alike. Frames are listed and the first one's header read (its size), nothing decoded: every tick
-    up to the label stop must have a file, whatever agent runs it; when the labels cannot be read, the frames must
-    still run without gaps from 0 to the last one. ``frame_size`` (w, h): frames of another size are resized to it
-    when read, one warning for the episode (``strict``: an error); None keeps every size as it is.
+    The run (``load_dataset``) and the validator both call it: one verdict, one wording. Frames are listed and the
+    first one's header read, nothing decoded: every tick up to the label stop must have a file (unreadable labels:
+    no gap from 0 to the last frame). ``frame_size`` (w, h): frames of another size are resized to it when read, one
+    warning for the episode (``strict``: an error); None keeps every size.
     """
     path = Path(path)
     out: list[Problem] = []
@@ -525,7 +489,8 @@ def check_episode(
         elif isinstance(info, dict) and "episode_id" not in info and not strict:
             out.append(Problem(info_path, "no episode_id", WARNING, W_NO_ID))
         if not reasons:
-            parsed_info = parse_info(info, info_path, strict)
+            extra = {k: v for k, v in info.items() if k not in REQUIRED_INFO_KEYS}
+            parsed_info = info["instruction"], float(info["length"]), extra
 
     labels = None
     label_path = path / "label.json"
@@ -534,8 +499,8 @@ def check_episode(
         reasons = label_problems(raw, strict)
         out += [Problem(label_path, r) for r in reasons]
         if not reasons:
-            labels = parse_labels(raw, label_path, strict)
-            if finite_stop(labels):
+            labels = tuple(LabelSpan(float(s["time_range"][0]), float(s["time_range"][1]), s["action"]) for s in raw)
+            if labels[-1].end_ms != to_ms(LABEL_END_SENTINEL):  # a variant other groups publish
                 out.append(Problem(label_path, f"[STOP] ends at {_fmt(labels[-1].end)}", WARNING, W_FINITE_STOP))
             if labels[0].start_ms != 0:
                 out.append(Problem(label_path, f"first segment starts at {_fmt(labels[0].start)} s",
@@ -548,7 +513,7 @@ def check_episode(
     listing, first_size = _check_frames(frames_dir, base, labels, strict, frame_size, out, check_frames)
     if any(p.level == ERROR for p in out):
         return EpisodeCheck(path, None, out, claimed_id)
-    _, instruction, length, extra = parsed_info
+    instruction, length, extra = parsed_info
     ep = Episode(
         episode_id=path.name,  # == info's episode_id in strict mode; the folder name is the id otherwise
         scene=scene,
@@ -656,14 +621,6 @@ def _episode_of(path: Path) -> str:
     if p.name in ("info.json", "label.json", "frames", "gt"):
         return p.parent.name
     return p.name
-
-
-def error_lines(errors: Sequence[Any], limit: int = 10) -> list[str]:
-    """Errors (EpisodeError or Problem) one line each, naming the file: the first ``limit``, then ``+N more``."""
-    lines = [str(e) for e in errors[:limit]]
-    if len(errors) > limit:
-        lines.append(f"+{len(errors) - limit} more")
-    return lines
 
 
 def reason_counts(errors: Iterable[Any]) -> list[tuple[str, int]]:
@@ -838,36 +795,3 @@ def _check_scenes(scenes: Iterable[str] | None, strict: bool = False) -> set[str
                          "or another place's prefix, letters first)")
     return s
 
-
-__all__ = [
-    "ERROR",
-    "WARNING",
-    "Problem",
-    "EpisodeCheck",
-    "check_episode",
-    "warning_lines",
-    "error_lines",
-    "reason_counts",
-    "DEFAULT_MAX_FRAME_PIXELS",
-    "FRAME_SIZE",
-    "Dataset",
-    "EpisodeError",
-    "FrameListing",
-    "episode_dirs",
-    "select_episode_dirs",
-    "find_ground_file",
-    "info_problems",
-    "label_problems",
-    "decode_frame",
-    "decode_frame_bytes",
-    "frame_problem",
-    "jpeg_problem",
-    "jpeg_size",
-    "set_max_frame_pixels",
-    "list_frames",
-    "load_dataset",
-    "load_episode",
-    "load_ground_categories",
-    "parse_episode_dir_name",
-    "read_json",
-]

@@ -1,18 +1,13 @@
 """Check an A2A dataset on disk and report every problem: ``python -m tea.data.validate ROOT``.
 
-Each problem is printed as ``{file}: {reason}`` (warnings as ``{file}: warning: {reason}``; the variants other
-groups publish once per kind, naming the episodes), then a summary line ``N episodes, M with problems``. Exit code
-1 when there is any error (with ``--strict``, any warning too). A broken episode is reported and skipped; nothing
-in one episode can stop the run.
+Prints ``{file}: {reason}`` per problem (``{file}: warning: {reason}``; the variants other groups publish once per
+kind, naming the episodes), then ``N episodes, M with problems``. Exit code 1 on any error (``--strict``: any
+warning too). A broken episode is reported and skipped.
 
-The verdict is the run's: each episode goes through ``tea.data.a2a.check_episode``, the function the run's loader
-calls, with the run's defaults (``--strict`` = ``dataset.strict=true``, ``--size`` = ``dataset.frame_size``), so an
-episode accepted here runs and one refused here is skipped before the first episode with the same message. On top
-the validator decodes every frame (what the run meets only when it reads that frame): an unreadable, truncated or
-undecodable file, a frame over the size limit (``--max-frame-pixels`` = ``dataset.max_frame_pixels``, read from the
-header, never decoded) or a progressive JPEG with more scans than any encoder writes (a scan bomb). Warnings do no
-harm to the protocol: stray files in ``frames/``, a first label segment that does not start at 0, frames of another
-size (resized when read, once per episode), ground entries for absent episodes.
+The verdict is the run's: ``tea.data.a2a.check_episode`` with the run's defaults (``--strict`` =
+``dataset.strict=true``, ``--size`` = ``dataset.frame_size``). On top every frame is decoded (what the run meets only
+when it reads that frame): an unreadable, truncated or undecodable file, a frame over ``--max-frame-pixels`` (from
+the header, never decoded), a progressive JPEG with more scans than any encoder writes (a scan bomb).
 """
 
 from __future__ import annotations
@@ -27,8 +22,8 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
+from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS, jpeg_problem, set_max_frame_pixels
 from tea.data.a2a import (  # noqa: F401  (Problem, ERROR, WARNING re-exported: the validator's vocabulary)
-    DEFAULT_MAX_FRAME_PIXELS,
     ERROR,
     FRAME_SIZE,
     W_FINITE_STOP,
@@ -44,11 +39,9 @@ from tea.data.a2a import (  # noqa: F401  (Problem, ERROR, WARNING re-exported: 
     check_episode,
     episode_dirs,
     find_ground_file,
-    jpeg_problem,
     list_frames,
     load_ground_categories,
     select_episode_dirs,
-    set_max_frame_pixels,
     size_mismatch,
     warning_lines,
 )
@@ -86,11 +79,10 @@ class Report(HasProblems):
 # --------------------------------------------------------------------------- one frame
 
 
-def frame_file_problem(path: Path, size: tuple[int, int] | None = FRAME_SIZE, max_pixels: int | None = None,
-                       sizes: dict | None = None) -> str | None:
-    """Why this frame is unusable, or None (a JPEG that cv2 decodes, of exactly ``size`` = (w, h); None: any size,
-    each one counted in ``sizes``). A frame over ``max_pixels`` (default: the run's limit,
-    ``tea.core.frames.max_frame_pixels()``) or with too many scans is refused from its header."""
+def frame_file_problem(path: Path, sizes: dict) -> str | None:
+    """Why this frame is unusable, or None (a JPEG that cv2 decodes; its size is counted in ``sizes``). A frame over
+    the run's pixel limit (``tea.core.frames.max_frame_pixels()``) or with too many scans is refused from its
+    header."""
     import cv2  # lazy: keeps `import tea.data.validate` fast
 
     try:
@@ -98,7 +90,7 @@ def frame_file_problem(path: Path, size: tuple[int, int] | None = FRAME_SIZE, ma
             data = f.read()
     except OSError as e:
         return f"unreadable file: {e.strerror or e}"
-    problem = jpeg_problem(data, max_pixels)  # before decoding: libjpeg "decodes" a truncated file into grey padding
+    problem = jpeg_problem(data)  # before decoding: libjpeg "decodes" a truncated file into grey padding
     if problem:
         return problem
     # Grayscale output still entropy-decodes the whole file (so corrupt data fails) at about half the cost.
@@ -106,10 +98,7 @@ def frame_file_problem(path: Path, size: tuple[int, int] | None = FRAME_SIZE, ma
     if img is None:
         return "unreadable JPEG (cv2 could not decode it)"
     h, w = img.shape[:2]
-    if sizes is not None:  # (w, h) -> [count, first file]
-        sizes.setdefault((w, h), [0, Path(path)])[0] += 1
-    if size is not None and (w, h) != tuple(size):
-        return f"frame size {w}x{h}, expected {size[0]}x{size[1]}"
+    sizes.setdefault((w, h), [0, Path(path)])[0] += 1  # (w, h) -> [count, first file]
     return None
 
 
@@ -127,7 +116,7 @@ def _check_episode(
         listing = list_frames(frames_dir, base=Path(path).resolve())
         sizes: dict[tuple[int, int], int] = {}
         for k in sorted(listing.frames):
-            reason = frame_file_problem(listing.frames[k], None, sizes=sizes)
+            reason = frame_file_problem(listing.frames[k], sizes)
             if reason:
                 out.append(Problem(listing.frames[k], reason))
         other = {s: v for s, v in sizes.items() if size is not None and s != tuple(size)}

@@ -118,6 +118,13 @@ def test_traversability_rules():
         assert traversable(robot, "flower_pot") == 0
 
 
+def test_every_robot_has_a_rule_for_every_class():
+    from tea.data.synth.vocab import ALL_CLASSES, UNKNOWN_CLASSES
+
+    for robot, rules in TRAVERSABILITY_RULES.items():
+        assert not set(ALL_CLASSES) - set(UNKNOWN_CLASSES) - set(rules), robot
+
+
 def test_palette_contract():
     cols = np.array(list(LANDMARK_COLOURS.values()), float)
     # saturated and mutually distinct

@@ -23,7 +23,7 @@ import shutil
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Literal, Sequence
 
@@ -66,17 +66,10 @@ class SynthParams:
     preset: str | None = None  # a name in presets.PRESETS: per-scene quotas of ground category and subtask count
 
     def to_dict(self) -> dict:
-        d = {
-            "generator_version": GENERATOR_VERSION,
-            "episodes_per_scene": self.episodes_per_scene,
-            "seed": self.seed,
-            "scenes": list(self.scenes),
-            "robots": list(self.robots),
-            "jpeg_quality": self.jpeg_quality,
-            "write_gt": self.write_gt,
-        }
-        if self.preset is not None:  # absent without one, so a preset-less split keeps its name and manifest
-            d["preset"] = self.preset
+        d = {"generator_version": GENERATOR_VERSION, **asdict(self), "scenes": list(self.scenes),
+             "robots": list(self.robots)}
+        if self.preset is None:  # absent without one, so a preset-less split keeps its name and manifest
+            del d["preset"]
         return d
 
     def assignment(self, scene: str, n: int) -> tuple[int, str] | None:
@@ -84,14 +77,6 @@ class SynthParams:
         if self.preset is None:
             return None
         return scene_assignment(self.preset, self.seed, scene, self.episodes_per_scene)[n - 1]
-
-
-def synth_params(episodes_per_scene: int, seed: int, preset: str | None = None, **kw) -> SynthParams:
-    """The parameters a config node (or a call) names. With a preset the split's size is the preset's
-    (``episodes_per_scene`` is then not used: the config's default of 2 must not shrink A2A)."""
-    if preset is not None:
-        episodes_per_scene = get_preset(preset).episodes_per_scene
-    return SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), preset=preset, **kw)
 
 
 def _r(v: float, nd: int = 4) -> float:
@@ -102,15 +87,18 @@ def episode_rng(seed: int, scene: str, n: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), SCENES.index(scene), int(n)]))
 
 
+def _first_draws(rng: np.random.Generator, scene: str) -> tuple[int, str]:
+    n_sub = int(rng.choice(list(SUBTASK_COUNT_PROBS), p=list(SUBTASK_COUNT_PROBS.values())))
+    return n_sub, str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
+
+
 def episode_world(seed: int, scene: str, n: int, assigned: tuple[int, str] | None = None):
     """The episode's random draws, in generation order: (subtask count, ground, trajectory, world, instruction,
     subtasks). ``assigned`` (a preset's (subtask count, ground)) replaces the first two draws, which are still made so
     the rest of the stream is where it always is. Also used by the closed-loop simulator (``tea.sim``) to rebuild
     the world of a written episode."""
     rng = episode_rng(seed, scene, n)
-    counts = list(SUBTASK_COUNT_PROBS)
-    n_sub = int(rng.choice(counts, p=list(SUBTASK_COUNT_PROBS.values())))
-    ground = str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
+    n_sub, ground = _first_draws(rng, scene)
     if assigned is not None:
         n_sub, ground = int(assigned[0]), str(assigned[1])
     traj = plan_trajectory(rng, n_sub)
@@ -123,7 +111,6 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     """Write ``{root}/{scene}_{n}``; returns a small summary (id, ground, subtask count, frames)."""
     import cv2
 
-
     camera = camera or Camera()
     n_sub, ground, traj, world, instruction, subtasks = episode_world(params.seed, scene, n, params.assignment(scene, n))
     eid = f"{scene}_{n}"
@@ -131,8 +118,7 @@ def generate_episode(root: Path, scene: str, n: int, params: SynthParams, camera
     ep = write_episode(root, eid, instruction, length, traj.labels, frames=None, jpeg_quality=params.jpeg_quality)
 
     stop = traj.stop_time
-    # frames for either reference horizon (loop.horizon): the released one ends later unless stop + 0.4 s is whole
-    last_tick = max(ticks_until(stop) + 3, horizon_tick(stop, "exact"), horizon_tick(stop, "released"))
+    last_tick = _last_tick(stop)
     renderer = Renderer(camera, world, texture_seed=params.seed)
     instances = {i: {"class": c, "height": 0.0} for c, i in STUFF_IDS.items()}
     instances.update({i: inst.to_dict() for i, inst in world.instances.items()})
@@ -245,7 +231,9 @@ def write_episode_atomic(root: Path, scene: str, n: int, params: SynthParams) ->
 
 
 def _last_tick(stop: float) -> int:
-    return max(ticks_until(stop) + 3, ticks_until(stop + 0.4))
+    """The last frame written: for either reference horizon (``loop.horizon``; the released one ends later unless
+    stop + 0.4 s is whole)."""
+    return max(ticks_until(stop) + 3, horizon_tick(stop, "exact"), horizon_tick(stop, "released"))
 
 
 def episode_on_disk(root: Path, scene: str, n: int, params: SynthParams) -> dict | None:
@@ -269,19 +257,12 @@ def episode_on_disk(root: Path, scene: str, n: int, params: SynthParams) -> dict
                 return None
         else:
             count = _last_tick(float(labels[-1]["time_range"][0])) + 1
-            n_sub, ground = params.assignment(scene, n) or episode_draws(params.seed, scene, n)
+            n_sub, ground = params.assignment(scene, n) or _first_draws(episode_rng(params.seed, scene, n), scene)
     except (OSError, ValueError, KeyError, IndexError, TypeError):
         return None
     if any(frame_name(k) not in frames for k in range(count)):
         return None
     return {"episode_id": eid, "ground": ground, "subtask_count": n_sub, "frames": count}
-
-
-def episode_draws(seed: int, scene: str, n: int) -> tuple[int, str]:
-    """(subtask count, ground) of a preset-less episode: its stream's first two draws (as ``episode_world``)."""
-    rng = episode_rng(seed, scene, n)
-    n_sub = int(rng.choice(list(SUBTASK_COUNT_PROBS), p=list(SUBTASK_COUNT_PROBS.values())))
-    return n_sub, str(rng.choice(GROUND_CATEGORIES, p=SCENE_GROUND_MIX[scene]))
 
 
 PARAMS_FILE = ".synth_params.json"  # the parameters of a split being generated (a resume must not mix two)
@@ -399,7 +380,8 @@ def split_name(params: SynthParams) -> str:
 
 def split_params(episodes_per_scene: int, seed: int, **kw) -> SynthParams:
     """The ``SynthParams`` of an ``ensure_synthetic`` call (or of its config node): its keyword options without the
-    ones that change no byte (``workers``, ``progress``); None values are the defaults."""
+    ones that change no byte (``workers``, ``progress``); None values are the defaults. With a preset the split's
+    size is the preset's (``episodes_per_scene`` is then not used: the config's default of 2 must not shrink A2A)."""
     for key in ("scenes", "robots"):
         if key in kw and kw[key] is not None:
             kw[key] = tuple(kw[key])
@@ -407,7 +389,9 @@ def split_params(episodes_per_scene: int, seed: int, **kw) -> SynthParams:
     unknown = set(kw) - {"scenes", "robots", "jpeg_quality", "write_gt", "preset"}
     if unknown:
         raise TypeError(f"ensure_synthetic: unknown option(s) {sorted(unknown)}")
-    return synth_params(episodes_per_scene, seed, **kw)
+    if kw.get("preset") is not None:
+        episodes_per_scene = get_preset(kw["preset"]).episodes_per_scene
+    return SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), **kw)
 
 
 def ensure_synthetic(cache_dir: Annotated[Path | str, NEUTRAL],
@@ -435,7 +419,8 @@ def ensure_synthetic(cache_dir: Annotated[Path | str, NEUTRAL],
     partial = cache_dir / f".{final.name}.partial"
     lock = cache_dir / f".{final.name}.lock"
     with open(lock, "a+") as fd:
-        _flock(fd)
+        if fcntl is not None:  # not POSIX: episodes are still atomic, concurrent calls may both work
+            fcntl.flock(fd, fcntl.LOCK_EX)
         if (final / MANIFEST).exists():  # a concurrent generator finished it while this one waited
             return final
         have = sum(1 for p in partial.iterdir() if not p.name.startswith(".")) if partial.is_dir() else 0
@@ -446,11 +431,6 @@ def ensure_synthetic(cache_dir: Annotated[Path | str, NEUTRAL],
         os.rename(partial, final)
         lock.unlink(missing_ok=True)
     return final
-
-
-def _flock(fd) -> None:
-    if fcntl is not None:  # not POSIX: episodes are still atomic, concurrent calls may both work
-        fcntl.flock(fd, fcntl.LOCK_EX)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -20,7 +20,7 @@ import numpy as np
 
 from tea.core.types import frame_name
 
-from .vocab import ALL_CLASSES, OBJECT_CLASSES, UNKNOWN_CLASSES
+from .vocab import OBJECT_CLASSES, UNKNOWN_CLASSES
 
 TRAVERSABLE, BLOCKED, UNKNOWN = 1, 0, 255
 
@@ -58,14 +58,6 @@ def traversability_lut(robot: str, instances: dict[int, dict]) -> np.ndarray:
         lut[int(i)] = traversable(robot, d["class"], float(d.get("height", 0.0)))
     return lut
 
-
-def _check_classes() -> None:
-    for robot, rules in TRAVERSABILITY_RULES.items():
-        missing = set(ALL_CLASSES) - set(UNKNOWN_CLASSES) - set(rules)
-        assert not missing, (robot, missing)
-
-
-_check_classes()
 
 # --------------------------------------------------------------------------- readers
 

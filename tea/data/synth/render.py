@@ -228,7 +228,7 @@ class Renderer:
         gy = (Y - np.float32(w.origin[1])) * inv - np.float32(0.5)
         sampled = [cv2.remap(ch, gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for ch in self.chunks]
         sampled = [a if a.ndim == 3 else a[..., None] for a in sampled]
-        S = sampled[0] if len(sampled) == 1 else np.concatenate([a if a.ndim == 3 else a[..., None] for a in sampled], axis=-1)
+        S = sampled[0] if len(sampled) == 1 else np.concatenate(sampled, axis=-1)
         C = len(w.classes)
         # dithered class choice: class k with probability ~ its soft weight, from a world-anchored threshold,
         # so boundaries look like natural ragged transitions and the GT class is exactly what is drawn.
@@ -312,6 +312,9 @@ class Renderer:
         facing = np.einsum("ij,ij->i", self.face_normal, campos[None, :] - self.face_centroid)
         front = np.isnan(facing) | (facing > 0.0)
         scale = float(1 << _SHIFT)
+
+        def to_px(pc: np.ndarray) -> np.ndarray:  # fixed-point pixel coordinates for fillPoly
+            return np.clip(np.round((cam.project_camera(pc) - 0.5) * scale), -1e7, 1e7).astype(np.int32)
         pc_f = cam.to_camera(self.face_pts, pose) if len(self.face_pts) else self.face_pts
         if len(self.bb_anchor):
             right = np.array([s, -c, 0.0])
@@ -321,8 +324,8 @@ class Renderer:
         else:
             pc_b = self.bb_anchor
         safe = lambda pc: np.where(pc[:, 2:3] > cam.near, pc, np.array([0.0, 0.0, 1.0]))
-        q_f = np.clip(np.round((cam.project_camera(safe(pc_f)) - 0.5) * scale), -1e7, 1e7).astype(np.int32) if len(pc_f) else None
-        q_b = np.clip(np.round((cam.project_camera(safe(pc_b)) - 0.5) * scale), -1e7, 1e7).astype(np.int32) if len(pc_b) else None
+        q_f = to_px(safe(pc_f)) if len(pc_f) else None
+        q_b = to_px(safe(pc_b)) if len(pc_b) else None
         near = cam.near
         # per polygon: does it cross the near plane? (one vectorised reduction instead of one per polygon)
         zmin_f = np.minimum.reduceat(pc_f[:, 2], self.face_starts) if len(pc_f) else None
@@ -338,7 +341,7 @@ class Renderer:
                     cl = clip_near(pc[a:b], near)
                     if len(cl) < 3:
                         continue
-                    q = np.clip(np.round((cam.project_camera(cl) - 0.5) * scale), -1e7, 1e7).astype(np.int32)
+                    q = to_px(cl)
                 else:
                     q = (q_f if kind == 0 else q_b)[a:b]
                 cv2.fillPoly(img, [q], col, cv2.LINE_8, _SHIFT)

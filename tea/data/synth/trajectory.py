@@ -70,10 +70,6 @@ def _interp(m: Motion, t: float) -> Pose:
     return (x0 + f * (x1 - x0), y0 + f * (y1 - y0), h0 + f * (h1 - h0))
 
 
-def _round_time(t: float, digits: int) -> float:
-    return round(t, digits)
-
-
 def seg_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points p (n, 2) to segment ab."""
     ab = b - a
@@ -135,7 +131,7 @@ def plan_trajectory(rng: np.random.Generator, n_legs: int, max_tries: int = 200)
     acc = 0.0
     for _, d in plan:
         acc += d
-        b = _round_time(acc, digits)
+        b = round(acc, digits)
         if b <= bounds[-1]:
             b = round(bounds[-1] + 10 ** -digits, digits)
         bounds.append(b)

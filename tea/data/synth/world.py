@@ -375,9 +375,7 @@ def _place_landmarks(b: _Builder, traj: Trajectory, scene: str) -> list[Landmark
                     break
                 lat += out_side * 0.15
         p = np.array([ex, ey]) + f * (gap + probe) + r_ * lat
-        yaw = hd + math.pi / 2
-        if noun == "car":  # a car is parked across the view too; its long side faces us
-            yaw = hd + math.pi / 2
+        yaw = hd + math.pi / 2  # across the view (a car too: its long side faces us)
         inst, rad = _landmark_geometry(b, noun, colour, float(p[0]), float(p[1]), yaw)
         b.keepout.append((float(p[0]), float(p[1]), rad + 0.6))
         out.append(Landmark(colour, noun, inst, (float(p[0]), float(p[1])), i, "target" if last else "waypoint"))
@@ -479,6 +477,19 @@ def _scatter_points(b: _Builder, n: int, band: float, r: float, extra: float = 0
     return out
 
 
+def _scatter(b: _Builder, count: tuple[int, int], band: float, r: float, extra: float, make) -> None:
+    """``make(b, x, y)`` at each of ``rng.integers(*count)`` scattered points (``_scatter_points``)."""
+    for x, y in _scatter_points(b, int(b.rng.integers(*count)), band, r, extra=extra):
+        make(b, x, y)
+
+
+def _random_fence(b: _Builder, x: float, y: float, lengths: tuple[float, float]) -> None:
+    a = np.array([x, y])
+    d = b.rng.normal(size=2)
+    d /= np.linalg.norm(d)
+    _fence(b, a, a + d * float(b.rng.uniform(*lengths)))
+
+
 def _rows_along_legs(b: _Builder, traj: Trajectory, spacing: float, n_rows: tuple[int, int], make_row, start_gap: float = 0.5, prob: float = 0.85, lab=None, origin=None, bed_cls: int | None = None) -> None:
     """Parallel rows beside each leg, cut into ~1 m chunks; chunks too close to the path are dropped."""
     import cv2
@@ -534,18 +545,12 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
             col = b.pick(GREENS if kind != "maize" else [(45, 125, 95), (40, 115, 80), (55, 135, 105)])
             b.parts.append(strip_row(inst, p0, p1, 0.22 if kind == "low" else 0.3, hs, col))
         _rows_along_legs(b, traj, float(rng.uniform(0.6, 0.85)), (5, 12), crop_row, lab=lab, origin=origin, bed_cls=gi["dirt"])
-        for x, y in _scatter_points(b, int(rng.integers(4, 12)), 25.0, 1.5, extra=4.0):
-            _tree(b, x, y)
-        for x, y in _scatter_points(b, int(rng.integers(0, 3)), 18.0, 4.0, extra=6.0):
-            _building(b, x, y, float(rng.uniform(0, np.pi)))
-        for x, y in _scatter_points(b, int(rng.integers(0, 3)), 8.0, 0.4, extra=1.0):
-            _person(b, x, y)
+        _scatter(b, (4, 12), 25.0, 1.5, 4.0, _tree)
+        _scatter(b, (0, 3), 18.0, 4.0, 6.0, lambda b, x, y: _building(b, x, y, float(rng.uniform(0, np.pi))))
+        _scatter(b, (0, 3), 8.0, 0.4, 1.0, _person)
         if rng.random() < 0.5:
             for x, y in _scatter_points(b, 2, 12.0, 3.0, extra=2.0):
-                a = np.array([x, y])
-                d = rng.normal(size=2)
-                d /= np.linalg.norm(d)
-                _fence(b, a, a + d * float(rng.uniform(4, 10)))
+                _random_fence(b, x, y, (4, 10))
     elif scene == "greenhouse":
         def bench_row(kind, new=False, inst=None, p0=None, p1=None):
             if kind is None and not new and inst is None:
@@ -575,11 +580,8 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
                 hs = h * (1.0 + 0.2 * (rng.random(7) - 0.5) * 2)
                 b.parts.append(strip_row(inst, p0, p1, 0.35, hs, b.pick(GREENS[:2] + DARK_GREENS)))
         _rows_along_legs(b, traj, float(rng.uniform(1.4, 1.9)), (3, 7), bench_row, start_gap=0.6, prob=1.0, lab=lab, origin=origin, bed_cls=gi["dirt"])
-        for x, y in _scatter_points(b, int(rng.integers(0, 3)), 6.0, 0.4, extra=0.8):
-            _person(b, x, y)
-        for x, y in _scatter_points(b, int(rng.integers(4, 12)), 4.0, 0.25, extra=0.25):
-            inst = b.new("flower_pot", 0.5)
-            _pot(b, x, y, (40, 40, 45), inst)
+        _scatter(b, (0, 3), 6.0, 0.4, 0.8, _person)
+        _scatter(b, (4, 12), 4.0, 0.25, 0.25, lambda b, x, y: _pot(b, x, y, (40, 40, 45), b.new("flower_pot", 0.5)))
     elif scene == "village":
         for (p0, p1) in traj.legs:
             a = np.array(p0[:2])
@@ -596,33 +598,19 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
                         _building(b, float(c[0]), float(c[1]), hd)
                         b.keepout.append((float(c[0]), float(c[1]), 4.0))
                     s += float(rng.uniform(7, 12))
-        for x, y in _scatter_points(b, int(rng.integers(4, 10)), 15.0, 1.2, extra=1.5):
-            _tree(b, x, y)
-        for x, y in _scatter_points(b, int(rng.integers(1, 4)), 8.0, 0.4, extra=0.8):
-            _person(b, x, y)
-        for x, y in _scatter_points(b, int(rng.integers(2, 6)), 5.0, 0.4, extra=0.3):
-            _bush(b, x, y, float(rng.uniform(0.3, 0.9)))
-        for x, y in _scatter_points(b, int(rng.integers(0, 3)), 6.0, 2.5, extra=0.5):
-            a = np.array([x, y])
-            d = rng.normal(size=2)
-            d /= np.linalg.norm(d)
-            _fence(b, a, a + d * float(rng.uniform(3, 7)))
+        _scatter(b, (4, 10), 15.0, 1.2, 1.5, _tree)
+        _scatter(b, (1, 4), 8.0, 0.4, 0.8, _person)
+        _scatter(b, (2, 6), 5.0, 0.4, 0.3, lambda b, x, y: _bush(b, x, y, float(rng.uniform(0.3, 0.9))))
+        _scatter(b, (0, 3), 6.0, 2.5, 0.5, lambda b, x, y: _random_fence(b, x, y, (3, 7)))
     elif scene == "mountain":
-        for x, y in _scatter_points(b, int(rng.integers(25, 50)), 14.0, 0.6, extra=0.4):
-            _rock(b, x, y)
-        for x, y in _scatter_points(b, int(rng.integers(8, 20)), 20.0, 1.2, extra=1.0):
-            _tree(b, x, y, conifer=True)
-        for x, y in _scatter_points(b, int(rng.integers(6, 16)), 10.0, 0.4, extra=0.3):
-            _bush(b, x, y, float(rng.uniform(0.2, 0.7)))
-        for x, y in _scatter_points(b, int(rng.integers(0, 2)), 8.0, 0.4, extra=1.0):
-            _person(b, x, y)
+        _scatter(b, (25, 50), 14.0, 0.6, 0.4, _rock)
+        _scatter(b, (8, 20), 20.0, 1.2, 1.0, lambda b, x, y: _tree(b, x, y, conifer=True))
+        _scatter(b, (6, 16), 10.0, 0.4, 0.3, lambda b, x, y: _bush(b, x, y, float(rng.uniform(0.2, 0.7))))
+        _scatter(b, (0, 2), 8.0, 0.4, 1.0, _person)
     elif scene == "forest":
-        for x, y in _scatter_points(b, int(rng.integers(70, 120)), 20.0, 0.4, extra=0.6):
-            _tree(b, x, y, conifer=bool(rng.random() < 0.25))
-        for x, y in _scatter_points(b, int(rng.integers(10, 25)), 10.0, 0.4, extra=0.3):
-            _bush(b, x, y, float(rng.uniform(0.25, 0.9)))
-        for x, y in _scatter_points(b, int(rng.integers(0, 2)), 8.0, 0.4, extra=1.0):
-            _person(b, x, y)
+        _scatter(b, (70, 120), 20.0, 0.4, 0.6, lambda b, x, y: _tree(b, x, y, conifer=bool(rng.random() < 0.25)))
+        _scatter(b, (10, 25), 10.0, 0.4, 0.3, lambda b, x, y: _bush(b, x, y, float(rng.uniform(0.25, 0.9))))
+        _scatter(b, (0, 2), 8.0, 0.4, 1.0, _person)
     elif scene == "garden":
         def hedge(kind, new=False, inst=None, p0=None, p1=None):
             if kind is None and not new and inst is None:
@@ -633,20 +621,18 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
             hs = h * (1.0 + 0.06 * (rng.random(7) - 0.5) * 2)
             b.parts.append(strip_row(inst, p0, p1, 0.5, hs, DARK_GREENS[0], top_colour=GREENS[1]))
         _rows_along_legs(b, traj, 1.0, (1, 2), hedge, start_gap=float(rng.uniform(0.6, 1.5)), prob=0.5, lab=lab, origin=origin, bed_cls=gi["dirt"])
-        for x, y in _scatter_points(b, int(rng.integers(6, 16)), 8.0, 0.5, extra=0.4):
-            _bush(b, x, y, float(rng.uniform(0.3, 1.0)), flowers=bool(rng.random() < 0.5))
-        for x, y in _scatter_points(b, int(rng.integers(3, 8)), 15.0, 1.2, extra=1.2):
-            _tree(b, x, y)
-        for x, y in _scatter_points(b, int(rng.integers(2, 7)), 5.0, 0.25, extra=0.3):
-            inst = b.new("flower_pot", 0.55)
-            _pot(b, x, y, b.pick(TERRACOTTA), inst)
-        for x, y in _scatter_points(b, int(rng.integers(0, 3)), 6.0, 0.8, extra=0.5):
+        _scatter(b, (6, 16), 8.0, 0.5, 0.4,
+                 lambda b, x, y: _bush(b, x, y, float(rng.uniform(0.3, 1.0)), flowers=bool(rng.random() < 0.5)))
+        _scatter(b, (3, 8), 15.0, 1.2, 1.2, _tree)
+        _scatter(b, (2, 7), 5.0, 0.25, 0.3,
+                 lambda b, x, y: _pot(b, x, y, b.pick(TERRACOTTA), b.new("flower_pot", 0.55)))
+
+        def bench(b: _Builder, x: float, y: float) -> None:
             inst = b.new("bench", 0.9)
             yaw = float(rng.uniform(0, np.pi))
-            col = b.pick(WOOD)
-            b.parts.append(box(inst, x, y, yaw, 1.4, 0.45, 0.45, col))
-        for x, y in _scatter_points(b, int(rng.integers(0, 3)), 8.0, 0.4, extra=0.8):
-            _person(b, x, y)
+            b.parts.append(box(inst, x, y, yaw, 1.4, 0.45, 0.45, b.pick(WOOD)))
+        _scatter(b, (0, 3), 6.0, 0.8, 0.5, bench)
+        _scatter(b, (0, 3), 8.0, 0.4, 0.8, _person)
     else:
         raise ValueError(scene)
 
