@@ -208,7 +208,7 @@ def _segment_problems(i: int, seg: Any) -> tuple[list[str], LabelSpan | None]:
 
 def label_problems(obj: Any, strict: bool = True) -> list[str]:
     """Every problem of a parsed ``label.json`` (empty list: fine). Without ``strict`` the last STOP segment may end
-    at any time after its start (the authors' loader and scorer take it: ``finite_stop``)."""
+    at any time after its start (the authors' loader and scorer take it: ``W_FINITE_STOP``)."""
     if not isinstance(obj, list):
         return [f"expected a JSON list of segments, got {type(obj).__name__}"]
     if not obj:

@@ -63,9 +63,7 @@ class Report(HasProblems):
         return [d for d, ps in self.episodes.items() if any(p.level == ERROR for p in ps)]
 
     def ok(self, strict: bool = False) -> bool:
-        if self.errors:
-            return False
-        return not (strict and self.warnings)
+        return not self.errors and not (strict and self.warnings)
 
     def summary(self) -> str:
         line = f"{len(self.episodes)} episodes, {len(self.bad_episodes)} with problems"

@@ -62,13 +62,9 @@ def traversability_lut(robot: str, instances: dict[int, dict]) -> np.ndarray:
 # --------------------------------------------------------------------------- readers
 
 
-def _gt_dir(ep_path: Path | str) -> Path:
-    return Path(ep_path) / "gt"
-
-
 def load_gt_episode(ep_path: Path | str) -> dict:
     """The per-episode GT (``gt/gt.json``): ground, subtask_count, subtasks, landmarks, camera, poses, ..."""
-    p = _gt_dir(ep_path) / "gt.json"
+    p = Path(ep_path, "gt") / "gt.json"
     try:
         return json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -76,7 +72,7 @@ def load_gt_episode(ep_path: Path | str) -> dict:
 
 
 def load_instance_classes(ep_path: Path | str) -> dict[int, dict]:
-    p = _gt_dir(ep_path) / "instances.json"
+    p = Path(ep_path, "gt") / "instances.json"
     return {int(k): v for k, v in json.loads(p.read_text(encoding="utf-8")).items()}
 
 
@@ -91,9 +87,8 @@ def _read_png(p: Path) -> np.ndarray:
 
 def load_gt_instances(ep_path: Path | str, tick: int) -> tuple[np.ndarray, dict[int, str]]:
     """(uint16 instance ids (h, w), {id: class name}) of the frame at ``tick``."""
-    ids = _read_png(_gt_dir(ep_path) / "instances" / frame_name(tick).replace(".jpg", ".png")).astype(np.uint16, copy=False)
-    classes = {i: d["class"] for i, d in load_instance_classes(ep_path).items()}
-    return ids, classes
+    ids = _read_png(Path(ep_path, "gt", "instances", frame_name(tick).replace(".jpg", ".png")))
+    return ids.astype(np.uint16, copy=False), {i: d["class"] for i, d in load_instance_classes(ep_path).items()}
 
 
 def load_gt_traversability(ep_path: Path | str, tick: int, robot: str = "dog") -> np.ndarray:
@@ -102,7 +97,7 @@ def load_gt_traversability(ep_path: Path | str, tick: int, robot: str = "dog") -
     Reads the stored mask when the split was generated for that robot, else derives it from the
     instance masks and ``TRAVERSABILITY_RULES`` (identical result).
     """
-    p = _gt_dir(ep_path) / f"traversability_{robot}" / frame_name(tick).replace(".jpg", ".png")
+    p = Path(ep_path, "gt") / f"traversability_{robot}" / frame_name(tick).replace(".jpg", ".png")
     if p.exists():
         return _read_png(p)
     ids, _ = load_gt_instances(ep_path, tick)

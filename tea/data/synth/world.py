@@ -490,8 +490,10 @@ def _random_fence(b: _Builder, x: float, y: float, lengths: tuple[float, float])
     _fence(b, a, a + d * float(b.rng.uniform(*lengths)))
 
 
-def _rows_along_legs(b: _Builder, traj: Trajectory, spacing: float, n_rows: tuple[int, int], make_row, start_gap: float = 0.5, prob: float = 0.85, lab=None, origin=None, bed_cls: int | None = None) -> None:
-    """Parallel rows beside each leg, cut into ~1 m chunks; chunks too close to the path are dropped."""
+def _rows_along_legs(b: _Builder, traj: Trajectory, spacing: float, n_rows: tuple[int, int], make_row,
+                     lab: np.ndarray, origin: np.ndarray, start_gap: float = 0.5, prob: float = 0.85) -> None:
+    """Parallel rows beside each leg, cut into ~1 m chunks; chunks too close to the path are dropped. Each chunk
+    lies on a dirt bed painted into the ground grid ``lab``."""
     import cv2
 
     rng = b.rng
@@ -521,16 +523,14 @@ def _rows_along_legs(b: _Builder, traj: Trajectory, spacing: float, n_rows: tupl
                     if inst is None:
                         inst = make_row(kind, new=True)
                     make_row(kind, inst=inst, p0=c0, p1=c1)
-                    if lab is not None and bed_cls is not None:
-                        q0 = ((c0 - origin) / CELL_M).astype(int)
-                        q1 = ((c1 - origin) / CELL_M).astype(int)
-                        cv2.line(lab, tuple(int(v) for v in q0), tuple(int(v) for v in q1), int(bed_cls), max(1, int(0.45 / CELL_M)))
+                    q0 = ((c0 - origin) / CELL_M).astype(int)
+                    q1 = ((c1 - origin) / CELL_M).astype(int)
+                    cv2.line(lab, tuple(int(v) for v in q0), tuple(int(v) for v in q1), GROUND_CLASSES.index("dirt"),
+                             max(1, int(0.45 / CELL_M)))
 
 
 def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: np.ndarray) -> None:
     rng = b.rng
-    gi = {c: i for i, c in enumerate(GROUND_CLASSES)}
-
     if scene == "farm":
         def crop_row(kind, new=False, inst=None, p0=None, p1=None):
             if kind is None and not new and inst is None:
@@ -544,7 +544,7 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
             hs[[0, -1]] = h * 0.6
             col = b.pick(GREENS if kind != "maize" else [(45, 125, 95), (40, 115, 80), (55, 135, 105)])
             b.parts.append(strip_row(inst, p0, p1, 0.22 if kind == "low" else 0.3, hs, col))
-        _rows_along_legs(b, traj, float(rng.uniform(0.6, 0.85)), (5, 12), crop_row, lab=lab, origin=origin, bed_cls=gi["dirt"])
+        _rows_along_legs(b, traj, float(rng.uniform(0.6, 0.85)), (5, 12), crop_row, lab, origin)
         _scatter(b, (4, 12), 25.0, 1.5, 4.0, _tree)
         _scatter(b, (0, 3), 18.0, 4.0, 6.0, lambda b, x, y: _building(b, x, y, float(rng.uniform(0, np.pi))))
         _scatter(b, (0, 3), 8.0, 0.4, 1.0, _person)
@@ -579,7 +579,7 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
                 h = b.instances[inst].height
                 hs = h * (1.0 + 0.2 * (rng.random(7) - 0.5) * 2)
                 b.parts.append(strip_row(inst, p0, p1, 0.35, hs, b.pick(GREENS[:2] + DARK_GREENS)))
-        _rows_along_legs(b, traj, float(rng.uniform(1.4, 1.9)), (3, 7), bench_row, start_gap=0.6, prob=1.0, lab=lab, origin=origin, bed_cls=gi["dirt"])
+        _rows_along_legs(b, traj, float(rng.uniform(1.4, 1.9)), (3, 7), bench_row, lab, origin, start_gap=0.6, prob=1.0)
         _scatter(b, (0, 3), 6.0, 0.4, 0.8, _person)
         _scatter(b, (4, 12), 4.0, 0.25, 0.25, lambda b, x, y: _pot(b, x, y, (40, 40, 45), b.new("flower_pot", 0.5)))
     elif scene == "village":
@@ -620,7 +620,7 @@ def _dress(b: _Builder, traj: Trajectory, scene: str, lab: np.ndarray, origin: n
             h = b.instances[inst].height
             hs = h * (1.0 + 0.06 * (rng.random(7) - 0.5) * 2)
             b.parts.append(strip_row(inst, p0, p1, 0.5, hs, DARK_GREENS[0], top_colour=GREENS[1]))
-        _rows_along_legs(b, traj, 1.0, (1, 2), hedge, start_gap=float(rng.uniform(0.6, 1.5)), prob=0.5, lab=lab, origin=origin, bed_cls=gi["dirt"])
+        _rows_along_legs(b, traj, 1.0, (1, 2), hedge, lab, origin, start_gap=float(rng.uniform(0.6, 1.5)), prob=0.5)
         _scatter(b, (6, 16), 8.0, 0.5, 0.4,
                  lambda b, x, y: _bush(b, x, y, float(rng.uniform(0.3, 1.0)), flowers=bool(rng.random() < 0.5)))
         _scatter(b, (3, 8), 15.0, 1.2, 1.2, _tree)
