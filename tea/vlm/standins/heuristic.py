@@ -659,7 +659,7 @@ class HeuristicVLM(BaseChatModel):
         base, overlays = _split_images(parts)
         if base is None:
             return "<thought_summary> No camera image was given. </thought_summary>\n<traversable_seg>  </traversable_seg>\n<non-traversable_seg>  </non-traversable_seg>"
-        kind, allowed = _identity_class(identity)
+        who, allowed = _ROBOT_KINDS[_identity_class(identity)]
         small = hv.shrink(base, self.analysis_width)
         cat, hz = hv.categorise(small, self.palette)
         hsv = hv.hsv_of(small)
@@ -674,8 +674,6 @@ class HeuristicVLM(BaseChatModel):
                 ok = not ok
             (pos if ok else neg).append(num)
             notes.append(f"{num}: {label}, {'traversable' if ok else 'not traversable'}")
-        who = {"legged": "For a legged robot", "wheeled": "For a wheeled robot", "other": "For this robot",
-               "none": "No robot identity is given, so I judge cautiously"}[kind]
         summary = f"{who}: " + "; ".join(notes) + "." if notes else "There are no segments."
         return (
             f"<thought_summary> {summary} </thought_summary>\n"
@@ -720,11 +718,12 @@ class HeuristicVLM(BaseChatModel):
 
 # ---------------------------------------------------------------------- helpers
 
-_TRAVERSABLE = {
-    "legged": {"paved road", "dirt", "meadow", "sparse plants"},
-    "wheeled": {"paved road", "dirt"},
-    "other": {"paved road", "dirt", "meadow"},
-    "none": {"paved road", "dirt"},
+# robot kind -> (how the summary opens, the region classes it can traverse)
+_ROBOT_KINDS = {
+    "legged": ("For a legged robot", {"paved road", "dirt", "meadow", "sparse plants"}),
+    "wheeled": ("For a wheeled robot", {"paved road", "dirt"}),
+    "other": ("For this robot", {"paved road", "dirt", "meadow"}),
+    "none": ("No robot identity is given, so I judge cautiously", {"paved road", "dirt"}),
 }
 
 
@@ -738,14 +737,10 @@ SIZE_PRIOR: tuple[tuple[str, float], ...] = (
 
 
 def size_prior(noun: str) -> float:
-    n = noun.lower()
-    for key, f in SIZE_PRIOR:
-        if key in n:
-            return f
-    return 1.0
+    return next((f for key, f in SIZE_PRIOR if key in noun.lower()), 1.0)
 
 
-def _identity_class(identity: str) -> tuple[str, set[str]]:
+def _identity_class(identity: str) -> str:
     t = identity.lower()
     if not t.strip():
         kind = "none"
@@ -755,7 +750,7 @@ def _identity_class(identity: str) -> tuple[str, set[str]]:
         kind = "wheeled"
     else:
         kind = "other"
-    return kind, _TRAVERSABLE[kind]
+    return kind
 
 
 def detect_role(system: str) -> str:
