@@ -11,10 +11,6 @@ from tea.core.jsonio import atomic_write_json
 from tea.core.types import LabelSpan, frame_name
 
 
-def labels_to_json(labels: Iterable[LabelSpan]) -> list[dict[str, Any]]:
-    return [{"time_range": [s.start, s.end], "action": s.action} for s in labels]
-
-
 def write_episode(
     root: Path,
     episode_id: str,
@@ -33,7 +29,7 @@ def write_episode(
     info = {"episode_id": episode_id, "instruction": instruction, "length": float(length)}
     info.update(extra_info or {})
     atomic_write_json(ep / "info.json", info)
-    atomic_write_json(ep / "label.json", labels_to_json(labels))
+    atomic_write_json(ep / "label.json", [{"time_range": [s.start, s.end], "action": s.action} for s in labels])
     for k, img in (frames or {}).items():
         ok = cv2.imwrite(str(ep / "frames" / frame_name(k)), img, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
         if not ok:
