@@ -1,24 +1,18 @@
-"""Dynamic batching: many threads submit single items, one worker thread runs them in batches.
+"""Dynamic batching: many threads submit single items, one worker thread runs them in batches (local model calls,
+``tea.vlm.scheduler``; the SAM 2 image encoder, ``tea.segment.sam2``).
 
-Used for local model calls (``tea.vlm.scheduler``: a VLM's ``generate``) and the SAM 2 image encoder
-(``tea.segment.sam2``). Episodes run in threads (``workers``); each calls the model for one item and blocks on a
-future. The scheduler gathers items up to ``batch_size`` or until the oldest has waited ``max_wait_ms``, takes only
-items of one group (``key``: e.g. generation settings, since one ``generate`` call takes one config), runs the batch
-function once, and hands each result back to its caller. An exception of a batch goes to every caller of that batch
-and to no one else.
+Each caller (an episode's thread) submits one item and blocks on a future. A batch holds items of one group only
+(``key``: e.g. generation settings, since one ``generate`` call takes one config); an exception of a batch goes to
+every caller of that batch and to no one else. A batch is sent when, in order: the oldest item's group is full; the
+scheduler is closing; the oldest item has waited ``max_wait_ms`` counted from its submit or from the end of the
+previous batch, whichever is later (callers are closed loops: a partial batch that queued up while the worker was
+busy gets ``max_wait_ms`` of idle worker time to fill, instead of locking the callers into alternating half
+batches); every caller that could submit is waiting already (``expected()``). An item thus waits at most the
+running batch's time plus ``max_wait_ms``.
 
-Flush rules, in order: the oldest item's group is full; the scheduler is closing; the oldest item has waited
-``max_wait_ms`` counted from its submit or from the end of the previous batch, whichever is later (callers are
-closed loops: the callers of the batch that just finished submit their next item a moment later, so a partial
-batch that queued up while the worker was busy gets ``max_wait_ms`` of idle worker time to fill, instead of
-being sent at once and locking the callers into alternating half batches); every caller that could submit is
-already waiting (``expected()``: e.g. the number of episodes in flight; 0 = unknown), so waiting longer cannot
-grow the batch. An item thus waits at most the running batch's time plus ``max_wait_ms``.
-
-The worker is a daemon thread started on the first submit, so an unclosed scheduler never holds up interpreter
-exit; ``close()`` flushes what is queued and joins it. An idle worker (nothing queued for ``idle_exit_s``) ends
-and the next submit starts a new one, so a finished run's scheduler holds no thread, and its thread no
-reference to the model (a multirun sweep builds a new model per job; the old one must be freeable).
+The worker is a daemon thread started on the first submit (an unclosed scheduler never holds up interpreter exit);
+``close()`` flushes what is queued and joins it. A worker idle for ``idle_exit_s`` ends, so a finished run's
+scheduler holds no thread, nor its thread a reference to the model (a sweep builds a new model per job).
 """
 
 from __future__ import annotations
@@ -163,10 +157,6 @@ class BatchScheduler(Generic[T, R]):
         if t is not None and t is not threading.current_thread():
             t.join(timeout)
 
-    @property
-    def queued(self) -> int:
-        return len(self._pending)
-
     # ------------------------------------------------------------------ worker
 
     def _take(self) -> tuple[list[_Pending], str] | None:
@@ -210,21 +200,20 @@ class BatchScheduler(Generic[T, R]):
             live = [p for p in batch if p.future.set_running_or_notify_cancel()]
             if not live:
                 continue
+            error = None
             try:
                 results = list(self.fn([p.item for p in live]))
                 if len(results) != len(live):
                     raise RuntimeError(f"{self.name}: batch function returned {len(results)} results "
                                        f"for {len(live)} items")
             except BaseException as exc:  # never let the worker die: every caller of this batch gets the error
-                self._record(live, why, t0, error=True)
-                for p in live:
-                    p.future.set_exception(exc)
-                with self._cond:
-                    self._free_since = time.monotonic()
-                continue
-            self._record(live, why, t0, error=False)
-            for p, r in zip(live, results):
-                p.future.set_result(r)
+                error = exc
+            self._record(live, why, t0, error is not None)
+            for i, p in enumerate(live):
+                if error is not None:
+                    p.future.set_exception(error)
+                else:
+                    p.future.set_result(results[i])
             with self._cond:
                 self._free_since = time.monotonic()
 

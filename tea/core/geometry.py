@@ -32,69 +32,55 @@ def zone_polygon(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float 
     )
 
 
-@lru_cache(maxsize=32)
-def _zone_mask_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.ndarray:
-    poly = zone_polygon(h, w, t_z, b_z, h_z)
-    ys = np.arange(h, dtype=np.float64)[:, None] + 0.5  # pixel centres
-    xs = np.arange(w, dtype=np.float64)[None, :] + 0.5
-    y_top = poly[3, 1]
-    inside_y = ys >= y_top
-    # half-width grows linearly from t_z*w/2 at the top edge to b_z*w/2 at the bottom edge
-    frac = np.clip((ys - y_top) / max(h - y_top, 1e-9), 0.0, 1.0)
-    half = (t_z * w + (b_z - t_z) * w * frac) / 2.0
-    inside_x = np.abs(xs - w / 2.0) <= half
-    m = inside_y & inside_x
+ZONE_RASTERS = ("released", "exact")
+
+
+@lru_cache(maxsize=64)
+def _zone(h: int, w: int, t_z: float, b_z: float, h_z: float, raster: str) -> np.ndarray:
+    m = np.zeros((h, w), dtype=bool)
+    if raster == "released":
+        rows = int(h * h_z)  # the zone's height in whole rows (truncated)
+        for i in range(rows):  # row i counted from the bottom; width interpolated from b_z*w (bottom) to t_z*w (top)
+            r = i / max(rows - 1, 1)
+            half = (b_z * w * (1 - r) + t_z * w * r) / 2.0
+            left, right = max(int(w / 2.0 - half), 0), min(int(w / 2.0 + half), w)
+            m[h - 1 - i, left:right] = True
+    elif raster == "exact":
+        y_top = zone_polygon(h, w, t_z, b_z, h_z)[3, 1]
+        ys = np.arange(h, dtype=np.float64)[:, None] + 0.5  # pixel centres
+        xs = np.arange(w, dtype=np.float64)[None, :] + 0.5
+        # half-width grows linearly from t_z*w/2 at the top edge to b_z*w/2 at the bottom edge
+        frac = np.clip((ys - y_top) / max(h - y_top, 1e-9), 0.0, 1.0)
+        half = (t_z * w + (b_z - t_z) * w * frac) / 2.0
+        m = (ys >= y_top) & (np.abs(xs - w / 2.0) <= half)
+    else:
+        raise ValueError(f"zone raster must be 'exact' or 'released', got {raster!r}")
     m.setflags(write=False)
     return m
+
+
+@lru_cache(maxsize=64)
+def _zone_rle(h: int, w: int, t_z: float, b_z: float, h_z: float, raster: str) -> "masks.RLE":
+    return masks.encode(_zone(h, w, t_z, b_z, h_z, raster))
 
 
 def zone_mask(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z) -> np.ndarray:
     """Boolean (h, w) mask of the alarming zone; a pixel is inside when its centre is. Read-only, cached."""
-    return _zone_mask_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
-
-
-@lru_cache(maxsize=32)
-def _zone_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "masks.RLE":
-    return masks.encode(_zone_mask_cached(h, w, t_z, b_z, h_z))
-
-
-def zone_rle(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z,
-             raster: str = "exact") -> "masks.RLE":
-    """``zone_mask`` (``raster="exact"``) or ``zone_mask_rows`` (``"released"``) as COCO RLE (stage three intersects
-    it with the unions of G+ / G-). Cached: do not change it."""
-    if raster == "released":
-        return _zone_rows_rle_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
-    if raster != "exact":
-        raise ValueError(f"zone raster must be 'exact' or 'released', got {raster!r}")
-    return _zone_rle_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
-
-
-ZONE_RASTERS = ("released", "exact")
-
-
-@lru_cache(maxsize=32)
-def _zone_rows_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> np.ndarray:
-    rows = int(h * h_z)  # the zone's height in whole rows (truncated)
-    m = np.zeros((h, w), dtype=bool)
-    for i in range(rows):  # row i counted from the bottom; width interpolated from b_z*w (bottom) to t_z*w (top)
-        r = i / max(rows - 1, 1)
-        half = (b_z * w * (1 - r) + t_z * w * r) / 2.0
-        left, right = max(int(w / 2.0 - half), 0), min(int(w / 2.0 + half), w)
-        m[h - 1 - i, left:right] = True
-    m.setflags(write=False)
-    return m
+    return _zone(int(h), int(w), float(t_z), float(b_z), float(h_z), "exact")
 
 
 def zone_mask_rows(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z) -> np.ndarray:
     """The alarming zone as the authors' released code rasterises it: int(h_z * h) rows up from the bottom edge, row
     i spanning int(centre - width_i / 2) .. int(centre + width_i / 2) (end excluded), width_i linear from b_z*w on
     the bottom row to t_z*w on the top row. Read-only, cached."""
-    return _zone_rows_cached(int(h), int(w), float(t_z), float(b_z), float(h_z))
+    return _zone(int(h), int(w), float(t_z), float(b_z), float(h_z), "released")
 
 
-@lru_cache(maxsize=32)
-def _zone_rows_rle_cached(h: int, w: int, t_z: float, b_z: float, h_z: float) -> "masks.RLE":
-    return masks.encode(_zone_rows_cached(h, w, t_z, b_z, h_z))
+def zone_rle(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z,
+             raster: str = "exact") -> "masks.RLE":
+    """``zone_mask`` (``raster="exact"``) or ``zone_mask_rows`` (``"released"``) as COCO RLE (stage three intersects
+    it with the unions of G+ / G-). Cached: do not change it."""
+    return _zone_rle(int(h), int(w), float(t_z), float(b_z), float(h_z), raster)
 
 
 def area_threshold(h: int, w: int, tau_a: float = 0.02) -> float:

@@ -59,13 +59,7 @@ def is_neutral(tp: Any) -> bool:
 
 def flat_metadata(meta: tuple) -> tuple:
     """``Annotated`` metadata with grouped constraints (``at.Interval``) spread into their parts (``at.Ge``, ...)."""
-    out: list = []
-    for m in meta:
-        if isinstance(m, at.GroupedMetadata):
-            out += list(m)
-        else:
-            out.append(m)
-    return tuple(out)
+    return tuple(x for m in meta for x in (m if isinstance(m, at.GroupedMetadata) else (m,)))
 
 
 def dataclass_entries(cls: type, only: typing.Iterable[str] | None = None, skip: typing.Iterable[str] = ()) -> list:

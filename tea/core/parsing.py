@@ -13,8 +13,6 @@ from tea.core.types import AGENT_ACTIONS
 
 _FENCE = re.compile(r"```[a-zA-Z0-9_-]*")
 _THINK = re.compile(r"<think>.*?(</think>|$)", re.S | re.I)  # reasoning models (DeepSeek-R1) draft answers here
-
-
 _THINK_CLOSE, _THINK_OPEN = re.compile(r"</think>", re.I), re.compile(r"<think>", re.I)
 
 
@@ -28,15 +26,10 @@ def strip_fences(text: str) -> str:
     return _FENCE.sub("", _THINK.sub("", text))
 
 
-def _tag_pattern(name: str) -> str:
-    # "non-traversable_seg" also matches "non traversable seg" / "non_traversable-seg"
-    parts = re.split(r"[-_ ]", name)
-    return r"[-_ ]?".join(re.escape(p) for p in parts)
-
-
 @functools.lru_cache(maxsize=64)
 def _tag_regexes(name: str) -> tuple[re.Pattern, re.Pattern]:
-    pat = _tag_pattern(name)  # compiled once per tag name: every reply is parsed for several tags
+    # compiled once per tag name; "non-traversable_seg" also matches "non traversable seg" / "non_traversable-seg"
+    pat = r"[-_ ]?".join(re.escape(p) for p in re.split(r"[-_ ]", name))
     return re.compile(rf"<\s*{pat}\s*>", re.IGNORECASE), re.compile(rf"<\s*/\s*{pat}\s*>", re.IGNORECASE)
 
 

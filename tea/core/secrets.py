@@ -1,19 +1,13 @@
 """Secrets come from environment variables only; this module is the one redaction path for every string that
 leaves the process.
 
-- ``redact(obj)``: a copy of a plain container with secret-looking keys' values replaced and every string scrubbed
-  (configs before they are saved, printed or sent to a tracker).
-- ``scrub(text)``: every known secret value (registered from the environment, the command line and the config) and
-  every secret-looking pattern (``Bearer ...``, ``sk-...``, ``api_key=...``) replaced. Used by the JSON/text writer,
-  the error records, the log record factory, the console streams and the tracker wrapper.
-- ``install()``: registers the command line's secrets and puts ``scrub`` on logging, stdout/stderr and uncaught
-  tracebacks (called by ``run.py`` before Hydra parses anything, so Hydra's own messages are covered too).
-- URLs: the password (or a token-like user name) of a URL's userinfo and the values of credential-like query
-  parameters (``api_key=``, ``key=``, ``token=``, ...) in any string of the command line or the config are secrets
-  (``url_secrets``); ``scrub`` also blanks a URL's password and those parameters wherever a URL appears.
-- ``override_dirname``: the ``${tea_dirname:...}`` resolver for multirun folders, without secret-looking keys or
-  URL credentials, one folder per job (``/`` and ``%`` percent-encoded), floats without representation noise;
-  ``RedactHydraFiles``: a Hydra callback that scrubs the ``multirun.yaml`` Hydra saves with the raw overrides.
+``scrub`` replaces every known secret value (registered from the environment, the command line and the config; a
+URL's credentials too, ``url_secrets``) and every secret-looking pattern (``Bearer ...``, ``sk-...``,
+``api_key=...``, a URL's password, credential-like query parameters); the JSON/text writer, the error records and
+the tracker wrapper use it. ``redact`` also replaces the values of secret-looking keys (configs before they are
+saved, printed or sent). ``install()``, called by ``run.py`` before Hydra parses anything, puts ``scrub`` on logging,
+stdout/stderr and uncaught tracebacks. ``override_dirname`` (the ``${tea_dirname:...}`` resolver) and
+``RedactHydraFiles`` keep secrets out of multirun folder names and of the ``multirun.yaml`` Hydra saves.
 """
 
 from __future__ import annotations
@@ -377,30 +371,15 @@ class RedactHydraFiles:
     this Hydra callback (``hydra.callbacks`` in config.yaml) scrubs that file at every job start and at the end of
     the sweep. A plain class with Hydra's callback methods, so importing this module does not import Hydra."""
 
-    def _scrub(self, config: Any) -> None:
+    def _scrub(self, config: Any, **kwargs: Any) -> None:
         try:
             register_argv(list(config.hydra.overrides.task))
             scrub_file(Path(str(config.hydra.sweep.dir)) / "multirun.yaml")
         except Exception:  # never fail a job over this; the file is scrubbed again at the sweep's end
             pass
 
-    def on_run_start(self, config: Any, **kwargs: Any) -> None:
+    def _nothing(self, config: Any, **kwargs: Any) -> None:
         pass
 
-    def on_run_end(self, config: Any, **kwargs: Any) -> None:
-        pass
-
-    def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
-        pass
-
-    def on_job_start(self, config: Any, **kwargs: Any) -> None:
-        self._scrub(config)
-
-    def on_job_end(self, config: Any, job_return: Any = None, **kwargs: Any) -> None:
-        self._scrub(config)
-
-    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
-        self._scrub(config)
-
-    def on_compose_config(self, config: Any, **kwargs: Any) -> None:
-        pass
+    on_job_start = on_job_end = on_multirun_end = _scrub
+    on_run_start = on_run_end = on_multirun_start = on_compose_config = _nothing

@@ -203,30 +203,27 @@ def _norm_format(fmt: str) -> str:
     return f
 
 
-class Frame:
-    """One image of a step, shared by every role and retry: decoded at most once, hashed at most once, encoded
-    at most once per (format, quality).
+def _key(kind: str, fmt: str, quality: int) -> tuple:
+    return kind, fmt, int(quality) if fmt == "jpeg" else None
 
-    Three sources: a file's bytes (an A2A frame, ``from_file``: the original JPEG can be sent unchanged), an array
-    (``from_array``), or a maker (``lazy``: derived images such as overlays O_i and the map O, drawn only when some
-    consumer needs pixels or bytes; their ``digest`` is given, computed from what they are made of, so cache keys
-    never need the pixels). Thread-safe: the decision and the speculative classification share one frame.
-    The decoded array is read-only, so no consumer can change what another one sees.
+
+class Frame:
+    """One image of a step, shared by every role and retry (thread-safe): its file's bytes (``source``: an A2A JPEG
+    is sent unchanged), its pixels (``array``: read-only, so no consumer changes what another one sees; decoded or
+    drawn at most once) and its ``digest`` (hashed at most once), with one cache of what is derived from them: each
+    encoding and data URL per (format, quality), and ``memo``.
+
+    Sources: a file (``from_file``), an array (``from_array``) or a maker (``lazy``: derived images such as the
+    overlays O_i and the map O, drawn only when some consumer needs pixels or bytes; their digest is given, computed
+    from what they are made of, so cache keys never need the pixels). A data URL can be ``promise``d: made elsewhere
+    (a worker process) and collected on first use.
     """
 
-    __slots__ = ("tick", "path", "source", "source_format", "_array", "_make", "_digest", "_memo", "_lock")
+    __slots__ = ("tick", "path", "source", "source_format", "_array", "_make", "_digest", "_cache", "_lock")
 
-    def __init__(
-        self,
-        array: np.ndarray | None = None,
-        *,
-        source: bytes | None = None,
-        source_format: str | None = None,
-        make: Callable[[], np.ndarray] | None = None,
-        digest: str | None = None,
-        tick: int | None = None,
-        path: Path | None = None,
-    ):
+    def __init__(self, array: np.ndarray | None = None, *, source: bytes | None = None, source_format: str | None = None,
+                 make: Callable[[], np.ndarray] | None = None, digest: str | None = None, tick: int | None = None,
+                 path: Path | None = None):
         if array is None and source is None and make is None:
             raise ValueError("a Frame needs an array, encoded bytes or a maker")
         if array is not None:  # a read-only view: consumers cannot change what the others see (the caller's stays)
@@ -239,7 +236,7 @@ class Frame:
         self._digest = digest
         self.tick = tick
         self.path = path
-        self._memo: dict[Any, Any] = {}
+        self._cache: dict[Any, Any] = {}
         self._lock = threading.Lock()
 
     # -- constructors
@@ -253,19 +250,21 @@ class Frame:
                 data = f.readall()
         except OSError as e:
             raise EpisodeError(p, f"unreadable frame: {e.strerror or e}") from None
-        fmt = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg" if data[:2] == b"\xff\xd8" else None
+        fmt = "png" if data[:8] == PNG_SIGNATURE else "jpeg" if data[:2] == b"\xff\xd8" else None
         if fmt == "jpeg":  # checked on read, not on decode: an agent that never needs pixels still meets a torn file
             problem = jpeg_problem(data)
             if problem:
                 raise EpisodeError(p, problem)
         elif not data:
             raise EpisodeError(p, "empty file")
-        if size is not None and fmt is not None:
-            have = jpeg_size(data) if fmt == "jpeg" else png_size(data) if data[:8] == PNG_SIGNATURE else None
+        if fmt is None:
+            return cls(make=lambda: _imread(p), tick=tick, path=p)
+        if size is not None:
+            have = jpeg_size(data) if fmt == "jpeg" else png_size(data)
             if have is not None and tuple(have) != tuple(size):
                 digest = hashlib.sha256(f"resized:{size[0]}x{size[1]}:".encode() + data).hexdigest()
                 return cls(make=lambda: _resized(data, p, size), digest=digest, tick=tick, path=p)
-        return cls(source=data, source_format=fmt, tick=tick, path=p) if fmt else cls(make=lambda: _imread(p), tick=tick, path=p)
+        return cls(source=data, source_format=fmt, tick=tick, path=p)
 
     @classmethod
     def from_array(cls, array: np.ndarray, digest: str | None = None, tick: int | None = None) -> "Frame":
@@ -280,7 +279,7 @@ class Frame:
         """A frame as is; an array wrapped (once: wrap it yourself to share it between calls)."""
         return image if isinstance(image, Frame) else cls.from_array(image, tick=tick)
 
-    # -- pixels
+    # -- pixels and identity
     @property
     def decoded(self) -> bool:
         return self._array is not None
@@ -293,10 +292,7 @@ class Frame:
             return a
         with self._lock:
             if self._array is None:
-                if self._make is not None:
-                    a = self._make()
-                else:
-                    a = _imdecode(self.source, self.path)
+                a = self._make() if self._make is not None else decode_frame_bytes(self.source, self.path)
                 a.flags.writeable = False
                 self._array = a
                 self._make = None  # drop the closure (and what it holds) once drawn
@@ -306,95 +302,80 @@ class Frame:
     def shape(self) -> tuple[int, ...]:
         return self.array.shape
 
-    # -- identity
     @property
     def digest(self) -> str:
         """One content hash, reused by every cache key: of the file bytes, else given, else of the pixels."""
-        d = self._digest
-        if d is None:
-            if self.source is not None:
-                d = hashlib.sha256(b"encoded:" + self.source).hexdigest()
-            else:
-                d = array_digest(self.array)
-            self._digest = d
-        return d
+        if self._digest is None:
+            src = self.source
+            self._digest = hashlib.sha256(b"encoded:" + src).hexdigest() if src is not None else array_digest(self.array)
+        return self._digest
 
     # -- bytes
+    def _own_bytes(self, fmt: str, original: bool) -> bool:
+        return original and self.source is not None and self.source_format == fmt
+
     def encoded(self, fmt: str = "png", quality: int = 95, original: bool = True) -> tuple[bytes, str]:
-        """(bytes, format). With ``original`` and a source in ``fmt`` (an unmodified A2A JPEG), the source
-        bytes unchanged; otherwise the pixels encoded once per (format, quality) and kept."""
+        """(bytes, format). With ``original`` and a source in ``fmt`` (an unmodified A2A JPEG), the source bytes
+        unchanged; otherwise the pixels encoded once per (format, quality) and kept (or the bytes of a promised data
+        URL, without pixels)."""
         fmt = _norm_format(fmt)
-        if original and self.source is not None and self.source_format == fmt:
+        if self._own_bytes(fmt, original):
             return self.source, fmt
-        key = ("enc", fmt, int(quality) if fmt == "jpeg" else None)
-        v = self._memo.get(key)
-        if v is not None and hasattr(v, "result"):  # promised by a worker process (tea.core.workers)
-            v = (v.result(), fmt)
-            with self._lock:
-                self._memo[key] = v
-            return v
-        if v is None and ("url",) + key[1:] in self._memo:  # a promised data URL holds these bytes in base64
-            url = self.url_ascii(fmt, quality, original=False)
-            return self.memo(key, lambda: (base64.b64decode(url.split(b",", 1)[1]), fmt))
+        key = _key("enc", fmt, quality)
+        if key not in self._cache and _key("url", fmt, quality) in self._cache:
+            url = self.data_url(fmt, quality, original=False)
+            return self.memo(key, lambda: (base64.b64decode(url.as_bytes().split(b",", 1)[1]), fmt))
         return self.memo(key, lambda: (encode_array(self.array, fmt, quality), fmt))
 
-    def url_ascii(self, fmt: str = "png", quality: int = 95, original: bool = True) -> bytes:
-        """``data_url(...)``'s ASCII bytes (what a request sends), built once and kept; no text made. The bytes a
-        worker process promised (``promise(..., as_data_url=True)``) are used as they came."""
-        fmt = _norm_format(fmt)
-        if original and self.source is not None and self.source_format == fmt:
-            return self.memo(("url-source", fmt), lambda: data_url_ascii(self.source, fmt))
-        key = ("url", fmt, int(quality) if fmt == "jpeg" else None)
-        v = self._memo.get(key)
-        if v is not None and hasattr(v, "result"):  # promised by a worker process, made there (data_url_ascii)
-            r = v.result()
-            v = r.encode("ascii") if isinstance(r, str) else bytes(r)
-            with self._lock:
-                self._memo[key] = v
-            return v
-        return self.memo(key, lambda: data_url_ascii(self.encoded(fmt, quality, original=False)[0], fmt))
-
     def data_url(self, fmt: str = "png", quality: int = 95, original: bool = True) -> "DataURL":
-        """``encoded(...)`` as a data URL, built once and kept (every role and retry sends the same string)."""
+        """``encoded(...)`` as a data URL, made once and kept (every role and retry sends the same string); a
+        promised one is collected once from its ``result()`` (the URL's text or ASCII bytes, base64 made there)."""
         fmt = _norm_format(fmt)
-        src = original and self.source is not None and self.source_format == fmt
-        key = ("url-text", fmt, None if src else int(quality) if fmt == "jpeg" else None, src)
-        return self.memo(key, lambda: DataURL.of(self.url_ascii(fmt, quality, original)))
+        if self._own_bytes(fmt, original):
+            return self.memo(("url-source", fmt), lambda: make_data_url(self.source, fmt))
+        key = _key("url", fmt, quality)
+        v = self._cache.get(key)
+        if v is not None and not isinstance(v, DataURL):  # promised
+            url = DataURL.of(v.result())
+            with self._lock:
+                if self._cache[key] is v:
+                    self._cache[key] = url
+                return self._cache[key]
+        return self.memo(key, lambda: make_data_url(self.encoded(fmt, quality, original=False)[0], fmt))
 
-    def promise(self, fmt: str, quality: int, pending: Any, as_data_url: bool = False) -> None:
-        """Bytes for (fmt, quality) will come from ``pending.result()`` (made elsewhere, e.g. a worker process);
-        with ``as_data_url`` the result is their data URL (base64 made there too)."""
-        fmt = _norm_format(fmt)
+    def promise(self, fmt: str, quality: int, pending: Any) -> None:
+        """The data URL for (``fmt``, ``quality``) will come from ``pending.result()`` (made elsewhere, e.g. in a worker
+        process), unless one is made already."""
         with self._lock:
-            self._memo.setdefault(("url" if as_data_url else "enc", fmt, int(quality) if fmt == "jpeg" else None), pending)
+            self._cache.setdefault(_key("url", _norm_format(fmt), quality), pending)
 
     def has_data_url(self, fmt: str, quality: int = 95) -> bool:
         """Is a data URL for (fmt, quality) made or promised already (not counting the source's own bytes)?"""
-        fmt = _norm_format(fmt)
-        return ("url", fmt, int(quality) if fmt == "jpeg" else None) in self._memo
+        return _key("url", _norm_format(fmt), quality) in self._cache
 
     def existing_encoding(self, fmt: str) -> tuple[bytes, str] | None:
-        """Bytes in ``fmt`` that exist already (the source, a cached or promised encoding), else None."""
+        """Bytes in ``fmt`` that exist already (the source, an encoding or data URL made or promised), else None."""
         fmt = _norm_format(fmt)
-        if self.source is not None and self.source_format == fmt:
+        if self._own_bytes(fmt, True):
             return self.source, fmt
-        for key in list(self._memo):
-            if isinstance(key, tuple) and len(key) == 3 and key[0] in ("enc", "url") and key[1] == fmt:
+        for key in list(self._cache):
+            if key[:1] in (("enc",), ("url",)) and key[1] == fmt:
                 return self.encoded(fmt, key[2] or 95, original=False)
         return None
 
     def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
-        """A per-frame memo for derived values (encodings, data URLs): computed once, under the frame's lock."""
+        """The frame's cache for derived values (encodings, data URLs, blends): computed once, kept."""
         try:
-            return self._memo[key]
+            return self._cache[key]
         except KeyError:
             pass
         v = fn()
         with self._lock:
-            return self._memo.setdefault(key, v)
+            return self._cache.setdefault(key, v)
 
     def __repr__(self) -> str:
-        src = f"{self.source_format}:{len(self.source)}B" if self.source is not None else "array" if self._array is not None else "lazy"
+        src = f"{self.source_format}:{len(self.source)}B" if self.source is not None \
+            else "array" if self._array is not None else "lazy"
         return f"Frame(tick={self.tick}, {src}, decoded={self.decoded})"
 
 
@@ -405,14 +386,18 @@ def _resized(data: bytes, path: Path, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(img, (int(size[0]), int(size[1])), interpolation=cv2.INTER_AREA)
 
 
-def mime_type(fmt: str) -> str:
-    return _MIME[_norm_format(fmt)]
+def _imread(p: Path) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise EpisodeError(p, "unreadable image (neither JPEG nor PNG, and cv2 could not decode it)")
+    return img
 
 
 class DataURL(str):
-    """A data URL made by ``make_data_url``: ASCII base64 after a fixed prefix, so JSON-safe by construction; request
-    bodies splice it in as is instead of having the JSON encoder scan it (``tea.vlm.openai_backend.dumps_body``).
-    ``ascii`` keeps its bytes (when it was made from them), so every request that sends it skips an encode."""
+    """A data URL: ASCII base64 after a fixed prefix, so JSON-safe by construction; request bodies splice it in as is
+    (``tea.vlm.openai_backend.dumps_body``). ``ascii`` keeps its bytes when it was made from them."""
 
     ascii: bytes | None = None
 
@@ -431,7 +416,7 @@ class DataURL(str):
 
 def data_url_ascii(data: bytes, fmt: str) -> bytes:
     """The data URL of ``data`` as ASCII bytes (``make_data_url`` without the text)."""
-    return b"".join((b"data:", mime_type(fmt).encode("ascii"), b";base64,", base64.b64encode(data)))
+    return b"".join((b"data:", _MIME[_norm_format(fmt)].encode("ascii"), b";base64,", base64.b64encode(data)))
 
 
 def make_data_url(data: bytes, fmt: str) -> DataURL:
@@ -456,20 +441,6 @@ def encode_array(img: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
     if not ok:
         raise ValueError("could not encode image")
     return buf.tobytes()
-
-
-def _imdecode(data: bytes, path: Path | None) -> np.ndarray:
-    return decode_frame_bytes(data, path)
-
-
-def _imread(p: Path) -> np.ndarray:
-    import cv2
-
-
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-    if img is None:
-        raise EpisodeError(p, "unreadable image (neither JPEG nor PNG, and cv2 could not decode it)")
-    return img
 
 
 # --------------------------------------------------------------------------- plans and decisions

@@ -1,20 +1,14 @@
 """Worker processes for the CPU work of a TEA step that would otherwise hold the main process: CPU segmentation (the
 superpixel segmenter) and drawing + encoding the overlays O_i and the map O for a remote classifier
-(``tea.pool_workers``; 0 = everything in-process). The jobs are pure functions (``tea.method.draw``), so the bytes are the
-same either way.
+(``tea.pool_workers``; 0 = everything in-process). The jobs are pure functions (``tea.method.draw``), so the bytes are
+the same either way; each returns its CPU time, summed in ``stats``. Processes, not threads: the superpixel
+segmenter's region merging is Python, and in threads every job's CPU would be the main process's.
 
-Processes, not threads: OpenCV releases the GIL while it blends and encodes, but the superpixel segmenter's region
-merging is Python, and in threads every job's CPU is the main process's (measured, 2 workers: ~1 ms of
-main-process CPU per job in processes against ~11 ms per overlay job and ~49 ms per segmentation in threads, for
-about the same wall time). Each job returns its CPU time, summed in ``stats``.
-
-Written here, on ``multiprocessing`` (spawn context: safe beside the run's threads) rather than on
-``concurrent.futures.ProcessPoolExecutor``: when one of its workers dies, the executor is broken and every job in
-it, running or queued, fails with ``BrokenProcessPool``, and it cannot say which job killed the worker (loky, joblib's
-executor, does the same). Here each worker process is driven by one thread of the parent over its own pipe, one job
-at a time, so the job a dead worker was running is known exactly: that job alone fails (``PoolError``), the thread
-starts a fresh process, and every other job runs as if nothing happened. No retry is needed, so a job that kills
-its worker every time fails once, alone.
+Not ``concurrent.futures.ProcessPoolExecutor`` (nor loky): when one of its workers dies, every job in it fails with
+``BrokenProcessPool`` and it cannot say which job killed the worker. Here each worker process (spawn context: safe
+beside the run's threads) is driven by one thread of the parent over its own pipe, one job at a time, so the job a
+dead worker was running is known exactly: that job alone fails (``PoolError``), the thread starts a fresh process,
+and every other job runs as if nothing happened; a job that kills its worker every time fails once, alone.
 """
 
 from __future__ import annotations

@@ -195,7 +195,7 @@ class TEAExecutor(TEAModule):
             job = self.pool.submit(overlay_job, job_image(frame), [s.rle for s in segments], c.c_u, c.alpha,
                                    enc[0], enc[1], True, c.style)
             for i, o in enumerate(overlays):  # the worker sends data URLs: base64 made there, not here
-                o.promise(enc[0], enc[1], _Item(job, i), as_data_url=True)
+                o.promise(enc[0], enc[1], _Item(job, i))
         cls, raw, _ = super().ask(frame, segments, overlays, masks_key)
         self.cls_cache.put_json(key, {"thought": cls.thought, "positive": cls.positive, "negative": cls.negative,
                                       "problems": cls.problems, "raw": raw, "attempts": cls.attempts})
@@ -212,7 +212,7 @@ class TEAExecutor(TEAModule):
         zone = (c.t_z, c.b_z, c.h_z) if c.draw_zone_in_map else None
         job = self.pool.submit(map_job, job_image(est.frame), [s.rle for s in tmap.segments], list(tmap.positive),
                                list(tmap.negative), c.c_plus, c.c_minus, c.alpha, zone, fmt, quality, c.style)
-        m.promise(fmt, quality, job, as_data_url=True)
+        m.promise(fmt, quality, job)
         return True
 
     def judge(self, est: Estimate, action: str | None, map_encoding: tuple[str, int] | None = None,

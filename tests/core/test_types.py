@@ -27,8 +27,8 @@ def test_file_frame_keeps_original_bytes_and_decodes_lazily_once(jpeg_file, monk
     assert not f.decoded  # ... without decoding it
     assert f.digest == hashlib.sha256(b"encoded:" + raw).hexdigest()  # the bytes' hash, no pixels needed
     calls = []
-    real = T._imdecode
-    monkeypatch.setattr(T, "_imdecode", lambda d, p: calls.append(1) or real(d, p))
+    real = T.decode_frame_bytes
+    monkeypatch.setattr(T, "decode_frame_bytes", lambda d, p: calls.append(1) or real(d, p))
     a1, a2 = f.array, f.array
     assert a1 is a2 and len(calls) == 1 and a1.shape == (36, 64, 3)
     assert np.array_equal(a1, cv2.imread(str(jpeg_file)))
@@ -69,8 +69,8 @@ def test_array_and_lazy_frames():
 def test_concurrent_consumers_decode_once(jpeg_file, monkeypatch):
     f = Frame.from_file(jpeg_file)
     calls = []
-    real = T._imdecode
-    monkeypatch.setattr(T, "_imdecode", lambda d, p: calls.append(1) or real(d, p))
+    real = T.decode_frame_bytes
+    monkeypatch.setattr(T, "decode_frame_bytes", lambda d, p: calls.append(1) or real(d, p))
     ts = [threading.Thread(target=lambda: f.array) for _ in range(8)]
     for t in ts:
         t.start()
@@ -80,25 +80,26 @@ def test_concurrent_consumers_decode_once(jpeg_file, monkeypatch):
 
 
 def test_promised_encoding_is_used(jpeg_file):
+    from tea.core.types import DataURL, data_url_ascii, make_data_url
+
     class P:
         def result(self):
-            return b"from-the-pool"
+            return data_url_ascii(b"from-the-pool", "jpeg")  # what a worker sends: the data URL's ASCII bytes
 
     f = Frame.lazy(lambda: np.zeros((2, 2, 3), np.uint8), "x")
     f.promise("jpeg", 90, P())
     assert f.encoded("jpeg", 90) == (b"from-the-pool", "jpeg") and not f.decoded
-
-    from tea.core.types import DataURL, make_data_url
+    assert f.data_url("jpeg", 90).ascii == P().result()  # the bytes as they came
 
     class U:
         def result(self):
             return str(make_data_url(b"url-from-the-pool", "jpeg"))
 
     g = Frame.lazy(lambda: np.zeros((2, 2, 3), np.uint8), "y")
-    g.promise("jpeg", 90, U(), as_data_url=True)
+    g.promise("jpeg", 90, U())
     url = g.data_url("jpeg", 90)
     assert type(url) is DataURL and url is g.data_url("jpeg", 90)  # made once, kept
-    assert g.url_ascii("jpeg", 90) == url.as_bytes() == url.encode("ascii")  # the bytes a request sends, no text
+    assert url.as_bytes() == url.encode("ascii")  # the bytes a request sends
     assert g.encoded("jpeg", 90) == (b"url-from-the-pool", "jpeg") and not g.decoded
     assert g.existing_encoding("jpeg") == (b"url-from-the-pool", "jpeg")
 
@@ -126,13 +127,17 @@ def test_a_segment_is_its_mask_or_its_rle_area_shape_and_pixels_alike():
         Segment(np.zeros((2, 2), bool), rle=masks.encode(np.zeros((2, 2), bool)))
 
 
-def test_url_ascii_is_the_data_url_of_the_source_or_of_the_encoding(jpeg_file):
+def test_data_url_is_the_data_url_of_the_source_or_of_the_encoding(jpeg_file):
+    import base64
+
     f = Frame.from_file(jpeg_file)
-    assert f.url_ascii("jpeg", 80) == f.data_url("jpeg", 80).encode("ascii")  # the file's own bytes
-    assert f.url_ascii("jpeg", 80) is f.url_ascii("jpeg", 80)
-    re = f.url_ascii("jpeg", 80, original=False)  # re-encoded at quality 80
-    assert re == f.data_url("jpeg", 80, original=False).encode("ascii") and re != f.url_ascii("jpeg", 80)
-    assert f.url_ascii("png").startswith(b"data:image/png;base64,")
+    src = f.data_url("jpeg", 80)
+    assert src.as_bytes() == b"data:image/jpeg;base64," + base64.b64encode(jpeg_file.read_bytes())  # the file's own
+    assert f.data_url("jpeg", 80) is src and src.as_bytes() is src.as_bytes()  # made once, its bytes kept
+    re = f.data_url("jpeg", 80, original=False)  # re-encoded at quality 80
+    assert re.as_bytes() == re.encode("ascii") and re != src
+    assert base64.b64decode(re.as_bytes().split(b",", 1)[1]) == f.encoded("jpeg", 80, original=False)[0]
+    assert f.data_url("png").startswith("data:image/png;base64,")
 
 
 def test_union_of_rle_segments_is_the_union_of_their_masks():
