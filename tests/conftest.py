@@ -77,3 +77,17 @@ def tea_run_dir(synth_split, tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "tea_agrivln-a2a-heuristic-zone"
     Runner(compose_run_cfg(synth_split, out, "segmenter=zone", "evidence.save=tea", "evidence.max_per_episode=3")).run()
     return out
+
+
+@pytest.fixture(scope="session")
+def run_py_help() -> str:
+    """`python run.py --help` from the repository root, with nothing of the environment but PATH and PYTHONPATH:
+    its text, run once for the tests that read it (tests/test_config_all.py, tests/test_wheel.py)."""
+    import subprocess
+    import sys
+
+    root = CONF_DIR.parent
+    p = subprocess.run([sys.executable, str(root / "run.py"), "--help"], capture_output=True, text=True, cwd=root,
+                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"}, timeout=120)
+    assert p.returncode == 0, p.stderr
+    return p.stdout

@@ -1,8 +1,6 @@
 """Compose the real config with every option of every group, every experiment and every sweep config (the
 sweep configs' search spaces must name keys that exist), and the app's own --help."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -63,12 +61,8 @@ def test_objective_and_callback_are_configured():
     assert {"sweep", "objective", "dataset.root", "cache.dir"} <= set(cfg.hydra.job.config.override_dirname.exclude_keys)
 
 
-def test_app_help_lists_groups_and_commands():
-    root = Path(__file__).resolve().parent.parent
-    p = subprocess.run([sys.executable, str(root / "run.py"), "--help"], capture_output=True, text=True, cwd=root,
-                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"}, timeout=120)
-    assert p.returncode == 0, p.stderr
+def test_app_help_lists_groups_and_commands(run_py_help):
     for needle in ("== Config groups", "experiment   the paper row", "segmenter", "+sweep=alarm_thresholds",
                    "tea-report html", "Common commands", "sweep        with -m: +sweep=alarm_thresholds"):
-        assert needle in p.stdout, needle
-    assert "Powered by Hydra" not in p.stdout
+        assert needle in run_py_help, needle
+    assert "Powered by Hydra" not in run_py_help

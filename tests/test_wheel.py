@@ -66,50 +66,93 @@ def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path, tea_run_dir):
     elsewhere.mkdir()
     where = sh(py, "-c", "import tea; print(tea.__file__)", cwd=elsewhere).stdout
     assert str(venv) in where  # the wheel's copy, not the checkout
-    out = sh(venv_bin / "tea-run", "--cfg", "job", cwd=elsewhere).stdout
-    assert out.startswith("name: ") and "tau_a: 0.02" in out and "objective: SR" in out
-    helptext = sh(venv_bin / "tea-run", "--help", cwd=elsewhere).stdout
-    assert "Common commands" in helptext and "finetune/" not in helptext
 
-    # the report commands from the wheel, on a copy of a finished run folder (html writes into the folder)
-    run = tmp_path / "run"
+    # the tools from the wheel, each from a folder outside the repository. They are independent of one another
+    # (each writes its own output; html writes into the run folder, so it gets a copy of its own), so they run as
+    # processes side by side and are checked one by one once all have finished: the same commands and the same
+    # checks as run one after the other, in the wall time of the slowest (each process imports the package anew)
+    run, run_html = tmp_path / "run", tmp_path / "run-html"
     shutil.copytree(tea_run_dir, run)
-    tables = sh(venv_bin / "tea-report", "tables", run, "--out", tmp_path / "tables", cwd=elsewhere).stdout
-    assert "TEA-AgriVLN" in tables and any((tmp_path / "tables").iterdir())
-    sh(venv_bin / "tea-report", "figures", run, "--out", tmp_path / "figures", cwd=elsewhere)
-    assert {"by_scene.png", "alarm_rates.png"} <= {f.name for f in (tmp_path / "figures").iterdir()}
-    sh(venv_bin / "tea-report", "html", run, "--no-frames", cwd=elsewhere)
-    assert (run / "report" / "index.html").stat().st_size > 1000
-    sh(venv_bin / "tea-report", "case-study", run, "--all-steps", "--cases", "2", "--out", tmp_path / "cs.png",
-       cwd=elsewhere)
-    assert (tmp_path / "cs.png").stat().st_size > 10_000
-
-    # tea-finetune from the wheel: composition, then a three-step smoke fine-tune on a hand-written split
-    ft = sh(venv_bin / "tea-finetune", "preset=smoke", "name=x", "--cfg", "job", cwd=elsewhere).stdout
-    assert "init: tiny_random" in ft and "max_steps: 30" in ft
+    shutil.copytree(tea_run_dir, run_html)
     import importlib.util
 
-    if importlib.util.find_spec("transformers") is None:  # the venv sees this interpreter's packages
-        pytest.skip("transformers is not installed (the [hf] extra): the fine-tuning run itself is not tried")
-    from tests.finetune.conftest import write_fake_episode
-
+    with_hf = importlib.util.find_spec("transformers") is not None  # the venv sees this interpreter's packages
     split = tmp_path / "split"
-    write_fake_episode(split, "forest_1", "sparse_plant")
-    write_fake_episode(split, "mountain_1", "sparse_plant", shift=20)
-    r = sh(venv_bin / "tea-finetune", "preset=smoke", "name=x", f"data.root_dir={split}", "data.heldout_ids=[mountain_1]",
-           "data.max_frames_per_episode=2", "trainer.max_steps=3", "model.tiny_image_size=128", "eval.max_frames=1",
-           "eval.examples=0", "eval.segmenter.points_per_side=4", cwd=elsewhere, timeout=600)
+    if with_hf:
+        from tests.finetune.conftest import write_fake_episode
+
+        write_fake_episode(split, "forest_1", "sparse_plant")
+        write_fake_episode(split, "mountain_1", "sparse_plant", shift=20)
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    jobs = {}
+
+    def start(key, *cmd, cwd=elsewhere):
+        out, err = (logs / f"{key}.out").open("w"), (logs / f"{key}.err").open("w")
+        with out, err:
+            jobs[key] = (cmd, subprocess.Popen([str(c) for c in cmd], cwd=cwd, env=env, stdout=out, stderr=err, text=True))
+
+    def done(key, timeout=300):
+        cmd, p = jobs[key]
+        try:
+            p.wait(timeout=timeout)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        out, err = (logs / f"{key}.out").read_text(), (logs / f"{key}.err").read_text()
+        assert p.returncode == 0, f"{cmd}\n{out[-2000:]}\n{err[-3000:]}"
+        return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+
+    try:
+        if with_hf:  # the longest: a three-step smoke fine-tune on a hand-written split
+            start("finetune", venv_bin / "tea-finetune", "preset=smoke", "name=x", f"data.root_dir={split}",
+                  "data.heldout_ids=[mountain_1]", "data.max_frames_per_episode=2", "trainer.max_steps=3",
+                  "model.tiny_image_size=128", "eval.max_frames=1", "eval.examples=0",
+                  "eval.segmenter.points_per_side=4")
+        start("job", venv_bin / "tea-run", "--cfg", "job")
+        start("help", venv_bin / "tea-run", "--help")
+        # the report commands from the wheel, on copies of a finished run folder
+        start("tables", venv_bin / "tea-report", "tables", run, "--out", tmp_path / "tables")
+        start("figures", venv_bin / "tea-report", "figures", run, "--out", tmp_path / "figures")
+        start("html", venv_bin / "tea-report", "html", run_html, "--no-frames")
+        start("case_study", venv_bin / "tea-report", "case-study", run, "--all-steps", "--cases", "2", "--out",
+              tmp_path / "cs.png")
+        start("finetune_job", venv_bin / "tea-finetune", "preset=smoke", "name=x", "--cfg", "job")
+
+        out = done("job").stdout
+        assert out.startswith("name: ") and "tau_a: 0.02" in out and "objective: SR" in out
+        helptext = done("help").stdout
+        assert "Common commands" in helptext and "finetune/" not in helptext
+        tables = done("tables").stdout
+        assert "TEA-AgriVLN" in tables and any((tmp_path / "tables").iterdir())
+        done("figures")
+        assert {"by_scene.png", "alarm_rates.png"} <= {f.name for f in (tmp_path / "figures").iterdir()}
+        done("html")
+        assert (run_html / "report" / "index.html").stat().st_size > 1000
+        done("case_study")
+        assert (tmp_path / "cs.png").stat().st_size > 10_000
+
+        # tea-finetune from the wheel: composition, then (with the [hf] extra) the smoke fine-tune
+        ft = done("finetune_job").stdout
+        assert "init: tiny_random" in ft and "max_steps: 30" in ft
+        if not with_hf:
+            pytest.skip("transformers is not installed (the [hf] extra): the fine-tuning run itself is not tried")
+        r = done("finetune", timeout=600)
+    finally:
+        for _, p in jobs.values():  # a failed check leaves no process behind
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     ck = tmp_path / "checkpoints" / "x"
     assert (ck / "model.safetensors").is_file() and (ck / "metrics.json").is_file()
     assert "loss=" in r.stderr and "loss: first" in (ck / "finetune.log").read_text()
 
 
-def test_help_lists_run_groups_every_mode_and_the_selection_keys():
+def test_help_lists_run_groups_every_mode_and_the_selection_keys(run_py_help):
     """`python run.py --help`: run.py's groups and options only (not the fine-tuning app's), every mode,
     dataset.limit and shard; every option of every group folder is named (the text cannot go stale)."""
-    p = subprocess.run([sys.executable, str(ROOT / "run.py"), "--help"], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
-    text = p.stdout
+    text = run_py_help
     assert "finetune" not in text.split("Common commands")[0]
     for word in ("online", "reference", "closed_loop", "dataset.limit", "shard=", "tea-finetune", "tea-merge"):
         assert word in text, word

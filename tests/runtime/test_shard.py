@@ -13,7 +13,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tea.core.cache import DB_NAME, NETWORK_FS_ENV
-from tea.data.synth import ensure_synthetic
 from tea.runtime.shard import expand_shards, parse_shard, select_shard, shard_ids
 
 
@@ -92,14 +91,13 @@ def _entries(folder):
 
 
 @pytest.mark.slow
-def test_two_shard_processes_share_one_cache_folder_in_network_file_system_mode(tmp_path):
+def test_two_shard_processes_share_one_cache_folder_in_network_file_system_mode(synth_split, tmp_path):
     """Shards on several nodes write one cache folder (cache.dir on shared storage). With the network-file-system
     mode forced (TEA_CACHE_NETWORK_FS=1: the rollback journal and fcntl locks), two shard processes write one folder
     at once; together they leave exactly the entries, byte for byte, that one unsharded process leaves in a folder
     of its own: none lost, none damaged, none extra."""
     root = Path(__file__).resolve().parents[2]
-    split = ensure_synthetic(tmp_path / "split", episodes_per_scene=1, seed=4, scenes=["farm", "village"],
-                             progress=False)
+    split = synth_split  # the session's two-episode split (one per shard); the processes only read it
     # tea.speculative=off: a speculative classification is made or not depending on thread timing, so with it on
     # the set of entries is not the same from run to run (the results are)
     common = [sys.executable, str(root / "run.py"), "dataset=a2a", f"dataset.root={split}", "segmenter=zone",

@@ -8,10 +8,10 @@ import pytest
 
 
 @pytest.fixture(scope="session")
-def sim_split(tmp_path_factory):
-    from tea.data.synth import ensure_synthetic
-
-    return ensure_synthetic(tmp_path_factory.mktemp("simsynth"), episodes_per_scene=1, seed=3, scenes=["farm", "village"])
+def sim_split(synth_split):
+    """The session's synthetic split (tests/conftest.py: the same two episodes, seed 3, farm and village), made
+    once for the whole suite; no test writes into it (a test that breaks a world copies the split first)."""
+    return synth_split
 
 
 @pytest.fixture(scope="session")
