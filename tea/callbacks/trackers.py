@@ -1,17 +1,10 @@
 """Experiment trackers mirror the local run folder (the source of truth); they never hold the only copy.
 
-``NullTracker`` is the default. ``WandbTracker`` (``tracker=wandb``) logs, per run:
-  - name = the run folder's name; group = the sweep (multirun) or the experiment; tags: experiment, dataset,
-    models, segmenter and ``stand-in`` when the heuristic ran;
-  - the redacted config; per-episode scalars as they finish;
-  - at the end, read back from the run folder (so a resumed run is complete): a ``wandb.Table`` of every episode
-    (id, scene, ground, subtasks, type, SR, NE, ISR, calls, alarms), the summary with the paper's breakdowns and
-    TEA's accuracy against synthetic ground truth, a few evidence images (frame, overlay, map with zone) and the
-    run folder's summary, config and run.json as an artifact.
-wandb writes under the run folder (``<run>/wandb/``), not the working directory; the mode is ``offline`` unless the
-user says otherwise (``WANDB_MODE=online`` or ``tracker.mode=online``). wandb reads its key from
-``WANDB_API_KEY`` (never from our config). A missing key, no network or any wandb error gives one warning line and
-the run goes on locally.
+``NullTracker`` is the default. ``WandbTracker`` (``tracker=wandb``; what it logs: docs/research.md, "wandb") logs
+the redacted config and per-episode scalars as episodes finish, and at the end, read back from the run folder (so a
+resumed run is complete), the episodes table, the summary with its breakdowns, a few evidence images and the run
+files as an artifact. It writes under ``<run>/wandb/``, offline unless the user says otherwise, reads its key from
+``WANDB_API_KEY`` (never from our config); any wandb error gives one warning line and the run goes on locally.
 """
 
 from __future__ import annotations

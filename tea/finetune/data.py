@@ -1,19 +1,11 @@
-"""Training / evaluation frames with ground-truth instance masks.
+"""Training / evaluation frames with ground-truth instance masks (docs/finetuning.md, "Data").
 
 Two sources, one output type (``Sample``: BGR frame, (N, h, w) bool instance masks, their classes, the episode it
-came from and, for synthetic data, the dog's GT traversability map):
-
-- ``synthetic_samples``: the synthetic generator's ``{ep}/gt/instances`` PNGs. Episodes are selected by ground
-  category (``ground``, default ``sparse_plant``: the case the paper says the pre-trained segmenter misses) and the
-  instances by class (``classes`` / ``exclude_classes``; the "unknown" classes sky / ceiling / far background are
-  never targets). Frames are subsampled every ``frame_stride`` ticks.
-- ``coco_samples``: COCO instance-segmentation JSON (polygons, uncompressed and compressed RLE, checked by
-  ``tea.finetune.coco`` before pycocotools decodes them) plus an image folder, for users with real sparse-plant
-  photos. An image's "episode" (the unit of the train / held-out split) is its ``episode_id`` field when present,
-  else the image itself.
-
-``split_by_episode`` splits episode ids, never frames, so no held-out frame has a near-duplicate in training.
-``Augment`` applies flip, scale jitter and colour jitter to a frame and its masks together (torchvision v2).
+came from and, for synthetic data, the dog's GT traversability map): ``synthetic_samples`` (the generator's
+``{ep}/gt/instances`` PNGs, episodes by ground category, instances by class; "unknown" classes are never targets)
+and ``coco_samples`` (COCO instance JSON checked by ``tea.finetune.coco``, plus an image folder; an image's
+"episode" is its ``episode_id`` field, else the image). ``split_by_episode`` splits episode ids, never frames, so no
+held-out frame has a near-duplicate in training. ``Augment``: flip, scale and colour jitter (torchvision v2).
 """
 
 from __future__ import annotations

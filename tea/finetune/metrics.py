@@ -1,15 +1,10 @@
-"""Segmenter quality against GT instances (pure numpy), as the fine-tuning evaluation reports it.
+"""Segmenter quality against GT instances (pure numpy), as the fine-tuning evaluation reports it (docs/finetuning.md).
 
-Per frame, GT instances of at least ``tau_a`` of the image (TEA's area filter, paper value 0.02) are scored:
-
-- ``miou``: the mean over those GT instances of the best IoU any predicted mask reaches with it (each GT is matched
-  to its best mask; a GT no mask touches scores 0). Pooled over every GT instance of every frame.
-- ``recall``: the fraction of those GT instances found, i.e. some predicted mask has IoU >= ``iou_thresh`` (0.5).
-- ``zone_accuracy`` (upper bound of what TEA can see): predicted masks of at least ``tau_a`` of the image (the masks
-  TEA keeps) each take the majority GT traversability label of their known pixels (ties: non-traversable); the map
-  is drawn as TEA draws it (G- wins where masks overlap, uncovered pixels are unpredicted and count as wrong) and
-  scored inside the alarming zone against the GT map (``tea.eval.tea_metrics``). ``overall_accuracy`` is the same over
-  the whole frame. A perfect classifier on these masks could not do better.
+Per frame, GT instances of at least ``tau_a`` of the image (TEA's area filter) are scored: ``miou`` (mean best IoU of
+any predicted mask, pooled over all GT instances), ``recall`` (share with some mask at IoU >= ``iou_thresh``) and
+``zone_accuracy`` (upper bound of what TEA can see): kept masks take their majority GT traversability label (ties:
+non-traversable), the map is drawn as TEA draws it (G- wins, uncovered pixels count as wrong) and scored inside the
+alarming zone (``tea.eval.tea_metrics``); ``overall_accuracy`` is the same over the whole frame.
 """
 
 from __future__ import annotations

@@ -2,20 +2,11 @@
 trained, the embedding cache, the losses and one training step. Lightning-style: the module knows nothing of
 devices, precision or accumulation (the ``Trainer`` does).
 
-Choices where the issue / paper are silent (all in ``conf/finetune/model/sam2.yaml``):
-
-- Frozen image encoder (default): each training view is encoded once and its embeddings are cached (CPU memory, in
-  ``cache_dtype``) for every epoch. transformers applies the mask decoder's two high-resolution projections
-  (``conv_s0`` / ``conv_s1``) inside ``get_image_embeddings``; they are cached with the encoder output and so stay
-  frozen with it. Everything else in ``train_modules`` (mask decoder, prompt encoder) is trained.
-- Augmentation with a cached encoder: ``views_per_frame`` augmented views of each frame are encoded once (view 0 is
-  the frame itself). With LoRA or an unfrozen encoder nothing is cached and every step draws a fresh augmentation.
-- LoRA (``lora.r > 0``): peft adapters on the image encoder's ``lora.target_modules`` (Hiera's attention ``qkv`` by
-  default); merged into the weights when saved, so the checkpoint is a plain transformers folder.
-- Losses at the decoder's low-resolution mask size (image_size / 4, e.g. 256 x 256 for SAM 2.1): the GT mask is
-  resized to it (bilinear, >= 0.5). Prompts use the same square frame the segmenter uses (x * size / w, y * size / h).
-- Each image of a step gets ``prompts.per_image`` prompts; with probability ``prompts.box_prob`` that image's
-  prompts also carry the (jittered) GT box.
+The choices where the paper is silent (``conf/finetune/model/sam2.yaml``; docs/finetuning.md, "What is trained, and
+how"): a frozen encoder's embeddings are cached once per training view (``views_per_frame`` augmented views, view 0
+the frame), with the decoder's ``conv_s0`` / ``conv_s1`` projections, which ``get_image_embeddings`` applies and so
+stay frozen with it; with LoRA (merged into the weights when saved) or an unfrozen encoder nothing is cached. Losses
+are taken at the decoder's low-resolution mask size; prompts use the segmenter's square frame.
 """
 
 from __future__ import annotations

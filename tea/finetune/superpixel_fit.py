@@ -1,10 +1,7 @@
-"""The superpixel fallback learns too: an Optuna (TPE) search over ``SuperpixelSegmenter``'s merge thresholds and
-SLIC region size against the same GT instances, scored by the same metrics as SAM 2 (``tea.finetune.metrics``).
-
-The search runs on the training episodes; the best parameters are then scored on the held-out episodes against the
-segmenter's current defaults, and written as a segmenter config inside the checkpoint folder (a full
-``<out>/conf/segmenter/<name>.yaml``, usable as ``python run.py 'hydra.searchpath=[file://<out>/conf]'
-segmenter=<name>``): the segmenter loads them through its ordinary constructor arguments.
+"""The superpixel fallback learns too (docs/finetuning.md): an Optuna (TPE) search over ``SuperpixelSegmenter``'s
+merge thresholds and SLIC region size on the training episodes, scored by ``tea.finetune.metrics`` like SAM 2; the
+best parameters are written as a full segmenter config (``<out>/conf/segmenter/<name>.yaml``) that the segmenter
+loads through its ordinary constructor arguments.
 """
 
 from __future__ import annotations

@@ -276,11 +276,7 @@ def _merge(
             if stats[r, 0] < min_count:
                 heapq.heappush(small, (stats[r, 0], r, version[r]))
 
-    # path compression to final roots
-    root = parent.copy()
-    while True:
-        nxt = root[root]
-        if np.array_equal(nxt, root):
-            break
-        root = nxt
+    root = parent  # path compression to final roots
+    while not np.array_equal(root[root], root):
+        root = root[root]
     return root

@@ -22,7 +22,6 @@ def render_topdown(sim, traj: Mapping[str, Any], m: Mapping[str, Any], path: Pat
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon
 
-
     w = sim.scene.world
     gt = np.asarray(traj["gt_path"], float)
     poses = np.asarray(traj["poses"], float)

@@ -1,12 +1,8 @@
-"""Collision geometry: the robot's footprint (a box) against the world's non-traversable objects and ground.
-
-Objects: every part of an instance the robot cannot traverse (``tea.data.synth.gt.traversable``: the same rules
-as the GT masks) that reaches below ``clearance_height`` becomes a convex 2-D polygon: the hull of its faces'
-ground projection, or, for a camera-facing billboard (foliage, rocks, people), a disc of its half-width (the
-outline turns with the viewer, so the disc covers it from every side). Ground: the world's class grid (0.1 m
-cells); a footprint that touches a class the robot cannot walk on (water for a dog) or leaves the grid collides.
-Overlap tests are exact for convex polygons (separating axes); motion is swept, so a thin fence cannot be
-stepped through and a rotating body sweeps its whole arc.
+"""Collision geometry (docs/closed_loop.md, "Collisions"): the robot's footprint (a box) against the world's
+non-traversable objects (the GT masks' rules; parts reaching below ``clearance_height``, as convex polygons: the hull
+of their faces, or a disc for a camera-facing billboard, which turns with the viewer) and ground (the class grid;
+leaving it collides). Exact convex overlap (separating axes); motion is swept, so a thin fence cannot be stepped
+through and a rotating body sweeps its whole arc.
 """
 
 from __future__ import annotations
@@ -148,7 +144,6 @@ class CollisionMap:
         """Rasterise the polygon on the ground-class grid (cells whose centre it covers) and look for a class the
         robot cannot walk on; a polygon reaching past the grid has left the world."""
         import cv2
-
 
         w = self.world
         g = (poly - np.array(w.origin)) / w.cell  # continuous cell coordinates (x = column, y = row)

@@ -1,27 +1,10 @@
-"""Closed-loop metrics: pure functions of a trajectory (``trajectory.json``) and their aggregate.
-
-Per episode (``closed_loop.json``):
-  SR           1 iff the agent issued [STOP] and its final position is within ``success_distance`` (< 2 m) of the
-               goal (the labelled stop position).
-  NE           Euclidean distance (m) from the final position to the goal: at the STOP, else where the episode
-               ended (time limit, collision end).
-  oracle_SR    1 iff the closest approach to the goal along the whole path (start included) is < 2 m.
-  SPL          SR * l / max(p, l) (Anderson et al. 2018, as in habitat / VLN-CE): l = reference length (the
-               labelled path length, ``spl_reference: gt_path``; or start-goal distance, ``euclidean``), p = the
-               distance the robot actually travelled.
-  collisions   contact events: a blocked step that follows a step that was not blocked (pressing on into the
-               same wall is one collision); ``blocked_steps`` counts every blocked step.
-  contact_s    time in non-traversable contact: blocked steps x 0.2 s.
-  collisions_per_m   collisions / path length travelled (None when it never moved).
-  early_stop   the [STOP] came with the goal >= 2 m away and open ground ``early_stop_lookahead`` m ahead.
-  tea          TEA steps only: alarms fired, rethinks, rethinks that changed the action, and against the
-               simulator's ground truth: prevented collisions (decided action would have collided, the final one
-               does not), corrected early stops (decided [STOP] was early, final action moves on), and the
-               side effects: caused collisions (final collides, decided would not) and overridden good stops
-               (decided [STOP] already within 2 m of the goal, the rethink moved on; the episode may still end in
-               success, only later).
-Aggregate: means over episodes (SR, NE, oracle_SR, SPL, collisions_per_episode, contact_s_per_episode,
-early_stop_rate), collisions_per_m = total collisions / total metres, and totals of the counts.
+"""Closed-loop metrics: pure functions of a trajectory (``trajectory.json``) and their aggregate; every metric is
+defined in docs/closed_loop.md ("Metrics"). In short, per episode (``closed_loop.json``): SR (1 iff [STOP] within
+``success_distance`` < 2 m of the goal), NE (final distance to the goal), oracle_SR (closest approach < 2 m), SPL
+= SR * l / max(p, l) (Anderson et al. 2018; l the labelled path or start-goal distance, p the metres travelled),
+collisions (onsets of contact: a blocked step after an unblocked one), contact_s (blocked steps x 0.2 s),
+early_stop, and the TEA counts against the simulator's ground truth (prevented / caused collisions, corrected early
+stops, overridden good stops). Aggregate: means over episodes, collisions_per_m over all metres, summed counts.
 """
 
 from __future__ import annotations

@@ -38,10 +38,8 @@ def write_closed_loop(ep_dir: Path, episode, run, sim, n_subtasks: int | None):
 def read_closed_loop(run_dir: Path | str, episode_ids: Sequence[str] | None = None) -> list[dict[str, Any]]:
     """The ``closed_loop.json`` rows of a run folder (finished episodes only; all of them when ids is None)."""
     run_dir = Path(run_dir)
-    if episode_ids is None:
-        paths = sorted(run_dir.glob(f"*/{CLOSED_LOOP_FILE}"))
-    else:
-        paths = [run_dir / e / CLOSED_LOOP_FILE for e in episode_ids]
+    paths = (sorted(run_dir.glob(f"*/{CLOSED_LOOP_FILE}")) if episode_ids is None
+             else [run_dir / e / CLOSED_LOOP_FILE for e in episode_ids])
     rows = []
     for p in paths:
         if p.is_file() and (p.parent / "evaluate.json").is_file():

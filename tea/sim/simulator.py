@@ -1,10 +1,6 @@
-"""The closed-loop simulator: a synthetic episode's world, start pose and goal; ``step(action)`` advances 0.2 s.
-
-``[FORWARD]`` moves ``speed * 0.2`` m along the heading, the rotations turn ``omega * 0.2`` rad in place (about
-the camera, as in the generator), ``[STOP]`` ends the episode, a null action (an unusable reply) stands still.
-A move whose swept footprint would overlap a non-traversable object, non-walkable ground or the world's edge is
-a collision: blocked (the pose stays) or, with ``collision: end``, the end of the episode. The time limit is
-``time_limit_factor`` x the label stop time. Everything is deterministic: no random draws after the world.
+"""The closed-loop simulator (docs/closed_loop.md, "The simulator"): a synthetic episode's world, start pose and
+goal; ``step(action)`` advances 0.2 s, and a move whose swept footprint hits something is blocked (or, with
+``collision: end``, ends the episode). Deterministic: no random draws after the world.
 
 ``SimulatorFrames`` is the loop's closed-loop frame source: it renders the frame for the current tick and is
 told the chosen action. For TEA steps whose rethink changed the action it also asks the simulator what the
