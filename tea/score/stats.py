@@ -1,6 +1,6 @@
 """Uncertainty of the A2A metrics, paired comparisons of two runs and power, as pure functions of episode outcomes.
 
-One run: SR with a Wilson 95 % interval (statsmodels), NE as mean +- standard error, NE and ISR over the episodes
+One run: SR with a Wilson 95 % interval (the closed form, equal bit for bit to statsmodels' ``proportion_confint``), NE as mean +- standard error, NE and ISR over the episodes
 that stopped and the no-stop rate (the published scorer gives a no-stop episode NE = 0 and all its subtasks but one
 as done, so the plain means reward never stopping: these fields show it), n.
 
@@ -42,13 +42,20 @@ class NoCommonEpisodes(ValueError):
 
 
 def wilson(successes: int, n: int, alpha: float = ALPHA) -> tuple[float, float] | None:
-    """The Wilson score interval of a proportion; None for n = 0."""
+    """The Wilson score interval of a proportion k/n, clipped to [0, 1]; None for n = 0:
+    (q + z^2/2n) / (1 + z^2/n) -/+ z sqrt(q(1-q)/n + z^2/4n^2) / (1 + z^2/n), q = k/n, z = the normal 1 - alpha/2
+    quantile. Written out (in statsmodels' order of operations, so the bits are the same) because importing
+    ``statsmodels.stats.proportion`` costs about 1.2 s of CPU at every run's end; ``scipy.special`` costs 0.2 s."""
     if n <= 0:
         return None
-    from statsmodels.stats.proportion import proportion_confint
+    from scipy.special import ndtri
 
-    lo, hi = proportion_confint(int(successes), int(n), alpha=alpha, method="wilson")
-    return float(lo), float(hi)
+    z = float(-ndtri(alpha / 2))
+    z2, q = z**2, int(successes) / int(n)
+    denom = 1 + z2 / n
+    center = (q + z2 / (2 * n)) / denom
+    dist = z * math.sqrt(q * (1.0 - q) / n + z2 / (4.0 * n**2)) / denom
+    return min(max(center - dist, 0.0), 1.0), min(max(center + dist, 0.0), 1.0)
 
 
 def mean_se(values: Sequence[float]) -> tuple[float | None, float | None]:

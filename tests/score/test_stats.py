@@ -12,6 +12,14 @@ from statsmodels.stats.proportion import proportion_confint
 from tea.score import stats as S
 
 
+@pytest.mark.parametrize("alpha", [0.05, 0.1, 0.01])
+def test_wilson_equals_statsmodels_bit_for_bit(alpha):
+    # summary.json's SR_ci must not move when the closed form replaced statsmodels' call
+    for n in [*range(1, 120), 780, 1559, 1560]:
+        lo, hi = proportion_confint(np.arange(n + 1), n, alpha=alpha, method="wilson")  # every k at once
+        assert [S.wilson(k, n, alpha) for k in range(n + 1)] == list(zip(lo.tolist(), hi.tolist())), n
+
+
 def test_wilson_and_mean_se():
     assert S.wilson(7, 12) == pytest.approx(proportion_confint(7, 12, method="wilson"))
     lo, hi = S.wilson(12, 12)
