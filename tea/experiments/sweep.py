@@ -1,23 +1,17 @@
 """Sweeps: the objective a run returns, and the table of all jobs a multirun writes beside itself.
 
-``objective=`` picks the number a run returns to Hydra's sweeper (``SR`` by default). Every objective is returned
-so that *larger is better*: the NE objectives return ``-NE``, so the sweep configs can always say
-``direction: maximize``. A run that scored nothing, was interrupted or lost episodes to model-service failures
-has no objective: in a multirun it raises :class:`NoObjective`, which the sweeper records as a *failed* trial
-(never as 0.0).
+``objective=`` picks the number a run returns to Hydra's sweeper (``SR`` by default), always *larger is better*
+(the NE objectives return ``-NE``, so sweep configs say ``direction: maximize``). A run that scored nothing, was
+interrupted or lost episodes to model-service failures has none: in a multirun it raises :class:`NoObjective`,
+which the sweeper records as a *failed* trial (never as 0.0).
 
-:class:`SweepSummary` is a Hydra callback (registered in ``conf/config.yaml`` under ``hydra.callbacks``). In a
-multirun each job leaves ``<job dir>/job.json`` (number, overrides, status, objective, error); after each job and
-at the end of the multirun the sweep folder gets ``sweep.md`` and ``sweep.csv`` (one row per job: its overrides as
-columns, SR / NE / ISR for low / high / all, the objective) and ``best.json`` (the best completed job). At the
-start, ``sweep.json`` records the resolved sweep (sweeper, direction, sampler and seed, n_trials, search space,
-launcher, overrides) with an ``id`` every job.json carries: the table covers that multirun's jobs only, with one
-column per swept key.
-``python -m tea.experiments.sweep results/sweeps/NAME`` rebuilds them, e.g. after a multirun that stopped early.
-
-On the console a multirun shows one line per job when it ends (``job_line``) and the table at the end: the jobs'
-console logging is raised to warnings, and Hydra's logging (``conf/hydra/hydra_logging/tea.yaml``) drops the
-plugins' setup lines (``PluginNoiseFilter``). Job folder names round long floats (``round_override``).
+:class:`SweepSummary` (a Hydra callback, ``conf/config.yaml``): each job leaves ``<job dir>/job.json``; after each
+job and at the end, the sweep folder gets ``sweep.md`` / ``sweep.csv`` (one row per job: its swept overrides, SR /
+NE / ISR for low / high / all, the objective) and ``best.json``. ``sweep.json``, written at the start, records the
+resolved sweep (sweeper, direction, sampler and seed, n_trials, search space, launcher, overrides) with the ``id``
+each job.json carries: the table covers that multirun's jobs only. ``python -m tea.experiments.sweep
+results/sweeps/NAME`` rebuilds them. The console shows one line per job (``job_line``) and the table at the end
+(``PluginNoiseFilter`` drops the plugins' setup lines); job folder names round long floats (``round_override``).
 """
 
 from __future__ import annotations
@@ -104,11 +98,6 @@ def objective_value(summary: Mapping[str, Any], name: str = "SR") -> float:
 # --------------------------------------------------------------------------- the sweep table
 
 
-def parse_override(text: str) -> tuple[str, str]:
-    key, _, value = text.partition("=")
-    return key.lstrip("+~"), value
-
-
 def swept_keys_of(overrides: Iterable[Any], params: Mapping[str, Any] | None = None) -> list[str]:
     """The keys a multirun sweeps: its command line's sweep overrides (``a=1,2``, ``range(...)``,
     ``hydra.sweeper.params.a=...``) and its sweeper's ``params`` (basic and Optuna sweepers alike)."""
@@ -127,13 +116,11 @@ def swept_keys_of(overrides: Iterable[Any], params: Mapping[str, Any] | None = N
 def sweep_record(config) -> dict[str, Any]:
     """sweep.json: what this multirun sweeps and how (the sweeper, its direction, sampler and seed, n_trials, the
     search space), its launcher and overrides (secrets redacted); jobs carry its ``id``."""
-    def plain(node):
-        if node is None:
-            return None
+    def plain(node):  # redacted with the whole record
         try:
-            return secrets.redact(OmegaConf.to_container(node, resolve=True)) if OmegaConf.is_config(node) else node
+            return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
         except Exception:  # an interpolation only a job can resolve: the raw text says what it is
-            return secrets.redact(OmegaConf.to_container(node, resolve=False))
+            return OmegaConf.to_container(node, resolve=False)
 
     sweeper = config.hydra.sweeper
     overrides = [str(o) for o in config.hydra.overrides.task]
@@ -195,7 +182,7 @@ def job_record(job_dir: Path) -> dict[str, Any]:
     objective = job.get("objective")
     rec: dict[str, Any] = {
         "dir": job_dir, "num": job.get("num"), "status": status, "error": job.get("error"),
-        "overrides": dict(parse_override(o) for o in overrides),
+        "overrides": {k.lstrip("+~"): v for k, _, v in (o.partition("=") for o in overrides)},
         "objective": objective if isinstance(objective, (int, float)) and math.isfinite(objective) else None,
         "objective_name": job.get("objective_name"), "summary": summary,
         "stand_in": bool(summary.get("stand_in")), "count": summary.get("count"),
@@ -444,6 +431,7 @@ class SweepSummary(Callback):
             if failed:
                 err = job_return._return_value
                 error = f"{type(err).__name__}: {err}" if isinstance(err, BaseException) else str(err)
+            sweep = _read_json(Path(config.hydra.sweep.dir) / SWEEP_FILE) or {}
             out.mkdir(parents=True, exist_ok=True)
             atomic_write_json(out / JOB_FILE, {
                 "num": int(config.hydra.job.num), "overrides": list(job_return.overrides or []),
@@ -451,11 +439,11 @@ class SweepSummary(Callback):
                 "objective": float(value) if isinstance(value, (int, float)) else None,
                 "objective_name": str(config.get("objective", "SR")), "error": error,
                 "pid": os.getpid(),
-                "sweep_id": (_read_json(Path(config.hydra.sweep.dir) / SWEEP_FILE) or {}).get("id"),
+                "sweep_id": sweep.get("id"),
             })
             write_sweep_table(Path(config.hydra.sweep.dir))
             rec = job_record(out)
-            declared = (_read_json(Path(config.hydra.sweep.dir) / SWEEP_FILE) or {}).get("swept_keys")
+            declared = sweep.get("swept_keys")
             quiet = {str(k) for k in (config.hydra.job.config.override_dirname.get("exclude_keys") or [])}
             print(job_line(rec, declared or [k for k in rec["overrides"] if k not in quiet]), flush=True)
         except Exception as e:  # the summary must never fail the job it describes

@@ -7,6 +7,7 @@ from dataclasses import fields
 from functools import cached_property
 from typing import Any
 
+from hydra.utils import get_object, instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS
@@ -21,18 +22,13 @@ from tea.vlm.base import GenerationConfig
 from tea.vlm.registry import build_models
 
 
-def _node(cfg: DictConfig, key: str) -> Any:
-    v = OmegaConf.select(cfg, key)
-    return v
-
-
 def role_configs(cfg: DictConfig) -> dict[str, Any]:
     """Model config of each role. ``llm`` and ``classifier`` left empty (``same``) mean: the VLM's config, which
     makes the registry hand all roles one instance (local weights load once)."""
     vlm = cfg.vlm
     out = {"decider": vlm}
     for role, key in (("planner", "llm"), ("classifier", "classifier")):
-        node = _node(cfg, key)
+        node = OmegaConf.select(cfg, key)
         out[role] = node if node is not None and "_target_" in node else vlm
     return out
 
@@ -50,8 +46,6 @@ def decider_options(cfg: DictConfig) -> dict[str, Any]:
 
 def alarm_rule(node: DictConfig):
     """The ``alarm`` group's rule (tea.method.alarm): its ``_target_`` with the node's other keys."""
-    from hydra.utils import get_object
-
     params = {k: v for k, v in OmegaConf.to_container(node, resolve=True).items() if not k.startswith("_")}
     return make_rule(get_object(str(node._target_)), params)
 
@@ -96,8 +90,6 @@ class Components:
 
     @cached_property
     def segmenter(self):
-        from hydra.utils import instantiate
-
         return instantiate(self.cfg.segmenter)
 
     @cached_property
@@ -113,15 +105,11 @@ class Components:
 
 
 def build_agent(cfg: DictConfig, components: Components | None = None):
-    from hydra.utils import instantiate
-
     components = components or Components(cfg)
     return instantiate(cfg.agent, components=components, _recursive_=False)
 
 
 def dataset_root(cfg: DictConfig):
-    from hydra.utils import instantiate
-
     root = cfg.dataset.root
     if isinstance(root, DictConfig):  # a generator node, e.g. the synthetic split made on first use
         return instantiate(root)
@@ -130,7 +118,6 @@ def dataset_root(cfg: DictConfig):
 
 def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
     """The run's ``shard`` as (i, n), or None. A malformed value stops the run with one line."""
-
     try:
         return parse_shard(cfg.get("shard"))
     except ValueError as e:
@@ -139,7 +126,6 @@ def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
 
 def load_dataset(cfg: DictConfig):
     """The selected episodes (``dataset.scenes``, ``ids``, ``limit``), then this run's shard of them (``shard``)."""
-
     spec = shard_spec(cfg)
     d = cfg.dataset
     root = dataset_root(cfg)

@@ -1,31 +1,16 @@
-"""The config's schema, made from the code it configures, checked right after composition (before anything is
+"""The config's schema, made from the code it configures and checked right after composition (before anything is
 built): a mistake stops the run with one line naming the key, the value and what is allowed.
 
-Design. Every section is a pydantic model built from the code that consumes it, so a new parameter or field is
-known (and checked) the moment it exists in the code, with the rules its annotation declares:
+Each section is a pydantic model built from the code that consumes it (``tea.runtime.settings``): a ``_target_``
+node's from its target's parameters (``alarm``: its rule's, plus the thresholds ``OFFERED`` to every rule), the fixed
+sections from ``SECTIONS``, the top-level leaves from ``RunSettings``; so a new parameter is checked the moment it
+exists. Annotations give the types (scalars strict: ``"1"`` is no integer, ``1`` no boolean), the ranges
+(``tea.core.params``) and the choices (``Literal``); nothing here names a parameter.
 
-- ``_target_`` groups (vlm, llm, classifier, segmenter, agent, tracker, dataset.root): one model per target,
-  made from the target's ``__init__`` parameters (their annotations and defaults), cached per class. A key the
-  constructor does not take is an unknown key (with the closest known key), whichever option is selected;
-- ``alarm`` (a ``_target_`` group too) from its rule's parameters (``tea.method.alarm.rule_parameters``: a class's
-  constructor, a function's keyword parameters), plus the thresholds offered to every rule;
-- the fixed sections from the code ``tea.runtime.settings.SECTIONS`` names (``tea``: ``TEAConfig`` and the
-  executor's ``ExecutionConfig``; ``sim``: ``SimConfig`` and its ``Footprint``; ``generation``, ``planner``,
-  ``decider``, ``dataset``), and the leaves no component takes (name, workers, shard, cache, ...) from
-  ``tea.runtime.settings.RunSettings``.
-
-Annotations give the types (bool, int, float and str strictly: ``"1"`` is no integer, ``1`` no boolean), the
-ranges (``Annotated[float, UNIT]``, ``tea.core.params``) and the choices (``Literal[...]``); nothing else in this
-module names a parameter. The same annotations say which settings are result-neutral (``NEUTRAL``), which the
-resume hash, run names and labels leave out (``tea.runtime.settings.neutral_paths``).
-
-Why pydantic and not Hydra structured configs in a ConfigStore: OmegaConf's types have no ranges or choices
-(``Literal``), its errors are multi-line tracebacks raised during composition, and per-backend ``_target_``
-nodes would need a schema file per option kept beside the YAML. A pydantic model built from the signature is
-the code's own declaration, with ranges, choices and unknown-key errors, and gives one line per mistake.
-
-Hydra itself refuses an override of a key that is not in the composed config (its advice: add ``+``);
-``run_hydra`` turns that into the same one-line error, with the closest known key.
+Why pydantic and not Hydra structured configs: OmegaConf's types have no ranges or choices, its errors are
+multi-line tracebacks raised during composition, and per-backend ``_target_`` nodes would need a schema file per
+option beside the YAML. ``run_hydra`` turns Hydra's own refusals (an override of a key not in the config, an
+unknown group option, a plugin not installed) into the same one-line error.
 """
 
 from __future__ import annotations
@@ -49,16 +34,16 @@ from pydantic import AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError
 from tea.core.errors import ConfigError
 from tea.core.params import Allowed, Neutral, dataclass_entries, flat_metadata
 from tea.core.secrets import scrub
-from tea.method.alarm import OFFERED, Threshold, rule_parameters
+from tea.method.alarm import OFFERED, Threshold
 from tea.runtime import naming
 from tea.runtime.settings import (
     SECTIONS,
     TARGET_GROUPS,
     RunSettings,
-    import_target,
+    node_entries,
     section_entries,
-    target_entries,
     target_nodes,
+    value_at,
 )
 from tea.runtime.shard import expand_shards
 
@@ -92,34 +77,33 @@ def closest_key(key: str, known: Iterable[str]) -> str | None:
 
 # ----------------------------------------------------------------------------- types
 
-def _strict(tp: Any) -> Any:
+def _strict(tp: Any, bounds: tuple = ()) -> Any:
     """The annotation as pydantic should check a config value: scalars strict, paths as strings, sequences as
     lists, callables and exceptions (only code passes those) left out; ``NEUTRAL`` dropped, and a range on a
-    tuple, list or Optional applied to the numbers inside it."""
+    tuple, list or Optional applied to the numbers inside it (``bounds``)."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is bool:
         return Annotated[bool, Strict()]
     if tp is int:
-        return Annotated[int, Strict()]
+        return Annotated[(int, Strict(), *bounds)]
     if tp is float:
-        return Annotated[float, Strict(), AllowInfNan(False)]
+        return Annotated[(float, Strict(), AllowInfNan(False), *bounds)]
     if tp is str or tp in (Path, os.PathLike) or origin is os.PathLike:
         return Annotated[str, Strict()]
     if origin is Annotated:
         meta = [m for m in flat_metadata(tp.__metadata__) if not isinstance(m, Neutral)]
-        inner = _strict(args[0])
         if args[0] not in (int, float):  # bounds of the numbers inside (c_u: 3 channels, each in [0, 255])
-            bounds = tuple(m for m in meta if isinstance(m, _BOUNDS))
-            if bounds:
-                inner, meta = _constrain(inner, bounds), [m for m in meta if not isinstance(m, _BOUNDS)]
+            bounds += tuple(m for m in meta if isinstance(m, _BOUNDS))
+            meta = [m for m in meta if not isinstance(m, _BOUNDS)]
+        inner = _strict(args[0], bounds)
         return Annotated[(inner, *meta)] if meta else inner
     if origin in (Union, types.UnionType):
         kept = [a for a in args if not _code_only(a)]
-        return Union[tuple(dict.fromkeys(_strict(a) for a in kept))]
+        return Union[tuple(dict.fromkeys(_strict(a, bounds) for a in kept))]
     if origin in (list, Sequence, Iterable, tuple) and args:
         if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
-            return tuple[tuple(_strict(a) for a in args)]
-        return list[_strict(args[0])]
+            return tuple[tuple(_strict(a, bounds) for a in args)]
+        return list[_strict(args[0], bounds)]
     if origin in (dict, Mapping):
         return dict[str, Any] if not args else dict[_strict(args[0]), args[1] if args[1] is Any else _strict(args[1])]
     return tp
@@ -128,25 +112,6 @@ def _strict(tp: Any) -> Any:
 def _code_only(tp: Any) -> bool:
     return (isinstance(tp, type) and issubclass(tp, BaseException)) or typing.get_origin(tp) is Callable \
         or tp is Callable
-
-
-def _constrain(tp: Any, meta: tuple) -> Any:
-    """Apply range metadata to the numbers inside ``tp`` (through Optional, unions, lists and tuples)."""
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin is Annotated:
-        base = args[0]
-        if base in (int, float):
-            return Annotated[(base, *tp.__metadata__, *meta)]
-        return Annotated[(_constrain(base, meta), *tp.__metadata__)]
-    if origin in (Union, types.UnionType):
-        return Union[tuple(a if a is _NONE else _constrain(a, meta) for a in args)]
-    if origin is list:
-        return list[_constrain(args[0], meta)]
-    if origin is tuple:
-        return tuple[tuple(a if a is Ellipsis else _constrain(a, meta) for a in args)]
-    if tp in (int, float):
-        return Annotated[(tp, *meta)]
-    raise TypeError(f"cannot apply {meta} to {tp}")
 
 
 def allowed(tp: Any) -> str:
@@ -227,16 +192,16 @@ def _model(name: str, fields: dict) -> type[BaseModel]:
 
 
 @functools.cache
-def target_model(target: str) -> type[BaseModel] | None:
-    """The model of one ``_target_`` node (its constructor's parameters); None when the target does not import
+def node_model(key: str, target: str) -> type[BaseModel] | None:
+    """The model of the ``_target_`` node at ``key``: its target's parameters (``alarm``: the rule's, plus the
+    thresholds ``tea.method.alarm.OFFERED`` to every rule, in [0, 1]); None when the target does not import
     (pre-flight builds it and reports that failure there) or takes anything (``**kwargs``: it checks)."""
-    obj = import_target(target)
-    if obj is None:
+    found = node_entries(key, target)
+    if found is None:
         return None
-    entries, var_kw = target_entries(obj)
-    if var_kw:
-        return None
-    return _model(target.rpartition(".")[2], _fields(entries))
+    if key == "alarm":
+        found = found + [(k, Threshold) for k in OFFERED if k not in {n for n, _ in found}]
+    return _model(target.rpartition(".")[2], _fields(found))
 
 
 @functools.cache
@@ -246,31 +211,8 @@ def root_model() -> type[BaseModel]:
     top = _fields((n, t) for n, t in dataclass_entries(RunSettings) if n not in TARGET_GROUPS)
     for section in SECTIONS:
         top[section] = (_model(section, _fields(section_entries(section))), None)
-    top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by target_model
+    top |= {g: (Union[dict[str, Any], None], None) for g in TARGET_GROUPS}  # checked by node_model
     return _model("config", top)
-
-
-@functools.cache
-def alarm_model(target: str) -> type[BaseModel] | None:
-    """The model of the ``alarm`` node: the rule's own parameters (ranges from their annotations), plus the
-    thresholds every rule is offered (``tea.method.alarm.OFFERED``, in [0, 1]); None when it does not import."""
-    obj = import_target(target)
-    if obj is None or not callable(obj):
-        return None
-    try:
-        entries = rule_parameters(obj)
-    except Exception:
-        return None
-    declared = {n for n, _ in entries}
-    entries += [(k, Threshold) for k in OFFERED if k not in declared]
-    return _model(target.rpartition(".")[2], _fields(entries))
-
-
-def _node_model(key: str, target: str) -> type[BaseModel] | None:
-    return alarm_model(target) if key == "alarm" else target_model(target)
-
-
-_target_nodes = target_nodes
 
 
 # ----------------------------------------------------------------------------- checking
@@ -304,12 +246,6 @@ def leaf_keys(cfg: Any, prefix: str = "") -> list[str]:
     return out
 
 
-def _at(d: Any, path: Sequence[str]) -> Any:
-    for p in path:
-        d = d.get(p) if isinstance(d, dict) else None
-    return d
-
-
 def _errors(model: type[BaseModel], data: dict, prefix: str, known: list[str]) -> list[ConfigError]:
     try:
         model.model_validate(data)
@@ -340,7 +276,7 @@ def _errors(model: type[BaseModel], data: dict, prefix: str, known: list[str]) -
         if key in seen:
             continue
         seen.add(key)
-        out.append(ConfigError(key, _at(data, path), allowed(tp) if tp is not None else err["msg"]))
+        out.append(ConfigError(key, value_at(data, path), allowed(tp) if tp is not None else err["msg"]))
     return out
 
 
@@ -359,8 +295,8 @@ def known_keys(plain: Mapping[str, Any]) -> list[str]:
         return out
 
     keys = walk(root_model(), "")
-    for key, node in _target_nodes(plain):
-        tm = _node_model(key, str(node["_target_"])) if isinstance(node.get("_target_"), str) else None
+    for key, node in target_nodes(plain):
+        tm = node_model(key, str(node["_target_"])) if isinstance(node.get("_target_"), str) else None
         if tm is not None:
             keys += walk(tm, key + ".")
     return keys
@@ -372,12 +308,12 @@ def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
     plain.pop("hydra", None)
     known = known_keys(plain)
     out = _errors(root_model(), plain, "", known)
-    for key, node in _target_nodes(plain):
+    for key, node in target_nodes(plain):
         target = node["_target_"]
         if not isinstance(target, str):
             out.append(ConfigError(f"{key}._target_", target, "a dotted class path"))
             continue
-        tm = _node_model(key, target)
+        tm = node_model(key, target)
         if tm is None:
             continue
         out += _errors(tm, {k: v for k, v in node.items() if k not in _HYDRA_KEYS}, key + ".", known)
@@ -393,7 +329,7 @@ def problems(cfg: DictConfig | Mapping[str, Any]) -> list[ConfigError]:
 def _cross_checks(plain: Mapping[str, Any]) -> list[ConfigError]:
     """Rules between two keys."""
     out = []
-    fp = _at(plain, ["sim", "footprint"]) or {}
+    fp = value_at(plain, ["sim", "footprint"]) or {}
     front, back = fp.get("front"), fp.get("back")
     if isinstance(front, (int, float)) and isinstance(back, (int, float)) and front + back <= 0:
         out.append(ConfigError("sim.footprint.back", back, "front + back > 0 (a footprint with a length)"))

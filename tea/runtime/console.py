@@ -9,6 +9,10 @@ from tea.score.protocol import error_list_lines, format_summary, format_table
 from tea.sim.report import format_closed_loop
 
 
+def _f(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
 def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
     title = f"{summary.get('name')}  [agent: {summary.get('agent')}]"
     if summary.get("stand_in"):
@@ -43,41 +47,32 @@ def print_summary(summary: dict[str, Any], scored, out: Path) -> None:
 
 def selection_line(folder: dict[str, Any], sub: dict[str, Any], scored, path: Path) -> str:
     """The subset's figures beside the folder's (the folder rule: summary.json covers every finished episode)."""
-    def f(x):
-        return "-" if x is None else f"{x:.3f}"
-
-    return (f"this run's selection ({sub.get('selection')}): {sub.get('count', 0)} episodes, SR {f(sub.get('SR'))} "
-            f"NE {f(sub.get('NE'))} ISR {f(sub.get('ISR'))} -> {path.name}; the tables above (summary.json) cover "
+    return (f"this run's selection ({sub.get('selection')}): {sub.get('count', 0)} episodes, SR {_f(sub.get('SR'))} "
+            f"NE {_f(sub.get('NE'))} ISR {_f(sub.get('ISR'))} -> {path.name}; the tables above (summary.json) cover "
             f"all {folder.get('count', 0)} finished episodes of the folder")
 
 
 def format_traversability(r: dict[str, Any]) -> str:
-    def f(x):
-        return "-" if x is None else f"{x:.3f}"
-
     a = r["alarm"]
     lines = [
         f"traversability map vs ground truth over {r['steps']} TEA steps:",
-        f"  overall: acc {f(r['overall']['accuracy'])}  coverage {f(r['overall']['coverage'])}  "
-        f"IoU+ {f(r['overall']['iou_traversable'])}  IoU- {f(r['overall']['iou_non_traversable'])}",
-        f"  zone:    acc {f(r['zone']['accuracy'])}  coverage {f(r['zone']['coverage'])}  "
-        f"IoU+ {f(r['zone']['iou_traversable'])}  IoU- {f(r['zone']['iou_non_traversable'])}",
-        f"  alarm vs GT alarm: precision {f(a['precision'])}  recall {f(a['recall'])}  "
-        f"rate {f(a['rate'])}  GT rate {f(a['gt_rate'])}  (tp {a['tp']} fp {a['fp']} fn {a['fn']} tn {a['tn']})",
+        f"  overall: acc {_f(r['overall']['accuracy'])}  coverage {_f(r['overall']['coverage'])}  "
+        f"IoU+ {_f(r['overall']['iou_traversable'])}  IoU- {_f(r['overall']['iou_non_traversable'])}",
+        f"  zone:    acc {_f(r['zone']['accuracy'])}  coverage {_f(r['zone']['coverage'])}  "
+        f"IoU+ {_f(r['zone']['iou_traversable'])}  IoU- {_f(r['zone']['iou_non_traversable'])}",
+        f"  alarm vs GT alarm: precision {_f(a['precision'])}  recall {_f(a['recall'])}  "
+        f"rate {_f(a['rate'])}  GT rate {_f(a['gt_rate'])}  (tp {a['tp']} fp {a['fp']} fn {a['fn']} tn {a['tn']})",
     ]
     return "\n".join(lines)
 
 
 def final_line(summary: dict[str, Any], wall_s: float) -> str:
     """run.log's last line: the final metrics and the wall time."""
-    def f(x):
-        return "-" if x is None else f"{x:.3f}"
-
     what = "interrupted" if summary.get("interrupted") else "finished"
     extra = ""
     if summary.get("mode") == "closed_loop" and summary.get("SPL") is not None:
-        extra = f" SPL {f(summary.get('SPL'))}"
+        extra = f" SPL {_f(summary.get('SPL'))}"
     return (f"run {what}: {summary.get('count', 0)} episodes scored, {summary.get('missing', 0)} missing: "
-            f"SR {f(summary.get('SR'))} NE {f(summary.get('NE'))} ISR {f(summary.get('ISR'))}{extra}; "
+            f"SR {_f(summary.get('SR'))} NE {_f(summary.get('NE'))} ISR {_f(summary.get('ISR'))}{extra}; "
             f"{summary.get('agent_steps', 0)} agent steps, {summary.get('model_calls', 0)} model calls; "
             f"wall time {wall_s:.1f} s")

@@ -23,26 +23,15 @@ class Cancelled(Exception):
     """Raised inside a worker between steps once the run is stopping."""
 
 
-def loop_options(cfg) -> tuple[str, str]:
-    """(``loop.horizon``, ``loop.states_logged_at``) of a run config (defaults where it has no ``loop`` section)."""
-    node = cfg.get("loop") if cfg is not None and hasattr(cfg, "get") else None
-    node = node or {}
-    return str(node.get("horizon", "released")), str(node.get("states_logged_at", "same_tick"))
-
-
-def frame_source(episode, sim_cfg=None, horizon: str = "released"):
-    """The recorded frames (open loop) or the simulator of this episode's world (closed loop: ``sim_cfg``)."""
-    if sim_cfg is None:
-        return RecordedFrames(episode, horizon)
-    return SimulatorFrames(Simulator.from_episode(episode, sim_cfg))
-
-
 def execute(episode, index: int, *, agent, protocol, run: RunContext, folder: RunFolder, callbacks: CallbackList,
             writer: Writer, sim_cfg=None, live: dict | None = None) -> dict:
     """Run and write one episode; returns its row. A step's masks and images are dropped once its callbacks have
     had them, so memory stays flat however long the episode."""
-    horizon, states_at = loop_options(run.cfg)
-    frames = frame_source(episode, sim_cfg, horizon)  # closed loop: a broken world fails here, before any folder exists
+    loop_cfg = (run.cfg.get("loop") if hasattr(run.cfg, "get") else None) or {}
+    horizon, states_at = str(loop_cfg.get("horizon", "released")), str(loop_cfg.get("states_logged_at", "same_tick"))
+    # the recorded frames, or the simulator of the episode's world: a broken one fails here, before any folder exists
+    frames = RecordedFrames(episode, horizon) if sim_cfg is None else \
+        SimulatorFrames(Simulator.from_episode(episode, sim_cfg))
     ep = EpisodeContext(episode, index, folder.temp(episode.episode_id), frames, _submit=writer.submit)
     stop, committed, ended = run.stop, False, False
     live = {} if live is None else live  # the runner's view of running episodes (a stop waits for those writing)

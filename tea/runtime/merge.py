@@ -1,18 +1,14 @@
 """Join the shard folders of one run (``shard=i/n``) into one run folder: ``python -m tea.runtime.merge OUT RUN_DIR...``
 (console script ``tea-merge``).
 
-Each shard's finished episode folders are hard-linked (``--copy``: copied) into ``OUT/<episode id>/``; OUT gets
-the shards' config (``shard: null``), a run.json naming the merged folders, errors.json, and a summary.json
-computed exactly as an unsharded run of the same config computes its own (``tea.eval.results.run_summary``: over
-every finished episode folder OUT holds, so merging into a folder that already holds a run of the same config
-never makes its summary count fewer; tested). OUT cannot be one of the inputs (exit 2). Shards of different config hashes or selections (``dataset.scenes``,
-``ids``, ``limit``: each shard's run.json records them, with a digest of the ids it was given) are refused, as are
-two folders of the same shard, shards of different shard counts, a shard that ran other ids than its part of the
-selection, and an episode finished in two folders. Every episode is re-derived before it is merged
-(``tea.eval.results.trusted_episode``): one of another config is refused by name, a tampered or stray one is left
-out with a warning (it counts as missing). Episodes that no shard
-finished count as missing, as in a run; rerunning the missing shard and merging again completes the run (an
-episode folder already in OUT with the same evaluate.json is left as it is).
+Finished episode folders are hard-linked (``--copy``: copied) into ``OUT/<episode id>/``; OUT gets the shards'
+config (``shard: null``), a run.json naming the merged folders, errors.json, and the summary.json an unsharded run
+of the same config computes (``tea.eval.results.run_summary``, over every finished episode folder OUT holds).
+Refused (exit 2): OUT among the inputs; shards of different config hashes, selections (``dataset.scenes`` /
+``ids`` / ``limit``, recorded in run.json with a digest of the ids given) or shard counts; two folders of one
+shard; a shard that ran other ids than its part; an episode finished twice or written by another config. Every
+episode is re-derived first (``results.trusted_episode``): a tampered or stray one is left out with a warning and
+counts as missing, as do those no shard finished; rerunning the missing shard and merging again completes the run.
 """
 
 from __future__ import annotations
@@ -31,20 +27,18 @@ from hydra.experimental.callback import Callback
 from omegaconf import OmegaConf
 
 from tea.core.jsonio import atomic_write_json, atomic_write_text
-from tea.core.records import ErrorRecord, RunSummary, error_rows
+from tea.core.records import RunSummary, error_rows
 from tea.eval import results
 from tea.score.protocol import get_protocol
 from tea.core.errors import FatalError
 from tea.runtime.build import label_loader, load_dataset
 from tea.runtime.console import print_summary
-from tea.runtime.run_folder import check_target
-from tea.runtime.shard import (SELECTION_KEYS, dataset_ids, error_episode, ids_digest, parse_shard, selection_record,
-                               selection_settings, shard_ids)
+from tea.runtime.run_folder import CONFIG_YAML, RUN_JSON, check_target
+from tea.runtime.shard import (SELECTION_KEYS, dataset_ids, ids_digest, load_error_rows, parse_shard,
+                               selection_record, selection_settings, shard_ids)
 
 log = logging.getLogger("tea.runtime.merge")
 
-RUN_JSON = "run.json"
-CONFIG_YAML = "config.yaml"
 ERRORS_JSON = "errors.json"
 
 
@@ -151,8 +145,6 @@ def merge_runs(
     quiet: bool = False,
 ) -> dict[str, Any]:
     """Merge shard folders into ``out``; returns the summary written to ``out/summary.json``."""
-
-
     out = Path(out)
     dirs = [Path(d) for d in run_dirs]
     if any(d.resolve() == out.resolve() for d in dirs):  # its run.json / errors.json would be overwritten
@@ -216,10 +208,7 @@ def merge_runs(
         shutil.copytree(src / eid, tmp, copy_function=fn)
         os.replace(tmp, dst)  # as in a run: an episode folder appears whole or not at all
 
-    errors: list[dict[str, Any]] = []
-    for e in dataset.errors:  # broken episodes, reported once, in dataset order, as the unsharded run does
-        errors.append(ErrorRecord(error_episode(e, dataset.root), str(e.path), e.reason, kind="data",
-                                  stage="load").to_json())
+    errors = load_error_rows(dataset)  # broken episodes, reported once, in dataset order, as the unsharded run does
     interrupted = False
     for d in dirs:
         if (d / ERRORS_JSON).is_file():

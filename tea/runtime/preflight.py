@@ -21,12 +21,11 @@ from typing import Any, Callable, Sequence
 from hydra.utils import instantiate
 
 from tea.core.errors import FatalError, PreflightError
-from tea.core.records import ErrorRecord
 from tea.core.secrets import scrub
 from tea.data.a2a import EpisodeError, reason_counts, warning_lines
 from tea.method.agent import AgriVLNAgent
 from tea.runtime.build import load_dataset, role_configs
-from tea.runtime.shard import error_episode
+from tea.runtime.shard import load_error_rows
 from tea.segment.sam2 import Sam2Segmenter, Sam2WeightsNotFound, resolve_sam2_weights
 from tea.vlm.hf import HFChatModel, MissingWeightsError
 from tea.vlm.openai_backend import MissingAPIKeyError, OpenAIChatModel, ServiceUnreachable
@@ -195,16 +194,12 @@ def report_dataset(dataset) -> list[dict[str, Any]]:
     file and the rule, the first ``SHOWN_ERRORS``, then ``+N more``); returns the errors.json rows of the latter."""
     for line in warning_lines(dataset.warnings):
         log.warning("%s", line)
-    rows = []
-    for i, e in enumerate(dataset.errors):
-        if i < SHOWN_ERRORS:
-            log.warning("skipped broken episode: %s", e)
-        rows.append(ErrorRecord(error_episode(e, dataset.root), str(e.path), e.reason, kind="data",
-                                stage="load").to_json())
+    for e in dataset.errors[:SHOWN_ERRORS]:
+        log.warning("skipped broken episode: %s", e)
     if len(dataset.errors) > SHOWN_ERRORS:
         log.warning("skipped broken episodes: +%d more (all in errors.json; every problem: tea-validate %s)",
                     len(dataset.errors) - SHOWN_ERRORS, dataset.root)
-    return rows
+    return load_error_rows(dataset)
 
 
 # --------------------------------------------------------------------------- the whole check
@@ -250,18 +245,14 @@ def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
     t_data = time.perf_counter()
     data = load_dataset_checked(cfg) if dataset else None
     t_data = time.perf_counter() - t_data
-    for role, m in models.items():
-        load = getattr(m, "load", None)
-        if callable(load):
+    loads = [(f"{role} model", m) for role, m in models.items()]
+    loads += [("segmenter", segmenter)] if segmenter is not None else []
+    for what, obj in loads:
+        if callable(getattr(obj, "load", None)):
             try:
-                load()
+                obj.load()
             except Exception as e:
-                raise _fail(f"{role} model {getattr(m, 'name', '?')}: could not load", e) from None
-    if segmenter is not None and callable(getattr(segmenter, "load", None)):
-        try:
-            segmenter.load()
-        except Exception as e:
-            raise _fail(f"segmenter {getattr(segmenter, 'name', '?')}: could not load", e) from None
+                raise _fail(f"{what} {getattr(obj, 'name', '?')}: could not load", e) from None
     names = ", ".join(f"{r}={getattr(m, 'name', '?')}" for r, m in models.items()) or "none"
     if data is None:
         log.info("pre-flight passed in %.1f s (models: %s)", time.perf_counter() - t0, names)
@@ -306,6 +297,3 @@ def build_failure(cfg: Any, error: BaseException) -> str:
     """The one line a run that could not build its components stops with (every problem in it)."""
     return problems_text(build_problems(cfg, error))
 
-
-__all__ = ["run_preflight", "build_problem", "build_problems", "build_failure", "problems_text", "unwrap", "probe_server", "check_model", "check_segmenter", "check_tracker", "load_dataset_checked",
-           "used_models", "one_line"]

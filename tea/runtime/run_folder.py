@@ -14,6 +14,7 @@ import shutil
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,15 @@ def storage_error(e: OSError, where: Path) -> StorageError:
     path = e.filename or where
     return StorageError(f"cannot write {path}: {e.strerror or e} (the run stopped; episodes finished before are kept "
                         "in the run folder, rerun the same command to resume once it is writable)")
+
+
+@contextmanager
+def _writing(where: Path):
+    """An OSError inside is a ``storage_error`` naming its path (else ``where``)."""
+    try:
+        yield
+    except OSError as e:
+        raise storage_error(e, where) from None
 
 
 def _read_run_json(path: Path) -> Any:
@@ -223,10 +233,8 @@ class RunFolder:
     def prepare(self, cfg: DictConfig, info: dict[str, Any], dataset=None, protocol=None) -> None:
         """Lock the folder, then write it: stale temps of dead processes out, resume check (the folder's config,
         then each finished episode of ``dataset``: ``verify``), config and run.json (with the selection)."""
-        try:
+        with _writing(self.out):
             self._prepare(cfg, info, dataset, protocol)
-        except OSError as e:
-            raise storage_error(e, self.out) from None
 
     def _prepare(self, cfg: DictConfig, info: dict[str, Any], dataset, protocol) -> None:
         episodes = dataset.episodes if dataset is not None else ()
@@ -271,73 +279,60 @@ class RunFolder:
     # ------------------------------------------------------------------ episodes
     def temp(self, episode_id: str) -> Path:
         tmp = self.out / f".{episode_id}.tmp-{os.getpid()}-{threading.get_ident()}"
-        try:
+        with _writing(tmp):
             if tmp.exists():
                 shutil.rmtree(tmp)
             tmp.mkdir(parents=True)
-        except OSError as e:
-            raise storage_error(e, tmp) from None
         with self._guard:
             self._temps.add(tmp)
         return tmp
 
     def write_run_files(self, tmp: Path, run) -> None:
         """An episode's plan, STL, log, predictions and steps (everything but its scores)."""
-        try:
-            self._write_run_files(tmp, run)
-        except OSError as e:
-            raise storage_error(e, tmp) from None
-
-    def _write_run_files(self, tmp: Path, run) -> None:
         plan = run.state.plan if run.state else None
-        if plan is not None:
-            atomic_write_json(tmp / "plan.json", {"ok": plan.ok, "error": plan.error, "thought": plan.thought,
-                                                 "raw": plan.raw, "attempts": plan.attempts,
-                                                 "prompt_tokens": plan.prompt_tokens,
-                                                 "completion_tokens": plan.completion_tokens})
-        results.write_stl(tmp, run.subtasks)
-        results.write_log(tmp, run.states_log)
-        results.write_predict(tmp, run.predictions, {
-            r.tick: {"thought": (r.rethink or r.decision).thought, "alarm": r.alarm, "rethink": r.rethink is not None}
-            for r in run.records
-        })
-        lines = [json.dumps(step_json(r), ensure_ascii=False) for r in run.records]
-        with open(tmp / "steps.jsonl", "w", encoding="utf-8") as f:  # one scrub of the whole file, not one per line
-            f.write(secrets.scrub("\n".join(lines) + "\n") if lines else "")
+        with _writing(tmp):
+            if plan is not None:
+                atomic_write_json(tmp / "plan.json", {"ok": plan.ok, "error": plan.error, "thought": plan.thought,
+                                                     "raw": plan.raw, "attempts": plan.attempts,
+                                                     "prompt_tokens": plan.prompt_tokens,
+                                                     "completion_tokens": plan.completion_tokens})
+            results.write_stl(tmp, run.subtasks)
+            results.write_log(tmp, run.states_log)
+            results.write_predict(tmp, run.predictions, {
+                r.tick: {"thought": (r.rethink or r.decision).thought, "alarm": r.alarm,
+                         "rethink": r.rethink is not None}
+                for r in run.records
+            })
+            lines = [json.dumps(step_json(r), ensure_ascii=False) for r in run.records]
+            with open(tmp / "steps.jsonl", "w", encoding="utf-8") as f:  # one scrub of the whole file, not per line
+                f.write(secrets.scrub("\n".join(lines) + "\n") if lines else "")
 
     def commit(self, tmp: Path, episode_id: str, result, extra: dict[str, Any]) -> None:
         """episode.json, then evaluate.json (its presence marks the episode finished), then the rename."""
-        try:
-            self._commit(tmp, episode_id, result, extra)
-        except OSError as e:
-            raise storage_error(e, tmp) from None
-
-    def _commit(self, tmp: Path, episode_id: str, result, extra: dict[str, Any]) -> None:
-        atomic_write_json(tmp / "episode.json", {**extra, "config_hash": self.config_hash})  # resume checks it
-        results.write_evaluate(tmp, result)
         final = self.out / episode_id
-        with self._guard:  # after close() no episode is renamed in: the summary is written already
-            if self._closed:
-                raise Abandoned(episode_id)
-            if final.is_dir() and not final.is_symlink():
-                shutil.rmtree(final)
-            elif os.path.lexists(final):  # a file or a link where the episode's folder goes
-                final.unlink()
-            os.replace(tmp, final)
-            self._temps.discard(tmp)
+        with _writing(tmp):
+            atomic_write_json(tmp / "episode.json", {**extra, "config_hash": self.config_hash})  # resume checks it
+            results.write_evaluate(tmp, result)
+            with self._guard:  # after close() no episode is renamed in: the summary is written already
+                if self._closed:
+                    raise Abandoned(episode_id)
+                if final.is_dir() and not final.is_symlink():
+                    shutil.rmtree(final)
+                elif os.path.lexists(final):  # a file or a link where the episode's folder goes
+                    final.unlink()
+                os.replace(tmp, final)
+                self._temps.discard(tmp)
 
     def write_summaries(self, dataset, protocol, errors: list, context: dict, interrupted: bool, cfg: DictConfig):
         """summary.json (and a subset's summary-<selection>.json: ``results.write_run_summaries``), then
         errors.json; each written atomically, so a failed write leaves the previous file whole."""
         d = cfg.dataset
-        try:
+        with _writing(self.out / results.SUMMARY_FILE):
             out = results.write_run_summaries(
                 self.out, dataset.episodes, protocol, errors, context, interrupted,
                 results.selection_label(d.get("limit"), d.get("ids"), d.get("scenes")), self.config_hash,
                 label_loader(cfg, dataset.root))
             atomic_write_json(self.out / "errors.json", errors)
-        except OSError as e:
-            raise storage_error(e, self.out / results.SUMMARY_FILE) from None
         return out
 
     def drop(self, tmp: Path) -> None:

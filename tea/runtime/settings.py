@@ -212,7 +212,8 @@ def node_entries(key: str, target: str) -> list[tuple[str, Any]] | None:
     return None if var_kw else found
 
 
-def _at(d: Any, path: Iterable[str]) -> Any:
+def value_at(d: Any, path: Iterable[str]) -> Any:
+    """The value at a dotted key's parts in nested mappings (None where one is missing)."""
     for p in path:
         d = d.get(p) if isinstance(d, Mapping) else None
     return d
@@ -222,7 +223,7 @@ def target_nodes(plain: Mapping[str, Any]) -> list[tuple[str, dict]]:
     """(dotted key, node) of every ``_target_`` node of a config: the groups, ``dataset.root``, each callback and
     a node a target takes as a parameter (``callbacks.tracker.tracker``) unless it copies one listed already."""
     nodes = [(g, plain.get(g)) for g in TARGET_GROUPS]
-    nodes.append(("dataset.root", _at(plain, ["dataset", "root"])))
+    nodes.append(("dataset.root", value_at(plain, ["dataset", "root"])))
     callbacks = plain.get("callbacks")
     if isinstance(callbacks, Mapping):
         nodes += [(f"callbacks.{name}", node) for name, node in callbacks.items()]
@@ -267,7 +268,7 @@ def neutral_paths(plain: Mapping[str, Any]) -> set[str]:
     import: those of the components its group's shipped options name)."""
     out = set(fixed_neutral_paths())
     for group in ("dataset.root", *TARGET_GROUPS):
-        node = _at(plain, group.split("."))
+        node = value_at(plain, group.split("."))
         if isinstance(node, Mapping) and "_target_" not in node:
             out |= {f"{group}.{k}" for k in _shipped_neutral().get(group, ())}
     for key, node in target_nodes(plain):

@@ -20,6 +20,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Sequence
 
+from tea.core.records import ErrorRecord
+
 _SPEC = re.compile(r"\s*(\d+)\s*/\s*(\d+)\s*")
 
 
@@ -104,6 +106,12 @@ def selection_settings(dataset_cfg: Any) -> dict[str, Any]:
 
 def ids_digest(ids: Sequence[str]) -> str:
     return hashlib.sha256("\n".join(sorted(set(ids))).encode()).hexdigest()[:16]
+
+
+def load_error_rows(dataset) -> list[dict[str, Any]]:
+    """errors.json rows of a dataset's broken episodes (skipped at load), in dataset order."""
+    return [ErrorRecord(error_episode(e, dataset.root), str(e.path), e.reason, kind="data", stage="load").to_json()
+            for e in dataset.errors]
 
 
 def dataset_ids(dataset) -> list[str]:

@@ -49,7 +49,7 @@ def test_a_user_rule_parameters_are_checked(tmp_path, monkeypatch):
     from tests.runtime.test_config import quick_cfg
 
     monkeypatch.syspath_prepend(str(write_example(tmp_path)))
-    cs.alarm_model.cache_clear()
+    cs.node_model.cache_clear()
     try:
         ok = quick_cfg("alarm._target_=myrules.cautious", "+alarm.min_free=0.9")
         assert cs.problems(ok) == []
@@ -60,7 +60,7 @@ def test_a_user_rule_parameters_are_checked(tmp_path, monkeypatch):
         errs = cs.problems(quick_cfg("alarm.tau_plus=1.5"))
         assert [e.key for e in errs] == ["alarm.tau_plus"] and isinstance(errs[0], ConfigError)
     finally:
-        cs.alarm_model.cache_clear()
+        cs.node_model.cache_clear()
         sys.modules.pop("myrules", None)
 
 

@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 
 from tea.runtime import config as cs
 from tea.runtime.config import problems, validate
+from tea.runtime.settings import target_nodes
 from tea.core.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -223,11 +224,11 @@ def test_every_leaf_of_every_shipped_option_is_checked():
 
 def test_every_target_parameter_is_checked():
     """Every parameter of every shipped _target_ (not only those the YAML sets) has a type that checks."""
-    targets = {n["_target_"] for _, plain in shipped_compositions() for _, n in cs._target_nodes(plain)}
+    targets = {n["_target_"] for _, plain in shipped_compositions() for _, n in target_nodes(plain)}
     assert {"tea.vlm.openai_backend.OpenAIChatModel", "tea.vlm.hf.HFChatModel", "tea.segment.sam2.Sam2Segmenter",
             "tea.data.synth.ensure_synthetic", "tea.callbacks.trackers.WandbTracker"} <= targets
     for target in sorted(targets):
-        model = cs.alarm_model(target) if target.startswith("tea.method.alarm.") else cs.target_model(target)
+        model = cs.node_model("alarm" if target.startswith("tea.method.alarm.") else "x", target)
         assert model is not None, f"{target}: no schema (does not import, or takes **kwargs)"
         for name, tp in model.__tea_types__.items():
             assert is_checked(tp), (target, name, tp)
@@ -245,7 +246,7 @@ def test_a_new_parameter_is_known_with_the_range_its_annotation_declares(monkeyp
             super().__init__(t_z, b_z, h_z)
 
     monkeypatch.setattr(zone, "Wider", Wider, raising=False)
-    model = cs.target_model("tea.segment.zone.Wider")  # no line of the schema names it
+    model = cs.node_model("segmenter", "tea.segment.zone.Wider")  # no line of the schema names it
     assert "margin" in model.__tea_types__ and cs._errors(model, {"margin": "wide"}, "segmenter.", [])
     assert [str(e) for e in cs._errors(model, {"margin": -1}, "segmenter.", [])] == [
         "config error: segmenter.margin=-1 is not allowed: an integer >= 0"]
