@@ -205,11 +205,6 @@ def swept_keys(records: Sequence[Mapping[str, Any]], declared: Sequence[str] = (
     return out or ([] if declared or len(records) > 1 else keys)
 
 
-def best_record(records: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
-    done = [r for r in records if r["status"] == "completed" and r["objective"] is not None]
-    return max(done, key=lambda r: r["objective"]) if done else None
-
-
 def _cell(x: Any) -> str:
     if x is None:
         return "-"
@@ -267,7 +262,8 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
     header, rows = table_rows(records, declared)
     keys = swept_keys(records, declared)
     md_rows = [[row[0], *[_short(v) for v in row[1:1 + len(keys)]], *row[1 + len(keys):]] for row in rows]
-    best = best_record(records)
+    done = [r for r in records if r["status"] == "completed" and r["objective"] is not None]
+    best = max(done, key=lambda r: r["objective"]) if done else None
     failed = [r for r in records if r["status"] == "failed"]
     md = [f"# sweep {sweep_dir.name}: {len(records)} jobs, {len(failed)} failed", "", format_markdown(header, md_rows)]
     best_json = None
@@ -353,14 +349,6 @@ def job_line(record: Mapping[str, Any], keys: Sequence[str] | None = None) -> st
         + f" -> {record['dir']}"
 
 
-def _quiet_job_console() -> None:
-    """Inside a multirun job: the console shows warnings and errors only (the job's own line comes at its end);
-    files (run.log) keep everything."""
-    for h in logging.getLogger().handlers:
-        if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler):
-            h.setLevel(max(h.level, logging.WARNING))
-
-
 # --------------------------------------------------------------------------- the Hydra callback
 
 
@@ -414,8 +402,12 @@ class SweepSummary(Callback):
 
     def on_job_start(self, config, **kwargs: Any) -> None:
         set_run_dir(None)  # a launcher may run several jobs in one process
-        if _is_multirun(config):
-            _quiet_job_console()
+        if not _is_multirun(config):
+            return
+        # the console shows warnings and errors only (the job's own line comes at its end); run.log keeps everything
+        for h in logging.getLogger().handlers:
+            if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler):
+                h.setLevel(max(h.level, logging.WARNING))
 
     def on_job_end(self, config, job_return, **kwargs: Any) -> None:
         if not _is_multirun(config):

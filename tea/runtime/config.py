@@ -36,15 +36,8 @@ from tea.core.params import Allowed, Neutral, dataclass_entries, flat_metadata
 from tea.core.secrets import scrub
 from tea.method.alarm import OFFERED, Threshold
 from tea.runtime import naming
-from tea.runtime.settings import (
-    SECTIONS,
-    TARGET_GROUPS,
-    RunSettings,
-    node_entries,
-    section_entries,
-    target_nodes,
-    value_at,
-)
+from tea.runtime.settings import (SECTIONS, TARGET_GROUPS, RunSettings, node_entries, section_entries, target_nodes,
+                                  value_at)
 from tea.runtime.shard import expand_shards
 
 _NONE = type(None)
@@ -130,9 +123,7 @@ def allowed(tp: Any) -> str:
         return "one of " + ", ".join(repr(a) for a in args)
     if origin is list:
         return "a list of " + _plural(allowed(args[0]))
-    if origin is tuple:
-        if len(args) == 2 and args[1] is Ellipsis:
-            return "a list of " + _plural(allowed(args[0]))
+    if origin is tuple:  # a fixed length (_strict made tuple[X, ...] a list)
         return f"a list of {len(args)} " + _plural(allowed(args[0]))
     if origin is dict or tp is dict:
         return "a mapping"

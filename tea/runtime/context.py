@@ -116,9 +116,6 @@ class CallbackList:
         # only callbacks that define a hook are called for it: on_step runs ~1000 times per episode
         self._by_hook = {h: [(n, getattr(c, h)) for n, c in self.items if _defines(c, h)] for h in HOOKS}
 
-    def names(self) -> list[str]:
-        return [n for n, _ in self.items]
-
     def call(self, hook: str, *args, episode: EpisodeContext | None = None) -> None:
         for name, fn in self._by_hook[hook]:
             if episode is not None:

@@ -234,39 +234,36 @@ class RunFolder:
         """Lock the folder, then write it: stale temps of dead processes out, resume check (the folder's config,
         then each finished episode of ``dataset``: ``verify``), config and run.json (with the selection)."""
         with _writing(self.out):
-            self._prepare(cfg, info, dataset, protocol)
-
-    def _prepare(self, cfg: DictConfig, info: dict[str, Any], dataset, protocol) -> None:
-        episodes = dataset.episodes if dataset is not None else ()
-        cfg_dict = plain_config(cfg)
-        h = config_hash(cfg_dict)
-        check_target(self.out)
-        self.lock.acquire()  # RunFolderBusy (naming the holder's PID) when another process runs this folder
-        self._closed = False
-        remove_stale_temps(self.out, depth=1)  # episode folders and atomic-write temps of processes that died
-        run_json = self.out / RUN_JSON
-        if run_json.exists() and cfg.resume:
-            old = _read_run_json(run_json)
-            if old.get("config_hash") != h:
-                raise FatalError(f"{self.out} holds a run of a different config (hash {old.get('config_hash')} != {h}"
-                                 f"{self._diff_text(cfg_dict)}): give this run another name (name=...). resume=false "
-                                 "starts that folder over and DELETES its finished episodes.")
-        elif run_json.exists() and not cfg.resume:
-            for p in self.out.iterdir():
-                if p.is_dir() and (p / "predict.json").exists():
-                    shutil.rmtree(p)
-        self.config_hash = h
-        if cfg.resume and episodes:
-            self.done = self.verify(episodes, protocol or results.A2A, strict=cfg.resume == "strict",
-                                    closed_loop=cfg.mode == "closed_loop")
-        atomic_write_json(run_json, {
-            "name": cfg.name, "config_hash": h, **info,
-            "selection": None if dataset is None else selection_record(cfg.dataset, dataset),
-            "prompt_hashes": prompt_hashes(), "mode": cfg.mode, "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "argv": secrets.redact_argv(sys.argv), "tea_version": __version__, "git": git_info(),
-            "libraries": library_versions(), "choices": hydra_choices(),
-        })  # first: from here on the folder is a run folder (check_target)
-        atomic_write_text(self.out / CONFIG_YAML, OmegaConf.to_yaml(OmegaConf.create(cfg_dict)))
+            episodes = dataset.episodes if dataset is not None else ()
+            cfg_dict = plain_config(cfg)
+            h = config_hash(cfg_dict)
+            check_target(self.out)
+            self.lock.acquire()  # RunFolderBusy (naming the holder's PID) when another process runs this folder
+            self._closed = False
+            remove_stale_temps(self.out, depth=1)  # episode folders and atomic-write temps of processes that died
+            run_json = self.out / RUN_JSON
+            if run_json.exists() and cfg.resume:
+                old = _read_run_json(run_json)
+                if old.get("config_hash") != h:
+                    raise FatalError(f"{self.out} holds a run of a different config (hash {old.get('config_hash')} "
+                                     f"!= {h}{self._diff_text(cfg_dict)}): give this run another name (name=...). "
+                                     "resume=false starts that folder over and DELETES its finished episodes.")
+            elif run_json.exists() and not cfg.resume:
+                for p in self.out.iterdir():
+                    if p.is_dir() and (p / "predict.json").exists():
+                        shutil.rmtree(p)
+            self.config_hash = h
+            if cfg.resume and episodes:
+                self.done = self.verify(episodes, protocol or results.A2A, strict=cfg.resume == "strict",
+                                        closed_loop=cfg.mode == "closed_loop")
+            atomic_write_json(run_json, {
+                "name": cfg.name, "config_hash": h, **info,
+                "selection": None if dataset is None else selection_record(cfg.dataset, dataset),
+                "prompt_hashes": prompt_hashes(), "mode": cfg.mode, "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                "argv": secrets.redact_argv(sys.argv), "tea_version": __version__, "git": git_info(),
+                "libraries": library_versions(), "choices": hydra_choices(),
+            })  # first: from here on the folder is a run folder (check_target)
+            atomic_write_text(self.out / CONFIG_YAML, OmegaConf.to_yaml(OmegaConf.create(cfg_dict)))
 
     def _diff_text(self, new: dict[str, Any]) -> str:
         try:

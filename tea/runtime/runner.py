@@ -185,10 +185,7 @@ class Runner:
             self.writer.close(wait=not self.abandoned)
             self.folder.close()  # no episode is renamed in after this; this process's temp folders go
             ctx.interrupted = self.stop.is_set()
-            # summary.json over every finished episode of the folder; a run over a subset of a fuller folder also
-            # writes (and prints) its selection's figures as summary-<selection>.json (tea.eval.results)
-            ctx.summary, scored, self.selection = self.folder.write_summaries(
-                dataset, self.protocol, self.errors + self.infra_errors, self.context(), ctx.interrupted, self.cfg)
+            ctx.summary, scored = self.summarise(dataset, ctx.interrupted)
             ctx.wall_s = time.perf_counter() - t0
             self.callbacks.call("on_run_end", ctx)
             if not in_multirun():  # a sweep's job prints one line (SweepSummary) and the table comes at the end
@@ -263,14 +260,17 @@ class Runner:
                                                          calls=calls_made(e)).to_json())
                 log.error("%s: model service failed, episode left for a rerun: %s", ep.episode_id, reason)
             else:  # a broken episode is reported and skipped, never the end of the run
-                if isinstance(e, EpisodeError):  # bad data found while running (a truncated frame): named by its file
-                    row = ErrorRecord(ep.episode_id, str(e.path), secrets.scrub(e.reason), kind="data")
-                else:
-                    row = ErrorRecord(ep.episode_id, reason=secrets.scrub_exception(e), calls=calls_made(e),
-                                      kind="data" if isinstance(e, FrameMissing) else "run")
-                with self.lock:
-                    self.errors.append(row.to_json())
-                log.error("%s: skipped (%s error): %s", ep.episode_id, row.kind, row.reason)
+                self._record_error(ep.episode_id, e)
+
+    def _record_error(self, episode: str, exc: BaseException) -> None:
+        if isinstance(exc, EpisodeError):  # bad data found while running (a truncated frame): named by its file
+            row = ErrorRecord(episode, str(exc.path), secrets.scrub(exc.reason), kind="data")
+        else:
+            kind = "data" if isinstance(exc, FrameMissing) else "run"
+            row = ErrorRecord(episode, reason=secrets.scrub_exception(exc), kind=kind, calls=calls_made(exc))
+        with self.lock:
+            self.errors.append(row.to_json())
+        log.error("%s: skipped (%s error): %s", episode, row.kind, row.reason)
 
     def cancel_requests(self) -> None:
         """No new requests or retries, in-flight ones abandoned, on every backend that can (``cancel()``)."""
@@ -286,3 +286,11 @@ class Runner:
                 cancel()
             except Exception as e:  # stopping goes on whatever one backend does
                 log.warning("%s: cancel() failed: %s: %s", getattr(obj, "name", "?"), type(e).__name__, e)
+
+    def summarise(self, dataset, interrupted: bool):
+        """summary.json over every finished episode of the folder; a run over a subset of a fuller folder also
+        writes (and prints) its selection's figures as summary-<selection>.json (``tea.eval.results``: the folder rule)."""
+        summary, scored, sub = self.folder.write_summaries(dataset, self.protocol, self.errors + self.infra_errors,
+                                                           self.context(), interrupted, self.cfg)
+        self.selection = sub
+        return summary, scored

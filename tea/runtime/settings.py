@@ -162,16 +162,11 @@ MODEL_ROLES = ("vlm", "llm", "classifier")
 INJECTED = ("components",)
 
 
-def entries(obj: Callable, skip: Iterable[str] = ()) -> list[tuple[str, Any]]:
-    """(name, annotation) of a dataclass's fields or a callable's keyword parameters."""
-    if is_dataclass(obj):
-        return dataclass_entries(obj, skip=skip)
-    return signature_entries(obj, skip=skip)[0]
-
-
 def section_entries(section: str) -> list[tuple[str, Any]]:
-    """The keys of a fixed section, from the code that declares them (a dataclass-typed one is a subsection)."""
-    return [e for obj, skip in SECTIONS[section] for e in entries(obj, skip)]
+    """(name, annotation) of a fixed section's keys: the fields of its dataclasses, the keyword parameters of its
+    callables (a dataclass-typed one is a subsection)."""
+    return [e for obj, skip in SECTIONS[section]
+            for e in (dataclass_entries(obj, skip=skip) if is_dataclass(obj) else signature_entries(obj, skip=skip)[0])]
 
 
 def target_entries(obj: Callable) -> tuple[list[tuple[str, Any]], bool]:
@@ -277,7 +272,7 @@ def neutral_paths(plain: Mapping[str, Any]) -> set[str]:
         group = key if key in TARGET_GROUPS or key == "dataset.root" else None
         own = _target_neutral(key, str(node["_target_"])) if isinstance(node["_target_"], str) else None
         if own is None:
-            own = _shipped_neutral().get(group, frozenset()) if group else frozenset()
+            own = _shipped_neutral().get(group, frozenset())
         out |= {f"{key}.{k}" for k in own}
     return out
 
@@ -285,10 +280,7 @@ def neutral_paths(plain: Mapping[str, Any]) -> set[str]:
 def neutral_keys() -> frozenset[str]:
     """``neutral_paths`` without a config: the fixed sections' and, per ``_target_`` group, the neutral
     parameters of the components its shipped options name (the model roles share theirs)."""
-    out = set(fixed_neutral_paths())
-    for group, keys in _shipped_neutral().items():
-        out |= {f"{group}.{k}" for k in keys}
-    return frozenset(out)
+    return fixed_neutral_paths() | {f"{group}.{k}" for group, keys in _shipped_neutral().items() for k in keys}
 
 
 def conf_dir() -> Path | None:
@@ -321,11 +313,6 @@ def _shipped_neutral() -> dict[str, frozenset[str]]:
     pooled = set().union(*(targets.get(r, set()) for r in MODEL_ROLES))  # a role may take any model backend
     for r in MODEL_ROLES:
         targets[r] = set(pooled)
-    out = {}
-    for group, names in targets.items():
-        keys: set[str] = set()
-        for t in names:
-            keys |= _target_neutral(group, t) or set()
-        out[group] = frozenset(keys)
-    return out
+    return {group: frozenset().union(*(_target_neutral(group, t) or () for t in names))
+            for group, names in targets.items()}
 

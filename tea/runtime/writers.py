@@ -51,12 +51,11 @@ class Writer:
             f.result()
 
     @staticmethod
-    def settle(futures: list[Future], timeout_s: float | None = None) -> None:
+    def settle(futures: list[Future]) -> None:
         """Wait for jobs whatever their outcome (an episode that stopped early, before its folder goes)."""
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
         for f in futures:
             try:
-                f.result(None if deadline is None else max(0.0, deadline - time.monotonic()))
+                f.result()
             except Exception:
                 pass
 
