@@ -1,11 +1,7 @@
-"""One run folder, one writer: an OS-level lock on the folder, and a stale-temp cleanup that only touches the
-leftovers of dead processes.
-
-The lock is ``fcntl.flock`` on ``<folder>/.run.lock`` (released by the kernel when the holder dies, so a
-``kill -9`` never leaves a stale lock). The holder writes its PID into the file, and a second process is refused
-with that PID in the message. The lock file is left in place after release: deleting it would let two processes
-lock two different files of the same name.
-Stale temps of dead processes: ``tea.core.temps``.
+"""One run folder, one writer: ``fcntl.flock`` on ``<folder>/.run.lock``, released by the kernel when the holder dies
+(a ``kill -9`` never leaves a stale lock). The holder writes its PID into the file, and a second process is refused
+with that PID in the message. The lock file stays after release: deleting it would let two processes lock two
+different files of the same name. (Stale temps of dead processes: ``tea.core.temps``.)
 """
 
 from __future__ import annotations

@@ -65,12 +65,6 @@ def _fail(what: str, exc: BaseException | str) -> PreflightError:
 # --------------------------------------------------------------------------- models
 
 
-def _inner(model: Any) -> Any:
-    while getattr(model, "inner", None) is not None:  # the reply cache, then a batching scheduler, then the backend
-        model = model.inner
-    return model
-
-
 def used_models(agent: Any, components: Any) -> dict[str, Any]:
     """"planner/decider/..." -> backend (unwrapped from the reply cache): the roles ``agent`` really uses, one entry
     per model instance (``components.models``: built here when the agent uses any)."""
@@ -79,7 +73,9 @@ def used_models(agent: Any, components: Any) -> dict[str, Any]:
     roles = ["planner", "decider"] + (["classifier"] if agent.uses_tea else [])
     by_id: dict[int, tuple[list[str], Any]] = {}
     for r in roles:
-        m = _inner(components.models[r])
+        m = components.models[r]
+        while getattr(m, "inner", None) is not None:  # the reply cache, then a batching scheduler, then the backend
+            m = m.inner
         by_id.setdefault(id(m), ([], m))[0].append(r)
     return {"/".join(rs): m for rs, m in by_id.values()}
 

@@ -1,16 +1,13 @@
 """Where each section of the run's config is declared, and which of its settings are result-neutral.
 
-The config's sections come from the code that takes them (``SECTIONS``: the ``tea`` section is the method's
-``TEAConfig`` plus the executor's ``ExecutionConfig``, ``sim`` the simulator's ``SimConfig``, ``planner`` the
-``Planner``'s parameters, ...); ``_target_`` groups from their target's parameters (``target_entries``); the leaves
-no component takes (name, workers, shard, cache, ...) from ``RunSettings`` below. Ranges, choices and ``NEUTRAL``
-sit on those annotations (``tea.core.params``). Two readers:
-
-- the schema (``tea.runtime.config``) checks every key against them;
-- ``neutral_paths(config)`` gives the dotted keys that change no episode's result, which the resume hash
-  (``tea.runtime.run_folder.config_hash``), the run folder's name (``tea.runtime.naming``) and the report's
-  labels (``tea.report.labels``) leave out. ``neutral_keys()`` is the same without a config: for a ``_target_``
-  group, the neutral parameters of the components its shipped options (``conf/<group>/*.yaml``) name.
+Sections come from the code that takes them (``SECTIONS``: ``tea`` is the method's ``TEAConfig`` plus the executor's
+``ExecutionConfig``, ``sim`` the simulator's ``SimConfig``, ``planner`` the ``Planner``'s parameters, ...),
+``_target_`` groups from their target's parameters (``target_entries``), the leaves no component takes (name,
+workers, shard, cache, ...) from ``RunSettings`` below; ranges, choices and ``NEUTRAL`` sit on those annotations
+(``tea.core.params``). Readers: the schema (``tea.runtime.config``) and ``neutral_paths(config)``, the dotted keys
+that change no episode's result, which the resume hash (``tea.runtime.run_folder.config_hash``), the run folder's
+name (``tea.runtime.naming``) and the report's labels (``tea.report.labels``) leave out. ``neutral_keys()`` is the
+same without a config: for a ``_target_`` group, the neutral parameters of the components its shipped options name.
 """
 
 from __future__ import annotations
