@@ -26,7 +26,10 @@ def dedupe(segments: list[Segment], threshold: float) -> list[Segment]:
     """Keep each mask unless its IoU with an earlier kept one is > ``threshold`` (earlier masks win)."""
     kept: list[Segment] = []
     for s in segments:
-        if all(iou(s, k) <= threshold for k in kept):
+        # IoU <= min(|s|, |k|) / max(|s|, |k|) (and float division is monotone), so a pair whose areas differ by
+        # more than the threshold allows needs no RLE intersection: the same masks are kept, most pairs skipped
+        if all(iou(s, k) <= threshold for k in kept
+               if max(s.area, k.area) == 0 or min(s.area, k.area) / max(s.area, k.area) > threshold):
             kept.append(s)
     return kept
 

@@ -40,6 +40,24 @@ class FixedSegmenter:
 # ----------------------------------------------------------------------------- stage one: the filter
 
 
+@pytest.mark.parametrize("threshold", [0.0, 0.5, 0.9, 1.0])
+def test_the_near_duplicate_filter_keeps_what_every_pairwise_iou_keeps(threshold):
+    # the area-ratio bound skips intersections; the kept masks must be those of the plain definition
+    rng = np.random.default_rng(7)
+    segs = []
+    for _ in range(40):
+        y, x = rng.integers(0, 40, 2)
+        hh, ww = rng.integers(1, 30, 2)
+        segs.append(Segment(rect(y, y + hh, x, x + ww, 64, 64)))
+    segs.append(Segment(np.zeros((64, 64), bool)))
+    kept = filter_segments(segs, 64, 64, tau_a=0.0, iou_threshold=threshold)
+    plain = []
+    for s in sorted(segs, key=lambda s: -s.area):
+        if all(iou(s, k) <= threshold for k in plain):
+            plain.append(s)
+    assert [id(s) for s in kept] == [id(s) for s in plain] and 1 < len(kept) <= len(segs)
+
+
 def test_filter_orders_by_area_and_drops_near_duplicates():
     small, big = rect(0, 50, 0, 100), rect(100, 200, 0, 200)  # 5,000 and 20,000 px
     near = big.copy()
