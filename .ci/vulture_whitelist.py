@@ -43,7 +43,6 @@ ground_row  # Camera.ground_row: the projection's closed form, which the rendere
 zone_mask_rows  # the released code's rasterisation of the zone, chosen by raster="released" (docs/fidelity.md)
 MODEL_ID, save_tiny_random_qwen  # the tiny random Qwen the hf tests and scripts/bench_hf.py build
 reset_gates  # forget every server's gate: tests and scripts/bench.py (a fresh server on a reused port)
-paper_comparison_table  # tea.report.tables: the paper's comparison table as one function (tests call it)
 closed_vs_open_table  # tea.sim.report: scripts/closed_loop_table.py, docs/closed_loop.md
 
 # Left for the method's owner (tea/method/draw.py): a function only its tests call

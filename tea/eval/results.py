@@ -374,10 +374,8 @@ def trusted_episode(
     if episode is not None and closed_loop:
         _check_closed_loop(d, ev)
     if episode is not None:
-        n_sub = len(stl) if stl else None
-        if n_sub is None and episode.path is not None and (episode.path / "gt" / "gt.json").exists():
-            n_sub = load_gt_episode(episode.path).get("subtask_count")
-        result = EpisodeResult.from_json(ev, scene=episode.scene, ground=episode.ground, n_subtasks=n_sub)
+        result = EpisodeResult.from_json(ev, scene=episode.scene, ground=episode.ground,
+                                         n_subtasks=subtask_count(episode, d))
     else:  # outside this invocation's selection: what the run that finished it recorded
         result = EpisodeResult.from_json(ev, scene=info.get("scene"), ground=info.get("ground"),
                                          n_subtasks=info.get("n_subtasks"))
@@ -711,8 +709,6 @@ def _summary_over(
 
 def _sim_config(run_dir: Path):
     """The run's simulator settings, from the config.yaml in its folder (written before any episode)."""
-
-
     try:
         node = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")).get("sim")
     except OSError:

@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 
 from tea.core.types import FORWARD, STOP
 from tea.score.protocol import label_action_at, prediction_right
-from tea.report.episodes import dataset_root, load_labels
+from tea.report.episodes import _json, dataset_root, load_labels
 from tea.report.labels import run_label, run_meta
 from tea.report.palette import method_colour
 
@@ -150,21 +150,14 @@ def _as_case(c: Case | Path) -> Case:
 OK, BAD, UNKNOWN = "#2e7d32", "#c0392b", "#555555"
 
 
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 STAND_IN_MARK = "(stand-in: heuristic models, not a paper result)"
 
 
 def figure_title(run_dir: Path, title: str) -> str:
     """``title``, with the stand-in mark on a second line when the run used the heuristic stand-in (its run.json
     says so): like every table row of such a run, the figure is not a paper result."""
-    if bool(_read_json(Path(run_dir) / "run.json").get("stand_in")) and STAND_IN_MARK not in title:
+    run = _json(Path(run_dir) / "run.json")
+    if isinstance(run, dict) and run.get("stand_in") and STAND_IN_MARK not in title:
         return f"{title}\n{STAND_IN_MARK}"
     return title
 

@@ -125,14 +125,10 @@ def alarm_stats(run_dir: Path) -> dict[str, Any]:
                 st[decided]["alarms"] += 1
                 if s.get("action") != decided:
                     st[decided]["flips"] += 1
-    for a in ACTIONS:
-        x = st[a]
+    st["all"] = {k: sum(st[a][k] for a in ACTIONS) for k in ("steps", "alarms", "flips")}
+    for x in st.values():
         x["rate"] = x["alarms"] / x["steps"] if x["steps"] else None
         x["flip_rate"] = x["flips"] / x["alarms"] if x["alarms"] else None
-    tot = {k: sum(st[a][k] for a in ACTIONS) for k in ("steps", "alarms", "flips")}
-    tot["rate"] = tot["alarms"] / tot["steps"] if tot["steps"] else None
-    tot["flip_rate"] = tot["flips"] / tot["alarms"] if tot["alarms"] else None
-    st["all"] = tot
     return st
 
 

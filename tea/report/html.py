@@ -15,6 +15,7 @@ import html
 import json
 import shutil
 import sys
+from importlib import resources
 from pathlib import Path
 from typing import Any, Sequence
 from urllib.parse import quote
@@ -22,8 +23,7 @@ from urllib.parse import quote
 from tea.core.records import error_rows
 from tea.data.a2a import load_episode
 from tea.score.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, label_action_at, prediction_right
-from tea.report.episodes import dataset_root  # noqa: F401  (re-exported: the browser's data root)
-from tea.report.episodes import episode_dirs, episode_row, iter_evidence, read_steps, run_info
+from tea.report.episodes import dataset_root, episode_dirs, episode_row, iter_evidence, read_steps, run_info
 from tea.report.figures import make_figures
 from tea.report.tables import _cell as cell
 from tea.report.tables import _kind as column_kind
@@ -34,13 +34,14 @@ REPORT_DIR = "report"
 THUMB_W = 320
 
 
+def _template(name: str) -> str:
+    """A file of tea/report/templates/ (package data: the page, its script and style)."""
+    return resources.files("tea.report").joinpath("templates", name).read_text(encoding="utf-8")
+
+
 def _js_json(obj: Any) -> str:
     """JSON safe inside a <script> element."""
     return json.dumps(obj, ensure_ascii=False).replace("</", "<\\/").replace("<!--", "<\\!--")
-
-
-def _evidence_by_time(ep_dir: Path) -> dict[str, tuple[Path, dict]]:
-    return {d.get("time"): (folder, d) for folder, d in iter_evidence(ep_dir)}
 
 
 def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | None, frames: bool) -> list[dict]:
@@ -53,7 +54,7 @@ def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | N
         except Exception:
             episode = None
 
-    evidence = _evidence_by_time(ep_dir)
+    evidence = {d.get("time"): (folder, d) for folder, d in iter_evidence(ep_dir)}
     thumbs = report / "frames" / ep_dir.name
     out = []
     for s in read_steps(ep_dir):
@@ -128,10 +129,6 @@ def _tables_html(run_dir: Path) -> str:
     return "\n".join(parts)
 
 
-def _cell(c: Any) -> str:
-    return cell(c)
-
-
 def _kpis(s: dict[str, Any]) -> list[list[str]]:
     """The header's figures as display text, each with its uncertainty (tea.score.stats)."""
     ci, ns = s.get("SR_ci"), s.get("no_stop_rate")
@@ -194,7 +191,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
         "protocol": (s.get("protocol") or {}).get("name"), "data_root": str(root) if root else None,
         "traversability": s.get("traversability"),
     }
-    page = (_PAGE.replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
+    page = (_template("report.html").replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
             .replace("__TABLES__", (_tables_html(run_dir) if info["summary"] else "") + skipped_html(s))
             .replace("__FIGURES__", "".join(f'<a href="{html.escape(f)}"><img class="fig" src="{html.escape(f)}" '
                                             f'alt="{html.escape(Path(f).stem)}" title="full size: click"></a>'
@@ -262,48 +259,12 @@ def overflowing(page) -> list[dict[str, Any]]:
     return page.evaluate(OVERFLOW_JS)
 
 
-# What a reader at this width would see wrong in the episode table and the step table:
-# - "broken word": a cell whose text goes to a new line other than at a space (each character's line, from a Range);
-# - "clipped": a cell whose content is wider than its box;
-# - "hidden column": a header outside its table's visible box, or a table wider than that box (a scrolled-off column).
-LAYOUT_JS = """() => {
-  const out = [], tables = [["#episodes-wrap", "#episodes"], ["#steps", "#step-table"]];
-  for (const [boxSel, tableSel] of tables) {
-    const box = document.querySelector(boxSel), table = document.querySelector(tableSel);
-    if (!box || !table || !table.getClientRects().length) continue;
-    const b = box.getBoundingClientRect();
-    if (box.scrollWidth > box.clientWidth + 0.5)
-      out.push({kind: "hidden column", where: tableSel, text: "table " + box.scrollWidth + " px in " + box.clientWidth});
-    for (const th of table.querySelectorAll("thead th")) {
-      const r = th.getBoundingClientRect();
-      if (r.width < 1 || r.right > b.right + 0.5 || r.left < b.left - 0.5)
-        out.push({kind: "hidden column", where: tableSel, text: th.textContent});
-    }
-    for (const c of table.querySelectorAll("th, td")) {
-      if (c.scrollWidth > c.clientWidth + 0.5) out.push({kind: "clipped", where: tableSel, text: c.textContent.slice(0, 40)});
-      const walk = document.createTreeWalker(c, NodeFilter.SHOW_TEXT);
-      let top = null, prev = " ";
-      for (let n = walk.nextNode(); n; n = walk.nextNode()) {
-        const t = n.textContent;
-        for (let i = 0; i < t.length; i++) {
-          const rg = document.createRange(); rg.setStart(n, i); rg.setEnd(n, i + 1);
-          const rs = rg.getClientRects(); if (!rs.length) continue;  // collapsed white space
-          const y = rs[0].top + rs[0].height / 2;
-          if (top !== null && Math.abs(y - top) > rs[0].height / 2 && prev !== " " && t[i] !== " ")
-            out.push({kind: "broken word", where: tableSel, text: c.textContent.slice(0, 40)});
-          top = y; prev = t[i];
-        }
-      }
-    }
-  }
-  return out;
-}"""
-
-
 def layout_problems(page) -> list[dict[str, Any]]:
-    """Broken words, clipped cells and hidden columns of the episode and step tables on a Playwright page
-    (``LAYOUT_JS``); [] when every cell wraps only at spaces and every column is in view."""
-    return page.evaluate(LAYOUT_JS)
+    """What a reader at this width would see wrong in the episode and step tables on a Playwright page
+    (templates/layout.js): a "broken word" (a cell's text goes to a new line other than at a space), a "clipped"
+    cell (content wider than its box), a "hidden column" (a header outside its table's visible box, or a table
+    wider than it). [] when every cell wraps only at spaces and every column is in view."""
+    return page.evaluate(_template("layout.js"))
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.html") -> int:
@@ -330,212 +291,6 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.ht
               "(broken words, clipped cells, hidden columns)")
     return 0
 
-
-_PAGE = r"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>__TITLE__</title>
-<link rel="icon" href="data:,">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<style>
-body{font:14px/1.4 system-ui,-apple-system,Segoe UI,sans-serif;margin:0;color:#222;background:#fafaf7}
-header{padding:10px 18px;background:#2f4f3a;color:#fff} header h1{font-size:18px;margin:0 0 4px}
-header .kpi{display:inline-block;margin-right:18px} .standin{background:#c0392b;padding:1px 6px;border-radius:3px}
-main{display:grid;grid-template-columns:minmax(600px,48%) minmax(0,1fr);gap:12px;padding:12px}
-section{background:#fff;border:1px solid #ddd;border-radius:6px;padding:8px 10px;overflow:auto}
-#summary{grid-column:1/3} .fig{width:min(560px,100%);height:auto;margin:4px;border:1px solid #eee;vertical-align:top}
-#steps{max-height:46vh;overflow:auto}
-#step-table{width:100%} #step-table th,#step-table td{white-space:nowrap} #step-table th{cursor:default}
-table{border-collapse:collapse;font-size:12.5px} th,td{padding:2px 6px;border-bottom:1px solid #eee;text-align:left}
-th{cursor:pointer;background:#f3f3ee;position:sticky;top:0} tr[data-episode]{cursor:pointer}
-tr[data-episode]:hover{background:#eef6ee} tr.sel{background:#d8ecd8!important}
-.filters{display:flex;gap:6px;flex-wrap:wrap;margin-bottom:6px} .filters *{font-size:12.5px}
-#episodes-wrap{max-height:70vh;overflow:auto}
-#episodes{width:100%} #episodes th,#episodes td{padding:2px 4px;white-space:nowrap}
-#episodes td.words{white-space:normal;overflow-wrap:normal;word-break:keep-all} /* wraps at its spaces only */
-.pager{display:flex;gap:6px;align-items:center;margin:4px 0} .pager *{font-size:12.5px}
-#episodes td:nth-child(4),#episodes td:nth-child(n+6),#episodes th:nth-child(4),#episodes th:nth-child(n+6){text-align:right}
-.timeline{display:flex;flex-wrap:wrap;gap:2px;margin:6px 0}
-.tl{width:12px;height:22px;border-radius:2px;background:#bbb;position:relative;cursor:pointer}
-.tl.right{background:#5aa55a}.tl.wrong{background:#d9534f}.tl.alarm::after{content:"";position:absolute;left:3px;top:-6px;width:6px;height:6px;border-radius:3px;background:#f0ad4e}
-.tl.rethink{outline:2px solid #333}
-tr.step[data-tick]{cursor:pointer} tr.step[data-tick]:hover{background:#f5f5ef} tr.step.on{background:#e4efe4}.bad{color:#c0392b}.ok{color:#2e7d32}
-#detail img{max-width:300px;max-height:170px;margin:2px;border:1px solid #ddd}.thought{white-space:pre-wrap;background:#f7f7f2;padding:6px;border-radius:4px;margin:4px 0}
-.muted{color:#888} details.tbl{margin:4px 0}
-/* narrower than 1200 px: the list above the episode, both full width (no column cut, no word broken) */
-@media (max-width:1199px){main{grid-template-columns:minmax(0,1fr)} #summary{grid-column:1}}
-</style></head>
-<body>
-<header><h1 id="title"></h1><div id="kpis"></div></header>
-<main>
-<section id="list">
- <div class="filters">
-  <input id="q" placeholder="filter id..." size="10">
-  <select id="f-scene"><option value="">all scenes</option></select>
-  <select id="f-ground"><option value="">all grounds</option></select>
-  <select id="f-type"><option value="">all verdicts</option></select>
-  <select id="f-alarm"><option value="">alarms any</option><option value="1">with alarms</option><option value="0">no alarm</option></select>
-  <select id="f-sr"><option value="">SR any</option><option value="1">SR 1</option><option value="0">SR 0</option></select>
-  <span id="count" class="muted"></span>
- </div>
- <div id="episodes-wrap"><table id="episodes"><thead><tr></tr></thead><tbody></tbody></table></div>
- <div class="pager"><button id="prev" type="button">&lsaquo; prev</button><span id="page" class="muted"></span>
-  <button id="next" type="button">next &rsaquo;</button>
-  <select id="f-page" title="episodes per page"><option>50</option><option selected>100</option><option>250</option><option>1000</option></select></div>
-</section>
-<section id="episode" data-loaded="">
- <div id="ep-head" class="muted">Click an episode to see its steps.</div>
- <div id="timeline" class="timeline"></div>
- <div id="detail"></div>
- <div id="steps"></div>
-</section>
-<section id="summary"><details open><summary><b>figures</b></summary><div id="figs">__FIGURES__</div></details>__TABLES__</section>
-</main>
-<script id="meta" type="application/json">__META__</script>
-<script id="rows" type="application/json">__ROWS__</script>
-<script>
-"use strict";
-const META = JSON.parse(document.getElementById("meta").textContent);
-const ROWS = JSON.parse(document.getElementById("rows").textContent);
-// [key, header, header's title]: short headers (with their meaning as a title) so the table fits at 1000 px
-const COLS = [["id","episode"],["scene","scene"],["ground","ground"],["subtasks","sub.","subtasks"],["type","verdict"],
-              ["SR","SR","success rate (NE < 2 m)"],["NE","NE","navigation error (m)"],["ISR","ISR","subtask success rate"],
-              ["calls","calls","model calls"],["alarms","alarms","TEA alarms"]];
-const WORDS = new Set(["ground", "type"]);  // snake_case values shown with spaces: they wrap there, never inside a word
-const $ = (s) => document.querySelector(s);
-const el = (tag, attrs, text) => { const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, v);
-  if (text !== undefined && text !== null) e.textContent = text; return e; };
-const fmt = (v) => v === null || v === undefined ? "-" : (typeof v === "number" && !Number.isInteger(v) ? v.toFixed(2) : String(v));
-let sortKey = null, sortDir = 1, current = null, STEPS = [], page = 0;
-const show = (key, v) => WORDS.has(key) && typeof v === "string" ? v.replace(/_/g, " ") : fmt(v);
-
-function header() {
-  $("#title").textContent = META.name + (META.agent ? "  [" + META.agent + "]" : "");
-  const k = $("#kpis");
-  const kpis = META.kpis || [["SR", fmt(META.SR)], ["NE", fmt(META.NE)], ["ISR", fmt(META.ISR)]];
-  for (const [n, v] of [...kpis, ["episodes", fmt(META.count)], ["model calls", fmt(META.model_calls)],
-                        ["protocol", fmt(META.protocol)]]) {
-    k.appendChild(el("span", {class: "kpi"}, n + " " + v));
-  }
-  if (META.stand_in) k.appendChild(el("span", {class: "standin"}, "heuristic stand-in: not a paper result"));
-  document.title = "tea report: " + META.name;
-}
-
-function filters() {
-  const opts = (key, sel) => [...new Set(ROWS.map((r) => r[key]).filter((v) => v !== null && v !== undefined))]
-    .sort().forEach((v) => $(sel).appendChild(el("option", {value: v}, show(key, v))));
-  opts("scene", "#f-scene"); opts("ground", "#f-ground"); opts("type", "#f-type");
-  for (const s of ["#q", "#f-scene", "#f-ground", "#f-type", "#f-alarm", "#f-sr", "#f-page"])
-    $(s).addEventListener("input", () => { page = 0; renderList(); });
-  $("#prev").addEventListener("click", () => { page -= 1; renderList(); });
-  $("#next").addEventListener("click", () => { page += 1; renderList(); });
-  const tr = $("#episodes thead tr");
-  for (const [key, head, title] of COLS) {
-    const th = el("th", title ? {"data-key": key, title: title} : {"data-key": key}, head);
-    th.addEventListener("click", () => { sortDir = sortKey === key ? -sortDir : 1; sortKey = key; page = 0; renderList(); });
-    tr.appendChild(th);
-  }
-}
-
-function renderList() {
-  const q = $("#q").value.trim().toLowerCase(), sc = $("#f-scene").value, gr = $("#f-ground").value,
-        ty = $("#f-type").value, sr = $("#f-sr").value, al = $("#f-alarm").value;
-  let rows = ROWS.filter((r) => (!q || r.id.toLowerCase().includes(q)) && (!sc || r.scene === sc) &&
-    (!gr || r.ground === gr) && (!ty || r.type === ty) && (sr === "" || String(r.SR) === sr) &&
-    (al === "" || (al === "1") === (r.alarms > 0)));
-  if (sortKey) rows = rows.slice().sort((a, b) => {
-    const x = a[sortKey], y = b[sortKey];
-    if (x === y) return 0; if (x === null || x === undefined) return 1; if (y === null || y === undefined) return -1;
-    return (x < y ? -1 : 1) * sortDir; });
-  // one page of rows in the DOM (a 1,560-episode run stays fast); sorting and filters cover every row
-  const size = parseInt($("#f-page").value, 10) || 100, pages = Math.max(1, Math.ceil(rows.length / size));
-  page = Math.min(Math.max(page, 0), pages - 1);
-  const tb = $("#episodes tbody"), frag = document.createDocumentFragment();
-  for (const r of rows.slice(page * size, (page + 1) * size)) {
-    const tr = el("tr", {"data-episode": r.id});
-    if (r.id === current) tr.classList.add("sel");
-    for (const [key] of COLS) tr.appendChild(el("td", WORDS.has(key) ? {class: "words"} : {}, show(key, r[key])));
-    tr.addEventListener("click", () => openEpisode(r.id));
-    frag.appendChild(tr);
-  }
-  tb.textContent = ""; tb.appendChild(frag);
-  $("#count").textContent = rows.length + " / " + ROWS.length + " episodes";
-  $("#page").textContent = "page " + (page + 1) + " of " + pages;
-  $("#prev").disabled = page === 0; $("#next").disabled = page >= pages - 1;
-}
-
-function openEpisode(id) {
-  current = id;
-  document.querySelectorAll("tr[data-episode]").forEach((tr) => tr.classList.toggle("sel", tr.dataset.episode === id));
-  $("#ep-head").textContent = "loading " + id + " ...";
-  const old = document.getElementById("episode-script"); if (old) old.remove();
-  const key = (ROWS.find((x) => x.id === id) || {}).key || id;
-  const s = el("script", {id: "episode-script", src: "episodes/" + encodeURIComponent(key) + ".js"});
-  s.onerror = () => { $("#ep-head").textContent = id + ": its step file is missing (rebuild the report)"; };
-  document.body.appendChild(s);
-}
-
-window.teaEpisodeLoaded = function (key, steps) {
-  const r = ROWS.find((x) => (x.key || x.id) === key) || {};
-  const id = r.id || key;
-  if (id !== current) return;
-  STEPS = steps;
-  $("#ep-head").textContent = id + ": " + (r.scene || "") + " / " + (r.ground || "-") + ", " + fmt(r.subtasks) +
-    " subtasks, verdict " + fmt(r.type) + ", SR " + fmt(r.SR) + ", NE " + fmt(r.NE) + " m, " + steps.length + " steps";
-  const tl = $("#timeline"); tl.textContent = "";
-  const list = $("#steps"); list.textContent = "";
-  const table = el("table", {id: "step-table"}), thead = el("thead", {}), htr = el("tr", {}), body = el("tbody", {});
-  [["time", "s"], ["action"], ["label"], ["judge", "action vs label"], ["alarm S+/S-", "TEA alarm, S+ / S-"], ["rethink"]]
-    .forEach(([h, t]) => htr.appendChild(el("th", t ? {title: t} : {}, h)));
-  thead.appendChild(htr); table.appendChild(thead); table.appendChild(body); list.appendChild(table);
-  steps.forEach((st, i) => {
-    const cls = ["tl", st.right === true ? "right" : st.right === false ? "wrong" : "", st.alarm ? "alarm" : "",
-                 st.rethink ? "rethink" : ""].filter(Boolean).join(" ");
-    const t = el("div", {class: cls, title: st.time + " " + (st.action || "null")}); t.addEventListener("click", () => showStep(i));
-    tl.appendChild(t);
-    const row = el("tr", {class: "step", "data-tick": st.tick});
-    row.appendChild(el("td", {}, st.time));
-    row.appendChild(el("td", {}, st.action || "null"));
-    row.appendChild(el("td", {}, st.label || "-"));
-    row.appendChild(el("td", {class: st.right === false ? "bad" : "ok"}, st.right === undefined ? "-" : st.right ? "right" : "wrong"));
-    row.appendChild(el("td", {}, st.s_minus === null || st.s_minus === undefined ? "-" :
-      (st.alarm ? "ON " : "off ") + fmt(st.s_plus) + " / " + fmt(st.s_minus)));
-    row.appendChild(el("td", {}, st.rethink ? (st.decided + " -> " + st.action) : ""));
-    row.addEventListener("click", () => showStep(i));
-    body.appendChild(row);
-  });
-  $("#detail").textContent = "";
-  $("#episode").setAttribute("data-loaded", id);
-};
-
-function showStep(i) {
-  const st = STEPS[i]; if (!st) return;
-  document.querySelectorAll("#steps .step[data-tick]").forEach((r, j) => r.classList.toggle("on", j === i));
-  const d = $("#detail"); d.textContent = "";
-  const box = el("div", {class: "detail-step"});
-  box.appendChild(el("h3", {}, "t = " + st.time + ": " + (st.decided || "null") + (st.rethink ? " -> " + st.action : "") +
-    (st.label ? "  (label " + st.label + ")" : "")));
-  const imgs = el("div", {});
-  const add = (src, alt) => { if (src) { const im = el("img", {src: src, alt: alt, title: alt}); imgs.appendChild(im); } };
-  add(st.frame || (st.evidence && st.evidence.image), "frame");
-  if (st.evidence) { add(st.evidence.map, "traversability map with the alarming zone");
-                     st.evidence.overlays.forEach((o, j) => add(o, "O_" + (j + 1))); }
-  box.appendChild(imgs);
-  if (!st.evidence && st.s_minus !== null && st.s_minus !== undefined)
-    box.appendChild(el("div", {class: "muted"}, "no evidence kept for this step (evidence.save=tea keeps every TEA step)"));
-  const th = (title, text) => { if (text) { box.appendChild(el("b", {}, title)); box.appendChild(el("div", {class: "thought"}, text)); } };
-  th("decision thought", st.decision_thought);
-  if (st.s_minus !== null && st.s_minus !== undefined)
-    th("classifier thought (G+ " + JSON.stringify(st.positive) + ", G- " + JSON.stringify(st.negative) + ", S+ " +
-       fmt(st.s_plus) + ", S- " + fmt(st.s_minus) + ", alarm " + (st.alarm ? "on" : "off") + ")", st.tea_thought || "(none)");
-  th("rethinking thought", st.rethink_thought);
-  if (st.states) box.appendChild(el("div", {class: "muted"}, "subtask states: " + st.states.join(", ")));
-  d.appendChild(box);
-}
-
-header(); filters(); renderList();
-</script>
-</body></html>
-"""
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())

@@ -7,11 +7,11 @@ the two. ``python -m tea.report.labels DIR...`` prints each folder's label.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from tea.report.episodes import _json
 from tea.runtime.settings import neutral_keys
 
 # the paper's names for the experiment configs (tables 1 and 2)
@@ -86,13 +86,6 @@ def label_for(experiment: str | None, overrides: Mapping[str, Any] | None = None
     return ", ".join(parts)
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
 def _parse(o: str) -> tuple[str, str]:
     k, _, v = str(o).partition("=")
     return k.strip().lstrip("+~"), v.strip()
@@ -102,9 +95,9 @@ def run_meta(run_dir: Path | str) -> dict[str, Any]:
     """{"experiment", "overrides"} of a run folder. Overrides come from job.json (a sweep job), else run.json's
     argv; the experiment from run.json's Hydra choices, else the overrides, else the run's name prefix."""
     d = Path(run_dir)
-    run = _read_json(d / "run.json") or {}
-    job = _read_json(d / "job.json") or {}
-    summary = _read_json(d / "summary.json") or {}
+    run = _json(d / "run.json") or {}
+    job = _json(d / "job.json") or {}
+    summary = _json(d / "summary.json") or {}
     raw = job.get("overrides")
     if not isinstance(raw, list):
         raw = [a for a in (run.get("argv") or []) if isinstance(a, str) and "=" in a and not a.startswith("-")]

@@ -31,7 +31,7 @@ from typing import Any, Iterable, Sequence
 from tea.core.types import GROUND_CATEGORIES, SCENES
 from tea.score import stats
 from tea.eval.results import episode_outcomes
-from tea.score.protocol import fmt_rate
+from tea.score.protocol import fmt_rate, markdown_table
 from tea.experiments.sweep import job_dirs, job_record, swept_keys
 from tea.report.labels import PLUMBING, SWEPT_PLUMBING, _plumbing, label_for, override_label, run_meta
 from tea.report.labels import value_label as _value
@@ -304,9 +304,9 @@ def ablation(runs: Sequence[Run], paper: bool = False) -> Table:
 
 
 def _grouped(runs: Sequence[Run], by: str, groups: Sequence[str], paper_numbers: dict, paper: bool,
-             title: str, name: str, first: str, delta: bool = False) -> Table:
+             title: str, name: str, delta: bool = False) -> Table:
     ordered = sorted(runs, key=lambda r: (0 if r.experiment == "tea_agrivln" else 1 if r.experiment == "agrivln" else 2))
-    header = [first, "method", "SR", "NE", "ISR", "n"]
+    header = [name, "method", "SR", "NE", "ISR", "n"]
     rows: list[list[Any]] = []
     refs: dict[int, Run] = {}
     for g in groups:
@@ -352,20 +352,23 @@ def _sub(a, b):
 
 def subtasks(runs: Sequence[Run], paper: bool = False) -> Table:
     return _grouped(runs, "subtasks", ("low", "high"), PAPER_SUBTASKS, paper,
-                    "Task complexity (paper table 3): subtask count from the STL", "subtasks", "subtasks", delta=True)
+                    "Task complexity (paper table 3): subtask count from the STL", "subtasks", delta=True)
+
+
+def _groups(runs: Sequence[Run], by: str, canonical: Sequence[str]) -> list[str]:
+    """The canonical groups in their order, then any other group a run's breakdown has (another place's)."""
+    return list(canonical) + sorted({g for r in runs for g in ((r.summary.get("breakdown") or {}).get(by) or {})
+                                     if g not in canonical and g != "all"})
 
 
 def ground(runs: Sequence[Run], paper: bool = False) -> Table:
-    groups = list(GROUND_CATEGORIES) + sorted({g for r in runs for g in ((r.summary.get("breakdown") or {}).get("ground") or {})
-                                                if g not in GROUND_CATEGORIES and g != "all"})
-    return _grouped(runs, "ground", groups, PAPER_GROUND, paper, "Ground categories (paper table 4)", "ground", "ground")
+    return _grouped(runs, "ground", _groups(runs, "ground", GROUND_CATEGORIES), PAPER_GROUND, paper,
+                    "Ground categories (paper table 4)", "ground")
 
 
 def scene(runs: Sequence[Run], paper: bool = False) -> Table:
-    # the six A2A scenes keep their names and order; another group's places follow, each its own group
-    groups = list(SCENES) + sorted({g for r in runs for g in ((r.summary.get("breakdown") or {}).get("scene") or {})
-                                    if g not in SCENES and g != "all"})
-    return _grouped(runs, "scene", groups, PAPER_SCENE, paper, "Scene classes (paper table 5)", "scene", "scene")
+    return _grouped(runs, "scene", _groups(runs, "scene", SCENES), PAPER_SCENE, paper, "Scene classes (paper table 5)",
+                    "scene")
 
 
 PAIRED_HEADER = ["method", "n", "dropped", "SR base", "SR", "dSR", "b", "c", "McNemar p", "Holm p", "NE base", "NE",
@@ -486,11 +489,7 @@ def _shown_header(h: str) -> str:
 def _md(t: Table) -> str:
     kinds = [_kind(h) for h in t.header]
     cells = [[_cell(c, k).replace("|", "\\|") for c, k in zip(row, kinds)] for row in t.display_rows()]
-    header = [_shown_header(h) for h in t.header]
-    widths = [max(len(x) for x in col) for col in zip(header, *cells)]
-    line = lambda cs: "| " + " | ".join(c.ljust(w) for c, w in zip(cs, widths)) + " |"  # noqa: E731
-    out = [f"### {t.title}", "", line(header), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
-    out += [line(r) for r in cells]
+    out = [f"### {t.title}", "", markdown_table([_shown_header(h) for h in t.header], cells)]
     notes = t.notes + ([t.caption] if t.caption and _has_est(t) else []) + ([REPEAT_NOTE] if _has_sd(t) else [])
     return "\n".join(out + ([""] + notes if notes else []))
 
@@ -635,11 +634,6 @@ def _baseline(runs: list[Run], path: Path) -> Run:
     runs.insert(0, base)
     _disambiguate(runs)
     return base
-
-
-def paper_comparison_table(run_dirs: list[Path]) -> str:
-    """Markdown: the runs as paper table 1 (low / high / all; SR, NE, ISR), each beside its paper row."""
-    return render(comparison(load_runs(run_dirs), paper=True), "md")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -522,7 +522,8 @@ def fmt_pm(x: float | None, se: float | None, unit: bool = True) -> str:
     return f"{x:.2f}" + (f" ± {se:.2f}" if se is not None else "") + (" m" if unit else "")
 
 
-def _markdown(header: list[str], rows: list[list[str]]) -> str:
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """A markdown table, each column as wide as its widest cell."""
     widths = [max(len(str(c)) for c in col) for col in zip(header, *rows)]
     line = lambda cells: "| " + " | ".join(str(c).ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
@@ -565,7 +566,7 @@ def format_table(
             agg = t.get(g) or aggregate([])
             name = _GROUP_TITLES.get(g, g.capitalize()) if i == 0 else ""
             rows.append([name, m, *_row_cells(agg)])
-    return _markdown([title, "Method", *TABLE_HEADER], rows)
+    return markdown_table([title, "Method", *TABLE_HEADER], rows)
 
 
 def format_summary(summary: Mapping[str, Any]) -> str:

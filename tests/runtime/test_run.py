@@ -71,12 +71,13 @@ def test_tea_run_writes_everything_and_rescores_identically(split, tmp_path, cap
     assert before == after
     # the report pieces read the same folder
     from tea.report.case_study import find_cases, render
-    from tea.report.tables import paper_comparison_table
+    from tea.report.tables import comparison, load_runs
+    from tea.report.tables import render as render_tables
 
     cases = find_cases(out, 2, alarm_only=False)
     png = render(cases, tmp_path / "case.png")
     assert png.stat().st_size > 10_000
-    table = paper_comparison_table([out])
+    table = render_tables(comparison(load_runs([out]), paper=True), "md")  # paper table 1 beside its paper rows
     assert "(stand-in)" in table and "0.54 / 2.70" not in table  # name "test" reproduces no paper row
 
 
