@@ -47,14 +47,19 @@ class Neutral:
 NEUTRAL = Neutral()
 
 
-def is_neutral(tp: Any) -> bool:
-    """Whether an annotation carries ``NEUTRAL`` (on itself or, through ``Optional``, on its non-null part)."""
+def markers(tp: Any) -> tuple:
+    """The ``Annotated`` metadata an annotation carries: on itself or, through ``Optional``, on its non-null part."""
     if typing.get_origin(tp) is Annotated:
-        return any(isinstance(m, Neutral) for m in tp.__metadata__) or is_neutral(typing.get_args(tp)[0])
+        return (*tp.__metadata__, *markers(typing.get_args(tp)[0]))
     args = typing.get_args(tp)
     if type(None) in args:
-        return any(is_neutral(a) for a in args if a is not type(None))
-    return False
+        return tuple(m for a in args if a is not type(None) for m in markers(a))
+    return ()
+
+
+def is_neutral(tp: Any) -> bool:
+    """Whether an annotation carries ``NEUTRAL`` (``markers``)."""
+    return any(isinstance(m, Neutral) for m in markers(tp))
 
 
 def flat_metadata(meta: tuple) -> tuple:

@@ -364,7 +364,8 @@ class Frame:
         return None
 
     def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
-        """The frame's cache for derived values (encodings, data URLs, blends): computed once, kept."""
+        """The frame's cache for derived values (encodings, data URLs, blends): kept once made (two threads that
+        race may both compute it; the first result is kept and returned to both)."""
         try:
             return self._cache[key]
         except KeyError:

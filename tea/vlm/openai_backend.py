@@ -28,13 +28,12 @@ import random
 import re
 import threading
 import time
-import typing
 import urllib.parse
 from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated, Any, Literal
 
 from tea.core.errors import require_extra
-from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT, POS, is_neutral, signature_entries
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT, POS, is_neutral, markers, signature_entries
 from tea.core.secrets import is_secret_key, scrub
 from tea.core.types import DataURL, Frame, encode_array, make_data_url
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, InfrastructureError, Message, is_image
@@ -455,7 +454,6 @@ def _keyed_parameters() -> tuple[tuple[str, Any], ...]:
     defaults = inspect.signature(OpenAIChatModel).parameters
     out = []
     for name, tp in signature_entries(OpenAIChatModel)[0]:
-        marks = [m for a in (tp, *typing.get_args(tp)) if typing.get_origin(a) is Annotated for m in a.__metadata__]
-        if not is_neutral(tp) and UNKEYED not in marks:
-            out.append((name, defaults[name].default if KEYED_WHEN_SET in marks else _ALWAYS))
+        if not is_neutral(tp) and UNKEYED not in markers(tp):
+            out.append((name, defaults[name].default if KEYED_WHEN_SET in markers(tp) else _ALWAYS))
     return tuple(out)
