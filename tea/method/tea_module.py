@@ -20,6 +20,7 @@ only to draw (``tea.method.draw``).
 
 from __future__ import annotations
 
+import inspect
 import json
 import re
 import time
@@ -31,21 +32,18 @@ import numpy as np
 from tea.core import masks
 from tea.core.frames import PNG_SIGNATURE, jpeg_size, png_size
 from tea.core.digest import key_hasher, key_of
-from tea.core.geometry import B_Z, H_Z, T_Z, ZONE_RASTERS, zone_rle
+from tea.core.geometry import B_Z, H_Z, T_Z, ZONE_RASTERS, zone_polygon, zone_rle
 from tea.core.params import BYTE, NONNEG, ONE_UP, RATIO, UNIT
 from tea.core.parsing import exact_tag, first_tag, parse_number_list
 from tea.core.types import Frame, Segment, TraversabilityMap
-from tea.method import prompts
+from tea.method import draw, prompts
 from tea.method.alarm import AlarmInput, AlarmRule, Bidirectional
 from tea.method.draw import (LABELS, MAP_STYLES, TINTS, DrawStyle, draw_overlay, draw_zone, tint_all,
                              traversability_image)
 from tea.method.filter import FILTER_ORDERS, filter_segments
 from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
-# Part of the derived digests of overlays and maps: bump it whenever their drawing changes, so reply caches keyed
-# by those digests never serve a reply to differently drawn pixels. 3: tints round to nearest (cv2.transform).
-# 4: the drawing style (border, label, tint, map style) is part of the digests.
-DRAW_VERSION = 4
+# DRAW_VERSION (module end) is derived, not bumped: a digest of the drawing code's source, in every O_i / O digest.
 
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
@@ -105,6 +103,11 @@ class TEAConfig:
 
 
 # ----------------------------------------------------------------------------- stage one
+
+
+def draw_version(*sources: str) -> str:
+    """A short digest of the source texts that determine the drawn pixels of O_i and O (``DRAWING_SOURCES``)."""
+    return key_of("draw", *sources)[:16]
 
 
 def digest_masks(segments: list[Segment]) -> str:
@@ -365,7 +368,7 @@ class TEAModule:
                               lambda: tint_all(frame.array, c.c_u, c.alpha, trunc))
 
         colours = json.dumps([c.c_u, c.alpha, style.key()])
-        head = key_hasher("overlay", str(DRAW_VERSION), frame.digest, masks_key)  # the parts all O_i share, hashed once
+        head = key_hasher("overlay", DRAW_VERSION, frame.digest, masks_key)  # the parts all O_i share, hashed once
         for i, s in enumerate(segments, start=1):
             d = key_hasher(str(i), colours, base=head).hexdigest()  # == key_of("overlay", ..., masks_key, str(i), colours)
             out.append(Frame.lazy(lambda s=s, i=i: draw_overlay(frame.array, blended(), s.mask, i, c.c_u, style), d))
@@ -423,7 +426,7 @@ class TEAModule:
     def map_frame(self, frame: Frame, tmap: TraversabilityMap, masks_key: str) -> Frame:
         """The traversability map O: G+ tinted c+ and G- tinted c- on I (lazy; its digest from what it is made of)."""
         c = self.cfg
-        d = key_of("map", str(DRAW_VERSION), frame.digest, masks_key,
+        d = key_of("map", DRAW_VERSION, frame.digest, masks_key,
                    json.dumps([tmap.positive, tmap.negative, c.c_plus, c.c_minus, c.alpha, c.draw_zone_in_map,
                                c.t_z, c.b_z, c.h_z, c.style.key()]))
 
@@ -487,3 +490,9 @@ class TEAModule:
     def check(self, image: "Frame | np.ndarray", action: str | None, tick: int | None = None) -> TEAResult:
         """Run the three stages for a decided action (callers skip rotations)."""
         return self.judge(self.estimate(image), action, tick=tick)
+
+
+# what determines the drawn bytes: the drawing functions, the zone's polygon and the two methods that call them; an
+# edit of any changes every overlay / map digest, so no reply cache serves a reply to differently drawn pixels
+DRAWING_SOURCES = (draw, zone_polygon, TEAModule.overlays, TEAModule.map_frame)
+DRAW_VERSION = draw_version(*map(inspect.getsource, DRAWING_SOURCES))

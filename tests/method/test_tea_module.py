@@ -437,3 +437,32 @@ def test_the_executor_gives_the_pure_method_s_results(tmp_path):
         assert [o.digest for o in run.overlays] == [o.digest for o in pure.overlays]
         assert run.map_image.digest == pure.map_image.digest
     assert run.cached == {"segments": True, "classification": True}
+
+
+def test_draw_version_is_derived_from_the_drawing_source(monkeypatch):
+    import inspect
+    import os
+    import subprocess
+    import sys
+
+    from tea.method import tea_module
+    from tea.method.tea_module import DRAW_VERSION, DRAWING_SOURCES, draw_version
+
+    sources = [inspect.getsource(x) for x in DRAWING_SOURCES]
+    assert draw_version(*sources) == DRAW_VERSION
+    edited = sources[0].replace("scale, thick = 0.9, 2", "scale, thick = 0.8, 2")
+    assert edited != sources[0] and draw_version(edited, *sources[1:]) != DRAW_VERSION  # an edit changes the key
+    assert draw_version(*sources[:-1], sources[-1] + "\n") != DRAW_VERSION
+    other = subprocess.run([sys.executable, "-c", "from tea.method.tea_module import DRAW_VERSION; print(DRAW_VERSION)"],
+                           capture_output=True, text=True, check=True, env={**os.environ, "PYTHONHASHSEED": "random"})
+    assert other.stdout.strip() == DRAW_VERSION  # stable across processes
+    # and it keys the drawn images: the overlays' and the map's digests change with it
+    img = np.zeros((H, W, 3), np.uint8)
+    tea = TEAModule(None, ScriptedChatModel([]), TEAConfig())
+    segs = [Segment(rect(0, 100, 0, 100))]
+    tmap = TraversabilityMap(segs, [1], [])
+    frame = tea_module.Frame.of(img)
+    before = tea.overlays(frame, segs, "k")[0].digest, tea.map_frame(frame, tmap, "k").digest
+    monkeypatch.setattr(tea_module, "DRAW_VERSION", "edited")
+    after = tea.overlays(frame, segs, "k")[0].digest, tea.map_frame(frame, tmap, "k").digest
+    assert before[0] != after[0] and before[1] != after[1]
