@@ -23,6 +23,7 @@ __getattr__  # PEP 562 lazy module attributes (tea.vlm, tea.data.synth)
 # Record fields read by name (JSON files, tables, the error line) or through dataclasses.asdict
 description  # a preset's and a protocol's description field (the protocol's to_json: dataclasses.asdict)
 stop_tick, window_right, window_size  # the stop decision's fields (dataclass fields read by the tests and asdict)
+subtask, start_condition, end_condition  # tea.core.types.Subtask's fields (its to_dict: dataclasses.asdict)
 remaining  # the scripted stand-in's replies left (tests and the fail-fast docs read it)
 _share  # set in __init__ / __setstate__, read by the share property (__dict__.get)
 # tea.core.records: fields written by to_json (dataclasses.fields) into summary.json and the tables' rows

@@ -9,7 +9,6 @@ files as an artifact. It writes under ``<run>/wandb/``, offline unless the user 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import netrc
@@ -162,10 +161,7 @@ class WandbTracker(NullTracker):
         self._warned = False
 
     def check(self) -> None:
-        """Pre-flight: wandb is installed and, in online mode, logged in (one line, before the first episode)."""
-        if importlib.util.find_spec("wandb") is None:
-            raise PreflightError("tracker=wandb: the wandb package is not installed (pip install wandb), or use "
-                                 "tracker=none")
+        """Pre-flight: in online mode, logged in (one line, before the first episode; ``__init__`` checked the package)."""
         mode = self.mode or "online"  # the config resolves WANDB_MODE (conf/tracker/wandb.yaml)
         if mode == "online" and not wandb_logged_in():
             raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb "
@@ -203,18 +199,22 @@ class WandbTracker(NullTracker):
         except Exception as e:
             self._disable("init", e)
 
-    def log_episode(self, row: dict[str, Any]) -> None:
+    def _log(self, row: dict[str, Any], step: int | None = None) -> None:
+        """The numbers of ``row`` (not bools) logged at ``step``; a failure disables wandb (``_disable``)."""
         if self.run is None:
             return
-        scalars = {f"episode/{k}": v for k, v in row.items()
-                   if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        try:
+            self.run.log({k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)},
+                         step=step)
+        except Exception as e:
+            self._disable("log", e)
+
+    def log_episode(self, row: dict[str, Any]) -> None:
+        scalars = {f"episode/{k}": v for k, v in row.items()}
         isr = row.get("ISR")
         if isinstance(isr, (list, tuple)) and len(isr) == 2 and isr[1]:
             scalars["episode/ISR"] = isr[0] / isr[1]
-        try:
-            self.run.log(scalars)
-        except Exception as e:
-            self._disable("log", e)
+        self._log(scalars)
 
     def log_summary(self, summary: dict[str, Any]) -> None:
         if self.run is None:
@@ -256,13 +256,7 @@ class WandbTracker(NullTracker):
                           **({"evidence/overlay": overlays} if overlays else {})})
 
     def log_metrics(self, metrics: dict[str, Any], step: int | None = None) -> None:
-        if self.run is None:
-            return
-        row = {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-        try:
-            self.run.log(row, step=step)
-        except Exception as e:
-            self._disable("log", e)
+        self._log(metrics, step)
 
     def log_images(self, images: dict[str, Any], step: int | None = None) -> None:
         if self.run is None or not images:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 def temp_name(path: Path) -> Path:
     """``.NAME.PID.TID.tmp`` beside ``path``: unique per writer thread, and the owner's PID is in the name, so a
-    start-up cleanup can tell a dead writer's leftover from a live one's file (``tea.runtime.lock.owner_pid``)."""
+    start-up cleanup can tell a dead writer's leftover from a live one's file (``tea.core.temps.owner_pid``)."""
     return path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
 
 

@@ -158,22 +158,11 @@ class Store:
             raise
         return conn
 
-    def _open_immutable(self) -> sqlite3.Connection | None:
+    def _open_immutable(self) -> sqlite3.Connection:
         # A folder nobody can write (a read-only mount): WAL's -shm file cannot be made there, so the database is
-        # opened as immutable, which is what it is.
+        # opened as immutable, which is what it is (a foreign file raises: the caller makes the store unusable).
         self.writable = False
-        conn = sqlite3.connect(f"{Path(self.path).resolve().as_uri()}?immutable=1", uri=True, isolation_level=None,
-                               check_same_thread=False)
-        try:
-            app, ver = _ids(conn)
-            if (app, ver) != (APP_ID, SCHEMA_VERSION):
-                self._unusable(f"not a tea cache of schema {SCHEMA_VERSION} (application_id {app:#x}, version {ver})")
-                conn.close()
-                return None
-        except BaseException:
-            conn.close()
-            raise
-        return conn
+        return _open_checked(f"{Path(self.path).resolve().as_uri()}?immutable=1", uri=True, check_same_thread=False)
 
     def _schema_ok(self, conn: sqlite3.Connection, write: bool) -> bool:
         conn.execute("BEGIN")  # one snapshot: another process may be setting the database up right now
@@ -398,9 +387,9 @@ def _db_bytes(folder: Path) -> int:
     return sum(f.stat().st_size for f in folder.glob(DB_NAME + "*") if f.is_file())
 
 
-def _open_checked(folder: Path) -> sqlite3.Connection:
-    """A connection to the folder's database, refusing (sqlite3.DatabaseError) a file that is not a tea cache."""
-    conn = sqlite3.connect(folder / DB_NAME, timeout=BUSY_S, isolation_level=None)
+def _open_checked(database: str | Path, **kw: Any) -> sqlite3.Connection:
+    """A connection to a cache database, refusing (sqlite3.DatabaseError) a file that is not a tea cache."""
+    conn = sqlite3.connect(database, timeout=BUSY_S, isolation_level=None, **kw)
     try:
         app, ver = _ids(conn)
         if (app, ver) != (APP_ID, SCHEMA_VERSION):
@@ -417,7 +406,7 @@ def _stats(folder: Path) -> str:
     tail = f"; {len(old)} old-format files, not read (`clear` removes them)" if old else ""
     if not (folder / DB_NAME).exists():
         return f"{folder}: no cache database{tail}"
-    conn = _open_checked(folder)
+    conn = _open_checked(folder / DB_NAME)
     try:
         n, size = conn.execute("SELECT count(*), coalesce(sum(length(value)), 0) FROM entries").fetchone()
     finally:
@@ -429,7 +418,7 @@ def _vacuum(folder: Path) -> str:
     if not (folder / DB_NAME).exists():
         return f"{folder}: no cache database, nothing to vacuum"
     before = _db_bytes(folder)
-    conn = _open_checked(folder)
+    conn = _open_checked(folder / DB_NAME)
     try:
         conn.execute("VACUUM")
         conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
@@ -442,7 +431,7 @@ def _clear(folder: Path) -> str:
     parts = []
     if (folder / DB_NAME).exists():
         try:
-            conn = _open_checked(folder)
+            conn = _open_checked(folder / DB_NAME)
         except sqlite3.DatabaseError as exc:  # damaged or foreign: the file goes (no run can be using it as a cache)
             for f in folder.glob(DB_NAME + "*"):
                 f.unlink()

@@ -83,14 +83,10 @@ def zone_rle(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_
     return _zone_rle(int(h), int(w), float(t_z), float(b_z), float(h_z), raster)
 
 
-def area_threshold(h: int, w: int, tau_a: float = 0.02) -> float:
-    return tau_a * h * w
-
-
 def keep_by_area(areas: list[int], h: int, w: int, tau_a: float = 0.02, strict: bool = False) -> list[int]:
     """Indices of masks kept by stage one: area >= tau_a * h * w (the paper drops areas *less than* it); with
     ``strict``, area > tau_a * h * w (the released code)."""
-    thr = area_threshold(h, w, tau_a)
+    thr = tau_a * h * w
     return [i for i, a in enumerate(areas) if (a > thr if strict else a >= thr)]
 
 

@@ -40,10 +40,6 @@ def size(rle: RLE) -> tuple[int, int]:
     return int(h), int(w)
 
 
-def empty(shape: tuple[int, int]) -> RLE:
-    return encode(np.zeros(shape, np.uint8))
-
-
 def union(rles: list[RLE], shape: tuple[int, int]) -> RLE:
     """The union of ``rles`` (all of ``shape``; pycocotools would silently give an empty mask for mixed sizes)."""
     shape = (int(shape[0]), int(shape[1]))
@@ -51,7 +47,7 @@ def union(rles: list[RLE], shape: tuple[int, int]) -> RLE:
         if size(r) != shape:
             raise ValueError(f"mask of size {size(r)} in a union of {shape} masks")
     if not rles:
-        return empty(shape)
+        return encode(np.zeros(shape, np.uint8))
     return coco_mask.merge(rles, intersect=False) if len(rles) > 1 else rles[0]
 
 

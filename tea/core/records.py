@@ -17,8 +17,10 @@ from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, Sequence
 
 
-def _present(obj: Any) -> dict[str, Any]:
-    return {f.name: getattr(obj, f.name) for f in fields(obj) if getattr(obj, f.name) is not None}
+def _present(obj: Any, names: Sequence[str] | None = None) -> dict[str, Any]:
+    """The fields ``names`` (default: all) of ``obj`` that are not None, in that order."""
+    names = [f.name for f in fields(obj)] if names is None else names
+    return {k: getattr(obj, k) for k in names if getattr(obj, k) is not None}
 
 
 @dataclass
@@ -129,10 +131,8 @@ class RunSummary:
         return [e.skipped for e in self.errors if e.stage == "load"]
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"protocol": self.protocol, **self.context}
-        for k in ("model_calls", "agent_steps", "infra_errors"):
-            if getattr(self, k) is not None:
-                out[k] = getattr(self, k)
+        out: dict[str, Any] = {"protocol": self.protocol, **self.context,
+                               **_present(self, ("model_calls", "agent_steps", "infra_errors"))}
         if self.plan_failed_ids is not None:
             out["plan_failed"] = len(self.plan_failed_ids)
             out["plan_failed_ids"] = list(self.plan_failed_ids)
@@ -142,16 +142,12 @@ class RunSummary:
         out.update(missing=len(self.missing_ids), missing_ids=list(self.missing_ids),
                    unknown_ids=list(self.unknown_ids), errors=[e.to_json() for e in self.errors],
                    skipped=[e.to_json() for e in self.skipped], breakdown=self.breakdown)
-        if self.speculative_discarded is not None:
-            out["speculative_discarded"] = self.speculative_discarded
+        out.update(_present(self, ("speculative_discarded",)))
         if self.ignored is not None:
             out["ignored"] = [e.to_json() for e in self.ignored]
-        if self.traversability is not None:
-            out["traversability"] = self.traversability
+        out.update(_present(self, ("traversability",)))
         out.update(self.closed_loop or {})
-        for k in ("scope", "selection", "selection_label", "folder_episodes"):
-            if getattr(self, k) is not None:
-                out[k] = getattr(self, k)
+        out.update(_present(self, ("scope", "selection", "selection_label", "folder_episodes")))
         out.update(self.extra)
         return out
 

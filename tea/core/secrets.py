@@ -176,13 +176,8 @@ def redact(obj: Any) -> Any:
     """A copy of a plain container with secret-looking values replaced (keys ending in _env are kept) and every
     other string scrubbed."""
     if isinstance(obj, dict):
-        out = {}
-        for k, v in obj.items():
-            if isinstance(k, str) and is_secret_key(k) and v not in (None, ""):
-                out[k] = REDACTED
-            else:
-                out[k] = redact(v)
-        return out
+        return {k: REDACTED if isinstance(k, str) and is_secret_key(k) and v not in (None, "") else redact(v)
+                for k, v in obj.items()}
     if isinstance(obj, list):
         return [redact(v) for v in obj]
     return scrub(obj)

@@ -34,8 +34,6 @@ def owner_pid(name: str) -> int | None:
 def pid_alive(pid: int) -> bool:
     if pid <= 0:
         return False
-    if pid == os.getpid():
-        return True
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -12,7 +12,7 @@ import math
 import hashlib
 import re
 import threading
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -71,15 +71,10 @@ def tick_time(k: int) -> float:
 
 def time_to_tick(t: float) -> int:
     """Seconds on the 0.2 s grid -> tick. Raises if ``t`` is not on the grid (within 1 ms)."""
-    ms = to_ms(t)
-    k, rem = divmod(ms, STEP_MS)
-    if rem == 0:
-        return k
-    if rem >= STEP_MS - 1:
-        return k + 1
-    if rem <= 1:
-        return k
-    raise ValueError(f"time {t!r} s is not on the 0.2 s grid")
+    k, rem = divmod(to_ms(t) + 1, STEP_MS)  # +1: 1 ms below a tick rounds up to it
+    if rem > 2:
+        raise ValueError(f"time {t!r} s is not on the 0.2 s grid")
+    return k
 
 
 def ticks_until(t: float) -> int:
@@ -455,12 +450,7 @@ class Subtask:
     end_condition: str
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "step": self.step,
-            "subtask": self.subtask,
-            "start_condition": self.start_condition,
-            "end_condition": self.end_condition,
-        }
+        return asdict(self)
 
 
 @dataclass

@@ -3,9 +3,10 @@ table beside the open-loop A2A numbers of the same agents."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Iterable, Mapping
+
+from tea.core.jsonio import read_json
 
 from .run_files import read_closed_loop
 from . import metrics
@@ -14,10 +15,7 @@ CLOSED_SUFFIX = "-closed_loop"
 
 
 def _read(p: Path) -> dict[str, Any]:
-    try:
-        return json.loads(p.read_text(encoding="utf-8")) if p.is_file() else {}
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{p}: invalid JSON ({e})") from None
+    return read_json(p) if p.is_file() else {}
 
 
 def closed_loop_row(run_dir: Path | str) -> dict[str, Any]:

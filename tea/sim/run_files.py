@@ -4,11 +4,10 @@ they read an open-loop run) and the summary's closed-loop block."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from tea.core.jsonio import atomic_write_json
+from tea.core.jsonio import atomic_write_json, read_json
 from tea.core.types import EpisodeResult, tick_time
 
 from . import metrics
@@ -40,14 +39,7 @@ def read_closed_loop(run_dir: Path | str, episode_ids: Sequence[str] | None = No
     run_dir = Path(run_dir)
     paths = (sorted(run_dir.glob(f"*/{CLOSED_LOOP_FILE}")) if episode_ids is None
              else [run_dir / e / CLOSED_LOOP_FILE for e in episode_ids])
-    rows = []
-    for p in paths:
-        if p.is_file() and (p.parent / "evaluate.json").is_file():
-            try:
-                rows.append(json.loads(p.read_text(encoding="utf-8")))
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{p}: invalid JSON ({e})") from None
-    return rows
+    return [read_json(p) for p in paths if p.is_file() and (p.parent / "evaluate.json").is_file()]
 
 
 TOP_LEVEL = ("SPL", "oracle_SR", "collisions_per_episode", "collisions_per_m", "contact_s_per_episode",

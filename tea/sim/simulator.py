@@ -16,7 +16,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from tea.core.params import NEUTRAL, NONNEG, POS
-from tea.core.types import FORWARD, LEFT, RIGHT, STEP_MS, STEP_S, STOP, Frame, to_ms
+from tea.core.types import FORWARD, LEFT, RIGHT, STEP_MS, STEP_S, STOP, Frame, encode_array, to_ms
 from tea.data.synth.gt import ROBOTS, traversability_lut
 from tea.data.synth.render import Renderer
 from tea.data.synth.world import STUFF_IDS
@@ -210,10 +210,7 @@ class Simulator:
 def jpeg_round_trip(img: np.ndarray, quality: int) -> np.ndarray:
     import cv2
 
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return cv2.imdecode(np.frombuffer(encode_array(img, "jpeg", quality), np.uint8), cv2.IMREAD_COLOR)
 
 
 class SimulatorFrames:

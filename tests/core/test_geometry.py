@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tea.core.geometry import area_threshold, keep_by_area, zone_fraction, zone_mask, zone_polygon
+from tea.core.geometry import keep_by_area, zone_fraction, zone_mask, zone_polygon
 
 
 def zone_area(h: int, w: int, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1) -> float:
@@ -44,8 +44,7 @@ def test_zone_mask_is_read_only_cache():
 
 def test_area_filter_boundary():
     h, w = 360, 640
-    thr = area_threshold(h, w, 0.02)
-    assert thr == pytest.approx(4608.0)
+    assert 0.02 * h * w == pytest.approx(4608.0)  # tau_a * h * w
     areas = [4607, 4608, 4609, 0, 100000]
     assert keep_by_area(areas, h, w, 0.02) == [1, 2, 4]  # "less than" tau_a*h*w is dropped; equal is kept
 
