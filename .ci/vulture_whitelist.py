@@ -45,6 +45,3 @@ zone_mask_rows  # the released code's rasterisation of the zone, chosen by raste
 MODEL_ID, save_tiny_random_qwen  # the tiny random Qwen the hf tests and scripts/bench_hf.py build
 reset_gates  # forget every server's gate: tests and scripts/bench.py (a fresh server on a reused port)
 closed_vs_open_table  # tea.sim.report: scripts/closed_loop_table.py, docs/closed_loop.md
-
-# Left for the method's owner (tea/method/draw.py): a function only its tests call
-segment_overlays

@@ -1,17 +1,14 @@
 """Sweeps: the objective a run returns, and the table of all jobs a multirun writes beside itself.
 
 ``objective=`` picks the number a run returns to Hydra's sweeper (``SR`` by default), always *larger is better*
-(the NE objectives return ``-NE``, so sweep configs say ``direction: maximize``). A run that scored nothing, was
-interrupted or lost episodes to model-service failures has none: in a multirun it raises :class:`NoObjective`,
-which the sweeper records as a *failed* trial (never as 0.0).
+(the NE objectives return ``-NE``: sweep configs say ``direction: maximize``). A run that scored nothing, was
+interrupted or lost episodes to model-service failures has none: in a multirun it raises :class:`NoObjective`, which
+the sweeper records as a *failed* trial (never as 0.0).
 
-:class:`SweepSummary` (a Hydra callback, ``conf/config.yaml``): each job leaves ``<job dir>/job.json``; after each
-job and at the end, the sweep folder gets ``sweep.md`` / ``sweep.csv`` (one row per job: its swept overrides, SR /
-NE / ISR for low / high / all, the objective) and ``best.json``. ``sweep.json``, written at the start, records the
-resolved sweep (sweeper, direction, sampler and seed, n_trials, search space, launcher, overrides) with the ``id``
-each job.json carries: the table covers that multirun's jobs only. ``python -m tea.experiments.sweep
-results/sweeps/NAME`` rebuilds them. The console shows one line per job (``job_line``) and the table at the end
-(``PluginNoiseFilter`` drops the plugins' setup lines); job folder names round long floats (``round_override``).
+:class:`SweepSummary` (a Hydra callback, ``conf/config.yaml``) writes ``sweep.json`` (``sweep_record``) at the start
+and each job's ``job.json``; after each job and at the end, ``sweep.md`` / ``sweep.csv`` (one row per job of this
+multirun) and ``best.json``, and one console line per job (``job_line``). ``python -m tea.experiments.sweep
+results/sweeps/NAME`` rebuilds them.
 """
 
 from __future__ import annotations
@@ -23,7 +20,6 @@ import json
 import logging
 import math
 import os
-import re
 import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -214,7 +210,7 @@ def _cell(x: Any) -> str:
 
 
 def _short(v: Any) -> Any:
-    """An override value for the markdown table: long floats (Optuna's samples) to 4 significant digits."""
+    """An override value for the table and the console: long floats (Optuna's samples) to 4 significant digits."""
     try:
         f = float(v)
     except (TypeError, ValueError):
@@ -273,7 +269,7 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
                      "objective": best["objective"], "objective_name": best["objective_name"],
                      **{f"{m}_{g}": best[f"{m}_{g}"] for g in GROUPS for m in METRICS}}
         md += ["", f"best: job {best['num']} ({name} {best['objective']:.4f}): "
-               + " ".join(round_override(f"{k}={best['overrides'][k]}", 4) for k in keys if k in best["overrides"])
+               + " ".join(f"{k}={_short(best['overrides'][k])}" for k in keys if k in best["overrides"])
                + f"  -> {best['dir']}"]
     for r in failed:
         md.append(f"failed: job {r['num']} ({r['dir'].name}): {r['error'] or 'see its run.log'}")
@@ -288,34 +284,7 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
     return best_json
 
 
-# --------------------------------------------------------------------------- folder names and console lines
-
-DIRNAME_DIGITS = 6  # significant digits of a float in a job folder's name: short, and two Optuna samples that
-# differ only past it are ~1e-6 apart (sharing a folder would make the second a refused resume, a failed trial)
-_FLOAT = re.compile(r"[+-]?(\d+\.\d*|\.\d+)([eE][+-]?\d+)?")
-
-
-def round_float_text(value: str, digits: int = DIRNAME_DIGITS) -> str:
-    """``0.5439321535345922`` -> ``0.543932``, ``0.30000000000000004`` -> ``0.3``; anything that is not a
-    float literal with a fractional part or an exponent (ints, names, lists, ``1e-4`` as written) is kept."""
-    if not _FLOAT.fullmatch(value.strip()):
-        return value
-    f = float(value)
-    if not math.isfinite(f):
-        return value
-    short = f"{f:.{digits}g}"
-    if "e" not in short and "." not in short:
-        short += ".0"  # stays a float when read back
-    return short if len(short) < len(value) else value
-
-
-def round_override(override: str, digits: int = DIRNAME_DIGITS) -> str:
-    """``key=value`` with a long float value rounded (``round_float_text``); for multirun folder names
-    (``${tea_dirname:...}``) and the console. Values of a sweep's choice lists (``a,b``) are rounded each."""
-    key, eq, value = override.partition("=")
-    if not eq:
-        return override
-    return key + eq + ",".join(round_float_text(v, digits) for v in value.split(","))
+# --------------------------------------------------------------------------- console lines
 
 
 class PluginNoiseFilter(logging.Filter):
@@ -337,7 +306,7 @@ def job_line(record: Mapping[str, Any], keys: Sequence[str] | None = None) -> st
     """One console line for a finished multirun job: its number, overrides (floats rounded), headline figures
     (or its error) and folder."""
     keys = list(record["overrides"]) if keys is None else keys
-    ov = " ".join(round_override(f"{k}={record['overrides'][k]}", 4) for k in keys if k in record["overrides"])
+    ov = " ".join(f"{k}={_short(record['overrides'][k])}" for k in keys if k in record["overrides"])
     head = f"job {record['num']}" + (f"  {ov}" if ov else "")
     if record["status"] != "completed":
         return f"{head}: FAILED: {record['error'] or 'see its run.log'}"

@@ -77,8 +77,6 @@ class FixedAgent:
     uses_tea = False
 
     def __init__(self, components: Any = None, action: Literal[AGENT_ACTIONS] = FORWARD):
-        if action not in AGENT_ACTIONS:
-            raise ValueError(f"fixed action must be one of {AGENT_ACTIONS}, got {action!r}")
         self.action = action
         self.name = f"fixed({action})"
 

@@ -212,20 +212,9 @@ class DecisionMaker:
         failed_statement: Literal[FAILED_STATEMENTS] = "drop",
         message_layout: Literal[MESSAGE_LAYOUTS] = "tagged",
     ):
-        if fallback_action is not None and fallback_action not in set(AGENT_ACTIONS):
-            raise ValueError(f"fallback_action must be one of the four actions or null, got {fallback_action!r}")
-        if premature_stop not in ("reask", "allow"):
-            raise ValueError(f"premature_stop must be 'reask' or 'allow', got {premature_stop!r}")
+        # the choices and ranges are the schema's (the annotations); this rule joins two keys
         if fallback_action == STOP and premature_stop == "reask":
             raise ValueError("fallback_action [STOP] would bypass the rule that STOP needs every subtask done")
-        for name, value, allowed in (("action_parser", action_parser, ACTION_PARSERS),
-                                     ("statement_rules", statement_rules, STATEMENT_RULES),
-                                     ("failed_statement", failed_statement, FAILED_STATEMENTS),
-                                     ("message_layout", message_layout, MESSAGE_LAYOUTS)):
-            if value not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-        if not re.fullmatch(r"[A-Za-z][\w-]*", statement_tag or ""):
-            raise ValueError(f"statement_tag must be a tag name, got {statement_tag!r}")
         self.model = model
         self.gen = gen or GenerationConfig()
         self.max_attempts = max(1, int(max_attempts))

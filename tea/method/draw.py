@@ -4,9 +4,9 @@ traversability map O (G+ tinted c+, G- tinted c-), plus the alarming zone's outl
 A tint is one affine colour transform, dst = round((1 - alpha) * px + alpha * colour), by ``cv2.transform`` (one
 rounding, no solid-colour image to fill), or, with ``truncate`` (the authors' released code), the same sum cut to
 its integer part. The paper gives the colours only; the released code's choices (a 2-px border in the tint's colour,
-the map drawn mask by mask with each mask's outline, truncation) are ``DrawStyle`` fields (docs/fidelity.md). The ``*_job`` functions are the same work as pure functions of (frame bytes
-or pixels, masks as COCO RLE, settings), so they can run in worker processes (``tea.core.workers``) and give the
-bytes the main process would make.
+the map drawn mask by mask with each mask's outline, truncation) are ``DrawStyle`` fields (docs/fidelity.md). The
+``*_job`` functions are the same work as pure functions of (frame bytes or pixels, masks as COCO RLE, settings), so
+they run in worker processes (``tea.core.workers``) and give the bytes the main process would make.
 """
 
 from __future__ import annotations
@@ -134,13 +134,6 @@ def draw_overlay(image: np.ndarray, blended: np.ndarray, mask: np.ndarray, n: in
     if style.border_px and color is not None:
         draw_border(out, mask, color, style.border_px)
     return draw_segment_label(out, n) if style.label == "segment" else draw_number(out, n)
-
-
-def segment_overlays(image: np.ndarray, segments: list[Segment], c_u: BGR, alpha: float = 0.5,
-                     style: DrawStyle = TEA_STYLE) -> list[np.ndarray]:
-    """O_1..O_m': each mask tinted in c_u on I, numbered from 1 (one blend of I serves them all)."""
-    blended = tint_all(image, c_u, alpha, style.tint == "truncate")
-    return [draw_overlay(image, blended, s.mask, i, c_u, style) for i, s in enumerate(segments, start=1)]
 
 
 def traversability_image(image: np.ndarray, segments: list[Segment], positive: list[int], negative: list[int],

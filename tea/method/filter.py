@@ -42,8 +42,6 @@ def filter_segments(segments: list[Segment], h: int, w: int, tau_a: float = 0.02
     >= (the paper drops areas less than it). ``order``: ``area`` (largest first, ties in the segmenter's order) or
     ``segmenter``. ``iou_threshold``: drop near-duplicates after ordering; ``None``: keep them.
     """
-    if order not in FILTER_ORDERS:
-        raise ValueError(f"filter order must be one of {FILTER_ORDERS}, got {order!r}")
     kept = [segments[i] for i in keep_by_area([s.area for s in segments], h, w, tau_a, strict)]
     if order == "area":
         kept = sorted(kept, key=lambda s: -s.area)  # stable: equal areas keep the segmenter's order

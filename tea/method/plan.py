@@ -75,14 +75,7 @@ def parse_plan(text: str) -> tuple[list[Subtask], str]:
         missing = [k for k in _KEYS[1:] if k not in item]
         if missing:
             raise PlanError(f"subtask {i} lacks {', '.join(missing)}")
-        out.append(
-            Subtask(
-                step=i,
-                subtask=str(item["subtask"]).strip(),
-                start_condition=str(item["start_condition"]).strip(),
-                end_condition=str(item["end_condition"]).strip(),
-            )
-        )
+        out.append(Subtask(step=i, **{k: str(item[k]).strip() for k in _KEYS[1:]}))
     thought = first_tag(text, "thought") or ""
     return out, thought
 

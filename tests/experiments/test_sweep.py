@@ -159,16 +159,19 @@ def test_optuna_three_trials_maximize(synth_split, tmp_path):
 
 
 def test_long_floats_are_rounded_for_folder_names():
-    from tea.experiments.sweep import round_float_text, round_override
+    from tea.core.secrets import override_dirname  # the ${tea_dirname:...} resolver: multirun job folder names
 
-    assert round_float_text("0.5439321535345922") == "0.543932"
-    assert round_float_text("0.30000000000000004") == "0.3"
-    assert round_float_text("1.0000000000000002e-05") == "1e-05"
+    def rounded(value):
+        return override_dirname([f"x={value}"]).removeprefix("x=")
+
+    assert rounded("0.5439321535345922") == "0.543932"
+    assert rounded("0.30000000000000004") == "0.3"
+    assert rounded("1.0000000000000002e-05") == "1e-05"
     for kept in ("0.5", "3", "1e-4", "oracle", "[0.1,0.2]", "nan"):
-        assert round_float_text(kept) == kept
-    assert round_override("alarm.tau_plus=0.5439321535345922") == "alarm.tau_plus=0.543932"
-    assert round_override("experiment=oracle") == "experiment=oracle" and round_override("+sweep") == "+sweep"
-    assert float(round_float_text("0.123456789")) != float(round_float_text("0.123457789"))  # distinct samples
+        assert rounded(kept) == kept
+    assert override_dirname(["alarm.tau_plus=0.5439321535345922"]) == "alarm.tau_plus=0.543932"
+    assert override_dirname(["experiment=oracle"]) == "experiment=oracle" and override_dirname(["+sweep"]) == "+sweep"
+    assert float(rounded("0.123456789")) != float(rounded("0.123457789"))  # distinct samples
 
 
 def test_plugin_noise_filter_keeps_warnings_and_other_lines():

@@ -114,8 +114,10 @@ def test_premature_stop_is_reasked():
 
 
 def test_bad_fallback_rejected():
-    with pytest.raises(ValueError):
-        DecisionMaker(ScriptedChatModel([]), fallback_action="[JUMP]")
+    from tea.runtime.config import problems
+    from tests.runtime.test_config import quick_cfg  # the schema checks DecisionMaker's annotated choices
+
+    assert [e.key for e in problems(quick_cfg("decider.fallback_action=[JUMP]"))] == ["decider.fallback_action"]
 
 
 @pytest.mark.parametrize("text,expected", [

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tea.runtime.tea_executor import ExecutionConfig, TEAExecutor
-from tea.method.draw import segment_overlays, tint, traversability_image
+from tea.method.draw import draw_overlay, tint, tint_all, traversability_image
 from tea.core.geometry import zone_mask
 from tea.method.tea_module import (
     TEAConfig,
@@ -121,6 +121,12 @@ def test_parse_classification_policies():
     assert c2.positive == [1, 2] and c2.negative == [3, 4]
     c3 = parse_classification("<traversable_seg>none</traversable_seg><non-traversable_seg>1,2</non-traversable_seg>", 2)
     assert c3.positive == [] and c3.negative == [1, 2] and c3.problems == []
+
+
+def segment_overlays(image, segments, c_u, alpha=0.5):
+    """O_1..O_m': each mask tinted in c_u on I, numbered from 1 (one blend of I serves them all)."""
+    blended = tint_all(image, c_u, alpha)
+    return [draw_overlay(image, blended, s.mask, i, c_u) for i, s in enumerate(segments, start=1)]
 
 
 def test_overlays_tint_the_mask_and_number_the_corner():
