@@ -7,13 +7,14 @@
 The config schema (``tea.runtime.config``) reads the ranges and choices from these annotations, and the run folder's
 resume hash, the run folder name and the report's labels read ``NEUTRAL`` (``tea.runtime.settings.neutral_paths``),
 so a parameter's rules live in one place: a new parameter is checked, and left out of the hash when neutral, with no
-other file edited. Ranges are annotated_types metadata (pydantic applies them); a range on a tuple or list
+other file edited. A backend's reply-cache key reads ``CacheKey`` the same way (``cache_key``). Ranges are annotated_types metadata (pydantic applies them); a range on a tuple or list
 annotation applies to each number in it (``Annotated[tuple[int, int, int], BYTE]``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import typing
 from collections.abc import Callable
@@ -60,6 +61,34 @@ def markers(tp: Any) -> tuple:
 def is_neutral(tp: Any) -> bool:
     """Whether an annotation carries ``NEUTRAL`` (``markers``)."""
     return any(isinstance(m, Neutral) for m in markers(tp))
+
+
+class CacheKey(str):
+    """``Annotated`` metadata: how a reply cache's key (``cache_key``) holds a parameter that changes results (not
+    ``NEUTRAL``). ``UNKEYED``: not at all (generation defaults are keyed as each request's ``GenerationConfig``, the
+    name starts the key, accepted ``finish_reasons`` only decide whether a reply is taken); ``KEYED_WHEN_SET``: only
+    away from its default (at the default the request is what it was before the option existed, so cached replies
+    stay valid). An unmarked one is always in the key."""
+
+
+UNKEYED, KEYED_WHEN_SET = CacheKey("UNKEYED"), CacheKey("KEYED_WHEN_SET")
+_ALWAYS = object()
+
+
+@functools.cache
+def keyed_parameters(cls: type) -> tuple[tuple[str, Any], ...]:
+    """(name, default) of the constructor parameters of ``cls`` in its cache key; default ``_ALWAYS`` unless
+    ``KEYED_WHEN_SET``."""
+    defaults = inspect.signature(cls).parameters
+    return tuple((name, defaults[name].default if KEYED_WHEN_SET in markers(tp) else _ALWAYS)
+                 for name, tp in signature_entries(cls)[0] if not is_neutral(tp) and UNKEYED not in markers(tp))
+
+
+def cache_key(obj: Any, **value: Any) -> dict[str, Any]:
+    """Each keyed parameter of ``obj``'s class (``keyed_parameters``) -> the attribute of its name, or ``value``'s
+    entry where the attribute is kept otherwise; a ``KEYED_WHEN_SET`` one only while away from its default."""
+    return {p: value[p] if p in value else getattr(obj, p) for p, default in keyed_parameters(type(obj))
+            if default is _ALWAYS or getattr(obj, p) != default}
 
 
 def flat_metadata(meta: tuple) -> tuple:

@@ -22,7 +22,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from tea.core.errors import require_extra
-from tea.core.params import NEUTRAL, NONNEG, ONE_UP, TORCH_DTYPES
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, TORCH_DTYPES, UNKEYED, cache_key
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, Message
 
 log = logging.getLogger(__name__)
@@ -81,19 +81,19 @@ class HFChatModel(BaseChatModel):
     def __init__(
         self,
         model: str = "Qwen/Qwen2.5-VL-7B-Instruct",
-        checkpoints_dir: str | os.PathLike | None = "checkpoints",
+        checkpoints_dir: Annotated[str | os.PathLike, UNKEYED] | None = "checkpoints",
         dtype: Literal[TORCH_DTYPES] = "auto",
         device_map: Annotated[str | dict[str, int | str], NEUTRAL] = "auto",  # "auto" or module -> device
         attn_implementation: Literal["sdpa", "flash_attention_2", "flash_attention_3", "eager"] | None = "sdpa",
-        batch_size: Annotated[int, ONE_UP] = 8,
-        max_wait_ms: Annotated[float, NONNEG] = 50.0,
+        batch_size: Annotated[int, ONE_UP, UNKEYED] = 8,
+        max_wait_ms: Annotated[float, NONNEG, UNKEYED] = 50.0,
         min_pixels: Annotated[int, ONE_UP] | None = None,
         max_pixels: Annotated[int, ONE_UP] | None = None,
-        temperature: Annotated[float, NONNEG] = 1e-4,
-        max_tokens: Annotated[int, ONE_UP] = 1024,
+        temperature: Annotated[float, NONNEG, UNKEYED] = 1e-4,
+        max_tokens: Annotated[int, ONE_UP, UNKEYED] = 1024,
         trust_remote_code: bool = False,
-        name: str | None = None,
-        allow_download: bool = False,
+        name: Annotated[str, UNKEYED] | None = None,
+        allow_download: Annotated[bool, UNKEYED] = False,
         revision: str | None = None,
     ) -> None:
         require_extra(f"a local Hugging Face model ({model})", "hf", "torch", "transformers", "huggingface_hub")
@@ -228,14 +228,9 @@ class HFChatModel(BaseChatModel):
                 "chat_template_sha256": hashlib.sha256(template.encode()).hexdigest() if isinstance(template, str) else None}
 
     def cache_identity(self) -> str:
-        """Every setting that changes what the model sees or answers (for the reply-cache key); batch size and
-        device placement are left out."""
-
-        return json.dumps({
-            "model": self.model_id, "revision": self.revision, "dtype": str(self.dtype),
-            "attn_implementation": self.attn_implementation, "min_pixels": self.min_pixels,
-            "max_pixels": self.max_pixels, "trust_remote_code": self.trust_remote_code,
-        }, sort_keys=True)
+        """The reply-cache key part: every setting that changes what the model sees or answers, read from the
+        constructor's annotations (``tea.core.params.CacheKey``)."""
+        return json.dumps(cache_key(self, model=self.model_id, dtype=str(self.dtype)), sort_keys=True)
 
     # ------------------------------------------------------------------ generation
 

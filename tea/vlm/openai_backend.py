@@ -19,8 +19,6 @@ the client's headers: never pickled, logged or shown by ``repr``.
 
 from __future__ import annotations
 
-import functools
-import inspect
 import json
 import logging
 import os
@@ -33,7 +31,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated, Any, Literal
 
 from tea.core.errors import require_extra
-from tea.core.params import NEUTRAL, NONNEG, ONE_UP, PERCENT, POS, is_neutral, markers, signature_entries
+from tea.core.params import KEYED_WHEN_SET, NEUTRAL, NONNEG, ONE_UP, PERCENT, POS, UNKEYED, cache_key
 from tea.core.secrets import is_secret_key, scrub
 from tea.core.types import DataURL, Frame, encode_array, make_data_url
 from tea.vlm.base import BaseChatModel, ChatReply, ChatRequest, GenerationConfig, InfrastructureError, Message, is_image
@@ -74,15 +72,6 @@ class ServiceUnreachable(ConnectionError):
         self.timed_out = timed_out
 
 
-class CacheKey(str):
-    """``Annotated`` metadata: how the reply cache's key holds a parameter that changes results (not ``NEUTRAL``).
-    ``UNKEYED``: not at all (the generation defaults are keyed as each request's ``GenerationConfig``, the name
-    starts the key, ``finish_reasons`` only decides whether a reply is taken); ``KEYED_WHEN_SET``: only away from its
-    default (at the default the request is what it was before the option existed, so cached replies stay valid).
-    An unmarked one is always in the key."""
-
-
-UNKEYED, KEYED_WHEN_SET = CacheKey("UNKEYED"), CacheKey("KEYED_WHEN_SET")
 _JSON = json.JSONEncoder(ensure_ascii=False, separators=(",", ":")).encode
 
 
@@ -268,8 +257,7 @@ class OpenAIChatModel(BaseChatModel):
         if that model were configured (where another model's reply is kept)."""
         value = {"model": model or self.model, "jpeg_quality": self.jpeg_quality if self.image_format == "jpeg" else None,
                  "extra_body": {k: v for k, v in (self.extra_body or {}).items() if not is_secret_key(k)}}
-        return json.dumps({p: value.get(p, getattr(self, p)) for p, default in _keyed_parameters()
-                           if default is _ALWAYS or getattr(self, p) != default}, sort_keys=True, default=str)
+        return json.dumps(cache_key(self, **value), sort_keys=True, default=str)
 
     # ------------------------------------------------------------------ the request
 
@@ -443,17 +431,3 @@ class OpenAIChatModel(BaseChatModel):
         if not reply.model or self.same_model(reply.model):
             return None
         return self.cache_identity(model=reply.model)
-
-
-_ALWAYS = object()
-
-
-@functools.cache
-def _keyed_parameters() -> tuple[tuple[str, Any], ...]:
-    """(name, default) of the parameters in the reply cache's key; default ``_ALWAYS`` unless ``KEYED_WHEN_SET``."""
-    defaults = inspect.signature(OpenAIChatModel).parameters
-    out = []
-    for name, tp in signature_entries(OpenAIChatModel)[0]:
-        if not is_neutral(tp) and UNKEYED not in markers(tp):
-            out.append((name, defaults[name].default if KEYED_WHEN_SET in markers(tp) else _ALWAYS))
-    return tuple(out)

@@ -81,3 +81,32 @@ def test_the_key_is_the_hand_lists_for_every_shipped_config(target, variants, ha
             assert m.cache_identity() == hand_list(m), (name, change)
             if not change:  # and the hand lists' output itself, by digest (the palette and nouns included)
                 assert hashlib.sha256(m.cache_identity().encode()).hexdigest()[:16] == DIGESTS[name], name
+
+
+def test_a_new_setting_is_keyed_by_its_declaration_alone():
+    """A field added to a component's constructor is in its key, out of it, or in it only when set, by its marker."""
+    from typing import Annotated
+
+    from tea.core.params import KEYED_WHEN_SET, NEUTRAL, UNKEYED, cache_key
+
+    class Component:
+        def __init__(self, model: str = "m"):
+            self.model = model
+
+    def with_knob(tp):
+        class Extended(Component):
+            def __init__(self, model: str = "m", knob: tp = 0):
+                super().__init__(model)
+                self.knob = knob
+
+        return Extended
+
+    base = cache_key(Component())
+    assert base == {"model": "m"} and cache_key(Component("n")) != base
+    unmarked = with_knob(int)
+    assert cache_key(unmarked()) == {"model": "m", "knob": 0} and cache_key(unmarked(knob=1)) != cache_key(unmarked())
+    when_set = with_knob(Annotated[int, KEYED_WHEN_SET] | None)
+    assert cache_key(when_set()) == base and cache_key(when_set(knob=1)) == {"model": "m", "knob": 1}
+    for tp in (Annotated[int, UNKEYED], Annotated[int, UNKEYED] | None, Annotated[int, NEUTRAL]):
+        assert cache_key(with_knob(tp)(knob=1)) == base, tp
+    assert cache_key(unmarked(), knob="as stored otherwise") == {"model": "m", "knob": "as stored otherwise"}

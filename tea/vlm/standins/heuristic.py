@@ -47,7 +47,7 @@ import annotated_types as at
 import numpy as np
 
 from tea.core.geometry import B_Z, H_Z, T_Z, zone_fraction, zone_mask
-from tea.core.params import BYTE, NONNEG, POS, RATIO, UNIT
+from tea.core.params import BYTE, NONNEG, POS, RATIO, UNIT, cache_key
 from tea.core.types import FORWARD, LEFT, RIGHT, STOP
 from tea.data.synth.vocab import LANDMARK_NOUNS
 from tea.vlm.base import BaseChatModel, ChatReply, GenerationConfig, Message, as_array, is_image, messages_digest
@@ -219,13 +219,16 @@ class HeuristicVLM(BaseChatModel):
         self._colour_re = re.compile(r"\b(" + "|".join(map(re.escape, self.colour_words)) + r")\b", re.I)
 
     def cache_identity(self) -> str:
-        """Every rule setting (they all change the answers) and the palette, for the reply-cache key."""
-
-        plain = {k: v for k, v in vars(self).items()
-                 if not k.startswith("_") and isinstance(v, (bool, int, float, str, tuple))}
-        plain.update(colour_dist=self.palette.max_dist, lightness_weight=self.palette.l_weight,
-                     palette=dict(zip(self.palette.names, self.palette.bgr.reshape(-1, 3).tolist())))
-        return json.dumps(plain, sort_keys=True, default=str)
+        """The reply-cache key part: every setting (``tea.core.params.cache_key``; all change the answers), the zone's
+        three as one ``zone`` entry as keys always had them, and what the rules read besides their settings: the
+        palette, its colour words and the landmark nouns."""
+        t_z, b_z, h_z = self.zone
+        key = cache_key(self, colour_dist=self.palette.max_dist, lightness_weight=self.palette.l_weight,
+                        t_z=t_z, b_z=b_z, h_z=h_z)
+        key["zone"] = [key.pop(k) for k in ("t_z", "b_z", "h_z")]
+        key.update(colour_words=self.colour_words, known_nouns=self.known_nouns,
+                   palette=dict(zip(self.palette.names, self.palette.bgr.reshape(-1, 3).tolist())))
+        return json.dumps(key, sort_keys=True, default=str)
 
     # ------------------------------------------------------------------ protocol
 
