@@ -38,13 +38,10 @@ class ProgressBar(Callback):
                 self.bar.set_postfix(post, refresh=False)
             self.bar.update(1)
 
-    def _close(self) -> None:
+    def on_run_end(self, run) -> None:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
 
-    def on_run_end(self, run) -> None:
-        self._close()
-
     def on_exception(self, run, exc) -> None:
-        self._close()
+        self.on_run_end(run)

@@ -29,6 +29,7 @@ import threading
 import time
 import weakref
 import zlib
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -287,19 +288,6 @@ class Store:
                                 "process, its entries are still read", self.dir, exc)
                 return False
 
-    def names(self) -> list[str]:
-        """Every name stored, sorted."""
-        with self._rlock:
-            try:
-                if self._rconn is None:
-                    self._rconn = self._open(write=False)
-                    if self._rconn is None:
-                        return []
-                return [r[0] for r in self._rconn.execute("SELECT name FROM entries ORDER BY name")]
-            except (sqlite3.Error, OSError) as exc:
-                self._unusable(exc)
-                return []
-
     def close(self) -> None:
         """Close the connections; the store still works afterwards (reopens)."""
         with self._rlock, self._wlock:
@@ -406,11 +394,8 @@ def _stats(folder: Path) -> str:
     tail = f"; {len(old)} old-format files, not read (`clear` removes them)" if old else ""
     if not (folder / DB_NAME).exists():
         return f"{folder}: no cache database{tail}"
-    conn = _open_checked(folder / DB_NAME)
-    try:
+    with closing(_open_checked(folder / DB_NAME)) as conn:
         n, size = conn.execute("SELECT count(*), coalesce(sum(length(value)), 0) FROM entries").fetchone()
-    finally:
-        conn.close()
     return f"{folder}: {n} entries, {size / 1e6:.1f} MB of values, {_db_bytes(folder) / 1e6:.1f} MB on disk{tail}"
 
 
@@ -418,12 +403,9 @@ def _vacuum(folder: Path) -> str:
     if not (folder / DB_NAME).exists():
         return f"{folder}: no cache database, nothing to vacuum"
     before = _db_bytes(folder)
-    conn = _open_checked(folder / DB_NAME)
-    try:
+    with closing(_open_checked(folder / DB_NAME)) as conn:
         conn.execute("VACUUM")
         conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-    finally:
-        conn.close()
     return f"{folder}: {before / 1e6:.1f} MB -> {_db_bytes(folder) / 1e6:.1f} MB"
 
 
@@ -437,12 +419,10 @@ def _clear(folder: Path) -> str:
                 f.unlink()
             parts.append(f"unusable database removed ({exc})")
         else:
-            try:  # emptied, not deleted: a run using the folder meanwhile keeps a valid database
+            with closing(conn):  # emptied, not deleted: a run using the folder meanwhile keeps a valid database
                 n = conn.execute("DELETE FROM entries").rowcount
                 conn.execute("VACUUM")
                 conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-            finally:
-                conn.close()
             parts.append(f"{n} entries removed")
     old = _old_format_files(folder)
     for f in old:

@@ -13,6 +13,7 @@ stdout/stderr and uncaught tracebacks. ``override_dirname`` (the ``${tea_dirname
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import logging
 import os
@@ -228,13 +229,9 @@ class _ScrubbingStream:
         return getattr(self._inner, name)
 
 
-_installed = {"logging": False, "streams": False}
-
-
+@functools.cache  # once per process
 def install_logging() -> None:
     """Scrub every log record when it is made, whichever logger or handler it goes to (idempotent)."""
-    if _installed["logging"]:
-        return
     old = logging.getLogRecordFactory()
 
     def factory(*args, **kwargs):
@@ -252,13 +249,11 @@ def install_logging() -> None:
         return rec
 
     logging.setLogRecordFactory(factory)
-    _installed["logging"] = True
 
 
+@functools.cache
 def install_streams() -> None:
     """Scrub stdout, stderr and uncaught tracebacks (idempotent)."""
-    if _installed["streams"]:
-        return
     if not isinstance(sys.stdout, _ScrubbingStream):
         sys.stdout = _ScrubbingStream(sys.stdout)
     if not isinstance(sys.stderr, _ScrubbingStream):
@@ -268,7 +263,6 @@ def install_streams() -> None:
         sys.stderr.write("".join(traceback.format_exception(tp, value, tb)))
 
     sys.excepthook = hook
-    _installed["streams"] = True
 
 
 def install(argv: Iterable[str] | None = None) -> None:

@@ -14,6 +14,7 @@ import textwrap
 import threading
 import time
 import zlib
+from contextlib import closing
 
 import pytest
 
@@ -21,6 +22,14 @@ from tea.core import cache as C
 from tea.core.cache import DB_NAME, DiskCache, Store, store_for
 
 ENV = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
+
+
+def _names(store: Store) -> list[str]:
+    """Every name stored in ``store``'s database, sorted (read with a connection of the test's own)."""
+    if not os.path.exists(store.path):
+        return []
+    with closing(sqlite3.connect(store.path, timeout=10)) as conn:
+        return [r[0] for r in conn.execute("SELECT name FROM entries ORDER BY name")]
 
 
 def _warnings(caplog):
@@ -37,7 +46,7 @@ def test_roundtrip_last_write_wins_and_layout(tmp_path):
     assert s.get("a.json") is None and not (tmp_path / "ns").exists()  # a lookup makes no folder or file
     assert s.put("a.json", b"1") and s.put("b.bin", b"\x00" * 10) and s.put("a.json", b"2") and s.put("e", b"")
     assert (s.get("a.json"), s.get("b.bin"), s.get("e")) == (b"2", b"\x00" * 10, b"")
-    assert s.names() == ["a.json", "b.bin", "e"]
+    assert _names(s) == ["a.json", "b.bin", "e"]
     other = Store(tmp_path / "ns")  # what another process opens
     assert other.get("a.json") == b"2"
     other.close(), s.close()
@@ -90,7 +99,7 @@ def test_threads_read_and_write_at_once(tmp_path):
         t.join()
     assert not errors
     r = Store(tmp_path)
-    assert len(r.names()) == 400 and all(r.get(n) == _value(n) for n in r.names())
+    assert len(_names(r)) == 400 and all(r.get(n) == _value(n) for n in _names(r))
 
 
 _WRITER = textwrap.dedent("""
@@ -112,10 +121,10 @@ def test_two_processes_write_one_folder_at_once(tmp_path):
     for i in range(400):
         s.put(f"parent-{i}", _value(f"parent-{i}"))
         if i % 50 == 0:
-            for n in s.names():  # the others' entries, as they come
+            for n in _names(s):  # the others' entries, as they come
                 assert s.get(n) == _value(n)
     assert [k.wait(60) for k in kids] == [0, 0]
-    names = Store(tmp_path).names()
+    names = _names(Store(tmp_path))
     assert len(names) == 1200 and all(s.get(n) == _value(n) for n in names)
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(DB_NAME)) == []
 
@@ -125,13 +134,13 @@ def test_a_writer_killed_mid_write_leaves_only_whole_entries(tmp_path):
         kid = subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), f"w{round_}", "forever"], env=ENV)
         s = Store(tmp_path)
         deadline = time.time() + 60
-        while len(s.names()) < 300 * (round_ + 1) and time.time() < deadline:
+        while len(_names(s)) < 300 * (round_ + 1) and time.time() < deadline:
             time.sleep(0.02)
         time.sleep(random.random() * 0.05)
         kid.send_signal(signal.SIGKILL)  # mid-put: inside a transaction, a WAL append or a checkpoint
         kid.wait()
         r = Store(tmp_path)
-        names = r.names()
+        names = _names(r)
         assert len(names) >= 300 * (round_ + 1)
         assert all(r.get(n) == _value(n) for n in names) and r.stats["corrupt"] == 0
         r.close()
@@ -321,7 +330,7 @@ def test_maintenance_command(tmp_path, capsys):
     assert C.main(["vacuum", str(root / "segments")]) == 0 and "MB ->" in capsys.readouterr().out
     assert C.main(["clear", str(root / "replies")]) == 0
     assert "5 entries removed, 2 old-format files removed" in capsys.readouterr().out
-    assert sorted(os.listdir(root / "replies")) == [DB_NAME] and Store(root / "replies").names() == []
+    assert sorted(os.listdir(root / "replies")) == [DB_NAME] and _names(Store(root / "replies")) == []
     assert Store(root / "segments").get("k3") == _value("k3")
     (root / "segments" / DB_NAME).write_bytes(b"junk" * 1000)
     assert C.main(["stats", str(root / "segments")]) == 1 and "not a database" in capsys.readouterr().err
@@ -355,7 +364,7 @@ def test_a_network_file_system_gets_the_rollback_journal(tmp_path, monkeypatch):
 
 _SHARED_WRITER = textwrap.dedent("""
     import sys
-    from tests.core.test_cache import _value
+    from tests.core.test_cache import _names, _value
     from tea.core.cache import Store
     s = Store(sys.argv[1])
     own, shared = sys.argv[2], int(sys.argv[3])
@@ -365,7 +374,7 @@ _SHARED_WRITER = textwrap.dedent("""
         k = i if own == "a" else shared - 1 - i
         assert s.put(f"both-{k}", _value(f"both-{k}")), k
         if i % 40 == 0:
-            for n in s.names():  # reading the other's entries while it writes
+            for n in _names(s):  # reading the other's entries while it writes
                 assert s.get(n) == _value(n), n
 """)
 
@@ -441,6 +450,6 @@ def test_stores_opening_a_database_being_set_up_never_call_it_foreign(tmp_path, 
         for s in stores:
             s.close()
         fresh = Store(folder)
-        assert fresh.names() == [f"k{i}" for i in range(8)]
+        assert _names(fresh) == [f"k{i}" for i in range(8)]
         fresh.close()
     assert "cannot be used" not in caplog.text

@@ -10,6 +10,7 @@ from tea.core.cache import DB_NAME, Store
 from tea.vlm.base import ChatRequest, GenerationConfig, Message
 from tea.vlm.cache import CachedChatModel
 from tea.vlm.standins.scripted import ScriptedChatModel
+from tests.core.test_cache import _names
 
 
 def _msgs(text="go", value=0):
@@ -39,7 +40,7 @@ def test_hit_returns_cached_reply(tmp_path):
     assert m.stats["hits"] == 1 and m.stats["misses"] == 1 and m.stats["writes"] == 1
     # One SQLite database in the folder, the reply a JSON record in it named by its key.
     assert {p.name for p in tmp_path.iterdir()} <= {DB_NAME, DB_NAME + "-wal", DB_NAME + "-shm"}
-    assert m.store.names() == [m.key(_msgs(), GenerationConfig()) + ".json"]
+    assert _names(m.store) == [m.key(_msgs(), GenerationConfig()) + ".json"]
     # Shared across runs: a fresh wrapper over the same folder hits, and so does another process's store.
     again = CachedChatModel(_counter(), tmp_path).chat(_msgs())
     assert again.cached and again.text == a.text
@@ -144,7 +145,7 @@ def test_concurrent_writers_leave_valid_files(tmp_path):
         t.join()
     assert not errors
     store = Store(tmp_path)  # a fresh reader sees five whole records
-    names = store.names()
+    names = _names(store)
     assert len(names) == 5 and all(json.loads(store.get(n))["text"] == "same" for n in names)
     store.close()
 
