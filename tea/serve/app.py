@@ -1,8 +1,7 @@
 """``tea-serve``: the Hydra app of the policy server (conf/serve.yaml: the groups of ``run.py`` plus ``serve:``).
 
-Start-up is ``run.py``'s: the config is checked, every model and the segmenter are checked and loaded, and the run
-folder is locked before the port opens; a mistake there prints one line and exits 2. Ctrl-C / SIGTERM drain the
-steps in flight (``serve.drain_s``), record the open episodes and exit 0.
+Start-up is ``run.py``'s (config checked, models loaded, run folder locked before the port opens; a mistake prints
+one line and exits 2); Ctrl-C / SIGTERM drain the steps in flight, record the open episodes and exit 0.
 """
 
 from __future__ import annotations
@@ -30,18 +29,14 @@ log = logging.getLogger("tea.serve")
 SERVE_JSON = "serve.json"
 
 
-def settings_of(cfg: DictConfig) -> ServeSettings:
+def serve(cfg: DictConfig, stop: asyncio.Event | None = None, on_ready=None) -> None:
+    """Check, load, lock, then serve until ``stop`` is set (or a signal arrives)."""
     node = OmegaConf.to_container(cfg.get(SERVE_KEY) or {}, resolve=True)
     known = {f.name for f in fields(ServeSettings)}
     unknown = sorted(set(node) - known)
     if unknown:
         raise FatalError(f"config error: unknown key serve.{unknown[0]} (serve takes: {', '.join(sorted(known))})")
-    return ServeSettings(**node)
-
-
-def serve(cfg: DictConfig, stop: asyncio.Event | None = None, on_ready=None) -> None:
-    """Check, load, lock, then serve until ``stop`` is set (or a signal arrives)."""
-    settings = settings_of(cfg)
+    settings = ServeSettings(**node)
     token = read_token(settings, dict(os.environ))
     policy = Policy(cfg, Path(str(cfg.out_dir)), labels=settings.labels, max_pixels=settings.max_frame_pixels)
     policy.preflight()

@@ -1,11 +1,5 @@
-"""A small synchronous client of ``tea-policy/1`` (importable without torch), and ``RemoteAgent``: an agent whose
-decisions come from a ``tea-serve`` server, so ``run.py mode=closed_loop agent=remote`` drives the network path.
-
-    from tea.serve.client import PolicyClient
-    with PolicyClient("ws://127.0.0.1:8765/v1/policy", token=os.environ.get("TEA_SERVE_TOKEN")) as c:
-        subtasks = c.start("garden_1", "Walk to the red pots and stop there.")
-        reply = c.step(0, open("frame_0'0.jpg", "rb").read())   # {"action": "[FORWARD]", "alarm": ..., ...}
-        c.end()
+"""A small synchronous client of ``tea-policy/1`` (importable without torch; docs/serving.md shows its use), and
+``RemoteAgent``: an agent whose decisions come from a ``tea-serve`` server (``run.py agent=remote``).
 """
 
 from __future__ import annotations

@@ -1,11 +1,9 @@
 """The served policy: sessions over the same build and agent as ``run.py`` (``tea.runtime.build``), recorded as a run
-folder (``tea.runtime.run_folder``).
+folder (``tea.runtime.run_folder``; docs/serving.md says what is written).
 
-Synchronous and thread-safe: the websocket server (``tea.serve.server``) calls ``start`` / ``step`` / ``end`` from its
-worker threads, one call at a time per session and many sessions at once, so a local model batches across robots
-as it batches across episodes (``tea.core.batching.EPISODES`` counts the sessions in flight). Each served episode is
-written as an episode folder of ``serve.out_dir`` with the frames it received, its plan, predictions, log and steps;
-with ``serve.labels=true`` an episode whose id is in ``dataset`` is scored as ``run.py`` scores it.
+Synchronous and thread-safe: the websocket server calls ``start`` / ``step`` / ``end`` from its worker threads, one
+call at a time per session and many sessions at once, so a local model batches across robots as it batches across
+episodes (``tea.core.batching.EPISODES`` counts the sessions in flight).
 """
 
 from __future__ import annotations
@@ -37,7 +35,7 @@ from tea.runtime.config import validate
 from tea.runtime.loop import EpisodeRun
 from tea.runtime.preflight import one_line, run_preflight, used_models
 from tea.runtime.run_folder import RunFolder, config_hash, plain_config
-from tea.runtime.runner import STAND_IN
+from tea.runtime.runner import Runner
 
 log = logging.getLogger("tea.serve")
 SERVE_KEY = "serve"
@@ -114,15 +112,8 @@ class Policy:
         if data is not None:
             self.labels = {ep.episode_id: ep for ep in data.episodes}
 
-    def model_names(self) -> dict[str, str]:
-        if not isinstance(self.agent, AgriVLNAgent):
-            return {}
-        roles = ["planner", "decider"] + (["classifier"] if self.agent.uses_tea else [])
-        return {r: getattr(self.components.models[r], "name", "?") for r in roles}
-
-    @property
-    def stand_in(self) -> bool:
-        return any(n.startswith(STAND_IN) for n in self.model_names().values())
+    model_names = Runner.model_names  # {role: name}: the runner's, over the same agent and components
+    stand_in = property(Runner.is_stand_in)
 
     def open(self) -> None:
         """Lock and prepare the run folder (config.yaml, run.json), as ``run.py`` does."""
@@ -154,16 +145,6 @@ class Policy:
         return summary
 
     # ------------------------------------------------------------------ sessions
-    def _folder_name(self, episode_id: str) -> str:
-        """The episode's folder: its id; a second episode of the same id gets ``<id>__2`` (never overwritten)."""
-        with self._lock:
-            name, n = episode_id, 1
-            while name in self._names or (self.out / name).exists():
-                n += 1
-                name = f"{episode_id}__{n}"
-            self._names.add(name)
-            return name
-
     def start(self, episode_id: str, instruction: str) -> tuple[Session, list[dict[str, Any]]]:
         """A new episode: the agent's plan (``PlanFailed`` when the STL module gave no usable list)."""
         assert self.folder is not None, "open() first"
@@ -173,7 +154,12 @@ class Policy:
                           labels=labelled.labels if labelled is not None else ())
         if labelled is not None:
             episode.length, episode.ground = labelled.length, labelled.ground
-        name = self._folder_name(episode_id)
+        with self._lock:  # the episode's folder: its id; a second episode of the id gets <id>__2 (never overwritten)
+            name, n = episode_id, 1
+            while name in self._names or (self.out / name).exists():
+                n += 1
+                name = f"{episode_id}__{n}"
+            self._names.add(name)
         tmp = self.folder.temp(name)
         (tmp / "frames").mkdir()
         atomic_write_json(tmp / "info.json", {"episode_id": episode_id, "instruction": instruction,
@@ -219,16 +205,10 @@ class Policy:
         with s.lock:
             if s.ended:  # answered after its deadline: the episode was ended and recorded without it
                 raise StepRefused("no_episode", f"episode {s.episode.episode_id} ended: {s.error}")
-            self._save_frame(s, tick, frame)
+            jpeg = frame.source_format == "jpeg" and frame.source is not None  # then the camera's own bytes are kept
+            (s.tmp / "frames" / frame_name(tick)).write_bytes(frame.source if jpeg else frame.encoded("jpeg", 95)[0])
             s.records.append(rec)
         return rec
-
-    def _save_frame(self, s: Session, tick: int, frame: Frame) -> None:
-        path = s.tmp / "frames" / frame_name(tick)
-        if frame.source is not None and frame.source_format == "jpeg":
-            path.write_bytes(frame.source)  # the camera's own bytes
-        else:
-            path.write_bytes(frame.encoded("jpeg", 95)[0])
 
     def end(self, s: Session, reason: str | None = None) -> int:
         """Write the episode's folder (run files; evaluate.json when its labels are known); returns its steps."""
@@ -253,8 +233,7 @@ class Policy:
                 self.folder.commit(s.tmp, name, res, extra)
             else:  # no labels: the folder is rescored later (tea-eval DATA_ROOT RUN) when they exist
                 atomic_write_json(s.tmp / "episode.json", extra)
-                final = self.out / name
-                os.replace(s.tmp, final)
+                os.replace(s.tmp, self.out / name)
                 self.folder.drop(s.tmp)
             log.info("%s: %d steps recorded (%s)", s.episode.episode_id, len(run.records), extra["ended"])
             return len(run.records)

@@ -1,8 +1,6 @@
-"""The wire protocol ``tea-policy/1``: one msgpack map per websocket message, checked here before anything acts on it.
-
-Only msgpack's own types cross the wire (maps, lists, strings, numbers, bytes): never pickle. A numpy array travels
-as a typed buffer, ``{"__ndarray__": true, "dtype": "|u1", "shape": [360, 640, 3], "data": <bytes>}``, and is
-rebuilt with ``np.frombuffer`` after its dtype, shape and size are checked. docs/serving.md has the message table.
+"""The wire protocol ``tea-policy/1`` (docs/serving.md has the message table): one msgpack map per websocket message,
+checked here before anything acts on it. Only msgpack's own types cross the wire, never pickle; a numpy array is a
+typed buffer (``{"__ndarray__": true, "dtype", "shape", "data"}``) rebuilt once its dtype, shape and size are checked.
 """
 
 from __future__ import annotations
@@ -100,16 +98,16 @@ def _no_ext(code: int, data: bytes) -> Any:
     raise ProtocolError(BAD_REQUEST, f"msgpack extension type {code} is not part of the protocol")
 
 
-def array_from_wire(obj: dict[str, Any]) -> np.ndarray:
-    """A typed buffer back to an array, after its dtype, shape and size are checked."""
+def array_from_wire(obj: dict[str, Any], rid: Any = None) -> np.ndarray:
+    """A step's typed buffer back to an array, after its dtype, shape and size are checked."""
     dtype, shape, data = obj.get("dtype"), obj.get("shape"), obj.get("data")
     if dtype not in ARRAY_DTYPES:
-        raise ProtocolError(BAD_REQUEST, f"image array dtype must be one of {ARRAY_DTYPES}, got {dtype!r}")
+        raise ProtocolError(BAD_REQUEST, f"step: image array dtype must be one of {ARRAY_DTYPES}, got {dtype!r}", rid)
     if (not isinstance(shape, list) or len(shape) != 3 or shape[2] != 3
             or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape)):
-        raise ProtocolError(BAD_REQUEST, f"image array shape must be [h, w, 3], got {shape!r}")
+        raise ProtocolError(BAD_REQUEST, f"step: image array shape must be [h, w, 3], got {shape!r}", rid)
     if not isinstance(data, bytes) or len(data) != shape[0] * shape[1] * 3:
-        raise ProtocolError(BAD_REQUEST, "image array data does not match its shape")
+        raise ProtocolError(BAD_REQUEST, "step: image array data does not match its shape", rid)
     return np.frombuffer(data, dtype=np.uint8).reshape(shape)
 
 
@@ -124,22 +122,17 @@ def _text(msg: dict, key: str, rid: Any) -> str:
     return v
 
 
-def _request_id(msg: dict) -> Any:
-    rid = msg.get("id")
-    if rid is None or isinstance(rid, bool) or not isinstance(rid, (int, str)):
-        raise ProtocolError(BAD_REQUEST, "a request needs an 'id' (an integer or a string) to echo")
-    if isinstance(rid, str) and len(rid) > 256 or isinstance(rid, int) and abs(rid) >= 2**63:
-        raise ProtocolError(BAD_REQUEST, "'id' too long")
-    return rid
-
-
 def parse_request(msg: dict[str, Any]) -> Request:
     """A checked request, or ``ProtocolError`` (``bad_request``) naming what is wrong."""
     kind = msg.get("type")
     if kind not in REQUEST_TYPES:
         raise ProtocolError(BAD_REQUEST, f"unknown message type {kind!r}: one of {', '.join(REQUEST_TYPES)}",
                             msg.get("id") if isinstance(msg.get("id"), (int, str)) else None)
-    rid = _request_id(msg)
+    rid = msg.get("id")
+    if rid is None or isinstance(rid, bool) or not isinstance(rid, (int, str)):
+        raise ProtocolError(BAD_REQUEST, "a request needs an 'id' (an integer or a string) to echo")
+    if isinstance(rid, str) and len(rid) > 256 or isinstance(rid, int) and abs(rid) >= 2**63:
+        raise ProtocolError(BAD_REQUEST, "'id' too long")
     if kind == "episode_start":
         episode_id = _text(msg, "episode_id", rid)
         if "/" in episode_id or "\\" in episode_id or episode_id in (".", "..") or episode_id.startswith("."):
@@ -151,10 +144,7 @@ def parse_request(msg: dict[str, Any]) -> Request:
             raise ProtocolError(BAD_REQUEST, f"step: 'tick' must be an integer in [0, {MAX_TICK}], got {tick!r}", rid)
         image = msg.get("image")
         if isinstance(image, dict) and image.get("__ndarray__") is True:
-            try:
-                image = array_from_wire(image)
-            except ProtocolError as e:
-                raise ProtocolError(e.code, f"step: {e.message}", rid) from None
+            image = array_from_wire(image, rid)
         elif not isinstance(image, bytes) or not image:
             raise ProtocolError(BAD_REQUEST, "step: 'image' must be the frame's JPEG / PNG bytes or a typed array",
                                 rid)

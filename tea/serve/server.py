@@ -1,10 +1,9 @@
-"""The websocket shell around ``tea.serve.policy``: ``ws://HOST:PORT/v1/policy``, ``GET /healthz``, bearer-token auth,
-message and frame limits, per-step deadlines, idle sessions, a session cap and a draining stop.
+"""The websocket shell around ``tea.serve.policy`` (docs/serving.md): ``ws://HOST:PORT/v1/policy``, ``GET /healthz``,
+bearer-token auth, message and frame limits, per-step deadlines, idle sessions, a session cap and a draining stop.
 
-Built on ``websockets`` (asyncio): one connection is one session, its messages handled in order; the agent's
-blocking calls run on a thread pool, so sessions step concurrently and share the models (a local model batches
-across them). A bad message gets an ``error`` and the session goes on; nothing a client sends reaches another
-session. Compression is off: frames are JPEG already, and a deflate bomb is one less thing to bound.
+One connection is one session, its messages handled in order; the agent's blocking calls run on a thread pool, so
+sessions step concurrently and share the models. Compression is off: frames are JPEG already, and a deflate bomb
+is one less thing to bound.
 """
 
 from __future__ import annotations
@@ -30,10 +29,6 @@ from tea.serve import protocol as P
 from tea.serve.policy import Policy, Session, StepRefused, reply_fields
 
 log = logging.getLogger("tea.serve")
-# A message past max_message_bytes gets a too_large error and the session goes on, up to this transport limit; past
-# it websockets closes the connection (1009, "message too big"): one buffered message per session at most.
-def transport_limit(max_message_bytes: int) -> int:
-    return max(4 * max_message_bytes, 32 * 2**20)
 
 
 @dataclass
@@ -65,15 +60,6 @@ class ServeSettings:
                 raise FatalError(f"config error: serve.{name} must be a positive number of seconds, got {v!r}")
 
 
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def bearer_ok(header: str | None, token: str) -> bool:
     """``Authorization: Bearer <token>``, compared in constant time."""
     if not header or not header.startswith("Bearer "):
@@ -88,7 +74,11 @@ def read_token(settings: ServeSettings, environ: dict[str, str]) -> str | None:
     if token:
         secrets.register(token)
         return token
-    if not is_loopback(settings.host):
+    try:
+        loopback = settings.host == "localhost" or ipaddress.ip_address(settings.host).is_loopback
+    except ValueError:  # a host name
+        loopback = False
+    if not loopback:
         raise FatalError(f"config error: serve.host={settings.host} is reachable from other machines: set a token "
                          f"in ${settings.token_env or 'TEA_SERVE_TOKEN'} (serve.token_env) or bind 127.0.0.1")
     return None
@@ -109,10 +99,9 @@ class PolicyServer:
     async def process_request(self, connection, request):
         path = request.path.split("?", 1)[0]
         if path == P.HEALTH_PATH:
-            body = json.dumps({"status": "draining" if self.draining else "ok", "protocol": P.PROTOCOL,
-                               "agent": self.policy.agent.name, "sessions": self.sessions,
-                               "stand_in": self.policy.stand_in}).encode()
-            resp = connection.respond(HTTPStatus.OK, body.decode())
+            resp = connection.respond(HTTPStatus.OK, json.dumps({
+                "status": "draining" if self.draining else "ok", "protocol": P.PROTOCOL,
+                "agent": self.policy.agent.name, "sessions": self.sessions, "stand_in": self.policy.stand_in}))
             del resp.headers["Content-Type"]
             resp.headers["Content-Type"] = "application/json"
             return resp
@@ -207,8 +196,10 @@ class PolicyServer:
     # ------------------------------------------------------------------ the server's life
     async def serve(self, stop: asyncio.Event, on_ready: Callable[[int], None] | None = None) -> None:
         s = self.settings
+        # a message past max_message_bytes gets too_large and the session goes on, up to this transport limit; past
+        # it websockets closes the connection (1009, "message too big"): one buffered message per session at most
         async with serve(self.handler, s.host, s.port, process_request=self.process_request,
-                         max_size=transport_limit(s.max_message_bytes), max_queue=1, compression=None,
+                         max_size=max(4 * s.max_message_bytes, 32 * 2**20), max_queue=1, compression=None,
                          family=socket.AF_INET6 if ":" in s.host else socket.AF_INET) as server:
             self.port = server.sockets[0].getsockname()[1]
             if on_ready is not None:

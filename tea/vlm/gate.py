@@ -1,12 +1,9 @@
 """The request limiter: one window per server, shared by every role and thread that talks to it.
 
-The window is the **largest** ``max_concurrency`` of the roles using the server (what the server is said to take),
-and each role's own ``max_concurrency`` caps that role's requests in flight (its ``RoleShare``): a classifier at 4
-and a decision-maker at 16 on one server have at most 16 requests in flight together, at most 4 of them the
-classifier's, and the classifier's cap never lowers the decision-maker's. A freed slot wakes one waiter: of the
-next role (round robin) that has one and room under its cap. A push-back (HTTP 429 / 503) pauses every role for
-the delay and halves the window; every ``window`` successes widen it by one, up to the limit (additive increase,
-multiplicative decrease).
+The window's limit is the **largest** ``max_concurrency`` of the roles using the server; each role's own one caps
+its requests in flight (``RoleShare``), and a freed slot wakes one waiter of the next role (round robin) with room
+under its cap. A push-back (HTTP 429 / 503) pauses every role for the delay and halves the window; every ``window``
+successes widen it by one, up to the limit. docs/performance.md says why (largest, not the sum or the smallest).
 """
 
 from __future__ import annotations
@@ -23,10 +20,6 @@ class RoleShare:
         self.gate, self.cap = gate, max(1, int(cap))
         self.in_flight = self.max_in_flight = self.waiting = 0
         self.cond = threading.Condition(gate._lock)
-
-    def stats(self) -> dict[str, int]:
-        with self.gate._lock:
-            return {"cap": self.cap, "in_flight": self.in_flight, "max_in_flight": self.max_in_flight}
 
 
 class ServerGate:
@@ -126,10 +119,7 @@ _GATES_LOCK = threading.Lock()
 def server_gate(url: str) -> ServerGate:
     """The one gate of the server at ``url`` (every model it serves: one GPU, or one account's endpoint)."""
     with _GATES_LOCK:
-        g = _GATES.get(url.rstrip("/"))
-        if g is None:
-            g = _GATES[url.rstrip("/")] = ServerGate(1)  # its limit grows as roles join
-        return g
+        return _GATES.setdefault(url.rstrip("/"), ServerGate(1))  # its limit grows as roles join
 
 
 def reset_gates() -> None:

@@ -1,12 +1,10 @@
 """One HTTP attempt with a deadline on the whole of it, over a urllib3 keep-alive pool (``Client.send``).
 
-urllib3 never reuses a connection with unread bytes on it (so a reply a server sent twice never answers the next
-request), follows redirects (at most 5, ``Authorization`` dropped across hosts), decodes gzip / deflate and checks
-TLS against the system's store; proxies come from ``HTTP(S)_PROXY`` / ``NO_PROXY`` as curl reads them. Its timeouts
-bound each socket operation, not a request, so a server that sends ``100 Continue`` every 0.5 s, or its headers a
-byte a second, never lets one read time out: here one daemon thread per process (``WATCHDOG``) calls each attempt's
-``Attempt.expire`` at its deadline, which shuts down the attempt's sockets and so ends the read it is blocked in
-(one heap entry per attempt, no thread started per request). ``abort()`` shuts every socket (cancellation).
+urllib3 never reuses a connection with unread bytes, follows redirects (at most 5, ``Authorization`` dropped across
+hosts), decodes gzip / deflate, checks TLS and takes proxies from ``HTTP(S)_PROXY`` / ``NO_PROXY``. Its timeouts bound
+each socket read, not a request (``100 Continue`` every 0.5 s never times out), so one daemon thread per process
+(``WATCHDOG``) shuts an attempt's sockets at its deadline (``Attempt.expire``), which ends the read it is blocked
+in. ``abort()`` shuts every socket (cancellation).
 """
 
 from __future__ import annotations
@@ -163,8 +161,9 @@ class Client:
         """(status, headers, body) of one attempt, redirects followed, within ``timeout_s`` and ``max_bytes``;
         ``ServiceFault`` when no whole answer came. A connection with bytes left unread is closed, never reused."""
         import urllib3
+        import urllib3.exceptions as ue
 
-        errors = (urllib3.exceptions.HTTPError, OSError, http.client.HTTPException, ValueError)
+        errors = (ue.HTTPError, OSError, http.client.HTTPException, ValueError)
         att = self.local.attempt = Attempt()
         dog = WATCHDOG.at(time.monotonic() + timeout_s, att.expire)
         resp, whole, chunks, size = None, False, [], 0
@@ -182,7 +181,13 @@ class Client:
             whole = True
             return resp.status, resp.headers, b"".join(chunks)
         except errors as e:
-            raise _fault(e, att, timeout_s, "complete reply" if resp is not None else "reply") from None
+            r = getattr(e, "reason", None) or e  # under urllib3's MaxRetryError: what really happened
+            # a refused connect is a NewConnectionError, which urllib3 2 derives from ConnectTimeoutError
+            timed_out = isinstance(r, (ue.TimeoutError, TimeoutError)) and not isinstance(r, ue.NewConnectionError)
+            if att.expired or timed_out:
+                what = "complete reply" if resp is not None else "reply"
+                raise ServiceFault(f"no {what} within {timeout_s:g} s", timed_out=True) from None
+            raise ServiceFault(f"{type(r).__name__}: {r}") from None
         finally:
             att.finish()  # before the connection can go back to the pool: a late watchdog leaves it alone
             dog[2] = None
@@ -192,13 +197,3 @@ class Client:
                     resp.close()  # its unread bytes never reach another request
                 resp.release_conn()
 
-
-def _fault(e: BaseException, att: Attempt, timeout_s: float, what: str) -> ServiceFault:
-    """What a transport error means: past the deadline, or another fault."""
-    import urllib3.exceptions as ue
-
-    r = getattr(e, "reason", None) or e  # under urllib3's MaxRetryError: what really happened
-    # a refused connect is a NewConnectionError, which urllib3 2 derives from ConnectTimeoutError
-    if att.expired or (isinstance(r, (ue.TimeoutError, TimeoutError)) and not isinstance(r, ue.NewConnectionError)):
-        return ServiceFault(f"no {what} within {timeout_s:g} s", timed_out=True)
-    return ServiceFault(f"{type(r).__name__}: {r}")

@@ -383,8 +383,15 @@ class OpenAIChatModel(BaseChatModel):
                 f"{self.name} at {self.url}: service failed after {attempts} attempts; last error: {reason}") from None
         self._bump("prompt_tokens", pt)
         self._bump("completion_tokens", ct)
-        if model and not self.same_model(model):
-            self._other_model(model)
+        if model and not self.same_model(model):  # used, counted, warned about once
+            self._bump("other_model")
+            with self._lock:
+                first = model not in self._models_seen
+                self._models_seen.add(model)
+            if first:
+                name = ascii(model)[1:-1][:120]
+                log.warning("%s at %s: the reply came from model %s, not %s (kept in the reply cache under %s)",
+                            self.name, self.url, name, self.model, name)
         return ChatReply(text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=time.perf_counter() - t0,
                          model=model or self.model)
 
@@ -415,16 +422,6 @@ class OpenAIChatModel(BaseChatModel):
     def same_model(self, answered: str) -> bool:
         """``answered`` is the configured ``model``, or that name with a dated snapshot (``gpt-4.1-mini-2025-04-14``)."""
         return answered == self.model or re.fullmatch(re.escape(self.model) + r"-\d{4}-\d{2}-\d{2}", answered) is not None
-
-    def _other_model(self, answered: str) -> None:
-        self._bump("other_model")
-        with self._lock:
-            first = answered not in self._models_seen
-            self._models_seen.add(answered)
-        if first:
-            name = ascii(answered)[1:-1][:120]
-            log.warning("%s at %s: the reply came from model %s, not %s (kept in the reply cache under %s)",
-                        self.name, self.url, name, self.model, name)
 
     def answered_identity(self, reply: ChatReply) -> str | None:
         """The reply cache's identity for ``reply`` when another model answered, else ``None`` (the configured one)."""

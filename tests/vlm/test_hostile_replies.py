@@ -237,11 +237,11 @@ def test_a_role_with_a_lower_cap_never_lowers_another_roles(raw):
     try:
         gate = decider.gate.stats()
         assert len(srv.requests) == 4 and gate["in_flight"] == 4 and gate["limit"] == 4
-        c_now, d_now = classifier.share.stats()["in_flight"], decider.share.stats()["in_flight"]
+        c_now, d_now = classifier.share.in_flight, decider.share.in_flight
         assert c_now <= 1 and c_now + d_now == 4
     finally:
         release.set()
         for t in threads:
             t.join(30)
     assert len(out) == 12 and len(srv.requests) == 12
-    assert decider.gate.stats()["max_in_flight"] == 4 and classifier.share.stats()["max_in_flight"] == 1
+    assert decider.gate.stats()["max_in_flight"] == 4 and classifier.share.max_in_flight == 1

@@ -71,7 +71,7 @@ def test_max_concurrency_is_never_exceeded_and_is_shared_by_roles(serve):
     errors = _hammer([decider, classifier], n_threads=24, per_thread=3)
     assert not errors
     assert s.stats["requests"] == 72 and s.stats["max_in_flight"] <= 5
-    assert decider.gate.stats()["max_in_flight"] <= 5 and classifier.share.stats()["max_in_flight"] <= 3
+    assert decider.gate.stats()["max_in_flight"] <= 5 and classifier.share.max_in_flight <= 3
 
 
 def test_429_pauses_the_whole_pool(serve):

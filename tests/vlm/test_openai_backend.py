@@ -331,7 +331,7 @@ def test_server_gate_hands_every_freed_slot_on_and_never_exceeds_its_window():
         t.join(20)
     assert now["done"] == 40 and not any(t.is_alive() for t in threads)
     assert now["max"] <= 4 and gate.stats()["max_in_flight"] <= 4 and gate.stats()["in_flight"] == 0
-    assert shares[1].stats()["max_in_flight"] <= 2 and gate.stats()["limit"] == 4
+    assert shares[1].max_in_flight <= 2 and gate.stats()["limit"] == 4
 
 
 def test_identity_records_what_the_server_reported(client, server):
