@@ -9,7 +9,8 @@ from setuptools import find_packages, setup
 setup(
     packages=find_packages(include=["tea", "tea.*"]) + ["tea.conf"],
     package_dir={"tea.conf": "conf"},
-    package_data={"tea": ["method/prompts/*.txt", "report/templates/*", "report/paper_numbers.json"],
+    package_data={"tea": ["method/prompts/*.txt", "report/templates/*", "report/paper_numbers.json",
+                          "data/synth/vocab.json"],
                   "tea.conf": ["*.yaml", "**/*.yaml"]},
     include_package_data=False,
 )

@@ -40,7 +40,6 @@ RemoteAgent  # tea.serve.client: the policy server's client, what a user imports
 pids  # WorkerPool.pids(): the live worker processes (what a supervisor or a test kills)
 decode_frame  # tea.core.frames: decode a frame file strictly (docs/fail_fast.md; the run decodes bytes read once)
 validate_episode  # tea.data.validate's per-episode check (tea-validate checks a folder of them)
-ground_row  # Camera.ground_row: the projection's closed form, which the renderer's rows are tested against
 zone_mask_rows  # the released code's rasterisation of the zone, chosen by raster="released" (docs/fidelity.md)
 MODEL_ID, save_tiny_random_qwen  # the tiny random Qwen the hf tests and scripts/bench_hf.py build
 reset_gates  # forget every server's gate: tests and scripts/bench.py (a fresh server on a reused port)

@@ -1,14 +1,9 @@
-"""Read the A2A benchmark from disk (SPEC section 2).
+"""Read the A2A benchmark from disk (SPEC section 2; the format and the variants it reads: docs/datasets.md).
 
-Layout: ``{root}/{place}_{n}/info.json``, ``label.json`` and ``frames/frame_{S}'{D}.jpg``. One check,
-``check_episode``, gives every episode's verdict for both the run and the validator (``tea.data.validate``): the
-JSON files (bounded reads), the labels, the folder name, symlinks, and the frames a run needs (every tick up to the
-label stop, the first frame's size from its header). Frame bytes are checked in ``tea.core.frames``.
-
-What other groups publish in A2A's format is read by default, one warning per kind naming the episodes: no
-``episode_id`` (the folder name is the id), a last STOP segment ending at a finite time (a prediction at or past it
-is judged wrong, as the published scorer does), any place prefix (its own scene group, after A2A's six), frames of
-another size (resized when read). ``strict=True`` (``dataset.strict``, ``tea-validate --strict``) refuses them.
+``check_episode`` gives every episode's verdict for both the run and the validator (``tea.data.validate``), without
+decoding a frame (frame bytes are checked in ``tea.core.frames``). What other groups publish in A2A's format is read
+with one warning per kind naming the episodes; ``strict=True`` (``dataset.strict``, ``tea-validate --strict``)
+refuses it.
 """
 
 from __future__ import annotations
@@ -36,6 +31,7 @@ from tea.core.types import (
     LabelSpan,
     frame_name,
     parse_time,
+    ticks_until,
     to_ms,
 )
 
@@ -113,12 +109,6 @@ def parse_episode_dir_name(name: str, strict: bool = True) -> tuple[str, int]:
     if digits != str(int(digits)) or int(digits) < 1:
         raise ValueError(f"folder name {name!r}: n must be a positive integer without leading zeros")
     return scene, int(digits)
-
-
-def episode_sort_key(scene: str, n: int) -> tuple[int, str, int]:
-    """SPEC table order of scenes (other places after them, by name), then n numerically (village_2 before
-    village_10)."""
-    return (SCENES.index(scene) if scene in SCENES else len(SCENES), scene, n)
 
 
 # --------------------------------------------------------------------------- JSON files
@@ -312,10 +302,6 @@ def list_frames(frames_dir: Path, base: Path | None = None) -> FrameListing:
     return out
 
 
-def missing_frame_ticks(frames: dict[int, Path], last_tick: int) -> list[int]:
-    return [k for k in range(last_tick + 1) if k not in frames]
-
-
 def describe_ticks(ticks: Sequence[int], max_runs: int = 8) -> str:
     """``[5, 6, 7, 20]`` -> ``frame_1'0.jpg..frame_1'4.jpg, frame_4'0.jpg`` (runs collapsed)."""
     runs: list[tuple[int, int]] = []
@@ -330,27 +316,20 @@ def describe_ticks(ticks: Sequence[int], max_runs: int = 8) -> str:
     return ", ".join(parts)
 
 
-def frame_gaps_problem(frames: dict[int, Path]) -> str | None:
-    """For labels that cannot be read: the ticks missing between 0 and the last frame (or no frame at all)."""
-    if not frames:
+def frames_problem(frames: dict[int, Path], labels: Sequence[LabelSpan] | None) -> str | None:
+    """Why the frames cannot serve the episode, or None: a tick 0..label stop without a file (``labels`` None, they
+    cannot be read: a tick missing between 0 and the last frame, or no frame at all)."""
+    if labels is None and not frames:
         return "no frame_S'D.jpg files"
-    last = max(frames)
-    miss = missing_frame_ticks(frames, last)
+    need = max(frames) if labels is None else ticks_until(labels[-1].start)
+    miss = [k for k in range(need + 1) if k not in frames]
     if not miss:
         return None
-    return f"missing {len(miss)} of {last + 1} frames up to the last one, {frame_name(last)}: {describe_ticks(miss)}"
-
-
-def frames_problem(episode: Episode) -> str | None:
-    """The reason the frames cannot serve the episode (a tick 0..label stop without a file), or None."""
-    need = episode.label_stop_tick
-    miss = missing_frame_ticks(episode.frames, need)
-    if not miss:
-        return None
-    return (
-        f"missing {len(miss)} of {need + 1} frames needed up to the label stop "
-        f"t={_fmt(episode.label_stop_time)} s (last needed {frame_name(need)}): {describe_ticks(miss)}"
-    )
+    runs = describe_ticks(miss)
+    if labels is None:
+        return f"missing {len(miss)} of {need + 1} frames up to the last one, {frame_name(need)}: {runs}"
+    return (f"missing {len(miss)} of {need + 1} frames needed up to the label stop t={_fmt(labels[-1].start)} s "
+            f"(last needed {frame_name(need)}): {runs}")
 
 
 # --------------------------------------------------------------------------- ground categories
@@ -554,10 +533,7 @@ def _check_frames(frames_dir: Path, base: Path, labels, strict: bool, frame_size
         out.append(Problem(frames_dir, f"{len(listing.ignored)} other file(s): {shown}", WARNING, W_IGNORED))
     if not check_frames:
         return listing, None
-    if labels is not None:
-        reason = frames_problem(Episode("", "", "", 0.0, labels, frames=listing.frames))
-    else:  # the labels have their own problems: the frames are still checked, as far as they can be
-        reason = frame_gaps_problem(listing.frames)
+    reason = frames_problem(listing.frames, labels)  # unreadable labels: the frames are checked as far as they can be
     if reason:
         out.append(Problem(frames_dir, reason))
     if not listing.frames:
@@ -648,12 +624,6 @@ class Dataset:
     def __iter__(self) -> Iterator[Episode]:
         return iter(self.episodes)
 
-    def by_id(self, episode_id: str) -> Episode:
-        for ep in self.episodes:
-            if ep.episode_id == episode_id:
-                return ep
-        raise KeyError(f"no episode {episode_id!r} in {self.root}")
-
     @property
     def ids(self) -> list[str]:
         return [ep.episode_id for ep in self.episodes]
@@ -675,7 +645,8 @@ def episode_dirs(root: Path, strict: bool = True) -> tuple[list[tuple[str, int, 
             errors.append(EpisodeError(p, str(e), episode=p.name))
             continue
         found.append((scene, n, p))
-    found.sort(key=lambda t: episode_sort_key(t[0], t[1]))
+    # SPEC table order of scenes (other places after them, by name), then n numerically (village_2 before village_10)
+    found.sort(key=lambda t: (SCENES.index(t[0]) if t[0] in SCENES else len(SCENES), t[0], t[1]))
     errors.sort(key=lambda e: e.path.name)
     return found, errors
 
@@ -741,8 +712,6 @@ def load_dataset(
     gpath = Path(ground_file) if ground_file is not None else find_ground_file(root)
     ground = load_ground_categories(gpath) if gpath is not None else {}
 
-    if frame_size is not None:
-        frame_size = _frame_size(frame_size)
     found, errors = episode_dirs(root, strict=strict)
     if scenes is not None or ids is not None:
         errors = []  # a folder with a bad name is outside any scene or id selection
@@ -766,17 +735,6 @@ def load_dataset(
         episodes.append(chk.episode)
         warnings += chk.warnings
     return Dataset(root=root, episodes=episodes, errors=errors, warnings=warnings)
-
-
-def _frame_size(value: Any) -> tuple[int, int]:
-    """``dataset.frame_size``: [w, h] of positive integers."""
-    try:
-        w, h = (int(x) for x in value)
-        if w > 0 and h > 0 and [w, h] == [x for x in value]:
-            return w, h
-    except (TypeError, ValueError):
-        pass
-    raise ValueError(f"dataset.frame_size must be [width, height] in pixels, e.g. [640, 360]; got {value!r}")
 
 
 def _check_scenes(scenes: Iterable[str] | None, strict: bool = False) -> set[str] | None:

@@ -1,13 +1,8 @@
-"""Check an A2A dataset on disk and report every problem: ``python -m tea.data.validate ROOT``.
+"""Check an A2A dataset on disk and report every problem: ``tea-validate ROOT`` (docs/datasets.md).
 
-Prints ``{file}: {reason}`` per problem (``{file}: warning: {reason}``; the variants other groups publish once per
-kind, naming the episodes), then ``N episodes, M with problems``. Exit code 1 on any error (``--strict``: any
-warning too). A broken episode is reported and skipped.
-
-The verdict is the run's: ``tea.data.a2a.check_episode`` with the run's defaults (``--strict`` =
-``dataset.strict=true``, ``--size`` = ``dataset.frame_size``). On top every frame is decoded (what the run meets only
-when it reads that frame): an unreadable, truncated or undecodable file, a frame over ``--max-frame-pixels`` (from
-the header, never decoded), a progressive JPEG with more scans than any encoder writes (a scan bomb).
+The verdict is the run's (``tea.data.a2a.check_episode`` with the run's defaults); on top, every frame is decoded
+(what the run meets only when it reads that frame). Prints ``{file}: {reason}`` per problem, then ``N episodes, M
+with problems``; exit code 1 on any error (``--strict``: any warning too).
 """
 
 from __future__ import annotations
@@ -26,12 +21,6 @@ from tea.core.frames import DEFAULT_MAX_FRAME_PIXELS, jpeg_problem, set_max_fram
 from tea.data.a2a import (  # noqa: F401  (Problem, ERROR, WARNING re-exported: the validator's vocabulary)
     ERROR,
     FRAME_SIZE,
-    W_FINITE_STOP,
-    W_FIRST_START,
-    W_IGNORED,
-    W_NO_ID,
-    W_OTHER_ID,
-    W_PLACE,
     WARNING,
     EpisodeError,
     HasProblems,
@@ -103,37 +92,31 @@ def frame_file_problem(path: Path, sizes: dict) -> str | None:
 # --------------------------------------------------------------------------- one episode
 
 
-def _check_episode(
-    path: Path, size: tuple[int, int] | None = FRAME_SIZE, decode: bool = True, strict: bool = False
-) -> tuple[list[Problem], str | None]:
-    """All problems of one episode folder: the run's verdict (``check_episode``), then every frame decoded."""
-    chk = check_episode(path, strict=strict, frame_size=size)
-    out = list(chk.problems)
-    if decode and Path(path).is_dir():
-        frames_dir = Path(path) / "frames"
-        listing = list_frames(frames_dir, base=Path(path).resolve())
-        sizes: dict[tuple[int, int], int] = {}
-        for k in sorted(listing.frames):
-            reason = frame_file_problem(listing.frames[k], sizes)
-            if reason:
-                out.append(Problem(listing.frames[k], reason))
-        other = {s: v for s, v in sizes.items() if size is not None and s != tuple(size)}
-        reported = any("resized to" in p.reason or "frame size" in p.reason for p in out)
-        if other and not reported:  # the first frame had the size, later ones do not: the same one line
-            most = max(other, key=lambda s: other[s][0])
-            out.append(size_mismatch(frames_dir, other[most][1], most, size, strict))
-    return out, chk.claimed_id
-
-
 def validate_episode(path: Path, size: tuple[int, int] | None = FRAME_SIZE, decode: bool = True,
                      strict: bool = False) -> list[Problem]:
     """Every problem of one episode folder (empty list: fine). Never raises for bad data."""
-    return _safe_check(Path(path), size, decode, strict)[0]
+    return _check(Path(path), size, decode, strict)[0]
 
 
-def _safe_check(path: Path, size, decode: bool, strict: bool = False) -> tuple[list[Problem], str | None]:
+def _check(path: Path, size: tuple[int, int] | None, decode: bool, strict: bool) -> tuple[list[Problem], str | None]:
+    """The run's verdict (``check_episode``), then every frame decoded; and the episode_id info.json claims."""
     try:
-        return _check_episode(path, size, decode, strict)
+        chk = check_episode(path, strict=strict, frame_size=size)
+        out = list(chk.problems)
+        if decode and path.is_dir():
+            frames_dir = path / "frames"
+            listing = list_frames(frames_dir, base=path.resolve())
+            sizes: dict[tuple[int, int], list] = {}
+            for k in sorted(listing.frames):
+                reason = frame_file_problem(listing.frames[k], sizes)
+                if reason:
+                    out.append(Problem(listing.frames[k], reason))
+            other = {s: v for s, v in sizes.items() if size is not None and s != tuple(size)}
+            reported = any("resized to" in p.reason or "frame size" in p.reason for p in out)
+            if other and not reported:  # the first frame had the size, later ones do not: the same one line
+                most = max(other, key=lambda s: other[s][0])
+                out.append(size_mismatch(frames_dir, other[most][1], most, size, strict))
+        return out, chk.claimed_id
     except Exception as e:  # a validator bug or an OS fault must not end the run over one episode
         return [Problem(path, f"internal error while checking: {type(e).__name__}: {e}")], None
 
@@ -176,7 +159,7 @@ def validate_dataset(
     jobs = jobs or min(8, os.cpu_count() or 1)
     # Threads: cv2.imdecode releases the GIL, so decoding frames scales with cores.
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for d, (problems, eid) in zip(dirs, pool.map(lambda d: _safe_check(d, size, decode, strict), dirs)):
+        for d, (problems, eid) in zip(dirs, pool.map(lambda d: _check(d, size, decode, strict), dirs)):
             report.episodes[d] = problems
             if eid is not None:
                 ids_seen.setdefault(eid, []).append(d)

@@ -1,15 +1,9 @@
-"""Turn camera videos into A2A-format episodes: ``tea-import VIDEO... --out ROOT --place garden``.
+"""Turn camera videos into A2A-format episodes: ``tea-import VIDEO... --out ROOT --place garden`` (docs/datasets.md,
+"Your own recordings").
 
-Each video becomes ``ROOT/{place}_{n}/`` (n continuing the numbering already there) holding, for every 0.2 s tick
-t = 0, 0.2, ... before the video's end, the frame shown at t: the last frame whose timestamp is <= t, read from the
-decoder (OpenCV's ``CAP_PROP_POS_MSEC``: the frame's presentation time, so 14.3, 25, 30 or 60 fps and variable rates
-map alike, no tick duplicated or skipped), resized to 640x360 (``--size``), written as ``frames/frame_S'D.jpg``;
-an ``info.json`` with ``episode_id``, an instruction placeholder and ``length: -1`` (unknown); a ``label.json``
-template. ``tea-validate ROOT`` then names what is left to fill in (the instruction, the labels: ``tea-report label
-ROOT/EPISODE``). This replaces the authors' preprocessing script (frames every 0.2 s, templates, a timeline video).
-
-An episode is written into a temporary folder and renamed into place when whole: Ctrl-C or a crash leaves every
-finished episode and no partial one; an existing episode is never overwritten.
+For each 0.2 s tick before the video's end, the frame shown then (the last whose decoder timestamp is <= t), resized
+to ``--size``; ``info.json`` and ``label.json`` templates that ``tea-validate`` names until they are filled in. An
+episode is written into a temporary folder and renamed into place when whole; an existing one is never overwritten.
 """
 
 from __future__ import annotations

@@ -42,6 +42,17 @@ def _flat_world(parts=(), instances=None, scene="village", cls="paved_road") -> 
 # --------------------------------------------------------------------------- camera model
 
 
+def _project(cam: Camera, pts, pose) -> np.ndarray:
+    """World points -> pixels; points behind the near plane give NaN."""
+    pc = cam.to_camera(np.asarray(pts, dtype=np.float64), pose)
+    return cam.project_camera(np.where(pc[:, 2:3] > cam.near, pc, np.nan))
+
+
+def _ground_row(cam: Camera, d: float) -> float:
+    """Row where the ground point ``d`` m ahead of the lens (horizontal distance) projects."""
+    return cam.cy + cam.fy * math.tan(math.atan2(cam.mount_height, d) - cam.pitch)
+
+
 def test_camera_intrinsics():
     cam = Camera()
     assert cam.fx == pytest.approx(320 / math.tan(math.radians(50)))
@@ -49,8 +60,8 @@ def test_camera_intrinsics():
     assert cam.horizon_row == pytest.approx(180 - cam.fx * math.tan(math.radians(8)))
     flat = Camera(pitch_deg=0.0)
     for d in (0.8, 2.0, 5.0):  # pinhole, zero pitch: v = cy + fy * h / d
-        assert flat.ground_row(d) == pytest.approx(180 + flat.fy * 0.38 / d)
-        uv = flat.project(np.array([[0.0, d, 0.0]]), (0.0, 0.0, math.pi / 2))
+        assert _ground_row(flat, d) == pytest.approx(180 + flat.fy * 0.38 / d)
+        uv = _project(flat, np.array([[0.0, d, 0.0]]), (0.0, 0.0, math.pi / 2))
         assert uv[0, 1] == pytest.approx(180 + flat.fy * 0.38 / d)
         assert uv[0, 0] == pytest.approx(320)
 
@@ -63,7 +74,7 @@ def test_ground_offsets_invert_projection():
         f, l = float(fwd[row - r0, col]), float(lat[row - r0, col])
         c, s = math.cos(pose[2]), math.sin(pose[2])
         p = np.array([[pose[0] + f * c + l * s, pose[1] + f * s - l * c, 0.0]])
-        uv = cam.project(p, pose)[0]
+        uv = _project(cam, p, pose)[0]
         assert uv[0] == pytest.approx(col + 0.5, abs=1e-2)
         assert uv[1] == pytest.approx(row + 0.5, abs=1e-2)
 
@@ -90,13 +101,13 @@ def test_box_at_known_distance_lands_where_the_model_says(d, pitch):
     rows = np.flatnonzero(m.any(axis=1))
     cols = np.flatnonzero(m.any(axis=0))
     # the near bottom edge stands on the ground d metres ahead
-    assert rows.max() + 1 == pytest.approx(cam.ground_row(d), abs=1.0)
+    assert rows.max() + 1 == pytest.approx(_ground_row(cam, d), abs=1.0)
     if pitch == 0.0:  # plain pinhole: v = cy + fy (H - z) / d, width = fx w / d
         assert rows.max() + 1 == pytest.approx(180 + cam.fy * 0.38 / d, abs=1.0)
         assert rows.min() == pytest.approx(180 - cam.fy * (height - 0.38) / d, abs=1.0)
         assert len(cols) == pytest.approx(cam.fx * width / d, abs=1.5)
     else:
-        top = cam.project(np.array([[0.0, d, height]]), (0.0, 0.0, math.pi / 2))[0, 1]
+        top = _project(cam, np.array([[0.0, d, height]]), (0.0, 0.0, math.pi / 2))[0, 1]
         assert rows.min() == pytest.approx(top, abs=1.0)
     assert cols.mean() + 0.5 == pytest.approx(320, abs=1.0)
     assert (np.abs(img[m].astype(int) - (30, 30, 215)).max(axis=1) < 100).mean() > 0.9

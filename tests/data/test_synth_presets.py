@@ -41,6 +41,8 @@ def tiny_split(tmp_path_factory) -> Path:
 
 def test_a2a_preset_has_a2a_counts():
     p = PRESETS["a2a"]
+    assert set(p.ground_counts) == set(SCENES) and sum(p.subtask_counts.values()) == p.episodes_per_scene
+    assert all(sum(v) == p.episodes_per_scene and len(v) == len(GROUND_CATEGORIES) for v in p.ground_counts.values())
     grounds, subtasks = Counter(), Counter()
     for scene in SCENES:
         a = scene_assignment("a2a", 0, scene, p.episodes_per_scene)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tea.data import validate as V
+from tea.data import a2a, validate as V
 from tea.data.a2a import EpisodeError, load_episode
 from tea.data.validate import Problem, main, validate_dataset, validate_episode
 
@@ -218,11 +218,11 @@ def test_warnings_do_not_fail(copy_episode, tmp_path, capsys):
     edit_labels(seg(0, time_range=[0.2, 0.6]))(ep)
     ps = validate_episode(ep)
     assert {p.level for p in ps} == {V.WARNING}
-    assert any(p.kind == V.W_IGNORED and "Thumbs.db" in p.reason and p.path.name == "frames" for p in ps)
-    assert any(p.kind == V.W_FIRST_START and "first segment starts at 0.2 s" in p.reason for p in ps)
+    assert any(p.kind == a2a.W_IGNORED and "Thumbs.db" in p.reason and p.path.name == "frames" for p in ps)
+    assert any(p.kind == a2a.W_FIRST_START and "first segment starts at 0.2 s" in p.reason for p in ps)
     assert main([str(tmp_path / "data")]) == 0
     out = capsys.readouterr().out
-    assert f"warning: {V.W_IGNORED}: 1 episode(s): farm_1" in out
+    assert f"warning: {a2a.W_IGNORED}: 1 episode(s): farm_1" in out
     assert out.strip().endswith("1 episodes, 0 with problems, 2 warnings")
     assert main([str(tmp_path / "data"), "--strict"]) == 1
 
@@ -259,14 +259,14 @@ def test_crash_in_one_episode_does_not_stop_the_run(copy_episode, tmp_path, monk
     root = tmp_path / "data"
     copy_episode("farm_1", root)
     copy_episode("farm_2", root)
-    real = V._check_episode
+    real = V.check_episode
 
     def flaky(path, *a, **kw):
         if path.name == "farm_1":
             raise RuntimeError("boom")
         return real(path, *a, **kw)
 
-    monkeypatch.setattr(V, "_check_episode", flaky)
+    monkeypatch.setattr(V, "check_episode", flaky)
     rep = validate_dataset(root)
     assert [str(p) for p in rep.problems] == [f"{root / 'farm_1'}: internal error while checking: RuntimeError: boom"]
     assert rep.episodes[root / "farm_2"] == []

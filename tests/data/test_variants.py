@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from tea.core.types import LabelSpan
-from tea.data import validate as V
+from tea.data import a2a, validate as V
 from tea.data.a2a import load_dataset
 from tea.data.writer import write_episode
 from tea.score.protocol import evaluate_episode
@@ -121,10 +121,10 @@ def test_validator_accepts_the_variants_with_one_warning_per_kind(published, cap
     out = capsys.readouterr().out.splitlines()
     warn = [line for line in out if line.startswith("warning:") or ": warning: " in line]
     assert warn == [
-        f"warning: {V.W_NO_ID}: 3 episode(s): farm_2, garden_2, demo_1",
-        f"warning: {V.W_FINITE_STOP}: 3 episode(s): farm_2, demo_1, farmB_3",
-        f"warning: {V.W_PLACE}: 2 episode(s): demo_1, farmB_3",
-        f"warning: {V.W_IGNORED}: 1 episode(s): demo_1",
+        f"warning: {a2a.W_NO_ID}: 3 episode(s): farm_2, garden_2, demo_1",
+        f"warning: {a2a.W_FINITE_STOP}: 3 episode(s): farm_2, demo_1, farmB_3",
+        f"warning: {a2a.W_PLACE}: 2 episode(s): demo_1, farmB_3",
+        f"warning: {a2a.W_IGNORED}: 1 episode(s): demo_1",
     ]
     assert out[-1].startswith("5 episodes, 0 with problems")
     # strict: today's refusals (A2A's own format), and the validator's defaults are the run's

@@ -136,7 +136,7 @@ def flaky(messages):
 def test_infrastructure_errors_are_counted_apart_and_retried_on_rerun(split, tmp_path):
     from tea.data.a2a import load_dataset
 
-    village = load_dataset(split).by_id("village_1").instruction
+    village = next(e for e in load_dataset(split) if e.episode_id == "village_1").instruction
     _FLAKY["fail"] = {village.strip()[:40]}
     out = tmp_path / "infra"
     over = ["vlm=scripted", "vlm.replies=null", "vlm.fn=tests.runtime.test_run.flaky", "experiment=agrivln", "cache.enabled=false"]

@@ -55,10 +55,6 @@ class Camera:
         """Image row (continuous, pixel-centre coordinates) of the horizon."""
         return self.cy - self.fy * math.tan(self.pitch)
 
-    def ground_row(self, d: float) -> float:
-        """Row where the ground point ``d`` m ahead of the lens (horizontal distance) projects."""
-        return self.cy + self.fy * math.tan(math.atan2(self.mount_height, d) - self.pitch)
-
     def elevation_row(self, elev: float) -> float:
         """Row of a direction ``elev`` radians above the horizontal (far away)."""
         return self.cy - self.fy * math.tan(elev + self.pitch)
@@ -84,12 +80,6 @@ class Camera:
         """Camera coordinates (n, 3) with z > 0 -> pixel coordinates (n, 2) (u right, v down)."""
         z = pc[:, 2]
         return np.stack([self.cx + self.fx * pc[:, 0] / z, self.cy + self.fy * pc[:, 1] / z], axis=1)
-
-    def project(self, pts: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
-        """World points -> pixels; points behind the near plane give NaN."""
-        pc = self.to_camera(np.asarray(pts, dtype=np.float64), pose)
-        uv = self.project_camera(np.where(pc[:, 2:3] > self.near, pc, np.nan))
-        return uv
 
     # ------------------------------------------------------------------ image -> ground
 

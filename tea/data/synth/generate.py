@@ -1,14 +1,9 @@
 """Generate a synthetic split in the exact A2A format, plus ground truth (see ``gt.py``).
 
-Every episode draws from its own ``SeedSequence([seed, scene index, n])``: an episode's files depend only on
-(seed, scene, n, parameters), never on generation order or worker count, and the same seed gives
-byte-identical JSON and identical frames. A preset (``presets.py``, e.g. ``a2a``) fixes the split's size and
-assigns each episode its ground category and subtask count from exact per-scene quotas.
-
-Generation is resumable: each episode is written into ``.{id}.tmp-{PID}`` and renamed into place when complete,
-so an interrupted generation (Ctrl-C, a kill) leaves only finished episodes, and the next call generates only the
-missing ones. Workers are a forkserver process pool (safe beside threads) that ignores Ctrl-C: the parent stops
-them and prints one line.
+Every episode draws from its own ``SeedSequence([seed, scene index, n])``: its bytes depend only on (seed, scene,
+n, parameters), never on generation order or worker count. A preset (``presets.py``) fixes the split's size and
+each episode's ground category and subtask count. Resumable and interruptible: each episode appears by one rename
+(docs/performance.md, "A2A-scale synthetic split").
 """
 
 from __future__ import annotations
@@ -287,13 +282,6 @@ def _claim(out: Path, params: SynthParams) -> None:
     atomic_write_json(out / PARAMS_FILE, want)
 
 
-def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
 def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progress: bool = False,
                    desc: str = "synthetic split") -> list[dict]:
     """Write every episode of the split into ``out`` (created), plus ``ground_categories.json`` and a manifest.
@@ -301,13 +289,7 @@ def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progr
     Resumable: episodes already in ``out`` are kept and only the missing ones generated (a damaged one is
     regenerated); ``out`` holding a split of other parameters is refused. ``workers`` processes (0: every core).
     Ctrl-C stops the workers at once and raises ``GenerationInterrupted`` (finished episodes stay)."""
-    out = Path(out)
-    for r in params.robots:
-        if r not in ROBOTS:
-            raise ValueError(f"unknown robot identity {r!r}; known: {ROBOTS}")
-    for s in params.scenes:
-        if s not in SCENES:
-            raise ValueError(f"unknown scene {s!r}; known: {SCENES}")
+    out = Path(out)  # scenes and robots: the config schema and tea-synth's choices check them
     if params.preset is not None:
         get_preset(params.preset)
     out.mkdir(parents=True, exist_ok=True)
@@ -325,7 +307,8 @@ def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progr
             print(f"{out / f'{s}_{n}'}: incomplete, generating it again", file=sys.stderr)
             shutil.rmtree(out / f"{s}_{n}")
         todo.append((str(out), s, n, params))
-    workers = default_workers() if int(workers) <= 0 else int(workers)
+    if int(workers) <= 0:  # every core this process may use
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     bar = None
     if progress:
         from tqdm import tqdm
@@ -385,10 +368,7 @@ def split_params(episodes_per_scene: int, seed: int, **kw) -> SynthParams:
     for key in ("scenes", "robots"):
         if key in kw and kw[key] is not None:
             kw[key] = tuple(kw[key])
-    kw = {k: v for k, v in kw.items() if v is not None and k not in ("workers", "progress")}
-    unknown = set(kw) - {"scenes", "robots", "jpeg_quality", "write_gt", "preset"}
-    if unknown:
-        raise TypeError(f"ensure_synthetic: unknown option(s) {sorted(unknown)}")
+    kw = {k: v for k, v in kw.items() if v is not None and k not in ("workers", "progress")}  # others: TypeError
     if kw.get("preset") is not None:
         episodes_per_scene = get_preset(kw["preset"]).episodes_per_scene
     return SynthParams(episodes_per_scene=int(episodes_per_scene), seed=int(seed), **kw)
@@ -401,11 +381,9 @@ def ensure_synthetic(cache_dir: Annotated[Path | str, NEUTRAL],
                      **kw) -> Path:
     """The split for these parameters under ``cache_dir``; generated on first use.
 
-    Keyword options: ``scenes``, ``robots``, ``jpeg_quality``, ``write_gt``, ``preset`` (then the split's size is
-    the preset's), ``workers`` (0: every core), ``progress`` (a bar on stderr, default on). The split is built in
-    a hidden ``.NAME.partial`` folder and renamed into place when complete, so an interrupted run never leaves a
-    folder that looks finished, and the next call continues from the episodes already written. Concurrent calls
-    for the same split wait for one another (a file lock), and the second finds the split done.
+    Keyword options: ``SynthParams``' fields (with ``preset`` the split's size is the preset's), ``workers`` (0:
+    every core), ``progress`` (a bar on stderr). Built in a hidden ``.NAME.partial`` folder renamed into place when
+    complete (a later call continues it); concurrent calls for the same split wait on a file lock.
     """
     workers, progress = int(workers or 0), bool(progress)
     params = split_params(episodes_per_scene, seed, **kw)

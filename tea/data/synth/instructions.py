@@ -10,39 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .vocab import GROUND_PHRASES, PLURAL_NOUNS
+from .vocab import GROUND_PHRASES, INSTRUCTION_PHRASES, PLURAL_NOUNS
 
-_OPENERS = ["", "", "Hi, ", "Hello robot, ", "Okay, ", "Hey there! ", "Alright, so ", "Good morning. ", "Um, okay, "]
-_FIRST = [
-    "go straight along {g} until you reach {lm}",
-    "walk forward along {g} until you get to {lm}",
-    "move ahead on {g} and go up to {lm}",
-    "go straight until you see {lm} right in front of you",
-    "just keep walking forward till you reach {lm}",
-]
-_NEXT = [
-    "then turn {d} at {prev} and walk to {lm}",
-    "turn {d} there and keep going until {lm}",
-    "after that, turn {d} and go straight to {lm}",
-    "then make a {d} turn and follow {g} to {lm}",
-    "next turn {d} and walk until you reach {lm}",
-]
-_STOP = [
-    " and stop there",
-    " and stop in front of it",
-    ", then stop",
-    " and stop when you're close to it",
-    ", and that's where you stop",
-]
-_ASIDES = [
-    "it's not far",
-    "take your time",
-    "careful, the ground is a bit uneven",
-    "you can't miss it",
-    "watch out for the plants on the side",
-    "nice and easy",
-]
-_CLOSERS = ["", "", " Thanks!", " Thank you.", " Okay, that's it.", " Good luck!"]
+# clause templates and fillers (vocab.json)
+_OPENERS, _FIRST, _NEXT, _STOP, _ASIDES, _CLOSERS = (INSTRUCTION_PHRASES[k] for k in
+                                                     ("openers", "first", "next", "stop", "asides", "closers"))
 
 
 def _be(noun: str) -> str:
