@@ -105,8 +105,7 @@ def swept_keys_of(overrides: Iterable[Any], params: Mapping[str, Any] | None = N
             keys.append(key.removeprefix("hydra.sweeper.params."))
         elif ov.is_sweep_override() and not key.startswith("hydra"):
             keys.append(key)
-    keys += [str(k) for k in (params or {}) if str(k) not in keys]
-    return list(dict.fromkeys(keys))
+    return list(dict.fromkeys(keys + [str(k) for k in params or {}]))
 
 
 def sweep_record(config) -> dict[str, Any]:
@@ -183,18 +182,14 @@ def job_record(job_dir: Path) -> dict[str, Any]:
         "objective_name": job.get("objective_name"), "summary": summary,
         "stand_in": bool(summary.get("stand_in")), "count": summary.get("count"),
     }
-    for g in GROUPS:
-        for m in METRICS:
-            rec[f"{m}_{g}"] = metric_of(summary, m, g) if summary else None
+    rec.update({f"{m}_{g}": metric_of(summary, m, g) if summary else None for g in GROUPS for m in METRICS})
     return rec
 
 
 def swept_keys(records: Sequence[Mapping[str, Any]], declared: Sequence[str] = ()) -> list[str]:
     """The table's key columns: the keys the sweep declares (sweep.json), then override keys whose value differs
     between jobs (a key equal in every job is no column)."""
-    keys: list[str] = []
-    for r in records:
-        keys += [k for k in r["overrides"] if k not in keys]
+    keys = list(dict.fromkeys(k for r in records for k in r["overrides"]))
     varying = [k for k in keys if len({r["overrides"].get(k) for r in records}) > 1]
     out = [k for k in declared if any(k in r["overrides"] for r in records)]
     out += [k for k in varying if k not in out]
@@ -202,11 +197,7 @@ def swept_keys(records: Sequence[Mapping[str, Any]], declared: Sequence[str] = (
 
 
 def _cell(x: Any) -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, float):
-        return f"{x:.3f}"
-    return str(x)
+    return "-" if x is None else f"{x:.3f}" if isinstance(x, float) else str(x)
 
 
 def _short(v: Any) -> Any:
@@ -218,8 +209,7 @@ def _short(v: Any) -> Any:
     return f"{f:.4g}" if "." in str(v) else v
 
 
-def table_rows(records: Sequence[Mapping[str, Any]], declared: Sequence[str] = ()) -> tuple[list[str], list[list[Any]]]:
-    keys = swept_keys(records, declared)
+def table_rows(records: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> tuple[list[str], list[list[Any]]]:
     header = ["job", *keys] + [f"{m} {g}" for g in GROUPS for m in METRICS] + ["n", "objective", "status"]
     rows = []
     for r in records:
@@ -238,10 +228,7 @@ def format_markdown(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str
 
 def format_csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for row in rows:
-        w.writerow(["" if c is None else c for c in row])
+    csv.writer(buf, lineterminator="\n").writerows([header, *(["" if c is None else c for c in row] for row in rows)])
     return buf.getvalue()
 
 
@@ -255,8 +242,8 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
             print(f"{sweep_dir}: no job folders (job.json / summary.json) yet")
         return None
     declared = (_read_json(sweep_dir / SWEEP_FILE) or {}).get("swept_keys") or ()
-    header, rows = table_rows(records, declared)
     keys = swept_keys(records, declared)
+    header, rows = table_rows(records, keys)
     md_rows = [[row[0], *[_short(v) for v in row[1:1 + len(keys)]], *row[1 + len(keys):]] for row in rows]
     done = [r for r in records if r["status"] == "completed" and r["objective"] is not None]
     best = max(done, key=lambda r: r["objective"]) if done else None
@@ -297,9 +284,8 @@ class PluginNoiseFilter(logging.Filter):
              "hydra._internal.core_plugins.basic_launcher")
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if record.levelno >= logging.WARNING:
-            return True
-        return not any(record.name == q or record.name.startswith(q + ".") for q in self.QUIET)
+        quiet = any(record.name == q or record.name.startswith(q + ".") for q in self.QUIET)
+        return record.levelno >= logging.WARNING or not quiet
 
 
 def job_line(record: Mapping[str, Any], keys: Sequence[str] | None = None) -> str:

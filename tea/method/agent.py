@@ -34,7 +34,6 @@ class EpisodeState:
     states: list[str] = field(default_factory=list)
     plan: PlanResult | None = None
     rng: random.Random | None = None
-    stops: int = 0
     calls: int = 0  # model calls this episode asked for (repairs, classifier and rethinks included; cache hits too)
     speculative_discarded: int = 0  # speculative classifications whose decision was a rotation (not in ``calls``)
     last_decided: str | None = None  # the previous step's decided action (adaptive speculation predicts from it)
@@ -129,9 +128,8 @@ class AgriVLNAgent:
     the final decision is the one applied.
 
     TEA's stages one and two depend on the frame only: ``tea.start(frame)`` hands them over before the decision and
-    the step collects them after it. The method runs them then, in order; the runtime's executor may start them at
-    once, concurrently with the decision (``tea.speculative``), with the same decisions and results. A discarded
-    head start (the decision was a rotation) is counted in ``EpisodeState.speculative_discarded``.
+    the step collects them after it (``TEAModule.start``: an executor may run them concurrently with the decision,
+    with the same results); a discarded head start is counted in ``EpisodeState.speculative_discarded``.
     """
 
     def __init__(self, components: Any, tea: bool = True, name: str | None = None,

@@ -1,14 +1,10 @@
 """TEA stage three's alarm A (paper section "TEA Module", SPEC section 5.3): the rule that decides, from the
 alarming zone's scores, whether the decision-maker must rethink.
 
-A rule is any callable ``rule(x: AlarmInput) -> bool``: a function, or an object with ``__call__`` (the four
-shipped rules are small frozen dataclasses, their thresholds their fields). The config selects one like every other
-component: ``alarm: {_target_: tea.method.alarm.Bidirectional, tau_plus: 0.5, tau_minus: 0.1}`` (conf/alarm/),
-or on the command line ``alarm._target_=mymod.cautious``. A class target is constructed with the node's keys; a
-function target gets them as keyword arguments after ``x`` (``functools.partial``). The paper's thresholds
-``tau_plus`` / ``tau_minus`` of the selected file are offered to every rule and passed only to rules that declare
-them, so a user's function needs to declare no parameter it does not use; any other key must be a parameter of
-the rule (the schema checks it, with the ranges declared in the rule's annotations).
+A rule is any callable ``rule(x: AlarmInput) -> bool`` (the four shipped rules are small frozen dataclasses, their
+thresholds their fields), selected like every other component: ``alarm: {_target_: ...}`` (conf/alarm/), or
+``alarm._target_=mymod.cautious`` (docs/architecture.md, "An alarm rule"). ``make_rule`` binds the node's keys; the
+paper's thresholds ``tau_plus`` / ``tau_minus`` reach only rules that declare them.
 """
 
 from __future__ import annotations

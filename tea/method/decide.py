@@ -81,9 +81,7 @@ def apply_statement(states: list[str], statement: str) -> tuple[list[str], str |
         return list(states), f"{a} -> {b} is not allowed"
     if b == "doing" and any(s != "done" for s in states[: n - 1]):
         return list(states), f"subtask {n} cannot start before the earlier subtasks are done"
-    new = list(states)
-    new[n - 1] = b
-    return new, None
+    return [*states[: n - 1], b, *states[n:]], None
 
 
 def apply_statement_released(states: list[str], statement: str) -> tuple[list[str], str | None]:
@@ -99,9 +97,7 @@ def apply_statement_released(states: list[str], statement: str) -> tuple[list[st
         return list(states), f"subtask {n} does not exist"
     if states[n - 1] != a:
         return list(states), f"subtask {n} is {states[n - 1]}, not {a}"
-    new = list(states)
-    new[n - 1] = b
-    return new, None
+    return [*states[: n - 1], b, *states[n:]], None
 
 
 def all_done(states: list[str]) -> bool:
@@ -227,15 +223,12 @@ class DecisionMaker:
         self.message_layout = message_layout
 
     def parse(self, text: str) -> ParsedDecision:
-        if self.action_parser == "released":
-            return parse_decision_released(text, self.statement_tag)
-        return parse_decision(text, self.statement_tag)
+        released = self.action_parser == "released"
+        return (parse_decision_released if released else parse_decision)(text, self.statement_tag)
 
     def apply(self, states: list[str], statement: str) -> tuple[list[str], str | None]:
         """One statement under this decision-maker's rules."""
-        if self.statement_rules == "released":
-            return apply_statement_released(states, statement)
-        return apply_statement(states, statement)
+        return (apply_statement_released if self.statement_rules == "released" else apply_statement)(states, statement)
 
     def next_states(self, states: list[str], d: Decision) -> list[str]:
         """The states after decision ``d`` (a reply that stayed unusable: its statement per ``failed_statement``)."""

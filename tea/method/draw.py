@@ -147,10 +147,8 @@ def traversability_image(image: np.ndarray, segments: list[Segment], positive: l
             col = np.asarray(colour, np.float64)
             for n in numbers:
                 m = segments[n - 1].mask
-                if style.tint == "truncate":
-                    out[m] = (alpha * col + (1 - alpha) * out[m]).astype(np.uint8)
-                else:
-                    out[m] = np.rint(alpha * col + (1 - alpha) * out[m]).astype(np.uint8)
+                mixed = alpha * col + (1 - alpha) * out[m]
+                out[m] = (mixed if style.tint == "truncate" else np.rint(mixed)).astype(np.uint8)
                 draw_border(out, m, colour, style.border_px)
         return out
     shape = image.shape[:2]

@@ -12,10 +12,8 @@ decision-maker rethinks with O (``tea.method.agent``).
 This module is the method only: no cache, no worker pool. ``tea.runtime.tea_executor.TEAExecutor`` wraps it from
 outside (the segment and classification caches, drawing and segmenting in worker processes).
 
-Cost: the frame is hashed once (``Frame.digest``); overlays O_i and the map O are lazy ``Frame``s, drawn only when a
-consumer needs their pixels or bytes, with digests derived from what they are made of (frame digest, mask digest,
-colours). Masks travel as COCO RLE (``tea.core.masks``): areas and zone scores come from the runs, pixels are decoded
-only to draw (``tea.method.draw``).
+Cost: O_i and O are lazy ``Frame``s (drawn on first use) whose digests come from what they are made of; masks travel
+as COCO RLE (``tea.core.masks``), decoded to pixels only to draw (``tea.method.draw``).
 """
 
 from __future__ import annotations
@@ -81,20 +79,15 @@ class TEAConfig:
     filter_strict: bool = False  # keep area > tau_a*h*w (released) instead of >= (the paper drops "less than")
     filter_order: Literal[FILTER_ORDERS] = "area"  # area: largest first (released) | segmenter: the segmenter's order
     filter_iou: Annotated[float, UNIT] | None = 0.9  # drop a mask with IoU > this with a kept one (released); None: all
-    # frame: h x w of the frame | camera: camera_size (released), the zone rasterised there
-    frame_size: Literal[FRAME_SIZES] = "frame"
+    frame_size: Literal[FRAME_SIZES] = "frame"  # frame: the frame's h x w | camera: camera_size (released)
     camera_size: tuple[int, int] = (640, 360)  # (w, h) of frame_size=camera
-    # released: row by row, int() edges | exact: pixel centres in the trapezoid
-    zone_raster: Literal[ZONE_RASTERS] = "released"
+    zone_raster: Literal[ZONE_RASTERS] = "released"  # released: row by row, int() edges | exact: pixel centres in Z
     round_to: Annotated[int, NONNEG] | None = 3  # S+ / S- rounded to this many decimals (released); None: exact
     border_px: Annotated[int, NONNEG] = 2  # overlay and map outlines in the tint colour (released: 2); 0: none
-    # number: "n" in a white box (the paper: its number) | segment: "segment #n" (released)
-    label: Literal[LABELS] = "number"
+    label: Literal[LABELS] = "number"  # number: "n" in a white box (the paper) | segment: "segment #n" (released)
     tint: Literal[TINTS] = "truncate"  # truncate (released) | round
-    # sequential: mask by mask, outlined (released) | union: G+ \ G- then G-
-    map_style: Literal[MAP_STYLES] = "sequential"
-    # tagged: tea's user message | released: <robot_information> R and the images
-    classifier_message: Literal[CLASSIFIER_MESSAGES] = "tagged"
+    map_style: Literal[MAP_STYLES] = "sequential"  # sequential: mask by mask, outlined (released) | union: G+ \ G-, G-
+    classifier_message: Literal[CLASSIFIER_MESSAGES] = "tagged"  # tagged: tea's | released: R in <robot_information>
     classifier_tags: Literal[CLASSIFIER_TAGS] = "paper"  # paper: <traversable_seg> | released: <traversable_segments>
 
     @property
@@ -298,17 +291,6 @@ class TEAResult:
     classifier_calls: int = 0
 
 
-def frame_size(frame: Frame) -> tuple[int, int]:
-    """(h, w) of I: from its file's header while it is not decoded (no pixels needed for the zone), else its array."""
-    if not frame.decoded and frame.source is not None and frame.source_format is not None:
-        data = frame.source
-        wh = png_size(data) if data[:8] == PNG_SIGNATURE else jpeg_size(data)
-        if wh is not None:
-            return int(wh[1]), int(wh[0])
-    h, w = frame.shape[:2]
-    return int(h), int(w)
-
-
 class TEAModule:
     """The three stages for one robot R (``cfg``), one segmenter S, one classifier VLM and one alarm rule A.
 
@@ -328,9 +310,13 @@ class TEAModule:
         """Release what an executor holds (worker processes); nothing here."""
 
     def size(self, frame: Frame) -> tuple[int, int]:
-        """(h, w) the area threshold tau_a*h*w and the zone Z are taken over: the frame's, or the camera's
-        (``frame_size=camera``, the released code's), which the frame must then have."""
-        h, w = frame_size(frame)
+        """(h, w) the area threshold tau_a*h*w and the zone Z are taken over: the frame's (from its file's header while
+        it is not decoded: no pixels needed), or the camera's (``frame_size=camera``, the released code's), which the
+        frame must then have."""
+        wh, data = None, frame.source
+        if not frame.decoded and data is not None and frame.source_format is not None:
+            wh = png_size(data) if data[:8] == PNG_SIGNATURE else jpeg_size(data)
+        h, w = (int(wh[1]), int(wh[0])) if wh is not None else (int(frame.shape[0]), int(frame.shape[1]))
         c = self.cfg
         if c.frame_size != "camera":
             return h, w
@@ -376,14 +362,12 @@ class TEAModule:
 
     # ------------------------------------------------------------------------- stage two
 
-    def classify(self, image: "Frame | np.ndarray", segments: list[Segment], masks_key: str | None = None
+    def classify(self, image: "Frame | np.ndarray", segments: list[Segment], masks_key: str
                  ) -> tuple[Classification, str, list[Frame], bool]:
         """(rho_C, G+, G-) for the kept segments -> (classification, raw reply, O_1..O_m', whether from a cache)."""
         frame = Frame.of(image)
         if not segments:
             return Classification("no segment passed the area filter", [], [], []), "", [], False
-        if masks_key is None:
-            masks_key = digest_masks(segments)
         overlays = self.overlays(frame, segments, masks_key)
         cls, raw, hit = self.ask(frame, segments, overlays, masks_key)
         return cls, raw, overlays, hit
@@ -404,21 +388,13 @@ class TEAModule:
                 note_calls(e, len(raws) + 1)
                 raise
             raws.append(reply.text)
-            if c.classifier_tags == "released":
-                cls = parse_classification_released(reply.text, n)
-                found = any(exact_tag(reply.text, t) is not None for t in
-                            ("traversable_segments", "non-traversable_segments", "non_traversable_segments"))
-            else:
-                cls = parse_classification(reply.text, n, c.unlisted, c.in_both)
-                found = first_tag(reply.text, "traversable_seg") is not None \
-                    or first_tag(reply.text, "non-traversable_seg") is not None
-            if found:
+            cls = (parse_classification_released(reply.text, n) if c.classifier_tags == "released"
+                   else parse_classification(reply.text, n, c.unlisted, c.in_both))
+            if sum(p.endswith(": missing tag") for p in cls.problems) < 2:  # a list tag was found
                 break
-            messages = messages + [
-                Message.text("assistant", reply.text),
-                Message.text("user", with_reply_tags(prompts.render("classify_reminder", problem="neither list tag was found",
-                                                                    n_segments=n), c.classifier_tags)),
-            ]
+            reminder = prompts.render("classify_reminder", problem="neither list tag was found", n_segments=n)
+            messages = messages + [Message.text("assistant", reply.text),
+                                   Message.text("user", with_reply_tags(reminder, c.classifier_tags))]
         assert cls is not None
         cls.attempts = len(raws)
         return cls, "\n\n----- repair -----\n\n".join(raws), False
@@ -441,10 +417,9 @@ class TEAModule:
         return Frame.lazy(make, d)
 
     def start(self, frame: Frame, previous_action: str | None = None) -> "Pending":
-        """Stages one and two of ``frame``, collected with ``result()`` once the decision is [FORWARD] or [STOP] and
-        dropped with ``discard()`` otherwise. Here they run when collected: the paper's sequential order. A runtime
-        may start them at once, concurrently with the decision (``tea.runtime.tea_executor``), with the same result;
-        ``previous_action`` is what it predicts from."""
+        """Stages one and two of ``frame``, collected with ``result()`` after a decided [FORWARD] or [STOP], dropped
+        with ``discard()`` otherwise: here run when collected (the paper's order); an executor may start them at once,
+        concurrently with the decision, predicting from ``previous_action``, with the same result."""
         return Pending(lambda: self.estimate(frame))
 
     def estimate(self, image: "Frame | np.ndarray") -> Estimate:

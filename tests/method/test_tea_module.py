@@ -416,12 +416,11 @@ def test_zone_is_sized_from_the_frame_and_masks_must_have_its_shape(tmp_path):
     import cv2
 
     from tea.core.types import Frame
-    from tea.method.tea_module import frame_size
 
     path = tmp_path / "frame.jpg"
     cv2.imwrite(str(path), np.zeros((H, W, 3), np.uint8))
     frame = Frame.from_file(path)
-    assert frame_size(frame) == (H, W) and not frame.decoded  # the header tells: no pixels decoded for Z
+    assert TEAModule(None, None).size(frame) == (H, W) and not frame.decoded  # the header tells: no pixels decoded
     small = np.zeros((90, 160), bool)
     small[:, :80] = True
     reply = "<traversable_seg>1</traversable_seg><non-traversable_seg></non-traversable_seg>"
