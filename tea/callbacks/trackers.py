@@ -62,40 +62,34 @@ EPISODE_COLUMNS = ("id", "scene", "ground", "subtasks", "type", "SR", "NE", "ISR
 def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
     """The summary flattened for a tracker: totals, the paper's breakdowns (subtasks / scene / ground, each with
     SR, NE, ISR, n), verdict types and TEA's accuracy against synthetic ground truth."""
-    flat: dict[str, Any] = {}
-    for k in ("SR", "NE", "ISR", "count", "model_calls", "agent_steps", "infra_errors", "plan_failed", "missing"):
-        if summary.get(k) is not None:
-            flat[k] = summary[k]
+    flat = _given(summary, ("SR", "NE", "ISR", "count", "model_calls", "agent_steps", "infra_errors", "plan_failed",
+                            "missing"))
     flat.update(_uncertainty(summary))
-    for t, n in (summary.get("types") or {}).items():
-        flat[f"types/{t}"] = n
+    flat.update({f"types/{t}": n for t, n in (summary.get("types") or {}).items()})
     for by, groups in (summary.get("breakdown") or {}).items():
         for g, agg in groups.items():
-            for m in ("SR", "NE", "ISR"):
-                if agg.get(m) is not None:
-                    flat[f"{by}/{g}/{m}"] = agg[m]
+            flat.update(_given(agg, ("SR", "NE", "ISR"), f"{by}/{g}/"))
             flat[f"{by}/{g}/n"] = agg.get("count", 0)
-            flat.update({f"{by}/{g}/{k}": v for k, v in _uncertainty(agg).items()})
+            flat.update(_uncertainty(agg, f"{by}/{g}/"))
     trav = summary.get("traversability") or {}
     for part in ("overall", "zone", "alarm"):
         for k, v in (trav.get(part) or {}).items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 flat[f"tea/{part}/{k}"] = v
-    if trav.get("steps") is not None:
-        flat["tea/steps"] = trav["steps"]
+    flat.update(_given(trav, ("steps",), "tea/"))
     return flat
 
 
-def _uncertainty(agg: dict[str, Any]) -> dict[str, Any]:
+def _given(d: dict[str, Any], keys: tuple[str, ...], prefix: str = "") -> dict[str, Any]:
+    """``d``'s values under ``keys`` that are not None, their keys prefixed."""
+    return {prefix + k: d[k] for k in keys if d.get(k) is not None}
+
+
+def _uncertainty(agg: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     """SR's Wilson 95 % bounds, NE's standard error, the no-stop rate and NE / ISR over the stopped episodes."""
-    out: dict[str, Any] = {}
     ci = agg.get("SR_ci")
-    if isinstance(ci, list) and len(ci) == 2:
-        out["SR_ci_lo"], out["SR_ci_hi"] = ci
-    for k in ("NE_se", "no_stop_rate", "NE_stopped", "ISR_stopped"):
-        if agg.get(k) is not None:
-            out[k] = agg[k]
-    return out
+    out = {prefix + "SR_ci_lo": ci[0], prefix + "SR_ci_hi": ci[1]} if isinstance(ci, list) and len(ci) == 2 else {}
+    return {**out, **_given(agg, ("NE_se", "no_stop_rate", "NE_stopped", "ISR_stopped"), prefix)}
 
 
 def run_context(config: dict[str, Any]) -> dict[str, Any]:
@@ -124,7 +118,6 @@ def run_context(config: dict[str, Any]) -> dict[str, Any]:
         "dir": str(out),
         "run": run,
     }
-
 
 
 def wandb_logged_in() -> bool:
@@ -161,7 +154,8 @@ class WandbTracker(NullTracker):
         self._warned = False
 
     def check(self) -> None:
-        """Pre-flight: in online mode, logged in (one line, before the first episode; ``__init__`` checked the package)."""
+        """Pre-flight: in online mode, logged in (one line, before the first episode; ``__init__`` checked
+        that wandb is installed)."""
         mode = self.mode or "online"  # the config resolves WANDB_MODE (conf/tracker/wandb.yaml)
         if mode == "online" and not wandb_logged_in():
             raise PreflightError("tracker=wandb: mode online needs a login: set WANDB_API_KEY (or run `wandb "

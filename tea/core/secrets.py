@@ -41,28 +41,22 @@ _QUERY_NAMES = (r"api[_-]?key|apikey|x-api-key|key|token|access[_-]?token|auth|a
 _CRED_QUERY = re.compile(rf"(?i)^(?:{_QUERY_NAMES})$")
 _URL = re.compile(r"\b[A-Za-z][A-Za-z0-9+.\-]*://[^\s\"'<>,]+")
 
-# Patterns that look like credentials whatever their origin (a server that echoes a header back, say).
-_PATTERNS: list[tuple[re.Pattern[str], str]] = [
-    (re.compile(r"(?i)\b(bearer|basic)(\s+)[A-Za-z0-9._~+/=\-]{6,}"), r"\1\2" + REDACTED),
-    (re.compile(r"\bsk-[A-Za-z0-9_\-]{12,}"), REDACTED),
+# Patterns that look like credentials whatever their origin (a server that echoes a header back, say), each with
+# what it cannot match without (in the case-folded text when ``fold``): a text without any of them skips that
+# pattern's scan (a regex scan of an episode's steps file costs ~12 ms; ``in`` checks ~0.1 ms).
+_PATTERNS: list[tuple[re.Pattern[str], str, bool, tuple[str, ...]]] = [  # (pattern, replacement, fold, words)
+    (re.compile(r"(?i)\b(bearer|basic)(\s+)[A-Za-z0-9._~+/=\-]{6,}"), r"\1\2" + REDACTED, True, ("bearer", "basic")),
+    (re.compile(r"\bsk-[A-Za-z0-9_\-]{12,}"), REDACTED, False, ("sk-",)),
     (re.compile(r"""(?i)(?<![A-Za-z0-9])((?:api[_-]?key|x-api-key|password|passwd|secret|access[_-]?token)"""
-                r"""["']?\s*[:=]\s*["']?)(?!\*\*\*)([^\s"',;}\]\)]{6,})"""), r"\1" + REDACTED),
+                r"""["']?\s*[:=]\s*["']?)(?!\*\*\*)([^\s"',;}\]\)]{6,})"""), r"\1" + REDACTED,
+     True, ("api", "passw", "secret", "access")),
     # a URL's password, whatever its length: http://user:PASS@host -> http://user:***redacted***@host
-    (re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://[^/\s:@?#]*:)(?!\*\*\*)[^/\s@?#]+@"), r"\1" + REDACTED + "@"),
+    (re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://[^/\s:@?#]*:)(?!\*\*\*)[^/\s@?#]+@"), r"\1" + REDACTED + "@",
+     False, ("://",)),
     # credential-like query parameters, whatever their length: ?api_key=abc&x=1 -> ?api_key=***redacted***&x=1
-    (re.compile(rf"(?i)([?&;](?:{_QUERY_NAMES})=)(?!\*\*\*)[^&#;,\s\"'<>()\[\]{{}}]+"), r"\1" + REDACTED),
+    (re.compile(rf"(?i)([?&;](?:{_QUERY_NAMES})=)(?!\*\*\*)[^&#;,\s\"'<>()\[\]{{}}]+"), r"\1" + REDACTED,
+     False, ("=",)),
 ]
-
-# What each pattern cannot match without (in the case-folded text for the case-insensitive ones): a text without any of
-# them skips that pattern's scan (a regex scan of an episode's steps file costs ~12 ms; ``in`` checks ~0.1 ms).
-_TRIGGERS: list[tuple[bool, tuple[str, ...]]] = [
-    (True, ("bearer", "basic")),
-    (False, ("sk-",)),
-    (True, ("api", "passw", "secret", "access")),
-    (False, ("://",)),
-    (False, ("=",)),
-]
-assert len(_TRIGGERS) == len(_PATTERNS)
 
 _secrets: set[str] = set()
 _lock = threading.Lock()
@@ -154,7 +148,7 @@ def scrub(text: Any) -> Any:
         if s in text:
             text = text.replace(s, REDACTED)
     low = None
-    for (pat, repl), (fold, words) in zip(_PATTERNS, _TRIGGERS):
+    for pat, repl, fold, words in _PATTERNS:
         if fold and low is None:
             low = text.casefold()  # casefold: what (?i) matches ("ſ" is an s to it)
         hay = low if fold else text

@@ -14,6 +14,7 @@ and every other job runs as if nothing happened; a job that kills its worker eve
 from __future__ import annotations
 
 import collections
+import contextlib
 import multiprocessing
 import multiprocessing.connection
 import signal
@@ -148,10 +149,8 @@ class WorkerPool:
     def _drive(self, worker: _Worker, stop: threading.Event) -> None:
         """One worker's thread: take a job, run it in the process, replace the process when it dies."""
         try:
-            try:
+            with contextlib.suppress(Exception):  # retried (and reported) when a job needs it
                 worker.start()  # at once: the first jobs do not wait for a spawn each
-            except Exception:  # noqa: BLE001 - retried (and reported) when a job needs it
-                pass
             while True:
                 with self._cond:
                     while not self._queue and not stop.is_set():
@@ -167,8 +166,7 @@ class WorkerPool:
     def _run(self, worker: _Worker, fut: Future, fn, args) -> None:
         if not worker.alive():
             if worker.process is not None:  # died between jobs (killed from outside): not this job's doing
-                worker.reap()
-                self._count_death()
+                self._reap(worker)
             try:
                 worker.start()
             except Exception as e:  # noqa: BLE001 - no process to run it in
@@ -177,8 +175,7 @@ class WorkerPool:
         try:
             worker.conn.send((fn, args))
         except (OSError, ValueError) as e:  # the pipe broke: the process is gone
-            code = worker.reap()
-            self._count_death()
+            code = self._reap(worker)
             fut.set_exception(PoolError(f"a worker process died before running {_name(fn)} (exit code {code}): {e}"))
             return
         except Exception as e:  # noqa: BLE001 - the job cannot be pickled: its error, the worker is untouched
@@ -195,8 +192,7 @@ class WorkerPool:
                 fut.set_exception(PoolError(f"{_name(fn)}: its result could not be read ({type(e).__name__}: {e})"))
                 return
         if msg is None:
-            code = worker.reap()
-            self._count_death()
+            code = self._reap(worker)
             fut.set_exception(PoolError(f"a worker process died running {_name(fn)} (exit code {code})"))
             return
         ok, value = msg
@@ -209,9 +205,11 @@ class WorkerPool:
             self.stats["cpu_s"] += cpu
         fut.set_result(result)
 
-    def _count_death(self) -> None:
+    def _reap(self, worker: _Worker) -> int | None:
+        """Forget a dead worker process (counted in ``stats["deaths"]``); its exit code."""
         with self._cond:
             self.stats["deaths"] += 1
+        return worker.reap()
 
     def close(self) -> None:
         """Stop the workers: queued jobs fail with ``PoolError``, running ones finish. The pool stays usable: a
@@ -228,6 +226,3 @@ class WorkerPool:
                 fut.set_exception(PoolError("the worker pool was closed"))
         for t in threads:
             t.join()
-
-    def __getstate__(self):
-        raise TypeError("a WorkerPool is not sent to other processes")

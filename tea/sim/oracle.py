@@ -10,7 +10,7 @@ error never exceeds half a step of rotation), then [STOP]. It reads only the lab
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Sequence
 
 from tea.method.agent import EpisodeState, OracleAgent, _plain_step
 from tea.core.types import LEFT, RIGHT, STEP_MS, STOP, WAIT, Episode, LabelSpan, StepRecord
@@ -44,9 +44,6 @@ class MotionReplayOracle:
 
     uses_tea = False
     name = "oracle(motion replay)"
-
-    def __init__(self, components: Any = None):
-        pass
 
     def reset(self, episode: Episode) -> ReplayState:
         return ReplayState(episode, schedule=motion_schedule(episode.labels))

@@ -3,7 +3,6 @@ world, trajectory and camera come back exactly, and are checked against the pose
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,10 +82,8 @@ def load_scene(episode: Episode) -> SyntheticScene:
                                                camera.pitch_deg):
         raise SceneError(f"{gt_file}: camera {cam} differs from the default camera the simulator renders with")
     _check_poses(gt_file, gt.get("poses") or [], traj)
-    quality = 90
     manifest = Path(episode.path).parent / MANIFEST
-    if manifest.is_file():
-        quality = int(json.loads(manifest.read_text(encoding="utf-8")).get("jpeg_quality", 90))
+    quality = int(read_json(manifest).get("jpeg_quality", 90)) if manifest.is_file() else 90
     return SyntheticScene(episode.episode_id, world, traj, camera, seed, quality)
 
 

@@ -213,7 +213,7 @@ def test_scrub_skips_only_the_patterns_a_text_cannot_match():
     def full(text):
         for s in secrets._ordered:
             text = text.replace(s, secrets.REDACTED)
-        for pat, repl in secrets._PATTERNS:
+        for pat, repl, *_ in secrets._PATTERNS:
             text = pat.sub(repl, text)
         return text
 
