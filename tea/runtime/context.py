@@ -31,7 +31,15 @@ import threading
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
+
+if TYPE_CHECKING:  # for the annotations only: importing the method and the loop here would load them for every callback
+    from omegaconf import DictConfig
+
+    from tea.core.types import Episode
+    from tea.method.alarm import AlarmRule
+    from tea.method.tea_module import TEAConfig
+    from tea.runtime.loop import EpisodeRun, FrameSource
 
 log = logging.getLogger("tea")
 HOOKS = ("on_run_start", "on_episode_start", "on_step", "on_episode_end", "on_run_end", "on_exception")
@@ -49,16 +57,16 @@ class CallbackError(RuntimeError):
 class RunContext:
     """What every hook receives: the run as a whole. Read-only for callbacks except where noted."""
 
-    cfg: Any                      # the composed run config (DictConfig; secrets are values of env vars, never here)
+    cfg: DictConfig               # the composed run config (secrets are values of env vars, never here)
     out: Path                     # the run folder (results/<name>, or its shard-i-of-n/)
     name: str
     mode: str                     # online | reference | closed_loop
     protocol: str                 # the A2A protocol's name (tea.score.protocol.PROTOCOLS)
     agent: str                    # the agent's name (tea-agrivln, agrivln, oracle, ...)
-    tea: Any = None               # tea.method.tea_module.TEAConfig when the agent runs TEA, else None
-    alarm: Any = None             # its alarm rule (tea.method.alarm: AlarmInput -> bool) when it runs TEA, else None
-    episodes: list = field(default_factory=list)   # the run's selection (tea.core.types.Episode), dataset order
-    todo: list = field(default_factory=list)       # those this invocation runs (the rest finished before)
+    tea: TEAConfig | None = None  # the method's settings when the agent runs TEA
+    alarm: AlarmRule | None = None  # its alarm rule (AlarmInput -> bool) when it runs TEA
+    episodes: list[Episode] = field(default_factory=list)  # the run's selection, dataset order
+    todo: list[Episode] = field(default_factory=list)      # those this invocation runs (the rest finished before)
     stop: threading.Event = field(default_factory=threading.Event)  # set once the run is stopping
     summary: dict | None = None   # summary.json's object, set before on_run_end
     interrupted: bool = False     # Ctrl-C / SIGTERM / a callback stopped the run
@@ -75,13 +83,13 @@ class EpisodeContext:
     ``on_episode_end`` or through ``submit``) becomes part of the episode atomically, when it is renamed into place
     after ``on_episode_end`` returned and every submitted job finished."""
 
-    episode: Any                  # tea.core.types.Episode
+    episode: Episode
     index: int                    # 0-based order in which this run started its episodes
     folder: Path                  # the temporary episode folder (renamed to out/<episode_id>/ when complete)
-    frames: Any                   # the frame source: .image(tick), .gt_traversability(tick, robot); closed loop .sim
+    frames: FrameSource           # .image(tick), .gt_traversability(tick, robot); closed loop also .sim
     steps: int = 0                # agent steps so far
     phase: str = "steps"          # steps -> writing (its last step is done: its files are being written)
-    run: Any = None               # tea.runtime.loop.EpisodeRun (records, subtasks, plan state), set before on_episode_end
+    run: EpisodeRun | None = None  # records, subtasks, plan state; set before on_episode_end
     result: dict | None = None    # the episode's row (evaluate.json + calls, steps, wall_s, ...), None: not finished
     error: str | None = None      # why it did not finish (None when it did)
     state: dict = field(default_factory=dict)      # callbacks' per-episode scratch (key: something of their own)

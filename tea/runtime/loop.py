@@ -40,6 +40,8 @@ class FrameSource(Protocol):
 
     def image(self, tick: int) -> Any: ...  # that frame again (evidence images)
 
+    def gt_traversability(self, tick: int, robot: str = "dog") -> Any: ...  # the ground truth (synthetic splits)
+
     def advance(self, tick: int, rec: StepRecord) -> bool: ...  # the step's final action; True: episode over
 
 
