@@ -12,6 +12,7 @@ worker processes. Results are the method's, byte for byte; only where and how of
 
 from __future__ import annotations
 
+import inspect
 import json
 import threading
 import time
@@ -19,6 +20,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Annotated, Any, Literal
 
+from tea.core import masks
 from tea.core.cache import DiskCache, key_of
 from tea.core.params import NEUTRAL, NONNEG
 from tea.core.types import LEFT, RIGHT, Frame, Segment
@@ -34,13 +36,21 @@ from tea.method.tea_module import (
     TEAModule,
     TEAResult,
 )
-from tea.segment.base import segments_from_entry, segments_to_entry
+from tea.segment.base import ENTRY_FORMAT, segments_from_entry, segments_to_entry
 from tea.vlm.base import ChatModel, GenerationConfig
 from tea.vlm.cache import model_identity
 
-# Part of the segment-cache key: bump it whenever the entry format changes (old entries then miss). 3: COCO RLE.
-SEGMENT_CACHE_VERSION = 3
 SPECULATIVE = ("adaptive", "always", "off")
+
+
+def source_version(*code: Any) -> str:
+    """A short digest of the source text of ``code`` (functions, classes): changes with any edit of it."""
+    return key_of(*map(inspect.getsource, code))[:16]
+
+
+# what writes and reads a segment-cache entry: part of its key, so an entry of other code is never read
+ENTRY_CODE = (segments_to_entry, segments_from_entry, masks.to_json, masks.from_json)
+SEGMENT_CACHE_VERSION = f"{ENTRY_FORMAT}:{source_version(*ENTRY_CODE)}"
 
 
 @dataclass(frozen=True)
@@ -160,7 +170,7 @@ class TEAExecutor(TEAModule):
 
     # -- stage one: S(I), cached, in a worker process when the segmenter allows
     def segment(self, frame: Frame) -> tuple[list[Segment], bool]:
-        key = key_of("seg", str(SEGMENT_CACHE_VERSION), frame.digest, self._segmenter_key())
+        key = key_of("seg", SEGMENT_CACHE_VERSION, frame.digest, self._segmenter_key())
         entry = self.seg_cache.get_json(key)
         if entry is not None:
             try:

@@ -225,6 +225,27 @@ def test_segment_cache_entries_are_coco_rle_and_a_damaged_one_is_recomputed(tmp_
     assert tea2.seg_cache.get_json(key) == entry  # and rewritten
 
 
+def test_the_segment_cache_key_changes_with_the_code_that_writes_or_reads_an_entry(tmp_path):
+    import importlib.util
+
+    from tea.runtime import tea_executor as ex
+
+    def load(name, body):
+        (tmp_path / f"{name}.py").write_text(body)
+        spec = importlib.util.spec_from_file_location(name, tmp_path / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod.to_entry
+
+    old = load("old_entry", "def to_entry(segs):\n    return {'masks': segs}\n")
+    new = load("new_entry", "def to_entry(segs):\n    return {'masks': segs[::-1]}\n")
+    assert ex.SEGMENT_CACHE_VERSION.endswith(ex.source_version(*ex.ENTRY_CODE))  # computed at import, from the code
+    assert ex.source_version(*ex.ENTRY_CODE) == ex.source_version(*ex.ENTRY_CODE)
+    edited = (new, *ex.ENTRY_CODE[1:])  # segments_to_entry edited: another key, old entries are never read
+    assert ex.source_version(old, *ex.ENTRY_CODE[1:]) != ex.source_version(*edited)
+    assert ex.source_version(*ex.ENTRY_CODE) != ex.source_version(*edited)
+
+
 def test_module_repairs_a_reply_without_list_tags(tmp_path):
     img = np.zeros((H, W, 3), np.uint8)
     seg = FixedSegmenter([rect(200, H, 0, W)])
