@@ -79,6 +79,7 @@ tea:                    # paper hyperparameters (SPEC section 5); colours BGR
   max_attempts: 2
   speculative: adaptive # classify while deciding: adaptive (unless the last decision rotated) | always | off; same results
   pool_workers: 0       # processes for CPU segmentation + overlay drawing/encoding for a remote classifier (0: in-process)
+  speculative_threads: 64  # threads the speculative classifications run on (same results)
   # Where the paper is silent, the authors' released TEA-AgriVLN code decides (docs/fidelity.md, one row each).
   filter_strict: false  # true: keep area > tau_a*h*w (released) | false: >= (the paper drops areas "< tau_a*h*w")
   filter_order: area    # numbering of kept masks: area (largest first, released) | segmenter (its own order)

@@ -9,11 +9,10 @@ from __future__ import annotations
 import random
 import time
 from dataclasses import dataclass, field
-from typing import Annotated, Any, Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from tea.core.params import ONE_UP
 from tea.method.decide import DecisionMaker, initial_states
 from tea.method.plan import Planner, PlanResult
 from tea.core.types import AGENT_ACTIONS, FORWARD, STOP, WAIT, Decision, Episode, Frame, StepRecord, Subtask, tick_ms
@@ -132,15 +131,12 @@ class AgriVLNAgent:
     with the same results); a discarded head start is counted in ``EpisodeState.speculative_discarded``.
     """
 
-    def __init__(self, components: Any, tea: bool = True, name: str | None = None,
-                 speculative_threads: Annotated[int, ONE_UP] = 64):
+    def __init__(self, components: Any, tea: bool = True, name: str | None = None):
         self.planner: Planner = components.planner
         self.decider: DecisionMaker = components.decider
         self.tea = components.tea if tea else None
         self.uses_tea = self.tea is not None
         self.name = name or ("tea-agrivln" if self.uses_tea else "agrivln")
-        if self.tea is not None and hasattr(self.tea, "speculative_threads"):  # the executor's head-start threads
-            self.tea.speculative_threads = max(1, int(speculative_threads))
         # (format, quality) the decision backend sends images in, when it sends bytes: an alarm's map is then drawn
         # and encoded in TEA's draw pool for the rethink, not on this thread
         enc = getattr(getattr(self.decider, "model", None), "image_encoding", None)

@@ -22,7 +22,7 @@ from typing import Annotated, Any, Literal
 
 from tea.core import masks
 from tea.core.cache import DiskCache, key_of
-from tea.core.params import NEUTRAL, NONNEG
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP
 from tea.core.types import LEFT, RIGHT, Frame, Segment
 from tea.core.workers import WorkerPool
 from tea.method import prompts
@@ -65,6 +65,8 @@ class ExecutionConfig:
     # worker processes for CPU segmentation and for drawing + encoding the overlays of a remote classifier
     # (tea.core.workers); 0: everything in-process
     pool_workers: Annotated[int, NONNEG, NEUTRAL] = 0
+    # threads the speculative classifications run on (at most this many ahead of their decisions)
+    speculative_threads: Annotated[int, ONE_UP, NEUTRAL] = 64
 
     def __post_init__(self):
         if isinstance(self.speculative, bool):
@@ -120,7 +122,6 @@ class TEAExecutor(TEAModule):
         self._lock = threading.Lock()
         self.stats = {"segment_cpu_s": 0.0, "segmentations": 0}  # the segmenter's own CPU (thread time), for benchmarks
         self.pool = WorkerPool(self.execution.pool_workers)  # its CPU: self.pool.stats
-        self.speculative_threads = 64  # the agent's ``speculative_threads`` sets it (kept there for configs)
         self._threads: ThreadPoolExecutor | None = None
 
     def close(self) -> None:
@@ -137,7 +138,7 @@ class TEAExecutor(TEAModule):
             return super().start(frame, previous_action)
         with self._lock:
             if self._threads is None:
-                self._threads = ThreadPoolExecutor(max_workers=self.speculative_threads, thread_name_prefix="tea-spec")
+                self._threads = ThreadPoolExecutor(self.execution.speculative_threads, thread_name_prefix="tea-spec")
         return _Speculative(self._threads.submit(super().start(frame, previous_action).result))  # the method's, early
 
     # -- identities

@@ -127,3 +127,10 @@ def test_speculative_errors_surface_like_sequential_ones(varied_episode):
     with pytest.raises(Boom):
         agent.act(st, 0, varied_episode.frame(0))  # tick 0 decides FORWARD: TEA's error is the step's error
 
+
+
+def test_the_speculative_threads_are_an_execution_setting(varied_episode):
+    agent = _agent("always", [])
+    agent.tea.execution = ExecutionConfig(speculative="always", speculative_threads=2)  # tea.speculative_threads=2
+    run_episode(agent, varied_episode, mode="reference")
+    assert agent.tea._threads._max_workers == 2

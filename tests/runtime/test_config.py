@@ -95,6 +95,7 @@ MUST_SHOW = [  # issue 20: leaves the old rule table did not check
     ("generation.top_p=0", "generation.top_p", "(0, 1] or null"),
     ("decider.fallback_action=[JUMP]", "decider.fallback_action", "'[STOP]'"),
     ("tea.pool_workers=-2", "tea.pool_workers", ">= 0"),
+    ("tea.speculative_threads=0", "tea.speculative_threads", "an integer >= 1"),
     ("preflight.timeout_s=.inf", "preflight.timeout_s", "a number > 0"),
     *[m for m in MUST_SHOW if not m[0].startswith("vlm.")],
 ])
@@ -144,6 +145,8 @@ def test_the_leaves_that_were_unchecked_stop_the_run(override):
     (["+tau_plus=0.3"], "config error: unknown key tau_plus (did you mean alarm.tau_plus?)"),
     (["vlm=qwen", "+vlm.max_pixel=3"], "config error: unknown key vlm.max_pixel (did you mean vlm.max_pixels?)"),
     (["+zzqqxx=1"], "config error: unknown key zzqqxx (no such setting)"),
+    (["+agent.speculative_threads=8"],  # an execution setting now (tea.runtime.tea_executor.ExecutionConfig)
+     "config error: unknown key agent.speculative_threads (did you mean tea.speculative_threads?)"),
 ])
 def test_an_unknown_key_names_the_closest_known_key(overrides, message):
     with pytest.raises(ConfigError) as info:

@@ -114,6 +114,7 @@ PINNED = {
     ("segmenter=sam2",): "5c2c6242c7072981",
     ("dataset=a2a",): "4a72731b5cfa55bf",
     ("tea.speculative=false",): "f675a1ffa3c24c8f",
+    ("tea.speculative_threads=8",): "f675a1ffa3c24c8f",
 }
 
 
@@ -132,6 +133,7 @@ OLD_VOLATILE = {
     "dataset.root.episodes_per_scene", "dataset.root.progress", "dataset.preset", "sim.figure",
     *(f"{role}.{k}" for role in ("vlm", "llm", "classifier") for k in _TRANSPORT),
     "segmenter.device", "segmenter.points_per_batch", "tea.speculative", "tea.pool_workers", "writer_threads",
+    "tea.speculative_threads",  # agent.speculative_threads before, a parameter no shipped config set
     "vlm.max_concurrency", "llm.max_concurrency", "classifier.max_concurrency",
 }
 
