@@ -1,19 +1,9 @@
 """``tea-finetune`` (``python -m tea.finetune``): fine-tune SAM 2 (``model=sam2``) or fit the superpixel segmenter
 (``model=superpixel``) on GT instance masks, evaluate before / after on held-out episodes, write the checkpoint.
 
-Output folder ``${checkpoints_dir}/${name}`` (multirun: one subfolder per override set):
-
-    config.json model.safetensors processor_config.json   the transformers checkpoint (sam2)
-    finetune_config.yaml     the resolved config (secrets redacted)
-    metrics.json             {"before": {...}, "after": {...}, "loss": {"first", "last"}, "split": {...}, ...}
-    train_log.jsonl          one row per logged step (loss parts, lr, images/s)
-    examples/*.png           held-out frames: GT | predicted masks, before and after
-    segmenter.yaml           (superpixel) the fitted segmenter config, also as conf/segmenter/<name>.yaml: a config
-                             group run.py finds with hydra.searchpath (the command is printed); nothing is written
-                             outside this folder
-    finetune.log             what the console showed (plus each logged training step), with timestamps
-
-A config mistake stops the run before any training with one line and exit code 2.
+Everything goes into ``${checkpoints_dir}/${name}`` (multirun: one subfolder per override set), nothing outside it:
+the files are docs/finetuning.md's ("The checkpoint", "The superpixel fallback learns too"). A config mistake stops
+the run before any training with one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -399,13 +389,9 @@ def main(cfg) -> dict[str, Any]:
     tracker.start(str(cfg.name), redacted(cfg))
     try:
         result = (run_sam2 if kind == "sam2" else run_superpixel)(cfg, out, tracker)
-        flat = {}
-        for part in ("before", "after", "eval"):
-            for k, v in (result.get(part) or {}).items():
-                if isinstance(v, (int, float)):
-                    flat[f"{part}/{k}"] = v
         if hasattr(tracker, "log_metrics"):
-            tracker.log_metrics(flat)
+            tracker.log_metrics({f"{part}/{k}": v for part in ("before", "after", "eval")
+                                 for k, v in (result.get(part) or {}).items() if isinstance(v, (int, float))})
     finally:
         tracker.finish()
     result["name"] = str(cfg.name)

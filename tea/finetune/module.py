@@ -1,12 +1,7 @@
 """The fine-tuning module: SAM 2.1 (transformers ``Sam2Model``, loaded by ``tea.segment.sam2.load_sam2``), what is
 trained, the embedding cache, the losses and one training step. Lightning-style: the module knows nothing of
-devices, precision or accumulation (the ``Trainer`` does).
-
-The choices where the paper is silent (``conf/finetune/model/sam2.yaml``; docs/finetuning.md, "What is trained, and
-how"): a frozen encoder's embeddings are cached once per training view (``views_per_frame`` augmented views, view 0
-the frame), with the decoder's ``conv_s0`` / ``conv_s1`` projections, which ``get_image_embeddings`` applies and so
-stay frozen with it; with LoRA (merged into the weights when saved) or an unfrozen encoder nothing is cached. Losses
-are taken at the decoder's low-resolution mask size; prompts use the segmenter's square frame.
+devices, precision or accumulation (the ``Trainer`` does). The choices where the paper is silent:
+``conf/finetune/model/sam2.yaml`` and docs/finetuning.md, "What is trained, and how".
 """
 
 from __future__ import annotations

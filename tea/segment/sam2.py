@@ -40,12 +40,8 @@ from tea.segment.base import SegmenterBase, sort_segments
 
 DEFAULT_MODEL = "facebook/sam2.1-hiera-large"
 # the weight files of a model folder (transformers format); checkpoints/<name> is where we look first
-_WEIGHT_FILES = (
-    "model.safetensors",
-    "model.safetensors.index.json",
-    "pytorch_model.bin",
-    "pytorch_model.bin.index.json",
-)
+_WEIGHT_FILES = ("model.safetensors", "model.safetensors.index.json", "pytorch_model.bin",
+                 "pytorch_model.bin.index.json")
 
 
 # the settings that change the masks (the segment cache key); device, batching and loading are left out
@@ -189,21 +185,11 @@ def load_sam2(
 class Sam2Segmenter(SegmenterBase):
     """SAM 2.1 automatic mask generation (see the module docstring). Loads lazily on first use or ``load()``.
 
-    Args (the generator's settings are the module docstring's; 0 disables a threshold):
-        model: hub id (``facebook/sam2.1-hiera-{tiny,small,base-plus,large}``) or a local folder.
-        checkpoints_dir: where ``<checkpoints_dir>/<model name>`` is looked up first.
-        device: ``auto`` (cuda when available) or a torch device string.
-        dtype: ``auto`` (bfloat16 on cuda, else float32), ``float32``, ``bfloat16`` or ``float16``.
-        allow_download: fetch from the hub when no local weights exist (off: a missing model is an error).
-        crop_n_layers: extra crop layers (layer k has 4**k crops); 0 = whole image only.
-        crop_overlap_ratio: crop overlap as a fraction of the short image side (layer 1; halves per layer).
-        crop_n_points_downscale_factor: grid side shrinks by this factor per crop layer.
-        min_mask_region_area: fill holes and remove islands smaller than this many pixels (0 disables).
-        multimask_output: three masks per point (SAM's default for automatic generation) or one.
-        max_masks: keep at most this many masks after sorting (None: all).
-        encoder_batch_size: image-encoder calls of concurrently segmenting episodes are batched up to this many
-            crops (a ``tea.core.batching.BatchScheduler``; 1: no batching, each image encoded alone).
-        encoder_max_wait_ms: longest a crop waits for others to join its encoder batch.
+    Settings: conf/segmenter/sam2.yaml and the module docstring (0 disables a threshold). ``crop_n_layers``: extra
+    crop layers (layer k has 4**k crops); ``crop_overlap_ratio``: of the short image side (layer 1; halves per
+    layer); the grid side shrinks by ``crop_n_points_downscale_factor`` per layer; ``max_masks``: at most this many
+    after sorting. ``encoder_batch_size``: a ``tea.core.batching.BatchScheduler`` batches the image-encoder calls of
+    concurrently segmenting episodes up to this many crops (1: each encoded alone).
 
     Episodes in threads share one segmenter: the encoder goes through the batching scheduler, the prompt decoder
     runs one image at a time under a device lock, and preprocessing runs in each caller's thread.
@@ -536,13 +522,12 @@ def _nms(boxes, scores, thresh: float):
     return nms(b, scores.float(), float(thresh))
 
 
-def remove_small_regions(mask: np.ndarray, area_thresh: float, mode: str) -> tuple[np.ndarray, bool]:
+def remove_small_regions(mask: np.ndarray, area_thresh: float, mode: Literal["holes", "islands"]
+                         ) -> tuple[np.ndarray, bool]:
     """Fill holes (``mode='holes'``) or remove islands (``'islands'``) with fewer than ``area_thresh`` pixels.
     If every island is small, the largest one stays. Returns (mask, changed)."""
     import cv2
 
-    if mode not in ("holes", "islands"):
-        raise ValueError(mode)
     holes = mode == "holes"
     work = ((~mask) if holes else mask).astype(np.uint8)
     n, lbl, stats, _ = cv2.connectedComponentsWithStats(work, connectivity=8)
@@ -574,38 +559,23 @@ def save_tiny_random_sam2(folder: str | os.PathLike, image_size: int = 256, seed
     if s % 64:
         raise ValueError("image_size must be a multiple of 64 (patch stride 4, three 2x poolings, 16 px prompts)")
     hidden = 32
+    backbone = dict(model_type="sam2_hiera_det_model", image_size=[s, s], hidden_size=16, num_attention_heads=1,
+                    blocks_per_stage=[1, 1, 2, 1], embed_dim_per_stage=[16, 32, 64, 128],
+                    num_attention_heads_per_stage=[1, 1, 1, 1], window_size_per_stage=[8, 4, 4, 4],
+                    global_attention_blocks=[3],  # global attention must not sit on a stage's first (pooling) block
+                    window_positional_embedding_background_size=[4, 4])
     cfg = Sam2Config(
-        vision_config=dict(
-            model_type="sam2_vision_model",
-            backbone_config=dict(
-                model_type="sam2_hiera_det_model",
-                image_size=[s, s],
-                hidden_size=16,
-                num_attention_heads=1,
-                blocks_per_stage=[1, 1, 2, 1],
-                embed_dim_per_stage=[16, 32, 64, 128],
-                num_attention_heads_per_stage=[1, 1, 1, 1],
-                window_size_per_stage=[8, 4, 4, 4],
-                # global attention must not sit on a stage's first (pooling) block
-                global_attention_blocks=[3],
-                window_positional_embedding_background_size=[4, 4],
-            ),
-            backbone_channel_list=[128, 64, 32, 16],
-            backbone_feature_sizes=[[s // 4, s // 4], [s // 8, s // 8], [s // 16, s // 16]],
-            fpn_hidden_size=hidden,
-        ),
+        vision_config=dict(model_type="sam2_vision_model", backbone_config=backbone,
+                           backbone_channel_list=[128, 64, 32, 16], fpn_hidden_size=hidden,
+                           backbone_feature_sizes=[[s // 4, s // 4], [s // 8, s // 8], [s // 16, s // 16]]),
         prompt_encoder_config=dict(hidden_size=hidden, image_size=s, patch_size=16, mask_input_channels=8),
-        mask_decoder_config=dict(
-            hidden_size=hidden, mlp_dim=64, num_hidden_layers=1, num_attention_heads=2, iou_head_hidden_dim=32
-        ),
+        mask_decoder_config=dict(hidden_size=hidden, mlp_dim=64, num_hidden_layers=1, num_attention_heads=2,
+                                 iou_head_hidden_dim=32),
     )
     torch.manual_seed(seed)
     model = Sam2Model(cfg).eval()
-    processor = Sam2Processor(
-        image_processor=Sam2ImageProcessor(
-            size={"height": s, "width": s}, mask_size={"height": s // 4, "width": s // 4}
-        )
-    )
+    processor = Sam2Processor(image_processor=Sam2ImageProcessor(size={"height": s, "width": s},
+                                                                 mask_size={"height": s // 4, "width": s // 4}))
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     model.save_pretrained(out)

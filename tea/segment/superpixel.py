@@ -31,23 +31,9 @@ _KEY_SLIC = ("region_size", "ruler", "min_element_size")
 
 
 class SuperpixelSegmenter(SegmenterBase):
-    """Superpixels + region merging. Masks are disjoint, cover the image, sorted by area (descending).
-
-    Args:
-        algorithm: ``slic`` | ``slico`` | ``mslic`` (cv2.ximgproc SLIC variants) or ``seeds``.
-        region_size: SLIC superpixel side in pixels (at the working scale).
-        ruler: SLIC compactness (ignored by SLICO, which adapts it).
-        iterations: SLIC / SEEDS iterations.
-        num_superpixels: SEEDS target count.
-        seeds_levels, seeds_prior, seeds_histogram_bins: SEEDS block levels, smoothing prior, colour histogram bins.
-        min_element_size: SLIC label-connectivity enforcement, percent of ``region_size`` (0 disables).
-        scale: working scale of the superpixel step; labels are upsampled by nearest neighbour. 0.5 (default) is
-            ~3x faster than 1.0 and, on our synthetic field frames, no less accurate (region merging dominates).
-        blur: Gaussian blur kernel size before superpixels (0 or 1 = none; even values are bumped to odd).
-        merge_threshold: merge adjacent regions while their distance is below this (Lab units).
-        texture_weight: weight of the texture difference in the distance.
-        min_region_frac: regions smaller than this fraction of the image join their most similar neighbour.
-        max_regions: keep merging past the threshold until at most this many regions remain (None: no cap).
+    """Superpixels + region merging. Masks are disjoint, cover the image, sorted by area (descending). Settings:
+    conf/segmenter/superpixel.yaml (``algorithm``: the cv2.ximgproc SLIC variants or SEEDS; labels of the working
+    ``scale`` are upsampled by nearest neighbour; ``max_regions``: keep merging past the threshold down to this many).
     """
 
     name = "superpixel"

@@ -31,11 +31,6 @@ def as_array(p: "np.ndarray | Frame") -> np.ndarray:
     return p.array if isinstance(p, Frame) else p
 
 
-def part_digest(p: "np.ndarray | Frame") -> str:
-    """The content hash of an image part: a frame's own (computed once), else the array's."""
-    return p.digest if isinstance(p, Frame) else array_digest(p)
-
-
 class InfrastructureError(RuntimeError):
     """The model service failed (after retries). Not a wrong answer: the step cannot be judged."""
 
@@ -139,7 +134,7 @@ def messages_digest(messages: list[Message], extra: str = "") -> str:
             if isinstance(p, str):
                 h.update(b"\x00text:" + p.encode())
             else:
-                h.update(b"\x00image:" + part_digest(p).encode())
+                h.update(b"\x00image:" + (p.digest if isinstance(p, Frame) else array_digest(p)).encode())
     return h.hexdigest()
 
 

@@ -39,12 +39,9 @@ def hub_offline() -> bool:
     # Read the variable directly too: huggingface_hub reads it once at import time.
     if os.environ.get("HF_HUB_OFFLINE", "").strip().lower() in ("1", "true", "yes", "on"):
         return True
-    try:
-        from huggingface_hub import constants
+    from huggingface_hub import constants  # an extra the constructor requires
 
-        return bool(constants.HF_HUB_OFFLINE)
-    except Exception:  # pragma: no cover - hub library always present with transformers
-        return False
+    return bool(constants.HF_HUB_OFFLINE)
 
 
 def checkpoint_name(model: str) -> str:
@@ -68,14 +65,9 @@ class HFChatModel(BaseChatModel):
     scheduler (``dynamic_batching``; see ``tea.vlm.scheduler``): prepared in each caller's thread, generated in
     left-padded batches of up to ``batch_size``. Greedy replies are the same batched or one by one (tested).
 
-    Settings are documented in conf/vlm/qwen.yaml; beyond that:
-        model: hub id (``Qwen/Qwen2.5-VL-7B-Instruct``, ``Qwen/Qwen2.5-VL-32B-Instruct``, ...) or a local folder.
-        checkpoints_dir: folder searched for ``<name>/`` first. A relative path is tried against the current
-            directory, then against the repository root.
-        batch_size: most requests per ``generate`` call (``chat_batch`` chunks, the scheduler gathers up to it).
-        temperature, max_tokens: defaults used when a call passes no ``GenerationConfig``.
-        allow_download: off, missing weights are an error at once instead of minutes of hub retries.
-        name: result label; default ``hf:<model>``.
+    Settings are documented in conf/vlm/qwen.yaml; beyond that: ``model`` is a hub id or a local folder; a relative
+    ``checkpoints_dir`` is tried against the current directory, then the repository root; ``temperature`` and
+    ``max_tokens`` are the defaults of a call without a ``GenerationConfig``; ``name`` (result label): ``hf:<model>``.
     """
 
     def __init__(

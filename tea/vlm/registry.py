@@ -34,17 +34,6 @@ log = logging.getLogger(__name__)
 REPLIES_SUBDIR = "replies"
 
 
-def _to_plain(cfg: Any) -> Any:
-    """DictConfig/dict -> plain resolved dict (interpolations such as ${oc.env:...} resolved)."""
-
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_container(cfg, resolve=True)
-    if isinstance(cfg, Mapping):
-        # A plain dict may still hold DictConfig leaves or interpolations: route through OmegaConf.
-        return OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=True)
-    raise TypeError(f"a model config must be a mapping with _target_, got {type(cfg).__name__}")
-
-
 def build_models(
     cfgs: Mapping[str, Any],
     cache_dir: str | os.PathLike | None = None,
@@ -77,10 +66,13 @@ def build_models(
         if isinstance(cfg, str):
             aliases[role] = cfg
             continue
-        if not isinstance(cfg, (Mapping, DictConfig)) and isinstance(cfg, ChatModel):
+        if not isinstance(cfg, (Mapping, DictConfig)):
+            if not isinstance(cfg, ChatModel):
+                raise TypeError(f"a model config must be a mapping with _target_, got {type(cfg).__name__}")
             out[role] = cfg
             continue
-        d = _to_plain(cfg)
+        # resolved (${oc.env:...}); a plain dict may hold DictConfig leaves or interpolations: through OmegaConf
+        d = OmegaConf.to_container(cfg if isinstance(cfg, DictConfig) else OmegaConf.create(dict(cfg)), resolve=True)
         if "_target_" not in d:
             raise ValueError(f"model config for role {role!r} has no _target_: {sorted(d)}")
         role_dir = d.pop("cache_dir", None)
