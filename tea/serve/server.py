@@ -18,13 +18,17 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from http import HTTPStatus
-from typing import Any, Callable
+from typing import Annotated, Any, Callable
 
+import annotated_types as at
+from pydantic import Strict, TypeAdapter, ValidationError
 from websockets.asyncio.server import serve
 
 from tea.core import secrets
-from tea.core.errors import FatalError
+from tea.core.errors import ConfigError, FatalError
+from tea.core.params import ONE_UP, POS, dataclass_entries
 from tea.method.agent import PlanFailed
+from tea.runtime.config import allowed
 from tea.serve import protocol as P
 from tea.serve.policy import Policy, Session, StepRefused, reply_fields
 
@@ -33,31 +37,26 @@ log = logging.getLogger("tea.serve")
 
 @dataclass
 class ServeSettings:
-    """``serve:`` of conf/serve.yaml (docs/serving.md). None of these changes a result."""
+    """``serve:`` of conf/serve.yaml (docs/serving.md). None of these changes a result. Each is checked against its
+    annotation (type and range) as the run's schema checks a key, with the same one-line message."""
 
     host: str = "127.0.0.1"
-    port: int = 8765
+    port: Annotated[int, at.Interval(ge=0, le=65535)] = 8765
     token_env: str | None = "TEA_SERVE_TOKEN"
-    max_message_bytes: int = 8 * 1024 * 1024
-    max_frame_pixels: int = 16_000_000
-    step_timeout_s: float = 30.0
-    idle_s: float = 300.0
-    max_sessions: int = 32
-    drain_s: float = 10.0
+    max_message_bytes: Annotated[int, ONE_UP] = 8 * 1024 * 1024
+    max_frame_pixels: Annotated[int, ONE_UP] = 16_000_000
+    step_timeout_s: Annotated[float, POS] = 30.0
+    idle_s: Annotated[float, POS] = 300.0
+    max_sessions: Annotated[int, ONE_UP] = 32
+    drain_s: Annotated[float, POS] = 10.0
     labels: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("port", "max_message_bytes", "max_frame_pixels", "max_sessions"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < (0 if name == "port" else 1):
-                raise FatalError(f"config error: serve.{name} must be a{' non-negative' if name == 'port' else ' positive'}"
-                                 f" integer, got {v!r}")
-        if self.port > 65535:
-            raise FatalError(f"config error: serve.port must be <= 65535, got {self.port}")
-        for name in ("step_timeout_s", "idle_s", "drain_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise FatalError(f"config error: serve.{name} must be a positive number of seconds, got {v!r}")
+        for name, tp in dataclass_entries(ServeSettings):
+            try:
+                TypeAdapter(Annotated[tp, Strict()]).validate_python(getattr(self, name))
+            except ValidationError:
+                raise ConfigError(f"serve.{name}", getattr(self, name), allowed(tp)) from None
 
 
 def bearer_ok(header: str | None, token: str) -> bool:
