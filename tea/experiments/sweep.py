@@ -373,20 +373,17 @@ class SweepSummary(Callback):
             out = run_dir_of(config)  # a shard's own folder: the shards of one job share its Hydra folder
             set_run_dir(None)  # used once: the next job records its own
             failed = job_return.status != JobStatus.COMPLETED
-            value = None if failed else job_return._return_value
-            error = None
-            if failed:
-                err = job_return._return_value
-                error = f"{type(err).__name__}: {err}" if isinstance(err, BaseException) else str(err)
+            value = job_return._return_value  # the objective, or what failed the job
+            error = (f"{type(value).__name__}: {value}" if isinstance(value, BaseException) else str(value)) \
+                if failed else None
             sweep = _read_json(Path(config.hydra.sweep.dir) / SWEEP_FILE) or {}
             out.mkdir(parents=True, exist_ok=True)
             atomic_write_json(out / JOB_FILE, {
                 "num": int(config.hydra.job.num), "overrides": list(job_return.overrides or []),
                 "status": "failed" if failed else "completed",
-                "objective": float(value) if isinstance(value, (int, float)) else None,
+                "objective": float(value) if not failed and isinstance(value, (int, float)) else None,
                 "objective_name": str(config.get("objective", "SR")), "error": error,
-                "pid": os.getpid(),
-                "sweep_id": sweep.get("id"),
+                "pid": os.getpid(), "sweep_id": sweep.get("id"),
             })
             write_sweep_table(Path(config.hydra.sweep.dir))
             rec = job_record(out)

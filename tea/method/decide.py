@@ -41,10 +41,6 @@ _KEEP = re.compile(
 )
 _ALLOWED = {("pending", "doing"), ("doing", "done")}
 _RELEASED_CHANGE = re.compile(r"NO\.(\d+)\s+changes from (\w+)\s+to (\w+)")  # case-sensitive, as released
-ACTION_PARSERS = ("tea", "released")
-STATEMENT_RULES = ("checked", "released")
-FAILED_STATEMENTS = ("drop", "apply")
-MESSAGE_LAYOUTS = ("tagged", "released")
 
 
 def initial_states(n: int) -> list[str]:
@@ -167,11 +163,9 @@ def parse_decision_released(text: str, statement_tag: str = "state") -> ParsedDe
 
 
 def parse_decision(text: str, statement_tag: str = "subtask_state") -> ParsedDecision:
-    thoughts = tag_contents(text, "thought")
+    thought = (tag_contents(text, "thought") or [""])[0]
+    statement = (tag_contents(text, statement_tag) or [""])[-1]
     actions = tag_contents(text, "action")
-    statements = tag_contents(text, statement_tag)
-    thought = thoughts[0] if thoughts else ""
-    statement = statements[-1] if statements else ""
     if not actions:
         return ParsedDecision(None, thought, statement, "no <action> tag")
     norm = [normalize_action(a) for a in actions]
@@ -203,10 +197,10 @@ class DecisionMaker:
         fallback_action: Literal[AGENT_ACTIONS] | None = None,
         premature_stop: Literal["reask", "allow"] = "reask",
         statement_tag: Literal["subtask_state", "state"] = "subtask_state",
-        action_parser: Literal[ACTION_PARSERS] = "tea",
-        statement_rules: Literal[STATEMENT_RULES] = "checked",
-        failed_statement: Literal[FAILED_STATEMENTS] = "drop",
-        message_layout: Literal[MESSAGE_LAYOUTS] = "tagged",
+        action_parser: Literal["tea", "released"] = "tea",
+        statement_rules: Literal["checked", "released"] = "checked",
+        failed_statement: Literal["drop", "apply"] = "drop",
+        message_layout: Literal["tagged", "released"] = "tagged",
     ):
         # the choices and ranges are the schema's (the annotations); this rule joins two keys
         if fallback_action == STOP and premature_stop == "reask":
@@ -257,23 +251,19 @@ class DecisionMaker:
             raws.append(reply.text)
             parsed = self.parse(reply.text)
             problem = parsed.problem
-            if problem is None and parsed.action == STOP and self.premature_stop == "reask":
-                after, _ = self.apply(states, parsed.statement)
-                if not all_done(after):
-                    problem = "[STOP] is only allowed once every subtask is done"
+            if problem is None and parsed.action == STOP and self.premature_stop == "reask" \
+                    and not all_done(self.apply(states, parsed.statement)[0]):  # the states after its own statement
+                problem = "[STOP] is only allowed once every subtask is done"
             if problem is None:
                 d.action, d.error = parsed.action, None
                 break
             d.error = problem
-            messages = messages + [
-                Message.text("assistant", reply.text),
-                Message.text("user", with_statement_tag(prompts.render("decide_reminder", problem=problem),
-                                                        self.statement_tag)),
-            ]
+            reminder = with_statement_tag(prompts.render("decide_reminder", problem=problem), self.statement_tag)
+            messages = messages + [Message.text("assistant", reply.text), Message.text("user", reminder)]
         if d.error is not None:
             d.action, d.fallback = self.fallback_action, True
         assert parsed is not None
         d.thought, d.state_statement = parsed.thought, parsed.statement
-        d.raw = raws[-1] if len(raws) == 1 else "\n\n----- repair -----\n\n".join(raws)
+        d.raw = "\n\n----- repair -----\n\n".join(raws)
         d.latency_s = time.perf_counter() - t0
         return d

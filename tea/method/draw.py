@@ -44,13 +44,6 @@ class DrawStyle:
 TEA_STYLE = DrawStyle()
 
 
-def _blend_matrix(color: BGR, alpha: float) -> np.ndarray:
-    m = np.zeros((3, 4), np.float64)
-    m[:, :3] = np.eye(3) * (1.0 - alpha)
-    m[:, 3] = np.asarray(color, np.float64) * alpha
-    return m
-
-
 def tint_all(image: np.ndarray, color: BGR, alpha: float = 0.5, truncate: bool = False) -> np.ndarray:
     """The whole frame blended with ``color``: round((1 - alpha) * px + alpha * color) per channel (``truncate``:
     the integer part of alpha * color + (1 - alpha) * px, in that order, as the released code computes it)."""
@@ -58,7 +51,8 @@ def tint_all(image: np.ndarray, color: BGR, alpha: float = 0.5, truncate: bool =
 
     if truncate:
         return (alpha * np.asarray(color, np.float64) + (1 - alpha) * np.asarray(image, np.float64)).astype(np.uint8)
-    return cv2.transform(np.ascontiguousarray(image), _blend_matrix(color, alpha))
+    m = np.hstack([np.eye(3) * (1.0 - alpha), np.asarray(color, np.float64).reshape(3, 1) * alpha])  # [(1-a) E | a c]
+    return cv2.transform(np.ascontiguousarray(image), m)
 
 
 def tint(image: np.ndarray, mask: np.ndarray, color: BGR, alpha: float = 0.5) -> np.ndarray:

@@ -1,9 +1,8 @@
 """Stage one's filter (paper section "TEA Module"): which of the segmenter's masks become numbered segments.
 
-The paper: masks with area < tau_a * h * w are dropped. Where it is silent (the order of the kept masks, which
-fixes their numbers, and near-duplicate masks), the authors' released code decides, as the defaults here:
-sort by area, largest first, then drop a mask whose IoU with an already kept one exceeds ``iou``.
-docs/fidelity.md lists each choice.
+The paper: masks with area < tau_a * h * w are dropped. Where it is silent (the order of the kept masks, which fixes
+their numbers, and near-duplicates), the released code's choices are the defaults (docs/fidelity.md): largest first,
+then a mask whose IoU with an already kept one exceeds ``iou`` is dropped.
 """
 
 from __future__ import annotations

@@ -123,9 +123,7 @@ class Planner:
                 break
             except PlanError as e:
                 res.error = str(e)
-                messages = messages + [
-                    Message.text("assistant", reply.text),
-                    Message.text("user", prompts.render("stl_reminder", problem=str(e))),
-                ]
+                reminder = prompts.render("stl_reminder", problem=str(e))
+                messages = messages + [Message.text("assistant", reply.text), Message.text("user", reminder)]
         res.latency_s = time.perf_counter() - t0
         return res

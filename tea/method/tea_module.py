@@ -9,8 +9,7 @@ c- on I. Stage three: S+ / S- are the shares of the trapezoidal alarming zone Z 
 union of G+ / G- masks (``zone_scores``), and the alarm rule A (``tea.method.alarm``) decides whether the
 decision-maker rethinks with O (``tea.method.agent``).
 
-This module is the method only: no cache, no worker pool. ``tea.runtime.tea_executor.TEAExecutor`` wraps it from
-outside (the segment and classification caches, drawing and segmenting in worker processes).
+The method only: ``tea.runtime.tea_executor.TEAExecutor`` adds the caches and worker processes from outside.
 
 Cost: O_i and O are lazy ``Frame``s (drawn on first use) whose digests come from what they are made of; masks travel
 as COCO RLE (``tea.core.masks``), decoded to pixels only to draw (``tea.method.draw``).
@@ -45,10 +44,6 @@ from tea.vlm.base import ChatModel, GenerationConfig, Message, note_calls
 
 PROMPT_NAMES = ["classify_system", "classify_user", "classify_reminder"]
 UNLISTED_POLICIES = ("unknown", "non_traversable", "traversable")
-BOTH_POLICIES = ("non_traversable", "traversable", "unknown")
-FRAME_SIZES = ("frame", "camera")
-CLASSIFIER_MESSAGES = ("tagged", "released")
-CLASSIFIER_TAGS = ("paper", "released")
 # (G+ tag, G- tag) the classifier's prompt asks for and its parser reads
 REPLY_TAGS = {"paper": ("traversable_seg", "non-traversable_seg"),
               "released": ("traversable_segments", "non-traversable_segments")}
@@ -72,14 +67,14 @@ class TEAConfig:
     b_z: Annotated[float, RATIO] = B_Z
     h_z: Annotated[float, RATIO] = H_Z
     unlisted: Literal[UNLISTED_POLICIES] = "unknown"  # a kept segment in neither list: counts in neither S+ nor S-
-    in_both: Literal[BOTH_POLICIES] = "non_traversable"  # a segment in both lists: the cautious reading
+    in_both: Literal["non_traversable", "traversable", "unknown"] = "non_traversable"  # in both lists: cautious
     draw_zone_in_map: bool = False  # the paper's map O has no zone outline; evidence images always draw it
     max_attempts: Annotated[int, ONE_UP] = 2  # classifier calls when the reply has neither list tag
     # Where the paper is silent, the authors' released code (docs/fidelity.md); conf/config.yaml documents each.
     filter_strict: bool = False  # keep area > tau_a*h*w (released) instead of >= (the paper drops "less than")
     filter_order: Literal[FILTER_ORDERS] = "area"  # area: largest first (released) | segmenter: the segmenter's order
     filter_iou: Annotated[float, UNIT] | None = 0.9  # drop a mask with IoU > this with a kept one (released); None: all
-    frame_size: Literal[FRAME_SIZES] = "frame"  # frame: the frame's h x w | camera: camera_size (released)
+    frame_size: Literal["frame", "camera"] = "frame"  # frame: the frame's h x w | camera: camera_size (released)
     camera_size: tuple[int, int] = (640, 360)  # (w, h) of frame_size=camera
     zone_raster: Literal[ZONE_RASTERS] = "released"  # released: row by row, int() edges | exact: pixel centres in Z
     round_to: Annotated[int, NONNEG] | None = 3  # S+ / S- rounded to this many decimals (released); None: exact
@@ -87,8 +82,8 @@ class TEAConfig:
     label: Literal[LABELS] = "number"  # number: "n" in a white box (the paper) | segment: "segment #n" (released)
     tint: Literal[TINTS] = "truncate"  # truncate (released) | round
     map_style: Literal[MAP_STYLES] = "sequential"  # sequential: mask by mask, outlined (released) | union: G+ \ G-, G-
-    classifier_message: Literal[CLASSIFIER_MESSAGES] = "tagged"  # tagged: tea's | released: R in <robot_information>
-    classifier_tags: Literal[CLASSIFIER_TAGS] = "paper"  # paper: <traversable_seg> | released: <traversable_segments>
+    classifier_message: Literal["tagged", "released"] = "tagged"  # tagged: tea's | released: R in <robot_information>
+    classifier_tags: Literal["paper", "released"] = "paper"  # paper: <traversable_seg> | released: <..._segments>
 
     @property
     def style(self) -> DrawStyle:
@@ -274,8 +269,8 @@ class Estimate:
     timings: dict[str, float]
     cached: dict[str, bool]
     calls: int
-    frame: Frame | None = None  # the frame I (what a worker job for the map needs)
-    size: tuple[int, int] | None = None  # (h, w) the area threshold and the zone Z are shares of
+    frame: Frame  # the frame I (what a worker job for the map needs)
+    size: tuple[int, int]  # (h, w) the area threshold and the zone Z are shares of
 
 
 @dataclass
@@ -444,7 +439,7 @@ class TEAModule:
         segs = est.tmap.segments
         if not segs:
             return 0.0, 0.0, None
-        h, w = est.size if est.size is not None else segs[0].shape
+        h, w = est.size
         bad = next((s.shape for s in segs if tuple(s.shape) != (h, w)), None)
         if bad is not None:
             raise ValueError(f"the segmenter returned {bad[1]}x{bad[0]} masks for a {w}x{h} frame")
