@@ -810,31 +810,3 @@ def rescore_closed_loop(run_dir: Path | str) -> dict[str, Any]:
         s.update(block)
         atomic_write_json(sp, s)
     return block["closed_loop"]
-
-
-__all__ = [
-    "RunFileError",
-    "read_evaluate",
-    "read_log",
-    "read_predict",
-    "read_stl",
-    "episode_outcomes",
-    "finished_episode_ids",
-    "is_subset",
-    "rescore_closed_loop",
-    "rescore_run",
-    "run_summary",
-    "selection_label",
-    "selection_summary",
-    "selection_summary_path",
-    "score_episode_dir",
-    "subtask_count",
-    "summarise",
-    "write_evaluate",
-    "write_log",
-    "write_predict",
-    "write_run_summaries",
-    "write_selection_summary",
-    "write_stl",
-    "write_summary",
-]

@@ -607,6 +607,3 @@ def error_list_lines(errors: Sequence[Mapping[str, Any] | ErrorRecord], limit: i
     if len(errors) > limit:
         lines.append(f"  +{len(errors) - limit} more (errors.json)")
     return lines
-
-
-# --------------------------------------------------------------------------- CLI

@@ -58,6 +58,3 @@ def repeats_summary(summaries: Sequence[Mapping[str, Any]], dirs: Sequence[str],
                          for g in groups}
     summary["breakdown"] = breakdown
     return summary
-
-
-__all__ = ["METRICS", "combine", "repeats_summary"]

@@ -1,19 +1,11 @@
 """Uncertainty of the A2A metrics, paired comparisons of two runs and power, as pure functions of episode outcomes.
 
-One run: SR with a Wilson 95 % interval (the closed form, equal bit for bit to statsmodels' ``proportion_confint``), NE as mean +- standard error, NE and ISR over the episodes
-that stopped and the no-stop rate (the published scorer gives a no-stop episode NE = 0 and all its subtasks but one
-as done, so the plain means reward never stopping: these fields show it), n.
-
-Two runs on the same episodes (paired by episode id, on the intersection of their episode sets): the SR and NE
-differences with seeded paired-bootstrap 95 % intervals (percentile, 10,000 resamples, vectorised), the exact
-McNemar test on the discordant episodes (scipy's binomial test: b successes of b + c at p = 1/2), both discordant
-counts, Holm-adjusted p-values across the comparisons of one table (statsmodels), and the minimum detectable SR
-difference at 80 % power.
-
-Power: the episodes needed to detect an SR difference, unpaired (two proportions, Cohen's h; statsmodels) and paired
-(the per-episode difference of a McNemar design: mean delta, variance p_disc - delta^2; statsmodels' normal power).
-
-scipy and statsmodels are imported where they are used: ``import tea.score.protocol`` stays fast.
+One run: SR's Wilson 95 % interval, NE's standard error, NE and ISR over the episodes that stopped and the no-stop
+rate (the published scorer gives a no-stop episode NE = 0 and all its subtasks but one, so the plain means reward
+never stopping: these fields show it). Two runs on their common episodes (paired by id): SR / NE differences with
+seeded paired-bootstrap 95 % intervals, the exact McNemar p, Holm across a table's rows, the minimum detectable SR
+difference at 80 % power. Power: episodes needed unpaired (Cohen's h) and paired (McNemar design: mean delta,
+variance p_disc - delta^2). scipy and statsmodels are imported where used: ``import tea.score.protocol`` stays fast.
 """
 
 from __future__ import annotations
@@ -29,9 +21,6 @@ POWER = 0.80
 N_BOOT = 10_000
 SEED = 0
 NO_STOP = "no_stop"
-# what the interval fields of summary.json mean (written beside them)
-INTERVALS = {"SR_ci": "Wilson score 95% interval", "NE_se": "standard error of the mean (ddof=1)",
-             "paired": f"paired bootstrap 95% percentile interval ({N_BOOT} resamples, seeded); exact McNemar p; Holm"}
 
 
 class NoCommonEpisodes(ValueError):
@@ -232,10 +221,3 @@ def mdd_unpaired(n: int, sr: float, alpha: float = ALPHA, power: float = POWER) 
     h = float(NormalIndPower().solve_power(effect_size=None, nobs1=n, alpha=alpha, power=power, ratio=1.0))
     phi = 2 * math.asin(math.sqrt(sr)) + h  # Cohen's h = 2 asin sqrt(p2) - 2 asin sqrt(p1)
     return min(1.0, math.sin(min(phi, math.pi) / 2) ** 2) - sr
-
-
-__all__ = [
-    "ALPHA", "INTERVALS", "N_BOOT", "NoCommonEpisodes", "Paired", "compare", "describe", "holm",
-    "independent_discordance", "mcnemar_exact", "mdd_paired", "mdd_unpaired", "mean_se", "n_paired", "n_unpaired",
-    "pair", "paired_bootstrap", "wilson",
-]
