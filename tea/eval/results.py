@@ -317,12 +317,6 @@ def _check_tea_metrics(path: Path, counts: Mapping[str, Any]) -> None:
             raise UntrustedEpisode(path, f"{part!r}: not a count of {sorted(shape)}")
 
 
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
-        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
-    return a == b
-
-
 def trusted_episode(
     run_dir: Path | str,
     episode_id: str,
@@ -366,7 +360,7 @@ def trusted_episode(
         raise UntrustedEpisode(d, f"unreadable run file: {type(e).__name__}") from None
     if episode is not None and not closed_loop:
         derived = evaluate_episode(episode, predictions, states_log, len(stl) if stl else None, protocol).to_json()
-        differs = [k for k in EVALUATE_KEYS if not _same(derived[k], ev[k])]
+        differs = [k for k in EVALUATE_KEYS if not same_json(derived[k], ev[k])]
         if differs:
             k = differs[0]
             raise UntrustedEpisode(d / EVALUATE_FILE, f"disagrees with its predict.json and the labels ({k} "
@@ -391,24 +385,27 @@ def _check_closed_loop(d: Path, ev: Mapping[str, Any]) -> None:
         raise UntrustedEpisode(d / TRAJECTORY_FILE,
                                f"not a trajectory the simulator wrote ({type(e).__name__})") from None
     for key in ("SR", "NE"):
-        if not _same(derived[key], ev[key]):
+        if not same_json(derived[key], ev[key]):
             raise UntrustedEpisode(d / EVALUATE_FILE, f"disagrees with its {TRAJECTORY_FILE} ({key} {ev[key]!r}, "
                                                       f"re-derived {derived[key]!r})")
     stored = _trusted_json(d / CLOSED_LOOP_FILE, dict, "a JSON object")
-    differs = [k for k in derived if k not in stored or not _same_json(derived[k], stored[k])]
+    differs = [k for k in derived if k not in stored or not same_json(derived[k], stored[k])]
     if differs:
         raise UntrustedEpisode(d / CLOSED_LOOP_FILE, f"disagrees with its {TRAJECTORY_FILE} ({differs[0]} "
                                                      f"{stored.get(differs[0])!r}, re-derived {derived[differs[0]]!r})")
 
 
-def _same_json(a: Any, b: Any) -> bool:
+def same_json(a: Any, b: Any) -> bool:
+    """Equal as JSON values: numbers to 1e-9 (NaN equals NaN), lists and objects item by item."""
     if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same_json(a[k], b[k]) for k in a)
+        return a.keys() == b.keys() and all(same_json(a[k], b[k]) for k in a)
     if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(map(_same_json, a, b))
+        return len(a) == len(b) and all(map(same_json, a, b))
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
-    return _same(a, b)
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+    return a == b
 
 
 # --------------------------------------------------------------------------- scoring

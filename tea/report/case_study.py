@@ -16,11 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from omegaconf import OmegaConf
-
 from tea.core.types import FORWARD, STOP
 from tea.score.protocol import label_action_at, prediction_right
-from tea.report.episodes import _json, dataset_root, load_labels
+from tea.report.episodes import _json, dataset_episode, dataset_root, run_config
 from tea.report.labels import run_label, run_meta
 from tea.report.palette import method_colour
 
@@ -76,7 +74,7 @@ def collect_cases(run_dir: Path, alarm_only: bool = True, data_root: Path | None
 
     run_dir = Path(run_dir)
     root = data_root if data_root is not None else dataset_root(run_dir)
-    labels_of: dict[str, Any] = {}
+    episodes: dict[str, Any] = {}
     out = []
     for ev in sorted(run_dir.glob("*/evidence/*/evidence.json")):
         try:
@@ -87,9 +85,9 @@ def collect_cases(run_dir: Path, alarm_only: bool = True, data_root: Path | None
             continue
         c = Case(ev.parent, d)
         ep = ev.parent.parent.parent.name
-        if ep not in labels_of:
-            labels_of[ep] = load_labels(run_dir, ep, root) if root is not None else None
-        labels, tick = labels_of[ep], d.get("tick")
+        if ep not in episodes:
+            episodes[ep] = dataset_episode(root, ep)
+        labels, tick = getattr(episodes[ep], "labels", None), d.get("tick")
         if labels is not None and isinstance(tick, int):
             c.label = label_action_at(labels, tick)
             c.decided_right = prediction_right(labels, tick, d.get("decided"))
@@ -229,14 +227,10 @@ def render(cases: Sequence[Case | Path], out: Path, title: str = "", title_colou
 
 def _has_tea(run_dir: Path) -> bool | None:
     """Whether the run used TEA (from its config.yaml); None when unknown."""
-    cfg = Path(run_dir) / "config.yaml"
-    if not cfg.is_file():
+    cfg = run_config(run_dir)
+    if cfg is None:
         return None
-
-    try:
-        agent = OmegaConf.load(cfg).get("agent") or {}
-    except Exception:
-        return None
+    agent = cfg.get("agent") or {}
     return bool(agent.get("tea")) if "tea" in agent else False
 
 

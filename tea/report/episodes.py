@@ -12,7 +12,7 @@ from typing import Any, Iterator, Sequence
 from omegaconf import OmegaConf
 
 from tea.core.records import EpisodeRow
-from tea.core.types import SCENES
+from tea.core.types import SCENES, Episode
 from tea.data.a2a import load_episode
 from tea.data.synth.generate import split_name, split_params
 
@@ -86,16 +86,20 @@ def episode_rows(run_dir: Path | str) -> list[EpisodeRow]:
     return [episode_row(d) for d in episode_dirs(run_dir)]
 
 
+def run_config(run_dir: Path | str) -> dict[str, Any] | None:
+    """A run folder's config.yaml as plain data (interpolations unresolved); None when absent or unreadable."""
+    path = Path(run_dir) / "config.yaml"
+    try:
+        return OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else None
+    except Exception:
+        return None
+
+
 def dataset_root(run_dir: Path | str) -> Path | None:
     """The dataset a run read, from its config.yaml, without generating anything."""
-
-    run_dir = Path(run_dir)
-    cfg_path = run_dir / "config.yaml"
-    if not cfg_path.is_file():
-        return None
     try:
-        root = OmegaConf.to_container(OmegaConf.load(cfg_path)).get("dataset", {}).get("root")
-    except Exception:
+        root = (run_config(run_dir) or {}).get("dataset", {}).get("root")
+    except AttributeError:
         return None
     if isinstance(root, dict) and str(root.get("_target_", "")).endswith("ensure_synthetic"):
         kw = {k: v for k, v in root.items() if k in ("scenes", "robots", "jpeg_quality", "write_gt", "preset")}
@@ -107,22 +111,15 @@ def dataset_root(run_dir: Path | str) -> Path | None:
     return None
 
 
-def load_labels(run_dir: Path | str, episode_dir_name: str, root: Path | None = None):
-    """The label spans of one episode of a run (from the dataset it read), or None when it cannot be found."""
-    root = root if root is not None else dataset_root(Path(run_dir))
-    if root is None or not (root / episode_dir_name / "label.json").is_file():
+def dataset_episode(root: Path | None, name: str, strict: bool = True) -> Episode | None:
+    """The episode ``root/name`` of the dataset a run read, or None when it is not there or is damaged (the
+    reports then show it without labels or frames rather than failing)."""
+    if root is None or not (root / name / "label.json").is_file():
         return None
-
     try:
-        return load_episode(root / episode_dir_name).labels
-    except Exception:  # a damaged label file: the report shows no labels rather than failing
+        return load_episode(root / name, strict=strict)
+    except Exception:
         return None
-
-
-def run_info(run_dir: Path | str) -> dict[str, Any]:
-    """summary.json and run.json of a run folder (empty dicts when absent)."""
-    run_dir = Path(run_dir)
-    return {"summary": _json(run_dir / "summary.json", {}) or {}, "run": _json(run_dir / "run.json", {}) or {}}
 
 
 def iter_evidence(ep_dir: Path) -> Iterator[tuple[Path, dict[str, Any]]]:

@@ -15,15 +15,15 @@ import html
 import json
 import shutil
 import sys
-from importlib import resources
 from pathlib import Path
 from typing import Any, Sequence
 from urllib.parse import quote
 
 from tea.core.records import error_rows
-from tea.data.a2a import load_episode
+from tea.report import package_text
 from tea.score.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, label_action_at, prediction_right
-from tea.report.episodes import dataset_root, episode_dirs, episode_row, iter_evidence, read_steps, run_info
+from tea.report.episodes import _json, dataset_episode, dataset_root, episode_dirs, episode_row, iter_evidence
+from tea.report.episodes import read_steps
 from tea.report.figures import make_figures
 from tea.report.tables import _cell as cell
 from tea.report.tables import _kind as column_kind
@@ -34,11 +34,6 @@ REPORT_DIR = "report"
 THUMB_W = 320
 
 
-def _template(name: str) -> str:
-    """A file of tea/report/templates/ (package data: the page, its script and style)."""
-    return resources.files("tea.report").joinpath("templates", name).read_text(encoding="utf-8")
-
-
 def _js_json(obj: Any) -> str:
     """JSON safe inside a <script> element."""
     return json.dumps(obj, ensure_ascii=False).replace("</", "<\\/").replace("<!--", "<\\!--")
@@ -47,13 +42,7 @@ def _js_json(obj: Any) -> str:
 def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | None, frames: bool) -> list[dict]:
     """Every step of one episode as plain data for the page (paths relative to report/)."""
 
-    episode = None
-    if data_root is not None and (data_root / ep_dir.name / "label.json").is_file():
-        try:
-            episode = load_episode(data_root / ep_dir.name, strict=False)
-        except Exception:
-            episode = None
-
+    episode = dataset_episode(data_root, ep_dir.name, strict=False)
     evidence = {d.get("time"): (folder, d) for folder, d in iter_evidence(ep_dir)}
     thumbs = report / "frames" / ep_dir.name
     out = []
@@ -154,8 +143,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     """Write RUN_DIR/report/ (index.html, episodes/*.js, frames/, figures/); returns index.html."""
 
     run_dir = Path(run_dir).resolve()
-    info = run_info(run_dir)
-    if not info["summary"] and not episode_dirs(run_dir):
+    s = _json(run_dir / "summary.json", {}) or {}
+    if not s and not episode_dirs(run_dir):
         raise FileNotFoundError(f"{run_dir}: not a run folder (no summary.json and no finished episode)")
     report = run_dir / REPORT_DIR
     if (report / "episodes").exists():
@@ -172,7 +161,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
         (report / "episodes" / f"{d.name}.js").write_text(
             f"window.teaEpisodeLoaded({_js_json(d.name)}, {_js_json(steps)});\n", encoding="utf-8")
     figs: list[str] = []
-    if figures and info["summary"]:
+    if figures and s:
         try:
             figs = [str(p.relative_to(report)) for p in make_figures([run_dir], report / "figures") if p.suffix == ".png"]
         except Exception as e:  # figures are a nicety: the browser still works without them
@@ -182,7 +171,6 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
     if case.is_file():
         figs.append("../case_study.png")
     figs = [_url(f) for f in figs]
-    s = info["summary"]
     meta = {
         "name": s.get("name") or run_dir.name, "agent": s.get("agent"), "models": s.get("models"),
         "stand_in": s.get("stand_in"), "SR": s.get("SR"), "NE": s.get("NE"), "ISR": s.get("ISR"),
@@ -191,8 +179,8 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
         "protocol": (s.get("protocol") or {}).get("name"), "data_root": str(root) if root else None,
         "traversability": s.get("traversability"),
     }
-    page = (_template("report.html").replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
-            .replace("__TABLES__", (_tables_html(run_dir) if info["summary"] else "") + skipped_html(s))
+    page = (package_text("templates", "report.html").replace("__TITLE__", html.escape(f"tea report: {meta['name']}"))
+            .replace("__TABLES__", (_tables_html(run_dir) if s else "") + skipped_html(s))
             .replace("__FIGURES__", "".join(f'<a href="{html.escape(f)}"><img class="fig" src="{html.escape(f)}" '
                                             f'alt="{html.escape(Path(f).stem)}" title="full size: click"></a>'
                                             for f in figs))
@@ -264,7 +252,7 @@ def layout_problems(page) -> list[dict[str, Any]]:
     (templates/layout.js): a "broken word" (a cell's text goes to a new line other than at a space), a "clipped"
     cell (content wider than its box), a "hidden column" (a header outside its table's visible box, or a table
     wider than it). [] when every cell wraps only at spaces and every column is in view."""
-    return page.evaluate(_template("layout.js"))
+    return page.evaluate(package_text("templates", "layout.js"))
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m tea.report.html") -> int:

@@ -19,7 +19,6 @@ import base64
 import html
 import json
 import sys
-from importlib import resources
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -27,6 +26,7 @@ import cv2
 
 from tea.core.types import LABEL_ACTIONS, format_time, tick_time
 from tea.data.a2a import label_problems, list_frames, read_json
+from tea.report import package_text
 
 THUMB_W = 480
 PAGE_NAME = "label.html"
@@ -70,7 +70,7 @@ def build_page(episode: Path | str, out: Path | str | None = None) -> Path:
         pass
     data = {"episode": episode.name, "instruction": instruction, "frames": frames,
             "segments": _existing_segments(episode), "actions": list(LABEL_ACTIONS)}
-    page = (resources.files("tea.report").joinpath("templates", "label.html").read_text(encoding="utf-8")
+    page = (package_text("templates", "label.html")
             .replace("__TITLE__", html.escape(f"label {episode.name}"))
             .replace("__DATA__", json.dumps(data).replace("</", "<\\/")))
     out = Path(out) if out is not None else episode / PAGE_NAME

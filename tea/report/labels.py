@@ -1,8 +1,7 @@
 """Reader-facing names of runs: "TEA-AgriVLN", "w/o segmentation", "tau+ = 0.3", not folder paths.
 
 ``label_for`` is pure (experiment, overrides, which keys vary -> a label); ``run_meta`` reads what it needs from a
-run folder (run.json's Hydra choices, job.json's overrides, config.yaml as a fallback) and ``run_label`` combines
-the two. ``python -m tea.report.labels DIR...`` prints each folder's label.
+run folder (run.json's Hydra choices and argv, job.json's overrides) and ``run_label`` combines the two. ``python -m tea.report.labels DIR...`` prints each folder's label.
 """
 
 from __future__ import annotations
@@ -41,12 +40,6 @@ PLUMBING = ("hydra", "sweep", "dataset.root", "mode", "seed", "repeat", *sorted(
 SWEPT_PLUMBING = ("seed",)
 
 
-def experiment_label(experiment: str | None) -> str:
-    if not experiment:
-        return "run"
-    return EXPERIMENT_LABELS.get(experiment, experiment)
-
-
 def value_label(v: Any) -> str:
     """Floats to 3 significant digits (Optuna samples carry 17), everything else as written."""
     s = str(v)
@@ -82,7 +75,8 @@ def label_for(experiment: str | None, overrides: Mapping[str, Any] | None = None
     parts = [override_label(k, overrides[k]) for k in keys]
     if vary is None or "experiment" in vary or not parts:
         exp = overrides.get("experiment", experiment)
-        parts.insert(0, experiment_label(str(exp) if exp is not None else None))
+        exp = str(exp) if exp is not None else ""
+        parts.insert(0, EXPERIMENT_LABELS.get(exp, exp) or "run")
     return ", ".join(parts)
 
 

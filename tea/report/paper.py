@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import json
-from importlib import resources
 
-_NUMBERS = json.loads(resources.files("tea.report").joinpath("paper_numbers.json").read_text(encoding="utf-8"))
+from tea.report import package_text
+
+_NUMBERS = json.loads(package_text("paper_numbers.json"))
 PAPER_TABLE1: dict[str, dict[str, list[float]]] = _NUMBERS["table1"]
 PAPER_ABLATIONS: dict[str, list[float]] = _NUMBERS["ablations"]
 PAPER_SUBTASKS: dict[str, dict[str, list[float]]] = _NUMBERS["subtasks"]

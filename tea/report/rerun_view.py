@@ -28,14 +28,12 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from omegaconf import OmegaConf
-
 from tea.core.errors import require_extra
 from tea.core.geometry import B_Z, H_Z, T_Z, zone_polygon
 from tea.core.types import AGENT_ACTIONS
-from tea.data.a2a import load_episode
 from tea.score.protocol import label_action_at
-from tea.report.episodes import _json, dataset_root, episode_dirs, iter_evidence, read_steps
+from tea.report.episodes import _json, dataset_episode, dataset_root, episode_dirs, iter_evidence, read_steps
+from tea.report.episodes import run_config
 
 TICK_S = 0.2
 OUT_DIR = "rerun"
@@ -51,20 +49,8 @@ def _states_text(states: Any) -> str:
 
 
 def _zone(run_dir: Path) -> dict[str, float]:
-    try:
-        tea = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")).get("tea") or {}
-    except Exception:
-        tea = {}
+    tea = (run_config(run_dir) or {}).get("tea") or {}
     return {k: float(tea.get(k, v)) for k, v in ZONE_DEFAULT.items()}
-
-
-def _frames(data_root: Path | None, episode_id: str):
-    if data_root is None or not (data_root / episode_id / "label.json").is_file():
-        return None
-    try:
-        return load_episode(data_root / episode_id)
-    except Exception:  # a damaged episode: the recording keeps every logged step, without frames
-        return None
 
 
 def blueprint(closed_loop: bool):
@@ -94,7 +80,7 @@ def write_episode(run_dir: Path, ep_dir: Path, out: Path, data_root: Path | None
     require_extra("tea-report rerun", "viewer", "rerun")
     import rerun as rr
 
-    episode = _frames(data_root, ep_dir.name)
+    episode = dataset_episode(data_root, ep_dir.name)  # None: every logged step, without frames
     zone = _zone(run_dir)
     evidence = {d.get("time"): folder for folder, d in iter_evidence(ep_dir)}
     traj = _json(ep_dir / "trajectory.json", None)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -27,6 +26,7 @@ from tea.eval.results import (
     RunFileError,
     finished_episode_ids,
     read_evaluate,
+    same_json,
     score_episode_dir,
 )
 from tea.core.types import EpisodeResult
@@ -36,14 +36,6 @@ from tea.runtime.manifest import read_manifest
 from tea.runtime.run_folder import prompt_hashes
 
 SCORE_KEYS = ("SR", "NE", "ISR", "type", "stop_t", "path_length", "label_stop_time")
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
-        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-9)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    return a == b
 
 
 def check_prompts(run: dict[str, Any]) -> list[str]:
@@ -92,7 +84,7 @@ def check_scores(run_dir: Path, root: Path, protocol: str) -> tuple[list[str], l
         except RunFileError as e:
             out.append(f"episode {eid}: {e.path.name}: {e.reason}")
             continue
-        diff = [f"{k} {recorded.get(k)!r} -> {now[k]!r}" for k in SCORE_KEYS if not _same(recorded.get(k), now[k])]
+        diff = [f"{k} {recorded.get(k)!r} -> {now[k]!r}" for k in SCORE_KEYS if not same_json(recorded.get(k), now[k])]
         if diff:
             out.append(f"episode {eid}: its evaluate.json differs from a rescoring of its predict.json: "
                        + "; ".join(diff))
@@ -106,7 +98,7 @@ def check_summary(run_dir: Path, records: list[dict[str, Any]]) -> list[str]:
     summary = json.loads(p.read_text(encoding="utf-8"))
     agg = aggregate([EpisodeResult.from_json(r) for r in records])
     return [f"summary.json {k}: {summary.get(k)!r}, the evaluate.json files give {agg[k]!r}"
-            for k in ("count", "SR", "NE", "ISR") if not _same(summary.get(k), agg[k])]
+            for k in ("count", "SR", "NE", "ISR") if not same_json(summary.get(k), agg[k])]
 
 
 def verify(run_dir: Path | str, data_root: Path | str | None = None) -> tuple[list[str], list[str]]:
