@@ -64,11 +64,12 @@ def is_neutral(tp: Any) -> bool:
 
 
 class CacheKey(str):
-    """``Annotated`` metadata: how a reply cache's key (``cache_key``) holds a parameter that changes results (not
-    ``NEUTRAL``). ``UNKEYED``: not at all (generation defaults are keyed as each request's ``GenerationConfig``, the
-    name starts the key, accepted ``finish_reasons`` only decide whether a reply is taken); ``KEYED_WHEN_SET``: only
-    away from its default (at the default the request is what it was before the option existed, so cached replies
-    stay valid). An unmarked one is always in the key."""
+    """``Annotated`` metadata: how a cache key (``cache_key``: a backend's reply-cache identity, a segmenter's
+    config key) holds a parameter that changes results (not ``NEUTRAL``). ``UNKEYED``: not at all (generation
+    defaults are keyed as each request's ``GenerationConfig``, the name starts the key, accepted ``finish_reasons``
+    only decide whether a reply is taken, where weights are looked up); ``KEYED_WHEN_SET``: only away from its
+    default (at the default the request is what it was before the option existed, so cached replies stay valid).
+    An unmarked one is always in the key."""
 
 
 UNKEYED, KEYED_WHEN_SET = CacheKey("UNKEYED"), CacheKey("KEYED_WHEN_SET")

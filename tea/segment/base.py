@@ -14,6 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from tea.core import masks
+from tea.core.params import cache_key
 from tea.core.types import Segment
 
 
@@ -34,7 +35,8 @@ class SegmenterBase:
     """Shared plumbing: input checking, the default batch loop and the config key format.
 
     Subclasses set ``name`` and ``version`` (bump ``version`` when the algorithm's output changes, so cached masks
-    from the old code are not reused), implement ``_segment`` and ``_key_params``.
+    from the old code are not reused) and implement ``_segment``. The config key holds ``_key_params()``: by default
+    the constructor's keyed settings (``tea.core.params.cache_key``: every one not ``NEUTRAL`` or ``UNKEYED``).
     """
 
     name: str = "base"
@@ -54,7 +56,7 @@ class SegmenterBase:
         raise NotImplementedError
 
     def _key_params(self) -> dict[str, Any]:
-        raise NotImplementedError
+        return cache_key(self)
 
 
 def make_config_key(name: str, version: int, params: dict[str, Any]) -> str:

@@ -34,7 +34,7 @@ import numpy as np
 
 from tea.core.batching import EPISODES, BatchScheduler
 from tea.core.errors import require_extra
-from tea.core.params import NEUTRAL, NONNEG, ONE_UP, TORCH_DTYPES, UNIT
+from tea.core.params import NEUTRAL, NONNEG, ONE_UP, TORCH_DTYPES, UNIT, UNKEYED, cache_key
 from tea.core.types import Segment
 from tea.segment.base import SegmenterBase, sort_segments
 
@@ -42,12 +42,6 @@ DEFAULT_MODEL = "facebook/sam2.1-hiera-large"
 # the weight files of a model folder (transformers format); checkpoints/<name> is where we look first
 _WEIGHT_FILES = ("model.safetensors", "model.safetensors.index.json", "pytorch_model.bin",
                  "pytorch_model.bin.index.json")
-
-
-# the settings that change the masks (the segment cache key); device, batching and loading are left out
-_KEY_PARAMS = ("model", "points_per_side", "pred_iou_thresh", "stability_score_thresh", "stability_score_offset",
-               "mask_threshold", "box_nms_thresh", "crop_n_layers", "crop_nms_thresh", "crop_overlap_ratio",
-               "crop_n_points_downscale_factor", "min_mask_region_area", "multimask_output", "max_masks")
 
 
 class Sam2WeightsNotFound(FileNotFoundError):
@@ -201,10 +195,10 @@ class Sam2Segmenter(SegmenterBase):
     def __init__(
         self,
         model: str = DEFAULT_MODEL,
-        checkpoints_dir: str | os.PathLike | None = "checkpoints",
+        checkpoints_dir: Annotated[str | os.PathLike, UNKEYED] | None = "checkpoints",
         device: Annotated[str, NEUTRAL] = "auto",  # placement of the same computation
         dtype: Literal[TORCH_DTYPES] = "auto",
-        allow_download: bool = False,
+        allow_download: Annotated[bool, UNKEYED] = False,
         points_per_side: Annotated[int, ONE_UP] = 32,
         points_per_batch: Annotated[int, ONE_UP, NEUTRAL] = 64,  # batching of the same computation
         pred_iou_thresh: Annotated[float, UNIT] = 0.8,
@@ -219,8 +213,8 @@ class Sam2Segmenter(SegmenterBase):
         min_mask_region_area: Annotated[int, NONNEG] = 0,
         multimask_output: bool = True,
         max_masks: Annotated[int, ONE_UP] | None = None,
-        encoder_batch_size: Annotated[int, ONE_UP] = 8,
-        encoder_max_wait_ms: Annotated[float, NONNEG] = 5.0,
+        encoder_batch_size: Annotated[int, ONE_UP, UNKEYED] = 8,
+        encoder_max_wait_ms: Annotated[float, NONNEG, UNKEYED] = 5.0,
     ) -> None:
         require_extra("segmenter=sam2", "hf", "torch", "transformers", "huggingface_hub")
         self.model = str(model)
@@ -267,7 +261,7 @@ class Sam2Segmenter(SegmenterBase):
     def _key_params(self) -> dict[str, Any]:
         # device is left out (same masks up to float noise); the resolved dtype is in, bf16 masks differ from fp32
         dtype = self._loaded.dtype if self._loaded else resolve_dtype(self.dtype, resolve_device(self.device))
-        key = {k: getattr(self, k) for k in _KEY_PARAMS} | {"dtype": dtype}
+        key = cache_key(self, dtype=dtype)
         weights = local_weights_fingerprint(self.model)
         if weights is not None:  # a local folder (e.g. a fine-tuned checkpoint) retrained under the same path
             key["weights"] = weights

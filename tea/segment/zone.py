@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 
@@ -31,6 +31,3 @@ class ZoneSegmenter(SegmenterBase):
         h, w = image.shape[:2]
         # copy: zone_mask returns a cached read-only array, callers may edit their masks
         return [Segment(mask=zone_mask(h, w, self.t_z, self.b_z, self.h_z).copy(), score=1.0, label="zone")]
-
-    def _key_params(self) -> dict[str, Any]:
-        return {"t_z": self.t_z, "b_z": self.b_z, "h_z": self.h_z}

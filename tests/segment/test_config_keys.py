@@ -56,3 +56,25 @@ def test_the_zone_key_is_the_hand_lists():
         s = _built("zone", change)
         assert s.config_key() == _zone_hand_list(s), change
 
+
+def test_a_new_segmenter_setting_is_keyed_by_its_declaration_alone():
+    """A setting added to a segmenter's constructor is in its config key unless marked NEUTRAL or UNKEYED."""
+    from typing import Annotated
+
+    from tea.core.params import NEUTRAL, UNKEYED
+    from tea.segment.zone import ZoneSegmenter
+
+    def with_knob(tp):
+        class Knobbed(ZoneSegmenter):
+            def __init__(self, t_z: float = 0.32, b_z: float = 0.4, h_z: float = 0.1, knob: tp = 0):
+                super().__init__(t_z, b_z, h_z)
+                self.knob = knob
+
+        return Knobbed
+
+    base = ZoneSegmenter().config_key()
+    zone = {"t_z": 0.32, "b_z": 0.4, "h_z": 0.1}
+    assert with_knob(int)().config_key() == make_config_key("zone", 1, {**zone, "knob": 0})
+    assert with_knob(int)(knob=1).config_key() == make_config_key("zone", 1, {**zone, "knob": 1})
+    for tp in (Annotated[int, UNKEYED], Annotated[int, NEUTRAL]):
+        assert with_knob(tp)(knob=1).config_key() == base, tp
