@@ -25,12 +25,8 @@ def save_evidence(ep_dir: Path, episode, rec, tea_cfg, frame=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     frame = episode.frame(rec.tick) if frame is None else frame
     (out / "image.jpg").write_bytes(frame.encoded("jpeg", 92)[0])  # an A2A JPEG: its own bytes
-    for i, o in enumerate(res.overlays or [], start=1):
-        if isinstance(o, Frame):  # the bytes the classifier was sent when they were JPEG, else encoded now
-            data = (o.existing_encoding("jpeg") or o.encoded("jpeg", 85))[0]
-        else:
-            data = cv2.imencode(".jpg", o, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
-        (out / f"segment_{i:02d}.jpg").write_bytes(data)
+    for i, o in enumerate(map(Frame.of, res.overlays or []), start=1):  # the bytes sent when JPEG, else encoded now
+        (out / f"segment_{i:02d}.jpg").write_bytes((o.existing_encoding("jpeg") or o.encoded("jpeg", 85))[0])
     cv2.imwrite(str(out / "map.png"), draw_zone(res.map_image, tea_cfg.t_z, tea_cfg.b_z, tea_cfg.h_z),
                 [cv2.IMWRITE_PNG_COMPRESSION, 1])
     atomic_write_json(out / "evidence.json", {

@@ -208,7 +208,13 @@ class BatchScheduler(Generic[T, R]):
                                        f"for {len(live)} items")
             except BaseException as exc:  # never let the worker die: every caller of this batch gets the error
                 error = exc
-            self._record(live, why, t0, error is not None)
+            st = self.stats
+            st.batches += 1
+            st.items += len(live)
+            st.errors += error is not None
+            st.sizes[len(live)] += 1
+            st.flush[why] += 1
+            st.wait_s += sum(t0 - p.t for p in live)
             for i, p in enumerate(live):
                 if error is not None:
                     p.future.set_exception(error)
@@ -216,12 +222,3 @@ class BatchScheduler(Generic[T, R]):
                     p.future.set_result(results[i])
             with self._cond:
                 self._free_since = time.monotonic()
-
-    def _record(self, batch: list[_Pending], why: str, t0: float, error: bool) -> None:
-        s = self.stats
-        s.batches += 1
-        s.items += len(batch)
-        s.errors += int(error)
-        s.sizes[len(batch)] += 1
-        s.flush[why] += 1
-        s.wait_s += sum(t0 - p.t for p in batch)

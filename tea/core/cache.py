@@ -152,8 +152,13 @@ class Store:
                 return None
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: atomic commits; only power loss can undo the last
             if write and _on_network_fs(os.path.realpath(self.dir)) and \
-                    conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal":
-                self._leave_wal(conn)  # made on one host (or copied), now on shared storage
+                    conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal":  # made on one host (or copied)
+                try:
+                    self._set_journal(conn)
+                except sqlite3.OperationalError as exc:  # another process has it open: it stays in WAL mode
+                    log.warning("cache %s: on a network file system but in WAL mode, which needs one host; switching "
+                                "to the rollback journal failed (%s); a run that opens it while no other process uses "
+                                "it switches it", self.dir, exc)
         except BaseException:
             conn.close()
             raise
@@ -214,14 +219,6 @@ class Store:
                 if _code(exc) not in _BUSY or time.monotonic() > deadline:
                     raise
                 time.sleep(0.005)
-
-    def _leave_wal(self, conn: sqlite3.Connection) -> None:
-        try:
-            self._set_journal(conn)
-        except sqlite3.OperationalError as exc:  # another process has it open: it stays in WAL mode
-            log.warning("cache %s: on a network file system but in WAL mode, which needs one host; switching to the "
-                        "rollback journal failed (%s); a run that opens it while no other process uses it switches it",
-                        self.dir, exc)
 
     def _unusable(self, why: object) -> None:
         # (connections are closed by close(), not here: another thread may be using one)

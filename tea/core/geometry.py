@@ -59,11 +59,6 @@ def _zone(h: int, w: int, t_z: float, b_z: float, h_z: float, raster: str) -> np
     return m
 
 
-@lru_cache(maxsize=64)
-def _zone_rle(h: int, w: int, t_z: float, b_z: float, h_z: float, raster: str) -> "masks.RLE":
-    return masks.encode(_zone(h, w, t_z, b_z, h_z, raster))
-
-
 def zone_mask(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z) -> np.ndarray:
     """Boolean (h, w) mask of the alarming zone; a pixel is inside when its centre is. Read-only, cached."""
     return _zone(int(h), int(w), float(t_z), float(b_z), float(h_z), "exact")
@@ -76,11 +71,12 @@ def zone_mask_rows(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: floa
     return _zone(int(h), int(w), float(t_z), float(b_z), float(h_z), "released")
 
 
+@lru_cache(maxsize=64)
 def zone_rle(h: int, w: int, t_z: float = T_Z, b_z: float = B_Z, h_z: float = H_Z,
              raster: str = "exact") -> "masks.RLE":
     """``zone_mask`` (``raster="exact"``) or ``zone_mask_rows`` (``"released"``) as COCO RLE (stage three intersects
     it with the unions of G+ / G-). Cached: do not change it."""
-    return _zone_rle(int(h), int(w), float(t_z), float(b_z), float(h_z), raster)
+    return masks.encode(_zone(int(h), int(w), float(t_z), float(b_z), float(h_z), raster))
 
 
 def keep_by_area(areas: list[int], h: int, w: int, tau_a: float = 0.02, strict: bool = False) -> list[int]:

@@ -1,10 +1,5 @@
-"""The records a run writes and the tools read back: one class per thing, one key name per field.
-
-``ErrorRecord``  a broken, skipped or untrusted episode: a row of errors.json and of summary.json's ``errors``,
-                 ``skipped`` and ``ignored``;
-``EpisodeRow``   one finished episode as tables and reports show it (derived from its folder's files, never read
-                 back: it has no ``from_json``);
-``RunSummary``   summary.json.
+"""The records a run writes and the tools read back (``ErrorRecord``: errors.json and summary.json's error rows,
+``EpisodeRow``: a table's row, ``RunSummary``: summary.json): one class per thing, one key name per field.
 
 ``to_json`` writes each field under one key, in the order the fields are declared, and leaves out what is None
 (a row only carries what is known about it). ``from_json`` also reads the keys older run folders used, so they
@@ -25,7 +20,8 @@ def _present(obj: Any, names: Sequence[str] | None = None) -> dict[str, Any]:
 
 @dataclass
 class ErrorRecord:
-    """An episode that was not scored, and why.
+    """An episode that was not scored, and why: a row of errors.json and of summary.json's ``errors``, ``skipped``
+    and ``ignored``.
 
     kind: data (a broken episode), run (the agent failed), infrastructure (the model service failed: the episode
     is left for a rerun); stage: ``load`` when the dataset refused it before the first episode ran; calls: the
@@ -67,7 +63,8 @@ def error_rows(rows: Sequence[Mapping[str, Any] | ErrorRecord]) -> list[ErrorRec
 
 @dataclass
 class EpisodeRow:
-    """One finished episode as the tables show it (``tea.report.episodes.EPISODE_COLUMNS`` are its fields)."""
+    """One finished episode as the tables show it (``tea.report.episodes.EPISODE_COLUMNS`` are its fields), derived
+    from its folder's files and never read back."""
 
     id: str
     scene: str | None = None

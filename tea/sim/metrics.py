@@ -1,11 +1,6 @@
-"""Closed-loop metrics: pure functions of a trajectory (``trajectory.json``) and their aggregate; every metric is
-defined in docs/closed_loop.md ("Metrics"). In short, per episode (``closed_loop.json``): SR (1 iff [STOP] within
-``success_distance`` < 2 m of the goal), NE (final distance to the goal), oracle_SR (closest approach < 2 m), SPL
-= SR * l / max(p, l) (Anderson et al. 2018; l the labelled path or start-goal distance, p the metres travelled),
-collisions (onsets of contact: a blocked step after an unblocked one), contact_s (blocked steps x 0.2 s),
-early_stop, and the TEA counts against the simulator's ground truth (prevented / caused collisions, corrected early
-stops, overridden good stops). Aggregate: means over episodes, collisions_per_m over all metres, summed counts.
-"""
+"""Closed-loop metrics: pure functions of a trajectory (``trajectory.json``) per episode (``closed_loop.json``) and
+their aggregate (means over episodes, collisions_per_m over all metres, summed counts); each metric is defined in
+docs/closed_loop.md ("Metrics"), TEA's counts against the simulator's ground truth."""
 
 from __future__ import annotations
 
@@ -32,7 +27,7 @@ def success(final_xy, goal, stopped: bool, success_distance: float = 2.0) -> int
 
 
 def spl(sr: int, reference_length: float, travelled: float) -> float:
-    """Success weighted by (normalised inverse) path length: S * l / max(p, l)."""
+    """Success weighted by (normalised inverse) path length: S * l / max(p, l) (Anderson et al. 2018)."""
     if not sr:
         return 0.0
     if reference_length <= 0:

@@ -22,6 +22,7 @@ from tea.data.synth.render import Renderer
 from tea.data.synth.world import STUFF_IDS
 
 from .footprint import CollisionMap, Footprint, Hit
+from .metrics import distance
 from .scene import SyntheticScene, load_scene
 
 COLLISION_POLICIES = ("block", "end")
@@ -108,8 +109,7 @@ class Simulator:
         self.steps: list[SimStep] = []
 
     def distance_to_goal(self, pose=None) -> float:
-        p = pose or self.pose
-        return math.hypot(p[0] - self.goal[0], p[1] - self.goal[1])
+        return distance(pose or self.pose, self.goal)
 
     # ------------------------------------------------------------------ rendering
     @property
