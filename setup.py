@@ -10,7 +10,7 @@ setup(
     packages=find_packages(include=["tea", "tea.*"]) + ["tea.conf"],
     package_dir={"tea.conf": "conf"},
     package_data={"tea": ["method/prompts/*.txt", "report/templates/*", "report/paper_numbers.json",
-                          "data/synth/vocab.json"],
+                          "data/synth/*.json"],
                   "tea.conf": ["*.yaml", "**/*.yaml"]},
     include_package_data=False,
 )

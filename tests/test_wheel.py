@@ -46,7 +46,8 @@ def test_wheel_install_runs_the_tools_outside_the_repo(tmp_path, tea_run_dir):
                  "tea/method/prompts/classify_system.txt", "tea/conf/finetune.yaml", "tea/conf/finetune/preset/smoke.yaml",
                  "tea/conf/hydra/job_logging/finetune.yaml", "tea/finetune/__main__.py",
                  "tea/report/templates/report.html", "tea/report/templates/layout.js", "tea/report/templates/label.html",
-                 "tea/report/paper_numbers.json", "tea/data/synth/vocab.json"):
+                 "tea/report/paper_numbers.json", "tea/data/synth/vocab.json",
+                 "tea/data/synth/look.json"):
         assert name in names, name
     entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
     scripts = zipfile.ZipFile(wheel).read(entry_points).decode()

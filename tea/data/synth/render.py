@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from .camera import Camera
-from .textures import MIP_LEVELS, TEXEL_M, ground_pyramid, periodic_noise
+from .textures import LOOK, MIP_LEVELS, TEXEL_M, ground_pyramid, periodic_noise
 from .trajectory import Pose
 from .vocab import GROUND_CLASSES
 from .world import FIRST_OBJECT_ID, STUFF_IDS, World
@@ -27,12 +27,6 @@ _MAX_RANGE = 45.0
 _DETAIL = {"crop": 0.75, "plant_clump": 0.7, "tree": 0.45, "rock": 0.35, "person": 0.1, "building": 0.12, "fence": 0.2, "table": 0.1}
 _DEFAULT_DETAIL = 0.08
 
-_SKY = {  # (zenith, horizon) BGR
-    "default": ((215, 160, 110), (235, 215, 195)),
-    "mountain": ((210, 150, 95), (230, 210, 190)),
-    "forest": ((205, 170, 130), (225, 220, 205)),
-    "greenhouse": ((222, 226, 224), (236, 238, 236)),
-}
 _HAZE = {"default": (205, 200, 190), "greenhouse": (180, 190, 185), "forest": (150, 165, 160)}
 _HAZE_DIST = {"default": 55.0, "greenhouse": 30.0, "forest": 35.0}
 
@@ -113,7 +107,8 @@ def _fixed_parts(camera: Camera, scene: str, classes: tuple[str, ...], texture_s
 
 
 def _sky_image(camera: Camera, scene: str) -> np.ndarray:
-    zen, hor = (np.array(c, np.float32) for c in _SKY.get(scene, _SKY["default"]))
+    sky = LOOK["sky"]  # (zenith, horizon) BGR
+    zen, hor = (np.array(c, np.float32) for c in sky.get(scene, sky["default"]))
     rows = np.arange(camera.height_px, dtype=np.float32)
     hr = camera.horizon_row
     t = np.clip((hr - rows) / max(hr, 1.0), 0.0, 1.0) ** 0.7

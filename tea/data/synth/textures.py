@@ -11,6 +11,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .vocab import package_json
+
 TILE_PX = 512
 TEXEL_M = 0.008  # 8 mm per texel at level 0: a 4.1 m tile
 MIP_LEVELS = 7
@@ -83,36 +85,13 @@ def _grass_blades(rng, size: int, n: int, colours, img: np.ndarray, length: tupl
                     cv2.line(img, p0, p1, c, 1, cv2.LINE_AA)
 
 
-# Scene-specific tints of each ground class (base, second colour).
-_PALETTES = {
-    "paved_road": {
-        "default": ((128, 130, 132), (105, 108, 112)),
-        "village": ((92, 94, 98), (70, 72, 76)),  # asphalt
-        "greenhouse": ((150, 152, 150), (125, 128, 128)),  # concrete
-        "garden": ((135, 150, 165), (110, 122, 138)),  # sandstone pavers
-    },
-    "dirt": {
-        "default": ((62, 96, 128), (48, 74, 100)),
-        "forest": ((45, 68, 92), (32, 50, 70)),  # dark soil + leaf litter
-        "mountain": ((82, 112, 140), (62, 88, 112)),  # dry light soil
-        "greenhouse": ((50, 78, 104), (38, 60, 82)),
-    },
-    "meadow": {
-        "default": ((48, 132, 92), (30, 98, 62)),
-        "garden": ((50, 145, 90), (34, 112, 66)),
-        "mountain": ((60, 130, 110), (44, 100, 84)),  # yellowish alpine grass
-        "forest": ((40, 110, 72), (26, 82, 52)),
-    },
-    "sparse_plant": {
-        "default": ((66, 100, 128), (52, 80, 104)),
-        "mountain": ((80, 110, 136), (62, 88, 110)),
-    },
-    "water": {"default": ((105, 98, 72), (80, 82, 60))},
-}
+# Scene-specific tints of each ground class (base, second colour: village asphalt, greenhouse concrete, garden
+# pavers, forest soil with leaf litter, mountain dry soil and alpine grass), and the world's other look tables
+LOOK = package_json("look")
 
 
 def palette(cls: str, scene: str):
-    p = _PALETTES[cls]
+    p = LOOK["ground_palettes"][cls]
     return p.get(scene, p["default"])
 
 

@@ -14,7 +14,13 @@ from importlib import resources
 
 from tea.core.types import GROUND_CATEGORIES, SCENES
 
-_WORDS = json.loads(resources.files(__package__).joinpath("vocab.json").read_text(encoding="utf-8"))
+
+def package_json(name: str):
+    """A table of package data: ``tea/data/synth/{name}.json``."""
+    return json.loads(resources.files(__package__).joinpath(f"{name}.json").read_text(encoding="utf-8"))
+
+
+_WORDS = package_json("vocab")
 
 # Saturated BGR colours, far from soil browns, vegetation greens, greys and the pale sky.
 LANDMARK_COLOURS: dict[str, tuple[int, int, int]] = {k: tuple(v) for k, v in _WORDS["landmark_colours"].items()}

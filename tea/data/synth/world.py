@@ -15,7 +15,7 @@ import numpy as np
 from tea.core.types import GROUND_CATEGORIES
 
 from .objects import Part, billboard_part, blob, box, cylinder, strip_row
-from .textures import value_noise_grid
+from .textures import LOOK, value_noise_grid
 from .trajectory import Trajectory, path_distance
 from .vocab import GROUND_CLASSES, LANDMARK_COLOURS, LANDMARK_NOUNS, SCENE_LANDMARKS, landmark_phrase
 
@@ -385,27 +385,12 @@ def _place_landmarks(b: _Builder, traj: Trajectory, scene: str) -> list[Landmark
 # --------------------------------------------------------------------------- ground grid
 
 
-_CORRIDOR_WIDTH = {
-    "paved_road": (1.8, 3.2),
-    "dirt": (1.3, 2.2),
-    "meadow": (1.6, 2.8),
-    "sparse_plant": (1.4, 2.2),
-}
-
-
 def _background_labels(rng, scene: str, shape: tuple[int, int]) -> np.ndarray:
     gi = {c: i for i, c in enumerate(GROUND_CLASSES)}
     cells = (max(2, shape[0] // 60), max(2, shape[1] // 60))
     n1 = value_noise_grid(rng, shape, cells)
     n2 = value_noise_grid(rng, shape, (cells[0] * 2, cells[1] * 2))
-    base, first, second, t1, t2 = {
-        "farm": ("dirt", "meadow", "sparse_plant", 0.68, 0.62),
-        "greenhouse": ("paved_road", "dirt", "paved_road", 0.7, 2.0),
-        "forest": ("dirt", "meadow", "sparse_plant", 0.64, 0.66),
-        "mountain": ("sparse_plant", "dirt", "meadow", 0.55, 0.6),
-        "garden": ("meadow", "paved_road", "dirt", 0.78, 0.8),
-        "village": ("meadow", "dirt", "paved_road", 0.6, 0.78),
-    }[scene]
+    base, first, second, t1, t2 = LOOK["background"][scene]  # first where n1 > t1, second where n2 > t2
     lab = np.full(shape, gi[base], np.uint8)
     lab[n1 > t1] = gi[first]
     lab[n2 > t2] = gi[second]
@@ -648,7 +633,7 @@ def build_world(rng: np.random.Generator, scene: str, ground: str, traj: Traject
     hi = poly.max(0) + MARGIN_M
     gw = int(math.ceil((hi[0] - lo[0]) / CELL_M))
     gh = int(math.ceil((hi[1] - lo[1]) / CELL_M))
-    hw = float(rng.uniform(*_CORRIDOR_WIDTH[ground])) / 2
+    hw = float(rng.uniform(*LOOK["corridor_width"][ground])) / 2
     b = _Builder(rng, poly, hw)
     lab = _background_labels(rng, scene, (gh, gw))
     landmarks = _place_landmarks(b, traj, scene)
