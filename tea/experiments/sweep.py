@@ -275,10 +275,9 @@ def write_sweep_table(sweep_dir: Path | str, quiet: bool = True) -> dict[str, An
 
 
 class PluginNoiseFilter(logging.Filter):
-    """Hydra's own logging (``conf/hydra/hydra_logging/tea.yaml``) without the sweep plugins' setup lines: the
-    launchers' "Launching N jobs" / "#i : overrides" (each job prints its own line when it ends, see
-    ``SweepSummary``), the Optuna sweeper's study settings and best trial (the sweep table has it), and the
-    "setup plugin" lines optuna's alembic import logs. Warnings and errors always pass."""
+    """Hydra's own logging (``conf/hydra/hydra_logging/tea.yaml``) without the sweep plugins' setup lines (each job
+    prints its own line, the sweep table has the best trial): the launchers' "Launching N jobs" / "#i : overrides",
+    the Optuna sweeper's study settings and best trial, optuna's alembic "setup plugin". Warnings and errors pass."""
 
     QUIET = ("alembic", "hydra_plugins.hydra_optuna_sweeper", "hydra_plugins.hydra_joblib_launcher",
              "hydra._internal.core_plugins.basic_launcher")
@@ -327,9 +326,8 @@ def set_run_dir(path: Path | str | None) -> None:
 
 
 def run_dir_of(config) -> Path:
-    """The current job's run folder: the one the app recorded when it lies in this job's Hydra output folder (a
-    folder recorded by an earlier run of this process, e.g. a run outside any multirun, never applies), else the
-    job's Hydra output folder."""
+    """The current job's run folder: the one the app recorded when it lies in this job's Hydra output folder (one an
+    earlier run of this process recorded never applies), else the job's Hydra output folder."""
     out = Path(config.hydra.runtime.output_dir)
     if _RUN_DIR:
         rec, job = _RUN_DIR[0].resolve(), out.resolve()

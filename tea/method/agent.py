@@ -95,11 +95,7 @@ def oracle_action(episode: Episode, tick: int) -> str:
     spans = episode.labels
     for i, s in enumerate(spans):
         if s.start_ms <= t < s.end_ms:
-            if s.action != WAIT:
-                return s.action
-            for nxt in spans[i + 1 :]:
-                if nxt.action != WAIT:
-                    return nxt.action
+            return next((x.action for x in spans[i:] if x.action != WAIT), STOP)
     return STOP
 
 
@@ -144,12 +140,10 @@ class AgriVLNAgent:
 
     def reset(self, episode: Episode) -> EpisodeState:
         plan = self.planner.plan(episode.instruction)
-        st = EpisodeState(episode, plan=plan, calls=plan.attempts)
         if not plan.ok:
             raise PlanFailed(f"subtask list unusable after {plan.attempts} attempts: {plan.error}", plan)
-        st.subtasks = list(plan.subtasks or [])
-        st.states = initial_states(len(st.subtasks))
-        return st
+        subtasks = list(plan.subtasks or [])
+        return EpisodeState(episode, subtasks, initial_states(len(subtasks)), plan=plan, calls=plan.attempts)
 
     def act(self, state: EpisodeState, tick: int, image: "Frame | np.ndarray") -> StepRecord:
         frame = Frame.of(image, tick=tick)  # one frame for every role and retry of this step

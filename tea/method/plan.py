@@ -76,8 +76,7 @@ def parse_plan(text: str) -> tuple[list[Subtask], str]:
         if missing:
             raise PlanError(f"subtask {i} lacks {', '.join(missing)}")
         out.append(Subtask(step=i, **{k: str(item[k]).strip() for k in _KEYS[1:]}))
-    thought = first_tag(text, "thought") or ""
-    return out, thought
+    return out, first_tag(text, "thought") or ""
 
 
 @dataclass

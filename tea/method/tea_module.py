@@ -147,16 +147,8 @@ def released_numbers(body: str | None) -> tuple[list[int], list[str]]:
     (``segment #3`` -> 3); an item without one is dropped and reported (the released code stops there)."""
     if body is None:
         return [], ["missing tag"]
-    out, problems = [], []
-    for item in (x.strip() for x in body.split(",")):
-        if not item:
-            continue
-        m = re.search(r"\d+$", item)
-        if m:
-            out.append(int(m.group()))
-        else:
-            problems.append(f"no trailing number in {item[:40]!r}")
-    return out, problems
+    items = [(x, re.search(r"\d+$", x)) for x in (x.strip() for x in body.split(",")) if x]
+    return [int(m.group()) for _, m in items if m], [f"no trailing number in {x[:40]!r}" for x, m in items if not m]
 
 
 def parse_classification_released(text: str, n: int) -> Classification:
@@ -331,9 +323,8 @@ class TEAModule:
         segments, their digest, whether S(I) came from a cache)."""
         frame = Frame.of(image)
         raw, hit = self.segment(frame)
-        h, w = self.size(frame)
         c = self.cfg
-        kept = filter_segments(raw, h, w, c.tau_a, c.filter_strict, c.filter_order, c.filter_iou)
+        kept = filter_segments(raw, *self.size(frame), c.tau_a, c.filter_strict, c.filter_order, c.filter_iou)
         return kept, digest_masks(kept), hit
 
     def overlays(self, frame: Frame, segments: list[Segment], masks_key: str) -> list[Frame]:
