@@ -254,6 +254,14 @@ def test_module_repairs_a_reply_without_list_tags(tmp_path):
     assert len(model.calls) == 2 and r.tmap.positive == [1] and r.alarm is True and r.classifier_calls == 2
 
 
+def test_released_tags_repair_only_a_reply_with_neither_list_tag():
+    img = np.zeros((H, W, 3), np.uint8)
+    seg = FixedSegmenter([rect(200, H, 0, W)])
+    model = ScriptedChatModel(["no tags", "<non_traversable_segments>segment #1</non_traversable_segments>", "unused"])
+    r = TEAModule(seg, model, TEAConfig(classifier_tags="released", max_attempts=3)).check(img, "[FORWARD]")
+    assert len(model.calls) == 2 and r.tmap.negative == [1] and r.classifier_calls == 2  # one list tag is enough
+
+
 def test_tint_blends():
     img = np.full((2, 2, 3), 0, np.uint8)
     m = np.array([[True, False], [False, False]])
