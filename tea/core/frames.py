@@ -79,8 +79,7 @@ def png_size(data: bytes) -> tuple[int, int] | None:
     """(width, height) from a PNG's IHDR chunk, or None."""
     if len(data) < 24 or data[:8] != PNG_SIGNATURE or data[12:16] != b"IHDR":
         return None
-    w, h = struct.unpack_from(">II", data, 16)
-    return w, h
+    return struct.unpack_from(">II", data, 16)
 
 
 def header_size(path: Path | str, max_bytes: int = 1 << 18) -> tuple[int, int] | None:

@@ -92,9 +92,7 @@ def normalize_action(s: str | None) -> str | None:
     if exact in AGENT_ACTIONS:
         return exact
     found = {act for pat, act in _ACTION_WORDS if pat.search(exact)}
-    if len(found) == 1:
-        return found.pop()
-    return None
+    return found.pop() if len(found) == 1 else None
 
 
 def parse_number_list(s: str | None) -> tuple[list[int], list[str]]:

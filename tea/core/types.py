@@ -13,7 +13,6 @@ import hashlib
 import re
 import threading
 from dataclasses import asdict, dataclass, field
-from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -26,20 +25,8 @@ from tea.core.errors import EpisodeError
 # --------------------------------------------------------------------------- actions
 
 
-class Action(str, Enum):
-    """The agent's action space. Values are the exact strings of the A2A files."""
-
-    FORWARD = "[FORWARD]"
-    LEFT = "[LEFT ROTATE]"
-    RIGHT = "[RIGHT ROTATE]"
-    STOP = "[STOP]"
-
-    def __str__(self) -> str:  # so f-strings and json dumps give the A2A string
-        return self.value
-
-
-AGENT_ACTIONS: tuple[str, ...] = tuple(a.value for a in Action)
-# the plain strings, for what is stored, compared or written (an Enum member is not a str to yaml or a set of str)
+# The agent's action space: the exact strings of the A2A files.
+AGENT_ACTIONS: tuple[str, ...] = ("[FORWARD]", "[LEFT ROTATE]", "[RIGHT ROTATE]", "[STOP]")
 FORWARD, LEFT, RIGHT, STOP = AGENT_ACTIONS
 WAIT = "[WAIT]"  # appears in labels only: either neighbouring action is right
 LABEL_ACTIONS: tuple[str, ...] = AGENT_ACTIONS + (WAIT,)

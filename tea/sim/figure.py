@@ -57,11 +57,7 @@ def render_topdown(sim, traj: Mapping[str, Any], m: Mapping[str, Any], path: Pat
     al = np.array([s["pose"][:2] for s in steps if s.get("tea") and s["tea"].get("alarm")]).reshape(-1, 2)
     if len(al):
         ax.plot(al[:, 0], al[:, 1], "^", color="orange", ms=6, ls="none", label="alarm")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)")
     ax.set_title(f"{traj['episode_id']}: SR {m['SR']}  NE {m['NE']:.2f} m  SPL {m['SPL']:.2f}  "
                  f"collisions {m['collisions']}  end {m['end']}", fontsize=9)
     ax.legend(fontsize=7, loc="best", framealpha=0.8)
