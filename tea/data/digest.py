@@ -1,12 +1,9 @@
-"""Content digests of a split: what a run read, as SHA-256 of file bytes (labels, frames, ground truth, the root's
-own files such as ``ground_categories.json``), per episode and for the whole selection.
+"""Content digests of a split: what a run read, as SHA-256 of file bytes, per episode and for the whole selection
+(docs/research.md, manifest.json's ``data``).
 
-``split_digest(root, ids)`` -> {"digest", "episodes": {id: digest}, "root_files": {name: digest}, "files"}.
 An episode's digest covers every file under its folder (relative path and bytes, in sorted order); the split's
-digest covers the episode digests (in id order) and the root's files. Hashing 1,560 episodes' frames reads
-gigabytes, so file hashes are cached (``cache``: a JSON file keyed by relative path, size and mtime): a second
-digest of an unchanged split only stats its files. A file changed in place with its size and mtime kept is
-missed by the cache; ``use_cache=False`` (``tea-report verify --rehash``) hashes every byte again.
+covers the episode digests (in id order) and the root's own files. File hashes are cached by relative path, size
+and mtime (``cache``); a file changed in place with both kept is missed, so ``tea-report verify`` hashes anew.
 """
 
 from __future__ import annotations

@@ -23,12 +23,8 @@ from .world import FIRST_OBJECT_ID, STUFF_IDS, World
 _SHIFT = 4  # fillPoly sub-pixel bits
 _MAX_RANGE = 45.0
 
-# Texture strength of the screen-space detail noise per object class (vegetation looks leafy).
-_DETAIL = {"crop": 0.75, "plant_clump": 0.7, "tree": 0.45, "rock": 0.35, "person": 0.1, "building": 0.12, "fence": 0.2, "table": 0.1}
+# Texture strength of the screen-space detail noise per object class (LOOK["detail"]: vegetation looks leafy).
 _DEFAULT_DETAIL = 0.08
-
-_HAZE = {"default": (205, 200, 190), "greenhouse": (180, 190, 185), "forest": (150, 165, 160)}
-_HAZE_DIST = {"default": 55.0, "greenhouse": 30.0, "forest": 35.0}
 
 
 def _wrap(v: np.ndarray, period: int) -> np.ndarray:
@@ -87,9 +83,9 @@ def _fixed_parts(camera: Camera, scene: str, classes: tuple[str, ...], texture_s
         tiles = [cv2.copyMakeBorder(p[level], 1, 1, 1, 1, cv2.BORDER_WRAP) for p in pyramids]
         atlas.append(np.ascontiguousarray(np.hstack(tiles)))
         tile_px.append(pyramids[0][level].shape[0])
-    haze_d = _HAZE_DIST.get(scene, _HAZE_DIST["default"])
+    haze_d = LOOK["haze_dist"].get(scene, LOOK["haze_dist"]["default"])
     haze_a = (1.0 - np.exp(-dist / haze_d)).astype(np.float32)[..., None]
-    haze_col = np.array(_HAZE.get(scene, _HAZE["default"]), np.float32)
+    haze_col = np.array(LOOK["haze"].get(scene, LOOK["haze"]["default"]), np.float32)
     rng = np.random.default_rng(texture_seed + 17)
     n = periodic_noise(rng, 512, 90) * 0.6 + periodic_noise(rng, 512, 30) * 0.4
     detail = np.ascontiguousarray(cv2.resize(n, (1280, 512))[:h, :])  # periodic in x over 1280 px; scrolled with heading
@@ -163,7 +159,7 @@ class Renderer:
         self.detail_lut = np.zeros(max_id, np.float32)
         for i, inst in world.instances.items():
             # landmarks stay close to their palette colour (the contract with colour-reading agents)
-            self.detail_lut[i] = 0.04 if inst.name else _DETAIL.get(inst.cls, _DEFAULT_DETAIL)
+            self.detail_lut[i] = 0.04 if inst.name else LOOK["detail"].get(inst.cls, _DEFAULT_DETAIL)
         self.tan_half = math.tan(math.radians(camera.hfov_deg) / 2)
         self._index_parts()
 

@@ -26,17 +26,10 @@ FIRST_OBJECT_ID = 10
 CELL_M = 0.1  # ground-class grid resolution
 MARGIN_M = 28.0  # grid extends this far beyond the path
 
-# Muted colours for everything that is not a landmark (BGR).
-GREENS = [(40, 110, 60), (35, 95, 50), (50, 125, 75), (30, 85, 45), (45, 120, 90)]
-DARK_GREENS = [(30, 75, 35), (25, 65, 30), (35, 85, 45)]
-BARK = [(45, 60, 75), (55, 70, 85), (60, 75, 80), (40, 50, 60)]
-GREYS = [(120, 120, 120), (95, 98, 100), (140, 138, 135)]
-WOOD = [(55, 85, 115), (70, 95, 120), (60, 75, 95)]
-CLOTHES = [(70, 70, 75), (90, 80, 60), (60, 85, 80), (110, 110, 105), (50, 60, 80), (130, 140, 150)]
-SKIN = [(120, 150, 190), (90, 120, 160), (70, 95, 130)]
-WALLS = [(180, 195, 205), (160, 170, 175), (150, 165, 185), (120, 135, 150)]
-ROOFS = [(70, 70, 78), (60, 65, 85), (85, 85, 90)]
-TERRACOTTA = [(70, 100, 150), (80, 105, 140)]
+# Muted colours for everything that is not a landmark (BGR, look.json).
+GREENS, DARK_GREENS, BARK, GREYS, WOOD, CLOTHES, SKIN, WALLS, ROOFS, TERRACOTTA = (
+    [tuple(c) for c in LOOK["colours"][k]]
+    for k in ("greens", "dark_greens", "bark", "greys", "wood", "clothes", "skin", "walls", "roofs", "terracotta"))
 
 
 @dataclass
