@@ -9,6 +9,7 @@ files as an artifact. It writes under ``<run>/wandb/``, offline unless the user 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import netrc
@@ -170,10 +171,8 @@ class WandbTracker(NullTracker):
             self._warned = True
         run, self.run = self.run, None
         if run is not None and what != "finish":
-            try:
+            with contextlib.suppress(Exception):
                 run.finish(exit_code=1)
-            except Exception:
-                pass
 
     def start(self, run_name: str, config: dict[str, Any]) -> None:
         ctx = run_context(config)

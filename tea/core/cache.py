@@ -29,7 +29,7 @@ import threading
 import time
 import weakref
 import zlib
-from contextlib import closing
+from contextlib import closing, suppress
 from pathlib import Path
 from typing import Any
 
@@ -188,14 +188,12 @@ class Store:
             return False  # an empty database another process is setting up, or an old one: a miss for now
         conn.execute("BEGIN IMMEDIATE")  # one process sets it up; the others then see its schema
         try:
-            if _ids(conn) != (APP_ID, SCHEMA_VERSION):
+            made = _ids(conn) != (APP_ID, SCHEMA_VERSION)
+            if made:
                 conn.execute("DROP TABLE IF EXISTS entries")  # an older schema: a cache, so it misses once
                 conn.execute("CREATE TABLE entries (name TEXT PRIMARY KEY, value BLOB NOT NULL, crc INTEGER NOT NULL)")
                 conn.execute(f"PRAGMA application_id = {APP_ID}")
                 conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-                made = True
-            else:
-                made = False
             conn.execute("COMMIT")
         except BaseException:
             conn.execute("ROLLBACK")
@@ -290,10 +288,8 @@ class Store:
         with self._rlock, self._wlock:
             for c in (self._rconn, self._wconn):
                 if c is not None:
-                    try:
+                    with suppress(sqlite3.Error):
                         c.close()
-                    except sqlite3.Error:
-                        pass
             self._rconn = self._wconn = None
 
 

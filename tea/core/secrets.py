@@ -355,11 +355,9 @@ class RedactHydraFiles:
     the sweep. A plain class with Hydra's callback methods, so importing this module does not import Hydra."""
 
     def _scrub(self, config: Any, **kwargs: Any) -> None:
-        try:
+        with contextlib.suppress(Exception):  # never fail a job: the file is scrubbed again at the sweep's end
             register_argv(list(config.hydra.overrides.task))
             scrub_file(Path(str(config.hydra.sweep.dir)) / "multirun.yaml")
-        except Exception:  # never fail a job over this; the file is scrubbed again at the sweep's end
-            pass
 
     def _nothing(self, config: Any, **kwargs: Any) -> None:
         pass

@@ -89,10 +89,8 @@ class _Worker:
 
     def stop(self) -> None:
         if self.alive():
-            try:
+            with contextlib.suppress(OSError, ValueError):
                 self.conn.send(None)
-            except (OSError, ValueError):
-                pass
             self.process.join(10)
             if self.process.is_alive():
                 self.process.terminate()
