@@ -23,9 +23,9 @@ label_box: [72, 48]    # classifier: number box (w, h px, full image) ignored wh
 tall_frac: 0.25        # share of a region above the horizon that makes it tall (tree, crop, fence)
 object_frac: 0.25      # share of landmark colours that makes a region an object
 horizon: 0.4           # horizon row fraction when no sky is visible
-c_plus: [185, 225, 255]
-c_minus: [210, 210, 255]
-t_z: 0.32
+c_plus: [185, 225, 255]  # the traversability map's tints (BGR): traversable ...
+c_minus: [210, 210, 255] # ... and not
+t_z: 0.32              # the alarming zone
 b_z: 0.4
 h_z: 0.1
 analysis_width: 320    # images are shrunk to this width first (speed)

@@ -67,11 +67,11 @@ def load_split(cfg) -> dict[str, Any]:
 
     d = cfg.data
     source = str(d.source)
+    fixed = None if d.heldout_ids is None else list(d.heldout_ids)
     if source == "synthetic":
         root = Path(str(d.root_dir)) if d.get("root_dir") else Path(str(instantiate(d.root)))
         eps = synthetic_episodes(root, None if d.ground in (None, "all") else d.ground)
-        train_ids, held_ids = split_by_episode([p.name for p in eps], d.heldout_fraction, d.split_seed,
-                                               None if d.heldout_ids is None else list(d.heldout_ids))
+        train_ids, held_ids = split_by_episode([p.name for p in eps], d.heldout_fraction, d.split_seed, fixed)
         by_id = {p.name: p for p in eps}
         kw = dict(classes=None if d.classes is None else list(d.classes), exclude_classes=list(d.exclude_classes or []),
                   frame_stride=d.frame_stride, max_frames_per_episode=d.max_frames_per_episode,
@@ -92,7 +92,7 @@ def load_split(cfg) -> dict[str, Any]:
             held_ids = sorted({s.episode_id for s in held})
         else:
             train_ids, held_ids = split_by_episode([s.episode_id for s in samples], d.heldout_fraction, d.split_seed,
-                                                   None if d.heldout_ids is None else list(d.heldout_ids))
+                                                   fixed)
             train = [s for s in samples if s.episode_id in set(train_ids)]
             held = [s for s in samples if s.episode_id in set(held_ids)]
         where = str(d.train.annotations)
@@ -160,9 +160,8 @@ def redacted(cfg) -> dict:
 
 
 def _sam2_segmenter(cfg, model_path: str, loaded=None):
-    params = dict(cfg.eval.segmenter or {})
     seg = Sam2Segmenter(model=model_path, checkpoints_dir=cfg.model.checkpoints_dir,
-                        device=cfg.trainer.device, dtype=cfg.eval.dtype, **params)
+                        device=cfg.trainer.device, dtype=cfg.eval.dtype, **dict(cfg.eval.segmenter or {}))
     if loaded is not None:
         seg._loaded = loaded  # evaluate the in-memory model (per-epoch evaluation)
     return seg

@@ -239,11 +239,6 @@ class Sam2FinetuneModule:
         segmenter.model=<folder>`` loads it unchanged."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        net = self.merged_model()
-        was_training = net.training
-        net.eval()
-        net.save_pretrained(folder, safe_serialization=True)
+        self.merged_model().save_pretrained(folder, safe_serialization=True)
         self.processor.save_pretrained(folder)
-        if was_training:
-            net.train()
         return folder

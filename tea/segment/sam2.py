@@ -324,8 +324,7 @@ class Sam2Segmenter(SegmenterBase):
         if self.min_mask_region_area > 0:
             masks_np, scores_np = self._clean_small_regions(masks_np, scores_np)
 
-        segs = [Segment(mask=masks_np[i], score=float(scores_np[i])) for i in range(len(scores_np))]
-        segs = sort_segments(segs)
+        segs = sort_segments([Segment(mask=masks_np[i], score=float(scores_np[i])) for i in range(len(scores_np))])
         return segs if self.max_masks is None else segs[: self.max_masks]
 
     def _process_crop(self, rgb: np.ndarray, box: tuple[int, int, int, int], side: int, full_hw: tuple[int, int]):

@@ -24,8 +24,6 @@ from tea.core.types import Segment
 
 _ALGORITHMS = ("slic", "slico", "mslic", "seeds")
 _MIN_SIDE = 64
-_KEY_COMMON = ("algorithm", "iterations", "scale", "blur", "merge_threshold", "texture_weight", "min_region_frac",
-               "max_regions")
 _KEY_SEEDS = ("num_superpixels", "seeds_levels", "seeds_prior", "seeds_histogram_bins")
 _KEY_SLIC = ("region_size", "ruler", "min_element_size")
 
@@ -81,8 +79,8 @@ class SuperpixelSegmenter(SegmenterBase):
 
     def _key_params(self) -> dict[str, Any]:
         # only the settings the chosen algorithm reads, so unrelated edits keep the cache valid
-        names = _KEY_COMMON + (_KEY_SEEDS if self.algorithm == "seeds" else _KEY_SLIC)
-        return {k: getattr(self, k) for k in names}
+        other = _KEY_SLIC if self.algorithm == "seeds" else _KEY_SEEDS
+        return {k: v for k, v in super()._key_params().items() if k not in other}
 
     # ------------------------------------------------------------------ pipeline
 

@@ -10,7 +10,7 @@ import importlib
 from typing import Any
 
 from tea.vlm.base import (BaseChatModel, ChatModel, ChatReply, ChatRequest, GenerationConfig, InfrastructureError,
-                           Message, encode_image, messages_digest)
+                           Message, messages_digest)
 
 _LAZY = {
     "OpenAIChatModel": "tea.vlm.openai_backend",
@@ -24,7 +24,7 @@ _LAZY = {
 }
 
 __all__ = ["BaseChatModel", "ChatModel", "ChatReply", "ChatRequest", "GenerationConfig", "InfrastructureError",
-           "Message", "encode_image", "messages_digest", *_LAZY]
+           "Message", "messages_digest", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:

@@ -15,7 +15,7 @@ from typing import Annotated, Protocol, Union, runtime_checkable
 import numpy as np
 
 from tea.core.params import NONNEG, ONE_UP, RATIO
-from tea.core.types import Frame, array_digest, encode_array
+from tea.core.types import Frame, array_digest
 
 # A content part is text or an image: a ``Frame`` (decoded, hashed and encoded at most once, shared by every role
 # and retry of a step) or a plain BGR uint8 array (as OpenCV reads it).
@@ -136,10 +136,3 @@ def messages_digest(messages: list[Message], extra: str = "") -> str:
             else:
                 h.update(b"\x00image:" + (p.digest if isinstance(p, Frame) else array_digest(p)).encode())
     return h.hexdigest()
-
-
-def encode_image(img: "np.ndarray | Frame", fmt: str = ".png", quality: int = 95) -> bytes:
-    """Image part -> encoded bytes (PNG by default: lossless, so overlays keep their exact colours)."""
-    if isinstance(img, Frame):
-        return img.encoded(fmt, quality, original=False)[0]
-    return encode_array(img, fmt, quality)

@@ -177,8 +177,7 @@ class HFChatModel(BaseChatModel):
             source, src = self.resolve_weights()
             from transformers import AutoModelForImageTextToText, AutoProcessor
 
-            local_only = source != "hub"
-            common = {"local_files_only": local_only, "trust_remote_code": self.trust_remote_code}
+            common = {"local_files_only": source != "hub", "trust_remote_code": self.trust_remote_code}
             if self.revision is not None:
                 common["revision"] = self.revision
             t0 = time.perf_counter()
@@ -240,12 +239,7 @@ class HFChatModel(BaseChatModel):
                     parts.append({"type": "text", "text": p})
                 else:
                     p = getattr(p, "array", p)  # a tea.core.types.Frame: its pixels, decoded once
-                    if p.ndim == 3 and p.shape[2] == 4:
-                        rgb = p[..., [2, 1, 0, 3]]  # BGRA -> RGBA
-                    elif p.ndim == 3:
-                        rgb = p[..., ::-1]  # BGR -> RGB
-                    else:
-                        rgb = p  # grayscale
+                    rgb = p[..., 2::-1] if p.ndim == 3 else p  # BGR (an alpha channel dropped) -> RGB; grayscale
                     images.append(Image.fromarray(np.ascontiguousarray(rgb)).convert("RGB"))
                     parts.append({"type": "image"})
             conv.append({"role": m.role, "content": parts})
@@ -327,11 +321,7 @@ class HFChatModel(BaseChatModel):
         eos_ids = self._eos_ids(gc)
         replies = []
         for row, n_prompt in zip(out[:, prompt_len:].tolist(), prompt_counts):
-            n = len(row)
-            for j, t in enumerate(row):
-                if t in eos_ids:
-                    n = j + 1  # the end token counts as generated
-                    break
+            n = next((j + 1 for j, t in enumerate(row) if t in eos_ids), len(row))  # the end token counts as generated
             text = self.processor.tokenizer.decode(row[:n], skip_special_tokens=True)
             # latency: the batch's wall time (every request in it waited that long)
             replies.append(ChatReply(text, int(n_prompt), n, latency, model=self.model_id))

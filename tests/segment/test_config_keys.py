@@ -78,3 +78,14 @@ def test_a_new_segmenter_setting_is_keyed_by_its_declaration_alone():
     assert with_knob(int)(knob=1).config_key() == make_config_key("zone", 1, {**zone, "knob": 1})
     for tp in (Annotated[int, UNKEYED], Annotated[int, NEUTRAL]):
         assert with_knob(tp)(knob=1).config_key() == base, tp
+
+
+def test_the_superpixel_key_is_the_hand_lists():
+    common = ("algorithm", "iterations", "scale", "blur", "merge_threshold", "texture_weight", "min_region_frac",
+              "max_regions")
+    own = {"seeds": ("num_superpixels", "seeds_levels", "seeds_prior", "seeds_histogram_bins")}
+    for change in ({}, {"algorithm": "seeds"}, {"algorithm": "slico", "ruler": 3.0}, {"num_superpixels": 9},
+                   {"max_regions": 40, "scale": 1.0}):
+        s = _built("superpixel", change)
+        names = common + own.get(s.algorithm, ("region_size", "ruler", "min_element_size"))
+        assert s.config_key() == make_config_key("superpixel", 1, {k: getattr(s, k) for k in names}), change

@@ -25,8 +25,7 @@ more traversable side; a STOP with the zone clear and the target not firmly reac
 
 Classifier: each segment's mask is recovered from O_i - I (ignoring the number box); its region class (sky,
 object, water, tall structure, then ground by majority colour: paved road, dirt, meadow, dense crops, sparse
-plants) is traversable by the robot identity: legged -> paved, dirt, meadow, sparse plants; wheeled -> paved, dirt;
-other stated identities -> paved, dirt, meadow; empty identity -> paved and dirt only (a cautious observer).
+plants) is traversable as ``_ROBOT_KINDS`` lists for the robot identity (an empty one: paved road and dirt only).
 
 ``noise`` > 0 perturbs answers with a generator seeded by the conversation digest (still deterministic) and by
 ``generation.seed`` when a request carries one (each seed is another sample): the decision-maker swaps its action,
@@ -149,12 +148,8 @@ Share = Annotated[float, UNIT]  # a fraction of the image's width, height or are
 
 
 class HeuristicVLM(BaseChatModel):
-    """Rule-based stand-in for planner, decision-maker and classifier. See the module docstring for the rules.
-
-    Every setting is documented in conf/vlm/heuristic.yaml. Thresholds are fractions of the image (x of the width,
-    rows of the height, areas of the area); c_plus, c_minus are the map tints (BGR); t_z, b_z, h_z the alarming
-    zone; images are shrunk to analysis_width first.
-    """
+    """Rule-based stand-in for planner, decision-maker and classifier. See the module docstring for the rules and
+    conf/vlm/heuristic.yaml for every setting (thresholds are fractions of the image)."""
 
     def __init__(
         self,
@@ -187,25 +182,9 @@ class HeuristicVLM(BaseChatModel):
         analysis_width: Annotated[int, at.Ge(16)] = 320,
         noise: Annotated[float, NONNEG] = 0.0,
     ):
-        self.name = name
-        self.centre_tol = centre_tol
-        self.rotate_tol = rotate_tol
-        self.reach_area = reach_area
-        self.reach_bottom = reach_bottom
-        self.see_area = see_area
-        self.near_area = near_area
-        self.near_bottom = near_bottom
-        self.strict_bottom = strict_bottom
-        self.firm_factor = firm_factor
-        self.open_frac = open_frac
-        self.block_frac = block_frac
-        self.clear_frac = clear_frac
-        self.clear_minus = clear_minus
+        vars(self).update({k: v for k, v in locals().items() if k != "self"})  # every setting under its own name
         self.diff_thr = int(diff_thr)
         self.label_box = (int(label_box[0]), int(label_box[1]))
-        self.tall_frac = tall_frac
-        self.object_frac = object_frac
-        self.horizon = horizon
         self.c_plus = tuple(int(c) for c in c_plus)
         self.c_minus = tuple(int(c) for c in c_minus)
         self.zone = (t_z, b_z, h_z)
@@ -222,9 +201,7 @@ class HeuristicVLM(BaseChatModel):
         """The reply-cache key part: every setting (``tea.core.params.cache_key``; all change the answers), the zone's
         three as one ``zone`` entry as keys always had them, and what the rules read besides their settings: the
         palette, its colour words and the landmark nouns."""
-        t_z, b_z, h_z = self.zone
-        key = cache_key(self, colour_dist=self.palette.max_dist, lightness_weight=self.palette.l_weight,
-                        t_z=t_z, b_z=b_z, h_z=h_z)
+        key = cache_key(self, colour_dist=self.palette.max_dist, lightness_weight=self.palette.l_weight)
         key["zone"] = [key.pop(k) for k in ("t_z", "b_z", "h_z")]
         key.update(colour_words=self.colour_words, known_nouns=self.known_nouns,
                    palette=dict(zip(self.palette.names, self.palette.bgr.reshape(-1, 3).tolist())))
@@ -318,8 +295,7 @@ class HeuristicVLM(BaseChatModel):
         kept: list[_Clause] = []
         dropped = fixes = 0
         for c in raw:
-            c = c.strip()
-            c = _INLINE_FILLER_RE.sub(" ", c)
+            c = _INLINE_FILLER_RE.sub(" ", c.strip())
             m = _FIX_RE.search(c)
             # "actually" opening a clause is only a filler; after a movement it corrects it ("... - actually no, ...")
             strong = m is not None and (
@@ -746,14 +722,10 @@ def size_prior(noun: str) -> float:
 def _identity_class(identity: str) -> str:
     t = identity.lower()
     if not t.strip():
-        kind = "none"
-    elif re.search(r"\b(?:dog|quadruped|legged|legs?|four-leg\w*|hexapod|walking robot)\b", t):
-        kind = "legged"
-    elif re.search(r"\b(?:wheel\w*|tractor|cart|rover|car|vehicle|tracked)\b", t):
-        kind = "wheeled"
-    else:
-        kind = "other"
-    return kind
+        return "none"
+    if re.search(r"\b(?:dog|quadruped|legged|legs?|four-leg\w*|hexapod|walking robot)\b", t):
+        return "legged"
+    return "wheeled" if re.search(r"\b(?:wheel\w*|tractor|cart|rover|car|vehicle|tracked)\b", t) else "other"
 
 
 def detect_role(system: str) -> str:

@@ -172,9 +172,7 @@ def categorise(img: np.ndarray, palette: Palette) -> tuple[np.ndarray, float]:
     hsv = hsv_of(img)
     h = img.shape[0]
     horizon = estimate_horizon(hsv)
-    H = hsv[..., 0].astype(np.int16)
-    S = hsv[..., 1].astype(np.int16)
-    V = hsv[..., 2].astype(np.int16)
+    H, S, V = np.moveaxis(hsv.astype(np.int16), -1, 0)
     above = (np.arange(h) < horizon * h)[:, None]
     cat = np.full(img.shape[:2], OTHER, dtype=np.uint8)
     cat[(S < 45) & (V >= 45) & (V <= 215)] = GREY

@@ -36,14 +36,12 @@ class ScriptedChatModel(BaseChatModel):
     ) -> None:
         if replies is not None and fn is not None:
             raise ValueError("give either replies or fn, not both")
-        self.replies = list(replies) if replies is not None else None
+        self.replies = None if fn is not None else list(replies or [])
         if isinstance(fn, str):  # a dotted path from YAML ("pkg.module.function"): a config names a reply function
             from hydra.utils import get_method
 
             fn = get_method(fn)
         self.fn = fn
-        if self.replies is None and self.fn is None:
-            self.replies = []
         self.cycle = bool(cycle)
         self.name = name
         self.calls: list[ChatRequest] = []

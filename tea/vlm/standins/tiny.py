@@ -75,5 +75,3 @@ def save_tiny_random_qwen(folder: str | os.PathLike, hidden: int = 32, layers: i
     model.save_pretrained(folder)
     processor.save_pretrained(folder)
     return folder
-
-
