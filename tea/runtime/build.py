@@ -124,16 +124,19 @@ def shard_spec(cfg: DictConfig) -> tuple[int, int] | None:
         raise SystemExit(f"config error: {e}") from None
 
 
+def _read_as_the_run(d: DictConfig) -> dict[str, Any]:
+    """``load_dataset``'s keyword arguments that say how the run reads an episode."""
+    return {"ground_file": d.get("ground_file"), "on_error": "skip", "strict": bool(d.get("strict", False)),
+            "max_frame_pixels": d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS)}
+
+
 def load_dataset(cfg: DictConfig):
     """The selected episodes (``dataset.scenes``, ``ids``, ``limit``), then this run's shard of them (``shard``)."""
     spec = shard_spec(cfg)
     d = cfg.dataset
-    root = dataset_root(cfg)
     size = d.get("frame_size", FRAME_SIZE)
-    ds = _load(root, scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
-               ground_file=d.get("ground_file"), on_error="skip",
-               max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS),
-               strict=bool(d.get("strict", False)), frame_size=None if size is None else tuple(size))
+    ds = _load(dataset_root(cfg), scenes=d.get("scenes"), ids=d.get("ids"), limit=d.get("limit"),
+               frame_size=None if size is None else tuple(size), **_read_as_the_run(d))
     return select_shard(ds, None if spec is None else f"{spec[0]}/{spec[1]}")
 
 
@@ -141,12 +144,8 @@ def label_loader(cfg: DictConfig, root: Any):
     """ids -> {id: Episode} of the dataset at ``root`` (the run's, already made): the labels a summary re-derives
     finished folders outside this invocation's selection from (``tea.eval.results.run_summary``); read as the run
     reads them (``dataset.strict``), frames unchecked (a summary scores labels only)."""
-    d = cfg.dataset
-
     def load(ids):
-        ds = _load(root, ids=list(ids), ground_file=d.get("ground_file"), on_error="skip", check_frames=False,
-                   max_frame_pixels=d.get("max_frame_pixels", DEFAULT_MAX_FRAME_PIXELS),
-                   strict=bool(d.get("strict", False)))
+        ds = _load(root, ids=list(ids), check_frames=False, **_read_as_the_run(cfg.dataset))
         return {ep.episode_id: ep for ep in ds.episodes}
 
     return load

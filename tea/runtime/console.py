@@ -54,15 +54,12 @@ def selection_line(folder: dict[str, Any], sub: dict[str, Any], scored, path: Pa
 
 def format_traversability(r: dict[str, Any]) -> str:
     a = r["alarm"]
-    lines = [
-        f"traversability map vs ground truth over {r['steps']} TEA steps:",
-        f"  overall: acc {_f(r['overall']['accuracy'])}  coverage {_f(r['overall']['coverage'])}  "
-        f"IoU+ {_f(r['overall']['iou_traversable'])}  IoU- {_f(r['overall']['iou_non_traversable'])}",
-        f"  zone:    acc {_f(r['zone']['accuracy'])}  coverage {_f(r['zone']['coverage'])}  "
-        f"IoU+ {_f(r['zone']['iou_traversable'])}  IoU- {_f(r['zone']['iou_non_traversable'])}",
-        f"  alarm vs GT alarm: precision {_f(a['precision'])}  recall {_f(a['recall'])}  "
-        f"rate {_f(a['rate'])}  GT rate {_f(a['gt_rate'])}  (tp {a['tp']} fp {a['fp']} fn {a['fn']} tn {a['tn']})",
-    ]
+    lines = [f"traversability map vs ground truth over {r['steps']} TEA steps:"]
+    for part, m in (("overall:", r["overall"]), ("zone:   ", r["zone"])):
+        lines.append(f"  {part} acc {_f(m['accuracy'])}  coverage {_f(m['coverage'])}  "
+                     f"IoU+ {_f(m['iou_traversable'])}  IoU- {_f(m['iou_non_traversable'])}")
+    lines.append(f"  alarm vs GT alarm: precision {_f(a['precision'])}  recall {_f(a['recall'])}  rate {_f(a['rate'])}  "
+                 f"GT rate {_f(a['gt_rate'])}  (tp {a['tp']} fp {a['fp']} fn {a['fn']} tn {a['tn']})")
     return "\n".join(lines)
 
 

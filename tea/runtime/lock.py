@@ -24,17 +24,13 @@ LOCK_NAME = ".run.lock"
 
 
 class RunLock:
-    """Exclusive lock on a run folder (a context manager). ``acquire`` raises ``RunFolderBusy`` naming the
-    holder's PID when another process has it."""
+    """Exclusive lock on a run folder. ``acquire`` raises ``RunFolderBusy`` naming the holder's PID when another
+    process has it."""
 
     def __init__(self, folder: Path | str):
         self.folder = Path(folder)
         self.path = self.folder / LOCK_NAME
         self._fd: int | None = None
-
-    @property
-    def held(self) -> bool:
-        return self._fd is not None
 
     def holder(self) -> int | None:
         try:
@@ -79,9 +75,3 @@ class RunLock:
         finally:
             os.close(self._fd)
             self._fd = None
-
-    def __enter__(self) -> "RunLock":
-        return self.acquire()
-
-    def __exit__(self, *exc) -> None:
-        self.release()

@@ -3,9 +3,8 @@
 A frame source yields the frame for a tick and is told the chosen action. Open loop (``RecordedFrames``): the
 episode's recorded frames; ``online`` stops calling the agent as soon as the A2A verdict can no longer change;
 ``reference`` keeps the published loop horizon (or the agent's 3rd [STOP]). Both give identical SR / NE / ISR: the
-online verdict is fixed only when no later prediction could change it. The horizon (``loop.horizon``): ``released``,
-the authors' loop, runs while the integer second is < label stop + 0.4 s, i.e. to the end of that second (label
-stop 9.08 s: to 9.8 s); ``exact`` stops at label stop + 0.4 s (9.4 s).
+online verdict is fixed only when no later prediction could change it. The horizon (``loop.horizon``): label
+stop 9.08 s runs to 9.8 s (``released``, the authors' loop) or to 9.4 s (``exact``; ``tea.core.types.horizon_tick``).
 ``closed_loop``: the simulator (``tea.sim.SimulatorFrames``) renders each frame from the robot's pose and moves it
 by the chosen action; the episode runs until [STOP], a collision end or the time limit (no A2A verdict).
 """
@@ -109,15 +108,9 @@ def run_episode(agent: Agent, episode: Episode, protocol=None, mode: str = "onli
                 states_at: str = "same_tick") -> EpisodeRun:
     """Query ``agent`` tick by tick. ``on_step(run, record)`` is called after every step, before the frame source
     is told the action (progress, evidence). ``frames`` defaults to the recorded frames (open loop) to ``horizon``;
-    ``states_at``: ``STATES_LOGGED_AT``."""
-
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    closed = mode == "closed_loop"
-    if closed and not getattr(frames, "closed_loop", False):
+    ``mode``: ``MODES``; ``states_at``: ``STATES_LOGGED_AT`` (the config's schema checks both)."""
+    if mode == "closed_loop" and not getattr(frames, "closed_loop", False):
         raise ValueError("mode closed_loop needs a simulator frame source (tea.sim.SimulatorFrames)")
-    if states_at not in STATES_LOGGED_AT:
-        raise ValueError(f"loop.states_logged_at must be one of {STATES_LOGGED_AT}, got {states_at!r}")
     frames = frames if frames is not None else RecordedFrames(episode, horizon)
     protocol = protocol or A2A
     run = EpisodeRun(episode, mode, states_at=states_at)

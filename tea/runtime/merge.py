@@ -3,12 +3,10 @@
 
 Finished episode folders are hard-linked (``--copy``: copied) into ``OUT/<episode id>/``; OUT gets the shards'
 config (``shard: null``), a run.json naming the merged folders, errors.json, and the summary.json an unsharded run
-of the same config computes (``tea.eval.results.run_summary``, over every finished episode folder OUT holds).
-Refused (exit 2): OUT among the inputs; shards of different config hashes, selections (``dataset.scenes`` /
-``ids`` / ``limit``, recorded in run.json with a digest of the ids given) or shard counts; two folders of one
-shard; a shard that ran other ids than its part; an episode finished twice or written by another config. Every
-episode is re-derived first (``results.trusted_episode``): a tampered or stray one is left out with a warning and
-counts as missing, as do those no shard finished; rerunning the missing shard and merging again completes the run.
+of the same config computes. Refused (exit 2): OUT among the inputs; shards of different config hashes, selections
+or shard counts; two folders of one shard; a shard that ran other ids than its part; an episode finished twice or
+written by another config. An episode that does not re-derive (``results.trusted_episode``) is left out with a
+warning and counts as missing, as do those no shard finished: rerun the missing shard and merge again.
 """
 
 from __future__ import annotations
@@ -26,7 +24,7 @@ from typing import Any, Sequence
 from hydra.experimental.callback import Callback
 from omegaconf import OmegaConf
 
-from tea.core.jsonio import atomic_write_json, atomic_write_text
+from tea.core.jsonio import atomic_write_json, atomic_write_text, read_json
 from tea.core.records import RunSummary, error_rows
 from tea.eval import results
 from tea.score.protocol import get_protocol
@@ -47,17 +45,8 @@ class MergeError(ValueError):
 
 
 def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise MergeError(f"{path}: missing (not a run folder written by tea)") from None
-    except (OSError, ValueError) as e:
-        raise MergeError(f"{path}: unreadable: {e}") from None
-
-
-def _finished(run_dir: Path) -> list[str]:
-    return sorted(p.name for p in run_dir.iterdir()
-                  if p.is_dir() and not p.name.startswith(".") and (p / "evaluate.json").is_file())
+    return read_json(path, lambda p, why: MergeError(
+        f"{p}: {why}" + (" (not a run folder written by tea)" if why == "missing file" else "")))
 
 
 def _link_or_copy(src: str, dst: str) -> None:
@@ -177,7 +166,7 @@ def merge_runs(
     owner: dict[str, Path] = {}
     for d, info in zip(dirs, infos):
         assigned = _check_assignment(d, info, all_ids)
-        for eid in _finished(d):
+        for eid in results.finished_episode_ids(d):
             if eid not in labels or (assigned is not None and eid not in assigned):
                 print(f"tea-merge: warning: {d / eid} is not an episode of this shard's selection: not merged",
                       file=sys.stderr)

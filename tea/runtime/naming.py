@@ -1,17 +1,13 @@
 """Folder names from the command line.
 
-- A single run's folder: ``<experiment>-<dataset>-<vlm>-<segmenter>`` plus the result-changing overrides given on
-  the command line, in Hydra's ``override_dirname`` style (``...-superpixel,alarm.tau_plus=0.3``): a one-off
-  change gets its own folder and resumes it when repeated. Result-neutral settings (``workers``, caches, progress,
-  trackers, callbacks, the episode selection ``dataset.limit`` / ``ids`` / ``scenes``, transport settings: what
-  the code declares ``NEUTRAL``, the keys the resume check leaves out, ``tea.runtime.settings``), ``hydra.*``,
-  paths (``dataset.root``), the groups already in the name and every secret-looking key stay out.
-  ``${tea_run_overrides:${hydra:overrides.task}}`` in conf/config.yaml.
-- A multirun's folder under ``results/sweeps/``: ``sweep_name=`` when given, else the swept keys
-  (``alarm.tau_minus,alarm.tau_plus-<hash>``: the hash of the sweep's result-changing overrides, so two grids over
-  the same keys never share a folder and the same grid resumes its own), else a timestamp.
-  ``${tea_sweep_dir:${sweep_name}}``, resolved once from the sweep's overrides and pinned for every job
-  (:class:`PinSweepDir`).
+- A single run: ``<experiment>-<dataset>-<vlm>-<segmenter>`` plus the result-changing overrides of the command line
+  in Hydra's ``override_dirname`` style (``...-superpixel,alarm.tau_plus=0.3``): a one-off change gets its own
+  folder and resumes it when repeated. Left out: what the code declares ``NEUTRAL`` (``tea.runtime.settings``, the
+  keys the resume check leaves out), ``hydra.*``, paths, the groups already in the name, secret-looking keys.
+- A multirun under ``results/sweeps/``: ``sweep_name=``, else the swept keys plus a hash of the sweep's
+  result-changing overrides (two grids over the same keys never share a folder, a grid resumes its own), else a
+  timestamp; resolved once and pinned for every job (``PinSweepDir``).
+conf/config.yaml names them as the resolvers ``tea_run_overrides`` and ``tea_sweep_dir`` (``register_resolvers``).
 """
 
 from __future__ import annotations

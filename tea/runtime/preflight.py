@@ -51,14 +51,11 @@ def unwrap(exc: BaseException) -> BaseException:
     return seen
 
 
-def _fail(what: str, exc: BaseException | str) -> PreflightError:
-    if isinstance(exc, BaseException):
-        exc = unwrap(exc)
-        msg = str(exc) or type(exc).__name__
-        if not isinstance(exc, (FileNotFoundError, PreflightError)) and type(exc).__name__ not in msg:
-            msg = f"{type(exc).__name__}: {msg}"
-    else:
-        msg = exc
+def _fail(what: str, exc: BaseException) -> PreflightError:
+    exc = unwrap(exc)
+    msg = str(exc) or type(exc).__name__
+    if not isinstance(exc, (FileNotFoundError, PreflightError)) and type(exc).__name__ not in msg:
+        msg = f"{type(exc).__name__}: {msg}"
     return PreflightError(one_line(f"{what}: {msg}"))
 
 
@@ -215,17 +212,15 @@ def problems_text(problems: Sequence[str]) -> str:
 
 
 def run_preflight(cfg: Any, models: dict[str, Any], segmenter: Any = None,
-                  checks: Sequence[tuple[str, Callable[[], None]]] = (), problems: Sequence[str] = (),
-                  dataset: bool = True):
+                  checks: Sequence[tuple[str, Callable[[], None]]] = (), dataset: bool = True):
     """Check and load the run's components; returns the loaded dataset. ``models``: role(s) -> backend
     (``used_models``); ``segmenter``: TEA's segmenter, or None when the agent runs no TEA; ``checks``: (name, fn)
-    of the callbacks that check something themselves (a tracker's login); ``problems``: what could not even be
-    built (reported with the rest). Raises ``PreflightError`` listing every problem found (in one line) before
-    any load; writes nothing under the run folder. The time it reports leaves out the dataset's load
-    (a synthetic split is generated then, on first use), which is reported apart. ``dataset=False`` (the policy
-    server, whose frames come from its clients): no dataset is loaded, None is returned."""
+    of the callbacks that check something themselves (a tracker's login). Raises ``PreflightError`` listing every
+    problem found (in one line) before any load; writes nothing under the run folder. The time it reports leaves
+    out the dataset's load (a synthetic split is generated then, on first use), reported apart. ``dataset=False``
+    (the policy server, whose frames come from its clients): no dataset is loaded, None is returned."""
     t0 = time.perf_counter()
-    found = list(problems)
+    found = []
     steps = [*((lambda r=role, m=m: check_model(r, m, cfg)) for role, m in models.items()),
              *([lambda: check_segmenter(segmenter)] if segmenter is not None else []),
              *(check for _name, check in checks)]
@@ -287,9 +282,3 @@ def build_problems(cfg: Any, error: BaseException) -> list[str]:
         except Exception as e:
             out.append(build_problem(f"segmenter {cfg.segmenter.get('_target_')}", e))
     return out or [build_problem("could not build the run's components", error)]
-
-
-def build_failure(cfg: Any, error: BaseException) -> str:
-    """The one line a run that could not build its components stops with (every problem in it)."""
-    return problems_text(build_problems(cfg, error))
-

@@ -87,10 +87,7 @@ def _read_run_json(path: Path) -> Any:
     def refuse(p, reason):
         return FatalError(f"{p}: {reason}: not a run.json written by tea; give this run another name (name=...)")
 
-    try:
-        obj = read_json(path, refuse)
-    except (RecursionError, MemoryError, ValueError) as e:  # e.g. a 100k-deep nesting
-        raise refuse(path, f"unreadable ({type(e).__name__})") from None
+    obj = read_json(path, refuse)  # a broken file (missing, not JSON, nested 100k deep, ...) is refused too
     if not isinstance(obj, dict):
         raise refuse(path, f"expected a JSON object, got {type(obj).__name__}")
     return obj

@@ -28,7 +28,8 @@ from tea.runtime.console import final_line, print_summary, selection_line
 from tea.runtime.context import CallbackError, CallbackList, RunContext
 from tea.runtime.loop import FrameMissing
 from tea.runtime.manifest import RunManifest
-from tea.runtime.preflight import build_failure, load_dataset_checked, one_line, report_dataset, run_preflight, used_models
+from tea.runtime.preflight import (build_problems, load_dataset_checked, one_line, problems_text, report_dataset,
+                                  run_preflight, used_models)
 from tea.runtime.run_folder import Abandoned, RunFolder, RunLog
 from tea.runtime.signals import StopSignals
 from tea.runtime.writers import Writer
@@ -83,18 +84,15 @@ class Runner:
             uses_tea = getattr(self.agent, "uses_tea", False)
             self.tea_cfg = tea_config(cfg) if uses_tea else None
             self.alarm_rule = self.components.alarm if uses_tea else None
-            if self.closed_loop:
-                try:
-                    sim = OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None
-                    self.sim_cfg = SimConfig.from_dict(sim)
-                except ValueError as e:
-                    raise FatalError(f"config error: sim: {e}") from None
+            if self.closed_loop:  # its sim section was checked by the schema (validate)
+                sim = OmegaConf.to_container(cfg.sim, resolve=True) if "sim" in cfg else None
+                self.sim_cfg = SimConfig.from_dict(sim)
                 self.agent = closed_loop_agent(self.agent)
             self.callbacks = CallbackList({"manifest": RunManifest(self.components, self.model_names), **build_callbacks(cfg)})
         except FatalError:
             raise
         except Exception as e:
-            raise PreflightError(build_failure(cfg, e)) from None
+            raise PreflightError(problems_text(build_problems(cfg, e))) from None  # every problem in one line
         self.lock = threading.Lock()
         self.stop = threading.Event()
         self.writer = Writer(0)  # replaced by run(): each run has its own writer threads

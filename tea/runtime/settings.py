@@ -1,13 +1,11 @@
 """Where each section of the run's config is declared, and which of its settings are result-neutral.
 
-Sections come from the code that takes them (``SECTIONS``: ``tea`` is the method's ``TEAConfig`` plus the executor's
-``ExecutionConfig``, ``sim`` the simulator's ``SimConfig``, ``planner`` the ``Planner``'s parameters, ...),
-``_target_`` groups from their target's parameters (``target_entries``), the leaves no component takes (name,
-workers, shard, cache, ...) from ``RunSettings`` below; ranges, choices and ``NEUTRAL`` sit on those annotations
-(``tea.core.params``). Readers: the schema (``tea.runtime.config``) and ``neutral_paths(config)``, the dotted keys
-that change no episode's result, which the resume hash (``tea.runtime.run_folder.config_hash``), the run folder's
-name (``tea.runtime.naming``) and the report's labels (``tea.report.labels``) leave out. ``neutral_keys()`` is the
-same without a config: for a ``_target_`` group, the neutral parameters of the components its shipped options name.
+Fixed sections come from the code that takes them (``SECTIONS``), ``_target_`` groups from their target's parameters
+(``target_entries``), the leaves no component takes (name, workers, shard, cache, ...) from ``RunSettings``; ranges,
+choices and ``NEUTRAL`` sit on those annotations (``tea.core.params``). Readers: the schema (``tea.runtime.config``)
+and ``neutral_paths(config)``, the dotted keys that change no episode's result, which the resume hash
+(``run_folder.config_hash``), the run folder's name (``naming``) and the report's labels (``tea.report.labels``)
+leave out; ``neutral_keys()`` is the same without a config (for a group: its shipped options' components').
 """
 
 from __future__ import annotations
@@ -180,26 +178,16 @@ def target_entries(obj: Callable) -> tuple[list[tuple[str, Any]], bool]:
     return found, var_kw
 
 
-def import_target(target: str) -> Any:
-    """The object a dotted ``_target_`` names, or None when it does not import."""
-    mod, _, name = str(target).rpartition(".")
-    try:
-        return getattr(importlib.import_module(mod), name)
-    except Exception:
-        return None
-
-
 def node_entries(key: str, target: str) -> list[tuple[str, Any]] | None:
     """The declared keys of the node at ``key`` with this ``_target_``; None when it does not import or takes
     anything."""
-    obj = import_target(target)
-    if obj is None:
-        return None
-    if key == "alarm":
-        try:
+    mod, _, name = str(target).rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(mod), name)
+        if key == "alarm":
             return rule_parameters(obj) if callable(obj) else None
-        except Exception:
-            return None
+    except Exception:
+        return None
     found, var_kw = target_entries(obj)
     return None if var_kw else found
 

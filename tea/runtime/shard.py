@@ -1,14 +1,12 @@
 """``shard=i/n``: a deterministic split of the selected episodes, so n machines (or SLURM array tasks) each run
 one part of a run and ``tea-merge`` joins the parts.
 
-Rule: shard ``i`` gets ``sorted(ids)[i::n]`` of the selected episodes' ids (broken ones included, so each is reported
-by exactly one shard): disjoint, covering the selection, sizes within one. The selection (``dataset.scenes``,
-``ids``, ``limit``) comes first and is the same in every shard. Each shard writes ``<out_dir>/shard-<i>-of-<n>/``;
-``shard`` is result-neutral (left out of the config hash), so every shard's run.json carries the same hash.
-
-``shards=N`` on a multirun's command line stands for ``shard=0/N,...,N-1/N`` (``expand_shards``, applied before
-Hydra parses the line); at the multirun's end ``tea.runtime.merge.MergeShards`` merges each job folder whose N shard
-folders are all there.
+Shard ``i`` gets ``sorted(ids)[i::n]`` of the selection's ids (``dataset.scenes`` / ``ids`` / ``limit``, the same in
+every shard; broken episodes included, so each is reported by exactly one shard): disjoint, covering the selection,
+sizes within one. Each writes ``<out_dir>/shard-<i>-of-<n>/``; ``shard`` is result-neutral, so every shard's
+run.json carries the same config hash. ``shards=N`` on a multirun's command line stands for ``shard=0/N,...,N-1/N``
+(``expand_shards``, applied before Hydra parses the line); at the multirun's end ``tea.runtime.merge.MergeShards``
+merges each job folder whose N shard folders are all there.
 """
 
 from __future__ import annotations

@@ -101,10 +101,6 @@ class _Item:
         return self.future.result()[self.i]
 
 
-def _model_identity(model) -> str:
-    return model_identity(model) if hasattr(model, "name") else type(model).__name__
-
-
 class TEAExecutor(TEAModule):
     """``TEAModule`` with the segment and classification caches under ``cache_dir`` (off with ``cache=False`` or
     no folder), run as ``execution`` says: ``pool_workers`` worker processes (0: in-process) and ``speculative``
@@ -115,7 +111,6 @@ class TEAExecutor(TEAModule):
                  rule: AlarmRule | None = None, execution: ExecutionConfig | None = None):
         super().__init__(segmenter, classifier, cfg, gen, rule)
         self.execution = execution or ExecutionConfig()
-        self.speculative = self.execution.speculative
         self.seg_cache = DiskCache(cache_dir, "segments", enabled=cache)
         self.cls_cache = DiskCache(cache_dir, "classifications", enabled=cache and self.gen.deterministic)
         self._cls_key: str | None = None
@@ -133,8 +128,8 @@ class TEAExecutor(TEAModule):
         """``speculative``: always, adaptive (unless the previous decision was a rotation: rotations come in runs, so
         few classifications are wasted) or off (the method's order). The classification never sees the decision and
         the alarm is judged after both, so every decision and result is the one of the sequential order."""
-        rotating = previous_action in (LEFT, RIGHT)
-        if self.speculative == "off" or (self.speculative == "adaptive" and rotating):
+        mode, rotating = self.execution.speculative, previous_action in (LEFT, RIGHT)
+        if mode == "off" or (mode == "adaptive" and rotating):
             return super().start(frame, previous_action)
         with self._lock:
             if self._threads is None:
@@ -148,11 +143,11 @@ class TEAExecutor(TEAModule):
 
     def _classifier_key(self) -> str:
         if self._cls_key is None:  # fixed for the module's life: built once
-            c = self.cfg
+            c, model = self.cfg, self.classifier
             area_size = list(c.camera_size) if c.frame_size == "camera" else None
             self._cls_key = json.dumps(
                 {
-                    "model": _model_identity(self.classifier),
+                    "model": model_identity(model) if hasattr(model, "name") else type(model).__name__,
                     "gen": asdict(self.gen),
                     "prompts": prompts.digests(PROMPT_NAMES),
                     "R": c.robot_identity,

@@ -52,8 +52,9 @@ def test_second_process_is_refused_with_the_holders_pid(tmp_path):
         holder.kill()
         holder.wait()
     t0 = time.time()
-    with RunLock(tmp_path) as lock:  # the kernel released the dead holder's lock: no stale lock file problem
-        assert lock.held and lock.holder() == os.getpid()
+    lock = RunLock(tmp_path).acquire()  # the kernel released the dead holder's lock: no stale lock file problem
+    assert lock.holder() == os.getpid()
+    lock.release()
     assert time.time() - t0 < 5
 
 
@@ -63,10 +64,13 @@ def test_runner_on_a_locked_folder_is_refused_before_touching_it(tmp_path):
 
     out = tmp_path / "run"
     (out / f".farm_1.tmp-{os.getpid()}-1").mkdir(parents=True)
-    with RunLock(out):
+    lock = RunLock(out).acquire()
+    try:
         runner = Runner(compose_cfg(f"out_dir={out}", "experiment=fixed", "dataset=a2a", f"dataset.root={tmp_path}",
                                     "progress=false"))
         runner.preflight = lambda: type("D", (), {"episodes": [], "errors": []})()  # no split generation needed
         with pytest.raises(RunFolderBusy, match=str(os.getpid())):
             runner.run()
+    finally:
+        lock.release()
     assert sorted(p.name for p in out.iterdir()) == [".farm_1.tmp-%d-1" % os.getpid(), ".run.lock"]
