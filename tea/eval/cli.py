@@ -5,20 +5,17 @@ trajectories instead (``tea.eval.results.rescore_closed_loop``)."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Iterable, Sequence
 
 from tea.score.protocol import BREAKDOWNS, PROTOCOLS, format_summary, format_table, get_protocol
-import json
-
 from tea.eval.results import rescore_closed_loop, rescore_run, selection_summary_path
 
 
 def _split(values: Iterable[str] | None) -> list[str] | None:
-    if not values:
-        return None
-    out = [v.strip() for item in values for v in item.split(",") if v.strip()]
+    out = [v.strip() for item in values or () for v in item.split(",") if v.strip()]
     return out or None
 
 

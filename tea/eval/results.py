@@ -520,26 +520,15 @@ def run_summary(
     config_hash: str | None = None,
     labels: LabelLoader | None = None,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
-    """A run folder's summary.json object: over EVERY finished episode folder it holds, whatever this
-    invocation selected, so a resumed run over a subset (``dataset.limit=2``) or a merge into the folder never
-    replaces the summary of more episodes with one of fewer. Computed from the episode folders alone
-    (evaluate.json, episode.json, tea_metrics.json), so a run and the merge of its shards (``tea.runtime.merge``) write
-    the same summary. Only trusted folders count (``trusted_episode``); the others are listed under ``ignored``.
-
-    Args:
-        run_dir: the run folder.
-        episodes: this invocation's selected episodes; those without a trusted ``{id}/`` count as missing.
-            Finished folders outside the selection take their scene / ground / subtask count from their
-            episode.json.
-        errors: skipped episodes (``kind``: data | run | infra); the infra ones are counted apart.
-        context: name, agent, models, stand_in, mode (first keys of the summary).
-        config_hash: the run's; each episode folder must record it.
-        labels: loads the dataset episodes of folder ids outside the selection, so they are re-derived too (a
-            folder whose name is no dataset episode is then ignored); None: those are range-checked only.
-    Returns:
-        (summary, the scored episode results in natural id order). ``summary["selection"]`` says how many
-        episodes this invocation selected and how many of them are finished.
-    """
+    """A run folder's summary.json object over EVERY finished episode folder it holds, whatever this invocation
+    selected: a resumed subset (``dataset.limit=2``) or a merge never replaces a summary of more episodes with one of
+    fewer, and a run and the merge of its shards (``tea.runtime.merge``) write the same summary (it reads the episode
+    folders alone). Only trusted folders count (``trusted_episode``), each recording ``config_hash``; the others are
+    listed under ``ignored``. Selected ``episodes`` without one count as missing; folders outside the selection take
+    scene / ground / subtasks from their episode.json and are re-derived when ``labels`` loads their dataset episodes
+    (a folder that is none is then ignored; None: range-checked only). ``errors``: skipped episodes (infra ones
+    counted apart); ``context``: the summary's first keys. Returns (summary, the scored results in natural id order);
+    ``summary["selection"]`` counts the selected episodes and the finished ones among them."""
     run_dir = Path(run_dir)
     selected = {ep.episode_id: ep for ep in episodes}
     finished = finished_episode_ids(run_dir)

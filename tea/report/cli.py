@@ -1,17 +1,5 @@
-"""``tea-report``: the report tools of a run (or sweep) folder as one command.
-
-    tea-report tables RUN_OR_SWEEP_DIR... [--paper] [--format md|latex|csv] [--table NAME] [--out DIR]
-    tea-report tables A B C --baseline A     (adds the paired comparison table)
-    tea-report compare BASELINE RUN... [--paper] [--format md|latex|csv]
-    tea-report power --sr 0.47 --delta 0.03 [--discordant 0.15] [--n 1560]
-    tea-report verify RUN_DIR [--data ROOT]  (exit 1 naming what differs)
-    tea-report html RUN_DIR [--data ROOT] [--no-frames] [--no-figures] [--screenshot PNG]
-    tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]
-    tea-report case-study RUN_DIR [--out PNG] [--cases N] [--all-steps]
-    tea-report rerun RUN_DIR [--episode ID] [--out DIR]   (Rerun recordings, the [viewer] extra)
-    tea-report labels DIR...          (how each folder is named in tables and legends)
-    tea-report label ROOT/EPISODE [--out PAGE.html]   (a page to label one episode; saves label.json)
-
+"""``tea-report SUBCOMMAND ...``: the report tools of a run (or sweep) folder as one command; ``COMMANDS`` lists the
+subcommands with their one-line help (``tea-report --help``), ``tea-report SUBCOMMAND --help`` shows the options.
 ``python -m tea.report SUBCOMMAND ...`` is the same; each subcommand is also ``python -m tea.report.<module>``.
 """
 

@@ -6,7 +6,6 @@
   sweep_<key>            SR (and the objective) against each numeric swept parameter of a sweep folder
 
     tea-report figures RUN_OR_SWEEP_DIR... [--out DIR]     (default: <first dir>/figures)
-    python -m tea.report.figures RUN_OR_SWEEP_DIR... [--out DIR]
 
 Runs are named by their experiment and overrides (tea.report.labels), at one page width, with constrained layout
 and one legend below the axes; each method keeps its colour in every figure (tea.report.palette).

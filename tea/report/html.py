@@ -165,7 +165,6 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
         try:
             figs = [str(p.relative_to(report)) for p in make_figures([run_dir], report / "figures") if p.suffix == ".png"]
         except Exception as e:  # figures are a nicety: the browser still works without them
-            figs = []
             print(f"figures skipped: {type(e).__name__}: {e}")
     case = run_dir / "case_study.png"
     if case.is_file():

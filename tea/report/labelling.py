@@ -1,15 +1,8 @@
 """A labelling page for one episode: ``tea-report label ROOT/EPISODE [--out PAGE.html]``.
 
-One self-contained HTML file (frames inlined as JPEG data URLs, no script or style fetched): the frames on a
-timeline with their times, keys to step through them and to start a segment of an action at the frame shown, the
-segments as a coloured bar, and a button that saves ``label.json`` (a download made from a Blob: the browser asks
-where). What it saves is valid by construction: contiguous segments from 0, the last one ``[STOP]`` ending at 999.
-It replaces the authors' timeline video (the time burned into each frame, labelled by hand in a text editor).
-
-Keys: Left / Right one frame (Shift: 1 s), Home / End (or click a frame or the bar); F forward, L left rotate,
-R right rotate, W wait, S stop: the segment of that action starts at the frame shown (at 0 it sets the first
-segment); X removes the boundary at the frame shown; Ctrl+S or the button saves (one segment a line). A STOP before
-the last segment is valid (the validator takes it) but flagged on the page.
+One self-contained HTML file (frames inlined as JPEG data URLs, nothing fetched) whose save button downloads a
+``label.json`` valid by construction (contiguous segments from 0, the last ``[STOP]`` ending at 999); its keys and
+its use: docs/datasets.md. It replaces the authors' timeline video, labelled by hand in a text editor.
 """
 
 from __future__ import annotations

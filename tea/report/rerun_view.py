@@ -3,22 +3,14 @@
     tea-report rerun RUN_DIR [--episode ID ...] [--out DIR] [--data ROOT]     -> RUN_DIR/rerun/<episode>.rrd
     rerun RUN_DIR/rerun/farm_1.rrd                                           (the viewer; rerun-sdk, ".[viewer]")
 
-One recording per episode, on the timelines ``tick`` (the agent's steps, 0.2 s apart) and ``time``:
-
-    camera/frame           the frame the agent saw (open loop: the dataset's; closed loop: the rendered frame of
-                           the steps with saved evidence), with the alarming zone
-    camera/zone            the trapezoid Z = (t_z, b_z, h_z) of the run's config, drawn over the frame
-    action/predicted       the action taken (text), action/decided (before a rethink), action/label (the label's)
-    action/code            predicted and label actions as numbers (0 FORWARD, 1 LEFT, 2 RIGHT, 3 STOP): a plot
-    subtasks/state         each subtask's state after the step ("1 done, 2 doing, 3 pending")
-    tea/overlay            the TEA traversability map (steps with saved evidence), tea/overlay/zone the zone over it
-    tea/s_plus, tea/s_minus  the zone's traversable / non-traversable shares; tea/alarm 0 | 1
-    tea/rethink            the rethought decision and its thought, when the alarm made the agent rethink
-    world/...              closed-loop runs: the top-down pose, path so far, labelled path and goal (no label
-                           action: the agent's own path decides what it sees)
-
-The recording carries a default blueprint (``blueprint``): camera and map side by side, the plots, the log.
-The Rerun SDK is imported here only (the ``[viewer]`` extra); the rest of tea never needs it.
+One recording per episode on the timelines ``tick`` (0.2 s apart) and ``time``: ``camera/frame`` (what the agent
+saw: the dataset's frame, closed loop the rendered one of the steps with saved evidence) under ``camera/zone`` (the
+trapezoid Z = (t_z, b_z, h_z) of the run's config); ``action/predicted``, ``action/decided`` (before a rethink) and
+``action/label`` as text, ``action/code/*`` as numbers to plot (0 FORWARD, 1 LEFT, 2 RIGHT, 3 STOP);
+``subtasks/state``; ``tea/overlay`` (the TEA map of the steps with saved evidence, the zone over it), ``tea/s_plus``,
+``tea/s_minus``, ``tea/alarm`` (0 | 1) and ``tea/rethink``; closed loop, ``world/...`` (the top-down pose, path so
+far, labelled path and goal). A default ``blueprint`` lays them out. The Rerun SDK is imported here only (the
+``[viewer]`` extra).
 """
 
 from __future__ import annotations

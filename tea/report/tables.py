@@ -1,8 +1,5 @@
 """The paper's tables from run folders alone (their summary.json and run.json).
 
-    python -m tea.report.tables RUN_DIR... [--paper] [--format md|latex|csv] [--table NAME ...] [--out DIR]
-                                [--baseline RUN_DIR]
-
 RUN_DIR may be a run folder (``results/<name>``) or a sweep folder (``results/sweeps/<sweep>``: every job in it).
 Tables, in the paper's layout and row order:
   comparison  table 1: low (2 subtasks) / high (>= 3) / all, each SR, NE, ISR; swept parameters as columns
@@ -11,10 +8,9 @@ Tables, in the paper's layout and row order:
   ground      table 4: per ground category (paved road, dirt, meadow, sparse plant)
   scene       table 5: per scene class (farm, greenhouse, forest, mountain, garden, village)
 Every SR cell carries its Wilson 95 % interval and every NE cell its standard error (tea.score.stats); with
-``--baseline`` a paired table comes first: each run against the baseline on their common episodes (paired bootstrap
-intervals, exact McNemar, Holm-adjusted across the rows, the minimum detectable difference).
-``--paper`` puts the paper's own numbers on a row beside each of our runs that reproduces a paper row. Runs of
-the heuristic stand-in are marked "(stand-in)": they test the pipeline, they are not a paper result.
+``--baseline`` the paired comparison (``paired``) comes first. ``--paper`` puts the paper's own numbers on a row
+beside each of our runs that reproduces a paper row. Runs of the heuristic stand-in are marked "(stand-in)": they
+test the pipeline, they are not a paper result.
 """
 
 from __future__ import annotations
@@ -123,11 +119,6 @@ class Run:
         if by == "total":
             return _est(self.summary, m)
         return _est(((self.summary.get("breakdown") or {}).get(by) or {}).get(group, {}), m)
-
-    @property
-    def config_hash(self) -> str | None:
-        """The run's config hash (run.json): the manifest a table row traces back to."""
-        return self.meta.get("config_hash")
 
     def count(self, by: str, group: str) -> int:
         return int(((self.summary.get("breakdown") or {}).get(by) or {}).get(group, {}).get("count") or 0)
@@ -323,8 +314,9 @@ def _grouped(runs: Sequence[Run], by: str, groups: Sequence[str], paper_numbers:
         base = [r for r in ordered if r.experiment == "agrivln"]
         if delta and len(ours) == 1 and len(base) == 1 and ours[0].count(by, g) and base[0].count(by, g):
             o, b = ours[0], base[0]
-            rows.append([gt, "delta (w/o TEA - Ours)",
-                         *(_sub(b.metric(by, g, m), o.metric(by, g, m)) for m in ("SR", "NE", "ISR")), None])
+            pairs = [(b.metric(by, g, m), o.metric(by, g, m)) for m in ("SR", "NE", "ISR")]
+            rows.append([gt, "delta (w/o TEA - Ours)", *(None if x is None or y is None else x - y for x, y in pairs),
+                         None])
     return _mark_counts(Table(name, title, header, rows, refs=refs, caption=CAPTION), by_first=True)
 
 
@@ -344,10 +336,6 @@ def _mark_counts(t: Table, by_first: bool = False) -> Table:
         t.notes.append(f"* fewer episodes than the other rows{' of its group' if by_first else ''} "
                        f"(n = {', '.join(map(str, counts))} in this table): not directly comparable.")
     return t
-
-
-def _sub(a, b):
-    return None if a is None or b is None else a - b
 
 
 def subtasks(runs: Sequence[Run], paper: bool = False) -> Table:
@@ -571,7 +559,7 @@ def _csv(t: Table) -> str:
                 v = getattr(c, k, None) if isinstance(c, Est) else None
                 out.append("" if v is None else repr(float(v)))
         ref = t.refs.get(i)
-        w.writerow(out + ([str(ref.dir), ref.config_hash or ""] if ref is not None else ["", ""]))
+        w.writerow(out + ([str(ref.dir), ref.meta.get("config_hash") or ""] if ref is not None else ["", ""]))
     return buf.getvalue()
 
 
