@@ -357,3 +357,13 @@ def test_first_use_generation_shows_a_progress_bar(tmp_path, monkeypatch, capsys
     assert (root / generate.MANIFEST).is_file()
     generate.ensure_synthetic(tmp_path, episodes_per_scene=2, seed=0, scenes=["farm"])
     assert capsys.readouterr().err == ""  # cached: nothing to show
+
+
+@pytest.mark.parametrize("kw, frag", [({"scenes": ("farm", "orchard")}, "unknown scene 'orchard'"),
+                                      ({"robots": ("dog", "tank")}, "unknown robot identity 'tank'")])
+def test_generate_split_refuses_an_unknown_scene_or_robot_before_writing(tmp_path, kw, frag):
+    from tea.data.synth.generate import SynthParams, generate_split
+
+    with pytest.raises(ValueError, match=frag):
+        generate_split(tmp_path / "split", SynthParams(episodes_per_scene=1, **kw))
+    assert not (tmp_path / "split").exists()

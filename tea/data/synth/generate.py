@@ -60,6 +60,12 @@ class SynthParams:
     write_gt: bool = True
     preset: str | None = None  # a name in presets.PRESETS: per-scene quotas of ground category and subtask count
 
+    def __post_init__(self) -> None:  # the Python API's check, before any episode (run.py's schema checks the config)
+        for what, got, known in (("scene", self.scenes, SCENES), ("robot identity", self.robots, ROBOTS)):
+            for x in got:
+                if x not in known:
+                    raise ValueError(f"unknown {what} {x!r}; known: {known}")
+
     def to_dict(self) -> dict:
         d = {"generator_version": GENERATOR_VERSION, **asdict(self), "scenes": list(self.scenes),
              "robots": list(self.robots)}
@@ -289,7 +295,7 @@ def generate_split(out: Path | str, params: SynthParams, workers: int = 1, progr
     Resumable: episodes already in ``out`` are kept and only the missing ones generated (a damaged one is
     regenerated); ``out`` holding a split of other parameters is refused. ``workers`` processes (0: every core).
     Ctrl-C stops the workers at once and raises ``GenerationInterrupted`` (finished episodes stay)."""
-    out = Path(out)  # scenes and robots: the config schema and tea-synth's choices check them
+    out = Path(out)
     if params.preset is not None:
         get_preset(params.preset)
     out.mkdir(parents=True, exist_ok=True)
