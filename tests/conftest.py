@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import copy
 import os
 
 import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+# one OpenMP thread (torch, OpenBLAS), here and in the subprocesses: on a busy 2-core box a second thread mostly
+# spins; the torch tests (fine-tuning, tests/scripts/test_gpu_check.py) took twice the CPU time with two
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from tea.data.writer import write_episode  # noqa: E402
 from tea.core.types import LabelSpan, ticks_until  # noqa: E402
@@ -58,14 +62,66 @@ def synth_split(tmp_path_factory):
     return ensure_synthetic(tmp_path_factory.mktemp("split"), episodes_per_scene=1, seed=3, scenes=["farm", "village"])
 
 
-def compose_run_cfg(split, out, *overrides, name=None):
-    """The main job's config on ``split``, results in ``out`` (run name: ``name`` or the folder's name)."""
+def _compose_run_cfg(paths: dict, overrides):
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(config_name="config", overrides=[
-            "dataset=a2a", f"dataset.root={split}", f"out_dir={out}", f"name={name or out.name}",
-            f"cache.dir={out.parent / 'cache'}", "progress=false", *overrides])
+            "dataset=a2a", *(f"{k}={v}" for k, v in paths.items()), "progress=false", *overrides])
+
+
+_PATH_KEYS = ("dataset.root", "out_dir", "name", "cache.dir")
+_COMPOSED: dict = {}  # overrides -> the config composed with placeholder paths (never handed out: copies are)
+
+
+def _plain_string(value: str) -> bool:
+    """Whether Hydra reads ``key=value`` as this very string (not a number, bool, null, list, quote or sweep)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        return OverridesParser.create().parse_override(f"k={value}").value() == value
+    except Exception:
+        return False
+
+
+def compose_run_cfg(split, out, *overrides, name=None):
+    """The main job's config on ``split``, results in ``out`` (run name: ``name`` or the folder's name).
+
+    Composing costs ~0.25 s of CPU and most tests compose a config that differs from an earlier one only in these
+    four paths, so each list of ``overrides`` is composed once (with placeholder paths) and the paths are set on a
+    deep copy: the same config as composing with them, as long as Hydra reads each path as that plain string and no
+    override sets one of the four keys itself (otherwise it is composed as is)."""
+    from omegaconf import OmegaConf
+
+    paths = {"dataset.root": str(split), "out_dir": str(out), "name": name or out.name,
+             "cache.dir": str(out.parent / "cache")}
+    keys = {o.lstrip("+~").split("=", 1)[0] for o in overrides}
+    if keys & {*_PATH_KEYS, "cache"} or not all(map(_plain_string, paths.values())):
+        return _compose_run_cfg(paths, overrides)
+    if overrides not in _COMPOSED:
+        try:
+            placeholders = {k: "placeholder_" + k.replace(".", "_") for k in _PATH_KEYS}
+            _COMPOSED[overrides] = _compose_run_cfg(placeholders, overrides)
+        except Exception:  # the error is the real composition's, paths and all
+            return _compose_run_cfg(paths, overrides)
+    cfg = copy.deepcopy(_COMPOSED[overrides])
+    for key, value in paths.items():
+        OmegaConf.update(cfg, key, value)
+    return cfg
+
+
+_SHIPPED: dict = {}
+
+
+def compose_shipped(*overrides):
+    """The shipped config (``name=t``, ``out_dir=/tmp/unused``) with ``overrides``: composed once per session per
+    list of overrides (tests/test_config.py and tests/test_config_all.py compose many of the same), a deep copy."""
+    if overrides not in _SHIPPED:
+        from hydra import compose, initialize_config_dir
+
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            _SHIPPED[overrides] = compose(config_name="config", overrides=["name=t", "out_dir=/tmp/unused", *overrides])
+    return copy.deepcopy(_SHIPPED[overrides])
 
 
 @pytest.fixture(scope="session")

@@ -3,18 +3,17 @@
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from tea.runtime.build import role_configs, tea_config
+from tests.conftest import compose_shipped
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 
 
 def compose_cfg(*overrides):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="config", overrides=["name=t", "out_dir=/tmp/unused", *overrides])
+    return compose_shipped(*overrides)
 
 
 def test_default_is_tea_agrivln_with_paper_hyperparameters():

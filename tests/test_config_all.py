@@ -7,6 +7,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from tests.conftest import compose_shipped
+
 CONF = Path(__file__).resolve().parent.parent / "conf"
 GROUPS = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name not in ("hydra", "sweep", "finetune", "__pycache__"))  # finetune: its own app
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
@@ -14,6 +16,8 @@ SWEEPS = sorted(p.stem for p in (CONF / "sweep").glob("*.yaml"))
 
 
 def compose_cfg(*overrides, hydra_cfg=False):
+    if not hydra_cfg:
+        return compose_shipped(*overrides)
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="config", overrides=["name=t", "out_dir=/tmp/unused", *overrides],
                        return_hydra_config=hydra_cfg)
@@ -28,12 +32,11 @@ def test_every_group_is_covered():
 def test_every_option_composes(group):
     options = [o for g, o in OPTIONS if g == group]
     assert options
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # one Hydra context per group: fast
-        for option in options:
-            cfg = compose(config_name="config", overrides=["name=t", "out_dir=/tmp/unused", f"{group}={option}"])
-            OmegaConf.to_container(cfg, resolve=False)
-            if group != "experiment":
-                assert cfg.get(group) is not None or option == "same", (group, option)  # `same`: empty on purpose
+    for option in options:  # composed once per session (tests/test_config.py composes them too)
+        cfg = compose_shipped(f"{group}={option}")
+        OmegaConf.to_container(cfg, resolve=False)
+        if group != "experiment":
+            assert cfg.get(group) is not None or option == "same", (group, option)  # `same`: empty on purpose
 
 
 @pytest.mark.parametrize("sweep", SWEEPS)
