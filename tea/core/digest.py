@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import inspect
+from typing import Any
 
 
 def key_of(*parts: str | bytes) -> str:
@@ -18,3 +20,10 @@ def key_hasher(*parts: str | bytes, base=None):
         h.update(len(b).to_bytes(8, "little"))
         h.update(b)
     return h
+
+
+def source_version(*code: Any) -> str:
+    """A short digest of the source text of ``code`` (functions, classes, modules, or source strings), computed
+    where a cache's entries depend on what that code does: any edit of it changes the version, so an entry written
+    by other code is never read (no hand-bumped version numbers)."""
+    return key_of(*(c if isinstance(c, str) else inspect.getsource(c) for c in code))[:16]

@@ -17,7 +17,6 @@ as COCO RLE (``tea.core.masks``), decoded to pixels only to draw (``tea.method.d
 
 from __future__ import annotations
 
-import inspect
 import json
 import re
 import time
@@ -28,7 +27,7 @@ import numpy as np
 
 from tea.core import masks
 from tea.core.frames import PNG_SIGNATURE, jpeg_size, png_size
-from tea.core.digest import key_hasher, key_of
+from tea.core.digest import key_hasher, key_of, source_version
 from tea.core.geometry import B_Z, H_Z, T_Z, ZONE_RASTERS, zone_polygon, zone_rle
 from tea.core.params import BYTE, NONNEG, ONE_UP, RATIO, UNIT
 from tea.core.parsing import exact_tag, first_tag, parse_number_list
@@ -91,11 +90,6 @@ class TEAConfig:
 
 
 # ----------------------------------------------------------------------------- stage one
-
-
-def draw_version(*sources: str) -> str:
-    """A short digest of the source texts that determine the drawn pixels of O_i and O (``DRAWING_SOURCES``)."""
-    return key_of("draw", *sources)[:16]
 
 
 def digest_masks(segments: list[Segment]) -> str:
@@ -456,4 +450,4 @@ class TEAModule:
 # what determines the drawn bytes: the drawing functions, the zone's polygon and the two methods that call them; an
 # edit of any changes every overlay / map digest, so no reply cache serves a reply to differently drawn pixels
 DRAWING_SOURCES = (draw, zone_polygon, TEAModule.overlays, TEAModule.map_frame)
-DRAW_VERSION = draw_version(*map(inspect.getsource, DRAWING_SOURCES))
+DRAW_VERSION = source_version(*DRAWING_SOURCES)

@@ -12,7 +12,6 @@ worker processes. Results are the method's, byte for byte; only where and how of
 
 from __future__ import annotations
 
-import inspect
 import json
 import threading
 import time
@@ -22,6 +21,7 @@ from typing import Annotated, Any, Literal
 
 from tea.core import masks
 from tea.core.cache import DiskCache, key_of
+from tea.core.digest import source_version
 from tea.core.params import NEUTRAL, NONNEG, ONE_UP
 from tea.core.types import LEFT, RIGHT, Frame, Segment
 from tea.core.workers import WorkerPool
@@ -41,11 +41,6 @@ from tea.vlm.base import ChatModel, GenerationConfig
 from tea.vlm.cache import model_identity
 
 SPECULATIVE = ("adaptive", "always", "off")
-
-
-def source_version(*code: Any) -> str:
-    """A short digest of the source text of ``code`` (functions, classes): changes with any edit of it."""
-    return key_of(*map(inspect.getsource, code))[:16]
 
 
 # what writes and reads a segment-cache entry: part of its key, so an entry of other code is never read

@@ -5,6 +5,7 @@ import pytest
 
 from tea.runtime.tea_executor import ExecutionConfig, TEAExecutor
 from tea.method.draw import draw_overlay, tint, tint_all, traversability_image
+from tea.core.digest import source_version
 from tea.core.geometry import zone_mask
 from tea.method.tea_module import (
     TEAConfig,
@@ -239,11 +240,11 @@ def test_the_segment_cache_key_changes_with_the_code_that_writes_or_reads_an_ent
 
     old = load("old_entry", "def to_entry(segs):\n    return {'masks': segs}\n")
     new = load("new_entry", "def to_entry(segs):\n    return {'masks': segs[::-1]}\n")
-    assert ex.SEGMENT_CACHE_VERSION.endswith(ex.source_version(*ex.ENTRY_CODE))  # computed at import, from the code
-    assert ex.source_version(*ex.ENTRY_CODE) == ex.source_version(*ex.ENTRY_CODE)
+    assert ex.SEGMENT_CACHE_VERSION.endswith(source_version(*ex.ENTRY_CODE))  # computed at import, from the code
+    assert source_version(*ex.ENTRY_CODE) == source_version(*ex.ENTRY_CODE)
     edited = (new, *ex.ENTRY_CODE[1:])  # segments_to_entry edited: another key, old entries are never read
-    assert ex.source_version(old, *ex.ENTRY_CODE[1:]) != ex.source_version(*edited)
-    assert ex.source_version(*ex.ENTRY_CODE) != ex.source_version(*edited)
+    assert source_version(old, *ex.ENTRY_CODE[1:]) != source_version(*edited)
+    assert source_version(*ex.ENTRY_CODE) != source_version(*edited)
 
 
 def test_module_repairs_a_reply_without_list_tags(tmp_path):
@@ -480,13 +481,13 @@ def test_draw_version_is_derived_from_the_drawing_source(monkeypatch):
     import sys
 
     from tea.method import tea_module
-    from tea.method.tea_module import DRAW_VERSION, DRAWING_SOURCES, draw_version
+    from tea.method.tea_module import DRAW_VERSION, DRAWING_SOURCES
 
     sources = [inspect.getsource(x) for x in DRAWING_SOURCES]
-    assert draw_version(*sources) == DRAW_VERSION
+    assert source_version(*sources) == DRAW_VERSION
     edited = sources[0].replace("scale, thick = 0.9, 2", "scale, thick = 0.8, 2")
-    assert edited != sources[0] and draw_version(edited, *sources[1:]) != DRAW_VERSION  # an edit changes the key
-    assert draw_version(*sources[:-1], sources[-1] + "\n") != DRAW_VERSION
+    assert edited != sources[0] and source_version(edited, *sources[1:]) != DRAW_VERSION  # an edit changes the key
+    assert source_version(*sources[:-1], sources[-1] + "\n") != DRAW_VERSION
     other = subprocess.run([sys.executable, "-c", "from tea.method.tea_module import DRAW_VERSION; print(DRAW_VERSION)"],
                            capture_output=True, text=True, check=True, env={**os.environ, "PYTHONHASHSEED": "random"})
     assert other.stdout.strip() == DRAW_VERSION  # stable across processes
