@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
-import tea.conf
 from tea.core import secrets
 from tea.core.errors import FatalError, require_extra
 from tea.core.jsonio import atomic_write_json
@@ -299,11 +298,13 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
 
 
 def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
+    from tea.runtime.settings import conf_dir
+
     require_extra("tea-finetune model=superpixel", "finetune", "optuna")
     m = cfg.model
     base_path = Path(str(m.base_config))
     if not base_path.is_file() and not base_path.is_absolute() and base_path.parts[:1] == ("conf",):
-        base_path = config_dir().joinpath(*base_path.parts[1:])  # run.py's configs, from any folder
+        base_path = conf_dir().joinpath(*base_path.parts[1:])  # run.py's configs, from any folder
     if not base_path.is_file():
         raise ConfigError(f"model.base_config: {base_path} not found (the superpixel segmenter config to start from)")
     base = OmegaConf.to_container(OmegaConf.load(base_path), resolve=True)
@@ -402,21 +403,14 @@ def main(cfg) -> dict[str, Any]:
     return result
 
 
-def config_dir() -> Path:
-    """run.py's conf/ (finetune.yaml, conf/finetune/ and the shared groups): the checkout's when running from a
-    source tree (an editable install), else the copy shipped in the wheel as the package ``tea.conf``."""
-    src = Path(__file__).resolve().parents[2] / "conf"
-    if (src / "finetune.yaml").is_file():
-        return src
-    return Path(tea.conf.__file__).resolve().parent
-
-
 def cli() -> None:
     """Console script ``tea-finetune`` (also ``python -m tea.finetune``): the Hydra app of ``conf/finetune.yaml``."""
     import hydra
 
+    from tea.runtime.settings import conf_dir
+
     secrets.install()
-    conf = config_dir()
+    conf = conf_dir()  # run.py's (finetune.yaml, conf/finetune/ and the shared groups)
     # the app's own groups (data, model, trainer, preset) live in conf/finetune/, out of run.py's composition
     sys.argv[1:1] = ["--config-dir", str(conf / "finetune")]
     hydra.main(version_base=None, config_path=str(conf), config_name="finetune")(hydra_main)()
