@@ -327,13 +327,11 @@ def trusted_episode(
 ) -> tuple[EpisodeResult, dict[str, Any], dict[str, Any] | None]:
     """Re-derive one finished episode folder, never trusting what it says: (result, episode.json, tea_metrics.json).
 
-    Checks: every file it holds parses (evaluate.json, predict.json, STL.json, log.json, episode.json,
-    tea_metrics.json) and is of the right shape; evaluate.json names the folder's episode and its values are in
-    range; with ``config_hash``, episode.json records that hash (another hash: ``ForeignEpisode``); with
-    ``episode`` (its labels) an open-loop evaluate.json must equal the protocol's score of its own predict.json,
-    and a closed-loop one (``closed_loop``) the simulator's SR / NE re-derived from its trajectory.json, as its
-    closed_loop.json must (the summary's SPL, collisions, ... come from it). Any failure raises ``UntrustedEpisode``
-    naming the file and the rule."""
+    Every file it holds must parse and have its shape; evaluate.json must name the folder's episode, values in range;
+    with ``config_hash``, episode.json must record it (another: ``ForeignEpisode``); with ``episode`` (its labels),
+    evaluate.json must equal the protocol's score of its predict.json, or (``closed_loop``) the simulator's SR / NE
+    from its trajectory.json, as closed_loop.json must (the summary's SPL, collisions... come from it). Any failure
+    raises ``UntrustedEpisode`` naming the file and the rule."""
     protocol = get_protocol(protocol)
     d = Path(run_dir) / episode_id
     if d.is_symlink() or not d.is_dir():

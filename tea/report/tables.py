@@ -30,7 +30,7 @@ from tea.eval.results import episode_outcomes
 from tea.score.protocol import fmt_rate, markdown_table
 from tea.experiments.sweep import job_dirs, job_record, swept_keys
 from tea.report.labels import PLUMBING, SWEPT_PLUMBING, _plumbing, label_for, override_label, run_meta
-from tea.report.labels import value_label as _value
+from tea.report.labels import EXPERIMENT_LABELS, value_label as _value
 from tea.report.paper import (
     ABLATION_STAGES,
     EXPERIMENT_ROW,
@@ -46,8 +46,7 @@ TABLES = ("comparison", "ablation", "subtasks", "ground", "scene")
 GROUP_TITLES = {"low": "2", "high": ">= 3", "paved_road": "Paved Road", "dirt": "Dirt", "meadow": "Meadow",
                 "sparse_plant": "Sparse Plant", **{s: s.capitalize() for s in SCENES}}
 # table 1's row order; experiments the paper has no row for come after, in the order given
-ABLATION_NAMES = {"tea_agrivln": "TEA-AgriVLN", "tea_no_seg": "w/o segmentation", "tea_no_cls": "w/o classification",
-                  "agrivln": "w/o TEA"}
+ABLATION_NAMES = {**EXPERIMENT_LABELS, "agrivln": PAPER_METHOD["agrivln"]}
 PAPER_ORDER = ("random", "fixed", "agrivln", "tea_no_seg", "tea_no_cls", "tea_agrivln", "oracle")
 
 

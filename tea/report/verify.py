@@ -106,9 +106,8 @@ def verify(run_dir: Path | str, data_root: Path | str | None = None) -> tuple[li
     run_dir = Path(run_dir)
     run = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
     manifest = read_manifest(run_dir)
-    checked, diffs = [], []
-    diffs += check_prompts(run)
-    checked.append(f"prompts: {len(run.get('prompt_hashes') or {})} hashes")
+    diffs = check_prompts(run)
+    checked = [f"prompts: {len(run.get('prompt_hashes') or {})} hashes"]
     root = Path(data_root) if data_root else None
     if root is None and manifest and (manifest.get("data") or {}).get("root"):
         root = Path(manifest["data"]["root"])
