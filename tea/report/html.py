@@ -20,7 +20,7 @@ from typing import Any, Sequence
 from urllib.parse import quote
 
 from tea.core.records import error_rows
-from tea.report import package_text
+from tea.report import package_text, script_json
 from tea.score.protocol import fmt_ci, fmt_m, fmt_pm, fmt_rate, label_action_at, prediction_right
 from tea.report.episodes import _json, dataset_episode, dataset_root, episode_dirs, episode_row, iter_evidence
 from tea.report.episodes import read_steps
@@ -32,11 +32,6 @@ from tea.report.tables import build, load_runs
 
 REPORT_DIR = "report"
 THUMB_W = 320
-
-
-def _js_json(obj: Any) -> str:
-    """JSON safe inside a <script> element."""
-    return json.dumps(obj, ensure_ascii=False).replace("</", "<\\/").replace("<!--", "<\\!--")
 
 
 def episode_steps(run_dir: Path, ep_dir: Path, report: Path, data_root: Path | None, frames: bool) -> list[dict]:
@@ -159,7 +154,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
         row["n_steps"] = len(steps)
         rows.append(row)
         (report / "episodes" / f"{d.name}.js").write_text(
-            f"window.teaEpisodeLoaded({_js_json(d.name)}, {_js_json(steps)});\n", encoding="utf-8")
+            f"window.teaEpisodeLoaded({script_json(d.name)}, {script_json(steps)});\n", encoding="utf-8")
     figs: list[str] = []
     if figures and s:
         try:
@@ -183,7 +178,7 @@ def build_report(run_dir: Path | str, frames: bool = True, figures: bool = True,
             .replace("__FIGURES__", "".join(f'<a href="{html.escape(f)}"><img class="fig" src="{html.escape(f)}" '
                                             f'alt="{html.escape(Path(f).stem)}" title="full size: click"></a>'
                                             for f in figs))
-            .replace("__META__", _js_json(meta)).replace("__ROWS__", _js_json(rows)))
+            .replace("__META__", script_json(meta)).replace("__ROWS__", script_json(rows)))
     index = report / "index.html"
     index.write_text(page, encoding="utf-8")
     return index

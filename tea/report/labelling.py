@@ -19,7 +19,7 @@ import cv2
 
 from tea.core.types import LABEL_ACTIONS, format_time, tick_time
 from tea.data.a2a import label_problems, list_frames, read_json
-from tea.report import package_text
+from tea.report import package_text, script_json
 
 THUMB_W = 480
 PAGE_NAME = "label.html"
@@ -65,7 +65,7 @@ def build_page(episode: Path | str, out: Path | str | None = None) -> Path:
             "segments": _existing_segments(episode), "actions": list(LABEL_ACTIONS)}
     page = (package_text("templates", "label.html")
             .replace("__TITLE__", html.escape(f"label {episode.name}"))
-            .replace("__DATA__", json.dumps(data).replace("</", "<\\/")))
+            .replace("__DATA__", script_json(data)))
     out = Path(out) if out is not None else episode / PAGE_NAME
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(page, encoding="utf-8")

@@ -147,3 +147,14 @@ def test_labels_written_elsewhere_open_for_editing_in_chromium(episode, tmp_path
         assert rows() == [["0.0", "0.41", "[WAIT]"], ["0.41", "3.3", "[FORWARD]"], ["3.3", "999", "[STOP]"]]
         browser.close()
     assert errors == []
+
+
+def test_a_hostile_instruction_cannot_end_or_escape_the_data_script(tmp_path):
+    hostile = 'Go on </script><script>alert(1)</script> <!--<script> then stop \u2028 ☘'
+    ep = write_episode(tmp_path / "mine", "garden_1", hostile, -1, [LabelSpan(0, 999, "[STOP]")],
+                       frames=blank_frames(3))
+    page = build_page(ep).read_text(encoding="utf-8")
+    body = page.split('<script id="data" type="application/json">')[1]
+    data, rest = body.split("</script>", 1)  # the first end tag is the element's own
+    assert "<!--" not in data and "</" not in data
+    assert json.loads(data)["instruction"] == hostile
