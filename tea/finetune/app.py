@@ -407,10 +407,13 @@ def cli() -> None:
     """Console script ``tea-finetune`` (also ``python -m tea.finetune``): the Hydra app of ``conf/finetune.yaml``."""
     import hydra
 
+    from tea.runtime.config import printed_static_help
     from tea.runtime.settings import conf_dir
 
     secrets.install()
     conf = conf_dir()  # run.py's (finetune.yaml, conf/finetune/ and the shared groups)
+    if printed_static_help(str(conf), "finetune"):
+        return
     # the app's own groups (data, model, trainer, preset) live in conf/finetune/, out of run.py's composition
     sys.argv[1:1] = ["--config-dir", str(conf / "finetune")]
     hydra.main(version_base=None, config_path=str(conf), config_name="finetune")(hydra_main)()

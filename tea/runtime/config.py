@@ -24,6 +24,7 @@ import sys
 import types
 import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -345,6 +346,28 @@ def validate(cfg: DictConfig) -> None:
 
 # ----------------------------------------------------------------------------- Hydra's composition errors
 
+def static_help(config_dir: str, config_name: str) -> str | None:
+    """The app's ``--help`` text as Hydra prints it, read from its ``hydra/help`` file without composing the config;
+    None when the template uses one of Hydra's $-placeholders (then Hydra renders it). Hydra's own rendering lists
+    every config group first (~3.5 s of CPU) even for a template, like ours, that names none of them."""
+    root = resources.files(config_dir[6:]) if config_dir.startswith("pkg://") else Path(config_dir)
+    defaults = OmegaConf.create(root.joinpath(f"{config_name}.yaml").read_text(encoding="utf-8")).get("defaults", [])
+    chosen = [d["override hydra/help"] for d in defaults if isinstance(d, DictConfig) and "override hydra/help" in d]
+    if not chosen:
+        return None
+    text = root.joinpath("hydra", "help", f"{chosen[0]}.yaml").read_text(encoding="utf-8")
+    template = OmegaConf.create({"hydra": {"help": OmegaConf.create(text)}}).hydra.help.template
+    return None if "$" in template else template
+
+
+def printed_static_help(config_dir: str, config_name: str) -> bool:
+    """When the command line is ``--help`` (or ``-h``) alone, print ``static_help``'s text if there is one."""
+    text = static_help(config_dir, config_name) if sys.argv[1:] in (["--help"], ["-h"]) else None
+    if text is not None:
+        print(text)
+    return text is not None
+
+
 def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "config") -> Any:
     """Run a ``@hydra.main`` app; a composition error (an unknown key, an unknown group option) is one line and
     exit 2, as a schema error is. Hydra re-raises instead of printing only while HYDRA_FULL_ERROR is set."""
@@ -359,6 +382,8 @@ def run_hydra(app: Callable[[], Any], config_dir: str, config_name: str = "confi
     except ValueError as e:
         print(scrub(f"tea: {e}"), file=sys.stderr)
         raise SystemExit(2) from None
+    if printed_static_help(config_dir, config_name):
+        return None
     try:
         return app()
     except ConfigCompositionException as e:
