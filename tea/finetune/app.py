@@ -35,6 +35,8 @@ from tea.finetune.metrics import evaluate_segmenter
 from tea.finetune.module import Sam2FinetuneModule
 from tea.finetune.superpixel_fit import fit_superpixel, write_segmenter_config
 from tea.finetune.trainer import Trainer
+from tea.runtime.config import printed_static_help
+from tea.runtime.settings import conf_dir
 from tea.segment.sam2 import (
     LoadedSam2,
     Sam2Segmenter,
@@ -298,8 +300,6 @@ def run_sam2(cfg, out: Path, tracker) -> dict[str, Any]:
 
 
 def run_superpixel(cfg, out: Path, tracker) -> dict[str, Any]:
-    from tea.runtime.settings import conf_dir
-
     require_extra("tea-finetune model=superpixel", "finetune", "optuna")
     m = cfg.model
     base_path = Path(str(m.base_config))
@@ -406,9 +406,6 @@ def main(cfg) -> dict[str, Any]:
 def cli() -> None:
     """Console script ``tea-finetune`` (also ``python -m tea.finetune``): the Hydra app of ``conf/finetune.yaml``."""
     import hydra
-
-    from tea.runtime.config import printed_static_help
-    from tea.runtime.settings import conf_dir
 
     secrets.install()
     conf = conf_dir()  # run.py's (finetune.yaml, conf/finetune/ and the shared groups)
