@@ -29,6 +29,8 @@ def _names(store: Store) -> list[str]:
     if not os.path.exists(store.path):
         return []
     with closing(sqlite3.connect(store.path, timeout=10)) as conn:
+        if not conn.execute("SELECT 1 FROM sqlite_master WHERE name = 'entries'").fetchone():
+            return []  # the file exists, its schema is not committed yet: a writer is setting it up
         return [r[0] for r in conn.execute("SELECT name FROM entries ORDER BY name")]
 
 
@@ -39,6 +41,17 @@ def _warnings(caplog):
 def _value(name: str) -> bytes:
     """What the writers below store under ``name``: checkable from the name alone."""
     return (name.encode() * 400)[: 100 + zlib.crc32(name.encode()) % 3000]
+
+
+def _put(store: Store, name: str) -> None:
+    """How the writer processes below store ``_value(name)``: a put the database was too busy for is tried again. False
+    after waiting BUSY_S for another process's transaction is the cache's documented answer (a skipped write, never
+    a damaged one); on a loaded machine a writer can be kept out that long, and these tests are about what is
+    written, not how fast."""
+    for _ in range(30):
+        if store.put(name, _value(name)):
+            return
+    raise AssertionError(f"{name}: not written in 30 tries")
 
 
 def test_roundtrip_last_write_wins_and_layout(tmp_path):
@@ -103,14 +116,16 @@ def test_threads_read_and_write_at_once(tmp_path):
 
 
 _WRITER = textwrap.dedent("""
-    import sys
-    from tests.core.test_cache import _value
+    import os, sys
+    from tests.core.test_cache import _put
     from tea.core.cache import Store
     s = Store(sys.argv[1])
-    i = 0
-    while sys.argv[3] == "forever" or i < int(sys.argv[3]):
-        name = f"{sys.argv[2]}-{i}"
-        assert s.put(name, _value(name)), name
+    parent, forever = os.getppid(), sys.argv[3] == "forever"
+    n, i = (0 if forever else int(sys.argv[3])), 0
+    # "forever": until killed, or until its test's process is gone; over the same 20,000 names (~30 MB) again and
+    # again, so a writer that its starved parent is slow to kill never fills the disk
+    while (forever and os.getppid() == parent) or i < n:
+        _put(s, f"{sys.argv[2]}-{i % 20000}")
         i += 1
 """)
 
@@ -119,11 +134,11 @@ def test_two_processes_write_one_folder_at_once(tmp_path):
     kids = [subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), w, "400"], env=ENV) for w in "ab"]
     s = Store(tmp_path)
     for i in range(400):
-        s.put(f"parent-{i}", _value(f"parent-{i}"))
+        _put(s, f"parent-{i}")
         if i % 50 == 0:
             for n in _names(s):  # the others' entries, as they come
                 assert s.get(n) == _value(n)
-    assert [k.wait(60) for k in kids] == [0, 0]
+    assert [k.wait(400) for k in kids] == [0, 0]
     names = _names(Store(tmp_path))
     assert len(names) == 1200 and all(s.get(n) == _value(n) for n in names)
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(DB_NAME)) == []
@@ -132,13 +147,15 @@ def test_two_processes_write_one_folder_at_once(tmp_path):
 def test_a_writer_killed_mid_write_leaves_only_whole_entries(tmp_path):
     for round_ in range(3):
         kid = subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), f"w{round_}", "forever"], env=ENV)
-        s = Store(tmp_path)
-        deadline = time.time() + 60
-        while len(_names(s)) < 300 * (round_ + 1) and time.time() < deadline:
-            time.sleep(0.02)
-        time.sleep(random.random() * 0.05)
-        kid.send_signal(signal.SIGKILL)  # mid-put: inside a transaction, a WAL append or a checkpoint
-        kid.wait()
+        try:
+            s = Store(tmp_path)
+            deadline = time.time() + 60
+            while len(_names(s)) < 300 * (round_ + 1) and time.time() < deadline:
+                time.sleep(0.02)
+            time.sleep(random.random() * 0.05)
+        finally:  # a failed wait must not leave the writer running
+            kid.send_signal(signal.SIGKILL)  # mid-put: inside a transaction, a WAL append or a checkpoint
+            kid.wait()
         r = Store(tmp_path)
         names = _names(r)
         assert len(names) >= 300 * (round_ + 1)
@@ -364,15 +381,13 @@ def test_a_network_file_system_gets_the_rollback_journal(tmp_path, monkeypatch):
 
 _SHARED_WRITER = textwrap.dedent("""
     import sys
-    from tests.core.test_cache import _names, _value
+    from tests.core.test_cache import _names, _put, _value
     from tea.core.cache import Store
     s = Store(sys.argv[1])
     own, shared = sys.argv[2], int(sys.argv[3])
     for i in range(shared):  # both writers put these, the same value under the same name, in opposite orders
-        name = f"{own}-{i}"
-        assert s.put(name, _value(name)), name
-        k = i if own == "a" else shared - 1 - i
-        assert s.put(f"both-{k}", _value(f"both-{k}")), k
+        _put(s, f"{own}-{i}")
+        _put(s, f"both-{i if own == 'a' else shared - 1 - i}")
         if i % 40 == 0:
             for n in _names(s):  # reading the other's entries while it writes
                 assert s.get(n) == _value(n), n
@@ -385,7 +400,7 @@ def test_processes_on_a_network_file_system_share_one_folder_without_losing_an_e
     write at once, and every entry each wrote is there, whole, once."""
     env = {**ENV, C.NETWORK_FS_ENV: "1"}
     kids = [subprocess.Popen([sys.executable, "-c", _SHARED_WRITER, str(tmp_path), w, "300"], env=env) for w in "ab"]
-    assert [k.wait(120) for k in kids] == [0, 0]
+    assert [k.wait(400) for k in kids] == [0, 0]
     conn = sqlite3.connect(tmp_path / DB_NAME)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
     assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
