@@ -44,10 +44,10 @@ def _value(name: str) -> bytes:
 
 
 def _put(store: Store, name: str) -> None:
-    """How the writer processes below store ``_value(name)``: a put the database was too busy for is tried again. False
-    after waiting BUSY_S for another process's transaction is the cache's documented answer (a skipped write, never
-    a damaged one); on a loaded machine a writer can be kept out that long, and these tests are about what is
-    written, not how fast."""
+    """How the writers below (their processes, and the test beside them) store ``_value(name)``: a put the database
+    was too busy for is tried again. False after waiting BUSY_S for another process's transaction is the cache's
+    documented answer (a skipped write, never a damaged one); on a loaded machine a writer can be kept out that long,
+    and these tests are about what is written, not how fast."""
     for _ in range(30):
         if store.put(name, _value(name)):
             return
