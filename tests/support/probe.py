@@ -21,10 +21,12 @@ from tea.callbacks.base import Callback
 
 
 def read_events(path) -> list[dict]:
-    """The events a probe appended to ``path`` (empty when it has none yet)."""
+    """The events a probe appended to ``path`` (empty when it has none yet).
+
+    A last line without its newline is a write still in progress, read before it ended: left for the next read."""
     try:
         with open(path, encoding="utf-8") as f:
-            return [json.loads(line) for line in f if line.strip()]
+            return [json.loads(line) for line in f if line.endswith("\n") and line.strip()]
     except FileNotFoundError:
         return []
 
