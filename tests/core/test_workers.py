@@ -217,7 +217,7 @@ class KillerSegmenter:
 
 
 CTRL_C_SCRIPT = r'''
-import os, signal, sys, threading, time
+import os, signal, time
 from tea.core.workers import PoolError, WorkerPool
 from tests.core.test_workers import echo
 
@@ -230,10 +230,9 @@ if __name__ == "__main__":
         os.killpg(os.getpgid(0), signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
         time.sleep(30)
     except KeyboardInterrupt:
-        t0 = time.monotonic()
         pool.close()
         failed = sum(1 for f in futs if isinstance(f.exception(), PoolError))
-        print("closed", round(time.monotonic() - t0, 2), "cancelled", failed, flush=True)
+        print("cancelled", failed, flush=True)
 '''
 
 
@@ -252,9 +251,8 @@ def test_ctrl_c_stops_cleanly_the_queue_is_cancelled_and_no_worker_is_left(tmp_p
                        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert p.returncode == 0, p.stderr
     lines = dict(line.split(" ", 1) for line in p.stdout.splitlines())
-    _, _, cancelled = lines["closed"].split()
-    # the queue was dropped, not run (how long close took is the box's speed, not the pool's behaviour)
-    assert int(cancelled) > 20
+    # the queue was dropped, not run (not how long close took: that is the box's speed, not the pool's behaviour)
+    assert int(lines["cancelled"]) > 20
     for pid in map(int, lines["pids"].split()):
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)  # every worker has exited (and was reaped)
